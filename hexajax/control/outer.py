@@ -1,0 +1,62 @@
+"""Heave and yaw loops shared by TDC and PID (the paper: "conventional PI" for both).
+
+Heave is a cascade: altitude error → climb-rate command (P, limited) → PI on climb rate → vertical
+acceleration, turned into thrust with hover feed-forward and tilt compensation. Yaw: heading
+error → yaw-rate command (P) → PI on body yaw rate r → yaw moment. Integrators are clamped
+(anti-windup), since yaw authority disappears after rotor loss.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from hexajax._pytree import pytree_dataclass
+from hexajax.rotation import wrap_angle
+
+
+@pytree_dataclass
+class OuterGains:
+    altitude_kp: float = 1.0  # climb-rate command per altitude error [1/s]
+    climb_rate_max: float = 2.0  # [m/s]
+    climb_kp: float = 4.0  # vertical acceleration per climb-rate error [1/s]
+    climb_ki: float = 2.0  # [1/s²]
+    yaw_kp: float = 1.5  # yaw-rate command per heading error [1/s]
+    yaw_rate_max: float = 2.0  # [rad/s]
+    yaw_rate_kp: float = 3.0  # yaw acceleration per yaw-rate error [1/s]
+    yaw_rate_ki: float = 1.0  # [1/s²]
+
+
+@pytree_dataclass
+class OuterMemory:
+    climb_integral: jnp.ndarray  # ∫ climb-rate error [m]
+    yaw_integral: jnp.ndarray  # ∫ yaw-rate error [rad]
+
+
+CLIMB_INTEGRAL_ACCEL_MAX = 4.0  # [m/s²] clamp on the integral term's contribution
+YAW_INTEGRAL_ACCEL_MAX = 2.0  # [rad/s²]
+
+
+def init_outer(dtype) -> OuterMemory:
+    return OuterMemory(jnp.zeros((), dtype), jnp.zeros((), dtype))
+
+
+def heave_yaw(g: OuterGains, mem: OuterMemory, meas, cmd, mass, gravity, inertia_z, dt):
+    """Thrust [N] and yaw moment [N m] demands; returns (memory, thrust, yaw_moment)."""
+    climb_cmd = jnp.clip(
+        g.altitude_kp * (cmd.altitude - meas.altitude), -g.climb_rate_max, g.climb_rate_max
+    )
+    climb_err = climb_cmd - meas.climb_rate
+    i_max = CLIMB_INTEGRAL_ACCEL_MAX / jnp.maximum(g.climb_ki, 1e-6)
+    climb_int = jnp.clip(mem.climb_integral + climb_err * dt, -i_max, i_max)
+    accel = g.climb_kp * climb_err + g.climb_ki * climb_int
+    tilt = jnp.maximum(jnp.cos(meas.euler[0]) * jnp.cos(meas.euler[1]), 0.5)
+    thrust = mass * (gravity + accel) / tilt
+
+    rate_cmd = jnp.clip(
+        g.yaw_kp * wrap_angle(cmd.yaw - meas.euler[2]), -g.yaw_rate_max, g.yaw_rate_max
+    )
+    rate_err = rate_cmd - meas.body_rates[2]
+    y_max = YAW_INTEGRAL_ACCEL_MAX / jnp.maximum(g.yaw_rate_ki, 1e-6)
+    yaw_int = jnp.clip(mem.yaw_integral + rate_err * dt, -y_max, y_max)
+    yaw_moment = inertia_z * (g.yaw_rate_kp * rate_err + g.yaw_rate_ki * yaw_int)
+    return OuterMemory(climb_int, yaw_int), thrust, yaw_moment

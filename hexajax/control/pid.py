@@ -1,0 +1,69 @@
+"""The paper's PID baseline for roll and pitch (Figs. 8–9).
+
+    u = K_angle (θ_c − θ) + K_i ∫(θ_c − θ) dt − K_rate · q
+
+with u the body moment [N m] (as for TDC). The paper's pitch gains K_θ = 0.2, K_q = −0.5 enter as
+``u₃ = K_θ e + K_q q``, i.e. K_angle = 0.2 N m/rad and K_rate = 0.5 N m s/rad; roll K_φ = 0.5,
+K_p = 1.0 (fed back with a minus sign). The paper gives no integral gain: 0 by default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax._pytree import pytree_dataclass
+from hexajax.control.outer import OuterGains
+from hexajax.vehicle import VehicleParams
+
+
+@pytree_dataclass
+class PIDGains:
+    """(2,) arrays ordered [roll, pitch]."""
+
+    angle_gain: jnp.ndarray  # [N m/rad]
+    rate_gain: jnp.ndarray  # [N m s/rad] on body rates p, q
+    integral_gain: jnp.ndarray  # [N m/(rad s)]
+    outer: OuterGains = dataclasses.field(default_factory=OuterGains)
+
+    @classmethod
+    def paper(cls, vehicle: VehicleParams | None = None) -> PIDGains:
+        del vehicle  # the paper's PID gains are absolute
+        return cls(
+            angle_gain=np.array([0.5, 0.2]),
+            rate_gain=np.array([1.0, 0.5]),
+            integral_gain=np.zeros(2),
+        )
+
+
+@pytree_dataclass
+class PIDMemory:
+    integral: jnp.ndarray  # ∫ attitude error (2,) [rad s]
+
+
+@pytree_dataclass
+class PID:
+    gains: PIDGains
+
+    kind = "pid"
+
+    @classmethod
+    def paper(cls, vehicle: VehicleParams | None = None) -> PID:
+        return cls(PIDGains.paper(vehicle))
+
+    def init_memory(self, meas, cmd) -> PIDMemory:
+        return PIDMemory(jnp.zeros_like(meas.euler[:2]))
+
+    def attitude(self, mem: PIDMemory, meas, cmd, model: VehicleParams, dt):
+        g = self.gains
+        error = jnp.stack([cmd.roll, cmd.pitch]) - meas.euler[:2]
+        integral = mem.integral + error * dt
+        demand = (
+            g.angle_gain * error + g.integral_gain * integral - g.rate_gain * meas.body_rates[:2]
+        )
+        return PIDMemory(integral), demand
+
+    def record(self, mem: PIDMemory, achieved) -> PIDMemory:
+        return mem

@@ -1,0 +1,120 @@
+"""The paper's TDC attitude law for roll and pitch (eq. 26–27), in Euler angles and Euler rates.
+
+    u_k = u_ref + B̂⁻¹ [ −θ̈_est + ω_n² (θ_d − θ) − 2 ζ ω_n θ̇ ]
+
+Units (the paper gives none): ``u`` is the body moment demand [N m] on roll (τ_φ) and pitch (τ_θ),
+so ``B̂⁻¹`` is an inertia estimate [kg m² = N m per rad/s²]. The paper's "B̂⁻¹ = 5" has no
+meaning in these units; its role — the ratio B·B̂⁻¹ of true to assumed effectiveness — is what
+matters, and the default ``B̂⁻¹ = Î`` gives B·B̂⁻¹ = 1 on the nominal vehicle.
+
+τ (the paper prints τ = 5.0 without a definition) is taken as the bandwidth [rad/s] of a first-
+order pre-filter on the attitude command θ_c → θ_d (the "pre-shaped input" of eq. 13).
+
+Static options (they select code, so changing one recompiles):
+- ``delayed_input="command"``: u_ref = u(t−L), the moment demanded (after allocation limits) at
+  the previous step; θ̈_est is the finite difference of θ̇ over the most recent step.
+- ``delayed_input="actuator_model"`` (the INDI form, physics.md §8): u_ref is the output of a
+  first-order model of the motors (bandwidth of the model vehicle) driven by the past demands,
+  i.e. the moment the rotors are believed to deliver now.
+- ``accel_filter=True``: θ̇ passes a first-order low-pass (``accel_filter_bandwidth``) before the
+  finite difference; with the actuator model, u_ref passes the same filter (synchronisation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax._pytree import pytree_dataclass, static_field
+from hexajax.control.outer import OuterGains
+from hexajax.vehicle import VehicleParams
+
+DELAYED_INPUTS = ("command", "actuator_model")
+
+
+@pytree_dataclass
+class TDCGains:
+    """TDC gains, (2,) arrays ordered [roll, pitch]."""
+
+    omega_n: jnp.ndarray  # reference-model natural frequency [rad/s]
+    zeta: jnp.ndarray  # reference-model damping ratio [-]
+    b_hat_inv: jnp.ndarray  # B̂⁻¹ [kg m²]
+    tau: jnp.ndarray  # command pre-filter bandwidth [rad/s]
+    accel_filter_bandwidth: float = 40.0  # [rad/s], used only with accel_filter=True
+    outer: OuterGains = dataclasses.field(default_factory=OuterGains)
+
+    @classmethod
+    def paper(cls, vehicle: VehicleParams | None = None) -> TDCGains:
+        """Figs. 6–7: roll ζ = 0.9, ω_n = 1.5; pitch ζ = 0.9, ω_n = 1.0; τ = 5.0; B̂⁻¹ = Î of
+        ``vehicle`` (default vehicle if None), see the module docstring."""
+        vehicle = vehicle or VehicleParams.default()
+        return cls(
+            omega_n=np.array([1.5, 1.0]),
+            zeta=np.array([0.9, 0.9]),
+            b_hat_inv=np.asarray(vehicle.inertia)[:2].copy(),
+            tau=np.array([5.0, 5.0]),
+        )
+
+
+@pytree_dataclass
+class TDCMemory:
+    command: jnp.ndarray  # pre-filtered attitude command θ_d (2,) [rad]
+    rate: jnp.ndarray  # (filtered) Euler rate at the previous step (2,) [rad/s]
+    u_prev: jnp.ndarray  # moment demanded at the previous step, after allocation (2,) [N m]
+    u_model: jnp.ndarray  # actuator-model output (2,) [N m]
+    u_sync: jnp.ndarray  # actuator-model output through the rate filter (2,) [N m]
+
+
+@pytree_dataclass
+class TDC:
+    gains: TDCGains
+    accel_filter: bool = static_field(default=False)
+    delayed_input: str = static_field(default="command")
+
+    kind = "tdc"
+
+    @classmethod
+    def paper(cls, vehicle: VehicleParams | None = None, **options) -> TDC:
+        return cls(TDCGains.paper(vehicle), **options)
+
+    def __post_init__(self):
+        if self.delayed_input not in DELAYED_INPUTS:
+            raise ValueError(
+                f"controller.delayed_input: unknown {self.delayed_input!r}; "
+                f"allowed: {', '.join(DELAYED_INPUTS)}"
+            )
+
+    def init_memory(self, meas, cmd) -> TDCMemory:
+        angles = jnp.stack([cmd.roll, cmd.pitch])
+        zeros = jnp.zeros_like(angles)
+        return TDCMemory(angles, meas.euler_rate[:2], zeros, zeros, zeros)
+
+    def attitude(self, mem: TDCMemory, meas, cmd, model: VehicleParams, dt):
+        """Roll/pitch moment demand (2,) [N m]; returns (memory, demand)."""
+        g = self.gains
+        target = jnp.stack([cmd.roll, cmd.pitch])
+        command = mem.command + (1.0 - jnp.exp(-g.tau * dt)) * (target - mem.command)
+        angle, rate = meas.euler[:2], meas.euler_rate[:2]
+
+        beta = 1.0 - jnp.exp(-g.accel_filter_bandwidth * dt) if self.accel_filter else 1.0
+        rate_f = mem.rate + beta * (rate - mem.rate)
+        accel = (rate_f - mem.rate) / dt
+
+        if self.delayed_input == "command":
+            u_model, u_sync, u_ref = mem.u_model, mem.u_sync, mem.u_prev
+        else:
+            lag = 1.0 - jnp.exp(-model.motor_bandwidth * dt)
+            u_model = mem.u_model + lag * (mem.u_prev - mem.u_model)
+            u_sync = mem.u_sync + beta * (u_model - mem.u_sync)
+            u_ref = u_sync
+
+        wn = g.omega_n
+        desired = wn**2 * (command - angle) - 2.0 * g.zeta * wn * rate
+        demand = u_ref + g.b_hat_inv * (desired - accel)
+        return TDCMemory(command, rate_f, mem.u_prev, u_model, u_sync), demand
+
+    def record(self, mem: TDCMemory, achieved) -> TDCMemory:
+        """Store the moments the allocator actually demanded (anti-windup under saturation)."""
+        return dataclasses.replace(mem, u_prev=achieved)

@@ -1,0 +1,118 @@
+"""Rotor faults F1–F4 (eq. 10–11, physics.md §6).
+
+A fault acts on the motor drive, i.e. on the "torque" μ of eq. (10): the motor drives the rotor
+towards ``Ω_target² = α(t) Ω_cmd² + offset · Ω_max²`` (clipped at 0 and Ω_max²), with sign −1
+when the rotor is reversed (F4). In steady state the rotor's thrust and torque are then
+``α · nominal + offset``, which is eq. (10); a dead rotor (F1) spins down with the motor lag.
+
+Degradation profile after onset t0 (decided here, the paper gives none):
+
+    α(t) = 1                                   for t ≤ t0
+    α(t) = α_f + (1 − α_f) exp(−a (t − t0))   for t > t0
+
+``a = inf`` is the abrupt (step) fault; a small ``a`` is incipient. The paper's incipient F2 uses
+``a = 0.5 1/s`` here (α within 5 % of its final value 6 s after onset).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax._pytree import pytree_dataclass
+from hexajax.numerics import safe_sqrt
+
+ABRUPT = math.inf
+INCIPIENT_RATE = 0.5  # [1/s] evolution rate of the paper's incipient fault
+
+
+@pytree_dataclass
+class Faults:
+    """A fault schedule: k entries, each on one rotor (shape (k,) arrays).
+
+    motor: rotor index (0-based); onset [s]; alpha: final gain α_f ∈ [0, 1]; rate: evolution
+    rate a [1/s] (inf = abrupt); offset: F3 offset as a fraction of Ω_max² (≤ 0);
+    reversed: 1.0 where the rotor turns the wrong way after onset (F4).
+    An entry with onset = inf never fires (used to pad ensembles to a common k).
+    """
+
+    motor: jnp.ndarray
+    onset: jnp.ndarray
+    alpha: jnp.ndarray
+    rate: jnp.ndarray
+    offset: jnp.ndarray
+    reversed: jnp.ndarray
+
+    @classmethod
+    def none(cls, k: int = 1) -> Faults:
+        """k inactive entries."""
+        return cls.make([dict(motor=1, onset=math.inf)] * k)
+
+    @classmethod
+    def make(cls, entries: list[dict]) -> Faults:
+        """Build from dicts with keys motor (1-based), onset, alpha, rate, offset, reversed.
+
+        Defaults: alpha 0 (F1), rate abrupt, offset 0, not reversed.
+        """
+        if not entries:
+            return cls.none()
+        cols = {k: [] for k in ("motor", "onset", "alpha", "rate", "offset", "reversed")}
+        for e in entries:
+            cols["motor"].append(int(e["motor"]) - 1)
+            cols["onset"].append(float(e.get("onset", 0.0)))
+            cols["alpha"].append(float(e.get("alpha", 0.0)))
+            cols["rate"].append(float(e.get("rate", ABRUPT)))
+            cols["offset"].append(float(e.get("offset", 0.0)))
+            cols["reversed"].append(1.0 if e.get("reversed", False) else 0.0)
+        return cls(
+            motor=np.array(cols["motor"], dtype=np.int32),
+            **{k: np.array(v, dtype=float) for k, v in cols.items() if k != "motor"},
+        )
+
+    @classmethod
+    def paper(cls) -> Faults:
+        """The paper's §4 sequence: motor 3 F1 at 10 s, motor 1 F1 at 20 s (abrupt), motor 4 F2
+        α = 0.5 at 30 s (incipient)."""
+        return cls.make(
+            [
+                dict(motor=3, onset=10.0, alpha=0.0, rate=ABRUPT),
+                dict(motor=1, onset=20.0, alpha=0.0, rate=ABRUPT),
+                dict(motor=4, onset=30.0, alpha=0.5, rate=INCIPIENT_RATE),
+            ]
+        )
+
+    @property
+    def size(self) -> int:
+        return int(np.shape(self.onset)[-1])
+
+
+def fault_gain(t, onset, alpha, rate):
+    """α(t) of the documented profile; elementwise over fault entries."""
+    started = t > onset
+    elapsed = jnp.where(started, t - onset, 1.0)  # 1.0 keeps inf·0 out of the dead branch
+    decay = jnp.where(started, jnp.exp(-rate * elapsed), 1.0)
+    return alpha + (1.0 - alpha) * decay
+
+
+def rotor_health(faults: Faults, t, n_rotors: int):
+    """Per-rotor (gain α, offset, reversal sign) at time t, combining all entries.
+
+    Gains of several entries on one rotor multiply, offsets add; returns (n,) arrays.
+    """
+    onehot = jnp.asarray(faults.motor)[:, None] == jnp.arange(n_rotors)[None, :]  # (k, n)
+    gain = fault_gain(t, faults.onset, faults.alpha, faults.rate)  # (k,)
+    active = t > faults.onset
+    per_rotor_gain = jnp.prod(jnp.where(onehot, gain[:, None], 1.0), axis=0)
+    offset = jnp.sum(jnp.where(onehot & active[:, None], faults.offset[:, None], 0.0), axis=0)
+    flipped = jnp.any(onehot & (active & (faults.reversed > 0.5))[:, None], axis=0)
+    return per_rotor_gain, offset, jnp.where(flipped, -1.0, 1.0)
+
+
+def motor_target(faults: Faults, t, rotor_command, rotor_speed_max):
+    """Rotor-speed target [rad/s] the faulty motors drive towards, for commands (n,) [rad/s]."""
+    gain, offset, sign = rotor_health(faults, t, rotor_command.shape[-1])
+    sq = gain * rotor_command**2 + offset * rotor_speed_max**2
+    sq = jnp.clip(sq, 0.0, rotor_speed_max**2)
+    return sign * safe_sqrt(sq)

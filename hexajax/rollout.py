@@ -1,0 +1,368 @@
+"""Closed-loop and open-loop rollouts as one ``lax.scan`` over time, and vmapped ensembles.
+
+The step function is built once per (controller kind and options, integrator, scenario length):
+nothing inside it branches on configuration. Time is split into blocks of steps; each block
+draws its turbulence noise in one call (deterministic per key) and, when recording, emits one
+sample at its first step, so ``decimation`` costs no per-step output.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+
+from hexajax._pytree import pytree_dataclass
+from hexajax.allocation import Allocator
+from hexajax.control.loop import control_step, init_memory, measure
+from hexajax.dynamics import State, initial_state, renormalize, state_derivative
+from hexajax.faults import motor_target, rotor_health
+from hexajax.integrators import get_integrator
+from hexajax.metrics import (
+    AIRBORNE_ALTITUDE,
+    Metrics,
+    accumulate,
+    crash_condition,
+    finalize,
+    init_accumulator,
+)
+from hexajax.numerics import safe_norm
+from hexajax.rotation import quat_to_euler
+from hexajax.scenario import Scenario, flown_vehicle
+from hexajax.vehicle import VehicleParams
+from hexajax.wind import (
+    N_NOISE,
+    Wind,
+    dryden_step,
+    mean_wind,
+    stationary_dryden_state,
+    turbulence_to_inertial,
+)
+
+NOISE_BLOCK = 100  # steps per block of turbulence noise when not recording
+
+
+@pytree_dataclass
+class Trajectory:
+    """Samples at t_k = k·decimation·dt (state before step k), shapes (m, ...).
+
+    ``command`` is [altitude, roll, pitch, yaw] (m, 4); ``health`` the fault gain α of each
+    rotor (m, n); ``rotor_command`` the controller's rotor speed command [rad/s] at t_k;
+    ``wind`` the inertial wind (3,) [m/s] applied over step k; ``crashed`` whether the flight
+    ended before t_k. ``final_state`` is the state at the end of the flight (frozen at the crash).
+    """
+
+    t: jnp.ndarray
+    position: jnp.ndarray
+    velocity: jnp.ndarray
+    quaternion: jnp.ndarray
+    euler: jnp.ndarray
+    body_rates: jnp.ndarray
+    rotor_speed: jnp.ndarray
+    rotor_command: jnp.ndarray
+    wind: jnp.ndarray
+    command: jnp.ndarray
+    health: jnp.ndarray
+    crashed: jnp.ndarray
+    final_state: State
+    metrics: Metrics | None = None
+
+
+@pytree_dataclass
+class _Carry:
+    state: State
+    memory: object
+    dryden: jnp.ndarray
+    acc: object
+    crashed: jnp.ndarray
+    crash_time: jnp.ndarray
+    airborne: jnp.ndarray
+    step: jnp.ndarray
+
+
+def _freeze(stop, old, new):
+    return jax.tree.map(lambda a, b: jnp.where(stop, a, b), old, new)
+
+
+def _sample(t, state, rotor_cmd, wind, command, health, crashed):
+    return dict(
+        t=t,
+        position=state.position,
+        velocity=state.velocity,
+        quaternion=state.quaternion,
+        euler=quat_to_euler(state.quaternion),
+        body_rates=state.body_rates,
+        rotor_speed=state.rotor_speed,
+        rotor_command=rotor_cmd,
+        wind=wind,
+        command=command,
+        health=health,
+        crashed=crashed,
+    )
+
+
+def _turbulent_wind(wind: Wind, dryden, noise, t, state: State, dt):
+    """Total inertial wind (3,) over the step, and the new turbulence filter state."""
+    w_mean = mean_wind(wind, t, state.position[2])
+    airspeed = safe_norm(state.velocity - w_mean)
+    dryden, turb = dryden_step(dryden, noise, wind, state.position[2], airspeed, dt)
+    return w_mean + turbulence_to_inertial(wind, turb), dryden
+
+
+def _run_blocks(step, carry, key, n_steps, block, record, dtype):
+    """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps in blocks of ``block``."""
+
+    def run(carry, index, length):
+        noise = jax.random.normal(jax.random.fold_in(key, index), (length, N_NOISE), dtype)
+        if not record:
+            return jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise)[0], None
+        carry, sample = step(carry, noise[0])
+        carry = jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise[1:])[0]
+        return carry, sample
+
+    n_blocks, tail = divmod(n_steps, block)
+    carry, samples = jax.lax.scan(
+        lambda c, i: run(c, i, block), carry, jnp.arange(n_blocks, dtype=jnp.int32)
+    )
+    if tail:
+        carry, last = run(carry, n_blocks, tail)
+        if record:
+            samples = jax.tree.map(lambda s, x: jnp.concatenate([s, x[None]]), samples, last)
+    return carry, samples
+
+
+def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimation, record):
+    dt, n_steps = scenario.dt, scenario.n_steps
+    dtype = jnp.asarray(scenario.initial.position).dtype
+    model = vehicle  # what the controller knows
+    flown = flown_vehicle(vehicle, scenario)
+    alloc = Allocator.for_vehicle(model)
+    rotor_pos = flown.rotor_positions()
+    integrate = get_integrator(integrator)
+    n_rotors = vehicle.n_rotors
+    key_init, key_noise = jax.random.split(key)
+
+    def step(c: _Carry, noise):
+        t = c.step.astype(dtype) * dt
+        meas = measure(c.state)
+        cmd = scenario.commands.at(t)
+        memory, rotor_cmd, saturated = control_step(
+            controller, c.memory, meas, cmd, model, alloc, dt
+        )
+        wind, dryden = _turbulent_wind(scenario.wind, c.dryden, noise, t, c.state, dt)
+        target = motor_target(scenario.faults, t, rotor_cmd, flown.rotor_speed_max)
+
+        def deriv(s):
+            return state_derivative(s, flown, target, wind, rotor_pos)
+
+        new_state = renormalize(integrate(deriv, c.state, dt))
+        effort = jnp.mean((rotor_cmd / model.rotor_speed_max) ** 2)
+        acc = accumulate(
+            c.acc,
+            t,
+            dt,
+            meas,
+            cmd,
+            effort,
+            saturated,
+            scenario.recovery_band_deg,
+            scenario.recovery_hold_s,
+        )
+        airborne = c.airborne | (new_state.position[2] > AIRBORNE_ALTITUDE)
+        crash_now = crash_condition(new_state, airborne)
+        advanced = _Carry(
+            state=_freeze(crash_now, c.state, new_state),
+            memory=memory,
+            dryden=dryden,
+            acc=acc,
+            crashed=crash_now,
+            crash_time=jnp.where(crash_now, t + dt, c.crash_time),
+            airborne=airborne,
+            step=c.step + 1,
+        )
+        frozen = _Carry(
+            c.state, c.memory, c.dryden, c.acc, c.crashed, c.crash_time, c.airborne, c.step + 1
+        )
+        new_carry = _freeze(c.crashed, frozen, advanced)
+        command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])
+        health = rotor_health(scenario.faults, t, n_rotors)[0]
+        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health, c.crashed)
+
+    state0 = scenario.initial
+    meas0 = measure(state0)
+    carry = _Carry(
+        state=state0,
+        memory=init_memory(controller, meas0, scenario.commands.at(jnp.zeros((), dtype))),
+        dryden=stationary_dryden_state(jax.random.normal(key_init, (N_NOISE,), dtype)),
+        acc=init_accumulator(scenario.window_edges, scenario.duration, dtype),
+        crashed=jnp.zeros((), bool),
+        crash_time=jnp.full((), jnp.inf, dtype),
+        airborne=state0.position[2] > AIRBORNE_ALTITUDE,
+        step=jnp.zeros((), jnp.int32),
+    )
+    block = decimation if record else min(NOISE_BLOCK, n_steps)
+    carry, samples = _run_blocks(step, carry, key_noise, n_steps, block, record, dtype)
+    metrics = finalize(carry.acc, dt, carry.crashed, carry.crash_time, carry.state.body_rates[2])
+    if not record:
+        return metrics
+    return Trajectory(**samples, final_state=carry.state, metrics=metrics)
+
+
+_STATIC = ("integrator", "decimation", "record")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _simulate_jit(vehicle, controller, scenario, key, integrator, decimation, record):
+    return _rollout(vehicle, controller, scenario, key, integrator, decimation, record)
+
+
+def _default_key(key):
+    return jax.random.PRNGKey(0) if key is None else key
+
+
+def simulate(
+    vehicle: VehicleParams,
+    controller,
+    scenario: Scenario,
+    key=None,
+    *,
+    integrator: str = "rk4",
+    decimation: int = 1,
+) -> Trajectory:
+    """Fly one scenario closed loop. ``key`` (PRNG key) drives the turbulence (default key 0).
+
+    Returns a Trajectory sampled every ``decimation`` steps with its streamed ``metrics``.
+    """
+    if decimation < 1:
+        raise ValueError(f"decimation: must be ≥ 1, got {decimation}")
+    get_integrator(integrator)  # validate before tracing
+    return _simulate_jit(
+        vehicle, controller, scenario, _default_key(key), integrator, decimation, True
+    )
+
+
+def simulate_metrics(vehicle, controller, scenario, key=None, *, integrator="rk4") -> Metrics:
+    """Fly one scenario and return only the streamed metrics (no trajectory stored)."""
+    get_integrator(integrator)
+    return _simulate_jit(vehicle, controller, scenario, _default_key(key), integrator, 1, False)
+
+
+BATCHABLE = ("vehicle", "controller", "scenario", "key")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC + ("batched",))
+def _ensemble_jit(vehicle, controller, scenario, keys, integrator, decimation, record, batched):
+    axes = tuple(0 if name in batched else None for name in BATCHABLE)
+    run = functools.partial(_rollout, integrator=integrator, decimation=decimation, record=record)
+    return jax.vmap(run, in_axes=axes)(vehicle, controller, scenario, keys)
+
+
+def simulate_ensemble(
+    vehicle: VehicleParams,
+    controller,
+    scenario: Scenario,
+    keys,
+    *,
+    batched: Sequence[str] = ("scenario", "key"),
+    integrator: str = "rk4",
+    record: bool = False,
+    decimation: int = 1,
+):
+    """Fly N members in one compiled call.
+
+    ``batched`` names the arguments that carry a leading member axis (any of vehicle, controller,
+    scenario, key); the others are shared. ``keys`` is an (N, 2) array of PRNG keys (or a single
+    key when "key" is not batched). Returns stacked Metrics (record=False) or a stacked Trajectory.
+    Changing only values (not shapes, static options or N) reuses the compiled function.
+    """
+    unknown = set(batched) - set(BATCHABLE)
+    if unknown:
+        raise ValueError(
+            f"batched: unknown argument(s) {sorted(unknown)}; allowed: {', '.join(BATCHABLE)}"
+        )
+    if not batched:
+        raise ValueError("batched: name at least one of " + ", ".join(BATCHABLE))
+    get_integrator(integrator)
+    return _ensemble_jit(
+        vehicle, controller, scenario, keys, integrator, decimation, record, tuple(sorted(batched))
+    )
+
+
+def stack(trees: Sequence):
+    """Stack pytrees of identical structure along a new leading (member) axis."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def member(tree, i: int):
+    """Member ``i`` of a stacked pytree."""
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+@functools.partial(jax.jit, static_argnames=("integrator",))
+def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
+    integrate = get_integrator(integrator)
+    rotor_pos = vehicle.rotor_positions()
+    dtype = commands.dtype
+    key_init, key_noise = jax.random.split(key)
+    n_rotors = vehicle.n_rotors
+
+    def step(carry, inputs):
+        state, dryden, k = carry
+        cmd, noise = inputs
+        t = k.astype(dtype) * dt
+        w, dryden = _turbulent_wind(wind, dryden, noise, t, state, dt)
+        target = jnp.clip(cmd, -vehicle.rotor_speed_max, vehicle.rotor_speed_max)
+
+        def deriv(s):
+            return state_derivative(s, vehicle, target, w, rotor_pos)
+
+        new_state = renormalize(integrate(deriv, state, dt))
+        sample = _sample(
+            t, state, cmd, w, jnp.zeros(4, dtype), jnp.ones(n_rotors, dtype), jnp.zeros((), bool)
+        )
+        return (new_state, dryden, k + 1), sample
+
+    noise = jax.random.normal(key_noise, (commands.shape[0], N_NOISE), dtype)
+    dryden0 = stationary_dryden_state(jax.random.normal(key_init, (N_NOISE,), dtype))
+    (final, _, _), samples = jax.lax.scan(
+        step, (state0, dryden0, jnp.zeros((), jnp.int32)), (commands, noise)
+    )
+    return Trajectory(**samples, final_state=final)
+
+
+def simulate_open_loop(
+    vehicle: VehicleParams,
+    rotor_speed_cmd,
+    dt: float,
+    initial_state: State | None = None,
+    wind: Wind | None = None,
+    key=None,
+    *,
+    integrator: str = "rk4",
+) -> Trajectory:
+    """Replay an (n, rotors) array of rotor speed commands [rad/s] through motors and dynamics
+    (no controller, no faults). Samples are the states before each command; ``final_state`` the
+    state after the last one. ``wind`` defaults to calm; ``key`` drives its turbulence."""
+    commands = jnp.asarray(rotor_speed_cmd, dtype=jnp.result_type(float))
+    if commands.ndim != 2 or commands.shape[1] != vehicle.n_rotors:
+        raise ValueError(
+            f"rotor_speed_cmd: expected shape (n, {vehicle.n_rotors}), got {commands.shape}"
+        )
+    if not dt > 0:
+        raise ValueError(f"dt: must be > 0, got {dt}")
+    state0 = initial_state if initial_state is not None else _hover(vehicle)
+    return _open_loop_jit(
+        vehicle,
+        commands,
+        dt,
+        state0,
+        wind if wind is not None else Wind.calm(),
+        _default_key(key),
+        integrator,
+    )
+
+
+def _hover(vehicle):
+    return initial_state(vehicle)

@@ -1,0 +1,96 @@
+"""Quaternion and Euler-angle helpers.
+
+Conventions (physics.md §1): quaternion ``q = [w, x, y, z]`` rotates body-frame vectors into the
+inertial frame (``v_I = R(q) v_B``); Euler angles are ZYX (yaw ψ, then pitch θ, then roll φ), so
+``R = Rz(ψ) Ry(θ) Rx(φ)`` and ``C^{B/I}`` of eq. (1) is ``R.T``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def quat_multiply(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Hamilton product ``a ⊗ b`` of two (4,) quaternions [w, x, y, z]."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    return jnp.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def quat_derivative(q: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
+    """dq/dt for body rates ``omega`` (3,) [rad/s]: ½ q ⊗ [0, ω]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    p, qq, r = omega[0], omega[1], omega[2]
+    return 0.5 * jnp.stack(
+        [
+            -x * p - y * qq - z * r,
+            w * p + y * r - z * qq,
+            w * qq - x * r + z * p,
+            w * r + x * qq - y * p,
+        ]
+    )
+
+
+def quat_normalize(q: jnp.ndarray) -> jnp.ndarray:
+    return q / jnp.sqrt(jnp.sum(q * q))
+
+
+def quat_to_matrix(q: jnp.ndarray) -> jnp.ndarray:
+    """(3, 3) rotation matrix body→inertial of a unit quaternion."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+        ]
+    )
+
+
+def euler_to_quat(euler: jnp.ndarray) -> jnp.ndarray:
+    """ZYX Euler angles (3,) [φ, θ, ψ] [rad] → unit quaternion [w, x, y, z]."""
+    euler = jnp.asarray(euler)
+    cr, sr = jnp.cos(euler[0] / 2), jnp.sin(euler[0] / 2)
+    cp, sp = jnp.cos(euler[1] / 2), jnp.sin(euler[1] / 2)
+    cy, sy = jnp.cos(euler[2] / 2), jnp.sin(euler[2] / 2)
+    return jnp.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def quat_to_euler(q: jnp.ndarray) -> jnp.ndarray:
+    """Unit quaternion → ZYX Euler angles (3,) [φ, θ, ψ] [rad], θ ∈ [−π/2, π/2]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    # Clip keeps arcsin (and its gradient) finite at the ±90° singularity.
+    sin_pitch = jnp.clip(2 * (w * y - z * x), -1 + 1e-7, 1 - 1e-7)
+    pitch = jnp.arcsin(sin_pitch)
+    yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return jnp.stack([roll, pitch, yaw])
+
+
+def euler_rates(euler: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
+    """Euler-angle rates [φ̇, θ̇, ψ̇] from body rates ``omega`` = [p, q, r] (ZYX kinematics)."""
+    roll, pitch = euler[0], euler[1]
+    p, q, r = omega[0], omega[1], omega[2]
+    sr, cr = jnp.sin(roll), jnp.cos(roll)
+    cp = jnp.cos(pitch)
+    tp = jnp.sin(pitch) / cp
+    return jnp.stack([p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp])
+
+
+def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:
+    """Wrap an angle to [−π, π)."""
+    return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi

@@ -1,0 +1,126 @@
+"""Flight scenarios: command schedule, faults, wind, initial state, vehicle perturbation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax._pytree import pytree_dataclass, static_field
+from hexajax.control.loop import Command
+from hexajax.dynamics import State, initial_state
+from hexajax.faults import Faults
+from hexajax.vehicle import VehicleParams
+from hexajax.wind import Wind
+
+
+@pytree_dataclass
+class CommandSchedule:
+    """Piecewise-constant commands: from ``times[j]`` on, ``values[j]`` = [altitude [m],
+    roll [rad], pitch [rad], yaw [rad]] hold. ``times[0]`` should be 0."""
+
+    times: jnp.ndarray  # (K,) [s], ascending
+    values: jnp.ndarray  # (K, 4)
+
+    @classmethod
+    def hold(cls, altitude=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> CommandSchedule:
+        return cls(np.zeros(1), np.array([[altitude, roll, pitch, yaw]], dtype=float))
+
+    def at(self, t) -> Command:
+        idx = jnp.clip(jnp.sum(t >= jnp.asarray(self.times)) - 1, 0, None)
+        v = jnp.asarray(self.values)[idx]
+        return Command(altitude=v[0], roll=v[1], pitch=v[2], yaw=v[3])
+
+
+@pytree_dataclass
+class Scenario:
+    """One flight. ``duration`` and ``dt`` are static (they fix the number of steps); everything
+    else is traced and may carry a leading ensemble axis."""
+
+    commands: CommandSchedule
+    faults: Faults
+    wind: Wind
+    initial: State
+    window_edges: jnp.ndarray  # (W+1,) [s] metric windows [e_j, e_{j+1})
+    mass_scale: float = 1.0  # flown vehicle mass / model mass
+    inertia_scale: jnp.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    recovery_band_deg: float = 1.0  # recovered: roll and pitch error within this band...
+    recovery_hold_s: float = 1.0  # ...for this long
+    duration: float = static_field(default=10.0)  # [s]
+    dt: float = static_field(default=0.01)  # [s], also the TDC delay L
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @classmethod
+    def hover(
+        cls,
+        vehicle: VehicleParams,
+        duration: float = 10.0,
+        dt: float = 0.01,
+        altitude: float = 10.0,
+        faults: Faults | None = None,
+        wind: Wind | None = None,
+    ) -> Scenario:
+        """Hold attitude level at ``altitude``, starting there in hover."""
+        faults = faults if faults is not None else Faults.none()
+        return cls(
+            commands=CommandSchedule.hold(altitude=altitude),
+            faults=faults,
+            wind=wind if wind is not None else Wind.calm(),
+            initial=initial_state(vehicle, position=(0.0, 0.0, altitude)),
+            window_edges=default_windows(faults, duration),
+            duration=duration,
+            dt=dt,
+        )
+
+    @classmethod
+    def paper(
+        cls,
+        vehicle: VehicleParams | None = None,
+        duration: float = 50.0,
+        dt: float = 0.01,
+        wind: bool = True,
+    ) -> Scenario:
+        """§4: climb from the ground to 10 m and hold; +5° pitch at 3 s; +5° roll added at 5 s;
+        motor 3 F1 at 10 s, motor 1 F1 at 20 s, motor 4 F2 (α = 0.5, incipient) at 30 s; yaw
+        commanded to 0 (the allocator gives it up once unreachable). Windows: nominal 6–10 s,
+        then between fault onsets."""
+        vehicle = vehicle or VehicleParams.default()
+        five = math.radians(5.0)
+        commands = CommandSchedule(
+            times=np.array([0.0, 3.0, 5.0]),
+            values=np.array(
+                [[10.0, 0.0, 0.0, 0.0], [10.0, 0.0, five, 0.0], [10.0, five, five, 0.0]]
+            ),
+        )
+        edges = np.array([6.0, 10.0, 20.0, 30.0, 50.0])
+        edges = np.minimum(edges, duration)
+        return cls(
+            commands=commands,
+            faults=Faults.paper(),
+            wind=Wind.paper() if wind else Wind.calm(),
+            initial=initial_state(vehicle),
+            window_edges=edges,
+            duration=duration,
+            dt=dt,
+        )
+
+
+def default_windows(faults: Faults, duration: float) -> np.ndarray:
+    """[0, fault onsets within the flight (sorted), duration]."""
+    onsets = np.sort(np.asarray(faults.onset, dtype=float).ravel())
+    onsets = onsets[(onsets > 0) & (onsets < duration)]
+    return np.concatenate([[0.0], onsets, [duration]])
+
+
+def flown_vehicle(vehicle: VehicleParams, scenario: Scenario) -> VehicleParams:
+    """The vehicle actually flown: the model vehicle with the scenario's mass/inertia scales."""
+    return dataclasses.replace(
+        vehicle,
+        mass=vehicle.mass * scenario.mass_scale,
+        inertia=jnp.asarray(vehicle.inertia) * jnp.asarray(scenario.inertia_scale),
+    )
