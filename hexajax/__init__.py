@@ -1,4 +1,4 @@
-"""hexajax: a differentiable JAX simulator of a fault-tolerant hexacopter (Lee, Choi & Shim, TDC)."""
+"""hexajax: differentiable JAX simulator of a fault-tolerant hexacopter (Lee, Choi & Shim, TDC)."""
 
 from hexajax.allocation import Allocator, allocate
 from hexajax.control import PID, TDC, OuterGains, PIDGains, TDCGains

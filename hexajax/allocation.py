@@ -1,10 +1,11 @@
 """Control allocation: wrench [T, τ_φ, τ_θ, τ_ψ] → rotor speed commands, giving up yaw first.
 
-With Γ⁺ the pseudo-inverse of the (nominal) effectiveness matrix, the squared-speed request is
-split into a thrust part, a roll/pitch part and a yaw part, ``Ω² = t + s_rp·m + s_y·y``. The
-scales are the largest ``s_rp ∈ [0, 1]`` that keeps ``t + s_rp·m`` inside the rotor limits, then
-the largest ``s_y ∈ [0, 1]`` that keeps the sum inside (PX4/ArduPilot practice: yaw is the first
-axis to go). What still exceeds the limits (thrust alone out of range) is clipped.
+With Γ⁺ the pseudo-inverse of the (nominal, fault-unaware) effectiveness matrix, the squared-speed
+request is split into thrust + roll/pitch and yaw, ``Ω² = base + s_y·y``, with ``s_y ∈ [0, 1]``
+the largest scale that keeps every rotor inside its limits (PX4/ArduPilot practice: yaw is the
+first axis to go). What still exceeds the limits is clipped rotor by rotor, so that a rotor
+the allocator does not know to be dead (and whose command runs to a limit) does not shrink the
+roll/pitch authority of the healthy ones.
 """
 
 from __future__ import annotations
@@ -35,26 +36,37 @@ class Allocator:
         return cls(gamma, pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit)
 
 
-def _largest_feasible_scale(base, direction, lo, hi):
+def _largest_feasible_scale(base: tuple, direction: tuple, lo, hi):
     """Largest s ∈ [0, 1] with lo ≤ base + s·direction ≤ hi for every rotor."""
-    room = jnp.where(direction > 0, hi - base, lo - base)
-    limits = safe_divide(room, direction, eps=1e-9, fill=jnp.inf)
-    return jnp.clip(jnp.min(limits), 0.0, 1.0)
+    s = 1.0
+    for b, d in zip(base, direction):
+        room = jnp.where(d > 0, hi - b, lo - b)
+        s = jnp.minimum(s, safe_divide(room, d, eps=1e-9, fill=jnp.inf))
+    return jnp.clip(s, 0.0, 1.0)
 
 
-def allocate(alloc: Allocator, wrench: jnp.ndarray):
-    """Rotor speed commands (n,) [rad/s] for ``wrench`` (4,) [N, N m, N m, N m].
-
-    Returns (rotor_command, achieved_wrench (4,) as Γ·Ω²_cmd, saturated flag).
-    """
+def allocate_components(alloc: Allocator, thrust, roll_moment, pitch_moment, yaw_moment):
+    """Rotor speed commands (n-tuple) [rad/s] for a wrench [N, N m, N m, N m], and a flag
+    telling whether yaw was scaled down or a rotor clipped."""
     p = alloc.gamma_pinv
-    thrust_part = p[:, 0] * wrench[0]
-    attitude_part = p[:, 1:3] @ wrench[1:3]
-    yaw_part = p[:, 3] * wrench[3]
-    base = thrust_part + attitude_part
+    n = p.shape[0]
+    base = tuple(
+        p[i, 0] * thrust + p[i, 1] * roll_moment + p[i, 2] * pitch_moment for i in range(n)
+    )
+    yaw_part = tuple(p[i, 3] * yaw_moment for i in range(n))
     s_yaw = _largest_feasible_scale(base, yaw_part, alloc.sq_min, alloc.sq_max)
-    request = base + s_yaw * yaw_part
-    squared = jnp.clip(request, alloc.sq_min, alloc.sq_max)
-    clipped = jnp.any(jnp.abs(squared - request) > 1e-6 * alloc.sq_max)
-    saturated = (s_yaw < 1.0) | clipped
-    return safe_sqrt(squared), alloc.gamma @ squared, saturated
+    saturated = s_yaw < 1.0
+    commands = []
+    for b, y in zip(base, yaw_part):
+        request = b + s_yaw * y
+        squared = jnp.clip(request, alloc.sq_min, alloc.sq_max)
+        saturated = saturated | (jnp.abs(squared - request) > 1e-6 * alloc.sq_max)
+        commands.append(safe_sqrt(squared))
+    return tuple(commands), saturated
+
+
+def allocate(alloc: Allocator, wrench):
+    """Array form: wrench (4,) → (rotor speed commands (n,) [rad/s], saturated flag)."""
+    w = jnp.asarray(wrench)
+    commands, saturated = allocate_components(alloc, w[0], w[1], w[2], w[3])
+    return jnp.stack(commands), saturated

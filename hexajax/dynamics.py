@@ -2,16 +2,21 @@
 
 Frames: inertial z up, body x forward / y left / z up. The rotor gyroscopic term follows eq. (3):
 ``I ω̇ = −ω × Iω − J_r Ω_G (ω × k̂) + τ`` with ``Ω_G = Σ s_i Ω_i`` (eq. (8) prints the q̇ term
-with the wrong sign).
+with the wrong sign). Aerodynamics (physics.md §4) act through the air-relative velocity
+``v_a = Rᵀ (v − w)``: rotor H-force ``−c_D |Ω_i| v_i⊥`` at each hub, rolling moment
+``−c_R |Ω_i| v_i⊥``, airframe drag ``−½ ρ C_D A |v_a| v_a``.
+
+The integrated state is a structure of arrays (``Body``: one array per vector component, see
+``hexajax.vec``); ``State`` is the public form with (3,)/(4,) vectors.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from hexajax import vec
 from hexajax._pytree import pytree_dataclass
-from hexajax.aero import aerodynamic_wrench
-from hexajax.rotation import euler_to_quat, quat_derivative, quat_normalize, quat_to_matrix
+from hexajax.rotation import euler_to_quat
 from hexajax.vehicle import VehicleParams
 
 
@@ -26,6 +31,42 @@ class State:
     quaternion: jnp.ndarray
     body_rates: jnp.ndarray
     rotor_speed: jnp.ndarray
+
+
+@pytree_dataclass
+class Body:
+    """``State`` as tuples of components (the form the rollout integrates)."""
+
+    position: tuple
+    velocity: tuple
+    quaternion: tuple
+    body_rates: tuple
+    rotor_speed: tuple
+
+
+def components(a) -> tuple:
+    """Split the last axis of an array into a tuple of arrays."""
+    return tuple(a[..., i] for i in range(a.shape[-1]))
+
+
+def to_body(state: State) -> Body:
+    leaves = (state.position, state.velocity, state.quaternion, state.body_rates, state.rotor_speed)
+    return Body(*(components(jnp.asarray(leaf)) for leaf in leaves))
+
+
+def to_state(body: Body) -> State:
+    return State(
+        *(
+            jnp.stack(part, axis=-1)
+            for part in (
+                body.position,
+                body.velocity,
+                body.quaternion,
+                body.body_rates,
+                body.rotor_speed,
+            )
+        )
+    )
 
 
 def initial_state(
@@ -50,59 +91,74 @@ def initial_state(
     )
 
 
-def rotor_thrusts(vehicle: VehicleParams, rotor_speed: jnp.ndarray) -> jnp.ndarray:
+def rotor_thrusts(vehicle: VehicleParams, rotor_speed):
     """(n,) rotor thrust along body +z [N]: b Ω|Ω| (a reversed rotor pushes down)."""
     return vehicle.thrust_coeff * rotor_speed * jnp.abs(rotor_speed)
 
 
-def state_derivative(
-    state: State,
-    vehicle: VehicleParams,
-    rotor_target: jnp.ndarray,
-    wind: jnp.ndarray,
-    rotor_positions: jnp.ndarray,
-) -> State:
-    """d(state)/dt for rotor-speed targets ``rotor_target`` (n,) [rad/s] (what the motors drive
-    towards, faults included) and inertial wind velocity ``wind`` (3,) [m/s]."""
+def body_derivative(b: Body, vehicle: VehicleParams, rotor_target: tuple, wind: tuple, hubs: tuple):
+    """d(body)/dt. rotor_target: n speeds [rad/s] the motors drive towards (faults included);
+    wind: inertial (wx, wy, wz) [m/s]; hubs: n hub positions (x, y, z) in the body frame [m]."""
     v = vehicle
-    rot = quat_to_matrix(state.quaternion)
-    omega, spin = state.body_rates, state.rotor_speed
-    thrusts = rotor_thrusts(v, spin)
+    rows = vec.quat_rotation(b.quaternion)
+    p, q, r = b.body_rates
+    va = vec.matTvec(rows, vec.sub(b.velocity, wind))  # air-relative velocity, body frame
+    kd = v.moment_coeff / v.thrust_coeff
+    fx = fy = fz = mx = my = mz = omega_g = 0.0
+    for spin, (hx, hy, hz), sign in zip(b.rotor_speed, hubs, v.spin_signs):
+        mag = jnp.abs(spin)
+        thrust = v.thrust_coeff * spin * mag  # b Ω|Ω|: a reversed rotor pushes down
+        hub_vx = va[0] + q * hz - r * hy  # in-plane air velocity at the hub
+        hub_vy = va[1] + r * hx - p * hz
+        drag_x = -v.rotor_drag_coeff * mag * hub_vx
+        drag_y = -v.rotor_drag_coeff * mag * hub_vy
+        rolling = v.rolling_moment_coeff * mag
+        fx, fy, fz = fx + drag_x, fy + drag_y, fz + thrust
+        mx = mx + hy * thrust - hz * drag_y - rolling * hub_vx
+        my = my - hx * thrust + hz * drag_x - rolling * hub_vy
+        mz = mz + kd * sign * thrust + hx * drag_y - hy * drag_x
+        omega_g = omega_g + sign * spin
+    airspeed = jnp.sqrt(vec.dot(va, va) + 1e-18)
+    body_drag = -0.5 * v.air_density * v.body_drag_coeff * v.body_area * airspeed
+    force = (fx + body_drag * va[0], fy + body_drag * va[1], fz + body_drag * va[2])
+    ax, ay, az = vec.scale(1.0 / v.mass, vec.matvec(rows, force))
 
-    air_velocity_body = rot.T @ (state.velocity - wind)
-    aero_force, aero_moment = aerodynamic_wrench(v, air_velocity_body, omega, spin, rotor_positions)
-
-    force_body = jnp.stack([0.0 * thrusts[0], 0.0 * thrusts[0], jnp.sum(thrusts)]) + aero_force
-    accel = rot @ force_body / v.mass - jnp.array([0.0, 0.0, 1.0]) * v.gravity
-
-    signs = jnp.asarray(v.spin_signs)
-    moment = jnp.stack(
-        [
-            jnp.sum(rotor_positions[:, 1] * thrusts),
-            -jnp.sum(rotor_positions[:, 0] * thrusts),
-            v.moment_coeff / v.thrust_coeff * jnp.sum(signs * thrusts),
-        ]
+    # Gyroscopic term of eq. (3): −J_r Ω_G (ω × k̂) = −J_r Ω_G (q, −p, 0).
+    mx = mx - v.rotor_inertia * omega_g * q
+    my = my + v.rotor_inertia * omega_g * p
+    ix, iy, iz = (v.inertia[i] for i in range(3))
+    omega_dot = (
+        (mx - (iz - iy) * q * r) / ix,
+        (my - (ix - iz) * r * p) / iy,
+        (mz - (iy - ix) * p * q) / iz,
     )
-    inertia = jnp.asarray(v.inertia)
-    spin_sum = jnp.sum(signs * spin)  # Ω_G
-    gyro = -v.rotor_inertia * spin_sum * jnp.stack([omega[1], -omega[0], 0.0 * omega[2]])
-    omega_dot = (moment + aero_moment + gyro - jnp.cross(omega, inertia * omega)) / inertia
-
-    return State(
-        position=state.velocity,
-        velocity=accel,
-        quaternion=quat_derivative(state.quaternion, omega),
+    rotor_dot = tuple(
+        v.motor_bandwidth * (target - spin) for target, spin in zip(rotor_target, b.rotor_speed)
+    )
+    return Body(
+        position=b.velocity,
+        velocity=(ax, ay, az - v.gravity),
+        quaternion=vec.quat_derivative(b.quaternion, b.body_rates),
         body_rates=omega_dot,
-        rotor_speed=v.motor_bandwidth * (rotor_target - spin),
+        rotor_speed=rotor_dot,
     )
 
 
-def renormalize(state: State) -> State:
+def renormalize(b: Body) -> Body:
     """Project the quaternion back onto the unit sphere after an integration step."""
-    return State(
-        position=state.position,
-        velocity=state.velocity,
-        quaternion=quat_normalize(state.quaternion),
-        body_rates=state.body_rates,
-        rotor_speed=state.rotor_speed,
-    )
+    inv = 1.0 / jnp.sqrt(vec.dot(b.quaternion, b.quaternion))
+    return Body(b.position, b.velocity, vec.scale(inv, b.quaternion), b.body_rates, b.rotor_speed)
+
+
+def hub_positions(vehicle: VehicleParams) -> tuple:
+    """n hub positions as (x, y, z) scalar triples [m]."""
+    pos = vehicle.rotor_positions()
+    return tuple((pos[i, 0], pos[i, 1], pos[i, 2]) for i in range(vehicle.n_rotors))
+
+
+def state_derivative(state: State, vehicle: VehicleParams, rotor_target, wind) -> State:
+    """d(state)/dt in the public (array) form: rotor_target (n,) [rad/s], wind (3,) [m/s]."""
+    wind = components(jnp.asarray(wind))
+    target = components(jnp.asarray(rotor_target))
+    d = body_derivative(to_body(state), vehicle, target, wind, hub_positions(vehicle))
+    return to_state(d)

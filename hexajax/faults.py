@@ -97,22 +97,29 @@ def fault_gain(t, onset, alpha, rate):
 
 
 def rotor_health(faults: Faults, t, n_rotors: int):
-    """Per-rotor (gain α, offset, reversal sign) at time t, combining all entries.
+    """Per-rotor (gain α, offset, reversal sign) at time t, combining all entries: n-tuples.
 
-    Gains of several entries on one rotor multiply, offsets add; returns (n,) arrays.
+    Gains of several entries on one rotor multiply, offsets add.
     """
-    onehot = jnp.asarray(faults.motor)[:, None] == jnp.arange(n_rotors)[None, :]  # (k, n)
-    gain = fault_gain(t, faults.onset, faults.alpha, faults.rate)  # (k,)
-    active = t > faults.onset
-    per_rotor_gain = jnp.prod(jnp.where(onehot, gain[:, None], 1.0), axis=0)
-    offset = jnp.sum(jnp.where(onehot & active[:, None], faults.offset[:, None], 0.0), axis=0)
-    flipped = jnp.any(onehot & (active & (faults.reversed > 0.5))[:, None], axis=0)
-    return per_rotor_gain, offset, jnp.where(flipped, -1.0, 1.0)
+    gain, offset, sign = [1.0] * n_rotors, [0.0] * n_rotors, [1.0] * n_rotors
+    for f in range(faults.size):
+        motor, onset = faults.motor[f], faults.onset[f]
+        g = fault_gain(t, onset, faults.alpha[f], faults.rate[f])
+        active = t > onset
+        flip = active & (faults.reversed[f] > 0.5)
+        for i in range(n_rotors):
+            here = motor == i
+            gain[i] = gain[i] * jnp.where(here, g, 1.0)
+            offset[i] = offset[i] + jnp.where(here & active, faults.offset[f], 0.0)
+            sign[i] = sign[i] * jnp.where(here & flip, -1.0, 1.0)
+    return tuple(gain), tuple(offset), tuple(sign)
 
 
-def motor_target(faults: Faults, t, rotor_command, rotor_speed_max):
-    """Rotor-speed target [rad/s] the faulty motors drive towards, for commands (n,) [rad/s]."""
-    gain, offset, sign = rotor_health(faults, t, rotor_command.shape[-1])
-    sq = gain * rotor_command**2 + offset * rotor_speed_max**2
-    sq = jnp.clip(sq, 0.0, rotor_speed_max**2)
-    return sign * safe_sqrt(sq)
+def motor_target(faults: Faults, t, rotor_command: tuple, rotor_speed_max) -> tuple:
+    """Rotor-speed targets [rad/s] the faulty motors drive towards, for commands [rad/s]."""
+    gains, offsets, signs = rotor_health(faults, t, len(rotor_command))
+    top = rotor_speed_max**2
+    return tuple(
+        s * safe_sqrt(jnp.clip(g * c * c + o * top, 0.0, top))
+        for c, g, o, s in zip(rotor_command, gains, offsets, signs)
+    )

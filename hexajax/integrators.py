@@ -6,6 +6,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 
 Derivative = Callable[[Any], Any]
 
@@ -22,14 +23,25 @@ def euler(f: Derivative, x: Any, dt: float) -> Any:
 
 
 def rk4(f: Derivative, x: Any, dt: float) -> Any:
-    """Classical 4th-order Runge–Kutta step of ``dx/dt = f(x)`` (inputs held over the step)."""
-    k1 = f(x)
-    k2 = f(_axpy(dt / 2, k1, x))
-    k3 = f(_axpy(dt / 2, k2, x))
-    k4 = f(_axpy(dt, k3, x))
-    return jax.tree.map(
-        lambda xi, a, b, c, d: xi + dt / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4
-    )
+    """Classical 4th-order Runge–Kutta step of ``dx/dt = f(x)`` (inputs held over the step).
+
+    The four stages run as a length-4 ``lax.scan``: the loop boundary makes XLA materialise each
+    stage once, where a straight-line version gets each stage re-fused (recomputed) into every
+    state component that depends on it (≈2× slower on CPU, measured).
+    """
+    dtype = jax.tree.leaves(x)[0].dtype
+    nodes = jnp.array([0.0, 0.5, 0.5, 1.0], dtype)
+    weights = jnp.array([1.0, 2.0, 2.0, 1.0], dtype) / 6.0
+
+    def stage(carry, coeffs):
+        k_prev, total = carry
+        node, weight = coeffs
+        k = f(_axpy(node * dt, k_prev, x))
+        return (k, _axpy(weight, k, total)), None
+
+    zeros = jax.tree.map(jnp.zeros_like, x)
+    (_, total), _ = jax.lax.scan(stage, (zeros, zeros), (nodes, weights))
+    return _axpy(dt, total, x)
 
 
 def get_integrator(name: str) -> Callable[[Derivative, Any, float], Any]:

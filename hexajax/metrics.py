@@ -25,9 +25,11 @@ AIRBORNE_ALTITUDE = 0.1  # [m] above which "altitude < 0" counts as a crash
 
 
 @pytree_dataclass
-class MetricsAccumulator:
-    start: jnp.ndarray  # (W+1,) interval starts [s]
-    end: jnp.ndarray  # (W+1,)
+class IntervalAccumulator:
+    """Running sums of one interval (scalars per member)."""
+
+    start: jnp.ndarray  # [s]
+    end: jnp.ndarray
     count: jnp.ndarray
     roll_sq: jnp.ndarray  # Σ e_φ² [rad²]
     pitch_sq: jnp.ndarray
@@ -62,34 +64,35 @@ class Metrics:
     yaw_rate_final: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
 
 
-def init_accumulator(window_edges, duration, dtype) -> MetricsAccumulator:
+def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator, ...]:
+    """One accumulator per interval (kept as separate scalars: cheap, vectorised updates)."""
     edges = jnp.asarray(window_edges, dtype)
-    start = jnp.concatenate([jnp.zeros(1, dtype), edges[:-1]])
-    end = jnp.concatenate([jnp.full(1, duration, dtype), edges[1:]])
-    zeros = jnp.zeros_like(start)
-    return MetricsAccumulator(
-        start,
-        end,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        start,
-        jnp.full_like(start, jnp.inf),
+    bounds = [(jnp.zeros((), dtype), jnp.full((), duration, dtype))]
+    bounds += [(edges[j], edges[j + 1]) for j in range(edges.shape[0] - 1)]
+    zero = jnp.zeros((), dtype)
+    return tuple(
+        IntervalAccumulator(
+            start,
+            end,
+            zero,
+            zero,
+            zero,
+            zero,
+            zero,
+            zero,
+            zero,
+            zero,
+            zero,
+            start,
+            jnp.full((), jnp.inf, dtype),
+        )  # fmt: skip
+        for start, end in bounds
     )
 
 
-def accumulate(acc: MetricsAccumulator, t, dt, meas, cmd, effort, saturated, band, hold):
-    """Add the step at time t (state before the step)."""
-    inside = (t >= acc.start) & (t < acc.end)
-    e_roll = cmd.roll - meas.euler[0]
-    e_pitch = cmd.pitch - meas.euler[1]
-    e_alt = meas.altitude - cmd.altitude
+def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturated, band, hold):
+    e_roll, e_pitch, e_alt, in_band = errors
+    inside = (t >= a.start) & (t < a.end)
 
     def add(total, value):
         return total + jnp.where(inside, value, 0.0)
@@ -97,61 +100,76 @@ def accumulate(acc: MetricsAccumulator, t, dt, meas, cmd, effort, saturated, ban
     def peak(total, value):
         return jnp.where(inside, jnp.maximum(total, value), total)
 
-    in_band = jnp.maximum(jnp.abs(e_roll), jnp.abs(e_pitch)) * RAD2DEG < band
-    streak = jnp.where(inside & ~in_band, t + dt, acc.streak_start)
-    done = inside & in_band & (t + dt - streak >= hold - 0.5 * dt) & jnp.isinf(acc.recovery)
-    return MetricsAccumulator(
-        start=acc.start,
-        end=acc.end,
-        count=add(acc.count, 1.0),
-        roll_sq=add(acc.roll_sq, e_roll**2),
-        pitch_sq=add(acc.pitch_sq, e_pitch**2),
-        roll_max=peak(acc.roll_max, jnp.abs(e_roll)),
-        pitch_max=peak(acc.pitch_max, jnp.abs(e_pitch)),
-        alt_sq=add(acc.alt_sq, e_alt**2),
-        alt_max=peak(acc.alt_max, jnp.abs(e_alt)),
-        effort=add(acc.effort, effort),
-        saturated=add(acc.saturated, saturated.astype(acc.count.dtype)),
+    streak = jnp.where(inside & ~in_band, t + dt, a.streak_start)
+    done = inside & in_band & (t + dt - streak >= hold - 0.5 * dt) & jnp.isinf(a.recovery)
+    return IntervalAccumulator(
+        start=a.start,
+        end=a.end,
+        count=add(a.count, 1.0),
+        roll_sq=add(a.roll_sq, e_roll**2),
+        pitch_sq=add(a.pitch_sq, e_pitch**2),
+        roll_max=peak(a.roll_max, jnp.abs(e_roll)),
+        pitch_max=peak(a.pitch_max, jnp.abs(e_pitch)),
+        alt_sq=add(a.alt_sq, e_alt**2),
+        alt_max=peak(a.alt_max, jnp.abs(e_alt)),
+        effort=add(a.effort, effort),
+        saturated=add(a.saturated, saturated.astype(a.count.dtype)),
         streak_start=streak,
-        recovery=jnp.where(done, streak - acc.start, acc.recovery),
+        recovery=jnp.where(done, streak - a.start, a.recovery),
     )
 
 
-def crash_condition(state, airborne):
-    """True where the flight is over: ground hit after take-off, tilt > 60°, or divergence."""
-    q = state.quaternion
-    cos_tilt = 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)
-    finite = jnp.all(
-        jnp.array(
-            [
-                jnp.all(jnp.isfinite(leaf))
-                for leaf in (state.position, state.velocity, q, state.body_rates, state.rotor_speed)
-            ]
-        )
-    )
-    diverged = (jnp.max(jnp.abs(state.body_rates)) > RATE_LIMIT) | (
-        jnp.max(jnp.abs(state.velocity)) > SPEED_LIMIT
-    )
+def accumulate(acc: tuple, t, dt, meas, cmd, effort, saturated, band, hold) -> tuple:
+    """Add the step at time t (state before the step) to every interval."""
+    e_roll = cmd.roll - meas.euler[0]
+    e_pitch = cmd.pitch - meas.euler[1]
+    e_alt = meas.altitude - cmd.altitude
+    in_band = jnp.maximum(jnp.abs(e_roll), jnp.abs(e_pitch)) * RAD2DEG < band
+    errors = (e_roll, e_pitch, e_alt, in_band)
+    return tuple(_accumulate_interval(a, t, dt, errors, effort, saturated, band, hold) for a in acc)
+
+
+def crash_condition(body, airborne):
+    """True where the flight is over: ground hit after take-off, tilt > 60°, or divergence.
+
+    ``body`` is the component (structure-of-arrays) state of ``hexajax.dynamics.Body``.
+    """
+    _, x, y, _ = body.quaternion
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y)
+    finite = jnp.ones((), bool)
+    for leaf in (
+        body.position + body.velocity + body.quaternion + body.body_rates + body.rotor_speed
+    ):
+        finite = finite & jnp.isfinite(leaf)
+    too_fast = jnp.zeros((), bool)
+    for rate in body.body_rates:
+        too_fast = too_fast | (jnp.abs(rate) > RATE_LIMIT)
+    for speed in body.velocity:
+        too_fast = too_fast | (jnp.abs(speed) > SPEED_LIMIT)
     tilted = cos_tilt < math.cos(math.radians(TILT_LIMIT_DEG))
-    ground = airborne & (state.position[2] < 0.0)
-    return ~finite | diverged | tilted | ground
+    ground = airborne & (body.position[2] < 0.0)
+    return ~finite | too_fast | tilted | ground
 
 
-def finalize(acc: MetricsAccumulator, dt, crashed, crash_time, yaw_rate) -> Metrics:
-    n = jnp.maximum(acc.count, 1.0)
+def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate) -> Metrics:
+    def col(name):
+        return jnp.stack([getattr(a, name) for a in acc], axis=-1)
+
+    n = jnp.maximum(col("count"), 1.0)
+    roll_sq, pitch_sq, alt_sq = col("roll_sq"), col("pitch_sq"), col("alt_sq")
     return Metrics(
-        t_start=acc.start,
-        t_end=acc.end,
-        roll_rms_deg=safe_sqrt(acc.roll_sq / n) * RAD2DEG,
-        pitch_rms_deg=safe_sqrt(acc.pitch_sq / n) * RAD2DEG,
-        roll_max_abs_deg=acc.roll_max * RAD2DEG,
-        pitch_max_abs_deg=acc.pitch_max * RAD2DEG,
-        tracking_cost=(acc.roll_sq + acc.pitch_sq) * dt,
-        altitude_rms_m=safe_sqrt(acc.alt_sq / n),
-        altitude_max_dev_m=acc.alt_max,
-        control_effort=acc.effort / n,
-        saturated_fraction=acc.saturated / n,
-        recovery_time_s=acc.recovery,
+        t_start=col("start"),
+        t_end=col("end"),
+        roll_rms_deg=safe_sqrt(roll_sq / n) * RAD2DEG,
+        pitch_rms_deg=safe_sqrt(pitch_sq / n) * RAD2DEG,
+        roll_max_abs_deg=col("roll_max") * RAD2DEG,
+        pitch_max_abs_deg=col("pitch_max") * RAD2DEG,
+        tracking_cost=(roll_sq + pitch_sq) * dt,
+        altitude_rms_m=safe_sqrt(alt_sq / n),
+        altitude_max_dev_m=col("alt_max"),
+        control_effort=col("effort") / n,
+        saturated_fraction=col("saturated") / n,
+        recovery_time_s=col("recovery"),
         crashed=crashed,
         crash_time_s=crash_time,
         yaw_rate_final=yaw_rate,

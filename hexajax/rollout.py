@@ -13,11 +13,23 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from hexajax import vec
 from hexajax._pytree import pytree_dataclass
 from hexajax.allocation import Allocator
-from hexajax.control.loop import control_step, init_memory, measure
-from hexajax.dynamics import State, initial_state, renormalize, state_derivative
+from hexajax.control.loop import control_step, init_memory
+from hexajax.control.measurement import measure
+from hexajax.dynamics import (
+    Body,
+    State,
+    body_derivative,
+    hub_positions,
+    initial_state,
+    renormalize,
+    to_body,
+    to_state,
+)
 from hexajax.faults import motor_target, rotor_health
 from hexajax.integrators import get_integrator
 from hexajax.metrics import (
@@ -28,7 +40,6 @@ from hexajax.metrics import (
     finalize,
     init_accumulator,
 )
-from hexajax.numerics import safe_norm
 from hexajax.rotation import quat_to_euler
 from hexajax.scenario import Scenario, flown_vehicle
 from hexajax.vehicle import VehicleParams
@@ -72,7 +83,7 @@ class Trajectory:
 
 @pytree_dataclass
 class _Carry:
-    state: State
+    state: Body
     memory: object
     dryden: jnp.ndarray
     acc: object
@@ -86,7 +97,8 @@ def _freeze(stop, old, new):
     return jax.tree.map(lambda a, b: jnp.where(stop, a, b), old, new)
 
 
-def _sample(t, state, rotor_cmd, wind, command, health, crashed):
+def _sample(t, body: Body, rotor_cmd, wind, command, health, crashed):
+    state = to_state(body)
     return dict(
         t=t,
         position=state.position,
@@ -95,31 +107,35 @@ def _sample(t, state, rotor_cmd, wind, command, health, crashed):
         euler=quat_to_euler(state.quaternion),
         body_rates=state.body_rates,
         rotor_speed=state.rotor_speed,
-        rotor_command=rotor_cmd,
-        wind=wind,
+        rotor_command=jnp.stack(rotor_cmd),
+        wind=jnp.stack(wind),
         command=command,
-        health=health,
+        health=jnp.stack(health),
         crashed=crashed,
     )
 
 
-def _turbulent_wind(wind: Wind, dryden, noise, t, state: State, dt):
-    """Total inertial wind (3,) over the step, and the new turbulence filter state."""
-    w_mean = mean_wind(wind, t, state.position[2])
-    airspeed = safe_norm(state.velocity - w_mean)
-    dryden, turb = dryden_step(dryden, noise, wind, state.position[2], airspeed, dt)
-    return w_mean + turbulence_to_inertial(wind, turb), dryden
+def _turbulent_wind(wind: Wind, dryden, noise, t, body: Body, dt):
+    """Total inertial wind (3-tuple) over the step, and the new turbulence filter state."""
+    w_mean = mean_wind(wind, t, body.position[2])
+    rel = vec.sub(body.velocity, w_mean)
+    airspeed = jnp.sqrt(vec.dot(rel, rel) + 1e-18)
+    dryden, turb = dryden_step(dryden, noise, wind, body.position[2], airspeed, dt)
+    return vec.add(w_mean, turbulence_to_inertial(wind, turb)), dryden
 
 
 def _run_blocks(step, carry, key, n_steps, block, record, dtype):
     """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps in blocks of ``block``."""
 
     def run(carry, index, length):
-        noise = jax.random.normal(jax.random.fold_in(key, index), (length, N_NOISE), dtype)
+        # One row of `length` standard normals per noise channel: contiguous per-step scalars.
+        rows = jax.random.normal(jax.random.fold_in(key, index), (N_NOISE, length), dtype)
+        noise = tuple(rows[i] for i in range(N_NOISE))
         if not record:
             return jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise)[0], None
-        carry, sample = step(carry, noise[0])
-        carry = jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise[1:])[0]
+        carry, sample = step(carry, tuple(e[0] for e in noise))
+        rest = tuple(e[1:] for e in noise)
+        carry = jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, rest)[0]
         return carry, sample
 
     n_blocks, tail = divmod(n_steps, block)
@@ -139,13 +155,18 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
     model = vehicle  # what the controller knows
     flown = flown_vehicle(vehicle, scenario)
     alloc = Allocator.for_vehicle(model)
-    rotor_pos = flown.rotor_positions()
+    hubs = hub_positions(flown)
     integrate = get_integrator(integrator)
     n_rotors = vehicle.n_rotors
     key_init, key_noise = jax.random.split(key)
 
     def step(c: _Carry, noise):
         t = c.step.astype(dtype) * dt
+        # Crash test on the carried state only: a test on the new state would be fused by XLA
+        # into every component's update and recompute the whole step per component.
+        crashed = c.crashed | crash_condition(c.state, c.airborne)
+        crash_time = jnp.where(crashed & ~c.crashed, t, c.crash_time)
+
         meas = measure(c.state)
         cmd = scenario.commands.at(t)
         memory, rotor_cmd, saturated = control_step(
@@ -154,43 +175,29 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
         wind, dryden = _turbulent_wind(scenario.wind, c.dryden, noise, t, c.state, dt)
         target = motor_target(scenario.faults, t, rotor_cmd, flown.rotor_speed_max)
 
-        def deriv(s):
-            return state_derivative(s, flown, target, wind, rotor_pos)
+        def deriv(b):
+            return body_derivative(b, flown, target, wind, hubs)
 
         new_state = renormalize(integrate(deriv, c.state, dt))
-        effort = jnp.mean((rotor_cmd / model.rotor_speed_max) ** 2)
+        # Safety net, per component: a non-finite value never enters the carry.
+        new_state = jax.tree.map(
+            lambda new, old: jnp.where(jnp.isfinite(new), new, old), new_state, c.state
+        )
+        effort = sum(u * u for u in rotor_cmd) / (n_rotors * model.rotor_speed_max**2)
         acc = accumulate(
-            c.acc,
-            t,
-            dt,
-            meas,
-            cmd,
-            effort,
-            saturated,
-            scenario.recovery_band_deg,
-            scenario.recovery_hold_s,
-        )
-        airborne = c.airborne | (new_state.position[2] > AIRBORNE_ALTITUDE)
-        crash_now = crash_condition(new_state, airborne)
-        advanced = _Carry(
-            state=_freeze(crash_now, c.state, new_state),
-            memory=memory,
-            dryden=dryden,
-            acc=acc,
-            crashed=crash_now,
-            crash_time=jnp.where(crash_now, t + dt, c.crash_time),
-            airborne=airborne,
-            step=c.step + 1,
-        )
-        frozen = _Carry(
-            c.state, c.memory, c.dryden, c.acc, c.crashed, c.crash_time, c.airborne, c.step + 1
-        )
-        new_carry = _freeze(c.crashed, frozen, advanced)
+            c.acc, t, dt, meas, cmd, effort, saturated,
+            scenario.recovery_band_deg, scenario.recovery_hold_s,
+        )  # fmt: skip
+        airborne = c.airborne | (c.state.position[2] > AIRBORNE_ALTITUDE)
+        advanced = _Carry(new_state, memory, dryden, acc, crashed, crash_time, airborne, c.step + 1)
+        frozen = _Carry(c.state, c.memory, c.dryden, c.acc, crashed, crash_time, c.airborne,
+                        c.step + 1)  # fmt: skip
+        new_carry = _freeze(crashed, frozen, advanced)
         command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])
         health = rotor_health(scenario.faults, t, n_rotors)[0]
-        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health, c.crashed)
+        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health, crashed)
 
-    state0 = scenario.initial
+    state0 = to_body(scenario.initial)
     meas0 = measure(state0)
     carry = _Carry(
         state=state0,
@@ -204,10 +211,13 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
     )
     block = decimation if record else min(NOISE_BLOCK, n_steps)
     carry, samples = _run_blocks(step, carry, key_noise, n_steps, block, record, dtype)
-    metrics = finalize(carry.acc, dt, carry.crashed, carry.crash_time, carry.state.body_rates[2])
+    # The last state has not been tested yet.
+    ended = carry.crashed | crash_condition(carry.state, carry.airborne)
+    crash_time = jnp.where(ended & ~carry.crashed, scenario.duration, carry.crash_time)
+    metrics = finalize(carry.acc, dt, ended, crash_time, carry.state.body_rates[2])
     if not record:
         return metrics
-    return Trajectory(**samples, final_state=carry.state, metrics=metrics)
+    return Trajectory(**samples, final_state=to_state(carry.state), metrics=metrics)
 
 
 _STATIC = ("integrator", "decimation", "record")
@@ -291,8 +301,8 @@ def simulate_ensemble(
 
 
 def stack(trees: Sequence):
-    """Stack pytrees of identical structure along a new leading (member) axis."""
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+    """Stack pytrees of identical structure along a new leading (member) axis (on the host)."""
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
 
 
 def member(tree, i: int):
@@ -303,7 +313,7 @@ def member(tree, i: int):
 @functools.partial(jax.jit, static_argnames=("integrator",))
 def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
     integrate = get_integrator(integrator)
-    rotor_pos = vehicle.rotor_positions()
+    hubs = hub_positions(vehicle)
     dtype = commands.dtype
     key_init, key_noise = jax.random.split(key)
     n_rotors = vehicle.n_rotors
@@ -313,10 +323,11 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         cmd, noise = inputs
         t = k.astype(dtype) * dt
         w, dryden = _turbulent_wind(wind, dryden, noise, t, state, dt)
-        target = jnp.clip(cmd, -vehicle.rotor_speed_max, vehicle.rotor_speed_max)
+        limit = vehicle.rotor_speed_max
+        target = tuple(jnp.clip(cmd[i], -limit, limit) for i in range(n_rotors))
 
-        def deriv(s):
-            return state_derivative(s, vehicle, target, w, rotor_pos)
+        def deriv(b):
+            return body_derivative(b, vehicle, target, w, hubs)
 
         new_state = renormalize(integrate(deriv, state, dt))
         sample = _sample(
@@ -324,12 +335,13 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         )
         return (new_state, dryden, k + 1), sample
 
-    noise = jax.random.normal(key_noise, (commands.shape[0], N_NOISE), dtype)
+    rows = jax.random.normal(key_noise, (N_NOISE, commands.shape[0]), dtype)
+    noise = tuple(rows[i] for i in range(N_NOISE))
     dryden0 = stationary_dryden_state(jax.random.normal(key_init, (N_NOISE,), dtype))
     (final, _, _), samples = jax.lax.scan(
-        step, (state0, dryden0, jnp.zeros((), jnp.int32)), (commands, noise)
+        step, (to_body(state0), dryden0, jnp.zeros((), jnp.int32)), (commands, noise)
     )
-    return Trajectory(**samples, final_state=final)
+    return Trajectory(**samples, final_state=to_state(final))
 
 
 def simulate_open_loop(

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from hexajax.vec import quat_rotation
+
 
 def quat_multiply(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """Hamilton product ``a ⊗ b`` of two (4,) quaternions [w, x, y, z]."""
@@ -24,34 +26,9 @@ def quat_multiply(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     )
 
 
-def quat_derivative(q: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
-    """dq/dt for body rates ``omega`` (3,) [rad/s]: ½ q ⊗ [0, ω]."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    p, qq, r = omega[0], omega[1], omega[2]
-    return 0.5 * jnp.stack(
-        [
-            -x * p - y * qq - z * r,
-            w * p + y * r - z * qq,
-            w * qq - x * r + z * p,
-            w * r + x * qq - y * p,
-        ]
-    )
-
-
-def quat_normalize(q: jnp.ndarray) -> jnp.ndarray:
-    return q / jnp.sqrt(jnp.sum(q * q))
-
-
 def quat_to_matrix(q: jnp.ndarray) -> jnp.ndarray:
-    """(3, 3) rotation matrix body→inertial of a unit quaternion."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.stack(
-        [
-            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-        ]
-    )
+    """(3, 3) rotation matrix body→inertial of a unit quaternion (4,)."""
+    return jnp.array(quat_rotation(tuple(q[i] for i in range(4))))
 
 
 def euler_to_quat(euler: jnp.ndarray) -> jnp.ndarray:
@@ -70,25 +47,36 @@ def euler_to_quat(euler: jnp.ndarray) -> jnp.ndarray:
     )
 
 
-def quat_to_euler(q: jnp.ndarray) -> jnp.ndarray:
-    """Unit quaternion → ZYX Euler angles (3,) [φ, θ, ψ] [rad], θ ∈ [−π/2, π/2]."""
+def euler_components(q):
+    """(φ, θ, ψ) [rad] of a unit quaternion given as any indexable [w, x, y, z]; θ ∈ [−π/2, π/2]."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     # Clip keeps arcsin (and its gradient) finite at the ±90° singularity.
     sin_pitch = jnp.clip(2 * (w * y - z * x), -1 + 1e-7, 1 - 1e-7)
     pitch = jnp.arcsin(sin_pitch)
     yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return jnp.stack([roll, pitch, yaw])
+    return roll, pitch, yaw
 
 
-def euler_rates(euler: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
-    """Euler-angle rates [φ̇, θ̇, ψ̇] from body rates ``omega`` = [p, q, r] (ZYX kinematics)."""
+def quat_to_euler(q: jnp.ndarray) -> jnp.ndarray:
+    """Unit quaternion (..., 4) → ZYX Euler angles (..., 3) [φ, θ, ψ] [rad]."""
+    q = jnp.asarray(q)
+    return jnp.stack(euler_components(tuple(q[..., i] for i in range(4))), axis=-1)
+
+
+def euler_rate_components(euler, omega):
+    """(φ̇, θ̇, ψ̇) from Euler angles (φ, θ, ...) and body rates (p, q, r) (ZYX kinematics)."""
     roll, pitch = euler[0], euler[1]
     p, q, r = omega[0], omega[1], omega[2]
     sr, cr = jnp.sin(roll), jnp.cos(roll)
     cp = jnp.cos(pitch)
     tp = jnp.sin(pitch) / cp
-    return jnp.stack([p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp])
+    return p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp
+
+
+def euler_rates(euler: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
+    """Euler-angle rates [φ̇, θ̇, ψ̇] from body rates ``omega`` = [p, q, r]."""
+    return jnp.stack(euler_rate_components(euler, omega))
 
 
 def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:

@@ -13,7 +13,7 @@ from hexajax.layout import custom_layout, layout
 
 @pytree_dataclass
 class VehicleParams:
-    """Physical parameters of a multirotor. Every field is a traced leaf (vmappable, differentiable).
+    """Physical parameters of a multirotor (all traced leaves: vmappable, differentiable).
 
     Default values: AscTec Firefly class hexacopter as modelled in RotorS, on the paper's PNPNPN
     layout, with ``rotor_speed_max`` raised from 838 to 937 rad/s so that T/W = 3.0

@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -68,15 +67,17 @@ def shear_speed(wind: Wind, altitude):
 
 
 def gust_velocity(wind: Wind, t):
-    """1−cos gust (3,) [m/s]: 0 before onset, rising over ``gust_duration``, v_m after."""
+    """1−cos gust (gx, gy, gz) [m/s]: 0 before onset, rising over ``gust_duration``, v_m after."""
     phase = jnp.clip((t - wind.gust_onset) / wind.gust_duration, 0.0, 1.0)
-    return jnp.asarray(wind.gust_amplitude) * 0.5 * (1.0 - jnp.cos(jnp.pi * phase))
+    shape = 0.5 * (1.0 - jnp.cos(jnp.pi * phase))
+    return tuple(wind.gust_amplitude[i] * shape for i in range(3))
 
 
-def mean_wind(wind: Wind, t, altitude):
-    """Shear + gust (3,) inertial [m/s]."""
-    heading = jnp.stack([jnp.cos(wind.direction), jnp.sin(wind.direction), 0.0 * wind.direction])
-    return shear_speed(wind, altitude) * heading + gust_velocity(wind, t)
+def mean_wind(wind: Wind, t, altitude) -> tuple:
+    """Shear + gust, inertial components (wx, wy, wz) [m/s]."""
+    u = shear_speed(wind, altitude)
+    gust = gust_velocity(wind, t)
+    return (u * jnp.cos(wind.direction) + gust[0], u * jnp.sin(wind.direction) + gust[1], gust[2])
 
 
 def dryden_scales(wind: Wind, altitude):
@@ -101,18 +102,13 @@ def _exp_moments(x, T):
     return out
 
 
-def dryden_init(key, n_members: tuple = ()) -> jnp.ndarray:
-    """Turbulence filter state (5,) drawn from the stationary distribution (unit-scale form)."""
-    return jax.random.normal(key, n_members + (N_NOISE,))
-
-
 def dryden_step(state, noise, wind: Wind, altitude, airspeed, dt):
     """One exact step of the Dryden shaping filters.
 
-    State (5,): x_u (unit variance AR(1)), and for v and w the pair (z1, z2) of the second-order
+    State (5-tuple): x_u (unit variance AR(1)), and for v and w the pair (z1, z2) of the second-order
     filter with a double pole at −V/L, scaled so that each pair has stationary covariance
     [[1/2, 1/4], [1/4, 1/4]] (unit-intensity white noise input, time measured in L/V).
-    Returns (new_state, turbulence (3,) [u, v, w] in wind axes [m/s]).
+    ``noise``: 5 standard normals. Returns (new_state, (u, v, w) in wind axes [m/s]).
     """
     (su, sv, sw), (lu, lv, lw) = dryden_scales(wind, altitude)
     v_air = jnp.maximum(airspeed, wind.airspeed_floor)
@@ -137,8 +133,7 @@ def dryden_step(state, noise, wind: Wind, altitude, airspeed, dt):
 
     v1, v2, out_v = second_order(state[1], state[2], noise[1], noise[2], lv)
     w1, w2, out_w = second_order(state[3], state[4], noise[3], noise[4], lw)
-    new_state = jnp.stack([x_u, v1, v2, w1, w2])
-    return new_state, jnp.stack([su * x_u, sv * out_v, sw * out_w])
+    return (x_u, v1, v2, w1, w2), (su * x_u, sv * out_v, sw * out_w)
 
 
 def stationary_dryden_state(unit_normal):
@@ -146,10 +141,10 @@ def stationary_dryden_state(unit_normal):
     # Pair covariance [[1/2, 1/4], [1/4, 1/4]]: Cholesky [[1/√2, 0], [1/(2√2), 1/(2√2)]].
     c = 1.0 / math.sqrt(2.0)
     e = unit_normal
-    return jnp.stack([e[0], c * e[1], 0.5 * c * (e[1] + e[2]), c * e[3], 0.5 * c * (e[3] + e[4])])
+    return (e[0], c * e[1], 0.5 * c * (e[1] + e[2]), c * e[3], 0.5 * c * (e[3] + e[4]))
 
 
 def turbulence_to_inertial(wind: Wind, turb):
-    """Rotate [u, v, w] from wind axes to the inertial frame."""
+    """Rotate (u, v, w) from wind axes to inertial components."""
     c, s = jnp.cos(wind.direction), jnp.sin(wind.direction)
-    return jnp.stack([c * turb[0] - s * turb[1], s * turb[0] + c * turb[1], turb[2]])
+    return (c * turb[0] - s * turb[1], s * turb[0] + c * turb[1], turb[2])

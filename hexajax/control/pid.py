@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax._pytree import pytree_dataclass
+from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.vehicle import VehicleParams
 
@@ -54,16 +55,18 @@ class PID:
         return cls(PIDGains.paper(vehicle))
 
     def init_memory(self, meas, cmd) -> PIDMemory:
-        return PIDMemory(jnp.zeros_like(meas.euler[:2]))
+        return PIDMemory(jnp.zeros_like(roll_pitch(meas.euler)))
 
     def attitude(self, mem: PIDMemory, meas, cmd, model: VehicleParams, dt):
         g = self.gains
-        error = jnp.stack([cmd.roll, cmd.pitch]) - meas.euler[:2]
+        error = jnp.stack([cmd.roll, cmd.pitch]) - roll_pitch(meas.euler)
         integral = mem.integral + error * dt
         demand = (
-            g.angle_gain * error + g.integral_gain * integral - g.rate_gain * meas.body_rates[:2]
+            g.angle_gain * error
+            + g.integral_gain * integral
+            - g.rate_gain * roll_pitch(meas.body_rates)
         )
         return PIDMemory(integral), demand
 
-    def record(self, mem: PIDMemory, achieved) -> PIDMemory:
+    def record(self, mem: PIDMemory, demand) -> PIDMemory:
         return mem

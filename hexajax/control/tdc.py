@@ -11,8 +11,8 @@ matters, and the default ``B̂⁻¹ = Î`` gives B·B̂⁻¹ = 1 on the nominal 
 order pre-filter on the attitude command θ_c → θ_d (the "pre-shaped input" of eq. 13).
 
 Static options (they select code, so changing one recompiles):
-- ``delayed_input="command"``: u_ref = u(t−L), the moment demanded (after allocation limits) at
-  the previous step; θ̈_est is the finite difference of θ̇ over the most recent step.
+- ``delayed_input="command"``: u_ref = u(t−L), the moment demanded at the previous step (bounded
+  to ± half the model's full-range moment, so that saturation cannot wind it up without limit); θ̈_est is the finite difference of θ̇ over the most recent step.
 - ``delayed_input="actuator_model"`` (the INDI form, physics.md §8): u_ref is the output of a
   first-order model of the motors (bandwidth of the model vehicle) driven by the past demands,
   i.e. the moment the rotors are believed to deliver now.
@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax._pytree import pytree_dataclass, static_field
+from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.vehicle import VehicleParams
 
@@ -89,14 +90,14 @@ class TDC:
     def init_memory(self, meas, cmd) -> TDCMemory:
         angles = jnp.stack([cmd.roll, cmd.pitch])
         zeros = jnp.zeros_like(angles)
-        return TDCMemory(angles, meas.euler_rate[:2], zeros, zeros, zeros)
+        return TDCMemory(angles, roll_pitch(meas.euler_rate), zeros, zeros, zeros)
 
     def attitude(self, mem: TDCMemory, meas, cmd, model: VehicleParams, dt):
         """Roll/pitch moment demand (2,) [N m]; returns (memory, demand)."""
         g = self.gains
         target = jnp.stack([cmd.roll, cmd.pitch])
         command = mem.command + (1.0 - jnp.exp(-g.tau * dt)) * (target - mem.command)
-        angle, rate = meas.euler[:2], meas.euler_rate[:2]
+        angle, rate = roll_pitch(meas.euler), roll_pitch(meas.euler_rate)
 
         beta = 1.0 - jnp.exp(-g.accel_filter_bandwidth * dt) if self.accel_filter else 1.0
         rate_f = mem.rate + beta * (rate - mem.rate)
@@ -115,6 +116,6 @@ class TDC:
         demand = u_ref + g.b_hat_inv * (desired - accel)
         return TDCMemory(command, rate_f, mem.u_prev, u_model, u_sync), demand
 
-    def record(self, mem: TDCMemory, achieved) -> TDCMemory:
-        """Store the moments the allocator actually demanded (anti-windup under saturation)."""
-        return dataclasses.replace(mem, u_prev=achieved)
+    def record(self, mem: TDCMemory, demand) -> TDCMemory:
+        """Keep this step's (bounded) demand as u(t−L) for the next one."""
+        return dataclasses.replace(mem, u_prev=demand)
