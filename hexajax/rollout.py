@@ -1,9 +1,9 @@
 """Closed-loop and open-loop rollouts as one ``lax.scan`` over time, and vmapped ensembles.
 
 The step function is built once per (controller kind and options, integrator, scenario length):
-nothing inside it branches on configuration. Time is split into blocks of steps; each block
-draws its turbulence noise in one call (deterministic per key) and, when recording, emits one
-sample at its first step, so ``decimation`` costs no per-step output.
+nothing inside it branches on configuration. Time is split into blocks of NOISE_BLOCK steps;
+each block draws its turbulence noise in one call (deterministic per key and step). Metrics are
+streamed in the carry, so ensembles need not record trajectories at all.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ from hexajax.wind import (
     turbulence_to_inertial,
 )
 
-NOISE_BLOCK = 100  # steps per block of turbulence noise when not recording
+NOISE_BLOCK = 100  # steps per block of turbulence noise
 
 
 @pytree_dataclass
@@ -124,28 +124,34 @@ def _turbulent_wind(wind: Wind, dryden, noise, t, body: Body, dt):
     return vec.add(w_mean, turbulence_to_inertial(wind, turb)), dryden
 
 
-def _run_blocks(step, carry, key, n_steps, block, record, dtype):
-    """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps in blocks of ``block``."""
+def _block_noise(key, index, dtype):
+    """Turbulence noise of block ``index``: one row of NOISE_BLOCK normals per channel, so that
+    step k always gets column k % NOISE_BLOCK of block k // NOISE_BLOCK (same key, same wind,
+    whatever the duration or decimation)."""
+    rows = jax.random.normal(jax.random.fold_in(key, index), (N_NOISE, NOISE_BLOCK), dtype)
+    return tuple(rows[i] for i in range(N_NOISE))
+
+
+def _run_blocks(step, carry, key, n_steps, record, dtype):
+    """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps; samples of every step when
+    ``record`` (None otherwise)."""
 
     def run(carry, index, length):
-        # One row of `length` standard normals per noise channel: contiguous per-step scalars.
-        rows = jax.random.normal(jax.random.fold_in(key, index), (N_NOISE, length), dtype)
-        noise = tuple(rows[i] for i in range(N_NOISE))
-        if not record:
-            return jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise)[0], None
-        carry, sample = step(carry, tuple(e[0] for e in noise))
-        rest = tuple(e[1:] for e in noise)
-        carry = jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, rest)[0]
-        return carry, sample
+        noise = tuple(row[:length] for row in _block_noise(key, index, dtype))
+        if record:
+            return jax.lax.scan(step, carry, noise)
+        return jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise)[0], None
 
-    n_blocks, tail = divmod(n_steps, block)
+    n_blocks, tail = divmod(n_steps, NOISE_BLOCK)
     carry, samples = jax.lax.scan(
-        lambda c, i: run(c, i, block), carry, jnp.arange(n_blocks, dtype=jnp.int32)
+        lambda c, i: run(c, i, NOISE_BLOCK), carry, jnp.arange(n_blocks, dtype=jnp.int32)
     )
+    if record:
+        samples = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
     if tail:
         carry, last = run(carry, n_blocks, tail)
         if record:
-            samples = jax.tree.map(lambda s, x: jnp.concatenate([s, x[None]]), samples, last)
+            samples = jax.tree.map(lambda s, x: jnp.concatenate([s, x]), samples, last)
     return carry, samples
 
 
@@ -209,14 +215,14 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
         airborne=state0.position[2] > AIRBORNE_ALTITUDE,
         step=jnp.zeros((), jnp.int32),
     )
-    block = decimation if record else min(NOISE_BLOCK, n_steps)
-    carry, samples = _run_blocks(step, carry, key_noise, n_steps, block, record, dtype)
+    carry, samples = _run_blocks(step, carry, key_noise, n_steps, record, dtype)
     # The last state has not been tested yet.
     ended = carry.crashed | crash_condition(carry.state, carry.airborne)
     crash_time = jnp.where(ended & ~carry.crashed, scenario.duration, carry.crash_time)
     metrics = finalize(carry.acc, dt, ended, crash_time, carry.state.body_rates[2])
     if not record:
         return metrics
+    samples = jax.tree.map(lambda x: x[::decimation], samples)
     return Trajectory(**samples, final_state=to_state(carry.state), metrics=metrics)
 
 
@@ -335,7 +341,11 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         )
         return (new_state, dryden, k + 1), sample
 
-    rows = jax.random.normal(key_noise, (N_NOISE, commands.shape[0]), dtype)
+    n = commands.shape[0]
+    blocks = jax.vmap(lambda i: jnp.stack(_block_noise(key_noise, i, dtype)))(
+        jnp.arange(-(-n // NOISE_BLOCK), dtype=jnp.int32)
+    )  # (blocks, channels, NOISE_BLOCK): the closed loop's noise for the same key
+    rows = jnp.moveaxis(blocks, 1, 0).reshape(N_NOISE, -1)[:, :n]
     noise = tuple(rows[i] for i in range(N_NOISE))
     dryden0 = stationary_dryden_state(jax.random.normal(key_init, (N_NOISE,), dtype))
     (final, _, _), samples = jax.lax.scan(

@@ -1,0 +1,100 @@
+"""Controller tests: the discrete TDC stability range in B·B̂⁻¹, and closed-loop tracking."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hexajax as hj
+from hexajax.control.measurement import Command, Measurement
+
+V = hj.VehicleParams.default()
+DT = 0.01
+
+
+def _scalar_loop_growth(ratio, delayed_input, accel_filter=False, n_steps=3000):
+    """Pitch TDC on θ̈ = B·a, ȧ = λ(u − a) (20 rad/s actuator, exact discretisation).
+
+    Returns max |θ̇| over the last 500 steps divided by the initial 0.1 rad/s.
+    """
+    inertia = V.inertia[1]
+    b_true = ratio / inertia  # B·B̂⁻¹ = ratio with B̂⁻¹ = I_y
+    lam = V.motor_bandwidth
+    a = jnp.array([[0.0, 1.0, 0.0], [0.0, 0.0, b_true], [0.0, 0.0, -lam]])
+    phi = jax.scipy.linalg.expm(a * DT)
+    # Zero-order-hold input map ∫ e^{Aτ} dτ · b (A is singular: midpoint sum of 200 sub-steps).
+    sub = jax.scipy.linalg.expm(a * DT / 200)
+    half = jax.scipy.linalg.expm(a * DT / 400)
+    gamma = (
+        sum(jnp.linalg.matrix_power(sub, k) for k in range(200))
+        @ half
+        @ jnp.array([0.0, 0.0, lam * DT / 200])
+    )
+    gains = hj.TDCGains(
+        omega_n=np.array([0.5, 0.5]), zeta=np.array([0.9, 0.9]),
+        b_hat_inv=np.array([V.inertia[0], inertia]), tau=np.array([50.0, 50.0]),
+    )  # fmt: skip
+    tdc = hj.TDC(gains, accel_filter=accel_filter, delayed_input=delayed_input)
+    zero = jnp.zeros(())
+    cmd = Command(zero, zero, zero, zero)
+
+    def meas(x):
+        return Measurement((zero, x[0], zero), (zero, x[1], zero), (zero, x[1], zero), zero, zero)
+
+    x0 = jnp.array([0.0, 0.1, 0.0])
+
+    def step(carry, _):
+        x, mem = carry
+        mem, demand = tdc.attitude(mem, meas(x), cmd, V, DT)
+        mem = tdc.record(mem, demand)
+        x = phi @ x + gamma * demand[1]
+        return (x, mem), jnp.abs(x[1])
+
+    mem0 = tdc.init_memory(meas(x0), cmd)
+    _, rates = jax.lax.scan(step, (x0, mem0), None, length=n_steps)
+    return float(jnp.max(rates[-500:])) / 0.1
+
+
+@pytest.mark.parametrize("ratio", [0.2, 1.0, 1.6])
+def test_tdc_command_form_is_stable_inside_its_range(ratio):
+    assert _scalar_loop_growth(ratio, "command") < 1.0
+
+
+def test_tdc_command_form_stability_edge():
+    ratios = np.arange(1.5, 3.01, 0.1)
+    stable = [_scalar_loop_growth(r, "command") < 1.0 for r in ratios]
+    edge = ratios[np.argmin(stable)]  # first unstable ratio
+    assert not stable[-1] and 1.7 <= edge <= 2.3, edge
+
+
+def test_indi_form_tolerates_a_much_larger_ratio():
+    assert _scalar_loop_growth(5.0, "actuator_model") < 1.0
+    assert _scalar_loop_growth(5.0, "command") > 1.0
+    assert _scalar_loop_growth(3.0, "actuator_model", accel_filter=True) < 1.0
+
+
+def test_unknown_delayed_input_is_rejected():
+    with pytest.raises(ValueError, match="delayed_input"):
+        hj.TDC(hj.TDCGains.paper(V), delayed_input="bogus")
+
+
+def _step_response(controller):
+    sc = hj.Scenario.hover(V, duration=8.0)
+    sc = hj.Scenario(
+        commands=hj.CommandSchedule(np.array([0.0, 1.0]),
+                                    np.array([[10.0, 0, 0, 0], [10.0, 0.05, 0.05, 0.0]])),
+        faults=sc.faults, wind=sc.wind, initial=sc.initial, window_edges=np.array([6.0, 8.0]),
+        duration=8.0,
+    )  # fmt: skip
+    return hj.simulate(V, controller, sc).metrics
+
+
+def test_tdc_and_pid_track_a_step_in_hover():
+    tdc = _step_response(hj.TDC.paper(V))
+    pid = _step_response(hj.PID.paper(V))
+    assert not bool(tdc.crashed) and not bool(pid.crashed)
+    assert float(tdc.roll_max_abs_deg[1]) < 0.1 and float(tdc.pitch_max_abs_deg[1]) < 0.3
+    # The paper's PID gains give time constants of about 2 s (module docstring): slower, but
+    # more than half of the 2.9° step is reached 5 s after it.
+    assert float(pid.roll_max_abs_deg[1]) < 1.45 and float(pid.pitch_max_abs_deg[1]) < 1.45
+    assert float(tdc.altitude_max_dev_m[1]) < 0.05

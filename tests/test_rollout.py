@@ -1,0 +1,146 @@
+"""Rollout tests: ensembles equal single runs, no recompilation, gradients, crash handling."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hexajax as hj
+from hexajax.rollout import _ensemble_jit, _simulate_jit
+
+V = hj.VehicleParams.default()
+TDC = hj.TDC.paper(V)
+
+
+def _scenario(fault_motor=1, alpha=0.6, onset=1.0, roll_deg=2.0, w20=6.0, duration=3.0):
+    base = hj.Scenario.hover(
+        V, duration=duration,
+        faults=hj.Faults.make([dict(motor=fault_motor, onset=onset, alpha=alpha, rate=2.0)]),
+        wind=hj.Wind(shear_w20=2.0, turbulence_w20=w20),
+    )  # fmt: skip
+    commands = hj.CommandSchedule(
+        np.array([0.0, 0.5]),
+        np.array([[10.0, 0.0, 0.0, 0.0], [10.0, math.radians(roll_deg), 0.0, 0.0]]),
+    )
+    return dataclasses.replace(base, commands=commands)
+
+
+def test_ensemble_equals_single_runs_and_does_not_recompile():
+    scenarios = [_scenario(m, a, o, r) for m, a, o, r in
+                 [(1, 0.6, 1.0, 2.0), (3, 0.0, 1.5, -1.0), (5, 0.8, 0.7, 3.0)]]  # fmt: skip
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    batch = hj.stack(scenarios)
+    ens = hj.simulate_ensemble(V, TDC, batch, keys)
+    for i, sc in enumerate(scenarios):
+        single = hj.simulate_metrics(V, TDC, sc, keys[i])
+        for name in ("roll_rms_deg", "pitch_max_abs_deg", "altitude_rms_m", "recovery_time_s"):
+            np.testing.assert_allclose(
+                getattr(ens, name)[i], getattr(single, name), rtol=1e-9, atol=1e-12
+            )
+    size = _ensemble_jit._cache_size()
+    other = hj.stack([_scenario(2, 0.3, 1.2, -2.0)] * 3)
+    hj.simulate_ensemble(V, TDC, other, jax.random.split(jax.random.PRNGKey(9), 3))
+    gains = dataclasses.replace(TDC.gains, omega_n=np.array([2.0, 2.0]))
+    hj.simulate_ensemble(V, hj.TDC(gains), other, keys)
+    assert _ensemble_jit._cache_size() == size
+
+
+def test_batched_gains_and_bad_batch_names():
+    gains = hj.stack([TDC.gains, dataclasses.replace(TDC.gains, zeta=np.array([0.5, 0.5]))])
+    m = hj.simulate_ensemble(V, hj.TDC(gains), _scenario(), jax.random.PRNGKey(0),
+                             batched=("controller",))  # fmt: skip
+    assert m.roll_rms_deg.shape == (2, 3)  # members × (whole flight + 2 windows)
+    assert float(m.roll_rms_deg[0, 0]) != float(m.roll_rms_deg[1, 0])
+    with pytest.raises(ValueError, match="batched"):
+        hj.simulate_ensemble(V, TDC, _scenario(), jax.random.PRNGKey(0), batched=("wind",))
+
+
+def test_trajectory_fields_and_decimation():
+    sc = _scenario()
+    full = hj.simulate(V, TDC, sc)
+    dec = hj.simulate(V, TDC, sc, decimation=10)
+    assert full.t.shape == (300,) and dec.t.shape == (30,)
+    np.testing.assert_allclose(dec.position, full.position[::10], rtol=1e-12)
+    np.testing.assert_allclose(dec.t, np.arange(30) * 0.1, atol=1e-12)
+    for field in ("velocity", "quaternion", "euler", "body_rates", "rotor_speed",
+                  "rotor_command", "wind", "command", "health"):  # fmt: skip
+        assert np.all(np.isfinite(getattr(dec, field)))
+    np.testing.assert_allclose(
+        full.final_state.position, hj.simulate(V, TDC, sc, decimation=7).final_state.position
+    )
+
+
+def _cost(gains, scenario, controller=TDC):
+    ctrl = dataclasses.replace(controller, gains=gains)
+    return jnp.sum(hj.simulate_metrics(V, ctrl, scenario, jax.random.PRNGKey(0)).tracking_cost)
+
+
+def test_gradient_matches_central_differences_with_a_fault():
+    sc = _scenario(w20=0.0)
+    grad = jax.grad(_cost)(TDC.gains, sc)
+    for field in ("omega_n", "zeta", "b_hat_inv"):
+        for axis in range(2):
+            base = np.asarray(getattr(TDC.gains, field), float)
+            h = 1e-6 * base[axis]
+
+            def shifted(delta, field=field, axis=axis, base=base):
+                value = base.copy()
+                value[axis] += delta
+                return float(_cost(dataclasses.replace(TDC.gains, **{field: value}), sc))
+
+            fd = (shifted(h) - shifted(-h)) / (2 * h)
+            ad = float(getattr(grad, field)[axis])
+            assert ad == pytest.approx(fd, rel=1e-4), (field, axis, ad, fd)
+
+
+def test_gradients_stay_finite_with_two_dead_rotors_and_in_a_crash():
+    two_dead = dataclasses.replace(
+        _scenario(), faults=hj.Faults.make([dict(motor=3, onset=0.5), dict(motor=1, onset=1.0)])
+    )
+    g = jax.grad(_cost)(TDC.gains, two_dead)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
+
+    pid = hj.PID.paper(V)
+    crash = dataclasses.replace(two_dead, duration=4.0)
+    metrics = hj.simulate_metrics(V, pid, crash)
+    assert bool(metrics.crashed) and 0.5 < float(metrics.crash_time_s) < 4.0
+    g = jax.grad(_cost)(pid.gains, crash, pid)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
+
+
+def test_crashed_member_freezes_and_poisons_nothing():
+    crash = dataclasses.replace(
+        _scenario(duration=4.0), faults=hj.Faults.make([dict(motor=3, onset=0.5)])
+    )
+    pid = hj.PID.paper(V)
+    traj = hj.simulate(V, pid, crash)
+    crashed_at = np.argmax(np.asarray(traj.crashed))
+    assert crashed_at > 0
+    after = np.asarray(traj.position[crashed_at:])
+    np.testing.assert_array_equal(after, np.broadcast_to(after[0], after.shape))
+    m = hj.simulate_ensemble(V, pid, hj.stack([crash, _scenario(duration=4.0)]),
+                             jax.random.split(jax.random.PRNGKey(0), 2))  # fmt: skip
+    for leaf in jax.tree.leaves(m):
+        assert not np.any(np.isnan(np.asarray(leaf, float)))
+    np.testing.assert_array_equal(np.asarray(m.crashed), [True, False])
+
+
+def test_metrics_windows_and_recovery():
+    sc = _scenario(w20=0.0)
+    m = hj.simulate_metrics(V, TDC, sc)
+    np.testing.assert_allclose(m.t_start, [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(m.t_end, [3.0, 1.0, 3.0])
+    assert np.all(np.asarray(m.roll_rms_deg) <= np.asarray(m.roll_max_abs_deg) + 1e-12)
+    assert not bool(m.crashed) and math.isinf(float(m.crash_time_s))
+    assert 0.0 <= float(m.saturated_fraction[0]) <= 1.0
+
+
+def test_simulate_compiles_once_for_new_values():
+    sc = _scenario()
+    hj.simulate(V, TDC, sc)
+    size = _simulate_jit._cache_size()
+    hj.simulate(V, TDC, _scenario(4, 0.2, 2.0, 1.0), jax.random.PRNGKey(5))
+    assert _simulate_jit._cache_size() == size
