@@ -1,0 +1,99 @@
+"""Command-line interface: ``hexajax simulate``.
+
+Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+import time
+from pathlib import Path
+
+from hexajax.config import ConfigError, build, load
+from hexajax.io import OutputExistsError
+
+WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit status 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _default_out(command: str) -> Path:
+    return Path("runs") / f"{command}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+
+
+def _simulate(args) -> int:
+    import jax
+
+    from hexajax import io, plotting
+    from hexajax.rollout import simulate
+
+    cfg = build(load(args.config) if args.config else {}, args.controller, args.duration)
+    out = Path(args.out) if args.out else _default_out("simulate")
+    suffix = ".parquet" if args.format == "parquet" else ".csv"
+    if args.format == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ConfigError("--format: parquet needs pyarrow (pip install 'hexajax[parquet]')")
+    with io.output_directory(out, force=args.force) as tmp:
+        start = time.perf_counter()
+        print(f"hexajax simulate: {cfg.controller.kind}, {cfg.scenario.duration:g} s flight, "
+              f"dt = {cfg.scenario.dt:g} s (compiling...)", file=sys.stderr, flush=True)  # fmt: skip
+        traj = simulate(
+            cfg.vehicle, cfg.controller, cfg.scenario, jax.random.PRNGKey(cfg.seed),
+            integrator=cfg.integrator, decimation=cfg.decimation,
+        )  # fmt: skip
+        jax.block_until_ready(traj)
+        wall = time.perf_counter() - start
+        n_windows = len(cfg.scenario.window_edges) - 1
+        names = WINDOW_NAMES if n_windows == len(WINDOW_NAMES) else None
+        metrics = io.metrics_dict(traj.metrics, names)
+        metrics["controller"] = cfg.controller.kind
+        metrics["wall_s"] = round(wall, 3)
+        io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
+        io.write_json(metrics, tmp / "metrics.json")
+        onsets = plotting.fault_onsets(cfg.scenario.faults, cfg.scenario.duration)
+        title = f"{cfg.controller.kind.upper()}"
+        plotting.save(plotting.time_history(traj, onsets, title), tmp / "time_history.png")
+        plotting.save(plotting.rotor_speeds(traj, onsets, title), tmp / "rotor_speeds.png")
+        plotting.save(plotting.wind_components(traj, title), tmp / "wind.png")
+    status = f"crashed at {metrics['crash_time_s']:.2f} s" if metrics["crashed"] else "no crash"
+    rms = metrics["overall"]
+    print(f"{status}; roll RMS {rms['roll_rms_deg']:.2f} deg, pitch RMS {rms['pitch_rms_deg']:.2f} "
+          f"deg over the flight; wrote {out}/ in {wall:.1f} s")  # fmt: skip
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hexajax", description="Fault-tolerant hexacopter simulation (JAX).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("simulate", help="fly one scenario (default: the paper's §4 flight)")
+    s.add_argument("--config", help="TOML file (see examples/); default: the paper scenario")
+    s.add_argument("--controller", choices=("tdc", "pid"), help="override the config's controller")
+    s.add_argument("--duration", type=float, help="flight length [s] (default 50)")
+    s.add_argument("--out", help="output directory (default runs/simulate-<time>)")
+    s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="trajectory table")
+    s.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    s.set_defaults(run=_simulate)
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (ConfigError, OutputExistsError) as e:
+        print(f"hexajax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"hexajax {args.command}: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,314 @@
+"""TOML configs for ``hexajax simulate``: validated in Python before anything is compiled.
+
+Every error is a ``ConfigError`` with one line naming the key and the allowed values. A config
+starts from the paper's §4 flight and overrides what it names (see ``examples/paper.toml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from hexajax.control import PID, TDC, OuterGains, PIDGains, TDCGains
+from hexajax.control.tdc import DELAYED_INPUTS
+from hexajax.dynamics import initial_state
+from hexajax.faults import ABRUPT, Faults
+from hexajax.integrators import INTEGRATORS
+from hexajax.layout import LAYOUTS
+from hexajax.scenario import CommandSchedule, Scenario
+from hexajax.vehicle import VehicleParams
+from hexajax.wind import TURBULENCE_W20, Wind
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+CONTROLLERS = ("tdc", "pid")
+
+
+class ConfigError(ValueError):
+    """A bad config value; the message is one line that names the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationConfig:
+    vehicle: VehicleParams
+    controller: Any
+    scenario: Scenario
+    seed: int
+    integrator: str
+    decimation: int
+
+
+# --- small typed readers -------------------------------------------------------------------
+
+
+def _number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=False):
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name}: expected a number, got {value!r}")
+    value = float(value)
+    too_low = value <= lo if lo_open else value < lo
+    if not math.isfinite(value) or too_low or value > hi:
+        bound = f"> {lo}" if lo_open else f">= {lo}"
+        allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
+        raise ConfigError(f"{name}: must be {allowed}, got {value}")
+    return value
+
+
+def _numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if not isinstance(value, (list, tuple)) or len(value) != length:
+        raise ConfigError(f"{name}: expected a list of {length} numbers, got {value!r}")
+    return np.array([_number({key: v}, key, path, None, lo, hi) for v in value])
+
+
+def _choice(table, key, path, default, allowed):
+    value = table.get(key, default)
+    if value not in allowed:
+        raise ConfigError(f"{path}{key}: unknown {value!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def _table(config, key, path=""):
+    value = config.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}{key}: expected a table, got {value!r}")
+    return value
+
+
+def _check_keys(table, allowed, path):
+    for key in table:
+        if key not in allowed:
+            where = path.rstrip(".") or "config"
+            raise ConfigError(
+                f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(allowed))}"
+            )
+
+
+# --- sections --------------------------------------------------------------------------------
+
+VEHICLE_SCALARS = (
+    "mass", "arm_length", "rotor_hub_height", "thrust_coeff", "moment_coeff", "rotor_inertia",
+    "motor_bandwidth", "rotor_speed_min", "rotor_speed_max", "gravity", "rotor_drag_coeff",
+    "rolling_moment_coeff", "body_drag_coeff", "body_area", "air_density",
+)  # fmt: skip
+
+
+def _vehicle(cfg) -> VehicleParams:
+    t = _table(cfg, "vehicle")
+    _check_keys(t, set(VEHICLE_SCALARS) | {"layout", "inertia", "drag"}, "vehicle.")
+    v = VehicleParams.default(_choice(t, "layout", "vehicle.", "PNPNPN", tuple(LAYOUTS)))
+    changes = {}
+    for key in VEHICLE_SCALARS:
+        if key in t:
+            positive = key not in ("rotor_speed_min", "rotor_hub_height") and "drag" not in key
+            changes[key] = _number(t, key, "vehicle.", None, lo=0.0, lo_open=positive)
+    if "inertia" in t:
+        changes["inertia"] = _numbers(t, "inertia", "vehicle.", None, 3, lo=1e-9)
+    v = v.replace(**changes)
+    if v.rotor_speed_min >= v.rotor_speed_max:
+        raise ConfigError("vehicle.rotor_speed_min: must be below vehicle.rotor_speed_max")
+    if t.get("drag", True) is False:
+        v = v.without_drag()
+    return v
+
+
+def _outer(t, path) -> OuterGains:
+    o = OuterGains()
+    return OuterGains(**{f.name: _number(t, f.name, path, getattr(o, f.name), lo=0.0)
+                         for f in dataclasses.fields(OuterGains)})  # fmt: skip
+
+
+def _controller(cfg, kind, vehicle):
+    outer_keys = {f.name for f in dataclasses.fields(OuterGains)}
+    if kind == "tdc":
+        t = _table(cfg, "tdc")
+        p = TDCGains.paper(vehicle)
+        gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
+        _check_keys(t, gain_keys | outer_keys | {"accel_filter", "delayed_input"}, "tdc.")
+        gains = TDCGains(
+            omega_n=_numbers(t, "omega_n", "tdc.", list(p.omega_n), 2, lo=1e-6),
+            zeta=_numbers(t, "zeta", "tdc.", list(p.zeta), 2, lo=1e-6),
+            b_hat_inv=_numbers(t, "b_hat_inv", "tdc.", list(p.b_hat_inv), 2, lo=1e-9),
+            tau=_numbers(t, "tau", "tdc.", list(p.tau), 2, lo=1e-6),
+            accel_filter_bandwidth=_number(t, "accel_filter_bandwidth", "tdc.", 40.0, lo=0.0,
+                                           lo_open=True),  # fmt: skip
+            outer=_outer(t, "tdc."),
+        )
+        accel_filter = t.get("accel_filter", False)
+        if not isinstance(accel_filter, bool):
+            raise ConfigError(f"tdc.accel_filter: expected true or false, got {accel_filter!r}")
+        delayed = _choice(t, "delayed_input", "tdc.", "command", DELAYED_INPUTS)
+        return TDC(gains, accel_filter=accel_filter, delayed_input=delayed)
+    t = _table(cfg, "pid")
+    p = PIDGains.paper(vehicle)
+    _check_keys(t, {"angle_gain", "rate_gain", "integral_gain"} | outer_keys, "pid.")
+    return PID(
+        PIDGains(
+            angle_gain=_numbers(t, "angle_gain", "pid.", list(p.angle_gain), 2, lo=0.0),
+            rate_gain=_numbers(t, "rate_gain", "pid.", list(p.rate_gain), 2, lo=0.0),
+            integral_gain=_numbers(t, "integral_gain", "pid.", list(p.integral_gain), 2, lo=0.0),
+            outer=_outer(t, "pid."),
+        )
+    )
+
+
+def _faults(cfg, duration, n_rotors) -> Faults:
+    if "faults" not in cfg:
+        return Faults.paper()
+    entries = cfg["faults"]
+    if not isinstance(entries, list):
+        raise ConfigError("faults: expected an array of tables ([[faults]])")
+    out = []
+    for i, e in enumerate(entries):
+        path = f"faults[{i}]."
+        if not isinstance(e, dict):
+            raise ConfigError(f"faults[{i}]: expected a table")
+        _check_keys(e, {"motor", "onset", "alpha", "rate", "offset", "reversed"}, path)
+        motor = e.get("motor")
+        if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= n_rotors:
+            raise ConfigError(f"{path}motor: must be an integer 1..{n_rotors}, got {motor!r}")
+        rate = e.get("rate", "abrupt")
+        rate = ABRUPT if rate == "abrupt" else _number(e, "rate", path, None, 0.0, lo_open=True)
+        reversed_ = e.get("reversed", False)
+        if not isinstance(reversed_, bool):
+            raise ConfigError(f"{path}reversed: expected true or false, got {reversed_!r}")
+        out.append(
+            dict(
+                motor=motor,
+                onset=_number(e, "onset", path, 0.0, 0.0, duration),
+                alpha=_number(e, "alpha", path, 0.0, 0.0, 1.0),
+                rate=rate,
+                offset=_number(e, "offset", path, 0.0, -1.0, 0.0),
+                reversed=reversed_,
+            )
+        )
+    return Faults.make(out) if out else Faults.none()
+
+
+def _wind(cfg) -> Wind:
+    if "wind" not in cfg:
+        return Wind.paper()
+    t = _table(cfg, "wind")
+    _check_keys(t, {"shear_w20", "shear_z0_ft", "direction_deg", "gust_amplitude", "gust_onset",
+                    "gust_duration", "turbulence", "airspeed_floor"}, "wind.")  # fmt: skip
+    turbulence = t.get("turbulence", "off")
+    if isinstance(turbulence, str):
+        levels = {"off": 0.0, **TURBULENCE_W20}
+        w20 = levels[_choice(t, "turbulence", "wind.", "off", tuple(levels))]
+    else:
+        w20 = _number(t, "turbulence", "wind.", None, lo=0.0)
+    return Wind(
+        shear_w20=_number(t, "shear_w20", "wind.", 0.0, lo=0.0),
+        shear_z0_ft=_number(t, "shear_z0_ft", "wind.", 0.15, lo=0.0, lo_open=True),
+        direction=math.radians(_number(t, "direction_deg", "wind.", 0.0, -360.0, 360.0)),
+        gust_amplitude=_numbers(t, "gust_amplitude", "wind.", [0.0, 0.0, 0.0], 3),
+        gust_onset=_number(t, "gust_onset", "wind.", 1e9, lo=0.0),
+        gust_duration=_number(t, "gust_duration", "wind.", 1.0, lo=0.0, lo_open=True),
+        turbulence_w20=w20,
+        airspeed_floor=_number(t, "airspeed_floor", "wind.", 1.0, lo=0.0, lo_open=True),
+    )
+
+
+def _commands(cfg, duration) -> CommandSchedule:
+    if "commands" not in cfg:
+        return Scenario.paper(duration=duration).commands
+    t = _table(cfg, "commands")
+    _check_keys(t, {"times", "altitude", "roll_deg", "pitch_deg", "yaw_deg"}, "commands.")
+    times = t.get("times")
+    if not isinstance(times, list) or not times:
+        raise ConfigError("commands.times: expected a non-empty list of times [s]")
+    k = len(times)
+    times = _numbers(t, "times", "commands.", None, k, 0.0, duration)
+    if times[0] != 0.0 or np.any(np.diff(times) <= 0):
+        raise ConfigError("commands.times: must start at 0 and increase strictly")
+    columns = [
+        _numbers(t, "altitude", "commands.", [10.0] * k, k, 0.0, 1000.0),
+        np.radians(_numbers(t, "roll_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
+        np.radians(_numbers(t, "pitch_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
+        np.radians(_numbers(t, "yaw_deg", "commands.", [0.0] * k, k, -360.0, 360.0)),
+    ]
+    return CommandSchedule(times, np.stack(columns, axis=1))
+
+
+def _initial(cfg, vehicle):
+    t = _table(cfg, "initial")
+    _check_keys(t, {"position", "velocity", "euler_deg", "body_rates"}, "initial.")
+    position = _numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3)
+    if position[2] < 0:
+        raise ConfigError(f"initial.position: altitude must be >= 0, got {position[2]}")
+    return initial_state(
+        vehicle,
+        position=position,
+        velocity=_numbers(t, "velocity", "initial.", [0.0, 0.0, 0.0], 3, -50.0, 50.0),
+        euler=np.radians(_numbers(t, "euler_deg", "initial.", [0.0, 0.0, 0.0], 3, -80.0, 80.0)),
+        body_rates=_numbers(t, "body_rates", "initial.", [0.0, 0.0, 0.0], 3, -50.0, 50.0),
+    )
+
+
+TOP_KEYS = {
+    "duration", "dt", "controller", "integrator", "seed", "decimation", "windows", "vehicle",
+    "tdc", "pid", "commands", "faults", "wind", "initial",
+}  # fmt: skip
+
+
+def build(cfg: dict, controller: str | None = None, duration: float | None = None):
+    """A validated SimulationConfig from a parsed TOML table (CLI options override it)."""
+    _check_keys(cfg, TOP_KEYS, "")
+    dur = duration if duration is not None else cfg.get("duration", 50.0)
+    dur = _number({"duration": dur}, "duration", "", None, 0.0, 3600.0, lo_open=True)
+    dt = _number(cfg, "dt", "", 0.01, 1e-4, 0.05)
+    if abs(dur / dt - round(dur / dt)) > 1e-6:
+        raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}, got {dur}")
+    kind = controller or _choice(cfg, "controller", "", "tdc", CONTROLLERS)
+    if kind not in CONTROLLERS:
+        raise ConfigError(f"controller: unknown {kind!r}; allowed: {', '.join(CONTROLLERS)}")
+    vehicle = _vehicle(cfg)
+    paper_edges = [6.0, 10.0, 20.0, 30.0, dur]
+    edges = cfg.get("windows", [e for e in paper_edges if e <= dur] if dur > 6 else [0.0, dur])
+    edges = _numbers({"windows": edges}, "windows", "", None, len(edges), 0.0, dur)
+    if len(edges) < 2 or np.any(np.diff(edges) <= 0):
+        raise ConfigError("windows: need at least two strictly increasing times within the flight")
+    faults = _faults(cfg, dur, vehicle.n_rotors)
+    scenario = Scenario(
+        commands=_commands(cfg, dur),
+        faults=faults,
+        wind=_wind(cfg),
+        initial=_initial(cfg, vehicle),
+        window_edges=edges,
+        duration=dur,
+        dt=dt,
+    )
+    seed = cfg.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+    decimation = cfg.get("decimation", 1)
+    if isinstance(decimation, bool) or not isinstance(decimation, int) or decimation < 1:
+        raise ConfigError(f"decimation: must be an integer >= 1, got {decimation!r}")
+    return SimulationConfig(
+        vehicle=vehicle,
+        controller=_controller(cfg, kind, vehicle),
+        scenario=scenario,
+        seed=seed,
+        integrator=_choice(cfg, "integrator", "", "rk4", INTEGRATORS),
+        decimation=decimation,
+    )
+
+
+def load(path) -> dict:
+    """Parse a TOML file; syntax errors become one-line ConfigErrors."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config: file not found: {path}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config: {path} is not valid TOML: {e}") from None

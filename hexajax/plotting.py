@@ -1,0 +1,93 @@
+"""Paper-sized time-history figures (labelled axes with units, fault onsets marked)."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+RAD2DEG = 180.0 / math.pi
+STYLE = {"figure.dpi": 150, "font.size": 8, "axes.grid": True, "grid.alpha": 0.3,
+         "lines.linewidth": 1.0, "legend.fontsize": 7}  # fmt: skip
+
+
+def fault_onsets(faults, duration):
+    onsets = np.asarray(faults.onset, float).ravel()
+    return sorted(o for o in onsets if 0 < o < duration)
+
+
+def _mark(ax, onsets):
+    for o in onsets:
+        ax.axvline(o, color="tab:red", linestyle=":", linewidth=0.8)
+
+
+def time_history(traj, onsets, title=""):
+    """Roll, pitch (with commands), altitude (with command), body rates and yaw."""
+    t = np.asarray(traj.t)
+    euler = np.asarray(traj.euler) * RAD2DEG
+    cmd = np.asarray(traj.command)
+    rates = np.asarray(traj.body_rates)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(4, 1, figsize=(6.5, 7.0), sharex=True)
+        panels = [
+            (axes[0], [(euler[:, 0], "φ"), (cmd[:, 1] * RAD2DEG, "φ command")], "roll [deg]"),
+            (axes[1], [(euler[:, 1], "θ"), (cmd[:, 2] * RAD2DEG, "θ command")], "pitch [deg]"),
+            (axes[2], [(np.asarray(traj.position)[:, 2], "h"), (cmd[:, 0], "h command")],
+             "altitude [m]"),
+            (axes[3], [(rates[:, 0], "p"), (rates[:, 1], "q"), (rates[:, 2], "r")],
+             "body rates [rad/s]"),
+        ]  # fmt: skip
+        for ax, lines, label in panels:
+            for k, (y, name) in enumerate(lines):
+                ax.plot(t, y, label=name, linestyle="--" if "command" in name else "-",
+                        color=f"C{k}")  # fmt: skip
+            ax.set_ylabel(label)
+            ax.legend(loc="best", ncol=3)
+            _mark(ax, onsets)
+        axes[-1].set_xlabel("time [s]")
+        if title:
+            axes[0].set_title(title)
+        fig.tight_layout()
+    return fig
+
+
+def rotor_speeds(traj, onsets, title=""):
+    t = np.asarray(traj.t)
+    speed = np.asarray(traj.rotor_speed)
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.5, 3.0))
+        for i in range(speed.shape[1]):
+            ax.plot(t, speed[:, i], label=f"rotor {i + 1}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("rotor speed [rad/s]")
+        ax.legend(ncol=6, loc="lower center")
+        _mark(ax, onsets)
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+    return fig
+
+
+def wind_components(traj, title=""):
+    t = np.asarray(traj.t)
+    wind = np.asarray(traj.wind)
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(6.5, 3.0))
+        for i, axis in enumerate("xyz"):
+            ax.plot(t, wind[:, i], label=f"w_{axis}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("wind velocity [m/s]")
+        ax.legend(ncol=3)
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+    return fig
+
+
+def save(fig, path):
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
