@@ -39,11 +39,15 @@ def _simulate(args) -> int:
         try:
             import pyarrow  # noqa: F401
         except ImportError:
-            raise ConfigError("--format: parquet needs pyarrow (pip install 'hexajax[parquet]')")
+            raise ConfigError(
+                "--format: parquet needs pyarrow (pip install 'hexajax[parquet]')"
+            ) from None
     with io.output_directory(out, force=args.force) as tmp:
         start = time.perf_counter()
-        print(f"hexajax simulate: {cfg.controller.kind}, {cfg.scenario.duration:g} s flight, "
-              f"dt = {cfg.scenario.dt:g} s (compiling...)", file=sys.stderr, flush=True)  # fmt: skip
+        what = (
+            f"{cfg.controller.kind}, {cfg.scenario.duration:g} s flight, dt = {cfg.scenario.dt:g} s"
+        )
+        print(f"hexajax simulate: {what} (compiling...)", file=sys.stderr, flush=True)
         traj = simulate(
             cfg.vehicle, cfg.controller, cfg.scenario, jax.random.PRNGKey(cfg.seed),
             integrator=cfg.integrator, decimation=cfg.decimation,

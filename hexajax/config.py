@@ -139,8 +139,9 @@ def _controller(cfg, kind, vehicle):
             zeta=_numbers(t, "zeta", "tdc.", list(p.zeta), 2, lo=1e-6),
             b_hat_inv=_numbers(t, "b_hat_inv", "tdc.", list(p.b_hat_inv), 2, lo=1e-9),
             tau=_numbers(t, "tau", "tdc.", list(p.tau), 2, lo=1e-6),
-            accel_filter_bandwidth=_number(t, "accel_filter_bandwidth", "tdc.", 40.0, lo=0.0,
-                                           lo_open=True),  # fmt: skip
+            accel_filter_bandwidth=_number(
+                t, "accel_filter_bandwidth", "tdc.", 40.0, lo=0.0, lo_open=True
+            ),  # fmt: skip
             outer=_outer(t, "tdc."),
         )
         accel_filter = t.get("accel_filter", False)

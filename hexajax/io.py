@@ -66,7 +66,10 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     names = list(window_names) if window_names else [f"window_{j}" for j in range(1, n)]
 
     def interval(j):
-        entry = {"t_start": _json_number(metrics.t_start[j]), "t_end": _json_number(metrics.t_end[j])}
+        entry = {
+            "t_start": _json_number(metrics.t_start[j]),
+            "t_end": _json_number(metrics.t_end[j]),
+        }
         entry.update({f: _json_number(np.asarray(getattr(metrics, f))[j]) for f in fields})
         return entry
 

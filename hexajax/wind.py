@@ -105,9 +105,9 @@ def _exp_moments(x, T):
 def dryden_step(state, noise, wind: Wind, altitude, airspeed, dt):
     """One exact step of the Dryden shaping filters.
 
-    State (5-tuple): x_u (unit variance AR(1)), and for v and w the pair (z1, z2) of the second-order
-    filter with a double pole at −V/L, scaled so that each pair has stationary covariance
-    [[1/2, 1/4], [1/4, 1/4]] (unit-intensity white noise input, time measured in L/V).
+    State (5-tuple): x_u (unit variance AR(1)), and for v and w the pair (z1, z2) of the
+    second-order filter with a double pole at −V/L, scaled so that each pair has stationary
+    covariance [[1/2, 1/4], [1/4, 1/4]] (unit-intensity white noise input, time in units of L/V).
     ``noise``: 5 standard normals. Returns (new_state, (u, v, w) in wind axes [m/s]).
     """
     (su, sv, sw), (lu, lv, lw) = dryden_scales(wind, altitude)

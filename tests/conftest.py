@@ -1,4 +1,4 @@
-"""Strict numerics for the whole suite: float64 (tight tolerances) and no implicit rank promotion."""
+"""Strict numerics for the whole suite: float64 (tight tolerances), no implicit rank promotion."""
 
 import jax
 

@@ -1,4 +1,4 @@
-"""CLI: one-line errors with exit status 2, no overwrite without --force, outputs a user can load."""
+"""CLI: one-line errors (exit status 2), no overwrite without --force, loadable outputs."""
 
 import json
 import subprocess
@@ -75,7 +75,9 @@ def test_example_config_equals_the_built_in_default():
 
 def test_simulate_writes_outputs_and_refuses_to_overwrite(tmp_path, capsys):
     config = tmp_path / "short.toml"
-    config.write_text('duration = 12.0\nwindows = [6.0, 10.0, 12.0]\n[wind]\nturbulence = "light"\n')
+    config.write_text(
+        'duration = 12.0\nwindows = [6.0, 10.0, 12.0]\n[wind]\nturbulence = "light"\n'
+    )
     out = tmp_path / "run"
     assert main(["simulate", "--config", str(config), "--out", str(out)]) == 0
     assert "no crash" in capsys.readouterr().out
