@@ -1,4 +1,4 @@
-"""Command-line interface: ``hexajax simulate``.
+"""Command-line interface: ``hexajax simulate`` and ``hexajax reproduce``.
 
 Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
 """
@@ -73,6 +73,23 @@ def _simulate(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from hexajax.reproduce import reproduce
+
+    if not (args.duration > 0 and args.duration <= 600):
+        raise ConfigError(f"--duration: must be > 0 and <= 600 s, got {args.duration:g}")
+    out = Path(args.out) if args.out else _default_out("reproduce")
+    if out.exists() and not args.force:
+        raise OutputExistsError(f"--out: {out} already exists (use --force to overwrite it)")
+    print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
+          flush=True)  # fmt: skip
+    rows = reproduce(out, args.duration, force=args.force)
+    for row in rows:
+        print(f"[{'held' if row['held'] else 'NOT held'}] {row['claim']}")
+    print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hexajax", description="Fault-tolerant hexacopter simulation (JAX).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -84,6 +101,13 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="trajectory table")
     s.add_argument("--force", action="store_true", help="overwrite an existing --out")
     s.set_defaults(run=_simulate)
+    r = sub.add_parser(
+        "reproduce", help="the paper's §4 example: TDC vs PID, with and without wind"
+    )
+    r.add_argument("--duration", type=float, default=50.0, help="flight length [s] (default 50)")
+    r.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
+    r.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    r.set_defaults(run=_reproduce)
     return p
 
 

@@ -56,7 +56,8 @@ def _json_number(x):
 
 def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     """Metrics of one flight as plain JSON: ``overall`` plus a list of ``windows``; an infinite
-    recovery or crash time (never recovered / never crashed) becomes null."""
+    recovery or crash time (never recovered / never crashed) becomes null, and so do the figures
+    of a window that the flight's duration cut to nothing."""
     fields = [
         "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
         "tracking_cost", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
@@ -70,7 +71,10 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
             "t_start": _json_number(metrics.t_start[j]),
             "t_end": _json_number(metrics.t_end[j]),
         }
-        entry.update({f: _json_number(np.asarray(getattr(metrics, f))[j]) for f in fields})
+        empty = float(metrics.t_end[j]) <= float(metrics.t_start[j])  # window cut by the duration
+        entry.update(
+            {f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j]) for f in fields}
+        )
         return entry
 
     return {

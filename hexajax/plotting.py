@@ -91,3 +91,44 @@ def wind_components(traj, title=""):
 def save(fig, path):
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+def paper_states(traj, onsets, title=""):
+    """Figs. 10–13 layout: longitudinal (q, θ, h) left, lateral/directional (p, φ, r, ψ) right."""
+    t = np.asarray(traj.t)
+    euler = np.asarray(traj.euler) * RAD2DEG
+    cmd = np.asarray(traj.command)
+    rates = np.asarray(traj.body_rates)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(4, 2, figsize=(7.0, 7.0), sharex=True)
+        left = [
+            ([(rates[:, 1], "q")], "q [rad/s]"),
+            ([(euler[:, 1], "θ"), (cmd[:, 2] * RAD2DEG, "θ command")], "θ [deg]"),
+            ([(np.asarray(traj.position)[:, 2], "h"), (cmd[:, 0], "h command")], "h [m]"),
+        ]
+        right = [
+            ([(rates[:, 0], "p")], "p [rad/s]"),
+            ([(euler[:, 0], "φ"), (cmd[:, 1] * RAD2DEG, "φ command")], "φ [deg]"),
+            ([(rates[:, 2], "r")], "r [rad/s]"),
+            ([(euler[:, 2], "ψ")], "ψ [deg]"),
+        ]
+        for col, panels in ((0, left), (1, right)):
+            for row, (lines, label) in enumerate(panels):
+                ax = axes[row, col]
+                for k, (y, name) in enumerate(lines):
+                    ax.plot(t, y, label=name, color=f"C{k}",
+                            linestyle="--" if "command" in name else "-")  # fmt: skip
+                ax.set_ylabel(label)
+                if len(lines) > 1:
+                    ax.legend(loc="best")
+                _mark(ax, onsets)
+        axes[3, 0].axis("off")
+        axes[2, 0].xaxis.set_tick_params(labelbottom=True)
+        axes[2, 0].set_xlabel("time [s]")
+        axes[3, 1].set_xlabel("time [s]")
+        axes[0, 0].set_title("longitudinal")
+        axes[0, 1].set_title("lateral / directional")
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+    return fig

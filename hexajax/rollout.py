@@ -46,10 +46,12 @@ from hexajax.vehicle import VehicleParams
 from hexajax.wind import (
     N_NOISE,
     Wind,
+    WindFrame,
     dryden_step,
     mean_wind,
     stationary_dryden_state,
     turbulence_to_inertial,
+    wind_frame,
 )
 
 NOISE_BLOCK = 100  # steps per block of turbulence noise
@@ -115,13 +117,13 @@ def _sample(t, body: Body, rotor_cmd, wind, command, health, crashed):
     )
 
 
-def _turbulent_wind(wind: Wind, dryden, noise, t, body: Body, dt):
+def _turbulent_wind(wind: Wind, frame: WindFrame, dryden, noise, t, body: Body, dt):
     """Total inertial wind (3-tuple) over the step, and the new turbulence filter state."""
-    w_mean = mean_wind(wind, t, body.position[2])
+    w_mean = mean_wind(wind, t, body.position[2], frame)
     rel = vec.sub(body.velocity, w_mean)
     airspeed = jnp.sqrt(vec.dot(rel, rel) + 1e-18)
     dryden, turb = dryden_step(dryden, noise, wind, body.position[2], airspeed, dt)
-    return vec.add(w_mean, turbulence_to_inertial(wind, turb)), dryden
+    return vec.add(w_mean, turbulence_to_inertial(wind, turb, frame)), dryden
 
 
 def _block_noise(key, index, dtype):
@@ -161,6 +163,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
     model = vehicle  # what the controller knows
     flown = flown_vehicle(vehicle, scenario)
     alloc = Allocator.for_vehicle(model)
+    frame = wind_frame(scenario.wind)
     hubs = hub_positions(flown)
     integrate = get_integrator(integrator)
     n_rotors = vehicle.n_rotors
@@ -178,7 +181,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
         memory, rotor_cmd, saturated = control_step(
             controller, c.memory, meas, cmd, model, alloc, dt
         )
-        wind, dryden = _turbulent_wind(scenario.wind, c.dryden, noise, t, c.state, dt)
+        wind, dryden = _turbulent_wind(scenario.wind, frame, c.dryden, noise, t, c.state, dt)
         target = motor_target(scenario.faults, t, rotor_cmd, flown.rotor_speed_max)
 
         def deriv(b):
@@ -320,6 +323,7 @@ def member(tree, i: int):
 def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
     integrate = get_integrator(integrator)
     hubs = hub_positions(vehicle)
+    frame = wind_frame(wind)
     dtype = commands.dtype
     key_init, key_noise = jax.random.split(key)
     n_rotors = vehicle.n_rotors
@@ -328,7 +332,7 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         state, dryden, k = carry
         cmd, noise = inputs
         t = k.astype(dtype) * dt
-        w, dryden = _turbulent_wind(wind, dryden, noise, t, state, dt)
+        w, dryden = _turbulent_wind(wind, frame, dryden, noise, t, state, dt)
         limit = vehicle.rotor_speed_max
         target = tuple(jnp.clip(cmd[i], -limit, limit) for i in range(n_rotors))
 

@@ -60,10 +60,28 @@ class Wind:
         )
 
 
-def shear_speed(wind: Wind, altitude):
+@pytree_dataclass
+class WindFrame:
+    """Constants of one flight's wind, computed once before the rollout (not per step)."""
+
+    cos_heading: jnp.ndarray
+    sin_heading: jnp.ndarray
+    shear_scale: jnp.ndarray  # W20 / ln(20 ft / z0)
+
+
+def wind_frame(wind: Wind) -> WindFrame:
+    return WindFrame(
+        jnp.cos(wind.direction),
+        jnp.sin(wind.direction),
+        wind.shear_w20 / jnp.log(20.0 / wind.shear_z0_ft),
+    )
+
+
+def shear_speed(wind: Wind, altitude, frame: WindFrame | None = None):
     """Log-law mean wind speed [m/s] at ``altitude`` [m] (held below 3 ft, above 1000 ft)."""
+    frame = frame if frame is not None else wind_frame(wind)
     h_ft = jnp.clip(altitude / FT, 3.0, 1000.0)
-    return wind.shear_w20 * jnp.log(h_ft / wind.shear_z0_ft) / jnp.log(20.0 / wind.shear_z0_ft)
+    return frame.shear_scale * jnp.log(h_ft / wind.shear_z0_ft)
 
 
 def gust_velocity(wind: Wind, t):
@@ -73,11 +91,12 @@ def gust_velocity(wind: Wind, t):
     return tuple(wind.gust_amplitude[i] * shape for i in range(3))
 
 
-def mean_wind(wind: Wind, t, altitude) -> tuple:
+def mean_wind(wind: Wind, t, altitude, frame: WindFrame | None = None) -> tuple:
     """Shear + gust, inertial components (wx, wy, wz) [m/s]."""
-    u = shear_speed(wind, altitude)
+    frame = frame if frame is not None else wind_frame(wind)
+    u = shear_speed(wind, altitude, frame)
     gust = gust_velocity(wind, t)
-    return (u * jnp.cos(wind.direction) + gust[0], u * jnp.sin(wind.direction) + gust[1], gust[2])
+    return (u * frame.cos_heading + gust[0], u * frame.sin_heading + gust[1], gust[2])
 
 
 def dryden_scales(wind: Wind, altitude):
@@ -144,7 +163,8 @@ def stationary_dryden_state(unit_normal):
     return (e[0], c * e[1], 0.5 * c * (e[1] + e[2]), c * e[3], 0.5 * c * (e[3] + e[4]))
 
 
-def turbulence_to_inertial(wind: Wind, turb):
+def turbulence_to_inertial(wind: Wind, turb, frame: WindFrame | None = None):
     """Rotate (u, v, w) from wind axes to inertial components."""
-    c, s = jnp.cos(wind.direction), jnp.sin(wind.direction)
+    frame = frame if frame is not None else wind_frame(wind)
+    c, s = frame.cos_heading, frame.sin_heading
     return (c * turb[0] - s * turb[1], s * turb[0] + c * turb[1], turb[2])

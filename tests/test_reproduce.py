@@ -1,0 +1,62 @@
+"""The paper reproduction: end to end in a short version, qualitative checks on the full flight."""
+
+import json
+
+import pytest
+
+from hexajax.cli import main
+from hexajax.reproduce import RUNS, WINDOW_NAMES, claims, fly, metrics_table
+
+WINDOW_KEYS = {
+    "name", "t_start", "t_end", "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
+    "pitch_max_abs_deg", "altitude_max_dev_m", "recovery_time_s",
+}  # fmt: skip
+
+
+def test_short_reproduction_end_to_end(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--duration", "12", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == set(RUNS)
+    for run in metrics.values():
+        assert {"crashed", "crash_time_s", "yaw_rate_final_rad_s", "windows"} <= set(run)
+        assert [w["name"] for w in run["windows"]] == list(WINDOW_NAMES)
+        for w in run["windows"]:
+            assert WINDOW_KEYS <= set(w)
+    assert metrics["tdc_wind"]["windows"][0]["t_start"] == 6.0
+    report = (out / "REPORT.md").read_text()
+    assert report.count("| yes |") + report.count("| no |") == 5
+    figures = {p.name for p in out.glob("*.png")}
+    assert figures == {
+        "fig05_fault_profiles.png",
+        "fig10_11_pid_calm.png",
+        "fig12_13_tdc_wind.png",
+        "fig14_tdc_rotor_speeds.png",
+        "fig15_wind.png",
+    }
+    capsys.readouterr()
+    assert main(["reproduce", "--duration", "12", "--out", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def full_flight():
+    return metrics_table(fly(50.0, decimation=10))
+
+
+@pytest.mark.slow
+def test_full_scenario_qualitative(full_flight):
+    m = full_flight
+    spans = [(w["t_start"], w["t_end"]) for w in m["tdc_wind"]["windows"]]
+    assert spans == [(6.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0)]
+    # PID loses attitude after the first F1 fault (calm and windy).
+    for run in ("pid_calm", "pid_wind"):
+        assert m[run]["crashed"] and 10.0 < m[run]["crash_time_s"] < 20.0
+        assert m[run]["windows"][1]["roll_max_abs_deg"] > 10.0
+    # TDC survives the whole sequence, in calm air and in wind, and recovers from both F1 faults.
+    for run in ("tdc_wind", "tdc_calm"):
+        assert not m[run]["crashed"]
+        for w in m[run]["windows"][1:3]:
+            assert w["recovery_time_s"] is not None and w["recovery_time_s"] < 5.0
+    rows = claims(m)
+    assert rows[1]["held"] and len(rows) == 5
