@@ -110,7 +110,7 @@ def paper_states(traj, onsets, title=""):
             ([(rates[:, 0], "p")], "p [rad/s]"),
             ([(euler[:, 0], "φ"), (cmd[:, 1] * RAD2DEG, "φ command")], "φ [deg]"),
             ([(rates[:, 2], "r")], "r [rad/s]"),
-            ([(euler[:, 2], "ψ")], "ψ [deg]"),
+            ([(np.degrees(np.unwrap(np.asarray(traj.euler)[:, 2])), "ψ")], "ψ (unwrapped) [deg]"),
         ]
         for col, panels in ((0, left), (1, right)):
             for row, (lines, label) in enumerate(panels):
