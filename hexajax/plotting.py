@@ -25,12 +25,25 @@ def _mark(ax, onsets):
         ax.axvline(o, color="tab:red", linestyle=":", linewidth=0.8)
 
 
+def _signals(traj):
+    """(t [s], Euler angles [deg], commands [alt m, roll, pitch, yaw rad], body rates [rad/s])."""
+    return (np.asarray(traj.t), np.asarray(traj.euler) * RAD2DEG, np.asarray(traj.command),
+            np.asarray(traj.body_rates))  # fmt: skip
+
+
+def _panel(ax, t, lines, label, onsets, legend=True):
+    """Plot (signal, name) pairs, commands dashed, with fault onsets marked."""
+    for k, (y, name) in enumerate(lines):
+        ax.plot(t, y, label=name, color=f"C{k}", linestyle="--" if "command" in name else "-")
+    ax.set_ylabel(label)
+    if legend:
+        ax.legend(loc="best", ncol=3)
+    _mark(ax, onsets)
+
+
 def time_history(traj, onsets, title=""):
-    """Roll, pitch (with commands), altitude (with command), body rates and yaw."""
-    t = np.asarray(traj.t)
-    euler = np.asarray(traj.euler) * RAD2DEG
-    cmd = np.asarray(traj.command)
-    rates = np.asarray(traj.body_rates)
+    """Roll, pitch (with commands), altitude (with command) and body rates."""
+    t, euler, cmd, rates = _signals(traj)
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(4, 1, figsize=(6.5, 7.0), sharex=True)
         panels = [
@@ -42,12 +55,7 @@ def time_history(traj, onsets, title=""):
              "body rates [rad/s]"),
         ]  # fmt: skip
         for ax, lines, label in panels:
-            for k, (y, name) in enumerate(lines):
-                ax.plot(t, y, label=name, linestyle="--" if "command" in name else "-",
-                        color=f"C{k}")  # fmt: skip
-            ax.set_ylabel(label)
-            ax.legend(loc="best", ncol=3)
-            _mark(ax, onsets)
+            _panel(ax, t, lines, label, onsets)
         axes[-1].set_xlabel("time [s]")
         if title:
             axes[0].set_title(title)
@@ -95,10 +103,7 @@ def save(fig, path):
 
 def paper_states(traj, onsets, title=""):
     """Figs. 10–13 layout: longitudinal (q, θ, h) left, lateral/directional (p, φ, r, ψ) right."""
-    t = np.asarray(traj.t)
-    euler = np.asarray(traj.euler) * RAD2DEG
-    cmd = np.asarray(traj.command)
-    rates = np.asarray(traj.body_rates)
+    t, euler, cmd, rates = _signals(traj)
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(4, 2, figsize=(7.0, 7.0), sharex=True)
         left = [
@@ -110,18 +115,11 @@ def paper_states(traj, onsets, title=""):
             ([(rates[:, 0], "p")], "p [rad/s]"),
             ([(euler[:, 0], "φ"), (cmd[:, 1] * RAD2DEG, "φ command")], "φ [deg]"),
             ([(rates[:, 2], "r")], "r [rad/s]"),
-            ([(np.degrees(np.unwrap(np.asarray(traj.euler)[:, 2])), "ψ")], "ψ (unwrapped) [deg]"),
+            ([(np.degrees(np.unwrap(np.radians(euler[:, 2]))), "ψ")], "ψ (unwrapped) [deg]"),
         ]
         for col, panels in ((0, left), (1, right)):
             for row, (lines, label) in enumerate(panels):
-                ax = axes[row, col]
-                for k, (y, name) in enumerate(lines):
-                    ax.plot(t, y, label=name, color=f"C{k}",
-                            linestyle="--" if "command" in name else "-")  # fmt: skip
-                ax.set_ylabel(label)
-                if len(lines) > 1:
-                    ax.legend(loc="best")
-                _mark(ax, onsets)
+                _panel(axes[row, col], t, lines, label, onsets, legend=len(lines) > 1)
         axes[3, 0].axis("off")
         axes[2, 0].xaxis.set_tick_params(labelbottom=True)
         axes[2, 0].set_xlabel("time [s]")
