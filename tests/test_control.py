@@ -73,6 +73,12 @@ def test_indi_form_tolerates_a_much_larger_ratio():
     assert _scalar_loop_growth(3.0, "actuator_model", accel_filter=True) < 1.0
 
 
+def test_filtered_acceleration_with_the_command_form_loses_most_of_the_margin():
+    # The filtered estimate lags u(t−L): the stable range shrinks to B·B̂⁻¹ ≲ 0.6.
+    assert _scalar_loop_growth(0.4, "command", accel_filter=True) < 1.0
+    assert _scalar_loop_growth(1.0, "command", accel_filter=True) > 1.0
+
+
 def test_unknown_delayed_input_is_rejected():
     with pytest.raises(ValueError, match="delayed_input"):
         hj.TDC(hj.TDCGains.paper(V), delayed_input="bogus")

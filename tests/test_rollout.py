@@ -144,3 +144,11 @@ def test_simulate_compiles_once_for_new_values():
     size = _simulate_jit._cache_size()
     hj.simulate(V, TDC, _scenario(4, 0.2, 2.0, 1.0), jax.random.PRNGKey(5))
     assert _simulate_jit._cache_size() == size
+
+
+def test_bad_python_arguments_are_rejected_before_tracing():
+    sc = _scenario()
+    with pytest.raises(ValueError, match="integrator: unknown 'rk45'; allowed: rk4, euler"):
+        hj.simulate(V, TDC, sc, integrator="rk45")
+    with pytest.raises(ValueError, match="decimation"):
+        hj.simulate(V, TDC, sc, decimation=0)
