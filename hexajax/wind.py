@@ -104,8 +104,9 @@ def dryden_scales(wind: Wind, altitude):
     h = jnp.clip(altitude / FT, 10.0, 1000.0)
     base = 0.177 + 0.000823 * h
     sigma_w = 0.1 * wind.turbulence_w20
-    sigma_uv = sigma_w / base**0.4
-    length_uv = h / base**1.2 * FT
+    log_base = jnp.log(base)  # one log for both powers
+    sigma_uv = sigma_w * jnp.exp(-0.4 * log_base)
+    length_uv = h * jnp.exp(-1.2 * log_base) * FT
     return (sigma_uv, sigma_uv, sigma_w), (length_uv, length_uv, h * FT)
 
 
