@@ -64,13 +64,16 @@ def quat_to_euler(q: jnp.ndarray) -> jnp.ndarray:
     return jnp.stack(euler_components(tuple(q[..., i] for i in range(4))), axis=-1)
 
 
-def euler_rate_components(euler, omega):
-    """(φ̇, θ̇, ψ̇) from Euler angles (φ, θ, ...) and body rates (p, q, r) (ZYX kinematics)."""
-    roll, pitch = euler[0], euler[1]
+def euler_rate_components(euler, omega, trig=None):
+    """(φ̇, θ̇, ψ̇) from Euler angles (φ, θ, ...) and body rates (p, q, r) (ZYX kinematics).
+
+    ``trig``: optional precomputed (sin φ, cos φ, sin θ, cos θ).
+    """
     p, q, r = omega[0], omega[1], omega[2]
-    sr, cr = jnp.sin(roll), jnp.cos(roll)
-    cp = jnp.cos(pitch)
-    tp = jnp.sin(pitch) / cp
+    if trig is None:
+        trig = (jnp.sin(euler[0]), jnp.cos(euler[0]), jnp.sin(euler[1]), jnp.cos(euler[1]))
+    sr, cr, sp, cp = trig
+    tp = sp / cp
     return p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp
 
 

@@ -39,7 +39,9 @@ def _scalar_loop_growth(ratio, delayed_input, accel_filter=False, n_steps=3000):
     cmd = Command(zero, zero, zero, zero)
 
     def meas(x):
-        return Measurement((zero, x[0], zero), (zero, x[1], zero), (zero, x[1], zero), zero, zero)
+        return Measurement(
+            (zero, x[0], zero), (zero, x[1], zero), (zero, x[1], zero), zero, zero, zero + 1.0
+        )
 
     x0 = jnp.array([0.0, 0.1, 0.0])
 

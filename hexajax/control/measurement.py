@@ -18,6 +18,7 @@ class Measurement:
     body_rates: tuple  # (p, q, r) [rad/s]
     altitude: jnp.ndarray  # [m]
     climb_rate: jnp.ndarray  # [m/s]
+    cos_tilt: jnp.ndarray  # cos φ cos θ: body z · inertial z
 
 
 @pytree_dataclass
@@ -30,12 +31,25 @@ class Command:
 
 def measure(body: Body) -> Measurement:
     euler = euler_components(body.quaternion)
+    # sin/cos of roll and pitch straight from the rotation matrix (no trigonometric calls):
+    # R[2] = (−sθ, sφ cθ, cφ cθ).
+    w, x, y, z = body.quaternion
+    sin_roll_cos_pitch = 2 * (y * z + w * x)
+    cos_roll_cos_pitch = 1 - 2 * (x * x + y * y)
+    cos_pitch = jnp.sqrt(sin_roll_cos_pitch**2 + cos_roll_cos_pitch**2)
+    trig = (
+        sin_roll_cos_pitch / cos_pitch,
+        cos_roll_cos_pitch / cos_pitch,
+        2 * (w * y - x * z),
+        cos_pitch,
+    )
     return Measurement(
         euler=euler,
-        euler_rate=euler_rate_components(euler, body.body_rates),
+        euler_rate=euler_rate_components(euler, body.body_rates, trig),
         body_rates=body.body_rates,
         altitude=body.position[2],
         climb_rate=body.velocity[2],
+        cos_tilt=cos_roll_cos_pitch,
     )
 
 

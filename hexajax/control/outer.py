@@ -49,7 +49,7 @@ def heave_yaw(g: OuterGains, mem: OuterMemory, meas, cmd, mass, gravity, inertia
     i_max = CLIMB_INTEGRAL_ACCEL_MAX / jnp.maximum(g.climb_ki, 1e-6)
     climb_int = jnp.clip(mem.climb_integral + climb_err * dt, -i_max, i_max)
     accel = g.climb_kp * climb_err + g.climb_ki * climb_int
-    tilt = jnp.maximum(jnp.cos(meas.euler[0]) * jnp.cos(meas.euler[1]), 0.5)
+    tilt = jnp.maximum(meas.cos_tilt, 0.5)
     thrust = mass * (gravity + accel) / tilt
 
     rate_cmd = jnp.clip(
