@@ -164,6 +164,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
     flown = flown_vehicle(vehicle, scenario)
     alloc = Allocator.for_vehicle(model)
     frame = wind_frame(scenario.wind)
+    coeffs = controller.prepare(model, dt)
     hubs = hub_positions(flown)
     integrate = get_integrator(integrator)
     n_rotors = vehicle.n_rotors
@@ -179,7 +180,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
         meas = measure(c.state)
         cmd = scenario.commands.at(t)
         memory, rotor_cmd, saturated = control_step(
-            controller, c.memory, meas, cmd, model, alloc, dt
+            controller, coeffs, c.memory, meas, cmd, model, alloc, dt
         )
         wind, dryden = _turbulent_wind(scenario.wind, frame, c.dryden, noise, t, c.state, dt)
         target = motor_target(scenario.faults, t, rotor_cmd, flown.rotor_speed_max)

@@ -47,11 +47,12 @@ def _scalar_loop_growth(ratio, delayed_input, accel_filter=False, n_steps=3000):
 
     def step(carry, _):
         x, mem = carry
-        mem, demand = tdc.attitude(mem, meas(x), cmd, V, DT)
+        mem, demand = tdc.attitude(mem, coeffs, meas(x), cmd, DT)
         mem = tdc.record(mem, demand)
         x = phi @ x + gamma * demand[1]
         return (x, mem), jnp.abs(x[1])
 
+    coeffs = tdc.prepare(V, DT)
     mem0 = tdc.init_memory(meas(x0), cmd)
     _, rates = jax.lax.scan(step, (x0, mem0), None, length=n_steps)
     return float(jnp.max(rates[-500:])) / 0.1

@@ -25,6 +25,7 @@ def init_memory(controller, meas: Measurement, cmd: Command) -> ControllerMemory
 
 def control_step(
     controller,
+    coeffs,
     mem: ControllerMemory,
     meas: Measurement,
     cmd: Command,
@@ -32,8 +33,11 @@ def control_step(
     alloc: Allocator,
     dt,
 ):
-    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag)."""
-    att_mem, moments = controller.attitude(mem.attitude, meas, cmd, model, dt)
+    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag).
+
+    ``coeffs`` is ``controller.prepare(model, dt)``, computed once per rollout.
+    """
+    att_mem, moments = controller.attitude(mem.attitude, coeffs, meas, cmd, dt)
     outer_mem, thrust, yaw_moment = heave_yaw(
         controller.gains.outer,
         mem.outer,

@@ -57,7 +57,11 @@ class PID:
     def init_memory(self, meas, cmd) -> PIDMemory:
         return PIDMemory(jnp.zeros_like(roll_pitch(meas.euler)))
 
-    def attitude(self, mem: PIDMemory, meas, cmd, model: VehicleParams, dt):
+    def prepare(self, model: VehicleParams, dt) -> dict:
+        del model, dt
+        return {}
+
+    def attitude(self, mem: PIDMemory, coeffs: dict, meas, cmd, dt):
         g = self.gains
         error = jnp.stack([cmd.roll, cmd.pitch]) - roll_pitch(meas.euler)
         integral = mem.integral + error * dt

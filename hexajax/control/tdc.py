@@ -93,21 +93,33 @@ class TDC:
         zeros = jnp.zeros_like(angles)
         return TDCMemory(angles, roll_pitch(meas.euler_rate), zeros, zeros, zeros)
 
-    def attitude(self, mem: TDCMemory, meas, cmd, model: VehicleParams, dt):
-        """Roll/pitch moment demand (2,) [N m]; returns (memory, demand)."""
+    def prepare(self, model: VehicleParams, dt) -> dict:
+        """Filter coefficients of one rollout, computed once before the scan."""
+        g = self.gains
+        return dict(
+            command=1.0 - jnp.exp(-jnp.asarray(g.tau) * dt),
+            rate=1.0 - jnp.exp(-g.accel_filter_bandwidth * dt) if self.accel_filter else 1.0,
+            lag=1.0 - jnp.exp(-model.motor_bandwidth * dt),
+        )
+
+    def attitude(self, mem: TDCMemory, coeffs: dict, meas, cmd, dt):
+        """Roll/pitch moment demand (2,) [N m]; returns (memory, demand).
+
+        ``coeffs`` is ``self.prepare(model, dt)``.
+        """
         g = self.gains
         target = jnp.stack([cmd.roll, cmd.pitch])
-        command = mem.command + (1.0 - jnp.exp(-g.tau * dt)) * (target - mem.command)
+        command = mem.command + coeffs["command"] * (target - mem.command)
         angle, rate = roll_pitch(meas.euler), roll_pitch(meas.euler_rate)
 
-        beta = 1.0 - jnp.exp(-g.accel_filter_bandwidth * dt) if self.accel_filter else 1.0
+        beta = coeffs["rate"]
         rate_f = mem.rate + beta * (rate - mem.rate)
         accel = (rate_f - mem.rate) / dt
 
         if self.delayed_input == "command":
             u_model, u_sync, u_ref = mem.u_model, mem.u_sync, mem.u_prev
         else:
-            lag = 1.0 - jnp.exp(-model.motor_bandwidth * dt)
+            lag = coeffs["lag"]
             u_model = mem.u_model + lag * (mem.u_prev - mem.u_model)
             u_sync = mem.u_sync + beta * (u_model - mem.u_sync)
             u_ref = u_sync
