@@ -11,11 +11,6 @@ def safe_sqrt(x, eps: float = 1e-12):
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
 
 
-def safe_norm(v, eps: float = 1e-9):
-    """‖v‖ over the last axis with a finite gradient at v = 0."""
-    return jnp.sqrt(jnp.sum(v * v, axis=-1) + eps * eps)
-
-
 def safe_divide(num, den, eps: float = 1e-12, fill=jnp.inf):
     """num/den where |den| > eps, else ``fill``; no NaN in value or gradient."""
     ok = jnp.abs(den) > eps

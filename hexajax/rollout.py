@@ -25,11 +25,11 @@ from hexajax.dynamics import (
     State,
     body_derivative,
     hub_positions,
-    initial_state,
     renormalize,
     to_body,
     to_state,
 )
+from hexajax.dynamics import initial_state as hover_state
 from hexajax.faults import motor_target, rotor_health
 from hexajax.integrators import get_integrator
 from hexajax.metrics import (
@@ -379,7 +379,7 @@ def simulate_open_loop(
         )
     if not dt > 0:
         raise ValueError(f"dt: must be > 0, got {dt}")
-    state0 = initial_state if initial_state is not None else _hover(vehicle)
+    state0 = initial_state if initial_state is not None else hover_state(vehicle)
     return _open_loop_jit(
         vehicle,
         commands,
@@ -389,7 +389,3 @@ def simulate_open_loop(
         _default_key(key),
         integrator,
     )
-
-
-def _hover(vehicle):
-    return initial_state(vehicle)

@@ -12,20 +12,6 @@ import jax.numpy as jnp
 from hexajax.vec import quat_rotation
 
 
-def quat_multiply(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Hamilton product ``a ⊗ b`` of two (4,) quaternions [w, x, y, z]."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return jnp.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
 def quat_to_matrix(q: jnp.ndarray) -> jnp.ndarray:
     """(3, 3) rotation matrix body→inertial of a unit quaternion (4,)."""
     return jnp.array(quat_rotation(tuple(q[i] for i in range(4))))
@@ -75,11 +61,6 @@ def euler_rate_components(euler, omega, trig=None):
     sr, cr, sp, cp = trig
     tp = sp / cp
     return p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp
-
-
-def euler_rates(euler: jnp.ndarray, omega: jnp.ndarray) -> jnp.ndarray:
-    """Euler-angle rates [φ̇, θ̇, ψ̇] from body rates ``omega`` = [p, q, r]."""
-    return jnp.stack(euler_rate_components(euler, omega))
 
 
 def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:
