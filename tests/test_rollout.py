@@ -152,3 +152,13 @@ def test_bad_python_arguments_are_rejected_before_tracing():
         hj.simulate(V, TDC, sc, integrator="rk45")
     with pytest.raises(ValueError, match="decimation"):
         hj.simulate(V, TDC, sc, decimation=0)
+
+
+def test_stack_rejects_members_that_cannot_share_a_compile():
+    with pytest.raises(ValueError, match="static fields"):
+        hj.stack([_scenario(duration=3.0), _scenario(duration=4.0)])
+    two_faults = dataclasses.replace(
+        _scenario(), faults=hj.Faults.make([dict(motor=1, onset=1.0), dict(motor=2, onset=2.0)])
+    )
+    with pytest.raises(ValueError, match="different array shapes"):
+        hj.stack([_scenario(), two_faults])
