@@ -294,7 +294,9 @@ def simulate_ensemble(
 
     ``batched`` names the arguments that carry a leading member axis (any of vehicle, controller,
     scenario, key); the others are shared. ``keys`` is an (N, 2) array of PRNG keys (or a single
-    key when "key" is not batched). Returns stacked Metrics (record=False) or a stacked Trajectory.
+    key when "key" is not batched). Returns stacked Metrics (record=False) or a stacked Trajectory
+    (record=True keeps every step before decimating: memory grows as N × steps × ~45 floats, so
+    large ensembles should stream metrics only).
     Changing only values (not shapes, static options or N) reuses the compiled function.
     """
     unknown = set(batched) - set(BATCHABLE)
