@@ -1,4 +1,4 @@
-"""Command-line interface: ``hexajax simulate`` and ``hexajax reproduce``.
+"""Command-line interface: ``hexajax simulate``, ``hexajax reproduce``, ``hexajax acai``.
 
 Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
 """
@@ -90,6 +90,47 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _acai(args) -> int:
+    import json
+    import math
+
+    from hexajax.analysis import hover_acai, min_thrust_to_weight
+
+    try:
+        health = [float(x) for x in args.health.split(",")]
+    except ValueError:
+        raise ConfigError(
+            f"--health: expected 6 comma-separated numbers, got {args.health!r}"
+        ) from None
+    if len(health) != 6 or not all(0.0 <= h <= 1.0 for h in health):
+        raise ConfigError(f"--health: need 6 values in [0, 1] (one per rotor), got {args.health!r}")
+    for name in ("mass", "arm_length", "max_rotor_thrust", "moment_ratio"):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise ConfigError(f"--{name.replace('_', '-')}: must be > 0, got {value:g}")
+    vehicle = dict(layout_name=args.layout, mass=args.mass, arm_length=args.arm_length,
+                   moment_ratio=args.moment_ratio)  # fmt: skip
+    yaw = not args.no_yaw
+    index = float(
+        hover_acai(max_rotor_thrust=args.max_rotor_thrust, health=health, yaw=yaw, **vehicle)
+    )
+    tw = min_thrust_to_weight(health=health, yaw=yaw, **vehicle)
+    result = {
+        "layout": args.layout, "health": health, "yaw": not args.no_yaw, "acai": index,
+        "controllable": bool(index > 1e-9),
+        "min_thrust_to_weight_for_hover": None if math.isinf(tw) else tw,
+    }  # fmt: skip
+    if args.json:
+        print(json.dumps(result))
+    else:
+        axes = "T, L, M, N" if not args.no_yaw else "T, L, M (yaw given up)"
+        need = "none (never controllable)" if math.isinf(tw) else f"{tw:.3f}"
+        verdict = "controllable" if result["controllable"] else "NOT controllable"
+        print(f"ACAI ({axes}) = {index:.4f} -> {verdict}")
+        print(f"minimum thrust-to-weight for hover with this health: {need}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hexajax", description="Fault-tolerant hexacopter simulation (JAX).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -108,6 +149,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
     r.add_argument("--force", action="store_true", help="overwrite an existing --out")
     r.set_defaults(run=_reproduce)
+    a = sub.add_parser("acai", help="available control authority index of a rotor health state")
+    a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), default="PNPNPN")
+    a.add_argument("--mass", type=float, default=1.53, help="[kg]")
+    a.add_argument("--arm-length", type=float, default=0.215, help="[m]")
+    a.add_argument("--max-rotor-thrust", type=float, help="[N] (default b Ω_max² = 7.505 N)")
+    a.add_argument("--moment-ratio", type=float, help="d/b [m] (default 0.016)")
+    a.add_argument("--health", default="1,1,1,1,1,1", help="η per rotor, e.g. 1,1,0,1,1,1")
+    a.add_argument("--no-yaw", action="store_true", help="give up yaw (3-axis index)")
+    a.add_argument("--json", action="store_true", help="print JSON")
+    a.set_defaults(run=_acai)
     return p
 
 

@@ -1,0 +1,112 @@
+"""Controllability under rotor loss: the available control authority index (ACAI).
+
+Du, Quan, Yang & Cai (J. Guidance Control Dyn. 38(5), 2015), physics.md §7: with rotor forces
+f_i ∈ [0, η_i K_i] mapped by B_f to [T, L, M, N], ACAI is the signed distance from the hover
+point G = [m g, 0, 0, 0] to the boundary of the attainable set Ω = B_f U (a zonotope). It is
+computed without an LP from the facet normals: for each choice S of (rows − 1) columns of B_f
+with full rank, ξ is the unit normal of span(B_S) and
+
+    d_S = ½ Σ_{j∉S} |ξᵀ b_j| (f_max,j − f_min,j) − |ξᵀ (F_c − G)|,   F_c = B_f (f_min + f_max)/2,
+
+ACAI = min_S d_S. "Yaw given up" is the same on the [T, L, M] rows. ACAI > 0 (with full
+controllability rank, which rotor layouts of this kind have) means hover is controllable.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from hexajax.layout import layout
+
+DEGENERACY_TOL = 1e-9
+
+
+def force_effectiveness(arm_angles, spin_signs, arm_length, moment_ratio) -> np.ndarray:
+    """B_f (4, n): rotor forces [N] → [T [N], L, M, N [N m]]; moment_ratio = d/b [m]."""
+    a = np.asarray(arm_angles, float)
+    return np.stack(
+        [
+            np.ones_like(a),
+            arm_length * np.sin(a),
+            -arm_length * np.cos(a),
+            moment_ratio * np.asarray(spin_signs, float),
+        ]
+    )
+
+
+def _unit_normal(columns: np.ndarray) -> np.ndarray | None:
+    """Unit vector orthogonal to the (rows − 1) columns, or None if they are degenerate."""
+    u, s, _ = np.linalg.svd(columns, full_matrices=True)
+    if s[-1] < DEGENERACY_TOL * max(s[0], 1.0):
+        return None
+    return u[:, -1]
+
+
+def acai(b_f: np.ndarray, f_max: np.ndarray, weight: float, f_min=None) -> float:
+    """Available control authority index of the attainable set of B_f over [f_min, f_max] at the
+    hover point G = [weight, 0, ...] (same units as B_f · f)."""
+    rows, n = b_f.shape
+    f_max = np.asarray(f_max, float)
+    f_min = np.zeros(n) if f_min is None else np.asarray(f_min, float)
+    goal = np.zeros(rows)
+    goal[0] = weight
+    centre = b_f @ (0.5 * (f_min + f_max)) - goal
+    spans = f_max - f_min
+    best = math.inf
+    for subset in itertools.combinations(range(n), rows - 1):
+        xi = _unit_normal(b_f[:, subset])
+        if xi is None:
+            continue
+        others = [j for j in range(n) if j not in subset]
+        reach = 0.5 * sum(abs(xi @ b_f[:, j]) * spans[j] for j in others)
+        best = min(best, reach - abs(xi @ centre))
+    return best
+
+
+def hover_acai(
+    layout_name="PNPNPN",
+    mass=1.53,
+    arm_length=0.215,
+    max_rotor_thrust=None,
+    moment_ratio=None,
+    health=(1, 1, 1, 1, 1, 1),
+    yaw=True,
+    gravity=9.81,
+    arm_angles=None,
+    spin_signs=None,
+) -> float:
+    """ACAI [N, N m mixed as in Du et al.] of a multirotor in hover. Defaults: the default vehicle
+    (K = b Ω_max² = 7.505 N, d/b = 0.016 m)."""
+    if arm_angles is None:
+        arm_angles, spin_signs = layout(layout_name)
+    if max_rotor_thrust is None:
+        max_rotor_thrust = 8.54858e-6 * 937.0**2
+    if moment_ratio is None:
+        moment_ratio = 1.3678e-7 / 8.54858e-6
+    b_f = force_effectiveness(arm_angles, spin_signs, arm_length, moment_ratio)
+    if not yaw:
+        b_f = b_f[:3]
+    f_max = np.asarray(health, float) * max_rotor_thrust
+    return acai(b_f, f_max, mass * gravity)
+
+
+def min_thrust_to_weight(health=(1, 1, 1, 1, 1, 1), yaw=True, tol=1e-9, **vehicle) -> float:
+    """Smallest T/W (all rotors healthy: n K / m g) at which ACAI > 0, by bisection; inf if no
+    thrust is enough (ACAI is non-decreasing in K)."""
+    mass, gravity = vehicle.get("mass", 1.53), vehicle.get("gravity", 9.81)
+    n = len(health)
+
+    def index(tw):
+        k = tw * mass * gravity / n
+        return hover_acai(max_rotor_thrust=k, health=health, yaw=yaw, **vehicle)
+
+    lo, hi = 0.0, 100.0
+    if index(hi) <= tol:
+        return math.inf
+    while hi - lo > 1e-7:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if index(mid) > tol else (mid, hi)
+    return hi
