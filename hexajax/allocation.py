@@ -21,7 +21,6 @@ from hexajax.vehicle import VehicleParams, effectiveness_matrix
 class Allocator:
     """Precomputed allocation data for one (model) vehicle."""
 
-    gamma: jnp.ndarray  # (4, n)
     gamma_pinv: jnp.ndarray  # (n, 4)
     sq_min: jnp.ndarray  # Ω_min² [rad²/s²]
     sq_max: jnp.ndarray  # Ω_max²
@@ -33,7 +32,7 @@ class Allocator:
         pinv = gamma.T @ jnp.linalg.inv(gamma @ gamma.T)
         sq_max = vehicle.rotor_speed_max**2
         moment_limit = 0.5 * jnp.sum(jnp.abs(gamma[1:3]), axis=1) * sq_max
-        return cls(gamma, pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit)
+        return cls(pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit)
 
 
 def _largest_feasible_scale(base: tuple, direction: tuple, lo, hi):

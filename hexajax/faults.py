@@ -115,9 +115,10 @@ def rotor_health(faults: Faults, t, n_rotors: int):
     return tuple(gain), tuple(offset), tuple(sign)
 
 
-def motor_target(faults: Faults, t, rotor_command: tuple, rotor_speed_max) -> tuple:
-    """Rotor-speed targets [rad/s] the faulty motors drive towards, for commands [rad/s]."""
-    gains, offsets, signs = rotor_health(faults, t, len(rotor_command))
+def motor_target(health: tuple, rotor_command: tuple, rotor_speed_max) -> tuple:
+    """Rotor-speed targets [rad/s] the faulty motors drive towards, for commands [rad/s];
+    ``health`` is ``rotor_health(faults, t, n)``."""
+    gains, offsets, signs = health
     top = rotor_speed_max**2
     return tuple(
         s * safe_sqrt(jnp.clip(g * c * c + o * top, 0.0, top))

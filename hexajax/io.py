@@ -13,9 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax.metrics import Metrics
-
-RAD2DEG = 180.0 / math.pi
+from hexajax.metrics import RAD2DEG, Metrics
 
 
 def trajectory_frame(traj) -> pd.DataFrame:

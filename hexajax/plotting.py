@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import math
-
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-RAD2DEG = 180.0 / math.pi
+from hexajax.metrics import RAD2DEG  # noqa: E402
+
 STYLE = {"figure.dpi": 150, "font.size": 8, "axes.grid": True, "grid.alpha": 0.3,
          "lines.linewidth": 1.0, "legend.fontsize": 7}  # fmt: skip
 

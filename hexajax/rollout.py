@@ -183,7 +183,8 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
             controller, coeffs, c.memory, meas, cmd, model, alloc, dt
         )
         wind, dryden = _turbulent_wind(scenario.wind, frame, c.dryden, noise, t, c.state, dt)
-        target = motor_target(scenario.faults, t, rotor_cmd, flown.rotor_speed_max)
+        health = rotor_health(scenario.faults, t, n_rotors)
+        target = motor_target(health, rotor_cmd, flown.rotor_speed_max)
 
         def deriv(b):
             return body_derivative(b, flown, target, wind, hubs)
@@ -204,8 +205,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
                         c.step + 1)  # fmt: skip
         new_carry = _freeze(crashed, frozen, advanced)
         command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])
-        health = rotor_health(scenario.faults, t, n_rotors)[0]
-        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health, crashed)
+        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health[0], crashed)
 
     state0 = to_body(scenario.initial)
     meas0 = measure(state0)

@@ -33,7 +33,7 @@ def test_rotor_health_combines_entries():
     np.testing.assert_allclose(offset, [0, 0, 0, 0, -0.1, 0])
     np.testing.assert_array_equal(sign, [1, 1, 1, 1, 1, -1])
     cmd = (500.0,) * 6
-    target = np.array(motor_target(faults, 3.0, cmd, 937.0))
+    target = np.array(motor_target(rotor_health(faults, 3.0, 6), cmd, 937.0))
     assert target[1] == pytest.approx(250.0)
     assert target[4] == pytest.approx(math.sqrt(500.0**2 - 0.1 * 937.0**2))
     assert target[5] == pytest.approx(-500.0)
