@@ -10,9 +10,10 @@ roll/pitch authority of the healthy ones.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass
+from hexajax._pytree import pytree_dataclass, static_field
 from hexajax.numerics import safe_divide, safe_sqrt
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
@@ -25,14 +26,28 @@ class Allocator:
     sq_min: jnp.ndarray  # Ω_min² [rad²/s²]
     sq_max: jnp.ndarray  # Ω_max²
     moment_limit: jnp.ndarray  # (2,) bound on roll/pitch demands kept in memory [N m]
+    smoothing: float = static_field(default=0.0)  # > 0: smooth rotor limits (optimisation only)
 
     @classmethod
-    def for_vehicle(cls, vehicle: VehicleParams) -> Allocator:
+    def for_vehicle(cls, vehicle: VehicleParams, smoothing: float = 0.0) -> Allocator:
         gamma = effectiveness_matrix(vehicle)
         pinv = gamma.T @ jnp.linalg.inv(gamma @ gamma.T)
         sq_max = vehicle.rotor_speed_max**2
         moment_limit = 0.5 * jnp.sum(jnp.abs(gamma[1:3]), axis=1) * sq_max
-        return cls(pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit)
+        return cls(pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit, float(smoothing))
+
+    def limit(self, request):
+        """Clip a squared-speed request to [Ω_min², Ω_max²]; with ``smoothing`` = s a softplus
+        clip of width s·Ω_max² (equal to the hard clip far from the limits, smooth near them)."""
+        if not self.smoothing:
+            return jnp.clip(request, self.sq_min, self.sq_max)
+        width = self.smoothing * self.sq_max
+        soft = jax.nn.softplus
+        return (
+            self.sq_min
+            + width * soft((request - self.sq_min) / width)
+            - width * soft((request - self.sq_max) / width)
+        )
 
 
 def _largest_feasible_scale(base: tuple, direction: tuple, lo, hi):
@@ -58,7 +73,7 @@ def allocate_components(alloc: Allocator, thrust, roll_moment, pitch_moment, yaw
     commands = []
     for b, y in zip(base, yaw_part):
         request = b + s_yaw * y
-        squared = jnp.clip(request, alloc.sq_min, alloc.sq_max)
+        squared = alloc.limit(request)
         saturated = saturated | (jnp.abs(squared - request) > 1e-6 * alloc.sq_max)
         commands.append(safe_sqrt(squared))
     return tuple(commands), saturated

@@ -134,15 +134,20 @@ def _block_noise(key, index, dtype):
     return tuple(rows[i] for i in range(N_NOISE))
 
 
-def _run_blocks(step, carry, key, n_steps, record, dtype):
+def _run_blocks(step, carry, key, n_steps, record, dtype, remat=False):
     """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps; samples of every step when
-    ``record`` (None otherwise)."""
+    ``record`` (None otherwise). ``remat``: reverse-mode differentiation keeps only the carry at
+    block boundaries and recomputes each block's steps (memory ∝ blocks + NOISE_BLOCK steps
+    instead of all steps, for about one extra forward pass)."""
 
     def run(carry, index, length):
         noise = tuple(row[:length] for row in _block_noise(key, index, dtype))
         if record:
             return jax.lax.scan(step, carry, noise)
         return jax.lax.scan(lambda c, e: (step(c, e)[0], None), carry, noise)[0], None
+
+    if remat:
+        run = jax.checkpoint(run, static_argnums=(2,))
 
     n_blocks, tail = divmod(n_steps, NOISE_BLOCK)
     carry, samples = jax.lax.scan(
@@ -157,12 +162,15 @@ def _run_blocks(step, carry, key, n_steps, record, dtype):
     return carry, samples
 
 
-def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimation, record):
+def _rollout(
+    vehicle, controller, scenario: Scenario, key, integrator, decimation, record, remat=False,
+    smoothing=0.0,
+):  # fmt: skip
     dt, n_steps = scenario.dt, scenario.n_steps
     dtype = jnp.asarray(scenario.initial.position).dtype
     model = vehicle  # what the controller knows
     flown = flown_vehicle(vehicle, scenario)
-    alloc = Allocator.for_vehicle(model)
+    alloc = Allocator.for_vehicle(model, smoothing)
     frame = wind_frame(scenario.wind)
     coeffs = controller.prepare(model, dt)
     hubs = hub_positions(flown)
@@ -219,7 +227,7 @@ def _rollout(vehicle, controller, scenario: Scenario, key, integrator, decimatio
         airborne=state0.position[2] > AIRBORNE_ALTITUDE,
         step=jnp.zeros((), jnp.int32),
     )
-    carry, samples = _run_blocks(step, carry, key_noise, n_steps, record, dtype)
+    carry, samples = _run_blocks(step, carry, key_noise, n_steps, record, dtype, remat)
     # The last state has not been tested yet.
     ended = carry.crashed | crash_condition(carry.state, carry.airborne)
     crash_time = jnp.where(ended & ~carry.crashed, scenario.duration, carry.crash_time)
@@ -272,11 +280,29 @@ def simulate_metrics(vehicle, controller, scenario, key=None, *, integrator="rk4
 BATCHABLE = ("vehicle", "controller", "scenario", "key")
 
 
+def ensemble_rollout(
+    vehicle, controller, scenario, keys, *, batched, integrator="rk4", record=False,
+    decimation=1, remat=False, smoothing=0.0,
+):  # fmt: skip
+    """The traced (not jitted) ensemble rollout behind ``simulate_ensemble``, for use inside a
+    caller's own ``jit``/``grad`` (e.g. a tuning loss). ``batched`` is a tuple of argument
+    names with a leading member axis. ``remat`` recomputes blocks of steps in the backward pass
+    (bounded memory); ``smoothing`` > 0 replaces the allocator's hard rotor limits by smooth
+    ones of that relative width (for optimisation only: it changes the model)."""
+    axes = tuple(0 if name in batched else None for name in BATCHABLE)
+    run = functools.partial(
+        _rollout, integrator=integrator, decimation=decimation, record=record, remat=remat,
+        smoothing=smoothing,
+    )  # fmt: skip
+    return jax.vmap(run, in_axes=axes)(vehicle, controller, scenario, keys)
+
+
 @functools.partial(jax.jit, static_argnames=_STATIC + ("batched",))
 def _ensemble_jit(vehicle, controller, scenario, keys, integrator, decimation, record, batched):
-    axes = tuple(0 if name in batched else None for name in BATCHABLE)
-    run = functools.partial(_rollout, integrator=integrator, decimation=decimation, record=record)
-    return jax.vmap(run, in_axes=axes)(vehicle, controller, scenario, keys)
+    return ensemble_rollout(
+        vehicle, controller, scenario, keys, batched=batched, integrator=integrator,
+        record=record, decimation=decimation,
+    )  # fmt: skip
 
 
 def simulate_ensemble(

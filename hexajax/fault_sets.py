@@ -1,0 +1,119 @@
+"""Fault sets written as short strings, for configs, tables and sweeps.
+
+One fault is ``KIND:ROTOR[:VALUE][:incipient]`` (rotors 1-based):
+
+- ``F1:3``        rotor 3 dead (α = 0)
+- ``F2:4:0.5``    rotor 4 degraded to α = 0.5 (``F2:4:0.5:incipient``: at INCIPIENT_RATE)
+- ``F3:2:-0.1``   rotor 2 with a thrust offset of −0.1 Ω_max² (α = 1)
+- ``F4:5``        rotor 5 turning the wrong way
+
+Several faults are joined by ``+`` (``F1:3+F1:1``); they start ``spacing`` seconds apart, in
+the order written. ``none`` is the healthy vehicle.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from hexajax.faults import ABRUPT, INCIPIENT_RATE, Faults
+
+KINDS = ("F1", "F2", "F3", "F4")
+NONE = "none"
+
+
+class FaultSpecError(ValueError):
+    """A fault string that cannot be read; the message names the string and the rule."""
+
+
+def _fail(spec: str, why: str):
+    raise FaultSpecError(
+        f"fault {spec!r}: {why} (form KIND:ROTOR[:VALUE][:incipient], KIND one of "
+        f"{', '.join(KINDS)}, faults joined by '+', or 'none')"
+    )
+
+
+def _one(spec: str, n_rotors: int) -> dict:
+    parts = spec.strip().split(":")
+    kind = parts[0].upper()
+    if kind not in KINDS or len(parts) < 2:
+        _fail(spec, "unknown kind" if kind not in KINDS else "missing rotor")
+    incipient = parts[-1].lower() == "incipient"
+    if incipient:
+        parts = parts[:-1]
+    try:
+        rotor = int(parts[1])
+    except ValueError:
+        _fail(spec, "rotor must be an integer")
+    if not 1 <= rotor <= n_rotors:
+        _fail(spec, f"rotor must be 1..{n_rotors}, got {rotor}")
+    needs_value = kind in ("F2", "F3")
+    if len(parts) != (3 if needs_value else 2):
+        _fail(spec, f"{kind} takes {'one value' if needs_value else 'no value'}")
+    value = None
+    if needs_value:
+        try:
+            value = float(parts[2])
+        except ValueError:
+            _fail(spec, "value must be a number")
+    entry = dict(motor=rotor, alpha=0.0, offset=0.0, reversed=False,
+                 rate=INCIPIENT_RATE if incipient else ABRUPT)  # fmt: skip
+    if kind == "F2":
+        if not 0.0 <= value <= 1.0:
+            _fail(spec, f"α must be in [0, 1], got {value:g}")
+        entry["alpha"] = value
+    elif kind == "F3":
+        if not -1.0 <= value <= 0.0:
+            _fail(spec, f"offset must be in [-1, 0], got {value:g}")
+        entry.update(alpha=1.0, offset=value)
+    elif kind == "F4":
+        entry.update(alpha=1.0, reversed=True)
+    return entry
+
+
+def parse(spec: str, n_rotors: int = 6) -> list[dict]:
+    """Fault entries (dicts for ``Faults.make``, without onsets) of one fault-set string."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise FaultSpecError(f"fault {spec!r}: expected a non-empty string such as 'F1:3'")
+    if spec.strip().lower() == NONE:
+        return []
+    return [_one(part, n_rotors) for part in spec.split("+")]
+
+
+def to_faults(spec: str, onset: float, spacing: float = 1.0, size: int | None = None,
+              n_rotors: int = 6) -> Faults:  # fmt: skip
+    """``Faults`` of a fault-set string, the k-th fault at ``onset + k·spacing``; padded with
+    inactive entries to ``size`` entries (so that sets of different lengths share an ensemble)."""
+    entries = [dict(e, onset=onset + k * spacing) for k, e in enumerate(parse(spec, n_rotors))]
+    size = max(size or 0, len(entries), 1)
+    entries += [dict(motor=1, onset=math.inf)] * (size - len(entries))
+    return Faults.make(entries)
+
+
+def final_health(spec: str, n_rotors: int = 6) -> np.ndarray:
+    """Rotor thrust capacity η (fraction of the healthy maximum) once every fault has fully
+    developed, for the controllability index. A reversed rotor (F4) counts as η = 0: the index
+    does not model negative thrust, so for F4 it is an optimistic bound."""
+    eta = np.ones(n_rotors)
+    for e in parse(spec, n_rotors):
+        i = e["motor"] - 1
+        eta[i] = 0.0 if e["reversed"] else max(eta[i] * e["alpha"] + e["offset"], 0.0)
+    return eta
+
+
+def single(kind: str = "F1", n_rotors: int = 6, value: float | None = None) -> list[str]:
+    """One fault of ``kind`` on each rotor in turn."""
+    tail = "" if value is None else f":{value:g}"
+    return [f"{kind}:{i}{tail}" for i in range(1, n_rotors + 1)]
+
+
+def double(kind: str = "F1", n_rotors: int = 6) -> list[str]:
+    """Every unordered pair of rotors with a ``kind`` fault each (15 for a hexacopter)."""
+    return [f"{kind}:{i}+{kind}:{j}" for i, j in itertools.combinations(range(1, n_rotors + 1), 2)]
+
+
+def rotors(spec: str, n_rotors: int = 6) -> tuple[int, ...]:
+    """The (1-based) rotors a fault set touches, in order."""
+    return tuple(e["motor"] for e in parse(spec, n_rotors))

@@ -1,0 +1,315 @@
+"""Tuning configs: a preset (quick, paper, full) overridden by a TOML file, validated in one pass
+before anything is compiled. Every error is a one-line ``ConfigError`` naming the key.
+
+Schema (all keys optional; see ``examples/tune.toml``)::
+
+    preset = "quick"            # the base the rest overrides
+    method = "adam"             # adam (gradient descent with optax) | cmaes | random
+    seed = 0                    # turbulence keys of every split, and the baselines' sampling
+    free = ["omega_n", "zeta", "b_hat_inv"]
+    [start]                     # starting gains (default: the paper's), [roll, pitch]
+    [flight]                    # duration, dt, fault_spacing, shear_w20, gust_amplitude, ...
+    [train] / [validation] / [test]   # faults, onsets, turbulence, seeds, mass_scale, inertia_scale
+    [weights]                   # nominal, altitude, effort, saturation, crash (>= 0)
+    [optimizer]                 # name, learning_rate, clip_norm, iterations, gradient, smoothing,
+                                # remat, eval_every, checkpoint_every
+    [cmaes]                     # sigma0, popsize
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+
+from hexajax import fault_sets
+from hexajax.config import ConfigError, _check_keys, _number, _numbers, _table
+from hexajax.control import TDC, TDCGains
+from hexajax.vehicle import VehicleParams
+from hexajax.wind import TURBULENCE_W20
+from tuning.ensemble import SPLITS, Flight, SplitSpec
+from tuning.objective import GRADIENT_MODES, CostWeights
+from tuning.params import BOUNDS, DEFAULT_FREE
+from tuning.search import METHODS, OPTIMIZERS
+
+TURBULENCE = {"calm": 0.0, **TURBULENCE_W20}
+
+_QUICK = {
+    "flight": {"duration": 6.0},
+    "train": {"faults": ["F1:1", "F1:2", "F1:3", "F2:5:0.5", "F1:1+F1:4"],
+              "onsets": [1.5, 2.0], "turbulence": ["light", "moderate"]},
+    "validation": {"faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"], "onsets": [1.75],
+                   "turbulence": ["light", "moderate"]},
+    "test": {"faults": ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
+             "onsets": [1.5, 2.25], "turbulence": ["light", "moderate", "severe"]},
+    "optimizer": {"iterations": 60, "learning_rate": 0.1, "eval_every": 5,
+                  "checkpoint_every": 10},
+}  # fmt: skip
+_PAPER = {
+    "flight": {"duration": 8.0, "shear_w20": 5.0, "gust_amplitude": [3.0, 2.0, 0.0],
+               "gust_delay": 1.0, "gust_duration": 2.0},
+    "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.5:incipient",
+                                                         "F1:1+F1:4", "F1:3+F1:5"],
+              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate"]},
+    "validation": {"faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"], "onsets": [2.0],
+                   "turbulence": ["light", "moderate"], "seeds": 2},
+    "test": {"faults": ["F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F4:4", "F1:3+F1:6",
+                        "F1:2+F1:4", "F1:1+F2:4:0.5"],
+             "onsets": [1.5, 3.0], "turbulence": ["light", "moderate", "severe"]},
+    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 5,
+                  "checkpoint_every": 10},
+}  # fmt: skip
+_FULL = copy.deepcopy(_PAPER) | {
+    "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.3:incipient",
+                                                         "F3:1:-0.1", "F1:1+F1:4",
+                                                         "F1:3+F1:5", "F1:2+F1:6"],
+              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate", "severe"], "seeds": 2,
+              "mass_scale": [0.9, 1.1], "inertia_scale": [0.9, 1.1]},
+    "optimizer": {"iterations": 200, "learning_rate": 0.1, "eval_every": 10,
+                  "checkpoint_every": 10},
+}  # fmt: skip
+PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
+
+TOP_KEYS = {"preset", "method", "seed", "free", "start", "flight", *SPLITS, "weights",
+            "optimizer", "cmaes"}  # fmt: skip
+FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizerSettings:
+    name: str = "adam"
+    learning_rate: float = 0.1
+    clip_norm: float = 1.0
+    iterations: int = 60
+    gradient: str = "auto"
+    smoothing: float = 0.0
+    remat: bool = True
+    eval_every: int = 5
+    checkpoint_every: int = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    preset: str
+    method: str
+    seed: int
+    free: tuple[str, ...]
+    start: TDCGains
+    flight: Flight
+    splits: dict  # split name -> SplitSpec
+    weights: CostWeights
+    optimizer: OptimizerSettings
+    cmaes_sigma0: float
+    cmaes_popsize: int
+    raw: dict  # the merged table, for config.json and resume checks
+
+    @property
+    def controller(self) -> TDC:
+        return TDC(self.start)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _integer(table, key, path, default, lo):
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ConfigError(f"{path}{key}: must be an integer >= {lo}, got {value!r}")
+    return value
+
+
+def _list(table, key, path, default):
+    value = table.get(key, default)
+    if not isinstance(value, list):
+        raise ConfigError(f"{path}{key}: expected a list, got {value!r}")
+    if not value:
+        raise ConfigError(f"{path}{key}: must not be empty")
+    return value
+
+
+def _turbulence(values, path):
+    out = []
+    for v in values:
+        if isinstance(v, str):
+            if v not in TURBULENCE:
+                raise ConfigError(
+                    f"{path}turbulence: unknown {v!r}; allowed: {', '.join(TURBULENCE)} or m/s"
+                )
+            out.append(TURBULENCE[v])
+        else:
+            out.append(_number({"turbulence": v}, "turbulence", path, None, lo=0.0, hi=50.0))
+    return tuple(out)
+
+
+def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
+    path = f"{name}."
+    t = _table(cfg, name)
+    _check_keys(t, {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale"},
+                path)  # fmt: skip
+    faults = _list(t, "faults", path, None)
+    for f in faults:
+        try:
+            fault_sets.parse(f, n_rotors)
+        except fault_sets.FaultSpecError as e:
+            raise ConfigError(f"{path}faults: {e}") from None
+    onsets = _list(t, "onsets", path, [1.5])
+    latest = flight.duration - 1.0
+    onsets = tuple(_number({"onsets": o}, "onsets", path, None, 0.0, latest) for o in onsets)
+    for f in faults:
+        last = max(onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
+        if last >= flight.duration:
+            raise ConfigError(f"{path}faults: {f!r} starts after the flight ends "
+                              f"(last onset {last:g} s >= duration {flight.duration:g} s)")  # fmt: skip
+    scales = {k: tuple(_number({k: v}, k, path, None, 0.5, 2.0)
+                       for v in _list(t, k, path, [1.0])) for k in ("mass_scale", "inertia_scale")}  # fmt: skip
+    return SplitSpec(
+        faults=tuple(faults),
+        onsets=onsets,
+        turbulence=_turbulence(_list(t, "turbulence", path, ["light"]), path),
+        seeds=_integer(t, "seeds", path, 1, 1),
+        **scales,
+    )
+
+
+def _flight(cfg) -> Flight:
+    t = _table(cfg, "flight")
+    _check_keys(t, set(FLIGHT_DEFAULTS), "flight.")
+    d = FLIGHT_DEFAULTS
+    duration = _number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
+    dt = _number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
+    if abs(duration / dt - round(duration / dt)) > 1e-6:
+        raise ConfigError(f"flight.duration: must be a whole number of steps of dt = {dt}")
+    return Flight(
+        duration=duration,
+        dt=dt,
+        fault_spacing=_number(t, "fault_spacing", "flight.", d["fault_spacing"], 0.0, 60.0),
+        shear_w20=_number(t, "shear_w20", "flight.", d["shear_w20"], 0.0, 30.0),
+        gust_amplitude=tuple(
+            _numbers(t, "gust_amplitude", "flight.", list(d["gust_amplitude"]), 3, -20.0, 20.0)
+        ),  # fmt: skip
+        gust_delay=_number(t, "gust_delay", "flight.", d["gust_delay"], 0.0, 60.0),
+        gust_duration=_number(
+            t, "gust_duration", "flight.", d["gust_duration"], 0.0, 60.0, lo_open=True
+        ),  # fmt: skip
+    )
+
+
+def _start(cfg, vehicle) -> TDCGains:
+    t = _table(cfg, "start")
+    _check_keys(t, set(BOUNDS), "start.")
+    p = TDCGains.paper(vehicle)
+    values = {n: _numbers(t, n, "start.", list(getattr(p, n)), 2, lo=1e-9) for n in BOUNDS}
+    return dataclasses.replace(p, **values)
+
+
+def _weights(cfg) -> CostWeights:
+    t = _table(cfg, "weights")
+    fields = {f.name: f.default for f in dataclasses.fields(CostWeights)}
+    _check_keys(t, set(fields), "weights.")
+    return CostWeights(**{k: _number(t, k, "weights.", v, lo=0.0) for k, v in fields.items()})
+
+
+def _optimizer(cfg) -> OptimizerSettings:
+    t = _table(cfg, "optimizer")
+    d = OptimizerSettings()
+    _check_keys(t, {f.name for f in dataclasses.fields(OptimizerSettings)}, "optimizer.")
+    name = t.get("name", d.name)
+    if name not in OPTIMIZERS:
+        raise ConfigError(f"optimizer.name: unknown {name!r}; allowed: {', '.join(OPTIMIZERS)}")
+    gradient = t.get("gradient", d.gradient)
+    if gradient not in GRADIENT_MODES:
+        raise ConfigError(
+            f"optimizer.gradient: unknown {gradient!r}; allowed: {', '.join(GRADIENT_MODES)}"
+        )
+    remat = t.get("remat", d.remat)
+    if not isinstance(remat, bool):
+        raise ConfigError(f"optimizer.remat: expected true or false, got {remat!r}")
+    return OptimizerSettings(
+        name=name,
+        learning_rate=_number(
+            t, "learning_rate", "optimizer.", d.learning_rate, 0.0, 10.0, lo_open=True
+        ),  # fmt: skip
+        clip_norm=_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
+        iterations=_integer(t, "iterations", "optimizer.", d.iterations, 1),
+        gradient=gradient,
+        smoothing=_number(t, "smoothing", "optimizer.", d.smoothing, 0.0, 0.5),
+        remat=remat,
+        eval_every=_integer(t, "eval_every", "optimizer.", d.eval_every, 1),
+        checkpoint_every=_integer(t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1),
+    )
+
+
+def build(cfg: dict | None = None, preset: str | None = None, method: str | None = None,
+          seed: int | None = None, vehicle: VehicleParams | None = None) -> TuneConfig:  # fmt: skip
+    """A validated TuneConfig: ``preset`` (CLI) or cfg's ``preset`` (default quick), overridden
+    by the rest of ``cfg``, then by the CLI's ``method`` and ``seed``."""
+    cfg = dict(cfg or {})
+    _check_keys(cfg, TOP_KEYS, "")
+    name = preset or cfg.get("preset", "quick")
+    if name not in PRESETS:
+        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(PRESETS)}")
+    merged = _merge(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
+    if method is not None:
+        merged["method"] = method
+    if seed is not None:
+        merged["seed"] = seed
+    merged["preset"] = name
+    vehicle = vehicle or VehicleParams.default()
+    method_name = merged.get("method", "adam")
+    if method_name not in METHODS:
+        raise ConfigError(f"method: unknown {method_name!r}; allowed: {', '.join(METHODS)}")
+    free = merged.get("free", list(DEFAULT_FREE))
+    if not isinstance(free, list) or not free:
+        raise ConfigError(f"free: expected a non-empty list of gain names; allowed: "
+                          f"{', '.join(BOUNDS)}")  # fmt: skip
+    for g in free:
+        if g not in BOUNDS:
+            raise ConfigError(f"free: unknown gain {g!r}; allowed: {', '.join(BOUNDS)}")
+    if len(set(free)) != len(free):
+        raise ConfigError(f"free: repeated gain names in {free}")
+    flight = _flight(merged)
+    splits = {s: _split(merged, s, flight, vehicle.n_rotors) for s in SPLITS}
+    cm = _table(merged, "cmaes")
+    _check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
+    start = _start(merged, vehicle)
+    _check_start_inside_bounds(start, free, vehicle)
+    return TuneConfig(
+        preset=name,
+        method=method_name,
+        seed=_integer(merged, "seed", "", 0, 0),
+        free=tuple(free),
+        start=start,
+        flight=flight,
+        splits=splits,
+        weights=_weights(merged),
+        optimizer=_optimizer(merged),
+        cmaes_sigma0=_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
+        cmaes_popsize=_integer(cm, "popsize", "cmaes.", 0, 0),
+        raw=merged,
+    )
+
+
+def _check_start_inside_bounds(start: TDCGains, free, vehicle):
+    from tuning.params import GainSpace
+
+    space = GainSpace.for_vehicle(vehicle, free)
+    for n in free:
+        lo, hi = space.bounds(n)
+        g = np.asarray(getattr(start, n), dtype=float)
+        if np.any(g <= lo) or np.any(g >= hi):
+            raise ConfigError(
+                f"start.{n}: {g.tolist()} must lie inside the tuning bounds "
+                f"({', '.join(f'{a:.4g}' for a in lo)}) .. ({', '.join(f'{b:.4g}' for b in hi)})"
+            )
+
+
+def total_members(cfg: TuneConfig) -> dict:
+    return {s: spec.size for s, spec in cfg.splits.items()}

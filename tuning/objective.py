@@ -1,0 +1,157 @@
+"""The tuning cost: mean over an ensemble of each member's post-fault tracking cost plus
+weighted altitude, effort, saturation and crash terms.
+
+Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = after it):
+
+    J = ∫_{t_f}^{T} (e_φ² + e_θ²) dt                       [deg² s]
+      + w_nominal    ∫_0^{t_f} (e_φ² + e_θ²) dt             [deg² s]
+      + w_altitude   ∫_{t_f}^{T} (h − h_c)² dt               per m² s
+      + w_effort     mean_t mean_i (Ω_cmd,i / Ω_max)²         per unit
+      + w_saturation fraction of steps at a rotor limit       per unit (no gradient: a count)
+      + w_crash      [½ (share of the post-fault flight lost to a crash)
+                      + ½ σ((peak post-fault error − 45°) / 5°)]
+
+The crash term is bounded by w_crash. Its first half is flat in the gains (a crash time has no
+useful derivative) and stops a crash from paying off by ending the error integral early; its
+second half is smooth and pushes the peak error away from the 60° tilt at which a flight ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from hexajax.metrics import RAD2DEG
+from hexajax.rollout import ensemble_rollout
+
+CRASH_SOFT_DEG = 45.0
+CRASH_SOFT_WIDTH_DEG = 5.0
+PRE, POST = 1, 2  # metric windows of the tuning ensembles
+
+
+@dataclasses.dataclass(frozen=True)
+class CostWeights:
+    nominal: float = 0.0
+    altitude: float = 10.0
+    effort: float = 0.0
+    saturation: float = 0.0
+    crash: float = 500.0
+
+
+def member_costs(metrics, weights: CostWeights):
+    """(N,) costs of stacked Metrics of a tuning ensemble."""
+    deg2 = RAD2DEG**2
+    tracking = metrics.tracking_cost[..., POST] * deg2
+    nominal = metrics.tracking_cost[..., PRE] * deg2
+    post_length = metrics.t_end[..., POST] - metrics.t_start[..., POST]
+    altitude = metrics.altitude_rms_m[..., POST] ** 2 * post_length
+    lost = jnp.where(
+        metrics.crashed,
+        jnp.clip(metrics.t_end[..., POST] - metrics.crash_time_s, 0.0, None) / post_length,
+        0.0,
+    )
+    peak = jnp.maximum(metrics.roll_max_abs_deg[..., POST], metrics.pitch_max_abs_deg[..., POST])
+    soft = jax.nn.sigmoid((peak - CRASH_SOFT_DEG) / CRASH_SOFT_WIDTH_DEG)
+    return (
+        tracking
+        + weights.nominal * nominal
+        + weights.altitude * altitude
+        + weights.effort * metrics.control_effort[..., 0]
+        + weights.saturation * metrics.saturated_fraction[..., 0]
+        + weights.crash * 0.5 * (lost + soft)
+    )
+
+
+GRADIENT_MODES = ("auto", "reverse", "forward")
+FORWARD_MAX_PARAMS = 8  # "auto": forward mode up to this many scalars, reverse beyond
+
+
+def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat):
+    gains = space.to_gains(z, controller.gains)
+    metrics = ensemble_rollout(
+        vehicle, dataclasses.replace(controller, gains=gains), scenario, keys,
+        batched=("key", "scenario"), remat=remat, smoothing=smoothing,
+    )  # fmt: skip
+    costs = member_costs(metrics, weights)
+    return jnp.mean(costs), (costs, metrics)
+
+
+_STATIC = ("space", "weights", "smoothing", "remat")
+_evaluate = jax.jit(_mean_cost, static_argnames=_STATIC)
+_reverse = jax.jit(jax.value_and_grad(_mean_cost, has_aux=True), static_argnames=_STATIC)
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _forward(z, *args, space, weights, smoothing, remat):
+    """Value and gradient by one jvp per parameter (vmapped): cheap for few parameters."""
+    flat = space.flatten(z)
+
+    def f(x):
+        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat)[0]
+
+    basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
+    values, slopes = jax.vmap(lambda t: jax.jvp(f, (flat,), (t,)))(basis)
+    return values[0], space.unflatten(slopes)
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _population(zs, *args, space, weights, smoothing, remat):
+    """Mean cost of each of P candidates (z leaves with a leading axis P) in one call."""
+    return jax.vmap(lambda z: _mean_cost(z, *args, space, weights, smoothing, remat)[0])(zs)
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """J(z) over one ensemble: z → gains (``space``) → controller → rollouts → mean cost.
+
+    ``smoothing`` > 0 smooths the allocator's rotor limits (optimisation only); ``remat``
+    bounds the memory of reverse-mode gradients. All evaluations of objectives with the same
+    static settings and ensemble size share one compiled function.
+    """
+
+    space: object  # tuning.params.GainSpace
+    controller: object  # TDC whose gains are the base for the free ones
+    vehicle: object
+    ensemble: object  # tuning.ensemble.Ensemble
+    weights: CostWeights = CostWeights()
+    smoothing: float = 0.0
+    remat: bool = True
+
+    def _args(self):
+        return (self.controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys)
+
+    def _static(self, smooth=True):
+        return dict(space=self.space, weights=self.weights,
+                    smoothing=self.smoothing if smooth else 0.0, remat=self.remat)  # fmt: skip
+
+    def controller_for(self, z):
+        return dataclasses.replace(
+            self.controller, gains=self.space.to_gains(z, self.controller.gains)
+        )
+
+    def evaluate(self, z):
+        """(mean cost, member costs (N,), metrics) with the real (unsmoothed) model."""
+        mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
+        return mean, costs, metrics
+
+    def __call__(self, z):
+        """Mean cost as optimised (smoothed limits if ``smoothing`` > 0); traceable."""
+        return _mean_cost(z, *self._args(), **self._static())[0]
+
+    def value_and_grad(self, z, mode: str = "auto"):
+        """(cost, gradient dict) as optimised; mode forward/reverse/auto (by parameter count)."""
+        if mode not in GRADIENT_MODES:
+            raise ValueError(f"gradient: unknown {mode!r}; allowed: {', '.join(GRADIENT_MODES)}")
+        if mode == "auto":
+            mode = "forward" if self.space.size <= FORWARD_MAX_PARAMS else "reverse"
+        if mode == "forward":
+            return _forward(z, *self._args(), **self._static())
+        (value, _), grad = _reverse(z, *self._args(), **self._static())
+        return value, grad
+
+    def population(self, zs):
+        """(P,) mean costs with the real model for P candidates (leading axis on z leaves)."""
+        return _population(zs, *self._args(), **self._static(smooth=False))

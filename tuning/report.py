@@ -1,0 +1,237 @@
+"""Evaluation of the start and tuned gains on every split, and the files of a tuning run:
+gains.json, history.csv, scenarios.csv, summary.json, figures and REPORT.md."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from hexajax import fault_sets, plotting
+from hexajax.analysis import hover_acai
+from hexajax.gains_file import gains_table
+from hexajax.metrics import RAD2DEG
+from hexajax.rollout import member, simulate
+from tuning.ensemble import SPLITS
+from tuning.objective import POST
+
+plt = plotting.plt
+FEASIBLE_TOL = 1e-9  # ACAI (yaw given up) above this: hover is physically possible
+
+
+def survivable(spec: str, vehicle) -> tuple[float, bool]:
+    """(ACAI with yaw given up, whether hover is physically possible) once the faults of
+    ``spec`` have fully developed."""
+    arm = float(vehicle.arm_length)
+    index = hover_acai(mass=float(vehicle.mass), arm_length=arm,
+                       max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
+                       moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
+                       health=fault_sets.final_health(spec, vehicle.n_rotors), yaw=False)  # fmt: skip
+    return float(index), bool(index > FEASIBLE_TOL)
+
+
+def evaluate(problem, z_flat: np.ndarray) -> dict:
+    """{split: (mean cost, member costs, metrics)} with the real model."""
+    z = problem.space.unflatten(z_flat)
+    return {s: problem.objectives[s].evaluate(z) for s in SPLITS}
+
+
+def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
+    """One row per member of every split: its axes, ACAI and start/tuned cost and metrics."""
+    rows = []
+    for split in SPLITS:
+        _, cost0, m0 = before[split]
+        _, cost1, m1 = after[split]
+        for i, label in enumerate(problem.ensembles[split].labels):
+            index, ok = survivable(label["faults"], problem.vehicle)
+            row = dict(label, acai_no_yaw=index, survivable=ok)
+            for tag, cost, m in (("start", cost0, m0), ("tuned", cost1, m1)):
+                row[f"cost_{tag}"] = float(cost[i])
+                row[f"crashed_{tag}"] = bool(m.crashed[i])
+                for axis in ("roll", "pitch"):
+                    row[f"{axis}_rms_deg_{tag}"] = float(getattr(m, f"{axis}_rms_deg")[i, POST])
+                    row[f"{axis}_max_deg_{tag}"] = float(
+                        getattr(m, f"{axis}_max_abs_deg")[i, POST]
+                    )  # fmt: skip
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _atomic_text(path: Path, text: str):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _atomic_json(path: Path, obj):
+    _atomic_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def _atomic_table(path: Path, frame: pd.DataFrame):
+    tmp = path.with_name(f".{path.name}.tmp")
+    frame.to_csv(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def _save_fig(fig, path: Path):
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    plotting.save(fig, tmp)
+    os.replace(tmp, path)
+
+
+def cost_curves(history: pd.DataFrame, method: str):
+    with plt.rc_context(plotting.STYLE):
+        fig, ax = plt.subplots(figsize=(5.0, 3.2))
+        h = history[history["step"] > 0]
+        ax.plot(h["rollouts"], h["train_cost"], label="train", color="C0")
+        v = history.dropna(subset=["val_cost"])
+        ax.plot(v["rollouts"], v["val_cost"], "o-", label="validation", color="C1", markersize=3)
+        ax.set_yscale("log")
+        ax.set_xlabel("rollouts of the training ensemble")
+        ax.set_ylabel("cost [deg² s]")
+        ax.set_title(f"tuning cost ({method})")
+        ax.legend()
+        fig.tight_layout()
+    return fig
+
+
+def held_out_case(frame: pd.DataFrame) -> int:
+    """Index (within the test split) of the survivable test member where the start gains did
+    worst: the most telling before/after comparison."""
+    test = frame[frame["split"] == "test"].reset_index(drop=True)
+    pool = test[test["survivable"]] if test["survivable"].any() else test
+    return int(pool["cost_start"].idxmax())
+
+
+def before_after(problem, z_start, z_tuned, index: int):
+    """Roll and pitch time histories of one test member, start vs tuned gains."""
+    ens = problem.ensembles["test"]
+    scenario, key = member(ens.scenario, index), ens.keys[index]
+    obj = problem.objectives["test"]
+    trajs = {
+        tag: simulate(problem.vehicle, obj.controller_for(problem.space.unflatten(z)), scenario,
+                      key, decimation=2)
+        for tag, z in (("start", z_start), ("tuned", z_tuned))
+    }  # fmt: skip
+    label = ens.labels[index]
+    onsets = plotting.fault_onsets(scenario.faults, scenario.duration)
+    with plt.rc_context(plotting.STYLE):
+        fig, axes = plt.subplots(2, 1, figsize=(6.0, 4.2), sharex=True)
+        for k, (name, col) in enumerate((("roll", 1), ("pitch", 2))):
+            ax = axes[k]
+            t = np.asarray(trajs["start"].t)
+            ax.plot(t, np.asarray(trajs["start"].command)[:, col] * RAD2DEG, "k--", lw=0.8,
+                    label="command")  # fmt: skip
+            for tag, color in (("start", "C3"), ("tuned", "C0")):
+                tr = trajs[tag]
+                ax.plot(np.asarray(tr.t), np.asarray(tr.euler)[:, k] * RAD2DEG, color=color,
+                        label=f"{tag} gains")  # fmt: skip
+            ax.set_ylabel(f"{name} [deg]")
+            plotting._mark(ax, onsets)
+        axes[0].legend(ncol=3)
+        axes[0].set_title(f"held-out test case: {label['faults']}, onset {label['onset']:g} s, "
+                          f"W20 = {label['turbulence_w20']:.1f} m/s")  # fmt: skip
+        axes[-1].set_xlabel("time [s]")
+        fig.tight_layout()
+    return fig
+
+
+def per_scenario(frame: pd.DataFrame):
+    """Mean test cost per fault set, start vs tuned (log scale)."""
+    test = frame[frame["split"] == "test"]
+    g = test.groupby("faults", sort=False)[["cost_start", "cost_tuned"]].mean()
+    with plt.rc_context(plotting.STYLE):
+        fig, ax = plt.subplots(figsize=(6.0, 3.2))
+        x = np.arange(len(g))
+        ax.bar(x - 0.2, g["cost_start"], 0.4, label="start gains", color="C3")
+        ax.bar(x + 0.2, g["cost_tuned"], 0.4, label="tuned gains", color="C0")
+        ax.set_xticks(x, g.index, rotation=20, ha="right")
+        ax.set_yscale("log")
+        ax.set_ylabel("mean test cost [deg² s]")
+        ax.set_title("held-out test faults (mean over onsets and wind)")
+        ax.legend()
+        fig.tight_layout()
+    return fig
+
+
+def _split_costs(results):
+    return {f"{s}_cost": float(results[s][0]) for s in SPLITS}
+
+
+def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
+    """Evaluate start and tuned gains and write every output file; returns the summary."""
+    out = Path(out)
+    cfg, space = problem.cfg, problem.space
+    z_start = np.asarray(space.flatten(problem.z0))
+    z_tuned = np.asarray(state["selected_z"])
+    before, after = evaluate(problem, z_start), evaluate(problem, z_tuned)
+    tuned = space.to_gains(space.unflatten(z_tuned), cfg.start)
+    history = pd.DataFrame(meta["history"])
+    frame = scenario_frame(problem, before, after)
+    _atomic_table(out / "history.csv", history)
+    _atomic_table(out / "scenarios.csv", frame)
+    _atomic_json(out / "gains.json", dict(
+        controller="tdc", method=meta["method"], preset=cfg.preset, free=list(cfg.free),
+        tuned=gains_table(tuned), start=gains_table(cfg.start),
+        note="roll/pitch TDC gains; b_hat_inv is the inertia estimate B̂⁻¹ [kg m²]",
+    ))  # fmt: skip
+    _save_fig(cost_curves(history, meta["method"]), out / "cost_curves.png")
+    case = held_out_case(frame)
+    _save_fig(before_after(problem, z_start, z_tuned, case), out / "held_out_case.png")
+    _save_fig(per_scenario(frame), out / "per_scenario.png")
+    test = frame[frame["split"] == "test"]
+    summary = dict(
+        baseline=_split_costs(before), tuned=_split_costs(after), method=meta["method"],
+        preset=cfg.preset, iterations=int(meta["step"]), rollouts=int(meta["rollouts"]),
+        wall_s=round(float(meta["wall_s"]), 2),
+        members={s: problem.ensembles[s].size for s in SPLITS},
+        test_crashes=dict(
+            start=int(test["crashed_start"].sum()), tuned=int(test["crashed_tuned"].sum()),
+            tuned_survivable=int((test["crashed_tuned"] & test["survivable"]).sum()),
+            infeasible_members=int((~test["survivable"]).sum()),
+        ),
+    )  # fmt: skip
+    _atomic_text(out / "REPORT.md", _report(summary, cfg, frame, tuned, case))
+    _atomic_json(out / "summary.json", summary)  # last: its presence marks a finished run
+    return summary
+
+
+def _fmt_gain(g, name):
+    v = np.asarray(getattr(g, name), dtype=float)
+    return f"{v[0]:.4g} / {v[1]:.4g}"
+
+
+def _report(summary, cfg, frame, tuned, case) -> str:
+    b, t = summary["baseline"], summary["tuned"]
+    lines = [
+        f"# Tuning report — preset `{cfg.preset}`, method `{summary['method']}`", "",
+        f"{summary['iterations']} steps, {summary['rollouts']} training rollouts, "
+        f"{summary['wall_s']:.1f} s of search (compile included). Members: "
+        + ", ".join(f"{k} {v}" for k, v in summary["members"].items())
+        + ". Cost per member: post-fault ∫(e_φ² + e_θ²) dt [deg² s] plus the weighted terms of "
+        f"`tuning/objective.py` (weights {dataclasses.asdict(cfg.weights)}).", "",
+        "| split | start gains | tuned gains | tuned / start |", "|---|---:|---:|---:|",
+    ]  # fmt: skip
+    for s in SPLITS:
+        k = f"{s}_cost"
+        ratio = t[k] / b[k] if b[k] > 0 else math.nan
+        lines.append(f"| {s} | {b[k]:.2f} | {t[k]:.2f} | {ratio:.3f} |")
+    lines += ["", "| gain (roll / pitch) | start | tuned |", "|---|---:|---:|"]
+    for name in ("omega_n", "zeta", "b_hat_inv", "tau"):
+        lines.append(f"| {name} | {_fmt_gain(cfg.start, name)} | {_fmt_gain(tuned, name)} |")
+    c = summary["test_crashes"]
+    lines += [
+        "", f"Test crashes: start gains {c['start']}, tuned gains {c['tuned']} "
+        f"({c['tuned_survivable']} of them in physically survivable cases; "
+        f"{c['infeasible_members']} test members are infeasible by ACAI with yaw given up).", "",
+        "![cost curves](cost_curves.png)", "",
+        "![held-out case](held_out_case.png)", "",
+        "![per scenario](per_scenario.png)", "",
+        "Per-member costs and metrics: `scenarios.csv`; history: `history.csv`.", "",
+    ]  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,182 @@
+"""A tuning run: build the splits, search, checkpoint, select on validation, evaluate, report.
+
+The gains returned are those with the lowest validation cost among the points evaluated on
+validation (the start included: if nothing beats the starting gains, they are returned).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hexajax.vehicle import VehicleParams
+from tuning import checkpoint
+from tuning.ensemble import SPLITS, build
+from tuning.objective import Objective
+from tuning.params import GainSpace
+from tuning.search import CMAESMethod, GradientMethod, RandomMethod, make_optimizer
+
+CHECKPOINT_DIR = "checkpoint"
+
+
+class OutputError(ValueError):
+    """A bad --out / --resume combination (one line)."""
+
+
+class TuneInterrupted(Exception):
+    """Raised after Ctrl-C, once the checkpoint is on disk."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    cfg: object  # tuning.config.TuneConfig
+    vehicle: VehicleParams
+    space: GainSpace
+    ensembles: dict  # split -> Ensemble
+    objectives: dict  # split -> Objective
+    z0: dict
+
+
+def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
+    vehicle = vehicle or VehicleParams.default()
+    space = GainSpace.for_vehicle(vehicle, cfg.free)
+    ensembles = {s: build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s) for s in SPLITS}
+    opt = cfg.optimizer
+    objectives = {
+        s: Objective(space, cfg.controller, vehicle, e, cfg.weights,
+                     smoothing=opt.smoothing if s == "train" else 0.0, remat=opt.remat)
+        for s, e in ensembles.items()
+    }  # fmt: skip
+    return Problem(cfg, vehicle, space, ensembles, objectives, space.from_gains(cfg.start))
+
+
+def make_method(problem: Problem):
+    cfg, train = problem.cfg, problem.objectives["train"]
+    if cfg.method == "adam":
+        o = cfg.optimizer
+        opt = make_optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
+        return GradientMethod(train, opt, o.gradient)
+    cma = CMAESMethod(train, cfg.cmaes_sigma0, cfg.cmaes_popsize)
+    return cma if cfg.method == "cmaes" else RandomMethod(train, cma.popsize)
+
+
+def n_steps(problem: Problem, method) -> int:
+    """Steps that spend (at most) the gradient run's rollout budget: iterations × members."""
+    members = problem.ensembles["train"].size
+    budget = problem.cfg.optimizer.iterations * members
+    return max(1, budget // method.rollouts_per_step(members))
+
+
+def _fingerprint(cfg) -> str:
+    return json.dumps(cfg.raw, sort_keys=True)
+
+
+def search(problem: Problem, out: Path, resume: bool = False, progress: bool = True,
+           stop_after: int | None = None) -> tuple[dict, dict]:  # fmt: skip
+    """Run (or continue) the search; returns (state, meta) with ``state["selected_z"]`` the
+    validation-selected point and ``meta["history"]`` one row per step.
+
+    ``stop_after``: return after this many steps in this call (for tests of resume)."""
+    from tqdm.auto import tqdm
+
+    cfg, space = problem.cfg, problem.space
+    method = make_method(problem)
+    rng = np.random.default_rng(cfg.seed)
+    state = method.init(problem.z0, rng)
+    ckpt = Path(out) / CHECKPOINT_DIR
+    val = problem.objectives["validation"]
+    if resume:
+        saved, meta = checkpoint.load(ckpt)
+        if meta["fingerprint"] != _fingerprint(cfg):
+            raise OutputError(
+                f"--resume: the checkpoint in {ckpt} was written with a different config "
+                "(preset, method, seed or file)"
+            )
+        state = saved
+        rng.bit_generator.state = meta["rng"]
+    else:
+        z0 = np.asarray(space.flatten(problem.z0))
+        val0 = float(val.evaluate(problem.z0)[0])
+        state["selected_z"] = z0
+        meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=val0, history=[],
+                    fingerprint=_fingerprint(cfg), method=method.name)  # fmt: skip
+        meta["history"].append(dict(step=0, rollouts=0, train_cost=None, val_cost=val0,
+                                    grad_norm=None, wall_s=0.0))  # fmt: skip
+    total = n_steps(problem, method)
+    per_step = method.rollouts_per_step(problem.ensembles["train"].size)
+    eval_every = max(1, cfg.optimizer.eval_every * problem.ensembles["train"].size // per_step)
+
+    def save(committed):
+        state, meta, rng_state = committed
+        checkpoint.save(ckpt, state, dict(meta, rng=rng_state))
+
+    # ``committed`` is replaced in one store per step, so Ctrl-C always finds a consistent one.
+    committed = (state, meta, rng.bit_generator.state)
+    done_here = 0
+    bar = tqdm(total=total, initial=meta["step"], desc=f"tune ({method.name})",
+               disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
+    try:
+        while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
+            state, meta = dict(committed[0]), dict(committed[1])
+            start = time.perf_counter()
+            state, info = method.step(state, rng)
+            step, rollouts = meta["step"] + 1, meta["rollouts"] + per_step
+            val_cost = None
+            if step % eval_every == 0 or step == total:
+                current = method.current(state)
+                val_cost = float(val.evaluate(space.unflatten(current))[0])
+                if val_cost < meta["best_val"]:
+                    meta["best_val"] = val_cost
+                    state["selected_z"] = np.array(current)
+            wall = meta["wall_s"] + time.perf_counter() - start
+            grad_norm = None if math.isnan(info["grad_norm"]) else info["grad_norm"]
+            row = dict(step=step, rollouts=rollouts, train_cost=info["train_cost"],
+                       val_cost=val_cost, grad_norm=grad_norm, wall_s=round(wall, 3))  # fmt: skip
+            meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
+            committed = (state, meta, rng.bit_generator.state)
+            done_here += 1
+            bar.update(1)
+            bar.set_postfix(train=f"{info['train_cost']:.4g}", best_val=f"{meta['best_val']:.4g}")
+            if step % cfg.optimizer.checkpoint_every == 0:
+                save(committed)
+    except KeyboardInterrupt:
+        save(committed)
+        raise TuneInterrupted(str(ckpt)) from None
+    finally:
+        bar.close()
+    save(committed)
+    return committed[0], committed[1]
+
+
+def prepare_output(out: Path, resume: bool, force: bool) -> None:
+    out = Path(out)
+    if resume:
+        if not checkpoint.exists(out / CHECKPOINT_DIR):
+            raise OutputError(f"--resume: no checkpoint in {out}/{CHECKPOINT_DIR}")
+        return
+    if out.exists():
+        if not force:
+            raise OutputError(
+                f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
+            )
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+
+
+def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True) -> dict:
+    """Run a whole tuning job into ``out``; returns the summary (also in summary.json)."""
+    from tuning.report import write_outputs
+
+    out = Path(out)
+    prepare_output(out, resume, force)
+    if not resume:
+        (out / "config.json").write_text(json.dumps(cfg.raw, indent=2) + "\n")
+    problem = setup(cfg)
+    state, meta = search(problem, out, resume=resume, progress=progress)
+    return write_outputs(out, problem, state, meta)
