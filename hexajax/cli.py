@@ -1,4 +1,4 @@
-"""Command-line interface: ``hexajax simulate``, ``hexajax reproduce``, ``hexajax acai``.
+"""Command-line interface: ``hexajax tune``, ``simulate``, ``reproduce``, ``acai``.
 
 Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
 """
@@ -33,6 +33,8 @@ def _simulate(args) -> int:
     from hexajax.rollout import simulate
 
     cfg = build(load(args.config) if args.config else {}, args.controller, args.duration)
+    if args.gains:
+        cfg = _with_gains(cfg, args.gains)
     out = Path(args.out) if args.out else _default_out("simulate")
     suffix = ".parquet" if args.format == "parquet" else ".csv"
     if args.format == "parquet":
@@ -73,8 +75,23 @@ def _simulate(args) -> int:
     return 0
 
 
+def _with_gains(cfg, path):
+    """The config with its TDC gains replaced by those of a gains.json."""
+    import dataclasses
+
+    from hexajax import gains_file
+
+    if cfg.controller.kind != "tdc":
+        raise ConfigError("--gains: holds TDC gains; it cannot be used with --controller pid")
+    gains = gains_file.read(path, cfg.controller.gains)
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, gains=gains))
+
+
 def _reproduce(args) -> int:
+    from hexajax import gains_file
+    from hexajax.control import TDC
     from hexajax.reproduce import reproduce
+    from hexajax.vehicle import VehicleParams
 
     if not (args.duration > 0 and args.duration <= 600):
         raise ConfigError(f"--duration: must be > 0 and <= 600 s, got {args.duration:g}")
@@ -83,10 +100,60 @@ def _reproduce(args) -> int:
         raise OutputExistsError(f"--out: {out} already exists (use --force to overwrite it)")
     print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
           flush=True)  # fmt: skip
-    rows = reproduce(out, args.duration, force=args.force)
+    tdc = None
+    if args.gains:
+        paper = TDC.paper(VehicleParams.default())
+        tdc = TDC(gains_file.read(args.gains, paper.gains))
+    rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains)
     for row in rows:
         print(f"[{'held' if row['held'] else 'NOT held'}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
+    return 0
+
+
+def _tune(args) -> int:
+    import json
+
+    from tuning import config as tune_config
+    from tuning.run import TuneInterrupted, tune
+
+    if args.resume:
+        if not args.out:
+            raise ConfigError("--resume: name the run to continue with --out DIR")
+        given = [f"--{n}" for n in ("preset", "config", "method", "seed") if getattr(args, n)]
+        if given:
+            raise ConfigError(
+                f"--resume: the run's own config.json is used; drop {', '.join(given)}"
+            )
+        if args.force:
+            raise ConfigError("--resume: cannot be combined with --force")
+        try:
+            raw = json.loads((Path(args.out) / "config.json").read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            raise ConfigError(f"--resume: no readable config.json in {args.out}") from None
+        cfg = tune_config.build(raw)
+    else:
+        if args.seed is not None and args.seed < 0:
+            raise ConfigError(f"--seed: must be a non-negative integer, got {args.seed}")
+        raw = load(args.config) if args.config else {}
+        cfg = tune_config.build(raw, args.preset, args.method, args.seed)
+    out = Path(args.out) if args.out else _default_out("tune")
+    sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
+    what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
+    print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
+          file=sys.stderr, flush=True)  # fmt: skip
+    try:
+        summary = tune(cfg, out, resume=args.resume, force=args.force,
+                       progress=not args.no_progress)  # fmt: skip
+    except TuneInterrupted as e:
+        print(f"hexajax tune: interrupted; checkpoint saved in {e}; continue with "
+              f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
+        return 130
+    b, t = summary["baseline"], summary["tuned"]
+    print(f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
+          f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['validation_cost']:.2f} -> "
+          f"{t['validation_cost']:.2f}; {summary['rollouts']} rollouts in "
+          f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)")  # fmt: skip
     return 0
 
 
@@ -141,6 +208,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output directory (default runs/simulate-<time>)")
     s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="trajectory table")
     s.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    s.add_argument("--gains", help="gains.json of `hexajax tune`: fly its tuned TDC gains")
     s.set_defaults(run=_simulate)
     r = sub.add_parser(
         "reproduce", help="the paper's §4 example: TDC vs PID, with and without wind"
@@ -148,7 +216,21 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, default=50.0, help="flight length [s] (default 50)")
     r.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
     r.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    r.add_argument("--gains", help="gains.json of `hexajax tune`: fly its tuned TDC gains")
     r.set_defaults(run=_reproduce)
+    t = sub.add_parser("tune", help="tune the TDC gains on a fault/wind ensemble (main job)")
+    t.add_argument("--preset", choices=("quick", "paper", "full"),
+                   help="ensemble and budget (default: the config's, else quick)")  # fmt: skip
+    t.add_argument("--config", help="TOML file overriding the preset (see examples/tune.toml)")
+    t.add_argument("--method", choices=("adam", "cmaes", "random"),
+                   help="adam: gradients through the rollouts (default); cmaes, random: "
+                   "gradient-free baselines at the same rollout budget")  # fmt: skip
+    t.add_argument("--seed", type=int, help="turbulence keys and baseline sampling (default 0)")
+    t.add_argument("--out", help="output directory (default runs/tune-<time>)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out")
+    t.add_argument("--force", action="store_true", help="replace an existing --out")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(run=_tune)
     a = sub.add_parser("acai", help="available control authority index of a rotor health state")
     a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), default="PNPNPN")
     a.add_argument("--mass", type=float, default=1.53, help="[kg]")

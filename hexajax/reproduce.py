@@ -143,11 +143,26 @@ def fault_profile_figure(duration):
     return fig
 
 
-def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wall_s: float):
+def _gains_line(tdc, gains_source):
+    if gains_source is None:
+        return ""
+    g = tdc.gains
+    pairs = ", ".join(
+        f"{n} = {float(np.asarray(getattr(g, n))[0]):.4g}/{float(np.asarray(getattr(g, n))[1]):.4g}"
+        for n in ("omega_n", "zeta", "b_hat_inv", "tau")
+    )
+    return (f"**TDC gains from `{gains_source}`** (roll/pitch: {pairs}); the PID keeps the "
+            "paper's gains.")  # fmt: skip
+
+
+def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wall_s: float,
+                 tdc=None, gains_source=None):  # fmt: skip
+    option = f" --gains {gains_source}" if gains_source else ""
     lines = [
         "# Reproduction of Lee, Choi & Shim §4 (TDC vs PID under rotor faults)",
         "",
-        f"Command: `hexajax reproduce --duration {duration:g}`; wall time {wall_s:.1f} s.",
+        f"Command: `hexajax reproduce --duration {duration:g}{option}`; wall time {wall_s:.1f} s.",
+        _gains_line(tdc, gains_source),
         "Scenario: climb to 10 m, +5° pitch at 3 s, +5° roll at 5 s; motor 3 F1 at 10 s, motor 1"
         " F1 at 20 s, motor 4 F2 (α = 0.5, incipient) at 30 s; paper gains (TDC ω_n = 1.5/1.0,"
         " ζ = 0.9, τ = 5, B̂⁻¹ = [Ixx, Iyy]; PID K_φ = 0.5, K_p = 1.0, K_θ = 0.2, K_q = −0.5);"
@@ -176,8 +191,10 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
 
 
-def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None) -> list[dict]:
-    """Fly the four runs and write figures, metrics.json and REPORT.md to ``out``."""
+def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
+              gains_source=None) -> list[dict]:  # fmt: skip
+    """Fly the four runs and write figures, metrics.json and REPORT.md to ``out``. ``tdc``
+    replaces the paper's TDC (e.g. tuned gains read from ``gains_source``)."""
     import time
 
     start = time.perf_counter()
@@ -198,7 +215,7 @@ def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None) 
                       tmp / "fig14_tdc_rotor_speeds.png")  # fmt: skip
         plotting.save(plotting.wind_components(trajectories["tdc_wind"], "wind (TDC run)"),
                       tmp / "fig15_wind.png")  # fmt: skip
-        write_report(tmp, metrics, rows, duration, wall)
+        write_report(tmp, metrics, rows, duration, wall, tdc, gains_source)
     return rows
 
 

@@ -166,10 +166,14 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
     for f in faults:
         last = max(onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
         if last >= flight.duration:
-            raise ConfigError(f"{path}faults: {f!r} starts after the flight ends "
-                              f"(last onset {last:g} s >= duration {flight.duration:g} s)")  # fmt: skip
-    scales = {k: tuple(_number({k: v}, k, path, None, 0.5, 2.0)
-                       for v in _list(t, k, path, [1.0])) for k in ("mass_scale", "inertia_scale")}  # fmt: skip
+            raise ConfigError(
+                f"{path}faults: {f!r} starts after the flight ends "
+                f"(last onset {last:g} s >= duration {flight.duration:g} s)"
+            )
+    scales = {
+        k: tuple(_number({k: v}, k, path, None, 0.5, 2.0) for v in _list(t, k, path, [1.0]))
+        for k in ("mass_scale", "inertia_scale")
+    }
     return SplitSpec(
         faults=tuple(faults),
         onsets=onsets,

@@ -28,10 +28,14 @@ def survivable(spec: str, vehicle) -> tuple[float, bool]:
     """(ACAI with yaw given up, whether hover is physically possible) once the faults of
     ``spec`` have fully developed."""
     arm = float(vehicle.arm_length)
-    index = hover_acai(mass=float(vehicle.mass), arm_length=arm,
-                       max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
-                       moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
-                       health=fault_sets.final_health(spec, vehicle.n_rotors), yaw=False)  # fmt: skip
+    index = hover_acai(
+        mass=float(vehicle.mass),
+        arm_length=arm,
+        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
+        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
+        health=fault_sets.final_health(spec, vehicle.n_rotors),
+        yaw=False,
+    )
     return float(index), bool(index > FEASIBLE_TOL)
 
 

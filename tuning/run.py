@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexajax.config import ConfigError
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint
 from tuning.ensemble import SPLITS, build
@@ -25,8 +26,8 @@ from tuning.search import CMAESMethod, GradientMethod, RandomMethod, make_optimi
 CHECKPOINT_DIR = "checkpoint"
 
 
-class OutputError(ValueError):
-    """A bad --out / --resume combination (one line)."""
+class OutputError(ConfigError):
+    """A bad --out / --resume combination (one line; the CLI exits with status 2)."""
 
 
 class TuneInterrupted(Exception):

@@ -117,8 +117,16 @@ class CMAESMethod(_PopulationMethod):
     def init(self, z0: dict, rng) -> dict:
         s = self.strategy.init(self.space.flatten(z0), self.sigma0)
         x0 = np.asarray(self.space.flatten(z0), dtype=float)
-        return dict(mean=s.mean, sigma=s.sigma, cov=s.cov, path_c=s.path_c,
-                    path_sigma=s.path_sigma, generation=0, best_train=math.inf, best_z=x0)  # fmt: skip
+        return dict(
+            mean=s.mean,
+            sigma=s.sigma,
+            cov=s.cov,
+            path_c=s.path_c,
+            path_sigma=s.path_sigma,
+            generation=0,
+            best_train=math.inf,
+            best_z=x0,
+        )
 
     def step(self, state, rng):
         cma = CMAState(state["mean"], state["sigma"], state["cov"], state["path_c"],
