@@ -136,8 +136,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
                     meta["best_val"] = val_cost
                     state["selected_z"] = np.array(current)
             wall = meta["wall_s"] + time.perf_counter() - start
-            grad_norm = None if math.isnan(info["grad_norm"]) else info["grad_norm"]
-            row = dict(step=step, rollouts=rollouts, train_cost=info["train_cost"],
+            grad_norm = None if math.isnan(info["grad_norm"]) else float(info["grad_norm"])
+            row = dict(step=step, rollouts=rollouts, train_cost=float(info["train_cost"]),
                        val_cost=val_cost, grad_norm=grad_norm, wall_s=round(wall, 3))  # fmt: skip
             meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
             committed = (state, meta, rng.bit_generator.state)

@@ -68,7 +68,7 @@ class GradientMethod:
         """One gradient step; info: the cost at the current z (before the step) and |∇|."""
         z = self.space.unflatten(np.asarray(state["z"]))
         value, grad = self.objective.value_and_grad(z, self.mode)
-        grad_norm = float(optax.global_norm(grad))
+        grad_norm = float(np.sqrt(sum(np.sum(np.square(g)) for g in jax.tree.leaves(grad))))
         z_new, opt_state, ok = gradient_step(self.opt, self._opt_state(state), z, value, grad)
         new = dict(state, z=np.asarray(self.space.flatten(z_new)),
                    rejected=state["rejected"] + (0 if ok else 1))  # fmt: skip

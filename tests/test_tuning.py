@@ -1,0 +1,225 @@
+"""Tuning: gradients vs finite differences, bounded parametrisation, search, resume, configs.
+
+Runs in float64 (conftest). Ensembles are tiny and flights 2 s long so that every compiled
+function is shared across the tests of this module.
+"""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from hexajax import fault_sets
+from hexajax.cli import main
+from hexajax.config import ConfigError
+from hexajax.vehicle import VehicleParams
+from tuning import checkpoint, config, run
+from tuning.cmaes import CMAES
+from tuning.params import GainSpace
+from tuning.search import gradient_step, make_optimizer
+
+TINY = {
+    "flight": {"duration": 2.0},
+    "train": {"faults": ["F1:3", "F2:1:0.5"], "onsets": [1.0], "turbulence": ["light"]},
+    "validation": {"faults": ["F1:2"], "onsets": [1.0], "turbulence": ["light"]},
+    "test": {"faults": ["F1:5"], "onsets": [1.0], "turbulence": ["moderate"]},
+    "optimizer": {"iterations": 4, "eval_every": 2, "checkpoint_every": 1},
+    "cmaes": {"popsize": 2},
+}
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return run.setup(config.build(TINY))
+
+
+def _central_difference(f, z, space, h=1e-5):
+    flat = np.asarray(space.flatten(z), dtype=float)
+    grad = np.zeros_like(flat)
+    for i in range(flat.size):
+        e = np.zeros_like(flat)
+        e[i] = h
+        grad[i] = (f(space.unflatten(flat + e)) - f(space.unflatten(flat - e))) / (2 * h)
+    return grad
+
+
+def _objective_value(obj):
+    """J(z) through the compiled evaluation (shared with every other evaluation here)."""
+    return lambda z: float(obj.evaluate(z)[0])
+
+
+def test_gradient_matches_finite_differences_at_paper_gains(problem):
+    obj, z0 = problem.objectives["train"], problem.z0
+    fd = _central_difference(_objective_value(obj), z0, problem.space)
+    for mode in ("reverse", "forward"):
+        value, grad = obj.value_and_grad(z0, mode)
+        g = np.asarray(problem.space.flatten(grad))
+        assert np.isfinite(float(value))
+        np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
+def test_gradient_matches_finite_differences_near_the_stability_edge():
+    """B·B̂⁻¹ = 1.45 / 0.78 = 1.86 (the command-form edge is 1.95–2.0): B̂⁻¹ near its upper
+    bound on a vehicle flown with 78 % of the model inertia (same shapes: no recompilation)."""
+    inertia = np.asarray(VehicleParams.default().inertia)[:2]
+    edge = dict(TINY, train=dict(TINY["train"], inertia_scale=[0.78]),
+                start={"b_hat_inv": list(1.45 * inertia)})  # fmt: skip
+    p = run.setup(config.build(edge))
+    obj, z = p.objectives["train"], p.z0
+    value, grad = obj.value_and_grad(z, "reverse")
+    fd = _central_difference(_objective_value(obj), z, p.space, h=1e-6)
+    g = np.asarray(p.space.flatten(grad))
+    # kinks (rotor limits, peak errors) of the oscillating loop limit the agreement to ~1e-5
+    np.testing.assert_allclose(g, fd, rtol=1e-3, atol=3e-5 * np.abs(fd).max())
+    assert np.abs(g[4:]).max() > 1e-3  # B̂⁻¹ matters here
+
+
+def test_parametrisation_round_trips_and_respects_bounds():
+    space = GainSpace.for_vehicle(VehicleParams.default())
+    rng = np.random.default_rng(0)
+    base = config.build(TINY).start
+    for scale in (1.0, 50.0):
+        z = space.unflatten(rng.normal(0, scale, space.size))
+        gains = space.to_gains(z, base)
+        for name in space.names:
+            lo, hi = space.bounds(name)
+            g = np.asarray(getattr(gains, name))
+            assert np.all(g >= lo * (1 - 1e-12)) and np.all(g <= hi * (1 + 1e-12))
+        if scale == 1.0:
+            back = space.flatten(space.from_gains(gains))
+            np.testing.assert_allclose(back, space.flatten(z), atol=1e-9)
+    with pytest.raises(ValueError, match="free"):
+        GainSpace.for_vehicle(VehicleParams.default(), ("omega_n", "gain_that_does_not_exist"))
+
+
+def test_non_finite_gradient_leaves_parameters_unchanged():
+    opt = make_optimizer("adam", 0.1, 1.0, 10)
+    z = {"omega_n": jnp.array([0.3, -0.2])}
+    state = opt.init(z)
+    for bad_value, bad_grad in ((1.0, np.nan), (np.inf, 0.5)):
+        grad = {"omega_n": jnp.array([bad_grad, 0.1])}
+        z_new, state_new, ok = gradient_step(opt, state, z, bad_value, grad)
+        assert not ok and z_new is z and state_new is state
+    z_new, _, ok = gradient_step(opt, state, z, 1.0, {"omega_n": jnp.array([1.0, -1.0])})
+    assert ok and not np.allclose(z_new["omega_n"], z["omega_n"])
+
+
+def test_tiny_run_lowers_the_training_cost(problem, tmp_path):
+    state, meta = run.search(problem, tmp_path, progress=False)
+    costs = [r["train_cost"] for r in meta["history"] if r["train_cost"] is not None]
+    final = float(problem.objectives["train"](problem.space.unflatten(state["z"])))
+    assert final < costs[0]
+    assert meta["rollouts"] == 4 * problem.ensembles["train"].size
+
+
+@pytest.mark.parametrize("method", ["adam", "cmaes"])
+def test_resume_equals_an_uninterrupted_run(tmp_path, method):
+    cfg = config.build(TINY, method=method)
+    p = run.setup(cfg)
+    whole, meta_whole = run.search(p, tmp_path / "whole", progress=False)
+    assert meta_whole["step"] == 4 if method == "adam" else 2  # equal rollout budgets
+    half = meta_whole["step"] // 2
+    run.search(p, tmp_path / "split", progress=False, stop_after=half)
+    assert checkpoint.load(tmp_path / "split" / run.CHECKPOINT_DIR)[1]["step"] == half
+    part, meta_part = run.search(p, tmp_path / "split", resume=True, progress=False)
+    assert meta_part["step"] == meta_whole["step"]
+    for key in whole:
+        np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
+    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_whole["history"]]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_part["history"]]
+
+
+def test_cmaes_minimises_a_rotated_ellipsoid():
+    rng = np.random.default_rng(1)
+    es = CMAES(6)
+    q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    h = q @ np.diag(np.logspace(0, 3, 6)) @ q.T
+    s = es.init(np.full(6, 2.0), 1.0)
+    for _ in range(300):
+        x = es.ask(s, rng)
+        s = es.tell(s, x, np.einsum("ij,jk,ik->i", x, h, x))
+    assert float(s.mean @ h @ s.mean) < 1e-8
+
+
+def test_fault_strings():
+    assert fault_sets.parse("F1:3") == [dict(motor=3, alpha=0.0, offset=0.0, reversed=False,
+                                             rate=np.inf)]  # fmt: skip
+    two = fault_sets.to_faults("F1:3+F2:4:0.5:incipient", onset=2.0, spacing=1.5, size=3)
+    assert list(np.asarray(two.onset)) == [2.0, 3.5, np.inf]
+    assert list(np.asarray(two.motor)) == [2, 3, 0]
+    np.testing.assert_allclose(fault_sets.final_health("F2:4:0.5+F3:2:-0.1"),
+                               [1, 0.9, 1, 0.5, 1, 1])  # fmt: skip
+    assert len(fault_sets.double()) == 15 and len(set(fault_sets.double())) == 15
+    for bad in ("F1:7", "F5:1", "F2:1", "F2:1:1.5", "F1", ""):
+        with pytest.raises(fault_sets.FaultSpecError):
+            fault_sets.parse(bad)
+
+
+@pytest.mark.parametrize(
+    "cfg, key",
+    [
+        ({"preset": "fast"}, "preset"),
+        ({"train": {"faults": []}}, "train.faults"),
+        ({"validation": {"onsets": []}}, "validation.onsets"),
+        ({"weights": {"crash": -1.0}}, "weights.crash"),
+        ({"free": ["omega_n", "kp"]}, "free"),
+        ({"train": {"faults": ["F1:7"]}}, "train.faults"),
+        ({"optimizer": {"name": "lbfgsb"}}, "optimizer.name"),
+        ({"method": "newton"}, "method"),
+        ({"start": {"zeta": [5.0, 0.9]}}, "start.zeta"),
+        ({"test": {"turbulence": ["hurricane"]}}, "test.turbulence"),
+        ({"bogus": 1}, "config"),
+    ],
+)
+def test_bad_configs_are_one_line_errors(cfg, key, tmp_path, capsys):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        config.build(cfg)
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(cfg))
+    assert main(["tune", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and key.split(".")[0] in err
+    assert not (tmp_path / "o").exists()
+
+
+def _toml(cfg: dict) -> str:
+    top = [f"{k} = {json.dumps(v)}" for k, v in cfg.items() if not isinstance(v, dict)]
+    tables = [f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
+              for k, v in cfg.items() if isinstance(v, dict)]  # fmt: skip
+    return "\n".join(top + tables) + "\n"
+
+
+def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
+    path = tmp_path / "tiny.toml"
+    path.write_text(_toml(TINY))
+    out = tmp_path / "run"
+    assert main(["tune", "--config", str(path), "--out", str(out), "--no-progress"]) == 0
+    for name in ("gains.json", "history.csv", "summary.json", "REPORT.md", "scenarios.csv",
+                 "cost_curves.png", "held_out_case.png", "per_scenario.png", "config.json"):  # fmt: skip
+        assert (out / name).exists(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["baseline"]) == {"train_cost", "validation_cost", "test_cost"}
+    assert summary["rollouts"] == 4 * 2 and summary["method"] == "adam"
+    history = pd.read_csv(out / "history.csv")
+    assert list(history.columns) == ["step", "rollouts", "train_cost", "val_cost", "grad_norm",
+                                     "wall_s"]  # fmt: skip
+    gains = json.loads((out / "gains.json").read_text())
+    assert gains["tuned"]["omega_n"]["unit"] == "rad/s"
+    # an existing run is never overwritten silently; --resume needs --out
+    assert main(["tune", "--config", str(path), "--out", str(out)]) == 2
+    assert main(["tune", "--resume"]) == 2
+    assert main(["tune", "--out", str(out), "--resume", "--seed", "3"]) == 2
+    capsys.readouterr()
+    sim = tmp_path / "sim"
+    argv = ["simulate", "--duration", "1", "--gains", str(out / "gains.json"), "--out", str(sim)]
+    assert main(argv) == 0
+    assert (sim / "metrics.json").exists()
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"tuned": {"omega_n": {"roll": -1, "pitch": 2}}}')
+    assert (
+        main(["simulate", "--duration", "1", "--gains", str(bad), "--out", str(tmp_path / "x")])
+        == 2
+    )
+    assert "omega_n" in capsys.readouterr().err
