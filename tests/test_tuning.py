@@ -196,8 +196,9 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     path.write_text(_toml(TINY))
     out = tmp_path / "run"
     assert main(["tune", "--config", str(path), "--out", str(out), "--no-progress"]) == 0
-    for name in ("gains.json", "history.csv", "summary.json", "REPORT.md", "scenarios.csv",
-                 "cost_curves.png", "held_out_case.png", "per_scenario.png", "config.json"):  # fmt: skip
+    names = ("gains.json", "history.csv", "summary.json", "REPORT.md", "scenarios.csv",
+             "cost_curves.png", "held_out_case.png", "per_scenario.png", "config.json")  # fmt: skip
+    for name in names:
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["baseline"]) == {"train_cost", "validation_cost", "test_cost"}
