@@ -110,3 +110,25 @@ def min_thrust_to_weight(health=(1, 1, 1, 1, 1, 1), yaw=True, tol=1e-9, **vehicl
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if index(mid) > tol else (mid, hi)
     return hi
+
+
+FEASIBLE_TOL = 1e-9  # ACAI above this: hover is physically possible
+
+
+def fault_set_acai(spec: str, vehicle) -> tuple[float, bool]:
+    """(ACAI with yaw given up, whether hover is physically possible) of ``vehicle`` once the
+    faults of the fault-set string ``spec`` (``hexajax.fault_sets``) have fully developed."""
+    from hexajax import fault_sets
+
+    index = hover_acai(
+        mass=float(vehicle.mass),
+        arm_length=float(vehicle.arm_length),
+        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
+        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
+        health=fault_sets.final_health(spec, vehicle.n_rotors),
+        yaw=False,
+        gravity=float(vehicle.gravity),
+        arm_angles=np.asarray(vehicle.arm_angles, dtype=float),
+        spin_signs=np.asarray(vehicle.spin_signs, dtype=float),
+    )
+    return float(index), bool(index > FEASIBLE_TOL)

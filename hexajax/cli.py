@@ -1,4 +1,4 @@
-"""Command-line interface: ``hexajax tune``, ``simulate``, ``reproduce``, ``acai``.
+"""Command-line interface: ``hexajax tune``, ``sweep``, ``simulate``, ``reproduce``, ``acai``.
 
 Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
 """
@@ -157,6 +157,36 @@ def _tune(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from hexajax.sweep import config as sweep_config
+    from hexajax.sweep import runner, sweep
+
+    if args.resume and not args.out:
+        raise ConfigError("--resume: name the sweep to continue with --out DIR")
+    if args.resume and args.force:
+        raise ConfigError("--resume: cannot be combined with --force")
+    raw, base = {}, Path.cwd()
+    if args.config:
+        raw, base = load(args.config), Path(args.config).resolve().parent
+    cfg = sweep_config.build(raw, args.preset, base_dir=base)
+    out = Path(args.out) if args.out else _default_out("sweep")
+    print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
+          f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
+          file=sys.stderr, flush=True)  # fmt: skip
+    try:
+        info = sweep(cfg, out, resume=args.resume, force=args.force,
+                     progress=not args.no_progress)  # fmt: skip
+    except runner.SweepInterrupted:
+        print(f"hexajax sweep: interrupted; finished chunks are in {out}/chunks; continue with "
+              f"`hexajax sweep --out {out} --resume` (same config)", file=sys.stderr)  # fmt: skip
+        return 130
+    rates = ", ".join(f"{c} {v['success_rate']:.3f}" for c, v in info["by_controller"].items())
+    print(f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "
+          f"{info['controller_failures']} controller failures, {info['infeasible_crashes']} "
+          f"crashes in infeasible cases; wrote {out}/ (results.parquet, summary.csv, REPORT.md)")  # fmt: skip
+    return 0
+
+
 def _acai(args) -> int:
     import json
     import math
@@ -231,6 +261,15 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--force", action="store_true", help="replace an existing --out")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(run=_tune)
+    w = sub.add_parser("sweep", help="robustness sweep over faults, wind, vehicle, controllers")
+    w.add_argument("--preset", choices=("quick", "full"),
+                   help="axes and sizes (default: the config's, else quick)")  # fmt: skip
+    w.add_argument("--config", help="TOML file overriding the preset (see examples/sweep.toml)")
+    w.add_argument("--out", help="output directory (default runs/sweep-<time>)")
+    w.add_argument("--resume", action="store_true", help="continue the sweep in --out")
+    w.add_argument("--force", action="store_true", help="replace an existing --out")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    w.set_defaults(run=_sweep)
     a = sub.add_parser("acai", help="available control authority index of a rotor health state")
     a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), default="PNPNPN")
     a.add_argument("--mass", type=float, default=1.53, help="[kg]")

@@ -6,6 +6,7 @@ starts from the paper's §4 flight and overrides what it names (see ``examples/p
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import sys
@@ -68,6 +69,24 @@ def _numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
     if not isinstance(value, (list, tuple)) or len(value) != length:
         raise ConfigError(f"{name}: expected a list of {length} numbers, got {value!r}")
     return np.array([_number({key: v}, key, path, None, lo, hi) for v in value])
+
+
+def _integer(table, key, path, default, lo):
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ConfigError(f"{path}{key}: must be an integer >= {lo}, got {value!r}")
+    return value
+
+
+def merge_tables(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` laid over it, sub-tables merged key by key (copies)."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def _choice(table, key, path, default, allowed):

@@ -8,7 +8,9 @@ One fault is ``KIND:ROTOR[:VALUE][:incipient]`` (rotors 1-based):
 - ``F4:5``        rotor 5 turning the wrong way
 
 Several faults are joined by ``+`` (``F1:3+F1:1``); they start ``spacing`` seconds apart, in
-the order written. ``none`` is the healthy vehicle.
+the order written. ``none`` is the healthy vehicle. In a pattern for ``expand``, ``*`` as the
+rotor stands for every rotor: ``F1:*`` is the six single F1 faults, ``F1:*+F1:*`` the fifteen
+pairs of distinct rotors, ``F2:*:0.5`` rotor by rotor at α = 0.5.
 """
 
 from __future__ import annotations
@@ -117,3 +119,26 @@ def double(kind: str = "F1", n_rotors: int = 6) -> list[str]:
 def rotors(spec: str, n_rotors: int = 6) -> tuple[int, ...]:
     """The (1-based) rotors a fault set touches, in order."""
     return tuple(e["motor"] for e in parse(spec, n_rotors))
+
+
+def expand(pattern: str, n_rotors: int = 6) -> list[str]:
+    """The fault sets of a pattern (see the module docstring); a plain fault set is itself.
+    Wildcard faults take distinct rotors, each unordered combination once."""
+    if not isinstance(pattern, str) or "*" not in pattern:
+        parse(pattern, n_rotors)  # validates
+        return [pattern.strip()]
+    parts = [p.strip() for p in pattern.split("+")]
+    wild = [i for i, p in enumerate(parts) if p.split(":")[1:2] == ["*"]]
+    if len(wild) != pattern.count("*"):
+        _fail(pattern, "'*' may only stand for a rotor")
+    fixed = {int(parts[i].split(":")[1]) for i in range(len(parts)) if i not in wild}
+    free = [r for r in range(1, n_rotors + 1) if r not in fixed]
+    out = []
+    for combo in itertools.combinations(free, len(wild)):
+        filled = list(parts)
+        for i, rotor in zip(wild, combo):
+            filled[i] = parts[i].replace(":*", f":{rotor}", 1)
+        spec = "+".join(filled)
+        parse(spec, n_rotors)
+        out.append(spec)
+    return out

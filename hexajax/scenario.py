@@ -28,6 +28,17 @@ class CommandSchedule:
     def hold(cls, altitude=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> CommandSchedule:
         return cls(np.zeros(1), np.array([[altitude, roll, pitch, yaw]], dtype=float))
 
+    @classmethod
+    def step_manoeuvre(cls, duration: float, altitude: float = 10.0, step_deg: float = 5.0):
+        """Hold ``altitude``; +5° pitch at 0.5 s, +5° roll at 1 s; pitch to −5° at 55 % and roll
+        back to 0 at 75 % of the flight (so that tracking after mid-flight faults counts too).
+        The manoeuvre of tuning ensembles and robustness sweeps."""
+        s = math.radians(step_deg)
+        times = [0.0, 0.5, 1.0, 0.55 * duration, 0.75 * duration]
+        values = [[altitude, 0.0, 0.0, 0.0], [altitude, 0.0, s, 0.0], [altitude, s, s, 0.0],
+                  [altitude, s, -s, 0.0], [altitude, 0.0, -s, 0.0]]  # fmt: skip
+        return cls(np.array(times), np.array(values))
+
     def at(self, t) -> Command:
         idx = jnp.clip(jnp.sum(t >= jnp.asarray(self.times)) - 1, 0, None)
         v = jnp.asarray(self.values)[idx]

@@ -18,13 +18,20 @@ Schema (all keys optional; see ``examples/tune.toml``)::
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 
 import numpy as np
 
 from hexajax import fault_sets
-from hexajax.config import ConfigError, _check_keys, _number, _numbers, _table
+from hexajax.config import (
+    ConfigError,
+    _check_keys,
+    _integer,
+    _number,
+    _numbers,
+    _table,
+    merge_tables,
+)
 from hexajax.control import TDC, TDCGains
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import TURBULENCE_W20
@@ -60,7 +67,7 @@ _PAPER = {
     "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 5,
                   "checkpoint_every": 10},
 }  # fmt: skip
-_FULL = copy.deepcopy(_PAPER) | {
+_FULL = _PAPER | {
     "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.3:incipient",
                                                          "F3:1:-0.1", "F1:1+F1:4",
                                                          "F1:3+F1:5", "F1:2+F1:6"],
@@ -107,23 +114,6 @@ class TuneConfig:
     @property
     def controller(self) -> TDC:
         return TDC(self.start)
-
-
-def _merge(base: dict, override: dict) -> dict:
-    out = copy.deepcopy(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
-
-
-def _integer(table, key, path, default, lo):
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ConfigError(f"{path}{key}: must be an integer >= {lo}, got {value!r}")
-    return value
 
 
 def _list(table, key, path, default):
@@ -260,7 +250,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     name = preset or cfg.get("preset", "quick")
     if name not in PRESETS:
         raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(PRESETS)}")
-    merged = _merge(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
+    merged = merge_tables(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
     if method is not None:
         merged["method"] = method
     if seed is not None:

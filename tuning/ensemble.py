@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 
 import jax
 import numpy as np
@@ -23,7 +22,6 @@ from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
 ALTITUDE = 10.0  # [m]
-STEP_DEG = 5.0
 SPLITS = ("train", "validation", "test")
 SPLIT_SEED_STRIDE = 1_000_003  # keys of different splits never coincide
 
@@ -71,22 +69,12 @@ class Ensemble:
         return len(self.labels)
 
 
-def manoeuvre(duration: float) -> CommandSchedule:
-    """Hold 10 m; +5° pitch at 0.5 s, +5° roll at 1 s; pitch −5° at 55 % and roll back to 0
-    at 75 % of the flight (after the faults, so tracking on the faulty vehicle counts)."""
-    five = math.radians(STEP_DEG)
-    times = [0.0, 0.5, 1.0, 0.55 * duration, 0.75 * duration]
-    values = [[ALTITUDE, 0.0, 0.0, 0.0], [ALTITUDE, 0.0, five, 0.0], [ALTITUDE, five, five, 0.0],
-              [ALTITUDE, five, -five, 0.0], [ALTITUDE, 0.0, -five, 0.0]]  # fmt: skip
-    return CommandSchedule(np.array(times), np.array(values))
-
-
 def build(
     spec: SplitSpec, flight: Flight, vehicle: VehicleParams, seed: int, split: str
 ) -> Ensemble:
     """All members of one split. Keys: fold_in(PRNGKey(seed), split offset + member index)."""
     size = max(len(fault_sets.parse(f, vehicle.n_rotors)) for f in spec.faults)
-    commands = manoeuvre(flight.duration)
+    commands = CommandSchedule.step_manoeuvre(flight.duration, ALTITUDE)
     initial = initial_state(vehicle, position=(0.0, 0.0, ALTITUDE))
     scenarios, labels = [], []
     cases = itertools.product(spec.faults, spec.onsets, spec.turbulence, range(spec.seeds),

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import fault_sets, plotting
-from hexajax.analysis import hover_acai
+from hexajax import plotting
+from hexajax.analysis import fault_set_acai
 from hexajax.gains_file import gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
@@ -21,22 +21,6 @@ from tuning.ensemble import SPLITS
 from tuning.objective import POST
 
 plt = plotting.plt
-FEASIBLE_TOL = 1e-9  # ACAI (yaw given up) above this: hover is physically possible
-
-
-def survivable(spec: str, vehicle) -> tuple[float, bool]:
-    """(ACAI with yaw given up, whether hover is physically possible) once the faults of
-    ``spec`` have fully developed."""
-    arm = float(vehicle.arm_length)
-    index = hover_acai(
-        mass=float(vehicle.mass),
-        arm_length=arm,
-        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
-        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
-        health=fault_sets.final_health(spec, vehicle.n_rotors),
-        yaw=False,
-    )
-    return float(index), bool(index > FEASIBLE_TOL)
 
 
 def evaluate(problem, z_flat: np.ndarray) -> dict:
@@ -52,7 +36,7 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
         _, cost0, m0 = before[split]
         _, cost1, m1 = after[split]
         for i, label in enumerate(problem.ensembles[split].labels):
-            index, ok = survivable(label["faults"], problem.vehicle)
+            index, ok = fault_set_acai(label["faults"], problem.vehicle)
             row = dict(label, acai_no_yaw=index, survivable=ok)
             for tag, cost, m in (("start", cost0, m0), ("tuned", cost1, m1)):
                 row[f"cost_{tag}"] = float(cost[i])

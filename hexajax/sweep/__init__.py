@@ -1,0 +1,26 @@
+"""Robustness sweeps: every fault case × wind × vehicle perturbation × controller, streamed.
+
+from hexajax.sweep import config, sweep
+info = sweep(config.build(preset="quick"), "runs/sweep-quick")
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from pathlib import Path
+
+from hexajax.sweep import config, plan, results, runner
+
+
+def sweep(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
+          vehicle=None) -> dict:  # fmt: skip
+    """Run (or continue) a sweep into ``out`` and write its tables, figures and report."""
+    start = time.perf_counter()
+    frame = runner.run(cfg, out, resume=resume, force=force, progress=progress, vehicle=vehicle)
+    wall = time.perf_counter() - start
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return results.write(Path(out), cfg, frame, wall, peak_mb)
+
+
+__all__ = ["config", "plan", "results", "runner", "sweep"]

@@ -1,0 +1,214 @@
+"""Sweep configs: a preset (quick, full) overridden by a TOML file, validated before anything
+compiles; every error is one line naming the key (``ConfigError``).
+
+Schema (all keys optional; see ``examples/sweep.toml``)::
+
+    preset = "quick"
+    seed = 0                   # turbulence keys (common random numbers across controllers)
+    duration = 6.0             # [s] per flight
+    dt = 0.01
+    fault_spacing = 1.0        # [s] between the faults of a multi-fault set
+    manoeuvre = "hold"         # hold: level attitude at 10 m; steps: the tuning manoeuvre
+    success_rms_deg = 5.0      # success: no crash and post-fault roll and pitch RMS below this
+    sample = 0                 # > 0: a uniform random sample (without replacement) of the product
+    chunk_size = 0             # members per compiled call; 0: from the available memory
+    controllers = ["pid", "tdc"]   # "tdc:PATH/gains.json" flies tuned gains
+    [axes]
+    faults = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"]   # patterns of hexajax.fault_sets
+    onsets = [2.0]             # [s]
+    turbulence = ["calm", "light", "moderate", "severe"] # or W20 in m/s
+    gust = [0.0, 3.0]          # [m/s] 1−cos gust along the mean wind, 0.5 s after the onset
+    shear = [0.0]              # [m/s] mean wind at 20 ft
+    seeds = 1                  # turbulence seeds per case
+    mass_scale = [1.0]
+    inertia_scale = [1.0]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from hexajax import fault_sets
+from hexajax.config import (
+    ConfigError,
+    _check_keys,
+    _choice,
+    _integer,
+    _number,
+    _table,
+    merge_tables,
+)
+from hexajax.wind import TURBULENCE_W20
+
+TURBULENCE = {"calm": 0.0, **TURBULENCE_W20}
+AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale")
+TOP_KEYS = {"preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg", "sample",
+            "chunk_size", "controllers", "axes", "manoeuvre"}  # fmt: skip
+MANOEUVRES = ("hold", "steps")
+
+_COMMON_FAULTS = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75"]
+PRESETS = {
+    "quick": {"duration": 6.0, "controllers": ["pid", "tdc"],
+              "axes": {"faults": _COMMON_FAULTS, "onsets": [2.0],
+                       "turbulence": ["calm", "light", "moderate", "severe"], "gust": [0.0],
+                       "shear": [0.0], "seeds": 3, "mass_scale": [0.9, 1.0, 1.1]}},
+    "full": {"duration": 8.0, "controllers": ["pid", "tdc"],
+             "axes": {"faults": _COMMON_FAULTS + ["F3:*:-0.1", "F4:*"], "onsets": [2.0, 3.0],
+                      "turbulence": ["calm", "light", "moderate", "severe"], "gust": [0.0, 3.0],
+                      "shear": [0.0], "seeds": 4, "mass_scale": [0.9, 1.0, 1.1],
+                      "inertia_scale": [0.9, 1.0, 1.1]}},
+}  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    name: str  # column value in the results
+    kind: str  # "pid" | "tdc"
+    gains_file: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    preset: str
+    seed: int
+    duration: float
+    dt: float
+    fault_spacing: float
+    manoeuvre: str
+    success_rms_deg: float
+    sample: int
+    chunk_size: int
+    controllers: tuple[Controller, ...]
+    faults: tuple[str, ...]  # expanded fault sets
+    onsets: tuple[float, ...]
+    turbulence: tuple[float, ...]
+    gust: tuple[float, ...]
+    shear: tuple[float, ...]
+    seeds: int
+    mass_scale: tuple[float, ...]
+    inertia_scale: tuple[float, ...]
+    raw: dict
+
+    @property
+    def product_size(self) -> int:
+        sizes = [len(self.controllers), len(self.faults), len(self.onsets), len(self.turbulence),
+                 len(self.gust), len(self.shear), self.seeds, len(self.mass_scale),
+                 len(self.inertia_scale)]  # fmt: skip
+        return math.prod(sizes)
+
+    @property
+    def size(self) -> int:
+        return min(self.sample, self.product_size) if self.sample else self.product_size
+
+
+def _values(table, key, lo, hi, default):
+    value = table.get(key, default)
+    if not isinstance(value, list):
+        raise ConfigError(f"axes.{key}: expected a list, got {value!r}")
+    if not value:
+        raise ConfigError(f"axes.{key}: must not be empty")
+    return tuple(_number({key: v}, key, "axes.", None, lo, hi) for v in value)
+
+
+def _turbulence(table):
+    value = table.get("turbulence", ["light"])
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"axes.turbulence: expected a non-empty list, got {value!r}")
+    out = []
+    for v in value:
+        if isinstance(v, str):
+            if v not in TURBULENCE:
+                raise ConfigError(f"axes.turbulence: unknown {v!r}; allowed: "
+                                  f"{', '.join(TURBULENCE)} or W20 in m/s")  # fmt: skip
+            out.append(TURBULENCE[v])
+        else:
+            out.append(_number({"turbulence": v}, "turbulence", "axes.", None, 0.0, 50.0))
+    return tuple(out)
+
+
+def _faults(table, n_rotors):
+    value = table.get("faults", ["none"])
+    if not isinstance(value, list) or not value:
+        raise ConfigError(
+            f"axes.faults: expected a non-empty list of fault patterns, got {value!r}"
+        )
+    out = []
+    for pattern in value:
+        try:
+            out += fault_sets.expand(pattern, n_rotors)
+        except fault_sets.FaultSpecError as e:
+            raise ConfigError(f"axes.faults: {e}") from None
+    if len(set(out)) != len(out):
+        dup = sorted({f for f in out if out.count(f) > 1})
+        raise ConfigError(f"axes.faults: fault sets listed twice: {', '.join(dup[:5])}")
+    return tuple(out)
+
+
+def _controllers(value, base_dir: Path):
+    if not isinstance(value, list) or not value:
+        raise ConfigError("controllers: expected a non-empty list of 'pid', 'tdc' or 'tdc:FILE'")
+    out = []
+    for entry in value:
+        if entry in ("pid", "tdc"):
+            out.append(Controller(entry, entry))
+        elif isinstance(entry, str) and entry.startswith("tdc:"):
+            path = Path(entry[4:]).expanduser()
+            path = path if path.is_absolute() else base_dir / path
+            if not path.is_file():
+                raise ConfigError(f"controllers: gains file not found: {path}")
+            out.append(Controller(f"tdc-{path.parent.name or path.stem}", "tdc", str(path)))
+        else:
+            raise ConfigError(f"controllers: unknown {entry!r}; allowed: pid, tdc, tdc:FILE")
+    names = [c.name for c in out]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"controllers: repeated entries in {value}")
+    return tuple(out)
+
+
+def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
+          base_dir: Path | None = None) -> SweepConfig:  # fmt: skip
+    """A validated SweepConfig; ``base_dir`` resolves relative gains paths (the config's folder)."""
+    cfg = dict(cfg or {})
+    _check_keys(cfg, TOP_KEYS, "")
+    name = preset or cfg.get("preset", "quick")
+    if name not in PRESETS:
+        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(PRESETS)}")
+    merged = merge_tables(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
+    merged["preset"] = name
+    axes = _table(merged, "axes")
+    _check_keys(axes, set(AXES), "axes.")
+    duration = _number(merged, "duration", "", 6.0, 1.0, 600.0)
+    dt = _number(merged, "dt", "", 0.01, 1e-3, 0.05)
+    if abs(duration / dt - round(duration / dt)) > 1e-6:
+        raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}")
+    spacing = _number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
+    faults = _faults(axes, n_rotors)
+    onsets = _values(axes, "onsets", 0.0, duration, [2.0])
+    longest = max(len(fault_sets.parse(f, n_rotors)) for f in faults)
+    if max(onsets) + spacing * (longest - 1) >= duration:
+        raise ConfigError(f"axes.onsets: the last fault of a set would start after the flight "
+                          f"(onset {max(onsets):g} s + {longest - 1} × {spacing:g} s >= "
+                          f"duration {duration:g} s)")  # fmt: skip
+    return SweepConfig(
+        preset=name,
+        seed=_integer(merged, "seed", "", 0, 0),
+        duration=duration,
+        dt=dt,
+        fault_spacing=spacing,
+        manoeuvre=_choice(merged, "manoeuvre", "", "hold", MANOEUVRES),
+        success_rms_deg=_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
+        sample=_integer(merged, "sample", "", 0, 0),
+        chunk_size=_integer(merged, "chunk_size", "", 0, 0),
+        controllers=_controllers(merged.get("controllers", ["tdc"]), base_dir or Path.cwd()),
+        faults=faults,
+        onsets=onsets,
+        turbulence=_turbulence(axes),
+        gust=_values(axes, "gust", 0.0, 30.0, [0.0]),
+        shear=_values(axes, "shear", 0.0, 30.0, [0.0]),
+        seeds=_integer(axes, "seeds", "axes.", 1, 1),
+        mass_scale=_values(axes, "mass_scale", 0.5, 2.0, [1.0]),
+        inertia_scale=_values(axes, "inertia_scale", 0.5, 2.0, [1.0]),
+        raw=merged,
+    )
