@@ -183,7 +183,7 @@ def _sweep(args) -> int:
     rates = ", ".join(f"{c} {v['success_rate']:.3f}" for c, v in info["by_controller"].items())
     print(f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "
           f"{info['controller_failures']} controller failures, {info['infeasible_crashes']} "
-          f"crashes in infeasible cases; wrote {out}/ (results.parquet, summary.csv, REPORT.md)")  # fmt: skip
+          f"crashes in infeasible cases; wrote {out}/ (results.parquet, REPORT.md)")  # fmt: skip
     return 0
 
 
