@@ -1,0 +1,155 @@
+"""Sweeps: expansion, resume after an interrupted run, sharded = unsharded, outputs, bad configs."""
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hexajax.cli import main
+from hexajax.config import ConfigError
+from hexajax.sweep import config, plan, runner, sweep
+from hexajax.vehicle import VehicleParams
+
+TINY = {
+    "duration": 1.5,
+    "fault_spacing": 0.5,
+    "chunk_size": 4,
+    "controllers": ["pid", "tdc"],
+    "axes": {"faults": ["none", "F1:1", "F1:1+F1:2"], "onsets": [0.5],
+             "turbulence": ["calm", "moderate"], "gust": [0.0], "shear": [0.0], "seeds": 2,
+             "mass_scale": [1.0], "inertia_scale": [1.0]},
+}  # fmt: skip
+AXES = ["controller", "faults", "onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "seed",
+        "mass_scale", "inertia_scale"]  # fmt: skip
+
+
+def test_expansion_is_the_full_product_without_repeats():
+    cfg = config.build({"controllers": ["pid", "tdc"], "axes": {
+        "faults": ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"], "turbulence": ["calm", "light"],
+        "seeds": 2, "mass_scale": [0.9, 1.1]}})  # fmt: skip
+    rows = plan.members(cfg, VehicleParams.default())
+    assert len(cfg.faults) == 1 + 6 + 15 + 6
+    assert len(rows) == cfg.size == 2 * 28 * 1 * 2 * 1 * 1 * 2 * 2 * 1
+    assert not rows.duplicated(AXES).any()
+    assert list(rows["member"]) == list(range(len(rows)))
+    expected = set(itertools.product(["pid", "tdc"], cfg.faults, [0.0, 7.7167], [0, 1]))
+    got = set(zip(rows["controller"], rows["faults"], rows["turbulence_w20"].round(4), rows["seed"]))
+    assert got == expected
+    sampled = plan.members(config.build(dict(cfg.raw, sample=100)), VehicleParams.default())
+    assert len(sampled) == 100 and not sampled.duplicated(AXES).any()
+    assert set(map(tuple, sampled[AXES].values)) <= set(map(tuple, rows[AXES].values))
+    # controllability: rotors 1 and 2 lost together leave no hover (ACAI ≤ 0 without yaw)
+    by_fault = rows.drop_duplicates("faults").set_index("faults")
+    assert not by_fault.loc["F1:1+F1:2", "feasible"] and by_fault.loc["F1:1+F1:4", "feasible"]
+    assert by_fault.loc["F1:1", "fault_class"] == "1×F1"
+    assert by_fault.loc["F1:1+F1:4", "fault_class"] == "2×F1"
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "whole"
+    cfg = config.build(TINY)
+    return cfg, runner.run(cfg, out, progress=False, shard=False)
+
+
+def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_path):
+    cfg, whole = reference
+    assert len(whole) == 24 and whole["member"].is_monotonic_increasing
+    out = tmp_path / "split"
+    assert runner.run(cfg, out, progress=False, shard=False, stop_after=2) is None
+    chunks = sorted((out / runner.CHUNKS).glob("chunk-*.parquet"))
+    assert len(chunks) == 2
+    (out / runner.CHUNKS / ".chunk-00002.parquet.tmp").write_text("half-written")  # a kill
+    with pytest.raises(ConfigError, match="already exists"):
+        runner.run(cfg, out, progress=False, shard=False)
+    resumed = runner.run(cfg, out, resume=True, progress=False, shard=False)
+    pd.testing.assert_frame_equal(resumed, whole)
+    other = config.build(dict(TINY, seed=5))
+    with pytest.raises(ConfigError, match="different sweep config"):
+        runner.run(other, out, resume=True, progress=False, shard=False)
+
+
+def test_outcomes_make_physical_sense(reference):
+    _, whole = reference
+    healthy = whole[whole["faults"] == "none"]
+    assert not healthy["crashed"].any()
+    tdc_single = whole[(whole["controller"] == "tdc") & (whole["faults"] == "F1:1")]
+    assert not tdc_single["crashed"].any()
+    # PID with the paper's gains loses the vehicle after a single F1 (the paper's claim 2)...
+    pid_single = whole[(whole["controller"] == "pid") & (whole["faults"] == "F1:1")]
+    assert (pid_single["roll_max_abs_deg"] > tdc_single["roll_max_abs_deg"].max()).all()
+    assert whole[["roll_rms_deg", "pitch_rms_deg"]].notna().all().all()
+
+
+SHARDED = """
+import sys
+from hexajax.sweep import config, runner
+import jax
+assert jax.device_count() == 2, jax.devices()
+cfg = config.build({tiny!r})
+runner.run(cfg, sys.argv[1], progress=False, shard=True).to_parquet(sys.argv[2])
+"""
+
+
+def test_sharded_over_two_host_devices_equals_unsharded(reference, tmp_path):
+    cfg, whole = reference
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")  # fmt: skip
+    script = SHARDED.format(tiny=TINY)
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "s"), str(tmp_path / "r.pq")],
+                   check=True, env=env, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    sharded = pd.read_parquet(tmp_path / "r.pq")
+    numeric = whole.select_dtypes("number").columns
+    pd.testing.assert_frame_equal(sharded.drop(columns=numeric), whole.drop(columns=numeric))
+    np.testing.assert_allclose(sharded[numeric].to_numpy(float), whole[numeric].to_numpy(float),
+                               rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def test_outputs(reference, tmp_path):
+    cfg, _ = reference
+    out = tmp_path / "run"
+    info = sweep(cfg, out, progress=False)
+    frame = pd.read_parquet(out / "results.parquet")
+    assert len(frame) == info["members"] == 24
+    assert {"success", "controller_failure", "acai_no_yaw", "recovery_time_s"} <= set(frame)
+    table = pd.read_csv(out / "summary.csv")
+    assert {"fault_class", "turbulence", "controller", "success_rate"} <= set(table)
+    assert table["members"].sum() == 24
+    for name in ("pair_heatmaps.png", "success_vs_wind.png", "error_vs_alpha.png", "REPORT.md"):
+        assert (out / name).exists()
+    assert json.loads((out / "summary.json").read_text())["infeasible_members"] == 8
+
+
+@pytest.mark.parametrize(
+    "cfg, key",
+    [
+        ({"axes": {"wind_speed": [1.0]}}, "axes"),
+        ({"axes": {"turbulence": []}}, "axes.turbulence"),
+        ({"axes": {"faults": []}}, "axes.faults"),
+        ({"axes": {"faults": ["F1:7"]}}, "axes.faults"),
+        ({"axes": {"faults": ["F2:3:1.5"]}}, "axes.faults"),
+        ({"axes": {"mass_scale": [0.1]}}, "axes.mass_scale"),
+        ({"controllers": ["lqr"]}, "controllers"),
+        ({"controllers": ["tdc:missing/gains.json"]}, "controllers"),
+        ({"preset": "huge"}, "preset"),
+        ({"manoeuvre": "loop"}, "manoeuvre"),
+    ],
+)
+def test_bad_sweep_configs_are_one_line_errors(cfg, key, tmp_path, capsys):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        config.build(cfg, base_dir=tmp_path)
+    path = tmp_path / "bad.toml"
+    top = [f"{k} = {json.dumps(v)}" for k, v in cfg.items() if not isinstance(v, dict)]
+    tables = [f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
+              for k, v in cfg.items() if isinstance(v, dict)]  # fmt: skip
+    path.write_text("\n".join(top + tables) + "\n")
+    assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and key.split(".")[0] in err
+    assert not (tmp_path / "o").exists()
