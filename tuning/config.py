@@ -71,9 +71,9 @@ _FULL = _PAPER | {
     "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.3:incipient",
                                                          "F3:1:-0.1", "F1:1+F1:4",
                                                          "F1:3+F1:5", "F1:2+F1:6"],
-              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate", "severe"], "seeds": 2,
+              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate", "severe"],
               "mass_scale": [0.9, 1.1], "inertia_scale": [0.9, 1.1]},
-    "optimizer": {"iterations": 200, "learning_rate": 0.1, "eval_every": 10,
+    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 10,
                   "checkpoint_every": 10},
 }  # fmt: skip
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}

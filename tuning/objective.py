@@ -66,7 +66,10 @@ def member_costs(metrics, weights: CostWeights):
 
 
 GRADIENT_MODES = ("auto", "reverse", "forward")
-FORWARD_MAX_PARAMS = 8  # "auto": forward mode up to this many scalars, reverse beyond
+# "auto": forward mode up to this many scalars, reverse beyond. Measured on the quick preset
+# (20 members × 600 steps, 2-core CPU): reverse 0.174 s per gradient, forward with 6 tangents
+# 0.252 s (≈ 1.9 forward passes per tangent on top of one), so the crossover is near 4.
+FORWARD_MAX_PARAMS = 3
 
 
 def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat):

@@ -15,9 +15,12 @@ from hexajax.sweep import config, plan, results, runner
 
 def sweep(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
           vehicle=None) -> dict:  # fmt: skip
-    """Run (or continue) a sweep into ``out`` and write its tables, figures and report."""
+    """Run (or continue) a sweep into ``out`` and write its tables, figures and report
+    (process 0 only, when several processes share the sweep; the others return {})."""
     start = time.perf_counter()
     frame = runner.run(cfg, out, resume=resume, force=force, progress=progress, vehicle=vehicle)
+    if frame is None:
+        return {}
     wall = time.perf_counter() - start
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return results.write(Path(out), cfg, frame, wall, peak_mb)

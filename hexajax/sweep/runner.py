@@ -152,10 +152,12 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     devices = sharding.device_count() if shard else 1
     size = chunk_size(cfg.chunk_size, len(plan), devices)
     chunks = plan_chunks(plan, size)
-    _prepare(out, cfg, resume, force, size, len(chunks))
+    lead = jax.process_index() == 0  # with several processes only process 0 writes
+    if lead:
+        _prepare(out, cfg, resume, force, size, len(chunks))
     controllers = {c.name: controller_of(c, vehicle) for c in cfg.controllers}
-    lead = jax.process_index() == 0
-    done = [i for i in range(len(chunks)) if (out / CHUNKS / f"chunk-{i:05d}.parquet").exists()]
+    # decided once, so that every process runs the same chunks (their calls are collective)
+    done = {i for i in range(len(chunks)) if (out / CHUNKS / f"chunk-{i:05d}.parquet").exists()}
     bar = tqdm(total=len(plan), initial=sum(len(chunks[i]) for i in done), unit="member",
                desc="sweep", disable=not (progress and lead), dynamic_ncols=True)  # fmt: skip
     new = 0
@@ -163,7 +165,7 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     try:
         for i, positions in enumerate(chunks):
             path = out / CHUNKS / f"chunk-{i:05d}.parquet"
-            if path.exists():
+            if i in done:
                 continue
             if stop_after is not None and new >= stop_after:
                 break
@@ -178,7 +180,7 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
         raise SweepInterrupted(str(out)) from None
     finally:
         bar.close()
-    return collect(out, len(chunks))
+    return collect(out, len(chunks)) if lead else None
 
 
 def collect(out: Path, n_chunks: int) -> pd.DataFrame | None:
