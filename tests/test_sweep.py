@@ -39,7 +39,9 @@ def test_expansion_is_the_full_product_without_repeats():
     assert not rows.duplicated(AXES).any()
     assert list(rows["member"]) == list(range(len(rows)))
     expected = set(itertools.product(["pid", "tdc"], cfg.faults, [0.0, 7.7167], [0, 1]))
-    got = set(zip(rows["controller"], rows["faults"], rows["turbulence_w20"].round(4), rows["seed"]))
+    got = set(
+        zip(rows["controller"], rows["faults"], rows["turbulence_w20"].round(4), rows["seed"])
+    )
     assert got == expected
     sampled = plan.members(config.build(dict(cfg.raw, sample=100)), VehicleParams.default())
     assert len(sampled) == 100 and not sampled.duplicated(AXES).any()
