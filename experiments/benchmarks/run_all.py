@@ -1,0 +1,282 @@
+"""hexajax benchmark suite: one command, a table, ``bench.json`` and ``bench.png``.
+
+    python experiments/benchmarks/run_all.py [--out runs/bench] [--quick]
+
+1. Closed-loop throughput (paper scenario: RK4, shear + gust + Dryden, TDC, allocation, streamed
+   metrics; 1,000 steps per member) vs N, float32 and float64, on one XLA device and sharded
+   over all host devices (one per core, forced with XLA_FLAGS) — each configuration in its own
+   subprocess, median of repeats.
+2. Compile time of ``simulate`` (one paper flight) and of the tuning loss + gradient.
+3. Gradient cost: value-and-grad w.r.t. the six TDC gains, reverse and forward mode, divided by
+   the forward time (N = 256, 5,000 steps); peak temporary memory of the reverse pass with and
+   without block checkpointing (XLA's compiled memory analysis, N = 1,024, 5,000 steps).
+4. The NumPy float64 reference (``numpy_reference.py``): per-member Python loop and batched over
+   N, against hexajax on the same calm-air closed loop, in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PARTS = ("throughput", "compile", "gradient", "reverse_memory", "numpy_reference")
+
+
+def _timed(fn, repeats):
+    fn()  # compile + warm up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def throughput_child(sizes, dtype, repeats):
+    """Runs inside a subprocess whose XLA flags fix the device count."""
+    import jax
+
+    if dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    import hexajax as hj
+    from hexajax import sharding
+
+    vehicle = hj.VehicleParams.default()
+    scenario = hj.Scenario.paper(vehicle, duration=10.0)
+    controller = hj.TDC.paper(vehicle)
+    rows = []
+    for n in sizes:
+        batch = hj.stack([scenario] * n)
+        keys = np.asarray(jax.random.split(jax.random.PRNGKey(0), n))
+        if n % jax.device_count() == 0 and jax.device_count() > 1:
+            batch, keys = sharding.shard_members((batch, keys))
+
+        def run(batch=batch, keys=keys):
+            jax.block_until_ready(hj.simulate_ensemble(vehicle, controller, batch, keys))
+
+        start = time.perf_counter()
+        run()
+        first = time.perf_counter() - start
+        median = _timed(run, repeats)
+        rows.append(dict(n=n, dtype=dtype, devices=jax.device_count(), run_s=median,
+                         compile_s=first - median,
+                         member_steps_per_s=n * scenario.n_steps / median))  # fmt: skip
+    print(json.dumps(rows))
+
+
+def _throughput(sizes, dtype, devices, repeats):
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")  # fmt: skip
+    cmd = [sys.executable, __file__, "--child", dtype, ",".join(map(str, sizes)), str(repeats)]
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compile_times():
+    import jax
+
+    import hexajax as hj
+    from tuning import config, run
+
+    vehicle = hj.VehicleParams.default()
+    start = time.perf_counter()
+    jax.block_until_ready(hj.simulate(vehicle, hj.TDC.paper(vehicle), hj.Scenario.paper(vehicle)))
+    simulate_s = time.perf_counter() - start
+    problem = run.setup(config.build(preset="quick"))
+    obj = problem.objectives["train"]
+    out = dict(simulate_s=simulate_s)
+    for mode in ("reverse", "forward"):
+        start = time.perf_counter()
+        jax.block_until_ready(obj.value_and_grad(problem.z0, mode))
+        out[f"tuning_loss_grad_{mode}_s"] = time.perf_counter() - start
+    return out
+
+
+def _gradient_problem(n, steps, remat):
+    import dataclasses
+
+    import hexajax as hj
+    from tuning.ensemble import Ensemble
+    from tuning.objective import Objective
+    from tuning.params import GainSpace
+
+    vehicle = hj.VehicleParams.default()
+    duration = steps * 0.01
+    scenario = hj.Scenario.hover(vehicle, duration=duration,
+                                 faults=hj.Faults.make([dict(motor=3, onset=duration / 3)]),
+                                 wind=hj.Wind.paper())  # fmt: skip
+    scenario = dataclasses.replace(scenario, window_edges=[0.0, duration / 3, duration])
+    import jax
+    import numpy as np
+
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(0), n))
+    ens = Ensemble(hj.stack([scenario] * n), keys, [{}] * n)
+    space = GainSpace.for_vehicle(vehicle)
+    obj = Objective(space, hj.TDC.paper(vehicle), vehicle, ens, remat=remat)
+    return obj, space.from_gains(obj.controller.gains)
+
+
+def gradient_cost(n=256, steps=5000, repeats=3):
+    import jax
+
+    obj, z = _gradient_problem(n, steps, remat=True)
+    forward = _timed(lambda: jax.block_until_ready(obj.evaluate(z)[0]), repeats)
+    out = dict(n=n, steps=steps, evaluate_s=forward)
+    for mode in ("reverse", "forward"):
+        t = _timed(lambda mode=mode: jax.block_until_ready(obj.value_and_grad(z, mode)), repeats)
+        out[f"{mode}_mode_grad_s"] = t
+        out[f"{mode}_mode_over_evaluate"] = t / forward
+    return out
+
+
+def reverse_memory(n=1024, steps=5000):
+    """Temporary bytes of the compiled reverse pass (XLA memory analysis; nothing is run)."""
+    import jax
+
+    from tuning import objective
+
+    out = {}
+    for remat in (True, False):
+        obj, z = _gradient_problem(n, steps, remat)
+        compiled = objective._reverse.lower(z, *obj._args(), **obj._static()).compile()
+        analysis = compiled.memory_analysis()
+        out[f"remat_{remat}_temp_gib"] = analysis.temp_size_in_bytes / 2**30
+        del compiled
+    jax.clear_caches()
+    return dict(n=n, steps=steps, **out)
+
+
+def numpy_reference(repeats=1, batched_n=1024, duration=2.0):
+    """Steps/s of the NumPy reference (per-member loop, batched) and of hexajax on the same
+    calm-air closed loop (F1 at 1 s, TDC, step manoeuvre)."""
+    import importlib.util
+
+    import jax
+    import numpy as np
+
+    import hexajax as hj
+    from hexajax import fault_sets
+    from hexajax.scenario import CommandSchedule
+
+    spec = importlib.util.spec_from_file_location("numpy_reference", HERE / "numpy_reference.py")
+    ref = importlib.util.module_from_spec(spec)
+    sys.modules["numpy_reference"] = ref
+    spec.loader.exec_module(ref)
+    vehicle = hj.VehicleParams.default()
+    schedule = CommandSchedule.step_manoeuvre(duration)
+    times, values = np.asarray(schedule.times), np.asarray(schedule.values)
+    p = hj.TDCGains.paper(vehicle)
+    gains = ref.Gains(*(np.asarray(getattr(p, k)) for k in ("omega_n", "zeta", "b_hat_inv", "tau")))
+    veh = ref.Vehicle.from_hexajax(vehicle)
+    faults_one = [dict(e, onset=1.0) for e in fault_sets.parse("F1:3")]
+    steps = int(round(duration / 0.01))
+
+    def fly(n):
+        def commands(t):
+            return np.tile(values[max(np.searchsorted(times, t, side="right") - 1, 0)], (n, 1))
+
+        return ref.simulate(veh, gains, [faults_one] * n, commands, duration)
+
+    loop_members = 4
+    start = time.perf_counter()
+    for _ in range(loop_members):
+        fly(1)
+    loop_rate = loop_members * steps / (time.perf_counter() - start)
+    batched = _timed(lambda: fly(batched_n), repeats)
+    batched_rate = batched_n * steps / batched
+    scenario = hj.Scenario(
+        commands=schedule, faults=fault_sets.to_faults("F1:3", 1.0), wind=hj.Wind.calm(),
+        initial=hj.initial_state(vehicle, (0, 0, 10.0)),
+        window_edges=np.array([0.0, 1.0, duration]), duration=duration,
+    )  # fmt: skip
+    batch = hj.stack([scenario] * batched_n)
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(0), batched_n))
+    controller = hj.TDC.paper(vehicle)
+    jax_s = _timed(lambda: jax.block_until_ready(
+        hj.simulate_ensemble(vehicle, controller, batch, keys)), 3)  # fmt: skip
+    jax_rate = batched_n * steps / jax_s
+    return dict(
+        numpy_loop_steps_per_s=loop_rate, numpy_batched_steps_per_s=batched_rate,
+        hexajax_steps_per_s=jax_rate, n=batched_n, dtype_hexajax="float32",
+        speedup_vs_loop=jax_rate / loop_rate, speedup_vs_batched=jax_rate / batched_rate,
+    )  # fmt: skip
+
+
+def _plot(rows, path):
+    from hexajax import plotting
+
+    plt = plotting.plt
+    with plt.rc_context(plotting.STYLE):
+        fig, ax = plt.subplots(figsize=(5.0, 3.2))
+        keys = sorted({(r["dtype"], r["devices"]) for r in rows})
+        for dtype, devices in keys:
+            sel = [r for r in rows if r["dtype"] == dtype and r["devices"] == devices]
+            ax.loglog([r["n"] for r in sel], [r["member_steps_per_s"] for r in sel], "o-",
+                      label=f"{dtype}, {devices} device(s)")  # fmt: skip
+        ax.set_xlabel("ensemble size N")
+        ax.set_ylabel("member-steps / s")
+        ax.legend()
+        fig.tight_layout()
+    plotting.save(fig, path)
+
+
+def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        throughput_child([int(s) for s in sys.argv[3].split(",")], sys.argv[2], int(sys.argv[4]))
+        return 0
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/bench")
+    p.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
+    p.add_argument("--parts", default=",".join(PARTS),
+                   help=f"comma-separated subset of {','.join(PARTS)} (others kept from an "
+                   "existing bench.json)")  # fmt: skip
+    args = p.parse_args()
+    parts = set(args.parts.split(","))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    previous = out / "bench.json"
+    results = json.loads(previous.read_text()) if previous.exists() else {}
+    sizes = [1, 256, 4096] if args.quick else [1, 16, 256, 1024, 4096, 16384]
+    repeats = 1 if args.quick else 3
+    cores = os.cpu_count() or 1
+    machine = dict(processor=platform.processor() or platform.machine(), cores=cores,
+                   python=platform.python_version())  # fmt: skip
+    results["machine"] = machine
+    if "throughput" in parts:
+        rows = []
+        for dtype in ("float32", "float64"):
+            for devices in sorted({1, cores}):
+                part = _throughput(sizes, dtype, devices, repeats)
+                rows += part
+                for r in part:
+                    print(f"throughput {dtype} {devices} dev N={r['n']:>5}: "
+                          f"{r['member_steps_per_s']:.3e} member-steps/s", flush=True)  # fmt: skip
+        results["throughput"] = rows
+    steps = 1000 if args.quick else 5000
+    for name, fn in (("compile", compile_times), ("gradient", lambda: gradient_cost(steps=steps)),
+                     ("reverse_memory", lambda: reverse_memory(steps=steps)),
+                     ("numpy_reference", numpy_reference)):  # fmt: skip
+        if name in parts:
+            results[name] = fn()
+            print(name, json.dumps(results[name]), flush=True)
+    (out / "bench.json").write_text(json.dumps(results, indent=2) + "\n")
+    rows = results["throughput"]
+    _plot(rows, out / "bench.png")
+    best = max(rows, key=lambda r: r["member_steps_per_s"])
+    print(f"best: {best['member_steps_per_s']:.3e} member-steps/s ({best['dtype']}, N={best['n']},"
+          f" {best['devices']} devices); wrote {out}/bench.json, bench.png")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
