@@ -50,7 +50,7 @@ _QUICK = {
                    "turbulence": ["light", "moderate"]},
     "test": {"faults": ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
              "onsets": [1.5, 2.25], "turbulence": ["light", "moderate", "severe"]},
-    "optimizer": {"iterations": 60, "learning_rate": 0.1, "eval_every": 5,
+    "optimizer": {"iterations": 120, "learning_rate": 0.3, "eval_every": 5,
                   "checkpoint_every": 10},
 }  # fmt: skip
 _PAPER = {
