@@ -98,12 +98,12 @@ def _reproduce(args) -> int:
     out = Path(args.out) if args.out else _default_out("reproduce")
     if out.exists() and not args.force:
         raise OutputExistsError(f"--out: {out} already exists (use --force to overwrite it)")
-    print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
-          flush=True)  # fmt: skip
     tdc = None
     if args.gains:
         paper = TDC.paper(VehicleParams.default())
         tdc = TDC(gains_file.read(args.gains, paper.gains))
+    print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
+          flush=True)  # fmt: skip
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains)
     for row in rows:
         print(f"[{'held' if row['held'] else 'NOT held'}] {row['claim']}")
@@ -138,6 +138,10 @@ def _tune(args) -> int:
         raw = load(args.config) if args.config else {}
         cfg = tune_config.build(raw, args.preset, args.method, args.seed)
     out = Path(args.out) if args.out else _default_out("tune")
+    if out.exists() and not (args.resume or args.force):
+        raise ConfigError(
+            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
+        )
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
     what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
     print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
@@ -170,6 +174,10 @@ def _sweep(args) -> int:
         raw, base = load(args.config), Path(args.config).resolve().parent
     cfg = sweep_config.build(raw, args.preset, base_dir=base)
     out = Path(args.out) if args.out else _default_out("sweep")
+    if out.exists() and not (args.resume or args.force):
+        raise ConfigError(
+            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
+        )
     print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
           f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
           file=sys.stderr, flush=True)  # fmt: skip
