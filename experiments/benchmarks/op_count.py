@@ -6,8 +6,8 @@ Every scalar arithmetic primitive counts as one operation, transcendental ones (
 cos, atan2, sqrt, erf_inv, pow, …) are counted apart, and loop bodies (``scan``) are multiplied
 by their trip count; the total over a ``--steps`` flight is divided by the number of steps
 (noise generation of a block is spread over its steps; random bits are counted in words, their
-threefry hashing — about 20 integer operations per word — apart). An estimate of the work the compiled
-loop must do per member and step — XLA may fuse, hoist or duplicate some of it.
+threefry hashing — about 20 integer operations per word — apart). An estimate of the work the
+compiled loop must do per member and step — XLA may fuse, hoist or duplicate some of it.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import collections
 import jax
 
 TRANSCENDENTAL = {"exp", "log", "log1p", "expm1", "sin", "cos", "tan", "atan2", "asin", "acos",
-                  "atan", "sqrt", "rsqrt", "pow", "erf_inv", "erf", "tanh", "logistic", "cbrt"}  # fmt: skip
+                  "atan", "sqrt", "rsqrt", "pow", "erf_inv", "erf", "tanh", "logistic",
+                  "cbrt"}  # fmt: skip
 FREE = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "slice",
         "dynamic_slice", "concatenate", "copy", "copy_p", "stop_gradient", "iota",
         "dynamic_update_slice", "transpose", "gather", "select_n", "pjit", "closed_call",
@@ -76,7 +77,7 @@ def main() -> int:
     per = {k: v / args.steps for k, v in counts.items()}
     print(f"per member-step over {args.steps} steps (paper scenario, TDC, wind, RK4, metrics):")
     print(f"  arithmetic {per['arithmetic']:.0f}, transcendental {per['transcendental']:.0f}, "
-          f"random 32-bit words {per.get('random_words', 0):.1f} (threefry, ~20 ops each)")  # fmt: skip
+          f"random 32-bit words {per.get('random_words', 0):.1f}")  # fmt: skip
     top = sorted(((v, k) for k, v in per.items() if k.startswith("op:")), reverse=True)[:8]
     print("  largest:", ", ".join(f"{k[3:]} {v:.0f}" for v, k in top))
     return 0
