@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     table.to_csv(out / "comparison.csv", index=False)
     pd.DataFrame(curves).to_csv(out / "curves.csv", index=False)
     _figure(pd.DataFrame(curves), table, out / "comparison.png")
-    cols = ["tuned_train_cost", "tuned_validation_cost", "tuned_test_cost", "wall_s", "rollouts"]
+    cols = ["tuned_train_cost", "tuned_val_cost", "tuned_test_cost", "wall_s", "rollouts"]
     summary = table.groupby("method", sort=False)[cols].agg(["mean", "min", "max"])
     print(summary.round(2).to_string())
     return 0

@@ -155,8 +155,8 @@ def _tune(args) -> int:
         return 130
     b, t = summary["baseline"], summary["tuned"]
     print(f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
-          f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['validation_cost']:.2f} -> "
-          f"{t['validation_cost']:.2f}; {summary['rollouts']} rollouts in "
+          f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
+          f"{t['val_cost']:.2f}; {summary['rollouts']} rollouts in "
           f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)")  # fmt: skip
     return 0
 

@@ -201,7 +201,7 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     for name in names:
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["baseline"]) == {"train_cost", "validation_cost", "test_cost"}
+    assert set(summary["baseline"]) == {"train_cost", "val_cost", "test_cost"}
     assert summary["rollouts"] == 4 * 2 and summary["method"] == "adam"
     history = pd.read_csv(out / "history.csv")
     assert list(history.columns) == ["step", "rollouts", "train_cost", "val_cost", "grad_norm",

@@ -147,8 +147,11 @@ def per_scenario(frame: pd.DataFrame):
     return fig
 
 
+SUMMARY_KEYS = {"train": "train_cost", "validation": "val_cost", "test": "test_cost"}
+
+
 def _split_costs(results):
-    return {f"{s}_cost": float(results[s][0]) for s in SPLITS}
+    return {SUMMARY_KEYS[s]: float(results[s][0]) for s in SPLITS}
 
 
 def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
@@ -206,7 +209,7 @@ def _report(summary, cfg, frame, tuned, case) -> str:
         "| split | start gains | tuned gains | tuned / start |", "|---|---:|---:|---:|",
     ]  # fmt: skip
     for s in SPLITS:
-        k = f"{s}_cost"
+        k = SUMMARY_KEYS[s]
         ratio = t[k] / b[k] if b[k] > 0 else math.nan
         lines.append(f"| {s} | {b[k]:.2f} | {t[k]:.2f} | {ratio:.3f} |")
     lines += ["", "| gain (roll / pitch) | start | tuned |", "|---|---:|---:|"]
