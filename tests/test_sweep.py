@@ -155,3 +155,23 @@ def test_bad_sweep_configs_are_one_line_errors(cfg, key, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and key.split(".")[0] in err
     assert not (tmp_path / "o").exists()
+
+
+def test_tuned_gains_file_is_a_controller(reference, tmp_path):
+    """`tdc:FILE` flies the gains of a gains.json (relative to the config's folder)."""
+    import dataclasses
+
+    from hexajax.control import TDCGains
+    from hexajax.gains_file import gains_table
+
+    fast = dataclasses.replace(TDCGains.paper(), omega_n=np.array([6.0, 6.0]))
+    (tmp_path / "gains.json").write_text(json.dumps({"tuned": gains_table(fast)}))
+    cfg = config.build(dict(TINY, controllers=["tdc", "tdc:gains.json"]), base_dir=tmp_path)
+    assert [c.name for c in cfg.controllers] == ["tdc", f"tdc-{tmp_path.name}"]
+    frame = runner.run(cfg, tmp_path / "out", progress=False, shard=False)
+    paper = frame[frame["controller"] == "tdc"].reset_index(drop=True)
+    tuned = frame[frame["controller"] != "tdc"].reset_index(drop=True)
+    _, whole = reference
+    ref_tdc = whole[whole["controller"] == "tdc"].reset_index(drop=True)
+    np.testing.assert_allclose(paper["roll_rms_deg"], ref_tdc["roll_rms_deg"], rtol=1e-12)
+    assert not np.allclose(tuned["pitch_rms_deg"], paper["pitch_rms_deg"])
