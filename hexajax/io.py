@@ -84,17 +84,30 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     }
 
 
-def write_table(frame: pd.DataFrame, path: Path) -> Path:
-    """CSV, or Parquet when the suffix is .parquet (needs pyarrow)."""
-    if path.suffix == ".parquet":
-        frame.to_parquet(path, index=False)
-    else:
-        frame.to_csv(path, index=False)
+def replace_atomically(path, write) -> Path:
+    """Write ``path`` through ``write(tmp)`` to a temporary sibling (same suffix, so writers that
+    choose the format by suffix still do) and move it into place: readers and interrupted runs
+    never see a half-written file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    write(tmp)
+    os.replace(tmp, path)
     return path
 
 
-def write_json(obj, path: Path) -> None:
-    path.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+def write_table(frame: pd.DataFrame, path: Path) -> Path:
+    """CSV, or Parquet when the suffix is .parquet (needs pyarrow); atomic."""
+    if Path(path).suffix == ".parquet":
+        return replace_atomically(path, lambda tmp: frame.to_parquet(tmp, index=False))
+    return replace_atomically(path, lambda tmp: frame.to_csv(tmp, index=False))
+
+
+def write_text(text: str, path: Path) -> Path:
+    return replace_atomically(path, lambda tmp: tmp.write_text(text))
+
+
+def write_json(obj, path: Path) -> Path:
+    return write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", path)
 
 
 class OutputExistsError(FileExistsError):

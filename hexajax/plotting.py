@@ -96,7 +96,10 @@ def wind_components(traj, title=""):
 
 
 def save(fig, path):
-    fig.savefig(path, bbox_inches="tight")
+    """Save (atomically, format from the suffix) and close the figure."""
+    from hexajax.io import replace_atomically
+
+    replace_atomically(path, lambda tmp: fig.savefig(tmp, bbox_inches="tight"))
     plt.close(fig)
 
 

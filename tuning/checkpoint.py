@@ -8,18 +8,13 @@ and a mismatched pair is detected instead of being resumed.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from hexajax.io import replace_atomically, write_text
+
 STATE, META = "state.npz", "meta.json"
-
-
-def _replace_atomically(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
 
 
 def save(directory: Path, state: dict, meta: dict) -> None:
@@ -33,8 +28,8 @@ def save(directory: Path, state: dict, meta: dict) -> None:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
 
-    _replace_atomically(directory / STATE, write_npz)
-    _replace_atomically(directory / META, lambda tmp: tmp.write_text(json.dumps(meta, indent=1)))
+    replace_atomically(directory / STATE, write_npz)
+    write_text(json.dumps(meta, indent=1), directory / META)
 
 
 def exists(directory: Path) -> bool:

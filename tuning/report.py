@@ -4,15 +4,13 @@ gains.json, history.csv, scenarios.csv, summary.json, figures and REPORT.md."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from hexajax import plotting
+from hexajax import io, plotting
 from hexajax.analysis import fault_set_acai
 from hexajax.gains_file import gains_table
 from hexajax.metrics import RAD2DEG
@@ -48,28 +46,6 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
                     )  # fmt: skip
             rows.append(row)
     return pd.DataFrame(rows)
-
-
-def _atomic_text(path: Path, text: str):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _atomic_json(path: Path, obj):
-    _atomic_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
-
-
-def _atomic_table(path: Path, frame: pd.DataFrame):
-    tmp = path.with_name(f".{path.name}.tmp")
-    frame.to_csv(tmp, index=False)
-    os.replace(tmp, path)
-
-
-def _save_fig(fig, path: Path):
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    plotting.save(fig, tmp)
-    os.replace(tmp, path)
 
 
 def cost_curves(history: pd.DataFrame, method: str):
@@ -164,17 +140,17 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     tuned = space.to_gains(space.unflatten(z_tuned), cfg.start)
     history = pd.DataFrame(meta["history"])
     frame = scenario_frame(problem, before, after)
-    _atomic_table(out / "history.csv", history)
-    _atomic_table(out / "scenarios.csv", frame)
-    _atomic_json(out / "gains.json", dict(
+    io.write_table(history, out / "history.csv")
+    io.write_table(frame, out / "scenarios.csv")
+    io.write_json(dict(
         controller="tdc", method=meta["method"], preset=cfg.preset, free=list(cfg.free),
         tuned=gains_table(tuned), start=gains_table(cfg.start),
         note="roll/pitch TDC gains; b_hat_inv is the inertia estimate B̂⁻¹ [kg m²]",
-    ))  # fmt: skip
-    _save_fig(cost_curves(history, meta["method"]), out / "cost_curves.png")
+    ), out / "gains.json")  # fmt: skip
+    plotting.save(cost_curves(history, meta["method"]), out / "cost_curves.png")
     case = held_out_case(frame)
-    _save_fig(before_after(problem, z_start, z_tuned, case), out / "held_out_case.png")
-    _save_fig(per_scenario(frame), out / "per_scenario.png")
+    plotting.save(before_after(problem, z_start, z_tuned, case), out / "held_out_case.png")
+    plotting.save(per_scenario(frame), out / "per_scenario.png")
     test = frame[frame["split"] == "test"]
     summary = dict(
         baseline=_split_costs(before), tuned=_split_costs(after), method=meta["method"],
@@ -187,8 +163,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
             infeasible_members=int((~test["survivable"]).sum()),
         ),
     )  # fmt: skip
-    _atomic_text(out / "REPORT.md", _report(summary, cfg, frame, tuned, case))
-    _atomic_json(out / "summary.json", summary)  # last: its presence marks a finished run
+    io.write_text(_report(summary, cfg, frame, tuned, case), out / "REPORT.md")
+    io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
     return summary
 
 

@@ -8,14 +8,12 @@ controller could have held that vehicle.
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from hexajax import plotting
+from hexajax import io, plotting
 from hexajax.sweep.config import TURBULENCE
 
 plt = plotting.plt
@@ -130,23 +128,15 @@ def error_vs_alpha(frame: pd.DataFrame):
     return fig
 
 
-def _save(fig, path: Path):
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    plotting.save(fig, tmp)
-    os.replace(tmp, path)
-
-
 def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float) -> dict:
     out = Path(out)
     frame = add_success(frame, cfg.success_rms_deg)
-    tmp = out / ".results.parquet.tmp"
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, out / "results.parquet")
+    io.write_table(frame, out / "results.parquet")
     table = summary(frame)
-    table.to_csv(out / "summary.csv", index=False)
-    _save(pair_heatmaps(frame), out / "pair_heatmaps.png")
-    _save(success_vs_wind(frame), out / "success_vs_wind.png")
-    _save(error_vs_alpha(frame), out / "error_vs_alpha.png")
+    io.write_table(table, out / "summary.csv")
+    plotting.save(pair_heatmaps(frame), out / "pair_heatmaps.png")
+    plotting.save(success_vs_wind(frame), out / "success_vs_wind.png")
+    plotting.save(error_vs_alpha(frame), out / "error_vs_alpha.png")
     crashes = frame[frame["crashed"]]
     info = dict(members=len(frame), wall_s=round(wall_s, 2), peak_rss_mb=round(peak_rss_mb),
                 success_rate=float(frame["success"].mean()), crashes=len(crashes),
@@ -158,8 +148,8 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
         controller_failures=("controller_failure", "sum"))  # fmt: skip
     info["by_controller"] = {c: {k: float(v) for k, v in row.items()}
                              for c, row in by_controller.iterrows()}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
-    (out / "REPORT.md").write_text(_report(cfg, frame, table, info))
+    io.write_json(info, out / "summary.json")
+    io.write_text(_report(cfg, frame, table, info), out / "REPORT.md")
     return info
 
 

@@ -23,6 +23,7 @@ from hexajax import sharding
 from hexajax.config import ConfigError
 from hexajax.control import PID, TDC
 from hexajax.gains_file import read as read_gains
+from hexajax.io import write_table
 from hexajax.metrics import Metrics
 from hexajax.rollout import simulate_ensemble
 from hexajax.sweep.plan import keys, members, scenarios
@@ -117,12 +118,6 @@ def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
 
 
-def _write_parquet(frame: pd.DataFrame, path: Path):
-    tmp = path.with_name(f".{path.name}.tmp")
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
-
-
 def run_chunk(cfg, vehicle, plan, positions, size, controller, shard):
     """Metrics columns of the rows at ``positions`` (padded to ``size`` for the call)."""
     padded = np.concatenate([positions, np.full(size - len(positions), positions[-1])])
@@ -172,7 +167,7 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
             name = plan["controller"].iloc[positions[0]]
             frame = run_chunk(cfg, vehicle, plan, positions, size, controllers[name], shard)
             if lead:
-                _write_parquet(frame, path)
+                write_table(frame, path)
             new += 1
             bar.update(len(positions))
             bar.set_postfix(members_per_s=f"{bar.n / max(time.perf_counter() - start, 1e-9):.0f}")
