@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from hexajax import io
 from hexajax.config import ConfigError, build, load
 from hexajax.io import OutputExistsError
 
@@ -29,7 +30,7 @@ def _default_out(command: str) -> Path:
 def _simulate(args) -> int:
     import jax
 
-    from hexajax import io, plotting
+    from hexajax import plotting
     from hexajax.rollout import simulate
 
     cfg = build(load(args.config) if args.config else {}, args.controller, args.duration)
@@ -138,10 +139,7 @@ def _tune(args) -> int:
         raw = load(args.config) if args.config else {}
         cfg = tune_config.build(raw, args.preset, args.method, args.seed)
     out = Path(args.out) if args.out else _default_out("tune")
-    if out.exists() and not (args.resume or args.force):
-        raise ConfigError(
-            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
-        )
+    io.refuse_existing_run(out, args.resume, args.force)
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
     what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
     print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
@@ -174,10 +172,7 @@ def _sweep(args) -> int:
         raw, base = load(args.config), Path(args.config).resolve().parent
     cfg = sweep_config.build(raw, args.preset, base_dir=base)
     out = Path(args.out) if args.out else _default_out("sweep")
-    if out.exists() and not (args.resume or args.force):
-        raise ConfigError(
-            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
-        )
+    io.refuse_existing_run(out, args.resume, args.force)
     print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
           f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
           file=sys.stderr, flush=True)  # fmt: skip
@@ -236,6 +231,14 @@ def _acai(args) -> int:
     return 0
 
 
+def _job_options(p, command: str) -> None:
+    """Output options of the resumable jobs (tune, sweep)."""
+    p.add_argument("--out", help=f"output directory (default runs/{command}-<time>)")
+    p.add_argument("--resume", action="store_true", help=f"continue the {command} in --out")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hexajax", description="Fault-tolerant hexacopter simulation (JAX).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -264,19 +267,13 @@ def parser() -> argparse.ArgumentParser:
                    help="adam: gradients through the rollouts (default); cmaes, random: "
                    "gradient-free baselines at the same rollout budget")  # fmt: skip
     t.add_argument("--seed", type=int, help="turbulence keys and baseline sampling (default 0)")
-    t.add_argument("--out", help="output directory (default runs/tune-<time>)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out")
-    t.add_argument("--force", action="store_true", help="replace an existing --out")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _job_options(t, "tune")
     t.set_defaults(run=_tune)
     w = sub.add_parser("sweep", help="robustness sweep over faults, wind, vehicle, controllers")
     w.add_argument("--preset", choices=("quick", "full"),
                    help="axes and sizes (default: the config's, else quick)")  # fmt: skip
     w.add_argument("--config", help="TOML file overriding the preset (see examples/sweep.toml)")
-    w.add_argument("--out", help="output directory (default runs/sweep-<time>)")
-    w.add_argument("--resume", action="store_true", help="continue the sweep in --out")
-    w.add_argument("--force", action="store_true", help="replace an existing --out")
-    w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _job_options(w, "sweep")
     w.set_defaults(run=_sweep)
     a = sub.add_parser("acai", help="available control authority index of a rotor health state")
     a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), default="PNPNPN")

@@ -89,6 +89,34 @@ def merge_tables(base: dict, override: dict) -> dict:
     return out
 
 
+def apply_preset(cfg: dict, presets: dict, top_keys, preset: str | None = None):
+    """(preset name, ``presets[name]`` with the rest of ``cfg`` laid over it): the name is the
+    ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset."""
+    cfg = dict(cfg or {})
+    _check_keys(cfg, top_keys, "")
+    name = preset or cfg.get("preset", next(iter(presets)))
+    if name not in presets:
+        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(presets)}")
+    return name, merge_tables(presets[name], {k: v for k, v in cfg.items() if k != "preset"})
+
+
+TURBULENCE_LEVELS = {"calm": 0.0, **TURBULENCE_W20}
+
+
+def turbulence_levels(values, path) -> tuple:
+    """Dryden W20 [m/s] of a list of level names (calm, light, moderate, severe) or numbers."""
+    out = []
+    for v in values:
+        if isinstance(v, str):
+            if v not in TURBULENCE_LEVELS:
+                raise ConfigError(f"{path}turbulence: unknown {v!r}; allowed: "
+                                  f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s")  # fmt: skip
+            out.append(TURBULENCE_LEVELS[v])
+        else:
+            out.append(_number({"turbulence": v}, "turbulence", path, None, 0.0, 50.0))
+    return tuple(out)
+
+
 def _choice(table, key, path, default, allowed):
     value = table.get(key, default)
     if value not in allowed:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from hexajax.config import ConfigError
 from hexajax.metrics import RAD2DEG, Metrics
 
 
@@ -112,6 +113,25 @@ def write_json(obj, path: Path) -> Path:
 
 class OutputExistsError(FileExistsError):
     pass
+
+
+def refuse_existing_run(out, resume: bool = False, force: bool = False) -> None:
+    """One-line ConfigError if ``out`` exists and the resumable job was told neither to resume
+    it nor to replace it."""
+    if Path(out).exists() and not (resume or force):
+        raise ConfigError(
+            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
+        )
+
+
+def fresh_run_directory(out, force: bool = False) -> Path:
+    """Create ``out`` for a resumable job (tune, sweep); an existing one only with ``force``."""
+    out = Path(out)
+    refuse_existing_run(out, force=force)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    return out
 
 
 @contextlib.contextmanager

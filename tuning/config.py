@@ -30,17 +30,15 @@ from hexajax.config import (
     _number,
     _numbers,
     _table,
-    merge_tables,
+    apply_preset,
+    turbulence_levels,
 )
 from hexajax.control import TDC, TDCGains
 from hexajax.vehicle import VehicleParams
-from hexajax.wind import TURBULENCE_W20
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.objective import GRADIENT_MODES, CostWeights
 from tuning.params import BOUNDS, DEFAULT_FREE
 from tuning.search import METHODS, OPTIMIZERS
-
-TURBULENCE = {"calm": 0.0, **TURBULENCE_W20}
 
 _QUICK = {
     "flight": {"duration": 6.0},
@@ -125,20 +123,6 @@ def _list(table, key, path, default):
     return value
 
 
-def _turbulence(values, path):
-    out = []
-    for v in values:
-        if isinstance(v, str):
-            if v not in TURBULENCE:
-                raise ConfigError(
-                    f"{path}turbulence: unknown {v!r}; allowed: {', '.join(TURBULENCE)} or m/s"
-                )
-            out.append(TURBULENCE[v])
-        else:
-            out.append(_number({"turbulence": v}, "turbulence", path, None, lo=0.0, hi=50.0))
-    return tuple(out)
-
-
 def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
     path = f"{name}."
     t = _table(cfg, name)
@@ -167,7 +151,7 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
     return SplitSpec(
         faults=tuple(faults),
         onsets=onsets,
-        turbulence=_turbulence(_list(t, "turbulence", path, ["light"]), path),
+        turbulence=turbulence_levels(_list(t, "turbulence", path, ["light"]), path),
         seeds=_integer(t, "seeds", path, 1, 1),
         **scales,
     )
@@ -245,12 +229,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
           seed: int | None = None, vehicle: VehicleParams | None = None) -> TuneConfig:  # fmt: skip
     """A validated TuneConfig: ``preset`` (CLI) or cfg's ``preset`` (default quick), overridden
     by the rest of ``cfg``, then by the CLI's ``method`` and ``seed``."""
-    cfg = dict(cfg or {})
-    _check_keys(cfg, TOP_KEYS, "")
-    name = preset or cfg.get("preset", "quick")
-    if name not in PRESETS:
-        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(PRESETS)}")
-    merged = merge_tables(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
+    name, merged = apply_preset(cfg, PRESETS, TOP_KEYS, preset)
     if method is not None:
         merged["method"] = method
     if seed is not None:

@@ -9,13 +9,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
 from hexajax.config import ConfigError
+from hexajax.io import fresh_run_directory
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint
 from tuning.ensemble import SPLITS, build
@@ -161,13 +161,7 @@ def prepare_output(out: Path, resume: bool, force: bool) -> None:
         if not checkpoint.exists(out / CHECKPOINT_DIR):
             raise OutputError(f"--resume: no checkpoint in {out}/{CHECKPOINT_DIR}")
         return
-    if out.exists():
-        if not force:
-            raise OutputError(
-                f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
-            )
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
+    fresh_run_directory(out, force)
 
 
 def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True) -> dict:

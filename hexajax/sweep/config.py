@@ -38,11 +38,10 @@ from hexajax.config import (
     _integer,
     _number,
     _table,
-    merge_tables,
+    apply_preset,
+    turbulence_levels,
 )
-from hexajax.wind import TURBULENCE_W20
 
-TURBULENCE = {"calm": 0.0, **TURBULENCE_W20}
 AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale")
 TOP_KEYS = {"preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg", "sample",
             "chunk_size", "controllers", "axes", "manoeuvre"}  # fmt: skip
@@ -116,16 +115,7 @@ def _turbulence(table):
     value = table.get("turbulence", ["light"])
     if not isinstance(value, list) or not value:
         raise ConfigError(f"axes.turbulence: expected a non-empty list, got {value!r}")
-    out = []
-    for v in value:
-        if isinstance(v, str):
-            if v not in TURBULENCE:
-                raise ConfigError(f"axes.turbulence: unknown {v!r}; allowed: "
-                                  f"{', '.join(TURBULENCE)} or W20 in m/s")  # fmt: skip
-            out.append(TURBULENCE[v])
-        else:
-            out.append(_number({"turbulence": v}, "turbulence", "axes.", None, 0.0, 50.0))
-    return tuple(out)
+    return turbulence_levels(value, "axes.")
 
 
 def _faults(table, n_rotors):
@@ -170,12 +160,7 @@ def _controllers(value, base_dir: Path):
 def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
           base_dir: Path | None = None) -> SweepConfig:  # fmt: skip
     """A validated SweepConfig; ``base_dir`` resolves relative gains paths (the config's folder)."""
-    cfg = dict(cfg or {})
-    _check_keys(cfg, TOP_KEYS, "")
-    name = preset or cfg.get("preset", "quick")
-    if name not in PRESETS:
-        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(PRESETS)}")
-    merged = merge_tables(PRESETS[name], {k: v for k, v in cfg.items() if k != "preset"})
+    name, merged = apply_preset(cfg, PRESETS, TOP_KEYS, preset)
     merged["preset"] = name
     axes = _table(merged, "axes")
     _check_keys(axes, set(AXES), "axes.")

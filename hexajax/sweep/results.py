@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from hexajax import io, plotting
-from hexajax.sweep.config import TURBULENCE
+from hexajax.config import TURBULENCE_LEVELS
 
 plt = plotting.plt
 
@@ -29,7 +29,7 @@ def add_success(frame: pd.DataFrame, threshold_deg: float) -> pd.DataFrame:
 
 
 def _turbulence_name(w20: float) -> str:
-    for name, value in TURBULENCE.items():
+    for name, value in TURBULENCE_LEVELS.items():
         if abs(value - w20) < 1e-6:
             return name
     return f"W20={w20:g}"

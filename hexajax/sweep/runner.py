@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from hexajax import sharding
 from hexajax.config import ConfigError
 from hexajax.control import PID, TDC
 from hexajax.gains_file import read as read_gains
-from hexajax.io import write_table
+from hexajax.io import fresh_run_directory, write_table
 from hexajax.metrics import Metrics
 from hexajax.rollout import simulate_ensemble
 from hexajax.sweep.plan import keys, members, scenarios
@@ -108,13 +107,8 @@ def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int
             raise ConfigError(f"--resume: {out} used chunk_size {old['chunk_size']}; set "
                               f"chunk_size = {old['chunk_size']} to continue it")  # fmt: skip
         return
-    if out.exists():
-        if not force:
-            raise ConfigError(
-                f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
-            )
-        shutil.rmtree(out)
-    (out / CHUNKS).mkdir(parents=True)
+    fresh_run_directory(out, force)
+    (out / CHUNKS).mkdir()
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
 
 
