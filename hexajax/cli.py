@@ -12,9 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-from hexajax import io
-from hexajax.config import ConfigError, build, load
-from hexajax.io import OutputExistsError
+from hexajax import interrupt, io, rundir
+from hexajax.config import SEED_MAX, build, load
+from hexajax.errors import ConfigError
 
 WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
 
@@ -46,7 +46,7 @@ def _simulate(args) -> int:
             raise ConfigError(
                 "--format: parquet needs pyarrow (pip install 'hexajax[parquet]')"
             ) from None
-    with io.output_directory(out, force=args.force) as tmp:
+    with rundir.staged(out, force=args.force, command="simulate") as tmp:
         start = time.perf_counter()
         what = (
             f"{cfg.controller.kind}, {cfg.scenario.duration:g} s flight, dt = {cfg.scenario.dt:g} s"
@@ -57,6 +57,7 @@ def _simulate(args) -> int:
             integrator=cfg.integrator, decimation=cfg.decimation,
         )  # fmt: skip
         jax.block_until_ready(traj)
+        interrupt.check()
         wall = time.perf_counter() - start
         n_windows = len(cfg.scenario.window_edges) - 1
         names = WINDOW_NAMES if n_windows == len(WINDOW_NAMES) else None
@@ -70,7 +71,9 @@ def _simulate(args) -> int:
         plotting.save(plotting.time_history(traj, onsets, title), tmp / "time_history.png")
         plotting.save(plotting.rotor_speeds(traj, onsets, title), tmp / "rotor_speeds.png")
         plotting.save(plotting.wind_components(traj, title), tmp / "wind.png")
-    status = f"crashed at {metrics['crash_time_s']:.2f} s" if metrics["crashed"] else "no crash"
+        interrupt.check()  # before the outputs are committed
+    status = (f"crashed ({metrics['crash_reason']}) at {metrics['crash_time_s']:.2f} s"
+              if metrics["crashed"] else "no crash")  # fmt: skip
     rms = metrics["overall"]
     print(f"{status}; roll RMS {rms['roll_rms_deg']:.2f} deg, pitch RMS {rms['pitch_rms_deg']:.2f} "
           f"deg over the flight; wrote {out}/ in {wall:.1f} s")  # fmt: skip
@@ -85,39 +88,36 @@ def _with_gains(cfg, path):
 
     if cfg.controller.kind != "tdc":
         raise ConfigError("--gains: holds TDC gains; it cannot be used with --controller pid")
-    gains = gains_file.read(path, cfg.controller.gains)
+    gains = gains_file.read(path, cfg.controller.gains, "--gains")
     return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, gains=gains))
 
 
 def _reproduce(args) -> int:
     from hexajax import gains_file
     from hexajax.control import TDC
-    from hexajax.reproduce import reproduce
+    from hexajax.reproduce import reproduce, verdict
     from hexajax.vehicle import VehicleParams
 
-    if not (args.duration > 0 and args.duration <= 600):
-        raise ConfigError(f"--duration: must be > 0 and <= 600 s, got {args.duration:g}")
+    build({}, duration=args.duration)  # the same duration rules as simulate (whole steps)
     out = Path(args.out) if args.out else _default_out("reproduce")
-    if out.exists() and not args.force:
-        raise OutputExistsError(f"--out: {out} already exists (use --force to overwrite it)")
+    rundir.check_out(out, force=args.force)
     tdc = None
     if args.gains:
         paper = TDC.paper(VehicleParams.default())
-        tdc = TDC(gains_file.read(args.gains, paper.gains))
+        tdc = TDC(gains_file.read(args.gains, paper.gains, "--gains"))
     print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
           flush=True)  # fmt: skip
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains)
     for row in rows:
-        print(f"[{'held' if row['held'] else 'NOT held'}] {row['claim']}")
+        print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
     return 0
 
 
 def _tune(args) -> int:
-    import json
-
+    from hexajax.userfiles import load_json
     from tuning import config as tune_config
-    from tuning.run import TuneInterrupted, tune
+    from tuning.run import TuneInterrupted, prepare_output, tune
 
     if args.resume:
         if not args.out:
@@ -129,29 +129,34 @@ def _tune(args) -> int:
             )
         if args.force:
             raise ConfigError("--resume: cannot be combined with --force")
+        rundir.check_out(args.out, resume=True)
+        path = Path(args.out) / "config.json"
+        raw = load_json(path, "--resume")
         try:
-            raw = json.loads((Path(args.out) / "config.json").read_text())
-        except (FileNotFoundError, json.JSONDecodeError):
-            raise ConfigError(f"--resume: no readable config.json in {args.out}") from None
-        cfg = tune_config.build(raw)
+            cfg = tune_config.build(raw)
+        except ConfigError as e:
+            raise ConfigError(f"--resume: {path} is not a valid tune config ({e})") from None
     else:
-        if args.seed is not None and args.seed < 0:
-            raise ConfigError(f"--seed: must be a non-negative integer, got {args.seed}")
+        _check_seed(args.seed)
         raw = load(args.config) if args.config else {}
         cfg = tune_config.build(raw, args.preset, args.method, args.seed)
     out = Path(args.out) if args.out else _default_out("tune")
-    io.refuse_existing_run(out, args.resume, args.force)
+    prepare_output(out, args.resume, args.force, create=False)
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
     what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
-    print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
-          file=sys.stderr, flush=True)  # fmt: skip
+
+    def announce():
+        print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
+              file=sys.stderr, flush=True)  # fmt: skip
+
     try:
         summary = tune(cfg, out, resume=args.resume, force=args.force,
-                       progress=not args.no_progress)  # fmt: skip
+                       progress=not args.no_progress, announce=announce)  # fmt: skip
     except TuneInterrupted as e:
-        print(f"hexajax tune: interrupted; checkpoint saved in {e}; continue with "
+        done = "the search is complete; " if e.search_done else ""
+        print(f"hexajax tune: interrupted; {done}checkpoint saved in {e}; continue with "
               f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
-        return 130
+        return 128 + e.signum
     b, t = summary["baseline"], summary["tuned"]
     print(f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
           f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
@@ -173,17 +178,19 @@ def _sweep(args) -> int:
         raw, base = load(args.config), Path(args.config).resolve().parent
     cfg = sweep_config.build(raw, args.preset, base_dir=base)
     out = Path(args.out) if args.out else _default_out("sweep")
-    io.refuse_existing_run(out, args.resume, args.force)
+    rundir.check_out(out, force=args.force, resume=args.resume, resumable=True)
+    if args.resume:
+        runner.read_manifest(out)
     print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
           f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
           file=sys.stderr, flush=True)  # fmt: skip
     try:
         info = sweep(cfg, out, resume=args.resume, force=args.force,
                      progress=not args.no_progress)  # fmt: skip
-    except runner.SweepInterrupted:
+    except runner.SweepInterrupted as e:
         print(f"hexajax sweep: interrupted; finished chunks are in {out}/chunks; continue with "
               f"`hexajax sweep --out {out} --resume` (same config)", file=sys.stderr)  # fmt: skip
-        return 130
+        return 128 + e.signum
     rates = ", ".join(f"{c} {v['success_rate']:.3f}" for c, v in info["by_controller"].items())
     print(f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "
           f"{info['controller_failures']} controller failures, {info['infeasible_crashes']} "
@@ -207,8 +214,9 @@ def _acai(args) -> int:
         raise ConfigError(f"--health: need 6 values in [0, 1] (one per rotor), got {args.health!r}")
     for name in ("mass", "arm_length", "max_rotor_thrust", "moment_ratio"):
         value = getattr(args, name)
-        if value is not None and not value > 0:
-            raise ConfigError(f"--{name.replace('_', '-')}: must be > 0, got {value:g}")
+        if value is not None and not (math.isfinite(value) and 0 < value <= 1e6):
+            raise ConfigError(f"--{name.replace('_', '-')}: must be > 0 and <= 1e6 (finite), "
+                              f"got {value:g}")  # fmt: skip
     vehicle = dict(layout_name=args.layout, mass=args.mass, arm_length=args.arm_length,
                    moment_ratio=args.moment_ratio)  # fmt: skip
     yaw = not args.no_yaw
@@ -222,7 +230,8 @@ def _acai(args) -> int:
         "min_thrust_to_weight_for_hover": None if math.isinf(tw) else tw,
     }  # fmt: skip
     if args.json:
-        print(json.dumps(result))
+        result["acai"] = result["acai"] if math.isfinite(index) else None
+        print(json.dumps(result, allow_nan=False))
     else:
         axes = "T, L, M, N" if not args.no_yaw else "T, L, M (yaw given up)"
         need = "none (never controllable)" if math.isinf(tw) else f"{tw:.3f}"
@@ -241,7 +250,10 @@ def _job_options(p, command: str) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
+    from hexajax import __version__
+
     p = _Parser(prog="hexajax", description="Fault-tolerant hexacopter simulation (JAX).")
+    p.add_argument("--version", action="version", version=f"hexajax {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="fly one scenario (default: the paper's §4 flight)")
     s.add_argument("--config", help="TOML file (see examples/); default: the paper scenario")
@@ -304,22 +316,46 @@ def _one_cpu_device_per_core():
         os.environ["XLA_FLAGS"] = with_host_devices(flags, cores)
 
 
+def _check_seed(seed):
+    if seed is not None and not 0 <= seed <= SEED_MAX:
+        raise ConfigError(f"--seed: must be an integer from 0 to {SEED_MAX}, got {seed}")
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
 def main(argv=None) -> int:
+    """Run one command; bad input is one line on stderr and exit status 2. Ctrl-C and SIGTERM
+    stop at the next safe point with exit status 128 + signal (130, 143)."""
     args = parser().parse_args(argv)
-    try:
-        return args.run(args)
-    except (ConfigError, OutputExistsError) as e:
-        print(f"hexajax {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"hexajax {args.command}: interrupted; nothing was written", file=sys.stderr)
-        return 130
+    with interrupt.handle_signals():
+        try:
+            return args.run(args)
+        except ConfigError as e:
+            print(f"hexajax {args.command}: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt as e:
+            print(f"hexajax {args.command}: interrupted; nothing was written", file=sys.stderr)
+            return 128 + getattr(e, "signum", 2)
+        except OSError as e:  # the file system said no (disk full, read-only, quota...)
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
 
 
 def entry() -> int:
-    """The ``hexajax`` console script: ``main`` on one CPU device per core."""
+    """The ``hexajax`` console script: ``main`` on one CPU device per core. An interrupted run
+    ends with ``os._exit``: interpreter shutdown with XLA's threads still running is what
+    turned Ctrl-C into a segmentation fault."""
     _one_cpu_device_per_core()
-    return main()
+    code = main()
+    if code > 128:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import sys
 from typing import Any
 
 import numpy as np
@@ -17,23 +16,18 @@ import numpy as np
 from hexajax.control import PID, TDC, OuterGains, PIDGains, TDCGains
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
+from hexajax.errors import ConfigError
 from hexajax.faults import ABRUPT, Faults
 from hexajax.integrators import INTEGRATORS
 from hexajax.layout import LAYOUTS
 from hexajax.scenario import CommandSchedule, Scenario
+from hexajax.userfiles import load_toml
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import TURBULENCE_W20, Wind
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 CONTROLLERS = ("tdc", "pid")
-
-
-class ConfigError(ValueError):
-    """A bad config value; the message is one line that names the key."""
+POST_FAULT_MIN_S = 1.0  # [s] flown after the last fault, for any verdict on it (tune, sweep)
+SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,36 +47,66 @@ def _number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=False)
     value = table.get(key, default)
     name = f"{path}{key}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{name}: expected a number, got {value!r}")
-    value = float(value)
+        raise ConfigError(f"{name}: expected a number, got {_show(value)}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ConfigError(f"{name}: {_show(value)} is too large") from None
     too_low = value <= lo if lo_open else value < lo
     if not math.isfinite(value) or too_low or value > hi:
         bound = f"> {lo}" if lo_open else f">= {lo}"
         allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
-        raise ConfigError(f"{name}: must be {allowed}, got {value}")
+        raise ConfigError(f"{name}: must be {allowed}, got {_show(value)}")
     return value
+
+
+def _show(value, limit: int = 40) -> str:
+    """repr of a user's value, cut to one short line (a 400-digit number stays readable)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
     value = table.get(key, default)
     name = f"{path}{key}"
     if not isinstance(value, (list, tuple)) or len(value) != length:
-        raise ConfigError(f"{name}: expected a list of {length} numbers, got {value!r}")
+        raise ConfigError(f"{name}: expected a list of {length} numbers, got {_show(value)}")
     return np.array([_number({key: v}, key, path, None, lo, hi) for v in value])
 
 
-def _list(table, key, path, default, what=""):
+def number_list(table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1,
+                max_length=10_000):  # fmt: skip
+    """A list of ``min_length``..``max_length`` numbers in [lo, hi], as a float array."""
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if not isinstance(value, (list, tuple)) or not min_length <= len(value) <= max_length:
+        raise ConfigError(f"{name}: expected a list of {min_length} to {max_length} numbers, "
+                          f"got {_show(value)}")  # fmt: skip
+    return np.array([_number({key: v}, key, path, None, lo, hi) for v in value])
+
+
+def _list(table, key, path, default, what="", max_length=10_000):
     """A non-empty list (``what``: what its entries are, for the message)."""
     value = table.get(key, default)
     if not isinstance(value, list) or not value:
-        raise ConfigError(f"{path}{key}: expected a non-empty list{what}, got {value!r}")
+        raise ConfigError(f"{path}{key}: expected a non-empty list{what}, got {_show(value)}")
+    if len(value) > max_length:
+        raise ConfigError(f"{path}{key}: at most {max_length} entries, got {len(value)}")
     return value
 
 
-def _integer(table, key, path, default, lo):
+def _integer(table, key, path, default, lo, hi=SEED_MAX):
     value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ConfigError(f"{path}{key}: must be an integer >= {lo}, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(f"{path}{key}: must be an integer from {lo} to {hi}, "
+                          f"got {_show(value)}")  # fmt: skip
+    return value
+
+
+def _string(table, key, path, default, what):
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}{key}: expected {what} (a string), got {_show(value)}")
     return value
 
 
@@ -102,40 +126,41 @@ def apply_preset(cfg: dict, presets: dict, top_keys, preset: str | None = None):
     ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset."""
     cfg = dict(cfg or {})
     _check_keys(cfg, top_keys, "")
-    name = preset or cfg.get("preset", next(iter(presets)))
-    if name not in presets:
-        raise ConfigError(f"preset: unknown {name!r}; allowed: {', '.join(presets)}")
+    name = preset or _choice(cfg, "preset", "", next(iter(presets)), tuple(presets))
     return name, merge_tables(presets[name], {k: v for k, v in cfg.items() if k != "preset"})
 
 
 TURBULENCE_LEVELS = {"calm": 0.0, **TURBULENCE_W20}
+TURBULENCE_ALIASES = {"off": "calm"}  # the word the first simulate configs used
+TURBULENCE_MAX = 50.0  # [m/s] W20; "severe" is 23 m/s
+
+
+def turbulence_level(v, path) -> float:
+    """Dryden W20 [m/s] of a level name (calm, light, moderate, severe) or a number."""
+    if isinstance(v, str):
+        name = TURBULENCE_ALIASES.get(v, v)
+        if name not in TURBULENCE_LEVELS:
+            raise ConfigError(f"{path}turbulence: unknown {_show(v)}; allowed: "
+                              f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s")  # fmt: skip
+        return TURBULENCE_LEVELS[name]
+    return _number({"turbulence": v}, "turbulence", path, None, 0.0, TURBULENCE_MAX)
 
 
 def turbulence_levels(values, path) -> tuple:
-    """Dryden W20 [m/s] of a list of level names (calm, light, moderate, severe) or numbers."""
-    out = []
-    for v in values:
-        if isinstance(v, str):
-            if v not in TURBULENCE_LEVELS:
-                raise ConfigError(f"{path}turbulence: unknown {v!r}; allowed: "
-                                  f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s")  # fmt: skip
-            out.append(TURBULENCE_LEVELS[v])
-        else:
-            out.append(_number({"turbulence": v}, "turbulence", path, None, 0.0, 50.0))
-    return tuple(out)
+    return tuple(turbulence_level(v, path) for v in values)
 
 
 def _choice(table, key, path, default, allowed):
     value = table.get(key, default)
-    if value not in allowed:
-        raise ConfigError(f"{path}{key}: unknown {value!r}; allowed: {', '.join(allowed)}")
+    if not isinstance(value, str) or value not in allowed:
+        raise ConfigError(f"{path}{key}: unknown {_show(value)}; allowed: {', '.join(allowed)}")
     return value
 
 
 def _table(config, key, path=""):
     value = config.get(key, {})
     if not isinstance(value, dict):
-        raise ConfigError(f"{path}{key}: expected a table, got {value!r}")
+        raise ConfigError(f"{path}{key}: expected a table, got {_show(value)}")
     return value
 
 
@@ -144,7 +169,7 @@ def _check_keys(table, allowed, path):
         if key not in allowed:
             where = path.rstrip(".") or "config"
             raise ConfigError(
-                f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(allowed))}"
+                f"{where}: unknown key {_show(key)}; allowed: {', '.join(sorted(allowed))}"
             )
 
 
@@ -155,6 +180,23 @@ VEHICLE_SCALARS = (
     "motor_bandwidth", "rotor_speed_min", "rotor_speed_max", "gravity", "rotor_drag_coeff",
     "rolling_moment_coeff", "body_drag_coeff", "body_area", "air_density",
 )  # fmt: skip
+# Physical bounds: within a factor of VEHICLE_RANGE of the default vehicle (a 15 g to 150 kg
+# multirotor), except where physics gives a narrower range. Values outside are typing errors
+# (gravity 1e30) that would otherwise fly as a frozen, "successful" flight.
+VEHICLE_RANGE = 100.0
+VEHICLE_BOUNDS = {"gravity": (0.1, 100.0), "air_density": (0.01, 10.0),
+                  "rotor_hub_height": (-1.0, 1.0)}  # fmt: skip
+ZERO_ALLOWED = ("rotor_speed_min", "rotor_drag_coeff", "rolling_moment_coeff", "body_drag_coeff")
+
+
+def _vehicle_bounds(key) -> tuple[float, float]:
+    if key in VEHICLE_BOUNDS:
+        return VEHICLE_BOUNDS[key]
+    default = getattr(VehicleParams, key)
+    hi = max(default, 1e-6) * VEHICLE_RANGE
+    if key == "rotor_speed_min":
+        hi = VehicleParams.rotor_speed_max * VEHICLE_RANGE
+    return (0.0 if key in ZERO_ALLOWED else default / VEHICLE_RANGE), hi
 
 
 def _vehicle(cfg) -> VehicleParams:
@@ -164,10 +206,12 @@ def _vehicle(cfg) -> VehicleParams:
     changes = {}
     for key in VEHICLE_SCALARS:
         if key in t:
-            positive = key not in ("rotor_speed_min", "rotor_hub_height") and "drag" not in key
-            changes[key] = _number(t, key, "vehicle.", None, lo=0.0, lo_open=positive)
+            lo, hi = _vehicle_bounds(key)
+            changes[key] = _number(t, key, "vehicle.", None, lo, hi)
     if "inertia" in t:
-        changes["inertia"] = _numbers(t, "inertia", "vehicle.", None, 3, lo=1e-9)
+        default = np.asarray(v.inertia)
+        lo, hi = float(default.min()) / VEHICLE_RANGE, float(default.max()) * VEHICLE_RANGE
+        changes["inertia"] = _numbers(t, "inertia", "vehicle.", None, 3, lo, hi)
     v = v.replace(**changes)
     if v.rotor_speed_min >= v.rotor_speed_max:
         raise ConfigError("vehicle.rotor_speed_min: must be below vehicle.rotor_speed_max")
@@ -176,9 +220,12 @@ def _vehicle(cfg) -> VehicleParams:
     return v
 
 
+GAIN_MAX = 1000.0  # any PID or outer-loop gain; a typing error beyond this, not a design
+
+
 def _outer(t, path) -> OuterGains:
     o = OuterGains()
-    return OuterGains(**{f.name: _number(t, f.name, path, getattr(o, f.name), lo=0.0)
+    return OuterGains(**{f.name: _number(t, f.name, path, getattr(o, f.name), 0.0, GAIN_MAX)
                          for f in dataclasses.fields(OuterGains)})  # fmt: skip
 
 
@@ -190,12 +237,12 @@ def _controller(cfg, kind, vehicle):
         gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
         _check_keys(t, gain_keys | outer_keys | {"accel_filter", "delayed_input"}, "tdc.")
         gains = TDCGains(
-            omega_n=_numbers(t, "omega_n", "tdc.", list(p.omega_n), 2, lo=1e-6),
-            zeta=_numbers(t, "zeta", "tdc.", list(p.zeta), 2, lo=1e-6),
-            b_hat_inv=_numbers(t, "b_hat_inv", "tdc.", list(p.b_hat_inv), 2, lo=1e-9),
-            tau=_numbers(t, "tau", "tdc.", list(p.tau), 2, lo=1e-6),
+            omega_n=_numbers(t, "omega_n", "tdc.", list(p.omega_n), 2, 1e-6, 300.0),
+            zeta=_numbers(t, "zeta", "tdc.", list(p.zeta), 2, 1e-6, 50.0),
+            b_hat_inv=_numbers(t, "b_hat_inv", "tdc.", list(p.b_hat_inv), 2, 1e-9, 10.0),
+            tau=_numbers(t, "tau", "tdc.", list(p.tau), 2, 1e-6, 1000.0),
             accel_filter_bandwidth=_number(
-                t, "accel_filter_bandwidth", "tdc.", 40.0, lo=0.0, lo_open=True
+                t, "accel_filter_bandwidth", "tdc.", 40.0, 0.0, 1000.0, lo_open=True
             ),  # fmt: skip
             outer=_outer(t, "tdc."),
         )
@@ -209,9 +256,11 @@ def _controller(cfg, kind, vehicle):
     _check_keys(t, {"angle_gain", "rate_gain", "integral_gain"} | outer_keys, "pid.")
     return PID(
         PIDGains(
-            angle_gain=_numbers(t, "angle_gain", "pid.", list(p.angle_gain), 2, lo=0.0),
-            rate_gain=_numbers(t, "rate_gain", "pid.", list(p.rate_gain), 2, lo=0.0),
-            integral_gain=_numbers(t, "integral_gain", "pid.", list(p.integral_gain), 2, lo=0.0),
+            angle_gain=_numbers(t, "angle_gain", "pid.", list(p.angle_gain), 2, 0.0, GAIN_MAX),
+            rate_gain=_numbers(t, "rate_gain", "pid.", list(p.rate_gain), 2, 0.0, GAIN_MAX),
+            integral_gain=_numbers(
+                t, "integral_gain", "pid.", list(p.integral_gain), 2, 0.0, GAIN_MAX
+            ),  # fmt: skip
             outer=_outer(t, "pid."),
         )
     )
@@ -250,27 +299,27 @@ def _faults(cfg, duration, n_rotors) -> Faults:
     return Faults.make(out) if out else Faults.none()
 
 
+SHEAR_MAX = 30.0  # [m/s] mean wind at 20 ft (a gale)
+GUST_MAX = 20.0  # [m/s] per component
+
+
 def _wind(cfg) -> Wind:
     if "wind" not in cfg:
         return Wind.paper()
     t = _table(cfg, "wind")
     _check_keys(t, {"shear_w20", "shear_z0_ft", "direction_deg", "gust_amplitude", "gust_onset",
                     "gust_duration", "turbulence", "airspeed_floor"}, "wind.")  # fmt: skip
-    turbulence = t.get("turbulence", "off")
-    if isinstance(turbulence, str):
-        levels = {"off": 0.0, **TURBULENCE_W20}
-        w20 = levels[_choice(t, "turbulence", "wind.", "off", tuple(levels))]
-    else:
-        w20 = _number(t, "turbulence", "wind.", None, lo=0.0)
     return Wind(
-        shear_w20=_number(t, "shear_w20", "wind.", 0.0, lo=0.0),
-        shear_z0_ft=_number(t, "shear_z0_ft", "wind.", 0.15, lo=0.0, lo_open=True),
+        shear_w20=_number(t, "shear_w20", "wind.", 0.0, 0.0, SHEAR_MAX),
+        shear_z0_ft=_number(t, "shear_z0_ft", "wind.", 0.15, 0.0, 10.0, lo_open=True),
         direction=math.radians(_number(t, "direction_deg", "wind.", 0.0, -360.0, 360.0)),
-        gust_amplitude=_numbers(t, "gust_amplitude", "wind.", [0.0, 0.0, 0.0], 3),
-        gust_onset=_number(t, "gust_onset", "wind.", 1e9, lo=0.0),
-        gust_duration=_number(t, "gust_duration", "wind.", 1.0, lo=0.0, lo_open=True),
-        turbulence_w20=w20,
-        airspeed_floor=_number(t, "airspeed_floor", "wind.", 1.0, lo=0.0, lo_open=True),
+        gust_amplitude=_numbers(
+            t, "gust_amplitude", "wind.", [0.0, 0.0, 0.0], 3, -GUST_MAX, GUST_MAX
+        ),  # fmt: skip
+        gust_onset=_number(t, "gust_onset", "wind.", 1e9, 0.0, 1e9),
+        gust_duration=_number(t, "gust_duration", "wind.", 1.0, 0.0, 3600.0, lo_open=True),
+        turbulence_w20=turbulence_level(t.get("turbulence", "calm"), "wind."),
+        airspeed_floor=_number(t, "airspeed_floor", "wind.", 1.0, 0.0, 10.0, lo_open=True),
     )
 
 
@@ -279,15 +328,12 @@ def _commands(cfg, duration) -> CommandSchedule:
         return Scenario.paper(duration=duration).commands
     t = _table(cfg, "commands")
     _check_keys(t, {"times", "altitude", "roll_deg", "pitch_deg", "yaw_deg"}, "commands.")
-    times = t.get("times")
-    if not isinstance(times, list) or not times:
-        raise ConfigError("commands.times: expected a non-empty list of times [s]")
+    times = number_list(t, "times", "commands.", None, 0.0, duration)
     k = len(times)
-    times = _numbers(t, "times", "commands.", None, k, 0.0, duration)
     if times[0] != 0.0 or np.any(np.diff(times) <= 0):
         raise ConfigError("commands.times: must start at 0 and increase strictly")
     columns = [
-        _numbers(t, "altitude", "commands.", [10.0] * k, k, 0.0, 1000.0),
+        _numbers(t, "altitude", "commands.", [10.0] * k, k, 0.0, ALTITUDE_MAX),
         np.radians(_numbers(t, "roll_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
         np.radians(_numbers(t, "pitch_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
         np.radians(_numbers(t, "yaw_deg", "commands.", [0.0] * k, k, -360.0, 360.0)),
@@ -295,12 +341,16 @@ def _commands(cfg, duration) -> CommandSchedule:
     return CommandSchedule(times, np.stack(columns, axis=1))
 
 
+ALTITUDE_MAX = 1000.0  # [m] start and commanded altitude (the wind models are for low level)
+
+
 def _initial(cfg, vehicle):
     t = _table(cfg, "initial")
     _check_keys(t, {"position", "velocity", "euler_deg", "body_rates"}, "initial.")
-    position = _numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3)
-    if position[2] < 0:
-        raise ConfigError(f"initial.position: altitude must be >= 0, got {position[2]}")
+    position = _numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3, -1e4, 1e4)
+    if not 0.0 <= position[2] <= ALTITUDE_MAX:
+        raise ConfigError(f"initial.position: altitude must be >= 0 and <= {ALTITUDE_MAX:g} m, "
+                          f"got {position[2]:g}")  # fmt: skip
     return initial_state(
         vehicle,
         position=position,
@@ -328,10 +378,10 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     if kind not in CONTROLLERS:
         raise ConfigError(f"controller: unknown {kind!r}; allowed: {', '.join(CONTROLLERS)}")
     vehicle = _vehicle(cfg)
-    paper_edges = [6.0, 10.0, 20.0, 30.0, dur]
-    edges = cfg.get("windows", [e for e in paper_edges if e <= dur] if dur > 6 else [0.0, dur])
-    edges = _numbers({"windows": edges}, "windows", "", None, len(edges), 0.0, dur)
-    if len(edges) < 2 or np.any(np.diff(edges) <= 0):
+    paper_edges = [6.0, 10.0, 20.0, 30.0]
+    default = [e for e in paper_edges if e < dur] + [dur] if dur > 6 else [0.0, dur]
+    edges = number_list(cfg, "windows", "", default, 0.0, dur, min_length=2, max_length=64)
+    if np.any(np.diff(edges) <= 0):
         raise ConfigError("windows: need at least two strictly increasing times within the flight")
     faults = _faults(cfg, dur, vehicle.n_rotors)
     scenario = Scenario(
@@ -343,12 +393,8 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         duration=dur,
         dt=dt,
     )
-    seed = cfg.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
-    decimation = cfg.get("decimation", 1)
-    if isinstance(decimation, bool) or not isinstance(decimation, int) or decimation < 1:
-        raise ConfigError(f"decimation: must be an integer >= 1, got {decimation!r}")
+    seed = _integer(cfg, "seed", "", 0, 0)
+    decimation = _integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
     return SimulationConfig(
         vehicle=vehicle,
         controller=_controller(cfg, kind, vehicle),
@@ -360,11 +406,5 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
 
 
 def load(path) -> dict:
-    """Parse a TOML file; syntax errors become one-line ConfigErrors."""
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"config: file not found: {path}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"config: {path} is not valid TOML: {e}") from None
+    """Parse a TOML file; every problem with it is a one-line ConfigError naming it."""
+    return load_toml(path, "--config")

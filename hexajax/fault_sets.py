@@ -24,6 +24,7 @@ from hexajax.faults import ABRUPT, INCIPIENT_RATE, Faults
 
 KINDS = ("F1", "F2", "F3", "F4")
 NONE = "none"
+MAX_FAULTS = 12  # faults in one set (each is a scan input of every member)
 
 
 class FaultSpecError(ValueError):
@@ -81,7 +82,12 @@ def parse(spec: str, n_rotors: int = 6) -> list[dict]:
         raise FaultSpecError(f"fault {spec!r}: expected a non-empty string such as 'F1:3'")
     if spec.strip().lower() == NONE:
         return []
-    return [_one(part, n_rotors) for part in spec.split("+")]
+    parts = spec.split("+")
+    if len(parts) > MAX_FAULTS:
+        _fail(spec, f"at most {MAX_FAULTS} faults in one set, got {len(parts)}")
+    if any(part.strip().lower() == NONE for part in parts):
+        _fail(spec, "'none' cannot be combined with other faults")
+    return [_one(part, n_rotors) for part in parts]
 
 
 def to_faults(spec: str, onset: float, spacing: float = 1.0, size: int | None = None,
@@ -128,10 +134,17 @@ def expand(pattern: str, n_rotors: int = 6) -> list[str]:
         parse(pattern, n_rotors)  # validates
         return [pattern.strip()]
     parts = [p.strip() for p in pattern.split("+")]
-    wild = [i for i, p in enumerate(parts) if p.split(":")[1:2] == ["*"]]
-    if len(wild) != pattern.count("*"):
-        _fail(pattern, "'*' may only stand for a rotor")
-    fixed = {int(parts[i].split(":")[1]) for i in range(len(parts)) if i not in wild}
+    wild, fixed = [], set()
+    for i, part in enumerate(parts):
+        if part.lower() == NONE:
+            _fail(pattern, "'none' cannot be combined with other faults")
+        if part.split(":")[1:2] == ["*"] and part.count("*") == 1:
+            _one(part.replace(":*", ":1", 1), n_rotors)  # the rest of the fault is valid
+            wild.append(i)
+        elif "*" in part:
+            _fail(pattern, "'*' may only stand for a rotor")
+        else:
+            fixed.add(_one(part, n_rotors)["motor"])
     free = [r for r in range(1, n_rotors + 1) if r not in fixed]
     out = []
     for combo in itertools.combinations(free, len(wild)):
@@ -141,4 +154,6 @@ def expand(pattern: str, n_rotors: int = 6) -> list[str]:
         spec = "+".join(filled)
         parse(spec, n_rotors)
         out.append(spec)
+    if not out:
+        _fail(pattern, f"needs {len(wild)} distinct free rotors of {n_rotors}")
     return out

@@ -10,14 +10,14 @@ Reading takes the ``tuned`` table; gains it does not name keep the base (paper) 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 
-from hexajax.config import ConfigError
+from hexajax.config import _show
 from hexajax.control import TDCGains
+from hexajax.errors import ConfigError
+from hexajax.userfiles import load_json
 
 GAIN_UNITS = {"omega_n": "rad/s", "zeta": "-", "b_hat_inv": "kg m^2", "tau": "rad/s"}
 AXES = ("roll", "pitch")
@@ -32,28 +32,47 @@ def gains_table(gains: TDCGains) -> dict:
     return out
 
 
-def read(path, base: TDCGains) -> TDCGains:
-    """TDC gains of a gains.json (one-line ConfigError on any problem)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"--gains: file not found: {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"--gains: {path} is not valid JSON ({e})") from None
-    if not isinstance(data, dict) or data.get("controller", "tdc") != "tdc":
-        raise ConfigError(f"--gains: {path} does not hold TDC gains (controller must be 'tdc')")
+def read(path, base: TDCGains, what: str = "--gains") -> TDCGains:
+    """TDC gains of a gains.json (one-line ConfigError naming ``what`` on any problem)."""
+    data = load_json(path, what)
+    if data.get("controller", "tdc") != "tdc":
+        raise ConfigError(f"{what}: {path} does not hold TDC gains (controller must be 'tdc')")
     table = data.get("tuned")
     if not isinstance(table, dict):
-        raise ConfigError(f"--gains: {path} has no 'tuned' table")
+        raise ConfigError(f"{what}: {path} has no 'tuned' table")
     values = {}
     for name, entry in table.items():
         if name not in GAIN_UNITS:
-            raise ConfigError(f"--gains: unknown gain {name!r}; allowed: {', '.join(GAIN_UNITS)}")
-        try:
-            pair = [float(entry[a]) for a in AXES]
-        except (KeyError, TypeError, ValueError):
-            raise ConfigError(f"--gains: {name} needs numeric 'roll' and 'pitch'") from None
-        if not all(math.isfinite(v) and v > 0 for v in pair):
-            raise ConfigError(f"--gains: {name} must be positive and finite, got {pair}")
-        values[name] = np.array(pair)
+            raise ConfigError(f"{what}: unknown gain {_show(name)}; allowed: "
+                              f"{', '.join(GAIN_UNITS)}")  # fmt: skip
+        values[name] = _pair(entry, name, what)
     return dataclasses.replace(base, **values)
+
+
+def _pair(entry, name: str, what: str) -> np.ndarray:
+    """[roll, pitch] of one gain entry: exactly those axes (plus its unit), each a positive,
+    finite JSON number — not a string, not true/false."""
+    unit = GAIN_UNITS[name]
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{what}: {name} must be a table with 'roll' and 'pitch', "
+                          f"got {_show(entry)}")  # fmt: skip
+    unknown = set(entry) - {*AXES, "unit"}
+    if unknown:
+        raise ConfigError(f"{what}: {name} has unknown axis {_show(sorted(unknown)[0])}; "
+                          f"allowed: {', '.join(AXES)} (and 'unit')")  # fmt: skip
+    if entry.get("unit", unit) != unit:
+        raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {_show(entry['unit'])}")
+    pair = []
+    for axis in AXES:
+        v = entry.get(axis)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{what}: {name}.{axis} must be a number, got {_show(v)}")
+        try:
+            v = float(v)
+        except OverflowError:
+            v = math.inf
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"{what}: {name}.{axis} must be positive and finite, "
+                              f"got {_show(entry.get(axis))}")  # fmt: skip
+        pair.append(v)
+    return np.array(pair)

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from hexajax.config import ConfigError
-from hexajax.metrics import RAD2DEG, Metrics
+from hexajax.metrics import CRASH_REASONS, RAD2DEG, Metrics
 
 
 def trajectory_frame(traj) -> pd.DataFrame:
@@ -53,10 +49,16 @@ def _json_number(x):
     return x if math.isfinite(x) else None
 
 
+def crash_reason_name(code) -> str:
+    return CRASH_REASONS[int(code)]
+
+
 def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     """Metrics of one flight as plain JSON: ``overall`` plus a list of ``windows``; an infinite
     recovery or crash time (never recovered / never crashed) becomes null, and so do the figures
-    of a window that the flight's duration cut to nothing."""
+    of a window that the flight's duration cut to nothing or that starts after the crash (its
+    ``status`` says which: "flown", "crashed" (the crash happened inside it), "after_crash",
+    "not_reached"), so that no window of a crashed flight reads as perfect tracking."""
     fields = [
         "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
         "tracking_cost", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
@@ -65,12 +67,14 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     n = np.asarray(metrics.t_start).shape[-1]
     names = list(window_names) if window_names else [f"window_{j}" for j in range(1, n)]
 
+    crash_time = float(metrics.crash_time_s) if bool(metrics.crashed) else math.inf
+
     def interval(j):
-        entry = {
-            "t_start": _json_number(metrics.t_start[j]),
-            "t_end": _json_number(metrics.t_end[j]),
-        }
-        empty = float(metrics.t_end[j]) <= float(metrics.t_start[j])  # window cut by the duration
+        t0, t1 = float(metrics.t_start[j]), float(metrics.t_end[j])
+        status = ("not_reached" if t1 <= t0 else "after_crash" if crash_time <= t0
+                  else "crashed" if crash_time < t1 else "flown")  # fmt: skip
+        empty = status in ("not_reached", "after_crash")
+        entry = {"t_start": _json_number(t0), "t_end": _json_number(t1), "status": status}
         entry.update(
             {f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j]) for f in fields}
         )
@@ -79,6 +83,7 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     return {
         "crashed": bool(metrics.crashed),
         "crash_time_s": _json_number(metrics.crash_time_s),
+        "crash_reason": crash_reason_name(metrics.crash_reason),
         "yaw_rate_final_rad_s": _json_number(metrics.yaw_rate_final),
         "overall": interval(0),
         "windows": [dict(name=names[j - 1], **interval(j)) for j in range(1, n)],
@@ -109,45 +114,3 @@ def write_text(text: str, path: Path) -> Path:
 
 def write_json(obj, path: Path) -> Path:
     return write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", path)
-
-
-class OutputExistsError(FileExistsError):
-    pass
-
-
-def refuse_existing_run(out, resume: bool = False, force: bool = False) -> None:
-    """One-line ConfigError if ``out`` exists and the resumable job was told neither to resume
-    it nor to replace it."""
-    if Path(out).exists() and not (resume or force):
-        raise ConfigError(
-            f"--out: {out} already exists (use --resume to continue it, --force to replace it)"
-        )
-
-
-def fresh_run_directory(out, force: bool = False) -> Path:
-    """Create ``out`` for a resumable job (tune, sweep); an existing one only with ``force``."""
-    out = Path(out)
-    refuse_existing_run(out, force=force)
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    return out
-
-
-@contextlib.contextmanager
-def output_directory(path: Path, force: bool = False):
-    """Yield a fresh temporary directory that becomes ``path`` only if the block succeeds, so
-    nothing is ever half-written; an existing ``path`` is replaced only with ``force``."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise OutputExistsError(f"--out: {path} already exists (use --force to overwrite it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(tmp, path)

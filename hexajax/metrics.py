@@ -63,6 +63,7 @@ class Metrics:
     crashed: jnp.ndarray  # bool
     crash_time_s: jnp.ndarray  # inf if not crashed
     yaw_rate_final: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
+    crash_reason: jnp.ndarray  # int index into CRASH_REASONS (0: no crash)
 
 
 def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator, ...]:
@@ -130,29 +131,33 @@ def accumulate(acc: tuple, t, dt, meas, cmd, effort, saturated, band, hold) -> t
     return tuple(_accumulate_interval(a, t, dt, errors, effort, saturated, band, hold) for a in acc)
 
 
-def crash_condition(body, airborne):
-    """True where the flight is over: ground hit after take-off, tilt > 60°, or divergence.
+CRASH_REASONS = ("none", "ground", "tilt", "rate_limit", "speed_limit", "non_finite")
+
+
+def crash_reason(body, airborne, non_finite):
+    """Why the flight is over (an index into CRASH_REASONS; 0 = still flying): the integrator
+    produced a non-finite state (``non_finite``, carried from the step that did), a body rate
+    or speed beyond its limit (divergence), tilt > 60°, or the ground hit after take-off.
 
     ``body`` is the component (structure-of-arrays) state of ``hexajax.dynamics.Body``.
     """
     _, x, y, _ = body.quaternion
     cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-    finite = jnp.ones((), bool)
-    for leaf in (
-        body.position + body.velocity + body.quaternion + body.body_rates + body.rotor_speed
-    ):
-        finite = finite & jnp.isfinite(leaf)
     too_fast = jnp.zeros((), bool)
     for rate in body.body_rates:
         too_fast = too_fast | (jnp.abs(rate) > RATE_LIMIT)
+    speeding = jnp.zeros((), bool)
     for speed in body.velocity:
-        too_fast = too_fast | (jnp.abs(speed) > SPEED_LIMIT)
+        speeding = speeding | (jnp.abs(speed) > SPEED_LIMIT)
     tilted = cos_tilt < math.cos(math.radians(TILT_LIMIT_DEG))
     ground = airborne & (body.position[2] < 0.0)
-    return ~finite | too_fast | tilted | ground
+    reason = jnp.zeros((), jnp.int32)
+    for code, hit in ((1, ground), (2, tilted), (4, speeding), (3, too_fast), (5, non_finite)):
+        reason = jnp.where(hit, code, reason)  # later entries take precedence
+    return reason
 
 
-def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate) -> Metrics:
+def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason) -> Metrics:
     def col(name):
         return jnp.stack([getattr(a, name) for a in acc], axis=-1)
 
@@ -174,4 +179,5 @@ def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate) -> Metrics:
         crashed=crashed,
         crash_time_s=crash_time,
         yaw_rate_final=yaw_rate,
+        crash_reason=reason,
     )

@@ -13,7 +13,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from hexajax import io, plotting
+from hexajax import interrupt, io, plotting, rundir
+from hexajax.config import POST_FAULT_MIN_S
 from hexajax.control import PID, TDC
 from hexajax.faults import ABRUPT, INCIPIENT_RATE, fault_gain
 from hexajax.rollout import member, simulate_ensemble, stack
@@ -40,6 +41,7 @@ def fly(duration: float = 50.0, tdc=None, seed: int = 0, decimation: int = 2):
             vehicle, controller, batch, keys, record=True, decimation=decimation
         )
         out[f"{name}_wind"], out[f"{name}_calm"] = member(trajs, 0), member(trajs, 1)
+        interrupt.check()
     return {name: out[name] for name in RUNS}
 
 
@@ -55,9 +57,36 @@ def _fmt(x, unit="", digits=2):
     return "—" if x is None else f"{x:.{digits}f}{unit}"
 
 
-def claims(metrics: dict) -> list[dict]:
-    """Each claim of §4 with the measured figure and whether it held."""
+FAULT_ONSETS = (10.0, 20.0, 30.0)  # [s] the paper's three faults
+# Flight time each claim's evidence needs: the nominal window 6-10 s; 1 s after the first fault
+# (PID lost); recovery within 4 s plus its 1 s hold after the third fault; 1 s after it.
+EVIDENCE_END = {
+    1: 10.0,
+    2: FAULT_ONSETS[0] + POST_FAULT_MIN_S,
+    3: FAULT_ONSETS[2] + RECOVERY_CLAIM_S + 1.0,
+    4: FAULT_ONSETS[2] + POST_FAULT_MIN_S,
+}
+EVIDENCE_END[5] = max(EVIDENCE_END[3], EVIDENCE_END[4])
+
+
+def verdict(held) -> str:
+    return "not tested" if held is None else "held" if held else "NOT held"
+
+
+def claims(metrics: dict, duration: float = 50.0) -> list[dict]:
+    """Each claim of §4 with the measured figure and whether it held (``held`` None: not
+    tested, because the flight ends before the claim's evidence)."""
     tdc, tdc_calm, pid = metrics["tdc_wind"], metrics["tdc_calm"], metrics["pid_calm"]
+    rows = _claims(tdc, tdc_calm, pid, metrics)
+    for number, row in enumerate(rows, start=1):
+        if duration < EVIDENCE_END[number]:
+            row["held"] = None
+            row["measured"] = (f"not tested: needs a flight of at least "
+                               f"{EVIDENCE_END[number]:g} s") + "; " + row["measured"]  # fmt: skip
+    return rows
+
+
+def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
     rows = []
 
     def nominal_ok(m):
@@ -171,7 +200,7 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
         "| claim | measured | held |",
         "|---|---|---|",
     ]
-    lines += [f"| {r['claim']} | {r['measured']} | {'yes' if r['held'] else 'no'} |" for r in rows]
+    lines += [f"| {r['claim']} | {r['measured']} | {verdict(r['held'])} |" for r in rows]
     lines += ["", "## Runs", "", "| run | crashed | crash time [s] | final yaw rate [rad/s] |",
               "|---|---|---|---|"]  # fmt: skip
     for name, m in metrics.items():
@@ -197,14 +226,14 @@ def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
     replaces the paper's TDC (e.g. tuned gains read from ``gains_source``)."""
     import time
 
-    start = time.perf_counter()
-    trajectories = fly(duration, tdc)
-    jax.block_until_ready(trajectories)
-    wall = time.perf_counter() - start
-    metrics = metrics_table(trajectories)
-    rows = claims(metrics)
-    onsets = [o for o in (10.0, 20.0, 30.0) if o < duration]
-    with io.output_directory(out, force=force) as tmp:
+    with rundir.staged(out, force=force, command="reproduce") as tmp:  # checked before flying
+        start = time.perf_counter()
+        trajectories = fly(duration, tdc)
+        jax.block_until_ready(trajectories)
+        wall = time.perf_counter() - start
+        metrics = metrics_table(trajectories)
+        rows = claims(metrics, duration)
+        onsets = [o for o in FAULT_ONSETS if o < duration]
         io.write_json(metrics, tmp / "metrics.json")
         plotting.save(fault_profile_figure(duration), tmp / "fig05_fault_profiles.png")
         plotting.save(plotting.paper_states(trajectories["pid_calm"], onsets, "PID, no wind"),

@@ -37,7 +37,7 @@ from hexajax.metrics import (
     AIRBORNE_ALTITUDE,
     Metrics,
     accumulate,
-    crash_condition,
+    crash_reason,
     finalize,
     init_accumulator,
 )
@@ -92,6 +92,8 @@ class _Carry:
     acc: object
     crashed: jnp.ndarray
     crash_time: jnp.ndarray
+    reason: jnp.ndarray  # CRASH_REASONS index, set at the crash
+    non_finite: jnp.ndarray  # the last step produced a non-finite state (kept out of the carry)
     airborne: jnp.ndarray
     step: jnp.ndarray
 
@@ -181,8 +183,10 @@ def _rollout(
         t = c.step.astype(dtype) * dt
         # Crash test on the carried state only: a test on the new state would be fused by XLA
         # into every component's update and recompute the whole step per component.
-        crashed = c.crashed | crash_condition(c.state, c.airborne)
+        reason = crash_reason(c.state, c.airborne, c.non_finite)
+        crashed = c.crashed | (reason > 0)
         crash_time = jnp.where(crashed & ~c.crashed, t, c.crash_time)
+        reason = jnp.where(crashed & ~c.crashed, reason, c.reason)
 
         meas = measure(c.state)
         cmd = scenario.commands.at(t)
@@ -197,8 +201,13 @@ def _rollout(
         def deriv(b):
             return body_derivative(b, flown, target, wind, hubs)
 
-        new_state = renormalize(integrate(deriv, c.state, dt))
-        # Safety net, per component: a non-finite value never enters the carry.
+        # Stored once (share): the finiteness test below must not recompute the whole step.
+        new_state = share(renormalize(integrate(deriv, c.state, dt)))
+        # A non-finite value never enters the carry (it would poison gradients); the flight is
+        # over instead, with its own crash reason at the next step's test.
+        non_finite = jnp.zeros((), bool)
+        for leaf in jax.tree.leaves(new_state):
+            non_finite = non_finite | ~jnp.isfinite(leaf)
         new_state = jax.tree.map(
             lambda new, old: jnp.where(jnp.isfinite(new), new, old), new_state, c.state
         )
@@ -208,9 +217,10 @@ def _rollout(
             scenario.recovery_band_deg, scenario.recovery_hold_s,
         )  # fmt: skip
         airborne = c.airborne | (c.state.position[2] > AIRBORNE_ALTITUDE)
-        advanced = _Carry(new_state, memory, dryden, acc, crashed, crash_time, airborne, c.step + 1)
-        frozen = _Carry(c.state, c.memory, c.dryden, c.acc, crashed, crash_time, c.airborne,
-                        c.step + 1)  # fmt: skip
+        advanced = _Carry(new_state, memory, dryden, acc, crashed, crash_time, reason,
+                          non_finite, airborne, c.step + 1)  # fmt: skip
+        frozen = _Carry(c.state, c.memory, c.dryden, c.acc, crashed, crash_time, reason,
+                        c.non_finite, c.airborne, c.step + 1)  # fmt: skip
         new_carry = _freeze(crashed, frozen, advanced)
         if not record:
             return new_carry, None
@@ -226,14 +236,18 @@ def _rollout(
         acc=init_accumulator(scenario.window_edges, scenario.duration, dtype),
         crashed=jnp.zeros((), bool),
         crash_time=jnp.full((), jnp.inf, dtype),
+        reason=jnp.zeros((), jnp.int32),
+        non_finite=jnp.zeros((), bool),
         airborne=state0.position[2] > AIRBORNE_ALTITUDE,
         step=jnp.zeros((), jnp.int32),
     )
     carry, samples = _run_blocks(step, carry, key_noise, n_steps, record, dtype, remat)
     # The last state has not been tested yet.
-    ended = carry.crashed | crash_condition(carry.state, carry.airborne)
+    last = crash_reason(carry.state, carry.airborne, carry.non_finite)
+    ended = carry.crashed | (last > 0)
     crash_time = jnp.where(ended & ~carry.crashed, scenario.duration, carry.crash_time)
-    metrics = finalize(carry.acc, dt, ended, crash_time, carry.state.body_rates[2])
+    reason = jnp.where(ended & ~carry.crashed, last, carry.reason)
+    metrics = finalize(carry.acc, dt, ended, crash_time, carry.state.body_rates[2], reason)
     if not record:
         return metrics
     samples = jax.tree.map(lambda x: x[::decimation], samples)

@@ -30,11 +30,11 @@ BAD = {
     "[[faults]]\nmotor = 2\nalpha = 1.5": "faults[0].alpha: must be >= 0.0 and <= 1.0",
     "[[faults]]\nmotor = 2\nonset = 99": "faults[0].onset",
     "dt = 0.5": "dt: must be >= 0.0001 and <= 0.05",
-    "[tdc]\nomega_n = [-1.0, 1.0]": "tdc.omega_n: must be >= 1e-06, got -1.0",
+    "[tdc]\nomega_n = [-1.0, 1.0]": "tdc.omega_n: must be >= 1e-06 and <= 300.0, got -1.0",
     "[tdc]\nzeta = 0.9": "tdc.zeta: expected a list of 2 numbers",
     "controller = 'lqr'": "controller: unknown 'lqr'; allowed: tdc, pid",
     "[wind]\nturbulence = 'hurricane'": "wind.turbulence: unknown 'hurricane'",
-    "[vehicle]\nmass = -1": "vehicle.mass: must be > 0.0",
+    "[vehicle]\nmass = -1": "vehicle.mass: must be >= 0.0153",
     "[commands]\ntimes = [1.0, 2.0]": "commands.times: must start at 0",
     "duration = 'long'": "duration: expected a number",
 }

@@ -25,7 +25,9 @@ def test_short_reproduction_end_to_end(tmp_path, capsys):
             assert WINDOW_KEYS <= set(w)
     assert metrics["tdc_wind"]["windows"][0]["t_start"] == 6.0
     report = (out / "REPORT.md").read_text()
-    assert report.count("| yes |") + report.count("| no |") == 5
+    # the second and third faults (20 s, 30 s) never happen in 12 s: claims 3-5 are untested
+    assert report.count("| held |") + report.count("| NOT held |") == 2
+    assert report.count("| not tested |") == 3
     figures = {p.name for p in out.glob("*.png")}
     assert figures == {
         "fig05_fault_profiles.png",

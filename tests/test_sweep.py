@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from hexajax.cli import main
-from hexajax.config import ConfigError
+from hexajax.errors import ConfigError
 from hexajax.sweep import config, plan, runner, sweep
 from hexajax.vehicle import VehicleParams
 

@@ -13,7 +13,7 @@ import pytest
 
 from hexajax import fault_sets
 from hexajax.cli import main
-from hexajax.config import ConfigError
+from hexajax.errors import ConfigError
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, config, run
 from tuning.cmaes import CMAES

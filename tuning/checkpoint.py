@@ -2,19 +2,34 @@
 
 Both files are written to temporary names and moved into place (npz first), and each carries
 the step it belongs to, so a run killed while saving leaves the previous checkpoint readable
-and a mismatched pair is detected instead of being resumed.
+and a mismatched pair is detected instead of being resumed. ``meta.json`` also holds the
+SHA-256 of ``state.npz``, and ``load`` checks the state against the arrays a fresh run of the
+same config starts from (keys, shapes, dtypes, no NaN): a truncated, edited or foreign file is
+one ``ConfigError`` line naming it, never a resumed run with different gains.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from hexajax.errors import ConfigError
 from hexajax.io import replace_atomically, write_text
+from hexajax.userfiles import load_json, read_bytes
 
 STATE, META = "state.npz", "meta.json"
+META_KEYS = {"step": int, "rollouts": int, "wall_s": float, "best_val": float, "history": list,
+             "fingerprint": str, "method": str, "rng": dict, "state_sha256": str}  # fmt: skip
+INFINITE_OK = ("best_train",)  # +inf until the first population is evaluated
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def save(directory: Path, state: dict, meta: dict) -> None:
@@ -29,6 +44,7 @@ def save(directory: Path, state: dict, meta: dict) -> None:
             np.savez(f, **arrays)
 
     replace_atomically(directory / STATE, write_npz)
+    meta = dict(meta, state_sha256=_sha256(directory / STATE))
     write_text(json.dumps(meta, indent=1), directory / META)
 
 
@@ -36,14 +52,56 @@ def exists(directory: Path) -> bool:
     return (Path(directory) / META).exists() and (Path(directory) / STATE).exists()
 
 
-def load(directory: Path) -> tuple[dict, dict]:
-    """(state, meta); numbers of the state come back as 0-d arrays of their saved dtype."""
+def _check_meta(meta: dict, path: Path) -> None:
+    for key, kind in META_KEYS.items():
+        value = meta.get(key)
+        ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
+        if not ok or isinstance(value, bool):
+            raise ConfigError(f"--resume: {path} is not a hexajax checkpoint (bad or missing "
+                              f"{key!r})")  # fmt: skip
+
+
+def _check_state(state: dict, template: dict | None, path: Path) -> None:
+    for key, value in state.items():
+        if value.dtype.kind not in "biuf":
+            raise ConfigError(f"--resume: {path}: entry {key!r} is not numeric")
+        bad = np.isnan(value) if key in INFINITE_OK else ~np.isfinite(value)
+        if value.dtype.kind == "f" and np.any(bad):
+            raise ConfigError(f"--resume: {path}: entry {key!r} holds non-finite values")
+    if template is None:
+        return
+    if set(state) != set(template):
+        missing, extra = sorted(set(template) - set(state)), sorted(set(state) - set(template))
+        raise ConfigError(f"--resume: {path} does not match this run's optimiser state "
+                          f"(missing {missing}, unexpected {extra})")  # fmt: skip
+    for key, expected in template.items():
+        expected = np.asarray(expected)
+        if state[key].shape != expected.shape or state[key].dtype.kind != expected.dtype.kind:
+            raise ConfigError(f"--resume: {path}: entry {key!r} has shape {state[key].shape} "
+                              f"({state[key].dtype}), expected {expected.shape} "
+                              f"({expected.dtype})")  # fmt: skip
+
+
+def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
+    """(state, meta); numbers of the state come back as 0-d arrays of their saved dtype.
+    ``template``: the state a fresh run starts from, which the saved one must match."""
     directory = Path(directory)
-    meta = json.loads((directory / META).read_text())
-    with np.load(directory / STATE, allow_pickle=False) as data:
-        state = {k: data[k] for k in data.files}
+    meta = load_json(directory / META, "--resume")
+    _check_meta(meta, directory / META)
+    npz = directory / STATE
+    raw = read_bytes(npz, "--resume", max_bytes=2**30)
+    if hashlib.sha256(raw).hexdigest() != meta["state_sha256"]:
+        raise ConfigError(f"--resume: {npz} does not match {META} (truncated or edited)")
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            state = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError):
+        raise ConfigError(f"--resume: {npz} is truncated or not a hexajax checkpoint") from None
+    if "__step__" not in state or state["__step__"].shape != ():
+        raise ConfigError(f"--resume: {npz} is not a hexajax checkpoint (no step)")
     step = int(state.pop("__step__"))
     if step != meta["step"]:
-        raise ValueError(f"checkpoint in {directory}: state is of step {step}, "
-                         f"meta of step {meta['step']}")  # fmt: skip
+        raise ConfigError(f"--resume: checkpoint in {directory}: state is of step {step}, "
+                          f"meta of step {meta['step']}")  # fmt: skip
+    _check_state(state, template, npz)
     return state, meta

@@ -24,12 +24,15 @@ import numpy as np
 
 from hexajax import fault_sets
 from hexajax.config import (
+    POST_FAULT_MIN_S,
     ConfigError,
     _check_keys,
+    _choice,
     _integer,
     _list,
     _number,
     _numbers,
+    _show,
     _table,
     apply_preset,
     turbulence_levels,
@@ -80,6 +83,9 @@ PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 TOP_KEYS = {"preset", "method", "seed", "free", "start", "flight", *SPLITS, "weights",
             "optimizer", "cmaes"}  # fmt: skip
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
+MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
+MAX_ITERATIONS = 100_000
+MAX_POPULATION = 4096
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,14 +126,14 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
     t = _table(cfg, name)
     _check_keys(t, {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale"},
                 path)  # fmt: skip
-    faults = _list(t, "faults", path, None)
+    faults = _list(t, "faults", path, None, " of fault sets", max_length=1000)
     for f in faults:
         try:
             fault_sets.parse(f, n_rotors)
         except fault_sets.FaultSpecError as e:
             raise ConfigError(f"{path}faults: {e}") from None
-    onsets = _list(t, "onsets", path, [1.5])
-    latest = flight.duration - 1.0
+    onsets = _list(t, "onsets", path, [1.5], max_length=100)
+    latest = flight.duration - POST_FAULT_MIN_S
     onsets = tuple(_number({"onsets": o}, "onsets", path, None, 0.0, latest) for o in onsets)
     for f in faults:
         last = max(onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
@@ -140,13 +146,17 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
         k: tuple(_number({k: v}, k, path, None, 0.5, 2.0) for v in _list(t, k, path, [1.0]))
         for k in ("mass_scale", "inertia_scale")
     }
-    return SplitSpec(
+    spec = SplitSpec(
         faults=tuple(faults),
         onsets=onsets,
         turbulence=turbulence_levels(_list(t, "turbulence", path, ["light"]), path),
-        seeds=_integer(t, "seeds", path, 1, 1),
+        seeds=_integer(t, "seeds", path, 1, 1, 1000),
         **scales,
     )
+    if spec.size > MAX_MEMBERS:
+        raise ConfigError(f"{name}: {spec.size:,} members (faults × onsets × turbulence × seeds × "
+                          f"mass × inertia); at most {MAX_MEMBERS:,} per split")  # fmt: skip
+    return spec
 
 
 def _flight(cfg) -> Flight:
@@ -191,14 +201,8 @@ def _optimizer(cfg) -> OptimizerSettings:
     t = _table(cfg, "optimizer")
     d = OptimizerSettings()
     _check_keys(t, {f.name for f in dataclasses.fields(OptimizerSettings)}, "optimizer.")
-    name = t.get("name", d.name)
-    if name not in OPTIMIZERS:
-        raise ConfigError(f"optimizer.name: unknown {name!r}; allowed: {', '.join(OPTIMIZERS)}")
-    gradient = t.get("gradient", d.gradient)
-    if gradient not in GRADIENT_MODES:
-        raise ConfigError(
-            f"optimizer.gradient: unknown {gradient!r}; allowed: {', '.join(GRADIENT_MODES)}"
-        )
+    name = _choice(t, "name", "optimizer.", d.name, tuple(OPTIMIZERS))
+    gradient = _choice(t, "gradient", "optimizer.", d.gradient, tuple(GRADIENT_MODES))
     remat = t.get("remat", d.remat)
     if not isinstance(remat, bool):
         raise ConfigError(f"optimizer.remat: expected true or false, got {remat!r}")
@@ -208,12 +212,14 @@ def _optimizer(cfg) -> OptimizerSettings:
             t, "learning_rate", "optimizer.", d.learning_rate, 0.0, 10.0, lo_open=True
         ),  # fmt: skip
         clip_norm=_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
-        iterations=_integer(t, "iterations", "optimizer.", d.iterations, 1),
+        iterations=_integer(t, "iterations", "optimizer.", d.iterations, 1, MAX_ITERATIONS),
         gradient=gradient,
         smoothing=_number(t, "smoothing", "optimizer.", d.smoothing, 0.0, 0.5),
         remat=remat,
-        eval_every=_integer(t, "eval_every", "optimizer.", d.eval_every, 1),
-        checkpoint_every=_integer(t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1),
+        eval_every=_integer(t, "eval_every", "optimizer.", d.eval_every, 1, MAX_ITERATIONS),
+        checkpoint_every=_integer(
+            t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1, MAX_ITERATIONS
+        ),  # fmt: skip
     )
 
 
@@ -228,16 +234,14 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         merged["seed"] = seed
     merged["preset"] = name
     vehicle = vehicle or VehicleParams.default()
-    method_name = merged.get("method", "adam")
-    if method_name not in METHODS:
-        raise ConfigError(f"method: unknown {method_name!r}; allowed: {', '.join(METHODS)}")
+    method_name = _choice(merged, "method", "", "adam", tuple(METHODS))
     free = merged.get("free", list(DEFAULT_FREE))
     if not isinstance(free, list) or not free:
         raise ConfigError(f"free: expected a non-empty list of gain names; allowed: "
                           f"{', '.join(BOUNDS)}")  # fmt: skip
     for g in free:
-        if g not in BOUNDS:
-            raise ConfigError(f"free: unknown gain {g!r}; allowed: {', '.join(BOUNDS)}")
+        if not isinstance(g, str) or g not in BOUNDS:
+            raise ConfigError(f"free: unknown gain {_show(g)}; allowed: {', '.join(BOUNDS)}")
     if len(set(free)) != len(free):
         raise ConfigError(f"free: repeated gain names in {free}")
     flight = _flight(merged)
@@ -246,7 +250,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     _check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     start = _start(merged, vehicle)
     _check_start_inside_bounds(start, free, vehicle)
-    return TuneConfig(
+    cfg = TuneConfig(
         preset=name,
         method=method_name,
         seed=_integer(merged, "seed", "", 0, 0),
@@ -257,9 +261,38 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         weights=_weights(merged),
         optimizer=_optimizer(merged),
         cmaes_sigma0=_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
-        cmaes_popsize=_integer(cm, "popsize", "cmaes.", 0, 0),
+        cmaes_popsize=_integer(cm, "popsize", "cmaes.", 0, 0, MAX_POPULATION),
         raw=merged,
     )
+    _check_memory(cfg)
+    return cfg
+
+
+# Memory per training member, measured (experiments/PERF_NOTES.md: reverse pass of 1,024
+# members × 5,000 steps, 12.9 GiB stored per step without checkpointing, 0.27 GiB with 100-step
+# blocks), rounded up.
+RESIDUAL_BYTES = 3 * 1024  # per member-step the reverse pass stores
+CARRY_BYTES = 1024  # per member and checkpointed block boundary
+EVAL_BYTES = 16 * 1024  # per member of a forward evaluation (population × members at once)
+
+
+def _check_memory(cfg: TuneConfig) -> None:
+    from hexajax import memory
+    from hexajax.rollout import NOISE_BLOCK
+    from tuning.cmaes import CMAES
+
+    steps = round(cfg.flight.duration / cfg.flight.dt)
+    n = cfg.splits["train"].size
+    if cfg.method == "adam":
+        blocks = -(-steps // NOISE_BLOCK)
+        per_member = (blocks * CARRY_BYTES + NOISE_BLOCK * RESIDUAL_BYTES
+                      if cfg.optimizer.remat else steps * RESIDUAL_BYTES)  # fmt: skip
+        what = f"gradients of {n:,} members × {steps:,} steps"
+    else:
+        pop = CMAES(n=2 * len(cfg.free), popsize=cfg.cmaes_popsize).lam
+        n, per_member = n * pop, EVAL_BYTES
+        what = f"populations of {pop} × {n // pop:,} members"
+    memory.require(n * per_member, what, "train")
 
 
 def _check_start_inside_bounds(start: TDCGains, free, vehicle):

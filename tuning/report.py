@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import io, plotting
+from hexajax import interrupt, io, plotting
 from hexajax.analysis import fault_set_acai
 from hexajax.gains_file import gains_table
 from hexajax.metrics import RAD2DEG
@@ -24,7 +24,11 @@ plt = plotting.plt
 def evaluate(problem, z_flat: np.ndarray) -> dict:
     """{split: (mean cost, member costs, metrics)} with the real model."""
     z = problem.space.unflatten(z_flat)
-    return {s: problem.objectives[s].evaluate(z) for s in SPLITS}
+    out = {}
+    for s in SPLITS:
+        interrupt.check()  # a long final evaluation stays interruptible
+        out[s] = problem.objectives[s].evaluate(z)
+    return out
 
 
 def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:

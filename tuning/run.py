@@ -9,13 +9,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
-from hexajax.config import ConfigError
-from hexajax.io import fresh_run_directory
+from hexajax import interrupt, rundir
+from hexajax.errors import OutputError
+from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint
 from tuning.ensemble import SPLITS, build
@@ -26,12 +28,13 @@ from tuning.search import CMAESMethod, GradientMethod, RandomMethod, make_optimi
 CHECKPOINT_DIR = "checkpoint"
 
 
-class OutputError(ConfigError):
-    """A bad --out / --resume combination (one line; the CLI exits with status 2)."""
-
-
 class TuneInterrupted(Exception):
-    """Raised after Ctrl-C, once the checkpoint is on disk."""
+    """Raised after Ctrl-C or SIGTERM, once the checkpoint is on disk (``search_done``: the
+    search had finished and only the final evaluation and report were left)."""
+
+    def __init__(self, checkpoint_dir: str, signum: int = 2, search_done: bool = False):
+        super().__init__(checkpoint_dir)
+        self.signum, self.search_done = signum, search_done
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,11 +82,12 @@ def _fingerprint(cfg) -> str:
 
 
 def search(problem: Problem, out: Path, resume: bool = False, progress: bool = True,
-           stop_after: int | None = None) -> tuple[dict, dict]:  # fmt: skip
+           stop_after: int | None = None, announce=None) -> tuple[dict, dict]:  # fmt: skip
     """Run (or continue) the search; returns (state, meta) with ``state["selected_z"]`` the
     validation-selected point and ``meta["history"]`` one row per step.
 
-    ``stop_after``: return after this many steps in this call (for tests of resume)."""
+    ``stop_after``: return after this many steps in this call (for tests of resume);
+    ``announce()`` is called once everything is checked, before the first compile."""
     from tqdm.auto import tqdm
 
     cfg, space = problem.cfg, problem.space
@@ -93,7 +97,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     ckpt = Path(out) / CHECKPOINT_DIR
     val = problem.objectives["validation"]
     if resume:
-        saved, meta = checkpoint.load(ckpt)
+        template = dict(state, selected_z=np.asarray(space.flatten(problem.z0)))
+        saved, meta = checkpoint.load(ckpt, template)
         if meta["fingerprint"] != _fingerprint(cfg):
             raise OutputError(
                 f"--resume: the checkpoint in {ckpt} was written with a different config "
@@ -101,7 +106,11 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             )
         state = saved
         rng.bit_generator.state = meta["rng"]
+        if announce:
+            announce()
     else:
+        if announce:
+            announce()
         z0 = np.asarray(space.flatten(problem.z0))
         val0 = float(val.evaluate(problem.z0)[0])
         state["selected_z"] = z0
@@ -119,11 +128,14 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
 
     # ``committed`` is replaced in one store per step, so Ctrl-C always finds a consistent one.
     committed = (state, meta, rng.bit_generator.state)
+    if not resume:
+        save(committed)  # step 0: from here on an interrupted run can be resumed
     done_here = 0
     bar = tqdm(total=total, initial=meta["step"], desc=f"tune ({method.name})",
                disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
     try:
         while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
+            interrupt.check()
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
             state, info = method.step(state, rng)
@@ -146,32 +158,51 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             bar.set_postfix(train=f"{info['train_cost']:.4g}", best_val=f"{meta['best_val']:.4g}")
             if step % cfg.optimizer.checkpoint_every == 0:
                 save(committed)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         save(committed)
-        raise TuneInterrupted(str(ckpt)) from None
+        raise TuneInterrupted(str(ckpt), getattr(e, "signum", 2)) from None
     finally:
         bar.close()
     save(committed)
     return committed[0], committed[1]
 
 
-def prepare_output(out: Path, resume: bool, force: bool) -> None:
-    out = Path(out)
+def prepare_output(out: Path, resume: bool, force: bool, create: bool = True) -> bool:
+    """Check (resume) or create ``out`` (``create``: False only checks); True if created."""
+    out = rundir.check_out(out, force=force, resume=resume, resumable=True)
     if resume:
         if not checkpoint.exists(out / CHECKPOINT_DIR):
             raise OutputError(f"--resume: no checkpoint in {out}/{CHECKPOINT_DIR}")
-        return
-    fresh_run_directory(out, force)
+        return False
+    if create:
+        rundir.fresh(out, force, command="tune")
+    return create
 
 
-def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True) -> dict:
-    """Run a whole tuning job into ``out``; returns the summary (also in summary.json)."""
+def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
+         vehicle: VehicleParams | None = None, announce=None) -> dict:  # fmt: skip
+    """Run a whole tuning job into ``out``; returns the summary (also in summary.json).
+
+    Interrupted before its first checkpoint, the run leaves nothing behind (``out`` is removed
+    if this call created it); after it, ``TuneInterrupted`` says where to resume."""
     from tuning.report import write_outputs
 
     out = Path(out)
-    prepare_output(out, resume, force)
-    if not resume:
-        (out / "config.json").write_text(json.dumps(cfg.raw, indent=2) + "\n")
-    problem = setup(cfg)
-    state, meta = search(problem, out, resume=resume, progress=progress)
-    return write_outputs(out, problem, state, meta)
+    created = prepare_output(out, resume, force)
+    with rundir.lock(out):
+        try:
+            if not resume:
+                write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
+            problem = setup(cfg, vehicle)
+            state, meta = search(problem, out, resume=resume, progress=progress,
+                                 announce=announce)  # fmt: skip
+        except KeyboardInterrupt:
+            if created and not checkpoint.exists(out / CHECKPOINT_DIR):
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        try:
+            interrupt.check()
+            return write_outputs(out, problem, state, meta)
+        except KeyboardInterrupt as e:
+            raise TuneInterrupted(str(out / CHECKPOINT_DIR), getattr(e, "signum", 2),
+                                  search_done=True) from None  # fmt: skip

@@ -7,7 +7,6 @@ info = sweep(config.build(preset="quick"), "runs/sweep-quick")
 from __future__ import annotations
 
 import resource
-import time
 from pathlib import Path
 
 from hexajax.sweep import config, plan, results, runner
@@ -17,11 +16,10 @@ def sweep(cfg, out, resume: bool = False, force: bool = False, progress: bool = 
           vehicle=None) -> dict:  # fmt: skip
     """Run (or continue) a sweep into ``out`` and write its tables, figures and report
     (process 0 only, when several processes share the sweep; the others return {})."""
-    start = time.perf_counter()
     frame = runner.run(cfg, out, resume=resume, force=force, progress=progress, vehicle=vehicle)
     if frame is None:
         return {}
-    wall = time.perf_counter() - start
+    wall = runner.read_manifest(Path(out)).get("wall_s", 0.0)  # all calls, resumed ones too
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return results.write(Path(out), cfg, frame, wall, peak_mb)
 

@@ -30,14 +30,18 @@ import dataclasses
 import math
 from pathlib import Path
 
-from hexajax import fault_sets
+from hexajax import fault_sets, memory
 from hexajax.config import (
+    GUST_MAX,
+    POST_FAULT_MIN_S,
+    SHEAR_MAX,
     ConfigError,
     _check_keys,
     _choice,
     _integer,
     _list,
     _number,
+    _show,
     _table,
     apply_preset,
     turbulence_levels,
@@ -47,6 +51,10 @@ AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale"
 TOP_KEYS = {"preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg", "sample",
             "chunk_size", "controllers", "axes", "manoeuvre"}  # fmt: skip
 MANOEUVRES = ("hold", "steps")
+MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
+MAX_PRODUCT = 10**15  # the product a sample may be drawn from
+MAX_SEEDS = 100_000
+MAX_CHUNK = 65_536
 
 _COMMON_FAULTS = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75"]
 PRESETS = {
@@ -122,7 +130,10 @@ def _faults(table, n_rotors):
 
 
 def _controllers(table, base_dir: Path):
-    value = _list(table, "controllers", "", ["tdc"], " of 'pid', 'tdc' or 'tdc:FILE'")
+    from hexajax import gains_file
+    from hexajax.control import TDCGains
+
+    value = _list(table, "controllers", "", ["tdc"], " of 'pid', 'tdc' or 'tdc:FILE'", 16)
     out = []
     for entry in value:
         if entry in ("pid", "tdc"):
@@ -130,11 +141,11 @@ def _controllers(table, base_dir: Path):
         elif isinstance(entry, str) and entry.startswith("tdc:"):
             path = Path(entry[4:]).expanduser()
             path = path if path.is_absolute() else base_dir / path
-            if not path.is_file():
-                raise ConfigError(f"controllers: gains file not found: {path}")
+            gains_file.read(path, TDCGains.paper(), what="controllers")  # checked now, not later
             out.append(Controller(f"tdc-{path.parent.name or path.stem}", "tdc", str(path)))
         else:
-            raise ConfigError(f"controllers: unknown {entry!r}; allowed: pid, tdc, tdc:FILE")
+            raise ConfigError(f"controllers: unknown {_show(entry)}; allowed: pid, tdc, "
+                              "tdc:FILE")  # fmt: skip
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise ConfigError(f"controllers: repeated entries in {value}")
@@ -156,11 +167,14 @@ def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
     faults = _faults(axes, n_rotors)
     onsets = _values(axes, "onsets", 0.0, duration, [2.0])
     longest = max(len(fault_sets.parse(f, n_rotors)) for f in faults)
-    if max(onsets) + spacing * (longest - 1) >= duration:
-        raise ConfigError(f"axes.onsets: the last fault of a set would start after the flight "
-                          f"(onset {max(onsets):g} s + {longest - 1} × {spacing:g} s >= "
-                          f"duration {duration:g} s)")  # fmt: skip
-    return SweepConfig(
+    last = max(onsets) + spacing * (max(longest, 1) - 1)
+    if last > duration - POST_FAULT_MIN_S:
+        raise ConfigError(f"axes.onsets: the last fault of a set starts at {last:g} s "
+                          f"(onset {max(onsets):g} s + {max(longest - 1, 0)} × {spacing:g} s); "
+                          f"success is judged on at least {POST_FAULT_MIN_S:g} s after it, so "
+                          f"it must be <= duration - {POST_FAULT_MIN_S:g} = "
+                          f"{duration - POST_FAULT_MIN_S:g} s")  # fmt: skip
+    cfg = SweepConfig(
         preset=name,
         seed=_integer(merged, "seed", "", 0, 0),
         duration=duration,
@@ -168,16 +182,33 @@ def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
         fault_spacing=spacing,
         manoeuvre=_choice(merged, "manoeuvre", "", "hold", MANOEUVRES),
         success_rms_deg=_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
-        sample=_integer(merged, "sample", "", 0, 0),
-        chunk_size=_integer(merged, "chunk_size", "", 0, 0),
+        sample=_integer(merged, "sample", "", 0, 0, MAX_FLIGHTS),
+        chunk_size=_integer(merged, "chunk_size", "", 0, 0, MAX_CHUNK),
         controllers=_controllers(merged, base_dir or Path.cwd()),
         faults=faults,
         onsets=onsets,
         turbulence=turbulence_levels(_list(axes, "turbulence", "axes.", ["light"]), "axes."),
-        gust=_values(axes, "gust", 0.0, 30.0, [0.0]),
-        shear=_values(axes, "shear", 0.0, 30.0, [0.0]),
-        seeds=_integer(axes, "seeds", "axes.", 1, 1),
+        gust=_values(axes, "gust", 0.0, GUST_MAX, [0.0]),
+        shear=_values(axes, "shear", 0.0, SHEAR_MAX, [0.0]),
+        seeds=_integer(axes, "seeds", "axes.", 1, 1, MAX_SEEDS),
         mass_scale=_values(axes, "mass_scale", 0.5, 2.0, [1.0]),
         inertia_scale=_values(axes, "inertia_scale", 0.5, 2.0, [1.0]),
         raw=merged,
     )
+    _check_size(cfg)
+    return cfg
+
+
+ROW_BYTES = 2048  # host memory per flight: plan row, metrics, results table and its copies
+
+
+def _check_size(cfg: SweepConfig) -> None:
+    """Refuse, before anything runs, a sweep too large to sample or to hold its results."""
+    if cfg.product_size > MAX_PRODUCT:
+        raise ConfigError(f"axes: the product has {cfg.product_size:.3g} flights; at most "
+                          f"{MAX_PRODUCT:.0e}, even with a sample")  # fmt: skip
+    if cfg.size > MAX_FLIGHTS:
+        raise ConfigError(f"axes: {cfg.size:,} flights; at most {MAX_FLIGHTS:,} per sweep (use "
+                          "sample = N, or split the sweep)")  # fmt: skip
+    memory.require(cfg.size * ROW_BYTES, f"the tables of {cfg.size:,} flights", "axes",
+                   have=memory.host())  # fmt: skip

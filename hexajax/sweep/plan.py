@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import jax
 import numpy as np
@@ -57,14 +58,28 @@ def _describe(spec: str) -> dict:
                 alpha=min(partial) if partial else np.nan)  # fmt: skip
 
 
+PERMUTATION_MAX = 10_000_000  # products up to this are sampled as before (same members)
+
+
+def sample_indices(total: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """``k`` distinct indices of ``range(total)``, uniformly, sorted; memory ∝ k, never ∝ total
+    (numpy's ``choice`` without replacement may permute the whole range)."""
+    if total <= PERMUTATION_MAX:
+        return np.sort(rng.choice(total, k, replace=False))
+    chosen = np.empty(0, np.int64)
+    while len(chosen) < k:  # k <= total / 10 here, so a few rounds at most
+        chosen = np.union1d(chosen, rng.integers(0, total, size=2 * (k - len(chosen))))
+    return np.sort(rng.choice(chosen, k, replace=False))
+
+
 def members(cfg, vehicle: VehicleParams) -> pd.DataFrame:
     """One row per member: ``member`` (0..N−1), the axis values, fault description, and the
     controllability index of the fully developed faults (``acai_no_yaw``, ``feasible``)."""
     axes = _axes(cfg)
     shape = tuple(len(v) for _, v in axes)
-    total = int(np.prod(shape))
+    total = math.prod(shape)
     if cfg.sample and cfg.sample < total:
-        index = np.sort(np.random.default_rng(cfg.seed).choice(total, cfg.sample, replace=False))
+        index = sample_indices(total, cfg.sample, np.random.default_rng(cfg.seed))
     else:
         index = np.arange(total)
     coords = np.unravel_index(index, shape)

@@ -10,7 +10,7 @@ controller kind.
 from __future__ import annotations
 
 import json
-import os
+import sys
 import time
 from pathlib import Path
 
@@ -18,14 +18,15 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hexajax import sharding
-from hexajax.config import ConfigError
+from hexajax import interrupt, memory, rundir, sharding
 from hexajax.control import PID, TDC
+from hexajax.errors import ConfigError
 from hexajax.gains_file import read as read_gains
-from hexajax.io import fresh_run_directory, write_table
-from hexajax.metrics import Metrics
+from hexajax.io import write_json, write_table
+from hexajax.metrics import CRASH_REASONS, Metrics
 from hexajax.rollout import simulate_ensemble
 from hexajax.sweep.plan import keys, members, scenarios
+from hexajax.userfiles import load_json
 from hexajax.vehicle import VehicleParams
 
 CHUNKS = "chunks"
@@ -36,25 +37,17 @@ MIN_CHUNK, MAX_CHUNK = 256, 8192
 
 
 class SweepInterrupted(Exception):
-    """Raised after Ctrl-C; every finished chunk is on disk."""
+    """Raised after Ctrl-C or SIGTERM; every finished chunk is on disk."""
 
-
-def available_memory() -> int:
-    """Bytes the chunk may use: the first device's free memory if it reports one (GPU), else the
-    host's available memory."""
-    stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
-    if stats and "bytes_limit" in stats:
-        return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0)) * jax.local_device_count()
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-Linux
-        return 2**31
+    def __init__(self, out: str, signum: int = 2):
+        super().__init__(out)
+        self.signum = signum
 
 
 def chunk_size(requested: int, n_members: int, devices: int) -> int:
     """``requested`` (0: a quarter of the available memory at BYTES_PER_MEMBER, within
     [256, 8192]), never above what the sweep needs, rounded up to a multiple of the devices."""
-    size = requested or int(np.clip(available_memory() // 4 // BYTES_PER_MEMBER, MIN_CHUNK,
+    size = requested or int(np.clip(memory.available() // 4 // BYTES_PER_MEMBER, MIN_CHUNK,
                                     MAX_CHUNK))  # fmt: skip
     size = min(size, max(n_members, 1))
     return -(-size // devices) * devices
@@ -64,7 +57,7 @@ def controller_of(spec, vehicle):
     if spec.kind == "pid":
         return PID.paper(vehicle)
     tdc = TDC.paper(vehicle)
-    return TDC(read_gains(spec.gains_file, tdc.gains)) if spec.gains_file else tdc
+    return TDC(read_gains(spec.gains_file, tdc.gains, "controllers")) if spec.gains_file else tdc
 
 
 def metric_columns(m: Metrics) -> dict:
@@ -73,7 +66,7 @@ def metric_columns(m: Metrics) -> dict:
         "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg", "tracking_cost",
         "altitude_rms_m", "altitude_max_dev_m", "recovery_time_s")}  # fmt: skip
     return dict(
-        crashed=m.crashed, crash_time_s=m.crash_time_s, **post,
+        crashed=m.crashed, crash_time_s=m.crash_time_s, crash_reason=m.crash_reason, **post,
         pre_fault_roll_rms_deg=m.roll_rms_deg[:, 1], pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, 1],
         control_effort=m.control_effort[:, 0], saturated_fraction=m.saturated_fraction[:, 0],
         yaw_rate_final=m.yaw_rate_final,
@@ -93,23 +86,80 @@ def _fingerprint(cfg) -> str:
     return json.dumps(cfg.raw, sort_keys=True, default=str)
 
 
+MANIFEST_KEYS = {"fingerprint": str, "chunk_size": int, "chunks": int, "members": int}
+
+
+def read_manifest(out: Path) -> dict:
+    """The sweep.json of ``out`` (one line naming it if missing, damaged or foreign)."""
+    path = out / MANIFEST
+    if not path.exists():
+        raise ConfigError(f"--resume: no sweep to continue in {out} ({MANIFEST} missing)")
+    manifest = load_json(path, "--resume")
+    for key, kind in MANIFEST_KEYS.items():
+        if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
+            raise ConfigError(f"--resume: {path} is not a hexajax sweep manifest (bad or "
+                              f"missing {key!r})")  # fmt: skip
+    return manifest
+
+
 def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int):
     manifest = dict(fingerprint=_fingerprint(cfg), chunk_size=size, chunks=n_chunks,
-                    members=cfg.size)  # fmt: skip
+                    members=cfg.size, wall_s=0.0)  # fmt: skip
     if resume:
-        path = out / MANIFEST
-        if not path.exists():
-            raise ConfigError(f"--resume: no sweep to continue in {out} ({MANIFEST} missing)")
-        old = json.loads(path.read_text())
+        rundir.check_out(out, resume=True)
+        old = read_manifest(out)
         if old["fingerprint"] != manifest["fingerprint"]:
             raise ConfigError(f"--resume: {out} was started with a different sweep config")
         if old["chunk_size"] != size:
             raise ConfigError(f"--resume: {out} used chunk_size {old['chunk_size']}; set "
                               f"chunk_size = {old['chunk_size']} to continue it")  # fmt: skip
+        (out / CHUNKS).mkdir(exist_ok=True)
         return
-    fresh_run_directory(out, force)
+    rundir.fresh(out, force, command="sweep")
     (out / CHUNKS).mkdir()
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    write_json(manifest, out / MANIFEST)
+
+
+def add_wall_time(out: Path, seconds: float) -> float:
+    """Add this call's computing time to the manifest; returns the sweep's total, so that a
+    resumed sweep reports the time its flights took, not the time of the last call."""
+    manifest = load_json(Path(out) / MANIFEST, "--resume")
+    total = float(manifest.get("wall_s", 0.0)) + seconds
+    write_json(dict(manifest, wall_s=total), Path(out) / MANIFEST)
+    return total
+
+
+def chunk_path(out: Path, i: int) -> Path:
+    return Path(out) / CHUNKS / f"chunk-{i:05d}.parquet"
+
+
+def chunk_ok(path: Path, members: np.ndarray) -> bool:
+    """Whether a chunk on disk is whole: readable, and holding exactly its members."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path, columns=["member"])
+    except Exception:  # noqa: BLE001 - any damage (truncation, foreign file) means recompute
+        return False
+    return table.num_rows == len(members) and np.array_equal(
+        table.column("member").to_numpy(), members
+    )
+
+
+def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
+    """Indices of the chunks already on disk and whole; damaged ones are removed (and said)."""
+    done = set()
+    for i, positions in enumerate(chunks):
+        path = chunk_path(out, i)
+        if not path.exists():
+            continue
+        if chunk_ok(path, plan["member"].to_numpy()[positions]):
+            done.add(i)
+        else:
+            print(f"hexajax sweep: {path} is damaged or incomplete; recomputing it",
+                  file=sys.stderr)  # fmt: skip
+            path.unlink()
+    return done
 
 
 def run_chunk(cfg, vehicle, plan, positions, size, controller, shard):
@@ -124,6 +174,7 @@ def run_chunk(cfg, vehicle, plan, positions, size, controller, shard):
     frame = plan.iloc[positions].reset_index(drop=True)
     for name, values in columns.items():
         frame[name] = np.asarray(values)[: len(positions)]
+    frame["crash_reason"] = np.asarray(CRASH_REASONS, dtype=object)[frame["crash_reason"]]
     return frame
 
 
@@ -133,8 +184,6 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
 
     ``stop_after``: stop after this many new chunks (tests of resume); ``shard=False`` keeps
     every chunk on the default device (the reference for the sharded path)."""
-    from tqdm.auto import tqdm
-
     out = Path(out)
     vehicle = vehicle or VehicleParams.default()
     plan = members(cfg, vehicle)
@@ -142,39 +191,54 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     size = chunk_size(cfg.chunk_size, len(plan), devices)
     chunks = plan_chunks(plan, size)
     lead = jax.process_index() == 0  # with several processes only process 0 writes
-    if lead:
-        _prepare(out, cfg, resume, force, size, len(chunks))
+    if not lead:
+        return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
+                           lead)  # fmt: skip
+    _prepare(out, cfg, resume, force, size, len(chunks))
+    with rundir.lock(out):
+        return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
+                           lead)  # fmt: skip
+
+
+def _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after, lead):
+    from tqdm.auto import tqdm
+
     controllers = {c.name: controller_of(c, vehicle) for c in cfg.controllers}
     # decided once, so that every process runs the same chunks (their calls are collective)
-    done = {i for i in range(len(chunks)) if (out / CHUNKS / f"chunk-{i:05d}.parquet").exists()}
+    done = done_chunks(out, plan, chunks)
     bar = tqdm(total=len(plan), initial=sum(len(chunks[i]) for i in done), unit="member",
                desc="sweep", disable=not (progress and lead), dynamic_ncols=True)  # fmt: skip
     new = 0
     start = time.perf_counter()
     try:
         for i, positions in enumerate(chunks):
-            path = out / CHUNKS / f"chunk-{i:05d}.parquet"
             if i in done:
                 continue
             if stop_after is not None and new >= stop_after:
                 break
+            interrupt.check()
             name = plan["controller"].iloc[positions[0]]
             frame = run_chunk(cfg, vehicle, plan, positions, size, controllers[name], shard)
             if lead:
-                write_table(frame, path)
+                write_table(frame, chunk_path(out, i))
             new += 1
             bar.update(len(positions))
             bar.set_postfix(members_per_s=f"{bar.n / max(time.perf_counter() - start, 1e-9):.0f}")
-    except KeyboardInterrupt:
-        raise SweepInterrupted(str(out)) from None
+    except KeyboardInterrupt as e:
+        if lead:
+            add_wall_time(out, time.perf_counter() - start)
+        raise SweepInterrupted(str(out), getattr(e, "signum", 2)) from None
     finally:
         bar.close()
-    return collect(out, len(chunks)) if lead else None
+    if not lead:
+        return None
+    add_wall_time(out, time.perf_counter() - start)
+    return collect(out, len(chunks))
 
 
 def collect(out: Path, n_chunks: int) -> pd.DataFrame | None:
     """The results of every chunk on disk, in member order (None if some are missing)."""
-    paths = [Path(out) / CHUNKS / f"chunk-{i:05d}.parquet" for i in range(n_chunks)]
+    paths = [chunk_path(out, i) for i in range(n_chunks)]
     if not all(p.exists() for p in paths):
         return None
     return pd.concat([pd.read_parquet(p) for p in paths], ignore_index=True)

@@ -1,0 +1,60 @@
+"""Ctrl-C and SIGTERM as a request, honoured at safe points.
+
+A KeyboardInterrupt raised wherever the interpreter happens to be — inside XLA's compile
+callbacks, a garbage-collection hook, half-way through writing a checkpoint — can be swallowed
+("Exception ignored in ...") or, at interpreter shutdown with compile threads still running,
+end in a segmentation fault. So the CLI installs ``handle_signals``: a signal only records the
+request, and the long-running loops call ``check()`` between compiled calls (after a compile,
+between optimiser steps, between sweep chunks, before outputs are committed), which raises
+``Interrupted`` there. ``Interrupted`` is a KeyboardInterrupt, so the same cleanup paths serve
+Ctrl-C in a notebook, where no handler is installed and ``check()`` does nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+
+_pending: list[int] = []
+
+
+class Interrupted(KeyboardInterrupt):
+    def __init__(self, signum: int = signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum  # 130 for SIGINT, 143 for SIGTERM
+
+
+def requested() -> int | None:
+    """The signal received since the handlers were installed, if any."""
+    return _pending[0] if _pending else None
+
+
+def check() -> None:
+    """Raise ``Interrupted`` if a signal has been received."""
+    if _pending:
+        raise Interrupted(_pending[0])
+
+
+def _record(signum, frame):
+    if not _pending:
+        _pending.append(signum)
+        name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+        print(f"\nhexajax: {name} received; stopping at the next safe point (after the "
+              "current compile or step)", file=sys.stderr, flush=True)  # fmt: skip
+
+
+@contextlib.contextmanager
+def handle_signals(signals=(signal.SIGINT, signal.SIGTERM)):
+    """Within the block, the given signals are recorded instead of raising."""
+    previous = {s: signal.signal(s, _record) for s in signals}
+    _pending.clear()
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)

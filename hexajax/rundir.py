@@ -1,0 +1,198 @@
+"""Output directories: checked before any work, written whole or not at all, replaced only when
+hexajax wrote them, and used by one process at a time.
+
+- ``check_out`` validates ``--out`` before anything is compiled or flown: an existing file, a
+  parent that is a file or not writable, a name too long for the file system, or ``--force`` on
+  a directory that hexajax did not write (no ``MARKER``), on the working directory, one of its
+  parents, the home directory or a file-system root — each is one ``OutputError`` line.
+- ``staged`` (simulate, reproduce) writes into a hidden sibling that becomes ``--out`` only once
+  complete; siblings left by a killed run (their process is gone) are removed on the next run.
+- ``fresh`` (tune, sweep) creates a resumable run directory; ``lock`` keeps a second process
+  from resuming the same run at the same time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import socket
+import tempfile
+from pathlib import Path
+
+from hexajax.errors import OutputError, OutputExistsError
+
+MARKER = ".hexajax"  # JSON file in every directory hexajax writes: what --force may replace
+LOCK = ".hexajax.lock"
+STAGING_SUFFIX = ".part"
+NAME_MAX = 255  # bytes per path component (ext4, xfs, btrfs, tmpfs)
+PATH_MAX = 4000
+
+
+def _version() -> str:
+    from hexajax import __version__
+
+    return __version__
+
+
+def is_hexajax_dir(path: Path) -> bool:
+    marker = Path(path) / MARKER
+    return marker.is_file() and not marker.is_symlink()
+
+
+def _check_name(out: Path) -> None:
+    text = os.fsencode(str(out))
+    if len(text) > PATH_MAX:
+        raise OutputError(f"--out: the path is longer than {PATH_MAX} bytes")
+    for part in out.parts:
+        if len(os.fsencode(part)) > NAME_MAX:
+            raise OutputError(
+                f"--out: the name {part[:24]!r}… is {len(os.fsencode(part))} bytes long; "
+                f"a file system allows at most {NAME_MAX}"
+            )
+
+
+def _check_creatable(out: Path) -> None:
+    ancestor = out.absolute().parent
+    while not ancestor.exists() and not ancestor.is_symlink():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputError(f"--out: cannot create {out}: {ancestor} is a file, not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputError(f"--out: cannot create {out}: {ancestor} is not writable")
+
+
+def check_replaceable(out: Path) -> None:
+    """Refuse to let ``--force`` delete anything but a directory that hexajax wrote."""
+    resolved = Path(out).resolve()
+    cwd = Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise OutputError(f"--out: {out} is the working directory or one of its parents; "
+                          "--force never replaces it")  # fmt: skip
+    if resolved == Path.home().resolve() or resolved == Path(resolved.anchor):
+        raise OutputError(f"--out: {out} is the home directory or a file-system root; "
+                          "--force never replaces it")  # fmt: skip
+    if not is_hexajax_dir(out):
+        raise OutputError(
+            f"--out: {out} was not written by hexajax (no {MARKER} marker in it); --force "
+            "replaces only hexajax's own output directories: choose another --out"
+        )
+
+
+def check_out(out, force: bool = False, resume: bool = False, resumable: bool = False) -> Path:
+    """``out`` as a Path if the command may write it as asked; one OutputError line if not.
+    ``resumable``: the command has ``--resume`` (named in the message)."""
+    out = Path(out)
+    _check_name(out)
+    if out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise OutputError(f"--out: {out} exists and is not a directory")
+        if resume:
+            return out
+        if not force:
+            hint = "--resume to continue it, --force to replace it" if resumable else (
+                "--force to replace it")  # fmt: skip
+            raise OutputExistsError(f"--out: {out} already exists (use {hint})")
+        check_replaceable(out)
+        return out
+    if resume:
+        raise OutputError(f"--resume: {out} does not exist")
+    _check_creatable(out)
+    return out
+
+
+def _write_marker(directory: Path, command: str) -> None:
+    info = dict(hexajax=_version(), command=command, pid=os.getpid(), host=socket.gethostname())
+    (directory / MARKER).write_text(json.dumps(info) + "\n")
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _mkdir(path: Path, **kwargs) -> None:
+    try:
+        path.mkdir(**kwargs)
+    except OSError as e:
+        raise OutputError(f"--out: cannot create {path} ({e.strerror or e})") from None
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_staging(out: Path) -> list[Path]:
+    """Remove the hidden staging siblings of ``out`` whose writer on this host is gone (a run
+    killed by SIGKILL or a power cut); returns what was removed."""
+    removed = []
+    for path in Path(out).parent.glob(f".{Path(out).name}.*{STAGING_SUFFIX}"):
+        try:
+            info = json.loads((path / MARKER).read_text())
+            stale = info["host"] == socket.gethostname() and not _process_alive(int(info["pid"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # not ours, or not readable: leave it
+        if stale and path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
+
+
+@contextlib.contextmanager
+def staged(out, force: bool = False, command: str = ""):
+    """Yield a fresh hidden directory that becomes ``out`` only if the block succeeds."""
+    out = check_out(out, force=force)
+    _mkdir(out.parent, parents=True, exist_ok=True)
+    remove_stale_staging(out)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGING_SUFFIX, dir=out.parent))
+    except OSError as e:
+        raise OutputError(f"--out: cannot write in {out.parent} ({e.strerror or e})") from None
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # like any directory the user creates (mkdtemp: 0700)
+        _write_marker(tmp, command)
+        yield tmp
+        if out.exists():
+            check_replaceable(out)  # still ours (it may have appeared while we ran)
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def fresh(out, force: bool = False, command: str = "") -> Path:
+    """Create ``out`` for a resumable job (tune, sweep); an existing one only with ``force``,
+    and only if hexajax wrote it."""
+    out = check_out(out, force=force, resumable=True)
+    if out.exists():
+        shutil.rmtree(out)
+    _mkdir(out, parents=True)
+    _write_marker(out, command)
+    return out
+
+
+@contextlib.contextmanager
+def lock(out):
+    """Hold an exclusive lock on the run directory ``out`` (released when the process ends,
+    however it ends)."""
+    import fcntl
+
+    fd = os.open(Path(out) / LOCK, os.O_CREAT | os.O_RDWR, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"--out: {out} is in use by another hexajax process; wait for it "
+                              "to finish or stop it first") from None  # fmt: skip
+        yield
+    finally:
+        os.close(fd)

@@ -1,0 +1,594 @@
+"""Fault injection: what a hostile user tries, as a table that future work must keep green.
+
+Every case runs the CLI in-process (nothing here compiles or flies) and must end with one line
+on stderr, no traceback, the expected exit status and message, and nothing of the user's lost
+or half-written. Cases that need flights (non-finite states, interrupts, damaged chunks) are at
+the end of this file and in test_sweep.py / test_tuning.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hexajax.cli import main
+from hexajax.rundir import MARKER
+
+ROOT = Path(__file__).resolve().parents[1]
+IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+USER_FILE = "thesis.tex"  # what must survive every case
+
+TINY_TUNE = """
+[flight]
+duration = 2.0
+[train]
+faults = ["F1:3"]
+onsets = [1.0]
+[validation]
+faults = ["F1:2"]
+onsets = [1.0]
+[test]
+faults = ["F1:5"]
+onsets = [1.0]
+[optimizer]
+iterations = 40
+checkpoint_every = 1
+eval_every = 1000
+"""
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    argv: tuple  # "{d}" stands for the case's directory (also the working directory)
+    message: str  # must appear in the one-line error
+    files: dict = dataclasses.field(default_factory=dict)  # name -> text, bytes or None (dir)
+    status: int = 2
+    needs_non_root: bool = False  # permission checks that root bypasses
+
+
+def _gains(tuned) -> str:
+    return json.dumps({"controller": "tdc", "tuned": tuned})
+
+
+DEEP = "[" * 100_000 + "]" * 100_000
+SWEEP_BAD_GAINS = 'controllers = ["tdc:bad.json"]\n'
+CASES = {
+    # --- data loss: --force replaces only what hexajax wrote ---------------------------------
+    "force-cwd-simulate": Case(("simulate", "--out", ".", "--force"), "working directory"),
+    "force-cwd-sweep": Case(("sweep", "--out", ".", "--force"), "working directory"),
+    "force-parent": Case(("simulate", "--out", "..", "--force"), "working directory or one"),
+    "force-root": Case(("tune", "--out", "/", "--force"), "working directory or one"),
+    "force-foreign-dir": Case(
+        ("simulate", "--out", "mine", "--force"),
+        "not written by hexajax",
+        {"mine": None, f"mine/{USER_FILE}": "x"},
+    ),  # fmt: skip
+    "force-foreign-tune": Case(
+        ("tune", "--out", "mine", "--force"),
+        "not written by hexajax",
+        {"mine": None, f"mine/{USER_FILE}": "x"},
+    ),  # fmt: skip
+    "force-foreign-reproduce": Case(
+        ("reproduce", "--out", "mine", "--force"), "not written by hexajax", {"mine": None}
+    ),  # fmt: skip
+    "out-exists-reproduce": Case(
+        ("reproduce", "--out", "mine"), "already exists", {"mine": None}
+    ),  # fmt: skip
+    "out-is-file-force": Case(("simulate", "--out", USER_FILE, "--force"), "not a directory"),
+    "out-is-file-resume": Case(("tune", "--out", USER_FILE, "--resume"), "not a directory"),
+    "out-is-file-sweep": Case(("sweep", "--out", USER_FILE, "--resume"), "not a directory"),
+    "out-under-file": Case(("simulate", "--out", f"{USER_FILE}/run"), "is a file"),
+    "out-name-too-long": Case(("simulate", "--out", "r" * 300), "bytes long"),
+    "out-read-only": Case(
+        ("simulate", "--out", "ro/run"), "not writable", {"ro": None}, needs_non_root=True
+    ),  # fmt: skip
+    "resume-missing": Case(("sweep", "--out", "nothing", "--resume"), "does not exist"),
+    # --- files --------------------------------------------------------------------------------
+    "config-directory": Case(("simulate", "--config", "cfg"), "is a directory", {"cfg": None}),
+    "config-binary": Case(("tune", "--config", "x.toml"), "binary", {"x.toml": b"\x00\x01\xff"}),
+    "config-not-utf8": Case(("sweep", "--config", "x.toml"), "not UTF-8", {"x.toml": b"a=\xff"}),
+    "config-unreadable": Case(
+        ("simulate", "--config", "x.toml"), "not readable", {"x.toml": "a = 1"}, needs_non_root=True
+    ),  # fmt: skip
+    "config-deep": Case(("simulate", "--config", "x.toml"), "--config", {"x.toml": "a = " + DEEP}),
+    "gains-directory": Case(("simulate", "--gains", "g"), "is a directory", {"g": None}),
+    "gains-binary": Case(("reproduce", "--gains", "g.json"), "binary", {"g.json": b"\x00{}"}),
+    "gains-deep": Case(("simulate", "--gains", "g.json"), "nested too deeply", {"g.json": DEEP}),
+    "gains-list": Case(("simulate", "--gains", "g.json"), "object", {"g.json": "[1, 2]"}),
+    # --- values -------------------------------------------------------------------------------
+    "windows-scalar": Case(
+        ("simulate", "--config", "x.toml"), "windows: expected a list", {"x.toml": "windows = 5"}
+    ),  # fmt: skip
+    "number-400-digits": Case(
+        ("simulate", "--config", "x.toml"), "duration: ", {"x.toml": "duration = 1" + "0" * 400}
+    ),  # fmt: skip
+    "seed-30-digits": Case(("tune", "--seed", "1" * 30), "--seed: must be an integer from 0"),
+    "seed-negative": Case(("tune", "--seed", "-1"), "--seed"),
+    "toml-seed-huge": Case(
+        ("simulate", "--config", "x.toml"),
+        "seed: must be an integer",
+        {"x.toml": "seed = 9223372036854775807"},
+    ),  # fmt: skip
+    "free-nested": Case(
+        ("tune", "--config", "x.toml"), "free: unknown gain", {"x.toml": 'free = [["omega_n"]]'}
+    ),  # fmt: skip
+    "preset-list": Case(
+        ("tune", "--config", "x.toml"), "preset: unknown", {"x.toml": 'preset = ["quick"]'}
+    ),  # fmt: skip
+    "sweep-preset-table": Case(
+        ("sweep", "--config", "x.toml"), "preset: unknown", {"x.toml": "[preset]\na = 1"}
+    ),  # fmt: skip
+    "optimizer-name-list": Case(
+        ("tune", "--config", "x.toml"),
+        "optimizer.name: unknown",
+        {"x.toml": '[optimizer]\nname = ["adam"]'},
+    ),  # fmt: skip
+    "method-number": Case(
+        ("tune", "--config", "x.toml"), "method: unknown", {"x.toml": "method = 3"}
+    ),  # fmt: skip
+    "manoeuvre-list": Case(
+        ("sweep", "--config", "x.toml"), "manoeuvre: unknown", {"x.toml": 'manoeuvre = ["hold"]'}
+    ),  # fmt: skip
+    "fault-bad-rotor": Case(
+        ("sweep", "--config", "x.toml"),
+        "rotor must be an integer",
+        {"x.toml": '[axes]\nfaults = ["F1:x+F1:*"]'},
+    ),  # fmt: skip
+    "fault-none-plus": Case(
+        ("sweep", "--config", "x.toml"),
+        "'none' cannot be combined",
+        {"x.toml": '[axes]\nfaults = ["none+F1:*"]'},
+    ),  # fmt: skip
+    "fault-missing-rotor": Case(
+        ("sweep", "--config", "x.toml"), "missing rotor", {"x.toml": '[axes]\nfaults = ["F1+F1:*"]'}
+    ),  # fmt: skip
+    "fault-too-many-wild": Case(
+        ("sweep", "--config", "x.toml"),
+        "distinct free rotors",
+        {"x.toml": '[axes]\nfaults = ["' + "+".join(["F1:*"] * 7) + '"]'},
+    ),  # fmt: skip
+    "fault-not-string": Case(
+        ("tune", "--config", "x.toml"), "train.faults", {"x.toml": "[train]\nfaults = [3]"}
+    ),  # fmt: skip
+    "gains-true": Case(
+        ("simulate", "--gains", "g.json"),
+        "omega_n.roll must be a number",
+        {"g.json": _gains({"omega_n": {"roll": True, "pitch": 1.0}})},
+    ),  # fmt: skip
+    "gains-string": Case(
+        ("simulate", "--gains", "g.json"),
+        "must be a number",
+        {"g.json": _gains({"zeta": {"roll": "2.5", "pitch": 1.0}})},
+    ),  # fmt: skip
+    "gains-unknown-axis": Case(
+        ("simulate", "--gains", "g.json"),
+        "unknown axis 'yaw'",
+        {"g.json": _gains({"zeta": {"roll": 1, "pitch": 1, "yaw": 1}})},
+    ),
+    "gains-wrong-unit": Case(
+        ("simulate", "--gains", "g.json"),
+        "must be in 'rad/s'",
+        {"g.json": _gains({"tau": {"roll": 1, "pitch": 1, "unit": "Hz"}})},
+    ),
+    "gains-huge": Case(
+        ("simulate", "--gains", "g.json"),
+        "positive and finite",
+        {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
+    ),  # fmt: skip
+    "gains-pid": Case(
+        ("simulate", "--gains", "g.json", "--controller", "pid"),
+        "TDC gains",
+        {"g.json": _gains({})},
+    ),  # fmt: skip
+    "sweep-bad-gains-file": Case(
+        ("sweep", "--config", "x.toml", "--out", "new"),
+        "controllers: ",
+        {"x.toml": SWEEP_BAD_GAINS, "bad.json": _gains({"zeta": 1})},
+    ),
+    "sweep-missing-gains-file": Case(
+        ("sweep", "--config", "x.toml", "--out", "new"),
+        "controllers: file not found",
+        {"x.toml": SWEEP_BAD_GAINS},
+    ),
+    "acai-inf": Case(("acai", "--moment-ratio", "inf"), "--moment-ratio: must be > 0"),
+    "acai-nan-mass": Case(("acai", "--mass", "nan"), "--mass"),
+    "acai-health": Case(("acai", "--health", "1,1,nan,1,1,1"), "--health"),
+    # --- physical bounds (a frozen, "successful" flight otherwise) ----------------------------
+    "gust-1e20": Case(
+        ("simulate", "--config", "x.toml"),
+        "wind.gust_amplitude",
+        {"x.toml": "[wind]\ngust_amplitude = [1e20, 0, 0]"},
+    ),  # fmt: skip
+    "shear-1e30": Case(
+        ("simulate", "--config", "x.toml"), "wind.shear_w20", {"x.toml": "[wind]\nshear_w20 = 1e30"}
+    ),  # fmt: skip
+    "turbulence-1e30": Case(
+        ("simulate", "--config", "x.toml"),
+        "wind.turbulence",
+        {"x.toml": "[wind]\nturbulence = 1e30"},
+    ),  # fmt: skip
+    "gravity-1e30": Case(
+        ("simulate", "--config", "x.toml"),
+        "vehicle.gravity: must be",
+        {"x.toml": "[vehicle]\ngravity = 1e30"},
+    ),  # fmt: skip
+    "altitude-1e30": Case(
+        ("simulate", "--config", "x.toml"),
+        "initial.position",
+        {"x.toml": "[initial]\nposition = [0, 0, 1e30]"},
+    ),  # fmt: skip
+    "inertia-zero": Case(
+        ("simulate", "--config", "x.toml"),
+        "vehicle.inertia",
+        {"x.toml": "[vehicle]\ninertia = [0, 1, 1]"},
+    ),  # fmt: skip
+    "omega-huge": Case(
+        ("simulate", "--config", "x.toml"), "tdc.omega_n", {"x.toml": "[tdc]\nomega_n = [1e9, 1]"}
+    ),  # fmt: skip
+    # --- post-fault window: no verdict without flight after the fault -------------------------
+    "sweep-onset-at-end": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.onsets: the last fault",
+        {"x.toml": 'duration = 6.0\n[axes]\nfaults = ["F1:*"]\nonsets = [5.99]'},
+    ),  # fmt: skip
+    "reproduce-no-steps": Case(("reproduce", "--duration", "0.001"), "whole number of steps"),
+    "reproduce-zero": Case(("reproduce", "--duration", "0"), "duration: must be > 0"),
+    # --- sizes: refused with the estimate, before anything is built ---------------------------
+    "sweep-seeds-1e9": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.seeds: must be an integer",
+        {"x.toml": "[axes]\nseeds = 1000000000"},
+    ),  # fmt: skip
+    "sweep-too-many": Case(
+        ("sweep", "--config", "x.toml"),
+        "flights; at most",
+        {"x.toml": "[axes]\nseeds = 100000\nmass_scale = [0.9, 1.0, 1.1]"},
+    ),
+    "sweep-sample-huge": Case(
+        ("sweep", "--config", "x.toml"),
+        "sample: must be an integer",
+        {"x.toml": "sample = 1000000000"},
+    ),  # fmt: skip
+    "sweep-chunk-huge": Case(
+        ("sweep", "--config", "x.toml"),
+        "chunk_size: must be",
+        {"x.toml": "chunk_size = 1000000000"},
+    ),  # fmt: skip
+    "tune-iterations": Case(
+        ("tune", "--config", "x.toml"),
+        "optimizer.iterations: must be",
+        {"x.toml": "[optimizer]\niterations = 1000000000"},
+    ),  # fmt: skip
+    "tune-checkpoint-every": Case(
+        ("tune", "--config", "x.toml"),
+        "checkpoint_every: must be",
+        {"x.toml": "[optimizer]\ncheckpoint_every = 10000000000"},
+    ),
+    "tune-popsize": Case(
+        ("tune", "--config", "x.toml"),
+        "cmaes.popsize: must be",
+        {"x.toml": "[cmaes]\npopsize = 1000000"},
+    ),  # fmt: skip
+    "tune-members": Case(
+        ("tune", "--config", "x.toml"),
+        "train: 10,000 members",
+        {
+            "x.toml": "[train]\nfaults = ['F1:1']\nseeds = 1000\n"
+            "turbulence = ['light']\nonsets = [1, 1.5, 2, 2.5, 3, 3.5, 4, 4.5, 4.9, 1.2]"
+        },
+    ),
+    "tune-memory": Case(
+        ("tune", "--config", "x.toml"),
+        "train: gradients of 2,000 members",
+        {
+            "x.toml": "[flight]\nduration = 100.0\ndt = 0.001\n[optimizer]\n"
+            "remat = false\n[train]\nfaults = ['F1:1', 'F1:2']\n"
+            "seeds = 1000\nonsets = [1.0]\nturbulence = ['light']"
+        },
+    ),
+    # --- damaged or foreign resume state ------------------------------------------------------
+    "tune-config-list": Case(
+        ("tune", "--out", "run", "--resume"),
+        "must hold an object",
+        {"run": None, "run/config.json": "[1, 2]"},
+    ),  # fmt: skip
+    "tune-config-garbage": Case(
+        ("tune", "--out", "run", "--resume"),
+        "not a valid tune config",
+        {"run": None, "run/config.json": '{"method": "sgd"}'},
+    ),
+    "tune-config-truncated": Case(
+        ("tune", "--out", "run", "--resume"),
+        "not valid JSON",
+        {"run": None, "run/config.json": '{"method": "ad'},
+    ),
+    "tune-no-checkpoint": Case(
+        ("tune", "--out", "run", "--resume"),
+        "no checkpoint",
+        {"run": None, "run/config.json": "{}"},
+    ),  # fmt: skip
+    "sweep-manifest-truncated": Case(
+        ("sweep", "--out", "s", "--resume"),
+        "sweep.json is not",
+        {"s": None, "s/sweep.json": '{"finger'},
+    ),  # fmt: skip
+    "sweep-manifest-no-fingerprint": Case(
+        ("sweep", "--out", "s", "--resume"),
+        "'fingerprint'",
+        {"s": None, "s/sweep.json": '{"chunks": 3}'},
+    ),
+    "sweep-manifest-missing": Case(
+        ("sweep", "--out", "s", "--resume"), "sweep.json missing", {"s": None}
+    ),  # fmt: skip
+}
+
+
+def _lay_out(case: Case, d: Path) -> None:
+    (d / USER_FILE).write_text("my work\n")
+    for name, content in case.files.items():
+        path = d / name
+        if content is None:
+            path.mkdir(parents=True, exist_ok=True)
+        elif isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+    if case.needs_non_root:
+        for name in case.files:
+            os.chmod(d / name, 0o500 if (d / name).is_dir() else 0o000)
+
+
+def _snapshot(d: Path) -> dict:
+    return {p.relative_to(d): p.stat().st_mtime_ns for p in d.rglob("*")}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_fault_injection_case(name, tmp_path, capsys, monkeypatch):
+    case = CASES[name]
+    if case.needs_non_root and IS_ROOT:
+        pytest.skip("root bypasses file permissions")
+    d = tmp_path / "work"
+    d.mkdir()
+    _lay_out(case, d)
+    monkeypatch.chdir(d)
+    before = _snapshot(d)
+    try:
+        code = main([a.format(d=d) for a in case.argv])
+    except SystemExit as e:  # argparse's own errors (already one line)
+        code = e.code
+    err = capsys.readouterr().err.strip()
+    assert code == case.status, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert case.message in err, err
+    after = _snapshot(d)
+    assert after == before, "files were created, changed or removed"
+
+
+def test_force_refuses_the_home_directory(tmp_path, capsys, monkeypatch):
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / MARKER).write_text("{}")  # even one that looks like ours
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(home))
+    assert main(["sweep", "--out", str(home), "--force"]) == 2
+    assert "home directory" in capsys.readouterr().err and (home / MARKER).exists()
+
+
+def test_force_replaces_what_hexajax_wrote_and_permissions_match(tmp_path):
+    from hexajax import rundir
+
+    fresh = rundir.fresh(tmp_path / "a", command="test")
+    with rundir.staged(tmp_path / "b", command="test") as tmp:
+        (tmp / "x.txt").write_text("1")
+    assert (fresh.stat().st_mode & 0o777) == ((tmp_path / "b").stat().st_mode & 0o777)
+    with rundir.staged(tmp_path / "b", force=True, command="test") as tmp:
+        (tmp / "y.txt").write_text("2")
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [MARKER, "y.txt"]
+
+
+def test_stale_staging_of_a_killed_run_is_removed(tmp_path):
+    from hexajax import rundir
+
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead_pid = int(proc.stdout)
+    stale = tmp_path / f".run.abc{rundir.STAGING_SUFFIX}"
+    stale.mkdir()
+    marker = dict(pid=dead_pid, host=socket.gethostname(), command="simulate")
+    (stale / MARKER).write_text(json.dumps(marker))
+    foreign = tmp_path / f".run.def{rundir.STAGING_SUFFIX}"  # not ours: left alone
+    foreign.mkdir()
+    with rundir.staged(tmp_path / "run", command="test"):
+        pass
+    assert not stale.exists() and foreign.exists() and (tmp_path / "run").is_dir()
+
+
+def test_second_process_on_the_same_run_is_refused(tmp_path):
+    from hexajax import rundir
+    from hexajax.errors import OutputError
+
+    out = rundir.fresh(tmp_path / "run", command="test")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
+         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(OutputError, match="in use by another hexajax process"):
+            with rundir.lock(out):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with rundir.lock(out):  # released with the process, however it ended
+        pass
+
+
+def test_acai_json_is_valid_json_for_degenerate_health(capsys):
+    assert main(["acai", "--health", "0,0,0,0,0,0", "--json", "--no-yaw"]) == 0
+    result = json.loads(capsys.readouterr().out)  # no -Infinity / NaN tokens
+    assert result["controllable"] is False
+
+
+# --- corrupted tune checkpoints (built by hand: nothing compiles) -----------------------------
+
+
+@pytest.fixture(scope="module")
+def checkpoint_run(tmp_path_factory):
+    """A tune run directory as a run interrupted at step 0 leaves it."""
+    from hexajax.config import load
+    from tuning import checkpoint, run
+    from tuning import config as tune_config
+
+    d = tmp_path_factory.mktemp("ckpt")
+    (d / "tiny.toml").write_text(TINY_TUNE)
+    cfg = tune_config.build(load(d / "tiny.toml"))
+    out = d / "run"
+    run.prepare_output(out, resume=False, force=False)
+    (out / "config.json").write_text(json.dumps(cfg.raw))
+    problem = run.setup(cfg)
+    method = run.make_method(problem)
+    rng = np.random.default_rng(cfg.seed)
+    state = method.init(problem.z0, rng)
+    state["selected_z"] = np.asarray(problem.space.flatten(problem.z0))
+    meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=1.0, history=[],
+                fingerprint=run._fingerprint(cfg), method=method.name,
+                rng=rng.bit_generator.state)  # fmt: skip
+    checkpoint.save(out / run.CHECKPOINT_DIR, state, meta)
+    return out, state, meta
+
+
+def _damage(kind, ckpt: Path, state: dict, meta: dict):
+    from tuning import checkpoint
+
+    if kind == "truncated-npz":
+        data = (ckpt / checkpoint.STATE).read_bytes()
+        (ckpt / checkpoint.STATE).write_bytes(data[: len(data) // 2])
+    elif kind == "empty-npz":
+        (ckpt / checkpoint.STATE).write_bytes(b"")
+    elif kind == "bad-meta":
+        (ckpt / checkpoint.META).write_text('{"step": "zero"}')
+    elif kind == "meta-list":
+        (ckpt / checkpoint.META).write_text("[]")
+    elif kind == "nan-z":  # a consistent checkpoint (checksum rewritten) with a NaN in it
+        checkpoint.save(ckpt, dict(state, z=np.full_like(state["z"], np.nan)), meta)
+    elif kind == "short-z":
+        checkpoint.save(ckpt, dict(state, z=state["z"][:3]), meta)
+    elif kind == "missing-entry":
+        checkpoint.save(ckpt, {k: v for k, v in state.items() if k != "selected_z"}, meta)
+
+
+DAMAGE = {"truncated-npz": "does not match meta.json", "empty-npz": "does not match meta.json",
+          "bad-meta": "not a hexajax checkpoint", "meta-list": "must hold an object",
+          "nan-z": "'z' holds non-finite values", "short-z": "'z' has shape (3,)",
+          "missing-entry": "missing ['selected_z']"}  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", list(DAMAGE))
+def test_damaged_tune_checkpoint_is_one_line(kind, checkpoint_run, tmp_path, capsys):
+    import shutil
+
+    from tuning import run
+
+    src, state, meta = checkpoint_run
+    out = tmp_path / "run"
+    shutil.copytree(src, out)
+    _damage(kind, out / run.CHECKPOINT_DIR, state, meta)
+    assert main(["tune", "--out", str(out), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and DAMAGE[kind] in err, err
+
+
+# --- flights: a non-finite state is a crash, with its own reason ------------------------------
+
+
+def test_non_finite_state_is_a_crash_not_a_frozen_flight():
+    import jax
+
+    import hexajax as hj
+    from hexajax.io import metrics_dict
+
+    v = hj.VehicleParams.default()
+    calm = hj.Scenario.hover(v, duration=1.0, faults=hj.Faults.none(), wind=hj.Wind.calm())
+    # 1e200 m/s: its drag overflows float64 (the CLI's float32 overflows at 1e20)
+    storm = hj.Wind(gust_amplitude=np.array([1e200, 0.0, 0.0]), gust_onset=0.2, gust_duration=0.5)
+    batch = hj.stack([calm, dataclasses.replace(calm, wind=storm)])
+    m = hj.simulate_ensemble(v, hj.TDC.paper(v), batch, jax.random.split(jax.random.PRNGKey(0)))
+    np.testing.assert_array_equal(np.asarray(m.crashed), [False, True])
+    stormy = metrics_dict(hj.member(m, 1))
+    assert stormy["crash_reason"] == "non_finite" and 0.2 <= stormy["crash_time_s"] < 0.5
+    assert metrics_dict(hj.member(m, 0))["crash_reason"] == "none"
+    for leaf in jax.tree.leaves(m):
+        assert not np.any(np.isnan(np.asarray(leaf, float)))
+
+
+# --- interrupts: a real process, a real signal --------------------------------------------------
+
+
+def _start(argv, cwd):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    return subprocess.Popen([sys.executable, "-m", "hexajax.cli", *argv], cwd=cwd, env=env,
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def _wait_for(proc, text, timeout=120):
+    """Read stderr lines until one contains ``text``; returns what was read."""
+    seen, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        seen.append(line)
+        if text in line:
+            return seen
+    raise AssertionError(f"never saw {text!r}: {''.join(seen)}")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_compile_exits_cleanly_and_leaves_nothing(signum, tmp_path):
+    proc = _start(["simulate", "--duration", "2", "--out", "run"], tmp_path)
+    _wait_for(proc, "compiling")
+    time.sleep(0.5)  # inside XLA's compile
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 128 + signum, err  # not 139 (segfault), not 0 (swallowed)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert list(tmp_path.iterdir()) == [], "no output, no hidden staging directory"
+
+
+def test_interrupted_tune_resumes_and_finishes(tmp_path):
+    (tmp_path / "tiny.toml").write_text(TINY_TUNE)
+    proc = _start(["tune", "--config", "tiny.toml", "--out", "run", "--no-progress"], tmp_path)
+    _wait_for(proc, "compiling")
+    meta = tmp_path / "run" / "checkpoint" / "meta.json"
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline:  # wait until the search has taken a few steps
+        try:
+            if json.loads(meta.read_text())["step"] >= 2:
+                break
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "--resume" in err, err
+    step = json.loads(meta.read_text())["step"]
+    assert 2 <= step < 40
+    done = _start(["tune", "--out", "run", "--resume", "--no-progress"], tmp_path)
+    _, err = done.communicate(timeout=300)
+    assert done.returncode == 0, err
+    assert (tmp_path / "run" / "summary.json").exists()
+    history = (tmp_path / "run" / "history.csv").read_text().splitlines()
+    assert len(history) == 1 + 1 + 40  # header, step 0, every step once
