@@ -1,6 +1,6 @@
 """Controllability under rotor loss: the available control authority index (ACAI).
 
-Du, Quan, Yang & Cai (J. Guidance Control Dyn. 38(5), 2015), physics.md §7: with rotor forces
+Du, Quan, Yang & Cai (J. Guidance Control Dyn. 38(5), 2015), docs/physics.md §7: with rotor forces
 f_i ∈ [0, η_i K_i] mapped by B_f to [T, L, M, N], ACAI is the signed distance from the hover
 point G = [m g, 0, 0, 0] to the boundary of the attainable set Ω = B_f U (a zonotope). It is
 computed without an LP from the facet normals: for each choice S of (rows − 1) columns of B_f
@@ -115,20 +115,24 @@ def min_thrust_to_weight(health=(1, 1, 1, 1, 1, 1), yaw=True, tol=1e-9, **vehicl
 FEASIBLE_TOL = 1e-9  # ACAI above this: hover is physically possible
 
 
+def acai_arguments(vehicle) -> dict:
+    """The keyword arguments of ``hover_acai`` that describe ``vehicle`` (a VehicleParams)."""
+    return dict(
+        mass=float(vehicle.mass),
+        arm_length=float(vehicle.arm_length),
+        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
+        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
+        gravity=float(vehicle.gravity),
+        arm_angles=np.asarray(vehicle.arm_angles, dtype=float),
+        spin_signs=np.asarray(vehicle.spin_signs, dtype=float),
+    )
+
+
 def fault_set_acai(spec: str, vehicle) -> tuple[float, bool]:
     """(ACAI with yaw given up, whether hover is physically possible) of ``vehicle`` once the
     faults of the fault-set string ``spec`` (``hexajax.fault_sets``) have fully developed."""
     from hexajax import fault_sets
 
-    index = hover_acai(
-        mass=float(vehicle.mass),
-        arm_length=float(vehicle.arm_length),
-        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
-        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
-        health=fault_sets.final_health(spec, vehicle.n_rotors),
-        yaw=False,
-        gravity=float(vehicle.gravity),
-        arm_angles=np.asarray(vehicle.arm_angles, dtype=float),
-        spin_signs=np.asarray(vehicle.spin_signs, dtype=float),
-    )
+    health = fault_sets.final_health(spec, vehicle.n_rotors)
+    index = hover_acai(health=health, yaw=False, **acai_arguments(vehicle))
     return float(index), bool(index > FEASIBLE_TOL)

@@ -10,11 +10,13 @@ import datetime as _dt
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from hexajax import interrupt, io, rundir
-from hexajax.config import SEED_MAX, build, load
+from hexajax.config import build, load, vehicle_table
 from hexajax.errors import ConfigError
+from hexajax.schema import SEED_MAX
 
 WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
 
@@ -64,6 +66,7 @@ def _simulate(args) -> int:
         metrics = io.metrics_dict(traj.metrics, names)
         metrics["controller"] = cfg.controller.kind
         metrics["wall_s"] = round(wall, 3)
+        metrics["vehicle"] = vehicle_table(cfg.vehicle)
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
         onsets = plotting.fault_onsets(cfg.scenario.faults, cfg.scenario.duration)
@@ -88,7 +91,7 @@ def _with_gains(cfg, path):
 
     if cfg.controller.kind != "tdc":
         raise ConfigError("--gains: holds TDC gains; it cannot be used with --controller pid")
-    gains = gains_file.read(path, cfg.controller.gains, "--gains")
+    gains = gains_file.read(path, cfg.controller.gains, "--gains", vehicle=cfg.vehicle)
     return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, gains=gains))
 
 
@@ -96,18 +99,19 @@ def _reproduce(args) -> int:
     from hexajax import gains_file
     from hexajax.control import TDC
     from hexajax.reproduce import reproduce, verdict
-    from hexajax.vehicle import VehicleParams
 
     build({}, duration=args.duration)  # the same duration rules as simulate (whole steps)
+    vehicle = _config_vehicle(args)
     out = Path(args.out) if args.out else _default_out("reproduce")
     rundir.check_out(out, force=args.force)
     tdc = None
     if args.gains:
-        paper = TDC.paper(VehicleParams.default())
-        tdc = TDC(gains_file.read(args.gains, paper.gains, "--gains"))
+        paper = TDC.paper(vehicle)
+        tdc = TDC(gains_file.read(args.gains, paper.gains, "--gains", vehicle=vehicle))
     print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
           flush=True)  # fmt: skip
-    rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains)
+    rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
+                     vehicle=vehicle)  # fmt: skip
     for row in rows:
         print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
@@ -202,43 +206,57 @@ def _acai(args) -> int:
     import json
     import math
 
-    from hexajax.analysis import hover_acai, min_thrust_to_weight
+    from hexajax.analysis import acai_arguments, hover_acai, min_thrust_to_weight
 
+    vehicle = _config_vehicle(args)
+    if args.layout:
+        from hexajax.layout import layout
+
+        angles, signs = layout(args.layout)
+        vehicle = vehicle.replace(arm_angles=angles, spin_signs=signs)
+    n = vehicle.n_rotors
+    text = args.health or ",".join(["1"] * n)
     try:
-        health = [float(x) for x in args.health.split(",")]
+        health = [float(x) for x in text.split(",")]
     except ValueError:
-        raise ConfigError(
-            f"--health: expected 6 comma-separated numbers, got {args.health!r}"
-        ) from None
-    if len(health) != 6 or not all(0.0 <= h <= 1.0 for h in health):
-        raise ConfigError(f"--health: need 6 values in [0, 1] (one per rotor), got {args.health!r}")
+        raise ConfigError(f"--health: expected {n} comma-separated numbers, got {text!r}") from None
+    if len(health) != n or not all(0.0 <= h <= 1.0 for h in health):
+        raise ConfigError(f"--health: need {n} values in [0, 1] (one per rotor), got {text!r}")
+    overrides = {}
     for name in ("mass", "arm_length", "max_rotor_thrust", "moment_ratio"):
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and 0 < value <= 1e6):
             raise ConfigError(f"--{name.replace('_', '-')}: must be > 0 and <= 1e6 (finite), "
                               f"got {value:g}")  # fmt: skip
-    vehicle = dict(layout_name=args.layout, mass=args.mass, arm_length=args.arm_length,
-                   moment_ratio=args.moment_ratio)  # fmt: skip
+        if value is not None:
+            overrides[name] = value
+    kwargs = acai_arguments(vehicle) | overrides
     yaw = not args.no_yaw
-    index = float(
-        hover_acai(max_rotor_thrust=args.max_rotor_thrust, health=health, yaw=yaw, **vehicle)
-    )
-    tw = min_thrust_to_weight(health=health, yaw=yaw, **vehicle)
+    index = float(hover_acai(health=health, yaw=yaw, **kwargs))
+    kwargs.pop("max_rotor_thrust")
+    tw = min_thrust_to_weight(health=health, yaw=yaw, **kwargs)
     result = {
-        "layout": args.layout, "health": health, "yaw": not args.no_yaw, "acai": index,
-        "controllable": bool(index > 1e-9),
+        "layout": args.layout or "config", "health": health, "yaw": yaw,
+        "acai": index if math.isfinite(index) else None, "controllable": bool(index > 1e-9),
         "min_thrust_to_weight_for_hover": None if math.isinf(tw) else tw,
     }  # fmt: skip
     if args.json:
-        result["acai"] = result["acai"] if math.isfinite(index) else None
         print(json.dumps(result, allow_nan=False))
     else:
-        axes = "T, L, M, N" if not args.no_yaw else "T, L, M (yaw given up)"
+        axes = "T, L, M, N" if yaw else "T, L, M (yaw given up)"
         need = "none (never controllable)" if math.isinf(tw) else f"{tw:.3f}"
         verdict = "controllable" if result["controllable"] else "NOT controllable"
         print(f"ACAI ({axes}) = {index:.4f} -> {verdict}")
         print(f"minimum thrust-to-weight for hover with this health: {need}")
     return 0
+
+
+def _config_vehicle(args):
+    """The [vehicle] of ``--config`` (a file that may hold only that table), else the default."""
+    from hexajax.config import vehicle_only
+    from hexajax.vehicle import VehicleParams
+
+    return vehicle_only(load(args.config)) if args.config else VehicleParams.default()
 
 
 def _job_options(p, command: str) -> None:
@@ -267,6 +285,7 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser(
         "reproduce", help="the paper's §4 example: TDC vs PID, with and without wind"
     )
+    r.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
     r.add_argument("--duration", type=float, default=50.0, help="flight length [s] (default 50)")
     r.add_argument("--out", help="output directory (default runs/reproduce-<time>)")
     r.add_argument("--force", action="store_true", help="overwrite an existing --out")
@@ -289,12 +308,13 @@ def parser() -> argparse.ArgumentParser:
     _job_options(w, "sweep")
     w.set_defaults(run=_sweep)
     a = sub.add_parser("acai", help="available control authority index of a rotor health state")
-    a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), default="PNPNPN")
-    a.add_argument("--mass", type=float, default=1.53, help="[kg]")
-    a.add_argument("--arm-length", type=float, default=0.215, help="[m]")
+    a.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
+    a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), help="override the vehicle's")
+    a.add_argument("--mass", type=float, help="[kg] (default: the vehicle's, 1.53)")
+    a.add_argument("--arm-length", type=float, help="[m] (default: the vehicle's, 0.215)")
     a.add_argument("--max-rotor-thrust", type=float, help="[N] (default b Ω_max² = 7.505 N)")
     a.add_argument("--moment-ratio", type=float, help="d/b [m] (default 0.016)")
-    a.add_argument("--health", default="1,1,1,1,1,1", help="η per rotor, e.g. 1,1,0,1,1,1")
+    a.add_argument("--health", help="η per rotor, e.g. 1,1,0,1,1,1 (default: all 1)")
     a.add_argument("--no-yaw", action="store_true", help="give up yaw (3-axis index)")
     a.add_argument("--json", action="store_true", help="print JSON")
     a.set_defaults(run=_acai)
@@ -329,6 +349,10 @@ def main(argv=None) -> int:
     """Run one command; bad input is one line on stderr and exit status 2. Ctrl-C and SIGTERM
     stop at the next safe point with exit status 128 + signal (130, 143)."""
     args = parser().parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; chosen here, not at import (notebooks plot inline)
+    warnings.formatwarning = lambda message, *_: f"hexajax {args.command}: warning: {message}\n"
     with interrupt.handle_signals():
         try:
             return args.run(args)

@@ -1,8 +1,8 @@
-"""6-DOF rigid body with first-order motors (eq. 3–7, physics.md §2 and §4).
+"""6-DOF rigid body with first-order motors (eq. 3–7, docs/physics.md §2 and §4).
 
 Frames: inertial z up, body x forward / y left / z up. The rotor gyroscopic term follows eq. (3):
 ``I ω̇ = −ω × Iω − J_r Ω_G (ω × k̂) + τ`` with ``Ω_G = Σ s_i Ω_i`` (eq. (8) prints the q̇ term
-with the wrong sign). Aerodynamics (physics.md §4) act through the air-relative velocity
+with the wrong sign). Aerodynamics (docs/physics.md §4) act through the air-relative velocity
 ``v_a = Rᵀ (v − w)``: rotor H-force ``−c_D |Ω_i| v_i⊥`` at each hub, rolling moment
 ``−c_R |Ω_i| v_i⊥``, airframe drag ``−½ ρ C_D A |v_a| v_a``.
 

@@ -1,4 +1,4 @@
-"""Rotor faults F1–F4 (eq. 10–11, physics.md §6).
+"""Rotor faults F1–F4 (eq. 10–11, docs/physics.md §6).
 
 A fault acts on the motor drive, i.e. on the "torque" μ of eq. (10): the motor drives the rotor
 towards ``Ω_target² = α(t) Ω_cmd² + offset · Ω_max²`` (clipped at 0 and Ω_max²), with sign −1

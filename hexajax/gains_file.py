@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
-from hexajax.config import _show
 from hexajax.control import TDCGains
 from hexajax.errors import ConfigError
+from hexajax.schema import show
 from hexajax.userfiles import load_json
 
 GAIN_UNITS = {"omega_n": "rad/s", "zeta": "-", "b_hat_inv": "kg m^2", "tau": "rad/s"}
@@ -32,9 +33,22 @@ def gains_table(gains: TDCGains) -> dict:
     return out
 
 
-def read(path, base: TDCGains, what: str = "--gains") -> TDCGains:
-    """TDC gains of a gains.json (one-line ConfigError naming ``what`` on any problem)."""
+class OtherVehicleWarning(UserWarning):
+    """Gains tuned for one vehicle flown on another."""
+
+
+def read(path, base: TDCGains, what: str = "--gains", vehicle=None) -> TDCGains:
+    """TDC gains of a gains.json (one-line ConfigError naming ``what`` on any problem). With
+    ``vehicle``: warns (OtherVehicleWarning) if the file was tuned for a different one."""
     data = load_json(path, what)
+    if vehicle is not None and isinstance(data.get("vehicle"), dict):
+        from hexajax.config import vehicle_differences, vehicle_table
+
+        differ = vehicle_differences(data["vehicle"], vehicle_table(vehicle))
+        if differ:
+            warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
+                          f"{', '.join(differ[:4])}); flying its gains on this one",
+                          OtherVehicleWarning, stacklevel=2)  # fmt: skip
     if data.get("controller", "tdc") != "tdc":
         raise ConfigError(f"{what}: {path} does not hold TDC gains (controller must be 'tdc')")
     table = data.get("tuned")
@@ -43,7 +57,7 @@ def read(path, base: TDCGains, what: str = "--gains") -> TDCGains:
     values = {}
     for name, entry in table.items():
         if name not in GAIN_UNITS:
-            raise ConfigError(f"{what}: unknown gain {_show(name)}; allowed: "
+            raise ConfigError(f"{what}: unknown gain {show(name)}; allowed: "
                               f"{', '.join(GAIN_UNITS)}")  # fmt: skip
         values[name] = _pair(entry, name, what)
     return dataclasses.replace(base, **values)
@@ -55,24 +69,24 @@ def _pair(entry, name: str, what: str) -> np.ndarray:
     unit = GAIN_UNITS[name]
     if not isinstance(entry, dict):
         raise ConfigError(f"{what}: {name} must be a table with 'roll' and 'pitch', "
-                          f"got {_show(entry)}")  # fmt: skip
+                          f"got {show(entry)}")  # fmt: skip
     unknown = set(entry) - {*AXES, "unit"}
     if unknown:
-        raise ConfigError(f"{what}: {name} has unknown axis {_show(sorted(unknown)[0])}; "
+        raise ConfigError(f"{what}: {name} has unknown axis {show(sorted(unknown)[0])}; "
                           f"allowed: {', '.join(AXES)} (and 'unit')")  # fmt: skip
     if entry.get("unit", unit) != unit:
-        raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {_show(entry['unit'])}")
+        raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {show(entry['unit'])}")
     pair = []
     for axis in AXES:
         v = entry.get(axis)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f"{what}: {name}.{axis} must be a number, got {_show(v)}")
+            raise ConfigError(f"{what}: {name}.{axis} must be a number, got {show(v)}")
         try:
             v = float(v)
         except OverflowError:
             v = math.inf
         if not (math.isfinite(v) and v > 0):
             raise ConfigError(f"{what}: {name}.{axis} must be positive and finite, "
-                              f"got {_show(entry.get(axis))}")  # fmt: skip
+                              f"got {show(entry.get(axis))}")  # fmt: skip
         pair.append(v)
     return np.array(pair)

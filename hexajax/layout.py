@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Rotor 1 on +x, numbering counter-clockwise at 60° steps (paper Fig. 3, physics.md §1).
+#: Rotor 1 on +x, numbering counter-clockwise at 60° steps (paper Fig. 3, docs/physics.md §1).
 HEX_ARM_ANGLES = np.deg2rad(np.arange(6) * 60.0)
 
 LAYOUTS: dict[str, tuple[np.ndarray, np.ndarray]] = {
     # Paper's layout: rotors 1, 3, 5 with +d, 2, 4, 6 with −d.
     "PNPNPN": (HEX_ARM_ANGLES, np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])),
-    # Same arms, spin signs + + − − + − (more tolerant to single failures, physics.md §7).
+    # Same arms, spin signs + + − − + − (more tolerant to single failures, docs/physics.md §7).
     "PPNNPN": (HEX_ARM_ANGLES, np.array([1.0, 1.0, -1.0, -1.0, 1.0, -1.0])),
 }
 

@@ -1,14 +1,15 @@
-"""Paper-sized time-history figures (labelled axes with units, fault onsets marked)."""
+"""Paper-sized time-history figures (labelled axes with units, fault onsets marked).
+
+No backend is chosen here: in a notebook the figures display inline; the CLI picks the
+non-interactive Agg backend itself (``hexajax.cli.main``).
+"""
 
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from hexajax.metrics import RAD2DEG  # noqa: E402
+from hexajax.metrics import RAD2DEG
 
 STYLE = {"figure.dpi": 150, "font.size": 8, "axes.grid": True, "grid.alpha": 0.3,
          "lines.linewidth": 1.0, "legend.fontsize": 7}  # fmt: skip

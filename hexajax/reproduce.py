@@ -1,6 +1,6 @@
 """Reproduction of the paper's §4 numerical example: TDC vs PID under F1 + F1 + F2 faults.
 
-Four flights of the same scenario (physics.md §6): ``tdc_wind``, ``tdc_calm``, ``pid_calm``
+Four flights of the same scenario (docs/physics.md §6): ``tdc_wind``, ``tdc_calm``, ``pid_calm``
 (the paper's PID case) and ``pid_wind`` (the case the paper says diverges). Each controller's
 calm and windy flights run in one vmapped call (two calls in all: the controller kind is a
 static choice that selects code).
@@ -14,11 +14,12 @@ import jax
 import numpy as np
 
 from hexajax import interrupt, io, plotting, rundir
-from hexajax.config import POST_FAULT_MIN_S
+from hexajax.config import vehicle_table
 from hexajax.control import PID, TDC
 from hexajax.faults import ABRUPT, INCIPIENT_RATE, fault_gain
 from hexajax.rollout import member, simulate_ensemble, stack
 from hexajax.scenario import Scenario
+from hexajax.schema import POST_FAULT_MIN_S
 from hexajax.vehicle import VehicleParams
 
 RUNS = ("tdc_wind", "tdc_calm", "pid_calm", "pid_wind")
@@ -28,9 +29,9 @@ ALTITUDE_HELD_M = 1.0  # altitude "maintained": max deviation after the faults b
 PID_LOST_DEG = 10.0  # PID "fails to track": error beyond this (or a crash) after the first F1
 
 
-def fly(duration: float = 50.0, tdc=None, seed: int = 0, decimation: int = 2):
+def fly(duration: float = 50.0, tdc=None, seed: int = 0, decimation: int = 2, vehicle=None):
     """The four flights; returns {run name: Trajectory} (with streamed metrics)."""
-    vehicle = VehicleParams.default()
+    vehicle = vehicle or VehicleParams.default()
     tdc = tdc if tdc is not None else TDC.paper(vehicle)
     batch = stack([Scenario.paper(vehicle, duration, wind=w) for w in (True, False)])
     key = jax.random.PRNGKey(seed)
@@ -197,7 +198,7 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
         " ζ = 0.9, τ = 5, B̂⁻¹ = [Ixx, Iyy]; PID K_φ = 0.5, K_p = 1.0, K_θ = 0.2, K_q = −0.5);"
         " wind = shear W20 5 m/s, 1−cos gust (3, 2, 0) m/s at 15–17 s, light Dryden turbulence.",
         "",
-        "| claim | measured | held |",
+        "| claim | measured | verdict |",
         "|---|---|---|",
     ]
     lines += [f"| {r['claim']} | {r['measured']} | {verdict(r['held'])} |" for r in rows]
@@ -221,20 +222,22 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
 
 
 def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
-              gains_source=None) -> list[dict]:  # fmt: skip
+              gains_source=None, vehicle=None) -> list[dict]:  # fmt: skip
     """Fly the four runs and write figures, metrics.json and REPORT.md to ``out``. ``tdc``
-    replaces the paper's TDC (e.g. tuned gains read from ``gains_source``)."""
+    replaces the paper's TDC (e.g. tuned gains read from ``gains_source``); ``vehicle`` the
+    default vehicle (recorded in metrics.json)."""
     import time
 
     with rundir.staged(out, force=force, command="reproduce") as tmp:  # checked before flying
         start = time.perf_counter()
-        trajectories = fly(duration, tdc)
+        trajectories = fly(duration, tdc, vehicle=vehicle)
         jax.block_until_ready(trajectories)
         wall = time.perf_counter() - start
         metrics = metrics_table(trajectories)
         rows = claims(metrics, duration)
         onsets = [o for o in FAULT_ONSETS if o < duration]
-        io.write_json(metrics, tmp / "metrics.json")
+        recorded = dict(metrics, vehicle=vehicle_table(vehicle or VehicleParams.default()))
+        io.write_json(recorded, tmp / "metrics.json")
         plotting.save(fault_profile_figure(duration), tmp / "fig05_fault_profiles.png")
         plotting.save(plotting.paper_states(trajectories["pid_calm"], onsets, "PID, no wind"),
                       tmp / "fig10_11_pid_calm.png")  # fmt: skip

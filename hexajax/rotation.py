@@ -1,7 +1,7 @@
 """Quaternion and Euler-angle helpers.
 
-Conventions (physics.md §1): quaternion ``q = [w, x, y, z]`` rotates body-frame vectors into the
-inertial frame (``v_I = R(q) v_B``); Euler angles are ZYX (yaw ψ, then pitch θ, then roll φ), so
+Conventions (docs/physics.md §1): quaternion ``q = [w, x, y, z]`` rotates body-frame vectors into
+the inertial frame (``v_I = R(q) v_B``); Euler angles are ZYX (yaw ψ, then pitch θ, then roll φ), so
 ``R = Rz(ψ) Ry(θ) Rx(φ)`` and ``C^{B/I}`` of eq. (1) is ``R.T``.
 """
 

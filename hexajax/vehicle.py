@@ -17,7 +17,7 @@ class VehicleParams:
 
     Default values: AscTec Firefly class hexacopter as modelled in RotorS, on the paper's PNPNPN
     layout, with ``rotor_speed_max`` raised from 838 to 937 rad/s so that T/W = 3.0
-    (physics.md §3: the paper's F1+F1+F2 sequence needs T/W ≥ 2.4 to hover with yaw given up).
+    (docs/physics.md §3: the paper's F1+F1+F2 sequence needs T/W ≥ 2.4 to hover with yaw given up).
     """
 
     mass: float = 1.53  # [kg]
@@ -35,7 +35,7 @@ class VehicleParams:
     gravity: float = 9.81  # [m/s²]
     arm_angles: jnp.ndarray = dataclasses.field(default_factory=lambda: layout("PNPNPN")[0])
     spin_signs: jnp.ndarray = dataclasses.field(default_factory=lambda: layout("PNPNPN")[1])
-    # Aerodynamics (physics.md §4); all act through the air-relative velocity.
+    # Aerodynamics (docs/physics.md §4); all act through the air-relative velocity.
     rotor_drag_coeff: float = 8.06428e-5  # H-force c_D [N per (rad/s · m/s)]
     rolling_moment_coeff: float = 1e-6  # c_R [N m per (rad/s · m/s)]
     body_drag_coeff: float = 1.0  # C_D of the airframe [-]

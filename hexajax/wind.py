@@ -1,4 +1,4 @@
-"""Wind: log-law shear, 1−cos discrete gust and Dryden turbulence (MIL-F-8785C, physics.md §5).
+"""Wind: log-law shear, 1−cos discrete gust and Dryden turbulence (MIL-F-8785C, docs/physics.md §5).
 
 Every component is switched off by a zero intensity, so that calm and windy members can share one
 compiled ensemble. Turbulence is generated inside the rollout from a PRNG key (deterministic per

@@ -69,7 +69,7 @@ def test_agrees_with_dense_sampling_on_random_layouts(seed):
 
 
 def test_min_thrust_to_weight_for_the_paper_fault_set():
-    # Rotors 1 and 3 dead, rotor 4 at 50 %, yaw given up: T/W ≥ 2.4 (physics.md §3).
+    # Rotors 1 and 3 dead, rotor 4 at 50 %, yaw given up: T/W ≥ 2.4 (docs/physics.md §3).
     tw = min_thrust_to_weight(health=(0, 1, 0, 0.5, 1, 1), yaw=False)
     assert tw == pytest.approx(2.4, rel=1e-4)
     assert min_thrust_to_weight(health=(0, 1, 1, 1, 1, 1), yaw=True) == float("inf")

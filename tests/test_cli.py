@@ -116,3 +116,72 @@ def test_console_script_exposes_one_cpu_device_per_core(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
     cli._one_cpu_device_per_core()  # the user's count wins
     assert cli.os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
+
+
+HEAVY = "[vehicle]\nmass = 2.2\ninertia = [0.05, 0.066, 0.14]\n"
+
+
+def test_one_vehicle_table_for_every_command(tmp_path, capsys):
+    """A file holding only [vehicle] is a valid config of every command, and each uses it."""
+    from hexajax.sweep import config as sweep_config
+    from tuning import config as tune_config
+
+    path = tmp_path / "heavy.toml"
+    path.write_text(HEAVY)
+    raw = load(path)
+    assert build(raw).vehicle.mass == 2.2
+    tuned = tune_config.build(raw)
+    assert tuned.vehicle.mass == 2.2 and tuned.raw["vehicle"]["mass"] == 2.2  # resumable
+    assert tune_config.build(tuned.raw).vehicle.mass == 2.2
+    assert sweep_config.build(raw).vehicle.mass == 2.2
+    # acai: the file's vehicle, the same as naming its mass on the command line
+    results = []
+    for extra in ([], ["--config", str(path)], ["--mass", "2.2"]):
+        assert main(["acai", "--json", "--no-yaw", "--health", "1,1,0,1,1,1", *extra]) == 0
+        results.append(json.loads(capsys.readouterr().out)["acai"])
+    assert results[1] == pytest.approx(results[2]) and results[1] != pytest.approx(results[0])
+    # reproduce and acai take a file that holds the vehicle and nothing else
+    path.write_text("duration = 5.0\n" + HEAVY)
+    for command in ("reproduce", "acai"):
+        assert main([command, "--config", str(path), "--out", str(tmp_path / "o")][: 3 if
+                    command == "acai" else 5]) == 2  # fmt: skip
+        assert "unknown key 'duration'; allowed: vehicle" in capsys.readouterr().err
+
+
+def test_custom_layout_round_trips_through_its_table():
+    from hexajax.config import read_vehicle, vehicle_differences, vehicle_table
+
+    octo = read_vehicle({"vehicle": {"arm_angles_deg": [0, 45, 90, 135, 180, 225, 270, 315],
+                                     "spin_signs": [1, -1] * 4, "mass": 2.5}})  # fmt: skip
+    assert octo.n_rotors == 8
+    again = read_vehicle({"vehicle": vehicle_table(octo)})
+    assert vehicle_differences(vehicle_table(octo), vehicle_table(again)) == []
+    assert vehicle_differences(vehicle_table(octo), {**vehicle_table(again), "mass": 2.0}) == [
+        "mass"
+    ]
+    with pytest.raises(ConfigError, match="vehicle.spin_signs"):
+        read_vehicle({"vehicle": {"arm_angles_deg": [0, 90, 180, 270], "spin_signs": [1, 0, 1, 1]}})
+
+
+@pytest.mark.parametrize("duration", [10.0, 20.0, 30.0])
+def test_default_windows_for_any_duration(duration):
+    """The paper's window edges (6, 10, 20, 30 s) that lie inside the flight, then its end."""
+    edges = build({}, duration=duration).scenario.window_edges
+    assert list(edges) == [e for e in (6.0, 10.0, 20.0, 30.0) if e < duration] + [duration]
+
+
+def test_windows_after_a_crash_are_null_not_perfect():
+    from hexajax.io import metrics_dict
+    from hexajax.metrics import Metrics
+
+    ones = np.ones(4)
+    m = Metrics(t_start=np.array([0.0, 0.0, 5.0, 10.0]), t_end=np.array([20.0, 5.0, 10.0, 20.0]),
+                **{f: 0.0 * ones for f in ("roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
+                   "pitch_max_abs_deg", "tracking_cost", "altitude_rms_m", "altitude_max_dev_m",
+                   "control_effort", "saturated_fraction", "recovery_time_s")},
+                crashed=np.array(True), crash_time_s=np.array(7.0), yaw_rate_final=np.array(0.0),
+                crash_reason=np.array(2))  # fmt: skip
+    d = metrics_dict(m)
+    assert d["crash_reason"] == "tilt"
+    assert [w["status"] for w in d["windows"]] == ["flown", "crashed", "after_crash"]
+    assert d["windows"][2]["roll_rms_deg"] is None and d["windows"][1]["roll_rms_deg"] == 0.0

@@ -1,4 +1,6 @@
-"""The notebooks run top to bottom (executed with nbclient, outputs discarded)."""
+"""The notebooks run top to bottom (executed with nbclient, outputs discarded) and show their
+figures: every cell that draws one has an image among its outputs (importing hexajax must not
+switch the kernel off its inline backend)."""
 
 from pathlib import Path
 
@@ -15,5 +17,11 @@ def test_notebook_executes(path):
     NotebookClient(
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
     ).execute()
-    outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
+    cells = [cell for cell in nb.cells if cell.cell_type == "code"]
+    outputs = [o for cell in cells for o in cell.get("outputs", [])]
     assert not any(o.get("output_type") == "error" for o in outputs)
+    plotting = [c for c in cells if "plt.show()" in c.source]
+    assert plotting, "each notebook shows at least one figure"
+    for cell in plotting:
+        images = [o for o in cell.get("outputs", []) if "image/png" in o.get("data", {})]
+        assert images, f"no figure in the output of: {cell.source[:80]!r}"

@@ -17,8 +17,9 @@ def test_short_reproduction_end_to_end(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--duration", "12", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == set(RUNS)
-    for run in metrics.values():
+    assert set(metrics) == set(RUNS) | {"vehicle"}
+    assert metrics["vehicle"]["mass"] == 1.53
+    for run in (metrics[name] for name in RUNS):
         assert {"crashed", "crash_time_s", "yaw_rate_final_rad_s", "windows"} <= set(run)
         assert [w["name"] for w in run["windows"]] == list(WINDOW_NAMES)
         for w in run["windows"]:

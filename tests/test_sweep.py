@@ -72,6 +72,12 @@ def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_pat
         runner.run(cfg, out, progress=False, shard=False)
     resumed = runner.run(cfg, out, resume=True, progress=False, shard=False)
     pd.testing.assert_frame_equal(resumed, whole)
+    # damaged chunks (truncated by a full disk, or another sweep's) are recomputed, never read
+    first = runner.chunk_path(out, 0)
+    first.write_bytes(first.read_bytes()[:100])
+    runner.chunk_path(out, 3).write_bytes(runner.chunk_path(out, 1).read_bytes())
+    resumed = runner.run(cfg, out, resume=True, progress=False, shard=False)
+    pd.testing.assert_frame_equal(resumed, whole)
     other = config.build(dict(TINY, seed=5))
     with pytest.raises(ConfigError, match="different sweep config"):
         runner.run(other, out, resume=True, progress=False, shard=False)
@@ -117,9 +123,14 @@ def test_outputs(reference, tmp_path):
     cfg, _ = reference
     out = tmp_path / "run"
     info = sweep(cfg, out, progress=False)
+    # resuming a finished sweep rewrites its report with the time its flights took
+    again = sweep(cfg, out, resume=True, progress=False)
+    assert again["wall_s"] == pytest.approx(info["wall_s"], abs=0.5) and info["wall_s"] > 0.5
     frame = pd.read_parquet(out / "results.parquet")
     assert len(frame) == info["members"] == 24
     assert {"success", "controller_failure", "acai_no_yaw", "recovery_time_s"} <= set(frame)
+    assert set(frame["crash_reason"]) <= {"none", "ground", "tilt", "rate_limit", "speed_limit"}
+    assert (frame["crash_reason"] != "none").sum() == frame["crashed"].sum()
     table = pd.read_csv(out / "summary.csv")
     assert {"fault_class", "turbulence", "controller", "success_rate"} <= set(table)
     assert table["members"].sum() == 24

@@ -193,7 +193,7 @@ def _toml(cfg: dict) -> str:
 
 def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     path = tmp_path / "tiny.toml"
-    path.write_text(_toml(TINY))
+    path.write_text(_toml(dict(TINY, vehicle={"mass": 1.6})))  # a user's own vehicle
     out = tmp_path / "run"
     assert main(["tune", "--config", str(path), "--out", str(out), "--no-progress"]) == 0
     names = ("gains.json", "history.csv", "summary.json", "REPORT.md", "scenarios.csv",
@@ -208,6 +208,7 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
                                      "wall_s"]  # fmt: skip
     gains = json.loads((out / "gains.json").read_text())
     assert gains["tuned"]["omega_n"]["unit"] == "rad/s"
+    assert gains["vehicle"]["mass"] == 1.6  # what the gains were tuned for
     # an existing run is never overwritten silently; --resume needs --out
     assert main(["tune", "--config", str(path), "--out", str(out)]) == 2
     assert main(["tune", "--resume"]) == 2
@@ -217,6 +218,9 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     argv = ["simulate", "--duration", "1", "--gains", str(out / "gains.json"), "--out", str(sim)]
     assert main(argv) == 0
     assert (sim / "metrics.json").exists()
+    # flown on the default vehicle, gains tuned for the 1.6 kg one: one warning line
+    assert "warning: --gains:" in capsys.readouterr().err
+    assert json.loads((sim / "metrics.json").read_text())["vehicle"]["mass"] == 1.53
     bad = tmp_path / "bad.json"
     bad.write_text('{"tuned": {"omega_n": {"roll": -1, "pitch": 2}}}')
     assert (

@@ -14,6 +14,7 @@ Schema (all keys optional; see ``examples/tune.toml``)::
     [optimizer]                 # name, learning_rate, clip_norm, iterations, gradient, smoothing,
                                 # remat, eval_every, checkpoint_every
     [cmaes]                     # sigma0, popsize
+    [vehicle]                   # the vehicle flown (as in simulate configs; default Firefly)
 """
 
 from __future__ import annotations
@@ -23,21 +24,22 @@ import dataclasses
 import numpy as np
 
 from hexajax import fault_sets
-from hexajax.config import (
+from hexajax.config import read_vehicle, vehicle_table
+from hexajax.control import TDC, TDCGains
+from hexajax.errors import ConfigError
+from hexajax.schema import (
     POST_FAULT_MIN_S,
-    ConfigError,
-    _check_keys,
-    _choice,
-    _integer,
-    _list,
-    _number,
-    _numbers,
-    _show,
-    _table,
     apply_preset,
+    check_keys,
+    read_choice,
+    read_integer,
+    read_list,
+    read_number,
+    read_numbers,
+    read_table,
+    show,
     turbulence_levels,
 )
-from hexajax.control import TDC, TDCGains
 from hexajax.vehicle import VehicleParams
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.objective import GRADIENT_MODES, CostWeights
@@ -81,7 +83,7 @@ _FULL = _PAPER | {
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 TOP_KEYS = {"preset", "method", "seed", "free", "start", "flight", *SPLITS, "weights",
-            "optimizer", "cmaes"}  # fmt: skip
+            "optimizer", "cmaes", "vehicle"}  # fmt: skip
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
 MAX_ITERATIONS = 100_000
@@ -115,6 +117,7 @@ class TuneConfig:
     cmaes_sigma0: float
     cmaes_popsize: int
     raw: dict  # the merged table, for config.json and resume checks
+    vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
 
     @property
     def controller(self) -> TDC:
@@ -123,18 +126,18 @@ class TuneConfig:
 
 def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
     path = f"{name}."
-    t = _table(cfg, name)
-    _check_keys(t, {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale"},
+    t = read_table(cfg, name)
+    check_keys(t, {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale"},
                 path)  # fmt: skip
-    faults = _list(t, "faults", path, None, " of fault sets", max_length=1000)
+    faults = read_list(t, "faults", path, None, " of fault sets", max_length=1000)
     for f in faults:
         try:
             fault_sets.parse(f, n_rotors)
         except fault_sets.FaultSpecError as e:
             raise ConfigError(f"{path}faults: {e}") from None
-    onsets = _list(t, "onsets", path, [1.5], max_length=100)
+    onsets = read_list(t, "onsets", path, [1.5], max_length=100)
     latest = flight.duration - POST_FAULT_MIN_S
-    onsets = tuple(_number({"onsets": o}, "onsets", path, None, 0.0, latest) for o in onsets)
+    onsets = tuple(read_number({"onsets": o}, "onsets", path, None, 0.0, latest) for o in onsets)
     for f in faults:
         last = max(onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
         if last >= flight.duration:
@@ -143,14 +146,14 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
                 f"(last onset {last:g} s >= duration {flight.duration:g} s)"
             )
     scales = {
-        k: tuple(_number({k: v}, k, path, None, 0.5, 2.0) for v in _list(t, k, path, [1.0]))
+        k: tuple(read_number({k: v}, k, path, None, 0.5, 2.0) for v in read_list(t, k, path, [1.0]))
         for k in ("mass_scale", "inertia_scale")
     }
     spec = SplitSpec(
         faults=tuple(faults),
         onsets=onsets,
-        turbulence=turbulence_levels(_list(t, "turbulence", path, ["light"]), path),
-        seeds=_integer(t, "seeds", path, 1, 1, 1000),
+        turbulence=turbulence_levels(read_list(t, "turbulence", path, ["light"]), path),
+        seeds=read_integer(t, "seeds", path, 1, 1, 1000),
         **scales,
     )
     if spec.size > MAX_MEMBERS:
@@ -160,64 +163,64 @@ def _split(cfg, name, flight: Flight, n_rotors) -> SplitSpec:
 
 
 def _flight(cfg) -> Flight:
-    t = _table(cfg, "flight")
-    _check_keys(t, set(FLIGHT_DEFAULTS), "flight.")
+    t = read_table(cfg, "flight")
+    check_keys(t, set(FLIGHT_DEFAULTS), "flight.")
     d = FLIGHT_DEFAULTS
-    duration = _number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
-    dt = _number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
+    duration = read_number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
+    dt = read_number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ConfigError(f"flight.duration: must be a whole number of steps of dt = {dt}")
     return Flight(
         duration=duration,
         dt=dt,
-        fault_spacing=_number(t, "fault_spacing", "flight.", d["fault_spacing"], 0.0, 60.0),
-        shear_w20=_number(t, "shear_w20", "flight.", d["shear_w20"], 0.0, 30.0),
+        fault_spacing=read_number(t, "fault_spacing", "flight.", d["fault_spacing"], 0.0, 60.0),
+        shear_w20=read_number(t, "shear_w20", "flight.", d["shear_w20"], 0.0, 30.0),
         gust_amplitude=tuple(
-            _numbers(t, "gust_amplitude", "flight.", list(d["gust_amplitude"]), 3, -20.0, 20.0)
+            read_numbers(t, "gust_amplitude", "flight.", list(d["gust_amplitude"]), 3, -20.0, 20.0)
         ),  # fmt: skip
-        gust_delay=_number(t, "gust_delay", "flight.", d["gust_delay"], 0.0, 60.0),
-        gust_duration=_number(
+        gust_delay=read_number(t, "gust_delay", "flight.", d["gust_delay"], 0.0, 60.0),
+        gust_duration=read_number(
             t, "gust_duration", "flight.", d["gust_duration"], 0.0, 60.0, lo_open=True
         ),  # fmt: skip
     )
 
 
 def _start(cfg, vehicle) -> TDCGains:
-    t = _table(cfg, "start")
-    _check_keys(t, set(BOUNDS), "start.")
+    t = read_table(cfg, "start")
+    check_keys(t, set(BOUNDS), "start.")
     p = TDCGains.paper(vehicle)
-    values = {n: _numbers(t, n, "start.", list(getattr(p, n)), 2, lo=1e-9) for n in BOUNDS}
+    values = {n: read_numbers(t, n, "start.", list(getattr(p, n)), 2, lo=1e-9) for n in BOUNDS}
     return dataclasses.replace(p, **values)
 
 
 def _weights(cfg) -> CostWeights:
-    t = _table(cfg, "weights")
+    t = read_table(cfg, "weights")
     fields = {f.name: f.default for f in dataclasses.fields(CostWeights)}
-    _check_keys(t, set(fields), "weights.")
-    return CostWeights(**{k: _number(t, k, "weights.", v, lo=0.0) for k, v in fields.items()})
+    check_keys(t, set(fields), "weights.")
+    return CostWeights(**{k: read_number(t, k, "weights.", v, lo=0.0) for k, v in fields.items()})
 
 
 def _optimizer(cfg) -> OptimizerSettings:
-    t = _table(cfg, "optimizer")
+    t = read_table(cfg, "optimizer")
     d = OptimizerSettings()
-    _check_keys(t, {f.name for f in dataclasses.fields(OptimizerSettings)}, "optimizer.")
-    name = _choice(t, "name", "optimizer.", d.name, tuple(OPTIMIZERS))
-    gradient = _choice(t, "gradient", "optimizer.", d.gradient, tuple(GRADIENT_MODES))
+    check_keys(t, {f.name for f in dataclasses.fields(OptimizerSettings)}, "optimizer.")
+    name = read_choice(t, "name", "optimizer.", d.name, tuple(OPTIMIZERS))
+    gradient = read_choice(t, "gradient", "optimizer.", d.gradient, tuple(GRADIENT_MODES))
     remat = t.get("remat", d.remat)
     if not isinstance(remat, bool):
         raise ConfigError(f"optimizer.remat: expected true or false, got {remat!r}")
     return OptimizerSettings(
         name=name,
-        learning_rate=_number(
+        learning_rate=read_number(
             t, "learning_rate", "optimizer.", d.learning_rate, 0.0, 10.0, lo_open=True
         ),  # fmt: skip
-        clip_norm=_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
-        iterations=_integer(t, "iterations", "optimizer.", d.iterations, 1, MAX_ITERATIONS),
+        clip_norm=read_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
+        iterations=read_integer(t, "iterations", "optimizer.", d.iterations, 1, MAX_ITERATIONS),
         gradient=gradient,
-        smoothing=_number(t, "smoothing", "optimizer.", d.smoothing, 0.0, 0.5),
+        smoothing=read_number(t, "smoothing", "optimizer.", d.smoothing, 0.0, 0.5),
         remat=remat,
-        eval_every=_integer(t, "eval_every", "optimizer.", d.eval_every, 1, MAX_ITERATIONS),
-        checkpoint_every=_integer(
+        eval_every=read_integer(t, "eval_every", "optimizer.", d.eval_every, 1, MAX_ITERATIONS),
+        checkpoint_every=read_integer(
             t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1, MAX_ITERATIONS
         ),  # fmt: skip
     )
@@ -233,36 +236,39 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     if seed is not None:
         merged["seed"] = seed
     merged["preset"] = name
-    vehicle = vehicle or VehicleParams.default()
-    method_name = _choice(merged, "method", "", "adam", tuple(METHODS))
+    if vehicle is not None:  # given in Python: recorded, so that config.json resumes it
+        merged["vehicle"] = vehicle_table(vehicle)
+    vehicle = read_vehicle(merged)
+    method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     free = merged.get("free", list(DEFAULT_FREE))
     if not isinstance(free, list) or not free:
         raise ConfigError(f"free: expected a non-empty list of gain names; allowed: "
                           f"{', '.join(BOUNDS)}")  # fmt: skip
     for g in free:
         if not isinstance(g, str) or g not in BOUNDS:
-            raise ConfigError(f"free: unknown gain {_show(g)}; allowed: {', '.join(BOUNDS)}")
+            raise ConfigError(f"free: unknown gain {show(g)}; allowed: {', '.join(BOUNDS)}")
     if len(set(free)) != len(free):
         raise ConfigError(f"free: repeated gain names in {free}")
     flight = _flight(merged)
     splits = {s: _split(merged, s, flight, vehicle.n_rotors) for s in SPLITS}
-    cm = _table(merged, "cmaes")
-    _check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
+    cm = read_table(merged, "cmaes")
+    check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     start = _start(merged, vehicle)
     _check_start_inside_bounds(start, free, vehicle)
     cfg = TuneConfig(
         preset=name,
         method=method_name,
-        seed=_integer(merged, "seed", "", 0, 0),
+        seed=read_integer(merged, "seed", "", 0, 0),
         free=tuple(free),
         start=start,
         flight=flight,
         splits=splits,
         weights=_weights(merged),
         optimizer=_optimizer(merged),
-        cmaes_sigma0=_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
-        cmaes_popsize=_integer(cm, "popsize", "cmaes.", 0, 0, MAX_POPULATION),
+        cmaes_sigma0=read_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
+        cmaes_popsize=read_integer(cm, "popsize", "cmaes.", 0, 0, MAX_POPULATION),
         raw=merged,
+        vehicle=vehicle,
     )
     _check_memory(cfg)
     return cfg

@@ -12,6 +12,7 @@ import pandas as pd
 
 from hexajax import interrupt, io, plotting
 from hexajax.analysis import fault_set_acai
+from hexajax.config import vehicle_table
 from hexajax.gains_file import gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
@@ -150,6 +151,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
         controller="tdc", method=meta["method"], preset=cfg.preset, free=list(cfg.free),
         tuned=gains_table(tuned), start=gains_table(cfg.start),
         note="roll/pitch TDC gains; b_hat_inv is the inertia estimate B̂⁻¹ [kg m²]",
+        vehicle=vehicle_table(problem.vehicle),
     ), out / "gains.json")  # fmt: skip
     plotting.save(cost_curves(history, meta["method"]), out / "cost_curves.png")
     case = held_out_case(frame)

@@ -48,7 +48,8 @@ class Problem:
 
 
 def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
-    vehicle = vehicle or VehicleParams.default()
+    """The splits' ensembles and objectives of ``cfg`` on its vehicle (``vehicle`` overrides)."""
+    vehicle = vehicle or cfg.vehicle
     space = GainSpace.for_vehicle(vehicle, cfg.free)
     ensembles = {s: build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s) for s in SPLITS}
     opt = cfg.optimizer

@@ -1,5 +1,5 @@
 """An independent plain-NumPy float64 implementation of hexajax's closed loop, written from the
-documented equations (README "Modelling choices", physics.md), not from the JAX code.
+documented equations (README "Modelling choices", docs/physics.md), not from the JAX code.
 
 Calm air (no wind), TDC in its command form with the paper's structure, cascaded heave/yaw PI,
 pseudo-inverse allocation that gives up yaw first, first-order motors with faults F1–F4, 6-DOF

@@ -14,7 +14,7 @@ Static options (they select code, so changing one recompiles):
 - ``delayed_input="command"``: u_ref = u(t−L), the moment demanded at the previous step (bounded
   to ± half the model's full-range moment, so that saturation cannot wind it up without limit);
   θ̈_est is the finite difference of θ̇ over the most recent step.
-- ``delayed_input="actuator_model"`` (the INDI form, physics.md §8): u_ref is the output of a
+- ``delayed_input="actuator_model"`` (the INDI form, docs/physics.md §8): u_ref is the output of a
   first-order model of the motors (bandwidth of the model vehicle) driven by the past demands,
   i.e. the moment the rotors are believed to deliver now.
 - ``accel_filter=True``: θ̇ passes a first-order low-pass (``accel_filter_bandwidth``) before the

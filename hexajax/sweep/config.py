@@ -13,6 +13,7 @@ Schema (all keys optional; see ``examples/sweep.toml``)::
     sample = 0                 # > 0: a uniform random sample (without replacement) of the product
     chunk_size = 0             # members per compiled call; 0: from the available memory
     controllers = ["pid", "tdc"]   # "tdc:PATH/gains.json" flies tuned gains
+    [vehicle]                  # the vehicle flown (as in simulate configs; default Firefly)
     [axes]
     faults = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"]   # patterns of hexajax.fault_sets
     onsets = [2.0]             # [s]
@@ -31,25 +32,27 @@ import math
 from pathlib import Path
 
 from hexajax import fault_sets, memory
-from hexajax.config import (
+from hexajax.config import read_vehicle, vehicle_table
+from hexajax.errors import ConfigError
+from hexajax.schema import (
     GUST_MAX,
     POST_FAULT_MIN_S,
     SHEAR_MAX,
-    ConfigError,
-    _check_keys,
-    _choice,
-    _integer,
-    _list,
-    _number,
-    _show,
-    _table,
     apply_preset,
+    check_keys,
+    read_choice,
+    read_integer,
+    read_list,
+    read_number,
+    read_table,
+    show,
     turbulence_levels,
 )
+from hexajax.vehicle import VehicleParams
 
 AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale")
 TOP_KEYS = {"preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg", "sample",
-            "chunk_size", "controllers", "axes", "manoeuvre"}  # fmt: skip
+            "chunk_size", "controllers", "axes", "manoeuvre", "vehicle"}  # fmt: skip
 MANOEUVRES = ("hold", "steps")
 MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
 MAX_PRODUCT = 10**15  # the product a sample may be drawn from
@@ -98,6 +101,7 @@ class SweepConfig:
     mass_scale: tuple[float, ...]
     inertia_scale: tuple[float, ...]
     raw: dict
+    vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
 
     @property
     def product_size(self) -> int:
@@ -112,13 +116,13 @@ class SweepConfig:
 
 
 def _values(table, key, lo, hi, default):
-    values = _list(table, key, "axes.", default, " of numbers")
-    return tuple(_number({key: v}, key, "axes.", None, lo, hi) for v in values)
+    values = read_list(table, key, "axes.", default, " of numbers")
+    return tuple(read_number({key: v}, key, "axes.", None, lo, hi) for v in values)
 
 
 def _faults(table, n_rotors):
     out = []
-    for pattern in _list(table, "faults", "axes.", ["none"], " of fault patterns"):
+    for pattern in read_list(table, "faults", "axes.", ["none"], " of fault patterns"):
         try:
             out += fault_sets.expand(pattern, n_rotors)
         except fault_sets.FaultSpecError as e:
@@ -133,7 +137,7 @@ def _controllers(table, base_dir: Path):
     from hexajax import gains_file
     from hexajax.control import TDCGains
 
-    value = _list(table, "controllers", "", ["tdc"], " of 'pid', 'tdc' or 'tdc:FILE'", 16)
+    value = read_list(table, "controllers", "", ["tdc"], " of 'pid', 'tdc' or 'tdc:FILE'", 16)
     out = []
     for entry in value:
         if entry in ("pid", "tdc"):
@@ -144,7 +148,7 @@ def _controllers(table, base_dir: Path):
             gains_file.read(path, TDCGains.paper(), what="controllers")  # checked now, not later
             out.append(Controller(f"tdc-{path.parent.name or path.stem}", "tdc", str(path)))
         else:
-            raise ConfigError(f"controllers: unknown {_show(entry)}; allowed: pid, tdc, "
+            raise ConfigError(f"controllers: unknown {show(entry)}; allowed: pid, tdc, "
                               "tdc:FILE")  # fmt: skip
     names = [c.name for c in out]
     if len(set(names)) != len(names):
@@ -152,18 +156,23 @@ def _controllers(table, base_dir: Path):
     return tuple(out)
 
 
-def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
-          base_dir: Path | None = None) -> SweepConfig:  # fmt: skip
-    """A validated SweepConfig; ``base_dir`` resolves relative gains paths (the config's folder)."""
+def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | None = None,
+          vehicle: VehicleParams | None = None) -> SweepConfig:  # fmt: skip
+    """A validated SweepConfig; ``base_dir`` resolves relative gains paths (the config's folder);
+    ``vehicle`` (Python) replaces the config's ``[vehicle]`` and is recorded in ``raw``."""
     name, merged = apply_preset(cfg, PRESETS, TOP_KEYS, preset)
     merged["preset"] = name
-    axes = _table(merged, "axes")
-    _check_keys(axes, set(AXES), "axes.")
-    duration = _number(merged, "duration", "", 6.0, 1.0, 600.0)
-    dt = _number(merged, "dt", "", 0.01, 1e-3, 0.05)
+    if vehicle is not None:
+        merged["vehicle"] = vehicle_table(vehicle)
+    vehicle = read_vehicle(merged)
+    n_rotors = vehicle.n_rotors
+    axes = read_table(merged, "axes")
+    check_keys(axes, set(AXES), "axes.")
+    duration = read_number(merged, "duration", "", 6.0, 1.0, 600.0)
+    dt = read_number(merged, "dt", "", 0.01, 1e-3, 0.05)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}")
-    spacing = _number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
+    spacing = read_number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
     faults = _faults(axes, n_rotors)
     onsets = _values(axes, "onsets", 0.0, duration, [2.0])
     longest = max(len(fault_sets.parse(f, n_rotors)) for f in faults)
@@ -176,24 +185,25 @@ def build(cfg: dict | None = None, preset: str | None = None, n_rotors: int = 6,
                           f"{duration - POST_FAULT_MIN_S:g} s")  # fmt: skip
     cfg = SweepConfig(
         preset=name,
-        seed=_integer(merged, "seed", "", 0, 0),
+        seed=read_integer(merged, "seed", "", 0, 0),
         duration=duration,
         dt=dt,
         fault_spacing=spacing,
-        manoeuvre=_choice(merged, "manoeuvre", "", "hold", MANOEUVRES),
-        success_rms_deg=_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
-        sample=_integer(merged, "sample", "", 0, 0, MAX_FLIGHTS),
-        chunk_size=_integer(merged, "chunk_size", "", 0, 0, MAX_CHUNK),
+        manoeuvre=read_choice(merged, "manoeuvre", "", "hold", MANOEUVRES),
+        success_rms_deg=read_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
+        sample=read_integer(merged, "sample", "", 0, 0, MAX_FLIGHTS),
+        chunk_size=read_integer(merged, "chunk_size", "", 0, 0, MAX_CHUNK),
         controllers=_controllers(merged, base_dir or Path.cwd()),
         faults=faults,
         onsets=onsets,
-        turbulence=turbulence_levels(_list(axes, "turbulence", "axes.", ["light"]), "axes."),
+        turbulence=turbulence_levels(read_list(axes, "turbulence", "axes.", ["light"]), "axes."),
         gust=_values(axes, "gust", 0.0, GUST_MAX, [0.0]),
         shear=_values(axes, "shear", 0.0, SHEAR_MAX, [0.0]),
-        seeds=_integer(axes, "seeds", "axes.", 1, 1, MAX_SEEDS),
+        seeds=read_integer(axes, "seeds", "axes.", 1, 1, MAX_SEEDS),
         mass_scale=_values(axes, "mass_scale", 0.5, 2.0, [1.0]),
         inertia_scale=_values(axes, "inertia_scale", 0.5, 2.0, [1.0]),
         raw=merged,
+        vehicle=vehicle,
     )
     _check_size(cfg)
     return cfg

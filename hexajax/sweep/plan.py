@@ -38,10 +38,10 @@ def _axes(cfg):
             ("inertia_scale", list(cfg.inertia_scale))]  # fmt: skip
 
 
-def fault_class(spec: str) -> str:
+def fault_class(spec: str, n_rotors: int = 6) -> str:
     """'none', or the fault kinds with counts, e.g. '1×F1', '2×F1', '1×F1+1×F2'."""
     kinds = []
-    for e in fault_sets.parse(spec):
+    for e in fault_sets.parse(spec, n_rotors):
         kinds.append("F4" if e["reversed"] else "F3" if e["offset"] < 0
                      else "F1" if e["alpha"] == 0 else "F2")  # fmt: skip
     if not kinds:
@@ -49,11 +49,11 @@ def fault_class(spec: str) -> str:
     return "+".join(f"{kinds.count(k)}×{k}" for k in sorted(set(kinds)))
 
 
-def _describe(spec: str) -> dict:
-    entries = fault_sets.parse(spec)
+def _describe(spec: str, n_rotors: int) -> dict:
+    entries = fault_sets.parse(spec, n_rotors)
     rotors = [e["motor"] for e in entries]
     partial = [e["alpha"] for e in entries if 0 < e["alpha"] < 1]
-    return dict(fault_class=fault_class(spec), n_faults=len(entries),
+    return dict(fault_class=fault_class(spec, n_rotors), n_faults=len(entries),
                 rotor_a=rotors[0] if rotors else 0, rotor_b=rotors[1] if len(rotors) > 1 else 0,
                 alpha=min(partial) if partial else np.nan)  # fmt: skip
 
@@ -86,7 +86,8 @@ def members(cfg, vehicle: VehicleParams) -> pd.DataFrame:
     frame = pd.DataFrame({name: np.asarray(values, dtype=object if name in ("controller", "faults")
                                             else None)[c]
                           for (name, values), c in zip(axes, coords)})  # fmt: skip
-    described = pd.DataFrame([_describe(f) for f in cfg.faults], index=list(cfg.faults))
+    described = pd.DataFrame([_describe(f, vehicle.n_rotors) for f in cfg.faults],
+                             index=list(cfg.faults))  # fmt: skip
     frame = frame.join(described, on="faults")
     acai = {(f, m): fault_set_acai(f, dataclasses.replace(vehicle, mass=vehicle.mass * m))
             for f in cfg.faults for m in cfg.mass_scale}  # fmt: skip
@@ -98,19 +99,20 @@ def members(cfg, vehicle: VehicleParams) -> pd.DataFrame:
 
 
 @functools.lru_cache(maxsize=4096)
-def _faults(spec: str, onset: float, spacing: float, size: int) -> Faults:
-    return fault_sets.to_faults(spec, onset, spacing, size)
+def _faults(spec: str, onset: float, spacing: float, size: int, n_rotors: int) -> Faults:
+    return fault_sets.to_faults(spec, onset, spacing, size, n_rotors)
 
 
 def fault_entries(cfg) -> int:
-    return max(len(fault_sets.parse(f)) for f in cfg.faults) or 1
+    return max(len(fault_sets.parse(f, cfg.vehicle.n_rotors)) for f in cfg.faults) or 1
 
 
 def scenarios(cfg, vehicle: VehicleParams, rows: pd.DataFrame) -> Scenario:
     """Stacked scenarios (leading axis = rows) of the given member rows."""
     n, size = len(rows), fault_entries(cfg)
     onset = rows["onset_s"].to_numpy(float)
-    faults = [_faults(f, o, cfg.fault_spacing, size) for f, o in zip(rows["faults"], onset)]
+    faults = [_faults(f, o, cfg.fault_spacing, size, vehicle.n_rotors)
+              for f, o in zip(rows["faults"], onset)]  # fmt: skip
     gust = np.zeros((n, 3))
     gust[:, 0] = rows["gust_m_s"].to_numpy(float)
     wind = Wind(

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from hexajax import io, plotting
-from hexajax.config import TURBULENCE_LEVELS
+from hexajax.schema import TURBULENCE_LEVELS
 
 plt = plotting.plt
 
@@ -46,7 +46,7 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
-def _pair_matrix(frame: pd.DataFrame, controller: str, value: str, n: int = 6):
+def _pair_matrix(frame: pd.DataFrame, controller: str, value: str, n: int):
     """(n, n) mean of ``value`` for F1 on rotor i (diagonal) and on rotors i and j (i < j)."""
     f = frame[(frame["controller"] == controller)]
     m = np.full((n, n), np.nan)
@@ -60,7 +60,7 @@ def _pair_matrix(frame: pd.DataFrame, controller: str, value: str, n: int = 6):
     return m
 
 
-def _feasible_matrix(frame: pd.DataFrame, n: int = 6):
+def _feasible_matrix(frame: pd.DataFrame, n: int):
     m = np.ones((n, n), bool)
     d = frame[frame["fault_class"] == "2×F1"].groupby(["rotor_a", "rotor_b"])["feasible"].all()
     for (a, b), v in d.items():
@@ -69,25 +69,27 @@ def _feasible_matrix(frame: pd.DataFrame, n: int = 6):
     return m
 
 
-def pair_heatmaps(frame: pd.DataFrame):
+def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
     """Success rate for every failed rotor (diagonal) and pair of failed rotors, per controller;
-    × marks pairs where hover is infeasible (ACAI ≤ 0 with yaw given up)."""
+    × marks pairs where hover is infeasible (ACAI ≤ 0 with yaw given up). ``n_rotors``: the
+    vehicle's (default: the highest rotor that failed in the table)."""
     controllers = list(dict.fromkeys(frame["controller"]))
-    feasible = _feasible_matrix(frame)
+    n = n_rotors or max(int(frame[["rotor_a", "rotor_b"]].to_numpy().max()), 1)
+    feasible = _feasible_matrix(frame, n)
     with plt.rc_context(plotting.STYLE):
         fig, axes = plt.subplots(1, len(controllers), figsize=(3.2 * len(controllers), 3.0),
                                  squeeze=False)  # fmt: skip
         for ax, c in zip(axes[0], controllers):
-            m = _pair_matrix(frame, c, "success")
+            m = _pair_matrix(frame, c, "success", n)
             im = ax.imshow(m, vmin=0, vmax=1, cmap="RdYlGn")
-            for i in range(6):
-                for j in range(i, 6):
+            for i in range(n):
+                for j in range(i, n):
                     if not np.isnan(m[i, j]):
                         mark = "" if feasible[i, j] else "×\n"
                         ax.text(j, i, f"{mark}{m[i, j]:.2f}", ha="center", va="center",
                                 fontsize=6)  # fmt: skip
-            ax.set_xticks(range(6), range(1, 7))
-            ax.set_yticks(range(6), range(1, 7))
+            ax.set_xticks(range(n), range(1, n + 1))
+            ax.set_yticks(range(n), range(1, n + 1))
             ax.set_xlabel("failed rotor j")
             ax.set_ylabel("failed rotor i")
             ax.set_title(f"{c}: success rate (F1)")
@@ -134,7 +136,7 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
     io.write_table(frame, out / "results.parquet")
     table = summary(frame)
     io.write_table(table, out / "summary.csv")
-    plotting.save(pair_heatmaps(frame), out / "pair_heatmaps.png")
+    plotting.save(pair_heatmaps(frame, cfg.vehicle.n_rotors), out / "pair_heatmaps.png")
     plotting.save(success_vs_wind(frame), out / "success_vs_wind.png")
     plotting.save(error_vs_alpha(frame), out / "error_vs_alpha.png")
     crashes = frame[frame["crashed"]]

@@ -27,7 +27,6 @@ from hexajax.metrics import CRASH_REASONS, Metrics
 from hexajax.rollout import simulate_ensemble
 from hexajax.sweep.plan import keys, members, scenarios
 from hexajax.userfiles import load_json
-from hexajax.vehicle import VehicleParams
 
 CHUNKS = "chunks"
 MANIFEST = "sweep.json"
@@ -57,7 +56,9 @@ def controller_of(spec, vehicle):
     if spec.kind == "pid":
         return PID.paper(vehicle)
     tdc = TDC.paper(vehicle)
-    return TDC(read_gains(spec.gains_file, tdc.gains, "controllers")) if spec.gains_file else tdc
+    if not spec.gains_file:
+        return tdc
+    return TDC(read_gains(spec.gains_file, tdc.gains, "controllers", vehicle=vehicle))
 
 
 def metric_columns(m: Metrics) -> dict:
@@ -185,7 +186,7 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     ``stop_after``: stop after this many new chunks (tests of resume); ``shard=False`` keeps
     every chunk on the default device (the reference for the sharded path)."""
     out = Path(out)
-    vehicle = vehicle or VehicleParams.default()
+    vehicle = vehicle or cfg.vehicle
     plan = members(cfg, vehicle)
     devices = sharding.device_count() if shard else 1
     size = chunk_size(cfg.chunk_size, len(plan), devices)

@@ -1,0 +1,154 @@
+"""The schema layer shared by every config (simulate, tune, sweep) and input file: typed
+readers that return a validated value or raise one ``ConfigError`` line naming the key and
+what is allowed, the preset mechanism, and the physical limits every command applies.
+
+A reader takes the table, the key, the key's path prefix for the message (``"wind."``) and a
+default (``None``: required)::
+
+    read_number(t, "shear_w20", "wind.", 0.0, 0.0, SHEAR_MAX)  # -> float
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from hexajax.errors import ConfigError
+from hexajax.wind import TURBULENCE_W20
+
+POST_FAULT_MIN_S = 1.0  # [s] flown after the last fault, for any verdict on it (tune, sweep)
+SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
+SHEAR_MAX = 30.0  # [m/s] mean wind at 20 ft (a gale)
+GUST_MAX = 20.0  # [m/s] per component
+
+
+def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=False):
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name}: expected a number, got {show(value)}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ConfigError(f"{name}: {show(value)} is too large") from None
+    too_low = value <= lo if lo_open else value < lo
+    if not math.isfinite(value) or too_low or value > hi:
+        bound = f"> {lo}" if lo_open else f">= {lo}"
+        allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
+        raise ConfigError(f"{name}: must be {allowed}, got {show(value)}")
+    return value
+
+
+def show(value, limit: int = 40) -> str:
+    """repr of a user's value, cut to one short line (a 400-digit number stays readable)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if not isinstance(value, (list, tuple)) or len(value) != length:
+        raise ConfigError(f"{name}: expected a list of {length} numbers, got {show(value)}")
+    return np.array([read_number({key: v}, key, path, None, lo, hi) for v in value])
+
+
+def read_number_list(table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1,
+                max_length=10_000):  # fmt: skip
+    """A list of ``min_length``..``max_length`` numbers in [lo, hi], as a float array."""
+    value = table.get(key, default)
+    name = f"{path}{key}"
+    if not isinstance(value, (list, tuple)) or not min_length <= len(value) <= max_length:
+        raise ConfigError(f"{name}: expected a list of {min_length} to {max_length} numbers, "
+                          f"got {show(value)}")  # fmt: skip
+    return np.array([read_number({key: v}, key, path, None, lo, hi) for v in value])
+
+
+def read_list(table, key, path, default, what="", max_length=10_000):
+    """A non-empty list (``what``: what its entries are, for the message)."""
+    value = table.get(key, default)
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{path}{key}: expected a non-empty list{what}, got {show(value)}")
+    if len(value) > max_length:
+        raise ConfigError(f"{path}{key}: at most {max_length} entries, got {len(value)}")
+    return value
+
+
+def read_integer(table, key, path, default, lo, hi=SEED_MAX):
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(f"{path}{key}: must be an integer from {lo} to {hi}, "
+                          f"got {show(value)}")  # fmt: skip
+    return value
+
+
+def read_string(table, key, path, default, what):
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}{key}: expected {what} (a string), got {show(value)}")
+    return value
+
+
+def merge_tables(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` laid over it, sub-tables merged key by key (copies)."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def apply_preset(cfg: dict, presets: dict, top_keys, preset: str | None = None):
+    """(preset name, ``presets[name]`` with the rest of ``cfg`` laid over it): the name is the
+    ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset."""
+    cfg = dict(cfg or {})
+    check_keys(cfg, top_keys, "")
+    name = preset or read_choice(cfg, "preset", "", next(iter(presets)), tuple(presets))
+    return name, merge_tables(presets[name], {k: v for k, v in cfg.items() if k != "preset"})
+
+
+TURBULENCE_LEVELS = {"calm": 0.0, **TURBULENCE_W20}
+TURBULENCE_ALIASES = {"off": "calm"}  # the word the first simulate configs used
+TURBULENCE_MAX = 50.0  # [m/s] W20; "severe" is 23 m/s
+
+
+def turbulence_level(v, path) -> float:
+    """Dryden W20 [m/s] of a level name (calm, light, moderate, severe) or a number."""
+    if isinstance(v, str):
+        name = TURBULENCE_ALIASES.get(v, v)
+        if name not in TURBULENCE_LEVELS:
+            raise ConfigError(f"{path}turbulence: unknown {show(v)}; allowed: "
+                              f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s")  # fmt: skip
+        return TURBULENCE_LEVELS[name]
+    return read_number({"turbulence": v}, "turbulence", path, None, 0.0, TURBULENCE_MAX)
+
+
+def turbulence_levels(values, path) -> tuple:
+    return tuple(turbulence_level(v, path) for v in values)
+
+
+def read_choice(table, key, path, default, allowed):
+    value = table.get(key, default)
+    if not isinstance(value, str) or value not in allowed:
+        raise ConfigError(f"{path}{key}: unknown {show(value)}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def read_table(config, key, path=""):
+    value = config.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}{key}: expected a table, got {show(value)}")
+    return value
+
+
+def check_keys(table, allowed, path):
+    for key in table:
+        if key not in allowed:
+            where = path.rstrip(".") or "config"
+            raise ConfigError(
+                f"{where}: unknown key {show(key)}; allowed: {', '.join(sorted(allowed))}"
+            )
