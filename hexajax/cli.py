@@ -352,8 +352,11 @@ def main(argv=None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; chosen here, not at import (notebooks plot inline)
-    warnings.formatwarning = lambda message, *_: f"hexajax {args.command}: warning: {message}\n"
-    with interrupt.handle_signals():
+    with interrupt.handle_signals(), warnings.catch_warnings():
+        warnings.simplefilter("always", UserWarning)  # ours: each is one line worth reading
+        warnings.showwarning = lambda message, *_, **__: print(
+            f"hexajax {args.command}: warning: {message}", file=sys.stderr
+        )  # fmt: skip
         try:
             return args.run(args)
         except ConfigError as e:

@@ -19,7 +19,7 @@ from hexajax.errors import ConfigError
 from hexajax.faults import ABRUPT, Faults
 from hexajax.integrators import INTEGRATORS
 from hexajax.layout import LAYOUTS, custom_layout
-from hexajax.scenario import CommandSchedule, Scenario
+from hexajax.scenario import CommandSchedule, Scenario, default_windows
 from hexajax.schema import (
     GUST_MAX,
     SHEAR_MAX,
@@ -38,6 +38,7 @@ from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
 CONTROLLERS = ("tdc", "pid")
+PAPER_NOMINAL_START = 6.0  # [s] end of the paper flight's climb and attitude steps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -298,12 +299,13 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     if kind not in CONTROLLERS:
         raise ConfigError(f"controller: unknown {kind!r}; allowed: {', '.join(CONTROLLERS)}")
     vehicle = read_vehicle(cfg)
-    paper_edges = [6.0, 10.0, 20.0, 30.0]
-    default = [e for e in paper_edges if e < dur] + [dur] if dur > 6 else [0.0, dur]
-    edges = read_number_list(cfg, "windows", "", default, 0.0, dur, min_length=2, max_length=64)
+    faults = _faults(cfg, dur, vehicle.n_rotors)
+    # The paper's flight climbs for its first 6 s: its nominal window starts after that.
+    start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
+    edges = read_number_list(cfg, "windows", "", None, 0.0, dur, min_length=2, max_length=64) if (
+        "windows" in cfg) else default_windows(faults, dur, start)  # fmt: skip
     if np.any(np.diff(edges) <= 0):
         raise ConfigError("windows: need at least two strictly increasing times within the flight")
-    faults = _faults(cfg, dur, vehicle.n_rotors)
     scenario = Scenario(
         commands=_commands(cfg, dur),
         faults=faults,

@@ -15,47 +15,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax import vec
 from hexajax._pytree import pytree_dataclass
-from hexajax.allocation import Allocator
-from hexajax.control.loop import control_step, init_memory
-from hexajax.control.measurement import measure
-from hexajax.dynamics import (
-    Body,
-    State,
-    body_derivative,
-    hub_positions,
-    renormalize,
-    to_body,
-    to_state,
-)
+from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
-from hexajax.faults import motor_target, rotor_health
-from hexajax.fusion import share
 from hexajax.integrators import get_integrator
-from hexajax.metrics import (
-    AIRBORNE_ALTITUDE,
-    Metrics,
-    accumulate,
-    crash_reason,
-    finalize,
-    init_accumulator,
-)
-from hexajax.rotation import quat_to_euler
-from hexajax.scenario import Scenario, flown_vehicle
+from hexajax.metrics import Metrics
+from hexajax.scenario import Scenario
+from hexajax.step import NOISE_BLOCK, ClosedLoop, block_noise, sample, turbulent_wind
 from hexajax.vehicle import VehicleParams
-from hexajax.wind import (
-    N_NOISE,
-    Wind,
-    WindFrame,
-    dryden_step,
-    mean_wind,
-    stationary_dryden_state,
-    turbulence_to_inertial,
-    wind_frame,
-)
+from hexajax.wind import N_NOISE, Wind, stationary_dryden_state, wind_frame
 
-NOISE_BLOCK = 100  # steps per block of turbulence noise
+__all__ = ["NOISE_BLOCK", "Trajectory", "ensemble_rollout", "member", "simulate",
+           "simulate_ensemble", "simulate_metrics", "simulate_open_loop", "stack"]  # fmt: skip
 
 
 @pytree_dataclass
@@ -84,59 +55,6 @@ class Trajectory:
     metrics: Metrics | None = None
 
 
-@pytree_dataclass
-class _Carry:
-    state: Body
-    memory: object
-    dryden: jnp.ndarray
-    acc: object
-    crashed: jnp.ndarray
-    crash_time: jnp.ndarray
-    reason: jnp.ndarray  # CRASH_REASONS index, set at the crash
-    non_finite: jnp.ndarray  # the last step produced a non-finite state (kept out of the carry)
-    airborne: jnp.ndarray
-    step: jnp.ndarray
-
-
-def _freeze(stop, old, new):
-    return jax.tree.map(lambda a, b: jnp.where(stop, a, b), old, new)
-
-
-def _sample(t, body: Body, rotor_cmd, wind, command, health, crashed):
-    state = to_state(body)
-    return dict(
-        t=t,
-        position=state.position,
-        velocity=state.velocity,
-        quaternion=state.quaternion,
-        euler=quat_to_euler(state.quaternion),
-        body_rates=state.body_rates,
-        rotor_speed=state.rotor_speed,
-        rotor_command=jnp.stack(rotor_cmd),
-        wind=jnp.stack(wind),
-        command=command,
-        health=jnp.stack(health),
-        crashed=crashed,
-    )
-
-
-def _turbulent_wind(wind: Wind, frame: WindFrame, dryden, noise, t, body: Body, dt):
-    """Total inertial wind (3-tuple) over the step, and the new turbulence filter state."""
-    w_mean = mean_wind(wind, t, body.position[2], frame)
-    rel = vec.sub(body.velocity, w_mean)
-    airspeed = jnp.sqrt(vec.dot(rel, rel) + 1e-18)
-    dryden, turb = dryden_step(dryden, noise, wind, body.position[2], airspeed, dt)
-    return vec.add(w_mean, turbulence_to_inertial(wind, turb, frame)), dryden
-
-
-def _block_noise(key, index, dtype):
-    """Turbulence noise of block ``index``: one row of NOISE_BLOCK normals per channel, so that
-    step k always gets column k % NOISE_BLOCK of block k // NOISE_BLOCK (same key, same wind,
-    whatever the duration or decimation)."""
-    rows = jax.random.normal(jax.random.fold_in(key, index), (N_NOISE, NOISE_BLOCK), dtype)
-    return tuple(rows[i] for i in range(N_NOISE))
-
-
 def _run_blocks(step, carry, key, n_steps, record, dtype, remat=False):
     """Scan ``step(carry, noise) -> (carry, sample)`` over n_steps (``sample`` None unless
     ``record``). ``remat``: reverse-mode differentiation keeps only the carry at
@@ -144,7 +62,7 @@ def _run_blocks(step, carry, key, n_steps, record, dtype, remat=False):
     instead of all steps, for about one extra forward pass)."""
 
     def run(carry, index, length):
-        noise = tuple(row[:length] for row in _block_noise(key, index, dtype))
+        noise = tuple(row[:length] for row in block_noise(key, index, dtype))
         return jax.lax.scan(step, carry, noise)
 
     if remat:
@@ -167,91 +85,17 @@ def _rollout(
     vehicle, controller, scenario: Scenario, key, integrator, decimation, record, remat=False,
     smoothing=0.0,
 ):  # fmt: skip
-    dt, n_steps = scenario.dt, scenario.n_steps
-    dtype = jnp.asarray(scenario.initial.position).dtype
-    model = vehicle  # what the controller knows
-    flown = flown_vehicle(vehicle, scenario)
-    alloc = Allocator.for_vehicle(model, smoothing)
-    frame = wind_frame(scenario.wind)
-    coeffs = controller.prepare(model, dt)
-    hubs = hub_positions(flown)
-    integrate = get_integrator(integrator)
-    n_rotors = vehicle.n_rotors
+    loop = ClosedLoop(vehicle, controller, scenario, integrator=integrator, record=record,
+                      smoothing=smoothing)  # fmt: skip
     key_init, key_noise = jax.random.split(key)
-
-    def step(c: _Carry, noise):
-        t = c.step.astype(dtype) * dt
-        # Crash test on the carried state only: a test on the new state would be fused by XLA
-        # into every component's update and recompute the whole step per component.
-        reason = crash_reason(c.state, c.airborne, c.non_finite)
-        crashed = c.crashed | (reason > 0)
-        crash_time = jnp.where(crashed & ~c.crashed, t, c.crash_time)
-        reason = jnp.where(crashed & ~c.crashed, reason, c.reason)
-
-        meas = measure(c.state)
-        cmd = scenario.commands.at(t)
-        memory, rotor_cmd, saturated = control_step(
-            controller, coeffs, c.memory, meas, cmd, model, alloc, dt
-        )
-        wind, dryden = _turbulent_wind(scenario.wind, frame, c.dryden, noise, t, c.state, dt)
-        health = rotor_health(scenario.faults, t, n_rotors)
-        saturated, wind, health = share((saturated, wind, health))  # used by several outputs
-        target = motor_target(health, rotor_cmd, flown.rotor_speed_max)
-
-        def deriv(b):
-            return body_derivative(b, flown, target, wind, hubs)
-
-        # Stored once (share): the finiteness test below must not recompute the whole step.
-        new_state = share(renormalize(integrate(deriv, c.state, dt)))
-        # A non-finite value never enters the carry (it would poison gradients); the flight is
-        # over instead, with its own crash reason at the next step's test.
-        non_finite = jnp.zeros((), bool)
-        for leaf in jax.tree.leaves(new_state):
-            non_finite = non_finite | ~jnp.isfinite(leaf)
-        new_state = jax.tree.map(
-            lambda new, old: jnp.where(jnp.isfinite(new), new, old), new_state, c.state
-        )
-        effort = sum(u * u for u in rotor_cmd) / (n_rotors * model.rotor_speed_max**2)
-        acc = accumulate(
-            c.acc, t, dt, meas, cmd, effort, saturated,
-            scenario.recovery_band_deg, scenario.recovery_hold_s,
-        )  # fmt: skip
-        airborne = c.airborne | (c.state.position[2] > AIRBORNE_ALTITUDE)
-        advanced = _Carry(new_state, memory, dryden, acc, crashed, crash_time, reason,
-                          non_finite, airborne, c.step + 1)  # fmt: skip
-        frozen = _Carry(c.state, c.memory, c.dryden, c.acc, crashed, crash_time, reason,
-                        c.non_finite, c.airborne, c.step + 1)  # fmt: skip
-        new_carry = _freeze(crashed, frozen, advanced)
-        if not record:
-            return new_carry, None
-        command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])
-        return new_carry, _sample(t, c.state, rotor_cmd, wind, command, health[0], crashed)
-
-    state0 = to_body(scenario.initial)
-    meas0 = measure(state0)
-    carry = _Carry(
-        state=state0,
-        memory=init_memory(controller, meas0, scenario.commands.at(jnp.zeros((), dtype))),
-        dryden=stationary_dryden_state(jax.random.normal(key_init, (N_NOISE,), dtype)),
-        acc=init_accumulator(scenario.window_edges, scenario.duration, dtype),
-        crashed=jnp.zeros((), bool),
-        crash_time=jnp.full((), jnp.inf, dtype),
-        reason=jnp.zeros((), jnp.int32),
-        non_finite=jnp.zeros((), bool),
-        airborne=state0.position[2] > AIRBORNE_ALTITUDE,
-        step=jnp.zeros((), jnp.int32),
+    carry, samples = _run_blocks(
+        loop.step, loop.init(key_init), key_noise, scenario.n_steps, record, loop.dtype, remat
     )
-    carry, samples = _run_blocks(step, carry, key_noise, n_steps, record, dtype, remat)
-    # The last state has not been tested yet.
-    last = crash_reason(carry.state, carry.airborne, carry.non_finite)
-    ended = carry.crashed | (last > 0)
-    crash_time = jnp.where(ended & ~carry.crashed, scenario.duration, carry.crash_time)
-    reason = jnp.where(ended & ~carry.crashed, last, carry.reason)
-    metrics = finalize(carry.acc, dt, ended, crash_time, carry.state.body_rates[2], reason)
+    metrics = loop.finish(carry)
     if not record:
         return metrics
     samples = jax.tree.map(lambda x: x[::decimation], samples)
-    return Trajectory(**samples, final_state=to_state(carry.state), metrics=metrics)
+    return Trajectory(**samples, final_state=to_state(carry.body), metrics=metrics)
 
 
 _STATIC = ("integrator", "decimation", "record")
@@ -394,7 +238,7 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         state, dryden, k = carry
         cmd, noise = inputs
         t = k.astype(dtype) * dt
-        w, dryden = _turbulent_wind(wind, frame, dryden, noise, t, state, dt)
+        w, dryden = turbulent_wind(wind, frame, dryden, noise, t, state, dt)
         limit = vehicle.rotor_speed_max
         target = tuple(jnp.clip(cmd[i], -limit, limit) for i in range(n_rotors))
 
@@ -402,13 +246,13 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
             return body_derivative(b, vehicle, target, w, hubs)
 
         new_state = renormalize(integrate(deriv, state, dt))
-        sample = _sample(
+        row = sample(
             t, state, cmd, w, jnp.zeros(4, dtype), jnp.ones(n_rotors, dtype), jnp.zeros((), bool)
         )
-        return (new_state, dryden, k + 1), sample
+        return (new_state, dryden, k + 1), row
 
     n = commands.shape[0]
-    blocks = jax.vmap(lambda i: jnp.stack(_block_noise(key_noise, i, dtype)))(
+    blocks = jax.vmap(lambda i: jnp.stack(block_noise(key_noise, i, dtype)))(
         jnp.arange(-(-n // NOISE_BLOCK), dtype=jnp.int32)
     )  # (blocks, channels, NOISE_BLOCK): the closed loop's noise for the same key
     rows = jnp.moveaxis(blocks, 1, 0).reshape(N_NOISE, -1)[:, :n]

@@ -121,11 +121,14 @@ class Scenario:
         )
 
 
-def default_windows(faults: Faults, duration: float) -> np.ndarray:
-    """[0, fault onsets within the flight (sorted), duration]."""
+def default_windows(faults: Faults, duration: float, start: float = 0.0) -> np.ndarray:
+    """The one rule for metric windows: [start, fault onsets after it within the flight
+    (sorted), duration] — a nominal window, then one window after each fault. ``start`` skips
+    a take-off (the paper's flight: 6 s); it falls back to 0 if the flight is not longer."""
+    start = start if start < duration else 0.0
     onsets = np.sort(np.asarray(faults.onset, dtype=float).ravel())
-    onsets = onsets[(onsets > 0) & (onsets < duration)]
-    return np.concatenate([[0.0], onsets, [duration]])
+    onsets = np.unique(onsets[(onsets > start) & (onsets < duration)])
+    return np.concatenate([[start], onsets, [duration]])
 
 
 def flown_vehicle(vehicle: VehicleParams, scenario: Scenario) -> VehicleParams:

@@ -185,3 +185,13 @@ def test_windows_after_a_crash_are_null_not_perfect():
     assert d["crash_reason"] == "tilt"
     assert [w["status"] for w in d["windows"]] == ["flown", "crashed", "after_crash"]
     assert d["windows"][2]["roll_rms_deg"] is None and d["windows"][1]["roll_rms_deg"] == 0.0
+
+
+def test_toml_faults_split_the_windows_like_scenario_hover():
+    from hexajax.scenario import default_windows
+
+    cfg = build({"duration": 8.0, "commands": {"times": [0.0]},
+                 "faults": [{"motor": 1, "onset": 4.0}, {"motor": 2, "onset": 2.0}]})  # fmt: skip
+    assert list(cfg.scenario.window_edges) == [0.0, 2.0, 4.0, 8.0]
+    np.testing.assert_array_equal(cfg.scenario.window_edges,
+                                  default_windows(cfg.scenario.faults, 8.0))  # fmt: skip

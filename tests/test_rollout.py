@@ -162,3 +162,25 @@ def test_stack_rejects_members_that_cannot_share_a_compile():
     )
     with pytest.raises(ValueError, match="different array shapes"):
         hj.stack([_scenario(), two_faults])
+
+
+def test_own_loop_over_the_public_step_equals_simulate():
+    """hexajax.step: init/step/finish, driven by a user's own fori_loop, is the rollout."""
+    from hexajax.step import ClosedLoop
+
+    sc = _scenario(duration=0.5)
+    key = jax.random.PRNGKey(3)
+
+    @jax.jit
+    def own(vehicle, controller, scenario, key):
+        loop = ClosedLoop(vehicle, controller, scenario)
+        init_key, noise_key = jax.random.split(key)
+
+        def body(k, state):
+            return loop.step(state, loop.noise(noise_key, k))[0]
+
+        return loop.finish(jax.lax.fori_loop(0, scenario.n_steps, body, loop.init(init_key)))
+
+    mine, ref = own(V, TDC, sc, key), hj.simulate_metrics(V, TDC, sc, key)
+    for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(ref)):
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-9)

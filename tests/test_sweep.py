@@ -17,7 +17,7 @@ from hexajax.sweep import config, plan, runner, sweep
 from hexajax.vehicle import VehicleParams
 
 TINY = {
-    "duration": 1.5,
+    "duration": 2.0,  # the last fault (1 s) is followed by the 1 s a verdict needs
     "fault_spacing": 0.5,
     "chunk_size": 4,
     "controllers": ["pid", "tdc"],
