@@ -15,6 +15,8 @@ pairs of distinct rotors, ``F2:*:0.5`` rotor by rotor at α = 0.5.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import itertools
 import math
 
@@ -90,25 +92,77 @@ def parse(spec: str, n_rotors: int = 6) -> list[dict]:
     return [_one(part, n_rotors) for part in parts]
 
 
+@dataclasses.dataclass(frozen=True)
+class FaultSet:
+    """A fault-set string parsed once: its entries (dicts for ``Faults.make``, without onsets),
+    and what tables, plans and the controllability index ask of it."""
+
+    spec: str
+    n_rotors: int
+    entries: tuple
+
+    @classmethod
+    def parse(cls, spec: str, n_rotors: int = 6) -> FaultSet:
+        """One-line FaultSpecError if ``spec`` cannot be read (cached: parsed once)."""
+        if not isinstance(spec, str):
+            parse(spec, n_rotors)  # raises the FaultSpecError that says so
+        return _parsed(spec, n_rotors)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    @property
+    def rotors(self) -> tuple[int, ...]:
+        """The (1-based) rotors it touches, in order."""
+        return tuple(e["motor"] for e in self.entries)
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """F1..F4 of each fault, in order."""
+        return tuple("F4" if e["reversed"] else "F3" if e["offset"] < 0
+                     else "F1" if e["alpha"] == 0 else "F2" for e in self.entries)  # fmt: skip
+
+    @property
+    def fault_class(self) -> str:
+        """'none', or the kinds with counts, e.g. '1×F1', '2×F1', '1×F1+1×F2'."""
+        kinds = self.kinds
+        if not kinds:
+            return NONE
+        return "+".join(f"{kinds.count(k)}×{k}" for k in sorted(set(kinds)))
+
+    def to_faults(self, onset: float, spacing: float = 1.0, size: int | None = None) -> Faults:
+        """``Faults`` with the k-th fault at ``onset + k·spacing``, padded with inactive
+        entries to ``size`` (so that sets of different lengths share an ensemble)."""
+        entries = [dict(e, onset=onset + k * spacing) for k, e in enumerate(self.entries)]
+        size = max(size or 0, len(entries), 1)
+        entries += [dict(motor=1, onset=math.inf)] * (size - len(entries))
+        return Faults.make(entries)
+
+    def final_health(self) -> np.ndarray:
+        """Rotor thrust capacity η (fraction of the healthy maximum) once every fault has fully
+        developed, for the controllability index. A reversed rotor (F4) counts as η = 0: the
+        index does not model negative thrust, so for F4 it is an optimistic bound."""
+        eta = np.ones(self.n_rotors)
+        for e in self.entries:
+            i = e["motor"] - 1
+            eta[i] = 0.0 if e["reversed"] else max(eta[i] * e["alpha"] + e["offset"], 0.0)
+        return eta
+
+
+@functools.lru_cache(maxsize=4096)
+def _parsed(spec, n_rotors) -> FaultSet:
+    return FaultSet(spec.strip(), n_rotors, tuple(parse(spec, n_rotors)))
+
+
 def to_faults(spec: str, onset: float, spacing: float = 1.0, size: int | None = None,
               n_rotors: int = 6) -> Faults:  # fmt: skip
-    """``Faults`` of a fault-set string, the k-th fault at ``onset + k·spacing``; padded with
-    inactive entries to ``size`` entries (so that sets of different lengths share an ensemble)."""
-    entries = [dict(e, onset=onset + k * spacing) for k, e in enumerate(parse(spec, n_rotors))]
-    size = max(size or 0, len(entries), 1)
-    entries += [dict(motor=1, onset=math.inf)] * (size - len(entries))
-    return Faults.make(entries)
+    """``FaultSet.to_faults`` of a fault-set string."""
+    return FaultSet.parse(spec, n_rotors).to_faults(onset, spacing, size)
 
 
 def final_health(spec: str, n_rotors: int = 6) -> np.ndarray:
-    """Rotor thrust capacity η (fraction of the healthy maximum) once every fault has fully
-    developed, for the controllability index. A reversed rotor (F4) counts as η = 0: the index
-    does not model negative thrust, so for F4 it is an optimistic bound."""
-    eta = np.ones(n_rotors)
-    for e in parse(spec, n_rotors):
-        i = e["motor"] - 1
-        eta[i] = 0.0 if e["reversed"] else max(eta[i] * e["alpha"] + e["offset"], 0.0)
-    return eta
+    """``FaultSet.final_health`` of a fault-set string."""
+    return FaultSet.parse(spec, n_rotors).final_health()
 
 
 def single(kind: str = "F1", n_rotors: int = 6, value: float | None = None) -> list[str]:
@@ -124,7 +178,7 @@ def double(kind: str = "F1", n_rotors: int = 6) -> list[str]:
 
 def rotors(spec: str, n_rotors: int = 6) -> tuple[int, ...]:
     """The (1-based) rotors a fault set touches, in order."""
-    return tuple(e["motor"] for e in parse(spec, n_rotors))
+    return FaultSet.parse(spec, n_rotors).rotors
 
 
 def expand(pattern: str, n_rotors: int = 6) -> list[str]:

@@ -1,4 +1,5 @@
-"""Scenario ensembles for tuning: fault sets × onset times × wind levels × seeds × mass/inertia.
+"""Scenario ensembles for tuning: fault sets × onset times × wind levels × seeds × mass/inertia,
+built by the shared ensemble layer (``hexajax.ensemble``).
 
 Every member flies the same manoeuvre from hover at 10 m (attitude steps before and after the
 faults, so the cost rewards both command tracking and fault rejection) and has its own fixed
@@ -9,21 +10,17 @@ Metric windows are [0, first onset, duration]: index 1 is before the faults, ind
 from __future__ import annotations
 
 import dataclasses
-import itertools
 
-import jax
 import numpy as np
 
-from hexajax import fault_sets
-from hexajax.dynamics import initial_state
-from hexajax.rollout import stack
-from hexajax.scenario import CommandSchedule, Scenario
+from hexajax import ensemble
+from hexajax.ensemble import Ensemble
 from hexajax.vehicle import VehicleParams
-from hexajax.wind import Wind
 
-ALTITUDE = 10.0  # [m]
 SPLITS = ("train", "validation", "test")
 SPLIT_SEED_STRIDE = 1_000_003  # keys of different splits never coincide
+
+__all__ = ["SPLITS", "Ensemble", "Flight", "SplitSpec", "build"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,53 +52,24 @@ class Flight:
     gust_delay: float = 0.5  # [s] gust onset after the first fault
     gust_duration: float = 1.0  # [s]
 
-
-@dataclasses.dataclass(frozen=True)
-class Ensemble:
-    """A stacked scenario batch, its (N, 2) keys and one label dict per member."""
-
-    scenario: Scenario
-    keys: np.ndarray
-    labels: list
-
-    @property
-    def size(self) -> int:
-        return len(self.labels)
+    def shared(self) -> ensemble.Flight:
+        return ensemble.Flight(duration=self.duration, dt=self.dt,
+                               fault_spacing=self.fault_spacing, manoeuvre="steps",
+                               gust_delay=self.gust_delay, gust_duration=self.gust_duration,
+                               gust_lateral=tuple(self.gust_amplitude[1:]))  # fmt: skip
 
 
 def build(
     spec: SplitSpec, flight: Flight, vehicle: VehicleParams, seed: int, split: str
 ) -> Ensemble:
     """All members of one split. Keys: fold_in(PRNGKey(seed), split offset + member index)."""
-    size = max(len(fault_sets.parse(f, vehicle.n_rotors)) for f in spec.faults)
-    commands = CommandSchedule.step_manoeuvre(flight.duration, ALTITUDE)
-    initial = initial_state(vehicle, position=(0.0, 0.0, ALTITUDE))
-    scenarios, labels = [], []
-    cases = itertools.product(spec.faults, spec.onsets, spec.turbulence, range(spec.seeds),
-                              spec.mass_scale, spec.inertia_scale)  # fmt: skip
-    for fault, onset, w20, s, mass, inertia in cases:
-        wind = Wind(
-            shear_w20=flight.shear_w20,
-            gust_amplitude=np.array(flight.gust_amplitude, dtype=float),
-            gust_onset=onset + flight.gust_delay,
-            gust_duration=flight.gust_duration,
-            turbulence_w20=w20,
-        )
-        scenarios.append(Scenario(
-            commands=commands,
-            faults=fault_sets.to_faults(fault, onset, flight.fault_spacing, size,
-                                        vehicle.n_rotors),
-            wind=wind,
-            initial=initial,
-            window_edges=np.array([0.0, onset, flight.duration]),
-            mass_scale=mass,
-            inertia_scale=np.full(3, inertia),
-            duration=flight.duration,
-            dt=flight.dt,
-        ))  # fmt: skip
-        labels.append(dict(split=split, faults=fault, onset=onset, turbulence_w20=w20, seed=s,
-                           mass_scale=mass, inertia_scale=inertia))  # fmt: skip
-    offset = SPLITS.index(split) * SPLIT_SEED_STRIDE
-    base = jax.random.PRNGKey(seed)
-    keys = np.stack([np.asarray(jax.random.fold_in(base, offset + i)) for i in range(len(labels))])
-    return Ensemble(stack(scenarios), keys, labels)
+    axes = [("faults", list(spec.faults)), ("onset_s", list(spec.onsets)),
+            ("turbulence_w20", list(spec.turbulence)), ("gust_m_s", [flight.gust_amplitude[0]]),
+            ("shear_w20", [flight.shear_w20]), ("seed", list(range(spec.seeds))),
+            ("mass_scale", list(spec.mass_scale)),
+            ("inertia_scale", list(spec.inertia_scale))]  # fmt: skip
+    rows = ensemble.product_rows(axes)
+    rows.insert(0, "split", split)
+    stream = SPLITS.index(split) * SPLIT_SEED_STRIDE
+    keys = ensemble.keys(seed, np.arange(len(rows)), stream)
+    return ensemble.build(flight.shared(), vehicle, rows, keys)

@@ -24,12 +24,13 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import ensemble_rollout
 
 CRASH_SOFT_DEG = 45.0
 CRASH_SOFT_WIDTH_DEG = 5.0
-PRE, POST = 1, 2  # metric windows of the tuning ensembles
+PRE, POST = PRE_FAULT, POST_FAULT  # metric windows of the ensembles (hexajax.ensemble)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -103,7 +103,7 @@ def before_after(problem, z_start, z_tuned, index: int):
             ax.set_ylabel(f"{name} [deg]")
             plotting._mark(ax, onsets)
         axes[0].legend(ncol=3)
-        axes[0].set_title(f"held-out test case: {label['faults']}, onset {label['onset']:g} s, "
+        axes[0].set_title(f"held-out test case: {label['faults']}, onset {label['onset_s']:g} s, "
                           f"W20 = {label['turbulence_w20']:.1f} m/s")  # fmt: skip
         axes[-1].set_xlabel("time [s]")
         fig.tight_layout()

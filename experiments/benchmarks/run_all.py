@@ -128,9 +128,10 @@ def _gradient_problem(n, steps, remat):
     scenario = dataclasses.replace(scenario, window_edges=[0.0, duration / 3, duration])
     import jax
     import numpy as np
+    import pandas as pd
 
     keys = np.asarray(jax.random.split(jax.random.PRNGKey(0), n))
-    ens = Ensemble(hj.stack([scenario] * n), keys, [{}] * n)
+    ens = Ensemble(hj.stack([scenario] * n), keys, pd.DataFrame(index=range(n)))
     space = GainSpace.for_vehicle(vehicle)
     obj = Objective(space, hj.TDC.paper(vehicle), vehicle, ens, remat=remat)
     return obj, space.from_gains(obj.controller.gains)

@@ -20,6 +20,7 @@ import pandas as pd
 
 from hexajax import interrupt, memory, rundir, sharding
 from hexajax.control import PID, TDC
+from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.errors import ConfigError
 from hexajax.gains_file import read as read_gains
 from hexajax.io import write_json, write_table
@@ -30,7 +31,6 @@ from hexajax.userfiles import load_json
 
 CHUNKS = "chunks"
 MANIFEST = "sweep.json"
-POST = 2  # metric window after the first fault
 BYTES_PER_MEMBER = 256 * 1024  # generous: XLA temporaries of one step, noise block, metrics
 MIN_CHUNK, MAX_CHUNK = 256, 8192
 
@@ -63,12 +63,13 @@ def controller_of(spec, vehicle):
 
 def metric_columns(m: Metrics) -> dict:
     """Per-member columns (window after the first fault, plus flight-level flags)."""
-    post = {k: getattr(m, k)[:, POST] for k in (
+    post = {k: getattr(m, k)[:, POST_FAULT] for k in (
         "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg", "tracking_cost",
         "altitude_rms_m", "altitude_max_dev_m", "recovery_time_s")}  # fmt: skip
     return dict(
         crashed=m.crashed, crash_time_s=m.crash_time_s, crash_reason=m.crash_reason, **post,
-        pre_fault_roll_rms_deg=m.roll_rms_deg[:, 1], pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, 1],
+        pre_fault_roll_rms_deg=m.roll_rms_deg[:, PRE_FAULT],
+        pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, PRE_FAULT],
         control_effort=m.control_effort[:, 0], saturated_fraction=m.saturated_fraction[:, 0],
         yaw_rate_final=m.yaw_rate_final,
     )  # fmt: skip
