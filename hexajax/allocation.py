@@ -13,9 +13,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass, static_field
 from hexajax.fusion import share
 from hexajax.numerics import safe_divide, safe_sqrt
+from hexajax.pytree import pytree_dataclass, static_field
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from hexajax import vec
-from hexajax._pytree import pytree_dataclass
 from hexajax.fusion import share
+from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import euler_to_quat
 from hexajax.vehicle import VehicleParams
 

@@ -21,8 +21,8 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.numerics import safe_sqrt
+from hexajax.pytree import pytree_dataclass
 
 ABRUPT = math.inf
 INCIPIENT_RATE = 0.5  # [1/s] evolution rate of the paper's incipient fault

@@ -14,9 +14,9 @@ import math
 
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
+from hexajax.pytree import pytree_dataclass
 
 RAD2DEG = 180.0 / math.pi
 TILT_LIMIT_DEG = 60.0

@@ -15,11 +15,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
 from hexajax.integrators import get_integrator
 from hexajax.metrics import Metrics
+from hexajax.pytree import pytree_dataclass
 from hexajax.scenario import Scenario
 from hexajax.step import NOISE_BLOCK, ClosedLoop, block_noise, sample, turbulent_wind
 from hexajax.vehicle import VehicleParams

@@ -8,10 +8,10 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass, static_field
 from hexajax.control.loop import Command
 from hexajax.dynamics import State, initial_state
 from hexajax.faults import Faults
+from hexajax.pytree import pytree_dataclass, static_field
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 

@@ -19,7 +19,6 @@ import jax
 import jax.numpy as jnp
 
 from hexajax import vec
-from hexajax._pytree import pytree_dataclass
 from hexajax.allocation import Allocator
 from hexajax.control.loop import control_step, init_memory
 from hexajax.control.measurement import measure
@@ -35,6 +34,7 @@ from hexajax.metrics import (
     finalize,
     init_accumulator,
 )
+from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import quat_to_euler
 from hexajax.scenario import Scenario, flown_vehicle
 from hexajax.vehicle import VehicleParams

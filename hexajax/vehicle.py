@@ -7,8 +7,8 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.layout import custom_layout, layout
+from hexajax.pytree import pytree_dataclass
 
 
 @pytree_dataclass

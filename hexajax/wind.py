@@ -19,7 +19,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass
+from hexajax.pytree import pytree_dataclass
 
 FT = 0.3048  # [m]
 KNOT = 0.514444  # [m/s]

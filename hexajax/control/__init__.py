@@ -3,6 +3,8 @@
 from hexajax.control.loop import control_step, init_memory
 from hexajax.control.outer import OuterGains
 from hexajax.control.pid import PID, PIDGains
+from hexajax.control.protocol import AttitudeController, NoCoefficients
 from hexajax.control.tdc import TDC, TDCGains
 
-__all__ = ["OuterGains", "PID", "PIDGains", "TDC", "TDCGains", "control_step", "init_memory"]
+__all__ = ["AttitudeController", "NoCoefficients", "OuterGains", "PID", "PIDGains", "TDC",
+           "TDCGains", "control_step", "init_memory"]  # fmt: skip

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.allocation import Allocator, allocate_components
 from hexajax.control.measurement import Command, Measurement
 from hexajax.control.outer import OuterMemory, heave_yaw, init_outer
 from hexajax.fusion import share
+from hexajax.pytree import pytree_dataclass
 from hexajax.vehicle import VehicleParams
 
 __all__ = ["ControllerMemory", "control_step", "init_memory"]
@@ -36,19 +36,20 @@ def control_step(
 ):
     """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag).
 
-    ``coeffs`` is ``controller.prepare(model, dt)``, computed once per rollout.
+    ``controller`` follows ``hexajax.control.protocol.AttitudeController``; ``coeffs`` is
+    ``controller.prepare(model, dt)``, computed once per rollout. A controller with its own
+    ``heave_yaw(memory, meas, cmd, model, dt) -> (memory, thrust, yaw moment)`` replaces the
+    shared PI heave/yaw loops (``hexajax.control.outer``).
     """
     att_mem, moments = controller.attitude(mem.attitude, coeffs, meas, cmd, dt)
-    outer_mem, thrust, yaw_moment = heave_yaw(
-        controller.gains.outer,
-        mem.outer,
-        meas,
-        cmd,
-        model.mass,
-        model.gravity,
-        model.inertia[2],
-        dt,
-    )
+    own_outer = getattr(controller, "heave_yaw", None)
+    if own_outer is not None:
+        outer_mem, thrust, yaw_moment = own_outer(mem.outer, meas, cmd, model, dt)
+    else:
+        outer_mem, thrust, yaw_moment = heave_yaw(
+            controller.gains.outer, mem.outer, meas, cmd, model.mass, model.gravity,
+            model.inertia[2], dt,
+        )  # fmt: skip
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
     rotor_cmd, saturated = allocate_components(alloc, thrust, moments[0], moments[1], yaw_moment)

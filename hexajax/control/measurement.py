@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.dynamics import Body
 from hexajax.fusion import share
+from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import euler_components, euler_rate_components
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hexajax._pytree import pytree_dataclass
+from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import wrap_angle
 
 

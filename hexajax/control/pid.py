@@ -14,9 +14,10 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
+from hexajax.control.protocol import NoCoefficients
+from hexajax.pytree import pytree_dataclass
 from hexajax.vehicle import VehicleParams
 
 
@@ -57,11 +58,11 @@ class PID:
     def init_memory(self, meas, cmd) -> PIDMemory:
         return PIDMemory(jnp.zeros_like(roll_pitch(meas.euler)))
 
-    def prepare(self, model: VehicleParams, dt) -> dict:
+    def prepare(self, model: VehicleParams, dt) -> NoCoefficients:
         del model, dt
-        return {}
+        return NoCoefficients()
 
-    def attitude(self, mem: PIDMemory, coeffs: dict, meas, cmd, dt):
+    def attitude(self, mem: PIDMemory, coeffs: NoCoefficients, meas, cmd, dt):
         g = self.gains
         error = jnp.stack([cmd.roll, cmd.pitch]) - roll_pitch(meas.euler)
         integral = mem.integral + error * dt

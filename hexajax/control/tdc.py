@@ -28,9 +28,9 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax._pytree import pytree_dataclass, static_field
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
+from hexajax.pytree import pytree_dataclass, static_field
 from hexajax.vehicle import VehicleParams
 
 DELAYED_INPUTS = ("command", "actuator_model")
@@ -58,6 +58,15 @@ class TDCGains:
             b_hat_inv=np.asarray(vehicle.inertia)[:2].copy(),
             tau=np.array([5.0, 5.0]),
         )
+
+
+@pytree_dataclass
+class TDCCoefficients:
+    """Per-rollout constants of the TDC law (``TDC.prepare``): first-order filter gains."""
+
+    command: jnp.ndarray  # command pre-filter, 1 − exp(−τ dt) (2,)
+    rate: jnp.ndarray  # rate filter before the finite difference (1: no filter)
+    lag: jnp.ndarray  # actuator model, 1 − exp(−ω_motor dt)
 
 
 @pytree_dataclass
@@ -93,33 +102,33 @@ class TDC:
         zeros = jnp.zeros_like(angles)
         return TDCMemory(angles, roll_pitch(meas.euler_rate), zeros, zeros, zeros)
 
-    def prepare(self, model: VehicleParams, dt) -> dict:
+    def prepare(self, model: VehicleParams, dt) -> TDCCoefficients:
         """Filter coefficients of one rollout, computed once before the scan."""
         g = self.gains
-        return dict(
+        return TDCCoefficients(
             command=1.0 - jnp.exp(-jnp.asarray(g.tau) * dt),
             rate=1.0 - jnp.exp(-g.accel_filter_bandwidth * dt) if self.accel_filter else 1.0,
             lag=1.0 - jnp.exp(-model.motor_bandwidth * dt),
         )
 
-    def attitude(self, mem: TDCMemory, coeffs: dict, meas, cmd, dt):
+    def attitude(self, mem: TDCMemory, coeffs: TDCCoefficients, meas, cmd, dt):
         """Roll/pitch moment demand (2,) [N m]; returns (memory, demand).
 
         ``coeffs`` is ``self.prepare(model, dt)``.
         """
         g = self.gains
         target = jnp.stack([cmd.roll, cmd.pitch])
-        command = mem.command + coeffs["command"] * (target - mem.command)
+        command = mem.command + coeffs.command * (target - mem.command)
         angle, rate = roll_pitch(meas.euler), roll_pitch(meas.euler_rate)
 
-        beta = coeffs["rate"]
+        beta = coeffs.rate
         rate_f = mem.rate + beta * (rate - mem.rate)
         accel = (rate_f - mem.rate) / dt
 
         if self.delayed_input == "command":
             u_model, u_sync, u_ref = mem.u_model, mem.u_sync, mem.u_prev
         else:
-            lag = coeffs["lag"]
+            lag = coeffs.lag
             u_model = mem.u_model + lag * (mem.u_prev - mem.u_model)
             u_sync = mem.u_sync + beta * (u_model - mem.u_sync)
             u_ref = u_sync
