@@ -186,3 +186,53 @@ def test_tuned_gains_file_is_a_controller(reference, tmp_path):
     ref_tdc = whole[whole["controller"] == "tdc"].reset_index(drop=True)
     np.testing.assert_allclose(paper["roll_rms_deg"], ref_tdc["roll_rms_deg"], rtol=1e-12)
     assert not np.allclose(tuned["pitch_rms_deg"], paper["pitch_rms_deg"])
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _processes(out, resume=False):
+    """Two processes of one sweep (jax.distributed on localhost, gloo CPU collectives)."""
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               XLA_FLAGS="--xla_force_host_platform_device_count=1")  # fmt: skip
+    port, extra = _free_port(), ["--resume"] if resume else []
+    argv = [sys.executable, str(root / "tests" / "multiprocess_sweep.py"), "2"]
+    return [subprocess.Popen([*argv, str(i), str(port), str(out), json.dumps(TINY), *extra],
+                             env=env, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True) for i in range(2)]  # fmt: skip
+
+
+def test_two_processes_equal_one_and_resume_after_one_is_killed(reference, tmp_path):
+    import time
+
+    cfg, whole = reference
+    out = tmp_path / "mp"
+    procs = _processes(out)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not list((out / runner.CHUNKS).glob("chunk-*")):
+        assert all(p.poll() is None for p in procs), [p.communicate() for p in procs]
+        time.sleep(0.2)
+    procs[1].kill()  # one host dies; the other is left waiting for its peer
+    try:
+        procs[0].wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        procs[0].kill()
+    for p in procs:
+        p.communicate()
+    written = len(list((out / runner.CHUNKS).glob("chunk-*.parquet")))
+    assert 1 <= written < 6
+    procs = _processes(out, resume=True)
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err[-2000:]
+    table = pd.read_parquet(out.with_suffix(".parquet"))
+    numeric = whole.select_dtypes("number").columns
+    pd.testing.assert_frame_equal(table.drop(columns=numeric), whole.drop(columns=numeric))
+    np.testing.assert_allclose(table[numeric].to_numpy(float), whole[numeric].to_numpy(float),
+                               rtol=1e-9, atol=1e-12)  # fmt: skip

@@ -164,6 +164,19 @@ def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
     return done
 
 
+def _agreed_done_chunks(out, plan, chunks, lead) -> set[int]:
+    """The finished chunks as process 0 sees them, the same in every process (their chunk
+    calls are collective: a process that skipped a different chunk would wait forever)."""
+    done = done_chunks(out, plan, chunks) if lead else set()
+    if jax.process_count() == 1:
+        return done
+    from jax.experimental import multihost_utils
+
+    mask = np.zeros(len(chunks), np.int32)
+    mask[sorted(done)] = 1
+    return set(np.flatnonzero(multihost_utils.broadcast_one_to_all(mask)).tolist())
+
+
 def run_chunk(cfg, vehicle, plan, positions, size, controller, shard):
     """Metrics columns of the rows at ``positions`` (padded to ``size`` for the call)."""
     padded = np.concatenate([positions, np.full(size - len(positions), positions[-1])])
@@ -206,8 +219,7 @@ def _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_aft
     from tqdm.auto import tqdm
 
     controllers = {c.name: controller_of(c, vehicle) for c in cfg.controllers}
-    # decided once, so that every process runs the same chunks (their calls are collective)
-    done = done_chunks(out, plan, chunks)
+    done = _agreed_done_chunks(out, plan, chunks, lead)
     bar = tqdm(total=len(plan), initial=sum(len(chunks[i]) for i in done), unit="member",
                desc="sweep", disable=not (progress and lead), dynamic_ncols=True)  # fmt: skip
     new = 0
