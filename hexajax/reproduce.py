@@ -112,7 +112,7 @@ def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
         claim="2. Once the F1 fault occurs the PID fails: attitude diverges, altitude drops",
         measured=(f"PID (calm) after 10 s: max abs. error roll {_fmt(f1['roll_max_abs_deg'])}°, "
                   f"pitch {_fmt(f1['pitch_max_abs_deg'])}°, altitude deviation "
-                  f"{_fmt(f1['altitude_max_dev_m'], ' m')}; crash (tilt > 60° or ground) at "
+                  f"{_fmt(f1['altitude_max_dev_m'], ' m')}; crash ({pid['crash_reason']}) at "
                   f"{_fmt(pid['crash_time_s'], ' s')}"),
         held=bool(lost),
     ))  # fmt: skip

@@ -62,6 +62,15 @@ class Scenario:
     duration: float = static_field(default=10.0)  # [s]
     dt: float = static_field(default=0.01)  # [s], also the TDC delay L
 
+    def __post_init__(self):
+        # The static fields only (leaves may be tracers): the invariants the rollout relies on.
+        if not (self.dt > 0 and self.duration > 0):
+            raise ValueError(f"Scenario: duration and dt must be > 0, got {self.duration}, "
+                             f"{self.dt}")  # fmt: skip
+        if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
+            raise ValueError(f"Scenario: duration {self.duration} s is not a whole number of "
+                             f"steps of dt = {self.dt} s")  # fmt: skip
+
     @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.dt))

@@ -184,3 +184,8 @@ def test_own_loop_over_the_public_step_equals_simulate():
     mine, ref = own(V, TDC, sc, key), hj.simulate_metrics(V, TDC, sc, key)
     for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(ref)):
         np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-9)
+
+
+def test_scenario_refuses_a_duration_that_is_not_whole_steps():
+    with pytest.raises(ValueError, match="whole number of steps"):
+        hj.Scenario.hover(V, duration=1.005)
