@@ -13,10 +13,12 @@ import time
 import warnings
 from pathlib import Path
 
-from hexajax import interrupt, io, rundir
-from hexajax.config import build, load, vehicle_table
+# Only light modules here: the console script installs its signal handlers before jax loads.
+from hexajax import interrupt, rundir
 from hexajax.errors import ConfigError
-from hexajax.schema import SEED_MAX
+from hexajax.userfiles import load_toml as load
+
+SEED_MAX = 2**31 - 1  # = hexajax.schema.SEED_MAX (not imported: it would load jax)
 
 WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
 
@@ -26,20 +28,30 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _default_out(command: str) -> Path:
+def _out(args, command: str) -> Path:
+    """``--out`` (an empty one is refused by rundir.check_out), default runs/COMMAND-<time>."""
+    if args.out is not None:
+        return Path(args.out) if args.out.strip() else args.out
     return Path("runs") / f"{command}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+
+
+def _inputs(args) -> list:
+    """The files a run reads, which --force must never delete."""
+    return [getattr(args, name, None) for name in ("config", "gains")]
 
 
 def _simulate(args) -> int:
     import jax
 
-    from hexajax import plotting
+    from hexajax import io, plotting
+    from hexajax.config import build, vehicle_table
     from hexajax.rollout import simulate
 
     cfg = build(load(args.config) if args.config else {}, args.controller, args.duration)
+    _check_trajectory_size(cfg)
     if args.gains:
         cfg = _with_gains(cfg, args.gains)
-    out = Path(args.out) if args.out else _default_out("simulate")
+    out = _out(args, "simulate")
     suffix = ".parquet" if args.format == "parquet" else ".csv"
     if args.format == "parquet":
         try:
@@ -48,7 +60,7 @@ def _simulate(args) -> int:
             raise ConfigError(
                 "--format: parquet needs pyarrow (pip install 'hexajax[parquet]')"
             ) from None
-    with rundir.staged(out, force=args.force, command="simulate") as tmp:
+    with rundir.staged(out, force=args.force, command="simulate", inputs=_inputs(args)) as tmp:
         start = time.perf_counter()
         what = (
             f"{cfg.controller.kind}, {cfg.scenario.duration:g} s flight, dt = {cfg.scenario.dt:g} s"
@@ -83,6 +95,20 @@ def _simulate(args) -> int:
     return 0
 
 
+SAMPLE_BYTES = 45 * 8  # one recorded step in the scan (every step, before decimation)
+ROW_BYTES = 60 * 8 * 4  # one table row: the frame, its CSV text and the copies on the way
+
+
+def _check_trajectory_size(cfg) -> None:
+    """Refuse, before compiling, a flight whose recorded trajectory would not fit in memory."""
+    from hexajax import memory
+
+    steps = cfg.scenario.n_steps
+    need = steps * SAMPLE_BYTES + (steps // cfg.decimation) * ROW_BYTES
+    memory.require(need, f"the trajectory of {steps:,} steps (use a larger dt or decimation)",
+                   "duration", have=memory.host())  # fmt: skip
+
+
 def _with_gains(cfg, path):
     """The config with its TDC gains replaced by those of a gains.json."""
     import dataclasses
@@ -97,13 +123,14 @@ def _with_gains(cfg, path):
 
 def _reproduce(args) -> int:
     from hexajax import gains_file
+    from hexajax.config import build
     from hexajax.control import TDC
     from hexajax.reproduce import reproduce, verdict
 
     build({}, duration=args.duration)  # the same duration rules as simulate (whole steps)
     vehicle = _config_vehicle(args)
-    out = Path(args.out) if args.out else _default_out("reproduce")
-    rundir.check_out(out, force=args.force)
+    out = _out(args, "reproduce")
+    rundir.check_out(out, force=args.force, inputs=_inputs(args))
     tdc = None
     if args.gains:
         paper = TDC.paper(vehicle)
@@ -111,7 +138,7 @@ def _reproduce(args) -> int:
     print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
           flush=True)  # fmt: skip
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
-                     vehicle=vehicle)  # fmt: skip
+                     vehicle=vehicle, inputs=_inputs(args))  # fmt: skip
     for row in rows:
         print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
@@ -144,8 +171,8 @@ def _tune(args) -> int:
         _check_seed(args.seed)
         raw = load(args.config) if args.config else {}
         cfg = tune_config.build(raw, args.preset, args.method, args.seed)
-    out = Path(args.out) if args.out else _default_out("tune")
-    prepare_output(out, args.resume, args.force, create=False)
+    out = _out(args, "tune")
+    prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
     what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
 
@@ -181,8 +208,10 @@ def _sweep(args) -> int:
     if args.config:
         raw, base = load(args.config), Path(args.config).resolve().parent
     cfg = sweep_config.build(raw, args.preset, base_dir=base)
-    out = Path(args.out) if args.out else _default_out("sweep")
-    rundir.check_out(out, force=args.force, resume=args.resume, resumable=True)
+    out = _out(args, "sweep")
+    gains = [c.gains_file for c in cfg.controllers if c.gains_file]
+    rundir.check_out(out, force=args.force, resume=args.resume, resumable=True,
+                     inputs=_inputs(args) + gains)  # fmt: skip
     if args.resume:
         runner.read_manifest(out)
     print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
@@ -358,6 +387,7 @@ def main(argv=None) -> int:
             f"hexajax {args.command}: warning: {message}", file=sys.stderr
         )  # fmt: skip
         try:
+            interrupt.check()  # a signal while starting up
             return args.run(args)
         except ConfigError as e:
             print(f"hexajax {args.command}: error: {_one_line(e)}", file=sys.stderr)
@@ -373,11 +403,13 @@ def main(argv=None) -> int:
 
 
 def entry() -> int:
-    """The ``hexajax`` console script: ``main`` on one CPU device per core. An interrupted run
-    ends with ``os._exit``: interpreter shutdown with XLA's threads still running is what
-    turned Ctrl-C into a segmentation fault."""
-    _one_cpu_device_per_core()
-    code = main()
+    """The ``hexajax`` console script: ``main`` on one CPU device per core. Signal handlers go
+    in first (a Ctrl-C while jax loads is honoured, not swallowed by a gc callback); an
+    interrupted run ends with ``os._exit``: interpreter shutdown with XLA's threads still
+    running is what turned Ctrl-C into a segmentation fault."""
+    with interrupt.handle_signals():
+        _one_cpu_device_per_core()
+        code = main()
     if code > 128:
         sys.stdout.flush()
         sys.stderr.flush()

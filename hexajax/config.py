@@ -77,7 +77,8 @@ def _vehicle_bounds(key) -> tuple[float, float]:
     hi = max(default, 1e-6) * VEHICLE_RANGE
     if key == "rotor_speed_min":
         hi = VehicleParams.rotor_speed_max * VEHICLE_RANGE
-    return (0.0 if key in ZERO_ALLOWED else default / VEHICLE_RANGE), hi
+    lo = 0.0 if key in ZERO_ALLOWED else default / VEHICLE_RANGE
+    return float(f"{lo:.6g}"), float(f"{hi:.6g}")  # 1.53 / 100 is 0.0153, not ...0001
 
 
 VEHICLE_KEYS = set(VEHICLE_SCALARS) | {"layout", "inertia", "drag", "arm_angles_deg",
@@ -108,7 +109,8 @@ def read_vehicle(cfg) -> VehicleParams:
             changes[key] = read_number(t, key, "vehicle.", None, lo, hi)
     if "inertia" in t:
         default = np.asarray(v.inertia)
-        lo, hi = float(default.min()) / VEHICLE_RANGE, float(default.max()) * VEHICLE_RANGE
+        lo = float(f"{default.min() / VEHICLE_RANGE:.6g}")
+        hi = float(f"{default.max() * VEHICLE_RANGE:.6g}")
         changes["inertia"] = read_numbers(t, "inertia", "vehicle.", None, 3, lo, hi)
     v = v.replace(**changes)
     if v.rotor_speed_min >= v.rotor_speed_max:
@@ -117,6 +119,18 @@ def read_vehicle(cfg) -> VehicleParams:
     if not isinstance(drag, bool):
         raise ConfigError(f"vehicle.drag: expected true or false, got {show(drag)}")
     return v if drag else v.without_drag()
+
+
+MOTOR_LAG_STEP_MAX = 2.5  # motor_bandwidth × dt: RK4 is stable on the motor lag below ≈ 2.78
+
+
+def check_resolved(vehicle: VehicleParams, dt: float, path: str = "") -> None:
+    """Refuse a motor lag faster than the integration step resolves (it would diverge)."""
+    product = float(vehicle.motor_bandwidth) * dt
+    if product > MOTOR_LAG_STEP_MAX:
+        raise ConfigError(f"vehicle.motor_bandwidth: {float(vehicle.motor_bandwidth):g} rad/s × "
+                          f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
+                          f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)")  # fmt: skip
 
 
 def vehicle_table(v: VehicleParams) -> dict:
@@ -146,6 +160,9 @@ def vehicle_only(cfg: dict) -> VehicleParams:
 
 
 GAIN_MAX = 1000.0  # any PID or outer-loop gain; a typing error beyond this, not a design
+# Roll/pitch TDC gains, in configs and gains files alike (beyond: a typing error, not a design).
+TDC_GAIN_BOUNDS = {"omega_n": (1e-6, 300.0), "zeta": (1e-6, 50.0), "b_hat_inv": (1e-9, 10.0),
+                   "tau": (1e-6, 1000.0)}  # fmt: skip
 
 
 def _outer(t, path) -> OuterGains:
@@ -162,10 +179,12 @@ def _controller(cfg, kind, vehicle):
         gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
         check_keys(t, gain_keys | outer_keys | {"accel_filter", "delayed_input"}, "tdc.")
         gains = TDCGains(
-            omega_n=read_numbers(t, "omega_n", "tdc.", list(p.omega_n), 2, 1e-6, 300.0),
-            zeta=read_numbers(t, "zeta", "tdc.", list(p.zeta), 2, 1e-6, 50.0),
-            b_hat_inv=read_numbers(t, "b_hat_inv", "tdc.", list(p.b_hat_inv), 2, 1e-9, 10.0),
-            tau=read_numbers(t, "tau", "tdc.", list(p.tau), 2, 1e-6, 1000.0),
+            **{
+                name: read_numbers(
+                    t, name, "tdc.", list(getattr(p, name)), 2, *TDC_GAIN_BOUNDS[name]
+                )
+                for name in TDC_GAIN_BOUNDS
+            },
             accel_filter_bandwidth=read_number(
                 t, "accel_filter_bandwidth", "tdc.", 40.0, 0.0, 1000.0, lo_open=True
             ),  # fmt: skip
@@ -299,6 +318,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     if kind not in CONTROLLERS:
         raise ConfigError(f"controller: unknown {kind!r}; allowed: {', '.join(CONTROLLERS)}")
     vehicle = read_vehicle(cfg)
+    check_resolved(vehicle, dt)
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0

@@ -117,6 +117,13 @@ class FaultSet:
         return tuple(e["motor"] for e in self.entries)
 
     @property
+    def canonical(self) -> str:
+        """The one spelling of this fault set ("f1:01" and "F1:1" are both "F1:1")."""
+        if not self.entries:
+            return NONE
+        return "+".join(_spell(kind, e) for kind, e in zip(self.kinds, self.entries))
+
+    @property
     def kinds(self) -> tuple[str, ...]:
         """F1..F4 of each fault, in order."""
         return tuple("F4" if e["reversed"] else "F3" if e["offset"] < 0
@@ -147,6 +154,12 @@ class FaultSet:
             i = e["motor"] - 1
             eta[i] = 0.0 if e["reversed"] else max(eta[i] * e["alpha"] + e["offset"], 0.0)
         return eta
+
+
+def _spell(kind: str, e: dict) -> str:
+    value = {"F2": f":{e['alpha']:g}", "F3": f":{e['offset']:g}"}.get(kind, "")
+    tail = ":incipient" if e["rate"] == INCIPIENT_RATE else ""
+    return f"{kind}:{e['motor']}{value}{tail}"
 
 
 @functools.lru_cache(maxsize=4096)
@@ -182,11 +195,12 @@ def rotors(spec: str, n_rotors: int = 6) -> tuple[int, ...]:
 
 
 def expand(pattern: str, n_rotors: int = 6) -> list[str]:
-    """The fault sets of a pattern (see the module docstring); a plain fault set is itself.
-    Wildcard faults take distinct rotors, each unordered combination once."""
+    """The fault sets of a pattern (see the module docstring), each in its canonical spelling;
+    a plain fault set is itself. Wildcard faults take distinct rotors; wildcards of the same
+    fault (``F1:*+F1:*``) take each unordered combination once, different ones
+    (``F1:*+F2:*:0.5``) every ordered assignment."""
     if not isinstance(pattern, str) or "*" not in pattern:
-        parse(pattern, n_rotors)  # validates
-        return [pattern.strip()]
+        return [FaultSet.parse(pattern, n_rotors).canonical]
     parts = [p.strip() for p in pattern.split("+")]
     wild, fixed = [], set()
     for i, part in enumerate(parts):
@@ -200,14 +214,17 @@ def expand(pattern: str, n_rotors: int = 6) -> list[str]:
         else:
             fixed.add(_one(part, n_rotors)["motor"])
     free = [r for r in range(1, n_rotors + 1) if r not in fixed]
-    out = []
-    for combo in itertools.combinations(free, len(wild)):
+    out, seen = [], set()
+    for rotors in itertools.permutations(free, len(wild)):
+        # identical wildcard faults are interchangeable: one assignment per rotor multiset
+        key = tuple(sorted((parts[i].upper(), r) for i, r in zip(wild, rotors)))
+        if key in seen:
+            continue
+        seen.add(key)
         filled = list(parts)
-        for i, rotor in zip(wild, combo):
+        for i, rotor in zip(wild, rotors):
             filled[i] = parts[i].replace(":*", f":{rotor}", 1)
-        spec = "+".join(filled)
-        parse(spec, n_rotors)
-        out.append(spec)
+        out.append(FaultSet.parse("+".join(filled), n_rotors).canonical)
     if not out:
         _fail(pattern, f"needs {len(wild)} distinct free rotors of {n_rotors}")
     return out

@@ -85,8 +85,11 @@ def _pair(entry, name: str, what: str) -> np.ndarray:
             v = float(v)
         except OverflowError:
             v = math.inf
-        if not (math.isfinite(v) and v > 0):
-            raise ConfigError(f"{what}: {name}.{axis} must be positive and finite, "
-                              f"got {show(entry.get(axis))}")  # fmt: skip
+        from hexajax.config import TDC_GAIN_BOUNDS
+
+        lo, hi = TDC_GAIN_BOUNDS[name]
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ConfigError(f"{what}: {name}.{axis} must be positive and finite, >= {lo} and "
+                              f"<= {hi}, got {show(entry.get(axis))}")  # fmt: skip
         pair.append(v)
     return np.array(pair)

@@ -17,6 +17,7 @@ import signal
 import sys
 
 _pending: list[int] = []
+_depth = [0]  # nested handle_signals blocks (the console script installs them first)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -50,11 +51,15 @@ def _record(signum, frame):
 
 @contextlib.contextmanager
 def handle_signals(signals=(signal.SIGINT, signal.SIGTERM)):
-    """Within the block, the given signals are recorded instead of raising."""
+    """Within the block, the given signals are recorded instead of raising. Nested blocks keep
+    what the outer one recorded (a Ctrl-C during start-up is honoured by the first check)."""
     previous = {s: signal.signal(s, _record) for s in signals}
-    _pending.clear()
+    if _depth[0] == 0:
+        _pending.clear()
+    _depth[0] += 1
     try:
         yield
     finally:
+        _depth[0] -= 1
         for s, handler in previous.items():
             signal.signal(s, handler)

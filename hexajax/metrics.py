@@ -23,6 +23,7 @@ TILT_LIMIT_DEG = 60.0
 RATE_LIMIT = 100.0  # |body rate| beyond which the state counts as diverged [rad/s]
 SPEED_LIMIT = 100.0  # [m/s]
 AIRBORNE_ALTITUDE = 0.1  # [m] above which "altitude < 0" counts as a crash
+GROUND_TOLERANCE = 0.1  # [m] below the ground a vehicle that never took off may sink (no contact)
 
 
 @pytree_dataclass
@@ -137,7 +138,8 @@ CRASH_REASONS = ("none", "ground", "tilt", "rate_limit", "speed_limit", "non_fin
 def crash_reason(body, airborne, non_finite):
     """Why the flight is over (an index into CRASH_REASONS; 0 = still flying): the integrator
     produced a non-finite state (``non_finite``, carried from the step that did), a body rate
-    or speed beyond its limit (divergence), tilt > 60°, or the ground hit after take-off.
+    or speed beyond its limit (divergence), tilt > 60°, or the ground: hit after take-off, or
+    sunk GROUND_TOLERANCE below it by a vehicle too heavy to take off (there is no contact model).
 
     ``body`` is the component (structure-of-arrays) state of ``hexajax.dynamics.Body``.
     """
@@ -150,7 +152,7 @@ def crash_reason(body, airborne, non_finite):
     for speed in body.velocity:
         speeding = speeding | (jnp.abs(speed) > SPEED_LIMIT)
     tilted = cos_tilt < math.cos(math.radians(TILT_LIMIT_DEG))
-    ground = airborne & (body.position[2] < 0.0)
+    ground = (airborne & (body.position[2] < 0.0)) | (body.position[2] < -GROUND_TOLERANCE)
     reason = jnp.zeros((), jnp.int32)
     for code, hit in ((1, ground), (2, tilted), (4, speeding), (3, too_fast), (5, non_finite)):
         reason = jnp.where(hit, code, reason)  # later entries take precedence

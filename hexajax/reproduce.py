@@ -222,13 +222,13 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
 
 
 def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
-              gains_source=None, vehicle=None) -> list[dict]:  # fmt: skip
+              gains_source=None, vehicle=None, inputs=()) -> list[dict]:  # fmt: skip
     """Fly the four runs and write figures, metrics.json and REPORT.md to ``out``. ``tdc``
     replaces the paper's TDC (e.g. tuned gains read from ``gains_source``); ``vehicle`` the
     default vehicle (recorded in metrics.json)."""
     import time
 
-    with rundir.staged(out, force=force, command="reproduce") as tmp:  # checked before flying
+    with rundir.staged(out, force=force, command="reproduce", inputs=inputs) as tmp:
         start = time.perf_counter()
         trajectories = fly(duration, tdc, vehicle=vehicle)
         jax.block_until_ready(trajectories)

@@ -63,8 +63,12 @@ def _check_creatable(out: Path) -> None:
         raise OutputError(f"--out: cannot create {out}: {ancestor} is not writable")
 
 
-def check_replaceable(out: Path) -> None:
-    """Refuse to let ``--force`` delete anything but a directory that hexajax wrote."""
+def check_replaceable(out: Path, inputs=()) -> None:
+    """Refuse to let ``--force`` delete anything but a directory that hexajax wrote, or one that
+    holds an input of the run (``inputs``: the config, gains files)."""
+    if Path(out).is_symlink():
+        raise OutputError(f"--out: {out} is a symbolic link; --force never replaces one "
+                          "(name the directory itself)")  # fmt: skip
     resolved = Path(out).resolve()
     cwd = Path.cwd().resolve()
     if resolved == cwd or resolved in cwd.parents:
@@ -78,11 +82,19 @@ def check_replaceable(out: Path) -> None:
             f"--out: {out} was not written by hexajax (no {MARKER} marker in it); --force "
             "replaces only hexajax's own output directories: choose another --out"
         )
+    for path in inputs:
+        if path and (resolved == Path(path).resolve() or resolved in Path(path).resolve().parents):
+            raise OutputError(f"--out: {out} holds {path}, an input of this run; --force would "
+                              "delete it")  # fmt: skip
 
 
-def check_out(out, force: bool = False, resume: bool = False, resumable: bool = False) -> Path:
+def check_out(out, force: bool = False, resume: bool = False, resumable: bool = False,
+              inputs=()) -> Path:  # fmt: skip
     """``out`` as a Path if the command may write it as asked; one OutputError line if not.
-    ``resumable``: the command has ``--resume`` (named in the message)."""
+    ``resumable``: the command has ``--resume`` (named in the message); ``inputs``: files the
+    run reads, which ``--force`` must not delete."""
+    if not str(out).strip():
+        raise OutputError("--out: must name a directory, got an empty string")
     out = Path(out)
     _check_name(out)
     if out.exists() or out.is_symlink():
@@ -94,7 +106,7 @@ def check_out(out, force: bool = False, resume: bool = False, resumable: bool = 
             hint = "--resume to continue it, --force to replace it" if resumable else (
                 "--force to replace it")  # fmt: skip
             raise OutputExistsError(f"--out: {out} already exists (use {hint})")
-        check_replaceable(out)
+        check_replaceable(out, inputs)
         return out
     if resume:
         raise OutputError(f"--resume: {out} does not exist")
@@ -147,9 +159,9 @@ def remove_stale_staging(out: Path) -> list[Path]:
 
 
 @contextlib.contextmanager
-def staged(out, force: bool = False, command: str = ""):
+def staged(out, force: bool = False, command: str = "", inputs=()):
     """Yield a fresh hidden directory that becomes ``out`` only if the block succeeds."""
-    out = check_out(out, force=force)
+    out = check_out(out, force=force, inputs=inputs)
     _mkdir(out.parent, parents=True, exist_ok=True)
     remove_stale_staging(out)
     try:
@@ -161,7 +173,7 @@ def staged(out, force: bool = False, command: str = ""):
         _write_marker(tmp, command)
         yield tmp
         if out.exists():
-            check_replaceable(out)  # still ours (it may have appeared while we ran)
+            check_replaceable(out, inputs)  # still ours (it may have appeared while we ran)
             shutil.rmtree(out)
         os.replace(tmp, out)
     except BaseException:
@@ -169,10 +181,10 @@ def staged(out, force: bool = False, command: str = ""):
         raise
 
 
-def fresh(out, force: bool = False, command: str = "") -> Path:
+def fresh(out, force: bool = False, command: str = "", inputs=()) -> Path:
     """Create ``out`` for a resumable job (tune, sweep); an existing one only with ``force``,
     and only if hexajax wrote it."""
-    out = check_out(out, force=force, resumable=True)
+    out = check_out(out, force=force, resumable=True, inputs=inputs)
     if out.exists():
         shutil.rmtree(out)
     _mkdir(out, parents=True)

@@ -174,7 +174,7 @@ class ClosedLoop:
 
         meas = measure(c.body)
         cmd = sc.commands.at(t)
-        memory, rotor_cmd, saturated = control_step(
+        memory, rotor_cmd, saturated, demand_finite = control_step(
             self.controller, self.coeffs, c.memory, meas, cmd, model, self.alloc, dt
         )
         wind, dryden = turbulent_wind(sc.wind, self.frame, c.dryden, noise, t, c.body, dt)
@@ -189,12 +189,13 @@ class ClosedLoop:
         new_body = share(renormalize(self.integrate(deriv, c.body, dt)))
         # A non-finite value never enters the carry (it would poison gradients); the flight is
         # over instead, with its own crash reason at the next step's test.
-        non_finite = jnp.zeros((), bool)
+        non_finite = ~demand_finite
         for leaf in jax.tree.leaves(new_body):
             non_finite = non_finite | ~jnp.isfinite(leaf)
-        new_body = jax.tree.map(
-            lambda new, old: jnp.where(jnp.isfinite(new), new, old), new_body, c.body
-        )
+        new_body, memory = jax.tree.map(
+            lambda new, old: jnp.where(jnp.isfinite(new), new, old), (new_body, memory),
+            (c.body, c.memory),
+        )  # fmt: skip
         effort = sum(u * u for u in rotor_cmd) / (n_rotors * model.rotor_speed_max**2)
         acc = accumulate(
             c.acc, t, dt, meas, cmd, effort, saturated, sc.recovery_band_deg, sc.recovery_hold_s,

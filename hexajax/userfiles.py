@@ -9,6 +9,7 @@ traceback.
 from __future__ import annotations
 
 import json
+import stat
 import sys
 from pathlib import Path
 
@@ -28,6 +29,9 @@ def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
     try:
         if path.is_dir():
             raise ConfigError(f"{what}: {path} is a directory, not a file")
+        if path.exists() and not stat.S_ISREG(path.stat().st_mode):
+            # a FIFO or device would block the read (and with it Ctrl-C) forever
+            raise ConfigError(f"{what}: {path} is not a regular file")
         with open(path, "rb") as f:
             data = f.read(max_bytes + 1)
     except FileNotFoundError:

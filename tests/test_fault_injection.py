@@ -56,6 +56,13 @@ class Case:
     needs_non_root: bool = False  # permission checks that root bypasses
 
 
+FIFO = ("fifo",)  # a named pipe: reading it would block forever
+
+
+def _link(target: str) -> tuple:
+    return ("symlink", target)
+
+
 def _gains(tuned) -> str:
     return json.dumps({"controller": "tdc", "tuned": tuned})
 
@@ -296,6 +303,56 @@ CASES = {
             "seeds = 1000\nonsets = [1.0]\nturbulence = ['light']"
         },
     ),
+    # --- found by an independent hostile review (second round) --------------------------------
+    "gains-omega-1e30": Case(
+        ("simulate", "--gains", "g.json"),
+        "omega_n.roll must be positive",
+        {"g.json": _gains({"omega_n": {"roll": 1e30, "pitch": 1e30}})},
+    ),
+    "gains-b-hat-tiny": Case(
+        ("simulate", "--gains", "g.json"),
+        "b_hat_inv.roll must be",
+        {"g.json": _gains({"b_hat_inv": {"roll": 1e-300, "pitch": 1}})},
+    ),
+    "config-fifo": Case(
+        ("simulate", "--config", "c.toml"), "not a regular file", {"c.toml": FIFO}
+    ),  # fmt: skip
+    "resume-config-fifo": Case(
+        ("tune", "--out", "run", "--resume"),
+        "not a regular file",
+        {"run": None, "run/config.json": FIFO},
+    ),  # fmt: skip
+    "force-deletes-inputs": Case(
+        ("simulate", "--config", "hx/my.toml", "--out", "hx", "--force"),
+        "an input of this run",
+        {"hx": None, f"hx/{MARKER}": "{}", "hx/my.toml": "duration = 1.0"},
+    ),
+    "force-symlink": Case(
+        ("simulate", "--out", "ln", "--force"),
+        "symbolic link",
+        {"hx": None, f"hx/{MARKER}": "{}", "ln": _link("hx")},
+    ),  # fmt: skip
+    "out-empty": Case(("simulate", "--out", ""), "--out: must name a directory"),
+    "fault-two-spellings": Case(
+        ("sweep", "--config", "x.toml"),
+        "listed twice: F1:1",
+        {"x.toml": '[axes]\nfaults = ["F1:1", "f1:01"]'},
+    ),  # fmt: skip
+    "simulate-huge": Case(
+        ("simulate", "--config", "x.toml"),
+        "GiB needed",
+        {"x.toml": "duration = 3600.0\ndt = 0.0001"},
+    ),  # fmt: skip
+    "motor-lag-unresolved": Case(
+        ("simulate", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    "tune-motor-lag": Case(
+        ("tune", "--config", "x.toml"),
+        "flight.dt",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),  # fmt: skip
     # --- damaged or foreign resume state ------------------------------------------------------
     "tune-config-list": Case(
         ("tune", "--out", "run", "--resume"),
@@ -339,6 +396,10 @@ def _lay_out(case: Case, d: Path) -> None:
         path = d / name
         if content is None:
             path.mkdir(parents=True, exist_ok=True)
+        elif content == FIFO:
+            os.mkfifo(path)
+        elif isinstance(content, tuple):
+            path.symlink_to(content[1])
         elif isinstance(content, bytes):
             path.write_bytes(content)
         else:
@@ -349,7 +410,7 @@ def _lay_out(case: Case, d: Path) -> None:
 
 
 def _snapshot(d: Path) -> dict:
-    return {p.relative_to(d): p.stat().st_mtime_ns for p in d.rglob("*")}
+    return {p.relative_to(d): p.lstat().st_mtime_ns for p in d.rglob("*")}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -435,6 +496,31 @@ def test_second_process_on_the_same_run_is_refused(tmp_path):
         pass
 
 
+def test_sinking_before_take_off_is_a_ground_crash():
+    import jax.numpy as jnp
+
+    from hexajax.dynamics import Body
+    from hexajax.metrics import CRASH_REASONS, crash_reason
+
+    def body(z):
+        one, zero = jnp.ones(()), jnp.zeros(())
+        return Body((zero, zero, jnp.asarray(z)), (zero,) * 3, (one, zero, zero, zero), (zero,) * 3,
+                    (zero,) * 6)  # fmt: skip
+
+    never_flew, no = jnp.zeros((), bool), jnp.zeros((), bool)
+    assert CRASH_REASONS[int(crash_reason(body(-0.05), never_flew, no))] == "none"  # on the pad
+    assert CRASH_REASONS[int(crash_reason(body(-0.5), never_flew, no))] == "ground"  # too heavy
+
+
+def test_mixed_wildcards_assign_every_rotor_order():
+    from hexajax import fault_sets
+
+    mixed = fault_sets.expand("F1:*+F2:*:0.5")
+    assert len(mixed) == 30 and "F1:2+F2:1:0.5" in mixed and "F1:1+F2:2:0.5" in mixed
+    assert len(fault_sets.expand("F1:*+F1:*")) == 15  # identical faults: unordered pairs
+    assert fault_sets.expand("f1:01") == ["F1:1"]
+
+
 def test_acai_json_is_valid_json_for_degenerate_health(capsys):
     assert main(["acai", "--health", "0,0,0,0,0,0", "--json", "--no-yaw"]) == 0
     result = json.loads(capsys.readouterr().out)  # no -Infinity / NaN tokens
@@ -481,6 +567,9 @@ def _damage(kind, ckpt: Path, state: dict, meta: dict):
         (ckpt / checkpoint.META).write_text('{"step": "zero"}')
     elif kind == "meta-list":
         (ckpt / checkpoint.META).write_text("[]")
+    elif kind == "edited-meta":  # valid JSON, right keys, but not what hexajax wrote
+        edited = json.loads((ckpt / checkpoint.META).read_text())
+        (ckpt / checkpoint.META).write_text(json.dumps(dict(edited, history=[1, "x"])))
     elif kind == "nan-z":  # a consistent checkpoint (checksum rewritten) with a NaN in it
         checkpoint.save(ckpt, dict(state, z=np.full_like(state["z"], np.nan)), meta)
     elif kind == "short-z":
@@ -491,6 +580,7 @@ def _damage(kind, ckpt: Path, state: dict, meta: dict):
 
 DAMAGE = {"truncated-npz": "does not match meta.json", "empty-npz": "does not match meta.json",
           "bad-meta": "not a hexajax checkpoint", "meta-list": "must hold an object",
+          "edited-meta": "was edited or damaged",
           "nan-z": "'z' holds non-finite values", "short-z": "'z' has shape (3,)",
           "missing-entry": "missing ['selected_z']"}  # fmt: skip
 
@@ -555,11 +645,15 @@ def _wait_for(proc, text, timeout=120):
     raise AssertionError(f"never saw {text!r}: {''.join(seen)}")
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_signal_during_compile_exits_cleanly_and_leaves_nothing(signum, tmp_path):
+@pytest.mark.parametrize("signum, when", [(signal.SIGINT, "compile"), (signal.SIGTERM, "compile"),
+                                          (signal.SIGINT, "start-up")])  # fmt: skip
+def test_signal_exits_cleanly_and_leaves_nothing(signum, when, tmp_path):
     proc = _start(["simulate", "--duration", "2", "--out", "run"], tmp_path)
-    _wait_for(proc, "compiling")
-    time.sleep(0.5)  # inside XLA's compile
+    if when == "compile":
+        _wait_for(proc, "compiling")
+        time.sleep(0.5)  # inside XLA's compile
+    else:
+        time.sleep(0.3)  # while jax loads (was swallowed by a gc callback: the run went on)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 128 + signum, err  # not 139 (segfault), not 0 (swallowed)

@@ -60,7 +60,7 @@ def reference(tmp_path_factory):
     return cfg, runner.run(cfg, out, progress=False, shard=False)
 
 
-def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_path):
+def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_path, capsys):
     cfg, whole = reference
     assert len(whole) == 24 and whole["member"].is_monotonic_increasing
     out = tmp_path / "split"
@@ -76,8 +76,13 @@ def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_pat
     first = runner.chunk_path(out, 0)
     first.write_bytes(first.read_bytes()[:100])
     runner.chunk_path(out, 3).write_bytes(runner.chunk_path(out, 1).read_bytes())
+    foreign = pd.read_parquet(runner.chunk_path(out, 4))[["member"]]  # right members, no metrics
+    foreign.to_parquet(runner.chunk_path(out, 4))
+    capsys.readouterr()
     resumed = runner.run(cfg, out, resume=True, progress=False, shard=False)
     pd.testing.assert_frame_equal(resumed, whole)
+    said = capsys.readouterr().err
+    assert said.count("recomputing") == 3 and "chunk-00000" in said and "chunk-00003" in said
     other = config.build(dict(TINY, seed=5))
     with pytest.raises(ConfigError, match="different sweep config"):
         runner.run(other, out, resume=True, progress=False, shard=False)

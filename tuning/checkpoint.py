@@ -24,7 +24,8 @@ from hexajax.userfiles import load_json, read_bytes
 
 STATE, META = "state.npz", "meta.json"
 META_KEYS = {"step": int, "rollouts": int, "wall_s": float, "best_val": float, "history": list,
-             "fingerprint": str, "method": str, "rng": dict, "state_sha256": str}  # fmt: skip
+             "fingerprint": str, "method": str, "rng": dict, "state_sha256": str,
+             "meta_sha256": str}  # fmt: skip
 INFINITE_OK = ("best_train",)  # +inf until the first population is evaluated
 
 
@@ -45,7 +46,14 @@ def save(directory: Path, state: dict, meta: dict) -> None:
 
     replace_atomically(directory / STATE, write_npz)
     meta = dict(meta, state_sha256=_sha256(directory / STATE))
+    meta["meta_sha256"] = _meta_digest(meta)
     write_text(json.dumps(meta, indent=1), directory / META)
+
+
+def _meta_digest(meta: dict) -> str:
+    """SHA-256 of meta.json's content (everything but this digest), canonical JSON."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
 def exists(directory: Path) -> bool:
@@ -88,6 +96,9 @@ def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
     directory = Path(directory)
     meta = load_json(directory / META, "--resume")
     _check_meta(meta, directory / META)
+    if _meta_digest(meta) != meta["meta_sha256"]:
+        raise ConfigError(f"--resume: {directory / META} was edited or damaged (its checksum "
+                          "does not match)")  # fmt: skip
     npz = directory / STATE
     raw = read_bytes(npz, "--resume", max_bytes=2**30)
     if hashlib.sha256(raw).hexdigest() != meta["state_sha256"]:

@@ -24,7 +24,7 @@ import dataclasses
 import numpy as np
 
 from hexajax import fault_sets
-from hexajax.config import read_vehicle, vehicle_table
+from hexajax.config import check_resolved, read_vehicle, vehicle_table
 from hexajax.control import TDC, TDCGains
 from hexajax.errors import ConfigError
 from hexajax.schema import (
@@ -250,6 +250,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     if len(set(free)) != len(free):
         raise ConfigError(f"free: repeated gain names in {free}")
     flight = _flight(merged)
+    check_resolved(vehicle, flight.dt, "flight.")
     splits = {s: _split(merged, s, flight, vehicle.n_rotors) for s in SPLITS}
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")

@@ -168,9 +168,11 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     return committed[0], committed[1]
 
 
-def prepare_output(out: Path, resume: bool, force: bool, create: bool = True) -> bool:
-    """Check (resume) or create ``out`` (``create``: False only checks); True if created."""
-    out = rundir.check_out(out, force=force, resume=resume, resumable=True)
+def prepare_output(out: Path, resume: bool, force: bool, create: bool = True,
+                   inputs=()) -> bool:  # fmt: skip
+    """Check (resume) or create ``out`` (``create``: False only checks); True if created.
+    ``inputs``: files the run reads, which ``--force`` must not delete."""
+    out = rundir.check_out(out, force=force, resume=resume, resumable=True, inputs=inputs)
     if resume:
         if not checkpoint.exists(out / CHECKPOINT_DIR):
             raise OutputError(f"--resume: no checkpoint in {out}/{CHECKPOINT_DIR}")

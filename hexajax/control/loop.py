@@ -34,7 +34,9 @@ def control_step(
     alloc: Allocator,
     dt,
 ):
-    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag).
+    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag, finite flag:
+    False when the controller's wrench demand is not finite — the allocator would turn it into
+    rotors at rest, so the loop ends the flight instead (crash reason non_finite).
 
     ``controller`` follows ``hexajax.control.protocol.AttitudeController``; ``coeffs`` is
     ``controller.prepare(model, dt)``, computed once per rollout. A controller with its own
@@ -52,8 +54,9 @@ def control_step(
         )  # fmt: skip
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
+    finite = jnp.isfinite(thrust) & jnp.all(jnp.isfinite(moments)) & jnp.isfinite(yaw_moment)
     rotor_cmd, saturated = allocate_components(alloc, thrust, moments[0], moments[1], yaw_moment)
     # u(t−L) of the next step is this demand, bounded so that it cannot wind up without limit.
     att_mem = controller.record(att_mem, jnp.clip(moments, -alloc.moment_limit, alloc.moment_limit))
     rotor_cmd = share(rotor_cmd)
-    return ControllerMemory(att_mem, outer_mem), rotor_cmd, saturated
+    return ControllerMemory(att_mem, outer_mem), rotor_cmd, saturated, finite

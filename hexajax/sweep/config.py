@@ -32,7 +32,7 @@ import math
 from pathlib import Path
 
 from hexajax import fault_sets, memory
-from hexajax.config import read_vehicle, vehicle_table
+from hexajax.config import check_resolved, read_vehicle, vehicle_table
 from hexajax.errors import ConfigError
 from hexajax.schema import (
     GUST_MAX,
@@ -172,6 +172,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
     dt = read_number(merged, "dt", "", 0.01, 1e-3, 0.05)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}")
+    check_resolved(vehicle, dt)
     spacing = read_number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
     faults = _faults(axes, n_rotors)
     onsets = _values(axes, "onsets", 0.0, duration, [2.0])

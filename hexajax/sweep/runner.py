@@ -101,6 +101,9 @@ def read_manifest(out: Path) -> dict:
         if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
             raise ConfigError(f"--resume: {path} is not a hexajax sweep manifest (bad or "
                               f"missing {key!r})")  # fmt: skip
+    wall = manifest.get("wall_s", 0.0)
+    if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not 0 <= wall < 1e9:
+        raise ConfigError(f"--resume: {path} is not a hexajax sweep manifest (bad 'wall_s')")
     return manifest
 
 
@@ -135,17 +138,29 @@ def chunk_path(out: Path, i: int) -> Path:
     return Path(out) / CHUNKS / f"chunk-{i:05d}.parquet"
 
 
-def chunk_ok(path: Path, members: np.ndarray) -> bool:
-    """Whether a chunk on disk is whole: readable, and holding exactly its members."""
-    import pyarrow.parquet as pq
+METRIC_COLUMNS = {"crashed": "b", "crash_time_s": "f", "crash_reason": "O", "roll_rms_deg": "f",
+                  "pitch_rms_deg": "f", "roll_max_abs_deg": "f", "pitch_max_abs_deg": "f",
+                  "tracking_cost": "f", "altitude_rms_m": "f", "altitude_max_dev_m": "f",
+                  "recovery_time_s": "f", "pre_fault_roll_rms_deg": "f",
+                  "pre_fault_pitch_rms_deg": "f", "control_effort": "f",
+                  "saturated_fraction": "f", "yaw_rate_final": "f"}  # fmt: skip
 
+
+def chunk_ok(path: Path, rows: pd.DataFrame) -> bool:
+    """Whether a chunk on disk is whole and ours: readable, holding exactly the plan's rows
+    (same members, same axis values) and every metric column with its kind of values."""
     try:
-        table = pq.read_table(path, columns=["member"])
+        frame = pd.read_parquet(path)
     except Exception:  # noqa: BLE001 - any damage (truncation, foreign file) means recompute
         return False
-    return table.num_rows == len(members) and np.array_equal(
-        table.column("member").to_numpy(), members
-    )
+    expected = list(rows.columns) + list(METRIC_COLUMNS)
+    if list(frame.columns) != expected or len(frame) != len(rows):
+        return False
+    for name, kind in METRIC_COLUMNS.items():
+        if frame[name].dtype.kind != kind:
+            return False
+    plan_part = rows.reset_index(drop=True)
+    return all(frame[c].equals(plan_part[c]) for c in ("member", "controller", "faults"))
 
 
 def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
@@ -155,7 +170,7 @@ def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
         path = chunk_path(out, i)
         if not path.exists():
             continue
-        if chunk_ok(path, plan["member"].to_numpy()[positions]):
+        if chunk_ok(path, plan.iloc[positions]):
             done.add(i)
         else:
             print(f"hexajax sweep: {path} is damaged or incomplete; recomputing it",
