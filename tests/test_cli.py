@@ -195,3 +195,35 @@ def test_toml_faults_split_the_windows_like_scenario_hover():
     assert list(cfg.scenario.window_edges) == [0.0, 2.0, 4.0, 8.0]
     np.testing.assert_array_equal(cfg.scenario.window_edges,
                                   default_windows(cfg.scenario.faults, 8.0))  # fmt: skip
+
+
+def test_version(capsys):
+    from hexajax import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"hexajax {__version__}"
+
+
+def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
+    tmp_path, capsys, monkeypatch
+):
+    """Ctrl-C after the search, while the report is written: the checkpoint is complete and
+    the message says so (not "nothing was written")."""
+    from tuning import checkpoint, report, run
+
+    def finished_search(problem, out, resume=False, progress=True, announce=None):
+        state = {"selected_z": np.zeros(6)}
+        meta = dict(step=1, rollouts=1, wall_s=0.0, best_val=1.0, history=[],
+                    fingerprint="", method="adam", rng={})  # fmt: skip
+        checkpoint.save(Path(out) / run.CHECKPOINT_DIR, state, meta)
+        return state, meta
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run, "search", finished_search)
+    monkeypatch.setattr(report, "write_outputs", interrupted)
+    assert main(["tune", "--out", str(tmp_path / "run"), "--no-progress"]) == 130
+    err = capsys.readouterr().err
+    assert "the search is complete; checkpoint saved" in err and "--resume" in err

@@ -613,11 +613,16 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
     calm = hj.Scenario.hover(v, duration=1.0, faults=hj.Faults.none(), wind=hj.Wind.calm())
     # 1e200 m/s: its drag overflows float64 (the CLI's float32 overflows at 1e20)
     storm = hj.Wind(gust_amplitude=np.array([1e200, 0.0, 0.0]), gust_onset=0.2, gust_duration=0.5)
-    batch = hj.stack([calm, dataclasses.replace(calm, wind=storm)])
-    m = hj.simulate_ensemble(v, hj.TDC.paper(v), batch, jax.random.split(jax.random.PRNGKey(0)))
-    np.testing.assert_array_equal(np.asarray(m.crashed), [False, True])
-    stormy = metrics_dict(hj.member(m, 1))
+    batch = hj.stack([calm, dataclasses.replace(calm, wind=storm), calm])
+    paper = hj.TDC.paper(v)
+    absurd = hj.TDC(dataclasses.replace(paper.gains, omega_n=np.array([1e200, 1e200])))
+    controllers = hj.stack([paper, paper, absurd])  # an infinite demand, not rotors at rest
+    m = hj.simulate_ensemble(v, controllers, batch, jax.random.split(jax.random.PRNGKey(0), 3),
+                             batched=("controller", "scenario", "key"))  # fmt: skip
+    np.testing.assert_array_equal(np.asarray(m.crashed), [False, True, True])
+    stormy, wild = metrics_dict(hj.member(m, 1)), metrics_dict(hj.member(m, 2))
     assert stormy["crash_reason"] == "non_finite" and 0.2 <= stormy["crash_time_s"] < 0.5
+    assert wild["crash_reason"] == "non_finite" and wild["crash_time_s"] <= 0.02
     assert metrics_dict(hj.member(m, 0))["crash_reason"] == "none"
     for leaf in jax.tree.leaves(m):
         assert not np.any(np.isnan(np.asarray(leaf, float)))
@@ -662,7 +667,9 @@ def test_signal_exits_cleanly_and_leaves_nothing(signum, when, tmp_path):
 
 
 def test_interrupted_tune_resumes_and_finishes(tmp_path):
-    (tmp_path / "tiny.toml").write_text(TINY_TUNE)
+    # CMA-ES: the same resume path as adam (tested bit for bit in test_tuning.py), no gradient
+    # to compile; 40 rollouts of 1 member in populations of 2 = 20 steps
+    (tmp_path / "tiny.toml").write_text('method = "cmaes"\n' + TINY_TUNE + "[cmaes]\npopsize = 2\n")
     proc = _start(["tune", "--config", "tiny.toml", "--out", "run", "--no-progress"], tmp_path)
     _wait_for(proc, "compiling")
     meta = tmp_path / "run" / "checkpoint" / "meta.json"
@@ -679,10 +686,10 @@ def test_interrupted_tune_resumes_and_finishes(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "--resume" in err, err
     step = json.loads(meta.read_text())["step"]
-    assert 2 <= step < 40
+    assert 2 <= step < 20
     done = _start(["tune", "--out", "run", "--resume", "--no-progress"], tmp_path)
     _, err = done.communicate(timeout=300)
     assert done.returncode == 0, err
     assert (tmp_path / "run" / "summary.json").exists()
     history = (tmp_path / "run" / "history.csv").read_text().splitlines()
-    assert len(history) == 1 + 1 + 40  # header, step 0, every step once
+    assert len(history) == 1 + 1 + 20  # header, step 0, every step once

@@ -41,7 +41,9 @@ def control_step(
     ``controller`` follows ``hexajax.control.protocol.AttitudeController``; ``coeffs`` is
     ``controller.prepare(model, dt)``, computed once per rollout. A controller with its own
     ``heave_yaw(memory, meas, cmd, model, dt) -> (memory, thrust, yaw moment)`` replaces the
-    shared PI heave/yaw loops (``hexajax.control.outer``).
+    shared PI heave/yaw loops (``hexajax.control.outer``); one with its own
+    ``allocate(alloc, thrust, roll moment, pitch moment, yaw moment) -> (rotor speed commands,
+    saturated)`` replaces the yaw-first allocator (``hexajax.allocation``).
     """
     att_mem, moments = controller.attitude(mem.attitude, coeffs, meas, cmd, dt)
     own_outer = getattr(controller, "heave_yaw", None)
@@ -55,7 +57,8 @@ def control_step(
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
     finite = jnp.isfinite(thrust) & jnp.all(jnp.isfinite(moments)) & jnp.isfinite(yaw_moment)
-    rotor_cmd, saturated = allocate_components(alloc, thrust, moments[0], moments[1], yaw_moment)
+    allocate = getattr(controller, "allocate", None) or allocate_components
+    rotor_cmd, saturated = allocate(alloc, thrust, moments[0], moments[1], yaw_moment)
     # u(t−L) of the next step is this demand, bounded so that it cannot wind up without limit.
     att_mem = controller.record(att_mem, jnp.clip(moments, -alloc.moment_limit, alloc.moment_limit))
     rotor_cmd = share(rotor_cmd)

@@ -10,6 +10,7 @@ period the loop calls, in order::
     memory, moments = controller.attitude(memory, coeffs, meas, cmd, dt)
     thrust, yaw_moment from controller.heave_yaw(...) if it defines one, else the shared PI
     heave/yaw loops (hexajax.control.outer) with ``controller.gains.outer``
+    rotor commands from controller.allocate(...) if it defines one, else the yaw-first allocator
     memory = controller.record(memory, bounded_moments)   # what the allocator will realise
 
 ``moments`` is the (2,) roll/pitch body-moment demand [N m]; ``meas`` a
