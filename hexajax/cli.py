@@ -18,8 +18,6 @@ from hexajax import interrupt, rundir
 from hexajax.errors import ConfigError
 from hexajax.userfiles import load_toml as load
 
-SEED_MAX = 2**31 - 1  # = hexajax.schema.SEED_MAX (not imported: it would load jax)
-
 WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
 
 
@@ -366,6 +364,8 @@ def _one_cpu_device_per_core():
 
 
 def _check_seed(seed):
+    from hexajax.schema import SEED_MAX
+
     if seed is not None and not 0 <= seed <= SEED_MAX:
         raise ConfigError(f"--seed: must be an integer from 0 to {SEED_MAX}, got {seed}")
 
@@ -394,7 +394,7 @@ def main(argv=None) -> int:
             return 2
         except KeyboardInterrupt as e:
             print(f"hexajax {args.command}: interrupted; nothing was written", file=sys.stderr)
-            return 128 + getattr(e, "signum", 2)
+            return 128 + interrupt.signum_of(e)
         except OSError as e:  # the file system said no (disk full, read-only, quota...)
             where = f"{e.filename}: " if e.filename else ""
             print(f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",

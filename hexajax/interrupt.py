@@ -25,9 +25,10 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
 
-    @property
-    def exit_status(self) -> int:
-        return 128 + self.signum  # 130 for SIGINT, 143 for SIGTERM
+
+def signum_of(e: KeyboardInterrupt) -> int:
+    """The signal behind an interrupt (a plain KeyboardInterrupt is Ctrl-C)."""
+    return getattr(e, "signum", signal.SIGINT)
 
 
 def requested() -> int | None:

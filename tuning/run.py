@@ -107,11 +107,9 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             )
         state = saved
         rng.bit_generator.state = meta["rng"]
-        if announce:
-            announce()
-    else:
-        if announce:
-            announce()
+    if announce:
+        announce()
+    if not resume:
         z0 = np.asarray(space.flatten(problem.z0))
         val0 = float(val.evaluate(problem.z0)[0])
         state["selected_z"] = z0
@@ -161,7 +159,7 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
                 save(committed)
     except KeyboardInterrupt as e:
         save(committed)
-        raise TuneInterrupted(str(ckpt), getattr(e, "signum", 2)) from None
+        raise TuneInterrupted(str(ckpt), interrupt.signum_of(e)) from None
     finally:
         bar.close()
     save(committed)
@@ -207,5 +205,5 @@ def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = T
             interrupt.check()
             return write_outputs(out, problem, state, meta)
         except KeyboardInterrupt as e:
-            raise TuneInterrupted(str(out / CHECKPOINT_DIR), getattr(e, "signum", 2),
+            raise TuneInterrupted(str(out / CHECKPOINT_DIR), interrupt.signum_of(e),
                                   search_done=True) from None  # fmt: skip

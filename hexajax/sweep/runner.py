@@ -9,6 +9,7 @@ controller kind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -128,7 +129,7 @@ def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int
 def add_wall_time(out: Path, seconds: float) -> float:
     """Add this call's computing time to the manifest; returns the sweep's total, so that a
     resumed sweep reports the time its flights took, not the time of the last call."""
-    manifest = load_json(Path(out) / MANIFEST, "--resume")
+    manifest = read_manifest(Path(out))
     total = float(manifest.get("wall_s", 0.0)) + seconds
     write_json(dict(manifest, wall_s=total), Path(out) / MANIFEST)
     return total
@@ -221,11 +222,9 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     size = chunk_size(cfg.chunk_size, len(plan), devices)
     chunks = plan_chunks(plan, size)
     lead = jax.process_index() == 0  # with several processes only process 0 writes
-    if not lead:
-        return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
-                           lead)  # fmt: skip
-    _prepare(out, cfg, resume, force, size, len(chunks))
-    with rundir.lock(out):
+    if lead:
+        _prepare(out, cfg, resume, force, size, len(chunks))
+    with rundir.lock(out) if lead else contextlib.nullcontext():
         return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
                            lead)  # fmt: skip
 
@@ -256,7 +255,7 @@ def _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_aft
     except KeyboardInterrupt as e:
         if lead:
             add_wall_time(out, time.perf_counter() - start)
-        raise SweepInterrupted(str(out), getattr(e, "signum", 2)) from None
+        raise SweepInterrupted(str(out), interrupt.signum_of(e)) from None
     finally:
         bar.close()
     if not lead:
