@@ -77,6 +77,10 @@ def _simulate(args) -> int:
         metrics["controller"] = cfg.controller.kind
         metrics["wall_s"] = round(wall, 3)
         metrics["vehicle"] = vehicle_table(cfg.vehicle)
+        if cfg.controller.kind == "tdc":  # what was flown (a gains file may name only some)
+            from hexajax.gains_file import gains_table
+
+            metrics["gains"] = gains_table(cfg.controller.gains)
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
         onsets = plotting.fault_onsets(cfg.scenario.faults, cfg.scenario.duration)
@@ -202,16 +206,31 @@ def _sweep(args) -> int:
         raise ConfigError("--resume: name the sweep to continue with --out DIR")
     if args.resume and args.force:
         raise ConfigError("--resume: cannot be combined with --force")
-    raw, base = {}, Path.cwd()
-    if args.config:
-        raw, base = load(args.config), Path(args.config).resolve().parent
-    cfg = sweep_config.build(raw, args.preset, base_dir=base)
     out = _out(args, "sweep")
+    saved = None
+    if args.resume:  # the sweep's own config, as tune --resume uses its config.json
+        rundir.check_out(out, resume=True)
+        saved = runner.read_manifest(out).get("config")
+        given = [f"--{n}" for n in ("preset", "config") if getattr(args, n)]
+        if saved is not None and given:
+            raise ConfigError(f"--resume: the sweep's own config (in {out}/{runner.MANIFEST}) "
+                              f"is used; drop {', '.join(given)}")  # fmt: skip
+    if saved is not None:
+        try:
+            cfg = sweep_config.build(saved["raw"], base_dir=Path(saved["base_dir"]))
+        except (ConfigError, KeyError, TypeError) as e:
+            raise ConfigError(f"--resume: {out}/{runner.MANIFEST} holds no valid sweep config "
+                              f"({e})") from None  # fmt: skip
+    else:  # a new sweep (or one whose sweep.json predates the saved config)
+        raw, base = {}, Path.cwd()
+        if args.config:
+            raw, base = load(args.config), Path(args.config).resolve().parent
+        cfg = sweep_config.build(raw, args.preset, base_dir=base)
     gains = [c.gains_file for c in cfg.controllers if c.gains_file]
     rundir.check_out(out, force=args.force, resume=args.resume, resumable=True,
                      inputs=_inputs(args) + gains)  # fmt: skip
     if args.resume:
-        runner.read_manifest(out)
+        runner.check_resumable(out, cfg)
     print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
           f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
           file=sys.stderr, flush=True)  # fmt: skip
@@ -220,7 +239,7 @@ def _sweep(args) -> int:
                      progress=not args.no_progress)  # fmt: skip
     except runner.SweepInterrupted as e:
         print(f"hexajax sweep: interrupted; finished chunks are in {out}/chunks; continue with "
-              f"`hexajax sweep --out {out} --resume` (same config)", file=sys.stderr)  # fmt: skip
+              f"`hexajax sweep --out {out} --resume`", file=sys.stderr)  # fmt: skip
         return 128 + e.signum
     rates = ", ".join(f"{c} {v['success_rate']:.3f}" for c, v in info["by_controller"].items())
     print(f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "

@@ -47,7 +47,7 @@ def _record(signum, frame):
         _pending.append(signum)
         name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
         print(f"\nhexajax: {name} received; stopping at the next safe point (after the "
-              "current compile or step)", file=sys.stderr, flush=True)  # fmt: skip
+              "current compile, step or chunk)", file=sys.stderr, flush=True)  # fmt: skip
 
 
 @contextlib.contextmanager

@@ -103,6 +103,9 @@ def check_out(out, force: bool = False, resume: bool = False, resumable: bool = 
         if resume:
             return out
         if not force:
+            if not is_hexajax_dir(out):  # --force could not replace it either
+                raise OutputExistsError(f"--out: {out} already exists and was not written by "
+                                        "hexajax: choose another --out")  # fmt: skip
             hint = "--resume to continue it, --force to replace it" if resumable else (
                 "--force to replace it")  # fmt: skip
             raise OutputExistsError(f"--out: {out} already exists (use {hint})")

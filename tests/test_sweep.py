@@ -241,3 +241,20 @@ def test_two_processes_equal_one_and_resume_after_one_is_killed(reference, tmp_p
     pd.testing.assert_frame_equal(table.drop(columns=numeric), whole.drop(columns=numeric))
     np.testing.assert_allclose(table[numeric].to_numpy(float), whole[numeric].to_numpy(float),
                                rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def test_cli_resume_uses_the_sweeps_own_config(reference, tmp_path, capsys):
+    """`hexajax sweep --out DIR --resume` (the command the interrupt message prints) continues
+    with the config the sweep was started with; naming another one is refused before running."""
+    cfg, whole = reference
+    out = tmp_path / "cli"
+    assert runner.run(cfg, out, progress=False, shard=False, stop_after=1) is None
+    (tmp_path / "other.toml").write_text("seed = 3\n")
+    assert (
+        main(["sweep", "--out", str(out), "--resume", "--config", str(tmp_path / "other.toml")])
+        == 2
+    )
+    assert "drop --config" in capsys.readouterr().err
+    assert main(["sweep", "--out", str(out), "--resume", "--no-progress"]) == 0
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == len(whole) and list(table["member"]) == list(whole["member"])

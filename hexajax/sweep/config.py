@@ -102,6 +102,7 @@ class SweepConfig:
     inertia_scale: tuple[float, ...]
     raw: dict
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
+    base_dir: Path = dataclasses.field(default_factory=Path.cwd)  # resolves tdc:FILE paths
 
     @property
     def product_size(self) -> int:
@@ -205,6 +206,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
         inertia_scale=_values(axes, "inertia_scale", 0.5, 2.0, [1.0]),
         raw=merged,
         vehicle=vehicle,
+        base_dir=Path(base_dir or Path.cwd()).resolve(),
     )
     _check_size(cfg)
     return cfg

@@ -108,14 +108,21 @@ def read_manifest(out: Path) -> dict:
     return manifest
 
 
+def check_resumable(out: Path, cfg) -> dict:
+    """The manifest of the sweep in ``out``, if ``cfg`` is the config it was started with."""
+    rundir.check_out(out, resume=True)
+    old = read_manifest(out)
+    if old["fingerprint"] != _fingerprint(cfg):
+        raise ConfigError(f"--resume: {out} was started with a different sweep config")
+    return old
+
+
 def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int):
     manifest = dict(fingerprint=_fingerprint(cfg), chunk_size=size, chunks=n_chunks,
-                    members=cfg.size, wall_s=0.0)  # fmt: skip
+                    members=cfg.size, wall_s=0.0,
+                    config=dict(raw=cfg.raw, base_dir=str(cfg.base_dir)))  # fmt: skip
     if resume:
-        rundir.check_out(out, resume=True)
-        old = read_manifest(out)
-        if old["fingerprint"] != manifest["fingerprint"]:
-            raise ConfigError(f"--resume: {out} was started with a different sweep config")
+        old = check_resumable(out, cfg)
         if old["chunk_size"] != size:
             raise ConfigError(f"--resume: {out} used chunk_size {old['chunk_size']}; set "
                               f"chunk_size = {old['chunk_size']} to continue it")  # fmt: skip
