@@ -24,27 +24,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import plotting
-from hexajax.control import TDCGains
+from hexajax import plotting, tunable
+from hexajax.control import TDC, TDCGains
 from hexajax.metrics import RAD2DEG
 from tuning import config as tune_config
 from tuning import run
 from tuning.objective import POST
-from tuning.params import GainSpace
+from tuning.params import gain_path
 
 plt = plotting.plt
 
 
 def _test_figures(problem, gains) -> dict:
     """Mean post-fault tracking cost [deg² s], motor activity and crashes per sensor preset of
-    the test split for ``gains``."""
-    space, obj = problem.space, problem.objectives["test"]
-    z = space.from_gains(gains) if _inside(space, gains) else None
-    if z is None:  # outside the tuning bounds (the paper's gains may be): a wider space
-        space = _widened(space, gains)
-        obj = dataclasses.replace(obj, space=space)
-        z = space.from_gains(gains)
-    _, _, m = obj.evaluate(z)
+    the test split for ``gains`` (any gains: the paper's may lie outside the tuning bounds)."""
+    _, _, m = problem.objectives["test"].evaluate_controller(TDC(gains))
     rows = problem.ensembles["test"].rows
     out = {}
     for preset in dict.fromkeys(rows["sensors"]):
@@ -57,40 +51,23 @@ def _test_figures(problem, gains) -> dict:
     return out
 
 
-def _inside(space: GainSpace, gains) -> bool:
-    return all(np.all((np.asarray(getattr(gains, n)) > space.bounds(n)[0])
-                      & (np.asarray(getattr(gains, n)) < space.bounds(n)[1]))
-               for n in space.names)  # fmt: skip
-
-
-def _widened(space: GainSpace, gains, factor=2.0) -> GainSpace:
-    lo, hi = [], []
-    for n in space.names:
-        a, b = space.bounds(n)
-        g = np.asarray(getattr(gains, n), dtype=float)
-        lo.append(tuple(float(x) for x in np.minimum(a, g / factor)))
-        hi.append(tuple(float(x) for x in np.maximum(b, g * factor)))
-    return GainSpace(space.names, tuple(lo), tuple(hi))
-
-
 def _bound_checks(problem, gains) -> list[dict]:
     """Training cost at the tuned gains and with each gain that sits within 10 % of a bound moved
     20 % beyond it (one axis at a time)."""
     space, obj = problem.space, problem.objectives["train"]
-    wide = _widened(space, gains)
-    wide_obj = dataclasses.replace(obj, space=wide)
-    base = float(wide_obj.evaluate(wide.from_gains(gains))[0])
+    base = float(obj.evaluate_controller(TDC(gains))[0])
     checks = []
     for n in space.names:
         lo, hi = space.bounds(n)
-        g = np.asarray(getattr(gains, n), dtype=float)
+        path = gain_path(n)
+        g = np.asarray(tunable.get(gains, path), dtype=float)
         for axis in range(2):
             for edge, beyond in ((lo[axis], 0.8), (hi[axis], 1.2)):
                 if abs(np.log(g[axis] / edge)) < 0.1:
                     moved = g.copy()
                     moved[axis] = edge * beyond
-                    trial = dataclasses.replace(gains, **{n: moved})
-                    cost = float(wide_obj.evaluate(wide.from_gains(trial))[0])
+                    trial = tunable.replace(gains, path, moved)
+                    cost = float(obj.evaluate_controller(TDC(trial))[0])
                     checks.append(dict(gain=n, axis=("roll", "pitch")[axis], at=float(g[axis]),
                                        bound=float(edge), beyond=float(moved[axis]),
                                        train_cost=base, train_cost_beyond=cost))  # fmt: skip

@@ -14,7 +14,7 @@ import warnings
 from pathlib import Path
 
 # Only light modules here: the console script installs its signal handlers before jax loads.
-from hexajax import interrupt, rundir
+from hexajax import compile_cache, interrupt, rundir
 from hexajax.errors import ConfigError
 from hexajax.userfiles import load_toml as load
 
@@ -35,7 +35,7 @@ def _out(args, command: str) -> Path:
 
 def _inputs(args) -> list:
     """The files a run reads, which --force must never delete."""
-    return [getattr(args, name, None) for name in ("config", "gains")]
+    return [getattr(args, name, None) for name in ("config", "gains", "batch")]
 
 
 def _simulate(args) -> int:
@@ -43,6 +43,7 @@ def _simulate(args) -> int:
 
     from hexajax import io, plotting
     from hexajax.config import build, vehicle_table
+    from hexajax.gains_file import form_of, gains_table
     from hexajax.rollout import simulate
     from hexajax.sensors import sensors_table
 
@@ -76,14 +77,12 @@ def _simulate(args) -> int:
         n_windows = len(cfg.scenario.window_edges) - 1
         names = WINDOW_NAMES if n_windows == len(WINDOW_NAMES) else None
         metrics = io.metrics_dict(traj.metrics, names)
-        metrics["controller"] = cfg.controller.kind
+        metrics["controller"] = form_of(cfg.controller)
         metrics["wall_s"] = round(wall, 3)
         metrics["vehicle"] = vehicle_table(cfg.vehicle)
         metrics["sensors"] = sensors_table(cfg.scenario.sensors)
-        if cfg.controller.kind == "tdc":  # what was flown (a gains file may name only some)
-            from hexajax.gains_file import gains_table
-
-            metrics["gains"] = gains_table(cfg.controller.gains)
+        # what was flown (a gains file may name only some)
+        metrics["gains"] = gains_table(cfg.controller.gains)
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
         onsets = plotting.fault_onsets(cfg.scenario.faults, cfg.scenario.duration)
@@ -115,15 +114,14 @@ def _check_trajectory_size(cfg) -> None:
 
 
 def _with_gains(cfg, path):
-    """The config with its TDC gains replaced by those of a gains.json."""
+    """The config with its controller's gains replaced by those of a gains.json (of the same
+    controller: a pid file needs --controller pid)."""
     import dataclasses
 
     from hexajax import gains_file
 
-    if cfg.controller.kind != "tdc":
-        raise ConfigError("--gains: holds TDC gains; it cannot be used with --controller pid")
-    gains = gains_file.read(path, cfg.controller.gains, "--gains", vehicle=cfg.vehicle)
-    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, gains=gains))
+    controller = gains_file.read(path, cfg.controller, "--gains", vehicle=cfg.vehicle)
+    return dataclasses.replace(cfg, controller=controller)
 
 
 def _reproduce(args) -> int:
@@ -138,8 +136,7 @@ def _reproduce(args) -> int:
     rundir.check_out(out, force=args.force, inputs=_inputs(args))
     tdc = None
     if args.gains:
-        paper = TDC.paper(vehicle)
-        tdc = TDC(gains_file.read(args.gains, paper.gains, "--gains", vehicle=vehicle))
+        tdc = gains_file.read(args.gains, TDC.paper(vehicle), "--gains", vehicle=vehicle)
     print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
           flush=True)  # fmt: skip
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
@@ -151,16 +148,62 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _tune_batch(args, cfg, path, out) -> int:
+    from tuning import batch, variants
+    from tuning.run import TuneInterrupted, prepare_output
+
+    rows, vehicles = variants.read(path, cfg.raw.get("vehicle"))
+    batch.configs(cfg, vehicles)  # every variant's config is valid before --out is touched
+    prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
+
+    def announce():
+        print(
+            f"hexajax tune --batch: {len(rows)} variants, controller {cfg.kind}, preset "
+            f"{cfg.preset}, {cfg.splits['train'].size} training members each, "
+            f"{cfg.flight.duration:g} s flights (compiling...)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    try:
+        summary = batch.tune_batch(cfg, rows, vehicles, out, resume=args.resume,
+                                   force=args.force, progress=not args.no_progress,
+                                   announce=announce)  # fmt: skip
+    except TuneInterrupted as e:
+        print(f"hexajax tune: interrupted; checkpoint saved in {e}; continue with "
+              f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
+        return 128 + e.signum
+    t = summary["test_cost"]
+    print(f"{summary['variants']} variants: mean test cost {t['start']:.2f} -> {t['tuned']:.2f} "
+          f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
+          "(gains.parquet, gains/, REPORT.md)")  # fmt: skip
+    return 0
+
+
+def _list_gains(kind: str) -> int:
+    from hexajax.gains_file import paper_controller
+    from tuning.params import catalogue
+
+    print(f"tunable gains of the {kind} controller (free = [...] in a tune config; bounds per "
+          "unit model inertia where marked):")  # fmt: skip
+    for name, r in catalogue(paper_controller(kind)).items():
+        per = " × inertia" if r.per_inertia else ""
+        print(f"  {name:28s} [{r.lo:g}, {r.hi:g}]{per} {r.unit}  {r.why}")
+    return 0
+
+
 def _tune(args) -> int:
     from hexajax.userfiles import load_json
     from tuning import config as tune_config
     from tuning.run import TuneInterrupted, prepare_output, tune
 
+    if args.list_gains:
+        return _list_gains(args.controller or "tdc")
     if args.resume:
         if not args.out:
             raise ConfigError("--resume: name the run to continue with --out DIR")
-        given = [f"--{n}" for n in ("preset", "config", "method", "seed", "sensors")
-                 if getattr(args, n)]  # fmt: skip
+        given = [f"--{n}" for n in ("preset", "config", "method", "seed", "sensors",
+                                    "controller", "batch") if getattr(args, n)]  # fmt: skip
         if given:
             raise ConfigError(
                 f"--resume: the run's own config.json is used; drop {', '.join(given)}"
@@ -178,11 +221,18 @@ def _tune(args) -> int:
         _check_seed(args.seed)
         raw = load(args.config) if args.config else {}
         cfg = tune_config.build(raw, args.preset, args.method, args.seed,
-                                sensors=args.sensors)  # fmt: skip
+                                sensors=args.sensors, controller=args.controller)  # fmt: skip
     out = _out(args, "tune")
+    batch = args.batch or (args.resume and (Path(out) / "batch.csv").is_file() and
+                           str(Path(out) / "batch.csv"))  # fmt: skip
+    if batch:
+        return _tune_batch(args, cfg, batch, out)
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
-    what = f"preset {cfg.preset}, method {cfg.method}, members {sizes}"
+    what = (
+        f"preset {cfg.preset}, controller {cfg.kind}, method {cfg.method}, "
+        f"{len(cfg.free)} free gains, members {sizes}"
+    )
 
     def announce():
         print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
@@ -311,8 +361,15 @@ def _config_vehicle(args):
     return vehicle_only(load(args.config)) if args.config else VehicleParams.default()
 
 
+def _cache_option(p) -> None:
+    p.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache (hexajax/compile_cache.py; "
+                   "also HEXAJAX_NO_CACHE=1)")  # fmt: skip
+
+
 def _job_options(p, command: str) -> None:
     """Output options of the resumable jobs (tune, sweep)."""
+    _cache_option(p)
     p.add_argument("--out", help=f"output directory (default runs/{command}-<time>)")
     p.add_argument("--resume", action="store_true", help=f"continue the {command} in --out")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
@@ -336,13 +393,21 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="fly one scenario (default: the paper's §4 flight)")
     s.add_argument("--config", help="TOML file (see examples/); default: the paper scenario")
-    s.add_argument("--controller", choices=("tdc", "pid"), help="override the config's controller")
+    s.add_argument(
+        "--controller",
+        choices=("tdc", "indi", "pid"),
+        help="override the config's controller (indi: the INDI form of the TDC)",
+    )
     s.add_argument("--duration", type=float, help="flight length [s] (default 50)")
     s.add_argument("--out", help="output directory (default runs/simulate-<time>)")
     s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="trajectory table")
     s.add_argument("--force", action="store_true", help="overwrite an existing --out")
-    s.add_argument("--gains", help="gains.json of `hexajax tune`: fly its tuned TDC gains")
+    s.add_argument(
+        "--gains",
+        help="gains.json of `hexajax tune`: fly its tuned gains (of the same --controller)",
+    )
     _sensors_option(s, "default: the config's, else ideal")
+    _cache_option(s)
     s.set_defaults(run=_simulate)
     r = sub.add_parser(
         "reproduce", help="the paper's §4 example: TDC vs PID, with and without wind"
@@ -353,8 +418,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="overwrite an existing --out")
     r.add_argument("--gains", help="gains.json of `hexajax tune`: fly its tuned TDC gains")
     _sensors_option(r, "default ideal, as in the paper")
+    _cache_option(r)
     r.set_defaults(run=_reproduce)
-    t = sub.add_parser("tune", help="tune the TDC gains on a fault/wind ensemble (main job)")
+    t = sub.add_parser("tune", help="tune a controller's gains on a fault/wind ensemble (main job)")
     t.add_argument("--preset", choices=("quick", "paper", "full"),
                    help="ensemble and budget (default: the config's, else quick)")  # fmt: skip
     t.add_argument("--config", help="TOML file overriding the preset (see examples/tune.toml)")
@@ -363,6 +429,15 @@ def parser() -> argparse.ArgumentParser:
                    "gradient-free baselines at the same rollout budget")  # fmt: skip
     t.add_argument("--seed", type=int, help="noise keys and baseline sampling (default 0)")
     _sensors_option(t, "train and validation; test adds harsh after typical; default ideal")
+    t.add_argument("--controller", choices=("tdc", "indi", "pid"),
+                   help="the controller tuned (default: the config's, else tdc; indi: the "
+                   "INDI form of the TDC)")  # fmt: skip
+    t.add_argument("--batch", metavar="FILE",
+                   help="CSV or TOML, one vehicle variant per row: tune every row in one "
+                   "vmapped run (tuning/variants.py); writes gains.parquet")  # fmt: skip
+    t.add_argument("--list-gains", action="store_true",
+                   help="print the tunable gains of --controller with bounds and units, "
+                   "then exit")  # fmt: skip
     _job_options(t, "tune")
     t.set_defaults(run=_tune)
     w = sub.add_parser("sweep", help="robustness sweep over faults, wind, vehicle, controllers")
@@ -419,13 +494,25 @@ def main(argv=None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; chosen here, not at import (notebooks plot inline)
+    cache, damaged = None, []
+
+    def show(message, *_, **__):
+        if compile_cache.is_damage_warning(message):  # jax's, several lines: one of ours
+            if not damaged:
+                print(f"hexajax {args.command}: warning: a damaged compilation cache entry in "
+                      f"{cache} was ignored and compiled afresh (it is removed after this run)",
+                      file=sys.stderr)  # fmt: skip
+            damaged.append(message)
+            return
+        print(f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr)
+
     with interrupt.handle_signals(), warnings.catch_warnings():
         warnings.simplefilter("always", UserWarning)  # ours: each is one line worth reading
-        warnings.showwarning = lambda message, *_, **__: print(
-            f"hexajax {args.command}: warning: {message}", file=sys.stderr
-        )  # fmt: skip
+        warnings.showwarning = show
         try:
             interrupt.check()  # a signal while starting up
+            if not getattr(args, "no_cache", True):
+                cache = compile_cache.enable()
             return args.run(args)
         except ConfigError as e:
             print(f"hexajax {args.command}: error: {_one_line(e)}", file=sys.stderr)
@@ -438,6 +525,9 @@ def main(argv=None) -> int:
             print(f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",
                   file=sys.stderr)  # fmt: skip
             return 2
+        finally:
+            if damaged and cache is not None:
+                compile_cache.remove_unreadable(cache)
 
 
 def entry() -> int:

@@ -37,7 +37,7 @@ from hexajax.userfiles import load_toml
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
-CONTROLLERS = ("tdc", "pid")
+CONTROLLERS = ("tdc", "indi", "pid")  # indi: the INDI form of the TDC (TDC.indi), [tdc] table
 PAPER_NOMINAL_START = 6.0  # [s] end of the paper flight's climb and attitude steps
 
 
@@ -173,7 +173,7 @@ def _outer(t, path) -> OuterGains:
 
 def _controller(cfg, kind, vehicle):
     outer_keys = {f.name for f in dataclasses.fields(OuterGains)}
-    if kind == "tdc":
+    if kind in ("tdc", "indi"):
         t = read_table(cfg, "tdc")
         p = TDCGains.paper(vehicle)
         gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
@@ -190,10 +190,17 @@ def _controller(cfg, kind, vehicle):
             ),  # fmt: skip
             outer=_outer(t, "tdc."),
         )
-        accel_filter = t.get("accel_filter", False)
+        indi = kind == "indi"
+        accel_filter = t.get("accel_filter", indi)
         if not isinstance(accel_filter, bool):
             raise ConfigError(f"tdc.accel_filter: expected true or false, got {accel_filter!r}")
-        delayed = read_choice(t, "delayed_input", "tdc.", "command", DELAYED_INPUTS)
+        delayed = read_choice(t, "delayed_input", "tdc.",
+                              "actuator_model" if indi else "command", DELAYED_INPUTS)  # fmt: skip
+        if indi and (delayed, accel_filter) != ("actuator_model", True):
+            raise ConfigError(
+                "tdc.delayed_input: controller indi is the actuator_model form with "
+                "accel_filter = true; use controller tdc for other forms"
+            )
         return TDC(gains, accel_filter=accel_filter, delayed_input=delayed)
     t = read_table(cfg, "pid")
     p = PIDGains.paper(vehicle)

@@ -1,10 +1,14 @@
-"""``gains.json``: TDC gains with units, as written by ``hexajax tune`` and read by ``--gains``.
+"""``gains.json``: a controller's gains with units, as written by ``hexajax tune`` and read by
+``--gains`` and a sweep's ``controllers = ["KIND:FILE"]``.
 
-    {"controller": "tdc",
-     "tuned": {"omega_n": {"roll": 3.1, "pitch": 2.4, "unit": "rad/s"}, ...},
+    {"controller": "tdc",                      # tdc | indi | pid (hexajax.control)
+     "tuned": {"omega_n": {"roll": 3.1, "pitch": 2.4, "unit": "rad/s"},
+               "outer.climb_kp": {"value": 4.0, "unit": "1/s"}, ...},
      "start": {...}, ...}
 
-Reading takes the ``tuned`` table; gains it does not name keep the base (paper) values.
+Names are the paths of the gains the controller declares (``hexajax.tunable``); [roll, pitch]
+gains have ``roll`` and ``pitch``, scalar gains ``value``. Reading takes the ``tuned`` table;
+gains it does not name keep the base (paper) values.
 """
 
 from __future__ import annotations
@@ -15,21 +19,37 @@ import warnings
 
 import numpy as np
 
-from hexajax.control import TDCGains
+from hexajax import tunable
 from hexajax.errors import ConfigError
 from hexajax.schema import show
 from hexajax.userfiles import load_json
 
-GAIN_UNITS = {"omega_n": "rad/s", "zeta": "-", "b_hat_inv": "kg m^2", "tau": "rad/s"}
 AXES = ("roll", "pitch")
+KINDS = ("tdc", "indi", "pid")
 
 
-def gains_table(gains: TDCGains) -> dict:
-    """{name: {"roll": x, "pitch": y, "unit": u}} of the roll/pitch TDC gains."""
+def form_of(controller) -> str:
+    """tdc | indi | pid: the name a gains file and a table use for ``controller``."""
+    return getattr(controller, "form", controller.kind)
+
+
+def paper_controller(kind: str, vehicle=None):
+    from hexajax.control import PID, TDC
+
+    if kind == "pid":
+        return PID.paper(vehicle)
+    return TDC.indi(vehicle=vehicle) if kind == "indi" else TDC.paper(vehicle)
+
+
+def gains_table(gains) -> dict:
+    """{path: {"roll": x, "pitch": y, "unit": u} or {"value": x, "unit": u}} of every declared
+    gain of a gains pytree."""
     out = {}
-    for name, unit in GAIN_UNITS.items():
-        values = np.asarray(getattr(gains, name), dtype=float)
-        out[name] = {axis: float(v) for axis, v in zip(AXES, values)} | {"unit": unit}
+    for path, rng in tunable.declared(gains).items():
+        values = np.asarray(tunable.get(gains, path), dtype=float)
+        entry = ({axis: float(v) for axis, v in zip(AXES, values)} if values.ndim
+                 else {"value": float(values)})  # fmt: skip
+        out[path] = entry | {"unit": rng.unit}
     return out
 
 
@@ -37,9 +57,10 @@ class OtherVehicleWarning(UserWarning):
     """Gains tuned for one vehicle flown on another."""
 
 
-def read(path, base: TDCGains, what: str = "--gains", vehicle=None) -> TDCGains:
-    """TDC gains of a gains.json (one-line ConfigError naming ``what`` on any problem). With
-    ``vehicle``: warns (OtherVehicleWarning) if the file was tuned for a different one."""
+def read(path, base, what: str = "--gains", vehicle=None):
+    """``base`` (a controller) with the gains of a gains.json (one-line ConfigError naming
+    ``what`` on any problem, including a file of another controller). With ``vehicle``: warns
+    (OtherVehicleWarning) if the file was tuned for a different one."""
     data = load_json(path, what)
     if vehicle is not None and isinstance(data.get("vehicle"), dict):
         from hexajax.config import vehicle_differences, vehicle_table
@@ -49,47 +70,59 @@ def read(path, base: TDCGains, what: str = "--gains", vehicle=None) -> TDCGains:
             warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
                           f"{', '.join(differ[:4])}); flying its gains on this one",
                           OtherVehicleWarning, stacklevel=2)  # fmt: skip
-    if data.get("controller", "tdc") != "tdc":
-        raise ConfigError(f"{what}: {path} does not hold TDC gains (controller must be 'tdc')")
+    kind = data.get("controller", "tdc")
+    if kind not in KINDS:
+        raise ConfigError(f"{what}: {path} names controller {show(kind)}; allowed: "
+                          f"{', '.join(KINDS)}")  # fmt: skip
+    if kind != form_of(base):
+        raise ConfigError(f"{what}: {path} holds {kind} gains; fly them as the {kind} "
+                          f"controller (--controller {kind}), not {form_of(base)}")  # fmt: skip
     table = data.get("tuned")
     if not isinstance(table, dict):
         raise ConfigError(f"{what}: {path} has no 'tuned' table")
-    values = {}
+    known = tunable.declared(base.gains)
+    gains = base.gains
     for name, entry in table.items():
-        if name not in GAIN_UNITS:
-            raise ConfigError(f"{what}: unknown gain {show(name)}; allowed: "
-                              f"{', '.join(GAIN_UNITS)}")  # fmt: skip
-        values[name] = _pair(entry, name, what)
-    return dataclasses.replace(base, **values)
+        if name not in known:
+            raise ConfigError(f"{what}: unknown gain {show(name)} for {kind}; allowed: "
+                              f"{', '.join(known)}")  # fmt: skip
+        width = int(np.size(tunable.get(base.gains, name)))
+        value = _values(entry, name, known[name].unit, width, what)
+        gains = tunable.replace(gains, name, value if width > 1 else float(value[0]))
+    return dataclasses.replace(base, gains=gains)
 
 
-def _pair(entry, name: str, what: str) -> np.ndarray:
-    """[roll, pitch] of one gain entry: exactly those axes (plus its unit), each a positive,
-    finite JSON number — not a string, not true/false."""
-    unit = GAIN_UNITS[name]
+def _bounds(name: str) -> tuple[float, float]:
+    from hexajax.config import GAIN_MAX, TDC_GAIN_BOUNDS
+
+    return TDC_GAIN_BOUNDS.get(name, (0.0, GAIN_MAX))
+
+
+def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
+    """[roll, pitch] (or [value]) of one gain entry: exactly those keys (plus its unit), each a
+    finite JSON number within the gain's bounds — not a string, not true/false."""
+    keys = AXES if width > 1 else ("value",)
     if not isinstance(entry, dict):
-        raise ConfigError(f"{what}: {name} must be a table with 'roll' and 'pitch', "
+        raise ConfigError(f"{what}: {name} must be a table with {' and '.join(map(repr, keys))}, "
                           f"got {show(entry)}")  # fmt: skip
-    unknown = set(entry) - {*AXES, "unit"}
+    unknown = set(entry) - {*keys, "unit"}
     if unknown:
         raise ConfigError(f"{what}: {name} has unknown axis {show(sorted(unknown)[0])}; "
-                          f"allowed: {', '.join(AXES)} (and 'unit')")  # fmt: skip
+                          f"allowed: {', '.join(keys)} (and 'unit')")  # fmt: skip
     if entry.get("unit", unit) != unit:
         raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {show(entry['unit'])}")
-    pair = []
-    for axis in AXES:
-        v = entry.get(axis)
+    lo, hi = _bounds(name)
+    out = []
+    for key in keys:
+        v = entry.get(key)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f"{what}: {name}.{axis} must be a number, got {show(v)}")
+            raise ConfigError(f"{what}: {name}.{key} must be a number, got {show(v)}")
         try:
             v = float(v)
         except OverflowError:
             v = math.inf
-        from hexajax.config import TDC_GAIN_BOUNDS
-
-        lo, hi = TDC_GAIN_BOUNDS[name]
         if not (math.isfinite(v) and lo <= v <= hi):
-            raise ConfigError(f"{what}: {name}.{axis} must be positive and finite, >= {lo} and "
-                              f"<= {hi}, got {show(entry.get(axis))}")  # fmt: skip
-        pair.append(v)
-    return np.array(pair)
+            raise ConfigError(f"{what}: {name}.{key} must be positive and finite, >= {lo} and "
+                              f"<= {hi}, got {show(entry.get(key))}")  # fmt: skip
+        out.append(v)
+    return np.array(out)

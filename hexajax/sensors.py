@@ -56,6 +56,7 @@ from hexajax.errors import ConfigError
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
 from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.tunable import gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
 N_WALK_NOISE = 4  # per block of steps: gyro bias walk (3), baro bias walk
@@ -82,11 +83,23 @@ class Sensors:
     baro_walk: float = 0.0  # bias random walk [m/√s]
     measurement_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
     actuator_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
-    gyro_cutoff_hz: float = 0.0  # gyro low-pass cutoff [Hz]; 0: none
-    attitude_kp: float = 0.2  # Mahony proportional gain [rad/s]
-    attitude_ki: float = 0.01  # Mahony integral (gyro bias) gain [1/s]
-    altitude_bandwidth: float = 1.0  # baro/accelerometer complementary filter ω_h [rad/s]
-    aiding_bandwidth: float = 2.0  # GNSS acceleration low-pass [rad/s]; 0: no aiding
+    # The onboard processing's gains (tunable, hexajax.tunable); 0 switches a filter off.
+    gyro_cutoff_hz: float = gain(
+        default=0.0, lo=5.0, hi=45.0, unit="Hz",
+        why="gyro low-pass cutoff: below 5 Hz its lag alone destabilises the TDC; 45 Hz is the "
+        "0.45/dt the biquad allows at dt = 0.01 s (clipped there at a larger dt)",
+    )  # fmt: skip
+    attitude_kp: float = gain(default=0.2, lo=0.02, hi=5.0, unit="rad/s",
+                              why="Mahony accelerometer (proportional) weight")  # fmt: skip
+    attitude_ki: float = gain(default=0.01, lo=1e-4, hi=0.5, unit="1/s",
+                              why="Mahony integral (gyro bias) gain, below k_p²/4")  # fmt: skip
+    altitude_bandwidth: float = gain(
+        default=1.0, lo=0.1, hi=10.0, unit="rad/s",
+        why="baro/accelerometer complementary filter, below the heave loop's 4 rad/s ×2.5",
+    )  # fmt: skip
+    aiding_bandwidth: float = gain(default=2.0, lo=0.2, hi=20.0, unit="rad/s",
+                                   why="GNSS acceleration low-pass; 0 (no aiding) is not "
+                                   "reachable by tuning")  # fmt: skip
     max_delay: int = static_field(default=MAX_DELAY)
     gyro_filter: str = static_field(default="biquad")
 

@@ -32,7 +32,7 @@ BAD = {
     "dt = 0.5": "dt: must be >= 0.0001 and <= 0.05",
     "[tdc]\nomega_n = [-1.0, 1.0]": "tdc.omega_n: must be >= 1e-06 and <= 300.0, got -1.0",
     "[tdc]\nzeta = 0.9": "tdc.zeta: expected a list of 2 numbers",
-    "controller = 'lqr'": "controller: unknown 'lqr'; allowed: tdc, pid",
+    "controller = 'lqr'": "controller: unknown 'lqr'; allowed: tdc, indi, pid",
     "[wind]\nturbulence = 'hurricane'": "wind.turbulence: unknown 'hurricane'",
     "[vehicle]\nmass = -1": "vehicle.mass: must be >= 0.0153",
     "[commands]\ntimes = [1.0, 2.0]": "commands.times: must start at 0",
@@ -213,7 +213,7 @@ def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
     the message says so (not "nothing was written")."""
     from tuning import checkpoint, report, run
 
-    def finished_search(problem, out, resume=False, progress=True, announce=None):
+    def finished_search(problem, out, resume=False, progress=True, announce=None, **_):
         state = {"selected_z": np.zeros(6)}
         meta = dict(step=1, rollouts=1, wall_s=0.0, best_val=1.0, history=[],
                     fingerprint="", method="adam", rng={})  # fmt: skip

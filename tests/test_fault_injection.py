@@ -129,6 +129,59 @@ CASES = {
     "free-nested": Case(
         ("tune", "--config", "x.toml"), "free: unknown gain", {"x.toml": 'free = [["omega_n"]]'}
     ),  # fmt: skip
+    "free-other-controller": Case(
+        ("tune", "--controller", "pid", "--config", "x.toml"),
+        "free: unknown gain 'omega_n' for the pid controller; allowed: pid.angle_gain",
+        {"x.toml": 'free = ["omega_n"]'},
+    ),  # fmt: skip
+    "free-unused-filter": Case(
+        ("tune", "--config", "x.toml"),
+        "free: gain 'accel_filter_bandwidth' is not read by this form of the tdc controller",
+        {"x.toml": 'free = ["accel_filter_bandwidth"]'},
+    ),  # fmt: skip
+    "start-unknown-gain": Case(
+        ("tune", "--controller", "pid", "--config", "x.toml"),
+        "start: unknown gain 'zeta' for the pid controller",
+        {"x.toml": "[start]\nzeta = [1.0, 1.0]"},
+    ),  # fmt: skip
+    "batch-missing": Case(("tune", "--batch", "v.csv"), "--batch: file not found: v.csv"),
+    "batch-unknown-field": Case(
+        ("tune", "--batch", "v.csv"),
+        "--batch: v.csv row 1: unknown field 'colour'; allowed: name",
+        {"v.csv": "name,colour\na,red\n"},
+    ),  # fmt: skip
+    "batch-bad-mass": Case(
+        ("tune", "--batch", "v.csv"),
+        "--batch: v.csv row 2: vehicle.mass",
+        {"v.csv": "mass\n1.5\nheavy\n"},
+    ),  # fmt: skip
+    "batch-rotor-counts": Case(
+        ("tune", "--batch", "v.toml"),
+        "one batch tunes one rotor count",
+        {
+            "v.toml": "[[variant]]\nmass = 1.5\n[[variant]]\narm_angles_deg = [45, 135, 225, 315]"
+            "\nspin_signs = [1, -1, 1, -1]\n"
+        },
+    ),  # fmt: skip
+    "batch-duplicate-names": Case(
+        ("tune", "--batch", "v.csv"),
+        "variant names repeated: a",
+        {"v.csv": "name,mass\na,1.5\na,1.6\n"},
+    ),  # fmt: skip
+    "batch-thrust-and-speed": Case(
+        ("tune", "--batch", "v.csv"),
+        "thrust_to_weight: give it or rotor_speed_max, not both",
+        {"v.csv": "thrust_to_weight,rotor_speed_max\n2.0,900\n"},
+    ),  # fmt: skip
+    "batch-empty": Case(("tune", "--batch", "v.csv"), "--batch: v.csv", {"v.csv": ""}),
+    "batch-cmaes": Case(
+        ("tune", "--method", "cmaes", "--batch", "v.csv"),
+        "--batch: runs gradient descent only",
+        {"v.csv": "mass\n1.5\n"},
+    ),  # fmt: skip
+    "batch-resume-given": Case(
+        ("tune", "--out", "r", "--resume", "--batch", "v.csv"), "drop --batch", {"r": None}
+    ),  # fmt: skip
     "preset-list": Case(
         ("tune", "--config", "x.toml"), "preset: unknown", {"x.toml": 'preset = ["quick"]'}
     ),  # fmt: skip
@@ -192,9 +245,19 @@ CASES = {
         "positive and finite",
         {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
     ),  # fmt: skip
+    "gains-unknown-kind": Case(
+        ("simulate", "--gains", "g.json"),
+        "names controller 'lqr'; allowed: tdc, indi, pid",
+        {"g.json": '{"controller": "lqr", "tuned": {}}'},
+    ),  # fmt: skip
+    "sweep-gains-kind-mismatch": Case(
+        ("sweep", "--config", "x.toml", "--out", "new"),
+        "g.json holds tdc gains; fly them as the tdc controller",
+        {"x.toml": 'controllers = ["pid:g.json"]', "g.json": _gains({})},
+    ),  # fmt: skip
     "gains-pid": Case(
         ("simulate", "--gains", "g.json", "--controller", "pid"),
-        "TDC gains",
+        "holds tdc gains; fly them as the tdc controller",
         {"g.json": _gains({})},
     ),  # fmt: skip
     "sweep-bad-gains-file": Case(
@@ -306,7 +369,7 @@ CASES = {
     ),  # fmt: skip
     "tune-sensor-gain-without-sensors": Case(
         ("tune", "--config", "x.toml"),
-        "free: gyro_cutoff_hz tune the sensor model",
+        "free: sensors.gyro_cutoff_hz tune the sensor model",
         {"x.toml": 'free = ["omega_n", "gyro_cutoff_hz"]'},
     ),  # fmt: skip
     "tune-resume-with-sensors": Case(

@@ -11,13 +11,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hexajax import fault_sets
+from hexajax import fault_sets, tunable
 from hexajax.cli import main
 from hexajax.errors import ConfigError
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, config, run
 from tuning.cmaes import CMAES
-from tuning.params import GainSpace
+from tuning.params import GainSpace, gain_path
 from tuning.search import gradient_step, make_optimizer
 
 TINY = {
@@ -87,7 +87,7 @@ def test_parametrisation_round_trips_and_respects_bounds():
         gains = space.to_gains(z, base)
         for name in space.names:
             lo, hi = space.bounds(name)
-            g = np.asarray(getattr(gains, name))
+            g = np.asarray(tunable.get(gains, gain_path(name)))
             assert np.all(g >= lo * (1 - 1e-12)) and np.all(g <= hi * (1 + 1e-12))
         if scale == 1.0:
             back = space.flatten(space.from_gains(gains))
@@ -241,11 +241,11 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     assert parsed.splits["train"].sensors == ("typical",)
     assert parsed.splits["test"].sensors == ("typical", "harsh")
     assert parsed.start.b_hat_inv[0] == pytest.approx(0.2 * VehicleParams.default().inertia[0])
-    assert parsed.sensor_start == {"gyro_cutoff_hz": 30.0}
+    assert parsed.sensor_start == {"sensors.gyro_cutoff_hz": 30.0}
     space = GainSpace.for_vehicle(VehicleParams.default(), parsed.free)
     assert space.size == 3
     z = space.from_gains(parsed.start, parsed.sensor_start)
-    assert space.sensor_values(z)["gyro_cutoff_hz"] == pytest.approx(30.0)
+    assert space.sensor_values(z)["sensors.gyro_cutoff_hz"] == pytest.approx(30.0)
     out = tmp_path / "run"
     summary = run.tune(parsed, out, progress=False)
     frame = pd.read_csv(out / "scenarios.csv")
@@ -256,4 +256,4 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     flights = summary["test_flights"]
     assert flights["start"]["motor_activity"] > 0 and flights["tuned"]["estimate_error_deg"] > 0
     assert "overshoot_pct" in flights["tuned"]["step_response"]
-    assert "gyro_cutoff_hz (sensors)" in (out / "REPORT.md").read_text()
+    assert "| sensors.gyro_cutoff_hz |" in (out / "REPORT.md").read_text()

@@ -23,7 +23,9 @@ from hexajax.io import replace_atomically, write_text
 from hexajax.userfiles import load_json, read_bytes
 
 STATE, META = "state.npz", "meta.json"
-META_KEYS = {"step": int, "rollouts": int, "wall_s": float, "best_val": float, "history": list,
+# best_val: a list for a batch job (one per variant, tuning/batch.py)
+META_KEYS = {"step": int, "rollouts": int, "wall_s": float, "best_val": (float, int, list),
+             "history": list,
              "fingerprint": str, "method": str, "rng": dict, "state_sha256": str,
              "meta_sha256": str}  # fmt: skip
 INFINITE_OK = ("best_train",)  # +inf until the first population is evaluated

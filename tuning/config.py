@@ -8,9 +8,13 @@ Schema (all keys optional; see ``examples/tune.toml``)::
     seed = 0                    # noise keys of every split, and the baselines' sampling
     sensors = "ideal"           # sensor preset of train and validation; test flies it and, for
                                 # typical, harsh too (hexajax.sensors); a split's list overrides
-    free = ["omega_n", "zeta", "b_hat_inv"]   # also tau, gyro_cutoff_hz, attitude_kp
-    [start]                     # starting gains, [roll, pitch] (default: the paper's, with
-                                # B̂⁻¹ scaled into the training sensors' stable range)
+    controller = "tdc"          # tdc (the paper's command form) | indi (TDC.indi) | pid
+    free = ["omega_n", "zeta", "b_hat_inv"]   # any declared gain, dotted: tdc.tau, pid.angle_gain,
+                                # outer.climb_kp, sensors.gyro_cutoff_hz (tuning/params.py;
+                                # `hexajax tune --list-gains`); default for pid: angle, rate
+    [start]                     # starting gains by name, [roll, pitch] or a number (default:
+                                # the paper's, with the command-form TDC's B̂⁻¹ scaled into
+                                # the training sensors' stable range)
     [flight]                    # duration, dt, fault_spacing, shear_w20, gust_amplitude, ...
     [train] / [validation] / [test]   # faults, onsets, turbulence, seeds, mass_scale,
                                 # inertia_scale, sensors
@@ -27,9 +31,9 @@ import dataclasses
 
 import numpy as np
 
-from hexajax import fault_sets
+from hexajax import fault_sets, tunable
 from hexajax.config import check_resolved, read_vehicle, vehicle_table
-from hexajax.control import TDC, TDCGains
+from hexajax.control import PID, TDC, PIDGains, TDCGains
 from hexajax.errors import ConfigError
 from hexajax.schema import (
     POST_FAULT_MIN_S,
@@ -46,9 +50,10 @@ from hexajax.schema import (
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
 from hexajax.vehicle import VehicleParams
+from tuning import params
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.objective import GRADIENT_MODES, CostWeights
-from tuning.params import BOUNDS, DEFAULT_FREE, SENSOR_GAINS, width
+from tuning.params import DEFAULT_FREE
 from tuning.search import METHODS, OPTIMIZERS
 
 _QUICK = {
@@ -87,8 +92,9 @@ _FULL = _PAPER | {
 }  # fmt: skip
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
-TOP_KEYS = {"preset", "method", "seed", "sensors", "free", "start", "flight", *SPLITS, "weights",
-            "optimizer", "cmaes", "vehicle"}  # fmt: skip
+CONTROLLERS = ("tdc", "indi", "pid")  # tdc: the paper's command form; indi: TDC.indi
+TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
+            *SPLITS, "weights", "optimizer", "cmaes", "vehicle"}  # fmt: skip
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
 MAX_ITERATIONS = 100_000
@@ -113,8 +119,8 @@ class TuneConfig:
     preset: str
     method: str
     seed: int
-    free: tuple[str, ...]
-    start: TDCGains
+    free: tuple[str, ...]  # canonical names (tuning.params)
+    start: object  # the controller's starting gains (TDCGains or PIDGains)
     flight: Flight
     splits: dict  # split name -> SplitSpec
     weights: CostWeights
@@ -124,10 +130,11 @@ class TuneConfig:
     raw: dict  # the merged table, for config.json and resume checks
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
     sensor_start: dict = dataclasses.field(default_factory=dict)  # free sensor gains' start
+    kind: str = "tdc"  # CONTROLLERS
 
     @property
-    def controller(self) -> TDC:
-        return TDC(self.start)
+    def controller(self):
+        return _controller(self.kind, self.start)
 
 
 def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
@@ -206,23 +213,63 @@ STABLE_START = {"ideal": 1.0, "typical": 0.2, "harsh": 0.15}
 # one): the stable range is narrow there, and steps of 0.3 in z jumped across its edge in one
 # of five runs of experiments/sensor_tradeoff.py (0.1: none of them).
 SENSOR_LEARNING_RATE = 0.1
+PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D and P terms)
 
 
-def _start(cfg, vehicle, train_sensors) -> tuple[TDCGains, dict]:
-    """The paper's gains with B̂⁻¹ scaled into the stable range of the training sensors
-    (STABLE_START), and the sensor gains of the first training preset; ``[start]`` overrides
-    both."""
+def _controller(kind: str, gains=None, vehicle=None):
+    """The tuned controller of ``kind`` with ``gains`` (default: the paper's)."""
+    if kind == "pid":
+        return PID(gains or PIDGains.paper(vehicle))
+    if kind == "indi":
+        return TDC.indi(gains, vehicle)
+    return TDC(gains or TDCGains.paper(vehicle))
+
+
+def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]:
+    """Starting gains: the paper's (for the command-form TDC with B̂⁻¹ scaled into the stable
+    range of the training sensors, STABLE_START), sensor gains of the first non-ideal training
+    preset, and a free gain whose default lies outside its tuning range moved inside it
+    (``tuning.params.inside``); ``[start]`` overrides any declared gain (checked against the
+    tuning bounds, not moved). Returns (gains, sensor gains, {canonical name: key as given})."""
     t = read_table(cfg, "start")
-    check_keys(t, set(BOUNDS), "start.")
-    p = TDCGains.paper(vehicle)
-    scale = min(STABLE_START[s] for s in train_sensors)
-    p = dataclasses.replace(p, b_hat_inv=np.asarray(p.b_hat_inv) * scale)
-    tdc = [n for n in BOUNDS if n not in SENSOR_GAINS]
-    values = {n: read_numbers(t, n, "start.", list(getattr(p, n)), 2, lo=1e-9) for n in tdc}
+    base = _controller(kind, vehicle=vehicle)
+    gains = base.gains
+    if kind == "tdc":
+        scale = min(STABLE_START[s] for s in train_sensors)
+        gains = dataclasses.replace(gains, b_hat_inv=np.asarray(gains.b_hat_inv) * scale)
     preset = Sensors.preset(next((s for s in train_sensors if s != "ideal"), "ideal"))
-    sensors = {n: read_number(t, n, "start.", float(getattr(preset, n)), 0.0)
-               for n in SENSOR_GAINS}  # fmt: skip
-    return dataclasses.replace(p, **values), sensors
+    known = params.catalogue(base)
+    given = {}
+    for key in t:
+        try:
+            given[params.canonical(base, key)] = key
+        except ValueError:
+            raise ConfigError(f"start: unknown gain {show(key)} for the {kind} controller; "
+                              f"allowed: {', '.join(known)}") from None  # fmt: skip
+    space = params.GainSpace.for_controller(base, vehicle, list(known))
+    sensors = {}
+    for name in known:
+        key = given.get(name)
+        if params.is_sensor(name):
+            default = float(getattr(preset, name.split(".", 1)[1]))
+            if name in free and key is None:
+                default = float(params.inside(default, *space.bounds(name)))
+            value = read_number(t, key, "start.", default, 0.0) if key else default
+            sensors[name] = value
+            continue
+        path = params.gain_path(name)
+        default = np.asarray(tunable.get(gains, path), dtype=float)
+        if key is not None:
+            n = int(default.size)
+            value = (read_numbers(t, key, "start.", list(default), n, lo=1e-9) if n > 1
+                     else read_number(t, key, "start.", float(default), 1e-9))  # fmt: skip
+        elif name in free:
+            value = params.inside(default, *space.bounds(name))
+        else:
+            continue
+        value = np.asarray(value, dtype=float)
+        gains = tunable.replace(gains, path, value if default.ndim else float(value))
+    return gains, sensors, given
 
 
 def _weights(cfg) -> CostWeights:
@@ -260,9 +307,10 @@ def _optimizer(cfg) -> OptimizerSettings:
 
 def build(cfg: dict | None = None, preset: str | None = None, method: str | None = None,
           seed: int | None = None, vehicle: VehicleParams | None = None,
-          sensors: str | None = None) -> TuneConfig:  # fmt: skip
+          sensors: str | None = None, controller: str | None = None) -> TuneConfig:  # fmt: skip
     """A validated TuneConfig: ``preset`` (CLI) or cfg's ``preset`` (default quick), overridden
-    by the rest of ``cfg``, then by the CLI's ``method``, ``seed`` and ``sensors``."""
+    by the rest of ``cfg``, then by the CLI's ``method``, ``seed``, ``sensors`` and
+    ``controller``."""
     name, merged = apply_preset(cfg, PRESETS, TOP_KEYS, preset)
     if method is not None:
         merged["method"] = method
@@ -270,27 +318,38 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         merged["seed"] = seed
     if sensors is not None:
         merged["sensors"] = sensors
+    if controller is not None:
+        merged["controller"] = controller
     merged["preset"] = name
     if vehicle is not None:  # given in Python: recorded, so that config.json resumes it
         merged["vehicle"] = vehicle_table(vehicle)
     vehicle = read_vehicle(merged)
     method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
-    free = merged.get("free", list(DEFAULT_FREE))
+    kind = read_choice(merged, "controller", "", "tdc", CONTROLLERS)
+    base = _controller(kind, vehicle=vehicle)
+    allowed = ", ".join(params.catalogue(base))
+    free = merged.get("free", list(DEFAULT_FREE if kind != "pid" else PID_FREE))
     if not isinstance(free, list) or not free:
-        raise ConfigError(f"free: expected a non-empty list of gain names; allowed: "
-                          f"{', '.join(BOUNDS)}")  # fmt: skip
+        raise ConfigError(f"free: expected a non-empty list of gain names; allowed: {allowed}")
+    canonical = []
     for g in free:
-        if not isinstance(g, str) or g not in BOUNDS:
-            raise ConfigError(f"free: unknown gain {show(g)}; allowed: {', '.join(BOUNDS)}")
-    if len(set(free)) != len(free):
+        if not isinstance(g, str):
+            raise ConfigError(f"free: unknown gain {show(g)} for the {kind} controller; "
+                              f"allowed: {allowed}")  # fmt: skip
+        try:
+            canonical.append(params.canonical(base, g))
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    if len(set(canonical)) != len(canonical):
         raise ConfigError(f"free: repeated gain names in {free}")
+    free = canonical
     flight = _flight(merged)
     check_resolved(vehicle, flight.dt, "flight.")
     sensors = read_choice(merged, "sensors", "", "ideal", PRESET_NAMES)
     splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
-    sensor_free = [n for n in free if n in SENSOR_GAINS]
+    sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
         raise ConfigError(f"free: {', '.join(sensor_free)} tune the sensor model, which ideal "
                           "sensing does not fly; train with sensors = \"typical\" or "
@@ -300,8 +359,8 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
             and "learning_rate" not in user_optimizer):  # fmt: skip
         merged["optimizer"] = {**read_table(merged, "optimizer"),
                                "learning_rate": SENSOR_LEARNING_RATE}  # fmt: skip
-    start, sensor_start = _start(merged, vehicle, splits["train"].sensors)
-    _check_start_inside_bounds(start, sensor_start, free, vehicle)
+    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free)
+    _check_start_inside_bounds(_controller(kind, start), sensor_start, free, vehicle, given)
     cfg = TuneConfig(
         preset=name,
         method=method_name,
@@ -317,8 +376,9 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         raw=merged,
         vehicle=vehicle,
         sensor_start={n: v for n, v in sensor_start.items() if n in free},
+        kind=kind,
     )
-    _check_memory(cfg)
+    check_memory(cfg)
     return cfg
 
 
@@ -330,7 +390,8 @@ CARRY_BYTES = 1024  # per member and checkpointed block boundary
 EVAL_BYTES = 16 * 1024  # per member of a forward evaluation (population × members at once)
 
 
-def _check_memory(cfg: TuneConfig) -> None:
+def check_memory(cfg: TuneConfig, variants: int = 1) -> None:
+    """Refuse a job whose training step would not fit in memory (``variants``: a batch job)."""
     from hexajax import memory
     from hexajax.rollout import NOISE_BLOCK
     from tuning.cmaes import CMAES
@@ -343,23 +404,25 @@ def _check_memory(cfg: TuneConfig) -> None:
                       if cfg.optimizer.remat else steps * RESIDUAL_BYTES)  # fmt: skip
         what = f"gradients of {n:,} members × {steps:,} steps"
     else:
-        pop = CMAES(n=sum(width(n) for n in cfg.free), popsize=cfg.cmaes_popsize).lam
+        size = params.GainSpace.for_controller(cfg.controller, cfg.vehicle, cfg.free).size
+        pop = CMAES(n=size, popsize=cfg.cmaes_popsize).lam
         n, per_member = n * pop, EVAL_BYTES
         what = f"populations of {pop} × {n // pop:,} members"
-    memory.require(n * per_member, what, "train")
+    if variants > 1:
+        what += f" for {variants} variants"
+    memory.require(variants * n * per_member, what, "train")
 
 
-def _check_start_inside_bounds(start: TDCGains, sensor_start: dict, free, vehicle):
-    from tuning.params import GainSpace
-
-    space = GainSpace.for_vehicle(vehicle, free)
+def _check_start_inside_bounds(controller, sensor_start: dict, free, vehicle, given: dict):
+    space = params.GainSpace.for_controller(controller, vehicle, free)
     for n in free:
         lo, hi = space.bounds(n)
-        g = np.atleast_1d(np.asarray(sensor_start[n] if n in SENSOR_GAINS else getattr(start, n),
-                                     dtype=float))  # fmt: skip
+        value = (sensor_start[n] if params.is_sensor(n)
+                 else tunable.get(controller.gains, params.gain_path(n)))  # fmt: skip
+        g = np.atleast_1d(np.asarray(value, dtype=float))
         if np.any(g <= lo) or np.any(g >= hi):
             raise ConfigError(
-                f"start.{n}: {g.tolist()} must lie inside the tuning bounds "
+                f"start.{given.get(n, n)}: {g.tolist()} must lie inside the tuning bounds "
                 f"({', '.join(f'{a:.4g}' for a in lo)}) .. ({', '.join(f'{b:.4g}' for b in hi)})"
             )
 

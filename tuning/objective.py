@@ -80,7 +80,7 @@ FORWARD_MAX_PARAMS = 3
 
 
 def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat):
-    gains = space.to_gains(z, controller.gains)
+    gains = space.to_gains(z, controller.gains, jnp.asarray(vehicle.inertia))
     scenario = dataclasses.replace(scenario, sensors=space.to_sensors(z, scenario.sensors))
     metrics = ensemble_rollout(
         vehicle, dataclasses.replace(controller, gains=gains), scenario, keys,
@@ -88,6 +88,13 @@ def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing
     )  # fmt: skip
     costs = member_costs(metrics, weights)
     return jnp.mean(costs), (costs, metrics)
+
+
+@functools.partial(jax.jit, static_argnames=("weights",))
+def _evaluate_fixed(controller, vehicle, scenario, keys, weights):
+    metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=("key", "scenario"))
+    costs = member_costs(metrics, weights)
+    return jnp.mean(costs), costs, metrics
 
 
 _STATIC = ("space", "weights", "smoothing", "remat")
@@ -124,7 +131,7 @@ class Objective:
     """
 
     space: object  # tuning.params.GainSpace
-    controller: object  # TDC whose gains are the base for the free ones
+    controller: object  # the controller whose gains are the base for the free ones
     vehicle: object
     ensemble: object  # tuning.ensemble.Ensemble
     weights: CostWeights = CostWeights()
@@ -147,6 +154,12 @@ class Objective:
         """(mean cost, member costs (N,), metrics) with the real (unsmoothed) model."""
         mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
         return mean, costs, metrics
+
+    def evaluate_controller(self, controller):
+        """(mean cost, member costs (N,), metrics) of ``controller`` as given — any gains, no
+        tuning bounds (the paper's PID integral gain 0, a design outside the search space)."""
+        return _evaluate_fixed(controller, self.vehicle, self.ensemble.scenario,
+                               self.ensemble.keys, self.weights)  # fmt: skip
 
     def __call__(self, z):
         """Mean cost as optimised (smoothed limits if ``smoothing`` > 0); traceable."""

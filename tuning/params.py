@@ -1,25 +1,19 @@
-"""Bounded parametrisation of the tuned gains: unconstrained z ↔ gains inside documented bounds.
+"""Bounded parametrisation of the tuned gains: unconstrained z ↔ gains inside declared bounds.
 
-Each free gain g ∈ [lo, hi] — a TDC gain ((2,) [roll, pitch] array) or a gain of the onboard
-sensor processing (a scalar shared by the whole ensemble: gyro low-pass cutoff, estimator gain)
-— is mapped log-uniformly through a sigmoid, ``g = lo · (hi/lo)^σ(z)``, so every z is a valid
-gain, the optimiser never leaves the bounds, and a step in z is a relative change of g.
+Any gain a controller, its heave/yaw loops or the sensor processing declares with
+``hexajax.tunable.gain`` can be free. Names are dotted: ``tdc.omega_n``, ``pid.angle_gain``
+(the controller's own gains: its ``kind``), ``outer.climb_kp`` (heave/yaw loops),
+``sensors.gyro_cutoff_hz`` (onboard processing; a scalar shared by the whole ensemble). A bare
+name (``omega_n``) means the first of those three that declares it. The bounds, units and their
+reasons are next to each gain's definition (``hexajax/control/*.py``, ``hexajax/sensors.py``);
+``hexajax tune --list-gains`` prints them.
 
-Bounds (per axis):
-
-- ``omega_n`` ∈ [0.5, 12] rad/s: the time-delay estimate assumes the closed loop slower than the
-  actuators (20 rad/s motors); with ζ = 0.25 the quick training set already crashes at
-  ω_n = 18 rad/s, and the cost has a cliff there (measured, see the tuning notes).
-- ``tau`` ∈ [0.5, 100] rad/s: the pre-filter must stay well below the Nyquist rate π/dt.
-- ``zeta`` ∈ [0.2, 3].
-- ``b_hat_inv`` ∈ [0.1, 1.5] × the model inertia: the command-form TDC loop is stable for
-  0 < B·B̂⁻¹ < 1.95 (README, tests/test_control.py), and 1.5 keeps B·B̂⁻¹ below that edge for a
-  flown inertia down to 77 % of the model's.
-- ``gyro_cutoff_hz`` ∈ [5, 45] Hz (hexajax.sensors): below 5 Hz the filter's lag alone
-  destabilises the TDC; 45 Hz is the 0.45/dt the biquad allows at dt = 0.01 s (at a larger dt
-  the filter clips the cutoff to 0.45/dt, so the top of this range is flat there).
-- ``attitude_kp`` ∈ [0.02, 5] rad/s: the Mahony filter's accelerometer weight.
-The sensor gains act only on members that fly a sensor model (not ``ideal``).
+Each free gain g ∈ [lo, hi] is mapped log-uniformly through a sigmoid,
+``g = s · lo · (hi/lo)^σ(z)``, with s the model's roll/pitch inertia for gains declared per
+inertia (B̂⁻¹, PID gains) and 1 otherwise: every z is a valid gain, the optimiser never leaves
+the bounds, a step in z is a relative change of g, and the same z means the same closed-loop
+design on vehicles of different inertia (batch tuning). Sensor gains act only on members that
+fly a sensor model (not ``ideal``).
 """
 
 from __future__ import annotations
@@ -30,92 +24,145 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax.control import TDCGains
+from hexajax import tunable
+from hexajax.sensors import Sensors
 from hexajax.vehicle import VehicleParams
 
-BOUNDS = {  # name: (lo, hi, relative to the model inertia?)
-    "omega_n": (0.5, 12.0, False),
-    "zeta": (0.2, 3.0, False),
-    "b_hat_inv": (0.1, 1.5, True),
-    "tau": (0.5, 100.0, False),
-    "gyro_cutoff_hz": (5.0, 45.0, False),
-    "attitude_kp": (0.02, 5.0, False),
-}
-SENSOR_GAINS = ("gyro_cutoff_hz", "attitude_kp")  # fields of hexajax.sensors.Sensors (scalars)
 DEFAULT_FREE = ("omega_n", "zeta", "b_hat_inv")
+SENSORS, OUTER = "sensors", "outer"
 
 
-def width(name: str) -> int:
-    """Values per gain: roll and pitch for the TDC's, one for a sensor gain."""
-    return 1 if name in SENSOR_GAINS else 2
+def catalogue(controller) -> dict[str, tunable.Range]:
+    """{canonical name: Range} of every gain ``controller`` and the sensor model declare."""
+    out = {}
+    for path, rng in tunable.declared(controller.gains).items():
+        if path in getattr(controller, "unused_gains", ()):
+            continue
+        out[path if path.startswith(OUTER + ".") else f"{controller.kind}.{path}"] = rng
+    out |= {f"{SENSORS}.{p}": r for p, r in tunable.declared(Sensors()).items()}
+    return out
+
+
+def canonical(controller, name: str) -> str:
+    """The dotted name of a free gain (bare names resolved: controller, outer, sensors)."""
+    known = catalogue(controller)
+    if name in known:
+        return name
+    if "." not in name:
+        for prefix in (controller.kind, OUTER, SENSORS):
+            if f"{prefix}.{name}" in known:
+                return f"{prefix}.{name}"
+    if name.split(".")[-1] in getattr(controller, "unused_gains", ()):
+        raise ValueError(f"free: gain {name!r} is not read by this form of the "
+                         f"{controller.kind} controller (the INDI form reads it: --controller "
+                         f"indi); allowed: {', '.join(known)}")  # fmt: skip
+    raise ValueError(f"free: unknown gain {name!r} for the {controller.kind} controller; "
+                     f"allowed: {', '.join(known)}")  # fmt: skip
+
+
+def is_sensor(name: str) -> bool:
+    return name.startswith(SENSORS + ".")
+
+
+def gain_path(name: str) -> str:
+    """Path inside the controller's gains pytree (outer.* keeps its prefix)."""
+    return name if name.startswith(OUTER + ".") else name.split(".", 1)[1]
 
 
 @dataclasses.dataclass(frozen=True)
 class GainSpace:
-    """The free gains and their bounds; z is a dict {name: (2,) array}."""
+    """The free gains and their bounds; z is a dict {canonical name: (width,) array}."""
 
     names: tuple[str, ...]
-    lo: tuple  # per name: (roll, pitch) lower bounds (tuples keep the space hashable: it is a
-    hi: tuple  # static argument of the compiled objective)
+    lo: tuple  # per name: relative lower bounds, one per value (tuples keep the space
+    hi: tuple  # hashable: it is a static argument of the compiled objective)
+    per_inertia: tuple[bool, ...]
+    inertia: tuple[float, float]  # the model's roll/pitch inertia (absolute bounds)
 
     @classmethod
-    def for_vehicle(cls, vehicle: VehicleParams, names=DEFAULT_FREE) -> GainSpace:
-        names = tuple(names)
-        unknown = [n for n in names if n not in BOUNDS]
-        if unknown or not names or len(set(names)) != len(names):
-            raise ValueError(
-                f"free: unknown or repeated gain(s) {unknown or list(names)}; "
-                f"allowed: {', '.join(BOUNDS)}"
-            )
-        inertia = np.asarray(vehicle.inertia, dtype=float)[:2]
-        lo, hi = [], []
+    def for_controller(cls, controller, vehicle: VehicleParams, names=DEFAULT_FREE) -> GainSpace:
+        names = tuple(canonical(controller, n) for n in names)
+        if not names or len(set(names)) != len(names):
+            raise ValueError(f"free: empty or repeated gain names {list(names)}")
+        known = catalogue(controller)
+        lo, hi, rel = [], [], []
         for n in names:
-            a, b, relative = BOUNDS[n]
-            scale = inertia if relative else np.ones(width(n))
-            lo.append(tuple(float(x) for x in a * scale))
-            hi.append(tuple(float(x) for x in b * scale))
-        return cls(names, tuple(lo), tuple(hi))
+            r = known[n]
+            w = 1 if is_sensor(n) else int(np.size(tunable.get(controller.gains, gain_path(n))))
+            lo.append((float(r.lo),) * w)
+            hi.append((float(r.hi),) * w)
+            rel.append(r.per_inertia)
+        inertia = tuple(float(x) for x in np.asarray(vehicle.inertia, dtype=float)[:2])
+        return cls(names, tuple(lo), tuple(hi), tuple(rel), inertia)
 
-    def bounds(self, name: str):
-        """(lo, hi) arrays (2,) of one free gain."""
-        i = self.names.index(name)
-        return np.array(self.lo[i]), np.array(self.hi[i])
+    @classmethod
+    def for_vehicle(cls, vehicle: VehicleParams, names=DEFAULT_FREE, controller=None):
+        """The space of ``names`` for the paper's TDC (or ``controller``) on ``vehicle``."""
+        from hexajax.control import TDC
+
+        return cls.for_controller(controller or TDC.paper(vehicle), vehicle, names)
+
+    def width(self, name: str) -> int:
+        return len(self.lo[self.names.index(name)])
 
     @property
     def size(self) -> int:
-        return sum(width(n) for n in self.names)
+        return sum(len(lo) for lo in self.lo)
 
-    def _value(self, z, n):
-        lo, hi = self.bounds(n)
-        log_lo, log_hi = np.log(lo), np.log(hi)
-        return jnp.exp(log_lo + (log_hi - log_lo) * jax.nn.sigmoid(z[n]))
+    def _scale(self, i: int, inertia=None):
+        if not self.per_inertia[i]:
+            return 1.0
+        inertia = self.inertia if inertia is None else inertia
+        return jnp.asarray(inertia)[..., : len(self.lo[i])]
 
-    def to_gains(self, z: dict, base: TDCGains) -> TDCGains:
-        """Gains for z (traceable); gains not free keep their ``base`` values."""
-        values = {n: self._value(z, n) for n in self.names if n not in SENSOR_GAINS}
-        return dataclasses.replace(base, **values)
+    def bounds(self, name: str):
+        """(lo, hi) arrays (width,) of one free gain, absolute for the model vehicle."""
+        i = self.names.index(name)
+        s = np.asarray(self._scale(i))
+        return np.array(self.lo[i]) * s, np.array(self.hi[i]) * s
+
+    def _value(self, z, i, inertia=None):
+        log_lo, log_hi = np.log(self.lo[i]), np.log(self.hi[i])
+        u = jax.nn.sigmoid(z[self.names[i]])
+        return self._scale(i, inertia) * jnp.exp(log_lo + (log_hi - log_lo) * u)
+
+    def to_gains(self, z: dict, base, inertia=None):
+        """Gains pytree ``base`` with the free controller gains of z (traceable); ``inertia``
+        (traced, batch tuning) replaces the model's for gains declared per inertia."""
+        for i, n in enumerate(self.names):
+            if not is_sensor(n):
+                value = self._value(z, i, inertia)
+                value = value[..., 0] if np.ndim(tunable.get(base, gain_path(n))) == 0 else value
+                base = tunable.replace(base, gain_path(n), value)
+        return base
 
     def to_sensors(self, z: dict, sensors):
         """The (member-stacked) Sensors with the free sensor gains of z, the same for every
         member (traceable); None stays None (no member flies a sensor model)."""
-        free = [n for n in self.names if n in SENSOR_GAINS]
+        free = [i for i, n in enumerate(self.names) if is_sensor(n)]
         if sensors is None or not free:
             return sensors
         shape = jnp.shape(sensors.truth)
-        values = {n: jnp.broadcast_to(self._value(z, n)[0], shape) for n in free}
-        return dataclasses.replace(sensors, **values)
+        for i in free:
+            value = jnp.broadcast_to(self._value(z, i)[..., 0], shape)
+            sensors = tunable.replace(sensors, self.names[i].split(".", 1)[1], value)
+        return sensors
 
     def sensor_values(self, z: dict) -> dict:
         """{free sensor gain: value} of z (host floats)."""
-        return {n: float(np.asarray(self._value(z, n))[0]) for n in self.names
-                if n in SENSOR_GAINS}  # fmt: skip
+        return {n: float(np.asarray(self._value(z, i))[0]) for i, n in enumerate(self.names)
+                if is_sensor(n)}  # fmt: skip
 
-    def from_gains(self, gains: TDCGains, sensors: dict | None = None) -> dict:
-        """z of gains and of the sensor gains' values ``sensors`` {name: value} (all strictly
-        inside the bounds)."""
+    def values(self, z: dict) -> dict:
+        """{free gain: host array (width,)} of z, for the model vehicle."""
+        return {n: np.asarray(self._value(z, i), dtype=float) for i, n in enumerate(self.names)}
+
+    def from_gains(self, gains, sensors: dict | None = None) -> dict:
+        """z of a gains pytree and of the sensor gains' values ``sensors`` {name: value} (all
+        strictly inside the bounds)."""
         z = {}
         for n in self.names:
-            value = (sensors or {}).get(n) if n in SENSOR_GAINS else getattr(gains, n)
+            value = (sensors or {}).get(n) if is_sensor(n) else tunable.get(gains, gain_path(n))
             g = np.atleast_1d(np.asarray(value, dtype=float))
             lo, hi = self.bounds(n)
             if np.any(g <= lo) or np.any(g >= hi):
@@ -135,6 +182,18 @@ class GainSpace:
         flat = jnp.asarray(flat)
         out, start = {}, 0
         for n in self.names:
-            out[n] = flat[..., start : start + width(n)]
-            start += width(n)
+            w = self.width(n)
+            out[n] = flat[..., start : start + w]
+            start += w
         return out
+
+
+def inside(value, lo, hi, margin: float = 0.05):
+    """``value`` moved into the open range (lo, hi): to ``margin`` of the log-range from the
+    bound it lies beyond (a default start outside the tuning range, e.g. the paper's PID
+    integral gain 0)."""
+    v = np.atleast_1d(np.asarray(value, dtype=float))
+    low = lo * (hi / lo) ** margin
+    high = lo * (hi / lo) ** (1 - margin)
+    v = np.where(v <= lo, low, np.where(v >= hi, high, v))
+    return v if np.ndim(value) else v[0]

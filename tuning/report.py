@@ -10,13 +10,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import interrupt, io, plotting
+from hexajax import interrupt, io, plotting, tunable
 from hexajax.analysis import fault_set_acai
 from hexajax.config import vehicle_table
 from hexajax.gains_file import gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
 from hexajax.wind import Wind
+from tuning import params
 from tuning.ensemble import SPLITS
 from tuning.objective import POST
 
@@ -46,6 +47,8 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
                 row[f"cost_{tag}"] = float(cost[i])
                 row[f"crashed_{tag}"] = bool(m.crashed[i])
                 row[f"tracking_{tag}"] = float(m.tracking_cost[i, POST]) * RAD2DEG**2
+                recovery = float(m.recovery_time_s[i, POST])  # after the first fault; inf: never
+                row[f"recovery_s_{tag}"] = recovery if math.isfinite(recovery) else math.nan
                 for name in FLIGHT_METRICS:
                     row[f"{name}_{tag}"] = float(getattr(m, name)[i, 0])
                 for axis in ("roll", "pitch"):
@@ -58,8 +61,8 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
 
 
 def fly(problem, z_flat, scenario, key):
-    """One recorded flight (every 2nd step) of ``scenario`` with the gains of z — the TDC's and
-    the sensor gains, as the objective flies them."""
+    """One recorded flight (every 2nd step) of ``scenario`` with the gains of z — the
+    controller's and the sensor gains, as the objective flies them."""
     z = problem.space.unflatten(z_flat)
     controller = problem.objectives["test"].controller_for(z)
     scenario = dataclasses.replace(scenario, sensors=problem.space.to_sensors(z, scenario.sensors))
@@ -216,11 +219,12 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     io.write_table(history, out / "history.csv")
     io.write_table(frame, out / "scenarios.csv")
     io.write_json(dict(
-        controller="tdc", method=meta["method"], preset=cfg.preset, free=list(cfg.free),
+        controller=cfg.kind, method=meta["method"], preset=cfg.preset, free=list(cfg.free),
         tuned=gains_table(tuned), start=gains_table(cfg.start),
-        note="roll/pitch TDC gains; b_hat_inv is the inertia estimate B̂⁻¹ [kg m²]",
+        note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
+             "free ones tuned, the rest as flown",
         vehicle=vehicle_table(problem.vehicle),
-        **({"sensors": dict(tuned=tuned_sensors, start=cfg.sensor_start,
+        **({"sensors": dict(tuned=_fields(tuned_sensors), start=_fields(cfg.sensor_start),
                             note="onboard sensor processing (hexajax/sensors.py): fly it "
                                  "with a [sensors] table")} if tuned_sensors else {}),
     ), out / "gains.json")  # fmt: skip
@@ -250,9 +254,14 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     return summary
 
 
+def _fields(sensor_gains: dict) -> dict:
+    """{Sensors field: value} of {sensors.FIELD: value}: what a [sensors] table takes."""
+    return {name.split(".", 1)[1]: value for name, value in sensor_gains.items()}
+
+
 def _fmt_gain(g, name):
-    v = np.asarray(getattr(g, name), dtype=float)
-    return f"{v[0]:.4g} / {v[1]:.4g}"
+    v = np.atleast_1d(np.asarray(tunable.get(g, params.gain_path(name)), dtype=float))
+    return " / ".join(f"{x:.4g}" for x in v)
 
 
 def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
@@ -270,11 +279,14 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         k = SUMMARY_KEYS[s]
         ratio = t[k] / b[k] if b[k] > 0 else math.nan
         lines.append(f"| {s} | {b[k]:.2f} | {t[k]:.2f} | {ratio:.3f} |")
-    lines += ["", "| gain (roll / pitch) | start | tuned |", "|---|---:|---:|"]
-    for name in ("omega_n", "zeta", "b_hat_inv", "tau"):
-        lines.append(f"| {name} | {_fmt_gain(cfg.start, name)} | {_fmt_gain(tuned, name)} |")
-    for name, value in tuned_sensors.items():
-        lines.append(f"| {name} (sensors) | {cfg.sensor_start[name]:.4g} | {value:.4g} |")
+    lines += ["", f"Free gains of the `{cfg.kind}` controller (roll / pitch where two):", "",
+              "| gain | start | tuned |", "|---|---:|---:|"]  # fmt: skip
+    for name in cfg.free:
+        if params.is_sensor(name):
+            start, end = f"{cfg.sensor_start[name]:.4g}", f"{tuned_sensors[name]:.4g}"
+        else:
+            start, end = _fmt_gain(cfg.start, name), _fmt_gain(tuned, name)
+        lines.append(f"| {name} | {start} | {end} |")
     f = summary["test_flights"]
     lines += ["", "Test split, mean per member, and the nominal step response (+5° pitch in hover, "
               "no fault, calm air, the training sensors; overshoot and settling against the final "

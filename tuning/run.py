@@ -50,7 +50,7 @@ class Problem:
 def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
     """The splits' ensembles and objectives of ``cfg`` on its vehicle (``vehicle`` overrides)."""
     vehicle = vehicle or cfg.vehicle
-    space = GainSpace.for_vehicle(vehicle, cfg.free)
+    space = GainSpace.for_controller(cfg.controller, vehicle, cfg.free)
     ensembles = {s: build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s) for s in SPLITS}
     opt = cfg.optimizer
     objectives = {
@@ -84,12 +84,15 @@ def _fingerprint(cfg) -> str:
 
 
 def search(problem: Problem, out: Path, resume: bool = False, progress: bool = True,
-           stop_after: int | None = None, announce=None) -> tuple[dict, dict]:  # fmt: skip
+           stop_after: int | None = None, announce=None,
+           wall_budget_s: float | None = None) -> tuple[dict, dict]:  # fmt: skip
     """Run (or continue) the search; returns (state, meta) with ``state["selected_z"]`` the
     validation-selected point and ``meta["history"]`` one row per step.
 
     ``stop_after``: return after this many steps in this call (for tests of resume);
-    ``announce()`` is called once everything is checked, before the first compile."""
+    ``announce()`` is called once everything is checked, before the first compile;
+    ``wall_budget_s``: also stop once the search has run this long after its first step (which
+    holds the compile) — equal-wall-time comparisons of methods."""
     from tqdm.auto import tqdm
 
     cfg, space = problem.cfg, problem.space
@@ -134,7 +137,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     bar = tqdm(total=total, initial=meta["step"], desc=f"tune ({method.name})",
                disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
     try:
-        while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
+        while (committed[1]["step"] < total and (stop_after is None or done_here < stop_after)
+               and not _over(committed[1], wall_budget_s)):  # fmt: skip
             interrupt.check()
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
@@ -167,6 +171,12 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     return committed[0], committed[1]
 
 
+def _over(meta: dict, budget: float | None) -> bool:
+    """The search has spent ``budget`` seconds after its first step."""
+    h = meta["history"]
+    return budget is not None and len(h) > 1 and meta["wall_s"] - h[1]["wall_s"] >= budget
+
+
 def prepare_output(out: Path, resume: bool, force: bool, create: bool = True,
                    inputs=()) -> bool:  # fmt: skip
     """Check (resume) or create ``out`` (``create``: False only checks); True if created.
@@ -182,7 +192,8 @@ def prepare_output(out: Path, resume: bool, force: bool, create: bool = True,
 
 
 def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
-         vehicle: VehicleParams | None = None, announce=None) -> dict:  # fmt: skip
+         vehicle: VehicleParams | None = None, announce=None,
+         wall_budget_s: float | None = None) -> dict:  # fmt: skip
     """Run a whole tuning job into ``out``; returns the summary (also in summary.json).
 
     Interrupted before its first checkpoint, the run leaves nothing behind (``out`` is removed
@@ -197,7 +208,7 @@ def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = T
                 write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
             problem = setup(cfg, vehicle)
             state, meta = search(problem, out, resume=resume, progress=progress,
-                                 announce=announce)  # fmt: skip
+                                 announce=announce, wall_budget_s=wall_budget_s)  # fmt: skip
         except KeyboardInterrupt:
             if created and not checkpoint.exists(out / CHECKPOINT_DIR):
                 shutil.rmtree(out, ignore_errors=True)

@@ -12,18 +12,26 @@ import jax.numpy as jnp
 
 from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import wrap_angle
+from hexajax.tunable import gain
 
 
 @pytree_dataclass
 class OuterGains:
-    altitude_kp: float = 1.0  # climb-rate command per altitude error [1/s]
+    # Tuning ranges: each loop at least ~3× slower than the one inside it at the top of its
+    # range (climb/yaw-rate loops below the 20 rad/s motors), and a decade below the defaults.
+    # The rate limits are flight-envelope settings, not gains: not tunable.
+    altitude_kp: float = gain(default=1.0, lo=0.1, hi=10.0, unit="1/s",
+                              why="climb-rate command per altitude error")  # fmt: skip
     climb_rate_max: float = 2.0  # [m/s]
-    climb_kp: float = 4.0  # vertical acceleration per climb-rate error [1/s]
-    climb_ki: float = 2.0  # [1/s²]
-    yaw_kp: float = 1.5  # yaw-rate command per heading error [1/s]
+    climb_kp: float = gain(default=4.0, lo=0.4, hi=30.0, unit="1/s",
+                           why="vertical acceleration per climb-rate error")  # fmt: skip
+    climb_ki: float = gain(default=2.0, lo=0.05, hi=30.0, unit="1/s^2")
+    yaw_kp: float = gain(default=1.5, lo=0.1, hi=10.0, unit="1/s",
+                         why="yaw-rate command per heading error")  # fmt: skip
     yaw_rate_max: float = 2.0  # [rad/s]
-    yaw_rate_kp: float = 3.0  # yaw acceleration per yaw-rate error [1/s]
-    yaw_rate_ki: float = 1.0  # [1/s²]
+    yaw_rate_kp: float = gain(default=3.0, lo=0.3, hi=30.0, unit="1/s",
+                              why="yaw acceleration per yaw-rate error")  # fmt: skip
+    yaw_rate_ki: float = gain(default=1.0, lo=0.05, hi=10.0, unit="1/s^2")
 
 
 @pytree_dataclass

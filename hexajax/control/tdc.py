@@ -31,6 +31,7 @@ import numpy as np
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.tunable import gain
 from hexajax.vehicle import VehicleParams
 
 DELAYED_INPUTS = ("command", "actuator_model")
@@ -40,11 +41,26 @@ DELAYED_INPUTS = ("command", "actuator_model")
 class TDCGains:
     """TDC gains, (2,) arrays ordered [roll, pitch]."""
 
-    omega_n: jnp.ndarray  # reference-model natural frequency [rad/s]
-    zeta: jnp.ndarray  # reference-model damping ratio [-]
-    b_hat_inv: jnp.ndarray  # B̂⁻¹ [kg m²]
-    tau: jnp.ndarray  # command pre-filter bandwidth [rad/s]
-    accel_filter_bandwidth: float = 40.0  # [rad/s], used only with accel_filter=True
+    # reference-model natural frequency
+    omega_n: jnp.ndarray = gain(
+        lo=0.5, hi=12.0, unit="rad/s",
+        why="the time-delay estimate assumes a closed loop slower than the 20 rad/s motors; "
+        "with zeta = 0.25 the quick training set crashes at 18 rad/s (a cliff in the cost)",
+    )  # fmt: skip
+    zeta: jnp.ndarray = gain(lo=0.2, hi=3.0, unit="-", why="reference-model damping ratio")
+    b_hat_inv: jnp.ndarray = gain(
+        lo=0.1, hi=1.5, unit="kg m^2", per_inertia=True,
+        why="B̂⁻¹ [× model inertia]: the command-form loop is stable for B·B̂⁻¹ < 1.95 (ideal "
+        "sensing); 1.5 keeps it below that edge for a flown inertia down to 77 % of the model's",
+    )  # fmt: skip
+    tau: jnp.ndarray = gain(
+        lo=0.5, hi=100.0, unit="rad/s", why="command pre-filter bandwidth, well below π/dt"
+    )  # fmt: skip
+    accel_filter_bandwidth: float = gain(
+        default=40.0, lo=5.0, hi=200.0, unit="rad/s",
+        why="rate filter before the finite difference (accel_filter=True only): faster than the "
+        "closed loop, below the Nyquist rate π/dt = 314 rad/s at dt = 0.01 s",
+    )  # fmt: skip
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
 
     @classmethod
@@ -89,6 +105,24 @@ class TDC:
     @classmethod
     def paper(cls, vehicle: VehicleParams | None = None, **options) -> TDC:
         return cls(TDCGains.paper(vehicle), **options)
+
+    @classmethod
+    def indi(cls, gains: TDCGains | None = None, vehicle: VehicleParams | None = None) -> TDC:
+        """The INDI form (docs/physics.md §8): actuator-model delayed input, synchronised rate
+        filter — the form whose stable range survives sensor latency."""
+        return cls(gains or TDCGains.paper(vehicle), accel_filter=True,
+                   delayed_input="actuator_model")  # fmt: skip
+
+    @property
+    def form(self) -> str:
+        """ "indi" for the INDI form, else "tdc" (what tables and gains files call it)."""
+        indi = self.accel_filter and self.delayed_input == "actuator_model"
+        return "indi" if indi else "tdc"
+
+    @property
+    def unused_gains(self) -> tuple[str, ...]:
+        """Declared gains this form does not read (tuning them would do nothing)."""
+        return () if self.accel_filter else ("accel_filter_bandwidth",)
 
     def __post_init__(self):
         if self.delayed_input not in DELAYED_INPUTS:

@@ -12,7 +12,7 @@ Schema (all keys optional; see ``examples/sweep.toml``)::
     success_rms_deg = 5.0      # success: no crash and post-fault roll and pitch RMS below this
     sample = 0                 # > 0: a uniform random sample (without replacement) of the product
     chunk_size = 0             # members per compiled call; 0: from the available memory
-    controllers = ["pid", "tdc"]   # "tdc:PATH/gains.json" flies tuned gains
+    controllers = ["pid", "tdc"]   # also "indi"; "KIND:PATH/gains.json" flies tuned gains
     [vehicle]                  # the vehicle flown (as in simulate configs; default Firefly)
     [axes]
     faults = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"]   # patterns of hexajax.fault_sets
@@ -78,7 +78,7 @@ PRESETS = {
 @dataclasses.dataclass(frozen=True)
 class Controller:
     name: str  # column value in the results
-    kind: str  # "pid" | "tdc"
+    kind: str  # hexajax.gains_file.KINDS: "tdc" | "indi" | "pid"
     gains_file: str | None = None
 
 
@@ -139,21 +139,22 @@ def _faults(table, n_rotors):
 
 def _controllers(table, base_dir: Path):
     from hexajax import gains_file
-    from hexajax.control import TDCGains
 
-    value = read_list(table, "controllers", "", ["tdc"], " of 'pid', 'tdc' or 'tdc:FILE'", 16)
+    kinds = gains_file.KINDS
+    allowed = f"{', '.join(kinds)} or KIND:FILE (a gains.json of that controller)"
+    value = read_list(table, "controllers", "", ["tdc"], f" of {allowed}", 16)
     out = []
     for entry in value:
-        if entry in ("pid", "tdc"):
+        kind, _, file = entry.partition(":") if isinstance(entry, str) else ("", "", "")
+        if kind not in kinds or (":" in entry and not file):
+            raise ConfigError(f"controllers: unknown {show(entry)}; allowed: {allowed}")
+        if not file:
             out.append(Controller(entry, entry))
-        elif isinstance(entry, str) and entry.startswith("tdc:"):
-            path = Path(entry[4:]).expanduser()
-            path = path if path.is_absolute() else base_dir / path
-            gains_file.read(path, TDCGains.paper(), what="controllers")  # checked now, not later
-            out.append(Controller(f"tdc-{path.parent.name or path.stem}", "tdc", str(path)))
-        else:
-            raise ConfigError(f"controllers: unknown {show(entry)}; allowed: pid, tdc, "
-                              "tdc:FILE")  # fmt: skip
+            continue
+        path = Path(file).expanduser()
+        path = path if path.is_absolute() else base_dir / path
+        gains_file.read(path, gains_file.paper_controller(kind), what="controllers")  # now
+        out.append(Controller(f"{kind}-{path.parent.name or path.stem}", kind, str(path)))
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise ConfigError(f"controllers: repeated entries in {value}")

@@ -20,9 +20,9 @@ import numpy as np
 import pandas as pd
 
 from hexajax import interrupt, memory, rundir, sharding
-from hexajax.control import PID, TDC
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.errors import ConfigError
+from hexajax.gains_file import paper_controller
 from hexajax.gains_file import read as read_gains
 from hexajax.io import write_json, write_table
 from hexajax.metrics import CRASH_REASONS, Metrics
@@ -54,12 +54,10 @@ def chunk_size(requested: int, n_members: int, devices: int) -> int:
 
 
 def controller_of(spec, vehicle):
-    if spec.kind == "pid":
-        return PID.paper(vehicle)
-    tdc = TDC.paper(vehicle)
+    base = paper_controller(spec.kind, vehicle)
     if not spec.gains_file:
-        return tdc
-    return TDC(read_gains(spec.gains_file, tdc.gains, "controllers", vehicle=vehicle))
+        return base
+    return read_gains(spec.gains_file, base, "controllers", vehicle=vehicle)
 
 
 def metric_columns(m: Metrics) -> dict:

@@ -1,0 +1,384 @@
+"""Batch tuning: every variant of a ``--batch`` file tuned in one vmapped optimiser run.
+
+Each variant k is the tuning job ``tune(cfg on vehicle k)`` — its own ensembles (the same
+members and noise keys on its vehicle), its own starting gains (the paper's for that vehicle),
+its own adam state and its own validation selection. One compiled step computes every
+variant's gradient and optax update at once (``jax.vmap`` over variants, of the per-member vmap
+inside the objective), so a batch equals K separate runs with the same seed (tested) at the cost
+of one compile. Only gradient descent (``method = "adam"``) runs in a batch.
+
+Outputs: ``gains.parquet`` (one row per variant: its fields, the tuned gains, start and tuned
+cost per split, test crashes), ``gains/NAME.json`` (fly a variant's gains with ``--gains``),
+``history.csv``, ``gains_vs_field.png`` and ``REPORT.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pandas as pd
+
+from hexajax import interrupt, io, plotting, rundir
+from hexajax.config import vehicle_table
+from hexajax.errors import ConfigError, OutputError
+from hexajax.gains_file import gains_table
+from hexajax.rollout import stack
+from tuning import checkpoint, params
+from tuning.ensemble import SPLITS
+from tuning.objective import _mean_cost
+from tuning.run import CHECKPOINT_DIR, TuneInterrupted, prepare_output, setup
+from tuning.search import make_optimizer
+
+plt = plotting.plt
+BATCH_FILE = "batch.csv"  # the variants as given, kept for --resume
+
+
+@dataclasses.dataclass(frozen=True)
+class Batch:
+    cfg: object  # the job's config (its vehicle: the base the variants' fields replace)
+    rows: pd.DataFrame  # the variants as given
+    problems: list  # tuning.run.Problem per variant
+    space: params.GainSpace
+    args: dict  # split -> (controllers, vehicles, scenarios, keys), stacked over variants
+    z0: np.ndarray  # (K, P)
+
+    @property
+    def size(self) -> int:
+        return len(self.problems)
+
+
+def configs(cfg, vehicles) -> list:
+    """The tuning config of each variant: ``cfg`` on that vehicle (validated, as a single run);
+    refuses what a batch cannot run before anything compiles."""
+    from tuning import config as tune_config
+
+    if cfg.method != "adam":
+        raise ConfigError(f"--batch: runs gradient descent only (method adam), not "
+                          f"{cfg.method!r}")  # fmt: skip
+    cfgs = [tune_config.build(cfg.raw, vehicle=v) for v in vehicles]
+    tune_config.check_memory(cfgs[0], variants=len(cfgs))
+    return cfgs
+
+
+def build(cfg, rows: pd.DataFrame, vehicles) -> Batch:
+    """The batch of ``cfg`` over the variants' ``vehicles`` (rows as given in ``rows``)."""
+    cfgs = configs(cfg, vehicles)
+    problems = [setup(c) for c in cfgs]
+    space = problems[0].space
+    args = {}
+    for s in SPLITS:
+        keys = problems[0].ensembles[s].keys
+        if any(not np.array_equal(p.ensembles[s].keys, keys) for p in problems):
+            raise ValueError("batch variants must share their noise keys")  # by construction
+        args[s] = (stack([p.cfg.controller for p in problems]),
+                   stack([p.vehicle for p in problems]),
+                   stack([p.ensembles[s].scenario for p in problems]), keys)  # fmt: skip
+    z0 = np.stack([np.asarray(space.flatten(p.z0)) for p in problems])
+    return Batch(cfg, rows.reset_index(drop=True), problems, space, args, z0)
+
+
+@functools.lru_cache(maxsize=8)
+def _optimizer(name, learning_rate, clip_norm, steps):
+    """One optax chain per setting, so that the compiled step is shared (a static argument)."""
+    return make_optimizer(name, learning_rate, clip_norm, steps)
+
+
+_STATIC = ("space", "weights", "smoothing", "remat", "opt")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _step(flat, opt_state, controllers, vehicles, scenarios, keys, *, space, weights, smoothing,
+          remat, opt):  # fmt: skip
+    """One adam step of every variant: (flat z, opt state, cost before, |∇|, accepted), each with
+    a leading variant axis. A variant whose cost or gradient is not finite keeps its z and state
+    (as ``tuning.search.gradient_step``)."""
+
+    def one(flat, state, controller, vehicle, scenario):
+        z = space.unflatten(flat)
+        (value, _), grad = jax.value_and_grad(_mean_cost, has_aux=True)(
+            z, controller, vehicle, scenario, keys, space, weights, smoothing, remat
+        )
+        g = space.flatten(grad)
+        ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(g))
+        updates, new_state = opt.update(grad, state, z)
+        new = space.flatten(optax.apply_updates(z, updates))
+        keep = functools.partial(jax.tree.map, lambda a, b: jnp.where(ok, a, b))
+        return keep(new, flat), keep(new_state, state), value, jnp.linalg.norm(g), ok
+
+    return jax.vmap(one)(flat, opt_state, controllers, vehicles, scenarios)
+
+
+@functools.partial(jax.jit, static_argnames=("space", "weights"))
+def _evaluate(flat, controllers, vehicles, scenarios, keys, *, space, weights):
+    """(K,) mean costs, (K, N) member costs and crash flags with the real model."""
+
+    def one(flat, controller, vehicle, scenario):
+        _, (costs, metrics) = _mean_cost(space.unflatten(flat), controller, vehicle, scenario,
+                                         keys, space, weights, 0.0, False)  # fmt: skip
+        return jnp.mean(costs), costs, metrics.crashed
+
+    return jax.vmap(one)(flat, controllers, vehicles, scenarios)
+
+
+def evaluate(batch: Batch, flat, split: str):
+    return _evaluate(flat, *batch.args[split], space=batch.space, weights=batch.cfg.weights)
+
+
+def _fingerprint(batch: Batch) -> str:
+    return json.dumps([batch.cfg.raw, batch.rows.astype(str).to_dict("records")], sort_keys=True)
+
+
+def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
+           stop_after: int | None = None, announce=None) -> tuple[dict, dict]:  # fmt: skip
+    """Run (or continue) the batched search; returns (state, meta): ``state["selected_z"]``
+    (K, P) is each variant's validation-selected point, ``meta["best_val"]`` its cost."""
+    from tqdm.auto import tqdm
+
+    o = batch.cfg.optimizer
+    opt = _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
+    static = dict(space=batch.space, weights=batch.cfg.weights, smoothing=o.smoothing,
+                  remat=o.remat, opt=opt)  # fmt: skip
+    opt0 = jax.vmap(lambda f: opt.init(batch.space.unflatten(f)))(jnp.asarray(batch.z0))
+    treedef = jax.tree.structure(opt0)
+    fresh = dict(z=batch.z0, selected_z=batch.z0)
+    fresh |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt0))}
+    ckpt = Path(out) / CHECKPOINT_DIR
+    if resume:
+        state, meta = checkpoint.load(ckpt, fresh)
+        if meta["fingerprint"] != _fingerprint(batch):
+            raise OutputError(f"--resume: the checkpoint in {ckpt} was written with a different "
+                              "config or batch file")  # fmt: skip
+    if announce:
+        announce()
+    if not resume:
+        val0 = np.asarray(evaluate(batch, batch.z0, "validation")[0], dtype=float)
+        state = fresh
+        meta = dict(
+            step=0,
+            rollouts=0,
+            wall_s=0.0,
+            best_val=val0.tolist(),
+            fingerprint=_fingerprint(batch),
+            method="adam",
+            rng={},  # the batch has no random state (the keys are fixed)
+            history=[
+                dict(
+                    step=0,
+                    variant=n,
+                    train_cost=None,
+                    val_cost=float(v),
+                    grad_norm=None,
+                    wall_s=0.0,
+                )
+                for n, v in zip(batch.rows["name"], val0)
+            ],
+        )
+        checkpoint.save(ckpt, state, meta)
+    total, names = o.iterations, list(batch.rows["name"])
+    members = batch.size * batch.problems[0].ensembles["train"].size  # rollouts per step
+    committed = (state, meta)
+    bar = tqdm(total=total, initial=meta["step"], desc=f"tune --batch ({batch.size} variants)",
+               disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
+    done_here = 0
+    try:
+        while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
+            interrupt.check()
+            state, meta = dict(committed[0]), dict(committed[1])
+            start = time.perf_counter()
+            opt_state = jax.tree.unflatten(
+                treedef, [state[f"opt_{i}"] for i in range(treedef.num_leaves)]
+            )
+            flat, opt_state, value, gnorm, _ = _step(
+                jnp.asarray(state["z"]), opt_state, *batch.args["train"], **static
+            )
+            step = meta["step"] + 1
+            state["z"] = np.asarray(flat)
+            state |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}
+            val = [None] * batch.size
+            if step % o.eval_every == 0 or step == total:
+                cost = np.asarray(evaluate(batch, state["z"], "validation")[0], dtype=float)
+                better = cost < np.asarray(meta["best_val"])
+                state["selected_z"] = np.where(better[:, None], state["z"], state["selected_z"])
+                meta["best_val"] = np.where(better, cost, meta["best_val"]).tolist()
+                val = cost.tolist()
+            value, gnorm = np.asarray(value, dtype=float), np.asarray(gnorm, dtype=float)
+            wall = meta["wall_s"] + time.perf_counter() - start
+            rows = [
+                dict(
+                    step=step,
+                    variant=n,
+                    train_cost=float(v),
+                    val_cost=c,
+                    grad_norm=float(g),
+                    wall_s=round(wall, 3),
+                )
+                for n, v, c, g in zip(names, value, val, gnorm)
+            ]
+            meta.update(step=step, rollouts=meta["rollouts"] + members, wall_s=wall,
+                        history=meta["history"] + rows)  # fmt: skip
+            committed = (state, meta)
+            done_here += 1
+            bar.update(1)
+            bar.set_postfix(mean_train=f"{value.mean():.4g}")
+            if step % o.checkpoint_every == 0:
+                checkpoint.save(ckpt, *committed)
+    except KeyboardInterrupt as e:
+        checkpoint.save(ckpt, *committed)
+        raise TuneInterrupted(str(ckpt), interrupt.signum_of(e)) from None
+    finally:
+        bar.close()
+    checkpoint.save(ckpt, *committed)
+    return committed
+
+
+def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
+               force: bool = False, progress: bool = True, announce=None) -> dict:  # fmt: skip
+    """A whole batch job into ``out``; returns the summary (also in summary.json). ``--resume``
+    reads the variants back from ``out/batch.csv``."""
+    out = Path(out)
+    configs(cfg, vehicles)  # refused before anything is written
+    prepare_output(out, resume, force)
+    with rundir.lock(out):
+        if not resume:
+            io.write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
+            io.write_table(rows, out / BATCH_FILE)
+        batch = build(cfg, rows, vehicles)
+        state, meta = search(batch, out, resume=resume, progress=progress, announce=announce)
+        try:
+            interrupt.check()
+            return write_outputs(out, batch, state, meta)
+        except KeyboardInterrupt as e:
+            raise TuneInterrupted(str(out / CHECKPOINT_DIR), interrupt.signum_of(e),
+                                  search_done=True) from None  # fmt: skip
+
+
+def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:
+    """One row per variant: its fields, its tuned (and starting) free gains, start and tuned
+    cost per split and test crashes."""
+    space, frame = batch.space, batch.rows.copy()
+    results = {}
+    for s in SPLITS:
+        interrupt.check()
+        results[s] = (evaluate(batch, batch.z0, s), evaluate(batch, state["selected_z"], s))
+    for k, p in enumerate(batch.problems):
+        inertia = np.asarray(p.vehicle.inertia, dtype=float)
+        for tag, flat in (("start", batch.z0[k]), ("tuned", state["selected_z"][k])):
+            for name, value in space.values(space.unflatten(flat)).items():
+                i = space.names.index(name)
+                scale = inertia[: value.size] / np.asarray(space.inertia)[: value.size] if (
+                    space.per_inertia[i]) else 1.0  # fmt: skip
+                for a, v in zip(("roll", "pitch") if value.size == 2 else ("",), value * scale):
+                    col = f"{name}.{a}" if a else name
+                    frame.loc[k, col if tag == "tuned" else f"{col}_start"] = float(v)
+    for s in SPLITS:
+        (m0, _, c0), (m1, _, c1) = results[s]
+        frame[f"{s}_cost_start"] = np.asarray(m0, dtype=float)
+        frame[f"{s}_cost_tuned"] = np.asarray(m1, dtype=float)
+        if s == "test":
+            frame["test_crashes_start"] = np.asarray(c0).sum(axis=1)
+            frame["test_crashes_tuned"] = np.asarray(c1).sum(axis=1)
+    frame["test_members"] = batch.problems[0].ensembles["test"].size
+    return frame
+
+
+def varied_field(rows: pd.DataFrame) -> str | None:
+    """The first numeric field that differs between variants (the figure's x axis)."""
+    for col in rows.columns:
+        values = pd.to_numeric(rows[col], errors="coerce")
+        if col != "name" and values.notna().all() and values.nunique() > 1:
+            return col
+    return None
+
+
+def figure(frame: pd.DataFrame, free, field: str | None):
+    x = pd.to_numeric(frame[field]) if field else pd.Series(range(len(frame)))
+    order = np.argsort(x.to_numpy())
+    with plt.rc_context(plotting.STYLE):
+        n = len(free) + 1
+        fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 2.8), squeeze=False)
+        for ax, name in zip(axes[0], free):
+            cols = [c for c in (f"{name}.roll", f"{name}.pitch", name) if c in frame]
+            for c, color in zip(cols, ("C0", "C1", "C0")):
+                ax.plot(x.iloc[order], frame[c].iloc[order], "o-", color=color, ms=3,
+                        label=c.rsplit(".", 1)[-1] if c != name else None)  # fmt: skip
+            ax.set_title(name, fontsize=9)
+            if len(cols) > 1:
+                ax.legend(fontsize=7)
+        ax = axes[0][-1]
+        for tag, color in (("start", "C3"), ("tuned", "C0")):
+            ax.plot(x.iloc[order], frame[f"test_cost_{tag}"].iloc[order], "o-", color=color,
+                    ms=3, label=f"{tag} gains")  # fmt: skip
+        ax.set_yscale("log")
+        ax.set_title("held-out test cost [deg² s]", fontsize=9)
+        ax.legend(fontsize=7)
+        for ax in axes[0]:
+            ax.set_xlabel(field or "variant")
+        fig.tight_layout()
+    return fig
+
+
+def write_outputs(out: Path, batch: Batch, state: dict, meta: dict) -> dict:
+    frame = gains_frame(batch, state)
+    io.write_table(frame, out / "gains.parquet")
+    io.write_table(pd.DataFrame(meta["history"]), out / "history.csv")
+    (out / "gains").mkdir(exist_ok=True)
+    for k, p in enumerate(batch.problems):
+        tuned = batch.space.to_gains(batch.space.unflatten(state["selected_z"][k]), p.cfg.start,
+                                     jnp.asarray(p.vehicle.inertia))  # fmt: skip
+        io.write_json(dict(controller=p.cfg.kind, variant=str(batch.rows["name"][k]),
+                           free=list(p.cfg.free), tuned=gains_table(tuned),
+                           start=gains_table(p.cfg.start),
+                           vehicle=vehicle_table(p.vehicle)),
+                      out / "gains" / f"{batch.rows['name'][k]}.json")  # fmt: skip
+    field = varied_field(batch.rows)
+    plotting.save(figure(frame, batch.cfg.free, field), out / "gains_vs_field.png")
+    summary = dict(variants=batch.size, controller=batch.cfg.kind, preset=batch.cfg.preset,
+                   iterations=int(meta["step"]), wall_s=round(float(meta["wall_s"]), 2),
+                   members={s: batch.problems[0].ensembles[s].size for s in SPLITS},
+                   test_cost=dict(start=float(frame["test_cost_start"].mean()),
+                                  tuned=float(frame["test_cost_tuned"].mean())),
+                   test_crashes=dict(start=int(frame["test_crashes_start"].sum()),
+                                     tuned=int(frame["test_crashes_tuned"].sum())))  # fmt: skip
+    io.write_text(_report(summary, frame, batch.cfg, field), out / "REPORT.md")
+    io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
+    return summary
+
+
+def _report(summary, frame, cfg, field) -> str:
+    lines = [
+        f"# Batch tuning — {summary['variants']} variants, controller `{cfg.kind}`, preset "
+        f"`{cfg.preset}`",
+        "",
+        f"{summary['iterations']} adam steps for every variant at once in "
+        f"{summary['wall_s']:.1f} s of search (compile included). Each variant: its own "
+        "ensembles on its vehicle, start, optimiser state and validation selection. Mean "
+        f"held-out test cost {summary['test_cost']['start']:.2f} → "
+        f"{summary['test_cost']['tuned']:.2f} deg² s; test crashes "
+        f"{summary['test_crashes']['start']} → {summary['test_crashes']['tuned']}.",
+        "",
+        "| variant | " + (f"{field} | " if field else "") + "test cost start → tuned | "
+        "crashes start → tuned |",
+        "|---|" + ("---:|" if field else "") + "---:|---:|",
+    ]
+    for r in frame.to_dict("records"):
+        lines.append(
+            f"| {r['name']} | "
+            + (f"{r[field]} | " if field else "")
+            + f"{r['test_cost_start']:.2f} → {r['test_cost_tuned']:.2f} | "
+            f"{r['test_crashes_start']} → {r['test_crashes_tuned']} |"
+        )
+    lines += ["", "![gains against the varied field](gains_vs_field.png)", "",
+              "Every tuned gain and cost: `gains.parquet`; a variant's gains file: "
+              "`gains/NAME.json` (`hexajax simulate --gains`).", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+__all__ = ["Batch", "build", "configs", "search", "tune_batch"]
