@@ -74,9 +74,11 @@ def robustness_sweep(out: Path, runs: dict, sensors: str) -> pd.DataFrame:
     frame = pd.read_parquet(out / "sweep" / "results.parquet")
     frame["gains"] = np.where(frame["controller"].isin(KINDS), "paper", "tuned")
     frame["kind"] = frame["controller"].str.split("-").str[0]
+    frame["worst_rms_deg"] = np.maximum(frame["roll_rms_deg"], frame["pitch_rms_deg"])
     table = frame.groupby(["fault_class", "kind", "gains"], sort=False).agg(
         members=("member", "size"), success_rate=("success", "mean"),
         crashes=("crashed", "sum"), controller_failures=("controller_failure", "sum"),
+        median_worst_rms_deg=("worst_rms_deg", "median"),
     )  # fmt: skip
     return table.reset_index()
 
@@ -139,7 +141,11 @@ def _markdown(tuned: pd.DataFrame, classes: pd.DataFrame, sensors: str) -> str:
         cells = []
         for k in KINDS:
             s = part[part["kind"] == k].set_index("gains")["success_rate"]
-            cells.append(f"{s.get('paper', np.nan):.0%} / {s.get('tuned', np.nan):.0%}")
+            r = part[part["kind"] == k].set_index("gains")["median_worst_rms_deg"]
+            cells.append(
+                f"{s.get('paper', np.nan):.0%} / {s.get('tuned', np.nan):.0%} "
+                f"({r.get('tuned', np.nan):.2f}°)"
+            )
         lines.append(f"| {fc} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

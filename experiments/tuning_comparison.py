@@ -120,16 +120,15 @@ def _figure(curves, path):
         fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.2), sharey=True)
         for k, method in enumerate(methods):
             for seed, c in curves[curves["method"] == method].groupby("seed"):
+                first = float(c.loc[c["step"] == 1, "wall_s"].iloc[0])  # compile + one step
                 c = c.dropna(subset=["val_cost"])
-                first = c.loc[c["step"] == 1, "wall_s"] if (c["step"] == 1).any() else None
                 best = c["val_cost"].cummin()
                 label = method if seed == curves["seed"].min() else None
                 axes[0].plot(c["rollouts"], best, color=f"C{k}", alpha=0.8, label=label)
-                if first is not None and len(first):
-                    t = (c["wall_s"] - float(first.iloc[0])).clip(lower=0)
-                    axes[1].plot(t, best, color=f"C{k}", alpha=0.8)
+                axes[1].plot((c["wall_s"] - first).clip(lower=0), best, color=f"C{k}", alpha=0.8)
         axes[0].set_yscale("log")
         axes[0].set_xscale("symlog", linthresh=100)
+        axes[0].set_xlim(left=0)
         axes[0].set_xlabel("rollouts of the training ensemble")
         axes[1].set_xlabel("search time after the first step [s]")
         axes[0].set_ylabel("best validation cost so far [deg² s]")

@@ -148,12 +148,22 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _interrupted(e, out) -> int:
+    """Where an interrupted tune stands and how to continue it; the exit status."""
+    done = "the search is complete; " if e.search_done else ""
+    print(f"hexajax tune: interrupted; {done}checkpoint saved in {e}; continue with "
+          f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
+    return 128 + e.signum
+
+
 def _tune_batch(args, cfg, path, out) -> int:
     from tuning import batch, variants
     from tuning.run import TuneInterrupted, prepare_output
 
+    if args.resume and not Path(path).is_file():
+        raise ConfigError(f"--resume: {path} is missing")
     rows, vehicles = variants.read(path, cfg.raw.get("vehicle"))
-    batch.configs(cfg, vehicles)  # every variant's config is valid before --out is touched
+    batch.configs(cfg, vehicles, list(rows["name"]))  # all valid before --out is touched
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
 
     def announce():
@@ -170,9 +180,7 @@ def _tune_batch(args, cfg, path, out) -> int:
                                    force=args.force, progress=not args.no_progress,
                                    announce=announce)  # fmt: skip
     except TuneInterrupted as e:
-        print(f"hexajax tune: interrupted; checkpoint saved in {e}; continue with "
-              f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
-        return 128 + e.signum
+        return _interrupted(e, out)
     t = summary["test_cost"]
     print(f"{summary['variants']} variants: mean test cost {t['start']:.2f} -> {t['tuned']:.2f} "
           f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
@@ -198,7 +206,8 @@ def _tune(args) -> int:
     from tuning.run import TuneInterrupted, prepare_output, tune
 
     if args.list_gains:
-        return _list_gains(args.controller or "tdc")
+        raw = load(args.config) if args.config else {}
+        return _list_gains(args.controller or tune_config.build(raw).kind)
     if args.resume:
         if not args.out:
             raise ConfigError("--resume: name the run to continue with --out DIR")
@@ -223,9 +232,12 @@ def _tune(args) -> int:
         cfg = tune_config.build(raw, args.preset, args.method, args.seed,
                                 sensors=args.sensors, controller=args.controller)  # fmt: skip
     out = _out(args, "tune")
-    batch = args.batch or (args.resume and (Path(out) / "batch.csv").is_file() and
-                           str(Path(out) / "batch.csv"))  # fmt: skip
-    if batch:
+    kept = Path(out) / "batch.json"  # a batch job's variants, for --resume
+    batch = args.batch if args.batch is not None else (
+        str(kept) if args.resume and kept.is_file() else None)  # fmt: skip
+    if batch == "":
+        raise ConfigError("--batch: name a CSV, TOML or JSON file of vehicle variants")
+    if batch is not None:
         return _tune_batch(args, cfg, batch, out)
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
     sizes = ", ".join(f"{s} {spec.size}" for s, spec in cfg.splits.items())
@@ -242,10 +254,7 @@ def _tune(args) -> int:
         summary = tune(cfg, out, resume=args.resume, force=args.force,
                        progress=not args.no_progress, announce=announce)  # fmt: skip
     except TuneInterrupted as e:
-        done = "the search is complete; " if e.search_done else ""
-        print(f"hexajax tune: interrupted; {done}checkpoint saved in {e}; continue with "
-              f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
-        return 128 + e.signum
+        return _interrupted(e, out)
     b, t = summary["baseline"], summary["tuned"]
     print(f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
           f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
@@ -500,7 +509,8 @@ def main(argv=None) -> int:
         if compile_cache.is_damage_warning(message):  # jax's, several lines: one of ours
             if not damaged:
                 print(f"hexajax {args.command}: warning: a damaged compilation cache entry in "
-                      f"{cache} was ignored and compiled afresh (it is removed after this run)",
+                      f"{cache} was ignored and compiled afresh (unreadable entries are "
+                      "removed after this run)",
                       file=sys.stderr)  # fmt: skip
             damaged.append(message)
             return
@@ -511,7 +521,7 @@ def main(argv=None) -> int:
         warnings.showwarning = show
         try:
             interrupt.check()  # a signal while starting up
-            if not getattr(args, "no_cache", True):
+            if not getattr(args, "no_cache", True) and not getattr(args, "list_gains", False):
                 cache = compile_cache.enable()
             return args.run(args)
         except ConfigError as e:
@@ -527,7 +537,10 @@ def main(argv=None) -> int:
             return 2
         finally:
             if damaged and cache is not None:
-                compile_cache.remove_unreadable(cache)
+                try:
+                    compile_cache.remove_unreadable(cache)
+                except OSError:  # a cache we cannot clean is not an error of the run
+                    pass
 
 
 def entry() -> int:

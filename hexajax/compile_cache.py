@@ -5,8 +5,9 @@ The cache lives in ``$HEXAJAX_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/hexajax
 ``~/.cache/hexajax/jax``), one subdirectory per jax version. ``--no-cache`` or
 ``HEXAJAX_NO_CACHE=1`` switches it off. Only the CLI turns it on (a library import never
 writes to the user's cache directory). A damaged entry (truncated or overwritten file) makes
-jax warn and compile afresh; hexajax then removes the entries it cannot read, so the next run
-stores them again.
+jax warn and compile afresh; hexajax prints one line and then removes the entries that do not
+decompress, so the next run stores them again. Nothing prunes old jax-version directories:
+delete the cache directory at any time (it only costs one compile per function).
 """
 
 from __future__ import annotations
@@ -37,16 +38,16 @@ def directory() -> Path:
 
 def enable() -> Path | None:
     """Turn the cache on (unless disabled by the environment); returns its directory, or None
-    if it is off or cannot be created (a run without a cache is still a correct run)."""
+    if it is off or cannot be written (a run without a cache is still a correct run). jax
+    creates the directory at the first compile, so a refused command leaves none behind."""
     if disabled_by_env():
         return None
     import jax
 
     path = directory()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        warnings.warn(f"compilation cache {path}: {e.strerror or e}; compiling without it",
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not (existing.is_dir() and os.access(existing, os.W_OK | os.X_OK)):
+        warnings.warn(f"compilation cache {path}: not writable; compiling without it",
                       stacklevel=2)  # fmt: skip
         return None
     jax.config.update("jax_compilation_cache_dir", str(path))
@@ -62,8 +63,10 @@ def is_damage_warning(message) -> bool:
 def remove_unreadable(path: Path) -> int:
     """Delete the cache entries that do not decompress (what jax could not read); returns how
     many. Called after a run that met a damaged entry."""
-    from jax._src import compilation_cache as cc
-
+    try:  # jax's own reader of an entry (not public API: if it moves, leave the cache alone)
+        from jax._src import compilation_cache as cc
+    except ImportError:
+        return 0
     removed = 0
     for entry in Path(path).glob("*-cache"):
         try:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from hexajax.control import PID, TDC, OuterGains, PIDGains, TDCGains
+from hexajax.control import KINDS, PID, TDC, OuterGains, PIDGains, TDCGains
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
 from hexajax.errors import ConfigError
@@ -37,7 +37,7 @@ from hexajax.userfiles import load_toml
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
-CONTROLLERS = ("tdc", "indi", "pid")  # indi: the INDI form of the TDC (TDC.indi), [tdc] table
+CONTROLLERS = KINDS  # hexajax.control; indi reads the [tdc] table
 PAPER_NOMINAL_START = 6.0  # [s] end of the paper flight's climb and attitude steps
 
 

@@ -20,12 +20,12 @@ import warnings
 import numpy as np
 
 from hexajax import tunable
+from hexajax.control import KINDS, make
 from hexajax.errors import ConfigError
 from hexajax.schema import show
 from hexajax.userfiles import load_json
 
 AXES = ("roll", "pitch")
-KINDS = ("tdc", "indi", "pid")
 
 
 def form_of(controller) -> str:
@@ -34,11 +34,7 @@ def form_of(controller) -> str:
 
 
 def paper_controller(kind: str, vehicle=None):
-    from hexajax.control import PID, TDC
-
-    if kind == "pid":
-        return PID.paper(vehicle)
-    return TDC.indi(vehicle=vehicle) if kind == "indi" else TDC.paper(vehicle)
+    return make(kind, vehicle=vehicle)
 
 
 def gains_table(gains) -> dict:
@@ -76,13 +72,14 @@ def read(path, base, what: str = "--gains", vehicle=None):
                           f"{', '.join(KINDS)}")  # fmt: skip
     if kind != form_of(base):
         raise ConfigError(f"{what}: {path} holds {kind} gains; fly them as the {kind} "
-                          f"controller (--controller {kind}), not {form_of(base)}")  # fmt: skip
+                          f"controller (this run flies {form_of(base)})")  # fmt: skip
     table = data.get("tuned")
     if not isinstance(table, dict):
         raise ConfigError(f"{what}: {path} has no 'tuned' table")
     known = tunable.declared(base.gains)
     gains = base.gains
     for name, entry in table.items():
+        name = _path(name, base)
         if name not in known:
             raise ConfigError(f"{what}: unknown gain {show(name)} for {kind}; allowed: "
                               f"{', '.join(known)}")  # fmt: skip
@@ -92,10 +89,22 @@ def read(path, base, what: str = "--gains", vehicle=None):
     return dataclasses.replace(base, gains=gains)
 
 
-def _bounds(name: str) -> tuple[float, float]:
+def _path(name: str, base) -> str:
+    """A gain's path in the controller's gains; a tuner's dotted name (``tdc.omega_n``,
+    ``pid.angle_gain``; outer.* is a path already) is accepted too."""
+    prefix = f"{base.kind}."
+    return name[len(prefix) :] if isinstance(name, str) and name.startswith(prefix) else name
+
+
+def _bounds(name: str) -> tuple[float, float, bool]:
+    """(lo, hi, lo excluded): the values a config's [tdc]/[pid] table accepts for the gain."""
     from hexajax.config import GAIN_MAX, TDC_GAIN_BOUNDS
 
-    return TDC_GAIN_BOUNDS.get(name, (0.0, GAIN_MAX))
+    if name in TDC_GAIN_BOUNDS:
+        return (*TDC_GAIN_BOUNDS[name], False)
+    if name == "accel_filter_bandwidth":  # 0 would freeze the rate filter
+        return 0.0, GAIN_MAX, True
+    return 0.0, GAIN_MAX, False  # PID and heave/yaw gains: 0 switches a term off
 
 
 def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
@@ -111,7 +120,7 @@ def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
                           f"allowed: {', '.join(keys)} (and 'unit')")  # fmt: skip
     if entry.get("unit", unit) != unit:
         raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {show(entry['unit'])}")
-    lo, hi = _bounds(name)
+    lo, hi, lo_open = _bounds(name)
     out = []
     for key in keys:
         v = entry.get(key)
@@ -121,8 +130,9 @@ def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
             v = float(v)
         except OverflowError:
             v = math.inf
-        if not (math.isfinite(v) and lo <= v <= hi):
-            raise ConfigError(f"{what}: {name}.{key} must be positive and finite, >= {lo} and "
-                              f"<= {hi}, got {show(entry.get(key))}")  # fmt: skip
+        if not (math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi):
+            low = f"> {lo}" if lo_open else f">= {lo}"
+            raise ConfigError(f"{what}: {name}.{key} must be finite, {low} and <= {hi}, got "
+                              f"{show(entry.get(key))}")  # fmt: skip
         out.append(v)
     return np.array(out)

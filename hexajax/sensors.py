@@ -92,7 +92,8 @@ class Sensors:
     attitude_kp: float = gain(default=0.2, lo=0.02, hi=5.0, unit="rad/s",
                               why="Mahony accelerometer (proportional) weight")  # fmt: skip
     attitude_ki: float = gain(default=0.01, lo=1e-4, hi=0.5, unit="1/s",
-                              why="Mahony integral (gyro bias) gain, below k_p²/4")  # fmt: skip
+                              why="Mahony integral (gyro bias) gain (k_i < k_p²/4 keeps the "
+                              "loop overdamped: not enforced)")  # fmt: skip
     altitude_bandwidth: float = gain(
         default=1.0, lo=0.1, hi=10.0, unit="rad/s",
         why="baro/accelerometer complementary filter, below the heave loop's 4 rad/s ×2.5",

@@ -4,11 +4,12 @@
     class TDCGains:
         omega_n: jnp.ndarray = gain(lo=0.5, hi=12.0, unit="rad/s", why="...")
 
-``declared(gains)`` walks a gains pytree (nested dataclasses included, e.g. ``outer``) and
-returns {dotted path: Range}; ``get``/``replace`` read and set a gain by that path. The tuner
-(``tuning.params``) maps every free gain log-uniformly into its range, so one mechanism serves
-the TDC, PID, heave/yaw loops and the sensor processing alike. A gain's width (1 scalar, or 2
-for [roll, pitch]) is the size of its value.
+A controller may narrow or widen a range for one of its forms (``range_overrides``, e.g. the
+INDI form's B̂⁻¹). ``declared(gains)`` walks a gains pytree (nested dataclasses included, e.g.
+``outer``) and returns {dotted path: Range}; ``get``/``replace`` read and set a gain by that
+path. The tuner (``tuning.params``) maps every free gain log-uniformly into its range, so one
+mechanism serves the TDC, PID, heave/yaw loops and the sensor processing alike. A gain's width
+(1 scalar, or 2 for [roll, pitch]) is the size of its value.
 """
 
 from __future__ import annotations
@@ -64,7 +65,3 @@ def replace(obj, path: str, value):
     if not rest:
         return dataclasses.replace(obj, **{head: value})
     return dataclasses.replace(obj, **{head: replace(getattr(obj, head), rest, value)})
-
-
-def unit_of(obj, path: str) -> str:
-    return declared(obj)[path].unit

@@ -5,13 +5,16 @@ its compiled gradient; the batched step compiles once for the module.
 """
 
 import json
+import re
 
+import jax
 import numpy as np
 import pandas as pd
 import pytest
 from test_tuning import TINY
 
 from hexajax.cli import main
+from hexajax.errors import ConfigError
 from tuning import batch, config, run, variants
 
 ROWS = "name,mass,inertia_xx\nlight,1.3,0.03\nheavy,1.8,\n"
@@ -43,6 +46,45 @@ def test_thrust_to_weight_sets_the_rotor_limit(tmp_path):
     assert thrust == pytest.approx(2.0 * 1.6 * float(v.gravity))
 
 
+def test_toml_variants_survive_the_resume_round_trip(tmp_path):
+    """batch.json keeps the types a TOML file gave (lists, booleans, digit-only names)."""
+    path = tmp_path / "v.toml"
+    path.write_text(
+        '[[variant]]\nname = "001"\ninertia = [0.03, 0.04, 0.09]\n'
+        '[[variant]]\nname = "nodrag"\ndrag = false\nlayout = "PPNNPN"\n'
+    )
+    rows, vehicles = variants.read(path)
+    kept = tmp_path / "batch.json"
+    kept.write_text(json.dumps(variants.records(rows)))
+    rows2, vehicles2 = variants.read(kept)
+    assert list(rows2["name"]) == ["001", "nodrag"]
+    for a, b in zip(vehicles, vehicles2):
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+            np.testing.assert_array_equal(x, y)
+    assert float(vehicles[1].body_drag_coeff) == 0.0
+
+
+@pytest.mark.parametrize("text, message", [
+    ("name,mass\n001,1_5\n", "vehicle.mass"),  # no Python-style digit separators
+    ("name,mass\na,1.5,7\n", "row 1: 3 cells for 2 columns"),
+    ("name,mass,mass\na,1.5,1.6\n", "column 'mass' appears twice"),
+    ("name, mass\na, 1.5\nb, 1.5\nb, 1.6\n", "variant names repeated: b"),
+])  # fmt: skip
+def test_bad_csv_cells_are_named(tmp_path, text, message):
+    path = tmp_path / "v.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        variants.read(path)
+
+
+def test_a_variant_that_breaks_the_config_is_named(tmp_path):
+    path = tmp_path / "v.csv"
+    path.write_text("name,motor_bandwidth\nok,20\nfast,400\n")
+    rows, vehicles = variants.read(path)
+    with pytest.raises(ConfigError, match=r"--batch: row 2 \(fast\): vehicle.motor_bandwidth"):
+        batch.configs(config.build(TINY), vehicles, list(rows["name"]))
+
+
 def test_batch_equals_separate_runs(tiny_batch, tmp_path):
     cfg, _, vehicles, b = tiny_batch
     state, meta = batch.search(b, tmp_path / "batch", progress=False)
@@ -52,8 +94,8 @@ def test_batch_equals_separate_runs(tiny_batch, tmp_path):
         np.testing.assert_allclose(state["selected_z"][k], s["selected_z"], rtol=1e-7, atol=1e-9)
         np.testing.assert_allclose(state["z"][k], s["z"], rtol=1e-7, atol=1e-9)
         assert meta["best_val"][k] == pytest.approx(m["best_val"], rel=1e-9)
-        train = [r["train_cost"] for r in meta["history"] if r["variant"] == b.rows["name"][k]]
-        np.testing.assert_allclose(train[1:], [r["train_cost"] for r in m["history"][1:]],
+        train = [r["train_cost"][k] for r in meta["history"][1:]]
+        np.testing.assert_allclose(train, [r["train_cost"] for r in m["history"][1:]],
                                    rtol=1e-9)  # fmt: skip
     assert not np.allclose(state["selected_z"][0], state["selected_z"][1])  # variants differ
 

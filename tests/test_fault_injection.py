@@ -242,7 +242,7 @@ CASES = {
     ),
     "gains-huge": Case(
         ("simulate", "--gains", "g.json"),
-        "positive and finite",
+        "tau.roll must be finite, >= 1e-06 and <= 1000.0",
         {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
     ),  # fmt: skip
     "gains-unknown-kind": Case(
@@ -257,7 +257,7 @@ CASES = {
     ),  # fmt: skip
     "gains-pid": Case(
         ("simulate", "--gains", "g.json", "--controller", "pid"),
-        "holds tdc gains; fly them as the tdc controller",
+        "holds tdc gains; fly them as the tdc controller (this run flies pid)",
         {"g.json": _gains({})},
     ),  # fmt: skip
     "sweep-bad-gains-file": Case(
@@ -439,9 +439,18 @@ CASES = {
     # --- found by an independent hostile review (second round) --------------------------------
     "gains-omega-1e30": Case(
         ("simulate", "--gains", "g.json"),
-        "omega_n.roll must be positive",
+        "omega_n.roll must be finite, >= 1e-06 and <= 300.0",
         {"g.json": _gains({"omega_n": {"roll": 1e30, "pitch": 1e30}})},
     ),
+    "gains-filter-zero": Case(
+        ("simulate", "--controller", "indi", "--gains", "g.json"),
+        "accel_filter_bandwidth.value must be finite, > 0.0",
+        {
+            "g.json": json.dumps(
+                {"controller": "indi", "tuned": {"accel_filter_bandwidth": {"value": 0}}}
+            )
+        },
+    ),  # fmt: skip
     "gains-b-hat-tiny": Case(
         ("simulate", "--gains", "g.json"),
         "b_hat_inv.roll must be",

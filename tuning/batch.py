@@ -5,7 +5,9 @@ members and noise keys on its vehicle), its own starting gains (the paper's for 
 its own adam state and its own validation selection. One compiled step computes every
 variant's gradient and optax update at once (``jax.vmap`` over variants, of the per-member vmap
 inside the objective), so a batch equals K separate runs with the same seed (tested) at the cost
-of one compile. Only gradient descent (``method = "adam"``) runs in a batch.
+of one compile. Only gradient descent (``method = "adam"``) runs in a batch, with reverse-mode
+gradients (a single run's ``gradient = "auto"`` takes forward mode for ≤ 3 scalars: the same
+gradient to rounding).
 
 Outputs: ``gains.parquet`` (one row per variant: its fields, the tuned gains, start and tuned
 cost per split, test crashes), ``gains/NAME.json`` (fly a variant's gains with ``--gains``),
@@ -26,19 +28,19 @@ import numpy as np
 import optax
 import pandas as pd
 
-from hexajax import interrupt, io, plotting, rundir
-from hexajax.config import vehicle_table
+from hexajax import interrupt, io, plotting
 from hexajax.errors import ConfigError, OutputError
-from hexajax.gains_file import gains_table
 from hexajax.rollout import stack
-from tuning import checkpoint, params
+from tuning import checkpoint, params, variants
 from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
-from tuning.run import CHECKPOINT_DIR, TuneInterrupted, prepare_output, setup
+from tuning.report import gains_document
+from tuning.run import CHECKPOINT_DIR, TuneInterrupted, run_job, setup
 from tuning.search import make_optimizer
 
 plt = plotting.plt
-BATCH_FILE = "batch.csv"  # the variants as given, kept for --resume
+MAX_VARIANT_STEPS = 100_000  # variants × iterations: the history in meta.json stays < 16 MiB
+BATCH_FILE = "batch.json"  # the variants as given (types kept), read back by --resume
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,22 +57,38 @@ class Batch:
         return len(self.problems)
 
 
-def configs(cfg, vehicles) -> list:
-    """The tuning config of each variant: ``cfg`` on that vehicle (validated, as a single run);
-    refuses what a batch cannot run before anything compiles."""
+def configs(cfg, vehicles, names=None) -> list:
+    """The tuning config of each variant: ``cfg`` on that vehicle (validated, as a single run;
+    an error names the variant); refuses what a batch cannot run before anything compiles."""
     from tuning import config as tune_config
 
     if cfg.method != "adam":
         raise ConfigError(f"--batch: runs gradient descent only (method adam), not "
                           f"{cfg.method!r}")  # fmt: skip
-    cfgs = [tune_config.build(cfg.raw, vehicle=v) for v in vehicles]
+    if cfg.optimizer.gradient == "forward":
+        raise ConfigError(
+            "optimizer.gradient: a batch takes reverse-mode gradients (one "
+            'compiled step for every variant); use "auto" or "reverse"'
+        )
+    steps = len(vehicles) * cfg.optimizer.iterations
+    if steps > MAX_VARIANT_STEPS:
+        raise ConfigError(f"--batch: {len(vehicles)} variants × {cfg.optimizer.iterations} "
+                          f"iterations; at most {MAX_VARIANT_STEPS:,} variant-steps per job "
+                          "(the checkpoint keeps every step's costs)")  # fmt: skip
+    cfgs = []
+    for i, v in enumerate(vehicles):
+        try:
+            cfgs.append(tune_config.build(cfg.raw, vehicle=v))
+        except ConfigError as e:
+            name = f" ({names[i]})" if names is not None else ""
+            raise ConfigError(f"--batch: row {i + 1}{name}: {e}") from None
     tune_config.check_memory(cfgs[0], variants=len(cfgs))
     return cfgs
 
 
 def build(cfg, rows: pd.DataFrame, vehicles) -> Batch:
     """The batch of ``cfg`` over the variants' ``vehicles`` (rows as given in ``rows``)."""
-    cfgs = configs(cfg, vehicles)
+    cfgs = configs(cfg, vehicles, list(rows["name"]))
     problems = [setup(c) for c in cfgs]
     space = problems[0].space
     args = {}
@@ -170,19 +188,11 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
             method="adam",
             rng={},  # the batch has no random state (the keys are fixed)
             history=[
-                dict(
-                    step=0,
-                    variant=n,
-                    train_cost=None,
-                    val_cost=float(v),
-                    grad_norm=None,
-                    wall_s=0.0,
-                )
-                for n, v in zip(batch.rows["name"], val0)
+                dict(step=0, wall_s=0.0, train_cost=None, val_cost=val0.tolist(), grad_norm=None)
             ],
         )
         checkpoint.save(ckpt, state, meta)
-    total, names = o.iterations, list(batch.rows["name"])
+    total = o.iterations
     members = batch.size * batch.problems[0].ensembles["train"].size  # rollouts per step
     committed = (state, meta)
     bar = tqdm(total=total, initial=meta["step"], desc=f"tune --batch ({batch.size} variants)",
@@ -202,7 +212,7 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
             step = meta["step"] + 1
             state["z"] = np.asarray(flat)
             state |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}
-            val = [None] * batch.size
+            val = None
             if step % o.eval_every == 0 or step == total:
                 cost = np.asarray(evaluate(batch, state["z"], "validation")[0], dtype=float)
                 better = cost < np.asarray(meta["best_val"])
@@ -211,19 +221,15 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
                 val = cost.tolist()
             value, gnorm = np.asarray(value, dtype=float), np.asarray(gnorm, dtype=float)
             wall = meta["wall_s"] + time.perf_counter() - start
-            rows = [
-                dict(
-                    step=step,
-                    variant=n,
-                    train_cost=float(v),
-                    val_cost=c,
-                    grad_norm=float(g),
-                    wall_s=round(wall, 3),
-                )
-                for n, v, c, g in zip(names, value, val, gnorm)
-            ]
+            row = dict(
+                step=step,
+                wall_s=round(wall, 3),
+                train_cost=value.tolist(),
+                val_cost=val,
+                grad_norm=gnorm.tolist(),
+            )  # one per step, lists over variants (compact)
             meta.update(step=step, rollouts=meta["rollouts"] + members, wall_s=wall,
-                        history=meta["history"] + rows)  # fmt: skip
+                        history=meta["history"] + [row])  # fmt: skip
             committed = (state, meta)
             done_here += 1
             bar.update(1)
@@ -242,28 +248,27 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
 def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
                force: bool = False, progress: bool = True, announce=None) -> dict:  # fmt: skip
     """A whole batch job into ``out``; returns the summary (also in summary.json). ``--resume``
-    reads the variants back from ``out/batch.csv``."""
+    reads the variants back from ``out/batch.json``."""
     out = Path(out)
-    configs(cfg, vehicles)  # refused before anything is written
-    prepare_output(out, resume, force)
-    with rundir.lock(out):
+    configs(cfg, vehicles, list(rows["name"]))  # refused before anything is written
+    batch = None
+
+    def start():
+        nonlocal batch
         if not resume:
             io.write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
-            io.write_table(rows, out / BATCH_FILE)
+            io.write_json(variants.records(rows), out / BATCH_FILE)
         batch = build(cfg, rows, vehicles)
-        state, meta = search(batch, out, resume=resume, progress=progress, announce=announce)
-        try:
-            interrupt.check()
-            return write_outputs(out, batch, state, meta)
-        except KeyboardInterrupt as e:
-            raise TuneInterrupted(str(out / CHECKPOINT_DIR), interrupt.signum_of(e),
-                                  search_done=True) from None  # fmt: skip
+        return search(batch, out, resume=resume, progress=progress, announce=announce)
+
+    return run_job(out, resume, force, start,
+                   lambda state, meta: write_outputs(out, batch, state, meta))  # fmt: skip
 
 
 def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:
-    """One row per variant: its fields, its tuned (and starting) free gains, start and tuned
-    cost per split and test crashes."""
-    space, frame = batch.space, batch.rows.copy()
+    """One row per variant: its fields (blank cells filled with what it flew), its tuned (and
+    starting) free gains, start and tuned cost per split and test crashes."""
+    space, frame = batch.space, variants.flown(batch.rows, [p.vehicle for p in batch.problems])
     results = {}
     for s in SPLITS:
         interrupt.check()
@@ -287,6 +292,17 @@ def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:
             frame["test_crashes_tuned"] = np.asarray(c1).sum(axis=1)
     frame["test_members"] = batch.problems[0].ensembles["test"].size
     return frame
+
+
+def history_frame(meta: dict, names: list) -> pd.DataFrame:
+    """One row per step and variant: step, variant, train/validation cost, |∇|, wall time."""
+    rows = []
+    for h in meta["history"]:
+        for k, name in enumerate(names):
+            pick = {c: (h[c][k] if h[c] is not None else None)
+                    for c in ("train_cost", "val_cost", "grad_norm")}  # fmt: skip
+            rows.append(dict(step=h["step"], variant=name, wall_s=h["wall_s"], **pick))
+    return pd.DataFrame(rows)
 
 
 def varied_field(rows: pd.DataFrame) -> str | None:
@@ -328,15 +344,13 @@ def figure(frame: pd.DataFrame, free, field: str | None):
 def write_outputs(out: Path, batch: Batch, state: dict, meta: dict) -> dict:
     frame = gains_frame(batch, state)
     io.write_table(frame, out / "gains.parquet")
-    io.write_table(pd.DataFrame(meta["history"]), out / "history.csv")
+    io.write_table(history_frame(meta, list(batch.rows["name"])), out / "history.csv")
     (out / "gains").mkdir(exist_ok=True)
     for k, p in enumerate(batch.problems):
-        tuned = batch.space.to_gains(batch.space.unflatten(state["selected_z"][k]), p.cfg.start,
-                                     jnp.asarray(p.vehicle.inertia))  # fmt: skip
-        io.write_json(dict(controller=p.cfg.kind, variant=str(batch.rows["name"][k]),
-                           free=list(p.cfg.free), tuned=gains_table(tuned),
-                           start=gains_table(p.cfg.start),
-                           vehicle=vehicle_table(p.vehicle)),
+        z = batch.space.unflatten(state["selected_z"][k])
+        tuned = batch.space.to_gains(z, p.cfg.start, jnp.asarray(p.vehicle.inertia))
+        doc = gains_document(p.cfg, "adam", tuned, batch.space.sensor_values(z), p.vehicle)
+        io.write_json(doc | {"variant": str(batch.rows["name"][k])},
                       out / "gains" / f"{batch.rows['name'][k]}.json")  # fmt: skip
     field = varied_field(batch.rows)
     plotting.save(figure(frame, batch.cfg.free, field), out / "gains_vs_field.png")

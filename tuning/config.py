@@ -33,7 +33,7 @@ import numpy as np
 
 from hexajax import fault_sets, tunable
 from hexajax.config import check_resolved, read_vehicle, vehicle_table
-from hexajax.control import PID, TDC, PIDGains, TDCGains
+from hexajax.control import KINDS, make
 from hexajax.errors import ConfigError
 from hexajax.schema import (
     POST_FAULT_MIN_S,
@@ -92,7 +92,7 @@ _FULL = _PAPER | {
 }  # fmt: skip
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
-CONTROLLERS = ("tdc", "indi", "pid")  # tdc: the paper's command form; indi: TDC.indi
+CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
             *SPLITS, "weights", "optimizer", "cmaes", "vehicle"}  # fmt: skip
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
@@ -134,7 +134,7 @@ class TuneConfig:
 
     @property
     def controller(self):
-        return _controller(self.kind, self.start)
+        return make(self.kind, self.start)
 
 
 def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
@@ -216,15 +216,6 @@ SENSOR_LEARNING_RATE = 0.1
 PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D and P terms)
 
 
-def _controller(kind: str, gains=None, vehicle=None):
-    """The tuned controller of ``kind`` with ``gains`` (default: the paper's)."""
-    if kind == "pid":
-        return PID(gains or PIDGains.paper(vehicle))
-    if kind == "indi":
-        return TDC.indi(gains, vehicle)
-    return TDC(gains or TDCGains.paper(vehicle))
-
-
 def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]:
     """Starting gains: the paper's (for the command-form TDC with B̂⁻¹ scaled into the stable
     range of the training sensors, STABLE_START), sensor gains of the first non-ideal training
@@ -232,7 +223,7 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
     (``tuning.params.inside``); ``[start]`` overrides any declared gain (checked against the
     tuning bounds, not moved). Returns (gains, sensor gains, {canonical name: key as given})."""
     t = read_table(cfg, "start")
-    base = _controller(kind, vehicle=vehicle)
+    base = make(kind, vehicle=vehicle)
     gains = base.gains
     if kind == "tdc":
         scale = min(STABLE_START[s] for s in train_sensors)
@@ -242,10 +233,13 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
     given = {}
     for key in t:
         try:
-            given[params.canonical(base, key)] = key
+            name = params.canonical(base, key)
         except ValueError:
             raise ConfigError(f"start: unknown gain {show(key)} for the {kind} controller; "
                               f"allowed: {', '.join(known)}") from None  # fmt: skip
+        if name in given:
+            raise ConfigError(f"start: {given[name]!r} and {key!r} name the same gain {name}")
+        given[name] = key
     space = params.GainSpace.for_controller(base, vehicle, list(known))
     sensors = {}
     for name in known:
@@ -326,7 +320,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     vehicle = read_vehicle(merged)
     method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     kind = read_choice(merged, "controller", "", "tdc", CONTROLLERS)
-    base = _controller(kind, vehicle=vehicle)
+    base = make(kind, vehicle=vehicle)
     allowed = ", ".join(params.catalogue(base))
     free = merged.get("free", list(DEFAULT_FREE if kind != "pid" else PID_FREE))
     if not isinstance(free, list) or not free:
@@ -360,7 +354,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         merged["optimizer"] = {**read_table(merged, "optimizer"),
                                "learning_rate": SENSOR_LEARNING_RATE}  # fmt: skip
     start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free)
-    _check_start_inside_bounds(_controller(kind, start), sensor_start, free, vehicle, given)
+    _check_start_inside_bounds(make(kind, start), sensor_start, free, vehicle, given)
     cfg = TuneConfig(
         preset=name,
         method=method_name,

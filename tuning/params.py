@@ -35,10 +35,12 @@ SENSORS, OUTER = "sensors", "outer"
 def catalogue(controller) -> dict[str, tunable.Range]:
     """{canonical name: Range} of every gain ``controller`` and the sensor model declare."""
     out = {}
+    overrides = getattr(controller, "range_overrides", {})  # a form's own ranges
     for path, rng in tunable.declared(controller.gains).items():
         if path in getattr(controller, "unused_gains", ()):
             continue
-        out[path if path.startswith(OUTER + ".") else f"{controller.kind}.{path}"] = rng
+        name = path if path.startswith(OUTER + ".") else f"{controller.kind}.{path}"
+        out[name] = overrides.get(path, rng)
     out |= {f"{SENSORS}.{p}": r for p, r in tunable.declared(Sensors()).items()}
     return out
 

@@ -218,16 +218,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     frame = scenario_frame(problem, before, after)
     io.write_table(history, out / "history.csv")
     io.write_table(frame, out / "scenarios.csv")
-    io.write_json(dict(
-        controller=cfg.kind, method=meta["method"], preset=cfg.preset, free=list(cfg.free),
-        tuned=gains_table(tuned), start=gains_table(cfg.start),
-        note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
-             "free ones tuned, the rest as flown",
-        vehicle=vehicle_table(problem.vehicle),
-        **({"sensors": dict(tuned=_fields(tuned_sensors), start=_fields(cfg.sensor_start),
-                            note="onboard sensor processing (hexajax/sensors.py): fly it "
-                                 "with a [sensors] table")} if tuned_sensors else {}),
-    ), out / "gains.json")  # fmt: skip
+    io.write_json(gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle),
+                  out / "gains.json")  # fmt: skip
     plotting.save(cost_curves(history, meta["method"]), out / "cost_curves.png")
     case = held_out_case(frame)
     plotting.save(before_after(problem, z_start, z_tuned, case), out / "held_out_case.png")
@@ -252,6 +244,21 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     io.write_text(_report(summary, cfg, frame, tuned, case, tuned_sensors), out / "REPORT.md")
     io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
     return summary
+
+
+def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dict:
+    """What gains.json holds: the controller's tuned and starting gains with units, the tuned
+    sensor gains (if any were free) and the vehicle tuned for."""
+    return dict(
+        controller=cfg.kind, method=method, preset=cfg.preset, free=list(cfg.free),
+        tuned=gains_table(tuned), start=gains_table(cfg.start),
+        note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
+             "free ones tuned, the rest as flown",
+        vehicle=vehicle_table(vehicle),
+        **({"sensors": dict(tuned=_fields(tuned_sensors), start=_fields(cfg.sensor_start),
+                            note="onboard sensor processing (hexajax/sensors.py): fly it "
+                                 "with a [sensors] table")} if tuned_sensors else {}),
+    )  # fmt: skip
 
 
 def _fields(sensor_gains: dict) -> dict:

@@ -191,31 +191,45 @@ def prepare_output(out: Path, resume: bool, force: bool, create: bool = True,
     return create
 
 
-def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
-         vehicle: VehicleParams | None = None, announce=None,
-         wall_budget_s: float | None = None) -> dict:  # fmt: skip
-    """Run a whole tuning job into ``out``; returns the summary (also in summary.json).
+def run_job(out, resume: bool, force: bool, start, finish) -> dict:
+    """The skeleton of a tuning job (``tune`` and ``tune --batch``): ``start()`` writes the
+    inputs and searches, returning (state, meta); ``finish(state, meta)`` writes the outputs.
 
-    Interrupted before its first checkpoint, the run leaves nothing behind (``out`` is removed
+    Interrupted before its first checkpoint, the job leaves nothing behind (``out`` is removed
     if this call created it); after it, ``TuneInterrupted`` says where to resume."""
-    from tuning.report import write_outputs
-
     out = Path(out)
     created = prepare_output(out, resume, force)
     with rundir.lock(out):
         try:
-            if not resume:
-                write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
-            problem = setup(cfg, vehicle)
-            state, meta = search(problem, out, resume=resume, progress=progress,
-                                 announce=announce, wall_budget_s=wall_budget_s)  # fmt: skip
+            state, meta = start()
         except KeyboardInterrupt:
             if created and not checkpoint.exists(out / CHECKPOINT_DIR):
                 shutil.rmtree(out, ignore_errors=True)
             raise
         try:
             interrupt.check()
-            return write_outputs(out, problem, state, meta)
+            return finish(state, meta)
         except KeyboardInterrupt as e:
             raise TuneInterrupted(str(out / CHECKPOINT_DIR), interrupt.signum_of(e),
                                   search_done=True) from None  # fmt: skip
+
+
+def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
+         vehicle: VehicleParams | None = None, announce=None,
+         wall_budget_s: float | None = None) -> dict:  # fmt: skip
+    """Run a whole tuning job into ``out``; returns the summary (also in summary.json)."""
+    from tuning.report import write_outputs
+
+    out = Path(out)
+    problem = None
+
+    def start():
+        nonlocal problem
+        if not resume:
+            write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
+        problem = setup(cfg, vehicle)
+        return search(problem, out, resume=resume, progress=progress, announce=announce,
+                      wall_budget_s=wall_budget_s)  # fmt: skip
+
+    return run_job(out, resume, force, start,
+                   lambda state, meta: write_outputs(out, problem, state, meta))  # fmt: skip

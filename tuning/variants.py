@@ -1,6 +1,7 @@
 """The variants of a batch tuning job (``hexajax tune --batch FILE``): one vehicle per row.
 
-A CSV file (header row, one variant per row) or a TOML file of ``[[variant]]`` tables. Each row
+A CSV file (header row, one variant per row), a TOML file of ``[[variant]]`` tables or a JSON
+list of objects (what a batch run keeps for ``--resume``: ``batch.json``). Each row
 names any field of a ``[vehicle]`` table (``mass``, ``arm_length``, ``layout``, rotor constants,
 ``inertia = [xx, yy, zz]`` or the columns ``inertia_xx``, ``inertia_yy``, ``inertia_zz``, ...)
 and optionally ``name`` and ``thrust_to_weight`` (sets ``rotor_speed_max``: n b Ω_max² = T/W ·
@@ -15,6 +16,7 @@ optimisation holds them all).
 
 from __future__ import annotations
 
+import csv
 import io
 import math
 import re
@@ -23,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax.config import VEHICLE_KEYS, read_vehicle
+from hexajax.config import VEHICLE_KEYS, VEHICLE_SCALARS, read_vehicle
 from hexajax.errors import ConfigError
 from hexajax.schema import show
-from hexajax.userfiles import load_toml, read_text
+from hexajax.userfiles import load_json, load_toml, read_text
 from hexajax.vehicle import VehicleParams
 
 WHAT = "--batch"
@@ -69,8 +71,40 @@ def read(path, base_vehicle: dict | None = None) -> tuple[pd.DataFrame, list[Veh
     return frame, vehicles
 
 
+def flown(frame: pd.DataFrame, vehicles) -> pd.DataFrame:
+    """``frame`` with every blank number cell replaced by the vehicle's value (what it flew)."""
+    frame = frame.copy()
+    for col in frame.columns:
+        if col in INERTIA_COLUMNS:
+            value = [float(np.asarray(v.inertia)[INERTIA_COLUMNS.index(col)]) for v in vehicles]
+        elif col == "thrust_to_weight":
+            value = [float(v.thrust_to_weight()) for v in vehicles]
+        elif col in VEHICLE_SCALARS:
+            value = [float(getattr(v, col)) for v in vehicles]
+        else:
+            continue
+        frame[col] = pd.to_numeric(frame[col], errors="coerce").fillna(pd.Series(value))
+    return frame
+
+
+def records(frame: pd.DataFrame) -> list[dict]:
+    """The rows of ``read``'s frame as given (blank cells left out), for ``batch.json``."""
+
+    def given(v):
+        return not (isinstance(v, float) and math.isnan(v))
+
+    return [{k: (v.item() if isinstance(v, np.generic) else v) for k, v in r.items() if given(v)}
+            for r in frame.to_dict("records")]  # fmt: skip
+
+
 def _rows(path) -> list[dict]:
-    if Path(path).suffix.lower() == ".toml":
+    suffix = Path(path).suffix.lower()
+    if suffix == ".json":
+        rows = load_json(path, WHAT, expect=list)
+        if not all(isinstance(r, dict) for r in rows):
+            raise ConfigError(f"{WHAT}: {path}: each variant must be an object")
+        return [dict(r) for r in rows]
+    if suffix == ".toml":
         data = load_toml(path, WHAT)
         unknown = sorted(set(data) - {"variant"})
         if unknown or not isinstance(data.get("variant"), list):
@@ -79,27 +113,48 @@ def _rows(path) -> list[dict]:
         if not all(isinstance(r, dict) for r in data["variant"]):
             raise ConfigError(f"{WHAT}: {path}: each variant must be a table")
         return [dict(r) for r in data["variant"]]
-    text = read_text(path, WHAT)
-    try:
-        frame = pd.read_csv(io.StringIO(text), dtype=object, keep_default_na=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as e:
-        detail = " ".join(str(e).split())
-        raise ConfigError(f"{WHAT}: {path} is not a CSV table ({detail})") from None
-    return [{k: _cell(v) for k, v in r.items() if str(v).strip() != ""}
-            for r in frame.to_dict("records")]  # fmt: skip
+    lines = list(csv.reader(io.StringIO(read_text(path, WHAT)), skipinitialspace=True))
+    lines = [line for line in lines if any(cell.strip() for cell in line)]
+    if not lines:
+        raise ConfigError(f"{WHAT}: {path} is empty (a header row and one row per variant)")
+    header = [h.strip() for h in lines[0]]
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup or "" in header:
+        raise ConfigError(f"{WHAT}: {path}: " + (f"column {show(dup[0])} appears twice" if dup
+                                                   else "a column has no name"))  # fmt: skip
+    rows = []
+    for i, line in enumerate(lines[1:], start=1):
+        if len(line) != len(header):
+            raise ConfigError(f"{WHAT}: {path} row {i}: {len(line)} cells for {len(header)} "
+                              "columns")  # fmt: skip
+        rows.append({h: _cell(h, c) for h, c in zip(header, line) if c.strip() != ""})
+    return rows
 
 
-def _cell(text: str):
-    """A CSV cell: a number where it parses as one, else the text."""
-    text = str(text).strip()
-    try:
-        return int(text) if re.fullmatch(r"[+-]?\d{1,18}", text) else float(text)
-    except ValueError:
+NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|nan)", re.IGNORECASE)
+
+
+def _cell(column: str, text: str):
+    """A CSV cell: text for ``name`` and ``layout``, true/false for ``drag``, else a number
+    where it is written as one (no ``1_5``), else the text (refused by the field's reader)."""
+    text = text.strip()
+    if column in ("name", "layout"):
         return text
+    if column == "drag" and text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    if NUMBER.fullmatch(text):
+        value = float(text)
+        return int(value) if re.fullmatch(r"[+-]?\d{1,15}", text) else value
+    return text
+
+
+GEOMETRY = ("layout", "arm_angles_deg", "spin_signs")
 
 
 def _vehicle(row: dict, base: dict, where: str) -> VehicleParams:
     table = dict(base)
+    if any(k in row for k in GEOMETRY):  # a row's geometry replaces the base's
+        table = {k: v for k, v in table.items() if k not in GEOMETRY}
     table |= {k: v for k, v in row.items() if k in VEHICLE_KEYS}
     if any(c in row for c in INERTIA_COLUMNS):
         if "inertia" in row:

@@ -47,15 +47,24 @@ def main():
     env["HEXAJAX_CACHE_DIR"] = cache
     runs = []
     for label in ("first (empty cache)", "second (cache filled)"):
-        out = tempfile.mkdtemp(prefix="hexajax-run-")
-        r = subprocess.run([sys.executable, "-c", CHILD, *argv, "--no-progress", "--force",
-                            "--out", out], env=env, capture_output=True, text=True, check=True)
+        out = os.path.join(tempfile.mkdtemp(prefix="hexajax-run-"), "run")
+        r = subprocess.run(
+            [sys.executable, "-c", CHILD, *argv, "--no-progress", "--out", out],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
+        if runs[-1]["exit"] != 0:
+            sys.exit(f"the job failed: {r.stderr.strip()[-500:]}")
         print(json.dumps({"run": label, **runs[-1]}), flush=True)
     share = runs[1]["total_compile_s"] / runs[0]["total_compile_s"]
-    print(f"second run: {share:.0%} of the first run's compile time "
-          f"({runs[1]['total_compile_s']:.1f} s vs {runs[0]['total_compile_s']:.1f} s); wall "
-          f"{runs[1]['wall_s']:.1f} s vs {runs[0]['wall_s']:.1f} s")
+    print(
+        f"second run: {share:.0%} of the first run's compile time "
+        f"({runs[1]['total_compile_s']:.1f} s vs {runs[0]['total_compile_s']:.1f} s); wall "
+        f"{runs[1]['wall_s']:.1f} s vs {runs[0]['wall_s']:.1f} s"
+    )
 
 
 if __name__ == "__main__":

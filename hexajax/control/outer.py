@@ -17,9 +17,10 @@ from hexajax.tunable import gain
 
 @pytree_dataclass
 class OuterGains:
-    # Tuning ranges: each loop at least ~3× slower than the one inside it at the top of its
-    # range (climb/yaw-rate loops below the 20 rad/s motors), and a decade below the defaults.
-    # The rate limits are flight-envelope settings, not gains: not tunable.
+    # Tuning ranges: a decade below the defaults; up to 30 1/s (1.5× the 20 rad/s motors) for
+    # the inner climb-rate and yaw-rate loops, where the motor lag limits them (the altitude
+    # term drives climb_kp to 27–30 1/s at 12 free gains, experiments/tuning_comparison.py),
+    # 10 1/s for the outer ones. The rate limits are flight-envelope settings: not tunable.
     altitude_kp: float = gain(default=1.0, lo=0.1, hi=10.0, unit="1/s",
                               why="climb-rate command per altitude error")  # fmt: skip
     climb_rate_max: float = 2.0  # [m/s]

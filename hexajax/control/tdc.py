@@ -31,7 +31,7 @@ import numpy as np
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.pytree import pytree_dataclass, static_field
-from hexajax.tunable import gain
+from hexajax.tunable import Range, gain
 from hexajax.vehicle import VehicleParams
 
 DELAYED_INPUTS = ("command", "actuator_model")
@@ -118,6 +118,17 @@ class TDC:
         """ "indi" for the INDI form, else "tdc" (what tables and gains files call it)."""
         indi = self.accel_filter and self.delayed_input == "actuator_model"
         return "indi" if indi else "tdc"
+
+    @property
+    def range_overrides(self) -> dict:
+        """Tuning ranges of this form where they differ from the declared ones: the INDI form's
+        loop stays stable to B·B̂⁻¹ = 11.5 (ideal sensing; 2.5 typical, docs/physics.md §8),
+        so its B̂⁻¹ is searched to 8 Î, not to the command form's 1.5 Î."""
+        if self.form != "indi":
+            return {}
+        return {"b_hat_inv": Range(0.1, 8.0, "kg m^2", per_inertia=True,
+                                   why="B̂⁻¹ [× model inertia], INDI form: stable below 11.5 "
+                                   "(ideal sensing), 2.5 (typical)")}  # fmt: skip
 
     @property
     def unused_gains(self) -> tuple[str, ...]:

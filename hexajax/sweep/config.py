@@ -105,7 +105,7 @@ class SweepConfig:
     sensors: tuple[str, ...]  # sensor presets (hexajax.sensors)
     raw: dict
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
-    base_dir: Path = dataclasses.field(default_factory=Path.cwd)  # resolves tdc:FILE paths
+    base_dir: Path = dataclasses.field(default_factory=Path.cwd)  # resolves KIND:FILE paths
 
     @property
     def product_size(self) -> int:
@@ -154,7 +154,9 @@ def _controllers(table, base_dir: Path):
         path = Path(file).expanduser()
         path = path if path.is_absolute() else base_dir / path
         gains_file.read(path, gains_file.paper_controller(kind), what="controllers")  # now
-        out.append(Controller(f"{kind}-{path.parent.name or path.stem}", kind, str(path)))
+        # a tune's RUN/gains.json is named by its run, a batch's RUN/gains/NAME.json by variant
+        label = path.stem if path.parent.name == "gains" else (path.parent.name or path.stem)
+        out.append(Controller(f"{kind}-{label}", kind, str(path)))
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise ConfigError(f"controllers: repeated entries in {value}")
