@@ -107,11 +107,12 @@ def figure(tuned: pd.DataFrame, classes: pd.DataFrame):
         a.set_title("quick preset, same ensemble and budget")
         a.legend()
         tuned_only = classes[classes["gains"] == "tuned"]
-        pivot = tuned_only.pivot(index="fault_class", columns="kind", values="success_rate")
+        pivot = tuned_only.pivot(index="fault_class", columns="kind",
+                                 values="median_worst_rms_deg")  # fmt: skip
         pivot = pivot[[k for k in KINDS if k in pivot]]
         pivot.plot.bar(ax=b, rot=20, color=["C2", "C0", "C1"][: pivot.shape[1]])
-        b.set_ylabel("sweep success rate (tuned gains)")
-        b.set_ylim(0, 1.05)
+        b.set_yscale("log")
+        b.set_ylabel("median post-fault RMS error,\nworse axis [deg] (tuned gains)")
         b.set_xlabel("")
         b.set_title("robustness sweep (unseen cases)")
         fig.tight_layout()
@@ -132,7 +133,8 @@ def _markdown(tuned: pd.DataFrame, classes: pd.DataFrame, sensors: str) -> str:
                      f"{r.at_limit_tuned:.3f} | {r.wall_s:.0f} |")  # fmt: skip
     lines += [
         "",
-        "Sweep success rate by fault class (paper / tuned gains):",
+        "Sweep success rate by fault class, paper / tuned gains (median post-fault RMS attitude "
+        "error of the worse axis with the tuned gains):",
         "",
         "| fault class | " + " | ".join(KINDS) + " |",
         "|---|" + "---:|" * len(KINDS),

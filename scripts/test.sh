@@ -7,4 +7,6 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[dev]"
 export JAX_PLATFORMS=cpu
-exec .venv/bin/python -m pytest -q "$@"
+# One worker per core, each test file on one worker (tests share compiled functions within a
+# file); HEXAJAX_TEST_WORKERS=0 runs in this process.
+exec .venv/bin/python -m pytest -q -n "${HEXAJAX_TEST_WORKERS:-auto}" --dist loadfile "$@"

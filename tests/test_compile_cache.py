@@ -35,13 +35,17 @@ def filled(tmp_path_factory):
     return d
 
 
-def test_cache_can_be_switched_off(tmp_path):
+def test_cache_can_be_switched_off(tmp_path, monkeypatch):
     r = _hexajax([*ARGS, str(tmp_path / "a"), "--no-cache"], tmp_path / "c1")
     assert r.returncode == 0, r.stderr
     assert not _entries(tmp_path / "c1")
-    r = _hexajax([*ARGS, str(tmp_path / "b")], tmp_path / "c2", HEXAJAX_NO_CACHE="1")
-    assert r.returncode == 0, r.stderr
-    assert not _entries(tmp_path / "c2")
+    from hexajax import compile_cache
+
+    for value, off in (("1", True), ("yes", True), ("0", False), ("", False)):
+        monkeypatch.setenv("HEXAJAX_NO_CACHE", value)
+        assert compile_cache.disabled_by_env() is off
+    monkeypatch.setenv("HEXAJAX_NO_CACHE", "1")
+    assert compile_cache.enable() is None  # and jax's settings are left alone
 
 
 def test_damaged_entries_are_a_warning_and_are_replaced(filled):

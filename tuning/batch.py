@@ -326,6 +326,10 @@ def figure(frame: pd.DataFrame, free, field: str | None):
                 ax.plot(x.iloc[order], frame[c].iloc[order], "o-", color=color, ms=3,
                         label=c.rsplit(".", 1)[-1] if c != name else None)  # fmt: skip
             ax.set_title(name, fontsize=9)
+            values = frame[cols].to_numpy(float)
+            mid, half = float(np.mean(values)), float(np.ptp(values)) / 2
+            half = max(half * 1.2, 0.05 * abs(mid))  # ±5 % at least: no magnified rounding
+            ax.set_ylim(mid - half, mid + half)
             if len(cols) > 1:
                 ax.legend(fontsize=7)
         ax = axes[0][-1]
