@@ -163,7 +163,7 @@ def _tune_batch(args, cfg, path, out) -> int:
     if args.resume and not Path(path).is_file():
         raise ConfigError(f"--resume: {path} is missing")
     rows, vehicles = variants.read(path, cfg.raw.get("vehicle"))
-    batch.configs(cfg, vehicles, list(rows["name"]))  # all valid before --out is touched
+    cfgs = batch.configs(cfg, vehicles, list(rows["name"]))  # valid before --out is touched
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
 
     def announce():
@@ -178,7 +178,7 @@ def _tune_batch(args, cfg, path, out) -> int:
     try:
         summary = batch.tune_batch(cfg, rows, vehicles, out, resume=args.resume,
                                    force=args.force, progress=not args.no_progress,
-                                   announce=announce)  # fmt: skip
+                                   announce=announce, cfgs=cfgs)  # fmt: skip
     except TuneInterrupted as e:
         return _interrupted(e, out)
     t = summary["test_cost"]

@@ -86,9 +86,10 @@ def configs(cfg, vehicles, names=None) -> list:
     return cfgs
 
 
-def build(cfg, rows: pd.DataFrame, vehicles) -> Batch:
-    """The batch of ``cfg`` over the variants' ``vehicles`` (rows as given in ``rows``)."""
-    cfgs = configs(cfg, vehicles, list(rows["name"]))
+def build(cfg, rows: pd.DataFrame, vehicles, cfgs=None) -> Batch:
+    """The batch of ``cfg`` over the variants' ``vehicles`` (rows as given in ``rows``);
+    ``cfgs``: their ``configs`` if already built."""
+    cfgs = cfgs or configs(cfg, vehicles, list(rows["name"]))
     problems = [setup(c) for c in cfgs]
     space = problems[0].space
     args = {}
@@ -246,11 +247,13 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
 
 
 def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
-               force: bool = False, progress: bool = True, announce=None) -> dict:  # fmt: skip
+               force: bool = False, progress: bool = True, announce=None,
+               cfgs=None) -> dict:  # fmt: skip
     """A whole batch job into ``out``; returns the summary (also in summary.json). ``--resume``
-    reads the variants back from ``out/batch.json``."""
+    reads the variants back from ``out/batch.json``; ``cfgs``: the variants' ``configs`` if the
+    caller already checked them."""
     out = Path(out)
-    configs(cfg, vehicles, list(rows["name"]))  # refused before anything is written
+    cfgs = cfgs or configs(cfg, vehicles, list(rows["name"]))  # before anything is written
     batch = None
 
     def start():
@@ -258,7 +261,7 @@ def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
         if not resume:
             io.write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
             io.write_json(variants.records(rows), out / BATCH_FILE)
-        batch = build(cfg, rows, vehicles)
+        batch = build(cfg, rows, vehicles, cfgs)
         return search(batch, out, resume=resume, progress=progress, announce=announce)
 
     return run_job(out, resume, force, start,
