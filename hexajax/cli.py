@@ -509,10 +509,14 @@ def main(argv=None) -> int:
         if compile_cache.is_damage_warning(message):  # jax's, several lines: one of ours
             if not damaged:
                 print(f"hexajax {args.command}: warning: a damaged compilation cache entry in "
-                      f"{cache} was ignored and compiled afresh (unreadable entries are "
-                      "removed after this run)",
+                      f"{cache} was ignored; compiling afresh and storing it again",
                       file=sys.stderr)  # fmt: skip
             damaged.append(message)
+            if cache is not None:  # now, before jax writes the fresh compile (it keeps a file)
+                try:
+                    compile_cache.remove_unreadable(cache)
+                except OSError:  # a cache we cannot clean is not an error of the run
+                    pass
             return
         print(f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr)
 
@@ -535,12 +539,6 @@ def main(argv=None) -> int:
             print(f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",
                   file=sys.stderr)  # fmt: skip
             return 2
-        finally:
-            if damaged and cache is not None:
-                try:
-                    compile_cache.remove_unreadable(cache)
-                except OSError:  # a cache we cannot clean is not an error of the run
-                    pass
 
 
 def entry() -> int:

@@ -5,9 +5,9 @@ The cache lives in ``$HEXAJAX_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/hexajax
 ``~/.cache/hexajax/jax``), one subdirectory per jax version. ``--no-cache`` or
 ``HEXAJAX_NO_CACHE=1`` switches it off. Only the CLI turns it on (a library import never
 writes to the user's cache directory). A damaged entry (truncated or overwritten file) makes
-jax warn and compile afresh; hexajax prints one line and then removes the entries that do not
-decompress, so the next run stores them again. Nothing prunes old jax-version directories:
-delete the cache directory at any time (it only costs one compile per function).
+jax warn and compile afresh; hexajax prints one line and removes the entries that do not
+decompress at once, so the fresh compile is stored in their place. Nothing prunes old
+jax-version directories: delete the cache directory at any time (one compile per function).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def is_damage_warning(message) -> bool:
 
 def remove_unreadable(path: Path) -> int:
     """Delete the cache entries that do not decompress (what jax could not read); returns how
-    many. Called after a run that met a damaged entry."""
+    many. Called when jax reports a damaged entry, before it stores the fresh compile."""
     try:  # jax's own reader of an entry (not public API: if it moves, leave the cache alone)
         from jax._src import compilation_cache as cc
     except ImportError:

@@ -58,14 +58,6 @@ def read(path, base, what: str = "--gains", vehicle=None):
     ``what`` on any problem, including a file of another controller). With ``vehicle``: warns
     (OtherVehicleWarning) if the file was tuned for a different one."""
     data = load_json(path, what)
-    if vehicle is not None and isinstance(data.get("vehicle"), dict):
-        from hexajax.config import vehicle_differences, vehicle_table
-
-        differ = vehicle_differences(data["vehicle"], vehicle_table(vehicle))
-        if differ:
-            warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
-                          f"{', '.join(differ[:4])}); flying its gains on this one",
-                          OtherVehicleWarning, stacklevel=2)  # fmt: skip
     kind = data.get("controller", "tdc")
     if kind not in KINDS:
         raise ConfigError(f"{what}: {path} names controller {show(kind)}; allowed: "
@@ -86,6 +78,15 @@ def read(path, base, what: str = "--gains", vehicle=None):
         width = int(np.size(tunable.get(base.gains, name)))
         value = _values(entry, name, known[name].unit, width, what)
         gains = tunable.replace(gains, name, value if width > 1 else float(value[0]))
+    # Only a file that is accepted warns: a refused one is one line, the error.
+    if vehicle is not None and isinstance(data.get("vehicle"), dict):
+        from hexajax.config import vehicle_differences, vehicle_table
+
+        differ = vehicle_differences(data["vehicle"], vehicle_table(vehicle))
+        if differ:
+            warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
+                          f"{', '.join(differ[:4])}); flying its gains on this one",
+                          OtherVehicleWarning, stacklevel=2)  # fmt: skip
     return dataclasses.replace(base, gains=gains)
 
 

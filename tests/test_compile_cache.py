@@ -60,7 +60,8 @@ def test_damaged_entries_are_a_warning_and_are_replaced(filled):
     assert len(lines) == 1 and "damaged" in lines[0] and "Traceback" not in r.stderr, r.stderr
     from jax._src import compilation_cache as cc
 
-    for e in _entries(cache):  # the unreadable ones removed, fresh ones stored
+    assert len(_entries(cache)) == len(entries)  # the unreadable ones replaced by fresh ones
+    for e in _entries(cache):
         cc.extract_executable_and_time(cc.decompress_executable(e.read_bytes()))
     r = _hexajax([*ARGS, str(filled / "run3")], cache)
     assert r.returncode == 0 and "damaged" not in r.stderr, r.stderr

@@ -255,6 +255,11 @@ CASES = {
         "g.json holds tdc gains; fly them as the tdc controller",
         {"x.toml": 'controllers = ["pid:g.json"]', "g.json": _gains({})},
     ),  # fmt: skip
+    "gains-pid-other-vehicle": Case(  # refused: the error alone, no vehicle warning before it
+        ("simulate", "--gains", "g.json", "--controller", "pid"),
+        "holds tdc gains",
+        {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "vehicle": {"mass": 9.0}})},
+    ),  # fmt: skip
     "gains-pid": Case(
         ("simulate", "--gains", "g.json", "--controller", "pid"),
         "holds tdc gains; fly them as the tdc controller (this run flies pid)",
