@@ -165,14 +165,19 @@ TDC_GAIN_BOUNDS = {"omega_n": (1e-6, 300.0), "zeta": (1e-6, 50.0), "b_hat_inv": 
                    "tau": (1e-6, 1000.0)}  # fmt: skip
 
 
+OUTER_KEYS = tuple(f.name for f in dataclasses.fields(OuterGains)
+                   if isinstance(getattr(OuterGains(), f.name), float))  # fmt: skip
+
+
 def _outer(t, path) -> OuterGains:
     o = OuterGains()
-    return OuterGains(**{f.name: read_number(t, f.name, path, getattr(o, f.name), 0.0, GAIN_MAX)
-                         for f in dataclasses.fields(OuterGains)})  # fmt: skip
+    values = {name: read_number(t, name, path, getattr(o, name), 0.0, GAIN_MAX)
+              for name in OUTER_KEYS}  # fmt: skip
+    return dataclasses.replace(o, **values)
 
 
 def _controller(cfg, kind, vehicle):
-    outer_keys = {f.name for f in dataclasses.fields(OuterGains)}
+    outer_keys = set(OUTER_KEYS)
     if kind in ("tdc", "indi"):
         t = read_table(cfg, "tdc")
         p = TDCGains.paper(vehicle)

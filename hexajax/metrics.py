@@ -43,6 +43,7 @@ class IntervalAccumulator:
     saturated: jnp.ndarray  # steps with the allocator at a limit
     activity: jnp.ndarray  # Σ mean_i (ΔΩ_cmd,i / Ω_max)² over steps
     estimate_sq: jnp.ndarray  # Σ (φ̂ − φ)² + (θ̂ − θ)² [rad²]
+    drift_max: jnp.ndarray  # max horizontal distance from the position set point [m]
     streak_start: jnp.ndarray  # start of the current in-band streak [s]
     recovery: jnp.ndarray  # recovery time from interval start [s], inf until recovered
 
@@ -64,11 +65,47 @@ class Metrics:
     saturated_fraction: jnp.ndarray  # share of steps with the allocator at a rotor limit
     motor_activity: jnp.ndarray  # RMS over steps and rotors of ΔΩ_cmd / Ω_max per step [-]
     estimate_error_deg: jnp.ndarray  # RMS of the attitude estimate's roll/pitch error [deg]
+    horizontal_max_dev_m: jnp.ndarray  # max distance from the horizontal set point [m]
     recovery_time_s: jnp.ndarray  # inf: not recovered within the interval
     crashed: jnp.ndarray  # bool
     crash_time_s: jnp.ndarray  # inf if not crashed
     yaw_rate_final: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
     crash_reason: jnp.ndarray  # int index into CRASH_REASONS (0: no crash)
+    # Fault detection and isolation (hexajax.control.fdi; zeros / inf for controllers without):
+    fdi_rotors: jnp.ndarray = 0  # isolated rotors, a bit mask (bit i: rotor i + 1)
+    fdi_time_s: jnp.ndarray = math.inf  # first isolation [s]
+    fdi_delay_s: jnp.ndarray = math.inf  # first isolation of a faulty rotor − its fault onset
+    fdi_false_alarms: jnp.ndarray = 0  # isolations of a rotor healthy at the time
+    fdi_missed: jnp.ndarray = 0  # dead or reversed rotors (onset ≥ 1 s before the end) not
+    # isolated
+
+
+@pytree_dataclass
+class IsolationLog:
+    """Isolations of a flight, judged against the scenario's faults as they happen."""
+
+    rotors: jnp.ndarray  # bit mask
+    first: jnp.ndarray  # [s]
+    delay: jnp.ndarray  # [s]
+    false_alarms: jnp.ndarray
+
+
+def init_isolation_log(dtype) -> IsolationLog:
+    inf = jnp.full((), jnp.inf, dtype)
+    return IsolationLog(jnp.zeros((), jnp.int32), inf, inf, jnp.zeros((), jnp.int32))
+
+
+def log_isolations(log: IsolationLog, t, before, after, faulty, onsets) -> IsolationLog:
+    """Add the rotors isolated at time t (``after`` & ~``before``, n booleans); ``faulty``: n
+    booleans, whether each rotor's fault has started; ``onsets``: n onsets [s] (inf: none)."""
+    rotors, first, delay, false = log.rotors, log.first, log.delay, log.false_alarms
+    for i, (b, a, bad, onset) in enumerate(zip(before, after, faulty, onsets)):
+        new = a & ~b
+        rotors = rotors | jnp.where(new, 1 << i, 0)
+        first = jnp.where(new & jnp.isinf(first), t, first)
+        delay = jnp.where(new & bad & jnp.isinf(delay), t - onset, delay)
+        false = false + jnp.where(new & ~bad, 1, 0)
+    return IsolationLog(rotors, first, delay, false)
 
 
 def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator, ...]:
@@ -92,6 +129,7 @@ def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator
             zero,
             zero,
             zero,
+            zero,
             start,
             jnp.full((), jnp.inf, dtype),
         )  # fmt: skip
@@ -100,7 +138,7 @@ def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator
 
 
 def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturated, band, hold):
-    e_roll, e_pitch, e_alt, in_band, activity, estimate_sq = errors
+    e_roll, e_pitch, e_alt, in_band, activity, estimate_sq, drift = errors
     inside = (t >= a.start) & (t < a.end)
 
     def add(total, value):
@@ -125,22 +163,24 @@ def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturate
         saturated=add(a.saturated, saturated.astype(a.count.dtype)),
         activity=add(a.activity, activity),
         estimate_sq=add(a.estimate_sq, estimate_sq),
+        drift_max=peak(a.drift_max, drift),
         streak_start=streak,
         recovery=jnp.where(done, streak - a.start, a.recovery),
     )
 
 
 def accumulate(acc: tuple, t, dt, meas, cmd, effort, saturated, band, hold, activity=0.0,
-               estimate_errors=(0.0, 0.0)) -> tuple:  # fmt: skip
+               estimate_errors=(0.0, 0.0), drift=0.0) -> tuple:  # fmt: skip
     """Add the step at time t (state before the step) to every interval. ``meas`` is the true
     state; ``activity`` mean_i (ΔΩ_cmd,i / Ω_max)² of the step; ``estimate_errors`` the roll and
-    pitch errors of the onboard estimate [rad]."""
+    pitch errors of the onboard estimate [rad]; ``drift`` the horizontal distance from the
+    position set point [m]."""
     e_roll = cmd.roll - meas.euler[0]
     e_pitch = cmd.pitch - meas.euler[1]
     e_alt = meas.altitude - cmd.altitude
     in_band = jnp.maximum(jnp.abs(e_roll), jnp.abs(e_pitch)) * RAD2DEG < band
     estimate_sq = estimate_errors[0] ** 2 + estimate_errors[1] ** 2
-    errors = share((e_roll, e_pitch, e_alt, in_band, activity, estimate_sq))  # every interval
+    errors = share((e_roll, e_pitch, e_alt, in_band, activity, estimate_sq, drift))
     return tuple(_accumulate_interval(a, t, dt, errors, effort, saturated, band, hold) for a in acc)
 
 
@@ -171,7 +211,10 @@ def crash_reason(body, airborne, non_finite):
     return reason
 
 
-def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason) -> Metrics:
+def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason, log=None, missed=0) -> Metrics:
+    """The Metrics of the accumulators (``log``: the IsolationLog of a flight with FDI)."""
+    log = log if log is not None else init_isolation_log(crash_time.dtype)
+
     def col(name):
         return jnp.stack([getattr(a, name) for a in acc], axis=-1)
 
@@ -191,9 +234,15 @@ def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason) -> Metrics:
         saturated_fraction=col("saturated") / n,
         motor_activity=safe_sqrt(col("activity") / n),
         estimate_error_deg=safe_sqrt(col("estimate_sq") / (2.0 * n)) * RAD2DEG,
+        horizontal_max_dev_m=col("drift_max"),
         recovery_time_s=col("recovery"),
         crashed=crashed,
         crash_time_s=crash_time,
         yaw_rate_final=yaw_rate,
         crash_reason=reason,
+        fdi_rotors=log.rotors,
+        fdi_time_s=log.first,
+        fdi_delay_s=log.delay,
+        fdi_false_alarms=log.false_alarms,
+        fdi_missed=jnp.asarray(missed, jnp.int32),
     )

@@ -20,10 +20,12 @@ from hexajax.wind import Wind
 @pytree_dataclass
 class CommandSchedule:
     """Piecewise-constant commands: from ``times[j]`` on, ``values[j]`` = [altitude [m],
-    roll [rad], pitch [rad], yaw [rad]] hold. ``times[0]`` should be 0."""
+    roll [rad], pitch [rad], yaw [rad]] hold, optionally followed by a horizontal position set
+    point [x, y] [m] (6 columns; read by position hold only, default the origin). ``times[0]``
+    should be 0."""
 
     times: jnp.ndarray  # (K,) [s], ascending
-    values: jnp.ndarray  # (K, 4)
+    values: jnp.ndarray  # (K, 4) or (K, 6)
 
     @classmethod
     def hold(cls, altitude=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> CommandSchedule:
@@ -40,10 +42,21 @@ class CommandSchedule:
                   [altitude, s, -s, 0.0], [altitude, 0.0, -s, 0.0]]  # fmt: skip
         return cls(np.array(times), np.array(values))
 
+    @classmethod
+    def waypoints(cls, times, points, altitude: float = 10.0, yaw: float = 0.0):
+        """Hold ``altitude`` and fly to ``points[j]`` = (x, y) [m] from ``times[j]`` on (with
+        position hold; roll and pitch commands are the position loop's)."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        k = len(points)
+        values = np.column_stack([np.full(k, altitude), np.zeros(k), np.zeros(k),
+                                  np.full(k, yaw), points])  # fmt: skip
+        return cls(np.asarray(times, dtype=float), values)
+
     def at(self, t) -> Command:
         idx = jnp.clip(jnp.sum(t >= jnp.asarray(self.times)) - 1, 0, None)
         v = jnp.asarray(self.values)[idx]
-        return Command(altitude=v[0], roll=v[1], pitch=v[2], yaw=v[3])
+        x, y = (v[4], v[5]) if v.shape[-1] >= 6 else (jnp.zeros_like(v[0]),) * 2
+        return Command(altitude=v[0], roll=v[1], pitch=v[2], yaw=v[3], x=x, y=y)
 
 
 @pytree_dataclass

@@ -23,10 +23,10 @@ import jax.numpy as jnp
 from hexajax import sensors as sensing
 from hexajax import vec
 from hexajax.allocation import Allocator
-from hexajax.control.loop import control_step, init_memory
+from hexajax.control.loop import control_step, features_of, init_memory, prepare
 from hexajax.control.measurement import measure
 from hexajax.dynamics import Body, body_derivative, hub_positions, renormalize, to_body, to_state
-from hexajax.faults import motor_target, rotor_health
+from hexajax.faults import fault_gain, motor_target, rotor_health
 from hexajax.fusion import share
 from hexajax.integrators import get_integrator
 from hexajax.metrics import (
@@ -36,6 +36,8 @@ from hexajax.metrics import (
     crash_reason,
     finalize,
     init_accumulator,
+    init_isolation_log,
+    log_isolations,
 )
 from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import quat_to_euler
@@ -73,6 +75,7 @@ class LoopState:
     step: jnp.ndarray
     last_command: tuple  # the controller's rotor commands of the previous step [rad/s]
     sensing: object = None  # hexajax.sensors.SensorState (None: the controllers read the truth)
+    isolations: object = None  # hexajax.metrics.IsolationLog (controllers with FDI only)
 
 
 def _freeze(stop, old, new):
@@ -142,7 +145,8 @@ class ClosedLoop:
         self.flown = flown_vehicle(vehicle, scenario)
         self.alloc = Allocator.for_vehicle(vehicle, smoothing)
         self.frame = wind_frame(scenario.wind)
-        self.coeffs = controller.prepare(vehicle, scenario.dt)
+        self.coeffs = prepare(controller, vehicle, scenario.dt)
+        self.fdi = features_of(controller).fdi
         self.hubs = hub_positions(self.flown)
         self.integrate = get_integrator(integrator)
         self.sensors = scenario.sensors
@@ -168,7 +172,7 @@ class ClosedLoop:
             )
         return LoopState(
             body=body,
-            memory=init_memory(self.controller, truth, command0),
+            memory=init_memory(self.controller, truth, command0, body.rotor_speed, self.alloc),
             dryden=stationary_dryden_state(jax.random.normal(key, (N_NOISE,), dtype)),
             acc=init_accumulator(sc.window_edges, sc.duration, dtype),
             crashed=jnp.zeros((), bool),
@@ -179,6 +183,7 @@ class ClosedLoop:
             step=jnp.zeros((), jnp.int32),
             last_command=tuple(body.rotor_speed),
             sensing=sensor_state,
+            isolations=init_isolation_log(dtype) if self.fdi else None,
         )
 
     def block(self, key, index, length=NOISE_BLOCK):
@@ -221,16 +226,23 @@ class ClosedLoop:
                 self.sensors, self.sensor_coeffs, c.sensing, c.body, truth, sensor_noise, dt,
                 model.gravity, self.hover_speed,
             )  # fmt: skip
-        cmd = sc.commands.at(t)
-        memory, rotor_cmd, saturated, demand_finite = control_step(
-            self.controller, self.coeffs, c.memory, meas, cmd, model, self.alloc, dt
-        )
+        horizontal = (c.body.position[0], c.body.position[1], c.body.velocity[0],
+                      c.body.velocity[1])  # the truth: GNSS is not modelled  # fmt: skip
+        memory, rotor_cmd, saturated, demand_finite, cmd = control_step(
+            self.controller, self.coeffs, c.memory, meas, sc.commands.at(t), model, self.alloc,
+            dt, horizontal,
+        )  # fmt: skip
         applied = rotor_cmd
         if self.sensors is not None:
             sensor_state, applied = sensing.actuate(self.sensors, sensor_state, rotor_cmd)
         wind, dryden = turbulent_wind(sc.wind, self.frame, c.dryden, wind_noise, t, c.body, dt)
         health = rotor_health(sc.faults, t, n_rotors)
         saturated, wind, health = share((saturated, wind, health))  # used by several outputs
+        isolations = c.isolations
+        if self.fdi:
+            faulty = tuple((g < 0.999) | (o < 0.0) | (s < 0.0) for g, o, s in zip(*health))
+            isolations = log_isolations(isolations, t, c.memory.fdi.isolated,
+                                        memory.fdi.isolated, faulty, self.onsets)  # fmt: skip
         target = motor_target(health, applied, flown.rotor_speed_max)
 
         def deriv(b):
@@ -253,21 +265,22 @@ class ClosedLoop:
         scale = 1.0 / (n_rotors * model.rotor_speed_max**2)
         effort = sum(u * u for u in rotor_cmd) * scale
         activity = sum((u - v) ** 2 for u, v in zip(rotor_cmd, c.last_command)) * scale
+        drift = jnp.sqrt((horizontal[0] - cmd.x) ** 2 + (horizontal[1] - cmd.y) ** 2)
         acc = accumulate(
             c.acc, t, dt, truth, cmd, effort, saturated, sc.recovery_band_deg,
-            sc.recovery_hold_s, activity, estimate_errors,
+            sc.recovery_hold_s, activity, estimate_errors, drift,
         )  # fmt: skip
         airborne = c.airborne | (c.body.position[2] > AIRBORNE_ALTITUDE)
         advanced = LoopState(new_body, memory, dryden, acc, crashed, crash_time, reason,
                              non_finite, airborne, c.step + 1, tuple(rotor_cmd),
-                             sensor_state)  # fmt: skip
+                             sensor_state, isolations)  # fmt: skip
         frozen = LoopState(c.body, c.memory, c.dryden, c.acc, crashed, crash_time, reason,
                            c.non_finite, c.airborne, c.step + 1, c.last_command,
-                           c.sensing)  # fmt: skip
+                           c.sensing, c.isolations)  # fmt: skip
         new = _freeze(crashed, frozen, advanced)
         if not self.record:
             return new, None
-        command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])
+        command = jnp.stack([cmd.altitude, cmd.roll, cmd.pitch, cmd.yaw])  # as followed
         return new, sample(t, c.body, rotor_cmd, wind, command, health[0], crashed, meas.euler)
 
     def finish(self, c: LoopState) -> Metrics:
@@ -276,4 +289,25 @@ class ClosedLoop:
         ended = c.crashed | (last > 0)
         crash_time = jnp.where(ended & ~c.crashed, self.scenario.duration, c.crash_time)
         reason = jnp.where(ended & ~c.crashed, last, c.reason)
-        return finalize(c.acc, self.dt, ended, crash_time, c.body.body_rates[2], reason)
+        return finalize(c.acc, self.dt, ended, crash_time, c.body.body_rates[2], reason,
+                        c.isolations, self.missed(c))  # fmt: skip
+
+    @property
+    def onsets(self) -> tuple:
+        """Per rotor, the earliest fault onset [s] (inf: no fault on that rotor)."""
+        f = self.scenario.faults
+        return tuple(jnp.min(jnp.where(f.motor == i, f.onset, jnp.inf))
+                     for i in range(self.vehicle.n_rotors))  # fmt: skip
+
+    def missed(self, c: LoopState):
+        """Dead or reversed rotors (fault onset ≥ 1 s before the end) the FDI did not isolate
+        (every such rotor, for a controller without FDI)."""
+        f, end = self.scenario.faults, self.scenario.duration
+        final = fault_gain(jnp.inf, f.onset, f.alpha, f.rate) + f.offset
+        severe = (f.onset <= end - 1.0) & ((final <= 0.25) | (f.reversed > 0.5))
+        rotors = c.isolations.rotors if self.fdi else 0
+        missed = jnp.zeros((), jnp.int32)
+        for i in range(self.vehicle.n_rotors):
+            hit = jnp.any(severe & (f.motor == i))
+            missed = missed + jnp.where(hit & (((rotors >> i) & 1) == 0), 1, 0)
+        return missed

@@ -61,6 +61,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--sensors", default="ideal", help="sensor preset (hexajax.sensors)")
+    p.add_argument(
+        "--controller",
+        default="tdc",
+        help="controller spec (hexajax.control.features), e.g. tdc+fdi",
+    )
     args = p.parse_args()
     import hexajax as hj
     from hexajax import rollout
@@ -68,7 +73,7 @@ def main() -> int:
     vehicle = hj.VehicleParams.default()
     sensors = None if args.sensors == "ideal" else hj.Sensors.preset(args.sensors)
     scenario = hj.Scenario.paper(vehicle, duration=args.steps * 0.01, sensors=sensors)
-    controller = hj.TDC.paper(vehicle)
+    controller = hj.control.make(args.controller, vehicle=vehicle)
 
     def one(key):
         return rollout._rollout(vehicle, controller, scenario, key, "rk4", 1, False)

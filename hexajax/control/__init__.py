@@ -1,8 +1,13 @@
 """Attitude controllers (the paper's TDC SCAS and its PID baseline) with shared heave/yaw loops."""
 
+import dataclasses
+
+from hexajax.control.fdi import FDIGains
+from hexajax.control.features import FEATURES, Features, parse
 from hexajax.control.loop import control_step, init_memory
 from hexajax.control.outer import OuterGains
 from hexajax.control.pid import PID, PIDGains
+from hexajax.control.position import PositionGains
 from hexajax.control.protocol import AttitudeController, NoCoefficients
 from hexajax.control.tdc import TDC, TDCGains
 
@@ -10,16 +15,22 @@ from hexajax.control.tdc import TDC, TDCGains
 KINDS = ("tdc", "indi", "pid")
 
 
-def make(kind: str, gains=None, vehicle=None):
-    """The controller of ``kind`` with ``gains`` (default: the paper's for ``vehicle``)."""
+def make(spec: str, gains=None, vehicle=None):
+    """The controller of ``spec`` = KIND[+FEATURE...] (``hexajax.control.features``: e.g.
+    "tdc+fdi") with ``gains`` (default: the paper's for ``vehicle``)."""
+    kind, features = parse(spec)
     if kind == "pid":
-        return PID(gains or PIDGains.paper(vehicle))
-    if kind == "indi":
-        return TDC.indi(gains, vehicle)
-    if kind == "tdc":
-        return TDC(gains or TDCGains.paper(vehicle))
-    raise ValueError(f"controller: unknown {kind!r}; allowed: {', '.join(KINDS)}")
+        base = PID(gains or PIDGains.paper(vehicle))
+    elif kind == "indi":
+        base = TDC.indi(gains, vehicle)
+    elif kind == "tdc":
+        base = TDC(gains or TDCGains.paper(vehicle))
+    else:
+        raise ValueError(f"controller: unknown {kind!r}; allowed: {', '.join(KINDS)}, each with "
+                         f"optional +{' +'.join(FEATURES)}")  # fmt: skip
+    return dataclasses.replace(base, features=features)
 
 
-__all__ = ["KINDS", "AttitudeController", "NoCoefficients", "OuterGains", "PID", "PIDGains",
-           "TDC", "TDCGains", "control_step", "init_memory", "make"]  # fmt: skip
+__all__ = ["FEATURES", "KINDS", "AttitudeController", "FDIGains", "Features", "NoCoefficients",
+           "OuterGains", "PID", "PIDGains", "PositionGains", "TDC", "TDCGains", "control_step",
+           "init_memory", "make", "parse"]  # fmt: skip

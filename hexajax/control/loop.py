@@ -1,51 +1,111 @@
-"""One control step: measurement → attitude law → heave/yaw loops → allocation."""
+"""One control step: measurement → (position loop) → attitude law → heave/yaw loops → (fault
+detection) → allocation. The controller's ``features`` (hexajax.control.features) decide which
+of the bracketed parts run; each choice builds its own step (nothing branches inside it)."""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hexajax.allocation import Allocator, allocate_components
+from hexajax.allocation import (
+    WLS_STEP_ITERATIONS,
+    Allocator,
+    allocate_components,
+    allocate_wls,
+    wls_start,
+)
+from hexajax.control import fdi
+from hexajax.control.features import Features
 from hexajax.control.measurement import Command, Measurement
 from hexajax.control.outer import OuterMemory, heave_yaw, init_outer
+from hexajax.control.position import PositionMemory, init_position, position_command
 from hexajax.fusion import share
 from hexajax.pytree import pytree_dataclass
 from hexajax.vehicle import VehicleParams
 
-__all__ = ["ControllerMemory", "control_step", "init_memory"]
+__all__ = ["ControllerMemory", "LoopCoefficients", "control_step", "features_of", "init_memory",
+           "prepare"]  # fmt: skip
 
 
 @pytree_dataclass
 class ControllerMemory:
     attitude: object  # TDCMemory or PIDMemory
     outer: OuterMemory
+    position: PositionMemory | None = None  # position hold only
+    fdi: fdi.FDIMemory | None = None  # fault detection only
+    allocation: tuple | None = None  # wls allocator: warm-start state (hexajax.boxqp)
 
 
-def init_memory(controller, meas: Measurement, cmd: Command) -> ControllerMemory:
-    return ControllerMemory(controller.init_memory(meas, cmd), init_outer(meas.altitude.dtype))
+@pytree_dataclass
+class LoopCoefficients:
+    """Per-rollout constants: the controller's own (``controller.prepare``) and the FDI's."""
+
+    attitude: object
+    fdi: fdi.FDICoefficients | None = None
+
+
+def features_of(controller) -> Features:
+    """The controller's features (a user controller without the field has none)."""
+    return getattr(controller, "features", Features())
+
+
+def prepare(controller, model: VehicleParams, dt) -> LoopCoefficients:
+    """Computed once per rollout, before the scan."""
+    detector = None
+    if features_of(controller).fdi:
+        detector = fdi.prepare(controller.gains.outer.fdi, model, dt)
+    return LoopCoefficients(controller.prepare(model, dt), detector)
+
+
+def init_memory(controller, meas: Measurement, cmd: Command, rotor_speed=None,
+                alloc: Allocator | None = None) -> ControllerMemory:  # fmt: skip
+    """Memory at t = 0; ``rotor_speed`` (n-tuple) starts the fault detector's motor model and
+    the wls allocator (of ``alloc``) from the rotors as they spin."""
+    feats = features_of(controller)
+    dtype = meas.altitude.dtype
+    wls = feats.allocator == "wls" and not hasattr(controller, "allocate")
+    return ControllerMemory(
+        controller.init_memory(meas, cmd),
+        init_outer(dtype),
+        init_position(dtype) if feats.hold else None,
+        fdi.init_memory(meas.body_rates, tuple(rotor_speed)) if feats.fdi else None,
+        wls_start(alloc, tuple(rotor_speed)) if wls else None,
+    )
 
 
 def control_step(
     controller,
-    coeffs,
+    coeffs: LoopCoefficients,
     mem: ControllerMemory,
     meas: Measurement,
     cmd: Command,
     model: VehicleParams,
     alloc: Allocator,
     dt,
+    horizontal=None,
 ):
-    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag, finite flag:
-    False when the controller's wrench demand is not finite — the allocator would turn it into
-    rotors at rest, so the loop ends the flight instead (crash reason non_finite).
+    """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag, finite flag,
+    the command the attitude law followed). The finite flag is False when the controller's
+    wrench demand is not finite — the allocator would turn it into rotors at rest, so the loop
+    ends the flight instead (crash reason non_finite).
 
     ``controller`` follows ``hexajax.control.protocol.AttitudeController``; ``coeffs`` is
-    ``controller.prepare(model, dt)``, computed once per rollout. A controller with its own
+    ``prepare(controller, model, dt)``, computed once per rollout; ``horizontal`` the
+    (x, y, v_x, v_y) the position loop reads (position hold only). A controller with its own
     ``heave_yaw(memory, meas, cmd, model, dt) -> (memory, thrust, yaw moment)`` replaces the
     shared PI heave/yaw loops (``hexajax.control.outer``); one with its own
     ``allocate(alloc, thrust, roll moment, pitch moment, yaw moment) -> (rotor speed commands,
-    saturated)`` replaces the yaw-first allocator (``hexajax.allocation``).
+    saturated)`` replaces the allocator of its features (``hexajax.allocation``).
     """
-    att_mem, moments = controller.attitude(mem.attitude, coeffs, meas, cmd, dt)
+    feats = features_of(controller)
+    position_mem, detector, allocation = mem.position, mem.fdi, mem.allocation
+    if feats.hold:
+        position_mem, cmd = position_command(
+            controller.gains.outer.position, mem.position, cmd, horizontal, meas.euler[2],
+            model.gravity, dt,
+        )  # fmt: skip
+    if feats.fdi:
+        detector = fdi.detect(controller.gains.outer.fdi, coeffs.fdi, mem.fdi, meas, dt)
+    att_mem, moments = controller.attitude(mem.attitude, coeffs.attitude, meas, cmd, dt)
     own_outer = getattr(controller, "heave_yaw", None)
     if own_outer is not None:
         outer_mem, thrust, yaw_moment = own_outer(mem.outer, meas, cmd, model, dt)
@@ -57,9 +117,21 @@ def control_step(
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
     finite = jnp.isfinite(thrust) & jnp.all(jnp.isfinite(moments)) & jnp.isfinite(yaw_moment)
-    allocate = getattr(controller, "allocate", None) or allocate_components
-    rotor_cmd, saturated = allocate(alloc, thrust, moments[0], moments[1], yaw_moment)
+    wrench = (thrust, moments[0], moments[1], yaw_moment)
+    own_allocate = getattr(controller, "allocate", None)
+    if own_allocate is not None:
+        rotor_cmd, saturated = own_allocate(alloc, *wrench)
+    elif feats.allocator == "wls":
+        off = detector.isolated if feats.fdi else None
+        rotor_cmd, saturated, allocation = allocate_wls(
+            alloc, *wrench, off=off, start=mem.allocation, iterations=WLS_STEP_ITERATIONS
+        )
+    else:
+        rotor_cmd, saturated = allocate_components(alloc, *wrench)
     # u(t−L) of the next step is this demand, bounded so that it cannot wind up without limit.
     att_mem = controller.record(att_mem, jnp.clip(moments, -alloc.moment_limit, alloc.moment_limit))
     rotor_cmd = share(rotor_cmd)
-    return ControllerMemory(att_mem, outer_mem), rotor_cmd, saturated, finite
+    if feats.fdi:
+        detector = fdi.advance(coeffs.fdi, detector, rotor_cmd)
+    memory = ControllerMemory(att_mem, outer_mem, position_mem, detector, allocation)
+    return memory, rotor_cmd, saturated, finite, cmd

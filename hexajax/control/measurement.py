@@ -29,6 +29,8 @@ class Command:
     roll: jnp.ndarray  # [rad]
     pitch: jnp.ndarray  # [rad]
     yaw: jnp.ndarray  # [rad]
+    x: jnp.ndarray = 0.0  # horizontal position set point [m] (position hold only)
+    y: jnp.ndarray = 0.0
 
 
 def measure(body: Body) -> Measurement:

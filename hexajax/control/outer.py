@@ -1,4 +1,7 @@
-"""Heave and yaw loops shared by TDC and PID (the paper: "conventional PI" for both).
+"""Heave and yaw loops shared by TDC and PID (the paper: "conventional PI" for both); the
+gains of what every controller shares around its attitude law live here too: the position loop
+(``position``, hexajax.control.position) and the fault detector (``fdi``, hexajax.control.fdi),
+read only when the controller's features switch them on (hexajax.control.features).
 
 Heave is a cascade: altitude error → climb-rate command (P, limited) → PI on climb rate → vertical
 acceleration, turned into thrust with hover feed-forward and tilt compensation. Yaw: heading
@@ -8,8 +11,12 @@ error → yaw-rate command (P) → PI on body yaw rate r → yaw moment. Integra
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 
+from hexajax.control.fdi import FDIGains
+from hexajax.control.position import PositionGains
 from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import wrap_angle
 from hexajax.tunable import gain
@@ -33,6 +40,8 @@ class OuterGains:
     yaw_rate_kp: float = gain(default=3.0, lo=0.3, hi=30.0, unit="1/s",
                               why="yaw acceleration per yaw-rate error")  # fmt: skip
     yaw_rate_ki: float = gain(default=1.0, lo=0.05, hi=10.0, unit="1/s^2")
+    position: PositionGains = dataclasses.field(default_factory=PositionGains)
+    fdi: FDIGains = dataclasses.field(default_factory=FDIGains)
 
 
 @pytree_dataclass

@@ -14,10 +14,11 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from hexajax.control.features import Features
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.control.protocol import NoCoefficients
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import pytree_dataclass, static_field
 from hexajax.tunable import gain
 from hexajax.vehicle import VehicleParams
 
@@ -61,8 +62,13 @@ class PIDMemory:
 @pytree_dataclass
 class PID:
     gains: PIDGains
+    features: Features = static_field(default=Features())  # allocator, FDI, position hold
 
     kind = "pid"
+
+    @property
+    def unused_gains(self) -> tuple[str, ...]:
+        return self.features.unused_gains
 
     @classmethod
     def paper(cls, vehicle: VehicleParams | None = None) -> PID:

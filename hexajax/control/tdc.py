@@ -28,6 +28,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from hexajax.control.features import Features
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.pytree import pytree_dataclass, static_field
@@ -99,6 +100,7 @@ class TDC:
     gains: TDCGains
     accel_filter: bool = static_field(default=False)
     delayed_input: str = static_field(default="command")
+    features: Features = static_field(default=Features())  # allocator, FDI, position hold
 
     kind = "tdc"
 
@@ -133,7 +135,8 @@ class TDC:
     @property
     def unused_gains(self) -> tuple[str, ...]:
         """Declared gains this form does not read (tuning them would do nothing)."""
-        return () if self.accel_filter else ("accel_filter_bandwidth",)
+        own = () if self.accel_filter else ("accel_filter_bandwidth",)
+        return own + self.features.unused_gains
 
     def __post_init__(self):
         if self.delayed_input not in DELAYED_INPUTS:

@@ -12,7 +12,8 @@ Schema (all keys optional; see ``examples/sweep.toml``)::
     success_rms_deg = 5.0      # success: no crash and post-fault roll and pitch RMS below this
     sample = 0                 # > 0: a uniform random sample (without replacement) of the product
     chunk_size = 0             # members per compiled call; 0: from the available memory
-    controllers = ["pid", "tdc"]   # also "indi"; "KIND:PATH/gains.json" flies tuned gains
+    controllers = ["pid", "tdc"]   # also "indi", "tdc+fdi", "pid+wls+hold" (hexajax.control.
+                               # features); "SPEC:PATH/gains.json" flies tuned gains
     [vehicle]                  # the vehicle flown (as in simulate configs; default Firefly)
     [axes]
     faults = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"]   # patterns of hexajax.fault_sets
@@ -78,7 +79,7 @@ PRESETS = {
 @dataclasses.dataclass(frozen=True)
 class Controller:
     name: str  # column value in the results
-    kind: str  # hexajax.gains_file.KINDS: "tdc" | "indi" | "pid"
+    kind: str  # controller spec: KIND[+FEATURE...] (hexajax.control.features), e.g. "tdc+fdi"
     gains_file: str | None = None
 
 
@@ -139,24 +140,30 @@ def _faults(table, n_rotors):
 
 def _controllers(table, base_dir: Path):
     from hexajax import gains_file
+    from hexajax.control.features import FEATURES, parse
 
     kinds = gains_file.KINDS
-    allowed = f"{', '.join(kinds)} or KIND:FILE (a gains.json of that controller)"
+    allowed = (f"{', '.join(kinds)}, each with optional +{' +'.join(FEATURES)} (e.g. tdc+fdi), "
+               "or SPEC:FILE (a gains.json of that controller)")  # fmt: skip
     value = read_list(table, "controllers", "", ["tdc"], f" of {allowed}", 16)
     out = []
     for entry in value:
-        kind, _, file = entry.partition(":") if isinstance(entry, str) else ("", "", "")
+        spec, _, file = entry.partition(":") if isinstance(entry, str) else ("", "", "")
+        try:
+            kind, _ = parse(spec)
+        except ValueError as e:
+            raise ConfigError(f"controllers: {e}") from None
         if kind not in kinds or (":" in entry and not file):
             raise ConfigError(f"controllers: unknown {show(entry)}; allowed: {allowed}")
         if not file:
-            out.append(Controller(entry, entry))
+            out.append(Controller(entry, spec))
             continue
         path = Path(file).expanduser()
         path = path if path.is_absolute() else base_dir / path
-        gains_file.read(path, gains_file.paper_controller(kind), what="controllers")  # now
+        gains_file.read(path, gains_file.paper_controller(spec), what="controllers")  # now
         # a tune's RUN/gains.json is named by its run, a batch's RUN/gains/NAME.json by variant
         label = path.stem if path.parent.name == "gains" else (path.parent.name or path.stem)
-        out.append(Controller(f"{kind}-{label}", kind, str(path)))
+        out.append(Controller(f"{spec}-{label}", spec, str(path)))
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise ConfigError(f"controllers: repeated entries in {value}")

@@ -165,6 +165,22 @@ def _flown_by(frame: pd.DataFrame) -> pd.Series:
     return (frame["controller"] + " (" + frame["sensors"] + ")").rename("controller")
 
 
+def fdi_table(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per controller with fault detection (hexajax.control.fdi) and fault class: the share of
+    members whose first isolation was a faulty rotor, the median detection delay, the share of
+    members with a false alarm and the dead or reversed rotors missed."""
+    f = frame[frame["controller"].str.contains(r"\+fdi", regex=True)]
+    if f.empty:
+        return pd.DataFrame()
+    g = f.assign(isolated=np.isfinite(f["fdi_delay_s"]), false_alarm=f["fdi_false_alarms"] > 0)
+    return g.groupby(["controller", "fault_class"], sort=False).agg(
+        members=("member", "size"), isolated=("isolated", "mean"),
+        median_delay_s=("fdi_delay_s", lambda s: float(np.median(s[np.isfinite(s)]))
+                        if np.isfinite(s).any() else np.nan),
+        false_alarm_rate=("false_alarm", "mean"), missed=("fdi_missed", "sum"),
+    ).reset_index()  # fmt: skip
+
+
 def _report(cfg, frame, table, info) -> str:
     by_class = frame.groupby([frame["fault_class"], _flown_by(frame)], sort=False).agg(
         members=("member", "size"), success=("success", "mean"), crashes=("crashed", "sum"),
@@ -189,6 +205,17 @@ def _report(cfg, frame, table, info) -> str:
         lines.append(f"| {fc} | {c} | {int(r['members'])} | {r['success']:.3f} | "
                      f"{int(r['crashes'])} | {int(r['controller_failures'])} | "
                      f"{int(r['infeasible'])} |")  # fmt: skip
+    detection = fdi_table(frame)
+    if not detection.empty:
+        lines += ["", "Fault detection and isolation (controllers with +fdi): isolated = the first "
+                  "isolation hit a faulty rotor; false alarms = members that isolated a healthy "
+                  "rotor; missed = dead or reversed rotors left working.", "",
+                  "| controller | fault class | members | isolated | median delay [s] | "
+                  "false-alarm rate | missed |", "|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for _, r in detection.iterrows():
+            lines.append(f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
+                         f"{r['isolated']:.3f} | {r['median_delay_s']:.3f} | "
+                         f"{r['false_alarm_rate']:.3f} | {int(r['missed'])} |")  # fmt: skip
     lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", "",
               "![alpha](error_vs_alpha.png)", "",
               "Tables: `results.parquet` (one row per flight), `summary.csv` (by fault class × "

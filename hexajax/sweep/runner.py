@@ -72,6 +72,9 @@ def metric_columns(m: Metrics) -> dict:
         control_effort=m.control_effort[:, 0], saturated_fraction=m.saturated_fraction[:, 0],
         motor_activity=m.motor_activity[:, 0], estimate_error_deg=m.estimate_error_deg[:, 0],
         yaw_rate_final=m.yaw_rate_final,
+        horizontal_max_dev_m=m.horizontal_max_dev_m[:, 0], fdi_rotors=m.fdi_rotors,
+        fdi_time_s=m.fdi_time_s, fdi_delay_s=m.fdi_delay_s,
+        fdi_false_alarms=m.fdi_false_alarms, fdi_missed=m.fdi_missed,
     )  # fmt: skip
 
 
@@ -151,7 +154,9 @@ METRIC_COLUMNS = {"crashed": "b", "crash_time_s": "f", "crash_reason": "O", "rol
                   "recovery_time_s": "f", "pre_fault_roll_rms_deg": "f",
                   "pre_fault_pitch_rms_deg": "f", "control_effort": "f",
                   "saturated_fraction": "f", "motor_activity": "f", "estimate_error_deg": "f",
-                  "yaw_rate_final": "f"}  # fmt: skip
+                  "yaw_rate_final": "f", "horizontal_max_dev_m": "f", "fdi_rotors": "i",
+                  "fdi_time_s": "f", "fdi_delay_s": "f", "fdi_false_alarms": "i",
+                  "fdi_missed": "i"}  # fmt: skip
 
 
 def chunk_ok(path: Path, rows: pd.DataFrame) -> bool:

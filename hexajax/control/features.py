@@ -1,0 +1,64 @@
+"""What a controller adds around its attitude law, chosen per controller (static: each choice
+compiles its own step): the allocator, fault detection and isolation, and position hold.
+
+A controller spec names the attitude law and its features, ``KIND[+FEATURE...]``:
+
+    tdc           the paper's TDC with the fault-unaware, yaw-first clipping allocator
+    tdc+wls       the constrained allocator (hexajax.allocation: redistributes, keeps yaw last)
+    tdc+fdi       FDI (hexajax.control.fdi) + the fault-aware constrained allocator
+    pid+fdi+hold  ... and position hold (hexajax.control.position)
+
+``fdi`` implies ``wls`` (the clipping allocator cannot take a rotor out).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from hexajax.allocation import ALLOCATORS
+
+FEATURES = ("wls", "fdi", "hold")
+
+
+@dataclasses.dataclass(frozen=True)
+class Features:
+    allocator: str = "clip"  # hexajax.allocation.ALLOCATORS
+    fdi: bool = False
+    hold: bool = False
+
+    def __post_init__(self):
+        if self.allocator not in ALLOCATORS:
+            raise ValueError(f"allocator: unknown {self.allocator!r}; allowed: "
+                             f"{', '.join(ALLOCATORS)}")  # fmt: skip
+        if self.fdi and self.allocator != "wls":
+            raise ValueError("fdi: needs the wls allocator (the clip allocator cannot take a "
+                             "rotor out)")  # fmt: skip
+
+    @property
+    def suffix(self) -> str:
+        """'+fdi+hold' etc. (empty for the paper's setting)."""
+        parts = ["fdi" if self.fdi else "wls" if self.allocator == "wls" else "",
+                 "hold" if self.hold else ""]  # fmt: skip
+        return "".join(f"+{p}" for p in parts if p)
+
+    @property
+    def unused_gains(self) -> tuple[str, ...]:
+        """Gain paths these features leave unread (outer.fdi.*, outer.position.*)."""
+        from hexajax.control.outer import OuterGains
+        from hexajax.tunable import declared
+
+        paths = declared(OuterGains(), "outer.")
+        skip = ([] if self.fdi else ["outer.fdi."]) + ([] if self.hold else ["outer.position."])
+        return tuple(p for p in paths if any(p.startswith(s) for s in skip))
+
+
+def parse(spec: str) -> tuple[str, Features]:
+    """('tdc', Features(...)) of 'tdc+fdi+hold'; a ValueError names the unknown part."""
+    kind, *extras = str(spec).split("+")
+    unknown = [e for e in extras if e not in FEATURES]
+    if unknown or len(set(extras)) != len(extras):
+        bad = unknown[0] if unknown else "a repeated feature"
+        raise ValueError(f"unknown feature {bad!r} in {spec!r}; allowed: "
+                         f"KIND[+{'][+'.join(FEATURES)}]")  # fmt: skip
+    wls = "wls" in extras or "fdi" in extras
+    return kind, Features("wls" if wls else "clip", "fdi" in extras, "hold" in extras)
