@@ -189,9 +189,11 @@ def _tune_batch(args, cfg, path, out) -> int:
 
 
 def _list_gains(kind: str) -> int:
+    from hexajax.control.features import check_spec
     from hexajax.gains_file import paper_controller
     from tuning.params import catalogue
 
+    check_spec(kind, "--controller")
     print(f"tunable gains of the {kind} controller (free = [...] in a tune config; bounds per "
           "unit model inertia where marked):")  # fmt: skip
     for name, r in catalogue(paper_controller(kind)).items():
@@ -404,8 +406,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--config", help="TOML file (see examples/); default: the paper scenario")
     s.add_argument(
         "--controller",
-        choices=("tdc", "indi", "pid"),
-        help="override the config's controller (indi: the INDI form of the TDC)",
+        help="override the config's controller: tdc | indi | pid (indi: the INDI form of the "
+        "TDC), each with optional +wls +fdi +hold (e.g. tdc+fdi: fault detection and the "
+        "fault-aware allocator; docs/fault_tolerance.md)",
     )
     s.add_argument("--duration", type=float, help="flight length [s] (default 50)")
     s.add_argument("--out", help="output directory (default runs/simulate-<time>)")
@@ -438,9 +441,12 @@ def parser() -> argparse.ArgumentParser:
                    "gradient-free baselines at the same rollout budget")  # fmt: skip
     t.add_argument("--seed", type=int, help="noise keys and baseline sampling (default 0)")
     _sensors_option(t, "train and validation; test adds harsh after typical; default ideal")
-    t.add_argument("--controller", choices=("tdc", "indi", "pid"),
-                   help="the controller tuned (default: the config's, else tdc; indi: the "
-                   "INDI form of the TDC)")  # fmt: skip
+    t.add_argument(
+        "--controller",
+        help="the controller tuned: tdc | indi | pid, each with optional +wls +fdi "
+        "+hold (default: the config's, else tdc; indi: the INDI form of the TDC)",
+    )
+    # fmt: skip
     t.add_argument("--batch", metavar="FILE",
                    help="CSV or TOML, one vehicle variant per row: tune every row in one "
                    "vmapped run (tuning/variants.py); writes gains.parquet")  # fmt: skip

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from hexajax.control import KINDS, PID, TDC, OuterGains, PIDGains, TDCGains
+from hexajax.control.features import check_spec
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
 from hexajax.errors import ConfigError
@@ -365,9 +366,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     dt = read_number(cfg, "dt", "", 0.01, 1e-4, 0.05)
     if abs(dur / dt - round(dur / dt)) > 1e-6:
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}, got {dur}")
-    kind = controller or read_choice(cfg, "controller", "", "tdc", CONTROLLERS)
-    if kind not in CONTROLLERS:
-        raise ConfigError(f"controller: unknown {kind!r}; allowed: {', '.join(CONTROLLERS)}")
+    kind, features = check_spec(controller or cfg.get("controller", "tdc"))
     vehicle = read_vehicle(cfg)
     check_resolved(vehicle, dt)
     faults = _faults(cfg, dur, vehicle.n_rotors)
@@ -393,7 +392,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     decimation = read_integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
     return SimulationConfig(
         vehicle=vehicle,
-        controller=_controller(cfg, kind, vehicle),
+        controller=dataclasses.replace(_controller(cfg, kind, vehicle), features=features),
         scenario=scenario,
         seed=seed,
         integrator=read_choice(cfg, "integrator", "", "rk4", INTEGRATORS),

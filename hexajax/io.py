@@ -64,7 +64,8 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     fields = [
         "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
         "tracking_cost", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
-        "saturated_fraction", "motor_activity", "estimate_error_deg", "recovery_time_s",
+        "saturated_fraction", "motor_activity", "estimate_error_deg", "horizontal_max_dev_m",
+        "recovery_time_s",
     ]  # fmt: skip
     n = np.asarray(metrics.t_start).shape[-1]
     names = list(window_names) if window_names else [f"window_{j}" for j in range(1, n)]
@@ -87,6 +88,9 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
         "crash_time_s": _json_number(metrics.crash_time_s),
         "crash_reason": crash_reason_name(metrics.crash_reason),
         "yaw_rate_final_rad_s": _json_number(metrics.yaw_rate_final),
+        "isolated_rotors": [i + 1 for i in range(32) if int(metrics.fdi_rotors) >> i & 1],
+        "isolation_delay_s": _json_number(metrics.fdi_delay_s),
+        "false_alarms": int(metrics.fdi_false_alarms),
         "overall": interval(0),
         "windows": [dict(name=names[j - 1], **interval(j)) for j in range(1, n)],
     }

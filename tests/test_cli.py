@@ -179,7 +179,7 @@ def test_windows_after_a_crash_are_null_not_perfect():
                 **{f: 0.0 * ones for f in ("roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
                    "pitch_max_abs_deg", "tracking_cost", "altitude_rms_m", "altitude_max_dev_m",
                    "control_effort", "saturated_fraction", "motor_activity",
-                   "estimate_error_deg", "recovery_time_s")},
+                   "estimate_error_deg", "horizontal_max_dev_m", "recovery_time_s")},
                 crashed=np.array(True), crash_time_s=np.array(7.0), yaw_rate_final=np.array(0.0),
                 crash_reason=np.array(2))  # fmt: skip
     d = metrics_dict(m)

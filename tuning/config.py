@@ -8,7 +8,8 @@ Schema (all keys optional; see ``examples/tune.toml``)::
     seed = 0                    # noise keys of every split, and the baselines' sampling
     sensors = "ideal"           # sensor preset of train and validation; test flies it and, for
                                 # typical, harsh too (hexajax.sensors); a split's list overrides
-    controller = "tdc"          # tdc (the paper's command form) | indi (TDC.indi) | pid
+    controller = "tdc"          # tdc (the paper's command form) | indi (TDC.indi) | pid, with
+                                # optional features: "tdc+fdi", "pid+wls+hold" (control.features)
     free = ["omega_n", "zeta", "b_hat_inv"]   # any declared gain, dotted: tdc.tau, pid.angle_gain,
                                 # outer.climb_kp, sensors.gyro_cutoff_hz (tuning/params.py;
                                 # `hexajax tune --list-gains`); default for pid: angle, rate
@@ -34,6 +35,7 @@ import numpy as np
 from hexajax import fault_sets, tunable
 from hexajax.config import check_resolved, read_vehicle, vehicle_table
 from hexajax.control import KINDS, make
+from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
 from hexajax.schema import (
     POST_FAULT_MIN_S,
@@ -225,7 +227,7 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
     t = read_table(cfg, "start")
     base = make(kind, vehicle=vehicle)
     gains = base.gains
-    if kind == "tdc":
+    if base.kind == "tdc" and base.form == "tdc":
         scale = min(STABLE_START[s] for s in train_sensors)
         gains = dataclasses.replace(gains, b_hat_inv=np.asarray(gains.b_hat_inv) * scale)
     preset = Sensors.preset(next((s for s in train_sensors if s != "ideal"), "ideal"))
@@ -319,10 +321,11 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         merged["vehicle"] = vehicle_table(vehicle)
     vehicle = read_vehicle(merged)
     method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
-    kind = read_choice(merged, "controller", "", "tdc", CONTROLLERS)
+    kind = merged.get("controller", "tdc")
+    base_kind, _ = check_spec(kind)
     base = make(kind, vehicle=vehicle)
     allowed = ", ".join(params.catalogue(base))
-    free = merged.get("free", list(DEFAULT_FREE if kind != "pid" else PID_FREE))
+    free = merged.get("free", list(DEFAULT_FREE if base_kind != "pid" else PID_FREE))
     if not isinstance(free, list) or not free:
         raise ConfigError(f"free: expected a non-empty list of gain names; allowed: {allowed}")
     canonical = []

@@ -11,6 +11,8 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
       + w_activity   RMS_t,i (ΔΩ_cmd,i / Ω_max) per step       per unit (motor-command activity)
       + w_crash      [½ (share of the post-fault flight lost to a crash)
                       + ½ σ((peak post-fault error − 45°) / 5°)]
+      + w_false_alarm  rotors isolated while healthy (controllers with +fdi; no gradient: a
+                       count — tune the detector's outer.fdi.* gains with cmaes or random)
 
 The crash term is bounded by w_crash. Its first half is flat in the gains (a crash time has no
 useful derivative) and stops a crash from paying off by ending the error integral early; its
@@ -45,6 +47,8 @@ class CostWeights:
     # rotor commands swing (experiments/sensor_tradeoff.py scans this weight).
     activity: float = 100.0
     crash: float = 500.0
+    # A healthy rotor switched off costs the flight its margin (deg² s per false alarm).
+    false_alarm: float = 200.0
 
 
 def member_costs(metrics, weights: CostWeights):
@@ -69,6 +73,7 @@ def member_costs(metrics, weights: CostWeights):
         + weights.saturation * metrics.saturated_fraction[..., 0]
         + weights.activity * metrics.motor_activity[..., 0]
         + weights.crash * 0.5 * (lost + soft)
+        + weights.false_alarm * metrics.fdi_false_alarms
     )
 
 

@@ -13,7 +13,7 @@ import pandas as pd
 from hexajax import interrupt, io, plotting, tunable
 from hexajax.analysis import fault_set_acai
 from hexajax.config import vehicle_table
-from hexajax.gains_file import gains_table
+from hexajax.gains_file import form_of, gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
 from hexajax.wind import Wind
@@ -250,7 +250,8 @@ def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dic
     """What gains.json holds: the controller's tuned and starting gains with units, the tuned
     sensor gains (if any were free) and the vehicle tuned for."""
     return dict(
-        controller=cfg.kind, method=method, preset=cfg.preset, free=list(cfg.free),
+        controller=form_of(cfg.controller), spec=cfg.kind, method=method, preset=cfg.preset,
+        free=list(cfg.free),
         tuned=gains_table(tuned), start=gains_table(cfg.start),
         note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
              "free ones tuned, the rest as flown",

@@ -16,6 +16,9 @@
 5. Sensors: the closed loop of 1. with the `typical` sensor model (IMU noise, estimator,
    latency) against `ideal` (the true state), float32, one device, alternating fresh
    subprocesses, median of the rounds; the ratio typical / ideal.
+6. Features: the closed loop of 1. with the constrained allocator (`tdc+wls`) and with fault
+   detection and the fault-aware allocator (`tdc+fdi`, docs/fault_tolerance.md) against the
+   paper's `tdc`, float32, one device, alternating fresh subprocesses; the ratios to `tdc`.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PARTS = ("throughput", "compile", "gradient", "reverse_memory", "numpy_reference", "sensors")
+PARTS = ("throughput", "compile", "gradient", "reverse_memory", "numpy_reference", "sensors",
+         "features")  # fmt: skip
 
 
 def _timed(fn, repeats):
@@ -44,7 +48,7 @@ def _timed(fn, repeats):
     return statistics.median(times)
 
 
-def throughput_child(sizes, dtype, repeats, sensors="ideal"):
+def throughput_child(sizes, dtype, repeats, sensors="ideal", controller="tdc"):
     """Runs inside a subprocess whose XLA flags fix the device count."""
     import jax
 
@@ -61,7 +65,7 @@ def throughput_child(sizes, dtype, repeats, sensors="ideal"):
         import dataclasses
 
         scenario = dataclasses.replace(scenario, sensors=hj.Sensors.preset(sensors))
-    controller = hj.TDC.paper(vehicle)
+    controller_spec, controller = controller, hj.control.make(controller, vehicle=vehicle)
     rows = []
     for n in sizes:
         batch = hj.stack([scenario] * n)
@@ -77,6 +81,7 @@ def throughput_child(sizes, dtype, repeats, sensors="ideal"):
         first = time.perf_counter() - start
         median = _timed(run, repeats)
         rows.append(dict(n=n, dtype=dtype, devices=jax.device_count(), sensors=sensors,
+                         controller=controller_spec,
                          run_s=median,
                          compile_s=first - median,
                          member_steps_per_s=n * scenario.n_steps / median))  # fmt: skip
@@ -96,9 +101,28 @@ def run_child(args, devices, source_tree=None):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal"):
-    return run_child(["--child", dtype, ",".join(map(str, sizes)), repeats, sensors], devices,
+def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal",
+                controller=None):  # fmt: skip
+    extra = [sensors] + ([controller] if controller else [])
+    return run_child(["--child", dtype, ",".join(map(str, sizes)), repeats, *extra], devices,
                      source_tree)  # fmt: skip
+
+
+def feature_throughput(sizes=(1024, 4096), rounds=3, repeats=3,
+                       specs=("tdc", "tdc+wls", "tdc+fdi")):  # fmt: skip
+    """Member-steps/s of each controller spec, alternating fresh subprocesses (one device,
+    float32, ideal sensing); medians over the rounds and the ratio to the first spec."""
+    runs = {s: [] for s in specs}
+    for _ in range(rounds):
+        for spec in specs:
+            runs[spec].append(_throughput(sizes, "float32", 1, repeats, controller=spec))
+    out = []
+    for i, n in enumerate(sizes):
+        med = {s: statistics.median(r[i]["member_steps_per_s"] for r in rs)
+               for s, rs in runs.items()}  # fmt: skip
+        out.append(dict(n=n, **med, **{f"{s}/{specs[0]}": med[s] / med[specs[0]]
+                                       for s in specs[1:]}))  # fmt: skip
+    return out
 
 
 def sensor_throughput(sizes=(1024, 4096), rounds=3, repeats=3):
@@ -295,7 +319,7 @@ def _plot(rows, path):
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         throughput_child([int(s) for s in sys.argv[3].split(",")], sys.argv[2], int(sys.argv[4]),
-                         *sys.argv[5:6])  # fmt: skip
+                         *sys.argv[5:7])  # fmt: skip
         return 0
     if len(sys.argv) > 1 and sys.argv[1] == "--reference-child":
         reference_child(int(sys.argv[2]), float(sys.argv[3]), repeats=9)
@@ -334,7 +358,8 @@ def main() -> int:
     jobs = dict(compile=compile_times, gradient=lambda: gradient_cost(steps=steps),
                 reverse_memory=lambda: reverse_memory(steps=steps),
                 numpy_reference=lambda: numpy_reference(devices=sorted({1, cores})),
-                sensors=lambda: sensor_throughput(rounds=1 if args.quick else 3))  # fmt: skip
+                sensors=lambda: sensor_throughput(rounds=1 if args.quick else 3),
+                features=lambda: feature_throughput(rounds=1 if args.quick else 3))  # fmt: skip
     for name, fn in jobs.items():
         if name in parts:
             results[name] = fn()

@@ -62,3 +62,20 @@ def parse(spec: str) -> tuple[str, Features]:
                          f"KIND[+{'][+'.join(FEATURES)}]")  # fmt: skip
     wls = "wls" in extras or "fdi" in extras
     return kind, Features("wls" if wls else "clip", "fdi" in extras, "hold" in extras)
+
+
+def check_spec(spec, key: str = "controller") -> tuple[str, Features]:
+    """``parse`` for user input: a ConfigError naming ``key`` and the allowed values."""
+    from hexajax.control import KINDS
+    from hexajax.errors import ConfigError
+
+    allowed = f"{' | '.join(KINDS)}, each with optional +{' +'.join(FEATURES)} (e.g. tdc+fdi)"
+    if not isinstance(spec, str):
+        raise ConfigError(f"{key}: expected a controller name; allowed: {allowed}")
+    try:
+        kind, features = parse(spec)
+    except ValueError as e:
+        raise ConfigError(f"{key}: {e}") from None
+    if kind not in KINDS:
+        raise ConfigError(f"{key}: unknown controller {kind!r}; allowed: {allowed}")
+    return kind, features

@@ -1,0 +1,129 @@
+"""Fault-unaware vs fault-aware flight: the paper's §4 flight and a robustness sweep, side by side.
+
+    python experiments/fault_aware.py [--out runs/fault_aware] [--sensors ideal typical]
+
+1. The paper's flight (50 s; motor 3 F1 at 10 s, motor 1 F1 at 20 s, motor 4 F2 at 30 s) with
+   the paper's TDC gains and three allocators: ``tdc`` (yaw-first scaling, rotor-by-rotor
+   clipping, fault-unaware), ``tdc+wls`` (the constrained allocator, fault-unaware) and
+   ``tdc+fdi`` (fault detection and isolation + the fault-aware constrained allocator).
+   Reported per controller: the altitude lost after the third fault (10 m − lowest altitude
+   in 30–50 s), the thrust kept there (mean vertical rotor thrust / weight), the roll and pitch
+   RMS error per window, and the isolations (``paper_flight.csv``, ``paper_flight.png``).
+2. A sweep (``hexajax.sweep``: the quick preset's axes, faults none, 1×F1, 1×F4, 2×F1 and 1×F2)
+   of tdc, tdc+wls, tdc+fdi, pid and pid+fdi, once per sensor preset: success by fault class
+   and the detector's isolation rate, median delay, false-alarm rate and missed rotors
+   (``sweep_<sensors>.md``, the sweep's own tables under ``sweep-<sensors>/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+import hexajax as hj
+from hexajax import plotting
+from hexajax.control import make
+from hexajax.sweep import config as sweep_config
+from hexajax.sweep import results, runner
+
+PAPER_SPECS = ("tdc", "tdc+wls", "tdc+fdi")
+SWEEP_SPECS = ["tdc", "tdc+wls", "tdc+fdi", "pid", "pid+fdi"]
+SWEEP_FAULTS = ["none", "F1:*", "F4:*", "F1:*+F1:*", "F2:*:0.5"]
+
+
+def paper_flight(out: Path) -> pd.DataFrame:
+    vehicle = hj.VehicleParams.default()
+    scenario = hj.Scenario.paper(vehicle)
+    rows, traces = [], {}
+    for spec in PAPER_SPECS:
+        tr = hj.simulate(vehicle, make(spec, vehicle=vehicle), scenario)
+        t = np.asarray(tr.t)
+        z = np.asarray(tr.position)[:, 2]
+        speed = np.asarray(tr.rotor_speed)
+        thrust = vehicle.thrust_coeff * speed * np.abs(speed)
+        q = np.asarray(tr.quaternion)
+        cos_tilt = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+        vertical = thrust.sum(axis=1) * cos_tilt / (vehicle.mass * vehicle.gravity)
+        late = t >= 30.0
+        m = tr.metrics
+        row = dict(controller=spec, crashed=bool(m.crashed),
+                   altitude_loss_after_fault3_m=10.0 - float(z[late].min()),
+                   thrust_kept_after_fault3=float(vertical[late].mean()),
+                   isolated_rotors=[i + 1 for i in range(6) if int(m.fdi_rotors) >> i & 1],
+                   isolation_delay_s=float(m.fdi_delay_s))  # fmt: skip
+        for w, (a, b) in enumerate(zip(np.asarray(m.t_start)[1:], np.asarray(m.t_end)[1:])):
+            row[f"rms_{a:g}-{b:g}s_deg"] = float(max(m.roll_rms_deg[w + 1], m.pitch_rms_deg[w + 1]))
+        rows.append(row)
+        traces[spec] = (t, z, np.degrees(np.asarray(tr.euler)))
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "paper_flight.csv", index=False)
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7), sharex=True)
+    for spec, (t, z, euler) in traces.items():
+        axes[0].plot(t, z, label=spec)
+        axes[1].plot(t, euler[:, 0], label=spec)
+        axes[2].plot(t, euler[:, 1], label=spec)
+    for ax, label in zip(axes, ("altitude [m]", "roll [deg]", "pitch [deg]")):
+        ax.set_ylabel(label)
+        for onset in (10, 20, 30):
+            ax.axvline(onset, color="0.7", lw=0.8, ls="--")
+    axes[0].legend(loc="lower left", fontsize=8)
+    axes[-1].set_xlabel("t [s] (faults at 10, 20, 30 s)")
+    fig.tight_layout()
+    plotting.save(fig, out / "paper_flight.png")
+    return table
+
+
+def sweep(out: Path, sensors: str) -> str:
+    cfg = sweep_config.build({"controllers": SWEEP_SPECS, "axes": {"faults": SWEEP_FAULTS}},
+                             preset="quick", sensors=sensors)  # fmt: skip
+    frame = runner.run(cfg, out / f"sweep-{sensors}", force=True, progress=False)
+    frame = results.add_success(frame, cfg.success_rms_deg)
+    feasible = frame[frame["feasible"]]
+    success = feasible.pivot_table(index="fault_class", columns="controller", values="success",
+                                   aggfunc="mean", sort=False)[SWEEP_SPECS]  # fmt: skip
+    lines = [f"### Sweep, `{sensors}` sensing: success rate of the feasible members "
+             f"({len(frame):,} flights, quick preset axes)", "",
+             "| fault class | " + " | ".join(SWEEP_SPECS) + " |",
+             "|---|" + "---:|" * len(SWEEP_SPECS)]  # fmt: skip
+    for fc, r in success.iterrows():
+        lines.append(f"| {fc} | " + " | ".join(f"{r[c]:.3f}" for c in SWEEP_SPECS) + " |")
+    detection = results.fdi_table(frame)
+    lines += [
+        "",
+        "| controller | fault class | members | isolated | median delay [s] | "
+        "false-alarm rate | missed rotors |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for _, r in detection.iterrows():
+        delay = "—" if math.isnan(r["median_delay_s"]) else f"{r['median_delay_s']:.2f}"
+        lines.append(f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
+                     f"{r['isolated']:.3f} | {delay} | {r['false_alarm_rate']:.3f} | "
+                     f"{int(r['missed'])} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/fault_aware")
+    p.add_argument("--sensors", nargs="+", default=["ideal", "typical"])
+    p.add_argument("--skip-sweep", action="store_true")
+    args = p.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(paper_flight(out).to_string(index=False))
+    if not args.skip_sweep:
+        for sensors in args.sensors:
+            text = sweep(out, sensors)
+            (out / f"sweep_{sensors}.md").write_text(text)
+            print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
