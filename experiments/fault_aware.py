@@ -7,12 +7,16 @@
    clipping, fault-unaware), ``tdc+wls`` (the constrained allocator, fault-unaware) and
    ``tdc+fdi`` (fault detection and isolation + the fault-aware constrained allocator).
    Reported per controller: the altitude lost after the third fault (10 m − lowest altitude
-   in 30–50 s), the thrust kept there (mean vertical rotor thrust / weight), the roll and pitch
+   in 30–50 s), the thrust kept there (lowest 1 s mean of vertical rotor thrust / weight), the
+   roll and pitch
    RMS error per window, and the isolations (``paper_flight.csv``, ``paper_flight.png``).
 2. A sweep (``hexajax.sweep``: the quick preset's axes, faults none, 1×F1, 1×F4, 2×F1 and 1×F2)
-   of tdc, tdc+wls, tdc+fdi, pid and pid+fdi, once per sensor preset: success by fault class
-   and the detector's isolation rate, median delay, false-alarm rate and missed rotors
-   (``sweep_<sensors>.md``, the sweep's own tables under ``sweep-<sensors>/``).
+   of tdc, tdc+wls, tdc+fdi, pid and pid+fdi (with sensors: the INDI form for the TDC), once
+   per sensor preset: success by fault class and the detector's isolation rate, median delay,
+   false-alarm rate and missed rotors (``sweep_<sensors>.md``, the sweep's own tables under
+   ``sweep-<sensors>/``).
+3. False alarms: 300 fault-free flights per controller with the detector and manoeuvre (hold,
+   ±5° steps), per sensor preset (``false_alarms_<sensors>.md``).
 """
 
 from __future__ import annotations
@@ -32,8 +36,12 @@ from hexajax.sweep import config as sweep_config
 from hexajax.sweep import results, runner
 
 PAPER_SPECS = ("tdc", "tdc+wls", "tdc+fdi")
-SWEEP_SPECS = ["tdc", "tdc+wls", "tdc+fdi", "pid", "pid+fdi"]
+# With sensor latency the paper's command-form TDC is unstable at its own gains (README,
+# "Sensors"): the INDI form of the same law is flown instead.
+SWEEP_SPECS = {"ideal": ["tdc", "tdc+wls", "tdc+fdi", "pid", "pid+fdi"],
+               "typical": ["indi", "indi+wls", "indi+fdi", "pid", "pid+fdi"]}  # fmt: skip
 SWEEP_FAULTS = ["none", "F1:*", "F4:*", "F1:*+F1:*", "F2:*:0.5"]
+FALSE_ALARM_SEEDS = 25  # fault-free flights: 25 seeds × 4 turbulence levels × 3 masses
 
 
 def paper_flight(out: Path) -> pd.DataFrame:
@@ -50,10 +58,12 @@ def paper_flight(out: Path) -> pd.DataFrame:
         cos_tilt = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
         vertical = thrust.sum(axis=1) * cos_tilt / (vehicle.mass * vehicle.gravity)
         late = t >= 30.0
+        window = int(round(1.0 / scenario.dt))
+        lowest = np.convolve(vertical[late], np.ones(window) / window, mode="valid").min()
         m = tr.metrics
         row = dict(controller=spec, crashed=bool(m.crashed),
                    altitude_loss_after_fault3_m=10.0 - float(z[late].min()),
-                   thrust_kept_after_fault3=float(vertical[late].mean()),
+                   lowest_thrust_after_fault3=float(lowest),
                    isolated_rotors=[i + 1 for i in range(6) if int(m.fdi_rotors) >> i & 1],
                    isolation_delay_s=float(m.fdi_delay_s))  # fmt: skip
         for w, (a, b) in enumerate(zip(np.asarray(m.t_start)[1:], np.asarray(m.t_end)[1:])):
@@ -79,19 +89,22 @@ def paper_flight(out: Path) -> pd.DataFrame:
 
 
 def sweep(out: Path, sensors: str) -> str:
-    cfg = sweep_config.build({"controllers": SWEEP_SPECS, "axes": {"faults": SWEEP_FAULTS}},
+    specs = SWEEP_SPECS.get(sensors, SWEEP_SPECS["typical"])
+    cfg = sweep_config.build({"controllers": specs, "axes": {"faults": SWEEP_FAULTS}},
                              preset="quick", sensors=sensors)  # fmt: skip
     frame = runner.run(cfg, out / f"sweep-{sensors}", force=True, progress=False)
     frame = results.add_success(frame, cfg.success_rms_deg)
     feasible = frame[frame["feasible"]]
-    success = feasible.pivot_table(index="fault_class", columns="controller", values="success",
-                                   aggfunc="mean", sort=False)[SWEEP_SPECS]  # fmt: skip
-    lines = [f"### Sweep, `{sensors}` sensing: success rate of the feasible members "
-             f"({len(frame):,} flights, quick preset axes)", "",
-             "| fault class | " + " | ".join(SWEEP_SPECS) + " |",
-             "|---|" + "---:|" * len(SWEEP_SPECS)]  # fmt: skip
+    success, crashed = (feasible.pivot_table(index="fault_class", columns="controller",
+                                             values=v, aggfunc="mean", sort=False)[specs]
+                        for v in ("success", "crashed"))  # fmt: skip
+    lines = [f"### Sweep, `{sensors}` sensing: success rate (crash rate) of the feasible "
+             f"members ({len(frame):,} flights, quick preset axes)", "",
+             "| fault class | " + " | ".join(specs) + " |",
+             "|---|" + "---:|" * len(specs)]  # fmt: skip
     for fc, r in success.iterrows():
-        lines.append(f"| {fc} | " + " | ".join(f"{r[c]:.3f}" for c in SWEEP_SPECS) + " |")
+        cells = [f"{r[c]:.3f} ({crashed.loc[fc, c]:.2f})" for c in specs]
+        lines.append(f"| {fc} | " + " | ".join(cells) + " |")
     detection = results.fdi_table(frame)
     lines += [
         "",
@@ -107,21 +120,47 @@ def sweep(out: Path, sensors: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def false_alarms(out: Path, sensors: str) -> str:
+    """Fault-free flights only, hovering and flying the tuning manoeuvre's ±5° steps."""
+    specs = [s for s in SWEEP_SPECS.get(sensors, SWEEP_SPECS["typical"]) if "+fdi" in s]
+    lines = [f"### False alarms, `{sensors}` sensing, fault-free flights", "",
+             "| controller | manoeuvre | flights | with a false alarm | rate |",
+             "|---|---|---:|---:|---:|"]  # fmt: skip
+    for manoeuvre in ("hold", "steps"):
+        cfg = sweep_config.build({"controllers": specs, "manoeuvre": manoeuvre,
+                                  "axes": {"faults": ["none"], "seeds": FALSE_ALARM_SEEDS}},
+                                 preset="quick", sensors=sensors)  # fmt: skip
+        frame = runner.run(cfg, out / f"false-alarms-{sensors}-{manoeuvre}", force=True,
+                           progress=False)  # fmt: skip
+        for spec, f in frame.groupby("controller", sort=False):
+            alarms = int((f["fdi_false_alarms"] > 0).sum())
+            lines.append(f"| {spec} | {manoeuvre} | {len(f)} | {alarms} | "
+                         f"{alarms / len(f):.3f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/fault_aware")
     p.add_argument("--sensors", nargs="+", default=["ideal", "typical"])
-    p.add_argument("--skip-sweep", action="store_true")
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        default=["paper", "sweep", "false_alarms"],
+        choices=("paper", "sweep", "false_alarms"),
+    )
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with pd.option_context("display.width", 200, "display.max_columns", 20):
-        print(paper_flight(out).to_string(index=False))
-    if not args.skip_sweep:
-        for sensors in args.sensors:
-            text = sweep(out, sensors)
-            (out / f"sweep_{sensors}.md").write_text(text)
-            print(text)
+    if "paper" in args.parts:
+        with pd.option_context("display.width", 200, "display.max_columns", 20):
+            print(paper_flight(out).to_string(index=False))
+    for part, fn in (("sweep", sweep), ("false_alarms", false_alarms)):
+        if part in args.parts:
+            for sensors in args.sensors:
+                text = fn(out, sensors)
+                (out / f"{part}_{sensors}.md").write_text(text)
+                print(text, flush=True)
     return 0
 
 

@@ -133,3 +133,32 @@ def test_position_hold_flies_to_a_waypoint():
     tr = hj.simulate(V, hold, _hover(duration=8.0, commands=commands))
     end = np.asarray(tr.position)[-1]
     assert math.hypot(end[0] - 4.0, end[1] + 3.0) < 0.3 and abs(end[2] - 10.0) < 0.2
+
+
+def test_false_alarms_count_in_the_tuning_cost(single_faults):
+    from tuning.objective import CostWeights, member_costs
+
+    _, m = single_faults
+    clean = jax.tree.map(lambda x: x[-1:], m)  # a fault-free member
+    alarmed = hj.pytree.replace(clean, fdi_false_alarms=np.array([2], np.int32))
+    weights = CostWeights()
+    extra = np.asarray(member_costs(alarmed, weights) - member_costs(clean, weights))
+    np.testing.assert_allclose(extra, 2 * weights.false_alarm)
+
+
+def test_tune_configs_take_controller_specs_and_fdi_gains():
+    from hexajax.errors import ConfigError
+    from tuning import config as tune_config
+
+    cfg = tune_config.build(
+        {
+            "controller": "tdc+fdi",
+            "method": "cmaes",
+            "free": ["omega_n", "outer.fdi.threshold", "outer.fdi.persistence"],
+        }
+    )
+    assert cfg.controller.features.fdi and "outer.fdi.threshold" in cfg.free
+    with pytest.raises(ConfigError, match="controller: unknown feature 'fdx'"):
+        tune_config.build({"controller": "tdc+fdx"})
+    with pytest.raises(ConfigError, match="free: unknown gain 'outer.fdi.threshold'"):
+        tune_config.build({"controller": "tdc", "free": ["outer.fdi.threshold"]})

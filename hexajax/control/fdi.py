@@ -15,7 +15,9 @@ projected on its own column: the loss estimate δ_i = −m_iᵀ r / m_iᵀ m_i, 
 columns are 60° apart in roll/pitch: a neighbour explains at most cos² 60° = 25 %).
 
 Rotor i is isolated once η_i > ``threshold`` and ρ_i < ``isolation`` have held for ``persistence``
-seconds while airborne above ``MIN_ALTITUDE``; the decision is latched (the rotor is then commanded
+seconds while airborne above ``MIN_ALTITUDE`` and at least ``holdoff`` after the last isolation
+(the allocator's reconfiguration, seen through sensor latency, looks like a fault of the rotor
+opposite the one taken out); the decision is latched (the rotor is then commanded
 off by the fault-aware allocator, ``hexajax.allocation.allocate_wls``), and at most n − 4 rotors
 are isolated (fewer cannot carry the vehicle). Partial losses below the threshold (F2, F3) are
 left to the attitude controller, as in the fault-unaware design.
@@ -27,6 +29,7 @@ The latch is a discrete decision: gradients do not flow through it (tune ``thres
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax.numpy as jnp
@@ -64,6 +67,14 @@ class FDIGains:
     isolation: float = gain(default=0.3, lo=0.05, hi=0.7, unit="-",
                             why="largest unexplained share of the residual; a neighbouring "
                             "rotor's column leaves 0.75")  # fmt: skip
+    holdoff: float = gain(
+        default=0.5,
+        lo=0.05,
+        hi=2.0,
+        unit="s",
+        why="no new isolation this long after one: the allocator's "
+        "reconfiguration, seen through sensor latency, looks like a fault",
+    )
 
 
 @pytree_dataclass
@@ -85,6 +96,7 @@ class FDIMemory:
     residual: tuple  # filtered moment residual (3,) [N m]
     timer: tuple  # how long each rotor's condition has held (n,) [s]
     isolated: tuple  # latched decisions (n,) bool
+    quiet: jnp.ndarray  # time since the last isolation [s] (inf: none yet)
 
 
 def prepare(g: FDIGains, model: VehicleParams, dt) -> FDICoefficients:
@@ -104,7 +116,7 @@ def init_memory(body_rates: tuple, rotor_speed: tuple) -> FDIMemory:
     sq = tuple(w * w for w in rotor_speed)
     n = len(rotor_speed)
     return FDIMemory(tuple(body_rates), tuple(rotor_speed), sq, (zero,) * 3, (zero,) * n,
-                     (jnp.zeros((), bool),) * n)  # fmt: skip
+                     (jnp.zeros((), bool),) * n, zero + jnp.inf)  # fmt: skip
 
 
 def detect(g: FDIGains, k: FDICoefficients, mem: FDIMemory, meas, dt) -> FDIMemory:
@@ -125,7 +137,7 @@ def detect(g: FDIGains, k: FDICoefficients, mem: FDIMemory, meas, dt) -> FDIMemo
     residual, sq_now, mean_sq = share((residual, sq_now, mean_sq))
     energy = share(vec.dot(residual, residual) + 1e-30)
 
-    armed = meas.altitude > MIN_ALTITUDE
+    armed = (meas.altitude > MIN_ALTITUDE) & (mem.quiet >= g.holdoff)
     room = sum(jnp.where(i, 0, 1) for i in mem.isolated) > MIN_ROTORS
     timer, isolated = [], []
     for col, sq, t_i, done in zip(k.columns, mean_sq, mem.timer, mem.isolated):
@@ -148,10 +160,12 @@ def detect(g: FDIGains, k: FDICoefficients, mem: FDIMemory, meas, dt) -> FDIMemo
         pick = nw & (t >= best) & ~taken
         taken = taken | pick
         out.append(d | pick)
-    return FDIMemory(tuple(w), mem.speed, sq_now, residual, tuple(timer), tuple(out))
+    quiet = jnp.where(taken, 0.0, mem.quiet + dt)
+
+    return FDIMemory(tuple(w), mem.speed, sq_now, residual, tuple(timer), tuple(out), quiet)
 
 
 def advance(k: FDICoefficients, mem: FDIMemory, rotor_cmd: tuple) -> FDIMemory:
     """Drive the motor model with this step's rotor commands."""
     speed = tuple(s + k.lag * (c - s) for s, c in zip(mem.speed, rotor_cmd))
-    return FDIMemory(mem.rates, speed, mem.speed_sq_prev, mem.residual, mem.timer, mem.isolated)
+    return dataclasses.replace(mem, speed=speed)
