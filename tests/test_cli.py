@@ -32,7 +32,9 @@ BAD = {
     "dt = 0.5": "dt: must be >= 0.0001 and <= 0.05",
     "[tdc]\nomega_n = [-1.0, 1.0]": "tdc.omega_n: must be >= 1e-06 and <= 300.0, got -1.0",
     "[tdc]\nzeta = 0.9": "tdc.zeta: expected a list of 2 numbers",
-    "controller = 'lqr'": "controller: unknown 'lqr'; allowed: tdc, indi, pid",
+    "controller = 'lqr'": "controller: unknown controller 'lqr'; allowed: tdc | indi | pid, each "
+    "with optional +wls +fdi +hold",
+    "controller = 'tdc+fdi+fdi'": "controller: feature 'fdi' given twice in 'tdc+fdi+fdi'",
     "[wind]\nturbulence = 'hurricane'": "wind.turbulence: unknown 'hurricane'",
     "[vehicle]\nmass = -1": "vehicle.mass: must be >= 0.0153",
     "[commands]\ntimes = [1.0, 2.0]": "commands.times: must start at 0",
@@ -54,9 +56,8 @@ def test_bad_files_and_options(tmp_path, capsys):
     broken = tmp_path / "broken.toml"
     broken.write_text("a = [\n")
     assert "not valid TOML" in _error(capsys, ["simulate", "--config", str(broken)])
-    with pytest.raises(SystemExit) as exit_:
-        main(["simulate", "--controller", "lqr"])
-    assert exit_.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    assert "unknown controller 'lqr'" in _error(capsys, ["simulate", "--controller", "lqr"])
+    assert "unknown feature 'hover'" in _error(capsys, ["simulate", "--controller", "pid+hover"])
 
 
 def test_example_config_equals_the_built_in_default():

@@ -56,10 +56,12 @@ def parse(spec: str) -> tuple[str, Features]:
     """('tdc', Features(...)) of 'tdc+fdi+hold'; a ValueError names the unknown part."""
     kind, *extras = str(spec).split("+")
     unknown = [e for e in extras if e not in FEATURES]
-    if unknown or len(set(extras)) != len(extras):
-        bad = unknown[0] if unknown else "a repeated feature"
-        raise ValueError(f"unknown feature {bad!r} in {spec!r}; allowed: "
+    if unknown:
+        raise ValueError(f"unknown feature {unknown[0]!r} in {spec!r}; allowed: "
                          f"KIND[+{'][+'.join(FEATURES)}]")  # fmt: skip
+    twice = [e for e in FEATURES if extras.count(e) > 1]
+    if twice:
+        raise ValueError(f"feature {twice[0]!r} given twice in {spec!r}")
     wls = "wls" in extras or "fdi" in extras
     return kind, Features("wls" if wls else "clip", "fdi" in extras, "hold" in extras)
 
