@@ -43,7 +43,7 @@ def _simulate(args) -> int:
 
     from hexajax import io, plotting
     from hexajax.config import build, vehicle_table
-    from hexajax.gains_file import form_of, gains_table
+    from hexajax.gains_file import gains_table
     from hexajax.rollout import simulate
     from hexajax.sensors import sensors_table
 
@@ -64,7 +64,8 @@ def _simulate(args) -> int:
     with rundir.staged(out, force=args.force, command="simulate", inputs=_inputs(args)) as tmp:
         start = time.perf_counter()
         what = (
-            f"{cfg.controller.kind}, {cfg.scenario.duration:g} s flight, dt = {cfg.scenario.dt:g} s"
+            f"{_label(cfg.controller)}, {cfg.scenario.duration:g} s flight, "
+            f"dt = {cfg.scenario.dt:g} s"
         )
         print(f"hexajax simulate: {what} (compiling...)", file=sys.stderr, flush=True)
         traj = simulate(
@@ -77,7 +78,7 @@ def _simulate(args) -> int:
         n_windows = len(cfg.scenario.window_edges) - 1
         names = WINDOW_NAMES if n_windows == len(WINDOW_NAMES) else None
         metrics = io.metrics_dict(traj.metrics, names)
-        metrics["controller"] = form_of(cfg.controller)
+        metrics["controller"] = _label(cfg.controller)
         metrics["wall_s"] = round(wall, 3)
         metrics["vehicle"] = vehicle_table(cfg.vehicle)
         metrics["sensors"] = sensors_table(cfg.scenario.sensors)
@@ -186,6 +187,14 @@ def _tune_batch(args, cfg, path, out) -> int:
           f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
           "(gains.parquet, gains/, REPORT.md)")  # fmt: skip
     return 0
+
+
+def _label(controller) -> str:
+    """The controller as a spec names it: its form and features (e.g. "indi+fdi")."""
+    from hexajax.control.loop import features_of
+    from hexajax.gains_file import form_of
+
+    return form_of(controller) + features_of(controller).suffix
 
 
 def _list_gains(kind: str) -> int:
