@@ -18,8 +18,11 @@ iterations (``hexajax.boxqp``; Härkegård, IEEE CDC 2002)::
 with S scaling each wrench row to its full range and W = diag(1, 1, 1, w_ψ), w_ψ ≪ 1: thrust and
 roll/pitch are kept before yaw, and what one rotor cannot deliver is redistributed to the others
 instead of being thrown away. The regulariser acts in the null space of G only, so a feasible
-request is met exactly (it then picks the solution nearest the pseudo-inverse's); rotors the
-fault detector has isolated (``off``) are held at zero speed and the rest re-solved.
+request is met up to the regulariser's bias (≤ 6e-5 of a row's full range, measured; it then
+picks the solution nearest the pseudo-inverse's); rotors the fault detector has isolated
+(``off``) are held at Ω_min (zero: off) and the rest re-solved. A cold start takes
+WLS_ITERATIONS iterations; the control loop runs WLS_STEP_ITERATIONS per period, warm-started
+from the previous one (docs/fault_tolerance.md).
 """
 
 from __future__ import annotations
