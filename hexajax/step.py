@@ -147,6 +147,10 @@ class ClosedLoop:
         self.frame = wind_frame(scenario.wind)
         self.coeffs = prepare(controller, vehicle, scenario.dt)
         self.fdi = features_of(controller).fdi
+        if self.fdi:  # per rotor, the earliest fault onset [s] (inf: none): once per rollout
+            f = scenario.faults
+            self.onsets = tuple(jnp.min(jnp.where(f.motor == i, f.onset, jnp.inf))
+                                for i in range(vehicle.n_rotors))  # fmt: skip
         self.hubs = hub_positions(self.flown)
         self.integrate = get_integrator(integrator)
         self.sensors = scenario.sensors
@@ -291,13 +295,6 @@ class ClosedLoop:
         reason = jnp.where(ended & ~c.crashed, last, c.reason)
         return finalize(c.acc, self.dt, ended, crash_time, c.body.body_rates[2], reason,
                         c.isolations, self.missed(c))  # fmt: skip
-
-    @property
-    def onsets(self) -> tuple:
-        """Per rotor, the earliest fault onset [s] (inf: no fault on that rotor)."""
-        f = self.scenario.faults
-        return tuple(jnp.min(jnp.where(f.motor == i, f.onset, jnp.inf))
-                     for i in range(self.vehicle.n_rotors))  # fmt: skip
 
     def missed(self, c: LoopState):
         """Dead or reversed rotors (fault onset ≥ 1 s before the end) the FDI did not isolate

@@ -108,37 +108,33 @@ def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal
                      source_tree)  # fmt: skip
 
 
+def _alternating(variants: dict, sizes, rounds, repeats) -> list[dict]:
+    """{variant: median member-steps/s} per N, each variant (``_throughput`` keyword arguments)
+    in its own fresh subprocess, alternating over the rounds (one device, float32)."""
+    runs = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, kwargs in variants.items():
+            runs[name].append(_throughput(sizes, "float32", 1, repeats, **kwargs))
+    return [{name: statistics.median(r[i]["member_steps_per_s"] for r in rs)
+             for name, rs in runs.items()} for i in range(len(sizes))]  # fmt: skip
+
+
 def feature_throughput(sizes=(1024, 4096), rounds=3, repeats=3,
                        specs=("tdc", "tdc+wls", "tdc+fdi")):  # fmt: skip
-    """Member-steps/s of each controller spec, alternating fresh subprocesses (one device,
-    float32, ideal sensing); medians over the rounds and the ratio to the first spec."""
-    runs = {s: [] for s in specs}
-    for _ in range(rounds):
-        for spec in specs:
-            runs[spec].append(_throughput(sizes, "float32", 1, repeats, controller=spec))
-    out = []
-    for i, n in enumerate(sizes):
-        med = {s: statistics.median(r[i]["member_steps_per_s"] for r in rs)
-               for s, rs in runs.items()}  # fmt: skip
-        out.append(dict(n=n, **med, **{f"{s}/{specs[0]}": med[s] / med[specs[0]]
-                                       for s in specs[1:]}))  # fmt: skip
-    return out
+    """Member-steps/s of each controller spec (ideal sensing); medians over the rounds and the
+    ratio to the first spec."""
+    meds = _alternating({s: dict(controller=s) for s in specs}, sizes, rounds, repeats)
+    return [dict(n=n, **med, **{f"{s}/{specs[0]}": med[s] / med[specs[0]] for s in specs[1:]})
+            for n, med in zip(sizes, meds)]  # fmt: skip
 
 
 def sensor_throughput(sizes=(1024, 4096), rounds=3, repeats=3):
-    """Member-steps/s with `ideal` and `typical` sensors, alternating fresh subprocesses (one
-    device, float32); medians over the rounds and their ratio per N."""
-    runs = {"ideal": [], "typical": []}
-    for _ in range(rounds):
-        for preset in runs:
-            runs[preset].append(_throughput(sizes, "float32", 1, repeats, sensors=preset))
-    out = []
-    for i, n in enumerate(sizes):
-        med = {p: statistics.median(r[i]["member_steps_per_s"] for r in rs)
-               for p, rs in runs.items()}  # fmt: skip
-        out.append(dict(n=n, ideal=med["ideal"], typical=med["typical"],
-                        ratio=med["typical"] / med["ideal"]))  # fmt: skip
-    return out
+    """Member-steps/s with `ideal` and `typical` sensors; medians over the rounds and their
+    ratio per N."""
+    meds = _alternating({p: dict(sensors=p) for p in ("ideal", "typical")}, sizes, rounds,
+                        repeats)  # fmt: skip
+    return [dict(n=n, ideal=m["ideal"], typical=m["typical"], ratio=m["typical"] / m["ideal"])
+            for n, m in zip(sizes, meds)]  # fmt: skip
 
 
 def compile_times():
