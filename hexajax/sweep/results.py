@@ -181,6 +181,10 @@ def fdi_table(frame: pd.DataFrame) -> pd.DataFrame:
     ).reset_index()  # fmt: skip
 
 
+def _delay(seconds: float) -> str:
+    return "—" if np.isnan(seconds) else f"{seconds:.3f}"
+
+
 def _report(cfg, frame, table, info) -> str:
     by_class = frame.groupby([frame["fault_class"], _flown_by(frame)], sort=False).agg(
         members=("member", "size"), success=("success", "mean"), crashes=("crashed", "sum"),
@@ -214,7 +218,7 @@ def _report(cfg, frame, table, info) -> str:
                   "false-alarm rate | missed |", "|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
         for _, r in detection.iterrows():
             lines.append(f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
-                         f"{r['isolated']:.3f} | {r['median_delay_s']:.3f} | "
+                         f"{r['isolated']:.3f} | {_delay(r['median_delay_s'])} | "
                          f"{r['false_alarm_rate']:.3f} | {int(r['missed'])} |")  # fmt: skip
     lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", "",
               "![alpha](error_vs_alpha.png)", "",
