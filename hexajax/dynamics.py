@@ -1,10 +1,14 @@
-"""6-DOF rigid body with first-order motors (eq. 3–7, docs/physics.md §2 and §4).
+"""6-DOF rigid body with spinning rotors and first-order motors (docs/physics.md §2 and §4).
 
-Frames: inertial z up, body x forward / y left / z up. The rotor gyroscopic term follows eq. (3):
-``I ω̇ = −ω × Iω − J_r Ω_G (ω × k̂) + τ`` with ``Ω_G = Σ s_i Ω_i`` (eq. (8) prints the q̇ term
-with the wrong sign). Aerodynamics (docs/physics.md §4) act through the air-relative velocity
-``v_a = Rᵀ (v − w)``: rotor H-force ``−c_D |Ω_i| v_i⊥`` at each hub, rolling moment
-``−c_R |Ω_i| v_i⊥``, airframe drag ``−½ ρ C_D A |v_a| v_a``.
+Frames: inertial z up, body x forward / y left / z up. Rotor i's reaction torque on the body is
+``+s_i d Ω_i²`` ẑ, so it spins about ``−s_i ẑ`` and the rotors carry the angular momentum
+``h = −J_r Ω_G ẑ`` with ``Ω_G = Σ s_i Ω_i``. Euler's equation of the body with its rotors,
+``I ω̇ = τ − ω × Iω − ω × h − ḣ``, then holds the gyroscopic torque ``+J_r Ω_G (q, −p, 0)`` and
+the spin-up reaction ``+J_r Σ s_i Ω̇_i`` about z (docs/physics.md §2 derives both and says where
+the paper's eq. (3) sign sits). Aerodynamics (docs/physics.md §4) act through the air-relative
+velocity ``v_a = Rᵀ (v − w)``: rotor H-force ``−c_D |Ω_i| v_i⊥`` and inflow drag
+``−k_z |Ω_i| v_i,z`` at each hub, rolling moment ``+c_R s_i Ω_i v_i⊥`` (its sign follows the
+spin direction), airframe drag ``−½ ρ C_D A |v_a| v_a``.
 
 The integrated state is a structure of arrays (``Body``: one array per vector component, see
 ``hexajax.vec``); ``State`` is the public form with (3,)/(4,) vectors.
@@ -97,6 +101,11 @@ def rotor_thrusts(vehicle: VehicleParams, rotor_speed):
     return vehicle.thrust_coeff * rotor_speed * jnp.abs(rotor_speed)
 
 
+def motor_rate(vehicle: VehicleParams, target, spin):
+    """dΩ/dt [rad/s²] of one motor driving from ``spin`` towards ``target`` (first-order lag)."""
+    return vehicle.motor_bandwidth * (target - spin)
+
+
 def body_derivative(b: Body, vehicle: VehicleParams, rotor_target: tuple, wind: tuple, hubs: tuple):
     """d(body)/dt. rotor_target: n speeds [rad/s] the motors drive towards (faults included);
     wind: inertial (wx, wy, wz) [m/s]; hubs: n hub positions (x, y, z) in the body frame [m]."""
@@ -105,38 +114,40 @@ def body_derivative(b: Body, vehicle: VehicleParams, rotor_target: tuple, wind: 
     rows = share(vec.quat_rotation(b.quaternion))
     p, q, r = b.body_rates
     va = share(vec.matTvec(rows, vec.sub(b.velocity, wind)))  # air-relative velocity, body frame
-    kd = v.moment_coeff / v.thrust_coeff
-    fx = fy = fz = mx = my = mz = omega_g = 0.0
-    for spin, (hx, hy, hz), sign in zip(b.rotor_speed, hubs, v.spin_signs):
+    rotor_dot = tuple(
+        motor_rate(v, target, spin) for target, spin in zip(rotor_target, b.rotor_speed)
+    )
+    fx = fy = fz = mx = my = mz = omega_g = omega_g_dot = 0.0
+    for spin, spin_dot, (hx, hy, hz), sign in zip(b.rotor_speed, rotor_dot, hubs, v.spin_signs):
         mag = jnp.abs(spin)
         thrust = v.thrust_coeff * spin * mag  # b Ω|Ω|: a reversed rotor pushes down
         hub_vx = va[0] + q * hz - r * hy  # in-plane air velocity at the hub
         hub_vy = va[1] + r * hx - p * hz
         drag_x = -v.rotor_drag_coeff * mag * hub_vx
         drag_y = -v.rotor_drag_coeff * mag * hub_vy
-        rolling = v.rolling_moment_coeff * mag
+        # The advancing blade's side lifts: the moment turns with the spin direction (§4).
+        rolling = v.rolling_moment_coeff * sign * spin
         fx, fy, fz = fx + drag_x, fy + drag_y, fz + thrust
-        mx = mx + hy * thrust - hz * drag_y - rolling * hub_vx
-        my = my - hx * thrust + hz * drag_x - rolling * hub_vy
-        mz = mz + kd * sign * thrust + hx * drag_y - hy * drag_x
+        mx = mx + hy * thrust - hz * drag_y + rolling * hub_vx
+        my = my - hx * thrust + hz * drag_x + rolling * hub_vy
+        mz = mz + v.moment_coeff * sign * spin * mag + hx * drag_y - hy * drag_x
         omega_g = omega_g + sign * spin
+        omega_g_dot = omega_g_dot + sign * spin_dot
     fx, fy, fz, mx, my, mz, omega_g = share((fx, fy, fz, mx, my, mz, omega_g))
     airspeed = jnp.sqrt(vec.dot(va, va) + 1e-18)
     body_drag = -0.5 * v.air_density * v.body_drag_coeff * v.body_area * airspeed
     force = (fx + body_drag * va[0], fy + body_drag * va[1], fz + body_drag * va[2])
     ax, ay, az = vec.scale(1.0 / v.mass, vec.matvec(rows, force))
 
-    # Gyroscopic term of eq. (3): −J_r Ω_G (ω × k̂) = −J_r Ω_G (q, −p, 0).
-    mx = mx - v.rotor_inertia * omega_g * q
-    my = my + v.rotor_inertia * omega_g * p
+    # Rotor angular momentum h = −J_r Ω_G ẑ: gyroscopic −ω × h = J_r Ω_G (q, −p, 0), spin-up −ḣ.
+    mx = mx + v.rotor_inertia * omega_g * q
+    my = my - v.rotor_inertia * omega_g * p
+    mz = mz + v.rotor_inertia * omega_g_dot
     ix, iy, iz = (v.inertia[i] for i in range(3))
     omega_dot = (
         (mx - (iz - iy) * q * r) / ix,
         (my - (ix - iz) * r * p) / iy,
         (mz - (iy - ix) * p * q) / iz,
-    )
-    rotor_dot = tuple(
-        v.motor_bandwidth * (target - spin) for target, spin in zip(rotor_target, b.rotor_speed)
     )
     return Body(
         position=b.velocity,

@@ -115,12 +115,24 @@ def rotor_health(faults: Faults, t, n_rotors: int):
     return tuple(gain), tuple(offset), tuple(sign)
 
 
-def motor_target(health: tuple, rotor_command: tuple, rotor_speed_max) -> tuple:
-    """Rotor-speed targets [rad/s] the faulty motors drive towards, for commands [rad/s];
-    ``health`` is ``rotor_health(faults, t, n)``."""
+def healthy(n_rotors: int) -> tuple:
+    """``rotor_health`` of n rotors without faults."""
+    return (1.0,) * n_rotors, (0.0,) * n_rotors, (1.0,) * n_rotors
+
+
+def motor_target(health: tuple, rotor_command: tuple, rotor_speed_min, rotor_speed_max) -> tuple:
+    """Rotor-speed targets [rad/s] the motors drive towards, for commands [rad/s]; ``health`` is
+    ``rotor_health(faults, t, n)`` (or ``healthy(n)``).
+
+    The one speed rule (docs/physics.md §6): an ESC takes a command in its design direction
+    within [rotor_speed_min, rotor_speed_max] and clips anything outside (a negative command is
+    Ω_min, never a reversal); the fault then acts on that drive, so a dead rotor stops below
+    Ω_min and only a reversed rotor (F4) turns the other way.
+    """
     gains, offsets, signs = health
     top = rotor_speed_max**2
-    return tuple(
-        s * safe_sqrt(jnp.clip(g * c * c + o * top, 0.0, top))
-        for c, g, o, s in zip(rotor_command, gains, offsets, signs)
-    )
+    targets = []
+    for c, g, o, s in zip(rotor_command, gains, offsets, signs):
+        c = jnp.clip(c, rotor_speed_min, rotor_speed_max)
+        targets.append(s * safe_sqrt(jnp.clip(g * c * c + o * top, 0.0, top)))
+    return tuple(targets)

@@ -17,6 +17,7 @@ import numpy as np
 
 from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
+from hexajax.faults import healthy, motor_target
 from hexajax.integrators import get_integrator
 from hexajax.metrics import Metrics
 from hexajax.pytree import pytree_dataclass
@@ -243,8 +244,9 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         cmd, noise = inputs
         t = k.astype(dtype) * dt
         w, dryden = turbulent_wind(wind, frame, dryden, noise, t, state, dt)
-        limit = vehicle.rotor_speed_max
-        target = tuple(jnp.clip(cmd[i], -limit, limit) for i in range(n_rotors))
+        commanded = tuple(cmd[i] for i in range(n_rotors))
+        target = motor_target(healthy(n_rotors), commanded, vehicle.rotor_speed_min,
+                              vehicle.rotor_speed_max)  # fmt: skip
 
         def deriv(b):
             return body_derivative(b, vehicle, target, w, hubs)
@@ -279,8 +281,9 @@ def simulate_open_loop(
     integrator: str = "rk4",
 ) -> Trajectory:
     """Replay an (n, rotors) array of rotor speed commands [rad/s] through motors and dynamics
-    (no controller, no faults). Samples are the states before each command; ``final_state`` the
-    state after the last one. ``wind`` defaults to calm; ``key`` drives its turbulence."""
+    (no controller, no faults). Commands pass the motors' one speed rule (``faults.motor_target``:
+    clipped to [rotor_speed_min, rotor_speed_max]). Samples are the states before each command;
+    ``final_state`` the state after the last one. ``wind`` defaults to calm; ``key`` drives its turbulence."""
     commands = jnp.asarray(rotor_speed_cmd, dtype=jnp.result_type(float))
     if commands.ndim != 2 or commands.shape[1] != vehicle.n_rotors:
         raise ValueError(

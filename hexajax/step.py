@@ -247,7 +247,7 @@ class ClosedLoop:
             faulty = tuple((g < 0.999) | (o < 0.0) | (s < 0.0) for g, o, s in zip(*health))
             isolations = log_isolations(isolations, t, c.memory.fdi.isolated,
                                         memory.fdi.isolated, faulty, self.onsets)  # fmt: skip
-        target = motor_target(health, applied, flown.rotor_speed_max)
+        target = motor_target(health, applied, flown.rotor_speed_min, flown.rotor_speed_max)
 
         def deriv(b):
             return body_derivative(b, flown, target, wind, self.hubs)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import hexajax as hj
-from hexajax.faults import motor_target, rotor_health
+from hexajax.faults import healthy, motor_target, rotor_health
 from hexajax.wind import FT, dryden_scales, dryden_step, gust_velocity, shear_speed
 
 V = hj.VehicleParams.default()
@@ -33,10 +33,27 @@ def test_rotor_health_combines_entries():
     np.testing.assert_allclose(offset, [0, 0, 0, 0, -0.1, 0])
     np.testing.assert_array_equal(sign, [1, 1, 1, 1, 1, -1])
     cmd = (500.0,) * 6
-    target = np.array(motor_target(rotor_health(faults, 3.0, 6), cmd, 937.0))
+    target = np.array(motor_target(rotor_health(faults, 3.0, 6), cmd, 0.0, 937.0))
     assert target[1] == pytest.approx(250.0)
     assert target[4] == pytest.approx(math.sqrt(500.0**2 - 0.1 * 937.0**2))
     assert target[5] == pytest.approx(-500.0)
+
+
+def test_one_speed_rule_commands_clip_to_the_esc_range_faults_act_after():
+    # A negative or too-large command is clipped to [Ω_min, Ω_max]; it is never a reversal.
+    cmd = (-300.0, 50.0, 2000.0, 500.0, 500.0, 500.0)
+    target = np.array(motor_target(healthy(6), cmd, 100.0, 937.0))
+    np.testing.assert_allclose(target, [100.0, 100.0, 937.0, 500.0, 500.0, 500.0])
+    # A fault acts on the clipped drive: a dead rotor stops below Ω_min, F4 still reverses.
+    faults = hj.Faults.make([dict(motor=1, onset=0.0), dict(motor=2, onset=0.0, alpha=1.0,
+                                                            reversed=True)])  # fmt: skip
+    target = np.array(motor_target(rotor_health(faults, 1.0, 6), cmd, 100.0, 937.0))
+    assert target[0] == 0.0 and target[1] == pytest.approx(-100.0)
+    # simulate_open_loop uses the same rule.
+    v = V.replace(rotor_speed_min=100.0)
+    traj = hj.simulate_open_loop(v, jnp.full((200, 6), -500.0), 0.01)
+    np.testing.assert_allclose(traj.final_state.rotor_speed, 100.0 + (v.hover_rotor_speed() - 100.0)
+                               * np.exp(-20.0 * 2.0), rtol=1e-3)  # fmt: skip
 
 
 def test_f1_rotor_produces_no_thrust_after_onset():
