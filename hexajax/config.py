@@ -61,13 +61,19 @@ VEHICLE_SCALARS = (
     "mass", "arm_length", "rotor_hub_height", "thrust_coeff", "moment_coeff", "rotor_inertia",
     "motor_bandwidth", "rotor_speed_min", "rotor_speed_max", "gravity", "rotor_drag_coeff",
     "rolling_moment_coeff", "body_drag_coeff", "body_area", "air_density",
+    "thrust_coeff_linear", "moment_coeff_linear", "inflow_drag_coeff", "motor_spin_down_ratio",
+    "motor_quadratic_up", "motor_quadratic_down",
 )  # fmt: skip
 # Physical bounds: within a factor of VEHICLE_RANGE of the default vehicle (a 15 g to 150 kg
 # multirotor), except where physics gives a narrower range. Values outside are typing errors
 # (gravity 1e30) that would otherwise fly as a frozen, "successful" flight.
 VEHICLE_RANGE = 100.0
 VEHICLE_BOUNDS = {"gravity": (0.1, 100.0), "air_density": (0.01, 10.0),
-                  "rotor_hub_height": (-1.0, 1.0)}  # fmt: skip
+                  "rotor_hub_height": (-1.0, 1.0),
+                  # The optional terms are off (0, or ratio 1) by default: ranges of their own.
+                  "thrust_coeff_linear": (-1.0, 1.0), "moment_coeff_linear": (-0.1, 0.1),
+                  "inflow_drag_coeff": (0.0, 0.01), "motor_spin_down_ratio": (0.0, 100.0),
+                  "motor_quadratic_up": (0.0, 1.0), "motor_quadratic_down": (0.0, 1.0)}  # fmt: skip
 ZERO_ALLOWED = ("rotor_speed_min", "rotor_drag_coeff", "rolling_moment_coeff", "body_drag_coeff")
 
 
@@ -116,6 +122,12 @@ def read_vehicle(cfg) -> VehicleParams:
     v = v.replace(**changes)
     if v.rotor_speed_min >= v.rotor_speed_max:
         raise ConfigError("vehicle.rotor_speed_min: must be below vehicle.rotor_speed_max")
+    if v.motor_spin_down_ratio == 0.0 and v.motor_quadratic_down == 0.0:
+        raise ConfigError("vehicle.motor_spin_down_ratio: 0 with motor_quadratic_down 0 leaves "
+                          "the motors unable to slow down; give either a positive value")
+    if not float(v.max_rotor_thrust()) > 0.0:
+        raise ConfigError(f"vehicle.thrust_coeff_linear: the rotors give no thrust at "
+                          f"rotor_speed_max ({float(v.max_rotor_thrust()):g} N)")  # fmt: skip
     drag = t.get("drag", True)
     if not isinstance(drag, bool):
         raise ConfigError(f"vehicle.drag: expected true or false, got {show(drag)}")
@@ -126,10 +138,12 @@ MOTOR_LAG_STEP_MAX = 2.5  # motor_bandwidth × dt: RK4 is stable on the motor la
 
 
 def check_resolved(vehicle: VehicleParams, dt: float, path: str = "") -> None:
-    """Refuse a motor lag faster than the integration step resolves (it would diverge)."""
-    product = float(vehicle.motor_bandwidth) * dt
+    """Refuse a motor lag faster than the integration step resolves (it would diverge); with the
+    optional asymmetric or quadratic motor terms, the fastest rate over the speed range."""
+    rate = float(vehicle.max_motor_rate())
+    product = rate * dt
     if product > MOTOR_LAG_STEP_MAX:
-        raise ConfigError(f"vehicle.motor_bandwidth: {float(vehicle.motor_bandwidth):g} rad/s × "
+        raise ConfigError(f"vehicle.motor_bandwidth: the motor's fastest rate {rate:g} 1/s × "
                           f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
                           f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)")  # fmt: skip
 
@@ -145,10 +159,12 @@ def vehicle_table(v: VehicleParams) -> dict:
 
 
 def vehicle_differences(a: dict, b: dict, rtol: float = 1e-6) -> list[str]:
-    """The keys in which two vehicle tables differ (beyond ``rtol``)."""
+    """The keys in which two vehicle tables differ (beyond ``rtol``). A scalar a table lacks
+    (written before that key existed) is the field's default."""
     out = []
     for key in sorted(set(a) | set(b)):
-        x, y = np.atleast_1d(a.get(key, np.nan)), np.atleast_1d(b.get(key, np.nan))
+        missing = getattr(VehicleParams, key, np.nan) if key in VEHICLE_SCALARS else np.nan
+        x, y = np.atleast_1d(a.get(key, missing)), np.atleast_1d(b.get(key, missing))
         if x.shape != y.shape or not np.allclose(x, y, rtol=rtol, atol=0.0):
             out.append(key)
     return out

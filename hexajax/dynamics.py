@@ -97,13 +97,40 @@ def initial_state(
 
 
 def rotor_thrusts(vehicle: VehicleParams, rotor_speed):
-    """(n,) rotor thrust along body +z [N]: b Ω|Ω| (a reversed rotor pushes down)."""
-    return vehicle.thrust_coeff * rotor_speed * jnp.abs(rotor_speed)
+    """(n,) rotor thrust along body +z [N] in still air: b Ω|Ω| + k₁ Ω (a reversed rotor pushes
+    down)."""
+    v = vehicle
+    return v.thrust_coeff * rotor_speed * jnp.abs(rotor_speed) + v.thrust_coeff_linear * rotor_speed
 
 
 def motor_rate(vehicle: VehicleParams, target, spin):
-    """dΩ/dt [rad/s²] of one motor driving from ``spin`` towards ``target`` (first-order lag)."""
-    return vehicle.motor_bandwidth * (target - spin)
+    """dΩ/dt [rad/s²] of one motor driving from ``spin`` towards ``target``:
+    ``λ (c − Ω) + κ (c|c| − Ω|Ω|)`` with the spin-up or the spin-down pair (λ, κ) (§2). It spins
+    up while the target is further from rest than the rotor, in the same direction."""
+    v = vehicle
+    up = (jnp.abs(target) > jnp.abs(spin)) & (target * spin >= 0.0)
+    bandwidth = jnp.where(up, v.motor_bandwidth, v.motor_bandwidth * v.motor_spin_down_ratio)
+    quadratic = jnp.where(up, v.motor_quadratic_up, v.motor_quadratic_down)
+    return bandwidth * (target - spin) + quadratic * (target * jnp.abs(target) - spin * jnp.abs(spin))
+
+
+def optional_rotor_terms(vehicle: VehicleParams, rotor_speed: tuple, hubs: tuple, va, pq):
+    """(fz, mx, my, mz) of the optional rotor terms (§2, §4): the linear thrust and torque curve
+    terms k₁ Ω and s d₁ Ω, and the inflow drag −k_z |Ω| v_z along each rotor axis at its hub.
+
+    Kept apart from the default terms and added to their sums at the end: with the coefficients
+    at 0 the sums gain an exact 0 and the default model keeps its last bits (XLA contracts
+    multiplies into neighbouring adds, so any term woven into the default sums would move them;
+    tests/test_model_terms.py pins them)."""
+    v = vehicle
+    p, q = pq
+    fz = mx = my = mz = 0.0
+    for spin, (hx, hy, _), sign in zip(rotor_speed, hubs, v.spin_signs):
+        hub_vz = va[2] + p * hy - q * hx  # air velocity at the hub along the rotor axis
+        axial = v.thrust_coeff_linear * spin - v.inflow_drag_coeff * jnp.abs(spin) * hub_vz
+        fz, mx, my = fz + axial, mx + hy * axial, my - hx * axial
+        mz = mz + v.moment_coeff_linear * sign * spin
+    return fz, mx, my, mz
 
 
 def body_derivative(b: Body, vehicle: VehicleParams, rotor_target: tuple, wind: tuple, hubs: tuple):
@@ -134,6 +161,8 @@ def body_derivative(b: Body, vehicle: VehicleParams, rotor_target: tuple, wind: 
         omega_g = omega_g + sign * spin
         omega_g_dot = omega_g_dot + sign * spin_dot
     fx, fy, fz, mx, my, mz, omega_g = share((fx, fy, fz, mx, my, mz, omega_g))
+    extra = optional_rotor_terms(v, b.rotor_speed, hubs, va, (p, q))
+    fz, mx, my, mz = (a + e for a, e in zip((fz, mx, my, mz), extra))
     airspeed = jnp.sqrt(vec.dot(va, va) + 1e-18)
     body_drag = -0.5 * v.air_density * v.body_drag_coeff * v.body_area * airspeed
     force = (fx + body_drag * va[0], fy + body_drag * va[1], fz + body_drag * va[2])

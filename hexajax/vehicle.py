@@ -41,6 +41,16 @@ class VehicleParams:
     body_drag_coeff: float = 1.0  # C_D of the airframe [-]
     body_area: float = 0.03  # reference area of the airframe [m²]
     air_density: float = 1.225  # ρ [kg/m³]
+    # Optional rotor and motor terms of peer models (docs/physics.md §2, §4); these defaults
+    # switch them off. Rotor curves: thrust b Ω|Ω| + k₁ Ω, reaction torque s (d Ω|Ω| + d₁ Ω).
+    thrust_coeff_linear: float = 0.0  # k₁ [N s]
+    moment_coeff_linear: float = 0.0  # d₁ [N m s]
+    inflow_drag_coeff: float = 0.0  # k_z: axial force −k_z |Ω| v_z at each hub [N per (rad/s · m/s)]
+    # Motor: dΩ/dt = λ (c − Ω) + κ (c|c| − Ω|Ω|), λ = motor_bandwidth while spinning up and
+    # motor_bandwidth × motor_spin_down_ratio while spinning down; κ = motor_quadratic_up/_down.
+    motor_spin_down_ratio: float = 1.0  # [-]
+    motor_quadratic_up: float = 0.0  # [1/rad]
+    motor_quadratic_down: float = 0.0  # [1/rad]
 
     @classmethod
     def default(cls, layout_name: str = "PNPNPN") -> VehicleParams:
@@ -78,13 +88,28 @@ class VehicleParams:
         )
 
     def hover_rotor_speed(self) -> jnp.ndarray:
-        """Rotor speed [rad/s] at which all rotors together carry the weight."""
-        return jnp.sqrt(self.mass * self.gravity / (self.n_rotors * self.thrust_coeff))
+        """Rotor speed [rad/s] at which all rotors together carry the weight (on the full thrust
+        curve b Ω² + k₁ Ω)."""
+        weight, n = self.mass * self.gravity, self.n_rotors
+        b, k1 = self.thrust_coeff, self.thrust_coeff_linear
+        quadratic = jnp.sqrt(weight / (n * b))
+        curve = (jnp.sqrt(k1 * k1 + 4.0 * b * weight / n) - k1) / (2.0 * b)
+        return jnp.where(k1 == 0.0, quadratic, curve)
+
+    def max_rotor_thrust(self) -> jnp.ndarray:
+        """Thrust of one rotor at ``rotor_speed_max`` [N]."""
+        top = self.rotor_speed_max
+        return self.thrust_coeff * top**2 + self.thrust_coeff_linear * top
 
     def thrust_to_weight(self) -> jnp.ndarray:
-        return (
-            self.n_rotors * self.thrust_coeff * self.rotor_speed_max**2 / (self.mass * self.gravity)
-        )
+        return self.n_rotors * self.max_rotor_thrust() / (self.mass * self.gravity)
+
+    def max_motor_rate(self) -> jnp.ndarray:
+        """The fastest rate [1/s] of the linearised motor dynamics over the speed range."""
+        top = 2.0 * self.rotor_speed_max
+        up = self.motor_bandwidth + self.motor_quadratic_up * top
+        down = self.motor_bandwidth * self.motor_spin_down_ratio + self.motor_quadratic_down * top
+        return jnp.maximum(up, down)
 
 
 def effectiveness_matrix(vehicle: VehicleParams) -> jnp.ndarray:

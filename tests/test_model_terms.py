@@ -56,6 +56,76 @@ def test_optional_terms_off_keep_the_pinned_numbers():
             np.testing.assert_allclose(value, pin[key], rtol=1e-11, atol=1e-12, err_msg=key)
 
 
+def _derivative(vehicle, speed, target=None, velocity=(0.0, 0.0, 0.0), body_rates=(0.0, 0.0, 0.0)):
+    speed = jnp.asarray(speed, float)
+    s = hj.initial_state(vehicle, velocity=velocity, body_rates=body_rates, rotor_speed=speed)
+    target = speed if target is None else jnp.asarray(target, float)
+    return hj.state_derivative(s, vehicle, target, jnp.zeros(3))
+
+
+def test_asymmetric_and_quadratic_motor():
+    v = V.replace(motor_spin_down_ratio=0.5, motor_quadratic_up=1e-3, motor_quadratic_down=2e-3)
+    speed = np.array([500.0, 500.0, -500.0, -500.0, 0.0, 500.0])
+    target = np.array([600.0, 400.0, -600.0, -400.0, 100.0, -100.0])
+    rate = np.asarray(_derivative(v, speed, target).rotor_speed)
+    up, down = (20.0, 1e-3), (10.0, 2e-3)
+    expected = []
+    for c, w, (lam, kap) in zip(target, speed, [up, down, up, down, up, down]):
+        expected.append(lam * (c - w) + kap * (c * abs(c) - w * abs(w)))
+    np.testing.assert_allclose(rate, expected, rtol=1e-12)
+    # Odd symmetry: a reversed rotor's motor is the mirror image of a forward one.
+    assert rate[2] == pytest.approx(-rate[0]) and rate[3] == pytest.approx(-rate[1])
+
+
+def test_linear_curve_terms_hover_and_torque():
+    v = V.replace(thrust_coeff_linear=-2e-4, moment_coeff_linear=3e-6)
+    hover = float(v.hover_rotor_speed())
+    assert hover > float(V.hover_rotor_speed())  # the negative linear term costs speed
+    d = _derivative(v, np.full(6, hover))
+    assert abs(float(d.velocity[2])) < 1e-12  # the full curve carries the weight
+    assert float(v.thrust_to_weight()) == pytest.approx(
+        6 * (v.thrust_coeff * 937.0**2 - 2e-4 * 937.0) / (v.mass * v.gravity))
+    one = np.zeros(6)
+    one[0] = 500.0
+    base = float(_derivative(V.without_drag(), one).body_rates[2])
+    curve = float(_derivative(v.without_drag(), one).body_rates[2])
+    assert (curve - base) * V.inertia[2] == pytest.approx(3e-6 * 500.0, rel=1e-9)
+
+
+def test_inflow_drag_opposes_the_axial_airspeed_at_each_hub():
+    v = V.without_drag().replace(inflow_drag_coeff=5e-5, gravity=0.0)
+    speed = np.full(6, 400.0)
+    base = _derivative(V.without_drag().replace(gravity=0.0), speed, velocity=(0.0, 0.0, 2.0))
+    climbing = _derivative(v, speed, velocity=(0.0, 0.0, 2.0))
+    force = (float(climbing.velocity[2]) - float(base.velocity[2])) * v.mass
+    assert force == pytest.approx(-6 * 5e-5 * 400.0 * 2.0, rel=1e-9)
+    # Rolling: hubs on +y move up, those on −y down; the drag rolls back against p.
+    rolling = _derivative(v, speed, body_rates=(1.0, 0.0, 0.0))
+    still = _derivative(V.without_drag().replace(gravity=0.0), speed, body_rates=(1.0, 0.0, 0.0))
+    pos = np.asarray(v.rotor_positions())
+    expected = -5e-5 * 400.0 * np.sum(pos[:, 1] ** 2) / v.inertia[0]
+    assert float(rolling.body_rates[0] - still.body_rates[0]) == pytest.approx(expected, rel=1e-9)
+
+
+def test_vehicle_table_reads_the_optional_terms_and_refuses_a_motor_that_cannot_slow():
+    from hexajax.config import ConfigError, check_resolved, read_vehicle, vehicle_table
+
+    table = {"motor_spin_down_ratio": 0.5, "inflow_drag_coeff": 7.5e-7,
+             "thrust_coeff_linear": -5e-6, "motor_quadratic_down": 2e-3}  # fmt: skip
+    v = read_vehicle({"vehicle": table})
+    assert float(v.motor_spin_down_ratio) == 0.5 and float(v.inflow_drag_coeff) == 7.5e-7
+    assert vehicle_table(read_vehicle({"vehicle": vehicle_table(v)})) == vehicle_table(v)
+    with pytest.raises(ConfigError, match="motor_spin_down_ratio"):
+        read_vehicle({"vehicle": {"motor_spin_down_ratio": 0.0}})
+    with pytest.raises(ConfigError, match="thrust_coeff_linear: must be"):
+        read_vehicle({"vehicle": {"thrust_coeff_linear": 5.0}})
+    with pytest.raises(ConfigError, match="no thrust at rotor_speed_max"):
+        read_vehicle({"vehicle": {"thrust_coeff_linear": -0.5}})
+    fast = read_vehicle({"vehicle": {"motor_quadratic_up": 0.5}})  # 20 + 0.5·2·937 1/s
+    with pytest.raises(ConfigError, match="fastest rate 957"):
+        check_resolved(fast, 0.01)
+
+
 if __name__ == "__main__" and "--record" in sys.argv:
     jax.config.update("jax_enable_x64", True)
     np.savez(PIN, jax_version=np.array(jax.__version__), **_pinned_flights())

@@ -171,10 +171,10 @@ def _vehicle(row: dict, base: dict, where: str) -> VehicleParams:
                     1.05 <= ratio <= 20.0):  # fmt: skip
                 raise ConfigError(f"vehicle.thrust_to_weight: must be a number from 1.05 to 20, "
                                   f"got {show(ratio)}")  # fmt: skip
-            weight = float(vehicle.mass) * float(vehicle.gravity)
-            table["rotor_speed_max"] = math.sqrt(
-                ratio * weight / (vehicle.n_rotors * float(vehicle.thrust_coeff))
-            )
+            per_rotor = ratio * float(vehicle.mass) * float(vehicle.gravity) / vehicle.n_rotors
+            b, k1 = float(vehicle.thrust_coeff), float(vehicle.thrust_coeff_linear)
+            # Solve b Ω² + k₁ Ω = per_rotor for Ω (the thrust curve of docs/physics.md §2).
+            table["rotor_speed_max"] = (math.sqrt(k1 * k1 + 4.0 * b * per_rotor) - k1) / (2.0 * b)
             vehicle = read_vehicle({"vehicle": table})
     except ConfigError as e:
         raise ConfigError(f"{where}: {e}") from None
