@@ -61,7 +61,11 @@ def test_tdc_and_pid_track_a_step_in_hover():
     pid = _step_response(hj.PID.paper(V))
     assert not bool(tdc.crashed) and not bool(pid.crashed)
     assert float(tdc.roll_max_abs_deg[1]) < 0.1 and float(tdc.pitch_max_abs_deg[1]) < 0.3
-    # The paper's PID gains give time constants of about 2 s (module docstring): slower, but
-    # more than half of the 2.9° step is reached 5 s after it.
-    assert float(pid.roll_max_abs_deg[1]) < 1.45 and float(pid.pitch_max_abs_deg[1]) < 1.45
+    # The paper's PID gains give time constants of about 2 s (module docstring) and no integral
+    # term: the tilt makes the vehicle translate, the rotor H-force at the hubs (above the CG)
+    # pushes back, and the PID holds a standing error against it. Measured 1.11°/1.92° roll/pitch
+    # 5–7 s after the 2.9° step (0.23°/0.37° with the drag off). Before the rolling moment took
+    # its spin-direction sign (docs/physics.md §4) the six moments added to a net moment that
+    # happened to help pitch: 1.35°/1.44°.
+    assert float(pid.roll_max_abs_deg[1]) < 1.3 and float(pid.pitch_max_abs_deg[1]) < 2.1
     assert float(tdc.altitude_max_dev_m[1]) < 0.05

@@ -3,7 +3,7 @@ documented equations (README "Modelling choices", docs/physics.md), not from the
 
 Calm air (no wind), TDC in its command form with the paper's structure, cascaded heave/yaw PI,
 pseudo-inverse allocation that gives up yaw first, first-order motors with faults F1–F4, 6-DOF
-rigid body with gyroscopic, rotor-drag, rolling-moment and airframe-drag terms, RK4 with the
+rigid body with gyroscopic, spin-up, rotor-drag, rolling-moment and airframe-drag terms, RK4 with the
 inputs held over a step. Every array has a leading member axis (N,), so the same code is the
 "NumPy batched" baseline (N members at once) and, called with N = 1 in a Python loop, the
 "per-member loop" baseline. No crash handling: it is meant for flights that stay up.
@@ -124,25 +124,27 @@ def derivative(veh: Vehicle, pos, vel, q, omega, spin, target):
     hvx = va[:, :1] + qq[:, None] * hubs[:, 2] - r[:, None] * hubs[:, 1]
     hvy = va[:, 1:2] + r[:, None] * hubs[:, 0] - p[:, None] * hubs[:, 2]
     dx, dy = -veh.rotor_drag * mag * hvx, -veh.rotor_drag * mag * hvy
-    roll_m = veh.rolling_moment * mag
+    roll_m = veh.rolling_moment * veh.spin_signs * spin  # turns with the spin direction (§4)
     force = np.stack([dx.sum(1), dy.sum(1), thrust.sum(1)], axis=1)
     m = np.stack([
-        (hubs[:, 1] * thrust - hubs[:, 2] * dy - roll_m * hvx).sum(1),
-        (-hubs[:, 0] * thrust + hubs[:, 2] * dx - roll_m * hvy).sum(1),
+        (hubs[:, 1] * thrust - hubs[:, 2] * dy + roll_m * hvx).sum(1),
+        (-hubs[:, 0] * thrust + hubs[:, 2] * dx + roll_m * hvy).sum(1),
         (veh.d / veh.b * veh.spin_signs * thrust + hubs[:, 0] * dy - hubs[:, 1] * dx).sum(1),
     ], axis=1)  # fmt: skip
     speed = np.sqrt(np.sum(va * va, axis=1, keepdims=True) + 1e-18)
     force = force - 0.5 * veh.air_density * veh.body_drag * veh.body_area * speed * va
     acc = np.einsum("nij,nj->ni", R, force) / veh.mass - np.array([0.0, 0.0, veh.gravity])
+    # Rotors turn about −s_i ẑ: h = −J_r Ω_G ẑ; −ω × h and −ḣ (docs/physics.md §2).
+    spin_dot = veh.motor_bandwidth * (target - spin)
     omega_g = spin @ veh.spin_signs
-    m[:, 0] -= veh.rotor_inertia * omega_g * qq
-    m[:, 1] += veh.rotor_inertia * omega_g * p
+    m[:, 0] += veh.rotor_inertia * omega_g * qq
+    m[:, 1] -= veh.rotor_inertia * omega_g * p
+    m[:, 2] += veh.rotor_inertia * (spin_dot @ veh.spin_signs)
     inertia = np.array(veh.inertia)
     omega_dot = (m - np.cross(omega, omega * inertia)) / inertia
     w, x, y, z = q.T
     q_dot = 0.5 * np.stack([-x * p - y * qq - z * r, w * p + y * r - z * qq,
                             w * qq - x * r + z * p, w * r + x * qq - y * p], axis=1)  # fmt: skip
-    spin_dot = veh.motor_bandwidth * (target - spin)
     return vel, acc, q_dot, omega_dot, spin_dot
 
 
