@@ -1,4 +1,5 @@
-"""Command-line interface: ``hexajax tune``, ``sweep``, ``simulate``, ``reproduce``, ``acai``.
+"""Command-line interface: ``hexajax tune``, ``sweep``, ``simulate``, ``reproduce``,
+``certify``, ``acai``.
 
 Bad input gets one line on stderr naming the field and the allowed values, exit status 2.
 """
@@ -6,6 +7,7 @@ Bad input gets one line on stderr naming the field and the allowed values, exit 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import os
 import sys
@@ -35,7 +37,7 @@ def _out(args, command: str) -> Path:
 
 def _inputs(args) -> list:
     """The files a run reads, which --force must never delete."""
-    return [getattr(args, name, None) for name in ("config", "gains", "batch")]
+    return [getattr(args, name, None) for name in ("config", "gains", "batch", "envelope")]
 
 
 def _simulate(args) -> int:
@@ -69,7 +71,7 @@ def _simulate(args) -> int:
         )
         print(f"hexajax simulate: {what} (compiling...)", file=sys.stderr, flush=True)
         traj = simulate(
-            cfg.vehicle, cfg.controller, cfg.scenario, jax.random.PRNGKey(cfg.seed),
+            cfg.vehicle, cfg.controller, cfg.scenario, cfg.key(),
             integrator=cfg.integrator, decimation=cfg.decimation,
         )  # fmt: skip
         jax.block_until_ready(traj)
@@ -147,6 +149,94 @@ def _reproduce(args) -> int:
         print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
     return 0
+
+
+def _certify(args) -> int:
+    """Certify gains over an envelope (tuning/certify.py): exit 0 certified, 1 not, 2 bad
+    input."""
+    from hexajax import gains_file
+    from hexajax.config import vehicle_table
+    from hexajax.control import make
+    from hexajax.control.features import check_spec
+    from hexajax.ensemble import Flight
+    from hexajax.schema import check_keys, read_table
+    from hexajax.userfiles import load_json
+    from tuning import adversary, certify, envelope
+
+    _check_seed(args.seed)
+    vehicle = _config_vehicle(args)
+    spec = args.controller
+    if spec is None and args.gains:
+        data = load_json(args.gains, "--gains")
+        spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
+    kind, _ = check_spec(spec or "tdc", "--controller")
+    spec = spec or "tdc"
+    controller = make(spec, vehicle=vehicle)
+    if args.gains:
+        controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
+    steps = args.duration * 100
+    if not 2.0 <= args.duration <= 120.0 or abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of 0.01 s, got "
+                          f"{args.duration:g}")  # fmt: skip
+    flight = Flight(duration=args.duration, manoeuvre=args.manoeuvre)
+    table = {}
+    if args.envelope:
+        doc = load(args.envelope)
+        check_keys(doc, {"envelope"}, "")
+        table = read_table(doc, "envelope")
+    spec_env = envelope.read(table, flight.duration, vehicle.n_rotors, flight.fault_spacing)
+    env = spec_env.envelope
+    if args.sensors:
+        env = dataclasses.replace(env, sensors=(args.sensors,))
+    thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
+                                    rms_deg=args.rms_deg)  # fmt: skip
+    for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),
+                                ("--rms-deg", args.rms_deg, 1e-3, 90.0)):  # fmt: skip
+        if not lo <= value <= hi:
+            raise ConfigError(f"{name}: must be from {lo:g} to {hi:g}, got {value:g}")
+    if args.max_crashes < 0:
+        raise ConfigError(f"--max-crashes: must be >= 0, got {args.max_crashes}")
+    if not 0 <= args.adversarial_starts <= 4096 or not 1 <= args.adversarial_steps <= 1000:
+        raise ConfigError(f"--adversarial-starts: must be from 0 to 4096 (and --adversarial-steps "
+                          f"from 1 to 1000), got {args.adversarial_starts} and "
+                          f"{args.adversarial_steps}")  # fmt: skip
+    if not 1 <= args.members <= certify.MAX_MEMBERS:
+        raise ConfigError(f"--members: must be from 1 to {certify.MAX_MEMBERS}, got "
+                          f"{args.members}")  # fmt: skip
+    out = _out(args, "certify")
+    total = args.members + len(envelope.corners(env))
+    with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
+        print(f"hexajax certify: {spec} over {total} envelope members ({args.members} drawn + "
+              f"corners), {flight.duration:g} s flights, manoeuvre {flight.manoeuvre} "
+              "(compiling...)", file=sys.stderr,
+              flush=True)  # fmt: skip
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, desc="certify", unit="member", disable=args.no_progress,
+                   dynamic_ncols=True)  # fmt: skip
+
+        def progress(done, _total):
+            interrupt.check()
+            bar.update(done - bar.n)
+            if done == _total and args.adversarial_starts:
+                print(f"hexajax certify: adversarial search, {args.adversarial_starts} starts × "
+                      f"{args.adversarial_steps} gradient steps (compiling...)", file=sys.stderr,
+                      flush=True)  # fmt: skip
+
+        try:
+            budget = adversary.Budget(starts=args.adversarial_starts, steps=args.adversarial_steps)
+            cert = certify.certify(controller, vehicle, env, n=args.members, seed=args.seed or 0,
+                                   flight=flight, thresholds=thresholds, fdi="+fdi" in spec,
+                                   progress=progress, adversarial=budget)  # fmt: skip
+        finally:
+            bar.close()
+        title = f"{spec} gains of {args.gains}" if args.gains else f"the paper's {spec} gains"
+        certify.write(cert, tmp, title=title, flight=flight, vehicle_table=vehicle_table(vehicle),
+                      seed=args.seed or 0, spec=spec, env=env)  # fmt: skip
+        interrupt.check()
+    print(cert.line())
+    print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")
+    return 0 if cert.certified else 1
 
 
 def _interrupted(e, out) -> int:
@@ -271,6 +361,13 @@ def _tune(args) -> int:
           f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
           f"{t['val_cost']:.2f}; {summary['rollouts']} rollouts in "
           f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)")  # fmt: skip
+    verdict, cert = summary["verdict"], summary["certificate"]
+    print(f"certificate: {cert['pass_rate']:.1%} of {cert['controllable_members']} controllable "
+          f"envelope members pass, {cert['crashes']} crash ({out}/certificate/)")  # fmt: skip
+    for line in verdict["lines"]:
+        print(f"WARNING: {line}")
+    print("verdict: " + ("OK: better than the start, no new crashes, certified" if verdict["ok"]
+                         else "NOT OK (see the warnings above and REPORT.md)"))  # fmt: skip
     return 0
 
 
@@ -471,6 +568,38 @@ def parser() -> argparse.ArgumentParser:
     _sensors_option(w, "replaces the sensors axis; default: the config's, else ideal")
     _job_options(w, "sweep")
     w.set_defaults(run=_sweep)
+    c = sub.add_parser("certify", help="certify gains over an uncertainty envelope "
+                       "(exit 0: certified, 1: not)")  # fmt: skip
+    c.add_argument("--gains", help="gains.json to certify (default: the paper's gains)")
+    c.add_argument("--controller", help="controller spec, e.g. tdc, indi+fdi (default: the gains "
+                   "file's, else tdc)")  # fmt: skip
+    _sensors_option(c, "replaces the envelope's presets; default typical and harsh")
+    c.add_argument("--envelope", help="TOML file with an [envelope] table (tuning/envelope.py; "
+                   "default: the documented default envelope)")  # fmt: skip
+    c.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
+    c.add_argument("--members", type=int, default=2048,
+                   help="envelope draws besides the corners (default 2048)")  # fmt: skip
+    c.add_argument("--duration", type=float, default=6.0, help="flight length [s] (default 6)")
+    c.add_argument("--manoeuvre", choices=("steps", "hold"), default="steps",
+                   help="steps: the tuning manoeuvre's ±5° attitude steps (default); hold: level "
+                   "attitude, as sweeps fly")  # fmt: skip
+    c.add_argument("--seed", type=int, help="draws and noise keys (default 0)")
+    c.add_argument("--pass-rate", type=float, default=0.95,
+                   help="share of controllable members that must pass (default 0.95)")  # fmt: skip
+    c.add_argument("--max-crashes", type=int, default=0,
+                   help="crashes allowed among controllable members (default 0)")  # fmt: skip
+    c.add_argument("--rms-deg", type=float, default=5.0,
+                   help="post-fault roll and pitch RMS of a pass [deg] (default 5)")  # fmt: skip
+    c.add_argument("--adversarial-starts", type=int, default=64,
+                   help="gradient ascents on inertia, mass, gust, turbulence and shear inside the "
+                   "envelope (tuning/adversary.py; default 64, 0: none)")  # fmt: skip
+    c.add_argument("--adversarial-steps", type=int, default=8,
+                   help="gradient steps per ascent (default 8)")  # fmt: skip
+    c.add_argument("--out", help="output directory (default runs/certify-<time>)")
+    c.add_argument("--force", action="store_true", help="replace an existing --out")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _cache_option(c)
+    c.set_defaults(run=_certify)
     a = sub.add_parser("acai", help="available control authority index of a rotor health state")
     a.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
     a.add_argument("--layout", choices=("PNPNPN", "PPNNPN"), help="override the vehicle's")

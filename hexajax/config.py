@@ -50,6 +50,14 @@ class SimulationConfig:
     seed: int
     integrator: str
     decimation: int
+    realisation: int | None = None  # noise key fold_in(PRNGKey(seed), realisation) if given
+
+    def key(self):
+        """The flight's noise key (turbulence and sensor noise)."""
+        import jax
+
+        base = jax.random.PRNGKey(self.seed)
+        return base if self.realisation is None else jax.random.fold_in(base, self.realisation)
 
 
 # --- small typed readers -------------------------------------------------------------------
@@ -331,8 +339,24 @@ def _initial(cfg, vehicle):
 
 TOP_KEYS = {
     "duration", "dt", "controller", "integrator", "seed", "decimation", "windows", "vehicle",
-    "tdc", "pid", "commands", "faults", "wind", "initial", "sensors",
+    "tdc", "pid", "commands", "faults", "wind", "initial", "sensors", "realisation", "flown",
 }  # fmt: skip
+FLOWN_SCALE = (0.5, 2.0)  # flown / model mass and inertia (beyond: a typing error)
+
+
+def _flown(cfg) -> dict:
+    """``[flown]``: the vehicle flown relative to the [vehicle] the controller assumes (the
+    model error of a certification's worst case): ``mass_scale``, ``inertia_scale`` (one number
+    or [x, y, z])."""
+    t = read_table(cfg, "flown")
+    check_keys(t, {"mass_scale", "inertia_scale"}, "flown.")
+    lo, hi = FLOWN_SCALE
+    inertia = t.get("inertia_scale", 1.0)
+    inertia = (read_numbers(t, "inertia_scale", "flown.", None, 3, lo, hi)
+               if isinstance(inertia, list)
+               else np.full(3, read_number(t, "inertia_scale", "flown.", 1.0, lo, hi)))  # fmt: skip
+    return dict(mass_scale=read_number(t, "mass_scale", "flown.", 1.0, lo, hi),
+                inertia_scale=inertia)
 
 
 def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz") -> None:
@@ -403,8 +427,11 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         window_edges=edges,
         duration=dur,
         dt=dt,
+        **_flown(cfg),
     )
     seed = read_integer(cfg, "seed", "", 0, 0)
+    realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
+                   if "realisation" in cfg else None)  # fmt: skip
     decimation = read_integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
     return SimulationConfig(
         vehicle=vehicle,
@@ -413,6 +440,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         seed=seed,
         integrator=read_choice(cfg, "integrator", "", "rk4", INTEGRATORS),
         decimation=decimation,
+        realisation=realisation,
     )
 
 

@@ -111,7 +111,8 @@ def motor_rate(vehicle: VehicleParams, target, spin):
     up = (jnp.abs(target) > jnp.abs(spin)) & (target * spin >= 0.0)
     bandwidth = jnp.where(up, v.motor_bandwidth, v.motor_bandwidth * v.motor_spin_down_ratio)
     quadratic = jnp.where(up, v.motor_quadratic_up, v.motor_quadratic_down)
-    return bandwidth * (target - spin) + quadratic * (target * jnp.abs(target) - spin * jnp.abs(spin))
+    squares = target * jnp.abs(target) - spin * jnp.abs(spin)
+    return bandwidth * (target - spin) + quadratic * squares
 
 
 def optional_rotor_terms(vehicle: VehicleParams, rotor_speed: tuple, hubs: tuple, va, pq):

@@ -283,7 +283,8 @@ def simulate_open_loop(
     """Replay an (n, rotors) array of rotor speed commands [rad/s] through motors and dynamics
     (no controller, no faults). Commands pass the motors' one speed rule (``faults.motor_target``:
     clipped to [rotor_speed_min, rotor_speed_max]). Samples are the states before each command;
-    ``final_state`` the state after the last one. ``wind`` defaults to calm; ``key`` drives its turbulence."""
+    ``final_state`` the state after the last one. ``wind`` defaults to calm; ``key`` drives its
+    turbulence."""
     commands = jnp.asarray(rotor_speed_cmd, dtype=jnp.result_type(float))
     if commands.ndim != 2 or commands.shape[1] != vehicle.n_rotors:
         raise ValueError(

@@ -45,7 +45,8 @@ class VehicleParams:
     # switch them off. Rotor curves: thrust b Ω|Ω| + k₁ Ω, reaction torque s (d Ω|Ω| + d₁ Ω).
     thrust_coeff_linear: float = 0.0  # k₁ [N s]
     moment_coeff_linear: float = 0.0  # d₁ [N m s]
-    inflow_drag_coeff: float = 0.0  # k_z: axial force −k_z |Ω| v_z at each hub [N per (rad/s · m/s)]
+    # k_z: axial force −k_z |Ω| v_z at each hub [N per (rad/s · m/s)]
+    inflow_drag_coeff: float = 0.0
     # Motor: dΩ/dt = λ (c − Ω) + κ (c|c| − Ω|Ω|), λ = motor_bandwidth while spinning up and
     # motor_bandwidth × motor_spin_down_ratio while spinning down; κ = motor_quadratic_up/_down.
     motor_spin_down_ratio: float = 1.0  # [-]

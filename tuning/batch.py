@@ -137,12 +137,14 @@ def _step(flat, opt_state, controllers, vehicles, scenarios, keys, *, space, wei
 
 @functools.partial(jax.jit, static_argnames=("space", "weights"))
 def _evaluate(flat, controllers, vehicles, scenarios, keys, *, space, weights):
-    """(K,) mean costs, (K, N) member costs and crash flags with the real model."""
+    """(K,) aggregate costs (``weights.risk``), (K, N) member costs and crash flags with the
+    real model."""
 
     def one(flat, controller, vehicle, scenario):
-        _, (costs, metrics) = _mean_cost(space.unflatten(flat), controller, vehicle, scenario,
-                                         keys, space, weights, 0.0, False)  # fmt: skip
-        return jnp.mean(costs), costs, metrics.crashed
+        value, (costs, metrics) = _mean_cost(space.unflatten(flat), controller, vehicle,
+                                             scenario, keys, space, weights, 0.0,
+                                             False)  # fmt: skip
+        return value, costs, metrics.crashed
 
     return jax.vmap(one)(flat, controllers, vehicles, scenarios)
 

@@ -52,9 +52,10 @@ from hexajax.schema import (
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
 from hexajax.vehicle import VehicleParams
+from tuning import envelope as envelopes
 from tuning import params
 from tuning.ensemble import SPLITS, Flight, SplitSpec
-from tuning.objective import GRADIENT_MODES, CostWeights
+from tuning.objective import GRADIENT_MODES, RISKS, WEIGHT_NAMES, CostWeights
 from tuning.params import DEFAULT_FREE
 from tuning.search import METHODS, OPTIMIZERS
 
@@ -96,7 +97,11 @@ PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
-            *SPLITS, "weights", "optimizer", "cmaes", "vehicle"}  # fmt: skip
+            *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope",
+            "objective", "certify_members"}  # fmt: skip
+CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
+# The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
+DEFAULT_ROBUST_RISK = {"risk": "blend", "alpha": 0.2, "blend": 0.5}
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
 MAX_ITERATIONS = 100_000
@@ -133,6 +138,8 @@ class TuneConfig:
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
     sensor_start: dict = dataclasses.field(default_factory=dict)  # free sensor gains' start
     kind: str = "tdc"  # CONTROLLERS
+    envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
+    certify_members: int = CERTIFY_MEMBERS
 
     @property
     def controller(self):
@@ -268,11 +275,21 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
     return gains, sensors, given
 
 
-def _weights(cfg) -> CostWeights:
+def _weights(cfg, robust: bool) -> CostWeights:
+    """[weights] (every term >= 0) and [objective] (risk, alpha, blend; the default risk of an
+    envelope tune is DEFAULT_ROBUST_RISK, else the mean)."""
     t = read_table(cfg, "weights")
-    fields = {f.name: f.default for f in dataclasses.fields(CostWeights)}
-    check_keys(t, set(fields), "weights.")
-    return CostWeights(**{k: read_number(t, k, "weights.", v, lo=0.0) for k, v in fields.items()})
+    d = CostWeights()
+    check_keys(t, set(WEIGHT_NAMES), "weights.")
+    values = {k: read_number(t, k, "weights.", getattr(d, k), lo=0.0) for k in WEIGHT_NAMES}
+    o = read_table(cfg, "objective")
+    check_keys(o, {"risk", "alpha", "blend"}, "objective.")
+    base = DEFAULT_ROBUST_RISK if robust else {}
+    risk = read_choice(o, "risk", "objective.", base.get("risk", d.risk), RISKS)
+    alpha = read_number(o, "alpha", "objective.", base.get("alpha", d.alpha), 0.0, 1.0,
+                        lo_open=True)  # fmt: skip
+    blend = read_number(o, "blend", "objective.", base.get("blend", d.blend), 0.0, 1.0)
+    return CostWeights(**values, risk=risk, alpha=alpha, blend=blend)
 
 
 def _optimizer(cfg) -> OptimizerSettings:
@@ -343,7 +360,13 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     flight = _flight(merged)
     check_resolved(vehicle, flight.dt, "flight.")
     sensors = read_choice(merged, "sensors", "", "ideal", PRESET_NAMES)
-    splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
+    spec = _envelope(cfg or {}, merged, sensors, flight, vehicle.n_rotors)
+    if spec is not None:
+        merged["envelope"] = spec.as_table()  # resolved: config.json resumes the same members
+    if spec is None:
+        splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
+    else:
+        splits = {s: EnvelopeSplit(spec, s) for s in SPLITS}
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]
@@ -366,7 +389,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         start=start,
         flight=flight,
         splits=splits,
-        weights=_weights(merged),
+        weights=_weights(merged, spec is not None),
         optimizer=_optimizer(merged),
         cmaes_sigma0=read_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
         cmaes_popsize=read_integer(cm, "popsize", "cmaes.", 0, 0, MAX_POPULATION),
@@ -374,9 +397,46 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         vehicle=vehicle,
         sensor_start={n: v for n, v in sensor_start.items() if n in free},
         kind=kind,
+        envelope=spec,
+        certify_members=read_integer(merged, "certify_members", "", CERTIFY_MEMBERS, 1, 65536),
     )
     check_memory(cfg)
     return cfg
+
+
+def _envelope(user: dict, merged: dict, sensors: str, flight: Flight, n_rotors: int):
+    """The tune's envelope (None: Cartesian splits). ``[envelope]`` declares one; a noise-aware
+    tune (sensors typical or harsh) without its own split tables uses the default envelope
+    (tuning/envelope.py) with the training sensors and everything harsher; ``envelope = false``
+    keeps the preset's splits."""
+    value = merged.get("envelope")
+    if value is False:
+        return None
+    if value is None:
+        if sensors == "ideal" or any(s in user for s in SPLITS):
+            return None
+        value = {"sensors": list(harsher(sensors))}
+    if not isinstance(value, dict):
+        raise ConfigError(f"envelope: expected a table or false, got {show(value)}")
+    return envelopes.read(value, flight.duration, n_rotors, flight.fault_spacing)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvelopeSplit:
+    """A split drawn from an envelope: its size and sensor presets as a SplitSpec has them."""
+
+    spec: envelopes.EnvelopeSpec
+    name: str
+
+    @property
+    def size(self) -> int:
+        corners = len(envelopes.corners(self.spec.envelope)) if (
+            self.name == "test" and self.spec.corners) else 0  # fmt: skip
+        return self.spec.count(self.name) + corners
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        return self.spec.envelope.sensors
 
 
 # Memory per training member, measured (experiments/PERF_NOTES.md: reverse pass of 1,024

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pandas as pd
 
 from hexajax import ensemble
 from hexajax.ensemble import Ensemble
@@ -62,10 +63,19 @@ class Flight:
                                sensing=sensing)  # fmt: skip
 
 
-def build(
-    spec: SplitSpec, flight: Flight, vehicle: VehicleParams, seed: int, split: str
-) -> Ensemble:
-    """All members of one split. Keys: fold_in(PRNGKey(seed), split offset + member index)."""
+def build(spec, flight: Flight, vehicle: VehicleParams, seed: int, split: str) -> Ensemble:
+    """All members of one split (a SplitSpec's product, or an envelope split's draws and, for
+    the test split, its corners). Keys: fold_in(PRNGKey(seed), split offset + member index)."""
+    stream = SPLITS.index(split) * SPLIT_SEED_STRIDE
+    if hasattr(spec, "spec"):  # tuning.config.EnvelopeSplit
+        from tuning import envelope
+
+        env = spec.spec.envelope
+        rows = envelope.draw(env, spec.spec.count(split), seed, stream)
+        if split == "test" and spec.spec.corners:
+            rows = pd.concat([rows, envelope.corners(env)], ignore_index=True)
+            rows["seed"] = np.arange(len(rows))
+        return envelope.build(flight.shared(), vehicle, rows, seed, stream, split)
     axes = [("faults", list(spec.faults)), ("onset_s", list(spec.onsets)),
             ("turbulence_w20", list(spec.turbulence)), ("gust_m_s", [flight.gust_amplitude[0]]),
             ("shear_w20", [flight.shear_w20]), ("seed", list(range(spec.seeds))),
@@ -73,7 +83,6 @@ def build(
             ("sensors", list(spec.sensors))]  # fmt: skip
     rows = ensemble.product_rows(axes)
     rows.insert(0, "split", split)
-    stream = SPLITS.index(split) * SPLIT_SEED_STRIDE
     keys = ensemble.keys(seed, np.arange(len(rows)), stream)
     sensing = ensemble.uses_sensors(spec.sensors)
     return ensemble.build(flight.shared(sensing), vehicle, rows, keys)

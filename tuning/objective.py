@@ -14,6 +14,11 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
       + w_false_alarm  rotors isolated while healthy (controllers with +fdi; no gradient: a
                        count — tune the detector's outer.fdi.* gains with cmaes or random)
 
+The members' costs are then aggregated by ``risk`` (``CostWeights.risk``): ``mean``, ``cvar``
+(CVaR_α: the mean of the worst ⌈α N⌉ member costs — the tail a mean hides; its gradient
+flows through the sort to those members) or ``blend`` (``blend`` × mean + (1 − ``blend``) ×
+CVaR_α: the tail without giving up the typical member's tracking).
+
 The crash term is bounded by w_crash. Its first half is flat in the gains (a crash time has no
 useful derivative) and stops a crash from paying off by ending the error integral early; its
 second half is smooth and pushes the peak error away from the 60° tilt at which a flight ends.
@@ -26,6 +31,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.metrics import RAD2DEG
@@ -49,6 +55,31 @@ class CostWeights:
     crash: float = 500.0
     # A healthy rotor switched off costs the flight its margin (deg² s per false alarm).
     false_alarm: float = 200.0
+    # How member costs become one number (module docstring); not weights, read from [objective].
+    risk: str = "mean"
+    alpha: float = 0.2  # CVaR level: the worst share of members
+    blend: float = 0.5  # share of the mean in "blend"
+
+
+RISKS = ("mean", "cvar", "blend")
+WEIGHT_NAMES = ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")
+
+
+def cvar(costs, alpha: float):
+    """Mean of the worst ⌈alpha · N⌉ of (N,) costs (N static)."""
+    n = costs.shape[-1]
+    k = max(1, min(n, int(-(-alpha * n // 1))))
+    return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k:], axis=-1)
+
+
+def aggregate(costs, weights: CostWeights):
+    """The ensemble's cost from its (N,) member costs, by ``weights.risk``."""
+    if weights.risk == "mean":
+        return jnp.mean(costs, axis=-1)
+    tail = cvar(costs, weights.alpha)
+    if weights.risk == "cvar":
+        return tail
+    return weights.blend * jnp.mean(costs, axis=-1) + (1.0 - weights.blend) * tail
 
 
 def member_costs(metrics, weights: CostWeights):
@@ -92,14 +123,20 @@ def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing
         batched=("key", "scenario"), remat=remat, smoothing=smoothing,
     )  # fmt: skip
     costs = member_costs(metrics, weights)
-    return jnp.mean(costs), (costs, metrics)
+    return aggregate(costs, weights), (costs, metrics)
 
 
 @functools.partial(jax.jit, static_argnames=("weights",))
 def _evaluate_fixed(controller, vehicle, scenario, keys, weights):
     metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=("key", "scenario"))
     costs = member_costs(metrics, weights)
-    return jnp.mean(costs), costs, metrics
+    return aggregate(costs, weights), costs, metrics
+
+
+def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeights()):
+    """(member costs (N,), metrics) as NumPy of ``controller`` as given over ensemble ``ens``."""
+    _, costs, metrics = _evaluate_fixed(controller, vehicle, ens.scenario, ens.keys, weights)
+    return np.asarray(costs), jax.tree.map(np.asarray, metrics)
 
 
 _STATIC = ("space", "weights", "smoothing", "remat")
@@ -156,7 +193,7 @@ class Objective:
         )
 
     def evaluate(self, z):
-        """(mean cost, member costs (N,), metrics) with the real (unsmoothed) model."""
+        """(aggregate cost, member costs (N,), metrics) with the real (unsmoothed) model."""
         mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
         return mean, costs, metrics
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -238,12 +239,82 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
         test_crashes=dict(
             start=int(test["crashed_start"].sum()), tuned=int(test["crashed_tuned"].sum()),
             tuned_survivable=int((test["crashed_tuned"] & test["survivable"]).sum()),
+            new_crashes=int((test["crashed_tuned"] & ~test["crashed_start"]
+                             & test["survivable"]).sum()),
             infeasible_members=int((~test["survivable"]).sum()),
         ),
     )  # fmt: skip
+    certificate = certify_result(problem, z_tuned, out / "certificate")
+    summary["certificate"] = certificate
+    summary["verdict"] = verdict(summary)
+    document = gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle)
+    document["certificate"] = {k: certificate[k] for k in CERTIFICATE_KEYS}
+    document["verdict"] = summary["verdict"]
+    io.write_json(document, out / "gains.json")  # again, with its certificate
     io.write_text(_report(summary, cfg, frame, tuned, case, tuned_sensors), out / "REPORT.md")
     io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
     return summary
+
+
+CERTIFICATE_KEYS = ("certified", "reasons", "members", "controllable_members", "pass_rate",
+                    "crashes", "cvar10_cost", "worst_cost", "false_alarms_per_flight",
+                    "envelope", "thresholds")  # fmt: skip
+
+
+def certification_envelope(cfg):
+    """What a tune's result is certified over: its own envelope, else the default envelope's
+    airframe, fault and wind ranges with the training sensors (an ideal tune is judged on ideal
+    sensing, not on noise it never claimed to handle)."""
+    from tuning import envelope
+
+    if cfg.envelope is not None:
+        return cfg.envelope.envelope
+    return dataclasses.replace(envelope.DEFAULT, sensors=tuple(cfg.splits["train"].sensors))
+
+
+def certify_result(problem, z_tuned, out: Path) -> dict:
+    """Certify the tuned gains over ``certification_envelope`` (tuning/certify.py) and write the
+    certificate's files into ``out``; its summary."""
+    from tuning import certify
+
+    cfg = problem.cfg
+    z = problem.space.unflatten(z_tuned)
+    controller = problem.objectives["test"].controller_for(z)
+    env = certification_envelope(cfg)
+
+    def with_tuned_sensors(scenario):  # tuned sensor gains fly as tuned
+        sensors = problem.space.to_sensors(z, scenario.sensors)
+        return dataclasses.replace(scenario, sensors=sensors)
+
+    print(f"hexajax tune: certifying the tuned gains over the envelope "
+          f"({cfg.certify_members} members + corners)...", file=sys.stderr, flush=True)
+    flight = cfg.flight.shared()
+    fdi = "+fdi" in cfg.kind
+    cert = certify.certify(controller, problem.vehicle, env, n=cfg.certify_members,
+                           seed=cfg.seed, flight=flight, fdi=fdi,
+                           adjust=with_tuned_sensors)  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    return certify.write(cert, out, title=f"tuned {cfg.kind} gains", flight=flight,
+                         vehicle_table=vehicle_table(problem.vehicle), seed=cfg.seed,
+                         spec=cfg.kind, env=env)  # fmt: skip
+
+
+def verdict(summary: dict) -> dict:
+    """The honest verdict on a tune: worse than the start on the test split, crashes the start
+    did not have, a failed certification — each said plainly (``lines``), ``ok`` if none."""
+    b, t = summary["baseline"]["test_cost"], summary["tuned"]["test_cost"]
+    c, cert = summary["test_crashes"], summary["certificate"]
+    lines = []
+    if t > b:
+        lines.append(f"WORSE than the start on the held-out test split: {b:.1f} -> {t:.1f} "
+                     f"deg^2 s; do not use these gains")  # fmt: skip
+    if c["new_crashes"]:
+        lines.append(f"the tuned gains crash {c['new_crashes']} held-out member(s) the start "
+                     f"gains flew")  # fmt: skip
+    if not cert["certified"]:
+        lines.append(f"NOT certified over the envelope: {'; '.join(cert['reasons'])} "
+                     f"(certificate/REPORT.md)")  # fmt: skip
+    return {"ok": not lines, "lines": lines}
 
 
 def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dict:
@@ -272,15 +343,32 @@ def _fmt_gain(g, name):
     return " / ".join(f"{x:.4g}" for x in v)
 
 
+def _risk_words(w) -> str:
+    if w.risk == "mean":
+        return "mean"
+    tail = f"CVaR at α = {w.alpha:g} (mean of the worst {w.alpha:.0%})"
+    return tail if w.risk == "cvar" else f"{w.blend:g} × mean + {1 - w.blend:g} × {tail}"
+
+
 def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     b, t = summary["baseline"], summary["tuned"]
+    v, cert = summary["verdict"], summary["certificate"]
+    verdict_lines = ([f"**Verdict: {line}.**" for line in v["lines"]] if not v["ok"] else
+                     ["**Verdict: better than the start on the held-out test split, no new "
+                      "crashes, and certified over the envelope.**"])  # fmt: skip
     lines = [
         f"# Tuning report — preset `{cfg.preset}`, method `{summary['method']}`", "",
+        *verdict_lines, "",
+        f"Certification (`certificate/REPORT.md`): {cert['pass_rate']:.1%} of "
+        f"{cert['controllable_members']} controllable envelope members pass, {cert['crashes']} "
+        f"crash; CVaR10 cost {cert['cvar10_cost']:.1f} deg² s, worst {cert['worst_cost']:.1f}.",
+        "",
         f"{summary['iterations']} steps, {summary['rollouts']} training rollouts, "
         f"{summary['wall_s']:.1f} s of search (compile included). Members: "
         + ", ".join(f"{k} {v}" for k, v in summary["members"].items())
         + ". Cost per member: post-fault ∫(e_φ² + e_θ²) dt [deg² s] plus the weighted terms of "
-        f"`tuning/objective.py` (weights {dataclasses.asdict(cfg.weights)}).", "",
+        f"`tuning/objective.py` (weights {dataclasses.asdict(cfg.weights)}); a split's cost is "
+        f"the members' {_risk_words(cfg.weights)}.", "",
         "| split | start gains | tuned gains | tuned / start |", "|---|---:|---:|---:|",
     ]  # fmt: skip
     for s in SPLITS:

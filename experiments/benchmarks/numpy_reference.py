@@ -3,9 +3,9 @@ documented equations (README "Modelling choices", docs/physics.md), not from the
 
 Calm air (no wind), TDC in its command form with the paper's structure, cascaded heave/yaw PI,
 pseudo-inverse allocation that gives up yaw first, first-order motors with faults F1–F4, 6-DOF
-rigid body with gyroscopic, spin-up, rotor-drag, rolling-moment and airframe-drag terms, RK4 with the
-inputs held over a step. Every array has a leading member axis (N,), so the same code is the
-"NumPy batched" baseline (N members at once) and, called with N = 1 in a Python loop, the
+rigid body with gyroscopic, spin-up, rotor-drag, rolling-moment and airframe-drag terms, RK4
+with the inputs held over a step. Every array has a leading member axis (N,), so the same code is
+the "NumPy batched" baseline (N members at once) and, called with N = 1 in a Python loop, the
 "per-member loop" baseline. No crash handling: it is meant for flights that stay up.
 
 Used as a correctness oracle (tests/test_reference.py) and as the speed baseline of the

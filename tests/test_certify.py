@@ -1,0 +1,159 @@
+"""Envelopes, the risk-aware objective and certification (tuning/envelope.py, tuning/certify.py,
+``hexajax certify``): draws inside the envelope and reproducible, CVaR against a hand
+computation and its gradient, a certificate's verdict against its table, and a worst case that
+``hexajax simulate`` flies to the same numbers."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hexajax as hj
+from hexajax.config import build as simulate_config
+from hexajax.config import load as load_toml
+from hexajax.config import vehicle_table
+from hexajax.ensemble import Flight
+from hexajax.errors import ConfigError
+from tuning import certify, envelope
+from tuning.objective import CostWeights, aggregate, cvar
+
+V = hj.VehicleParams.default()
+SMALL = envelope.Envelope(faults=("F1:3", "F2:2:0.5"), sensors=("ideal",), onset_s=(1.0, 1.5),
+                          turbulence_w20=(0.0, 7.7), gust_m_s=(0.0, 2.0), shear_w20=(0.0, 3.0),
+                          mass_scale=(0.95, 1.05), inertia_scale=(0.8, 1.2))  # fmt: skip
+FLIGHT = Flight(duration=3.0)
+
+
+def test_draws_fill_the_envelope_reproducibly_and_streams_differ():
+    rows = envelope.draw(envelope.DEFAULT, 64, 0, 0)
+    for name, (lo, hi) in envelope.DEFAULT.ranges().items():
+        assert rows[name].between(lo, hi).all(), name
+        # low discrepancy: every quarter of each range is visited
+        quarters = np.floor((rows[name] - lo) / (hi - lo) * 4).clip(0, 3)
+        assert set(quarters) == {0, 1, 2, 3}, name
+    assert set(rows["sensors"]) == {"typical", "harsh"}
+    assert set(rows["faults"]) == set(envelope.DEFAULT.faults)
+    again = envelope.draw(envelope.DEFAULT, 64, 0, 0)
+    assert rows.equals(again)
+    other = envelope.draw(envelope.DEFAULT, 64, 0, 1)
+    assert not np.allclose(rows["inertia_scale"], other["inertia_scale"])
+    corners = envelope.corners(SMALL)
+    assert len(corners) == 2 * 1 * 2 * 2
+    assert set(corners["inertia_scale"]) == {0.8, 1.2} and (corners["turbulence_w20"] == 7.7).all()
+
+
+def test_envelope_table_errors_are_one_line_naming_the_key():
+    read = envelope.read
+    spec = read({"inertia_scale": [0.6, 1.4], "faults": ["F1:*"], "test": 8}, 6.0, 6)
+    assert spec.envelope.inertia_scale == (0.6, 1.4) and len(spec.envelope.faults) == 6
+    assert spec.count("test") == 8
+    assert read(spec.as_table(), 6.0, 6) == spec
+    cases = [({"inertia_scale": [1.4, 0.6]}, "envelope.inertia_scale: expected 0.5 <= low"),
+             ({"inertia_scale": 1.3}, "envelope.inertia_scale: expected [low, high]"),
+             ({"faults": ["F9:1"]}, "envelope.faults"),
+             ({"sensors": ["noisy"]}, "envelope.sensors"),
+             ({"train": 0}, "envelope.train"),
+             ({"bogus": 1}, "envelope: unknown key 'bogus'"),
+             ({"onset_s": [1.0, 5.5]}, "envelope.onset_s: the last fault starts")]  # fmt: skip
+    for table, message in cases:
+        with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace(".", r"\.")):
+            read(table, 6.0, 6)
+
+
+def test_cvar_and_blend_against_hand_computation_and_gradient():
+    costs = jnp.array([1.0, 9.0, 3.0, 7.0, 5.0])
+    assert float(cvar(costs, 0.4)) == pytest.approx(8.0)  # worst 2 of 5
+    assert float(cvar(costs, 0.01)) == pytest.approx(9.0)  # at least one member
+    w = CostWeights(risk="blend", alpha=0.4, blend=0.25)
+    assert float(aggregate(costs, w)) == pytest.approx(0.25 * 5.0 + 0.75 * 8.0)
+    grad = jax.grad(lambda c: cvar(c, 0.4))(costs)
+    np.testing.assert_allclose(grad, [0.0, 0.5, 0.0, 0.5, 0.0])  # only the tail moves it
+
+
+@pytest.fixture(scope="module")
+def small_certificate():
+    tdc = hj.TDC.paper(V)
+    return certify.certify(tdc, V, SMALL, n=12, seed=3, flight=FLIGHT)
+
+
+def test_certificate_judges_member_by_member(small_certificate):
+    cert = small_certificate
+    t = cert.table
+    assert len(t) == 12 + len(envelope.corners(SMALL))
+    worst = np.maximum(t["roll_rms_deg"], t["pitch_rms_deg"])
+    np.testing.assert_array_equal(t["passed"], ~t["crashed"] & (worst < 5.0))
+    s = cert.summary()
+    ok = t[t["feasible"]]
+    assert s["pass_rate"] == pytest.approx(ok["passed"].mean())
+    assert s["crashes"] == int(ok["crashed"].sum())
+    assert s["worst_cost"] == pytest.approx(ok["cost"].max())
+    assert cert.certified == (s["pass_rate"] >= 0.95 and s["crashes"] == 0)
+    strict = certify.certify(hj.TDC.paper(V), V, SMALL, n=12, seed=3, flight=FLIGHT,
+                             thresholds=certify.Thresholds(rms_deg=1e-3))  # fmt: skip
+    assert not strict.certified and "pass rate" in strict.reasons[0]
+
+
+def test_a_worst_case_file_flies_the_member_exactly(small_certificate, tmp_path):
+    cert = small_certificate
+    row = cert.table.sort_values("cost").iloc[-1]
+    text = certify.case_toml(row, FLIGHT, vehicle_table(V), 3, "tdc")
+    path = tmp_path / "case.toml"
+    path.write_text(text)
+    cfg = simulate_config(load_toml(path))
+    traj = hj.simulate(cfg.vehicle, cfg.controller, cfg.scenario, cfg.key())
+    m = traj.metrics
+    assert bool(m.crashed) == bool(row["crashed"])
+    assert float(m.roll_rms_deg[2]) == pytest.approx(row["roll_rms_deg"], rel=1e-9, abs=1e-12)
+    assert float(m.pitch_rms_deg[2]) == pytest.approx(row["pitch_rms_deg"], rel=1e-9, abs=1e-12)
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "hexajax.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, env={"JAX_PLATFORMS": "cpu", "PATH": "",
+                                                   "HEXAJAX_NO_CACHE": "1"})  # fmt: skip
+
+
+def test_certify_command_exit_status_and_outputs(tmp_path):
+    env_file = tmp_path / "env.toml"
+    env_file.write_text('[envelope]\nfaults = ["F1:3"]\nsensors = ["ideal"]\n'
+                        "onset_s = [1.0, 1.2]\ninertia_scale = [0.9, 1.1]\n")  # fmt: skip
+    ok = _cli("certify", "--envelope", str(env_file), "--members", "6", "--duration", "3",
+              "--manoeuvre", "hold", "--adversarial-starts", "0", "--out", "c1", "--no-progress",
+              cwd=tmp_path)  # fmt: skip
+    assert ok.returncode == 0, ok.stderr
+    assert "CERTIFIED" in ok.stdout
+    out = tmp_path / "c1"
+    doc = json.loads((out / "certificate.json").read_text())
+    assert doc["certified"] and doc["members"] == 6 + 4
+    assert (out / "REPORT.md").is_file() and (out / "distribution.png").is_file()
+    assert len(list((out / "worst_cases").glob("*.toml"))) == 5
+    strict = _cli("certify", "--envelope", str(env_file), "--members", "6", "--duration", "3",
+                  "--adversarial-starts", "0", "--out", "c2", "--no-progress",
+                  cwd=tmp_path)  # fmt: skip
+    # The paper's slow gains do not follow the tuning manoeuvre's 5° steps within 5° RMS.
+    assert strict.returncode == 1 and "NOT certified" in strict.stdout
+    bad = _cli("certify", "--pass-rate", "2", "--out", "c3", cwd=tmp_path)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert "--pass-rate" in bad.stderr and not (tmp_path / "c3").exists()
+    Path(tmp_path / "bad.toml").write_text("[envelope]\nmass_scale = [0.1, 1.0]\n")
+    bad = _cli("certify", "--envelope", "bad.toml", "--out", "c4", cwd=tmp_path)
+    assert bad.returncode == 2 and "envelope.mass_scale" in bad.stderr
+
+
+def test_adversarial_ascent_stays_inside_the_envelope_and_never_lowers_the_worst_cost():
+    from tuning import adversary
+
+    budget = adversary.Budget(starts=4, steps=2)
+    found = adversary.search(hj.TDC.paper(V), V, SMALL, FLIGHT, budget, seed=1)
+    assert len(found) == 4
+    for name in adversary.PARAMETERS:
+        lo, hi = getattr(SMALL, name)
+        assert found[name].between(lo - 1e-9, hi + 1e-9).all(), name
+    assert (found["cost"] >= found["start_cost"]).all()
+    # The ascent moved somewhere worse for at least one start (the gradient has a sign).
+    assert (found["cost"] > found["start_cost"] * 1.0001).any()

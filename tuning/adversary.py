@@ -1,0 +1,104 @@
+"""Adversarial worst cases through the gradient: projected gradient ascent of each member's cost
+on its continuous scenario parameters inside the envelope, many starts vmapped.
+
+The parameters are the flown inertia and mass scales, the gust amplitude, the Dryden intensity
+and the shear (``PARAMETERS``), each mapped from u ∈ [0, 1] onto the envelope's range. Every
+start is an envelope draw (its fault set, onset and sensor preset stay fixed: a fault onset has
+no useful derivative for an abrupt fault). One step is ``u ← clip(u + step · sign(∂J/∂u), 0,
+1)`` (the sign makes a step of the same size on every axis: costs are steep near instability
+and flat elsewhere); each start keeps the worst point it has visited. A crash is detected by the
+flight itself, so a start that crashes is a counterexample to the gains whatever its gradient.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from hexajax.rollout import ensemble_rollout
+from tuning import envelope as env_mod
+from tuning.objective import CostWeights, member_costs
+
+PARAMETERS = ("inertia_scale", "mass_scale", "gust_m_s", "turbulence_w20", "shear_w20")
+DEFAULT_WEIGHTS = CostWeights()
+ADVERSARY_STREAM = 9_000_011  # noise keys of the starts: no tuning split or certification shares
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    starts: int = 64  # vmapped ascents
+    steps: int = 8  # gradient steps per start
+    step: float = 0.15  # in u (a share of each range)
+
+
+def _apply(scenario, u, ranges):
+    """The stacked scenarios with the parameters u (N, 5) ∈ [0, 1] mapped onto ``ranges``
+    ((name, (low, high)) pairs)."""
+    ranges = dict(ranges)
+    lo = jnp.asarray([ranges[p][0] for p in PARAMETERS])
+    hi = jnp.asarray([ranges[p][1] for p in PARAMETERS])
+    x = lo + (hi - lo) * u
+    inertia, mass, gust, turbulence, shear = (x[:, i] for i in range(len(PARAMETERS)))
+    wind = dataclasses.replace(
+        scenario.wind,
+        gust_amplitude=jnp.asarray(scenario.wind.gust_amplitude).at[:, 0].set(gust),
+        turbulence_w20=turbulence, shear_w20=shear,
+    )  # fmt: skip
+    return dataclasses.replace(scenario, wind=wind, mass_scale=mass,
+                               inertia_scale=jnp.repeat(inertia[:, None], 3, axis=1))  # fmt: skip
+
+
+@functools.partial(jax.jit, static_argnames=("ranges", "weights"))
+def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weights):
+    def total(u):
+        metrics = ensemble_rollout(vehicle, controller, _apply(scenario, u, ranges), keys,
+                                   batched=("key", "scenario"), remat=True)  # fmt: skip
+        costs = member_costs(metrics, weights)
+        return jnp.sum(costs), (costs, metrics.crashed)
+
+    (_, (costs, crashed)), grad = jax.value_and_grad(total, has_aux=True)(u)
+    grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
+    return jnp.clip(u + step * jnp.sign(grad), 0.0, 1.0), costs, crashed
+
+
+def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
+           seed: int = 0, weights: CostWeights = DEFAULT_WEIGHTS, adjust=None,
+           progress=None) -> pd.DataFrame:  # fmt: skip
+    """One row per start: its fixed axes, the worst parameters it reached, their cost and
+    whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly)."""
+    rows = env_mod.draw(env, budget.starts, seed, ADVERSARY_STREAM)
+    ens = env_mod.build(flight, vehicle, rows, seed, ADVERSARY_STREAM, "adversary")
+    scenario = ens.scenario if adjust is None else adjust(ens.scenario)
+    ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
+    lookup = dict(ranges)
+    u = np.stack([(rows[p].to_numpy() - lookup[p][0]) / max(lookup[p][1] - lookup[p][0], 1e-12)
+                  for p in PARAMETERS], axis=1)  # fmt: skip
+    best_u, best_cost = u.copy(), np.full(len(rows), -np.inf)
+    best_crashed = np.zeros(len(rows), bool)
+    for k in range(budget.steps + 1):
+        # The last pass only evaluates where the previous step went.
+        new_u, costs, crashed = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
+                                             ens.keys, budget.step, ranges=ranges,
+                                             weights=weights)  # fmt: skip
+        costs, crashed = np.asarray(costs), np.asarray(crashed)
+        if k == 0:
+            start_cost, start_crashed = costs.copy(), crashed.copy()
+        worse = costs > best_cost
+        best_u[worse], best_cost[worse] = u[worse], costs[worse]
+        best_crashed[worse] = crashed[worse]
+        u = np.asarray(new_u)
+        if progress is not None:
+            progress(k + 1, budget.steps + 1)
+    out = rows.copy()
+    for i, p in enumerate(PARAMETERS):
+        lo, hi = lookup[p]
+        out[p] = lo + (hi - lo) * best_u[:, i]
+    out["start_cost"], out["start_crashed"] = start_cost, start_crashed
+    out["cost"], out["crashed"] = best_cost, best_crashed
+    out.insert(0, "member", np.arange(len(out)))
+    return out

@@ -1,0 +1,405 @@
+"""Certification of gains over an uncertainty envelope (``tuning.envelope``): thousands of
+members drawn from it plus its corners, flown with the gains, judged member by member.
+
+A member **passes** when it does not crash and its post-fault roll and pitch RMS errors are
+both below ``rms_deg`` (5°, the sweeps' success threshold). A crash counts against the gains
+only when the fully developed faults leave hover controllable (ACAI with yaw given up > 0,
+``hexajax.analysis``); an infeasible member is reported but not held against them. The gains
+are **certified** when, over the controllable members, the pass rate is at least
+``pass_rate``, there are at most ``max_crashes`` crashes and (controllers with ``+fdi``) the
+false isolations per flight stay below ``false_alarms``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+
+from hexajax import ensemble
+from hexajax.analysis import fault_set_acai
+from hexajax.fault_sets import FaultSet
+from hexajax.metrics import CRASH_REASONS, RAD2DEG
+from hexajax.vehicle import VehicleParams
+from tuning import envelope as env_mod
+from tuning.objective import POST, CostWeights, evaluate_members
+
+MAX_MEMBERS = 65536
+CHUNK = 256  # members per compiled call: every certification of a controller shares one compile
+CERTIFY_STREAM = 7_000_003  # noise keys never shared with a tuning split
+DEFAULT_WEIGHTS = CostWeights()
+TAIL = 0.1  # CVaR level reported: the mean cost of the worst 10 % of members
+
+
+@dataclasses.dataclass(frozen=True)
+class Thresholds:
+    pass_rate: float = 0.95  # share of controllable members that must pass
+    max_crashes: int = 0  # crashes among controllable members
+    rms_deg: float = 5.0  # post-fault roll and pitch RMS of a pass [deg]
+    false_alarms: float = 0.01  # healthy rotors isolated per flight (+fdi controllers)
+
+
+@dataclasses.dataclass(frozen=True)
+class Certificate:
+    """The verdict and the table behind it (one row per member)."""
+
+    certified: bool
+    reasons: tuple[str, ...]  # why not (empty when certified)
+    table: pd.DataFrame
+    thresholds: Thresholds
+    adversarial: pd.DataFrame | None = None  # tuning.adversary.search rows, with feasible
+
+    def summary(self) -> dict:
+        t = self.table
+        ok = t[t["feasible"]]
+        costs = np.sort(ok["cost"].to_numpy())
+        tail = costs[-max(1, int(np.ceil(TAIL * len(costs)))):] if len(costs) else costs
+        return {
+            "certified": self.certified,
+            "reasons": list(self.reasons),
+            "members": int(len(t)),
+            "controllable_members": int(len(ok)),
+            "pass_rate": float(ok["passed"].mean()) if len(ok) else float("nan"),
+            "crashes": int(ok["crashed"].sum()),
+            "infeasible_crashes": int(t[~t["feasible"]]["crashed"].sum()),
+            "median_cost": float(np.median(costs)) if len(costs) else float("nan"),
+            "cvar10_cost": float(np.mean(tail)) if len(tail) else float("nan"),
+            "worst_cost": float(costs[-1]) if len(costs) else float("nan"),
+            "false_alarms_per_flight": float(t["fdi_false_alarms"].mean()),
+            "thresholds": dataclasses.asdict(self.thresholds),
+        } | self._adversarial_summary()
+
+    def _adversarial_summary(self) -> dict:
+        a = self.adversarial
+        if a is None:
+            return {"adversarial": None}
+        ok = a[a["feasible"]]
+        return {"adversarial": {
+            "starts": int(len(a)), "controllable_starts": int(len(ok)),
+            "crashes": int(ok["crashed"].sum()),
+            "crashes_at_start": int(ok["start_crashed"].sum()),
+            "worst_cost": float(ok["cost"].max()) if len(ok) else float("nan"),
+            "median_cost_gain": float(np.median(ok["cost"] / ok["start_cost"])) if len(ok)
+            else float("nan"),
+        }}  # fmt: skip
+
+    def line(self) -> str:
+        s = self.summary()
+        verdict = "CERTIFIED" if self.certified else "NOT certified"
+        return (f"{verdict}: {s['pass_rate']:.1%} of {s['controllable_members']} controllable "
+                f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
+                + ("" if self.certified else f" ({'; '.join(self.reasons)})"))  # fmt: skip
+
+
+def members(env: env_mod.Envelope, n: int, seed: int) -> pd.DataFrame:
+    """``n`` envelope draws plus its corners, with their fault class and controllability."""
+    rows = pd.concat([env_mod.draw(env, n, seed, CERTIFY_STREAM), env_mod.corners(env)],
+                     ignore_index=True)  # fmt: skip
+    rows["seed"] = np.arange(len(rows))  # the noise realisation of each member
+    rows.insert(0, "kind", ["draw"] * n + ["corner"] * (len(rows) - n))
+    rows.insert(0, "member", np.arange(len(rows)))
+    return rows
+
+
+def annotate(rows: pd.DataFrame, vehicle: VehicleParams) -> pd.DataFrame:
+    """Add each member's fault class and whether hover stays controllable (ACAI of the fully
+    developed faults, yaw given up, at the member's mass to 0.1 %)."""
+    rows = rows.copy()
+    n = vehicle.n_rotors
+    cache = {}
+
+    def feasible(spec, mass):
+        key = (spec, round(float(mass), 3))
+        if key not in cache:
+            flown = dataclasses.replace(vehicle, mass=vehicle.mass * key[1])
+            cache[key] = fault_set_acai(spec, flown)[1]
+        return cache[key]
+
+    rows["fault_class"] = [FaultSet.parse(f, n).fault_class for f in rows["faults"]]
+    rows["feasible"] = [feasible(f, m) for f, m in zip(rows["faults"], rows["mass_scale"])]
+    return rows
+
+
+def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progress=None,
+        adjust=None):  # fmt: skip
+    """Metrics columns of every member row, in chunks of CHUNK (the last one padded);
+    ``adjust(scenario)`` may change the stacked scenarios (tuned sensor gains)."""
+    out = []
+    for start in range(0, len(rows), CHUNK):
+        part = rows.iloc[start:start + CHUNK]
+        pad = CHUNK - len(part)
+        padded = pd.concat([part, part.iloc[[-1] * pad]], ignore_index=True) if pad else part
+        ens = env_mod.build(flight, vehicle, padded.reset_index(drop=True), seed,
+                            CERTIFY_STREAM, "certify")  # fmt: skip
+        if adjust is not None:
+            ens = dataclasses.replace(ens, scenario=adjust(ens.scenario))
+        costs, m = evaluate_members(controller, vehicle, ens, weights)
+        cols = {
+            "cost": costs,
+            "tracking": np.asarray(m.tracking_cost)[:, POST] * RAD2DEG**2,
+            "crashed": m.crashed,
+            "crash_reason": [CRASH_REASONS[int(r)] for r in np.asarray(m.crash_reason)],
+            "roll_rms_deg": m.roll_rms_deg[:, POST],
+            "pitch_rms_deg": m.pitch_rms_deg[:, POST],
+            "fdi_false_alarms": m.fdi_false_alarms,
+        }
+        frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
+        out.append(frame.iloc[:len(part)])
+        if progress is not None:
+            progress(min(start + CHUNK, len(rows)), len(rows))
+    return pd.concat(out, ignore_index=True)
+
+
+def certify(controller, vehicle: VehicleParams, env: env_mod.Envelope, *, n: int = 2048,
+            seed: int = 0, flight: ensemble.Flight | None = None,
+            thresholds: Thresholds = Thresholds(), fdi: bool = False, progress=None,
+            adjust=None, adversarial=None) -> Certificate:  # fmt: skip
+    """Fly ``n`` envelope draws and the corners with ``controller``; judge them (module doc).
+    ``adversarial``: a tuning.adversary.Budget — its gradient ascents join the verdict (a crash
+    it finds in a controllable case counts like a member's)."""
+    flight = flight or ensemble.Flight()
+    rows = annotate(members(env, n, seed), vehicle)
+    flown = fly(controller, vehicle, rows, flight, seed, progress=progress, adjust=adjust)
+    table = pd.concat([rows.reset_index(drop=True), flown], axis=1)
+    worst = np.maximum(table["roll_rms_deg"], table["pitch_rms_deg"])
+    table["passed"] = ~table["crashed"] & (worst < thresholds.rms_deg)
+    ok = table[table["feasible"]]
+    reasons = []
+    if len(ok) and ok["passed"].mean() < thresholds.pass_rate:
+        reasons.append(f"pass rate {ok['passed'].mean():.1%} < {thresholds.pass_rate:.1%}")
+    if int(ok["crashed"].sum()) > thresholds.max_crashes:
+        reasons.append(f"{int(ok['crashed'].sum())} crashes > {thresholds.max_crashes}")
+    found = None
+    if adversarial is not None and adversarial.starts > 0:
+        from tuning import adversary
+
+        found = annotate(adversary.search(controller, vehicle, env, flight, adversarial, seed,
+                                          adjust=adjust), vehicle)  # fmt: skip
+        crashes = int(found[found["feasible"]]["crashed"].sum())
+        if crashes and int(ok["crashed"].sum()) + crashes > thresholds.max_crashes:
+            reasons.append(f"the adversarial search found {crashes} crash(es) in controllable "
+                           f"cases")  # fmt: skip
+    if fdi and table["fdi_false_alarms"].mean() > thresholds.false_alarms:
+        reasons.append(f"{table['fdi_false_alarms'].mean():.3f} false isolations per flight > "
+                       f"{thresholds.false_alarms}")  # fmt: skip
+    return Certificate(not reasons, tuple(reasons), table, thresholds, found)
+
+
+def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
+    """Pass and crash counts by fault class × sensor preset × inertia band."""
+    bands = pd.cut(table["inertia_scale"], [0.0, 0.85, 1.15, np.inf],
+                   labels=["low (< 0.85)", "nominal", "high (> 1.15)"])  # fmt: skip
+    g = table.assign(inertia=bands).groupby(["fault_class", "sensors", "inertia"],
+                                            observed=True, sort=True)  # fmt: skip
+    return g.agg(members=("passed", "size"), passed=("passed", "sum"),
+                 crashes=("crashed", "sum"), infeasible=("feasible", lambda s: int((~s).sum())),
+                 median_cost=("cost", "median")).reset_index()  # fmt: skip
+
+
+# --- outputs -----------------------------------------------------------------------------------
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec: str,
+              stream: int = CERTIFY_STREAM) -> str:  # fmt: skip
+    """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
+    flew it: the manoeuvre, faults, wind, sensors, flown mass/inertia and noise realisation."""
+    from hexajax.scenario import CommandSchedule
+
+    n = len(vehicle_table["spin_signs"])
+    faults = FaultSet.parse(row["faults"], n).to_faults(float(row["onset_s"]),
+                                                          flight.fault_spacing)  # fmt: skip
+    commands = (CommandSchedule.hold(altitude=flight.altitude) if flight.manoeuvre == "hold"
+                else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude))  # fmt: skip
+    values = np.asarray(commands.values)
+    lines = [
+        f"# Member {int(row['member'])} of a certification: {row['faults']} at "
+        f"{row['onset_s']:.3f} s, sensors {row['sensors']}, inertia x{row['inertia_scale']:.3f},"
+        f" mass x{row['mass_scale']:.3f}; cost {row['cost']:.1f} deg² s, "
+        + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
+        f"# Fly it: hexajax simulate --config THIS.toml --controller {spec} --gains GAINS.json",
+        f"duration = {_toml_value(float(flight.duration))}",
+        f"dt = {_toml_value(float(flight.dt))}",
+        f"controller = {_toml_value(spec)}",
+        f"seed = {seed}",
+        f"realisation = {stream + int(row['seed'])}   # noise key: "
+        "fold_in(PRNGKey(seed), realisation)",
+        f"windows = {_toml_value([0.0, float(row['onset_s']), float(flight.duration)])}",
+        f"sensors = {_toml_value(str(row['sensors']))}",
+        "",
+        "[flown]   # the vehicle flown, relative to the [vehicle] the controller assumes",
+        f"mass_scale = {_toml_value(float(row['mass_scale']))}",
+        f"inertia_scale = {_toml_value(float(row['inertia_scale']))}",
+        "",
+        "[initial]",
+        f"position = [0.0, 0.0, {_toml_value(float(flight.altitude))}]",
+        "",
+        "[commands]",
+        f"times = {_toml_value([float(t) for t in np.asarray(commands.times)])}",
+        f"altitude = {_toml_value([float(x) for x in values[:, 0]])}",
+        f"roll_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 1]])}",
+        f"pitch_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 2]])}",
+        f"yaw_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 3]])}",
+        "",
+        "[wind]",
+        f"shear_w20 = {_toml_value(float(row['shear_w20']))}",
+        "gust_amplitude = "
+        f"{_toml_value([float(row['gust_m_s']), *map(float, flight.gust_lateral)])}",
+        f"gust_onset = {_toml_value(float(row['onset_s']) + flight.gust_delay)}",
+        f"gust_duration = {_toml_value(float(flight.gust_duration))}",
+        f"turbulence = {_toml_value(float(row['turbulence_w20']))}",
+    ]
+    for i in range(faults.size):
+        if not np.isfinite(faults.onset[i]):
+            continue
+        rate = faults.rate[i]
+        lines += ["", "[[faults]]", f"motor = {int(faults.motor[i]) + 1}",
+                  f"onset = {_toml_value(float(faults.onset[i]))}",
+                  f"alpha = {_toml_value(float(faults.alpha[i]))}",
+                  f"rate = {_toml_value('abrupt' if np.isinf(rate) else float(rate))}",
+                  f"offset = {_toml_value(float(faults.offset[i]))}",
+                  f"reversed = {_toml_value(bool(faults.reversed[i] > 0.5))}"]  # fmt: skip
+    lines += ["", "[vehicle]"]
+    for key, value in vehicle_table.items():
+        lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+WORST_CASES = 5  # worst members written as simulate configs
+
+
+def figure(table: pd.DataFrame, title: str):
+    """Left: the cost distribution of controllable members (sorted, log scale; the tail is what
+    a mean hides). Right: each member's flown inertia against its cost, by sensor preset, crashes
+    marked."""
+    from hexajax.plotting import plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    ok = table[table["feasible"]]
+    for preset, part in ok.groupby("sensors", sort=False):
+        costs = np.sort(part["cost"].to_numpy())
+        share = np.arange(1, len(costs) + 1) / len(costs)
+        left.plot(share, costs, label=f"{preset} ({len(costs)})")
+        passed = part[~part["crashed"]]
+        right.scatter(passed["inertia_scale"], passed["cost"], s=8, alpha=0.6,
+                      label=f"{preset}")  # fmt: skip
+        crashed = part[part["crashed"]]
+        if len(crashed):
+            right.scatter(crashed["inertia_scale"], crashed["cost"], s=30, marker="x",
+                          label=f"{preset}: crashed ({len(crashed)})")  # fmt: skip
+    left.set_yscale("log")
+    left.set_xlabel("share of controllable members (sorted by cost)")
+    left.set_ylabel("member cost [deg² s]")
+    left.set_title("cost distribution")
+    left.legend(title="sensors", fontsize=8)
+    left.grid(True, which="both", alpha=0.3)
+    right.set_yscale("log")
+    right.set_xlabel("flown inertia / model inertia [-]")
+    right.set_ylabel("member cost [deg² s]")
+    right.set_title("cost against the inertia error")
+    right.legend(fontsize=8)
+    right.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
+          seed: int, spec: str, env: env_mod.Envelope) -> dict:  # fmt: skip
+    """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
+    worst_cases/*.toml into ``out`` (an existing directory)."""
+    from pathlib import Path
+
+    from hexajax import io, plotting
+
+    out = Path(out)
+    summary = cert.summary() | {"controller": spec, "envelope": env.as_table(), "seed": seed}
+    table = cert.table
+    io.write_table(table, out / "members.csv")
+    by_class = crashes_by_class(table)
+    io.write_table(by_class, out / "by_class.csv")
+    plotting.save(figure(table, title), out / "distribution.png")
+    worst = table[table["feasible"]].sort_values("cost", ascending=False).head(WORST_CASES)
+    cases = []
+    (out / "worst_cases").mkdir(exist_ok=True)
+    for rank, (_, row) in enumerate(worst.iterrows(), 1):
+        name = f"worst_cases/{rank}_member{int(row['member'])}.toml"
+        io.write_text(case_toml(row, flight, vehicle_table, seed, spec), out / name)
+        cases.append((name, row))
+    adversarial_lines = []
+    if cert.adversarial is not None:
+        from tuning.adversary import ADVERSARY_STREAM, PARAMETERS
+
+        a = cert.adversarial
+        a_ok = a[a["feasible"]].sort_values("cost", ascending=False)
+        io.write_table(a, out / "adversarial.csv")
+        for rank, (_, row) in enumerate(a_ok.head(WORST_CASES).iterrows(), 1):
+            name = f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml"
+            io.write_text(case_toml(row, flight, vehicle_table, seed, spec, ADVERSARY_STREAM),
+                          out / name)  # fmt: skip
+            cases.append((name, row))
+        s_adv = cert.summary()["adversarial"]
+        adversarial_lines = [
+            "## Adversarial search", "",
+            f"Projected gradient ascent of {s_adv['starts']} starts (envelope draws) on "
+            f"{', '.join(PARAMETERS)} within the envelope (tuning/adversary.py): "
+            f"{s_adv['crashes']} crash(es) in {s_adv['controllable_starts']} controllable cases "
+            f"({s_adv['crashes_at_start']} of them at the start point); the median start's cost "
+            f"rose ×{s_adv['median_cost_gain']:.2f}, the worst reached {s_adv['worst_cost']:.1f} "
+            "deg² s. `adversarial.csv` holds every start's worst point.", "",
+        ]  # fmt: skip
+    summary["worst_cases"] = [name for name, _ in cases]
+    io.write_json(summary, out / "certificate.json")
+    s = summary
+    lines = [
+        f"# Certification: {title}", "",
+        f"**{cert.line()}**", "",
+        f"Thresholds: pass rate ≥ {cert.thresholds.pass_rate:.0%} of the controllable members, "
+        f"at most {cert.thresholds.max_crashes} crash(es) among them, a pass = no crash and "
+        f"post-fault roll and pitch RMS < {cert.thresholds.rms_deg:g}°"
+        + ("; false isolations per flight ≤ " f"{cert.thresholds.false_alarms:g}"
+           if "fdi" in spec else "") + ".", "",
+        "| | |", "|---|---|",
+        f"| members | {s['members']} ({s['members'] - len(env_mod.corners(env))} drawn + "
+        f"{len(env_mod.corners(env))} corners) |",
+        f"| controllable (ACAI with yaw given up > 0) | {s['controllable_members']} |",
+        f"| pass rate (controllable) | {s['pass_rate']:.1%} |",
+        f"| crashes (controllable / infeasible) | {s['crashes']} / {s['infeasible_crashes']} |",
+        f"| median / CVaR10 / worst cost [deg² s] | {s['median_cost']:.1f} / "
+        f"{s['cvar10_cost']:.1f} / {s['worst_cost']:.1f} |",
+        f"| FDI false isolations per flight | {s['false_alarms_per_flight']:.3f} |", "",
+        "The envelope (members drawn by a scrambled Halton sequence, plus every fault set × "
+        "sensor preset × inertia bound × mass bound in the strongest wind):", "",
+        "| axis | range |", "|---|---|",
+        *[f"| {k} | {v} |" for k, v in env.as_table().items() if k != "faults"],
+        f"| faults | {', '.join(env.faults)} |", "",
+        "## By fault class, sensors and inertia", "",
+        "| fault class | sensors | inertia | members | passed | crashes | infeasible | median "
+        "cost |", "|---|---|---|---:|---:|---:|---:|---:|",
+        *[f"| {r.fault_class} | {r.sensors} | {r.inertia} | {r.members} | {r.passed} | "
+          f"{r.crashes} | {r.infeasible} | {r.median_cost:.1f} |"
+          for r in by_class.itertuples()],
+        "", "![cost distribution](distribution.png)", "",
+        *adversarial_lines,
+        "## Worst controllable members", "",
+        "Each is a `hexajax simulate` config that flies the member exactly as certified "
+        "(same noise realisation, flown inertia and mass):", "",
+        "| file | faults | sensors | inertia | mass | cost | outcome |",
+        "|---|---|---|---:|---:|---:|---|",
+        *[f"| `{name}` | {r['faults']} | {r['sensors']} | {r['inertia_scale']:.3f} | "
+          f"{r['mass_scale']:.3f} | {r['cost']:.1f} | "
+          f"{'crashed (' + r['crash_reason'] + ')' if r['crashed'] else 'flown'} |"
+          for name, r in cases],
+    ]  # fmt: skip
+    io.write_text("\n".join(lines) + "\n", out / "REPORT.md")
+    return summary

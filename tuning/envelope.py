@@ -1,0 +1,206 @@
+"""An uncertainty envelope, declared once: the ranges a vehicle is expected to fly in (sensing,
+airframe error, faults, wind), from which tuning and certification draw their members.
+
+Members are drawn by a scrambled Halton sequence (low discrepancy: N members cover the box more
+evenly than N random draws, so a small training set still sees the envelope's edges). Each draw
+``stream`` (train, validation, test, certification) gets its own random shift of the sequence and
+its own noise keys, so the splits share no member. ``corners`` adds the envelope's extremes:
+the worst combination of each airframe bound with each sensor preset and the strongest wind,
+where the mean-optimal gains fail first.
+
+Default envelope of a noise-aware tune (``DEFAULT``), with the reason for each range:
+
+- sensors typical to harsh: typical is what the presets model for a flying vehicle, harsh the
+  doubled noise and latency of a worse IMU mount or a slower ESC; gains that hold only at one
+  preset crash at the other (the trade-off study of docs/robust_tuning.md).
+- inertia ×0.7 to ×1.3: an airframe's inertia is rarely known better than ±30 % without a
+  swing test (payloads, battery placement), and the TDC's stability depends on B·B̂⁻¹.
+- mass ×0.9 to ×1.1: a battery or payload change.
+- faults: the single F1 and F2 (50 %) failures of each rotor: what a hexacopter is expected
+  to survive (double failures are infeasible for some pairs; declare them explicitly).
+- onset 1.5 to 2.5 s after the start of the manoeuvre; Dryden W20 0 to 15.4 m/s (calm to
+  moderate, MIL-F-8785C's 30 kt); a lateral 1−cos gust of 0 to 3 m/s; shear W20 0 to 5 m/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pandas as pd
+
+from hexajax import ensemble, fault_sets
+from hexajax.ensemble import Ensemble
+from hexajax.vehicle import VehicleParams
+
+PRIMES = (2, 3, 5, 7, 11, 13, 17, 19)
+# Ranges: (low, high) of each continuous axis; the columns of hexajax.ensemble.AXES they fill.
+CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale",
+              "inertia_scale")  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Envelope:
+    """Ranges (low, high) of each continuous axis and the choices of each categorical one."""
+
+    faults: tuple[str, ...] = tuple(fault_sets.single("F1")) + tuple(
+        f"F2:{i}:0.5" for i in range(1, 7)
+    )
+    sensors: tuple[str, ...] = ("typical", "harsh")
+    onset_s: tuple[float, float] = (1.5, 2.5)
+    turbulence_w20: tuple[float, float] = (0.0, 15.4)  # Dryden W20 [m/s]
+    gust_m_s: tuple[float, float] = (0.0, 3.0)  # 1−cos gust amplitude along x [m/s]
+    shear_w20: tuple[float, float] = (0.0, 5.0)  # [m/s]
+    mass_scale: tuple[float, float] = (0.9, 1.1)
+    inertia_scale: tuple[float, float] = (0.7, 1.3)
+
+    def ranges(self) -> dict:
+        return {name: getattr(self, name) for name in CONTINUOUS}
+
+    def as_table(self) -> dict:
+        """The ``[envelope]`` table that reads back as this envelope."""
+        table = {name: list(map(float, r)) for name, r in self.ranges().items()}
+        return table | {"faults": list(self.faults), "sensors": list(self.sensors)}
+
+
+DEFAULT = Envelope()
+# Physical bounds of each range (beyond them a typing error, not an envelope).
+LIMITS = {"onset_s": (0.0, 1e4), "turbulence_w20": (0.0, 30.0), "gust_m_s": (0.0, 20.0),
+          "shear_w20": (0.0, 30.0), "mass_scale": (0.5, 2.0), "inertia_scale": (0.5, 2.0)}
+MEMBER_KEYS = ("train", "validation", "test")  # member counts drawn per split
+DEFAULT_MEMBERS = {"train": 32, "validation": 16, "test": 64}
+MAX_MEMBERS = 8192
+KEYS = {*CONTINUOUS, "faults", "sensors", *MEMBER_KEYS, "corners"}
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvelopeSpec:
+    """An envelope and how many members each tuning split draws from it (the test split adds
+    the corners when ``corners``)."""
+
+    envelope: Envelope = DEFAULT
+    members: tuple[tuple[str, int], ...] = tuple(DEFAULT_MEMBERS.items())
+    corners: bool = True
+
+    def count(self, split: str) -> int:
+        return dict(self.members)[split]
+
+    def as_table(self) -> dict:
+        """The ``[envelope]`` table that reads back as this spec."""
+        return self.envelope.as_table() | dict(self.members) | {"corners": self.corners}
+
+
+def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
+         path: str = "envelope.", base: EnvelopeSpec = EnvelopeSpec()) -> EnvelopeSpec:  # fmt: skip
+    """An ``[envelope]`` table over ``base`` (one-line ConfigErrors naming the key)."""
+    from hexajax.errors import ConfigError
+    from hexajax.schema import POST_FAULT_MIN_S, check_keys, read_integer, read_list, show
+    from hexajax.sensors import read_presets
+
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path.rstrip('.')}: expected a table, got {show(table)}")
+    check_keys(table, KEYS, path)
+    env = base.envelope
+    changes = {}
+    if "faults" in table:
+        faults = []
+        for pattern in read_list(table, "faults", path, None, " of fault sets", 1000):
+            try:
+                faults += fault_sets.expand(pattern, n_rotors)
+            except (fault_sets.FaultSpecError, TypeError) as e:
+                raise ConfigError(f"{path}faults: {e}") from None
+        changes["faults"] = tuple(dict.fromkeys(faults))  # canonical, each once
+    if "sensors" in table:
+        changes["sensors"] = read_presets(table, "sensors", path, None)
+    for name in CONTINUOUS:
+        if name not in table:
+            continue
+        lo_limit, hi_limit = LIMITS[name]
+        value = table[name]
+        if (not isinstance(value, list) or len(value) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           for v in value)):  # fmt: skip
+            raise ConfigError(f"{path}{name}: expected [low, high], got {show(value)}")
+        lo, hi = (float(v) for v in value)
+        if not (lo_limit <= lo <= hi <= hi_limit):
+            raise ConfigError(f"{path}{name}: expected {lo_limit:g} <= low <= high <= "
+                              f"{hi_limit:g}, got {show(value)}")  # fmt: skip
+        changes[name] = (lo, hi)
+    env = dataclasses.replace(env, **changes)
+    latest = env.onset_s[1] + spacing * max(len(fault_sets.parse(f, n_rotors)) - 1
+                                           for f in env.faults)
+    if latest > duration - POST_FAULT_MIN_S:
+        raise ConfigError(f"{path}onset_s: the last fault starts at {latest:g} s, less than "
+                          f"{POST_FAULT_MIN_S:g} s before the flight ends ({duration:g} s)")
+    members = dict(base.members)
+    for split in MEMBER_KEYS:
+        if split in table:
+            members[split] = read_integer(table, split, path, None, 1, MAX_MEMBERS)
+    corners = table.get("corners", base.corners)
+    if not isinstance(corners, bool):
+        raise ConfigError(f"{path}corners: expected true or false, got {show(corners)}")
+    return EnvelopeSpec(env, tuple(members.items()), corners)
+
+
+def halton(n: int, dims: int, shift: np.ndarray) -> np.ndarray:
+    """(n, dims) points of the Halton sequence in [0, 1)^dims, skipping the first point (0) and
+    rotated by ``shift`` modulo 1 (Cranley–Patterson: a random shift keeps the low discrepancy
+    and gives each stream its own points)."""
+    if dims > len(PRIMES):
+        raise ValueError(f"halton: at most {len(PRIMES)} dimensions")
+    out = np.empty((n, dims))
+    index = np.arange(1, n + 1)
+    for d in range(dims):
+        base, i, f, x = PRIMES[d], index.copy(), 1.0, np.zeros(n)
+        while np.any(i > 0):
+            f /= base
+            x += f * (i % base)
+            i //= base
+        out[:, d] = x
+    return (out + shift[None, :dims]) % 1.0
+
+
+def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
+    """``n`` member rows (columns of hexajax.ensemble.AXES) spread over the envelope."""
+    # The choices take the smallest bases (2: sensors, 3: faults): high Halton bases are
+    # correlated with each other over the first points, which would pair fault and preset.
+    dims = len(CONTINUOUS) + 2
+    shift = np.random.default_rng([seed, stream]).random(dims)
+    u = halton(n, dims, shift)
+
+    def choose(column, options):
+        return np.asarray(options, dtype=object)[
+            np.minimum((column * len(options)).astype(int), len(options) - 1)]
+
+    columns = {"sensors": choose(u[:, 0], env.sensors), "faults": choose(u[:, 1], env.faults)}
+    for j, name in enumerate(CONTINUOUS, start=2):
+        lo, hi = getattr(env, name)
+        columns[name] = lo + (hi - lo) * u[:, j]
+    columns["seed"] = np.arange(n)
+    return pd.DataFrame({name: columns[name] for name in ensemble.AXES})
+
+
+def corners(env: Envelope) -> pd.DataFrame:
+    """The extremes: every fault set × sensor preset × inertia bound × mass bound, each in the
+    strongest wind of the envelope and at its earliest onset."""
+    rows = []
+    for faults, sensors, inertia, mass in itertools.product(
+        env.faults, env.sensors, env.inertia_scale, env.mass_scale
+    ):
+        rows.append({"faults": faults, "onset_s": env.onset_s[0],
+                     "turbulence_w20": env.turbulence_w20[1], "gust_m_s": env.gust_m_s[1],
+                     "shear_w20": env.shear_w20[1], "seed": len(rows), "mass_scale": mass,
+                     "inertia_scale": inertia, "sensors": sensors})  # fmt: skip
+    return pd.DataFrame(rows, columns=list(ensemble.AXES))
+
+
+def build(flight: ensemble.Flight, vehicle: VehicleParams, rows: pd.DataFrame, seed: int,
+          stream: int, split: str) -> Ensemble:  # fmt: skip
+    """The ensemble of envelope ``rows``; member i's noise key is
+    fold_in(PRNGKey(seed), stream + its ``seed`` column) (``hexajax.ensemble.keys``)."""
+    rows = rows.copy()
+    rows.insert(0, "split", split)
+    keys = ensemble.keys(seed, rows["seed"].to_numpy(), stream)
+    sensing = ensemble.uses_sensors(rows["sensors"].unique())
+    return ensemble.build(dataclasses.replace(flight, sensing=sensing), vehicle, rows, keys)
