@@ -100,9 +100,11 @@ def main(argv=None):
     body = "".join("| " + " | ".join(str(v) for v in r) + " |\n" for r in frame.to_numpy())
     (out / f"robust-{args.controller}.md").write_text(header + body)
     fig, ax = plt.subplots(figsize=(6.5, 4.0))
-    for name, t in tables.items():
+    styles = ["-", "--", "-.", ":", (0, (5, 1))]  # overlapping curves stay distinguishable
+    for k, (name, t) in enumerate(tables.items()):
         costs = np.sort(t[t["feasible"]]["cost"].to_numpy())
-        ax.plot(np.arange(1, len(costs) + 1) / len(costs), costs, label=name)
+        ax.plot(np.arange(1, len(costs) + 1) / len(costs), costs, label=name,
+                linestyle=styles[k % len(styles)])  # fmt: skip
     ax.set_yscale("log")
     ax.set_xlabel("share of controllable held-out members (sorted by cost)")
     ax.set_ylabel("member cost [deg² s]")

@@ -6,8 +6,9 @@ and the shear (``PARAMETERS``), each mapped from u ∈ [0, 1] onto the envelope'
 start is an envelope draw (its fault set, onset and sensor preset stay fixed: a fault onset has
 no useful derivative for an abrupt fault). One step is ``u ← clip(u + step · sign(∂J/∂u), 0,
 1)`` (the sign makes a step of the same size on every axis: costs are steep near instability
-and flat elsewhere); each start keeps the worst point it has visited. A crash is detected by the
-flight itself, so a start that crashes is a counterexample to the gains whatever its gradient.
+and flat elsewhere); each start keeps the first crash it reaches, else the most expensive point
+it has visited. A crash is detected by the flight itself, so a start that crashes is a
+counterexample to the gains whatever its gradient.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def _apply(scenario, u, ranges):
     ranges = dict(ranges)
     lo = jnp.asarray([ranges[p][0] for p in PARAMETERS])
     hi = jnp.asarray([ranges[p][1] for p in PARAMETERS])
-    x = lo + (hi - lo) * u
+    x = lo[None, :] + (hi - lo)[None, :] * u
     inertia, mass, gust, turbulence, shear = (x[:, i] for i in range(len(PARAMETERS)))
     wind = dataclasses.replace(
         scenario.wind,
@@ -88,7 +89,8 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
         costs, crashed = np.asarray(costs), np.asarray(crashed)
         if k == 0:
             start_cost, start_crashed = costs.copy(), crashed.copy()
-        worse = costs > best_cost
+        # A start's answer is its first crash, else its most expensive point.
+        worse = ~best_crashed & (crashed | (costs > best_cost))
         best_u[worse], best_cost[worse] = u[worse], costs[worse]
         best_crashed[worse] = crashed[worse]
         u = np.asarray(new_u)

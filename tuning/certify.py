@@ -282,6 +282,8 @@ def figure(table: pd.DataFrame, title: str):
     """Left: the cost distribution of controllable members (sorted, log scale; the tail is what
     a mean hides). Right: each member's flown inertia against its cost, by sensor preset, crashes
     marked."""
+    from matplotlib.ticker import FuncFormatter
+
     from hexajax.plotting import plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -297,13 +299,17 @@ def figure(table: pd.DataFrame, title: str):
         if len(crashed):
             right.scatter(crashed["inertia_scale"], crashed["cost"], s=30, marker="x",
                           label=f"{preset}: crashed ({len(crashed)})")  # fmt: skip
-    left.set_yscale("log")
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for ax in (left, right):
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
+        ax.tick_params(axis="y", which="minor", labelsize=7)
     left.set_xlabel("share of controllable members (sorted by cost)")
     left.set_ylabel("member cost [deg² s]")
     left.set_title("cost distribution")
     left.legend(title="sensors", fontsize=8)
     left.grid(True, which="both", alpha=0.3)
-    right.set_yscale("log")
     right.set_xlabel("flown inertia / model inertia [-]")
     right.set_ylabel("member cost [deg² s]")
     right.set_title("cost against the inertia error")

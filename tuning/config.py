@@ -101,7 +101,7 @@ TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start"
             "objective", "certify_members"}  # fmt: skip
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
-DEFAULT_ROBUST_RISK = {"risk": "blend", "alpha": 0.2, "blend": 0.5}
+DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
 MAX_ITERATIONS = 100_000

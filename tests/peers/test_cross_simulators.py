@@ -159,6 +159,7 @@ def _compare(a, b, rates, attitude_deg, position):
         "attitude_deg": np.max(_attitude_error_deg(a["attitude"], b["attitude"])),
         "position": np.max(np.abs(a["position"] - b["position"])),
     }
+    print(f"largest differences: {worst}")  # shown with pytest -s (the closing notes' figures)
     assert worst["body_rates"] <= rates, worst
     assert worst["attitude_deg"] <= attitude_deg, worst
     assert worst["position"] <= position, worst
