@@ -27,11 +27,14 @@ def disabled_by_env() -> bool:
     return os.environ.get(DISABLE_ENV, "").strip().lower() not in ("", "0", "false", "no")
 
 
-def directory() -> Path:
+def directory() -> Path | None:
     import jax
 
     if os.environ.get(DIR_ENV):
-        return Path(os.environ[DIR_ENV]).expanduser() / f"jax-{jax.__version__}"
+        try:
+            return Path(os.environ[DIR_ENV]).expanduser() / f"jax-{jax.__version__}"
+        except RuntimeError:  # ~user of a user this machine does not have
+            return None
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "hexajax" / "jax" / f"jax-{jax.__version__}"
 
@@ -45,6 +48,10 @@ def enable() -> Path | None:
     import jax
 
     path = directory()
+    if path is None:
+        warnings.warn(f"compilation cache {os.environ[DIR_ENV]}: no such user's home directory; "
+                      "compiling without it", stacklevel=2)  # fmt: skip
+        return None
     existing = next(p for p in (path, *path.parents) if p.exists())
     if not (existing.is_dir() and os.access(existing, os.W_OK | os.X_OK)):
         warnings.warn(f"compilation cache {path}: not writable; compiling without it",

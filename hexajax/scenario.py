@@ -46,11 +46,21 @@ class CommandSchedule:
     def waypoints(cls, times, points, altitude: float = 10.0, yaw: float = 0.0):
         """Hold ``altitude`` and fly to ``points[j]`` = (x, y) [m] from ``times[j]`` on (with
         position hold; roll and pitch commands are the position loop's)."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        points = np.asarray(points, dtype=float)
+        times = np.asarray(times, dtype=float).reshape(-1)
+        if points.ndim != 2 or points.shape[-1] != 2 or len(points) == 0:
+            raise ValueError(f"waypoints: points must be a non-empty (k, 2) array of (x, y) [m], "
+                             f"got shape {points.shape}")  # fmt: skip
+        if len(times) != len(points):
+            raise ValueError(f"waypoints: {len(times)} times for {len(points)} points; give one "
+                             "time per point")  # fmt: skip
+        if times[0] != 0.0 or np.any(np.diff(times) <= 0) or not np.all(np.isfinite(times)):
+            raise ValueError(f"waypoints: times must start at 0 and increase strictly, got "
+                             f"{times.tolist()}")  # fmt: skip
         k = len(points)
         values = np.column_stack([np.full(k, altitude), np.zeros(k), np.zeros(k),
                                   np.full(k, yaw), points])  # fmt: skip
-        return cls(np.asarray(times, dtype=float), values)
+        return cls(times, values)
 
     def at(self, t) -> Command:
         idx = jnp.clip(jnp.sum(t >= jnp.asarray(self.times)) - 1, 0, None)

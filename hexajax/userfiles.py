@@ -21,6 +21,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 MAX_BYTES = 16 * 2**20  # no config, gains or state-metadata file is near this
+_TOO_LONG = "{what}: {path} holds a number with more digits than Python reads (4,300)"
 
 
 def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
@@ -50,7 +51,8 @@ def read_text(path, what: str, max_bytes: int = MAX_BYTES) -> str:
     if b"\x00" in data:
         raise ConfigError(f"{what}: {path} is a binary file, not text")
     try:
-        return data.decode("utf-8")
+        # utf-8-sig: a leading byte-order mark (what Excel and Notepad write) is not content
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise ConfigError(f"{what}: {path} is not UTF-8 text") from None
 
@@ -63,6 +65,8 @@ def load_toml(path, what: str = "--config") -> dict:
         raise ConfigError(f"{what}: {path} is not valid TOML: {e}") from None
     except RecursionError:
         raise ConfigError(f"{what}: {path} is nested too deeply") from None
+    except ValueError:  # Python's integer-digits limit (a 5,000-digit number)
+        raise ConfigError(_TOO_LONG.format(what=what, path=path)) from None
 
 
 def load_json(path, what: str, expect: type | None = dict):
@@ -74,6 +78,8 @@ def load_json(path, what: str, expect: type | None = dict):
         raise ConfigError(f"{what}: {path} is not valid JSON ({e})") from None
     except RecursionError:
         raise ConfigError(f"{what}: {path} is nested too deeply") from None
+    except ValueError:  # Python's integer-digits limit (a 5,000-digit number)
+        raise ConfigError(_TOO_LONG.format(what=what, path=path)) from None
     if expect is not None and not isinstance(data, expect):
         kind = {dict: "an object", list: "an array"}.get(expect, expect.__name__)
         raise ConfigError(f"{what}: {path} must hold {kind} at the top level")

@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q --upgrade pip setuptools
 .venv/bin/python -m pip install -q -e ".[dev]"
 export JAX_PLATFORMS=cpu
 # One worker per core, each test file on one worker (tests share compiled functions within a

@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv-peers
-.venv-peers/bin/python -m pip install -q --upgrade pip
+.venv-peers/bin/python -m pip install -q --upgrade pip setuptools
 .venv-peers/bin/python -m pip install -q -e . "rotorpy==3.0.0" "crazyflow==0.4.0" "jax==0.10.1" \
   "pytest>=8"
 export JAX_PLATFORMS=cpu HEXAJAX_PEERS=required  # a missing peer fails instead of skipping

@@ -112,6 +112,37 @@ CASES = {
     "gains-binary": Case(("reproduce", "--gains", "g.json"), "binary", {"g.json": b"\x00{}"}),
     "gains-deep": Case(("simulate", "--gains", "g.json"), "nested too deeply", {"g.json": DEEP}),
     "gains-list": Case(("simulate", "--gains", "g.json"), "object", {"g.json": "[1, 2]"}),
+    # a 5,000-digit integer: Python's int-conversion limit, in every reader (issue 23 #4)
+    "huge-int-simulate-config": Case(("simulate", "--config", "x.toml"), "more digits",
+                                     {"x.toml": "duration = " + "9" * 5000}),
+    "huge-int-tune-config": Case(("tune", "--config", "x.toml"), "more digits",
+                                 {"x.toml": "seed = " + "9" * 5000}),
+    "huge-int-gains": Case(("simulate", "--gains", "g.json"), "more digits",
+                           {"g.json": '{"controller": "tdc", "x": ' + "9" * 5000 + "}"}),
+    "huge-int-batch": Case(("tune", "--batch", "v.toml", "--out", "b"), "more digits",
+                           {"v.toml": "[[variant]]\nmass = " + "9" * 5000}),
+    "huge-int-envelope": Case(("certify", "--envelope", "e.toml"), "more digits",
+                              {"e.toml": "[envelope]\ntest = " + "9" * 5000}),
+    "tilde-unknown-user": Case(("sweep", "--config", "s.toml"), "no such user",
+                               {"s.toml": 'controllers = ["tdc:~nosuchuser0/gains.json"]'}),
+    # certify's own options and envelope file (issue 22)
+    "certify-pass-rate": Case(("certify", "--pass-rate", "1.5"), "--pass-rate: must be"),
+    "certify-members": Case(("certify", "--members", "0"), "--members: must be"),
+    "certify-duration": Case(("certify", "--duration", "1.5"), "--duration: must be"),
+    "certify-adversary": Case(("certify", "--adversarial-starts", "-1"), "--adversarial-starts"),
+    "certify-envelope-range": Case(("certify", "--envelope", "e.toml"), "envelope.inertia_scale",
+                                   {"e.toml": "[envelope]\ninertia_scale = [1.3, 0.7]"}),
+    "certify-envelope-key": Case(("certify", "--envelope", "e.toml"), "unknown key 'masss'",
+                                 {"e.toml": "[envelope]\nmasss = [1.0, 1.1]"}),
+    "certify-envelope-top": Case(("certify", "--envelope", "e.toml"), "unknown key 'vehicle'",
+                                 {"e.toml": "[vehicle]\nmass = 2.0"}),
+    "certify-controller": Case(("certify", "--controller", "tdc+fdi+fdi"), "--controller"),
+    "tune-envelope-type": Case(("tune", "--config", "x.toml"), "envelope: expected a table",
+                               {"x.toml": "envelope = 3"}),
+    "tune-objective-risk": Case(("tune", "--config", "x.toml"), "objective.risk: unknown",
+                                {"x.toml": "[objective]\nrisk = 'max'"}),
+    "simulate-flown": Case(("simulate", "--config", "x.toml"), "flown.inertia_scale: must be",
+                           {"x.toml": "[flown]\ninertia_scale = 5.0"}),
     # --- values -------------------------------------------------------------------------------
     "windows-scalar": Case(
         ("simulate", "--config", "x.toml"), "windows: expected a list", {"x.toml": "windows = 5"}
@@ -840,3 +871,29 @@ def test_interrupted_tune_resumes_and_finishes(tmp_path):
     assert (tmp_path / "run" / "summary.json").exists()
     history = (tmp_path / "run" / "history.csv").read_text().splitlines()
     assert len(history) == 1 + 1 + 20  # header, step 0, every step once
+
+
+def test_a_byte_order_mark_is_not_part_of_the_first_field(tmp_path):
+    # What Excel writes ("CSV UTF-8"): the BOM must not turn 'mass' into '\ufeffmass'.
+    from tuning import variants
+
+    plain, marked = tmp_path / "plain.csv", tmp_path / "marked.csv"
+    plain.write_text("name,mass\na,1.6\n", encoding="utf-8")
+    marked.write_text("name,mass\na,1.6\n", encoding="utf-8-sig")
+    rows_plain, vehicles_plain = variants.read(plain)
+    rows_marked, vehicles_marked = variants.read(marked)
+    assert list(rows_marked.columns) == list(rows_plain.columns)
+    assert float(vehicles_marked[0].mass) == float(vehicles_plain[0].mass) == 1.6
+
+
+def test_waypoints_refuse_empty_and_mismatched_schedules():
+    import hexajax as hj
+
+    with pytest.raises(ValueError, match="non-empty"):
+        hj.CommandSchedule.waypoints([], [])
+    with pytest.raises(ValueError, match="2 times for 3 points"):
+        hj.CommandSchedule.waypoints([0.0, 1.0], [(0, 0), (1, 1), (2, 2)])
+    with pytest.raises(ValueError, match="start at 0"):
+        hj.CommandSchedule.waypoints([1.0, 0.5], [(0, 0), (1, 1)])
+    ok = hj.CommandSchedule.waypoints([0.0, 2.0], [(0, 0), (3, 4)])
+    assert np.asarray(ok.values).shape == (2, 6)

@@ -158,7 +158,11 @@ def _controllers(table, base_dir: Path):
         if not file:
             out.append(Controller(entry, spec))
             continue
-        path = Path(file).expanduser()
+        try:
+            path = Path(file).expanduser()
+        except RuntimeError:  # ~user of a user this machine does not have
+            raise ConfigError(f"controllers: {show(entry)}: cannot expand {file.split('/')[0]!r} "
+                              "(no such user's home directory)") from None  # fmt: skip
         path = path if path.is_absolute() else base_dir / path
         gains_file.read(path, gains_file.paper_controller(spec), what="controllers")  # now
         # a tune's RUN/gains.json is named by its run, a batch's RUN/gains/NAME.json by variant
