@@ -116,12 +116,21 @@ FEASIBLE_TOL = 1e-9  # ACAI above this: hover is physically possible
 
 
 def acai_arguments(vehicle) -> dict:
-    """The keyword arguments of ``hover_acai`` that describe ``vehicle`` (a VehicleParams)."""
+    """The keyword arguments of ``hover_acai`` that describe ``vehicle`` (a VehicleParams). With
+    the optional linear curve terms (docs/physics.md §2) the rotor's thrust and torque at
+    Ω_max are those of the full curves."""
+    v = vehicle
+    thrust = float(v.thrust_coeff * v.rotor_speed_max**2)
+    ratio = float(v.moment_coeff / v.thrust_coeff)
+    if float(v.thrust_coeff_linear) or float(v.moment_coeff_linear):
+        top = float(v.rotor_speed_max)
+        thrust = float(v.max_rotor_thrust())
+        ratio = (float(v.moment_coeff) * top**2 + float(v.moment_coeff_linear) * top) / thrust
     return dict(
         mass=float(vehicle.mass),
         arm_length=float(vehicle.arm_length),
-        max_rotor_thrust=float(vehicle.thrust_coeff * vehicle.rotor_speed_max**2),
-        moment_ratio=float(vehicle.moment_coeff / vehicle.thrust_coeff),
+        max_rotor_thrust=thrust,
+        moment_ratio=ratio,
         gravity=float(vehicle.gravity),
         arm_angles=np.asarray(vehicle.arm_angles, dtype=float),
         spin_signs=np.asarray(vehicle.spin_signs, dtype=float),

@@ -179,6 +179,9 @@ def _certify(args) -> int:
         raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of 0.01 s, got "
                           f"{args.duration:g}")  # fmt: skip
     flight = Flight(duration=args.duration, manoeuvre=args.manoeuvre)
+    from hexajax.config import check_resolved
+
+    check_resolved(vehicle, flight.dt)  # the same step rule as every other command
     table = {}
     if args.envelope:
         doc = load(args.envelope)
@@ -362,7 +365,8 @@ def _tune(args) -> int:
           f"{t['val_cost']:.2f}; {summary['rollouts']} rollouts in "
           f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)")  # fmt: skip
     verdict, cert = summary["verdict"], summary["certificate"]
-    print(f"certificate: {cert['pass_rate']:.1%} of {cert['controllable_members']} controllable "
+    rate = "—" if cert["pass_rate"] is None else f"{cert['pass_rate']:.1%}"
+    print(f"certificate: {rate} of {cert['controllable_members']} controllable "
           f"envelope members pass, {cert['crashes']} crash ({out}/certificate/)")  # fmt: skip
     for line in verdict["lines"]:
         print(f"WARNING: {line}")

@@ -157,3 +157,19 @@ def test_adversarial_ascent_stays_inside_the_envelope_and_keeps_the_worst_point(
     assert (found["cost"] >= found["start_cost"]).all() or found["crashed"].any()
     # The ascent moved somewhere worse for at least one start (the gradient has a sign).
     assert (found["cost"] > found["start_cost"] * 1.0001).any()
+    assert set(found["crash_reason"]) <= {"none", "ground", "tilt", "rate_limit", "speed_limit",
+                                          "non_finite"}  # what a worst-case file reports
+
+
+def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certified(tmp_path):
+    quad = envelope.read({}, 6.0, 4).envelope
+    assert quad.faults == envelope.default_faults(4) and len(quad.faults) == 8
+    assert envelope.read({}, 6.0, 6).envelope == envelope.DEFAULT
+    doomed = envelope.Envelope(faults=("F1:1+F1:2",), sensors=("ideal",), onset_s=(1.0, 1.2))
+    cert = certify.certify(hj.TDC.paper(V), V, doomed, n=2, seed=0, flight=FLIGHT,
+                           adversarial=None)  # fmt: skip
+    assert not cert.certified and "no member" in cert.reasons[0]
+    summary = certify.write(cert, tmp_path, title="doomed", flight=FLIGHT,
+                            vehicle_table=vehicle_table(V), seed=0, spec="tdc", env=doomed)
+    assert summary["pass_rate"] is None
+    assert json.loads((tmp_path / "certificate.json").read_text())["certified"] is False

@@ -846,8 +846,10 @@ def test_signal_exits_cleanly_and_leaves_nothing(signum, when, tmp_path):
 
 def test_interrupted_tune_resumes_and_finishes(tmp_path):
     # CMA-ES: the same resume path as adam (tested bit for bit in test_tuning.py), no gradient
-    # to compile; 40 rollouts of 1 member in populations of 2 = 20 steps
-    (tmp_path / "tiny.toml").write_text('method = "cmaes"\n' + TINY_TUNE + "[cmaes]\npopsize = 2\n")
+    # to compile; 400 rollouts of 1 member in populations of 2 = 200 steps (enough that the
+    # interrupt lands inside the search on a loaded machine: with 20 it once came too late)
+    tiny = TINY_TUNE.replace("iterations = 40", "iterations = 400")
+    (tmp_path / "tiny.toml").write_text('method = "cmaes"\n' + tiny + "[cmaes]\npopsize = 2\n")
     proc = _start(["tune", "--config", "tiny.toml", "--out", "run", "--no-progress"], tmp_path)
     _wait_for(proc, "compiling")
     meta = tmp_path / "run" / "checkpoint" / "meta.json"
@@ -864,13 +866,13 @@ def test_interrupted_tune_resumes_and_finishes(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "--resume" in err, err
     step = json.loads(meta.read_text())["step"]
-    assert 2 <= step < 20
+    assert 2 <= step < 200
     done = _start(["tune", "--out", "run", "--resume", "--no-progress"], tmp_path)
     _, err = done.communicate(timeout=300)
     assert done.returncode == 0, err
     assert (tmp_path / "run" / "summary.json").exists()
     history = (tmp_path / "run" / "history.csv").read_text().splitlines()
-    assert len(history) == 1 + 1 + 20  # header, step 0, every step once
+    assert len(history) == 1 + 1 + 200  # header, step 0, every step once
 
 
 def test_a_byte_order_mark_is_not_part_of_the_first_field(tmp_path):

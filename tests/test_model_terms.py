@@ -107,6 +107,19 @@ def test_inflow_drag_opposes_the_axial_airspeed_at_each_hub():
     assert float(rolling.body_rates[0] - still.body_rates[0]) == pytest.approx(expected, rel=1e-9)
 
 
+def test_acai_sees_the_full_thrust_curve():
+    from hexajax.analysis import acai_arguments
+
+    weak = V.replace(thrust_coeff_linear=-2e-3)
+    args = acai_arguments(weak)
+    assert args["max_rotor_thrust"] == pytest.approx(float(weak.max_rotor_thrust()))
+    assert acai_arguments(V)["max_rotor_thrust"] == float(V.thrust_coeff * V.rotor_speed_max**2)
+
+
+def test_without_drag_switches_the_inflow_drag_off_too():
+    assert float(V.replace(inflow_drag_coeff=1e-6).without_drag().inflow_drag_coeff) == 0.0
+
+
 def test_vehicle_table_reads_the_optional_terms_and_refuses_a_motor_that_cannot_slow():
     from hexajax.config import ConfigError, check_resolved, read_vehicle, vehicle_table
 

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from hexajax.metrics import CRASH_REASONS
 from hexajax.rollout import ensemble_rollout
 from tuning import envelope as env_mod
 from tuning.objective import CostWeights, member_costs
@@ -60,11 +61,11 @@ def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weight
         metrics = ensemble_rollout(vehicle, controller, _apply(scenario, u, ranges), keys,
                                    batched=("key", "scenario"), remat=True)  # fmt: skip
         costs = member_costs(metrics, weights)
-        return jnp.sum(costs), (costs, metrics.crashed)
+        return jnp.sum(costs), (costs, metrics.crashed, metrics.crash_reason)
 
-    (_, (costs, crashed)), grad = jax.value_and_grad(total, has_aux=True)(u)
+    (_, (costs, crashed, reason)), grad = jax.value_and_grad(total, has_aux=True)(u)
     grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
-    return jnp.clip(u + step * jnp.sign(grad), 0.0, 1.0), costs, crashed
+    return jnp.clip(u + step * jnp.sign(grad), 0.0, 1.0), costs, crashed, reason
 
 
 def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
@@ -81,18 +82,19 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
                   for p in PARAMETERS], axis=1)  # fmt: skip
     best_u, best_cost = u.copy(), np.full(len(rows), -np.inf)
     best_crashed = np.zeros(len(rows), bool)
+    best_reason = np.zeros(len(rows), int)
     for k in range(budget.steps + 1):
         # The last pass only evaluates where the previous step went.
-        new_u, costs, crashed = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
+        new_u, costs, crashed, reason = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
                                              ens.keys, budget.step, ranges=ranges,
                                              weights=weights)  # fmt: skip
-        costs, crashed = np.asarray(costs), np.asarray(crashed)
+        costs, crashed, reason = np.asarray(costs), np.asarray(crashed), np.asarray(reason)
         if k == 0:
             start_cost, start_crashed = costs.copy(), crashed.copy()
         # A start's answer is its first crash, else its most expensive point.
         worse = ~best_crashed & (crashed | (costs > best_cost))
         best_u[worse], best_cost[worse] = u[worse], costs[worse]
-        best_crashed[worse] = crashed[worse]
+        best_crashed[worse], best_reason[worse] = crashed[worse], reason[worse]
         u = np.asarray(new_u)
         if progress is not None:
             progress(k + 1, budget.steps + 1)
@@ -102,5 +104,6 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
         out[p] = lo + (hi - lo) * best_u[:, i]
     out["start_cost"], out["start_crashed"] = start_cost, start_crashed
     out["cost"], out["crashed"] = best_cost, best_crashed
+    out["crash_reason"] = [CRASH_REASONS[int(r)] for r in best_reason]
     out.insert(0, "member", np.arange(len(out)))
     return out

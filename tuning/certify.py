@@ -86,6 +86,8 @@ class Certificate:
 
     def line(self) -> str:
         s = self.summary()
+        if not s["controllable_members"]:
+            return f"NOT certified: {'; '.join(self.reasons)}"
         verdict = "CERTIFIED" if self.certified else "NOT certified"
         return (f"{verdict}: {s['pass_rate']:.1%} of {s['controllable_members']} controllable "
                 f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
@@ -166,7 +168,10 @@ def certify(controller, vehicle: VehicleParams, env: env_mod.Envelope, *, n: int
     table["passed"] = ~table["crashed"] & (worst < thresholds.rms_deg)
     ok = table[table["feasible"]]
     reasons = []
-    if len(ok) and ok["passed"].mean() < thresholds.pass_rate:
+    if not len(ok):
+        reasons.append("no member of the envelope is controllable (every fault set leaves hover "
+                       "infeasible): nothing to certify")  # fmt: skip
+    elif ok["passed"].mean() < thresholds.pass_rate:
         reasons.append(f"pass rate {ok['passed'].mean():.1%} < {thresholds.pass_rate:.1%}")
     if int(ok["crashed"].sum()) > thresholds.max_crashes:
         reasons.append(f"{int(ok['crashed'].sum())} crashes > {thresholds.max_crashes}")
@@ -320,6 +325,15 @@ def figure(table: pd.DataFrame, title: str):
     return fig
 
 
+def _finite(value):
+    """JSON-safe: NaN (no controllable member to take a rate of) becomes null."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
           seed: int, spec: str, env: env_mod.Envelope) -> dict:  # fmt: skip
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
@@ -365,7 +379,7 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
             "deg² s. `adversarial.csv` holds every start's worst point.", "",
         ]  # fmt: skip
     summary["worst_cases"] = [name for name, _ in cases]
-    io.write_json(summary, out / "certificate.json")
+    io.write_json(_finite(summary), out / "certificate.json")
     s = summary
     lines = [
         f"# Certification: {title}", "",
@@ -408,4 +422,4 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
           for name, r in cases],
     ]  # fmt: skip
     io.write_text("\n".join(lines) + "\n", out / "REPORT.md")
-    return summary
+    return _finite(summary)

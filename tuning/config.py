@@ -367,6 +367,10 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
     else:
         splits = {s: EnvelopeSplit(spec, s) for s in SPLITS}
+        for s, split in splits.items():
+            if split.size > MAX_MEMBERS:
+                raise ConfigError(f"envelope.{s}: {split.size:,} members with the corners; at "
+                                  f"most {MAX_MEMBERS:,} per split")  # fmt: skip
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]

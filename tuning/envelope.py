@@ -44,9 +44,7 @@ CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale"
 class Envelope:
     """Ranges (low, high) of each continuous axis and the choices of each categorical one."""
 
-    faults: tuple[str, ...] = tuple(fault_sets.single("F1")) + tuple(
-        f"F2:{i}:0.5" for i in range(1, 7)
-    )
+    faults: tuple[str, ...] = ()  # () = default_faults of the vehicle's rotor count
     sensors: tuple[str, ...] = ("typical", "harsh")
     onset_s: tuple[float, float] = (1.5, 2.5)
     turbulence_w20: tuple[float, float] = (0.0, 15.4)  # Dryden W20 [m/s]
@@ -64,7 +62,18 @@ class Envelope:
         return table | {"faults": list(self.faults), "sensors": list(self.sensors)}
 
 
-DEFAULT = Envelope()
+def default_faults(n_rotors: int = 6) -> tuple[str, ...]:
+    """Every single F1 and every single F2 at 50 % of an n-rotor vehicle."""
+    return tuple(fault_sets.single("F1", n_rotors)) + tuple(
+        f"F2:{i}:0.5" for i in range(1, n_rotors + 1))
+
+
+def for_vehicle(env: Envelope, n_rotors: int) -> Envelope:
+    """``env`` with its default fault list filled in for ``n_rotors``."""
+    return env if env.faults else dataclasses.replace(env, faults=default_faults(n_rotors))
+
+
+DEFAULT = for_vehicle(Envelope(), 6)
 # Physical bounds of each range (beyond them a typing error, not an envelope).
 LIMITS = {"onset_s": (0.0, 1e4), "turbulence_w20": (0.0, 30.0), "gust_m_s": (0.0, 20.0),
           "shear_w20": (0.0, 30.0), "mass_scale": (0.5, 2.0), "inertia_scale": (0.5, 2.0)}
@@ -102,6 +111,8 @@ def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
         raise ConfigError(f"{path.rstrip('.')}: expected a table, got {show(table)}")
     check_keys(table, KEYS, path)
     env = base.envelope
+    if env.faults == default_faults(6) and n_rotors != 6:  # the default, for this vehicle
+        env = dataclasses.replace(env, faults=default_faults(n_rotors))
     changes = {}
     if "faults" in table:
         faults = []

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -68,7 +69,7 @@ WEIGHT_NAMES = ("nominal", "altitude", "effort", "saturation", "activity", "cras
 def cvar(costs, alpha: float):
     """Mean of the worst ⌈alpha · N⌉ of (N,) costs (N static)."""
     n = costs.shape[-1]
-    k = max(1, min(n, int(-(-alpha * n // 1))))
+    k = max(1, min(n, math.ceil(alpha * n - 1e-9)))  # 0.07 × 100 is 7, not 8
     return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k:], axis=-1)
 
 

@@ -269,7 +269,12 @@ def certification_envelope(cfg):
 
     if cfg.envelope is not None:
         return cfg.envelope.envelope
-    return dataclasses.replace(envelope.DEFAULT, sensors=tuple(cfg.splits["train"].sensors))
+    # The training split's sensors and onsets: the onsets fit the tune's flight by construction.
+    onsets = cfg.splits["train"].onsets
+    base = dataclasses.replace(envelope.DEFAULT, sensors=tuple(cfg.splits["train"].sensors),
+                               onset_s=(float(min(onsets)), float(max(onsets))),
+                               faults=envelope.default_faults(cfg.vehicle.n_rotors))  # fmt: skip
+    return base
 
 
 def certify_result(problem, z_tuned, out: Path) -> dict:
@@ -343,6 +348,14 @@ def _fmt_gain(g, name):
     return " / ".join(f"{x:.4g}" for x in v)
 
 
+def _share(x) -> str:
+    return "—" if x is None else f"{x:.1%}"
+
+
+def _num(x) -> str:
+    return "—" if x is None else f"{x:.1f}"
+
+
 def _risk_words(w) -> str:
     if w.risk == "mean":
         return "mean"
@@ -359,9 +372,10 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     lines = [
         f"# Tuning report — preset `{cfg.preset}`, method `{summary['method']}`", "",
         *verdict_lines, "",
-        f"Certification (`certificate/REPORT.md`): {cert['pass_rate']:.1%} of "
+        f"Certification (`certificate/REPORT.md`): {_share(cert['pass_rate'])} of "
         f"{cert['controllable_members']} controllable envelope members pass, {cert['crashes']} "
-        f"crash; CVaR10 cost {cert['cvar10_cost']:.1f} deg² s, worst {cert['worst_cost']:.1f}.",
+        f"crash; CVaR10 cost {_num(cert['cvar10_cost'])} deg² s, worst "
+        f"{_num(cert['worst_cost'])}.",
         "",
         f"{summary['iterations']} steps, {summary['rollouts']} training rollouts, "
         f"{summary['wall_s']:.1f} s of search (compile included). Members: "
