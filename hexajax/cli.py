@@ -169,8 +169,8 @@ def _certify(args) -> int:
     if spec is None and args.gains:
         data = load_json(args.gains, "--gains")
         spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
-    kind, _ = check_spec(spec or "tdc", "--controller")
     spec = spec or "tdc"
+    check_spec(spec, "--controller")
     controller = make(spec, vehicle=vehicle)
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
