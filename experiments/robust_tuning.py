@@ -5,14 +5,15 @@ held-out envelope members.
 Each point is a `hexajax tune --sensors typical` of one controller (tdc or indi): the default
 envelope (typical and harsh sensing, inertia ×0.7–1.3, mass ×0.9–1.1, every single F1 and F2
 fault, wind up to moderate turbulence; tuning/envelope.py) with the objective's risk set to
-mean, cvar or blend, and the same tune with ``envelope = false`` (train and validate on typical
+mean, cvar or blend, the CVaR tune with min–max rounds (``adversarial``: the adversary's
+worst cases join the training set, tuning/minmax.py), and the same tune with ``envelope = false`` (train and validate on typical
 sensing only, the previous default). Every point is then certified on ``--members`` fresh
 envelope draws plus the corners (seed 1: members no tune saw). Writes ``robust.csv``,
 ``robust.md``, ``tails.png`` (the cost distribution of each point: the tail a mean hides) and
 each tune's directory into ``--out``.
 
     python experiments/robust_tuning.py [--controller tdc] [--members 1024] [--out runs/robust]
-        [--risks mean cvar blend] [--reuse]
+        [--risks mean cvar blend adversarial] [--reuse] [--adversary-starts 64]
 """
 
 from __future__ import annotations
@@ -28,16 +29,19 @@ import pandas as pd
 from hexajax import gains_file, plotting
 from hexajax.control import make
 from hexajax.ensemble import Flight
-from tuning import certify, envelope, run
+from tuning import adversary, certify, envelope, run
 from tuning import config as tune_config
 
 plt = plotting.plt
+ADVERSARIAL = {"members": 8}  # the adversarial point's [adversarial] (defaults otherwise)
 
 
 def _tune(point: str, controller: str, out: Path, reuse: bool):
     raw = {"sensors": "typical", "controller": controller}
     if point == "typical_only":
         raw["envelope"] = False
+    elif point == "adversarial":  # CVaR (the default risk) with min–max rounds
+        raw["adversarial"] = dict(ADVERSARIAL)
     else:
         raw["objective"] = {"risk": point}
     cfg = tune_config.build(raw)
@@ -60,6 +64,8 @@ def main(argv=None):
     p.add_argument("--risks", nargs="+", default=["mean", "cvar", "blend"])
     p.add_argument("--out", default="runs/robust")
     p.add_argument("--reuse", action="store_true")
+    p.add_argument("--adversary-starts", type=int, default=64,
+                   help="the adversarial search of each point (0: none)")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -88,6 +94,12 @@ def main(argv=None):
                                "inertia_1.15-1.3": (1.15, 9.0)}.items():  # fmt: skip
             part = ok[(ok["inertia_scale"] >= lo) & (ok["inertia_scale"] < hi)]
             row[f"{band}_crashes"] = int(part["crashed"].sum())
+        if args.adversary_starts:
+            found = certify.annotate(adversary.search(
+                controller, vehicle, envelope.DEFAULT, flight,
+                adversary.Budget(starts=args.adversary_starts), seed=1), vehicle)  # fmt: skip
+            row["adversary_crashes"] = int(found[found["feasible"]]["crashed"].sum())
+            row["adversary_starts"] = args.adversary_starts
         costs = np.sort(ok["cost"].to_numpy())
         row["median_cost"] = round(float(np.median(costs)), 2)
         row["cvar10_cost"] = round(float(costs[-max(1, len(costs) // 10):].mean()), 2)

@@ -162,7 +162,10 @@ def uses_sensors(presets) -> bool:
     return any(p != "ideal" for p in presets)
 
 
-def build(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, key_table) -> Ensemble:
-    """The ensemble of ``rows`` (columns AXES) with their (n, 2) keys."""
-    size = fault_entries(rows["faults"].unique(), vehicle.n_rotors)
+def build(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, key_table,
+          fault_sets=None) -> Ensemble:  # fmt: skip
+    """The ensemble of ``rows`` (columns AXES) with their (n, 2) keys; fault entries per member
+    from ``fault_sets`` if given (so that ensembles of other rows stack alike), else the rows."""
+    size = fault_entries(rows["faults"].unique() if fault_sets is None else fault_sets,
+                         vehicle.n_rotors)  # fmt: skip
     return Ensemble(scenarios(flight, vehicle, rows, size), np.asarray(key_table), rows)

@@ -257,3 +257,48 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     assert flights["start"]["motor_activity"] > 0 and flights["tuned"]["estimate_error_deg"] > 0
     assert "overshoot_pct" in flights["tuned"]["step_response"]
     assert "| sensors.gyro_cutoff_hz |" in (out / "REPORT.md").read_text()
+
+
+MINMAX = dict(TINY, envelope={"faults": ["F1:3", "F2:1:0.5"], "sensors": ["ideal"],
+                              "onset_s": [0.8, 1.0], "train": 3, "validation": 2, "test": 2,
+                              "corners": False},
+              adversarial={"members": 2, "every": 2, "starts": 3, "steps": 1})  # fmt: skip
+
+
+def test_minmax_rounds_fill_the_slots_with_worst_cases_and_resume_exactly(tmp_path):
+    from tuning import envelope, minmax
+
+    p = run.setup(config.build(MINMAX))
+    whole, meta = run.search(p, tmp_path / "whole", progress=False)
+    rounds = meta["adversarial"]["rounds"]
+    assert [r["step"] for r in rounds] == [0, 2]  # before the first step, then every 2
+    slots = pd.DataFrame(meta["adversarial"]["slots"])
+    assert len(slots) == 2 and set(slots["stream"]) == {minmax.stream(1)}
+    env = p.cfg.envelope.envelope
+    for name, (lo, hi) in env.ranges().items():
+        assert slots[name].between(lo - 1e-9, hi + 1e-9).all(), name
+    # The rollouts count the slots: 3 draws + 2 worst cases per step.
+    assert meta["rollouts"] == 4 * (3 + 2)
+    run.search(p, tmp_path / "split", progress=False, stop_after=3)  # past the second round
+    part, meta_part = run.search(p, tmp_path / "split", resume=True, progress=False)
+    for key in whole:
+        np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
+    assert meta_part["adversarial"] == meta["adversarial"]
+    assert envelope.draw(env, 3, 0, 0)["faults"].isin(env.faults).all()
+
+
+def test_worst_cases_put_crashes_first_and_skip_what_hover_cannot_survive():
+    from tuning import minmax
+
+    found = pd.DataFrame({"cost": [5.0, 9.0, 1.0, 7.0], "crashed": [False, False, True, True],
+                          "feasible": [True, True, True, False]})  # fmt: skip
+    assert list(minmax.worst_cases(found, 2)["cost"]) == [1.0, 9.0]
+    assert list(minmax.worst_cases(found, 4)["cost"]) == [1.0, 9.0, 5.0, 1.0]  # repeats
+    assert minmax.worst_cases(found[found["crashed"] & ~found["feasible"]], 2) is None
+
+
+def test_adversarial_needs_an_envelope():
+    with pytest.raises(ConfigError, match="adversarial: the worst cases"):
+        config.build(dict(TINY, adversarial={"members": 2}))
+    with pytest.raises(ConfigError, match=r"adversarial\.members"):
+        config.build(dict(MINMAX, adversarial={"members": 5, "starts": 3}))

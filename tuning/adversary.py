@@ -70,11 +70,12 @@ def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weight
 
 def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
            seed: int = 0, weights: CostWeights = DEFAULT_WEIGHTS, adjust=None,
-           progress=None) -> pd.DataFrame:  # fmt: skip
+           progress=None, stream: int = ADVERSARY_STREAM) -> pd.DataFrame:  # fmt: skip
     """One row per start: its fixed axes, the worst parameters it reached, their cost and
-    whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly)."""
-    rows = env_mod.draw(env, budget.starts, seed, ADVERSARY_STREAM)
-    ens = env_mod.build(flight, vehicle, rows, seed, ADVERSARY_STREAM, "adversary")
+    whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly). The starts
+    are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
+    rows = env_mod.draw(env, budget.starts, seed, stream)
+    ens = env_mod.build(flight, vehicle, rows, seed, stream, "adversary")
     scenario = ens.scenario if adjust is None else adjust(ens.scenario)
     ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
     lookup = dict(ranges)

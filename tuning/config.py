@@ -53,8 +53,9 @@ from hexajax.schema import (
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
-from tuning import params
+from tuning import minmax, params
 from tuning.ensemble import SPLITS, Flight, SplitSpec
+from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, WEIGHT_NAMES, CostWeights
 from tuning.params import DEFAULT_FREE
 from tuning.search import METHODS, OPTIMIZERS
@@ -98,7 +99,7 @@ PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
             *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope",
-            "objective", "certify_members"}  # fmt: skip
+            "objective", "certify_members", "adversarial"}  # fmt: skip
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
 DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
@@ -140,6 +141,7 @@ class TuneConfig:
     kind: str = "tdc"  # CONTROLLERS
     envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
     certify_members: int = CERTIFY_MEMBERS
+    adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
 
     @property
     def controller(self):
@@ -292,6 +294,24 @@ def _weights(cfg, robust: bool) -> CostWeights:
     return CostWeights(**values, risk=risk, alpha=alpha, blend=blend)
 
 
+def _adversarial(cfg, spec) -> Alternation:
+    """[adversarial]: members (slots; 0 off), every (steps), starts, steps (tuning/minmax.py)."""
+    t = read_table(cfg, "adversarial")
+    d = Alternation()
+    check_keys(t, {f.name for f in dataclasses.fields(Alternation)}, "adversarial.")
+    starts = read_integer(t, "starts", "adversarial.", d.starts, 1, minmax.ROUND_STRIDE)
+    alt = Alternation(
+        members=read_integer(t, "members", "adversarial.", d.members, 0, starts),
+        every=read_integer(t, "every", "adversarial.", d.every, 1, MAX_ITERATIONS),
+        starts=starts,
+        steps=read_integer(t, "steps", "adversarial.", d.steps, 0, 100),
+    )
+    if alt.on and spec is None:
+        raise ConfigError("adversarial: the worst cases are searched inside an envelope; declare "
+                          "[envelope] (or train with sensors = \"typical\" or \"harsh\")")
+    return alt
+
+
 def _optimizer(cfg) -> OptimizerSettings:
     t = read_table(cfg, "optimizer")
     d = OptimizerSettings()
@@ -403,6 +423,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         kind=kind,
         envelope=spec,
         certify_members=read_integer(merged, "certify_members", "", CERTIFY_MEMBERS, 1, 65536),
+        adversarial=_adversarial(merged, spec),
     )
     check_memory(cfg)
     return cfg

@@ -116,13 +116,21 @@ GRADIENT_MODES = ("auto", "reverse", "forward")
 FORWARD_MAX_PARAMS = 3
 
 
-def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat):
+def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat,
+               per_member=False):  # fmt: skip
     gains = space.to_gains(z, controller.gains, jnp.asarray(vehicle.inertia))
     scenario = dataclasses.replace(scenario, sensors=space.to_sensors(z, scenario.sensors))
-    metrics = ensemble_rollout(
-        vehicle, dataclasses.replace(controller, gains=gains), scenario, keys,
-        batched=("key", "scenario"), remat=remat, smoothing=smoothing,
-    )  # fmt: skip
+    controller = dataclasses.replace(controller, gains=gains)
+    batched = ("key", "scenario")
+    if per_member:
+        # Each member flies its own copy of the gains: reverse mode then accumulates each
+        # member's gain cotangent on its own (sharded) member and sums them once, at the
+        # broadcast, instead of reducing across the members at every time step.
+        n = keys.shape[0]
+        controller = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), controller)
+        batched += ("controller",)
+    metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=batched,
+                               remat=remat, smoothing=smoothing)  # fmt: skip
     costs = member_costs(metrics, weights)
     return aggregate(costs, weights), (costs, metrics)
 
@@ -140,18 +148,19 @@ def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeight
     return np.asarray(costs), jax.tree.map(np.asarray, metrics)
 
 
-_STATIC = ("space", "weights", "smoothing", "remat")
+_STATIC = ("space", "weights", "smoothing", "remat", "per_member")
 _evaluate = jax.jit(_mean_cost, static_argnames=_STATIC)
 _reverse = jax.jit(jax.value_and_grad(_mean_cost, has_aux=True), static_argnames=_STATIC)
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _forward(z, *args, space, weights, smoothing, remat):
+def _forward(z, *args, space, weights, smoothing, remat, per_member):
     """Value and gradient by one jvp per parameter (vmapped): cheap for few parameters."""
     flat = space.flatten(z)
 
     def f(x):
-        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat)[0]
+        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat,
+                          per_member)[0]  # fmt: skip
 
     basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
     values, slopes = jax.vmap(lambda t: jax.jvp(f, (flat,), (t,)))(basis)
@@ -159,9 +168,10 @@ def _forward(z, *args, space, weights, smoothing, remat):
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _population(zs, *args, space, weights, smoothing, remat):
+def _population(zs, *args, space, weights, smoothing, remat, per_member):
     """Mean cost of each of P candidates (z leaves with a leading axis P) in one call."""
-    return jax.vmap(lambda z: _mean_cost(z, *args, space, weights, smoothing, remat)[0])(zs)
+    return jax.vmap(
+        lambda z: _mean_cost(z, *args, space, weights, smoothing, remat, per_member)[0])(zs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,13 +190,15 @@ class Objective:
     weights: CostWeights = CostWeights()
     smoothing: float = 0.0
     remat: bool = True
+    per_member: bool = False  # each member its own copy of the gains (see _mean_cost)
 
     def _args(self):
         return (self.controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys)
 
     def _static(self, smooth=True):
         return dict(space=self.space, weights=self.weights,
-                    smoothing=self.smoothing if smooth else 0.0, remat=self.remat)  # fmt: skip
+                    smoothing=self.smoothing if smooth else 0.0, remat=self.remat,
+                    per_member=self.per_member)  # fmt: skip
 
     def controller_for(self, z):
         return dataclasses.replace(

@@ -14,12 +14,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from hexajax import interrupt, rundir
 from hexajax.errors import OutputError
 from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
-from tuning import checkpoint
+from tuning import checkpoint, minmax
 from tuning.ensemble import SPLITS, build
 from tuning.objective import Objective
 from tuning.params import GainSpace
@@ -97,6 +98,7 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
 
     cfg, space = problem.cfg, problem.space
     method = make_method(problem)
+    alternation = _Alternation(problem, method) if cfg.adversarial.on else None
     rng = np.random.default_rng(cfg.seed)
     state = method.init(problem.z0, rng)
     ckpt = Path(out) / CHECKPOINT_DIR
@@ -111,6 +113,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             )
         state = saved
         rng.bit_generator.state = meta["rng"]
+        if alternation:
+            alternation.restore(meta)
     if announce:
         announce()
     if not resume:
@@ -121,6 +125,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
                     fingerprint=_fingerprint(cfg), method=method.name)  # fmt: skip
         meta["history"].append(dict(step=0, rollouts=0, train_cost=None, val_cost=val0,
                                     grad_norm=None, wall_s=0.0))  # fmt: skip
+        if alternation:
+            meta = alternation.round(meta, z0, 0, 0)
     total = n_steps(problem, method)
     per_step = method.rollouts_per_step(problem.ensembles["train"].size)
     eval_every = max(1, cfg.optimizer.eval_every * problem.ensembles["train"].size // per_step)
@@ -143,7 +149,11 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
             state, info = method.step(state, rng)
+            per_step = method.rollouts_per_step(method.objective.ensemble.size)
             step, rollouts = meta["step"] + 1, meta["rollouts"] + per_step
+            if alternation and step % cfg.adversarial.every == 0 and step < total:
+                meta = alternation.round(meta, method.current(state),
+                                         step // cfg.adversarial.every, step)  # fmt: skip
             val_cost = None
             if step % eval_every == 0 or step == total:
                 current = method.current(state)
@@ -169,6 +179,47 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
         bar.close()
     save(committed)
     return committed[0], committed[1]
+
+
+class _Alternation:
+    """The min–max rounds of a search (tuning/minmax.py): each replaces the training
+    objective's adversarial slots; the slots' rows live in ``meta["adversarial"]``."""
+
+    def __init__(self, problem: Problem, method):
+        self.problem, self.method = problem, method
+        self.base = method.objective
+        self.env = problem.cfg.envelope.envelope
+
+    def _install(self, slots):
+        p = self.problem
+        ens = minmax.training_ensemble(p.ensembles["train"], slots, p.cfg.flight.shared(),
+                                       p.vehicle, self.env, p.cfg.seed)  # fmt: skip
+        self.method.objective = dataclasses.replace(self.base, ensemble=ens)
+
+    def restore(self, meta: dict):
+        self._install(pd.DataFrame(meta["adversarial"]["slots"]))
+
+    def round(self, meta: dict, z_flat, index: int, step: int) -> dict:
+        """Search the current gains' worst cases and install them; the new meta."""
+        p, space = self.problem, self.problem.space
+        z = space.unflatten(np.asarray(z_flat))
+
+        def with_tuned_sensors(scenario):
+            return dataclasses.replace(scenario, sensors=space.to_sensors(z, scenario.sensors))
+
+        slots = minmax.search_round(self.base.controller_for(z), p.vehicle, self.env,
+                                    p.cfg.flight.shared(), p.cfg.adversarial, p.cfg.seed, index,
+                                    p.cfg.weights, adjust=with_tuned_sensors)  # fmt: skip
+        if slots is None:  # nothing controllable found: keep the slots of the last round
+            if "adversarial" not in meta:
+                raise OutputError("adversarial: the envelope has no controllable fault set")
+            return meta
+        self._install(slots)
+        record = dict(round=index, step=step, crashes=int(slots["crashed"].sum()),
+                      worst_cost=float(slots["cost"].max()))  # fmt: skip
+        rounds = meta.get("adversarial", {}).get("rounds", []) + [record]
+        slots_json = json.loads(slots.to_json(orient="records"))
+        return dict(meta, adversarial=dict(slots=slots_json, rounds=rounds))
 
 
 def _over(meta: dict, budget: float | None) -> bool:
