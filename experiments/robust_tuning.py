@@ -6,9 +6,11 @@ Each point is a `hexajax tune --sensors typical` of one controller (tdc or indi)
 envelope (typical and harsh sensing, inertia ×0.7–1.3, mass ×0.9–1.1, every single F1 and F2
 fault, wind up to moderate turbulence; tuning/envelope.py) with the objective's risk set to
 mean, cvar or blend, the CVaR tune with min–max rounds (``adversarial``: the adversary's
-worst cases join the training set, tuning/minmax.py), and the same tune with ``envelope = false`` (train and validate on typical
-sensing only, the previous default). Every point is then certified on ``--members`` fresh
-envelope draws plus the corners (seed 1: members no tune saw). Writes ``robust.csv``,
+worst cases join the training set, tuning/minmax.py), and the same tune with
+``envelope = false`` (train and validate on typical sensing only, the previous default).
+Every point is then certified on ``--members`` fresh envelope draws plus the corners (seed 1:
+members no tune saw), and searched by the adversary (``--adversary-starts``, seed 1).
+Writes ``robust.csv``,
 ``robust.md``, ``tails.png`` (the cost distribution of each point: the tail a mean hides) and
 each tune's directory into ``--out``.
 

@@ -61,9 +61,9 @@ def search_round(controller, vehicle, env, flight, alt: Alternation, seed: int, 
                  weights, adjust=None) -> pd.DataFrame | None:  # fmt: skip
     """The slots' rows of one round (ensemble AXES + ``stream``, ``cost``, ``crashed``)."""
     s = stream(round_index)
-    found = annotate(adversary.search(controller, vehicle, env, flight, alt.budget(), seed,
-                                      weights=weights, adjust=adjust, stream=s), vehicle)  # fmt: skip
-    worst = worst_cases(found, alt.members)
+    found = adversary.search(controller, vehicle, env, flight, alt.budget(), seed,
+                             weights=weights, adjust=adjust, stream=s)  # fmt: skip
+    worst = worst_cases(annotate(found, vehicle), alt.members)
     if worst is None:
         return None
     return worst[list(ensemble.AXES) + ["cost", "crashed"]].assign(stream=s)

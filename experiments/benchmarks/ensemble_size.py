@@ -55,7 +55,7 @@ def measure(members: int, rounds: int) -> dict:
             times[name].append(time.perf_counter() - start)
     median = {k: statistics.median(v) for k, v in times.items()}
     # Both forms give one gradient (to rounding): the copies only move where the sum happens.
-    (v1, g1), (v2, g2) = calls["shared"](), calls["per_member"]()
+    (_, g1), (_, g2) = calls["shared"](), calls["per_member"]()
     diff = max(float(abs(a - b).max()) for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)))
     scale = max(float(abs(a).max()) for a in jax.tree.leaves(g1))
     return dict(devices=jax.device_count(), members=members, free=problem.space.size,
