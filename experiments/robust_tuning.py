@@ -21,6 +21,7 @@ each tune's directory into ``--out``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -35,6 +36,7 @@ from tuning import adversary, certify, envelope, run
 from tuning import config as tune_config
 
 plt = plotting.plt
+IDEAL = dataclasses.replace(envelope.DEFAULT, sensors=("ideal",))
 ADVERSARIAL = {"members": 8}  # the adversarial point's [adversarial] (defaults otherwise)
 
 
@@ -66,6 +68,8 @@ def main(argv=None):
     p.add_argument("--risks", nargs="+", default=["mean", "cvar", "blend"])
     p.add_argument("--out", default="runs/robust")
     p.add_argument("--reuse", action="store_true")
+    p.add_argument("--ideal-members", type=int, default=256,
+                   help="draws of the ideal-sensing envelope flown by each point")
     p.add_argument("--adversary-starts", type=int, default=64,
                    help="the adversarial search of each point (0: none)")
     args = p.parse_args(argv)
@@ -96,6 +100,12 @@ def main(argv=None):
                                "inertia_1.15-1.3": (1.15, 9.0)}.items():  # fmt: skip
             part = ok[(ok["inertia_scale"] >= lo) & (ok["inertia_scale"] < hi)]
             row[f"{band}_crashes"] = int(part["crashed"].sum())
+        # Ideal sensing: how much of the paper's noise-free performance the robust gains keep.
+        ideal = certify.certify(controller, vehicle, IDEAL, n=args.ideal_members, seed=1,
+                                flight=flight).table  # fmt: skip
+        ideal = ideal[ideal["feasible"]]
+        row["ideal_crashes"] = int(ideal["crashed"].sum())
+        row["ideal_median_tracking"] = round(float(ideal["tracking"].median()), 2)
         if args.adversary_starts:
             found = certify.annotate(adversary.search(
                 controller, vehicle, envelope.DEFAULT, flight,
