@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from hexajax.control import KINDS, PID, TDC, OuterGains, PIDGains, TDCGains
+from hexajax import tunable
+from hexajax.control import KINDS, PID, TDC, PIDGains, TDCGains
 from hexajax.control.features import check_spec
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
@@ -26,6 +27,7 @@ from hexajax.schema import (
     SHEAR_MAX,
     check_keys,
     read_choice,
+    read_gain,
     read_integer,
     read_number,
     read_number_list,
@@ -184,42 +186,29 @@ def vehicle_only(cfg: dict) -> VehicleParams:
     return read_vehicle(cfg)
 
 
-GAIN_MAX = 1000.0  # any PID or outer-loop gain; a typing error beyond this, not a design
-# Roll/pitch TDC gains, in configs and gains files alike (beyond: a typing error, not a design).
-TDC_GAIN_BOUNDS = {"omega_n": (1e-6, 300.0), "zeta": (1e-6, 50.0), "b_hat_inv": (1e-9, 10.0),
-                   "tau": (1e-6, 1000.0)}  # fmt: skip
+def _table_keys(gains) -> dict[str, str]:
+    """{key of a [tdc]/[pid] table: gain path}: the controller's own gains and, flat, its
+    heave/yaw loops' (``climb_kp = 4``); FDI and position gains come from gains files."""
+    paths = tunable.declared(gains)
+    return {p.removeprefix("outer."): p for p in paths if "." not in p.removeprefix("outer.")}
 
 
-OUTER_KEYS = tuple(f.name for f in dataclasses.fields(OuterGains)
-                   if isinstance(getattr(OuterGains(), f.name), float))  # fmt: skip
-
-
-def _outer(t, path) -> OuterGains:
-    o = OuterGains()
-    values = {name: read_number(t, name, path, getattr(o, name), 0.0, GAIN_MAX)
-              for name in OUTER_KEYS}  # fmt: skip
-    return dataclasses.replace(o, **values)
+def _read_gains(t, path, gains, extra=()):
+    """``gains`` with each gain table ``t`` names, read within its declared valid range."""
+    keys = _table_keys(gains)
+    check_keys(t, set(keys) | set(extra), path)
+    declared = tunable.declared(gains)
+    for key, name in keys.items():
+        if key in t:
+            width = int(np.size(tunable.get(gains, name)))
+            gains = tunable.replace(gains, name, read_gain(t, key, path, declared[name], width))
+    return gains
 
 
 def _controller(cfg, kind, vehicle):
-    outer_keys = set(OUTER_KEYS)
     if kind in ("tdc", "indi"):
         t = read_table(cfg, "tdc")
-        p = TDCGains.paper(vehicle)
-        gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
-        check_keys(t, gain_keys | outer_keys | {"accel_filter", "delayed_input"}, "tdc.")
-        gains = TDCGains(
-            **{
-                name: read_numbers(
-                    t, name, "tdc.", list(getattr(p, name)), 2, *TDC_GAIN_BOUNDS[name]
-                )
-                for name in TDC_GAIN_BOUNDS
-            },
-            accel_filter_bandwidth=read_number(
-                t, "accel_filter_bandwidth", "tdc.", 40.0, 0.0, 1000.0, lo_open=True
-            ),  # fmt: skip
-            outer=_outer(t, "tdc."),
-        )
+        gains = _read_gains(t, "tdc.", TDCGains.paper(vehicle), ("accel_filter", "delayed_input"))
         indi = kind == "indi"
         accel_filter = t.get("accel_filter", indi)
         if not isinstance(accel_filter, bool):
@@ -232,19 +221,7 @@ def _controller(cfg, kind, vehicle):
                 "accel_filter = true; use controller tdc for other forms"
             )
         return TDC(gains, accel_filter=accel_filter, delayed_input=delayed)
-    t = read_table(cfg, "pid")
-    p = PIDGains.paper(vehicle)
-    check_keys(t, {"angle_gain", "rate_gain", "integral_gain"} | outer_keys, "pid.")
-    return PID(
-        PIDGains(
-            angle_gain=read_numbers(t, "angle_gain", "pid.", list(p.angle_gain), 2, 0.0, GAIN_MAX),
-            rate_gain=read_numbers(t, "rate_gain", "pid.", list(p.rate_gain), 2, 0.0, GAIN_MAX),
-            integral_gain=read_numbers(
-                t, "integral_gain", "pid.", list(p.integral_gain), 2, 0.0, GAIN_MAX
-            ),  # fmt: skip
-            outer=_outer(t, "pid."),
-        )
-    )
+    return PID(_read_gains(read_table(cfg, "pid"), "pid.", PIDGains.paper(vehicle)))
 
 
 def _faults(cfg, duration, n_rotors) -> Faults:

@@ -14,7 +14,6 @@ gains it does not name keep the base (paper) values.
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 
 import numpy as np
@@ -22,7 +21,7 @@ import numpy as np
 from hexajax import tunable
 from hexajax.control import KINDS, make
 from hexajax.errors import ConfigError
-from hexajax.schema import show
+from hexajax.schema import read_gain, show
 from hexajax.userfiles import load_json
 
 AXES = ("roll", "pitch")
@@ -69,14 +68,18 @@ def read(path, base, what: str = "--gains", vehicle=None):
     if not isinstance(table, dict):
         raise ConfigError(f"{what}: {path} has no 'tuned' table")
     known = tunable.declared(base.gains)
-    gains = base.gains
-    for name, entry in table.items():
-        name = _path(name, base)
+    gains, given = base.gains, {}
+    for key, entry in table.items():
+        name = _path(key, base)
         if name not in known:
             raise ConfigError(f"{what}: unknown gain {show(name)} for {kind}; allowed: "
                               f"{', '.join(known)}")  # fmt: skip
+        if name in given:  # two spellings of one gain: neither may silently win
+            raise ConfigError(f"{what}: {path} names the gain {name} twice ({given[name]!r} "
+                              f"and {key!r})")  # fmt: skip
+        given[name] = key
         width = int(np.size(tunable.get(base.gains, name)))
-        value = _values(entry, name, known[name].unit, width, what)
+        value = _values(entry, name, known[name], width, what)
         gains = tunable.replace(gains, name, value if width > 1 else float(value[0]))
     # Only a file that is accepted warns: a refused one is one line, the error.
     if vehicle is not None and isinstance(data.get("vehicle"), dict):
@@ -97,20 +100,10 @@ def _path(name: str, base) -> str:
     return name[len(prefix) :] if isinstance(name, str) and name.startswith(prefix) else name
 
 
-def _bounds(name: str) -> tuple[float, float, bool]:
-    """(lo, hi, lo excluded): the values a config's [tdc]/[pid] table accepts for the gain."""
-    from hexajax.config import GAIN_MAX, TDC_GAIN_BOUNDS
-
-    if name in TDC_GAIN_BOUNDS:
-        return (*TDC_GAIN_BOUNDS[name], False)
-    if name == "accel_filter_bandwidth":  # 0 would freeze the rate filter
-        return 0.0, GAIN_MAX, True
-    return 0.0, GAIN_MAX, False  # PID and heave/yaw gains: 0 switches a term off
-
-
-def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
+def _values(entry, name: str, rng: tunable.Range, width: int, what: str) -> np.ndarray:
     """[roll, pitch] (or [value]) of one gain entry: exactly those keys (plus its unit), each a
-    finite JSON number within the gain's bounds — not a string, not true/false."""
+    finite JSON number within the gain's declared valid range — not a string, not true/false."""
+    unit = rng.unit
     keys = AXES if width > 1 else ("value",)
     if not isinstance(entry, dict):
         raise ConfigError(f"{what}: {name} must be a table with {' and '.join(map(repr, keys))}, "
@@ -121,19 +114,7 @@ def _values(entry, name: str, unit: str, width: int, what: str) -> np.ndarray:
                           f"allowed: {', '.join(keys)} (and 'unit')")  # fmt: skip
     if entry.get("unit", unit) != unit:
         raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {show(entry['unit'])}")
-    lo, hi, lo_open = _bounds(name)
-    out = []
-    for key in keys:
-        v = entry.get(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f"{what}: {name}.{key} must be a number, got {show(v)}")
-        try:
-            v = float(v)
-        except OverflowError:
-            v = math.inf
-        if not (math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi):
-            low = f"> {lo}" if lo_open else f">= {lo}"
-            raise ConfigError(f"{what}: {name}.{key} must be finite, {low} and <= {hi}, got "
-                              f"{show(entry.get(key))}")  # fmt: skip
-        out.append(v)
-    return np.array(out)
+    if "value" in keys:
+        entry = {**entry, name: entry.get("value")}  # one scalar: the message names the gain
+        return np.array([read_gain(entry, name, f"{what}: ", rng, 1)])
+    return np.array([read_gain(entry, k, f"{what}: {name}.", rng, 1) for k in keys])

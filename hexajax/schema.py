@@ -47,12 +47,21 @@ def show(value, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
+def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf, lo_open=False):
     value = table.get(key, default)
     name = f"{path}{key}"
     if not isinstance(value, (list, tuple)) or len(value) != length:
         raise ConfigError(f"{name}: expected a list of {length} numbers, got {show(value)}")
-    return np.array([read_number({key: v}, key, path, None, lo, hi) for v in value])
+    return np.array([read_number({key: v}, key, path, None, lo, hi, lo_open) for v in value])
+
+
+def read_gain(table, key, path, rng, width: int, default=None):
+    """A declared gain (``hexajax.tunable.Range``) within its valid range: a float, or a list of
+    ``width`` numbers ([roll, pitch]) as an array."""
+    lo, hi = rng.valid
+    if width > 1:
+        return read_numbers(table, key, path, default, width, lo, hi, rng.valid_lo_open)
+    return read_number(table, key, path, default, lo, hi, rng.valid_lo_open)
 
 
 def read_number_list(table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1,

@@ -56,7 +56,7 @@ from hexajax.errors import ConfigError
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
 from hexajax.pytree import pytree_dataclass, static_field
-from hexajax.tunable import gain
+from hexajax.tunable import declared, gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
 N_WALK_NOISE = 4  # per block of steps: gyro bias walk (3), baro bias walk
@@ -85,20 +85,20 @@ class Sensors:
     actuator_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
     # The onboard processing's gains (tunable, hexajax.tunable); 0 switches a filter off.
     gyro_cutoff_hz: float = gain(
-        default=0.0, lo=5.0, hi=45.0, unit="Hz",
+        default=0.0, lo=5.0, hi=45.0, unit="Hz",  # valid to 1000: checked against dt
         why="gyro low-pass cutoff: below 5 Hz its lag alone destabilises the TDC; 45 Hz is the "
         "0.45/dt the biquad allows at dt = 0.01 s (clipped there at a larger dt)",
     )  # fmt: skip
-    attitude_kp: float = gain(default=0.2, lo=0.02, hi=5.0, unit="rad/s",
+    attitude_kp: float = gain(default=0.2, lo=0.02, hi=5.0, unit="rad/s", valid=(0.0, 20.0),
                               why="Mahony accelerometer (proportional) weight")  # fmt: skip
-    attitude_ki: float = gain(default=0.01, lo=1e-4, hi=0.5, unit="1/s",
+    attitude_ki: float = gain(default=0.01, lo=1e-4, hi=0.5, unit="1/s", valid=(0.0, 5.0),
                               why="Mahony integral (gyro bias) gain (k_i < k_p²/4 keeps the "
                               "loop overdamped: not enforced)")  # fmt: skip
     altitude_bandwidth: float = gain(
-        default=1.0, lo=0.1, hi=10.0, unit="rad/s",
+        default=1.0, lo=0.1, hi=10.0, unit="rad/s", valid=(0.05, 20.0),
         why="baro/accelerometer complementary filter, below the heave loop's 4 rad/s ×2.5",
     )  # fmt: skip
-    aiding_bandwidth: float = gain(default=2.0, lo=0.2, hi=20.0, unit="rad/s",
+    aiding_bandwidth: float = gain(default=2.0, lo=0.2, hi=20.0, unit="rad/s", valid=(0.0, 50.0),
                                    why="GNSS acceleration low-pass; 0 (no aiding) is not "
                                    "reachable by tuning")  # fmt: skip
     max_delay: int = static_field(default=MAX_DELAY)
@@ -153,16 +153,15 @@ PRESETS = {
 }  # fmt: skip
 PRESET_NAMES = tuple(PRESETS)  # mildest first
 
-# Config bounds of each field (lo, hi): generous physical ranges, refused outside them.
+# Config bounds of each field (lo, hi): generous physical ranges, refused outside them; the
+# tunable gains' are their declared valid ranges.
 LIMITS = {
     "truth": (0.0, 1.0), "gyro_noise": (0.0, 0.1), "gyro_bias": (0.0, 1.0),
     "gyro_walk": (0.0, 0.1), "gyro_vibration": (0.0, 2.0), "accel_noise": (0.0, 1.0),
     "accel_bias": (0.0, 5.0), "accel_vibration": (0.0, 50.0), "baro_noise": (0.0, 10.0),
     "baro_walk": (0.0, 1.0), "measurement_delay": (0, MAX_DELAY),
-    "actuator_delay": (0, MAX_DELAY), "gyro_cutoff_hz": (0.0, 1000.0),
-    "attitude_kp": (0.0, 20.0), "attitude_ki": (0.0, 5.0), "altitude_bandwidth": (0.05, 20.0),
-    "aiding_bandwidth": (0.0, 50.0),
-}  # fmt: skip
+    "actuator_delay": (0, MAX_DELAY),
+} | {path: rng.valid for path, rng in declared(Sensors()).items()}  # fmt: skip
 
 
 def sensors_table(s: Sensors | None) -> dict:

@@ -10,13 +10,19 @@ INDI form's B̂⁻¹). ``declared(gains)`` walks a gains pytree (nested dataclas
 path. The tuner (``tuning.params``) maps every free gain log-uniformly into its range, so one
 mechanism serves the TDC, PID, heave/yaw loops and the sensor processing alike. A gain's width
 (1 scalar, or 2 for [roll, pitch]) is the size of its value.
+
+Each gain also declares the values it accepts at all (``valid``, absolute units, wider than the
+tuning range): the one range every reader applies — a config's [tdc]/[pid] table, a gains file,
+a tune's [start] and the gains dataclasses' own constructors (``check_fields``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 RANGE_KEY = "tuning_range"
+GAIN_MAX = 1000.0  # the default upper limit of a gain: a typing error beyond it, not a design
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,16 +34,34 @@ class Range:
     unit: str
     per_inertia: bool = False  # lo and hi are multiples of the model's roll/pitch inertia
     why: str = ""  # where the bounds come from
+    valid: tuple[float, float] = (0.0, GAIN_MAX)  # what any input may set (absolute units)
+    valid_lo_open: bool = False  # the lower valid bound itself is refused (0 freezes a filter)
 
     def __post_init__(self):
         if not 0.0 < self.lo < self.hi:
             raise ValueError(f"tuning range needs 0 < lo < hi, got {self.lo}, {self.hi}")
+        if not self.per_inertia and not self.valid[0] <= self.lo < self.hi <= self.valid[1]:
+            raise ValueError(f"tuning range [{self.lo}, {self.hi}] must lie in the valid range "
+                             f"{self.valid}")  # fmt: skip
+
+    @property
+    def allowed(self) -> str:
+        """The valid range in words, for a one-line error: '> 0 and <= 1000'."""
+        lo, hi = self.valid
+        return f"{'>' if self.valid_lo_open else '>='} {lo:g} and <= {hi:g}"
+
+    def accepts(self, value: float) -> bool:
+        lo, hi = self.valid
+        return math.isfinite(value) and (lo < value if self.valid_lo_open else lo <= value) and (
+            value <= hi)  # fmt: skip
 
 
 def gain(*, lo: float, hi: float, unit: str, per_inertia: bool = False, why: str = "",
-         default=dataclasses.MISSING, **field_kwargs):  # fmt: skip
-    """A dataclass field that is a tunable gain (a traced pytree leaf) with its tuning range."""
-    meta = {RANGE_KEY: Range(lo, hi, unit, per_inertia, why)}
+         valid=(0.0, GAIN_MAX), valid_lo_open: bool = False, default=dataclasses.MISSING,
+         **field_kwargs):  # fmt: skip
+    """A dataclass field that is a tunable gain (a traced pytree leaf) with its tuning range
+    and the range of values it accepts at all (``valid``)."""
+    meta = {RANGE_KEY: Range(lo, hi, unit, per_inertia, why, tuple(valid), valid_lo_open)}
     return dataclasses.field(default=default, metadata=meta, **field_kwargs)
 
 
@@ -65,3 +89,22 @@ def replace(obj, path: str, value):
     if not rest:
         return dataclasses.replace(obj, **{head: value})
     return dataclasses.replace(obj, **{head: replace(getattr(obj, head), rest, value)})
+
+
+def check_fields(obj) -> None:
+    """Refuse (ValueError naming the field and its valid range) a declared gain of ``obj`` set
+    to a plain number outside its valid range; called by the gains dataclasses' constructors.
+    Arrays and traced values are left to the readers (jax rebuilds the dataclasses with tracers
+    and placeholders while it transforms them)."""
+    for f in dataclasses.fields(obj):
+        rng = f.metadata.get(RANGE_KEY)
+        value = getattr(obj, f.name, None)
+        if rng is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        try:
+            value_ok = rng.accepts(float(value))
+        except OverflowError:  # an int beyond any float
+            value_ok = False
+        if not value_ok:
+            raise ValueError(f"{type(obj).__name__}.{f.name}: must be {rng.allowed}, got "
+                             f"{value!r:.40}")  # fmt: skip

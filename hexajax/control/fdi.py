@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from hexajax import vec
 from hexajax.fusion import share
 from hexajax.pytree import pytree_dataclass
-from hexajax.tunable import gain
+from hexajax.tunable import check_fields, gain
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
 MIN_ALTITUDE = 1.0  # [m] the detector is armed above this (ground contact is no fault)
@@ -47,7 +47,10 @@ MIN_ROTORS = 4  # rotors left working, at least
 
 @pytree_dataclass
 class FDIGains:
-    threshold: float = gain(default=0.6, lo=0.2, hi=1.5, unit="-",
+    # Valid ranges: beyond them the detector never isolates (η <= 2, a reversed rotor; ρ <= 1;
+    # a 0 rad/s residual filter never moves): detection silently off, not a design.
+    threshold: float = gain(default=0.6, lo=0.2, hi=1.5, unit="-", valid=(0.0, 2.0),
+                            valid_lo_open=True,
                             why="isolate a rotor that gives this fraction of its thrust less "
                             "than commanded (1: dead, 2: reversed)")  # fmt: skip
     persistence: float = gain(
@@ -55,6 +58,7 @@ class FDIGains:
         lo=0.02,
         hi=1.0,
         unit="s",
+        valid=(0.0, 10.0),
         why="the condition must hold this long (false alarms vs delay)",
     )
     bandwidth: float = gain(
@@ -62,9 +66,11 @@ class FDIGains:
         lo=2.0,
         hi=100.0,
         unit="rad/s",
+        valid_lo_open=True,
         why="residual low-pass: below the Nyquist rate, near the motors'",
     )
-    isolation: float = gain(default=0.3, lo=0.05, hi=0.7, unit="-",
+    isolation: float = gain(default=0.3, lo=0.05, hi=0.7, unit="-", valid=(0.0, 1.0),
+                            valid_lo_open=True,
                             why="largest unexplained share of the residual; a neighbouring "
                             "rotor's column leaves 0.75")  # fmt: skip
     holdoff: float = gain(
@@ -72,9 +78,13 @@ class FDIGains:
         lo=0.05,
         hi=2.0,
         unit="s",
+        valid=(0.0, 60.0),
         why="no new isolation this long after one: the allocator's "
         "reconfiguration, seen through sensor latency, looks like a fault",
     )
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 @pytree_dataclass

@@ -19,7 +19,7 @@ from hexajax.control.fdi import FDIGains
 from hexajax.control.position import PositionGains
 from hexajax.pytree import pytree_dataclass
 from hexajax.rotation import wrap_angle
-from hexajax.tunable import gain
+from hexajax.tunable import check_fields, gain
 
 
 @pytree_dataclass
@@ -42,6 +42,9 @@ class OuterGains:
     yaw_rate_ki: float = gain(default=1.0, lo=0.05, hi=10.0, unit="1/s^2")
     position: PositionGains = dataclasses.field(default_factory=PositionGains)
     fdi: FDIGains = dataclasses.field(default_factory=FDIGains)
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 @pytree_dataclass

@@ -18,7 +18,7 @@ import math
 import jax.numpy as jnp
 
 from hexajax.pytree import pytree_dataclass
-from hexajax.tunable import gain
+from hexajax.tunable import check_fields, gain
 
 INTEGRAL_ACCEL_MAX = 2.0  # [m/s²] clamp on the integral term's contribution
 
@@ -50,6 +50,9 @@ class PositionGains:
     )
     speed_max: float = 3.0  # [m/s] flight-envelope limits: not tunable
     tilt_max_deg: float = 20.0
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 @pytree_dataclass

@@ -32,7 +32,7 @@ from hexajax.control.features import Features
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.pytree import pytree_dataclass, static_field
-from hexajax.tunable import Range, gain
+from hexajax.tunable import RANGE_KEY, check_fields, gain
 from hexajax.vehicle import VehicleParams
 
 DELAYED_INPUTS = ("command", "actuator_model")
@@ -44,25 +44,30 @@ class TDCGains:
 
     # reference-model natural frequency
     omega_n: jnp.ndarray = gain(
-        lo=0.5, hi=12.0, unit="rad/s",
+        lo=0.5, hi=12.0, unit="rad/s", valid=(1e-6, 300.0),
         why="the time-delay estimate assumes a closed loop slower than the 20 rad/s motors; "
         "with zeta = 0.25 the quick training set crashes at 18 rad/s (a cliff in the cost)",
     )  # fmt: skip
-    zeta: jnp.ndarray = gain(lo=0.2, hi=3.0, unit="-", why="reference-model damping ratio")
+    zeta: jnp.ndarray = gain(lo=0.2, hi=3.0, unit="-", valid=(1e-6, 50.0),
+                             why="reference-model damping ratio")  # fmt: skip
     b_hat_inv: jnp.ndarray = gain(
-        lo=0.1, hi=1.5, unit="kg m^2", per_inertia=True,
+        lo=0.1, hi=1.5, unit="kg m^2", per_inertia=True, valid=(1e-9, 10.0),
         why="B̂⁻¹ [× model inertia]: the command-form loop is stable for B·B̂⁻¹ < 1.95 (ideal "
         "sensing); 1.5 keeps it below that edge for a flown inertia down to 77 % of the model's",
     )  # fmt: skip
     tau: jnp.ndarray = gain(
-        lo=0.5, hi=100.0, unit="rad/s", why="command pre-filter bandwidth, well below π/dt"
+        lo=0.5, hi=100.0, unit="rad/s", valid=(1e-6, 1000.0),
+        why="command pre-filter bandwidth, well below π/dt",
     )  # fmt: skip
     accel_filter_bandwidth: float = gain(
-        default=40.0, lo=5.0, hi=200.0, unit="rad/s",
+        default=40.0, lo=5.0, hi=200.0, unit="rad/s", valid_lo_open=True,  # 0 freezes it
         why="rate filter before the finite difference (accel_filter=True only): faster than the "
         "closed loop, below the Nyquist rate π/dt = 314 rad/s at dt = 0.01 s",
     )  # fmt: skip
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
+
+    def __post_init__(self):
+        check_fields(self)
 
     @classmethod
     def paper(cls, vehicle: VehicleParams | None = None) -> TDCGains:
@@ -128,9 +133,10 @@ class TDC:
         so its B̂⁻¹ is searched to 8 Î, not to the command form's 1.5 Î."""
         if self.form != "indi":
             return {}
-        return {"b_hat_inv": Range(0.1, 8.0, "kg m^2", per_inertia=True,
-                                   why="B̂⁻¹ [× model inertia], INDI form: stable below 11.5 "
-                                   "(ideal sensing), 2.5 (typical)")}  # fmt: skip
+        declared = TDCGains.__dataclass_fields__["b_hat_inv"].metadata[RANGE_KEY]
+        return {"b_hat_inv": dataclasses.replace(
+            declared, hi=8.0, why="B̂⁻¹ [× model inertia], INDI form: stable below 11.5 (ideal "
+            "sensing), 2.5 (typical)")}  # fmt: skip
 
     @property
     def unused_gains(self) -> tuple[str, ...]:
