@@ -129,12 +129,13 @@ def _with_gains(cfg, path):
 
 def _reproduce(args) -> int:
     from hexajax import gains_file
-    from hexajax.config import build
+    from hexajax.config import build, vehicle_table
     from hexajax.control import TDC
     from hexajax.reproduce import reproduce, verdict
 
-    build({}, duration=args.duration)  # the same duration rules as simulate (whole steps)
     vehicle = _config_vehicle(args)
+    # simulate's rules on the paper flight of this vehicle: whole steps, motor lag, gyro cutoff
+    build({"vehicle": vehicle_table(vehicle)}, duration=args.duration, sensors=args.sensors)
     out = _out(args, "reproduce")
     rundir.check_out(out, force=args.force, inputs=_inputs(args))
     tdc = None
@@ -161,6 +162,7 @@ def _certify(args) -> int:
     from hexajax.ensemble import Flight
     from hexajax.schema import check_keys, read_table
     from hexajax.userfiles import load_json
+    from hexajax.validity import check_flight
     from tuning import adversary, certify, envelope
 
     _check_seed(args.seed)
@@ -179,9 +181,6 @@ def _certify(args) -> int:
         raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of 0.01 s, got "
                           f"{args.duration:g}")  # fmt: skip
     flight = Flight(duration=args.duration, manoeuvre=args.manoeuvre)
-    from hexajax.config import check_resolved
-
-    check_resolved(vehicle, flight.dt)  # the same step rule as every other command
     table = {}
     if args.envelope:
         doc = load(args.envelope)
@@ -191,6 +190,8 @@ def _certify(args) -> int:
     env = spec_env.envelope
     if args.sensors:
         env = dataclasses.replace(env, sensors=(args.sensors,))
+    check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} (its gyro_cutoff_hz)": n
+                                      for n in env.sensors})  # fmt: skip
     thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
                                     rms_deg=args.rms_deg)  # fmt: skip
     for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),

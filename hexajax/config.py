@@ -37,6 +37,11 @@ from hexajax.schema import (
     turbulence_level,
 )
 from hexajax.userfiles import load_toml
+from hexajax.validity import (  # noqa: F401 (check_resolved, MOTOR_LAG_STEP_MAX: re-exported)
+    MOTOR_LAG_STEP_MAX,
+    check_flight,
+    check_resolved,
+)
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
@@ -142,20 +147,6 @@ def read_vehicle(cfg) -> VehicleParams:
     if not isinstance(drag, bool):
         raise ConfigError(f"vehicle.drag: expected true or false, got {show(drag)}")
     return v if drag else v.without_drag()
-
-
-MOTOR_LAG_STEP_MAX = 2.5  # motor_bandwidth × dt: RK4 is stable on the motor lag below ≈ 2.78
-
-
-def check_resolved(vehicle: VehicleParams, dt: float, path: str = "") -> None:
-    """Refuse a motor lag faster than the integration step resolves (it would diverge); with the
-    optional asymmetric or quadratic motor terms, the fastest rate over the speed range."""
-    rate = float(vehicle.max_motor_rate())
-    product = rate * dt
-    if product > MOTOR_LAG_STEP_MAX:
-        raise ConfigError(f"vehicle.motor_bandwidth: the motor's fastest rate {rate:g} 1/s × "
-                          f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
-                          f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)")  # fmt: skip
 
 
 def vehicle_table(v: VehicleParams) -> dict:
@@ -336,16 +327,7 @@ def _flown(cfg) -> dict:
                 inertia_scale=inertia)
 
 
-def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz") -> None:
-    """A gyro low-pass the control rate can run (0.45 × 1/dt), or one ConfigError."""
-    from hexajax.sensors import NYQUIST_FRACTION
-
-    if cutoff > NYQUIST_FRACTION / dt:
-        raise ConfigError(f"{path}: at most {NYQUIST_FRACTION / dt:g} Hz ({NYQUIST_FRACTION} × "
-                          f"the {1 / dt:g} Hz control rate), got {cutoff:g}")  # fmt: skip
-
-
-def read_sensors(cfg: dict, dt: float):
+def read_sensors(cfg: dict):
     """``sensors = "typical"``, or a ``[sensors]`` table: ``preset`` plus any field of
     ``hexajax.sensors.Sensors`` to override. None: the controllers read the true state."""
     from hexajax import sensors
@@ -370,7 +352,6 @@ def read_sensors(cfg: dict, dt: float):
         raise ConfigError("sensors: the ideal preset hands the controllers the true state, so "
                           "only latency overrides act on it; set sensors.preset to typical or "
                           "harsh")  # fmt: skip
-    check_cutoff(changes.get("gyro_cutoff_hz", sensors.Sensors.preset(name).gyro_cutoff_hz), dt)
     return dataclasses.replace(sensors.Sensors.preset(name), **changes)
 
 
@@ -385,7 +366,6 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}, got {dur}")
     kind, features = check_spec(controller or cfg.get("controller", "tdc"))
     vehicle = read_vehicle(cfg)
-    check_resolved(vehicle, dt)
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
@@ -396,7 +376,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     if sensors is not None:
         cfg = {**cfg, "sensors": sensors}
     scenario = Scenario(
-        sensors=read_sensors(cfg, dt),
+        sensors=read_sensors(cfg),
         commands=_commands(cfg, dur),
         faults=faults,
         wind=_wind(cfg),
@@ -406,6 +386,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         dt=dt,
         **_flown(cfg),
     )
+    check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors})
     seed = read_integer(cfg, "seed", "", 0, 0)
     realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
                    if "realisation" in cfg else None)  # fmt: skip

@@ -29,15 +29,16 @@ def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=Fa
     name = f"{path}{key}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{name}: expected a number, got {show(value)}")
+    given = value
     try:
         value = float(value)
-    except OverflowError:
-        raise ConfigError(f"{name}: {show(value)} is too large") from None
+    except OverflowError:  # an integer beyond any float: out of every range
+        value = math.inf
     too_low = value <= lo if lo_open else value < lo
     if not math.isfinite(value) or too_low or value > hi:
         bound = f"> {lo}" if lo_open else f">= {lo}"
         allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
-        raise ConfigError(f"{name}: must be {allowed}, got {show(value)}")
+        raise ConfigError(f"{name}: must be {allowed}, got {show(given)}")
     return value
 
 

@@ -253,12 +253,12 @@ CASES = {
     ),  # fmt: skip
     "gains-true": Case(
         ("simulate", "--gains", "g.json"),
-        "omega_n.roll must be a number",
+        "omega_n.roll: expected a number",
         {"g.json": _gains({"omega_n": {"roll": True, "pitch": 1.0}})},
     ),  # fmt: skip
     "gains-string": Case(
         ("simulate", "--gains", "g.json"),
-        "must be a number",
+        "zeta.roll: expected a number",
         {"g.json": _gains({"zeta": {"roll": "2.5", "pitch": 1.0}})},
     ),  # fmt: skip
     "gains-unknown-axis": Case(
@@ -273,7 +273,7 @@ CASES = {
     ),
     "gains-huge": Case(
         ("simulate", "--gains", "g.json"),
-        "tau.roll must be finite, >= 1e-06 and <= 1000.0",
+        "tau.roll: must be >= 1e-06 and <= 1000.0",
         {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
     ),  # fmt: skip
     "gains-unknown-kind": Case(
@@ -475,12 +475,12 @@ CASES = {
     # --- found by an independent hostile review (second round) --------------------------------
     "gains-omega-1e30": Case(
         ("simulate", "--gains", "g.json"),
-        "omega_n.roll must be finite, >= 1e-06 and <= 300.0",
+        "omega_n.roll: must be >= 1e-06 and <= 300.0",
         {"g.json": _gains({"omega_n": {"roll": 1e30, "pitch": 1e30}})},
     ),
     "gains-filter-zero": Case(
         ("simulate", "--controller", "indi", "--gains", "g.json"),
-        "accel_filter_bandwidth.value must be finite, > 0.0",
+        "accel_filter_bandwidth: must be > 0.0",
         {
             "g.json": json.dumps(
                 {"controller": "indi", "tuned": {"accel_filter_bandwidth": {"value": 0}}}
@@ -489,7 +489,7 @@ CASES = {
     ),  # fmt: skip
     "gains-b-hat-tiny": Case(
         ("simulate", "--gains", "g.json"),
-        "b_hat_inv.roll must be",
+        "b_hat_inv.roll: must be",
         {"g.json": _gains({"b_hat_inv": {"roll": 1e-300, "pitch": 1}})},
     ),
     "config-fifo": Case(

@@ -33,7 +33,7 @@ import dataclasses
 import numpy as np
 
 from hexajax import fault_sets, tunable
-from hexajax.config import check_resolved, read_vehicle, vehicle_table
+from hexajax.config import read_vehicle, vehicle_table
 from hexajax.control import KINDS, make
 from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
@@ -51,6 +51,7 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
+from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
 from tuning import params
@@ -358,7 +359,6 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         raise ConfigError(f"free: repeated gain names in {free}")
     free = canonical
     flight = _flight(merged)
-    check_resolved(vehicle, flight.dt, "flight.")
     sensors = read_choice(merged, "sensors", "", "ideal", PRESET_NAMES)
     spec = _envelope(cfg or {}, merged, sensors, flight, vehicle.n_rotors)
     if spec is not None:
@@ -371,6 +371,8 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
             if split.size > MAX_MEMBERS:
                 raise ConfigError(f"envelope.{s}: {split.size:,} members with the corners; at "
                                   f"most {MAX_MEMBERS:,} per split")  # fmt: skip
+    check_flight(vehicle, flight.dt, {f"{s}.sensors: {n} (its gyro_cutoff_hz)": n
+                                      for s in SPLITS for n in splits[s].sensors}, "flight.")
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]

@@ -33,7 +33,7 @@ import math
 from pathlib import Path
 
 from hexajax import fault_sets, memory
-from hexajax.config import check_resolved, read_vehicle, vehicle_table
+from hexajax.config import read_vehicle, vehicle_table
 from hexajax.errors import ConfigError
 from hexajax.schema import (
     GUST_MAX,
@@ -50,6 +50,7 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import read_presets
+from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 
 AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale",
@@ -194,7 +195,6 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
     dt = read_number(merged, "dt", "", 0.01, 1e-3, 0.05)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}")
-    check_resolved(vehicle, dt)
     spacing = read_number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
     faults = _faults(axes, n_rotors)
     onsets = _values(axes, "onsets", 0.0, duration, [2.0])
@@ -230,6 +230,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
         vehicle=vehicle,
         base_dir=Path(base_dir or Path.cwd()).resolve(),
     )
+    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors})
     _check_size(cfg)
     return cfg
 
