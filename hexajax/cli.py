@@ -158,7 +158,7 @@ def _certify(args) -> int:
     from hexajax import gains_file
     from hexajax.config import vehicle_table
     from hexajax.control import make
-    from hexajax.control.features import check_spec
+    from hexajax.control.features import canonical, check_spec
     from hexajax.ensemble import Flight
     from hexajax.schema import check_keys, read_table
     from hexajax.userfiles import load_json
@@ -171,8 +171,7 @@ def _certify(args) -> int:
     if spec is None and args.gains:
         data = load_json(args.gains, "--gains")
         spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
-    spec = spec or "tdc"
-    check_spec(spec, "--controller")
+    spec = canonical(*check_spec(spec or "tdc", "--controller"))  # reports name one spelling
     controller = make(spec, vehicle=vehicle)
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)

@@ -35,6 +35,7 @@ import numpy as np
 from hexajax import fault_sets, tunable
 from hexajax.config import read_vehicle, vehicle_table
 from hexajax.control import KINDS, make
+from hexajax.control.features import canonical as canonical_spec
 from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
 from hexajax.schema import (
@@ -340,7 +341,8 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     vehicle = read_vehicle(merged)
     method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     kind = merged.get("controller", "tdc")
-    base_kind, _ = check_spec(kind)
+    base_kind, features = check_spec(kind)
+    kind = canonical_spec(base_kind, features)  # what reports and gains.json name (raw keeps kind)
     base = make(kind, vehicle=vehicle)
     allowed = ", ".join(params.catalogue(base))
     free = merged.get("free", list(DEFAULT_FREE if base_kind != "pid" else PID_FREE))

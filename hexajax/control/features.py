@@ -8,7 +8,9 @@ A controller spec names the attitude law and its features, ``KIND[+FEATURE...]``
     tdc+fdi       FDI (hexajax.control.fdi) + the fault-aware constrained allocator
     pid+fdi+hold  ... and position hold (hexajax.control.position)
 
-``fdi`` implies ``wls`` (the clipping allocator cannot take a rotor out).
+``fdi`` implies ``wls`` (the clipping allocator cannot take a rotor out). Specs that name one
+controller (``tdc+hold+fdi``, ``tdc+wls+fdi+hold``) have one canonical form, ``tdc+fdi+hold``
+(``canonical``): what tables, reports and gains files call it.
 """
 
 from __future__ import annotations
@@ -64,6 +66,11 @@ def parse(spec: str) -> tuple[str, Features]:
         raise ValueError(f"feature {twice[0]!r} given twice in {spec!r}")
     wls = "wls" in extras or "fdi" in extras
     return kind, Features("wls" if wls else "clip", "fdi" in extras, "hold" in extras)
+
+
+def canonical(kind: str, features: Features) -> str:
+    """The one spelling of a controller: its kind, then fdi (or wls), then hold."""
+    return kind + features.suffix
 
 
 def check_spec(spec, key: str = "controller") -> tuple[str, Features]:

@@ -121,9 +121,26 @@ class SweepConfig:
         return min(self.sample, self.product_size) if self.sample else self.product_size
 
 
+def _distinct(key, given, values) -> tuple:
+    """``values`` (parsed from the list ``given``) if no two are one value ("off" and "calm",
+    2 and 2.0 would fly every case twice)."""
+    for i, v in enumerate(values):
+        if v in values[:i]:
+            first = given[values.index(v)]
+            same = "is listed twice" if first == given[i] else f"and {show(given[i])} are one value"
+            raise ConfigError(f"axes.{key}: {show(first)} {same} ({v:g}); list each once")
+    return tuple(values)
+
+
 def _values(table, key, lo, hi, default):
     values = read_list(table, key, "axes.", default, " of numbers")
-    return tuple(read_number({key: v}, key, "axes.", None, lo, hi) for v in values)
+    return _distinct(key, values, [read_number({key: v}, key, "axes.", None, lo, hi)
+                                   for v in values])  # fmt: skip
+
+
+def _turbulence(table):
+    given = read_list(table, "turbulence", "axes.", ["light"])
+    return _distinct("turbulence", given, list(turbulence_levels(given, "axes.")))
 
 
 def _faults(table, n_rotors):
@@ -141,23 +158,25 @@ def _faults(table, n_rotors):
 
 def _controllers(table, base_dir: Path):
     from hexajax import gains_file
-    from hexajax.control.features import FEATURES, parse
+    from hexajax.control.features import FEATURES, canonical, parse
 
     kinds = gains_file.KINDS
     allowed = (f"{', '.join(kinds)}, each with optional +{' +'.join(FEATURES)} (e.g. tdc+fdi), "
                "or SPEC:FILE (a gains.json of that controller)")  # fmt: skip
     value = read_list(table, "controllers", "", ["tdc"], f" of {allowed}", 16)
-    out = []
+    out, given = [], {}
     for entry in value:
         spec, _, file = entry.partition(":") if isinstance(entry, str) else ("", "", "")
         try:
-            kind, _ = parse(spec)
+            kind, features = parse(spec)
         except ValueError as e:
             raise ConfigError(f"controllers: {e}") from None
         if kind not in kinds or (":" in entry and not file):
             raise ConfigError(f"controllers: unknown {show(entry)}; allowed: {allowed}")
+        spec = canonical(kind, features)  # tdc+hold+fdi and tdc+wls+fdi+hold: tdc+fdi+hold
         if not file:
-            out.append(Controller(entry, spec))
+            out.append(Controller(spec, spec))
+            given.setdefault(spec, entry)
             continue
         try:
             path = Path(file).expanduser()
@@ -169,9 +188,13 @@ def _controllers(table, base_dir: Path):
         # a tune's RUN/gains.json is named by its run, a batch's RUN/gains/NAME.json by variant
         label = path.stem if path.parent.name == "gains" else (path.parent.name or path.stem)
         out.append(Controller(f"{spec}-{label}", spec, str(path)))
+        given.setdefault(out[-1].name, entry)
     names = [c.name for c in out]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"controllers: repeated entries in {value}")
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        first, second = given[twice], value[len(names) - 1 - names[::-1].index(twice)]
+        same = "is listed twice" if first == second else f"and {show(second)} are one controller"
+        raise ConfigError(f"controllers: {show(first)} {same} ({twice}); list each once")
     return tuple(out)
 
 
@@ -219,7 +242,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
         controllers=_controllers(merged, base_dir or Path.cwd()),
         faults=faults,
         onsets=onsets,
-        turbulence=turbulence_levels(read_list(axes, "turbulence", "axes.", ["light"]), "axes."),
+        turbulence=_turbulence(axes),
         gust=_values(axes, "gust", 0.0, GUST_MAX, [0.0]),
         shear=_values(axes, "shear", 0.0, SHEAR_MAX, [0.0]),
         seeds=read_integer(axes, "seeds", "axes.", 1, 1, MAX_SEEDS),
