@@ -16,7 +16,7 @@ import warnings
 from pathlib import Path
 
 # Only light modules here: the console script installs its signal handlers before jax loads.
-from hexajax import compile_cache, interrupt, rundir
+from hexajax import compile_cache, interrupt, notices, rundir
 from hexajax.errors import ConfigError
 from hexajax.userfiles import load_toml as load
 
@@ -69,7 +69,7 @@ def _simulate(args) -> int:
             f"{_label(cfg.controller)}, {cfg.scenario.duration:g} s flight, "
             f"dt = {cfg.scenario.dt:g} s"
         )
-        print(f"hexajax simulate: {what} (compiling...)", file=sys.stderr, flush=True)
+        _announce(args, f"hexajax simulate: {what} (compiling...)")
         traj = simulate(
             cfg.vehicle, cfg.controller, cfg.scenario, cfg.key(),
             integrator=cfg.integrator, decimation=cfg.decimation,
@@ -141,8 +141,7 @@ def _reproduce(args) -> int:
     tdc = None
     if args.gains:
         tdc = gains_file.read(args.gains, TDC.paper(vehicle), "--gains", vehicle=vehicle)
-    print(f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)", file=sys.stderr,
-          flush=True)  # fmt: skip
+    _announce(args, f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)")
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
                      vehicle=vehicle, inputs=_inputs(args),
                      sensors=args.sensors or "ideal")  # fmt: skip
@@ -209,10 +208,9 @@ def _certify(args) -> int:
     out = _out(args, "certify")
     total = args.members + len(envelope.corners(env))
     with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
-        print(f"hexajax certify: {spec} over {total} envelope members ({args.members} drawn + "
-              f"corners), {flight.duration:g} s flights, manoeuvre {flight.manoeuvre} "
-              "(compiling...)", file=sys.stderr,
-              flush=True)  # fmt: skip
+        _announce(args, f"hexajax certify: {spec} over {total} envelope members ({args.members} "
+                  f"drawn + corners), {flight.duration:g} s flights, manoeuvre "
+                  f"{flight.manoeuvre} (compiling...)")  # fmt: skip
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, desc="certify", unit="member", disable=args.no_progress,
@@ -261,13 +259,9 @@ def _tune_batch(args, cfg, path, out) -> int:
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
 
     def announce():
-        print(
-            f"hexajax tune --batch: {len(rows)} variants, controller {cfg.kind}, preset "
-            f"{cfg.preset}, {cfg.splits['train'].size} training members each, "
-            f"{cfg.flight.duration:g} s flights (compiling...)",
-            file=sys.stderr,
-            flush=True,
-        )
+        _announce(args, f"hexajax tune --batch: {len(rows)} variants, controller {cfg.kind}, "
+                  f"preset {cfg.preset}, {cfg.splits['train'].size} training members each, "
+                  f"{cfg.flight.duration:g} s flights (compiling...)")  # fmt: skip
 
     try:
         summary = batch.tune_batch(cfg, rows, vehicles, out, resume=args.resume,
@@ -280,6 +274,13 @@ def _tune_batch(args, cfg, path, out) -> int:
           f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
           "(gains.parquet, gains/, REPORT.md)")  # fmt: skip
     return 0
+
+
+def _announce(args, line: str) -> None:
+    """The input is checked and compiling starts: the held notices (hexajax.notices), then
+    ``line``."""
+    args.notices.release()
+    print(line, file=sys.stderr, flush=True)
 
 
 def _label(controller) -> str:
@@ -351,8 +352,7 @@ def _tune(args) -> int:
     )
 
     def announce():
-        print(f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)",
-              file=sys.stderr, flush=True)  # fmt: skip
+        _announce(args, f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)")
 
     try:
         summary = tune(cfg, out, resume=args.resume, force=args.force,
@@ -408,9 +408,9 @@ def _sweep(args) -> int:
                      inputs=_inputs(args) + gains)  # fmt: skip
     if args.resume:
         runner.check_resumable(out, cfg)
-    print(f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of {cfg.duration:g} s, "
-          f"controllers {', '.join(c.name for c in cfg.controllers)} (compiling...)",
-          file=sys.stderr, flush=True)  # fmt: skip
+    _announce(args, f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of "
+              f"{cfg.duration:g} s, controllers {', '.join(c.name for c in cfg.controllers)} "
+              "(compiling...)")  # fmt: skip
     try:
         info = sweep(cfg, out, resume=args.resume, force=args.force,
                      progress=not args.no_progress)  # fmt: skip
@@ -648,6 +648,13 @@ def main(argv=None) -> int:
     """Run one command; bad input is one line on stderr and exit status 2. Ctrl-C and SIGTERM
     stop at the next safe point with exit status 128 + signal (130, 143)."""
     args = parser().parse_args(argv)
+    args.notices = notices.Notices(lambda message: print(
+        f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr))  # fmt: skip
+    with args.notices.capturing("matplotlib"):  # its config-directory warning, at import
+        return _run(args)
+
+
+def _run(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; chosen here, not at import (notebooks plot inline)
@@ -655,10 +662,9 @@ def main(argv=None) -> int:
 
     def show(message, *_, **__):
         if compile_cache.is_damage_warning(message):  # jax's, several lines: one of ours
-            if not damaged:
-                print(f"hexajax {args.command}: warning: a damaged compilation cache entry in "
-                      f"{cache} was ignored; compiling afresh and storing it again",
-                      file=sys.stderr)  # fmt: skip
+            if not damaged:  # held like any notice: a bad input's error comes alone
+                args.notices.add(f"a damaged compilation cache entry in {cache} was ignored; "
+                                 "compiling afresh and storing it again")  # fmt: skip
             damaged.append(message)
             if cache is not None:  # now, before jax writes the fresh compile (it keeps a file)
                 try:
@@ -666,7 +672,7 @@ def main(argv=None) -> int:
                 except OSError:  # a cache we cannot clean is not an error of the run
                     pass
             return
-        print(f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr)
+        args.notices.add(str(message))  # after the input is checked, or never
 
     with interrupt.handle_signals(), warnings.catch_warnings():
         warnings.simplefilter("always", UserWarning)  # ours: each is one line worth reading
@@ -675,7 +681,9 @@ def main(argv=None) -> int:
             interrupt.check()  # a signal while starting up
             if not getattr(args, "no_cache", True) and not getattr(args, "list_gains", False):
                 cache = compile_cache.enable()
-            return args.run(args)
+            code = args.run(args)
+            args.notices.release()  # a command that compiled nothing (acai, --list-gains)
+            return code
         except ConfigError as e:
             print(f"hexajax {args.command}: error: {_one_line(e)}", file=sys.stderr)
             return 2

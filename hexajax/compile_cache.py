@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def enable() -> Path | None:
                       "compiling without it", stacklevel=2)  # fmt: skip
         return None
     existing = next(p for p in (path, *path.parents) if p.exists())
-    if not (existing.is_dir() and os.access(existing, os.W_OK | os.X_OK)):
+    if not (existing.is_dir() and _writable(existing)):
         warnings.warn(f"compilation cache {path}: not writable; compiling without it",
                       stacklevel=2)  # fmt: skip
         return None
@@ -61,6 +62,16 @@ def enable() -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def _writable(directory: Path) -> bool:
+    """Whether a directory can be created in ``directory`` — tried, not inferred from its
+    permission bits (root passes ``os.access`` on /proc, where nothing can be created)."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".hexajax-probe-", dir=directory))
+    except OSError:
+        return False
+    return True
 
 
 def is_damage_warning(message) -> bool:

@@ -101,6 +101,7 @@ def check_out(out, force: bool = False, resume: bool = False, resumable: bool = 
         if not out.is_dir():
             raise OutputError(f"--out: {out} exists and is not a directory")
         if resume:
+            check_not_in_use(out)  # now, not after the command announced its compile
             return out
         if not force:
             if not is_hexajax_dir(out):  # --force could not replace it either
@@ -195,19 +196,36 @@ def fresh(out, force: bool = False, command: str = "", inputs=()) -> Path:
     return out
 
 
+def _take(fd, out) -> None:
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise OutputError(f"--out: {out} is in use by another hexajax process; wait for it "
+                          "to finish or stop it first") from None  # fmt: skip
+
+
+def check_not_in_use(out) -> None:
+    """Refuse a run directory another process holds (``lock``), without creating anything: the
+    lock itself, taken later, is what decides a race."""
+    try:
+        fd = os.open(Path(out) / LOCK, os.O_RDWR)
+    except OSError:  # never locked (or not ours to open): nothing to check
+        return
+    try:
+        _take(fd, out)
+    finally:
+        os.close(fd)  # releases the probe's lock
+
+
 @contextlib.contextmanager
 def lock(out):
     """Hold an exclusive lock on the run directory ``out`` (released when the process ends,
     however it ends)."""
-    import fcntl
-
     fd = os.open(Path(out) / LOCK, os.O_CREAT | os.O_RDWR, 0o666)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OutputError(f"--out: {out} is in use by another hexajax process; wait for it "
-                              "to finish or stop it first") from None  # fmt: skip
+        _take(fd, out)
         yield
     finally:
         os.close(fd)
