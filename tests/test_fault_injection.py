@@ -54,6 +54,7 @@ class Case:
     files: dict = dataclasses.field(default_factory=dict)  # name -> text, bytes or None (dir)
     status: int = 2
     needs_non_root: bool = False  # permission checks that root bypasses
+    env: dict = dataclasses.field(default_factory=dict)  # environment variables of the case
 
 
 FIFO = ("fifo",)  # a named pipe: reading it would block forever
@@ -565,6 +566,120 @@ CASES = {
     "sweep-manifest-missing": Case(
         ("sweep", "--out", "s", "--resume"), "sweep.json missing", {"s": None}
     ),  # fmt: skip
+    # --- issue 23: declared ranges at every reader (#1) ---------------------------------------
+    "gains-fdi-threshold-1000": Case(
+        ("simulate", "--controller", "tdc+fdi", "--gains", "g.json"),
+        "outer.fdi.threshold: must be > 0.0 and <= 2.0, got 1000",
+        {"g.json": _gains({"outer.fdi.threshold": {"value": 1000}})},
+    ),
+    "gains-fdi-bandwidth-zero": Case(
+        ("simulate", "--controller", "tdc+fdi", "--gains", "g.json"),
+        "outer.fdi.bandwidth: must be > 0",
+        {"g.json": _gains({"outer.fdi.bandwidth": {"value": 0}})},
+    ),
+    "gains-fdi-isolation-zero": Case(
+        ("sweep", "--config", "x.toml"),
+        "outer.fdi.isolation: must be > 0.0 and <= 1.0",
+        {"x.toml": 'controllers = ["tdc+fdi:g.json"]',
+         "g.json": _gains({"outer.fdi.isolation": {"value": 0}})},
+    ),  # fmt: skip
+    "gains-position-negative": Case(
+        ("certify", "--controller", "tdc+hold", "--gains", "g.json"),
+        "outer.position.kp: must be >= 0",
+        {"g.json": _gains({"outer.position.kp": {"value": -1}})},
+    ),
+    "config-outer-gain-huge": Case(
+        ("simulate", "--config", "x.toml"),
+        "tdc.climb_kp: must be >= 0.0 and <= 1000.0",
+        {"x.toml": "[tdc]\nclimb_kp = 5000.0"},
+    ),
+    "config-sensor-gain-range": Case(
+        ("simulate", "--config", "x.toml"),
+        "sensors.attitude_kp: must be >= 0.0 and <= 20.0",
+        {"x.toml": '[sensors]\npreset = "typical"\nattitude_kp = 50.0'},
+    ),
+    "batch-row-motor-lag": Case(
+        ("tune", "--batch", "v.csv"),
+        "--batch: row 1 (fast): vehicle.motor_bandwidth",
+        {"v.csv": "name,motor_bandwidth\nfast,1000\n"},
+    ),
+    # --- issue 23: what makes a flight invalid, in every command (#2) -------------------------
+    "sweep-cutoff-for-dt": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.sensors: typical (its gyro_cutoff_hz): at most 9 Hz",
+        {"x.toml": 'dt = 0.05\n[axes]\nsensors = ["typical"]'},
+    ),
+    "tune-cutoff-for-dt": Case(
+        ("tune", "--config", "x.toml"),
+        "train.sensors: typical (its gyro_cutoff_hz): at most 9 Hz",
+        {"x.toml": 'sensors = "typical"\n[flight]\ndt = 0.05'},
+    ),
+    "batch-cutoff-for-dt": Case(
+        ("tune", "--batch", "v.csv", "--config", "x.toml"),
+        "train.sensors: typical (its gyro_cutoff_hz)",
+        {"v.csv": "mass\n1.5\n", "x.toml": 'sensors = "typical"\n[flight]\ndt = 0.05'},
+    ),
+    "reproduce-motor-lag": Case(
+        ("reproduce", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    "certify-motor-lag": Case(
+        ("certify", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    "sweep-motor-lag": Case(
+        ("sweep", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    # --- issue 23: one controller, one spelling (#3) ------------------------------------------
+    "sweep-controller-feature-order": Case(
+        ("sweep", "--config", "x.toml"),
+        "'tdc+fdi+hold' and 'tdc+hold+fdi' are one controller (tdc+fdi+hold)",
+        {"x.toml": 'controllers = ["tdc+fdi+hold", "tdc+hold+fdi"]'},
+    ),
+    "sweep-controller-implied-wls": Case(
+        ("sweep", "--config", "x.toml"),
+        "'tdc+fdi' and 'tdc+fdi+wls' are one controller (tdc+fdi)",
+        {"x.toml": 'controllers = ["tdc+fdi", "tdc+fdi+wls"]'},
+    ),
+    "sweep-turbulence-alias": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.turbulence: 'calm' and 'off' are one value",
+        {"x.toml": '[axes]\nturbulence = ["calm", "off"]'},
+    ),
+    "sweep-onsets-twice": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.onsets: 2 is listed twice",
+        {"x.toml": "[axes]\nonsets = [2, 2.0]"},
+    ),
+    "gains-two-spellings": Case(
+        ("simulate", "--gains", "g.json"),
+        "names the gain omega_n twice ('omega_n' and 'tdc.omega_n')",
+        {"g.json": _gains({"omega_n": {"roll": 1, "pitch": 1},
+                           "tdc.omega_n": {"roll": 2, "pitch": 2}})},
+    ),  # fmt: skip
+    # --- issue 23: one bad input, one line: environment notices wait for the input (#5) -------
+    "cache-dir-under-file": Case(
+        ("simulate", "--config", "x.toml"),
+        "duration: must be > 0",
+        {"x.toml": "duration = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": f"{USER_FILE}/cache"},
+    ),
+    "cache-dir-unknown-user": Case(
+        ("sweep", "--config", "x.toml"),
+        "duration: must be >= 1",
+        {"x.toml": "duration = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": "~nosuchuser0/cache"},
+    ),
+    "xdg-cache-under-file": Case(
+        ("tune", "--config", "x.toml"),
+        "seed: must be an integer",
+        {"x.toml": "seed = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": "", "XDG_CACHE_HOME": USER_FILE},
+    ),
 }
 
 
@@ -600,6 +715,8 @@ def test_fault_injection_case(name, tmp_path, capsys, monkeypatch):
     d.mkdir()
     _lay_out(case, d)
     monkeypatch.chdir(d)
+    for key, value in case.env.items():
+        monkeypatch.setenv(key, value)
     before = _snapshot(d)
     try:
         code = main([a.format(d=d) for a in case.argv])
