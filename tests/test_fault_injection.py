@@ -1016,3 +1016,35 @@ def test_waypoints_refuse_empty_and_mismatched_schedules():
         hj.CommandSchedule.waypoints([1.0, 0.5], [(0, 0), (1, 1)])
     ok = hj.CommandSchedule.waypoints([0.0, 2.0], [(0, 0), (3, 4)])
     assert np.asarray(ok.values).shape == (2, 6)
+
+
+def test_second_resume_is_refused_before_it_announces_a_compile(tmp_path, capsys):
+    from hexajax import rundir
+
+    out = rundir.fresh(tmp_path / "run", command="sweep")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
+         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(["sweep", "--out", str(out), "--resume", "--no-progress"]) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "in use by another hexajax process" in err, err
+
+
+def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
+    # matplotlib warns while it is imported (not in this process, where it is loaded already)
+    (tmp_path / USER_FILE).write_text("my work\n")
+    (tmp_path / "x.toml").write_text("duration = -1\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", MPLCONFIGDIR=str(tmp_path / USER_FILE / "mpl"),
+               HEXAJAX_NO_CACHE="", HEXAJAX_CACHE_DIR=str(tmp_path / USER_FILE / "c"))  # fmt: skip
+    argv = [sys.executable, "-m", "hexajax.cli", "simulate", "--config", "x.toml"]
+    proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == ("hexajax simulate: error: duration: must be > 0.0 and <= "
+                                   "3600.0, got -1"), proc.stderr  # fmt: skip

@@ -79,3 +79,64 @@ def test_gains_files_of_every_controller_round_trip(kind, tmp_path):
     assert gains_file.form_of(flown) == kind
     for name in tunable.declared(tuned):
         np.testing.assert_allclose(tunable.get(flown.gains, name), tunable.get(tuned, name))
+
+
+def test_every_gain_declares_a_valid_range_around_its_tuning_range():
+    from hexajax.control import OuterGains
+
+    for obj in (*[c.gains for c in KINDS.values()], OuterGains(), Sensors()):
+        for name, rng in tunable.declared(obj).items():
+            lo, hi = rng.valid
+            assert lo <= rng.lo < rng.hi <= hi or rng.per_inertia, name
+            value = np.asarray(tunable.get(obj, name), dtype=float)
+            if not (isinstance(obj, Sensors) or rng.per_inertia):  # paper values accepted
+                assert all(rng.accepts(float(v)) for v in value.ravel()), name
+
+
+@pytest.mark.parametrize("make, field", [
+    (lambda: __import__("hexajax").control.FDIGains(threshold=1000.0), "FDIGains.threshold"),
+    (lambda: __import__("hexajax").control.FDIGains(bandwidth=0.0), "FDIGains.bandwidth"),
+    (lambda: __import__("hexajax").control.FDIGains(isolation=0), "FDIGains.isolation"),
+    (lambda: __import__("hexajax").control.OuterGains(climb_kp=-1.0), "OuterGains.climb_kp"),
+    (lambda: __import__("hexajax").control.PositionGains(kp=1e400), "PositionGains.kp"),
+])  # fmt: skip
+def test_gains_constructors_refuse_values_outside_the_declared_range(make, field):
+    with pytest.raises(ValueError, match=field):
+        make()
+
+
+def test_constructors_leave_arrays_and_traced_values_to_the_readers():
+    import jax
+
+    from hexajax.control import FDIGains
+    from hexajax.rollout import stack
+
+    both = stack([FDIGains(), FDIGains(threshold=1.2)])  # arrays: not re-checked
+    assert np.asarray(both.threshold).shape == (2,)
+    doubled = jax.jit(lambda g: jax.tree.map(lambda x: 10.0 * x, g))(FDIGains())
+    assert float(doubled.threshold) == 6.0  # traced, then rebuilt: no check on the way
+
+
+def test_gains_file_refuses_two_spellings_and_out_of_range_fdi(tmp_path):
+    from hexajax.control import make
+    from hexajax.errors import ConfigError
+
+    path = tmp_path / "g.json"
+    base = make("tdc+fdi", vehicle=V)
+    two = {"omega_n": {"roll": 1, "pitch": 1}, "tdc.omega_n": {"roll": 2, "pitch": 2}}
+    path.write_text(json.dumps({"controller": "tdc", "tuned": two}))
+    with pytest.raises(ConfigError, match="names the gain omega_n twice"):
+        gains_file.read(path, base)
+    path.write_text(json.dumps({"controller": "tdc",
+                                "tuned": {"outer.fdi.threshold": {"value": 2.5}}}))  # fmt: skip
+    with pytest.raises(ConfigError, match=r"outer.fdi.threshold: must be > 0.0 and <= 2.0"):
+        gains_file.read(path, base)
+
+
+def test_specs_of_one_controller_have_one_canonical_form():
+    from hexajax.control.features import canonical, check_spec
+
+    for spec in ("tdc+hold+fdi", "tdc+fdi+hold", "tdc+wls+fdi+hold", "tdc+hold+wls+fdi"):
+        assert canonical(*check_spec(spec)) == "tdc+fdi+hold"
+    assert canonical(*check_spec("pid+wls")) == "pid+wls"
+    assert config.build(dict(TINY), controller="tdc+fdi+wls").kind == "tdc+fdi"
