@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from hexajax.control import KINDS, PID, TDC, OuterGains, PIDGains, TDCGains
+from hexajax import tunable
+from hexajax.control import KINDS, PID, TDC, PIDGains, TDCGains
 from hexajax.control.features import check_spec
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
@@ -26,6 +27,7 @@ from hexajax.schema import (
     SHEAR_MAX,
     check_keys,
     read_choice,
+    read_gain,
     read_integer,
     read_number,
     read_number_list,
@@ -35,6 +37,11 @@ from hexajax.schema import (
     turbulence_level,
 )
 from hexajax.userfiles import load_toml
+from hexajax.validity import (  # noqa: F401 (check_resolved, MOTOR_LAG_STEP_MAX: re-exported)
+    MOTOR_LAG_STEP_MAX,
+    check_flight,
+    check_resolved,
+)
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
@@ -142,20 +149,6 @@ def read_vehicle(cfg) -> VehicleParams:
     return v if drag else v.without_drag()
 
 
-MOTOR_LAG_STEP_MAX = 2.5  # motor_bandwidth × dt: RK4 is stable on the motor lag below ≈ 2.78
-
-
-def check_resolved(vehicle: VehicleParams, dt: float, path: str = "") -> None:
-    """Refuse a motor lag faster than the integration step resolves (it would diverge); with the
-    optional asymmetric or quadratic motor terms, the fastest rate over the speed range."""
-    rate = float(vehicle.max_motor_rate())
-    product = rate * dt
-    if product > MOTOR_LAG_STEP_MAX:
-        raise ConfigError(f"vehicle.motor_bandwidth: the motor's fastest rate {rate:g} 1/s × "
-                          f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
-                          f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)")  # fmt: skip
-
-
 def vehicle_table(v: VehicleParams) -> dict:
     """The complete ``[vehicle]`` table of ``v`` (``read_vehicle`` of it gives ``v`` back), as
     recorded in gains.json, metrics.json and a run's config.json."""
@@ -184,42 +177,29 @@ def vehicle_only(cfg: dict) -> VehicleParams:
     return read_vehicle(cfg)
 
 
-GAIN_MAX = 1000.0  # any PID or outer-loop gain; a typing error beyond this, not a design
-# Roll/pitch TDC gains, in configs and gains files alike (beyond: a typing error, not a design).
-TDC_GAIN_BOUNDS = {"omega_n": (1e-6, 300.0), "zeta": (1e-6, 50.0), "b_hat_inv": (1e-9, 10.0),
-                   "tau": (1e-6, 1000.0)}  # fmt: skip
+def _table_keys(gains) -> dict[str, str]:
+    """{key of a [tdc]/[pid] table: gain path}: the controller's own gains and, flat, its
+    heave/yaw loops' (``climb_kp = 4``); FDI and position gains come from gains files."""
+    paths = tunable.declared(gains)
+    return {p.removeprefix("outer."): p for p in paths if "." not in p.removeprefix("outer.")}
 
 
-OUTER_KEYS = tuple(f.name for f in dataclasses.fields(OuterGains)
-                   if isinstance(getattr(OuterGains(), f.name), float))  # fmt: skip
-
-
-def _outer(t, path) -> OuterGains:
-    o = OuterGains()
-    values = {name: read_number(t, name, path, getattr(o, name), 0.0, GAIN_MAX)
-              for name in OUTER_KEYS}  # fmt: skip
-    return dataclasses.replace(o, **values)
+def _read_gains(t, path, gains, extra=()):
+    """``gains`` with each gain table ``t`` names, read within its declared valid range."""
+    keys = _table_keys(gains)
+    check_keys(t, set(keys) | set(extra), path)
+    declared = tunable.declared(gains)
+    for key, name in keys.items():
+        if key in t:
+            width = int(np.size(tunable.get(gains, name)))
+            gains = tunable.replace(gains, name, read_gain(t, key, path, declared[name], width))
+    return gains
 
 
 def _controller(cfg, kind, vehicle):
-    outer_keys = set(OUTER_KEYS)
     if kind in ("tdc", "indi"):
         t = read_table(cfg, "tdc")
-        p = TDCGains.paper(vehicle)
-        gain_keys = {"omega_n", "zeta", "b_hat_inv", "tau", "accel_filter_bandwidth"}
-        check_keys(t, gain_keys | outer_keys | {"accel_filter", "delayed_input"}, "tdc.")
-        gains = TDCGains(
-            **{
-                name: read_numbers(
-                    t, name, "tdc.", list(getattr(p, name)), 2, *TDC_GAIN_BOUNDS[name]
-                )
-                for name in TDC_GAIN_BOUNDS
-            },
-            accel_filter_bandwidth=read_number(
-                t, "accel_filter_bandwidth", "tdc.", 40.0, 0.0, 1000.0, lo_open=True
-            ),  # fmt: skip
-            outer=_outer(t, "tdc."),
-        )
+        gains = _read_gains(t, "tdc.", TDCGains.paper(vehicle), ("accel_filter", "delayed_input"))
         indi = kind == "indi"
         accel_filter = t.get("accel_filter", indi)
         if not isinstance(accel_filter, bool):
@@ -232,19 +212,7 @@ def _controller(cfg, kind, vehicle):
                 "accel_filter = true; use controller tdc for other forms"
             )
         return TDC(gains, accel_filter=accel_filter, delayed_input=delayed)
-    t = read_table(cfg, "pid")
-    p = PIDGains.paper(vehicle)
-    check_keys(t, {"angle_gain", "rate_gain", "integral_gain"} | outer_keys, "pid.")
-    return PID(
-        PIDGains(
-            angle_gain=read_numbers(t, "angle_gain", "pid.", list(p.angle_gain), 2, 0.0, GAIN_MAX),
-            rate_gain=read_numbers(t, "rate_gain", "pid.", list(p.rate_gain), 2, 0.0, GAIN_MAX),
-            integral_gain=read_numbers(
-                t, "integral_gain", "pid.", list(p.integral_gain), 2, 0.0, GAIN_MAX
-            ),  # fmt: skip
-            outer=_outer(t, "pid."),
-        )
-    )
+    return PID(_read_gains(read_table(cfg, "pid"), "pid.", PIDGains.paper(vehicle)))
 
 
 def _faults(cfg, duration, n_rotors) -> Faults:
@@ -359,16 +327,7 @@ def _flown(cfg) -> dict:
                 inertia_scale=inertia)
 
 
-def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz") -> None:
-    """A gyro low-pass the control rate can run (0.45 × 1/dt), or one ConfigError."""
-    from hexajax.sensors import NYQUIST_FRACTION
-
-    if cutoff > NYQUIST_FRACTION / dt:
-        raise ConfigError(f"{path}: at most {NYQUIST_FRACTION / dt:g} Hz ({NYQUIST_FRACTION} × "
-                          f"the {1 / dt:g} Hz control rate), got {cutoff:g}")  # fmt: skip
-
-
-def read_sensors(cfg: dict, dt: float):
+def read_sensors(cfg: dict):
     """``sensors = "typical"``, or a ``[sensors]`` table: ``preset`` plus any field of
     ``hexajax.sensors.Sensors`` to override. None: the controllers read the true state."""
     from hexajax import sensors
@@ -393,7 +352,6 @@ def read_sensors(cfg: dict, dt: float):
         raise ConfigError("sensors: the ideal preset hands the controllers the true state, so "
                           "only latency overrides act on it; set sensors.preset to typical or "
                           "harsh")  # fmt: skip
-    check_cutoff(changes.get("gyro_cutoff_hz", sensors.Sensors.preset(name).gyro_cutoff_hz), dt)
     return dataclasses.replace(sensors.Sensors.preset(name), **changes)
 
 
@@ -408,7 +366,6 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}, got {dur}")
     kind, features = check_spec(controller or cfg.get("controller", "tdc"))
     vehicle = read_vehicle(cfg)
-    check_resolved(vehicle, dt)
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
@@ -419,7 +376,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     if sensors is not None:
         cfg = {**cfg, "sensors": sensors}
     scenario = Scenario(
-        sensors=read_sensors(cfg, dt),
+        sensors=read_sensors(cfg),
         commands=_commands(cfg, dur),
         faults=faults,
         wind=_wind(cfg),
@@ -429,6 +386,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         dt=dt,
         **_flown(cfg),
     )
+    check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors})
     seed = read_integer(cfg, "seed", "", 0, 0)
     realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
                    if "realisation" in cfg else None)  # fmt: skip

@@ -29,15 +29,16 @@ def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=Fa
     name = f"{path}{key}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{name}: expected a number, got {show(value)}")
+    given = value
     try:
         value = float(value)
-    except OverflowError:
-        raise ConfigError(f"{name}: {show(value)} is too large") from None
+    except OverflowError:  # an integer beyond any float: out of every range
+        value = math.inf
     too_low = value <= lo if lo_open else value < lo
     if not math.isfinite(value) or too_low or value > hi:
         bound = f"> {lo}" if lo_open else f">= {lo}"
         allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
-        raise ConfigError(f"{name}: must be {allowed}, got {show(value)}")
+        raise ConfigError(f"{name}: must be {allowed}, got {show(given)}")
     return value
 
 
@@ -47,12 +48,21 @@ def show(value, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf):
+def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf, lo_open=False):
     value = table.get(key, default)
     name = f"{path}{key}"
     if not isinstance(value, (list, tuple)) or len(value) != length:
         raise ConfigError(f"{name}: expected a list of {length} numbers, got {show(value)}")
-    return np.array([read_number({key: v}, key, path, None, lo, hi) for v in value])
+    return np.array([read_number({key: v}, key, path, None, lo, hi, lo_open) for v in value])
+
+
+def read_gain(table, key, path, rng, width: int, default=None):
+    """A declared gain (``hexajax.tunable.Range``) within its valid range: a float, or a list of
+    ``width`` numbers ([roll, pitch]) as an array."""
+    lo, hi = rng.valid
+    if width > 1:
+        return read_numbers(table, key, path, default, width, lo, hi, rng.valid_lo_open)
+    return read_number(table, key, path, default, lo, hi, rng.valid_lo_open)
 
 
 def read_number_list(table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1,

@@ -54,6 +54,7 @@ class Case:
     files: dict = dataclasses.field(default_factory=dict)  # name -> text, bytes or None (dir)
     status: int = 2
     needs_non_root: bool = False  # permission checks that root bypasses
+    env: dict = dataclasses.field(default_factory=dict)  # environment variables of the case
 
 
 FIFO = ("fifo",)  # a named pipe: reading it would block forever
@@ -253,12 +254,12 @@ CASES = {
     ),  # fmt: skip
     "gains-true": Case(
         ("simulate", "--gains", "g.json"),
-        "omega_n.roll must be a number",
+        "omega_n.roll: expected a number",
         {"g.json": _gains({"omega_n": {"roll": True, "pitch": 1.0}})},
     ),  # fmt: skip
     "gains-string": Case(
         ("simulate", "--gains", "g.json"),
-        "must be a number",
+        "zeta.roll: expected a number",
         {"g.json": _gains({"zeta": {"roll": "2.5", "pitch": 1.0}})},
     ),  # fmt: skip
     "gains-unknown-axis": Case(
@@ -273,7 +274,7 @@ CASES = {
     ),
     "gains-huge": Case(
         ("simulate", "--gains", "g.json"),
-        "tau.roll must be finite, >= 1e-06 and <= 1000.0",
+        "tau.roll: must be >= 1e-06 and <= 1000.0",
         {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
     ),  # fmt: skip
     "gains-unknown-kind": Case(
@@ -475,12 +476,12 @@ CASES = {
     # --- found by an independent hostile review (second round) --------------------------------
     "gains-omega-1e30": Case(
         ("simulate", "--gains", "g.json"),
-        "omega_n.roll must be finite, >= 1e-06 and <= 300.0",
+        "omega_n.roll: must be >= 1e-06 and <= 300.0",
         {"g.json": _gains({"omega_n": {"roll": 1e30, "pitch": 1e30}})},
     ),
     "gains-filter-zero": Case(
         ("simulate", "--controller", "indi", "--gains", "g.json"),
-        "accel_filter_bandwidth.value must be finite, > 0.0",
+        "accel_filter_bandwidth: must be > 0.0",
         {
             "g.json": json.dumps(
                 {"controller": "indi", "tuned": {"accel_filter_bandwidth": {"value": 0}}}
@@ -489,7 +490,7 @@ CASES = {
     ),  # fmt: skip
     "gains-b-hat-tiny": Case(
         ("simulate", "--gains", "g.json"),
-        "b_hat_inv.roll must be",
+        "b_hat_inv.roll: must be",
         {"g.json": _gains({"b_hat_inv": {"roll": 1e-300, "pitch": 1}})},
     ),
     "config-fifo": Case(
@@ -565,6 +566,120 @@ CASES = {
     "sweep-manifest-missing": Case(
         ("sweep", "--out", "s", "--resume"), "sweep.json missing", {"s": None}
     ),  # fmt: skip
+    # --- issue 23: declared ranges at every reader (#1) ---------------------------------------
+    "gains-fdi-threshold-1000": Case(
+        ("simulate", "--controller", "tdc+fdi", "--gains", "g.json"),
+        "outer.fdi.threshold: must be > 0.0 and <= 2.0, got 1000",
+        {"g.json": _gains({"outer.fdi.threshold": {"value": 1000}})},
+    ),
+    "gains-fdi-bandwidth-zero": Case(
+        ("simulate", "--controller", "tdc+fdi", "--gains", "g.json"),
+        "outer.fdi.bandwidth: must be > 0",
+        {"g.json": _gains({"outer.fdi.bandwidth": {"value": 0}})},
+    ),
+    "gains-fdi-isolation-zero": Case(
+        ("sweep", "--config", "x.toml"),
+        "outer.fdi.isolation: must be > 0.0 and <= 1.0",
+        {"x.toml": 'controllers = ["tdc+fdi:g.json"]',
+         "g.json": _gains({"outer.fdi.isolation": {"value": 0}})},
+    ),  # fmt: skip
+    "gains-position-negative": Case(
+        ("certify", "--controller", "tdc+hold", "--gains", "g.json"),
+        "outer.position.kp: must be >= 0",
+        {"g.json": _gains({"outer.position.kp": {"value": -1}})},
+    ),
+    "config-outer-gain-huge": Case(
+        ("simulate", "--config", "x.toml"),
+        "tdc.climb_kp: must be >= 0.0 and <= 1000.0",
+        {"x.toml": "[tdc]\nclimb_kp = 5000.0"},
+    ),
+    "config-sensor-gain-range": Case(
+        ("simulate", "--config", "x.toml"),
+        "sensors.attitude_kp: must be >= 0.0 and <= 20.0",
+        {"x.toml": '[sensors]\npreset = "typical"\nattitude_kp = 50.0'},
+    ),
+    "batch-row-motor-lag": Case(
+        ("tune", "--batch", "v.csv"),
+        "--batch: row 1 (fast): vehicle.motor_bandwidth",
+        {"v.csv": "name,motor_bandwidth\nfast,1000\n"},
+    ),
+    # --- issue 23: what makes a flight invalid, in every command (#2) -------------------------
+    "sweep-cutoff-for-dt": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.sensors: typical (its gyro_cutoff_hz): at most 9 Hz",
+        {"x.toml": 'dt = 0.05\n[axes]\nsensors = ["typical"]'},
+    ),
+    "tune-cutoff-for-dt": Case(
+        ("tune", "--config", "x.toml"),
+        "train.sensors: typical (its gyro_cutoff_hz): at most 9 Hz",
+        {"x.toml": 'sensors = "typical"\n[flight]\ndt = 0.05'},
+    ),
+    "batch-cutoff-for-dt": Case(
+        ("tune", "--batch", "v.csv", "--config", "x.toml"),
+        "train.sensors: typical (its gyro_cutoff_hz)",
+        {"v.csv": "mass\n1.5\n", "x.toml": 'sensors = "typical"\n[flight]\ndt = 0.05'},
+    ),
+    "reproduce-motor-lag": Case(
+        ("reproduce", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    "certify-motor-lag": Case(
+        ("certify", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    "sweep-motor-lag": Case(
+        ("sweep", "--config", "x.toml"),
+        "cannot resolve the motor",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
+    ),
+    # --- issue 23: one controller, one spelling (#3) ------------------------------------------
+    "sweep-controller-feature-order": Case(
+        ("sweep", "--config", "x.toml"),
+        "'tdc+fdi+hold' and 'tdc+hold+fdi' are one controller (tdc+fdi+hold)",
+        {"x.toml": 'controllers = ["tdc+fdi+hold", "tdc+hold+fdi"]'},
+    ),
+    "sweep-controller-implied-wls": Case(
+        ("sweep", "--config", "x.toml"),
+        "'tdc+fdi' and 'tdc+fdi+wls' are one controller (tdc+fdi)",
+        {"x.toml": 'controllers = ["tdc+fdi", "tdc+fdi+wls"]'},
+    ),
+    "sweep-turbulence-alias": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.turbulence: 'calm' and 'off' are one value",
+        {"x.toml": '[axes]\nturbulence = ["calm", "off"]'},
+    ),
+    "sweep-onsets-twice": Case(
+        ("sweep", "--config", "x.toml"),
+        "axes.onsets: 2 is listed twice",
+        {"x.toml": "[axes]\nonsets = [2, 2.0]"},
+    ),
+    "gains-two-spellings": Case(
+        ("simulate", "--gains", "g.json"),
+        "names the gain omega_n twice ('omega_n' and 'tdc.omega_n')",
+        {"g.json": _gains({"omega_n": {"roll": 1, "pitch": 1},
+                           "tdc.omega_n": {"roll": 2, "pitch": 2}})},
+    ),  # fmt: skip
+    # --- issue 23: one bad input, one line: environment notices wait for the input (#5) -------
+    "cache-dir-under-file": Case(
+        ("simulate", "--config", "x.toml"),
+        "duration: must be > 0",
+        {"x.toml": "duration = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": f"{USER_FILE}/cache"},
+    ),
+    "cache-dir-unknown-user": Case(
+        ("sweep", "--config", "x.toml"),
+        "duration: must be >= 1",
+        {"x.toml": "duration = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": "~nosuchuser0/cache"},
+    ),
+    "xdg-cache-under-file": Case(
+        ("tune", "--config", "x.toml"),
+        "seed: must be an integer",
+        {"x.toml": "seed = -1"},
+        env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": "", "XDG_CACHE_HOME": USER_FILE},
+    ),
 }
 
 
@@ -600,6 +715,8 @@ def test_fault_injection_case(name, tmp_path, capsys, monkeypatch):
     d.mkdir()
     _lay_out(case, d)
     monkeypatch.chdir(d)
+    for key, value in case.env.items():
+        monkeypatch.setenv(key, value)
     before = _snapshot(d)
     try:
         code = main([a.format(d=d) for a in case.argv])
@@ -899,3 +1016,35 @@ def test_waypoints_refuse_empty_and_mismatched_schedules():
         hj.CommandSchedule.waypoints([1.0, 0.5], [(0, 0), (1, 1)])
     ok = hj.CommandSchedule.waypoints([0.0, 2.0], [(0, 0), (3, 4)])
     assert np.asarray(ok.values).shape == (2, 6)
+
+
+def test_second_resume_is_refused_before_it_announces_a_compile(tmp_path, capsys):
+    from hexajax import rundir
+
+    out = rundir.fresh(tmp_path / "run", command="sweep")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
+         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(["sweep", "--out", str(out), "--resume", "--no-progress"]) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "in use by another hexajax process" in err, err
+
+
+def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
+    # matplotlib warns while it is imported (not in this process, where it is loaded already)
+    (tmp_path / USER_FILE).write_text("my work\n")
+    (tmp_path / "x.toml").write_text("duration = -1\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", MPLCONFIGDIR=str(tmp_path / USER_FILE / "mpl"),
+               HEXAJAX_NO_CACHE="", HEXAJAX_CACHE_DIR=str(tmp_path / USER_FILE / "c"))  # fmt: skip
+    argv = [sys.executable, "-m", "hexajax.cli", "simulate", "--config", "x.toml"]
+    proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == ("hexajax simulate: error: duration: must be > 0.0 and <= "
+                                   "3600.0, got -1"), proc.stderr  # fmt: skip
