@@ -588,6 +588,21 @@ CASES = {
         "outer.position.kp: must be >= 0",
         {"g.json": _gains({"outer.position.kp": {"value": -1}})},
     ),
+    "tune-start-fdi-threshold": Case(
+        ("tune", "--config", "x.toml"),
+        "start.outer.fdi.threshold: must be > 0.0 and <= 2.0",
+        {"x.toml": 'controller = "tdc+fdi"\n[start]\n"outer.fdi.threshold" = 1000'},
+    ),
+    "tune-start-sensor-gain": Case(
+        ("tune", "--config", "x.toml"),
+        "start.sensors.gyro_cutoff_hz: must be >= 0.0 and <= 1000.0",
+        {"x.toml": 'sensors = "typical"\n[start]\n"sensors.gyro_cutoff_hz" = 5000'},
+    ),
+    "tune-adversarial-without-envelope": Case(
+        ("tune", "--config", "x.toml"),
+        "adversarial: the worst cases are searched inside an envelope",
+        {"x.toml": "[adversarial]\nmembers = 4"},
+    ),
     "config-outer-gain-huge": Case(
         ("simulate", "--config", "x.toml"),
         "tdc.climb_kp: must be >= 0.0 and <= 1000.0",

@@ -43,6 +43,7 @@ from hexajax.schema import (
     apply_preset,
     check_keys,
     read_choice,
+    read_gain,
     read_integer,
     read_list,
     read_number,
@@ -254,6 +255,7 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
             raise ConfigError(f"start: {given[name]!r} and {key!r} name the same gain {name}")
         given[name] = key
     space = params.GainSpace.for_controller(base, vehicle, list(known))
+    declared = tunable.declared(gains)
     sensors = {}
     for name in known:
         key = given.get(name)
@@ -261,15 +263,15 @@ def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]
             default = float(getattr(preset, name.split(".", 1)[1]))
             if name in free and key is None:
                 default = float(params.inside(default, *space.bounds(name)))
-            value = read_number(t, key, "start.", default, 0.0) if key else default
+            field = name.split(".", 1)[1]
+            value = (read_gain(t, key, "start.", tunable.declared(preset)[field], 1) if key
+                     else default)  # fmt: skip
             sensors[name] = value
             continue
         path = params.gain_path(name)
         default = np.asarray(tunable.get(gains, path), dtype=float)
-        if key is not None:
-            n = int(default.size)
-            value = (read_numbers(t, key, "start.", list(default), n, lo=1e-9) if n > 1
-                     else read_number(t, key, "start.", float(default), 1e-9))  # fmt: skip
+        if key is not None:  # within the gain's declared valid range (hexajax.tunable)
+            value = read_gain(t, key, "start.", declared[path], int(default.size))
         elif name in free:
             value = params.inside(default, *space.bounds(name))
         else:
