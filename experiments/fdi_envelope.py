@@ -4,10 +4,13 @@ search of the detector's gains.
 
 Members are draws of the default envelope (tuning/envelope.py: typical and harsh sensing,
 inertia ×0.7–1.3, mass ×0.9–1.1, wind up to moderate turbulence) with the fault sets widened by
-``none`` (the healthy vehicle: where a false isolation costs most). The attitude gains stay the
-controller's defaults; only ``outer.fdi.*`` move. The detector's latch has no gradient, so the
-search is CMA-ES (tuning/cmaes.py) in the bounded log-coordinates of the tuning gain space over
-``--train`` draws (seed 0); the result is judged on ``--members`` fresh draws (seed 1).
+``none`` (the healthy vehicle: where a false isolation costs most). The attitude gains are those
+a noise-aware tune starts from (``attitude_gains``: the TDC's B̂⁻¹ scaled into the stable range
+of harsh sensing, since the paper's B̂⁻¹ = Î diverges with sensor latency and a detector judged
+on diverging flights is judged on nothing); only ``outer.fdi.*`` move. The detector's latch
+has no gradient, so the search is CMA-ES (tuning/cmaes.py) in the bounded log-coordinates of
+the tuning gain space over ``--train`` draws (seed 0); the result is judged on ``--members``
+fresh draws (seed 1).
 
 Score of a gain set (lower is better), per flight:
 
@@ -18,7 +21,7 @@ Score of a gain set (lower is better), per flight:
 Prints one JSON line per spec and phase; writes ``fdi.csv`` and ``fdi.md`` into ``--out``.
 
     python experiments/fdi_envelope.py [--specs tdc+fdi indi+fdi] [--train 128]
-        [--members 512] [--generations 8] [--out runs/fdi]
+        [--members 512] [--generations 8] [--out runs/fdi] [--evaluate SETS.json]
 """
 
 from __future__ import annotations
@@ -37,12 +40,23 @@ from hexajax.vehicle import VehicleParams
 from tuning import envelope
 from tuning.certify import CERTIFY_STREAM, CHUNK
 from tuning.cmaes import CMAES
+from tuning.config import STABLE_START
 from tuning.objective import evaluate_members
 from tuning.params import GainSpace
 
 FREE = ("outer.fdi.threshold", "outer.fdi.persistence", "outer.fdi.bandwidth",
         "outer.fdi.isolation", "outer.fdi.holdoff")  # fmt: skip
 WEIGHTS = {"false_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
+
+
+def attitude_gains(spec: str, vehicle):
+    """The controller of ``spec`` with the attitude gains a noise-aware tune starts from."""
+    base = make(spec, vehicle=vehicle)
+    if base.kind == "tdc" and base.form == "tdc":
+        scale = STABLE_START["harsh"]
+        gains = dataclasses.replace(base.gains, b_hat_inv=np.asarray(base.gains.b_hat_inv) * scale)
+        base = dataclasses.replace(base, gains=gains)
+    return base
 
 
 def _envelope() -> envelope.Envelope:
@@ -68,6 +82,7 @@ def flights(controller, vehicle, ensembles) -> pd.DataFrame:
             "dead": dead,
             "missed": np.asarray(m.fdi_missed),
             "delay": np.where(dead, np.asarray(m.fdi_delay_s), np.nan),
+            "crashed": np.asarray(m.crashed),
         }))  # fmt: skip
     return pd.concat(parts, ignore_index=True)
 
@@ -82,13 +97,14 @@ def judge(frame: pd.DataFrame) -> dict:
     # No dead rotor found at all scores as a 5 s delay: the search must not stop detecting.
     out["score"] = sum(w * (out[k] if np.isfinite(out[k]) else 5.0) for k, w in WEIGHTS.items())
     out["flights"] = len(frame)
+    out["crash_share"] = float(frame["crashed"].mean())
     return out
 
 
 def search(spec: str, vehicle, train, generations: int):
     """CMA-ES over the detector's gains of ``spec`` from its defaults; (controller of x, x0,
     best x, the start's and the best's training record)."""
-    base = make(spec, vehicle=vehicle)
+    base = attitude_gains(spec, vehicle)
     space = GainSpace.for_controller(base, vehicle, FREE)
 
     def controller(x):
@@ -120,6 +136,8 @@ def main(argv=None):
     p.add_argument("--members", type=int, default=512)
     p.add_argument("--generations", type=int, default=8)
     p.add_argument("--out", default="runs/fdi")
+    p.add_argument("--evaluate", help="JSON {name: {threshold: ..., ...}}: judge these detector "
+                   "gain sets on every spec instead of searching")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -129,6 +147,21 @@ def main(argv=None):
     train = _ensembles(env, args.train, 0, flight, vehicle)
     test = _ensembles(env, args.members, 1, flight, vehicle)
     results = []
+    if args.evaluate:
+        sets = json.loads(Path(args.evaluate).read_text())
+        for spec in args.specs:
+            base = attitude_gains(spec, vehicle)
+            for name, values in sets.items():
+                fdi = dataclasses.replace(base.gains.outer.fdi, **values)
+                outer = dataclasses.replace(base.gains.outer, fdi=fdi)
+                c = dataclasses.replace(base, gains=dataclasses.replace(base.gains, outer=outer))
+                frame = flights(c, vehicle, test)
+                row = dict(spec=spec, gains=name, **judge(frame), **values)
+                row.update({f"false_{k}": float(g["false"].mean())
+                            for k, g in frame.groupby("sensors")})  # fmt: skip
+                results.append(row)
+                print(json.dumps(row), flush=True)
+        args.specs = []
     for spec in args.specs:
         controller, space, x0, best_x, start, best = search(spec, vehicle, train,
                                                             args.generations)  # fmt: skip
