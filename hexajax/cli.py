@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime as _dt
+import functools
 import os
 import sys
 import time
@@ -172,8 +173,10 @@ def _certify(args) -> int:
         spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
     spec = canonical(*check_spec(spec or "tdc", "--controller"))  # reports name one spelling
     controller = make(spec, vehicle=vehicle)
+    sensor_gains = {}
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
+        sensor_gains = gains_file.sensor_gains(args.gains)  # tuned sensor gains fly as tuned
     steps = args.duration * 100
     if not 2.0 <= args.duration <= 120.0 or abs(steps - round(steps)) > 1e-6:
         raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of 0.01 s, got "
@@ -228,12 +231,15 @@ def _certify(args) -> int:
             budget = adversary.Budget(starts=args.adversarial_starts, steps=args.adversarial_steps)
             cert = certify.certify(controller, vehicle, env, n=args.members, seed=args.seed or 0,
                                    flight=flight, thresholds=thresholds, fdi="+fdi" in spec,
-                                   progress=progress, adversarial=budget)  # fmt: skip
+                                   progress=progress, adversarial=budget,
+                                   adjust=functools.partial(gains_file.with_sensor_gains,
+                                                            gains=sensor_gains))  # fmt: skip
         finally:
             bar.close()
         title = f"{spec} gains of {args.gains}" if args.gains else f"the paper's {spec} gains"
         certify.write(cert, tmp, title=title, flight=flight, vehicle_table=vehicle_table(vehicle),
-                      seed=args.seed or 0, spec=spec, env=env)  # fmt: skip
+                      seed=args.seed or 0, spec=spec, env=env,
+                      sensor_gains=sensor_gains)  # fmt: skip
         interrupt.check()
     print(cert.line())
     print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")

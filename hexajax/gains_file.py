@@ -93,6 +93,40 @@ def read(path, base, what: str = "--gains", vehicle=None):
     return dataclasses.replace(base, gains=gains)
 
 
+def sensor_gains(path, what: str = "--gains") -> dict:
+    """{Sensors field: value} of a gains.json's tuned sensor gains (``sensors.tuned``, written
+    by a tune with free ``sensors.*`` gains; {} if none), each within its declared range."""
+    from hexajax.sensors import Sensors
+
+    data = load_json(path, what)
+    block = data.get("sensors") if isinstance(data, dict) else None
+    if block is None:
+        return {}
+    table = block.get("tuned") if isinstance(block, dict) else None
+    if not isinstance(table, dict):
+        raise ConfigError(f"{what}: {path}: sensors must be a table with a 'tuned' table")
+    known = tunable.declared(Sensors.preset("typical"))
+    out = {}
+    for key in table:
+        if key not in known:
+            raise ConfigError(f"{what}: {path}: unknown sensor gain {show(key)}; allowed: "
+                              f"{', '.join(known)}")  # fmt: skip
+        out[key] = float(read_gain(table, key, f"{what}: sensors.", known[key], 1))
+    return out
+
+
+def with_sensor_gains(scenario, gains: dict):
+    """A (member-stacked) scenario whose sensors fly ``gains`` {field: value} (ideal members
+    read the true state whatever the gains; no sensor model: unchanged)."""
+    sensors = scenario.sensors
+    if sensors is None or not gains:
+        return scenario
+    shape = np.shape(sensors.truth)
+    for key, value in gains.items():
+        sensors = tunable.replace(sensors, key, np.full(shape, value))
+    return dataclasses.replace(scenario, sensors=sensors)
+
+
 def _path(name: str, base) -> str:
     """A gain's path in the controller's gains; a tuner's dotted name (``tdc.omega_n``,
     ``pid.angle_gain``; outer.* is a path already) is accepted too."""

@@ -3,6 +3,7 @@
 computation and its gradient, a certificate's verdict against its table, and a worst case that
 ``hexajax simulate`` flies to the same numbers."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -173,3 +174,30 @@ def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certi
                             vehicle_table=vehicle_table(V), seed=0, spec="tdc", env=doomed)
     assert summary["pass_rate"] is None
     assert json.loads((tmp_path / "certificate.json").read_text())["certified"] is False
+
+
+def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_path):
+    from hexajax import gains_file
+
+    doc = {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 21.5}}}
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(doc))
+    gains = gains_file.sensor_gains(path)
+    assert gains == {"gyro_cutoff_hz": 21.5}
+    for bad, message in (({"gyro_cutoff_hz": 5000}, "sensors.gyro_cutoff_hz: must be"),
+                         ({"bogus": 1.0}, "unknown sensor gain 'bogus'")):  # fmt: skip
+        path.write_text(json.dumps(dict(doc, sensors={"tuned": bad})))
+        with pytest.raises(ConfigError, match=message):
+            gains_file.sensor_gains(path)
+    row = envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)), 1, 0, 0).iloc[0]
+    row = row.copy()
+    row["member"], row["cost"], row["crashed"] = 0, 1.0, False
+    text = certify.case_toml(row, FLIGHT, vehicle_table(V), 3, "tdc", sensor_gains=gains)
+    (tmp_path / "case.toml").write_text(text)
+    cfg = simulate_config(load_toml(tmp_path / "case.toml"))
+    assert float(cfg.scenario.sensors.gyro_cutoff_hz) == 21.5
+    # The stacked scenarios of a certification fly them too.
+    ens = envelope.build(FLIGHT, V, envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)),
+                                                   2, 0, 0), 0, 0, "x")  # fmt: skip
+    flown = gains_file.with_sensor_gains(ens.scenario, gains).sensors
+    np.testing.assert_array_equal(np.asarray(flown.gyro_cutoff_hz), [21.5, 21.5])

@@ -215,10 +215,20 @@ def _toml_value(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
+def _sensors_lines(preset: str, gains: dict | None) -> list[str]:
+    """The config's sensors: the preset's name, or a table with the tuned gains (an ideal
+    member reads the true state: its gains change nothing)."""
+    if not gains or preset == "ideal":
+        return [f"sensors = {_toml_value(preset)}"]
+    return [f"sensors = {{ preset = {_toml_value(preset)}, "
+            + ", ".join(f"{k} = {_toml_value(float(v))}" for k, v in gains.items()) + " }"]
+
+
 def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec: str,
-              stream: int = CERTIFY_STREAM) -> str:  # fmt: skip
+              stream: int = CERTIFY_STREAM, sensor_gains: dict | None = None) -> str:  # fmt: skip
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
-    flew it: the manoeuvre, faults, wind, sensors, flown mass/inertia and noise realisation."""
+    flew it: the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains`` {field:
+    value}, if any), flown mass/inertia and noise realisation."""
     from hexajax.scenario import CommandSchedule
 
     n = len(vehicle_table["spin_signs"])
@@ -240,7 +250,7 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
         f"realisation = {stream + int(row['seed'])}   # noise key: "
         "fold_in(PRNGKey(seed), realisation)",
         f"windows = {_toml_value([0.0, float(row['onset_s']), float(flight.duration)])}",
-        f"sensors = {_toml_value(str(row['sensors']))}",
+        *_sensors_lines(str(row["sensors"]), sensor_gains),
         "",
         "[flown]   # the vehicle flown, relative to the [vehicle] the controller assumes",
         f"mass_scale = {_toml_value(float(row['mass_scale']))}",
@@ -335,15 +345,18 @@ def _finite(value):
 
 
 def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
-          seed: int, spec: str, env: env_mod.Envelope) -> dict:  # fmt: skip
+          seed: int, spec: str, env: env_mod.Envelope,
+          sensor_gains: dict | None = None) -> dict:  # fmt: skip
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
-    worst_cases/*.toml into ``out`` (an existing directory)."""
+    worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
+    gains {field: value} the members flew (recorded, and flown by the worst-case files)."""
     from pathlib import Path
 
     from hexajax import io, plotting
 
     out = Path(out)
-    summary = cert.summary() | {"controller": spec, "envelope": env.as_table(), "seed": seed}
+    summary = cert.summary() | {"controller": spec, "envelope": env.as_table(), "seed": seed,
+                                "sensor_gains": dict(sensor_gains or {})}  # fmt: skip
     table = cert.table
     io.write_table(table, out / "members.csv")
     by_class = crashes_by_class(table)
@@ -354,7 +367,8 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
     (out / "worst_cases").mkdir(exist_ok=True)
     for rank, (_, row) in enumerate(worst.iterrows(), 1):
         name = f"worst_cases/{rank}_member{int(row['member'])}.toml"
-        io.write_text(case_toml(row, flight, vehicle_table, seed, spec), out / name)
+        io.write_text(case_toml(row, flight, vehicle_table, seed, spec,
+                                sensor_gains=sensor_gains), out / name)  # fmt: skip
         cases.append((name, row))
     adversarial_lines = []
     if cert.adversarial is not None:
@@ -365,7 +379,8 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
         io.write_table(a, out / "adversarial.csv")
         for rank, (_, row) in enumerate(a_ok.head(WORST_CASES).iterrows(), 1):
             name = f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml"
-            io.write_text(case_toml(row, flight, vehicle_table, seed, spec, ADVERSARY_STREAM),
+            io.write_text(case_toml(row, flight, vehicle_table, seed, spec, ADVERSARY_STREAM,
+                                    sensor_gains),
                           out / name)  # fmt: skip
             cases.append((name, row))
         s_adv = cert.summary()["adversarial"]

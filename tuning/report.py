@@ -301,7 +301,8 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     return certify.write(cert, out, title=f"tuned {cfg.kind} gains", flight=flight,
                          vehicle_table=vehicle_table(problem.vehicle), seed=cfg.seed,
-                         spec=cfg.kind, env=env)  # fmt: skip
+                         spec=cfg.kind, env=env,
+                         sensor_gains=_fields(problem.space.sensor_values(z)))  # fmt: skip
 
 
 def verdict(summary: dict) -> dict:
