@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from hexajax.dynamics import initial_state
+from hexajax.errors import ConfigError
 from hexajax.fault_sets import FaultSet
 from hexajax.faults import Faults
 from hexajax.scenario import CommandSchedule, Scenario
@@ -155,6 +156,21 @@ def keys(seed: int, realisation, stream: int = 0) -> np.ndarray:
     index = np.asarray(realisation, dtype=np.int64)
     table = {r: np.asarray(jax.random.fold_in(base, stream + int(r))) for r in np.unique(index)}
     return np.stack([table[r] for r in index]) if len(index) else np.zeros((0, 2), np.uint32)
+
+
+def sharded(ens: Ensemble, what: str = "the ensemble") -> Ensemble:
+    """``ens`` with its members spread over every device, all processes together
+    (hexajax.sharding; the computations follow the placement); unchanged on one device."""
+    from hexajax import sharding
+
+    devices = sharding.device_count()
+    if devices == 1:
+        return ens
+    if ens.size % devices:
+        raise ConfigError(f"{what}: {ens.size} members do not split evenly over {devices} "
+                          f"devices; use a multiple of {devices}")  # fmt: skip
+    scenario, keys = sharding.shard_members((ens.scenario, ens.keys))
+    return dataclasses.replace(ens, scenario=scenario, keys=keys)
 
 
 def uses_sensors(presets) -> bool:

@@ -8,11 +8,11 @@ from hexajax.errors import ConfigError
 
 
 def available() -> int:
-    """Bytes available to a job: the first device's free memory if it reports one (GPU), else
-    the host's available memory."""
+    """Bytes available to a job: this process's first device's free memory if it reports one
+    (GPU), else the host's available memory."""
     import jax
 
-    stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
+    stats = getattr(jax.local_devices()[0], "memory_stats", lambda: None)()
     if stats and "bytes_limit" in stats:
         return int(stats["bytes_limit"] - stats.get("bytes_in_use", 0)) * jax.local_device_count()
     return host()

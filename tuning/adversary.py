@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from hexajax import ensemble, sharding
 from hexajax.metrics import CRASH_REASONS
 from hexajax.rollout import ensemble_rollout
 from tuning import envelope as env_mod
@@ -75,21 +76,27 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
     whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly). The starts
     are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
     rows = env_mod.draw(env, budget.starts, seed, stream)
-    ens = env_mod.build(flight, vehicle, rows, seed, stream, "adversary")
+    # Padded by repeating the last start to split evenly over the devices (dropped at the end).
+    devices = sharding.device_count()
+    padded = rows.iloc[list(range(len(rows))) + [len(rows) - 1] * (-len(rows) % devices)]
+    ens = ensemble.sharded(env_mod.build(flight, vehicle, padded.reset_index(drop=True), seed,
+                                         stream, "adversary"))  # fmt: skip
+    rows_all = padded.reset_index(drop=True)
     scenario = ens.scenario if adjust is None else adjust(ens.scenario)
     ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
     lookup = dict(ranges)
-    u = np.stack([(rows[p].to_numpy() - lookup[p][0]) / max(lookup[p][1] - lookup[p][0], 1e-12)
-                  for p in PARAMETERS], axis=1)  # fmt: skip
-    best_u, best_cost = u.copy(), np.full(len(rows), -np.inf)
-    best_crashed = np.zeros(len(rows), bool)
-    best_reason = np.zeros(len(rows), int)
+    lo = np.array([lookup[p][0] for p in PARAMETERS])
+    width = np.array([max(lookup[p][1] - lookup[p][0], 1e-12) for p in PARAMETERS])
+    u = (rows_all[list(PARAMETERS)].to_numpy(float) - lo) / width
+    best_u, best_cost = u.copy(), np.full(len(rows_all), -np.inf)
+    best_crashed = np.zeros(len(rows_all), bool)
+    best_reason = np.zeros(len(rows_all), int)
     for k in range(budget.steps + 1):
         # The last pass only evaluates where the previous step went.
         new_u, costs, crashed, reason = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
                                              ens.keys, budget.step, ranges=ranges,
                                              weights=weights)  # fmt: skip
-        costs, crashed, reason = np.asarray(costs), np.asarray(crashed), np.asarray(reason)
+        new_u, costs, crashed, reason = sharding.gather((new_u, costs, crashed, reason))
         if k == 0:
             start_cost, start_crashed = costs.copy(), crashed.copy()
         # A start's answer is its first crash, else its most expensive point.
@@ -99,6 +106,10 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
         u = np.asarray(new_u)
         if progress is not None:
             progress(k + 1, budget.steps + 1)
+    n = len(rows)
+    best_u, best_cost, best_crashed, best_reason = (best_u[:n], best_cost[:n], best_crashed[:n],
+                                                    best_reason[:n])  # fmt: skip
+    start_cost, start_crashed = start_cost[:n], start_crashed[:n]
     out = rows.copy()
     for i, p in enumerate(PARAMETERS):
         lo, hi = lookup[p]

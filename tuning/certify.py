@@ -123,17 +123,26 @@ def annotate(rows: pd.DataFrame, vehicle: VehicleParams) -> pd.DataFrame:
     return rows
 
 
+def chunk_size() -> int:
+    """Members per compiled call: CHUNK, rounded up to split evenly over the devices."""
+    from hexajax import sharding
+
+    devices = sharding.device_count()
+    return -(-CHUNK // devices) * devices
+
+
 def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progress=None,
         adjust=None):  # fmt: skip
     """Metrics columns of every member row, in chunks of CHUNK (the last one padded);
     ``adjust(scenario)`` may change the stacked scenarios (tuned sensor gains)."""
     out = []
-    for start in range(0, len(rows), CHUNK):
-        part = rows.iloc[start:start + CHUNK]
-        pad = CHUNK - len(part)
+    size = chunk_size()
+    for start in range(0, len(rows), size):
+        part = rows.iloc[start:start + size]
+        pad = size - len(part)
         padded = pd.concat([part, part.iloc[[-1] * pad]], ignore_index=True) if pad else part
-        ens = env_mod.build(flight, vehicle, padded.reset_index(drop=True), seed,
-                            CERTIFY_STREAM, "certify")  # fmt: skip
+        ens = ensemble.sharded(env_mod.build(flight, vehicle, padded.reset_index(drop=True),
+                                             seed, CERTIFY_STREAM, "certify"))  # fmt: skip
         if adjust is not None:
             ens = dataclasses.replace(ens, scenario=adjust(ens.scenario))
         costs, m = evaluate_members(controller, vehicle, ens, weights)
@@ -149,7 +158,7 @@ def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progre
         frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
         out.append(frame.iloc[:len(part)])
         if progress is not None:
-            progress(min(start + CHUNK, len(rows)), len(rows))
+            progress(min(start + size, len(rows)), len(rows))
     return pd.concat(out, ignore_index=True)
 
 

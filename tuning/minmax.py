@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
-from hexajax import ensemble
+from hexajax import ensemble, sharding
 from tuning import adversary
 from tuning.certify import annotate
 
@@ -80,5 +80,7 @@ def training_ensemble(base: ensemble.Ensemble, slots: pd.DataFrame, flight, vehi
     ])  # fmt: skip
     rows = pd.concat([base.rows, adv_rows], ignore_index=True)
     sensing = ensemble.uses_sensors(env.sensors)
-    return ensemble.build(dataclasses.replace(flight, sensing=sensing), vehicle, rows,
-                          np.concatenate([base.keys, keys]), fault_sets=env.faults)  # fmt: skip
+    ens = ensemble.build(dataclasses.replace(flight, sensing=sensing), vehicle, rows,
+                         np.concatenate([sharding.gather(base.keys), keys]),
+                         fault_sets=env.faults)  # fmt: skip
+    return ensemble.sharded(ens, "the training split with its adversarial slots")

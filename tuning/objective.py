@@ -32,8 +32,8 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import ensemble_rollout
@@ -145,7 +145,7 @@ def _evaluate_fixed(controller, vehicle, scenario, keys, weights):
 def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeights()):
     """(member costs (N,), metrics) as NumPy of ``controller`` as given over ensemble ``ens``."""
     _, costs, metrics = _evaluate_fixed(controller, vehicle, ens.scenario, ens.keys, weights)
-    return np.asarray(costs), jax.tree.map(np.asarray, metrics)
+    return sharding.gather((costs, metrics))
 
 
 _STATIC = ("space", "weights", "smoothing", "remat", "per_member")
@@ -206,9 +206,10 @@ class Objective:
         )
 
     def evaluate(self, z):
-        """(aggregate cost, member costs (N,), metrics) with the real (unsmoothed) model."""
+        """(aggregate cost, member costs (N,), metrics) with the real (unsmoothed) model, as
+        host arrays (gathered from every process when the members are sharded)."""
         mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
-        return mean, costs, metrics
+        return sharding.gather((mean, costs, metrics))
 
     def evaluate_controller(self, controller):
         """(mean cost, member costs (N,), metrics) of ``controller`` as given — any gains, no

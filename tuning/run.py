@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from hexajax import interrupt, rundir
+from hexajax.ensemble import sharded
 from hexajax.errors import OutputError
 from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
@@ -52,7 +53,8 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
     """The splits' ensembles and objectives of ``cfg`` on its vehicle (``vehicle`` overrides)."""
     vehicle = vehicle or cfg.vehicle
     space = GainSpace.for_controller(cfg.controller, vehicle, cfg.free)
-    ensembles = {s: build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s) for s in SPLITS}
+    ensembles = {s: sharded(build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s),
+                            f"the {s} split") for s in SPLITS}  # fmt: skip
     opt = cfg.optimizer
     objectives = {
         s: Objective(space, cfg.controller, vehicle, e, cfg.weights,
@@ -268,10 +270,34 @@ def run_job(out, resume: bool, force: bool, start, finish) -> dict:
 def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
          vehicle: VehicleParams | None = None, announce=None,
          wall_budget_s: float | None = None) -> dict:  # fmt: skip
-    """Run a whole tuning job into ``out``; returns the summary (also in summary.json)."""
+    """Run a whole tuning job into ``out``; returns the summary (also in summary.json).
+
+    Several processes (``jax.distributed``) run one job together, each with the same ``cfg``:
+    the members are sharded over every device, the search runs in lockstep, and only process 0
+    writes ``out``; the others run the same job quietly into a scratch directory (removed at the
+    end), so that every collective call happens in every process. A resume needs ``out``
+    visible to every process: the others start from process 0's checkpoint."""
+    import jax
+
+    if jax.process_index() == 0:
+        return _tune(cfg, Path(out), resume, force, progress, vehicle, announce, wall_budget_s)
+    import contextlib
+    import os
+    import tempfile
+
+    with (tempfile.TemporaryDirectory(prefix="hexajax-tune-peer-") as scratch,
+          open(os.devnull, "w") as quiet, contextlib.redirect_stderr(quiet),
+          contextlib.redirect_stdout(quiet)):  # fmt: skip
+        private = Path(scratch) / "run"
+        if resume:
+            rundir.fresh(private, command="tune")
+            shutil.copytree(Path(out) / CHECKPOINT_DIR, private / CHECKPOINT_DIR)
+        return _tune(cfg, private, resume, False, False, vehicle, None, wall_budget_s)
+
+
+def _tune(cfg, out: Path, resume, force, progress, vehicle, announce, wall_budget_s) -> dict:
     from tuning.report import write_outputs
 
-    out = Path(out)
     problem = None
 
     def start():
