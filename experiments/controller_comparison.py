@@ -55,7 +55,7 @@ def tuned_row(run_dir: Path, kind: str, seed: int) -> dict:
         recovered = test[f"recovery_s_{tag}"].notna()
         row |= {
             f"test_cost_{tag}": float(test[f"cost_{tag}"].mean()),
-            f"tracking_{tag}": float(test[f"tracking_{tag}"].mean()),
+            f"tracking_{tag}": float(test[f"tracking_deg2s_{tag}"].mean()),
             f"crashes_{tag}": int(test[f"crashed_{tag}"].sum()),
             f"recovered_{tag}": float(recovered.mean()),
             f"median_recovery_s_{tag}": float(test.loc[recovered, f"recovery_s_{tag}"].median()),

@@ -26,7 +26,6 @@ import pandas as pd
 
 from hexajax import plotting, tunable
 from hexajax.control import TDC, TDCGains
-from hexajax.metrics import RAD2DEG
 from tuning import config as tune_config
 from tuning import run
 from tuning.objective import POST
@@ -44,7 +43,7 @@ def _test_figures(problem, gains) -> dict:
     for preset in dict.fromkeys(rows["sensors"]):
         idx = np.flatnonzero(rows["sensors"].to_numpy() == preset)
         out[preset] = dict(
-            tracking=float(np.mean(np.asarray(m.tracking_cost)[idx, POST]) * RAD2DEG**2),
+            tracking=float(np.nanmean(np.asarray(m.tracking_cost_deg2s)[idx, POST])),
             activity=float(np.mean(np.asarray(m.motor_activity)[idx, 0])),
             crashes=int(np.sum(np.asarray(m.crashed)[idx])), members=len(idx),
         )  # fmt: skip

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax.metrics import CRASH_REASONS, RAD2DEG, Metrics
+from hexajax.metrics import CRASH_REASONS, RAD2DEG, WINDOWED, Metrics
 
 
 def trajectory_frame(traj) -> pd.DataFrame:
@@ -58,36 +58,32 @@ def crash_reason_name(code) -> str:
 def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     """Metrics of one flight as plain JSON: ``overall`` plus a list of ``windows``; an infinite
     recovery or crash time (never recovered / never crashed) becomes null, and so do the figures
-    of a window that the flight's duration cut to nothing or that starts after the crash (its
-    ``status`` says which: "flown", "crashed" (the crash happened inside it), "after_crash",
-    "not_reached"), so that no window of a crashed flight reads as perfect tracking."""
-    fields = [
-        "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
-        "tracking_cost", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
-        "saturated_fraction", "motor_activity", "estimate_error_deg", "horizontal_max_dev_m",
-        "recovery_time_s",
-    ]  # fmt: skip
+    of a window that the flight never reached (its duration ended first) or that starts after the
+    crash (its ``status`` says which: "flown", "crashed" (the crash happened inside it),
+    "after_crash", "not_reached"), so that no such window reads as perfect tracking. The whole
+    flight's ``recovery_time_s`` is null: it starts in the band, so a number would mean nothing."""
     n = np.asarray(metrics.t_start).shape[-1]
     names = list(window_names) if window_names else [f"window_{j}" for j in range(1, n)]
 
     crash_time = float(metrics.crash_time_s) if bool(metrics.crashed) else math.inf
+    flown = np.broadcast_to(np.asarray(metrics.flown), (n,))
 
     def interval(j):
         t0, t1 = float(metrics.t_start[j]), float(metrics.t_end[j])
-        status = ("not_reached" if t1 <= t0 else "after_crash" if crash_time <= t0
+        reached = t1 > t0 and flown[j]
+        status = ("after_crash" if crash_time <= t0 else "not_reached" if not reached
                   else "crashed" if crash_time < t1 else "flown")  # fmt: skip
         empty = status in ("not_reached", "after_crash")
         entry = {"t_start": _json_number(t0), "t_end": _json_number(t1), "status": status}
-        entry.update(
-            {f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j]) for f in fields}
-        )
+        entry.update({f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j])
+                      for f in WINDOWED})  # fmt: skip
         return entry
 
     return {
         "crashed": bool(metrics.crashed),
         "crash_time_s": _json_number(metrics.crash_time_s),
         "crash_reason": crash_reason_name(metrics.crash_reason),
-        "yaw_rate_final_rad_s": _json_number(metrics.yaw_rate_final),
+        "yaw_rate_final_rad_s": _json_number(metrics.yaw_rate_final_rad_s),
         "isolated_rotors": [i + 1 for i in range(32) if int(metrics.fdi_rotors) >> i & 1],
         "isolation_delay_s": _json_number(metrics.fdi_delay_s),
         "false_alarms": int(metrics.fdi_false_alarms),

@@ -4,12 +4,17 @@ Intervals: index 0 is the whole flight [0, duration]; indices 1..W are the scena
 [e_j, e_{j+1}). Tracking errors are command minus Euler angle (raw command, not pre-filtered).
 Recovery in an interval: the first time after its start from which roll and pitch errors both
 stay within ``recovery_band_deg`` for ``recovery_hold_s`` (the hold must end inside the interval);
-``recovery_time_s`` is measured from the interval start (inf = never). A crashed member stops
-accumulating at its crash time.
+``recovery_time_s`` is measured from the interval start (inf = never; NaN for the whole flight,
+which starts in the band, so a number there would mean nothing). A crashed member stops
+accumulating at its crash time; an interval it never reached (it starts after the crash or
+after the flight's end) is NaN in every figure (``flown`` False), never a perfect 0.0. A tuning
+cost takes ``for_cost(metrics)``, where such an interval counts 0 (its crash penalty is
+separate), so that the cost and its gradients stay finite.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -58,7 +63,7 @@ class Metrics:
     pitch_rms_deg: jnp.ndarray
     roll_max_abs_deg: jnp.ndarray
     pitch_max_abs_deg: jnp.ndarray
-    tracking_cost: jnp.ndarray  # ∫ (e_φ² + e_θ²) dt [rad² s]
+    tracking_cost_deg2s: jnp.ndarray  # ∫ (e_φ² + e_θ²) dt [deg² s]
     altitude_rms_m: jnp.ndarray
     altitude_max_dev_m: jnp.ndarray
     control_effort: jnp.ndarray  # time mean of mean_i (Ω_cmd,i / Ω_max)² [-]
@@ -69,8 +74,9 @@ class Metrics:
     recovery_time_s: jnp.ndarray  # inf: not recovered within the interval
     crashed: jnp.ndarray  # bool
     crash_time_s: jnp.ndarray  # inf if not crashed
-    yaw_rate_final: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
+    yaw_rate_final_rad_s: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
     crash_reason: jnp.ndarray  # int index into CRASH_REASONS (0: no crash)
+    flown: jnp.ndarray = True  # (W+1,) bool: the interval saw at least one step before the end
     # Fault detection and isolation (hexajax.control.fdi; zeros / inf for controllers without):
     fdi_rotors: jnp.ndarray = 0  # isolated rotors, a bit mask (bit i: rotor i + 1)
     fdi_time_s: jnp.ndarray = math.inf  # first isolation [s]
@@ -211,6 +217,15 @@ def crash_reason(body, airborne, non_finite):
     return reason
 
 
+# The per-interval figures: NaN where the interval was not flown.
+WINDOWED = (
+    "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
+    "tracking_cost_deg2s", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
+    "saturated_fraction", "motor_activity", "estimate_error_deg", "horizontal_max_dev_m",
+    "recovery_time_s",
+)  # fmt: skip
+
+
 def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason, log=None, missed=0) -> Metrics:
     """The Metrics of the accumulators (``log``: the IsolationLog of a flight with FDI)."""
     log = log if log is not None else init_isolation_log(crash_time.dtype)
@@ -218,31 +233,49 @@ def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason, log=None, mi
     def col(name):
         return jnp.stack([getattr(a, name) for a in acc], axis=-1)
 
+    flown = col("count") > 0
     n = jnp.maximum(col("count"), 1.0)
+
+    def seen(x):  # the NaN is a constant in the unselected branch: gradients stay finite
+        return jnp.where(flown, x, jnp.nan)
+
     roll_sq, pitch_sq, alt_sq = col("roll_sq"), col("pitch_sq"), col("alt_sq")
+    whole = jnp.arange(len(acc)) == 0
     return Metrics(
         t_start=col("start"),
         t_end=col("end"),
-        roll_rms_deg=safe_sqrt(roll_sq / n) * RAD2DEG,
-        pitch_rms_deg=safe_sqrt(pitch_sq / n) * RAD2DEG,
-        roll_max_abs_deg=col("roll_max") * RAD2DEG,
-        pitch_max_abs_deg=col("pitch_max") * RAD2DEG,
-        tracking_cost=(roll_sq + pitch_sq) * dt,
-        altitude_rms_m=safe_sqrt(alt_sq / n),
-        altitude_max_dev_m=col("alt_max"),
-        control_effort=col("effort") / n,
-        saturated_fraction=col("saturated") / n,
-        motor_activity=safe_sqrt(col("activity") / n),
-        estimate_error_deg=safe_sqrt(col("estimate_sq") / (2.0 * n)) * RAD2DEG,
-        horizontal_max_dev_m=col("drift_max"),
-        recovery_time_s=col("recovery"),
+        roll_rms_deg=seen(safe_sqrt(roll_sq / n) * RAD2DEG),
+        pitch_rms_deg=seen(safe_sqrt(pitch_sq / n) * RAD2DEG),
+        roll_max_abs_deg=seen(col("roll_max") * RAD2DEG),
+        pitch_max_abs_deg=seen(col("pitch_max") * RAD2DEG),
+        tracking_cost_deg2s=seen((roll_sq + pitch_sq) * dt * RAD2DEG**2),
+        altitude_rms_m=seen(safe_sqrt(alt_sq / n)),
+        altitude_max_dev_m=seen(col("alt_max")),
+        control_effort=seen(col("effort") / n),
+        saturated_fraction=seen(col("saturated") / n),
+        motor_activity=seen(safe_sqrt(col("activity") / n)),
+        estimate_error_deg=seen(safe_sqrt(col("estimate_sq") / (2.0 * n)) * RAD2DEG),
+        horizontal_max_dev_m=seen(col("drift_max")),
+        recovery_time_s=jnp.where(whole, jnp.nan, seen(col("recovery"))),
         crashed=crashed,
         crash_time_s=crash_time,
-        yaw_rate_final=yaw_rate,
+        yaw_rate_final_rad_s=yaw_rate,
         crash_reason=reason,
+        flown=flown,
         fdi_rotors=log.rotors,
         fdi_time_s=log.first,
         fdi_delay_s=log.delay,
         fdi_false_alarms=log.false_alarms,
         fdi_missed=jnp.asarray(missed, jnp.int32),
     )
+
+
+def for_cost(metrics: Metrics) -> Metrics:
+    """``metrics`` with every interval that was not flown counting 0 instead of NaN (recovery
+    times are left alone): what a tuning cost sums, so that it and its gradients stay finite."""
+    zero = {
+        name: jnp.where(metrics.flown, getattr(metrics, name), 0.0)
+        for name in WINDOWED
+        if name != "recovery_time_s"
+    }
+    return dataclasses.replace(metrics, **zero)

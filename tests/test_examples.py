@@ -42,7 +42,7 @@ def test_user_controller_follows_the_protocol_and_tunes_by_gradient():
     def cost(log_kd):
         controller = PD(dataclasses.replace(pd.gains, k_d=jnp.exp(log_kd)))
         m = hj.simulate_ensemble(V, controller, batch, keys)
-        return jnp.mean(m.tracking_cost[:, 0])
+        return jnp.mean(m.tracking_cost_deg2s[:, 0])
 
     value_and_grad = jax.jit(jax.value_and_grad(cost))
     log_kd = jnp.log(jnp.asarray(pd.gains.k_d))

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 import hexajax as hj
+from hexajax.io import metrics_dict
+from hexajax.metrics import WINDOWED, for_cost
 from hexajax.rollout import _ensemble_jit, _simulate_jit
 
 V = hj.VehicleParams.default()
@@ -75,7 +77,8 @@ def test_trajectory_fields_and_decimation():
 
 def _cost(gains, scenario, controller=TDC):
     ctrl = dataclasses.replace(controller, gains=gains)
-    return jnp.sum(hj.simulate_metrics(V, ctrl, scenario, jax.random.PRNGKey(0)).tracking_cost)
+    metrics = for_cost(hj.simulate_metrics(V, ctrl, scenario, jax.random.PRNGKey(0)))
+    return jnp.sum(metrics.tracking_cost_deg2s)
 
 
 def test_gradient_matches_central_differences_with_a_fault():
@@ -107,7 +110,8 @@ def test_gradients_stay_finite_with_two_dead_rotors_and_in_a_crash():
     crash = dataclasses.replace(two_dead, duration=4.0)
     metrics = hj.simulate_metrics(V, pid, crash)
     assert bool(metrics.crashed) and 0.5 < float(metrics.crash_time_s) < 4.0
-    g = jax.grad(_cost)(pid.gains, crash, pid)
+    value, g = jax.value_and_grad(_cost)(pid.gains, crash, pid)
+    assert np.isfinite(float(value))  # a window the crash cut off counts 0 in a cost, not NaN
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
 
 
@@ -123,9 +127,36 @@ def test_crashed_member_freezes_and_poisons_nothing():
     np.testing.assert_array_equal(after, np.broadcast_to(after[0], after.shape))
     m = hj.simulate_ensemble(V, pid, hj.stack([crash, _scenario(duration=4.0)]),
                              jax.random.split(jax.random.PRNGKey(0), 2))  # fmt: skip
-    for leaf in jax.tree.leaves(m):
+    flown = np.asarray(m.flown)
+    for name in WINDOWED:  # NaN only where not flown (and the whole flight's recovery)
+        value = np.asarray(getattr(m, name))
+        expected = ~flown | (name == "recovery_time_s") & (np.arange(flown.shape[1]) == 0)
+        np.testing.assert_array_equal(np.isnan(value), expected, err_msg=name)
+    for leaf in jax.tree.leaves(dataclasses.replace(m, **{n: 0.0 for n in WINDOWED})):
         assert not np.any(np.isnan(np.asarray(leaf, float)))
     np.testing.assert_array_equal(np.asarray(m.crashed), [True, False])
+
+
+def test_windows_after_a_crash_or_past_the_end_are_nan_and_null():
+    """PID crashes at ~1.7 s with rotors 3 and 1 dead: the window from a fault at 2.5 s starts
+    after the crash, and so does one past the 3 s flight (the crash came first)."""
+    faults = hj.Faults.make([dict(motor=3, onset=0.5), dict(motor=1, onset=1.0),
+                             dict(motor=5, onset=2.5, alpha=0.5)])  # fmt: skip
+    sc = hj.Scenario.hover(V, duration=3.0, faults=faults)
+    sc = dataclasses.replace(sc, window_edges=np.append(np.asarray(sc.window_edges), 5.0))
+    m = hj.simulate_metrics(V, hj.PID.paper(V), sc)
+    assert bool(m.crashed) and 1.0 < float(m.crash_time_s) < 2.5
+    np.testing.assert_array_equal(np.asarray(m.flown), [True, True, True, True, False, False])
+    assert np.all(np.isnan(np.asarray(m.roll_rms_deg)[4:]))
+    assert np.isnan(float(m.recovery_time_s[0]))  # the whole flight starts in the band
+    d = metrics_dict(m)
+    assert [w["status"] for w in d["windows"]] == ["flown", "flown", "crashed", "after_crash",
+                                                   "after_crash"]  # fmt: skip
+    assert d["overall"]["recovery_time_s"] is None
+    assert d["windows"][4]["tracking_cost_deg2s"] is None
+    cost = for_cost(m)
+    assert np.all(np.isfinite(np.asarray(cost.tracking_cost_deg2s)))
+    np.testing.assert_array_equal(np.asarray(cost.roll_rms_deg)[4:], 0.0)
 
 
 def test_metrics_windows_and_recovery():

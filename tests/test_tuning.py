@@ -250,7 +250,7 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     summary = run.tune(parsed, out, progress=False)
     frame = pd.read_csv(out / "scenarios.csv")
     assert set(frame[frame["split"] == "test"]["sensors"]) == {"typical", "harsh"}
-    assert {"motor_activity_start", "motor_activity_tuned", "tracking_tuned"} <= set(frame)
+    assert {"motor_activity_start", "motor_activity_tuned", "tracking_deg2s_tuned"} <= set(frame)
     gains = json.loads((out / "gains.json").read_text())
     assert 5.0 < gains["sensors"]["tuned"]["gyro_cutoff_hz"] < 45.0
     flights = summary["test_flights"]

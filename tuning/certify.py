@@ -20,7 +20,7 @@ import pandas as pd
 from hexajax import ensemble
 from hexajax.analysis import fault_set_acai
 from hexajax.fault_sets import FaultSet
-from hexajax.metrics import CRASH_REASONS, RAD2DEG
+from hexajax.metrics import CRASH_REASONS
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as env_mod
 from tuning.objective import POST, CostWeights, evaluate_members
@@ -139,7 +139,7 @@ def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progre
         costs, m = evaluate_members(controller, vehicle, ens, weights)
         cols = {
             "cost": costs,
-            "tracking": np.asarray(m.tracking_cost)[:, POST] * RAD2DEG**2,
+            "tracking": np.asarray(m.tracking_cost_deg2s)[:, POST],
             "crashed": m.crashed,
             "crash_reason": [CRASH_REASONS[int(r)] for r in np.asarray(m.crash_reason)],
             "roll_rms_deg": m.roll_rms_deg[:, POST],

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
-from hexajax.metrics import RAD2DEG
+from hexajax.metrics import for_cost
 from hexajax.rollout import ensemble_rollout
 
 CRASH_SOFT_DEG = 45.0
@@ -85,9 +85,9 @@ def aggregate(costs, weights: CostWeights):
 
 def member_costs(metrics, weights: CostWeights):
     """(N,) costs of stacked Metrics of a tuning ensemble."""
-    deg2 = RAD2DEG**2
-    tracking = metrics.tracking_cost[..., POST] * deg2
-    nominal = metrics.tracking_cost[..., PRE] * deg2
+    metrics = for_cost(metrics)  # a window not flown counts 0, never NaN: the crash terms price it
+    tracking = metrics.tracking_cost_deg2s[..., POST]
+    nominal = metrics.tracking_cost_deg2s[..., PRE]
     post_length = metrics.t_end[..., POST] - metrics.t_start[..., POST]
     altitude = metrics.altitude_rms_m[..., POST] ** 2 * post_length
     lost = jnp.where(

@@ -47,7 +47,7 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
             for tag, cost, m in (("start", cost0, m0), ("tuned", cost1, m1)):
                 row[f"cost_{tag}"] = float(cost[i])
                 row[f"crashed_{tag}"] = bool(m.crashed[i])
-                row[f"tracking_{tag}"] = float(m.tracking_cost[i, POST]) * RAD2DEG**2
+                row[f"tracking_deg2s_{tag}"] = float(m.tracking_cost_deg2s[i, POST])
                 recovery = float(m.recovery_time_s[i, POST])  # after the first fault; inf: never
                 row[f"recovery_s_{tag}"] = recovery if math.isfinite(recovery) else math.nan
                 for name in FLIGHT_METRICS:
@@ -123,7 +123,7 @@ def flight_figures(frame: pd.DataFrame) -> dict:
     test = frame[frame["split"] == "test"]
     out = {}
     for tag in ("start", "tuned"):
-        out[tag] = {"tracking_cost": float(test[f"tracking_{tag}"].mean())}
+        out[tag] = {"tracking_cost_deg2s": float(test[f"tracking_deg2s_{tag}"].mean())}
         out[tag] |= {name: float(test[f"{name}_{tag}"].mean()) for name in FLIGHT_METRICS}
     return out
 
@@ -407,7 +407,7 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     for tag in ("start", "tuned"):
         m, step = f[tag], f[tag]["step_response"]
         settle = "not settled" if step["settling_s"] is None else f"{step['settling_s']:.2f}"
-        lines.append(f"| {tag} | {m['tracking_cost']:.2f} | {m['motor_activity']:.4f} | "
+        lines.append(f"| {tag} | {m['tracking_cost_deg2s']:.2f} | {m['motor_activity']:.4f} | "
                      f"{m['control_effort']:.3f} | {m['saturated_fraction']:.3f} | "
                      f"{m['estimate_error_deg']:.2f} | {step['final_deg']:.2f} | "
                      f"{step['overshoot_pct']:.1f} | {settle} |")  # fmt: skip

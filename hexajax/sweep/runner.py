@@ -63,15 +63,16 @@ def controller_of(spec, vehicle):
 def metric_columns(m: Metrics) -> dict:
     """Per-member columns (window after the first fault, plus flight-level flags)."""
     post = {k: getattr(m, k)[:, POST_FAULT] for k in (
-        "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg", "tracking_cost",
-        "altitude_rms_m", "altitude_max_dev_m", "recovery_time_s")}  # fmt: skip
+        "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
+        "tracking_cost_deg2s", "altitude_rms_m", "altitude_max_dev_m",
+        "recovery_time_s")}  # fmt: skip
     return dict(
         crashed=m.crashed, crash_time_s=m.crash_time_s, crash_reason=m.crash_reason, **post,
         pre_fault_roll_rms_deg=m.roll_rms_deg[:, PRE_FAULT],
         pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, PRE_FAULT],
         control_effort=m.control_effort[:, 0], saturated_fraction=m.saturated_fraction[:, 0],
         motor_activity=m.motor_activity[:, 0], estimate_error_deg=m.estimate_error_deg[:, 0],
-        yaw_rate_final=m.yaw_rate_final,
+        yaw_rate_final_rad_s=m.yaw_rate_final_rad_s,
         horizontal_max_dev_m=m.horizontal_max_dev_m[:, 0], fdi_rotors=m.fdi_rotors,
         fdi_time_s=m.fdi_time_s, fdi_delay_s=m.fdi_delay_s,
         fdi_false_alarms=m.fdi_false_alarms, fdi_missed=m.fdi_missed,
@@ -150,11 +151,11 @@ def chunk_path(out: Path, i: int) -> Path:
 
 METRIC_COLUMNS = {"crashed": "b", "crash_time_s": "f", "crash_reason": "O", "roll_rms_deg": "f",
                   "pitch_rms_deg": "f", "roll_max_abs_deg": "f", "pitch_max_abs_deg": "f",
-                  "tracking_cost": "f", "altitude_rms_m": "f", "altitude_max_dev_m": "f",
+                  "tracking_cost_deg2s": "f", "altitude_rms_m": "f", "altitude_max_dev_m": "f",
                   "recovery_time_s": "f", "pre_fault_roll_rms_deg": "f",
                   "pre_fault_pitch_rms_deg": "f", "control_effort": "f",
                   "saturated_fraction": "f", "motor_activity": "f", "estimate_error_deg": "f",
-                  "yaw_rate_final": "f", "horizontal_max_dev_m": "f", "fdi_rotors": "i",
+                  "yaw_rate_final_rad_s": "f", "horizontal_max_dev_m": "f", "fdi_rotors": "i",
                   "fdi_time_s": "f", "fdi_delay_s": "f", "fdi_false_alarms": "i",
                   "fdi_missed": "i"}  # fmt: skip
 
