@@ -145,3 +145,45 @@ def fault_set_acai(spec: str, vehicle) -> tuple[float, bool]:
     health = fault_sets.final_health(spec, vehicle.n_rotors)
     index = hover_acai(health=health, yaw=False, **acai_arguments(vehicle))
     return float(index), bool(index > FEASIBLE_TOL)
+
+
+def flown_health(faults, duration: float, n_rotors: int) -> np.ndarray:
+    """Rotor thrust capacity η once every fault of a ``Faults`` schedule with its onset inside
+    the flight has fully developed (as ``FaultSet.final_health``: a reversed rotor counts 0)."""
+    eta = np.ones(n_rotors)
+    columns = [np.atleast_1d(np.asarray(getattr(faults, name), float))
+               for name in ("motor", "onset", "alpha", "offset", "reversed")]  # fmt: skip
+    for motor, onset, alpha, offset, reverse in zip(*columns):
+        if onset < duration:
+            i = int(motor)
+            eta[i] = 0.0 if reverse else max(eta[i] * alpha + offset, 0.0)
+    return eta
+
+
+def thrust_margins(vehicle, faults, duration: float) -> dict:
+    """What the vehicle has against the flight's faults (JSON-ready): T/W (all rotors healthy),
+    hover throttle Ω_hover / Ω_max, ACAI with yaw given up once the faults have developed, and
+    the T/W that would make that ACAI positive (None: no thrust is enough)."""
+    args = acai_arguments(vehicle)
+    health = flown_health(faults, duration, vehicle.n_rotors)
+    index = hover_acai(health=health, yaw=False, **args)
+    del args["max_rotor_thrust"]
+    needed = min_thrust_to_weight(tuple(health), yaw=False, **args)
+    return dict(
+        thrust_to_weight=round(float(vehicle.thrust_to_weight()), 4),
+        hover_throttle=round(float(vehicle.hover_rotor_speed() / vehicle.rotor_speed_max), 4),
+        faults_acai_no_yaw=round(float(index), 6),
+        faults_min_thrust_to_weight=round(needed, 4) if math.isfinite(needed) else None,
+    )
+
+
+def thrust_warning(margins: dict) -> str | None:
+    """One line when the faults leave hover uncontrollable (``thrust_margins``), else None."""
+    if margins["faults_acai_no_yaw"] > FEASIBLE_TOL:
+        return None
+    need = margins["faults_min_thrust_to_weight"]
+    fix = (f"needs T/W ≥ {need:.2f}" if need is not None
+           else "no T/W is enough for this rotor layout")  # fmt: skip
+    return (f"warning: the faults leave hover uncontrollable (ACAI with yaw given up "
+            f"{margins['faults_acai_no_yaw']:.3g} ≤ 0): T/W {margins['thrust_to_weight']:.2f} "
+            f"({fix}); a crash says nothing about the controller")  # fmt: skip

@@ -44,6 +44,7 @@ def _simulate(args) -> int:
     import jax
 
     from hexajax import io, plotting
+    from hexajax.analysis import thrust_margins, thrust_warning
     from hexajax.config import build, vehicle_table
     from hexajax.gains_file import gains_table
     from hexajax.rollout import simulate
@@ -63,6 +64,9 @@ def _simulate(args) -> int:
             raise ConfigError(
                 "--format: parquet needs pyarrow (pip install 'hexajax[parquet]')"
             ) from None
+    margins = thrust_margins(cfg.vehicle, cfg.scenario.faults, cfg.scenario.duration)
+    if warning := thrust_warning(margins):
+        print(f"hexajax simulate: {warning}", file=sys.stderr)
     with rundir.staged(out, force=args.force, command="simulate", inputs=_inputs(args)) as tmp:
         start = time.perf_counter()
         what = (
@@ -83,13 +87,14 @@ def _simulate(args) -> int:
         metrics["controller"] = _label(cfg.controller)
         metrics["wall_s"] = round(wall, 3)
         metrics["vehicle"] = vehicle_table(cfg.vehicle)
+        metrics |= margins
         metrics["sensors"] = sensors_table(cfg.scenario.sensors)
         # what was flown (a gains file may name only some)
         metrics["gains"] = gains_table(cfg.controller.gains)
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
-        onsets = plotting.fault_onsets(cfg.scenario.faults, cfg.scenario.duration)
-        title = f"{cfg.controller.kind.upper()}"
+        onsets = plotting.flight_events(cfg.scenario.faults, cfg.scenario.duration, traj.metrics)
+        title = f"{_label(cfg.controller)}, T/W {margins['thrust_to_weight']:.2f}"
         plotting.save(plotting.time_history(traj, onsets, title), tmp / "time_history.png")
         plotting.save(plotting.rotor_speeds(traj, onsets, title), tmp / "rotor_speeds.png")
         plotting.save(plotting.wind_components(traj, title), tmp / "wind.png")

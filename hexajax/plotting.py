@@ -20,9 +20,46 @@ def fault_onsets(faults, duration):
     return sorted(o for o in onsets if 0 < o < duration)
 
 
-def _mark(ax, onsets):
-    for o in onsets:
-        ax.axvline(o, color="tab:red", linestyle=":", linewidth=0.8)
+CRASH_LABEL = "crash (state frozen after)"
+
+
+def _fault_name(alpha, offset, reverse) -> str:
+    if reverse:
+        return "F4"
+    if offset < 0:
+        return "F3"
+    return "F1" if alpha == 0 else f"F2 α={alpha:g}"
+
+
+def flight_events(faults, duration, metrics=None) -> list[tuple[float, str, str]]:
+    """(time [s], label, colour) of every fault onset inside the flight (e.g. "F1 r3"), and with
+    ``metrics`` the first FDI isolation (with every rotor the flight isolated) and the crash."""
+    cols = [np.atleast_1d(np.asarray(getattr(faults, k), float))
+            for k in ("onset", "motor", "alpha", "offset", "reversed")]  # fmt: skip
+    events = [(o, f"{_fault_name(a, off, rev)} r{int(m) + 1}", "tab:red")
+              for o, m, a, off, rev in zip(*cols) if 0 < o < duration]  # fmt: skip
+    if metrics is not None:
+        rotors = [str(i + 1) for i in range(32) if int(metrics.fdi_rotors) >> i & 1]
+        if np.isfinite(float(metrics.fdi_time_s)):
+            events.append((float(metrics.fdi_time_s), "FDI isolates r" + ",".join(rotors),
+                           "tab:purple"))  # fmt: skip
+        if bool(metrics.crashed):
+            events.append((float(metrics.crash_time_s), CRASH_LABEL, "black"))
+    return sorted(events)
+
+
+def _mark(ax, events, label=False):
+    """Vertical lines at ``events``: onset times [s] or ``flight_events`` tuples (labelled above
+    the axes when ``label``; labels of events close in time stack instead of overlapping)."""
+    events = [e if isinstance(e, tuple) else (float(e), "", "tab:red") for e in events]
+    for k, (t, name, color) in enumerate(events):
+        ax.axvline(t, color=color, linestyle=":", linewidth=0.8)
+        if name == CRASH_LABEL:  # the flat traces after it are the frozen state, not a flight
+            ax.axvspan(t, ax.dataLim.x1, color="0.6", alpha=0.25, linewidth=0, zorder=0)
+        if label and name:
+            ax.annotate(name, (t, 1.0), xycoords=("data", "axes fraction"),
+                        xytext=(2, 2 + 8 * (k % 3)), textcoords="offset points",
+                        fontsize=6, color=color, va="bottom")  # fmt: skip
 
 
 def _signals(traj):
@@ -31,18 +68,20 @@ def _signals(traj):
             np.asarray(traj.body_rates))  # fmt: skip
 
 
-def _panel(ax, t, lines, label, onsets, legend=True):
-    """Plot (signal, name) pairs, commands dashed, with fault onsets marked."""
+def _panel(ax, t, lines, label, onsets, legend=True, top=False):
+    """Plot (signal, name) pairs, commands dashed, with fault onsets marked (labelled on the
+    ``top`` panel)."""
     for k, (y, name) in enumerate(lines):
         ax.plot(t, y, label=name, color=f"C{k}", linestyle="--" if "command" in name else "-")
     ax.set_ylabel(label)
     if legend:
         ax.legend(loc="best", ncol=3)
-    _mark(ax, onsets)
+    _mark(ax, onsets, label=top)
 
 
 def time_history(traj, onsets, title=""):
-    """Roll, pitch (with commands), altitude (with command) and body rates."""
+    """Roll, pitch (with commands), altitude (with command) and body rates; ``onsets``: times
+    [s] or ``flight_events``."""
     t, euler, cmd, rates = _signals(traj)
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(4, 1, figsize=(6.5, 7.0), sharex=True)
@@ -54,28 +93,31 @@ def time_history(traj, onsets, title=""):
             (axes[3], [(rates[:, 0], "p"), (rates[:, 1], "q"), (rates[:, 2], "r")],
              "body rates [rad/s]"),
         ]  # fmt: skip
-        for ax, lines, label in panels:
-            _panel(ax, t, lines, label, onsets)
+        for k, (ax, lines, label) in enumerate(panels):
+            _panel(ax, t, lines, label, onsets, top=k == 0)
         axes[-1].set_xlabel("time [s]")
         if title:
-            axes[0].set_title(title)
+            fig.suptitle(title)
         fig.tight_layout()
     return fig
 
 
 def rotor_speeds(traj, onsets, title=""):
+    """Every rotor's speed; the legend sits outside the axes, where it hides no rotor (a dead
+    one runs near 0)."""
     t = np.asarray(traj.t)
     speed = np.asarray(traj.rotor_speed)
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.5, 3.0))
         for i in range(speed.shape[1]):
-            ax.plot(t, speed[:, i], label=f"rotor {i + 1}")
+            ax.plot(t, speed[:, i], label=f"rotor {i + 1}", color=f"C{i}",
+                    linestyle=("-", "--")[i // 10 % 2])  # fmt: skip
         ax.set_xlabel("time [s]")
         ax.set_ylabel("rotor speed [rad/s]")
-        ax.legend(ncol=6, loc="lower center")
-        _mark(ax, onsets)
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
+        _mark(ax, onsets, label=True)
         if title:
-            ax.set_title(title)
+            fig.suptitle(title)
         fig.tight_layout()
     return fig
 
@@ -122,13 +164,14 @@ def paper_states(traj, onsets, title=""):
         ]
         for col, panels in ((0, left), (1, right)):
             for row, (lines, label) in enumerate(panels):
-                _panel(axes[row, col], t, lines, label, onsets, legend=len(lines) > 1)
+                _panel(axes[row, col], t, lines, label, onsets, legend=len(lines) > 1,
+                       top=row == 0)  # fmt: skip
         axes[3, 0].axis("off")
         axes[2, 0].xaxis.set_tick_params(labelbottom=True)
         axes[2, 0].set_xlabel("time [s]")
         axes[3, 1].set_xlabel("time [s]")
-        axes[0, 0].set_title("longitudinal")
-        axes[0, 1].set_title("lateral / directional")
+        axes[0, 0].set_title("longitudinal", pad=24)
+        axes[0, 1].set_title("lateral / directional", pad=24)
         if title:
             fig.suptitle(title)
         fig.tight_layout()
