@@ -15,6 +15,7 @@ import jax
 import numpy as np
 
 from hexajax import interrupt, io, plotting, rundir
+from hexajax.analysis import thrust_margins
 from hexajax.config import vehicle_table
 from hexajax.control import PID, TDC
 from hexajax.faults import ABRUPT, INCIPIENT_RATE, fault_gain
@@ -75,13 +76,20 @@ EVIDENCE_END = {
 EVIDENCE_END[5] = max(EVIDENCE_END[3], EVIDENCE_END[4])
 
 
-def verdict(held) -> str:
-    return "not tested" if held is None else "held" if held else "NOT held"
+def verdict(held, reason="") -> str:
+    if held is None:
+        return "not tested"
+    return "held" if held else f"NOT held: {reason}" if reason else "NOT held"
+
+
+def _crash(m, who: str) -> str:
+    return f"{who} crashed ({m['crash_reason']}) at {_fmt(m['crash_time_s'], ' s')}"
 
 
 def claims(metrics: dict, duration: float = 50.0) -> list[dict]:
-    """Each claim of §4 with the measured figure and whether it held (``held`` None: not
-    tested, because the flight ends before the claim's evidence)."""
+    """Each claim of §4 with the measured figure, whether it held (``held`` None: not tested,
+    because the flight ends before the claim's evidence) and, when it did not, the ``reason``
+    read from the measured figures."""
     tdc, tdc_calm, pid = metrics["tdc_wind"], metrics["tdc_calm"], metrics["pid_calm"]
     rows = _claims(tdc, tdc_calm, pid, metrics)
     for number, row in enumerate(rows, start=1):
@@ -95,11 +103,15 @@ def claims(metrics: dict, duration: float = 50.0) -> list[dict]:
 def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
     rows = []
 
+    def crashed_early(m):  # a crash after the nominal window (the PID's, after F1) is claim 2's
+        return m["crashed"] and m["crash_time_s"] < _window(m, "nominal")["t_end"]
+
     def nominal_ok(m):
-        w = _window(m, "nominal")
-        return w["recovery_time_s"] is not None and not m["crashed"]
+        return _window(m, "nominal")["recovery_time_s"] is not None and not crashed_early(m)
 
     nom = [_window(m, "nominal") for m in (tdc_calm, pid)]
+    missed = [f"{who} crashed" if crashed_early(m) else f"{who} never within 1° for 1 s in 6–10 s"
+              for who, m in (("TDC", tdc_calm), ("PID", pid)) if not nominal_ok(m)]  # fmt: skip
     rows.append(dict(
         claim="1. Before the faults both controllers track the 5° pitch and roll commands",
         measured=(f"6–10 s, max abs. error roll/pitch: TDC {_fmt(nom[0]['roll_max_abs_deg'])}/"
@@ -108,6 +120,7 @@ def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
                   f"{_fmt(nom[0]['recovery_time_s'], ' s')} (TDC) and "
                   f"{_fmt(nom[1]['recovery_time_s'], ' s')} (PID) after 6 s"),
         held=nominal_ok(tdc_calm) and nominal_ok(pid),
+        reason="; ".join(missed),
     ))  # fmt: skip
 
     f1 = _window(pid, "after_fault_1")
@@ -120,17 +133,25 @@ def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
                   f"{_fmt(f1['altitude_max_dev_m'], ' m')}; crash ({pid['crash_reason']}) at "
                   f"{_fmt(pid['crash_time_s'], ' s')}"),
         held=bool(lost),
+        reason=(f"the PID neither crashed before 20 s nor exceeded {PID_LOST_DEG:g}° of error "
+                "after the first F1"),
     ))  # fmt: skip
 
     windows = [w for w in tdc["windows"] if w["name"] != "nominal" and w["t_end"] > w["t_start"]]
     recov = [w["recovery_time_s"] for w in windows]
     ok = all(r is not None and r <= RECOVERY_CLAIM_S for r in recov) and not tdc["crashed"]
+    slow = [f"{w['name']} {'never' if r is None else _fmt(r, ' s')}"
+            for w, r in zip(windows, recov) if r is None or r > RECOVERY_CLAIM_S]  # fmt: skip
+    why3 = [_crash(tdc, "TDC")] if tdc["crashed"] else []
+    if slow:
+        why3.append(f"not within 1° for 1 s in {RECOVERY_CLAIM_S:g} s: " + ", ".join(slow))
     rows.append(dict(
         claim="3. With TDC, pitch and roll return to the command within 3–4 s after each fault",
         measured="TDC (wind) recovery to within 1° for 1 s: " + ", ".join(
             f"{w['name']} {_fmt(w['recovery_time_s'], ' s')}" for w in windows)
             + " (— = not recovered before the next fault or the end)",
         held=ok,
+        reason="; ".join(why3),
     ))  # fmt: skip
 
     alt = [w["altitude_max_dev_m"] for w in windows]
@@ -139,6 +160,9 @@ def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
         measured="TDC (wind) max altitude deviation: " + ", ".join(
             f"{w['name']} {_fmt(a, ' m')}" for w, a in zip(windows, alt)),
         held=all(a is not None and a < ALTITUDE_HELD_M for a in alt),
+        reason="max deviation ≥ " + f"{ALTITUDE_HELD_M:g} m or not flown in " + ", ".join(
+            f"{w['name']} ({_fmt(a, ' m')})" for w, a in zip(windows, alt)
+            if a is None or a >= ALTITUDE_HELD_M),
     ))  # fmt: skip
 
     calm_windows = [w for w in tdc_calm["windows"] if w["name"] != "nominal"]
@@ -150,6 +174,9 @@ def _claims(tdc, tdc_calm, pid, metrics) -> list[dict]:
                   + f"; PID in the same wind: crashed {metrics['pid_wind']['crashed']} at "
                   + _fmt(metrics["pid_wind"]["crash_time_s"], " s")),
         held=(not tdc["crashed"]) and rows[2]["held"] and rows[3]["held"],
+        reason="; ".join([_crash(tdc, "TDC in wind")] * tdc["crashed"]
+                         + [f"claim {k + 1} not held in wind" for k in (2, 3)
+                            if not rows[k]["held"]]),
     ))  # fmt: skip
     return rows
 
@@ -197,8 +224,17 @@ def _sensing_line(sensors: str) -> str:
             "estimator, latency).")  # fmt: skip
 
 
+def margins_line(margins: dict) -> str:
+    """The vehicle's thrust margins (``analysis.thrust_margins``) as a sentence of a report."""
+    need = margins["faults_min_thrust_to_weight"]
+    return (f"Vehicle: T/W {margins['thrust_to_weight']:.2f}, hover throttle Ω_hover/Ω_max "
+            f"{margins['hover_throttle']:.2f}; once the faults have developed, ACAI with yaw "
+            f"given up {margins['faults_acai_no_yaw']:.3g} (needs T/W ≥ "
+            f"{'∞' if need is None else format(need, '.2f')}).")  # fmt: skip
+
+
 def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wall_s: float,
-                 tdc=None, gains_source=None, sensors="ideal"):  # fmt: skip
+                 tdc=None, gains_source=None, sensors="ideal", margins=None):  # fmt: skip
     option = f" --gains {gains_source}" if gains_source else ""
     option += f" --sensors {sensors}" if sensors != "ideal" else ""
     lines = [
@@ -211,11 +247,13 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
         " ζ = 0.9, τ = 5, B̂⁻¹ = [Ixx, Iyy]; PID K_φ = 0.5, K_p = 1.0, K_θ = 0.2, K_q = −0.5);"
         " wind = shear W20 5 m/s, 1−cos gust (3, 2, 0) m/s at 15–17 s, light Dryden turbulence.",
         _sensing_line(sensors),
+        margins_line(margins) if margins else "",
         "",
         "| claim | measured | verdict |",
         "|---|---|---|",
     ]
-    lines += [f"| {r['claim']} | {r['measured']} | {verdict(r['held'])} |" for r in rows]
+    lines += [f"| {r['claim']} | {r['measured']} | {verdict(r['held'], r.get('reason'))} |"
+              for r in rows]  # fmt: skip
     lines += ["", "## Runs", "", "| run | crashed | crash time [s] | final yaw rate [rad/s] |",
               "|---|---|---|---|"]  # fmt: skip
     for name, m in metrics.items():
@@ -225,12 +263,13 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
         "",
         "Figures: `fig05_fault_profiles.png`, `fig10_11_pid_calm.png` (PID, longitudinal and"
         " lateral states), `fig12_13_tdc_wind.png` (TDC), `fig14_tdc_rotor_speeds.png`,"
-        " `fig15_wind.png`. Fault onsets are dotted red lines.",
+        " `fig15_wind.png`. Fault onsets are dotted red lines, labelled with the fault and rotor.",
         "",
-        "Where a claim does not hold, the likely reasons are discussed in the closing note of the"
-        " reproduction issue and in the README (fault-unaware allocation, yaw spin-up after the"
-        " double F1 fault: holding 5°/5° while spinning at ~12 rad/s needs gyroscopic moments of"
-        " ~0.7 N m, most of the remaining authority).",
+        "A verdict \"NOT held\" states what the measured figures missed. Model factors that"
+        " work against the paper's claims here: the allocation is fault-unaware (a dead rotor is"
+        " still commanded), and after the double F1 fault the vehicle gives up yaw and spins up:"
+        " holding 5°/5° while spinning at ~12 rad/s needs gyroscopic moments of ~0.7 N m, most of"
+        " the remaining control authority.",
     ]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
 
@@ -251,9 +290,10 @@ def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
         wall = time.perf_counter() - start
         metrics = metrics_table(trajectories)
         rows = claims(metrics, duration)
-        onsets = [o for o in FAULT_ONSETS if o < duration]
-        recorded = dict(metrics, vehicle=vehicle_table(vehicle or VehicleParams.default()),
-                        sensors=sensors)  # fmt: skip
+        vehicle = vehicle or VehicleParams.default()
+        onsets = plotting.flight_events(Scenario.paper(vehicle, duration).faults, duration)
+        margins = thrust_margins(vehicle, Scenario.paper(vehicle, duration).faults, duration)
+        recorded = dict(metrics, vehicle=vehicle_table(vehicle), sensors=sensors, **margins)
         io.write_json(recorded, tmp / "metrics.json")
         plotting.save(fault_profile_figure(duration), tmp / "fig05_fault_profiles.png")
         plotting.save(plotting.paper_states(trajectories["pid_calm"], onsets, "PID, no wind"),
@@ -264,7 +304,7 @@ def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
                       tmp / "fig14_tdc_rotor_speeds.png")  # fmt: skip
         plotting.save(plotting.wind_components(trajectories["tdc_wind"], "wind (TDC run)"),
                       tmp / "fig15_wind.png")  # fmt: skip
-        write_report(tmp, metrics, rows, duration, wall, tdc, gains_source, sensors)
+        write_report(tmp, metrics, rows, duration, wall, tdc, gains_source, sensors, margins)
     return rows
 
 

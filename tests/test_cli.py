@@ -178,10 +178,12 @@ def test_windows_after_a_crash_are_null_not_perfect():
     ones = np.ones(4)
     m = Metrics(t_start=np.array([0.0, 0.0, 5.0, 10.0]), t_end=np.array([20.0, 5.0, 10.0, 20.0]),
                 **{f: 0.0 * ones for f in ("roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
-                   "pitch_max_abs_deg", "tracking_cost_deg2s", "altitude_rms_m", "altitude_max_dev_m",
+                   "pitch_max_abs_deg", "tracking_cost_deg2s", "altitude_rms_m",
+                   "altitude_max_dev_m",
                    "control_effort", "saturated_fraction", "motor_activity",
                    "estimate_error_deg", "horizontal_max_dev_m", "recovery_time_s")},
-                crashed=np.array(True), crash_time_s=np.array(7.0), yaw_rate_final_rad_s=np.array(0.0),
+                crashed=np.array(True), crash_time_s=np.array(7.0),
+                yaw_rate_final_rad_s=np.array(0.0),
                 crash_reason=np.array(2))  # fmt: skip
     d = metrics_dict(m)
     assert d["crash_reason"] == "tilt"

@@ -17,7 +17,9 @@ def test_short_reproduction_end_to_end(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--duration", "12", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == set(RUNS) | {"vehicle", "sensors"}
+    assert set(metrics) == set(RUNS) | {"vehicle", "sensors", "thrust_to_weight", "hover_throttle",
+                                        "faults_acai_no_yaw", "faults_min_thrust_to_weight"}
+    assert metrics["thrust_to_weight"] == pytest.approx(3.0, abs=0.01)
     assert metrics["vehicle"]["mass"] == 1.53
     for run in (metrics[name] for name in RUNS):
         assert {"crashed", "crash_time_s", "yaw_rate_final_rad_s", "windows"} <= set(run)
@@ -27,8 +29,14 @@ def test_short_reproduction_end_to_end(tmp_path, capsys):
     assert metrics["tdc_wind"]["windows"][0]["t_start"] == 6.0
     report = (out / "REPORT.md").read_text()
     # the second and third faults (20 s, 30 s) never happen in 12 s: claims 3-5 are untested
-    assert report.count("| held |") + report.count("| NOT held |") == 2
+    assert report.count("| held |") + report.count("| NOT held: ") == 2
     assert report.count("| not tested |") == 3
+    assert "| NOT held |" not in report and "issue" not in report  # self-contained, with reasons
+    assert "T/W 3.00" in report
+    # a claim that fails says why, from the figures: here a (made-up) crash of the calm TDC
+    crashed = dict(metrics, tdc_calm=dict(metrics["tdc_calm"], crashed=True, crash_time_s=8.0))
+    first = claims(crashed, 12.0)[0]
+    assert first["held"] is False and first["reason"].startswith("TDC crashed")
     figures = {p.name for p in out.glob("*.png")}
     assert figures == {
         "fig05_fault_profiles.png",
