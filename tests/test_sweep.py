@@ -139,8 +139,11 @@ def test_outputs(reference, tmp_path):
     table = pd.read_csv(out / "summary.csv")
     assert {"fault_class", "turbulence", "controller", "success_rate"} <= set(table)
     assert table["members"].sum() == 24
-    for name in ("pair_heatmaps.png", "success_vs_wind.png", "error_vs_alpha.png", "REPORT.md"):
+    for name in ("pair_heatmaps.png", "success_vs_wind.png", "REPORT.md"):
         assert (out / name).exists()
+    # no single F2 fault in this sweep: no empty α figure, and the report does not embed one
+    assert not (out / "error_vs_alpha.png").exists()
+    assert "error_vs_alpha" not in (out / "REPORT.md").read_text()
     assert json.loads((out / "summary.json").read_text())["infeasible_members"] == 8
 
 
@@ -281,3 +284,26 @@ def test_sensors_axis_splits_the_summary_and_ideal_rows_equal_the_plain_sweep(re
     table = pd.read_csv(out / "summary.csv")
     assert {"sensors", "median_motor_activity"} <= set(table)
     assert "tdc (typical)" in (out / "REPORT.md").read_text()
+
+
+def test_figures_and_fdi_table_split_by_every_varied_axis():
+    """Sensors and turbulence both vary: a heatmap row and an FDI table row per combination,
+    an α figure only with single F2 faults (a made-up frame: no flights needed)."""
+    from hexajax.sweep import figures, results
+
+    rows = []
+    for sensors, w20, ok in (("ideal", 0.0, True), ("harsh", 0.0, False),
+                             ("ideal", 7.7167, True), ("harsh", 7.7167, False)):  # fmt: skip
+        for member, (fc, a, b) in enumerate((("1×F1", 1, 0), ("2×F1", 1, 2))):
+            rows.append(dict(member=member, controller="tdc+fdi+hold", sensors=sensors,
+                             turbulence_w20=w20, fault_class=fc, rotor_a=a, rotor_b=b,
+                             feasible=True, success=ok, fdi_delay_s=0.2, fdi_false_alarms=0,
+                             fdi_missed=0, roll_rms_deg=1.0, pitch_rms_deg=1.0))  # fmt: skip
+    frame = pd.DataFrame(rows).assign(turbulence=lambda f: f["turbulence_w20"].map(
+        results._turbulence_name))  # fmt: skip
+    assert figures.varied(frame) == ["sensors", "turbulence"]
+    fig = figures.pair_heatmaps(frame, 6)
+    assert len([ax for ax in fig.axes if ax.images]) == 4  # not one pooled 0.50 panel
+    assert figures.error_vs_alpha(frame) is None
+    table = results.fdi_table(frame)
+    assert len(table) == 8 and {"sensors", "turbulence"} <= set(table)

@@ -15,8 +15,14 @@ import pandas as pd
 
 from hexajax import io, plotting
 from hexajax.schema import TURBULENCE_LEVELS
-
-plt = plotting.plt
+from hexajax.sweep.figures import (
+    FACETS,
+    condition_label,
+    error_vs_alpha,
+    pair_heatmaps,
+    success_vs_wind,
+    varied,
+)
 
 
 def add_success(frame: pd.DataFrame, threshold_deg: float) -> pd.DataFrame:
@@ -47,91 +53,6 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
-def _pair_matrix(frame: pd.DataFrame, controller: str, value: str, n: int):
-    """(n, n) mean of ``value`` for F1 on rotor i (diagonal) and on rotors i and j (i < j)."""
-    f = frame[(frame["controller"] == controller)]
-    m = np.full((n, n), np.nan)
-    single = f[f["fault_class"] == "1×F1"].groupby("rotor_a")[value].mean()
-    for r, v in single.items():
-        m[r - 1, r - 1] = v
-    double = f[f["fault_class"] == "2×F1"].groupby(["rotor_a", "rotor_b"])[value].mean()
-    for (a, b), v in double.items():
-        i, j = sorted((a - 1, b - 1))
-        m[i, j] = v
-    return m
-
-
-def _feasible_matrix(frame: pd.DataFrame, n: int):
-    m = np.ones((n, n), bool)
-    d = frame[frame["fault_class"] == "2×F1"].groupby(["rotor_a", "rotor_b"])["feasible"].all()
-    for (a, b), v in d.items():
-        i, j = sorted((a - 1, b - 1))
-        m[i, j] = v
-    return m
-
-
-def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
-    """Success rate for every failed rotor (diagonal) and pair of failed rotors, per controller;
-    × marks pairs where hover is infeasible (ACAI ≤ 0 with yaw given up). ``n_rotors``: the
-    vehicle's (default: the highest rotor that failed in the table)."""
-    controllers = list(dict.fromkeys(frame["controller"]))
-    n = n_rotors or max(int(frame[["rotor_a", "rotor_b"]].to_numpy().max()), 1)
-    feasible = _feasible_matrix(frame, n)
-    with plt.rc_context(plotting.STYLE):
-        fig, axes = plt.subplots(1, len(controllers), figsize=(3.2 * len(controllers), 3.0),
-                                 squeeze=False)  # fmt: skip
-        for ax, c in zip(axes[0], controllers):
-            m = _pair_matrix(frame, c, "success", n)
-            im = ax.imshow(m, vmin=0, vmax=1, cmap="RdYlGn")
-            for i in range(n):
-                for j in range(i, n):
-                    if not np.isnan(m[i, j]):
-                        mark = "" if feasible[i, j] else "×\n"
-                        ax.text(j, i, f"{mark}{m[i, j]:.2f}", ha="center", va="center",
-                                fontsize=6)  # fmt: skip
-            ax.set_xticks(range(n), range(1, n + 1))
-            ax.set_yticks(range(n), range(1, n + 1))
-            ax.set_xlabel("failed rotor j")
-            ax.set_ylabel("failed rotor i")
-            ax.set_title(f"{c}: success rate (F1)")
-            ax.grid(False)
-        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8)
-    return fig
-
-
-def success_vs_wind(frame: pd.DataFrame):
-    with plt.rc_context(plotting.STYLE):
-        fig, ax = plt.subplots(figsize=(5.0, 3.2))
-        feasible = frame[frame["feasible"]]
-        for k, (c, f) in enumerate(feasible.groupby(_flown_by(feasible), sort=False)):
-            r = f.groupby("turbulence_w20")["success"].mean()
-            ax.plot(r.index, r.values, "o-", color=f"C{k}", label=c)
-        ax.set_xlabel("Dryden intensity W20 [m/s]")
-        ax.set_ylabel("success rate (feasible cases)")
-        ax.set_ylim(-0.02, 1.02)
-        ax.legend()
-        fig.tight_layout()
-    return fig
-
-
-def error_vs_alpha(frame: pd.DataFrame):
-    """Median post-fault attitude RMS (worse axis) of single F2 faults vs degradation α."""
-    f2 = frame[frame["fault_class"] == "1×F2"].copy()
-    with plt.rc_context(plotting.STYLE):
-        fig, ax = plt.subplots(figsize=(5.0, 3.2))
-        if len(f2):
-            f2["worst_rms_deg"] = np.maximum(f2["roll_rms_deg"], f2["pitch_rms_deg"])
-            for k, (c, f) in enumerate(f2.groupby(_flown_by(f2), sort=False)):
-                r = f.groupby("alpha")["worst_rms_deg"].median()
-                ax.plot(r.index, r.values, "o-", color=f"C{k}", label=c)
-            ax.legend()
-        ax.set_xlabel("remaining rotor effectiveness α (single F2 fault)")
-        ax.set_ylabel("median post-fault RMS error [deg]")
-        ax.set_yscale("log")
-        fig.tight_layout()
-    return fig
-
-
 def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float) -> dict:
     out = Path(out)
     frame = add_success(frame, cfg.success_rms_deg)
@@ -140,7 +61,9 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
     io.write_table(table, out / "summary.csv")
     plotting.save(pair_heatmaps(frame, cfg.vehicle.n_rotors), out / "pair_heatmaps.png")
     plotting.save(success_vs_wind(frame), out / "success_vs_wind.png")
-    plotting.save(error_vs_alpha(frame), out / "error_vs_alpha.png")
+    alpha = error_vs_alpha(frame)
+    if alpha is not None:  # no single F2 fault: no figure (not an empty axes)
+        plotting.save(alpha, out / "error_vs_alpha.png")
     crashes = frame[frame["crashed"]]
     info = dict(members=len(frame), wall_s=round(wall_s, 2), peak_rss_mb=round(peak_rss_mb),
                 success_rate=float(frame["success"].mean()), crashes=len(crashes),
@@ -153,7 +76,7 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
     info["by_controller"] = {c: {k: float(v) for k, v in row.items()}
                              for c, row in by_controller.iterrows()}  # fmt: skip
     io.write_json(info, out / "summary.json")
-    io.write_text(_report(cfg, frame, table, info), out / "REPORT.md")
+    io.write_text(_report(cfg, frame, table, info, alpha is not None), out / "REPORT.md")
     return info
 
 
@@ -166,14 +89,15 @@ def _flown_by(frame: pd.DataFrame) -> pd.Series:
 
 
 def fdi_table(frame: pd.DataFrame) -> pd.DataFrame:
-    """Per controller with fault detection (hexajax.control.fdi) and fault class: the share of
+    """Per controller with fault detection (hexajax.control.fdi), varied condition (sensors,
+    turbulence, ...: ``figures.varied``) and fault class: the share of
     members whose first isolation was a faulty rotor, the median detection delay, the share of
     members with a false alarm and the dead or reversed rotors missed."""
     f = frame[frame["controller"].str.contains(r"\+fdi", regex=True)]
     if f.empty:
         return pd.DataFrame()
     g = f.assign(isolated=np.isfinite(f["fdi_delay_s"]), false_alarm=f["fdi_false_alarms"] > 0)
-    return g.groupby(["controller", "fault_class"], sort=False).agg(
+    return g.groupby(["controller", *varied(f), "fault_class"], sort=False).agg(
         members=("member", "size"), isolated=("isolated", "mean"),
         median_delay_s=("fdi_delay_s", lambda s: float(np.median(s[np.isfinite(s)]))
                         if np.isfinite(s).any() else np.nan),
@@ -185,7 +109,7 @@ def _delay(seconds: float) -> str:
     return "—" if np.isnan(seconds) else f"{seconds:.3f}"
 
 
-def _report(cfg, frame, table, info) -> str:
+def _report(cfg, frame, table, info, alpha_figure=True) -> str:
     by_class = frame.groupby([frame["fault_class"], _flown_by(frame)], sort=False).agg(
         members=("member", "size"), success=("success", "mean"), crashes=("crashed", "sum"),
         controller_failures=("controller_failure", "sum"),
@@ -214,14 +138,19 @@ def _report(cfg, frame, table, info) -> str:
         lines += ["", "Fault detection and isolation (controllers with +fdi): isolated = the first "
                   "isolation hit a faulty rotor; false alarms = members that isolated a healthy "
                   "rotor; missed = dead or reversed rotors left working.", "",
-                  "| controller | fault class | members | isolated | median delay [s] | "
-                  "false-alarm rate | missed |", "|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+                  "| controller | conditions | fault class | members | isolated | "
+                  "median delay [s] | false-alarm rate | missed |",
+                  "|---|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        keys = [c for c in detection.columns if c in FACETS]
         for _, r in detection.iterrows():
-            lines.append(f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
+            condition = condition_label(keys, tuple(r[k] for k in keys)) or "—"
+            lines.append(f"| {r['controller']} | {condition} | {r['fault_class']} | "
+                         f"{int(r['members'])} | "
                          f"{r['isolated']:.3f} | {_delay(r['median_delay_s'])} | "
                          f"{r['false_alarm_rate']:.3f} | {int(r['missed'])} |")  # fmt: skip
-    lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", "",
-              "![alpha](error_vs_alpha.png)", "",
+    lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", ""]
+    lines += ["![alpha](error_vs_alpha.png)", ""] if alpha_figure else []
+    lines += [
               "Tables: `results.parquet` (one row per flight), `summary.csv` (by fault class × "
               "turbulence × controller × sensors).", ""]  # fmt: skip
     return "\n".join(lines)
