@@ -66,7 +66,7 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
     feasible = _pair_matrix(frame.assign(feasible=frame["feasible"].astype(float)), "feasible", n)
     rows = _groups(frame, varied(frame))
     with plt.rc_context(plotting.STYLE):
-        fig, axes = plt.subplots(len(rows), len(controllers), squeeze=False,
+        fig, axes = plt.subplots(len(rows), len(controllers), squeeze=False, layout="constrained",
                                  figsize=(3.2 * len(controllers), 3.2 * len(rows)))  # fmt: skip
         for r, (condition, part) in enumerate(rows):
             for k, (ax, c) in enumerate(zip(axes[r], controllers)):
@@ -85,7 +85,6 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
                 ax.set_title(title, fontsize=7)
                 ax.grid(False)
         fig.suptitle("success rate, single (diagonal) and double F1 faults; × infeasible")
-        fig.tight_layout()
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
     return fig
 
