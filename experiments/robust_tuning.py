@@ -6,7 +6,8 @@ Each point is a `hexajax tune --sensors typical` of one controller (tdc or indi)
 envelope (typical and harsh sensing, inertia ×0.7–1.3, mass ×0.9–1.1, every single F1 and F2
 fault, wind up to moderate turbulence; tuning/envelope.py) with the objective's risk set to
 mean, cvar or blend, the CVaR tune with min–max rounds (``adversarial``: the adversary's
-worst cases join the training set, tuning/minmax.py), and the same tune with
+worst cases join the training set, tuning/minmax.py), CVaR on N training members
+(``cvar_trainN``; the default is 32), and the same tune with
 ``envelope = false`` (train and validate on typical sensing only, the previous default).
 Every point is then certified on ``--members`` fresh envelope draws plus the corners (seed 1:
 members no tune saw), and searched by the adversary (``--adversary-starts``, seed 1).
@@ -46,6 +47,8 @@ def _tune(point: str, controller: str, out: Path, reuse: bool):
         raw["envelope"] = False
     elif point == "adversarial":  # CVaR (the default risk) with min–max rounds
         raw["adversarial"] = dict(ADVERSARIAL)
+    elif point.startswith("cvar_train"):  # CVaR on a training split of another size
+        raw["envelope"] = {"train": int(point.removeprefix("cvar_train"))}
     else:
         raw["objective"] = {"risk": point}
     cfg = tune_config.build(raw)
@@ -95,7 +98,7 @@ def main(argv=None):
         for preset in envelope.DEFAULT.sensors:
             part = ok[ok["sensors"] == preset]
             row[f"{preset}_crashes"] = int(part["crashed"].sum())
-            row[f"{preset}_median_tracking"] = round(float(part["tracking"].median()), 2)
+            row[f"{preset}_median_tracking"] = round(float(part["tracking_deg2s"].median()), 2)
         for band, (lo, hi) in {"inertia_0.7-0.85": (0.0, 0.85),
                                "inertia_1.15-1.3": (1.15, 9.0)}.items():  # fmt: skip
             part = ok[(ok["inertia_scale"] >= lo) & (ok["inertia_scale"] < hi)]
@@ -105,7 +108,7 @@ def main(argv=None):
                                 flight=flight).table  # fmt: skip
         ideal = ideal[ideal["feasible"]]
         row["ideal_crashes"] = int(ideal["crashed"].sum())
-        row["ideal_median_tracking"] = round(float(ideal["tracking"].median()), 2)
+        row["ideal_median_tracking"] = round(float(ideal["tracking_deg2s"].median()), 2)
         if args.adversary_starts:
             found = certify.annotate(adversary.search(
                 controller, vehicle, envelope.DEFAULT, flight,

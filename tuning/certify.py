@@ -148,7 +148,7 @@ def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progre
         costs, m = evaluate_members(controller, vehicle, ens, weights)
         cols = {
             "cost": costs,
-            "tracking": np.asarray(m.tracking_cost_deg2s)[:, POST],
+            "tracking_deg2s": np.asarray(m.tracking_cost_deg2s)[:, POST],
             "crashed": m.crashed,
             "crash_reason": [CRASH_REASONS[int(r)] for r in np.asarray(m.crash_reason)],
             "roll_rms_deg": m.roll_rms_deg[:, POST],
