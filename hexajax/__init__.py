@@ -36,7 +36,7 @@ _EXPORTS = {
     "simulate_ensemble": "hexajax.rollout",
     "simulate_metrics": "hexajax.rollout",
     "simulate_open_loop": "hexajax.rollout",
-    "stack": "hexajax.rollout",
+    "stack": "hexajax.pytree",
     "CommandSchedule": "hexajax.scenario",
     "Scenario": "hexajax.scenario",
     "Sensors": "hexajax.sensors",

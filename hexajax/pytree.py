@@ -8,9 +8,11 @@ or differentiated.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any, TypeVar
 
 import jax
+import numpy as np
 
 T = TypeVar("T")
 
@@ -29,3 +31,25 @@ def static_field(**kwargs: Any) -> Any:
 def replace(obj: T, **changes: Any) -> T:
     """``dataclasses.replace`` re-exported for convenience."""
     return dataclasses.replace(obj, **changes)
+
+
+def stack(trees: Sequence):
+    """Stack pytrees of identical structure along a new leading (member) axis (on the host).
+
+    Members must share their static fields (a scenario's duration and dt, a controller's
+    options) and their shapes (e.g. the number of fault entries: pad with ``Faults.none``).
+    """
+    trees = list(trees)
+    if not trees:
+        raise ValueError("stack: need at least one member")
+    first = jax.tree.structure(trees[0])
+    for i, tree in enumerate(trees[1:], start=1):
+        if jax.tree.structure(tree) != first:
+            raise ValueError(
+                f"stack: member {i} differs from member 0 in its static fields (duration, dt, "
+                "controller options) or structure; an ensemble needs them identical"
+            )
+    try:
+        return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
+    except ValueError as e:
+        raise ValueError(f"stack: members have different array shapes ({e})") from None

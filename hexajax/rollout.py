@@ -13,14 +13,13 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
 from hexajax.faults import healthy, motor_target
 from hexajax.integrators import get_integrator
 from hexajax.metrics import Metrics
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import pytree_dataclass, stack  # noqa: F401 (stack: re-exported)
 from hexajax.scenario import Scenario
 from hexajax.step import NOISE_BLOCK, ClosedLoop, block_noise, sample, turbulent_wind
 from hexajax.vehicle import VehicleParams
@@ -201,28 +200,6 @@ def simulate_ensemble(
     return _ensemble_jit(
         vehicle, controller, scenario, keys, integrator, decimation, record, tuple(sorted(batched))
     )
-
-
-def stack(trees: Sequence):
-    """Stack pytrees of identical structure along a new leading (member) axis (on the host).
-
-    Members must share their static fields (a scenario's duration and dt, a controller's
-    options) and their shapes (e.g. the number of fault entries: pad with ``Faults.none``).
-    """
-    trees = list(trees)
-    if not trees:
-        raise ValueError("stack: need at least one member")
-    first = jax.tree.structure(trees[0])
-    for i, tree in enumerate(trees[1:], start=1):
-        if jax.tree.structure(tree) != first:
-            raise ValueError(
-                f"stack: member {i} differs from member 0 in its static fields (duration, dt, "
-                "controller options) or structure; an ensemble needs them identical"
-            )
-    try:
-        return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
-    except ValueError as e:
-        raise ValueError(f"stack: members have different array shapes ({e})") from None
 
 
 def member(tree, i: int):

@@ -55,7 +55,7 @@ from hexajax.control.measurement import Measurement, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import pytree_dataclass, stack, static_field
 from hexajax.tunable import declared, gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
@@ -192,8 +192,6 @@ def harsher(name: str) -> tuple[str, ...]:
 
 def stack_presets(names) -> Sensors:
     """Sensors whose leaves are (n,) arrays: member i flies preset ``names[i]``."""
-    from hexajax.rollout import stack
-
     table = {n: Sensors.preset(n) for n in set(names)}
     return stack([table[n] for n in names])
 
