@@ -633,6 +633,14 @@ def _one_cpu_device_per_core():
         os.environ["XLA_FLAGS"] = with_host_devices(flags, cores)
 
 
+def _quiet_xla_logs():
+    """Keep XLA's C++ log lines (LOG(ERROR) and below) off the terminal, unless the user set
+    TF_CPP_MIN_LOG_LEVEL: its slow-operation alarm ("Very slow compile? If you want to file a
+    bug...") fires after two minutes of any compile and means nothing to a user; a real failure
+    still reaches them as a Python exception. Read when jax's backend starts."""
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
 def _check_seed(seed):
     from hexajax.schema import SEED_MAX
 
@@ -647,7 +655,10 @@ def _one_line(e: BaseException) -> str:
 def main(argv=None) -> int:
     """Run one command; bad input is one line on stderr and exit status 2. Ctrl-C and SIGTERM
     stop at the next safe point with exit status 128 + signal (130, 143)."""
-    args = parser().parse_args(argv)
+    return _main(parser().parse_args(argv))
+
+
+def _main(args) -> int:
     args.notices = notices.Notices(lambda message: print(
         f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr))  # fmt: skip
     with args.notices.capturing("matplotlib"):  # its config-directory warning, at import
@@ -703,8 +714,10 @@ def entry() -> int:
     interrupted run ends with ``os._exit``: interpreter shutdown with XLA's threads still
     running is what turned Ctrl-C into a segmentation fault."""
     with interrupt.handle_signals():
+        args = parser().parse_args()  # --help, --version, a bad option: done before jax loads
         _one_cpu_device_per_core()
-        code = main()
+        _quiet_xla_logs()
+        code = _main(args)
     if code > 128:
         sys.stdout.flush()
         sys.stderr.flush()

@@ -1,6 +1,7 @@
 """CLI: one-line errors (exit status 2), no overwrite without --force, loadable outputs."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -205,6 +206,35 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"hexajax {__version__}"
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["tune", "--help"]])
+def test_version_and_help_do_not_load_jax(argv):
+    """They answer in a fraction of a second: jax alone takes seconds to import."""
+    code = ("import sys; from hexajax.cli import entry; sys.argv = ['hexajax', *sys.argv[1:]]\n"
+            "try:\n    entry()\nexcept SystemExit:\n    print('jax' in sys.modules)")  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.splitlines()[-1] == "False", proc.stderr
+
+
+def test_console_script_keeps_xla_log_lines_away(tmp_path):
+    """XLA's C++ LOG(ERROR) lines (its slow-compile alarm among them) do not reach the user of
+    the console script; a dump directory XLA cannot create makes it log one on any compile."""
+    code = ("import sys; from hexajax import cli\n"
+            "if sys.argv[1] == 'quiet': cli._quiet_xla_logs()\n"
+            "import jax; print(jax.jit(lambda x: x + 1)(1.0))")  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "TF_CPP_MIN_LOG_LEVEL"}
+    env.update(JAX_PLATFORMS="cpu", XLA_FLAGS=f"--xla_dump_to={tmp_path / 'file' / 'dump'}")
+    (tmp_path / "file").write_text("not a directory")
+
+    def stderr(mode):
+        proc = subprocess.run([sys.executable, "-c", code, mode], capture_output=True,
+                              text=True, env=env)  # fmt: skip
+        assert proc.returncode == 0 and proc.stdout.strip() == "2.0", proc.stderr
+        return proc.stderr
+
+    assert "dump" in stderr("loud")  # the check can fail: XLA does log here
+    assert stderr("quiet") == ""
 
 
 def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
