@@ -212,6 +212,9 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     cfg, space = problem.cfg, problem.space
     z_start = np.asarray(space.flatten(problem.z0))
     z_tuned = np.asarray(state["selected_z"])
+    sizes = "/".join(str(problem.objectives[s].ensemble.size) for s in SPLITS)
+    print(f"hexajax tune: evaluating the starting and tuned gains on every split ({sizes} "
+          "members)...", file=sys.stderr, flush=True)  # fmt: skip
     before, after = evaluate(problem, z_start), evaluate(problem, z_tuned)
     tuned = space.to_gains(space.unflatten(z_tuned), cfg.start)
     tuned_sensors = space.sensor_values(space.unflatten(z_tuned))

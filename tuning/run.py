@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -119,6 +120,8 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
         announce()
     if not resume:
         z0 = np.asarray(space.flatten(problem.z0))
+        _say(f"evaluating the starting gains on the validation split ({val.ensemble.size} "
+             "members; compiling)...")  # fmt: skip
         val0 = float(val.evaluate(problem.z0)[0])
         state["selected_z"] = z0
         meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=val0, history=[],
@@ -140,6 +143,9 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     if not resume:
         save(committed)  # step 0: from here on an interrupted run can be resumed
     done_here = 0
+    if committed[1]["step"] < total:  # the bar stands at its first step until this is done
+        what = "gradient" if isinstance(method, GradientMethod) else "population step"
+        _say(f"compiling the training {what} ({method.objective.ensemble.size} members)...")
     bar = tqdm(total=total, initial=meta["step"], desc=f"tune ({method.name})",
                disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
     try:
@@ -179,6 +185,11 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
         bar.close()
     save(committed)
     return committed[0], committed[1]
+
+
+def _say(message: str) -> None:
+    """One line on stderr naming the long phase that starts (compiles show no progress)."""
+    print(f"hexajax tune: {message}", file=sys.stderr, flush=True)
 
 
 class _Alternation:
