@@ -56,3 +56,28 @@ def test_user_controller_follows_the_protocol_and_tunes_by_gradient():
     m = hj.simulate_ensemble(V, PD(dataclasses.replace(pd.gains, k_d=jnp.exp(log_kd))), batch,
                              keys)  # fmt: skip
     assert not np.any(np.asarray(m.crashed))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_config_reference_is_generated_from_the_readers():
+    """docs/config_reference.md is what ``python -m hexajax.reference`` prints: it cannot drift
+    from the readers (regenerate it after changing a key or a range)."""
+    from hexajax import reference
+
+    committed = (ROOT / "docs" / "config_reference.md").read_text(encoding="utf-8")
+    stale = "docs/config_reference.md is stale: python -m hexajax.reference > docs/..."
+    assert committed == reference.render(), stale
+
+
+def test_readme_quick_start_is_two_lines_and_its_links_resolve():
+    import re
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## Quick start", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    assert block.splitlines()[1] == "bash scripts/test.sh" and len(block.splitlines()) == 2
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = page.read_text(encoding="utf-8")
+        for target in re.findall(r"\]\(([^)#:\s]+)(?:#[^)]*)?\)", text):
+            assert (page.parent / target).exists(), f"{page.name}: broken link {target}"
