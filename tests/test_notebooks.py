@@ -1,6 +1,8 @@
 """The notebooks run top to bottom (executed with nbclient, outputs discarded) and show their
 figures: every cell that draws one has an image among its outputs (importing hexajax must not
-switch the kernel off its inline backend)."""
+switch the kernel off its inline backend). In git they carry no outputs: their numbers come
+from JAX and would change with every jax release and machine, so stored outputs could only be
+checked by re-running them (scripts/run_notebooks.sh writes executed copies into runs/)."""
 
 from pathlib import Path
 
@@ -9,6 +11,15 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_is_stored_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    code = [cell for cell in nb.cells if cell.cell_type == "code"]
+    assert not any(cell.get("outputs") or cell.get("execution_count") for cell in code), (
+        f"{path.name} holds outputs: clear them (jupyter nbconvert --clear-output --inplace)"
+    )
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
