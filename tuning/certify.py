@@ -337,7 +337,8 @@ def figure(table: pd.DataFrame, title: str):
     right.set_xlabel("flown inertia / model inertia [-]")
     right.set_ylabel("member cost [deg² s]")
     right.set_title("cost against the inertia error")
-    right.legend(fontsize=8)
+    if right.get_legend_handles_labels()[0]:  # crashes marked, if any
+        right.legend(fontsize=8)
     right.grid(True, which="both", alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()

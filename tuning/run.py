@@ -59,11 +59,26 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
     opt = cfg.optimizer
     objectives = {
         s: Objective(space, cfg.controller, vehicle, e, cfg.weights,
-                     smoothing=opt.smoothing if s == "train" else 0.0, remat=opt.remat)
+                     smoothing=opt.smoothing if s == "train" else 0.0, remat=opt.remat,
+                     per_member=per_member_gains(e.size))
         for s, e in ensembles.items()
     }  # fmt: skip
     z0 = space.from_gains(cfg.start, cfg.sensor_start)
     return Problem(cfg, vehicle, space, ensembles, objectives, z0)
+
+
+# Per-member gain copies (tuning.objective._mean_cost) pay off once the members are sharded or
+# many: measured side by side (experiments/benchmarks/ensemble_size.py, docs/robust_tuning.md),
+# a reverse-mode step was ×0.66 the shared-gains time at 64 members on 2 devices and ×0.62 at
+# 1,024 on one, but ×1.17–1.36 at 20–64 members on one device.
+PER_MEMBER_MIN = 256
+
+
+def per_member_gains(members: int) -> bool:
+    """Whether members fly their own copies of the gains (see PER_MEMBER_MIN)."""
+    from hexajax import sharding
+
+    return sharding.device_count() > 1 or members >= PER_MEMBER_MIN
 
 
 def make_method(problem: Problem):

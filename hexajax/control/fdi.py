@@ -49,12 +49,16 @@ MIN_ROTORS = 4  # rotors left working, at least
 class FDIGains:
     # Valid ranges: beyond them the detector never isolates (η <= 2, a reversed rotor; ρ <= 1;
     # a 0 rad/s residual filter never moves): detection silently off, not a design.
-    threshold: float = gain(default=0.6, lo=0.2, hi=1.5, unit="-", valid=(0.0, 2.0),
+    # Defaults: a CMA-ES search over the default envelope with typical and harsh sensing
+    # (experiments/fdi_envelope.py; docs/robust_tuning.md): no healthy rotor isolated in 512
+    # held-out flights of tdc+fdi, indi+fdi or pid+fdi, where the former defaults (0.6, 0.1 s,
+    # 20 rad/s, 0.3, 0.5 s) isolated one in 20 % of tdc+fdi flights (28 % with harsh sensing).
+    threshold: float = gain(default=0.52, lo=0.2, hi=1.5, unit="-", valid=(0.0, 2.0),
                             valid_lo_open=True,
                             why="isolate a rotor that gives this fraction of its thrust less "
                             "than commanded (1: dead, 2: reversed)")  # fmt: skip
     persistence: float = gain(
-        default=0.1,
+        default=0.2,
         lo=0.02,
         hi=1.0,
         unit="s",
@@ -62,19 +66,19 @@ class FDIGains:
         why="the condition must hold this long (false alarms vs delay)",
     )
     bandwidth: float = gain(
-        default=20.0,
+        default=34.0,
         lo=2.0,
         hi=100.0,
         unit="rad/s",
         valid_lo_open=True,
         why="residual low-pass: below the Nyquist rate, near the motors'",
     )
-    isolation: float = gain(default=0.3, lo=0.05, hi=0.7, unit="-", valid=(0.0, 1.0),
+    isolation: float = gain(default=0.19, lo=0.05, hi=0.7, unit="-", valid=(0.0, 1.0),
                             valid_lo_open=True,
                             why="largest unexplained share of the residual; a neighbouring "
                             "rotor's column leaves 0.75")  # fmt: skip
     holdoff: float = gain(
-        default=0.5,
+        default=0.2,
         lo=0.05,
         hi=2.0,
         unit="s",
