@@ -57,7 +57,9 @@ def test_fault_aware_allocation_survives_every_reversed_rotor(single_faults):
     rows, m = single_faults
     reversed_rotor = [i for i, (_, kind) in enumerate(rows) if kind == "F4"]
     assert not m.crashed[reversed_rotor].any()
-    assert m.roll_rms_deg[reversed_rotor, -1].max() < 5.0
+    # 7.6° at the default 0.2 s persistence, which keeps healthy rotors on with typical to harsh
+    # sensing (docs/robust_tuning.md); 2.1° at 0.1 s, which isolates one in a fifth of them.
+    assert m.roll_rms_deg[reversed_rotor, -1].max() < 8.0
 
 
 def test_without_fdi_a_reversed_rotor_crashes_and_nothing_is_isolated():
