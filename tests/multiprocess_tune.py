@@ -4,19 +4,15 @@
     python tests/multiprocess_tune.py N_PROCESSES PROCESS_ID PORT OUT CONFIG_JSON
 
 jax.distributed on localhost with gloo CPU collectives, one XLA CPU device per process. Process
-0 writes the tune into OUT and the certificate's summary into OUT.cert.json.
+0 writes the tune into OUT and the certificate's member costs into OUT.cert.json.
 """
 
 import json
-import sys
 
 import jax
+from distributed import initialize  # tests/ is on sys.path: this file is run as a script
 
-jax.config.update("jax_cpu_collectives_implementation", "gloo")
-jax.config.update("jax_enable_x64", True)
-n, pid, port, out, cfg_json = sys.argv[1:6]
-jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=int(n),
-                           process_id=int(pid))  # fmt: skip
+out, raw = initialize()
 
 from jax.experimental import multihost_utils  # noqa: E402
 
@@ -24,8 +20,7 @@ from hexajax import gains_file  # noqa: E402
 from hexajax.control import make  # noqa: E402
 from tuning import certify, config, run  # noqa: E402
 
-assert jax.process_count() == int(n) and jax.device_count() == int(n), jax.devices()
-cfg = config.build(json.loads(cfg_json))
+cfg = config.build(raw)
 run.tune(cfg, out, progress=False)
 multihost_utils.sync_global_devices("tuned")  # process 0 has written gains.json
 tuned = gains_file.read(f"{out}/gains.json", make(cfg.kind, vehicle=cfg.vehicle))

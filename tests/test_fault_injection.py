@@ -784,16 +784,21 @@ def test_stale_staging_of_a_killed_run_is_removed(tmp_path):
     assert not stale.exists() and foreign.exists() and (tmp_path / "run").is_dir()
 
 
+def _hold_lock(out) -> subprocess.Popen:
+    """Another process that holds ``out``'s lock (it prints "locked" once it does)."""
+    return subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
+         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
 def test_second_process_on_the_same_run_is_refused(tmp_path):
     from hexajax import rundir
     from hexajax.errors import OutputError
 
     out = rundir.fresh(tmp_path / "run", command="test")
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
-         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    holder = _hold_lock(out)
     try:
         assert holder.stdout.readline().strip() == "locked"
         with pytest.raises(OutputError, match="in use by another hexajax process"):
@@ -1037,11 +1042,7 @@ def test_second_resume_is_refused_before_it_announces_a_compile(tmp_path, capsys
     from hexajax import rundir
 
     out = rundir.fresh(tmp_path / "run", command="sweep")
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
-         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    holder = _hold_lock(out)
     try:
         assert holder.stdout.readline().strip() == "locked"
         assert main(["sweep", "--out", str(out), "--resume", "--no-progress"]) == 2

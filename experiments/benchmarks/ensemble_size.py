@@ -17,10 +17,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import statistics
 import subprocess
 import sys
-import time
+
+from timing import first_and_median  # this folder is on sys.path when run as a script
 
 
 def measure(members: int, rounds: int) -> dict:
@@ -42,18 +42,7 @@ def measure(members: int, rounds: int) -> dict:
         "per_member": lambda: dataclasses.replace(obj, per_member=True).value_and_grad(z,
                                                                                         "reverse"),
     }  # fmt: skip
-    first = {}
-    for name, fn in calls.items():
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        first[name] = round(time.perf_counter() - start, 2)
-    times = {name: [] for name in calls}
-    for _ in range(rounds):
-        for name, fn in calls.items():
-            start = time.perf_counter()
-            jax.block_until_ready(fn())
-            times[name].append(time.perf_counter() - start)
-    median = {k: statistics.median(v) for k, v in times.items()}
+    first, median = first_and_median(calls, rounds)
     # Both forms give one gradient (to rounding): the copies only move where the sum happens.
     (_, g1), (_, g2) = calls["shared"](), calls["per_member"]()
     diff = max(float(abs(a - b).max()) for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)))

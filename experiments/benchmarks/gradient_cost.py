@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import statistics
-import time
+
+from timing import first_and_median  # this folder is on sys.path when run as a script
 
 FREE = {
     6: ["omega_n", "zeta", "b_hat_inv"],
@@ -40,7 +40,6 @@ def _half(objective):
 
 
 def measure(n_free: int, rounds: int) -> dict:
-    import jax
 
     from tuning import config, run
 
@@ -56,18 +55,7 @@ def measure(n_free: int, rounds: int) -> dict:
         "forward": lambda: obj.value_and_grad(z, "forward"),
         "reverse_half_batch": lambda: half.value_and_grad(z, "reverse"),
     }
-    compile_s = {}
-    for name, fn in calls.items():
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        compile_s[name] = round(time.perf_counter() - start, 2)
-    times = {name: [] for name in calls}
-    for _ in range(rounds):
-        for name, fn in calls.items():
-            start = time.perf_counter()
-            jax.block_until_ready(fn())
-            times[name].append(time.perf_counter() - start)
-    median = {name: statistics.median(t) for name, t in times.items()}
+    compile_s, median = first_and_median(calls, rounds)
     out = dict(free_scalars=problem.space.size, members=problem.ensembles["train"].size,
                steps=round(cfg.flight.duration / cfg.flight.dt), rounds=rounds,
                seconds={k: round(v, 4) for k, v in median.items()},
