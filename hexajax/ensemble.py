@@ -159,11 +159,12 @@ def keys(seed: int, realisation, stream: int = 0) -> np.ndarray:
 
 
 def sharded(ens: Ensemble, what: str = "the ensemble") -> Ensemble:
-    """``ens`` with its members spread over every device, all processes together
-    (hexajax.sharding; the computations follow the placement); unchanged on one device."""
+    """``ens`` with its members spread over every device of a multi-process job
+    (``hexajax.sharding.member_devices``; the computations follow the placement); unchanged in
+    one process."""
     from hexajax import sharding
 
-    devices = sharding.device_count()
+    devices = sharding.member_devices()
     if devices == 1:
         return ens
     if ens.size % devices:

@@ -41,6 +41,15 @@ def device_count() -> int:
     return jax.device_count()
 
 
+def member_devices() -> int:
+    """Devices a tuning or certification ensemble is sharded over: all of them when several
+    processes share the job (each must hold its part), else 1. In one process, sharding over
+    the two XLA host devices of a 2-core machine measured ×3 slower at 20 members and within
+    15 % at 64 (experiments/benchmarks/ensemble_size.py, docs/robust_tuning.md): no clear gain
+    for a shape constraint on every split, so one process keeps its members on one device."""
+    return jax.device_count() if jax.process_count() > 1 else 1
+
+
 def shard_members(tree, sharding: NamedSharding | None = None):
     """Place every leaf (leading axis = members, a multiple of the device count) across the
     mesh. Multi-process: each process supplies the shards of its own devices."""

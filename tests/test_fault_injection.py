@@ -939,7 +939,18 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
     assert stormy["crash_reason"] == "non_finite" and 0.2 <= stormy["crash_time_s"] < 0.5
     assert wild["crash_reason"] == "non_finite" and wild["crash_time_s"] <= 0.02
     assert metrics_dict(hj.member(m, 0))["crash_reason"] == "none"
-    for leaf in jax.tree.leaves(m):
+    # NaN only where declared: an interval not flown, and the whole flight's recovery time.
+    from hexajax.metrics import WINDOWED
+
+    flown = np.asarray(m.flown)
+    for name in WINDOWED:
+        expected = ~flown.copy()
+        if name == "recovery_time_s":
+            expected[:, 0] = True
+        np.testing.assert_array_equal(np.isnan(np.asarray(getattr(m, name), float)), expected,
+                                      err_msg=name)  # fmt: skip
+    others = [getattr(m, f.name) for f in dataclasses.fields(m) if f.name not in WINDOWED]
+    for leaf in jax.tree.leaves(others):
         assert not np.any(np.isnan(np.asarray(leaf, float)))
 
 

@@ -114,7 +114,8 @@ def test_constructors_leave_arrays_and_traced_values_to_the_readers():
     both = stack([FDIGains(), FDIGains(threshold=1.2)])  # arrays: not re-checked
     assert np.asarray(both.threshold).shape == (2,)
     doubled = jax.jit(lambda g: jax.tree.map(lambda x: 10.0 * x, g))(FDIGains())
-    assert float(doubled.threshold) == 6.0  # traced, then rebuilt: no check on the way
+    # 10 × 0.52 = 5.2 > the valid 2.0: traced, then rebuilt, with no check on the way
+    assert float(doubled.threshold) == pytest.approx(10.0 * FDIGains().threshold)
 
 
 def test_gains_file_refuses_two_spellings_and_out_of_range_fdi(tmp_path):

@@ -49,6 +49,11 @@ def test_optional_terms_off_keep_the_pinned_numbers():
     pin = np.load(PIN)
     flights = _pinned_flights()
     same_jax = str(pin["jax_version"]) == jax.__version__
+    # The 12 s closed loop flies no 20–30 s or 30–50 s window: NaN since windows that were not
+    # flown stopped reading 0.0 (the pin was recorded before), the flown ones unchanged.
+    roll = flights["closed_roll_rms"]
+    assert np.isnan(roll[3:]).all() and not np.isnan(roll[:3]).any()
+    flights["closed_roll_rms"] = np.where(np.isnan(roll), 0.0, roll)
     for key, value in flights.items():
         if same_jax:
             np.testing.assert_array_equal(value, pin[key], err_msg=key)

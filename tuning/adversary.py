@@ -77,7 +77,7 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
     are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
     rows = env_mod.draw(env, budget.starts, seed, stream)
     # Padded by repeating the last start to split evenly over the devices (dropped at the end).
-    devices = sharding.device_count()
+    devices = sharding.member_devices()
     padded = rows.iloc[list(range(len(rows))) + [len(rows) - 1] * (-len(rows) % devices)]
     ens = ensemble.sharded(env_mod.build(flight, vehicle, padded.reset_index(drop=True), seed,
                                          stream, "adversary"))  # fmt: skip

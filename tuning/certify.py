@@ -127,7 +127,7 @@ def chunk_size() -> int:
     """Members per compiled call: CHUNK, rounded up to split evenly over the devices."""
     from hexajax import sharding
 
-    devices = sharding.device_count()
+    devices = sharding.member_devices()
     return -(-CHUNK // devices) * devices
 
 

@@ -78,7 +78,7 @@ def per_member_gains(members: int) -> bool:
     """Whether members fly their own copies of the gains (see PER_MEMBER_MIN)."""
     from hexajax import sharding
 
-    return sharding.device_count() > 1 or members >= PER_MEMBER_MIN
+    return sharding.member_devices() > 1 or members >= PER_MEMBER_MIN
 
 
 def make_method(problem: Problem):
