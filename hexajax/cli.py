@@ -47,6 +47,7 @@ def _simulate(args) -> int:
     from hexajax import io, plotting
     from hexajax.analysis import thrust_margins, thrust_warning
     from hexajax.config import build, vehicle_table
+    from hexajax.control.stability import latency_warning
     from hexajax.gains_file import gains_table
     from hexajax.rollout import simulate
     from hexajax.sensors import sensors_table
@@ -67,6 +68,8 @@ def _simulate(args) -> int:
             ) from None
     margins = thrust_margins(cfg.vehicle, cfg.scenario.faults, cfg.scenario.duration)
     if warning := thrust_warning(margins):
+        print(f"hexajax simulate: {warning}", file=sys.stderr)
+    if warning := latency_warning(cfg.controller, cfg.vehicle, cfg.scenario.sensors):
         print(f"hexajax simulate: {warning}", file=sys.stderr)
     with rundir.staged(out, force=args.force, command="simulate", inputs=_inputs(args)) as tmp:
         start = time.perf_counter()
@@ -157,6 +160,21 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _warn_latency(command: str, controllers, vehicle, presets) -> None:
+    """One stderr line per controller whose TDC loop diverges with some of the sensor presets
+    it will fly (hexajax.control.stability.latency_warning)."""
+    from hexajax.control.stability import latency_warning
+    from hexajax.sensors import Sensors
+
+    for name, controller in controllers:
+        flagged = [p for p in presets if p != "ideal"
+                   and latency_warning(controller, vehicle, Sensors.preset(p))]  # fmt: skip
+        if flagged:
+            line = latency_warning(controller, vehicle, Sensors.preset(flagged[-1]))
+            print(f"hexajax {command}: {name} with {'/'.join(flagged)} sensors: {line}",
+                  file=sys.stderr)  # fmt: skip
+
+
 def _certify(args) -> int:
     """Certify gains over an envelope (tuning/certify.py): exit 0 certified, 1 not, 2 bad
     input."""
@@ -213,6 +231,7 @@ def _certify(args) -> int:
     if not 1 <= args.members <= certify.MAX_MEMBERS:
         raise ConfigError(f"--members: must be from 1 to {certify.MAX_MEMBERS}, got "
                           f"{args.members}")  # fmt: skip
+    _warn_latency("certify", [(spec, controller)], vehicle, env.sensors)
     out = _out(args, "certify")
     total = args.members + len(envelope.corners(env))
     with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
@@ -243,8 +262,8 @@ def _certify(args) -> int:
             bar.close()
         title = f"{spec} gains of {args.gains}" if args.gains else f"the paper's {spec} gains"
         certify.write(cert, tmp, title=title, flight=flight, vehicle_table=vehicle_table(vehicle),
-                      seed=args.seed or 0, spec=spec, env=env,
-                      sensor_gains=sensor_gains)  # fmt: skip
+                      seed=args.seed or 0, spec=spec, env=env, sensor_gains=sensor_gains,
+                      gains=str(Path(args.gains).resolve()) if args.gains else None)  # fmt: skip
         interrupt.check()
     print(cert.line())
     print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")
@@ -419,6 +438,8 @@ def _sweep(args) -> int:
                      inputs=_inputs(args) + gains)  # fmt: skip
     if args.resume:
         runner.check_resumable(out, cfg)
+    flown = [(c.name, runner.controller_of(c, cfg.vehicle)) for c in cfg.controllers]
+    _warn_latency("sweep", flown, cfg.vehicle, cfg.sensors)
     _announce(args, f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of "
               f"{cfg.duration:g} s, controllers {', '.join(c.name for c in cfg.controllers)} "
               "(compiling...)")  # fmt: skip

@@ -231,6 +231,9 @@ def _faults(cfg, duration, n_rotors) -> Faults:
         if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= n_rotors:
             raise ConfigError(f"{path}motor: must be an integer 1..{n_rotors}, got {motor!r}")
         rate = e.get("rate", "abrupt")
+        if rate != "abrupt" and (isinstance(rate, str) or isinstance(rate, bool)):
+            raise ConfigError(f"{path}rate: expected \"abrupt\" or a number > 0 [1/s], got "
+                              f"{show(rate)}")  # fmt: skip
         rate = ABRUPT if rate == "abrupt" else read_number(e, "rate", path, None, 0.0, lo_open=True)
         reversed_ = e.get("reversed", False)
         if not isinstance(reversed_, bool):
@@ -369,6 +372,12 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
+    if "windows" in cfg and isinstance(cfg["windows"], list) and any(
+            isinstance(w, (int, float)) and not isinstance(w, bool) and w > dur
+            for w in cfg["windows"]):  # fmt: skip
+        raise ConfigError(f"windows: {show(cfg['windows'])} reaches past the {dur:g} s flight; "
+                          "shorten the list, or drop `windows` for the default windows of the "
+                          "faults")  # fmt: skip
     edges = read_number_list(cfg, "windows", "", None, 0.0, dur, min_length=2, max_length=64) if (
         "windows" in cfg) else default_windows(faults, dur, start)  # fmt: skip
     if np.any(np.diff(edges) <= 0):

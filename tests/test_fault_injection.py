@@ -588,6 +588,16 @@ CASES = {
         "outer.position.kp: must be >= 0",
         {"g.json": _gains({"outer.position.kp": {"value": -1}})},
     ),
+    "windows-past-a-shorter-duration": Case(
+        ("simulate", "--config", "x.toml", "--duration", "35"),
+        "windows: [0.0, 10.0, 50.0] reaches past the 35 s flight; shorten the list, or drop",
+        {"x.toml": "windows = [0.0, 10.0, 50.0]"},
+    ),
+    "fault-rate-word": Case(
+        ("simulate", "--config", "x.toml"),
+        'faults[0].rate: expected "abrupt" or a number > 0 [1/s]',
+        {"x.toml": '[[faults]]\nmotor = 1\nonset = 2.0\nrate = "sudden"'},
+    ),
     "tune-start-fdi-threshold": Case(
         ("tune", "--config", "x.toml"),
         "start.outer.fdi.threshold: must be > 0.0 and <= 2.0",

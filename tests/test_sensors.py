@@ -328,3 +328,20 @@ def test_ideal_member_has_finite_gradients_and_an_off_filter_has_a_finite_state(
         return read.body_rates[0]
 
     assert np.isfinite(float(jax.grad(read_rate)(0.0)))
+
+
+def test_latency_warning_names_the_edge_the_gains_cross():
+    from hexajax.control import make
+    from hexajax.control.stability import LATENCY_EDGES, latency_warning
+
+    v = hj.VehicleParams.default()
+    typical, harsh = hj.Sensors.preset("typical"), hj.Sensors.preset("harsh")
+    paper = make("tdc", vehicle=v)
+    assert latency_warning(paper, v, None) is None  # ratio 1 < 1.95 without latency
+    assert "stable edge 0.35" in latency_warning(paper, v, typical)
+    scaled = dataclasses.replace(paper.gains, b_hat_inv=np.asarray(v.inertia[:2]) * 0.2)
+    assert latency_warning(dataclasses.replace(paper, gains=scaled), v, typical) is None
+    assert latency_warning(dataclasses.replace(paper, gains=scaled), v, harsh) is None
+    assert latency_warning(make("indi", vehicle=v), v, harsh) is None  # edge 2.0
+    assert latency_warning(make("pid", vehicle=v), v, harsh) is None
+    assert LATENCY_EDGES[("command", False)][(1, 1)] == 0.35  # docs/physics.md §8's table

@@ -234,10 +234,12 @@ def _sensors_lines(preset: str, gains: dict | None) -> list[str]:
 
 
 def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec: str,
-              stream: int = CERTIFY_STREAM, sensor_gains: dict | None = None) -> str:  # fmt: skip
+              stream: int = CERTIFY_STREAM, sensor_gains: dict | None = None,
+              gains: str | None = None) -> str:  # fmt: skip
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
     flew it: the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains`` {field:
-    value}, if any), flown mass/inertia and noise realisation."""
+    value}, if any), flown mass/inertia and noise realisation; its header says how to fly it
+    with ``gains`` (the gains file certified; None: the paper's gains)."""
     from hexajax.scenario import CommandSchedule
 
     n = len(vehicle_table["spin_signs"])
@@ -251,7 +253,8 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
         f"{row['onset_s']:.3f} s, sensors {row['sensors']}, inertia x{row['inertia_scale']:.3f},"
         f" mass x{row['mass_scale']:.3f}; cost {row['cost']:.1f} deg² s, "
         + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
-        f"# Fly it: hexajax simulate --config THIS.toml --controller {spec} --gains GAINS.json",
+        f"# Fly it: hexajax simulate --config THIS.toml --controller {spec}"
+        + (f" --gains {gains}" if gains else "  (the paper's gains)"),
         f"duration = {_toml_value(float(flight.duration))}",
         f"dt = {_toml_value(float(flight.dt))}",
         f"controller = {_toml_value(spec)}",
@@ -356,10 +359,11 @@ def _finite(value):
 
 def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
           seed: int, spec: str, env: env_mod.Envelope,
-          sensor_gains: dict | None = None) -> dict:  # fmt: skip
+          sensor_gains: dict | None = None, gains: str | None = None) -> dict:  # fmt: skip
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
-    gains {field: value} the members flew (recorded, and flown by the worst-case files)."""
+    gains {field: value} the members flew (recorded, and flown by the worst-case files);
+    ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's)."""
     from pathlib import Path
 
     from hexajax import io, plotting
@@ -372,25 +376,27 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
     by_class = crashes_by_class(table)
     io.write_table(by_class, out / "by_class.csv")
     plotting.save(figure(table, title), out / "distribution.png")
-    worst = table[table["feasible"]].sort_values("cost", ascending=False).head(WORST_CASES)
+    # Crashes first: a crash ends the cost integral early, so cost alone ranks them too low.
+    worst = table[table["feasible"]].sort_values(["crashed", "cost"],
+                                                 ascending=False).head(WORST_CASES)  # fmt: skip
     cases = []
     (out / "worst_cases").mkdir(exist_ok=True)
     for rank, (_, row) in enumerate(worst.iterrows(), 1):
         name = f"worst_cases/{rank}_member{int(row['member'])}.toml"
         io.write_text(case_toml(row, flight, vehicle_table, seed, spec,
-                                sensor_gains=sensor_gains), out / name)  # fmt: skip
+                                sensor_gains=sensor_gains, gains=gains), out / name)  # fmt: skip
         cases.append((name, row))
     adversarial_lines = []
     if cert.adversarial is not None:
         from tuning.adversary import ADVERSARY_STREAM, PARAMETERS
 
         a = cert.adversarial
-        a_ok = a[a["feasible"]].sort_values("cost", ascending=False)
+        a_ok = a[a["feasible"]].sort_values(["crashed", "cost"], ascending=False)
         io.write_table(a, out / "adversarial.csv")
         for rank, (_, row) in enumerate(a_ok.head(WORST_CASES).iterrows(), 1):
             name = f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml"
             io.write_text(case_toml(row, flight, vehicle_table, seed, spec, ADVERSARY_STREAM,
-                                    sensor_gains),
+                                    sensor_gains, gains),
                           out / name)  # fmt: skip
             cases.append((name, row))
         s_adv = cert.summary()["adversarial"]

@@ -305,7 +305,8 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
     return certify.write(cert, out, title=f"tuned {cfg.kind} gains", flight=flight,
                          vehicle_table=vehicle_table(problem.vehicle), seed=cfg.seed,
                          spec=cfg.kind, env=env,
-                         sensor_gains=_fields(problem.space.sensor_values(z)))  # fmt: skip
+                         sensor_gains=_fields(problem.space.sensor_values(z)),
+                         gains=str((out.parent / "gains.json").resolve()))  # fmt: skip
 
 
 def verdict(summary: dict) -> dict:

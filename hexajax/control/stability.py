@@ -80,3 +80,32 @@ def stability_edge(ratios=None, **options) -> float:
         if scalar_loop_growth(float(r), **options) >= 1.0:
             return float(r)
     return float("inf")
+
+
+# Measured edges of B·B̂⁻¹ on the scalar loop above with the sensor presets' latency
+# (docs/physics.md §8, tests/test_sensors.py): (delayed_input, accel_filter) ->
+# {(measurement_delay, actuator_delay) [steps]: edge}.
+LATENCY_EDGES = {
+    ("command", False): {(0, 0): 1.95, (1, 1): 0.35, (2, 2): 0.25},
+    ("actuator_model", False): {(1, 1): 2.5, (2, 2): 1.75},
+    ("actuator_model", True): {(1, 1): 3.0, (2, 2): 2.0},
+}
+
+
+def latency_warning(controller, vehicle: VehicleParams, sensors) -> str | None:
+    """One line when a TDC's B̂⁻¹ puts its loop at or beyond the stable edge of this sensing's
+    latency (LATENCY_EDGES), where its flights diverge whatever the faults; else None."""
+    if getattr(controller, "kind", None) != "tdc":
+        return None
+    edges = LATENCY_EDGES.get((controller.delayed_input, bool(controller.accel_filter)), {})
+    delays = ((0, 0) if sensors is None or bool(np.all(np.asarray(sensors.truth)))
+              else (int(np.max(sensors.measurement_delay)), int(np.max(sensors.actuator_delay))))
+    edge = edges.get(delays)
+    if edge is None:
+        return None
+    ratio = float(np.max(np.asarray(controller.gains.b_hat_inv) / np.asarray(vehicle.inertia[:2])))
+    if ratio < edge:
+        return None
+    return (f"warning: B·B̂⁻¹ = {ratio:.2f} is beyond the TDC's stable edge {edge:g} for this "
+            f"sensing's latency (docs/physics.md §8): expect it to diverge before any fault; "
+            f"set tdc.b_hat_inv below {edge:g} × the inertia, or tune with these sensors")
