@@ -95,10 +95,13 @@ def _simulate(args) -> int:
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
         onsets = plotting.flight_events(cfg.scenario.faults, cfg.scenario.duration, traj.metrics)
-        title = f"{_label(cfg.controller)}, T/W {margins['thrust_to_weight']:.2f}"
+        title = plotting.flight_title(_label(cfg.controller), metrics["sensors"]["preset"],
+                                      margins["thrust_to_weight"], traj.metrics)  # fmt: skip
+        duration = cfg.scenario.duration
         plotting.save(plotting.time_history(traj, onsets, title), tmp / "time_history.png")
-        plotting.save(plotting.rotor_speeds(traj, onsets, title), tmp / "rotor_speeds.png")
-        plotting.save(plotting.wind_components(traj, title), tmp / "wind.png")
+        plotting.save(plotting.rotor_speeds(traj, onsets, title, cfg.scenario.faults, duration),
+                      tmp / "rotor_speeds.png")  # fmt: skip
+        plotting.save(plotting.wind_components(traj, title, onsets), tmp / "wind.png")
         interrupt.check()  # before the outputs are committed
     status = (f"crashed ({metrics['crash_reason']}) at {metrics['crash_time_s']:.2f} s"
               if metrics["crashed"] else "no crash")  # fmt: skip

@@ -20,7 +20,16 @@ def fault_onsets(faults, duration):
     return sorted(o for o in onsets if 0 < o < duration)
 
 
-CRASH_LABEL = "crash (state frozen after)"
+CRASH_SUFFIX = "(state frozen after)"
+
+
+def crash_label(reason: str | None = None) -> str:
+    """The crash marker's label, with the reason when known ("crash: tilt (state frozen after)")."""
+    return f"crash: {reason} {CRASH_SUFFIX}" if reason else f"crash {CRASH_SUFFIX}"
+
+
+def _is_crash(name: str) -> bool:
+    return name.startswith("crash") and name.endswith(CRASH_SUFFIX)
 
 
 def _fault_name(alpha, offset, reverse) -> str:
@@ -31,30 +40,74 @@ def _fault_name(alpha, offset, reverse) -> str:
     return "F1" if alpha == 0 else f"F2 α={alpha:g}"
 
 
-def flight_events(faults, duration, metrics=None) -> list[tuple[float, str, str]]:
-    """(time [s], label, colour) of every fault onset inside the flight (e.g. "F1 r3"), and with
-    ``metrics`` the first FDI isolation (with every rotor the flight isolated) and the crash."""
+def _fault_rows(faults, duration):
+    """(onset [s], rotor index, fault name) of every fault whose onset lies inside the flight."""
     cols = [np.atleast_1d(np.asarray(getattr(faults, k), float))
             for k in ("onset", "motor", "alpha", "offset", "reversed")]  # fmt: skip
-    events = [(o, f"{_fault_name(a, off, rev)} r{int(m) + 1}", "tab:red")
-              for o, m, a, off, rev in zip(*cols) if 0 < o < duration]  # fmt: skip
+    return [(float(o), int(m), _fault_name(a, off, rev))
+            for o, m, a, off, rev in zip(*cols) if 0 < o < duration]  # fmt: skip
+
+
+def isolated_rotors(metrics) -> list[int]:
+    """The rotors (1-based) FDI had isolated by the end of the flight."""
+    return [i + 1 for i in range(32) if int(metrics.fdi_rotors) >> i & 1]
+
+
+def fdi_label(metrics) -> str:
+    """The FDI marker's label. The metrics hold only the *first* isolation time and the final
+    isolated set (the trajectory records no per-step isolation), so the marker names the first
+    isolation and which rotor it was only when the final set has one rotor."""
+    rotors = isolated_rotors(metrics)
+    if len(rotors) == 1:
+        return f"FDI: first isolation (r{rotors[0]})"
+    if rotors:
+        return "FDI: first isolation (one of " + ", ".join(f"r{r}" for r in rotors) + ")"
+    return "FDI: first isolation"
+
+
+def flight_events(faults, duration, metrics=None) -> list[tuple[float, str, str]]:
+    """(time [s], label, colour) of every fault onset inside the flight (e.g. "F1 r3"), and with
+    ``metrics`` the first FDI isolation (``fdi_label``) and the crash with its reason."""
+    events = [(o, f"{name} r{m + 1}", "tab:red") for o, m, name in _fault_rows(faults, duration)]
     if metrics is not None:
-        rotors = [str(i + 1) for i in range(32) if int(metrics.fdi_rotors) >> i & 1]
         if np.isfinite(float(metrics.fdi_time_s)):
-            events.append((float(metrics.fdi_time_s), "FDI isolates r" + ",".join(rotors),
-                           "tab:purple"))  # fmt: skip
+            events.append((float(metrics.fdi_time_s), fdi_label(metrics), "tab:purple"))
         if bool(metrics.crashed):
-            events.append((float(metrics.crash_time_s), CRASH_LABEL, "black"))
+            from hexajax.io import crash_reason_name
+
+            reason = crash_reason_name(metrics.crash_reason)
+            events.append((float(metrics.crash_time_s), crash_label(reason), "black"))
     return sorted(events)
+
+
+def flight_title(controller: str, sensors: str, thrust_to_weight: float, metrics=None) -> str:
+    """The simulate figures' title: "tdc+fdi, typical sensors, T/W 3.00", with ``metrics`` a
+    second line naming the rotors FDI had isolated by the end (their own times are not known)."""
+    title = f"{controller}, {sensors} sensors, T/W {thrust_to_weight:.2f}"
+    rotors = isolated_rotors(metrics) if metrics is not None else []
+    if rotors:
+        title += "\nFDI: isolated by the end: " + ", ".join(f"r{r}" for r in rotors)
+    return title
+
+
+def rotor_labels(n_rotors: int, faults=None, duration: float = np.inf) -> list[str]:
+    """Legend label per rotor, faulted ones with their faults, e.g. "r2 (F1 @5 s)"."""
+    notes = {i: [] for i in range(n_rotors)}
+    for onset, m, name in _fault_rows(faults, duration) if faults is not None else []:
+        if 0 <= m < n_rotors:
+            notes[m].append(f"{name} @{onset:g} s")
+    return [f"r{i + 1}" + (f" ({', '.join(notes[i])})" if notes[i] else "")
+            for i in range(n_rotors)]  # fmt: skip
 
 
 def _mark(ax, events, label=False):
     """Vertical lines at ``events``: onset times [s] or ``flight_events`` tuples (labelled above
-    the axes when ``label``; labels of events close in time stack instead of overlapping)."""
+    the axes when ``label``; labels of events close in time stack instead of overlapping). The
+    span after a crash is shaded: the flat traces there are the frozen state, not a flight."""
     events = [e if isinstance(e, tuple) else (float(e), "", "tab:red") for e in events]
     for k, (t, name, color) in enumerate(events):
         ax.axvline(t, color=color, linestyle=":", linewidth=0.8)
-        if name == CRASH_LABEL:  # the flat traces after it are the frozen state, not a flight
+        if _is_crash(name):
             ax.axvspan(t, ax.dataLim.x1, color="0.6", alpha=0.25, linewidth=0, zorder=0)
         if label and name:
             ax.annotate(name, (t, 1.0), xycoords=("data", "axes fraction"),
@@ -102,16 +155,26 @@ def time_history(traj, onsets, title=""):
     return fig
 
 
-def rotor_speeds(traj, onsets, title=""):
-    """Every rotor's speed; the legend sits outside the axes, where it hides no rotor (a dead
-    one runs near 0)."""
+ROTOR_STYLES = ("-", "--", "-.", ":")
+ROTOR_MARKERS = "osD^vP*X"
+
+
+def rotor_speeds(traj, onsets, title="", faults=None, duration=np.inf):
+    """Every rotor's speed, each with its own colour, line style and marker (dead rotors run on
+    top of each other near 0); faulted rotors carry their faults in the legend (``faults``: the
+    scenario's), which sits outside the axes, where it hides no rotor."""
     t = np.asarray(traj.t)
     speed = np.asarray(traj.rotor_speed)
+    labels = rotor_labels(speed.shape[1], faults, duration)
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.5, 3.0))
         for i in range(speed.shape[1]):
-            ax.plot(t, speed[:, i], label=f"rotor {i + 1}", color=f"C{i}",
-                    linestyle=("-", "--")[i // 10 % 2])  # fmt: skip
+            # staggered marker positions: coinciding traces still show every marker
+            every = (i * max(len(t) // 60, 1) // speed.shape[1], max(len(t) // 10, 1))
+            ax.plot(t, speed[:, i], label=labels[i], color=f"C{i % 10}",
+                    linestyle=ROTOR_STYLES[i % len(ROTOR_STYLES)],
+                    marker=ROTOR_MARKERS[i % len(ROTOR_MARKERS)], markevery=every, ms=3.5,
+                    markerfacecolor="none")  # fmt: skip
         ax.set_xlabel("time [s]")
         ax.set_ylabel("rotor speed [rad/s]")
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
@@ -122,18 +185,22 @@ def rotor_speeds(traj, onsets, title=""):
     return fig
 
 
-def wind_components(traj, title=""):
+def wind_components(traj, title="", onsets=()):
+    """The inertial wind's x, y, z components (z up), with ``onsets`` (times [s] or
+    ``flight_events``) marked and the span after a crash shaded."""
     t = np.asarray(traj.t)
     wind = np.asarray(traj.wind)
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.5, 3.0))
         for i, axis in enumerate("xyz"):
-            ax.plot(t, wind[:, i], label=f"w_{axis}")
+            ax.plot(t, wind[:, i], label=f"w_{axis} (inertial {axis})",
+                    linestyle=ROTOR_STYLES[i])  # fmt: skip
         ax.set_xlabel("time [s]")
-        ax.set_ylabel("wind velocity [m/s]")
-        ax.legend(ncol=3)
+        ax.set_ylabel("wind velocity, inertial frame [m/s]")
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: hides no trace
+        _mark(ax, onsets, label=True)
         if title:
-            ax.set_title(title)
+            fig.suptitle(title)
         fig.tight_layout()
     return fig
 

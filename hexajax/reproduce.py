@@ -300,9 +300,12 @@ def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
                       tmp / "fig10_11_pid_calm.png")  # fmt: skip
         plotting.save(plotting.paper_states(trajectories["tdc_wind"], onsets, "TDC, wind"),
                       tmp / "fig12_13_tdc_wind.png")  # fmt: skip
-        plotting.save(plotting.rotor_speeds(trajectories["tdc_wind"], onsets, "TDC, wind"),
+        faults = Scenario.paper(vehicle, duration).faults
+        plotting.save(plotting.rotor_speeds(trajectories["tdc_wind"], onsets, "TDC, wind",
+                                            faults, duration),
                       tmp / "fig14_tdc_rotor_speeds.png")  # fmt: skip
-        plotting.save(plotting.wind_components(trajectories["tdc_wind"], "wind (TDC run)"),
+        plotting.save(plotting.wind_components(trajectories["tdc_wind"], "wind (TDC run)",
+                                               onsets),
                       tmp / "fig15_wind.png")  # fmt: skip
         write_report(tmp, metrics, rows, duration, wall, tdc, gains_source, sensors, margins)
     return rows

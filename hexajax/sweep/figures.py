@@ -7,6 +7,7 @@ import textwrap
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from hexajax import plotting
 
@@ -43,13 +44,14 @@ def _wrap(text: str, width: int = 28) -> str:
     return "\n".join(textwrap.wrap(text, width)) or text
 
 
-def _pair_matrix(f: pd.DataFrame, value: str, n: int):
-    """(n, n) mean of ``value`` for F1 on rotor i (diagonal) and on rotors i and j (i < j)."""
+def _pair_matrix(f: pd.DataFrame, value: str, n: int, how: str = "mean"):
+    """(n, n) ``how`` ("mean", "size") of ``value`` for F1 on rotor i (diagonal) and on rotors
+    i and j (i < j)."""
     m = np.full((n, n), np.nan)
-    single = f[f["fault_class"] == "1×F1"].groupby("rotor_a")[value].mean()
+    single = f[f["fault_class"] == "1×F1"].groupby("rotor_a")[value].agg(how)
     for r, v in single.items():
         m[r - 1, r - 1] = v
-    double = f[f["fault_class"] == "2×F1"].groupby(["rotor_a", "rotor_b"])[value].mean()
+    double = f[f["fault_class"] == "2×F1"].groupby(["rotor_a", "rotor_b"])[value].agg(how)
     for (a, b), v in double.items():
         i, j = sorted((a - 1, b - 1))
         m[i, j] = v
@@ -70,11 +72,16 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
                                  figsize=(3.2 * len(controllers), 3.2 * len(rows)))  # fmt: skip
         for r, (condition, part) in enumerate(rows):
             for k, (ax, c) in enumerate(zip(axes[r], controllers)):
-                m = _pair_matrix(part[part["controller"] == c], "success", n)
+                mine = part[part["controller"] == c]
+                m = _pair_matrix(mine, "success", n)
+                count = _pair_matrix(mine, "success", n, "size")
                 im = ax.imshow(m, vmin=0, vmax=1, cmap="RdYlGn")
                 for i, j in zip(*np.nonzero(~np.isnan(m))):
-                    mark = "×\n" if feasible[i, j] < 1 else ""
-                    ax.text(j, i, f"{mark}{m[i, j]:.2f}", ha="center", va="center", fontsize=6)
+                    ax.text(j, i, f"{m[i, j]:.2f}\nn={count[i, j]:.0f}", ha="center",
+                            va="center", fontsize=5, linespacing=1.1)  # fmt: skip
+                    if feasible[i, j] < 1:  # in the cell's corner, clear of the numbers
+                        ax.text(j + 0.45, i - 0.45, "×", ha="right", va="top", fontsize=7,
+                                fontweight="bold")  # fmt: skip
                 ax.set_xticks(range(n), range(1, n + 1))
                 ax.set_yticks(range(n), range(1, n + 1))
                 if r == len(rows) - 1:  # outer labels only: inner ones collide with neighbours
@@ -84,41 +91,95 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
                 title = _wrap(c) + (f"\n{_wrap(condition, 36)}" if condition else "")
                 ax.set_title(title, fontsize=7)
                 ax.grid(False)
-        fig.suptitle("success rate, single (diagonal) and double F1 faults; × infeasible")
+        fig.suptitle("success rate (n: members), single (diagonal) and double F1 faults; "
+                     "× (corner): hover infeasible")  # fmt: skip
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
     return fig
 
 
-def _lines(ax, frame, x: str, y: str, keys: list[str], how: str):
+def dodge(xs, n_groups: int, share: float = 0.3) -> tuple[float, bool]:
+    """(sideways step between neighbouring lines, categorical x?) for ``n_groups`` lines over
+    the x values ``xs``: all lines together spread over ``share`` of the smallest spacing of
+    distinct x values, so that no shifted point comes near another x value. With one distinct x
+    value there is no spacing: the axis becomes categorical (one slot of width 1, the lines
+    spread over ``2 * share`` of it)."""
+    values = np.unique(np.asarray(xs, float))
+    if n_groups < 2:
+        return 0.0, len(values) == 1
+    if len(values) == 1:
+        return 2 * share / (n_groups - 1), True
+    return share * float(np.min(np.diff(values))) / (n_groups - 1), False
+
+
+def _lines(ax, frame, x: str, y: str, keys: list[str], how: str, legend=True) -> str:
     """One line per combination of ``keys``, each with its own marker and line style, dodged
-    sideways by a little so that equal values stay visible."""
+    sideways (``dodge``) so that equal values stay visible without looking like other x
+    values; returns the note that says so ("" without a dodge)."""
     groups = _groups(frame, keys)
-    span = float(np.ptp(frame[x].to_numpy(float))) or 1.0
-    step = 0.012 * span if len(groups) > 1 else 0.0
+    step, categorical = dodge(frame[x], len(groups))
     for k, (label, f) in enumerate(groups):
         r = f.groupby(x)[y].agg(how)
-        dodge = (k - (len(groups) - 1) / 2) * step
-        ax.plot(r.index + dodge, r.values, color=f"C{k % 10}", marker=MARKERS[k % len(MARKERS)],
+        shift = (k - (len(groups) - 1) / 2) * step
+        where = np.zeros(len(r)) if categorical else r.index.to_numpy(float)
+        ax.plot(where + shift, r.values, color=f"C{k % 10}", marker=MARKERS[k % len(MARKERS)],
                 linestyle=LINESTYLES[k % len(LINESTYLES)], ms=4, label=label)  # fmt: skip
-    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
-    if step:
-        ax.text(0.0, -0.28, "points of different lines are shifted sideways a little to stay "
-                "visible", transform=ax.transAxes, fontsize=6, color="0.4")  # fmt: skip
+    if categorical:
+        value = float(frame[x].iloc[0])
+        ax.set_xticks([0.0], [f"{value:g}"])
+        ax.set_xlim(-0.5, 0.5)
+    if legend:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
+    if not step:
+        return ""
+    return ("points side by side share the one x value" if categorical else
+            "points of different lines are shifted sideways a little to stay visible")
+
+
+def _note(fig, text: str) -> None:
+    """A grey note under the figure (e.g. what the sideways dodge means)."""
+    if text:
+        fig.text(0.01, 0.0, text, fontsize=6, color="0.4", va="top")
+
+
+def fault_group(fault_class: str) -> str:
+    """"no fault", "single fault", "double fault", ... from a fault class ("none", "1×F2",
+    "1×F1+1×F2")."""
+    count = _fault_count(fault_class)
+    return {0: "no fault", 1: "single fault", 2: "double fault"}.get(count, f"{count} faults")
+
+
+def _fault_count(fault_class: str) -> int:
+    if fault_class == "none":
+        return 0
+    return sum(int(part.split("×", 1)[0]) for part in fault_class.split("+"))
 
 
 def success_vs_wind(frame: pd.DataFrame):
-    """Success rate of the feasible members against W20, one line per controller and
-    combination of the other varied conditions."""
-    feasible = frame[frame["feasible"]]
+    """Success rate of the feasible members against W20, one panel per fault class (no fault,
+    single, double faults are never pooled), one line per controller and combination of the
+    other varied conditions."""
+    feasible = frame[frame["feasible"]].astype({"success": float})
+    classes = list(dict.fromkeys(sorted(feasible["fault_class"], key=_class_order)))
+    keys = ["controller", *varied(feasible, exclude=("turbulence",))]
     with plt.rc_context(plotting.STYLE):
-        fig, ax = plt.subplots(figsize=(5.0, 3.2))
-        keys = ["controller", *varied(feasible, exclude=("turbulence",))]
-        _lines(ax, feasible.astype({"success": float}), "turbulence_w20", "success", keys, "mean")
-        ax.set_xlabel("Dryden intensity W20 [m/s]")
-        ax.set_ylabel("success rate (feasible cases)")
-        ax.set_ylim(-0.02, 1.02)
+        fig, axes = plt.subplots(1, max(len(classes), 1), squeeze=False, sharey=True,
+                                 figsize=(2.6 * max(len(classes), 1) + 1.8, 3.2))  # fmt: skip
+        for k, (ax, fc) in enumerate(zip(axes[0], classes)):
+            part = feasible[feasible["fault_class"] == fc]
+            note = _lines(ax, part, "turbulence_w20", "success", keys, "mean",
+                          legend=k == len(classes) - 1)  # fmt: skip
+            ax.set_title(f"{fault_group(fc)}: {fc}" if fc != "none" else "no fault", fontsize=7)
+            ax.set_xlabel("Dryden intensity W20 [m/s]")
+            ax.set_ylim(-0.02, 1.02)
+        axes[0, 0].set_ylabel("success rate (feasible cases)")
+        fig.suptitle("success rate against turbulence, by fault class")
         fig.tight_layout()
+        _note(fig, note if classes else "")
     return fig
+
+
+def _class_order(fault_class: str):
+    return (_fault_count(fault_class), fault_class)
 
 
 def error_vs_alpha(frame: pd.DataFrame):
@@ -131,9 +192,13 @@ def error_vs_alpha(frame: pd.DataFrame):
         return None
     with plt.rc_context(plotting.STYLE):
         fig, ax = plt.subplots(figsize=(5.0, 3.2))
-        _lines(ax, f2, "alpha", "worst_rms_deg", ["controller", *varied(f2)], "median")
+        note = _lines(ax, f2, "alpha", "worst_rms_deg", ["controller", *varied(f2)], "median")
         ax.set_xlabel("remaining rotor effectiveness α (single F2 fault)")
-        ax.set_ylabel("median post-fault RMS error [deg]")
+        ax.set_ylabel("median post-fault attitude RMS\n(worse of roll, pitch) [deg]")
+        ax.set_title("attitude error against the degradation α, single F2 faults")
         ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
         fig.tight_layout()
+        _note(fig, note)
     return fig
