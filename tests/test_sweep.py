@@ -307,3 +307,39 @@ def test_figures_and_fdi_table_split_by_every_varied_axis():
     assert figures.error_vs_alpha(frame) is None
     table = results.fdi_table(frame)
     assert len(table) == 8 and {"sensors", "turbulence"} <= set(table)
+
+
+def test_dodge_stays_within_the_x_spacing_and_one_value_is_categorical():
+    """Eight lines over α = 0.25, 0.5, 0.75 spread over 0.3 of the 0.25 spacing (never near
+    another α); one α only: a categorical slot, not a fake α range."""
+    from hexajax.sweep import figures
+
+    step, categorical = figures.dodge([0.25, 0.5, 0.75, 0.5], 8)
+    assert not categorical and 7 * step == pytest.approx(0.3 * 0.25)
+    step, categorical = figures.dodge([0.5, 0.5], 8)
+    assert categorical and 7 * step == pytest.approx(0.6)
+    assert figures.dodge([0.5, 1.0], 1) == (0.0, False)
+    assert [figures.fault_group(c) for c in ("none", "1×F2", "2×F1", "1×F1+1×F2")] == [
+        "no fault", "single fault", "double fault", "double fault"]  # fmt: skip
+
+
+def test_report_and_summary_split_every_varied_axis():
+    """Onsets vary: the summary and the report's fault-class table keep them apart."""
+    import types
+
+    from hexajax.sweep import results
+
+    rows = [dict(member=k, controller="tdc", sensors="ideal", turbulence_w20=0.0, onset_s=onset,
+                 fault_class="1×F1", feasible=True, crashed=False, roll_rms_deg=rms,
+                 pitch_rms_deg=1.0, motor_activity=0.0)
+            for k, (onset, rms) in enumerate(((1.0, 1.0), (2.0, 9.0)))]  # fmt: skip
+    frame = results.add_success(pd.DataFrame(rows), 5.0)
+    table = results.summary(frame)
+    assert list(table["success_rate"]) == [1.0, 0.0] and "onset_s" in table
+    cfg = types.SimpleNamespace(preset="t", duration=5.0, faults=[1], success_rms_deg=5.0,
+                                controllers=[types.SimpleNamespace(name="tdc")], manoeuvre="hold")
+    info = dict(members=2, wall_s=1.0, peak_rss_mb=1, crashes=0, controller_failures=0,
+                infeasible_crashes=0, infeasible_members=0)  # fmt: skip
+    report = results._report(cfg, frame, table, info)
+    assert "| 1×F1 | tdc | onset 1 s | 1 | 1.000 |" in report
+    assert "| 1×F1 | tdc | onset 2 s | 1 | 0.000 |" in report

@@ -302,33 +302,39 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
 WORST_CASES = 5  # worst members written as simulate configs
 
 
-def figure(table: pd.DataFrame, title: str):
+def figure(table: pd.DataFrame, title: str, rms_deg: float = Thresholds.rms_deg):
     """Left: the cost distribution of controllable members (sorted, log scale; the tail is what
-    a mean hides). Right: each member's flown inertia against its cost, by sensor preset, crashes
-    marked."""
-    from matplotlib.ticker import FuncFormatter
+    a mean hides). Right: each member's flown inertia against its cost. One colour per sensor
+    preset in both panels; on the right a filled dot is a pass (no crash, post-fault roll and
+    pitch RMS < ``rms_deg``), a hollow dot a flight that missed the RMS bound, × a crash."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     from hexajax.plotting import plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     ok = table[table["feasible"]]
-    for preset, part in ok.groupby("sensors", sort=False):
+    for k, (preset, part) in enumerate(ok.groupby("sensors", sort=False)):
+        color = f"C{k % 10}"
         costs = np.sort(part["cost"].to_numpy())
         share = np.arange(1, len(costs) + 1) / len(costs)
-        left.plot(share, costs, label=f"{preset} ({len(costs)})")
-        passed = part[~part["crashed"]]
-        right.scatter(passed["inertia_scale"], passed["cost"], s=8, alpha=0.6,
-                      label=f"{preset}")  # fmt: skip
+        left.plot(share, costs, color=color, label=f"{preset} ({len(costs)})")
+        passed = part[part["passed"]]
+        missed = part[~part["passed"] & ~part["crashed"]]
         crashed = part[part["crashed"]]
-        if len(crashed):
-            right.scatter(crashed["inertia_scale"], crashed["cost"], s=30, marker="x",
-                          label=f"{preset}: crashed ({len(crashed)})")  # fmt: skip
+        for rows, style, what in (
+            (passed, dict(s=10, marker="o", color=color), "passed"),
+            (missed, dict(s=14, marker="o", facecolors="none", edgecolors=color), "RMS missed"),
+            (crashed, dict(s=30, marker="x", color=color), "crashed"),
+        ):
+            if len(rows):
+                right.scatter(rows["inertia_scale"], rows["cost"], alpha=0.7,
+                              label=f"{preset}: {what} ({len(rows)})", **style)  # fmt: skip
     plain = FuncFormatter(lambda v, _: f"{v:g}")
     for ax in (left, right):
         ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))  # 1, 2, 5 per decade
         ax.yaxis.set_major_formatter(plain)
-        ax.yaxis.set_minor_formatter(plain)
-        ax.tick_params(axis="y", which="minor", labelsize=7)
+        ax.yaxis.set_minor_formatter(NullFormatter())  # unlabelled: no colliding labels
     left.set_xlabel("share of controllable members (sorted by cost)")
     left.set_ylabel("member cost [deg² s]")
     left.set_title("cost distribution")
@@ -337,10 +343,11 @@ def figure(table: pd.DataFrame, title: str):
     right.set_xlabel("flown inertia / model inertia [-]")
     right.set_ylabel("member cost [deg² s]")
     right.set_title("cost against the inertia error")
-    if right.get_legend_handles_labels()[0]:  # crashes marked, if any
-        right.legend(fontsize=8)
+    if right.get_legend_handles_labels()[0]:
+        right.legend(fontsize=7)
     right.grid(True, which="both", alpha=0.3)
-    fig.suptitle(title)
+    fig.suptitle(f"{title}\npass = no crash and post-fault roll and pitch RMS < {rms_deg:g}° "
+                 "(the cost is not the pass criterion)")  # fmt: skip
     fig.tight_layout()
     return fig
 
@@ -371,7 +378,7 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
     io.write_table(table, out / "members.csv")
     by_class = crashes_by_class(table)
     io.write_table(by_class, out / "by_class.csv")
-    plotting.save(figure(table, title), out / "distribution.png")
+    plotting.save(figure(table, title, cert.thresholds.rms_deg), out / "distribution.png")
     worst = table[table["feasible"]].sort_values("cost", ascending=False).head(WORST_CASES)
     cases = []
     (out / "worst_cases").mkdir(exist_ok=True)

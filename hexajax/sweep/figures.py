@@ -131,8 +131,9 @@ def _lines(ax, frame, x: str, y: str, keys: list[str], how: str, legend=True) ->
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
     if not step:
         return ""
-    return ("points side by side share the one x value" if categorical else
-            "points of different lines are shifted sideways a little to stay visible")
+    if categorical:
+        return "points side by side share the one x value"
+    return "points of different lines are shifted sideways a little to stay visible"
 
 
 def _note(fig, text: str) -> None:
@@ -142,8 +143,8 @@ def _note(fig, text: str) -> None:
 
 
 def fault_group(fault_class: str) -> str:
-    """"no fault", "single fault", "double fault", ... from a fault class ("none", "1×F2",
-    "1×F1+1×F2")."""
+    """The fault group ("no fault", "single fault", "double fault", ...) of a fault class
+    ("none", "1×F2", "1×F1+1×F2")."""
     count = _fault_count(fault_class)
     return {0: "no fault", 1: "single fault", 2: "double fault"}.get(count, f"{count} faults")
 

@@ -41,9 +41,17 @@ def _turbulence_name(w20: float) -> str:
     return f"W20={w20:g}"
 
 
+def summary_keys(frame: pd.DataFrame) -> list[str]:
+    """Fault class, turbulence, controller, sensors and every other varied condition axis
+    (onset, gust, shear, mass and inertia scales: ``figures.varied``): nothing varied is pooled."""
+    return ["fault_class", "turbulence", "controller", "sensors",
+            *varied(frame, exclude=("turbulence", "sensors"))]  # fmt: skip
+
+
 def summary(frame: pd.DataFrame) -> pd.DataFrame:
-    """Success rate by fault class × turbulence × controller × sensors, with crashes split."""
-    g = frame.groupby(["fault_class", "turbulence", "controller", "sensors"], sort=False)
+    """Success rate by fault class × turbulence × controller × sensors (× any other varied
+    condition), with crashes split."""
+    g = frame.groupby(summary_keys(frame), sort=False)
     out = g.agg(members=("member", "size"), success_rate=("success", "mean"),
                 crash_rate=("crashed", "mean"), controller_failures=("controller_failure", "sum"),
                 infeasible_members=("feasible", lambda s: int((~s).sum())),
@@ -110,7 +118,8 @@ def _delay(seconds: float) -> str:
 
 
 def _report(cfg, frame, table, info, alpha_figure=True) -> str:
-    by_class = frame.groupby([frame["fault_class"], _flown_by(frame)], sort=False).agg(
+    keys = varied(frame, exclude=("sensors",))  # the sensors are in the controller column
+    by_class = frame.groupby([frame["fault_class"], _flown_by(frame), *keys], sort=False).agg(
         members=("member", "size"), success=("success", "mean"), crashes=("crashed", "sum"),
         controller_failures=("controller_failure", "sum"),
         infeasible=("feasible", lambda s: int((~s).sum())))  # fmt: skip
@@ -126,11 +135,12 @@ def _report(cfg, frame, table, info, alpha_figure=True) -> str:
         f"{info['infeasible_crashes']} in infeasible cases ({info['infeasible_members']} members "
         "are infeasible: no controller can hold them). Reversed rotors (F4) count as η = 0 for "
         "the index, which is optimistic: a fault-unaware allocator drives a reversed rotor harder.",
-        "", "| fault class | controller | members | success rate | crashes | controller failures "
-        "| infeasible members |", "|---|---|---:|---:|---:|---:|---:|",
+        "", "| fault class | controller | conditions | members | success rate | crashes | "
+        "controller failures | infeasible members |", "|---|---|---|---:|---:|---:|---:|---:|",
     ]  # fmt: skip
-    for (fc, c), r in by_class.iterrows():
-        lines.append(f"| {fc} | {c} | {int(r['members'])} | {r['success']:.3f} | "
+    for (fc, c, *values), r in by_class.iterrows():
+        condition = condition_label(keys, tuple(values)) or "—"
+        lines.append(f"| {fc} | {c} | {condition} | {int(r['members'])} | {r['success']:.3f} | "
                      f"{int(r['crashes'])} | {int(r['controller_failures'])} | "
                      f"{int(r['infeasible'])} |")  # fmt: skip
     detection = fdi_table(frame)
@@ -151,6 +161,6 @@ def _report(cfg, frame, table, info, alpha_figure=True) -> str:
     lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", ""]
     lines += ["![alpha](error_vs_alpha.png)", ""] if alpha_figure else []
     lines += [
-              "Tables: `results.parquet` (one row per flight), `summary.csv` (by fault class × "
-              "turbulence × controller × sensors).", ""]  # fmt: skip
+              "Tables: `results.parquet` (one row per flight), `summary.csv` (by "
+              f"{' × '.join(k.replace('_', ' ') for k in summary_keys(frame))}).", ""]  # fmt: skip
     return "\n".join(lines)
