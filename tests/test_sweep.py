@@ -337,7 +337,8 @@ def test_report_and_summary_split_every_varied_axis():
     table = results.summary(frame)
     assert list(table["success_rate"]) == [1.0, 0.0] and "onset_s" in table
     cfg = types.SimpleNamespace(preset="t", duration=5.0, faults=[1], success_rms_deg=5.0,
-                                controllers=[types.SimpleNamespace(name="tdc")], manoeuvre="hold")
+                                controllers=[types.SimpleNamespace(name="tdc")],
+                                manoeuvre="hold")  # fmt: skip
     info = dict(members=2, wall_s=1.0, peak_rss_mb=1, crashes=0, controller_failures=0,
                 infeasible_crashes=0, infeasible_members=0)  # fmt: skip
     report = results._report(cfg, frame, table, info)
