@@ -170,12 +170,12 @@ def _warn_latency(command: str, controllers, vehicle, presets) -> None:
     from hexajax.sensors import Sensors
 
     for name, controller in controllers:
-        flagged = [p for p in presets if p != "ideal"
-                   and latency_warning(controller, vehicle, Sensors.preset(p))]  # fmt: skip
-        if flagged:
-            line = latency_warning(controller, vehicle, Sensors.preset(flagged[-1]))
-            print(f"hexajax {command}: {name} with {'/'.join(flagged)} sensors: {line}",
-                  file=sys.stderr)  # fmt: skip
+        lines = {p: latency_warning(controller, vehicle, Sensors.preset(p))
+                 for p in presets if p != "ideal"}  # fmt: skip
+        flagged = [p for p, line in lines.items() if line]
+        if flagged:  # the last preset's edge is the lowest (presets run ideal → harsh)
+            print(f"hexajax {command}: {name} with {'/'.join(flagged)} sensors: "
+                  f"{lines[flagged[-1]]}", file=sys.stderr)  # fmt: skip
 
 
 def _certify(args) -> int:

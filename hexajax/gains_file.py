@@ -118,13 +118,9 @@ def sensor_gains(path, what: str = "--gains") -> dict:
 def with_sensor_gains(scenario, gains: dict):
     """A (member-stacked) scenario whose sensors fly ``gains`` {field: value} (ideal members
     read the true state whatever the gains; no sensor model: unchanged)."""
-    sensors = scenario.sensors
-    if sensors is None or not gains:
-        return scenario
-    shape = np.shape(sensors.truth)
-    for key, value in gains.items():
-        sensors = tunable.replace(sensors, key, np.full(shape, value))
-    return dataclasses.replace(scenario, sensors=sensors)
+    from hexajax.sensors import with_values
+
+    return dataclasses.replace(scenario, sensors=with_values(scenario.sensors, gains))
 
 
 def _path(name: str, base) -> str:

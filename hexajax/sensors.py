@@ -190,6 +190,19 @@ def harsher(name: str) -> tuple[str, ...]:
     return PRESET_NAMES[PRESET_NAMES.index(name) :]
 
 
+def with_values(sensors, values: dict):
+    """(Member-stacked) ``sensors`` with the fields of ``values`` {field: value}, the same for
+    every member (traceable); None stays None (no member flies a sensor model)."""
+    if sensors is None or not values:
+        return sensors
+    from hexajax import tunable
+
+    shape = jnp.shape(sensors.truth)
+    for field, value in values.items():
+        sensors = tunable.replace(sensors, field, jnp.broadcast_to(value, shape))
+    return sensors
+
+
 def stack_presets(names) -> Sensors:
     """Sensors whose leaves are (n,) arrays: member i flies preset ``names[i]``."""
     table = {n: Sensors.preset(n) for n in set(names)}

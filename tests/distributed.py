@@ -10,6 +10,15 @@ import sys
 import jax
 
 
+def free_port() -> int:
+    """A TCP port on localhost that nothing listens on now (for the job's coordinator)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def initialize() -> tuple[str, dict]:
     """Join the job named by ``sys.argv``; (OUT, the parsed config)."""
     jax.config.update("jax_cpu_collectives_implementation", "gloo")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from distributed import free_port  # tests/ is on sys.path (pytest rootdir)
 
 from hexajax import gains_file
 from hexajax.control import make
@@ -26,19 +27,11 @@ CFG = {
 }  # fmt: skip
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_two_processes_tune_and_certify_as_one(tmp_path):
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                XLA_FLAGS="--xla_force_host_platform_device_count=1")  # fmt: skip
-    out, port = tmp_path / "mp", _free_port()
+    out, port = tmp_path / "mp", free_port()
     argv = [sys.executable, str(root / "tests" / "multiprocess_tune.py"), "2"]
     procs = [subprocess.Popen([*argv, str(i), str(port), str(out), json.dumps(CFG)], env=env,
                               cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from distributed import free_port  # tests/ is on sys.path (pytest rootdir)
 
 from hexajax.cli import main
 from hexajax.errors import ConfigError
@@ -196,20 +197,12 @@ def test_tuned_gains_file_is_a_controller(reference, tmp_path):
     assert not np.allclose(tuned["pitch_rms_deg"], paper["pitch_rms_deg"])
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _processes(out, resume=False):
     """Two processes of one sweep (jax.distributed on localhost, gloo CPU collectives)."""
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                XLA_FLAGS="--xla_force_host_platform_device_count=1")  # fmt: skip
-    port, extra = _free_port(), ["--resume"] if resume else []
+    port, extra = free_port(), ["--resume"] if resume else []
     argv = [sys.executable, str(root / "tests" / "multiprocess_sweep.py"), "2"]
     return [subprocess.Popen([*argv, str(i), str(port), str(out), json.dumps(TINY), *extra],
                              env=env, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -119,7 +119,7 @@ FORWARD_MAX_PARAMS = 3
 def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat,
                per_member=False):  # fmt: skip
     gains = space.to_gains(z, controller.gains, jnp.asarray(vehicle.inertia))
-    scenario = dataclasses.replace(scenario, sensors=space.to_sensors(z, scenario.sensors))
+    scenario = space.with_sensors(z, scenario)
     controller = dataclasses.replace(controller, gains=gains)
     batched = ("key", "scenario")
     if per_member:
@@ -210,6 +210,11 @@ class Objective:
         host arrays (gathered from every process when the members are sharded)."""
         mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
         return sharding.gather((mean, costs, metrics))
+
+    def cost(self, z) -> float:
+        """The aggregate cost alone with the real model (the search loop's validation)."""
+        mean, _ = _evaluate(z, *self._args(), **self._static(smooth=False))
+        return float(sharding.gather(mean))
 
     def evaluate_controller(self, controller):
         """(mean cost, member costs (N,), metrics) of ``controller`` as given — any gains, no

@@ -141,14 +141,14 @@ class GainSpace:
     def to_sensors(self, z: dict, sensors):
         """The (member-stacked) Sensors with the free sensor gains of z, the same for every
         member (traceable); None stays None (no member flies a sensor model)."""
-        free = [i for i, n in enumerate(self.names) if is_sensor(n)]
-        if sensors is None or not free:
-            return sensors
-        shape = jnp.shape(sensors.truth)
-        for i in free:
-            value = jnp.broadcast_to(self._value(z, i)[..., 0], shape)
-            sensors = tunable.replace(sensors, self.names[i].split(".", 1)[1], value)
-        return sensors
+        from hexajax.sensors import with_values
+
+        return with_values(sensors, {n.split(".", 1)[1]: self._value(z, i)[..., 0]
+                                     for i, n in enumerate(self.names) if is_sensor(n)})
+
+    def with_sensors(self, z: dict, scenario):
+        """``scenario`` (stacked or not) flying the free sensor gains of z (traceable)."""
+        return dataclasses.replace(scenario, sensors=self.to_sensors(z, scenario.sensors))
 
     def sensor_values(self, z: dict) -> dict:
         """{free sensor gain: value} of z (host floats)."""
