@@ -342,6 +342,8 @@ def test_latency_warning_names_the_edge_the_gains_cross():
     scaled = dataclasses.replace(paper.gains, b_hat_inv=np.asarray(v.inertia[:2]) * 0.2)
     assert latency_warning(dataclasses.replace(paper, gains=scaled), v, typical) is None
     assert latency_warning(dataclasses.replace(paper, gains=scaled), v, harsh) is None
+    robust = dataclasses.replace(paper.gains, b_hat_inv=np.asarray(v.inertia[:2]) * 0.30)
+    assert latency_warning(dataclasses.replace(paper, gains=robust), v, harsh) is None  # flies
     assert latency_warning(make("indi", vehicle=v), v, harsh) is None  # edge 2.0
     assert latency_warning(make("pid", vehicle=v), v, harsh) is None
     assert LATENCY_EDGES[("command", False)][(1, 1)] == 0.35  # docs/physics.md §8's table

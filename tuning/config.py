@@ -305,11 +305,14 @@ def _adversarial(cfg, spec) -> Alternation:
     check_keys(t, {f.name for f in dataclasses.fields(Alternation)}, "adversarial.")
     starts = read_integer(t, "starts", "adversarial.", d.starts, 1, minmax.ROUND_STRIDE)
     alt = Alternation(
-        members=read_integer(t, "members", "adversarial.", d.members, 0, starts),
+        members=read_integer(t, "members", "adversarial.", d.members, 0, minmax.ROUND_STRIDE),
         every=read_integer(t, "every", "adversarial.", d.every, 1, MAX_ITERATIONS),
         starts=starts,
         steps=read_integer(t, "steps", "adversarial.", d.steps, 0, 100),
     )
+    if alt.members > alt.starts:
+        raise ConfigError(f"adversarial.members: at most adversarial.starts = {alt.starts} (the "
+                          f"worst cases come from the starts), got {alt.members}")  # fmt: skip
     if alt.on and spec is None:
         raise ConfigError("adversarial: the worst cases are searched inside an envelope; declare "
                           "[envelope] (or train with sensors = \"typical\" or \"harsh\")")

@@ -4,6 +4,7 @@ gains.json, history.csv, scenarios.csv, summary.json, figures and REPORT.md."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 from pathlib import Path
@@ -66,7 +67,7 @@ def fly(problem, z_flat, scenario, key):
     controller's and the sensor gains, as the objective flies them."""
     z = problem.space.unflatten(z_flat)
     controller = problem.objectives["test"].controller_for(z)
-    scenario = dataclasses.replace(scenario, sensors=problem.space.to_sensors(z, scenario.sensors))
+    scenario = problem.space.with_sensors(z, scenario)
     return simulate(problem.vehicle, controller, scenario, key, decimation=2)
 
 
@@ -247,6 +248,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
             infeasible_members=int((~test["survivable"]).sum()),
         ),
     )  # fmt: skip
+    if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
+        summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
     certificate = certify_result(problem, z_tuned, out / "certificate")
     summary["certificate"] = certificate
     summary["verdict"] = verdict(summary)
@@ -290,17 +293,13 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
     controller = problem.objectives["test"].controller_for(z)
     env = certification_envelope(cfg)
 
-    def with_tuned_sensors(scenario):  # tuned sensor gains fly as tuned
-        sensors = problem.space.to_sensors(z, scenario.sensors)
-        return dataclasses.replace(scenario, sensors=sensors)
-
     print(f"hexajax tune: certifying the tuned gains over the envelope "
           f"({cfg.certify_members} members + corners)...", file=sys.stderr, flush=True)
     flight = cfg.flight.shared()
     fdi = "+fdi" in cfg.kind
     cert = certify.certify(controller, problem.vehicle, env, n=cfg.certify_members,
                            seed=cfg.seed, flight=flight, fdi=fdi,
-                           adjust=with_tuned_sensors)  # fmt: skip
+                           adjust=functools.partial(problem.space.with_sensors, z))  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     return certify.write(cert, out, title=f"tuned {cfg.kind} gains", flight=flight,
                          vehicle_table=vehicle_table(problem.vehicle), seed=cfg.seed,
@@ -368,6 +367,17 @@ def _risk_words(w) -> str:
     return tail if w.risk == "cvar" else f"{w.blend:g} × mean + {1 - w.blend:g} × {tail}"
 
 
+def _rounds_lines(rounds, cfg) -> list[str]:
+    """REPORT.md's sentence on the min–max rounds, if the tune had any."""
+    if not rounds:
+        return []
+    found = "; ".join(f"step {r['step']}: {r['crashes']} crash(es), worst {r['worst_cost']:.1f}"
+                      for r in rounds)  # fmt: skip
+    return [f"Min–max rounds (`[adversarial]`, tuning/minmax.py): {len(rounds)} searches of "
+            f"{cfg.adversarial.starts} starts put their {cfg.adversarial.members} worst cases "
+            f"into the training split ({found} deg² s).", ""]
+
+
 def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     b, t = summary["baseline"], summary["tuned"]
     v, cert = summary["verdict"], summary["certificate"]
@@ -388,6 +398,7 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         + ". Cost per member: post-fault ∫(e_φ² + e_θ²) dt [deg² s] plus the weighted terms of "
         f"`tuning/objective.py` (weights {dataclasses.asdict(cfg.weights)}); a split's cost is "
         f"the members' {_risk_words(cfg.weights)}.", "",
+        *_rounds_lines(summary.get("adversarial_rounds"), cfg),
         "| split | start gains | tuned gains | tuned / start |", "|---|---:|---:|---:|",
     ]  # fmt: skip
     for s in SPLITS:

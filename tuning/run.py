@@ -7,6 +7,7 @@ validation (the start included: if nothing beats the starting gains, they are re
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import shutil
@@ -19,7 +20,7 @@ import pandas as pd
 
 from hexajax import interrupt, rundir
 from hexajax.ensemble import sharded
-from hexajax.errors import OutputError
+from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, minmax
@@ -139,7 +140,7 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
         z0 = np.asarray(space.flatten(problem.z0))
         _say(f"evaluating the starting gains on the validation split ({val.ensemble.size} "
              "members; compiling)...")  # fmt: skip
-        val0 = float(val.evaluate(problem.z0)[0])
+        val0 = val.cost(problem.z0)
         state["selected_z"] = z0
         meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=val0, history=[],
                     fingerprint=_fingerprint(cfg), method=method.name)  # fmt: skip
@@ -180,7 +181,7 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             val_cost = None
             if step % eval_every == 0 or step == total:
                 current = method.current(state)
-                val_cost = float(val.evaluate(space.unflatten(current))[0])
+                val_cost = val.cost(space.unflatten(current))
                 if val_cost < meta["best_val"]:
                     meta["best_val"] = val_cost
                     state["selected_z"] = np.array(current)
@@ -217,6 +218,14 @@ class _Alternation:
         self.problem, self.method = problem, method
         self.base = method.objective
         self.env = problem.cfg.envelope.envelope
+        from hexajax import sharding
+
+        size, devices = self.base.ensemble.size + problem.cfg.adversarial.members, (
+            sharding.member_devices())  # fmt: skip
+        if size % devices:
+            raise ConfigError(f"adversarial.members: the training split with its slots has "
+                              f"{size} members, which do not split evenly over {devices} "
+                              f"devices; use a multiple of {devices}")  # fmt: skip
 
     def _install(self, slots):
         p = self.problem
@@ -231,13 +240,10 @@ class _Alternation:
         """Search the current gains' worst cases and install them; the new meta."""
         p, space = self.problem, self.problem.space
         z = space.unflatten(np.asarray(z_flat))
-
-        def with_tuned_sensors(scenario):
-            return dataclasses.replace(scenario, sensors=space.to_sensors(z, scenario.sensors))
-
         slots = minmax.search_round(self.base.controller_for(z), p.vehicle, self.env,
                                     p.cfg.flight.shared(), p.cfg.adversarial, p.cfg.seed, index,
-                                    p.cfg.weights, adjust=with_tuned_sensors)  # fmt: skip
+                                    p.cfg.weights,
+                                    adjust=functools.partial(space.with_sensors, z))  # fmt: skip
         if slots is None:  # nothing controllable found: keep the slots of the last round
             if "adversarial" not in meta:
                 raise OutputError("adversarial: the envelope has no controllable fault set")
@@ -245,6 +251,9 @@ class _Alternation:
         self._install(slots)
         record = dict(round=index, step=step, crashes=int(slots["crashed"].sum()),
                       worst_cost=float(slots["cost"].max()))  # fmt: skip
+        print(f"hexajax tune: adversarial round {index} at step {step}: {record['crashes']} "
+              f"crash(es) among the {len(slots)} worst cases, worst cost "
+              f"{record['worst_cost']:.1f} deg^2 s", file=sys.stderr, flush=True)  # fmt: skip
         rounds = meta.get("adversarial", {}).get("rounds", []) + [record]
         slots_json = json.loads(slots.to_json(orient="records"))
         return dict(meta, adversarial=dict(slots=slots_json, rounds=rounds))

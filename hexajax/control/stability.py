@@ -92,6 +92,9 @@ LATENCY_EDGES = {
 }
 
 
+WELL_BEYOND = 1.5  # × the edge at which latency_warning speaks
+
+
 def latency_warning(controller, vehicle: VehicleParams, sensors) -> str | None:
     """One line when a TDC's B̂⁻¹ puts its loop at or beyond the stable edge of this sensing's
     latency (LATENCY_EDGES), where its flights diverge whatever the faults; else None."""
@@ -104,8 +107,11 @@ def latency_warning(controller, vehicle: VehicleParams, sensors) -> str | None:
     if edge is None:
         return None
     ratio = float(np.max(np.asarray(controller.gains.b_hat_inv) / np.asarray(vehicle.inertia[:2])))
-    if ratio < edge:
+    # The edges were measured at ω_n 0.5, ζ 0.9; tuned gains fly somewhat past them (robust TDC
+    # gains at 0.30 fly 299 of 304 harsh flights, docs/robust_tuning.md), so only a loop well
+    # beyond its edge is called out: the paper's B̂⁻¹ = Î sits at ×2.9 (typical) and ×4 (harsh).
+    if ratio < WELL_BEYOND * edge:
         return None
-    return (f"warning: B·B̂⁻¹ = {ratio:.2f} is beyond the TDC's stable edge {edge:g} for this "
-            f"sensing's latency (docs/physics.md §8): expect it to diverge before any fault; "
-            f"set tdc.b_hat_inv below {edge:g} × the inertia, or tune with these sensors")
+    return (f"warning: B·B̂⁻¹ = {ratio:.2f} is well beyond the TDC's stable edge {edge:g} for "
+            f"this sensing's latency (docs/physics.md §8): expect it to diverge before any "
+            f"fault; set tdc.b_hat_inv below {edge:g} × the inertia, or tune with these sensors")
