@@ -50,7 +50,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from hexajax import vec
+from hexajax import filters, vec
 from hexajax.control.measurement import Measurement, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
@@ -233,25 +233,17 @@ def prepare(s: Sensors, dt) -> SensorCoefficients:
         alpha = 1.0 - jnp.exp(-2.0 * math.pi * cutoff * dt)
         zero = jnp.zeros_like(alpha)
         return SensorCoefficients(alpha, zero, zero, alpha - 1.0, zero, on)
-    ohm = jnp.tan(math.pi * cutoff * dt)
-    c = 1.0 + 2.0 * math.cos(math.pi / 4) * ohm + ohm * ohm
-    b0 = ohm * ohm / c
-    a1 = 2.0 * (ohm * ohm - 1.0) / c
-    a2 = (1.0 - 2.0 * math.cos(math.pi / 4) * ohm + ohm * ohm) / c
-    return SensorCoefficients(b0, 2.0 * b0, b0, a1, a2, on)
+    return SensorCoefficients(*filters.butterworth(cutoff, dt), on)
 
 
 def _filter(k: SensorCoefficients, state, x):
     """One step of the direct form II filter; state (d1, d2). Returns (state, output)."""
-    d1, d2 = state
-    d0 = x - k.a1 * d1 - k.a2 * d2
-    return (d0, d1), k.b0 * d0 + k.b1 * d1 + k.b2 * d2
+    return filters.biquad_step((k.b0, k.b1, k.b2, k.a1, k.a2), state, x)
 
 
 def _filter_at_rest(k: SensorCoefficients, x):
     """Filter state whose output is x forever for the constant input x (unit DC gain)."""
-    d = x / (1.0 + k.a1 + k.a2)
-    return (d, d)
+    return filters.biquad_at_rest((k.b0, k.b1, k.b2, k.a1, k.a2), x)
 
 
 @pytree_dataclass

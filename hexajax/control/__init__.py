@@ -1,4 +1,5 @@
-"""Attitude controllers (the paper's TDC SCAS and its PID baseline) with shared heave/yaw loops."""
+"""Attitude controllers (the paper's TDC SCAS and its PID baseline, and PX4's attitude and rate
+control: hexajax.px4) with shared heave/yaw loops."""
 
 import dataclasses
 
@@ -11,8 +12,9 @@ from hexajax.control.position import PositionGains
 from hexajax.control.protocol import AttitudeController, NoCoefficients
 from hexajax.control.tdc import TDC, TDCGains
 
-# The controllers a config, a gains file or a sweep names (indi: the INDI form of the TDC).
-KINDS = ("tdc", "indi", "pid")
+# The controllers a config, a gains file or a sweep names (indi: the INDI form of the TDC; px4:
+# PX4's attitude and rate control with its allocation).
+KINDS = ("tdc", "indi", "pid", "px4")
 
 
 def make(spec: str, gains=None, vehicle=None):
@@ -23,6 +25,10 @@ def make(spec: str, gains=None, vehicle=None):
         base = PID(gains or PIDGains.paper(vehicle))
     elif kind == "indi":
         base = TDC.indi(gains, vehicle)
+    elif kind == "px4":
+        from hexajax.px4 import PX4, PX4Gains  # hexajax.px4 builds on this package
+
+        base = PX4(gains or PX4Gains())
     elif kind == "tdc":
         base = TDC(gains or TDCGains.paper(vehicle))
     else:

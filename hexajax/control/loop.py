@@ -92,9 +92,12 @@ def control_step(
     ``prepare(controller, model, dt)``, computed once per rollout; ``horizontal`` the
     (x, y, v_x, v_y) the position loop reads (position hold only). A controller with its own
     ``heave_yaw(memory, meas, cmd, model, dt) -> (memory, thrust, yaw moment)`` replaces the
-    shared PI heave/yaw loops (``hexajax.control.outer``); one with its own
-    ``allocate(alloc, thrust, roll moment, pitch moment, yaw moment) -> (rotor speed commands,
-    saturated)`` replaces the allocator of its features (``hexajax.allocation``).
+    shared PI heave/yaw loops (``hexajax.control.outer``); an attitude law that returns three
+    moments (roll, pitch, yaw: PX4's) controls yaw itself, and the loops' yaw moment is not
+    used. One with its own ``allocate(alloc, attitude memory, coefficients, thrust, roll, pitch,
+    yaw, model, off=isolated rotors or None) -> (rotor speed commands, saturated, attitude
+    memory)`` replaces the allocator of its features (``hexajax.allocation``) and may keep the
+    allocator's feedback in its memory (``hexajax.px4``: its units are its own).
     """
     feats = features_of(controller)
     position_mem, detector, allocation = mem.position, mem.fdi, mem.allocation
@@ -114,13 +117,17 @@ def control_step(
             controller.gains.outer, mem.outer, meas, cmd, model.mass, model.gravity,
             model.inertia[2], dt,
         )  # fmt: skip
+    if moments.shape[0] == 3:  # the attitude law controls yaw too
+        moments, yaw_moment = moments[:2], moments[2]
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
     finite = jnp.isfinite(thrust) & jnp.all(jnp.isfinite(moments)) & jnp.isfinite(yaw_moment)
     wrench = (thrust, moments[0], moments[1], yaw_moment)
     own_allocate = getattr(controller, "allocate", None)
     if own_allocate is not None:
-        rotor_cmd, saturated = own_allocate(alloc, *wrench)
+        off = detector.isolated if feats.fdi else None
+        rotor_cmd, saturated, att_mem = own_allocate(alloc, att_mem, coeffs.attitude, *wrench,
+                                                     model, off=off)  # fmt: skip
     elif feats.allocator == "wls":
         off = detector.isolated if feats.fdi else None
         rotor_cmd, saturated, allocation = allocate_wls(

@@ -1,0 +1,159 @@
+"""PX4 parameter files both ways: QGroundControl's ``.params`` (tab-separated ``vehicle-id
+component-id NAME value type`` rows, ``#`` comments) and an airframe script's ``param set`` /
+``param set-default NAME value`` lines.
+
+Reading keeps the parameters hexajax models (the gains of ``hexajax.px4.gains`` under their
+PX4 names, ``CA_ROTOR_COUNT`` with ``CA_ROTOR{i}_PX/PY/KM`` and ``THR_MDL_FAC``) and skips the
+rest of a full parameter dump; each value is checked against PX4's range. Writing emits exactly
+those, each after a comment that says what it is, so a file written and read again gives the
+same gains (``tests/test_px4.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+
+from hexajax import tunable
+from hexajax.errors import ConfigError
+from hexajax.px4.controller import PX4, Airframe
+from hexajax.px4.gains import PX4Gains
+from hexajax.userfiles import read_text
+
+HEADER = "# Written by hexajax"  # marks a file hexajax may replace (--force)
+FLOAT, INT32 = 9, 6  # MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
+ROTOR_PARAM = re.compile(r"CA_ROTOR(\d+)_(PX|PY|KM)")
+
+
+def gain_names() -> dict[str, str]:
+    """{PX4 name: gain path} of every PX4 gain hexajax models."""
+    return {path.upper(): path for path in tunable.declared(PX4Gains()) if "." not in path}
+
+
+def _number(text: str, name: str, where: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"{where}: {name} = {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: {name} = {text!r} is not finite")
+    return value
+
+
+def parse(text: str, what: str, path) -> dict[str, float]:
+    """{NAME: value} of a .params file or airframe script (every parameter it sets)."""
+    out = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        where = f"{what}: {path} line {number}"
+        fields = line.split()
+        if fields[0] == "param" and len(fields) >= 4 and fields[1] in ("set", "set-default"):
+            name, value = fields[2], fields[3]
+        elif len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
+            name, value = fields[2], fields[3]
+        elif fields[0] in (".", "set", "if", "fi", "then", "else") or "=" in fields[0]:
+            continue  # shell lines of an airframe script
+        else:
+            raise ConfigError(f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a "
+                              f"QGroundControl .params row) or 'param set NAME VALUE', got "
+                              f"{line[:60]!r}")  # fmt: skip
+        out[name] = _number(value, name, where)
+    return out
+
+
+def read(path, what: str = "--params") -> PX4:
+    """The px4 controller of a parameter file: its gains (those it does not set keep PX4's
+    defaults), its rotor geometry if it sets CA_ROTOR_COUNT (else the vehicle's) and
+    THR_MDL_FAC."""
+    return from_values(parse(read_text(path, what), what, path), what, path)[0]
+
+
+def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
+    """(controller, {NAME: value} of the parameters it took) of parsed parameters."""
+    names = gain_names()
+    declared = tunable.declared(PX4Gains())
+    gains = PX4Gains()
+    used = {}
+    for name, value in values.items():
+        gain = names.get(name)
+        if gain is None:
+            continue
+        if not declared[gain].accepts(value):
+            raise ConfigError(f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
+                              f"range), got {value:g}")  # fmt: skip
+        gains = dataclasses.replace(gains, **{gain: value})
+        used[name] = value
+    fac = values.get("THR_MDL_FAC", 0.0)
+    if not 0.0 <= fac <= 1.0:
+        raise ConfigError(f"{what}: {path}: THR_MDL_FAC must be >= 0 and <= 1, got {fac:g}")
+    if "THR_MDL_FAC" in values:
+        used["THR_MDL_FAC"] = fac
+    return PX4(gains, _airframe(values, used, what, path), thr_mdl_fac=fac), used
+
+
+def _airframe(values, used, what, path) -> Airframe | None:
+    if "CA_ROTOR_COUNT" not in values:
+        stray = sorted(n for n in values if ROTOR_PARAM.fullmatch(n))
+        if stray:
+            raise ConfigError(f"{what}: {path} sets {stray[0]} but not CA_ROTOR_COUNT")
+        return None
+    count = values["CA_ROTOR_COUNT"]
+    if count != int(count) or not 4 <= count <= 12:
+        raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT must be an integer from 4 to 12 "
+                          f"(a multirotor hexajax flies), got {count:g}")  # fmt: skip
+    count = int(count)
+    used["CA_ROTOR_COUNT"] = count
+    rotors = {axis: [] for axis in ("PX", "PY", "KM")}
+    for i in range(count):
+        for axis in rotors:
+            name = f"CA_ROTOR{i}_{axis}"
+            if name not in values:
+                raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT is {count} but {name} is not "
+                                  "set (hexajax does not guess rotor geometry)")  # fmt: skip
+            rotors[axis].append(values[name])
+            used[name] = values[name]
+    return Airframe(tuple(rotors["PX"]), tuple(rotors["PY"]), tuple(rotors["KM"]))
+
+
+def _row(name, value, kind=FLOAT) -> str:
+    text = str(int(value)) if kind == INT32 else f"{float(value):.9g}"
+    return f"1\t1\t{name}\t{text}\t{kind}"
+
+
+def write_text(controller: PX4, airframe: Airframe, source: str = "") -> str:
+    """The .params file of a px4 controller's gains, ``airframe`` (its own, or the vehicle's)
+    and THR_MDL_FAC, in QGroundControl's format."""
+    gains = controller.gains
+    declared = tunable.declared(gains)
+    lines = [HEADER + (f" from {source}" if source else ""),
+             "# PX4 parameters hexajax models, for QGroundControl (Parameters > Tools > Load from "
+             "file) or 'param load'.",
+             "# hexajax's heave loop stands in for PX4's altitude control: its gains are not "
+             "exported.", "#", "# Vehicle-Id Component-Id Name Value Type"]  # fmt: skip
+    for name, gain in gain_names().items():
+        rng = declared[gain]
+        lines.append(f"# {name}: {rng.why} [{rng.unit}]; accepted {rng.allowed}")
+        lines.append(_row(name, float(np.asarray(getattr(gains, gain)))))
+    lines.append("# CA_ROTOR_COUNT: number of rotors of the multirotor allocation")
+    lines.append(_row("CA_ROTOR_COUNT", airframe.n_rotors, INT32))
+    for i in range(airframe.n_rotors):
+        lines.append(f"# CA_ROTOR{i}: motor {i + 1} position (PX forward, PY right) and "
+                     "moment ratio KM (> 0: counter-clockwise)")  # fmt: skip
+        lines += [_row(f"CA_ROTOR{i}_PX", airframe.px[i]), _row(f"CA_ROTOR{i}_PY", airframe.py[i]),
+                  _row(f"CA_ROTOR{i}_KM", airframe.km[i])]  # fmt: skip
+    lines.append("# THR_MDL_FAC: thrust model factor (0: thrust linear in the motor signal)")
+    lines.append(_row("THR_MDL_FAC", controller.thr_mdl_fac))
+    return "\n".join(lines) + "\n"
+
+
+def written_by_hexajax(path) -> bool:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.readline().startswith(HEADER)
+    except OSError:
+        return False
