@@ -104,7 +104,8 @@ def _vehicle_bounds(key) -> tuple[float, float]:
 
 
 VEHICLE_KEYS = set(VEHICLE_SCALARS) | {"layout", "inertia", "drag", "arm_angles_deg",
-                                       "spin_signs"}  # fmt: skip
+                                       "spin_signs", "preset"}  # fmt: skip
+VEHICLE_PRESETS = ("firefly", "typhoon_h480")  # the default vehicle; PX4 SITL's hexacopter
 MAX_ROTORS = 12
 
 
@@ -115,6 +116,12 @@ def read_vehicle(cfg) -> VehicleParams:
     t = read_table(cfg, "vehicle")
     check_keys(t, VEHICLE_KEYS, "vehicle.")
     v = VehicleParams.default(read_choice(t, "layout", "vehicle.", "PNPNPN", tuple(LAYOUTS)))
+    if read_choice(t, "preset", "vehicle.", "firefly", VEHICLE_PRESETS) == "typhoon_h480":
+        if "layout" in t:
+            raise ConfigError("vehicle.layout: the typhoon_h480 preset has its own layout")
+        from hexajax.px4.typhoon import typhoon_h480
+
+        v = typhoon_h480()
     changes = {}
     if "arm_angles_deg" in t or "spin_signs" in t:
         if "layout" in t:
@@ -197,6 +204,10 @@ def _read_gains(t, path, gains, extra=()):
 
 
 def _controller(cfg, kind, vehicle):
+    if kind == "px4":
+        from hexajax.px4 import table
+
+        return table.read(read_table(cfg, "px4"))
     if kind in ("tdc", "indi"):
         t = read_table(cfg, "tdc")
         gains = _read_gains(t, "tdc.", TDCGains.paper(vehicle), ("accel_filter", "delayed_input"))
@@ -310,7 +321,8 @@ def _initial(cfg, vehicle):
 
 TOP_KEYS = {
     "duration", "dt", "controller", "integrator", "seed", "decimation", "windows", "vehicle",
-    "tdc", "pid", "commands", "faults", "wind", "initial", "sensors", "realisation", "flown",
+    "tdc", "pid", "px4", "commands", "faults", "wind", "initial", "sensors", "realisation",
+    "flown",
 }  # fmt: skip
 FLOWN_SCALE = (0.5, 2.0)  # flown / model mass and inertia (beyond: a typing error)
 

@@ -38,6 +38,7 @@ from hexajax.control import KINDS, make
 from hexajax.control.features import canonical as canonical_spec
 from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
+from hexajax.px4.gains import PX4_FREE
 from hexajax.schema import (
     POST_FAULT_MIN_S,
     apply_preset,
@@ -101,7 +102,7 @@ PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
-            *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope",
+            *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope", "px4",
             "objective", "certify_members", "adversarial"}  # fmt: skip
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
@@ -145,10 +146,13 @@ class TuneConfig:
     envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
     certify_members: int = CERTIFY_MEMBERS
     adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
+    base: object = None  # the controller the start gains go into (px4: its airframe); None: kind's
 
     @property
     def controller(self):
-        return make(self.kind, self.start)
+        if self.base is None:
+            return make(self.kind, self.start)
+        return dataclasses.replace(self.base, gains=self.start)
 
 
 def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
@@ -228,16 +232,16 @@ STABLE_START = {"ideal": 1.0, "typical": 0.2, "harsh": 0.15}
 # of five runs of experiments/sensor_tradeoff.py (0.1: none of them).
 SENSOR_LEARNING_RATE = 0.1
 PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D and P terms)
+FREE = {"pid": PID_FREE, "px4": PX4_FREE}  # default free gains of a kind (else DEFAULT_FREE)
 
 
-def _start(cfg, kind, vehicle, train_sensors, free) -> tuple[object, dict, dict]:
+def _start(cfg, kind, vehicle, train_sensors, free, base) -> tuple[object, dict, dict]:
     """Starting gains: the paper's (for the command-form TDC with B̂⁻¹ scaled into the stable
     range of the training sensors, STABLE_START), sensor gains of the first non-ideal training
     preset, and a free gain whose default lies outside its tuning range moved inside it
     (``tuning.params.inside``); ``[start]`` overrides any declared gain (checked against the
     tuning bounds, not moved). Returns (gains, sensor gains, {canonical name: key as given})."""
     t = read_table(cfg, "start")
-    base = make(kind, vehicle=vehicle)
     gains = base.gains
     if base.kind == "tdc" and base.form == "tdc":
         scale = min(STABLE_START[s] for s in train_sensors)
@@ -369,8 +373,12 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     base_kind, features = check_spec(kind)
     kind = canonical_spec(base_kind, features)  # what reports and gains.json name (raw keeps kind)
     base = make(kind, vehicle=vehicle)
+    if base_kind == "px4":  # PX4's parameters: [px4] (a .params file, an airframe, values)
+        from hexajax.px4 import table
+
+        base = dataclasses.replace(table.read(read_table(merged, "px4")), features=features)
     allowed = ", ".join(params.catalogue(base))
-    free = merged.get("free", list(DEFAULT_FREE if base_kind != "pid" else PID_FREE))
+    free = merged.get("free", list(FREE.get(base_kind, DEFAULT_FREE)))
     if not isinstance(free, list) or not free:
         raise ConfigError(f"free: expected a non-empty list of gain names; allowed: {allowed}")
     canonical = []
@@ -412,8 +420,9 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
             and "learning_rate" not in user_optimizer):  # fmt: skip
         merged["optimizer"] = {**read_table(merged, "optimizer"),
                                "learning_rate": SENSOR_LEARNING_RATE}  # fmt: skip
-    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free)
-    _check_start_inside_bounds(make(kind, start), sensor_start, free, vehicle, given)
+    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free, base)
+    _check_start_inside_bounds(dataclasses.replace(base, gains=start), sensor_start, free, vehicle,
+                               given)  # fmt: skip
     cfg = TuneConfig(
         preset=name,
         method=method_name,
@@ -433,6 +442,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         envelope=spec,
         certify_members=read_integer(merged, "certify_members", "", CERTIFY_MEMBERS, 1, 65536),
         adversarial=_adversarial(merged, spec),
+        base=base,
     )
     check_memory(cfg)
     return cfg

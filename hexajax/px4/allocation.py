@@ -61,7 +61,7 @@ def scales(e) -> jnp.ndarray:
 
 def mix(e, scale) -> jnp.ndarray:
     """(n, 4) normalised mix of effectiveness ``e`` (a failed rotor's column zeroed, or not)."""
-    m = _pinv(jnp.asarray(e)) / scale
+    m = _pinv(jnp.asarray(e)) / scale[None, :]
     return jnp.where(jnp.abs(m) < SMALL_ENTRY, 0.0, m)
 
 
