@@ -509,6 +509,15 @@ def _acai(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from hexajax.px4.export import export
+
+    path, count = export(args.px4, args.out, args.vehicle, args.force)
+    print(f"hexajax export: wrote {path} ({count} PX4 parameters; load it in QGroundControl: "
+          "Vehicle Setup > Parameters > Tools > Load from file)")  # fmt: skip
+    return 0
+
+
 def _config_vehicle(args):
     """The [vehicle] of ``--config`` (a file that may hold only that table), else the default."""
     from hexajax.config import vehicle_only
@@ -551,9 +560,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--config", help="TOML file (see examples/); default: the paper scenario")
     s.add_argument(
         "--controller",
-        help="override the config's controller: tdc | indi | pid (indi: the INDI form of the "
-        "TDC), each with optional +wls +fdi +hold (e.g. tdc+fdi: fault detection and the "
-        "fault-aware allocator; docs/fault_tolerance.md)",
+        help="override the config's controller: tdc | indi | pid | px4 (indi: the INDI form of "
+        "the TDC; px4: PX4's attitude/rate control and allocation, docs/px4.md), each with "
+        "optional +wls +fdi +hold (e.g. tdc+fdi: fault detection and the fault-aware allocator; "
+        "docs/fault_tolerance.md)",
     )
     s.add_argument("--duration", type=float, help="flight length [s] (default 50)")
     s.add_argument("--out", help="output directory (default runs/simulate-<time>)")
@@ -588,8 +598,9 @@ def parser() -> argparse.ArgumentParser:
     _sensors_option(t, "train and validation; test adds harsh after typical; default ideal")
     t.add_argument(
         "--controller",
-        help="the controller tuned: tdc | indi | pid, each with optional +wls +fdi "
-        "+hold (default: the config's, else tdc; indi: the INDI form of the TDC)",
+        help="the controller tuned: tdc | indi | pid | px4, each with optional +wls +fdi "
+        "+hold (default: the config's, else tdc; indi: the INDI form of the TDC; px4: PX4's "
+        "controllers, docs/px4.md)",
     )
     # fmt: skip
     t.add_argument("--batch", metavar="FILE",
@@ -650,6 +661,15 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--no-yaw", action="store_true", help="give up yaw (3-axis index)")
     a.add_argument("--json", action="store_true", help="print JSON")
     a.set_defaults(run=_acai)
+    x = sub.add_parser("export", help="write tuned px4 gains as a PX4 parameter file (.params)")
+    x.add_argument("--px4", required=True, metavar="GAINS.json",
+                   help="gains.json of a px4 tune (hexajax tune --controller px4)")
+    x.add_argument("--vehicle", help="TOML file with a [vehicle] table whose rotor geometry "
+                   "gives CA_ROTOR* (default: the gains file's own, else its vehicle's)")
+    x.add_argument("--out", help="the .params file (default: px4.params next to GAINS.json)")
+    x.add_argument("--force", action="store_true",
+                   help="replace an existing --out that hexajax wrote")  # fmt: skip
+    x.set_defaults(run=_export)
     return p
 
 

@@ -90,7 +90,12 @@ def read(path, base, what: str = "--gains", vehicle=None):
             warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
                           f"{', '.join(differ[:4])}); flying its gains on this one",
                           OtherVehicleWarning, stacklevel=2)  # fmt: skip
-    return dataclasses.replace(base, gains=gains)
+    base = dataclasses.replace(base, gains=gains)
+    if kind == "px4" and "px4" in data:  # the rotor geometry PX4's allocator was tuned with
+        from hexajax.px4.params import with_airframe_table
+
+        base = with_airframe_table(base, data["px4"], what, path)
+    return base
 
 
 def sensor_gains(path, what: str = "--gains") -> dict:

@@ -282,3 +282,79 @@ def test_bad_params_files_are_one_line_errors(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ConfigError, match=message):
         params.read(path)
+
+
+# --- configs and the export command ---------------------------------------------------------
+
+
+def test_px4_table_reads_an_airframe_then_single_parameters_by_px4_name():
+    from hexajax.config import build
+
+    cfg = build({"controller": "px4+fdi", "vehicle": {"preset": "typhoon_h480"},
+                 "px4": {"airframe": "typhoon_h480", "MC_ROLLRATE_P": 0.1,
+                         "imu_gyro_cutoff": 40.0}})  # fmt: skip
+    c = cfg.controller
+    assert c.kind == "px4" and c.features.fdi
+    assert (c.gains.mc_rollrate_p, c.gains.mc_roll_p, c.gains.imu_gyro_cutoff) == (0.1, 9.0, 40.0)
+    assert c.airframe == px4_controller().airframe
+    assert float(cfg.vehicle.mass) == pytest.approx(2.665)
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"MC_ROLLRATE_P": 0.9}, "px4.MC_ROLLRATE_P: must be >= 0.01 and <= 0.5"),
+    ({"MC_ROLLRATE_P": 0.1, "mc_rollrate_p": 0.2}, "name the same parameter"),
+    ({"airframe": "iris"}, "px4.airframe: .*allowed: typhoon_h480"),
+    ({"MC_FOO": 1.0}, "px4.MC_FOO: not a PX4 parameter hexajax models"),
+    ({"params": "missing.params"}, "px4.params: file not found"),
+])  # fmt: skip
+def test_bad_px4_tables_are_one_line_errors(table, message):
+    from hexajax.config import build
+
+    with pytest.raises(ConfigError, match=message):
+        build({"controller": "px4", "px4": table})
+
+
+def _gains_json(tmp_path, controller="px4"):
+    import json
+
+    from hexajax.config import vehicle_table
+    from hexajax.gains_file import gains_table
+    from hexajax.px4.params import airframe_table
+
+    c = px4_controller()
+    tuned = dataclasses.replace(c.gains, mc_rollrate_p=0.1, mc_roll_p=7.5)
+    doc = dict(controller=controller, tuned=gains_table(tuned), px4=airframe_table(c),
+               vehicle=vehicle_table(typhoon_h480()))  # fmt: skip
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(doc))
+    return path, tuned
+
+
+def test_export_writes_the_tuned_gains_and_geometry_and_reads_back_identically(tmp_path, capsys):
+    from hexajax.cli import main
+
+    path, tuned = _gains_json(tmp_path)
+    assert main(["export", "--px4", str(path)]) == 0
+    out = tmp_path / "px4.params"
+    assert f"wrote {out} (48 PX4 parameters" in capsys.readouterr().out
+    back = params.read(out)
+    assert back.gains == dataclasses.replace(tuned, outer=back.gains.outer)
+    assert back.airframe == px4_controller().airframe
+    # never silently replaced; --force replaces only a file hexajax wrote
+    assert main(["export", "--px4", str(path)]) == 2
+    assert "exists; --force replaces it" in capsys.readouterr().err
+    assert main(["export", "--px4", str(path), "--force"]) == 0
+    foreign = tmp_path / "mine.params"
+    foreign.write_text("1\t1\tMC_ROLL_P\t6.5\t9\n")
+    assert main(["export", "--px4", str(path), "--out", str(foreign), "--force"]) == 2
+    assert "not written by hexajax" in capsys.readouterr().err
+    assert foreign.read_text() == "1\t1\tMC_ROLL_P\t6.5\t9\n"
+
+
+def test_export_refuses_gains_of_another_controller(tmp_path, capsys):
+    from hexajax.cli import main
+
+    path, _ = _gains_json(tmp_path, controller="tdc")
+    assert main(["export", "--px4", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "holds 'tdc' gains; only px4 gains export" in err and "Traceback" not in err

@@ -336,10 +336,20 @@ def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dic
         note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
              "free ones tuned, the rest as flown",
         vehicle=vehicle_table(vehicle),
+        **_px4_block(cfg.controller),
         **({"sensors": dict(tuned=_fields(tuned_sensors), start=_fields(cfg.sensor_start),
                             note="onboard sensor processing (hexajax/sensors.py): fly it "
                                  "with a [sensors] table")} if tuned_sensors else {}),
     )  # fmt: skip
+
+
+def _px4_block(controller) -> dict:
+    """A px4 controller's own rotor geometry and THR_MDL_FAC (what ``hexajax export`` writes)."""
+    if controller.kind != "px4":
+        return {}
+    from hexajax.px4.params import airframe_table
+
+    return {"px4": airframe_table(controller)}
 
 
 def _fields(sensor_gains: dict) -> dict:

@@ -157,3 +157,29 @@ def written_by_hexajax(path) -> bool:
             return f.readline().startswith(HEADER)
     except OSError:
         return False
+
+
+def airframe_table(controller: PX4) -> dict:
+    """{NAME: value} of a px4 controller's own geometry and THR_MDL_FAC, for gains.json."""
+    out = {"THR_MDL_FAC": controller.thr_mdl_fac}
+    frame = controller.airframe
+    if frame is not None:
+        out["CA_ROTOR_COUNT"] = frame.n_rotors
+        for i in range(frame.n_rotors):
+            out |= {f"CA_ROTOR{i}_PX": frame.px[i], f"CA_ROTOR{i}_PY": frame.py[i],
+                    f"CA_ROTOR{i}_KM": frame.km[i]}  # fmt: skip
+    return out
+
+
+def with_airframe_table(controller: PX4, table, what: str, path) -> PX4:
+    """``controller`` with the geometry and THR_MDL_FAC of a gains.json's ``px4`` table."""
+    if not isinstance(table, dict) or not all(isinstance(v, (int, float)) and
+                                              not isinstance(v, bool) for v in table.values()):
+        raise ConfigError(f"{what}: {path}: px4 must be a table of parameter numbers")
+    unknown = [k for k in table if k not in ("THR_MDL_FAC", "CA_ROTOR_COUNT")
+               and not ROTOR_PARAM.fullmatch(k)]  # fmt: skip
+    if unknown:
+        raise ConfigError(f"{what}: {path}: px4 has unknown parameter {unknown[0]!r}; allowed: "
+                          "CA_ROTOR_COUNT, CA_ROTOR{i}_PX/PY/KM, THR_MDL_FAC")  # fmt: skip
+    frame = from_values(dict(table), what, path)[0]
+    return dataclasses.replace(controller, airframe=frame.airframe, thr_mdl_fac=frame.thr_mdl_fac)

@@ -19,15 +19,17 @@ from hexajax.errors import ConfigError
 from hexajax.px4 import params
 from hexajax.px4.controller import PX4
 from hexajax.px4.gains import PX4Gains
-from hexajax.schema import check_keys, read_choice, read_gain
+from hexajax.schema import read_choice, read_gain
 
 AIRFRAMES = ("typhoon_h480",)
 
 
 def read(t: dict, path: str = "px4.") -> PX4:
     names = params.gain_names()
-    keys = {"params", "airframe", *names, *names.values()}
-    check_keys(t, keys, path)
+    unknown = [k for k in t if k not in ("params", "airframe") and k.upper() not in names]
+    if unknown:
+        raise ConfigError(f"{path}{unknown[0]}: not a PX4 parameter hexajax models; allowed: "
+                          f"params, airframe, {', '.join(names)}")  # fmt: skip
     if "params" in t and "airframe" in t:
         raise ConfigError(f"{path}params: give either params or airframe")
     if "params" in t:
@@ -44,9 +46,9 @@ def read(t: dict, path: str = "px4.") -> PX4:
     declared = tunable.declared(base.gains)
     gains, given = base.gains, {}
     for key in t:
-        gain = names.get(key, key if key in declared else None)
-        if gain is None or key in ("params", "airframe"):
+        if key in ("params", "airframe"):
             continue
+        gain = names[key.upper()]
         if gain in given:
             raise ConfigError(f"{path}{key}: {given[gain]!r} and {key!r} name the same parameter")
         given[gain] = key
