@@ -4,6 +4,7 @@ weighted altitude, effort, saturation and crash terms.
 Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = after it):
 
     J = ∫_{t_f}^{T} (e_φ² + e_θ²) dt                       [deg² s]
+      + (post-fault time lost to a crash) × 60²               [deg² s]
       + w_nominal    ∫_0^{t_f} (e_φ² + e_θ²) dt             [deg² s]
       + w_altitude   ∫_{t_f}^{T} (h − h_c)² dt               per m² s
       + w_effort     mean_t mean_i (Ω_cmd,i / Ω_max)²         per unit
@@ -19,9 +20,13 @@ The members' costs are then aggregated by ``risk`` (``CostWeights.risk``): ``mea
 flows through the sort to those members) or ``blend`` (``blend`` × mean + (1 − ``blend``) ×
 CVaR_α: the tail without giving up the typical member's tracking).
 
-The crash term is bounded by w_crash. Its first half is flat in the gains (a crash time has no
-useful derivative) and stops a crash from paying off by ending the error integral early; its
-second half is smooth and pushes the peak error away from the 60° tilt at which a flight ends.
+A crash ends the error integral early; the time it did not fly is charged at the tilt at which
+a flight ends (60°, one axis), so that a crash never costs less than flying on with any error
+short of it (without this, gains that crash at once beat gains that survive a rotor failure
+with large errors: on the Typhoon H480 a CMA-ES search found such gains, docs/px4.md). The
+crash term is bounded by w_crash. Its first half is flat in the gains (a crash time has no
+useful derivative); its second half is smooth and pushes the peak error away from the 60° tilt
+at which a flight ends.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import jax.numpy as jnp
 
 from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
-from hexajax.metrics import for_cost
+from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
 
 CRASH_SOFT_DEG = 45.0
@@ -97,8 +102,10 @@ def member_costs(metrics, weights: CostWeights):
     )
     peak = jnp.maximum(metrics.roll_max_abs_deg[..., POST], metrics.pitch_max_abs_deg[..., POST])
     soft = jax.nn.sigmoid((peak - CRASH_SOFT_DEG) / CRASH_SOFT_WIDTH_DEG)
+    held = lost * post_length * TILT_LIMIT_DEG**2  # the lost time at the crash tilt
     return (
         tracking
+        + held
         + weights.nominal * nominal
         + weights.altitude * altitude
         + weights.effort * metrics.control_effort[..., 0]

@@ -57,7 +57,8 @@ def roll_step(controller, vehicle, times, roll_cmd, dt) -> np.ndarray:
         gs, rate = filters.biquad_step(gyro, gs, p)
         ds, accel = filters.biquad_step(dgyro, ds, (p - last) / dt)
         last = p
-        rate_sp = float(np.clip(g.mc_roll_p * 2.0 * math.sin((cmd - phi) / 2.0), -rate_max, rate_max))
+        rate_sp = g.mc_roll_p * 2.0 * math.sin((cmd - phi) / 2.0)
+        rate_sp = min(max(rate_sp, -rate_max), rate_max)
         error = rate_sp - rate
         torque = kp * error + integral - kd * accel + g.mc_rollrate_ff * rate_sp
         fade = max(0.0, 1.0 - (error / math.radians(400.0)) ** 2)
