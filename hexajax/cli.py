@@ -38,7 +38,8 @@ def _out(args, command: str) -> Path:
 
 def _inputs(args) -> list:
     """The files a run reads, which --force must never delete."""
-    return [getattr(args, name, None) for name in ("config", "gains", "batch", "envelope")]
+    names = ("config", "gains", "batch", "envelope", "params")
+    return [getattr(args, name, None) for name in names]
 
 
 def _simulate(args) -> int:
@@ -194,11 +195,22 @@ def _certify(args) -> int:
     _check_seed(args.seed)
     vehicle = _config_vehicle(args)
     spec = args.controller
+    if spec is None and args.params:
+        spec = "px4"
     if spec is None and args.gains:
         data = load_json(args.gains, "--gains")
         spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
     spec = canonical(*check_spec(spec or "tdc", "--controller"))  # reports name one spelling
     controller = make(spec, vehicle=vehicle)
+    if args.params:
+        if args.gains:
+            raise ConfigError("--params: give either --params or --gains")
+        if controller.kind != "px4":
+            raise ConfigError(f"--params: a PX4 parameter file flies the px4 controller, not "
+                              f"{spec}")  # fmt: skip
+        from hexajax.px4.params import read as read_params
+
+        controller = dataclasses.replace(read_params(args.params), features=controller.features)
     sensor_gains = {}
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
@@ -627,6 +639,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--envelope", help="TOML file with an [envelope] table (tuning/envelope.py; "
                    "default: the documented default envelope)")  # fmt: skip
     c.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
+    c.add_argument("--params", help="PX4 .params file or airframe script: certify these px4 "
+                   "gains (docs/px4.md)")  # fmt: skip
     c.add_argument("--members", type=int, default=2048,
                    help="envelope draws besides the corners (default 2048)")  # fmt: skip
     c.add_argument("--duration", type=float, default=6.0, help="flight length [s] (default 6)")
