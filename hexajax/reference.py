@@ -46,7 +46,11 @@ UNITS = {
                "false_alarm")}  # fmt: skip
 # What a reader checks by hand (no schema reader to record): said once, here.
 NOTES = {
-    "controller": "controller spec: tdc | indi | pid, each with optional +wls +fdi +hold",
+    "controller": "controller spec: tdc | indi | pid | px4, each with optional +wls +fdi +hold",
+    "px4": "table: `params` (a PX4 .params file or airframe script) or `airframe` "
+           "(typhoon_h480), then PX4 parameters by name, e.g. MC_ROLLRATE_P = 0.1 "
+           "([docs/px4.md](px4.md))",
+    "vehicle.preset": "firefly (the default vehicle) | typhoon_h480 (PX4 SITL's, docs/px4.md)",
     "controllers": "list of controller specs; KIND:PATH flies the gains.json at PATH",
     "free": "list of declared gain names (`hexajax tune --list-gains`)",
     "faults": "fault sets: F1:3, F2:4:0.5, F3:2:-0.15, F4:5, patterns F1:* / F1:*+F1:*",
@@ -186,12 +190,13 @@ def _rows(path, keys, log, declared, comments, tables) -> list[str]:
         elif (path, key) in log:
             default, accepted = _recorded(log[(path, key)])
             unit = _unit(key, comments, path)
-            if key in NOTES and not unit:
+            if key in NOTES and not unit and f"{path}{key}" not in NOTES:
                 unit = NOTES[key]
         elif f"{path}{key}." in tables and key not in NOTES:
             default, accepted, unit = "—", f"table `[{path}{key}]` (below)", ""
         else:
-            default, accepted, unit = "—", NOTES.get(key, "see the example config"), ""
+            note = NOTES.get(f"{path}{key}", NOTES.get(key, "see the example config"))
+            default, accepted, unit = "—", note, ""
         cells = (f"`{key}`", default, accepted, unit)
         rows.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     return rows
