@@ -230,7 +230,7 @@ def _certify(args) -> int:
     if args.sensors:
         env = dataclasses.replace(env, sensors=(args.sensors,))
     check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} (its gyro_cutoff_hz)": n
-                                      for n in env.sensors})  # fmt: skip
+                                      for n in env.sensors}, controllers=[controller])  # fmt: skip
     thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
                                     rms_deg=args.rms_deg)  # fmt: skip
     for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),

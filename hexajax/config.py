@@ -407,14 +407,16 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         dt=dt,
         **_flown(cfg),
     )
-    check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors})
+    controller = dataclasses.replace(_controller(cfg, kind, vehicle), features=features)
+    check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors},
+                 controllers=[controller])  # fmt: skip
     seed = read_integer(cfg, "seed", "", 0, 0)
     realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
                    if "realisation" in cfg else None)  # fmt: skip
     decimation = read_integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
     return SimulationConfig(
         vehicle=vehicle,
-        controller=dataclasses.replace(_controller(cfg, kind, vehicle), features=features),
+        controller=controller,
         scenario=scenario,
         seed=seed,
         integrator=read_choice(cfg, "integrator", "", "rk4", INTEGRATORS),

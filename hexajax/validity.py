@@ -4,7 +4,9 @@ compiles, each a one-line ``ConfigError``.
 
 - a motor lag faster than the integration step resolves (RK4 diverges on it);
 - a gyro low-pass above what the control rate runs (the rollout would clip it silently:
-  ``dt = 0.05`` with the typical preset's 30 Hz flies a different filter than the one named).
+  ``dt = 0.05`` with the typical preset's 30 Hz flies a different filter than the one named),
+  the sensor model's or a px4 controller's own (IMU_GYRO_CUTOFF, IMU_DGYRO_CUTOFF);
+- a px4 controller whose rotor geometry (CA_ROTOR_COUNT) is not the vehicle's rotor count.
 """
 
 from __future__ import annotations
@@ -35,13 +37,24 @@ def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz")
                           f"{cutoff:g}")  # fmt: skip
 
 
-def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = "") -> None:
+def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = "",
+                 controllers=()) -> None:  # fmt: skip
     """Refuse a flight of ``vehicle`` at step ``dt`` that would not fly what it names.
     ``sensors``: {where (for the message): a Sensors, a preset name, or None (ideal)}; ``path``:
-    the prefix of the config's ``dt`` (``flight.``)."""
+    the prefix of the config's ``dt`` (``flight.``); ``controllers``: those it flies."""
     from hexajax.sensors import Sensors
 
     check_resolved(vehicle, dt, path)
+    for c in controllers:
+        if getattr(c, "kind", None) != "px4":
+            continue
+        frame = c.airframe
+        if frame is not None and frame.n_rotors != vehicle.n_rotors:
+            raise ConfigError(f"px4: CA_ROTOR_COUNT is {frame.n_rotors}, the vehicle has "
+                              f"{vehicle.n_rotors} rotors (PX4 motor i is hexajax rotor "
+                              "i)")  # fmt: skip
+        for name in ("imu_gyro_cutoff", "imu_dgyro_cutoff"):
+            check_cutoff(float(getattr(c.gains, name)), dt, f"px4.{name.upper()}")
     for where, s in (sensors or {}).items():
         s = Sensors.preset(s) if isinstance(s, str) else s
         if s is not None and float(s.truth) < 0.5:  # ideal sensing reads no gyro

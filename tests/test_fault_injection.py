@@ -705,6 +705,43 @@ CASES = {
         {"x.toml": "seed = -1"},
         env={"HEXAJAX_NO_CACHE": "", "HEXAJAX_CACHE_DIR": "", "XDG_CACHE_HOME": USER_FILE},
     ),
+    # --- PX4 parameter files and export (docs/px4.md) ----------------------------------------
+    "px4-params-out-of-range": Case(
+        ("simulate", "--config", "x.toml"), "MC_ROLLRATE_P must be >= 0.01 and <= 0.5",
+        {"x.toml": 'controller = "px4"\n[px4]\nparams = "my.params"\n',
+         "my.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n"},
+    ),  # fmt: skip
+    "px4-params-binary": Case(
+        ("tune", "--config", "x.toml"), "is a binary file",
+        {"x.toml": 'controller = "px4"\n[px4]\nparams = "my.params"\n', "my.params": b"\x00\x01"},
+    ),  # fmt: skip
+    "px4-params-geometry-missing": Case(
+        ("certify", "--params", "my.params"), "CA_ROTOR1_PX is not set",
+        {"my.params": "1\t1\tCA_ROTOR_COUNT\t6\t6\n1\t1\tCA_ROTOR0_PX\t1\t9\n"
+                      "1\t1\tCA_ROTOR0_PY\t0\t9\n1\t1\tCA_ROTOR0_KM\t0.05\t9\n"},
+    ),  # fmt: skip
+    "px4-params-with-tdc": Case(
+        ("certify", "--params", "my.params", "--controller", "tdc"), "flies the px4 controller",
+        {"my.params": "1\t1\tMC_ROLL_P\t6\t9\n"},
+    ),  # fmt: skip
+    "px4-table-unknown": Case(
+        ("simulate", "--config", "x.toml"), "px4.MC_ROLL_PP: not a PX4 parameter",
+        {"x.toml": 'controller = "px4"\n[px4]\nMC_ROLL_PP = 6\n'},
+    ),  # fmt: skip
+    "px4-rotor-count-mismatch": Case(
+        ("simulate", "--config", "x.toml"), "CA_ROTOR_COUNT",
+        {"x.toml": 'controller = "px4"\n[vehicle]\nlayout = "PNPNPN"\n[px4]\nparams = "q.params"\n',
+         "q.params": "".join(f"param set CA_ROTOR{i}_{a} 1\n" for i in range(4)
+                             for a in ("PX", "PY", "KM")) + "param set CA_ROTOR_COUNT 4\n"},
+    ),  # fmt: skip
+    "px4-export-not-px4": Case(
+        ("export", "--px4", "gains.json"), "only px4 gains export",
+        {"gains.json": '{"controller": "tdc", "tuned": {}}'},
+    ),  # fmt: skip
+    "px4-export-foreign-out": Case(
+        ("export", "--px4", "gains.json", "--out", USER_FILE, "--force"), "not written by hexajax",
+        {"gains.json": '{"controller": "px4", "tuned": {}, "vehicle": {}}'},
+    ),  # fmt: skip
 }
 
 

@@ -358,3 +358,11 @@ def test_export_refuses_gains_of_another_controller(tmp_path, capsys):
     assert main(["export", "--px4", str(path)]) == 2
     err = capsys.readouterr().err
     assert "holds 'tdc' gains; only px4 gains export" in err and "Traceback" not in err
+
+
+def test_a_px4_cutoff_above_the_loops_nyquist_edge_is_refused():
+    from hexajax.config import build
+
+    with pytest.raises(ConfigError, match=r"px4.IMU_GYRO_CUTOFF: at most 45 Hz"):
+        build({"controller": "px4", "px4": {"IMU_GYRO_CUTOFF": 80.0}})
+    build({"controller": "px4", "dt": 0.0025, "duration": 1.0, "px4": {"IMU_GYRO_CUTOFF": 80.0}})

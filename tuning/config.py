@@ -285,6 +285,23 @@ def _start(cfg, kind, vehicle, train_sensors, free, base) -> tuple[object, dict,
     return gains, sensors, given
 
 
+# A px4 tune searches with CMA-ES (100 generations of 10 candidates): the crash terms that
+# dominate PX4's tail on rotor failures carry no gradient, and adam moved its CVaR by 1 % in
+# 120 steps where CMA-ES moved it by a factor 20 (docs/px4.md).
+PX4_DEFAULTS = {"method": "cmaes", "iterations": 1000, "eval_every": 20}
+
+
+def _px4_defaults(merged: dict, given: dict, method_given: bool) -> None:
+    """PX4_DEFAULTS for what neither the config nor the command line set."""
+    if "method" not in given and not method_given:
+        merged["method"] = PX4_DEFAULTS["method"]
+    user = given.get("optimizer", {}) if isinstance(given.get("optimizer"), dict) else {}
+    if merged.get("method") == "cmaes":
+        merged["optimizer"] = {**read_table(merged, "optimizer"),
+                               **{k: PX4_DEFAULTS[k] for k in ("iterations", "eval_every")
+                                  if k not in user}}  # fmt: skip
+
+
 def _weights(cfg, robust: bool) -> CostWeights:
     """[weights] (every term >= 0) and [objective] (risk, alpha, blend; the default risk of an
     envelope tune is DEFAULT_ROBUST_RISK, else the mean)."""
@@ -368,9 +385,11 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     if vehicle is not None:  # given in Python: recorded, so that config.json resumes it
         merged["vehicle"] = vehicle_table(vehicle)
     vehicle = read_vehicle(merged)
-    method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     kind = merged.get("controller", "tdc")
     base_kind, features = check_spec(kind)
+    if base_kind == "px4":  # its defaults where the user set none (PX4_DEFAULTS)
+        _px4_defaults(merged, cfg or {}, method_given=method is not None)
+    method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     kind = canonical_spec(base_kind, features)  # what reports and gains.json name (raw keeps kind)
     base = make(kind, vehicle=vehicle)
     if base_kind == "px4":  # PX4's parameters: [px4] (a .params file, an airframe, values)
@@ -407,7 +426,8 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
                 raise ConfigError(f"envelope.{s}: {split.size:,} members with the corners; at "
                                   f"most {MAX_MEMBERS:,} per split")  # fmt: skip
     check_flight(vehicle, flight.dt, {f"{s}.sensors: {n} (its gyro_cutoff_hz)": n
-                                      for s in SPLITS for n in splits[s].sensors}, "flight.")
+                                      for s in SPLITS for n in splits[s].sensors}, "flight.",
+                 controllers=[base])  # fmt: skip
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]
