@@ -249,7 +249,7 @@ def test_gradient_through_the_px4_loop_matches_finite_differences():
 
 def test_params_file_round_trips_exactly(tmp_path):
     c = px4_controller()
-    c = dataclasses.replace(c, gains=dataclasses.replace(c.gains, mc_rollrate_p=0.123456789,
+    c = dataclasses.replace(c, gains=dataclasses.replace(c.gains, mc_rollrate_p=0.1 + 3e-17 + 1e-9,
                                                          imu_dgyro_cutoff=41.5))  # fmt: skip
     path = tmp_path / "tuned.params"
     path.write_text(params.write_text(c, c.airframe, "test"))

@@ -121,7 +121,9 @@ def _airframe(values, used, what, path) -> Airframe | None:
 
 
 def _row(name, value, kind=FLOAT) -> str:
-    text = str(int(value)) if kind == INT32 else f"{float(value):.9g}"
+    # The shortest text that reads back as the same double: export → import is exact (PX4
+    # stores REAL32, so the autopilot keeps the nearest float to it).
+    text = str(int(value)) if kind == INT32 else repr(float(value))
     return f"1\t1\t{name}\t{text}\t{kind}"
 
 
