@@ -253,7 +253,12 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
         vehicle=vehicle,
         base_dir=Path(base_dir or Path.cwd()).resolve(),
     )
-    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors})
+    from hexajax import gains_file
+
+    flown = [gains_file.read(c.gains_file, gains_file.paper_controller(c.kind), "controllers")
+             for c in cfg.controllers if c.gains_file]  # fmt: skip
+    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors},
+                 controllers=flown)  # fmt: skip
     _check_size(cfg)
     return cfg
 
