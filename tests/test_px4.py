@@ -229,7 +229,7 @@ def test_typhoon_flies_px4s_defaults_through_the_paper_manoeuvres_and_a_gust():
     assert float(np.nanmax(m.roll_max_abs_deg)) < 8.0
 
 
-def test_gradient_through_the_px4_loop_matches_finite_differences():
+def test_derivative_through_the_px4_loop_matches_finite_differences():
     v = typhoon_h480()
     sc = Scenario.hover(v, duration=1.0, dt=0.005, faults=Faults.make([dict(motor=3, onset=0.3)]))
 
@@ -238,7 +238,8 @@ def test_gradient_through_the_px4_loop_matches_finite_differences():
         m = simulate(v, PX4(g), sc).metrics
         return jnp.sum(jnp.nan_to_num(m.roll_rms_deg) ** 2)
 
-    g = float(jax.grad(cost)(0.1))
+    # Forward mode (the same derivative as reverse mode, at a third of its compile time here).
+    g = float(jax.jvp(cost, (0.1,), (1.0,))[1])
     h = 1e-5
     fd = (float(cost(0.1 + h)) - float(cost(0.1 - h))) / (2 * h)
     assert math.isfinite(g) and g == pytest.approx(fd, rel=1e-3)
