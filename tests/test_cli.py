@@ -33,8 +33,8 @@ BAD = {
     "dt = 0.5": "dt: must be >= 0.0001 and <= 0.05",
     "[tdc]\nomega_n = [-1.0, 1.0]": "tdc.omega_n: must be >= 1e-06 and <= 300.0, got -1.0",
     "[tdc]\nzeta = 0.9": "tdc.zeta: expected a list of 2 numbers",
-    "controller = 'lqr'": "controller: unknown controller 'lqr'; allowed: tdc | indi | pid | px4, each "
-    "with optional +wls +fdi +hold",
+    "controller = 'lqr'": "controller: unknown controller 'lqr'; allowed: tdc | indi | pid | px4, "
+    "each with optional +wls +fdi +hold",
     "controller = 'tdc+fdi+fdi'": "controller: feature 'fdi' given twice in 'tdc+fdi+fdi'",
     "[wind]\nturbulence = 'hurricane'": "wind.turbulence: unknown 'hurricane'",
     "[vehicle]\nmass = -1": "vehicle.mass: must be >= 0.0153",
