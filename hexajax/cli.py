@@ -275,10 +275,13 @@ def _certify(args) -> int:
                                                             gains=sensor_gains))  # fmt: skip
         finally:
             bar.close()
-        title = f"{spec} gains of {args.gains}" if args.gains else f"the paper's {spec} gains"
+        source = args.gains or args.params
+        title = f"{spec} gains of {source}" if source else f"the default {spec} gains"
         certify.write(cert, tmp, title=title, flight=flight, vehicle_table=vehicle_table(vehicle),
                       seed=args.seed or 0, spec=spec, env=env, sensor_gains=sensor_gains,
-                      gains=str(Path(args.gains).resolve()) if args.gains else None)  # fmt: skip
+                      gains=str(Path(args.gains).resolve()) if args.gains else None,
+                      px4_params=(str(Path(args.params).resolve()) if args.params
+                                  else None))  # fmt: skip
         interrupt.check()
     print(cert.line())
     print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")

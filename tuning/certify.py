@@ -235,11 +235,12 @@ def _sensors_lines(preset: str, gains: dict | None) -> list[str]:
 
 def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec: str,
               stream: int = CERTIFY_STREAM, sensor_gains: dict | None = None,
-              gains: str | None = None) -> str:  # fmt: skip
+              gains: str | None = None, px4_params: str | None = None) -> str:  # fmt: skip
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
     flew it: the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains`` {field:
     value}, if any), flown mass/inertia and noise realisation; its header says how to fly it
-    with ``gains`` (the gains file certified; None: the paper's gains)."""
+    with ``gains`` (the gains file certified; None: the controller's defaults), or its [px4]
+    table names the PX4 parameter file certified (``px4_params``)."""
     from hexajax.scenario import CommandSchedule
 
     n = len(vehicle_table["spin_signs"])
@@ -254,7 +255,8 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
         f" mass x{row['mass_scale']:.3f}; cost {row['cost']:.1f} deg² s, "
         + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
         f"# Fly it: hexajax simulate --config THIS.toml --controller {spec}"
-        + (f" --gains {gains}" if gains else "  (the paper's gains)"),
+        + (f" --gains {gains}" if gains else "  (the parameter file of its [px4] table)"
+           if px4_params else "  (the controller's default gains)"),
         f"duration = {_toml_value(float(flight.duration))}",
         f"dt = {_toml_value(float(flight.dt))}",
         f"controller = {_toml_value(spec)}",
@@ -296,6 +298,8 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
                   f"rate = {_toml_value('abrupt' if np.isinf(rate) else float(rate))}",
                   f"offset = {_toml_value(float(faults.offset[i]))}",
                   f"reversed = {_toml_value(bool(faults.reversed[i] > 0.5))}"]  # fmt: skip
+    if px4_params:
+        lines += ["", "[px4]", f"params = {_toml_value(px4_params)}"]
     lines += ["", "[vehicle]"]
     for key, value in vehicle_table.items():
         lines.append(f"{key} = {_toml_value(value)}")
@@ -366,11 +370,13 @@ def _finite(value):
 
 def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
           seed: int, spec: str, env: env_mod.Envelope,
-          sensor_gains: dict | None = None, gains: str | None = None) -> dict:  # fmt: skip
+          sensor_gains: dict | None = None, gains: str | None = None,
+          px4_params: str | None = None) -> dict:  # fmt: skip
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
     gains {field: value} the members flew (recorded, and flown by the worst-case files);
-    ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's)."""
+    ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's);
+    ``px4_params``: the PX4 parameter file certified (the worst-case files fly it)."""
     from pathlib import Path
 
     from hexajax import io, plotting
@@ -391,7 +397,8 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
     for rank, (_, row) in enumerate(worst.iterrows(), 1):
         name = f"worst_cases/{rank}_member{int(row['member'])}.toml"
         io.write_text(case_toml(row, flight, vehicle_table, seed, spec,
-                                sensor_gains=sensor_gains, gains=gains), out / name)  # fmt: skip
+                                sensor_gains=sensor_gains, gains=gains,
+                                px4_params=px4_params), out / name)  # fmt: skip
         cases.append((name, row))
     adversarial_lines = []
     if cert.adversarial is not None:
