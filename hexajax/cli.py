@@ -215,11 +215,13 @@ def _certify(args) -> int:
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
         sensor_gains = gains_file.sensor_gains(args.gains)  # tuned sensor gains fly as tuned
-    steps = args.duration * 100
+    if not 1e-4 <= args.dt <= 0.05:
+        raise ConfigError(f"--dt: must be >= 0.0001 and <= 0.05 s, got {args.dt:g}")
+    steps = args.duration / args.dt
     if not 2.0 <= args.duration <= 120.0 or abs(steps - round(steps)) > 1e-6:
-        raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of 0.01 s, got "
-                          f"{args.duration:g}")  # fmt: skip
-    flight = Flight(duration=args.duration, manoeuvre=args.manoeuvre)
+        raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of --dt "
+                          f"{args.dt:g} s, got {args.duration:g}")  # fmt: skip
+    flight = Flight(duration=args.duration, dt=args.dt, manoeuvre=args.manoeuvre)
     table = {}
     if args.envelope:
         doc = load(args.envelope)
@@ -647,6 +649,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--members", type=int, default=2048,
                    help="envelope draws besides the corners (default 2048)")  # fmt: skip
     c.add_argument("--duration", type=float, default=6.0, help="flight length [s] (default 6)")
+    c.add_argument("--dt", type=float, default=0.01,
+                   help="control period [s] (default 0.01; PX4's rate loop: 0.0025)")  # fmt: skip
     c.add_argument("--manoeuvre", choices=("steps", "hold"), default="steps",
                    help="steps: the tuning manoeuvre's ±5° attitude steps (default); hold: level "
                    "attitude, as sweeps fly")  # fmt: skip
