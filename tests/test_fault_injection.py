@@ -734,6 +734,8 @@ CASES = {
          "q.params": "".join(f"param set CA_ROTOR{i}_{a} 1\n" for i in range(4)
                              for a in ("PX", "PY", "KM")) + "param set CA_ROTOR_COUNT 4\n"},
     ),  # fmt: skip
+    "certify-dt-zero": Case(("certify", "--dt", "0"), "--dt: must be >= 0.0001 and <= 0.05 s"),
+    "certify-dt-steps": Case(("certify", "--dt", "0.007"), "in whole steps of --dt 0.007 s"),
     "px4-export-not-px4": Case(
         ("export", "--px4", "gains.json"), "only px4 gains export",
         {"gains.json": '{"controller": "tdc", "tuned": {}}'},

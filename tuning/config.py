@@ -287,7 +287,7 @@ def _start(cfg, kind, vehicle, train_sensors, free, base) -> tuple[object, dict,
 
 # A px4 tune searches with CMA-ES (100 generations of 10 candidates): the crash terms that
 # dominate PX4's tail on rotor failures carry no gradient, and adam moved its CVaR by 1 % in
-# 120 steps where CMA-ES moved it by a factor 20 (docs/px4.md).
+# 120 steps where CMA-ES moved it by a factor 20 (Typhoon H480 at 100 Hz, docs/px4.md).
 PX4_DEFAULTS = {"method": "cmaes", "iterations": 1000, "eval_every": 20}
 
 
