@@ -53,6 +53,14 @@ def test_attitude_law_limits_each_axis_to_its_max_rate():
                                rtol=1e-12)  # fmt: skip
 
 
+def test_attitude_law_opposite_thrust_axes_turn_about_a_perpendicular_axis():
+    # Set point upside down (roll π): PX4's half turn about an axis perpendicular to z; finite.
+    rate = rate_setpoint(_q(), _q(roll=math.pi), P3, 0.4, RATE_MAX)
+    assert np.all(np.isfinite(rate)) and float(jnp.hypot(rate[0], rate[1])) > 1.0
+    grad = jax.grad(lambda r: rate_setpoint(_q(), _q(roll=r), P3, 0.4, RATE_MAX)[0])(math.pi)
+    assert np.isfinite(float(grad))
+
+
 def test_attitude_law_tilt_is_served_before_yaw():
     # Tilt and yaw error together with yaw weight 0: the reduced attitude alone, the shortest
     # rotation of the thrust axis (tilt 0.2 rad here), with no yaw component.
@@ -142,6 +150,15 @@ def test_desaturation_keeps_roll_before_yaw_and_reports_what_it_missed():
     assert realised[0] == pytest.approx(0.4, rel=1e-6)
     assert 0 <= realised[2] < 0.8
     np.testing.assert_array_equal(allocation.saturation_signs(r.unallocated), [0.0, 0.0, 1.0])
+
+
+def test_reducing_thrust_only_never_raises_the_collective():
+    # Low collective, large roll demand: PX4 with airmode off gives up roll, never adds thrust
+    # (by hand: the roll mix −PY scaled by the collective's headroom, mean output 0.1).
+    e, scale, m = _typhoon_alloc()
+    r = allocation.allocate(m, e, scale, jnp.array([0.8, 0.0, 0.0]), -0.1)
+    np.testing.assert_allclose(r.outputs, [0.0, 0.2, 0.15, 0.05, 0.05, 0.15], atol=1e-9)
+    assert float(jnp.mean(r.outputs)) <= 0.1 + 1e-12
 
 
 def test_a_failed_motor_is_removed_from_the_effectiveness_with_the_healthy_scale():
@@ -271,8 +288,20 @@ def test_params_reader_takes_an_airframe_script_and_skips_what_it_does_not_model
     assert c.airframe == px4_controller().airframe
 
 
+def test_params_at_a_range_edge_in_qgcs_float32_digits_are_accepted(tmp_path):
+    path = tmp_path / "qgc.params"
+    path.write_text("1\t1\tMC_PITCHRATE_P\t0.600000023841857910\t9\n"
+                    "1\t1\tMC_ROLLRATE_P\t0.009999999776482582\t9\n")
+    g = params.read(path).gains
+    assert (g.mc_pitchrate_p, g.mc_rollrate_p) == (0.6, 0.01)
+
+
 @pytest.mark.parametrize("text, message", [
     ("1\t1\tMC_ROLLRATE_P\t0.9\t9\n", "MC_ROLLRATE_P must be >= 0.01 and <= 0.5"),
+    ("1\t1\tMC_AIRMODE\t1\t6\n", "MC_AIRMODE = 1; hexajax models MC_AIRMODE = 0 only"),
+    ("1\t1\tCA_AIRFRAME\t2\t6\n", "CA_AIRFRAME = 2; hexajax models CA_AIRFRAME = 0 only"),
+    ("1\t1\tCA_ROTOR2_AX\t0.1\t9\n", "tilted rotors are not modelled"),
+    ("1\t1\tCA_ROTOR0_CT\t6.5\t9\n1\t1\tCA_ROTOR1_CT\t7\t9\n", "CT differ"),
     ("1\t1\tMC_ROLL_P\tabc\t9\n", "MC_ROLL_P = 'abc' is not a number"),
     ("1\t1\tCA_ROTOR_COUNT\t6\t6\n", "CA_ROTOR0_PX is not set"),
     ("1\t1\tCA_ROTOR0_PX\t1\t9\n", "sets CA_ROTOR0_PX but not CA_ROTOR_COUNT"),

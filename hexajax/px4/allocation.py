@@ -82,11 +82,13 @@ def _gain(v, u, hi):
 
 
 def _desaturate(u, v, hi=1.0, reduce_only=False):
+    """Move ``u`` along ``v`` by the desaturation gain, then by half the gain that remains; with
+    ``reduce_only`` (the thrust column, negative entries) nothing moves when the first gain is
+    negative: it would raise the collective, which airmode off never does."""
     g = _gain(v, u, hi)
-    if reduce_only:  # along the thrust column (negative entries): a positive gain lowers thrust
-        g = jnp.maximum(g, 0.0)
-    u = u + g * v
-    return u + 0.5 * _gain(v, u, hi) * v
+    moved = u + g * v
+    moved = moved + 0.5 * _gain(v, moved, hi) * v
+    return jnp.where(g < 0.0, u, moved) if reduce_only else moved
 
 
 @pytree_dataclass

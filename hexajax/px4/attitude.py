@@ -15,7 +15,7 @@ Attitude: with q the attitude and q_d the set point,
 Rate: torque = K P e + I_int − K D ω̇ + FF ω_sp (normalised torque), with e = ω_sp − ω. The
 integral grows by K I e dt scaled by max(0, 1 − (e / 400°/s)²), not toward a torque the
 allocator could not realise, and is bounded by MC_*_INT_LIM. ω is the gyro low-passed at
-IMU_GYRO_CUTOFF; ω̇ the raw gyro's difference quotient low-passed at IMU_DGYRO_CUTOFF.
+IMU_GYRO_CUTOFF; ω̇ the difference quotient of ω, low-passed (first order) at IMU_DGYRO_CUTOFF.
 """
 
 from __future__ import annotations
@@ -56,9 +56,19 @@ def z_axis(q):
 
 
 def shortest_rotation(u, v):
-    """The quaternion of the shortest rotation taking unit vector u to v (not for u = −v)."""
+    """The quaternion of the shortest rotation taking unit vector u to v; for u = −v (PX4's
+    choice) a half turn about an axis perpendicular to u: u × the unit axis of u's smallest
+    component."""
     cross = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-    q = (1.0 + u[0] * v[0] + u[1] * v[1] + u[2] * v[2], *cross)
+    dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    opposite = (sum(c * c for c in cross) < 1e-10) & (dot < 0)
+    a = [jnp.abs(c) for c in u]
+    smallest = [(a[0] <= a[1]) & (a[0] <= a[2]), (a[1] < a[0]) & (a[1] <= a[2])]
+    e = (jnp.where(smallest[0], 1.0, 0.0), jnp.where(smallest[1], 1.0, 0.0),
+         jnp.where(smallest[0] | smallest[1], 0.0, 1.0))  # fmt: skip
+    half = (u[1] * e[2] - u[2] * e[1], u[2] * e[0] - u[0] * e[2], u[0] * e[1] - u[1] * e[0])
+    q = (jnp.where(opposite, 0.0, 1.0 + dot),
+         *(jnp.where(opposite, h, c) for h, c in zip(half, cross)))  # fmt: skip
     norm = jnp.sqrt(sum(c * c for c in q) + 1e-30)
     return tuple(c / norm for c in q)
 
@@ -67,10 +77,10 @@ def rate_setpoint(q, qd, gains_p, yaw_weight, rate_max):
     """(3,) body rate set point [rad/s] of attitude q toward set point qd (unit quaternions as
     4-tuples); ``gains_p`` (3,) MC_ROLL_P, MC_PITCH_P, MC_YAW_P; ``rate_max`` (3,) [rad/s]."""
     w = jnp.clip(yaw_weight, 0.0, 1.0)
-    red = qmul(shortest_rotation(z_axis(q), z_axis(qd)), q)
-    # PX4's corner case (thrust axes opposite): the full set point.
-    degenerate = (jnp.abs(red[1]) > 1 - 1e-5) | (jnp.abs(red[2]) > 1 - 1e-5)
-    red = tuple(jnp.where(degenerate, d, r) for d, r in zip(qd, red))
+    tilt = shortest_rotation(z_axis(q), z_axis(qd))
+    # PX4's corner case (thrust axes all but opposite): the full set point.
+    degenerate = (jnp.abs(tilt[1]) > 1 - 1e-5) | (jnp.abs(tilt[2]) > 1 - 1e-5)
+    red = tuple(jnp.where(degenerate, d, r) for d, r in zip(qd, qmul(tilt, q)))
     dyaw = canonical(qmul(qinv(red), qd))
     half = jnp.arctan2(dyaw[3], dyaw[0]) * w
     qd = qmul(red, (jnp.cos(half), 0.0, 0.0, jnp.sin(half)))

@@ -4,7 +4,7 @@ control allocation (``hexajax.px4.allocation``) in hexajax's loop
 
 Each control period, at the loop's rate (PX4 runs its rate loop at the gyro rate):
 
-    gyro → IMU_GYRO_CUTOFF low-pass → rates;  raw gyro difference → IMU_DGYRO_CUTOFF → ω̇
+    gyro → IMU_GYRO_CUTOFF low-pass → rates → difference quotient → IMU_DGYRO_CUTOFF → ω̇
     attitude set point → rate set point → rate PID → torque (normalised, MC_YAW_TQ_CUTOFF on yaw)
     altitude → hexajax's heave loop (for PX4's altitude control) → collective thrust (normalised)
     torque, thrust → PX4's allocation → rotor outputs u ∈ [0, 1] → THR_MDL_FAC → rotor speed
@@ -77,9 +77,8 @@ def vehicle_geometry(vehicle: VehicleParams) -> tuple:
 @pytree_dataclass
 class PX4Coefficients:
     gyro: tuple  # biquad coefficients (IMU_GYRO_CUTOFF)
-    dgyro: tuple  # (IMU_DGYRO_CUTOFF)
+    dgyro: jnp.ndarray  # AlphaFilter weight of the D-term (IMU_DGYRO_CUTOFF; 1: off)
     gyro_on: jnp.ndarray
-    dgyro_on: jnp.ndarray
     yaw_alpha: jnp.ndarray  # MC_YAW_TQ_CUTOFF's AlphaFilter weight
     effectiveness: jnp.ndarray  # (4, n) FRD
     scale: jnp.ndarray  # (4,) PX4's normalisation
@@ -89,8 +88,8 @@ class PX4Coefficients:
 @pytree_dataclass
 class PX4Memory:
     gyro: tuple  # per axis (d1, d2) of the gyro low-pass
-    dgyro: tuple  # per axis (d1, d2) of the D-term low-pass
-    last_rates: tuple  # raw gyro of the previous step (3)
+    dgyro: tuple  # per axis: the D-term low-pass's output (3)
+    last_rates: tuple  # low-passed gyro of the previous step (3)
     integral: jnp.ndarray  # (3,) rate integrators (normalised torque)
     yaw_torque: jnp.ndarray  # low-passed yaw torque
     saturation: jnp.ndarray  # (3,) allocator feedback of the last step (+1 / −1 / 0)
@@ -136,8 +135,8 @@ class PX4:
         scale = allocation.scales(e)
         return PX4Coefficients(
             filters.butterworth(_cutoff(g.imu_gyro_cutoff, dt), dt),
-            filters.butterworth(_cutoff(g.imu_dgyro_cutoff, dt), dt),
-            jnp.asarray(g.imu_gyro_cutoff) > 0, jnp.asarray(g.imu_dgyro_cutoff) > 0,
+            filters.alpha(jnp.asarray(g.imu_dgyro_cutoff), dt),
+            jnp.asarray(g.imu_gyro_cutoff) > 0,
             filters.alpha(jnp.asarray(g.mc_yaw_tq_cutoff), dt), e, scale,
             allocation.mix(e, scale),
         )  # fmt: skip
@@ -147,7 +146,7 @@ class PX4:
         zero = jnp.zeros_like(meas.altitude)
         # Filters start empty: hexajax's flights start at rest (zero body rates).
         empty = tuple((zero, zero) for _ in rates)
-        return PX4Memory(empty, empty, rates, jnp.zeros(3, zero.dtype), zero,
+        return PX4Memory(empty, (zero,) * 3, (zero,) * 3, jnp.zeros(3, zero.dtype), zero,
                          jnp.zeros(3, zero.dtype))  # fmt: skip
 
     def attitude(self, mem: PX4Memory, k: PX4Coefficients, meas, cmd, dt):
@@ -159,13 +158,11 @@ class PX4:
             st, out = filters.biquad_step(k.gyro, mem.gyro[axis], raw[axis])
             gyro.append(st)
             rates.append(jnp.where(k.gyro_on, out, raw[axis]))
-        dgyro, accel = [], []
-        for axis in range(3):
-            diff = (raw[axis] - mem.last_rates[axis]) / dt
-            st, out = filters.biquad_step(k.dgyro, mem.dgyro[axis], diff)
-            dgyro.append(st)
-            accel.append(jnp.where(k.dgyro_on, out, diff))
-        rates, accel = jnp.stack(rates), jnp.stack(accel)
+        # PX4 (VehicleAngularVelocity) differentiates the low-passed gyro and low-passes the
+        # difference with a first-order AlphaFilter.
+        accel = [mem.dgyro[axis] + k.dgyro * ((rates[axis] - mem.last_rates[axis]) / dt
+                                              - mem.dgyro[axis]) for axis in range(3)]  # fmt: skip
+        memory_rates, rates, accel = tuple(rates), jnp.stack(rates), jnp.stack(accel)
         q = tuple(euler_to_quat(jnp.stack(meas.euler)))
         qd = tuple(euler_to_quat(jnp.stack([cmd.roll, cmd.pitch, cmd.yaw])))
         p = jnp.stack([g.mc_roll_p, g.mc_pitch_p, g.mc_yaw_p])
@@ -182,7 +179,8 @@ class PX4:
         integral = integrate(mem.integral, rate_sp - rates, ki, limit, mem.saturation, dt)
         yaw = mem.yaw_torque + k.yaw_alpha * (torque[2] - mem.yaw_torque)
         torque = jnp.stack([torque[0], torque[1], yaw])
-        memory = PX4Memory(tuple(gyro), tuple(dgyro), raw, integral, yaw, mem.saturation)
+        memory = PX4Memory(tuple(gyro), tuple(accel), memory_rates, integral, yaw,
+                           mem.saturation)  # fmt: skip
         return memory, torque
 
     def heave_yaw(self, mem, meas, cmd, model: VehicleParams, dt):
@@ -212,7 +210,9 @@ class PX4:
         f = self.thr_mdl_fac
         u = result.outputs
         if f > 0:  # PX4's thrust model: the signal s whose thrust share is u
-            s = (-(1.0 - f) + jnp.sqrt((1.0 - f) ** 2 + 4.0 * f * u)) / (2.0 * f)
+            # (kept off 0 inside the root: at f = 1 a rotor at 0 would have an infinite slope)
+            root = jnp.sqrt(jnp.maximum((1.0 - f) ** 2 + 4.0 * f * u, 1e-12))
+            s = (root - (1.0 - f)) / (2.0 * f)
         else:
             s = u
         lo, hi = model.rotor_speed_min, model.rotor_speed_max

@@ -3,7 +3,7 @@ tunable gain under its PX4 name (lower case; ``MC_ROLLRATE_P`` is ``mc_rollrate_
 PX4's unit and PX4's own range as its valid range.
 
 Defaults and ranges: PX4-Autopilot's parameter definitions (``mc_att_control_params.yaml``,
-``mc_rate_control_params.yaml``, ``imu_gyro_parameters.c``), release line v1.15–v1.16, as
+``mc_rate_control_params.yaml``, ``imu_gyro_parameters.yaml``), release line v1.15–v1.16, as
 listed in docs/px4.md. Where PX4 declares no maximum, the valid range ends at hexajax's
 ``GAIN_MAX``; tuning ranges are hexajax's choice (``why``), inside PX4's.
 """
@@ -29,8 +29,8 @@ _RATE_FF = "normalised torque per rad/s of rate set point; PX4 default 0 lies be
 _RATE_K = "scales P, I and D (PX4's ideal form; 1 = parallel form)"
 _INT_LIM = "bound on the integrator's normalised torque; PX4 declares no maximum"
 _RATE_MAX = "bound on the attitude loop's rate set point"
-_CUTOFF = ("2nd-order Butterworth at the control rate; PX4 allows 0 (off) to 1000 Hz; tuned up "
-           "to the 45 Hz Nyquist edge of hexajax's default 100 Hz loop")
+_CUTOFF = ("at the control rate; PX4 allows 0 (off) to 1000 Hz; tuned up to the 45 Hz Nyquist "
+           "edge of hexajax's default 100 Hz loop")
 
 
 @pytree_dataclass
@@ -69,8 +69,10 @@ class PX4Gains:
     mc_yr_int_lim: float = _param(0.3, 0.02, 1.0, "-", (0.0, GAIN_MAX), _INT_LIM)
     mc_yaw_tq_cutoff: float = _param(2.0, 0.5, 10.0, "Hz", (0.0, 10.0),
                                      "first-order low-pass of the yaw torque; 0: off")  # fmt: skip
-    imu_gyro_cutoff: float = _param(30.0, 5.0, 45.0, "Hz", (0.0, 1000.0), _CUTOFF)
-    imu_dgyro_cutoff: float = _param(30.0, 5.0, 45.0, "Hz", (0.0, 1000.0), _CUTOFF)
+    imu_gyro_cutoff: float = _param(40.0, 5.0, 45.0, "Hz", (0.0, 1000.0),
+                                    "2nd-order Butterworth of the gyro " + _CUTOFF)  # fmt: skip
+    imu_dgyro_cutoff: float = _param(20.0, 5.0, 45.0, "Hz", (0.0, 1000.0),
+                                     "first-order low-pass of the D-term " + _CUTOFF)  # fmt: skip
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
 
     def __post_init__(self):

@@ -1,8 +1,9 @@
 """What PX4's gains and filters predict for a roll step: the roll axis of the px4 controller on
 the vehicle linearised at hover, written independently of the rollout (numpy, one axis).
 
-    attitude P (2 sin(e/2) on the quaternion's roll part) → rate PID (gyro and D-term
-    Butterworth low-passes, K·(P, I, D), FF, integrator fade and limit) → torque τ_n →
+    attitude P (2 sin(e/2) on the quaternion's roll part) → rate PID (gyro Butterworth, the
+    D-term's first-order low-pass of its difference quotient, K·(P, I, D), FF, integrator fade
+    and limit) → torque τ_n →
     roll moment G τ_n through the motor lag → I_xx φ̈
 
 G is the moment one unit of normalised roll torque makes at hover: PX4's roll mix m_i moves
@@ -44,19 +45,19 @@ def roll_step(controller, vehicle, times, roll_cmd, dt) -> np.ndarray:
     gain = roll_moment_gain(controller, vehicle)
     inertia = float(np.asarray(vehicle.inertia)[0])
     gyro = tuple(float(c) for c in filters.butterworth(min(g.imu_gyro_cutoff, 0.45 / dt), dt))
-    dgyro = tuple(float(c) for c in filters.butterworth(min(g.imu_dgyro_cutoff, 0.45 / dt), dt))
+    dgyro = float(filters.alpha(g.imu_dgyro_cutoff, dt))
     up = 1.0 - math.exp(-float(vehicle.motor_bandwidth) * dt)
     down = 1.0 - math.exp(-float(vehicle.motor_bandwidth * vehicle.motor_spin_down_ratio) * dt)
     kp, ki, kd = (g.mc_rollrate_k * v for v in (g.mc_rollrate_p, g.mc_rollrate_i, g.mc_rollrate_d))
     rate_max = math.radians(g.mc_rollrate_max)
-    phi = p = last = integral = lag_up = lag_down = 0.0
-    gs, ds = (0.0, 0.0), (0.0, 0.0)
+    phi = p = last = accel = integral = lag_up = lag_down = 0.0
+    gs = (0.0, 0.0)
     out = np.empty(len(times))
     for k, cmd in enumerate(roll_cmd):
         out[k] = phi
         gs, rate = filters.biquad_step(gyro, gs, p)
-        ds, accel = filters.biquad_step(dgyro, ds, (p - last) / dt)
-        last = p
+        accel += dgyro * ((rate - last) / dt - accel)
+        last = rate
         rate_sp = g.mc_roll_p * 2.0 * math.sin((cmd - phi) / 2.0)
         rate_sp = min(max(rate_sp, -rate_max), rate_max)
         error = rate_sp - rate

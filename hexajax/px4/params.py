@@ -79,10 +79,12 @@ def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
     declared = tunable.declared(PX4Gains())
     gains = PX4Gains()
     used = {}
+    _check_modelled(values, what, path)
     for name, value in values.items():
         gain = names.get(name)
         if gain is None:
             continue
+        value = _at_bound(value, declared[gain].valid)
         if not declared[gain].accepts(value):
             raise ConfigError(f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
                               f"range), got {value:g}")  # fmt: skip
@@ -94,6 +96,37 @@ def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
     if "THR_MDL_FAC" in values:
         used["THR_MDL_FAC"] = fac
     return PX4(gains, _airframe(values, used, what, path), thr_mdl_fac=fac), used
+
+
+def _at_bound(value: float, bounds) -> float:
+    """A bound for a value within float32 rounding of it: QGroundControl writes PX4's REAL32
+    values in full (MC_PITCHRATE_P = 0.6 as 0.600000023841857910)."""
+    for bound in bounds:
+        if abs(value - bound) <= 2 * float(np.finfo(np.float32).eps) * max(1.0, abs(bound)):
+            return float(bound)
+    return value
+
+
+# Parameters that would make PX4 fly another allocator than the one hexajax models, at the
+# value hexajax models (a file that sets another value is refused, not silently flown).
+MODELLED_AS = {"MC_AIRMODE": 0.0, "CA_AIRFRAME": 0.0}
+ROTOR_AXIS = re.compile(r"CA_ROTOR(\d+)_(AX|AY|AZ)")
+
+
+def _check_modelled(values: dict, what: str, path) -> None:
+    for name, modelled in MODELLED_AS.items():
+        if name in values and values[name] != modelled:
+            raise ConfigError(f"{what}: {path}: {name} = {values[name]:g}; hexajax models "
+                              f"{name} = {modelled:g} only (docs/px4.md)")  # fmt: skip
+    for name, value in values.items():
+        axis = ROTOR_AXIS.fullmatch(name)
+        if axis and value != (-1.0 if axis.group(2) == "AZ" else 0.0):
+            raise ConfigError(f"{what}: {path}: {name} = {value:g}: tilted rotors are not "
+                              "modelled (thrust axis (0, 0, -1) only)")  # fmt: skip
+    cts = {v for n, v in values.items() if re.fullmatch(r"CA_ROTOR\d+_CT", n)}
+    if len(cts) > 1:
+        raise ConfigError(f"{what}: {path}: the CA_ROTOR{{i}}_CT differ ({sorted(cts)}); hexajax "
+                          "models equal thrust coefficients")  # fmt: skip
 
 
 def _airframe(values, used, what, path) -> Airframe | None:
@@ -133,8 +166,8 @@ def write_text(controller: PX4, airframe: Airframe, source: str = "") -> str:
     gains = controller.gains
     declared = tunable.declared(gains)
     lines = [HEADER + (f" from {source}" if source else ""),
-             "# PX4 parameters hexajax models, for QGroundControl (Parameters > Tools > Load from "
-             "file) or 'param load'.",
+             "# PX4 parameters hexajax models, for QGroundControl (Vehicle Setup > Parameters > "
+             "Tools > Load from file).",
              "# hexajax's heave loop stands in for PX4's altitude control: its gains are not "
              "exported.", "#", "# Vehicle-Id Component-Id Name Value Type"]  # fmt: skip
     for name, gain in gain_names().items():
