@@ -12,7 +12,7 @@ desaturation PX4 flies with airmode off (``MC_AIRMODE`` 0), in PX4's body frame 
   desaturate it against a limit raised by 15 % of the range; reduce thrust only; clip to [0, 1].
   Each desaturation moves along the axis's mix column by the gain that brings the rotors
   furthest out of range back (rotors with a mix entry below 0.2 do not vote), then half the
-  remaining gain.
+  remaining gain; a thrust-only one does nothing if its gain would raise the collective.
 - A motor PX4 knows has failed (``CA_FAILURE_MODE`` 1: the first failed motor) has its column
   of the effectiveness zeroed and the mix recomputed; the normalisation keeps the healthy one's
   scale (PX4 updates the scale on a configuration change only).

@@ -1,8 +1,8 @@
 """``hexajax export --px4 GAINS.json``: a px4 gains.json as a QGroundControl ``.params`` file.
 
-The rotor geometry (CA_ROTOR*) is the gains file's own (a tune that started from a .params file
-or an airframe keeps it), else that of ``--vehicle`` (a TOML file with a [vehicle] table), else
-that of the vehicle the gains were tuned for. An existing output is replaced only with --force,
+The rotor geometry (CA_ROTOR*) is that of ``--vehicle`` (a TOML file with a [vehicle] table) if
+given, else the gains file's own (a tune that started from a .params file or an airframe keeps
+it), else that of the vehicle the gains were tuned for. An existing output is replaced only with --force,
 and only if hexajax wrote it.
 """
 
