@@ -2,8 +2,8 @@
 
 The rotor geometry (CA_ROTOR*) is that of ``--vehicle`` (a TOML file with a [vehicle] table) if
 given, else the gains file's own (a tune that started from a .params file or an airframe keeps
-it), else that of the vehicle the gains were tuned for. An existing output is replaced only with --force,
-and only if hexajax wrote it.
+it), else that of the vehicle the gains were tuned for. An existing output is replaced only
+with --force, and only if hexajax wrote it.
 """
 
 from __future__ import annotations
