@@ -50,6 +50,7 @@ NOTES = {
     "px4": "table: `params` (a PX4 .params file or airframe script) or `airframe` "
            "(typhoon_h480), then PX4 parameters by name, e.g. MC_ROLLRATE_P = 0.1 "
            "([docs/px4.md](px4.md))",
+    "train_corners": "true | false (default): the training split flies the corners too",
     "vehicle.preset": "firefly (the default vehicle) | typhoon_h480 (PX4 SITL's, docs/px4.md)",
     "controllers": "list of controller specs; KIND:PATH flies the gains.json at PATH",
     "free": "list of declared gain names (`hexajax tune --list-gains`)",

@@ -396,3 +396,4 @@ def test_a_px4_cutoff_above_the_loops_nyquist_edge_is_refused():
     with pytest.raises(ConfigError, match=r"px4.IMU_GYRO_CUTOFF: at most 45 Hz"):
         build({"controller": "px4", "px4": {"IMU_GYRO_CUTOFF": 80.0}})
     build({"controller": "px4", "dt": 0.0025, "duration": 1.0, "px4": {"IMU_GYRO_CUTOFF": 80.0}})
+

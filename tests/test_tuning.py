@@ -302,3 +302,17 @@ def test_adversarial_needs_an_envelope():
         config.build(dict(TINY, adversarial={"members": 2}))
     with pytest.raises(ConfigError, match=r"adversarial\.members"):
         config.build(dict(MINMAX, adversarial={"members": 5, "starts": 3}))
+
+
+def test_train_corners_put_the_envelopes_extremes_into_the_training_split():
+    from hexajax.errors import ConfigError
+    from tuning import config as tune_config
+
+    base = {"sensors": "typical", "envelope": {"train": 8, "validation": 4, "test": 8}}
+    plain = tune_config.build(base)
+    cornered = tune_config.build({**base, "envelope": {**base["envelope"], "train_corners": True}})
+    extra = cornered.splits["train"].size - plain.splits["train"].size
+    assert extra == cornered.splits["test"].size - 8 > 0
+    assert cornered.raw["envelope"]["train_corners"] is True
+    with pytest.raises(ConfigError, match="envelope.train_corners: expected true or false"):
+        tune_config.build({**base, "envelope": {"train_corners": 1}})

@@ -495,7 +495,7 @@ class EnvelopeSplit:
     @property
     def size(self) -> int:
         corners = len(envelopes.corners(self.spec.envelope)) if (
-            self.name == "test" and self.spec.corners) else 0  # fmt: skip
+            self.spec.with_corners(self.name)) else 0  # fmt: skip
         return self.spec.count(self.name) + corners
 
     @property

@@ -72,7 +72,7 @@ def build(spec, flight: Flight, vehicle: VehicleParams, seed: int, split: str) -
 
         env = spec.spec.envelope
         rows = envelope.draw(env, spec.spec.count(split), seed, stream)
-        if split == "test" and spec.spec.corners:
+        if spec.spec.with_corners(split):
             rows = pd.concat([rows, envelope.corners(env)], ignore_index=True)
             rows["seed"] = np.arange(len(rows))
         return envelope.build(flight.shared(), vehicle, rows, seed, stream, split)

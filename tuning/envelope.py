@@ -80,24 +80,30 @@ LIMITS = {"onset_s": (0.0, 1e4), "turbulence_w20": (0.0, 30.0), "gust_m_s": (0.0
 MEMBER_KEYS = ("train", "validation", "test")  # member counts drawn per split
 DEFAULT_MEMBERS = {"train": 32, "validation": 16, "test": 64}
 MAX_MEMBERS = 8192
-KEYS = {*CONTINUOUS, "faults", "sensors", *MEMBER_KEYS, "corners"}
+KEYS = {*CONTINUOUS, "faults", "sensors", *MEMBER_KEYS, "corners", "train_corners"}
 
 
 @dataclasses.dataclass(frozen=True)
 class EnvelopeSpec:
     """An envelope and how many members each tuning split draws from it (the test split adds
-    the corners when ``corners``)."""
+    the corners when ``corners``, the training split when ``train_corners``: the extremes
+    where stiffer gains fail first, trained on instead of only judged)."""
 
     envelope: Envelope = DEFAULT
     members: tuple[tuple[str, int], ...] = tuple(DEFAULT_MEMBERS.items())
     corners: bool = True
+    train_corners: bool = False
 
     def count(self, split: str) -> int:
         return dict(self.members)[split]
 
+    def with_corners(self, split: str) -> bool:
+        return (split == "test" and self.corners) or (split == "train" and self.train_corners)
+
     def as_table(self) -> dict:
         """The ``[envelope]`` table that reads back as this spec."""
-        return self.envelope.as_table() | dict(self.members) | {"corners": self.corners}
+        extra = {"train_corners": True} if self.train_corners else {}
+        return self.envelope.as_table() | dict(self.members) | {"corners": self.corners} | extra
 
 
 def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
@@ -148,10 +154,12 @@ def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
     for split in MEMBER_KEYS:
         if split in table:
             members[split] = read_integer(table, split, path, None, 1, MAX_MEMBERS)
-    corners = table.get("corners", base.corners)
-    if not isinstance(corners, bool):
-        raise ConfigError(f"{path}corners: expected true or false, got {show(corners)}")
-    return EnvelopeSpec(env, tuple(members.items()), corners)
+    flags = {}
+    for key in ("corners", "train_corners"):
+        flags[key] = table.get(key, getattr(base, key))
+        if not isinstance(flags[key], bool):
+            raise ConfigError(f"{path}{key}: expected true or false, got {show(flags[key])}")
+    return EnvelopeSpec(env, tuple(members.items()), **flags)
 
 
 def halton(n: int, dims: int, shift: np.ndarray) -> np.ndarray:
