@@ -116,10 +116,6 @@ class PX4:
     def unused_gains(self) -> tuple[str, ...]:
         return self.features.unused_gains + OUTER_YAW
 
-    @classmethod
-    def defaults(cls, vehicle: VehicleParams | None = None) -> PX4:
-        return cls(PX4Gains.defaults(vehicle))
-
     def __post_init__(self):
         if not 0.0 <= self.thr_mdl_fac <= 1.0:
             raise ValueError(f"THR_MDL_FAC: must be >= 0 and <= 1, got {self.thr_mdl_fac}")

@@ -78,12 +78,6 @@ class PX4Gains:
     def __post_init__(self):
         check_fields(self)
 
-    @classmethod
-    def defaults(cls, vehicle=None) -> PX4Gains:
-        """PX4's parameter defaults (the same for every vehicle, as in PX4)."""
-        del vehicle
-        return cls()
-
 
 # The gains a PX4 user retunes for an airframe: attitude P and the roll/pitch rate PID.
 PX4_FREE = ("mc_roll_p", "mc_pitch_p", "mc_rollrate_p", "mc_pitchrate_p", "mc_rollrate_i",
