@@ -19,7 +19,7 @@ from pathlib import Path
 # Only light modules here: the console script installs its signal handlers before jax loads.
 from hexajax import compile_cache, interrupt, notices, rundir
 from hexajax.errors import ConfigError
-from hexajax.userfiles import load_toml as load
+from hexajax.userfiles import load_config as load
 
 WINDOW_NAMES = ("nominal", "after_fault_1", "after_fault_2", "after_fault_3")
 
@@ -131,13 +131,14 @@ def _check_trajectory_size(cfg) -> None:
 
 def _with_gains(cfg, path):
     """The config with its controller's gains replaced by those of a gains.json (of the same
-    controller: a pid file needs --controller pid)."""
-    import dataclasses
-
+    controller: a pid file needs --controller pid), and its tuned sensor gains flown, as
+    certify flies them."""
     from hexajax import gains_file
 
-    controller = gains_file.read(path, cfg.controller, "--gains", vehicle=cfg.vehicle)
-    return dataclasses.replace(cfg, controller=controller)
+    dt = cfg.scenario.dt
+    controller = gains_file.read(path, cfg.controller, "--gains", vehicle=cfg.vehicle, dt=dt)
+    scenario = gains_file.with_sensor_gains(cfg.scenario, gains_file.sensor_gains(path, dt=dt))
+    return dataclasses.replace(cfg, controller=controller, scenario=scenario)
 
 
 def _reproduce(args) -> int:
@@ -188,19 +189,21 @@ def _certify(args) -> int:
     from hexajax.control.features import canonical, check_spec
     from hexajax.ensemble import Flight
     from hexajax.schema import check_keys, read_table
+    from hexajax.sensors import Sensors, with_values
     from hexajax.userfiles import load_json
     from hexajax.validity import check_flight
     from tuning import adversary, certify, envelope
 
     _check_seed(args.seed)
     vehicle = _config_vehicle(args)
-    spec = args.controller
+    spec, where = args.controller, "--controller"
     if spec is None and args.params:
         spec = "px4"
     if spec is None and args.gains:
         data = load_json(args.gains, "--gains")
         spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
-    spec = canonical(*check_spec(spec or "tdc", "--controller"))  # reports name one spelling
+        where = f"--gains: {args.gains}: spec"  # the file named it, not the user's option
+    spec = canonical(*check_spec(spec or "tdc", where))  # reports name one spelling
     controller = make(spec, vehicle=vehicle)
     if args.params:
         if args.gains:
@@ -211,34 +214,39 @@ def _certify(args) -> int:
         from hexajax.px4.params import read as read_params
 
         controller = dataclasses.replace(read_params(args.params), features=controller.features)
-    sensor_gains = {}
-    if args.gains:
-        controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle)
-        sensor_gains = gains_file.sensor_gains(args.gains)  # tuned sensor gains fly as tuned
     if not 1e-4 <= args.dt <= 0.05:
-        raise ConfigError(f"--dt: must be >= 0.0001 and <= 0.05 s, got {args.dt:g}")
+        raise ConfigError(f"--dt: must be >= 0.0001 and <= 0.05 s, got {args.dt!r}")
     steps = args.duration / args.dt
     if not 2.0 <= args.duration <= 120.0 or abs(steps - round(steps)) > 1e-6:
         raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of --dt "
-                          f"{args.dt:g} s, got {args.duration:g}")  # fmt: skip
+                          f"{args.dt:g} s, got {args.duration!r}")  # fmt: skip
     flight = Flight(duration=args.duration, dt=args.dt, manoeuvre=args.manoeuvre)
+    sensor_gains = {}
+    if args.gains:
+        controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle,
+                                     dt=args.dt)  # fmt: skip
+        sensor_gains = gains_file.sensor_gains(args.gains, dt=args.dt)  # flown as tuned
     table = {}
     if args.envelope:
-        doc = load(args.envelope)
+        doc = load(args.envelope, "--envelope")
         check_keys(doc, {"envelope"}, "")
         table = read_table(doc, "envelope")
     spec_env = envelope.read(table, flight.duration, vehicle.n_rotors, flight.fault_spacing)
     env = spec_env.envelope
+    envelope.check_controllable(env, vehicle)
     if args.sensors:
         env = dataclasses.replace(env, sensors=(args.sensors,))
-    check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} (its gyro_cutoff_hz)": n
-                                      for n in env.sensors}, controllers=[controller])  # fmt: skip
+    flown = {n: with_values(Sensors.preset(n), sensor_gains) for n in env.sensors}  # as tuned
+    where = "the tuned gyro_cutoff_hz" if "gyro_cutoff_hz" in sensor_gains else "its gyro_cutoff_hz"
+    check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} ({where})": s
+                                      for n, s in flown.items()}, controllers=[controller],
+                 source=f"--params: {args.params}: " if args.params else "px4: ")  # fmt: skip
     thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
                                     rms_deg=args.rms_deg)  # fmt: skip
     for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),
                                 ("--rms-deg", args.rms_deg, 1e-3, 90.0)):  # fmt: skip
         if not lo <= value <= hi:
-            raise ConfigError(f"{name}: must be from {lo:g} to {hi:g}, got {value:g}")
+            raise ConfigError(f"{name}: must be from {lo:g} to {hi:g}, got {value!r}")
     if args.max_crashes < 0:
         raise ConfigError(f"--max-crashes: must be >= 0, got {args.max_crashes}")
     if not 0 <= args.adversarial_starts <= 4096 or not 1 <= args.adversarial_steps <= 1000:
@@ -248,8 +256,10 @@ def _certify(args) -> int:
     if not 1 <= args.members <= certify.MAX_MEMBERS:
         raise ConfigError(f"--members: must be from 1 to {certify.MAX_MEMBERS}, got "
                           f"{args.members}")  # fmt: skip
+    _check_certify_memory(args)
+    digests = _input_digests(args)  # what is certified: the files as read (all checked by now)
+    out = rundir.check_out(_out(args, "certify"), force=args.force, inputs=_inputs(args))
     _warn_latency("certify", [(spec, controller)], vehicle, env.sensors)
-    out = _out(args, "certify")
     total = args.members + len(envelope.corners(env))
     with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
         _announce(args, f"hexajax certify: {spec} over {total} envelope members ({args.members} "
@@ -283,11 +293,35 @@ def _certify(args) -> int:
                       seed=args.seed or 0, spec=spec, env=env, sensor_gains=sensor_gains,
                       gains=str(Path(args.gains).resolve()) if args.gains else None,
                       px4_params=(str(Path(args.params).resolve()) if args.params
-                                  else None))  # fmt: skip
+                                  else None), inputs=digests)  # fmt: skip
         interrupt.check()
     print(cert.line())
     print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")
     return 0 if cert.certified else 1
+
+
+def _input_digests(args) -> dict:
+    """{file: SHA-256} of every file the command read (its identity in what it writes)."""
+    from hexajax.userfiles import sha256
+
+    return {str(Path(p).resolve()): sha256(p, p) for p in _inputs(args) if p}
+
+
+def _check_certify_memory(args) -> None:
+    """Refuse, before compiling, a certification whose compiled calls would not fit: the member
+    flights (metrics only) and the adversarial search's gradients, chunk by chunk."""
+    from hexajax import memory
+    from tuning import adversary, certify
+    from tuning.config import EVAL_BYTES, gradient_bytes
+
+    steps = round(args.duration / args.dt)
+    memory.require(certify.chunk_size() * EVAL_BYTES, f"flights of {certify.chunk_size()} "
+                   f"members × {steps:,} steps", "--members")  # fmt: skip
+    if args.adversarial_starts:
+        chunk = adversary.chunk_size(args.adversarial_starts)
+        memory.require(chunk * gradient_bytes(steps), f"the adversarial gradients of {chunk} "
+                       f"starts × {steps:,} steps (use a larger --dt or a shorter --duration)",
+                       "--adversarial-starts")  # fmt: skip
 
 
 def _interrupted(e, out) -> int:
@@ -502,7 +536,7 @@ def _acai(args) -> int:
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and 0 < value <= 1e6):
             raise ConfigError(f"--{name.replace('_', '-')}: must be > 0 and <= 1e6 (finite), "
-                              f"got {value:g}")  # fmt: skip
+                              f"got {value!r}")  # fmt: skip
         if value is not None:
             overrides[name] = value
     kwargs = acai_arguments(vehicle) | overrides

@@ -36,11 +36,12 @@ from hexajax.schema import (
     show,
     turbulence_level,
 )
-from hexajax.userfiles import load_toml
+from hexajax.userfiles import load_config
 from hexajax.validity import (  # noqa: F401 (check_resolved, MOTOR_LAG_STEP_MAX: re-exported)
     MOTOR_LAG_STEP_MAX,
     check_flight,
     check_resolved,
+    check_vehicle,
 )
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
@@ -109,10 +110,11 @@ VEHICLE_PRESETS = ("firefly", "typhoon_h480")  # the default vehicle; PX4 SITL's
 MAX_ROTORS = 12
 
 
-def read_vehicle(cfg) -> VehicleParams:
+def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
     """The ``[vehicle]`` table of any config (simulate, tune, sweep, reproduce, acai): the default
     vehicle on ``layout`` (or on ``arm_angles_deg`` + ``spin_signs``, 4 to 12 rotors), with the
-    quantities it names replaced."""
+    quantities it names replaced. ``derived``: check the derived quantities too
+    (``validity.check_vehicle``; off only for a table still to be completed)."""
     t = read_table(cfg, "vehicle")
     check_keys(t, VEHICLE_KEYS, "vehicle.")
     v = VehicleParams.default(read_choice(t, "layout", "vehicle.", "PNPNPN", tuple(LAYOUTS)))
@@ -150,6 +152,8 @@ def read_vehicle(cfg) -> VehicleParams:
     if not float(v.max_rotor_thrust()) > 0.0:
         raise ConfigError(f"vehicle.thrust_coeff_linear: the rotors give no thrust at "
                           f"rotor_speed_max ({float(v.max_rotor_thrust()):g} N)")  # fmt: skip
+    if derived:
+        check_vehicle(v)
     drag = t.get("drag", True)
     if not isinstance(drag, bool):
         raise ConfigError(f"vehicle.drag: expected true or false, got {show(drag)}")
@@ -309,7 +313,7 @@ def _initial(cfg, vehicle):
     position = read_numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3, -1e4, 1e4)
     if not 0.0 <= position[2] <= ALTITUDE_MAX:
         raise ConfigError(f"initial.position: altitude must be >= 0 and <= {ALTITUDE_MAX:g} m, "
-                          f"got {position[2]:g}")  # fmt: skip
+                          f"got {position[2]!r}")  # fmt: skip
     return initial_state(
         vehicle,
         position=position,
@@ -358,6 +362,9 @@ def read_sensors(cfg: dict):
         if key in table:
             read = read_integer if isinstance(hi, int) else read_number
             changes[key] = float(read(table, key, "sensors.", None, lo, hi))
+    if changes.get("truth", 0.0) not in (0.0, 1.0):  # a switch: the rollout tests truth > 0.5
+        raise ConfigError(f"sensors.truth: must be 0 (the sensor model) or 1 (the true state), "
+                          f"got {changes['truth']!r}")  # fmt: skip
     if "gyro_filter" in table:
         changes["gyro_filter"] = read_choice(table, "gyro_filter", "sensors.", None,
                                              sensors.GYRO_FILTERS)  # fmt: skip
@@ -408,8 +415,10 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
         **_flown(cfg),
     )
     controller = dataclasses.replace(_controller(cfg, kind, vehicle), features=features)
+    px4_file = read_table(cfg, "px4").get("params")
     check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors},
-                 controllers=[controller])  # fmt: skip
+                 controllers=[controller],
+                 source=f"px4.params: {px4_file}: " if px4_file else "px4: ")  # fmt: skip
     seed = read_integer(cfg, "seed", "", 0, 0)
     realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
                    if "realisation" in cfg else None)  # fmt: skip
@@ -425,6 +434,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     )
 
 
-def load(path) -> dict:
-    """Parse a TOML file; every problem with it is a one-line ConfigError naming it."""
-    return load_toml(path, "--config")
+def load(path, what: str = "--config") -> dict:
+    """Parse a TOML config (the files it names relative to it: ``userfiles.load_config``);
+    every problem with it is a one-line ConfigError naming it."""
+    return load_config(path, what)

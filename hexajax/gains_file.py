@@ -52,11 +52,15 @@ class OtherVehicleWarning(UserWarning):
     """Gains tuned for one vehicle flown on another."""
 
 
-def read(path, base, what: str = "--gains", vehicle=None):
+def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = None):
     """``base`` (a controller) with the gains of a gains.json (one-line ConfigError naming
-    ``what`` on any problem, including a file of another controller). With ``vehicle``: warns
-    (OtherVehicleWarning) if the file was tuned for a different one."""
+    ``what`` on any problem, including a file of another controller). The whole file is checked
+    here, for every command that reads one: its gains, its sensor gains (``sensor_gains``;
+    against the flight's ``dt`` where given) and, with ``vehicle``, a px4 file's rotor geometry
+    against the vehicle (``hexajax.validity.check_geometry``); it warns (OtherVehicleWarning) if
+    the file was tuned for a different vehicle."""
     data = load_json(path, what)
+    _sensor_table(data, path, what, dt)
     kind = data.get("controller", "tdc")
     if kind not in KINDS:
         raise ConfigError(f"{what}: {path} names controller {show(kind)}; allowed: "
@@ -95,15 +99,24 @@ def read(path, base, what: str = "--gains", vehicle=None):
         from hexajax.px4.params import with_airframe_table
 
         base = with_airframe_table(base, data["px4"], what, path)
+    if vehicle is not None:
+        from hexajax.validity import check_geometry
+
+        check_geometry(base, vehicle, f"{what}: {path}: px4: ")
     return base
 
 
-def sensor_gains(path, what: str = "--gains") -> dict:
+def sensor_gains(path, what: str = "--gains", dt: float | None = None) -> dict:
     """{Sensors field: value} of a gains.json's tuned sensor gains (``sensors.tuned``, written
-    by a tune with free ``sensors.*`` gains; {} if none), each within its declared range."""
-    from hexajax.sensors import Sensors
+    by a tune with free ``sensors.*`` gains; {} if none), each within its declared range and,
+    given the flight's ``dt``, a gyro cutoff the control rate can run."""
+    return _sensor_table(load_json(path, what), path, what, dt)
 
-    data = load_json(path, what)
+
+def _sensor_table(data, path, what: str, dt) -> dict:
+    from hexajax.sensors import Sensors
+    from hexajax.validity import check_cutoff
+
     block = data.get("sensors") if isinstance(data, dict) else None
     if block is None:
         return {}
@@ -116,7 +129,9 @@ def sensor_gains(path, what: str = "--gains") -> dict:
         if key not in known:
             raise ConfigError(f"{what}: {path}: unknown sensor gain {show(key)}; allowed: "
                               f"{', '.join(known)}")  # fmt: skip
-        out[key] = float(read_gain(table, key, f"{what}: sensors.", known[key], 1))
+        out[key] = float(read_gain(table, key, f"{what}: {path}: sensors.tuned.", known[key], 1))
+    if dt is not None and out.get("gyro_cutoff_hz"):  # 0: the filter is off
+        check_cutoff(out["gyro_cutoff_hz"], dt, f"{what}: {path}: sensors.tuned.gyro_cutoff_hz")
     return out
 
 

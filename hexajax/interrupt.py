@@ -8,16 +8,28 @@ request, and the long-running loops call ``check()`` between compiled calls (aft
 between optimiser steps, between sweep chunks, before outputs are committed), which raises
 ``Interrupted`` there. ``Interrupted`` is a KeyboardInterrupt, so the same cleanup paths serve
 Ctrl-C in a notebook, where no handler is installed and ``check()`` does nothing.
+
+A safe point is never more than ``GRACE_S`` away: a compiled call that runs longer (a long
+compile, a certification's gradient over very long flights) would hold the request without
+bound, so after that time — or at a second signal — the process exits at once with the same
+status, after the registered ``cleanups`` (a staging directory, a lock file). What was already
+written stays consistent (every file is replaced atomically, a tune's checkpoint included):
+``--resume`` continues from the last checkpoint or chunk.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
+import threading
 
 _pending: list[int] = []
 _depth = [0]  # nested handle_signals blocks (the console script installs them first)
+GRACE_S = float(os.environ.get("HEXAJAX_INTERRUPT_GRACE_S", "60"))
+cleanups: list = []  # callables run before an exit that skips the safe point
+_timers: list = []  # the grace timer of the pending request
 
 
 class Interrupted(KeyboardInterrupt):
@@ -43,11 +55,31 @@ def check() -> None:
 
 
 def _record(signum, frame):
-    if not _pending:
-        _pending.append(signum)
-        name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
-        print(f"\nhexajax: {name} received; stopping at the next safe point (after the "
-              "current compile, step or chunk)", file=sys.stderr, flush=True)  # fmt: skip
+    if _pending:  # a second signal: the user means now
+        _exit_now(_pending[0], "a second signal")
+    _pending.append(signum)
+    name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+    print(f"\nhexajax: {name} received; stopping at the next safe point (after the current "
+          f"compile, step or chunk; at most {GRACE_S:g} s, or at once on a second "
+          f"{name})", file=sys.stderr, flush=True)  # fmt: skip
+    timer = threading.Timer(GRACE_S, _exit_now, (signum, f"no safe point within {GRACE_S:g} s"))
+    timer.daemon = True
+    timer.start()
+    _timers.append(timer)
+
+
+def _exit_now(signum: int, why: str) -> None:
+    """Exit at once (status 128 + signal) after the cleanups: interpreter shutdown with XLA's
+    threads inside a compiled call is what turns an exit into a segmentation fault."""
+    print(f"hexajax: {why}; exiting now (finished work is kept: --resume continues a tune or "
+          "sweep)", file=sys.stderr, flush=True)  # fmt: skip
+    for cleanup in list(cleanups):
+        try:
+            cleanup()
+        except Exception:  # noqa: BLE001 - best effort on the way out
+            pass
+    sys.stdout.flush()
+    os._exit(128 + signum)
 
 
 @contextlib.contextmanager
@@ -62,5 +94,8 @@ def handle_signals(signals=(signal.SIGINT, signal.SIGTERM)):
         yield
     finally:
         _depth[0] -= 1
+        if _depth[0] == 0:  # the command is over: its request needs no deadline
+            while _timers:
+                _timers.pop().cancel()
         for s, handler in previous.items():
             signal.signal(s, handler)

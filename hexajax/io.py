@@ -93,13 +93,26 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
 
 
 def replace_atomically(path, write) -> Path:
-    """Write ``path`` through ``write(tmp)`` to a temporary sibling (same suffix, so writers that
-    choose the format by suffix still do) and move it into place: readers and interrupted runs
-    never see a half-written file."""
+    """Write ``path`` through ``write(tmp)`` to a temporary sibling and move it into place:
+    readers and interrupted runs never see a half-written file. The temporary name is unique
+    (``mkstemp``: created here, never a user's file) and keeps the suffix, so that writers that
+    choose the format by suffix still do."""
+    import tempfile
+
+    from hexajax.rundir import umask
+
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    write(tmp)
-    os.replace(tmp, path)
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                                dir=path.parent)  # fmt: skip
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        os.chmod(tmp, 0o666 & ~umask())  # like any file the user creates (mkstemp: 0600)
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -70,6 +70,9 @@ NOTES = {
     "envelope": "a table (below) or false",
     "start": "table of starting gains by name (see Gains)",
     "vehicle": "table (see [vehicle])",
+    "inputs": "written by hexajax into a run's config.json: {file: SHA-256} of every file the "
+              "config reads (`[px4] params`, a sweep's gains files); a resume refuses a file "
+              "that changed since",
 }
 
 
@@ -254,7 +257,9 @@ def _sensors_declared() -> dict:
 
     gains = declared(Sensors())
     comments = _field_comments(Sensors)
-    return {k: ("preset's", _bound(lo, hi) if k not in gains else gains[k].allowed,
+    switch = {"truth": "0 or 1"}  # config.read_sensors refuses anything between
+    return {k: ("preset's", switch.get(k) or (_bound(lo, hi) if k not in gains
+                                              else gains[k].allowed),
                 comments.get(k, gains[k].unit if k in gains else ""))
             for k, (lo, hi) in LIMITS.items()}  # fmt: skip
 
@@ -412,7 +417,11 @@ def render() -> str:
              "table of its own gives it). A bad value is one line naming the key, exit status "
              "2. Ranges that depend on the flight (an onset within its "
              "duration, a motor number within the rotor count) are shown for the example "
-             "config.", ""]  # fmt: skip
+             "config. A file that a config names (`[px4] params`, a sweep's `KIND:PATH` "
+             "gains) is read relative to that config's own directory, whatever the working "
+             "directory (an absolute path is used as it is); a resumable run records each "
+             "such file's SHA-256 (`inputs`) and refuses to resume once one has changed.",
+             ""]  # fmt: skip
     for part in (_simulate, _tune, _sweep, _batch_and_vehicle, _gains):
         part(lines)
     return "\n".join(lines).rstrip() + "\n"

@@ -4,16 +4,23 @@ hexajax wrote them, and used by one process at a time.
 - ``check_out`` validates ``--out`` before anything is compiled or flown: an existing file, a
   parent that is a file or not writable, a name too long for the file system, or ``--force`` on
   a directory that hexajax did not write (no ``MARKER``), on the working directory, one of its
-  parents, the home directory or a file-system root — each is one ``OutputError`` line.
-- ``staged`` (simulate, reproduce) writes into a hidden sibling that becomes ``--out`` only once
-  complete; siblings left by a killed run (their process is gone) are removed on the next run.
-- ``fresh`` (tune, sweep) creates a resumable run directory; ``lock`` keeps a second process
-  from resuming the same run at the same time.
+  parents, the home directory or a file-system root — each is one ``OutputError`` line; so is an
+  ``--out`` that another hexajax process is using (``claim``).
+- ``claim`` (every writer: simulate, reproduce, certify, tune, sweep, export) holds an exclusive
+  ``flock`` on ``.NAME.hexajax.lock`` beside ``--out`` for as long as the process writes it: a
+  second process is refused before it deletes, stages or replaces anything. The lock file is
+  removed when the claim ends; one left by a killed process holds no lock (the kernel releases
+  it with the process) and is reused.
+- ``staged`` (simulate, reproduce, certify) writes into a hidden sibling (a unique ``mkdtemp``
+  name) that becomes ``--out`` only once complete; siblings left by a killed run (their process
+  is gone) are removed on the next run.
+- ``fresh`` (tune, sweep) creates a resumable run directory under a claim.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -21,10 +28,11 @@ import socket
 import tempfile
 from pathlib import Path
 
+from hexajax import interrupt
 from hexajax.errors import OutputError, OutputExistsError
 
 MARKER = ".hexajax"  # JSON file in every directory hexajax writes: what --force may replace
-LOCK = ".hexajax.lock"
+LOCK_SUFFIX = ".hexajax.lock"  # .NAME.hexajax.lock beside --out: its claim
 STAGING_SUFFIX = ".part"
 NAME_MAX = 255  # bytes per path component (ext4, xfs, btrfs, tmpfs)
 PATH_MAX = 4000
@@ -111,10 +119,12 @@ def check_out(out, force: bool = False, resume: bool = False, resumable: bool = 
                 "--force to replace it")  # fmt: skip
             raise OutputExistsError(f"--out: {out} already exists (use {hint})")
         check_replaceable(out, inputs)
+        check_not_in_use(out)
         return out
     if resume:
         raise OutputError(f"--resume: {out} does not exist")
     _check_creatable(out)
+    check_not_in_use(out)  # another process may be staging it
     return out
 
 
@@ -123,7 +133,7 @@ def _write_marker(directory: Path, command: str) -> None:
     (directory / MARKER).write_text(json.dumps(info) + "\n")
 
 
-def _umask() -> int:
+def umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
@@ -164,30 +174,40 @@ def remove_stale_staging(out: Path) -> list[Path]:
 
 @contextlib.contextmanager
 def staged(out, force: bool = False, command: str = "", inputs=()):
-    """Yield a fresh hidden directory that becomes ``out`` only if the block succeeds."""
+    """Yield a fresh hidden directory that becomes ``out`` only if the block succeeds; ``out``
+    is claimed for the whole block."""
     out = check_out(out, force=force, inputs=inputs)
     _mkdir(out.parent, parents=True, exist_ok=True)
-    remove_stale_staging(out)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGING_SUFFIX, dir=out.parent))
-    except OSError as e:
-        raise OutputError(f"--out: cannot write in {out.parent} ({e.strerror or e})") from None
-    try:
-        os.chmod(tmp, 0o777 & ~_umask())  # like any directory the user creates (mkdtemp: 0700)
-        _write_marker(tmp, command)
-        yield tmp
-        if out.exists():
-            check_replaceable(out, inputs)  # still ours (it may have appeared while we ran)
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with claim(out):
+        remove_stale_staging(out)
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGING_SUFFIX,
+                                        dir=out.parent))  # fmt: skip
+        except OSError as e:
+            raise OutputError(f"--out: cannot write in {out.parent} ({e.strerror or e})") from None
+        remove = functools.partial(shutil.rmtree, tmp, ignore_errors=True)
+        interrupt.cleanups.append(remove)  # an exit that cannot wait for the block leaves nothing
+        try:
+            os.chmod(tmp, 0o777 & ~umask())  # like any directory the user creates (mkdtemp: 0700)
+            _write_marker(tmp, command)
+            yield tmp
+            if out.exists() or out.is_symlink():  # it may have appeared while we ran
+                if not force:
+                    raise OutputExistsError(f"--out: {out} appeared while this run wrote it; "
+                                            "nothing was replaced")  # fmt: skip
+                check_replaceable(out, inputs)
+                shutil.rmtree(out)
+            os.replace(tmp, out)
+        except BaseException:
+            remove()
+            raise
+        finally:
+            interrupt.cleanups.remove(remove)
 
 
 def fresh(out, force: bool = False, command: str = "", inputs=()) -> Path:
     """Create ``out`` for a resumable job (tune, sweep); an existing one only with ``force``,
-    and only if hexajax wrote it."""
+    and only if hexajax wrote it. The caller holds ``claim(out)``."""
     out = check_out(out, force=force, resumable=True, inputs=inputs)
     if out.exists():
         shutil.rmtree(out)
@@ -196,36 +216,90 @@ def fresh(out, force: bool = False, command: str = "", inputs=()) -> Path:
     return out
 
 
-def _take(fd, out) -> None:
-    import fcntl
+_held: set[Path] = set()  # the claims this process holds
 
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        raise OutputError(f"--out: {out} is in use by another hexajax process; wait for it "
-                          "to finish or stop it first") from None  # fmt: skip
+
+def lock_path(out) -> Path:
+    """The lock file of the output ``out``: a hidden sibling, so that it exists before ``out``
+    does and survives ``out`` being replaced."""
+    out = Path(out)
+    return out.absolute().parent / f".{out.name}{LOCK_SUFFIX}"
+
+
+def _in_use(out) -> OutputError:
+    return OutputError(f"--out: {out} is in use by another hexajax process; wait for it to "
+                       "finish or stop it first")  # fmt: skip
 
 
 def check_not_in_use(out) -> None:
-    """Refuse a run directory another process holds (``lock``), without creating anything: the
-    lock itself, taken later, is what decides a race."""
-    try:
-        fd = os.open(Path(out) / LOCK, os.O_RDWR)
-    except OSError:  # never locked (or not ours to open): nothing to check
+    """Refuse an output another process holds (``claim``), without creating anything: the claim
+    itself, taken later, is what decides a race."""
+    import fcntl
+
+    if lock_path(out) in _held:
         return
     try:
-        _take(fd, out)
+        fd = os.open(lock_path(out), os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
+    except OSError:  # never claimed (or not ours to open): nothing to check
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise _in_use(out) from None
     finally:
         os.close(fd)  # releases the probe's lock
 
 
 @contextlib.contextmanager
-def lock(out):
-    """Hold an exclusive lock on the run directory ``out`` (released when the process ends,
-    however it ends)."""
-    fd = os.open(Path(out) / LOCK, os.O_CREAT | os.O_RDWR, 0o666)
+def claim(out):
+    """Hold the exclusive claim on the output ``out`` (a directory or a file) for the block;
+    OutputError if another process holds it. The kernel releases it with the process, however
+    the process ends."""
+    import fcntl
+    import stat
+
+    path = lock_path(out)
+    _mkdir(path.parent, parents=True, exist_ok=True)
+    while True:
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_RDWR | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
+        except OSError as e:
+            raise OutputError(f"--out: cannot create the lock file {path} "
+                              f"({e.strerror or e})") from None  # fmt: skip
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise OutputError(f"--out: {path} is not a regular file; hexajax keeps its lock "
+                                  "there: remove it")  # fmt: skip
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise _in_use(out) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:  # the holder before us may have removed the file after we opened it: retry
+            same = os.path.samestat(os.fstat(fd), os.stat(path, follow_symlinks=False))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    _held.add(path)
+
+    def release():
+        try:
+            os.unlink(path)  # while still held: whoever opened it before retries
+        except OSError:
+            pass
+
+    interrupt.cleanups.append(release)
     try:
-        _take(fd, out)
         yield
     finally:
+        interrupt.cleanups.remove(release)
+        _held.discard(path)
+        release()
         os.close(fd)
+
+
+lock = claim  # a run directory's lock is its claim

@@ -71,7 +71,7 @@ class Sensors:
     """The sensor suite and onboard estimator of a flight (every field a traced scalar but the
     two static ones). Build one with ``Sensors.preset(name)``."""
 
-    truth: float = 0.0  # 1: the controllers read the true state (ideal sensing)
+    truth: float = 0.0  # a switch: 1 the controllers read the true state (ideal), 0 sensors
     gyro_noise: float = 0.0  # white noise density [rad/s/√Hz]
     gyro_bias: float = 0.0  # turn-on bias σ [rad/s]
     gyro_walk: float = 0.0  # bias random walk [rad/s²/√Hz]

@@ -9,6 +9,7 @@ traceback.
 from __future__ import annotations
 
 import json
+import os
 import stat
 import sys
 from pathlib import Path
@@ -28,13 +29,18 @@ def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
     """The bytes of ``path``; ``what`` names it in the message (e.g. ``--config``)."""
     path = Path(path)
     try:
-        if path.is_dir():
-            raise ConfigError(f"{what}: {path} is a directory, not a file")
-        if path.exists() and not stat.S_ISREG(path.stat().st_mode):
-            # a FIFO or device would block the read (and with it Ctrl-C) forever
-            raise ConfigError(f"{what}: {path} is not a regular file")
-        with open(path, "rb") as f:
+        # O_NONBLOCK: a FIFO opens at once (a blocking open would hold Ctrl-C with it forever)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        with open(fd, "rb") as f:
+            mode = os.fstat(fd).st_mode
+            if stat.S_ISDIR(mode):
+                raise ConfigError(f"{what}: {path} is a directory, not a file")
+            if not stat.S_ISREG(mode):  # a FIFO or device would block the read forever
+                raise ConfigError(f"{what}: {path} is not a regular file")
+            os.set_blocking(fd, True)
             data = f.read(max_bytes + 1)
+    except IsADirectoryError:
+        raise ConfigError(f"{what}: {path} is a directory, not a file") from None
     except FileNotFoundError:
         raise ConfigError(f"{what}: file not found: {path}") from None
     except PermissionError:
@@ -84,3 +90,51 @@ def load_json(path, what: str, expect: type | None = dict):
         kind = {dict: "an object", list: "an array"}.get(expect, expect.__name__)
         raise ConfigError(f"{what}: {path} must hold {kind} at the top level")
     return data
+
+
+# Keys of a config whose value names a file: read relative to the config that names it, so
+# that a config means the same files from whichever directory it is run.
+CONFIG_PATHS = (("px4", "params"),)
+
+
+def load_config(path, what: str = "--config") -> dict:
+    """A TOML config with every file it names (``CONFIG_PATHS``) made absolute, relative to the
+    config's own directory (an absolute path stays as it is)."""
+    doc = load_toml(path, what)
+    base = Path(path).absolute().parent
+    for table, key in CONFIG_PATHS:
+        t = doc.get(table)
+        if isinstance(t, dict) and isinstance(t.get(key), str) and t[key].strip():
+            t[key] = str(base / Path(t[key]).expanduser())
+    return doc
+
+
+def sha256(path, what: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(read_bytes(path, what)).hexdigest()
+
+
+def check_inputs(doc: dict, files=(), what: str = "inputs") -> dict[str, str]:
+    """{path: SHA-256} of the files a config reads (``CONFIG_PATHS``, and ``files``: those named
+    elsewhere in it, such as a sweep's gains files), which a resumable run
+    records in its config (``inputs``) as part of its identity: a recorded input that has
+    changed since is one ConfigError line naming it, so that a resumed run never mixes the
+    values of two versions of a file."""
+    now = {}
+    for table, key in CONFIG_PATHS:
+        t = doc.get(table)
+        if isinstance(t, dict) and isinstance(t.get(key), str):
+            now[t[key]] = sha256(t[key], f"{table}.{key}")
+    for path in files:
+        now[str(path)] = sha256(path, str(path))
+    recorded = doc.get("inputs", {})
+    if not isinstance(recorded, dict) or not all(isinstance(v, str) for v in recorded.values()):
+        raise ConfigError(f"{what}: expected a table of file SHA-256 digests (hexajax records "
+                          f"it), got {recorded!r}")  # fmt: skip
+    for name, digest in recorded.items():
+        if name in now and now[name] != digest:
+            raise ConfigError(f"{what}: {name} has changed since this run started (SHA-256 "
+                              f"{digest[:12]}…, now {now[name][:12]}…): restore it, or start a "
+                              "new run")  # fmt: skip
+    return now

@@ -6,7 +6,10 @@ compiles, each a one-line ``ConfigError``.
 - a gyro low-pass above what the control rate runs (the rollout would clip it silently:
   ``dt = 0.05`` with the typical preset's 30 Hz flies a different filter than the one named),
   the sensor model's or a px4 controller's own (IMU_GYRO_CUTOFF, IMU_DGYRO_CUTOFF);
-- a px4 controller whose rotor geometry (CA_ROTOR_COUNT) is not the vehicle's rotor count.
+- a px4 controller whose rotor geometry (CA_ROTOR*) is not the vehicle's: rotor count, spin
+  directions, or positions (``check_geometry``);
+- a vehicle whose derived quantities are not a multirotor's (``check_vehicle``: thrust-to-weight
+  from the whole table, whichever keys set it).
 """
 
 from __future__ import annotations
@@ -14,6 +17,20 @@ from __future__ import annotations
 from hexajax.errors import ConfigError
 
 MOTOR_LAG_STEP_MAX = 2.5  # motor_bandwidth × dt: RK4 is stable on the motor lag below ≈ 2.78
+# n b Ω_max² / (m g): below 1.05 no hover margin is left to control with; above 20 no multirotor
+# flies (racing quadrotors reach ≈ 15), and the value is a typing error of a thrust coefficient.
+THRUST_TO_WEIGHT = (1.05, 20.0)
+
+
+def check_vehicle(vehicle, path: str = "vehicle.") -> None:
+    """Refuse a vehicle whose derived quantities no multirotor has, however the table set them
+    (thrust_coeff, thrust_coeff_linear, rotor_speed_max, mass, gravity, the rotor count)."""
+    lo, hi = THRUST_TO_WEIGHT
+    ratio = float(vehicle.thrust_to_weight())
+    if not lo <= ratio <= hi:
+        raise ConfigError(f"{path}thrust_to_weight: the vehicle's n b Ω_max² / (m g) is "
+                          f"{ratio:.4g}; must be from {lo:g} to {hi:g} (check thrust_coeff, "
+                          "thrust_coeff_linear, rotor_speed_max, mass and gravity)")  # fmt: skip
 
 
 def check_resolved(vehicle, dt: float, path: str = "") -> None:
@@ -37,22 +54,57 @@ def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz")
                           f"{cutoff:g}")  # fmt: skip
 
 
+GEOMETRY_TOLERANCE = 0.1  # of the largest hub radius: a rotor PX4 believes elsewhere by more
+
+
+def check_geometry(controller, vehicle, where: str = "px4: ") -> None:
+    """Refuse a px4 controller whose allocator geometry (CA_ROTOR*) is not the vehicle's: the
+    rotor count, each rotor's spin direction (the sign of KM) and position. PX4's normalisation
+    removes the unit of the positions, so they are compared as fractions of each geometry's
+    largest hub radius, each rotor within GEOMETRY_TOLERANCE of it (PX4 motor i is hexajax
+    rotor i + 1)."""
+    import numpy as np
+
+    frame = getattr(controller, "airframe", None)
+    if getattr(controller, "kind", None) != "px4" or frame is None:
+        return
+    if frame.n_rotors != vehicle.n_rotors:
+        raise ConfigError(f"{where}CA_ROTOR_COUNT is {frame.n_rotors}, the vehicle has "
+                          f"{vehicle.n_rotors} rotors (PX4 motor i is hexajax rotor "
+                          "i)")  # fmt: skip
+    from hexajax.px4.controller import vehicle_geometry
+
+    px, py, km = (np.asarray(a, dtype=float) for a in vehicle_geometry(vehicle))
+    fx, fy, fk = (np.asarray(a, dtype=float) for a in (frame.px, frame.py, frame.km))
+    for i in np.flatnonzero(np.sign(fk) != np.sign(km)):
+        turn = "counter-clockwise" if km[i] > 0 else "clockwise"
+        raise ConfigError(f"{where}CA_ROTOR{i}_KM = {fk[i]:g}, but the vehicle's rotor {i + 1} "
+                          f"turns {turn} (KM sign {'+' if km[i] > 0 else '-'}): the parameters "
+                          "are of another airframe or motor order")  # fmt: skip
+    r_vehicle, r_frame = np.hypot(px, py).max(), np.hypot(fx, fy).max()
+    off = np.hypot(fx / r_frame - px / r_vehicle, fy / r_frame - py / r_vehicle)
+    i = int(np.argmax(off))
+    if off[i] > GEOMETRY_TOLERANCE:
+        raise ConfigError(f"{where}CA_ROTOR{i}_PX/PY = ({fx[i]:g}, {fy[i]:g}) is not where the "
+                          f"vehicle's rotor {i + 1} is ({px[i]:.4g}, {py[i]:.4g}) m FRD: "
+                          f"{off[i]:.2f} of the hub radius apart, more than "
+                          f"{GEOMETRY_TOLERANCE:g} (the parameters are of another airframe or "
+                          "motor order)")  # fmt: skip
+
+
 def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = "",
-                 controllers=()) -> None:  # fmt: skip
+                 controllers=(), source: str = "px4: ") -> None:  # fmt: skip
     """Refuse a flight of ``vehicle`` at step ``dt`` that would not fly what it names.
     ``sensors``: {where (for the message): a Sensors, a preset name, or None (ideal)}; ``path``:
-    the prefix of the config's ``dt`` (``flight.``); ``controllers``: those it flies."""
+    the prefix of the config's ``dt`` (``flight.``); ``controllers``: those it flies; ``source``:
+    where a px4 controller's parameters come from, for the message."""
     from hexajax.sensors import Sensors
 
     check_resolved(vehicle, dt, path)
     for c in controllers:
         if getattr(c, "kind", None) != "px4":
             continue
-        frame = c.airframe
-        if frame is not None and frame.n_rotors != vehicle.n_rotors:
-            raise ConfigError(f"px4: CA_ROTOR_COUNT is {frame.n_rotors}, the vehicle has "
-                              f"{vehicle.n_rotors} rotors (PX4 motor i is hexajax rotor "
-                              "i)")  # fmt: skip
+        check_geometry(c, vehicle, source)
         for name in ("imu_gyro_cutoff", "imu_dgyro_cutoff"):
             check_cutoff(float(getattr(c.gains, name)), dt, f"px4.{name.upper()}")
     for where, s in (sensors or {}).items():

@@ -59,7 +59,7 @@ def test_toml_variants_survive_the_resume_round_trip(tmp_path):
     rows2, vehicles2 = variants.read(kept)
     assert list(rows2["name"]) == ["001", "nodrag"]
     for a, b in zip(vehicles, vehicles2):
-        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):  # parsed numbers: exact
             np.testing.assert_array_equal(x, y)
     assert float(vehicles[1].body_drag_coeff) == 0.0
 
@@ -106,7 +106,7 @@ def test_batch_resume_equals_an_uninterrupted_run(tiny_batch, tmp_path):
     batch.search(b, tmp_path / "split", progress=False, stop_after=2)
     part, meta = batch.search(b, tmp_path / "split", resume=True, progress=False)
     assert meta["step"] == TINY["optimizer"]["iterations"]
-    for key in whole:
+    for key in whole:  # the same compiled functions on the same inputs: a resume is exact
         np.testing.assert_array_equal(part[key], whole[key])
 
 

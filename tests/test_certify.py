@@ -184,7 +184,7 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
     path.write_text(json.dumps(doc))
     gains = gains_file.sensor_gains(path)
     assert gains == {"gyro_cutoff_hz": 21.5}
-    for bad, message in (({"gyro_cutoff_hz": 5000}, "sensors.gyro_cutoff_hz: must be"),
+    for bad, message in (({"gyro_cutoff_hz": 5000}, "sensors.tuned.gyro_cutoff_hz: must be"),
                          ({"bogus": 1.0}, "unknown sensor gain 'bogus'")):  # fmt: skip
         path.write_text(json.dumps(dict(doc, sensors={"tuned": bad})))
         with pytest.raises(ConfigError, match=message):
@@ -201,3 +201,55 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
                                                    2, 0, 0), 0, 0, "x")  # fmt: skip
     flown = gains_file.with_sensor_gains(ens.scenario, gains).sensors
     np.testing.assert_array_equal(np.asarray(flown.gyro_cutoff_hz), [21.5, 21.5])
+
+
+def test_every_worst_case_file_carries_what_was_certified(small_certificate, tmp_path):
+    """One writer: the envelope's and the adversary's worst cases alike name the PX4 parameter
+    file, the tuned sensor gains and the gains file certified (issue 29 #3)."""
+    t = small_certificate.table
+    adversarial = t.head(3).assign(start_cost=t["cost"].head(3), start_crashed=False)
+    cert = dataclasses.replace(small_certificate, adversarial=adversarial)
+    certify.write(cert, tmp_path, title="t", flight=FLIGHT, vehicle_table=vehicle_table(V),
+                  seed=3, spec="px4", env=SMALL, sensor_gains={"gyro_cutoff_hz": 21.5},
+                  gains=None, px4_params="/abs/p.params",
+                  inputs={"/abs/p.params": "0" * 64})  # fmt: skip
+    files = sorted((tmp_path / "worst_cases").glob("*.toml"))
+    assert any(f.name.startswith("adversarial_") for f in files)
+    for f in files:
+        text = f.read_text()
+        assert '[px4]\nparams = "/abs/p.params"' in text, f.name
+        assert "parameter file of its [px4] table" in text, f.name
+    doc = json.loads((tmp_path / "certificate.json").read_text())
+    assert doc["inputs"] == {"/abs/p.params": "0" * 64}
+
+
+def test_certify_refuses_adversarial_gradients_that_do_not_fit(monkeypatch, capsys):
+    from hexajax import memory
+    from hexajax.cli import main
+
+    monkeypatch.setattr(memory, "available", lambda: 2 * 2**30)
+    code = main(["certify", "--adversarial-starts", "4096", "--adversarial-steps", "1000",
+                 "--duration", "120", "--dt", "0.0001", "--out", "never"])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "--adversarial-starts: the adversarial gradients of 256 starts × 1,200,000 steps" in err
+
+
+def test_a_tuned_cutoff_is_checked_against_the_flights_dt(tmp_path):
+    """5 Hz flies at dt 0.05 (edge 9 Hz) although the presets' 30 Hz would not; 80 Hz at dt
+    0.01 (edge 45 Hz) is refused (issue 29 #3)."""
+    from hexajax import gains_file
+    from hexajax.sensors import Sensors, with_values
+    from hexajax.validity import check_flight
+
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps({"controller": "tdc", "tuned": {},
+                                "sensors": {"tuned": {"gyro_cutoff_hz": 5.0}}}))  # fmt: skip
+    gains = gains_file.sensor_gains(path, dt=0.05)
+    check_flight(V, 0.05, {"typical": with_values(Sensors.preset("typical"), gains)})
+    with pytest.raises(ConfigError, match="at most 9 Hz"):
+        check_flight(V, 0.05, {"typical": Sensors.preset("typical")})
+    path.write_text(json.dumps({"controller": "tdc", "tuned": {},
+                                "sensors": {"tuned": {"gyro_cutoff_hz": 80.0}}}))  # fmt: skip
+    with pytest.raises(ConfigError, match="sensors.tuned.gyro_cutoff_hz: at most 45 Hz"):
+        gains_file.sensor_gains(path, dt=0.01)

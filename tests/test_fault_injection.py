@@ -9,6 +9,7 @@ the end of this file and in test_sweep.py / test_tuning.py.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import signal
@@ -66,6 +67,50 @@ def _link(target: str) -> tuple:
 
 def _gains(tuned) -> str:
     return json.dumps({"controller": "tdc", "tuned": tuned})
+
+
+QUAD = [(1, 1, 0.05), (-1, -1, 0.05), (1, -1, -0.05), (-1, 1, -0.05)]  # PX, PY, KM: PX4's quad x
+
+
+def _quad_gains() -> str:
+    table = {"CA_ROTOR_COUNT": 4}
+    for i, (x, y, km) in enumerate(QUAD):
+        table |= {f"CA_ROTOR{i}_PX": x, f"CA_ROTOR{i}_PY": y, f"CA_ROTOR{i}_KM": km}
+    return json.dumps({"controller": "px4", "tuned": {}, "px4": table})
+
+
+QUAD_GAINS = _quad_gains()
+TYPHOON = '[vehicle]\npreset = "typhoon_h480"\n'
+PX4_GAINS = json.dumps({"controller": "px4", "tuned": {}, "vehicle": {"preset": "firefly"}})
+
+
+def _typhoon_params(swap=None, km=None, position=None, scale=1.0) -> str:
+    """examples/typhoon_h480.params with its rotor geometry changed: two rotors' positions
+    swapped, every KM set, every position set or scaled."""
+    import re
+
+    rows = {}
+    lines = (ROOT / "examples" / "typhoon_h480.params").read_text().splitlines()
+    for line in lines:
+        m = re.fullmatch(r"1\t1\tCA_ROTOR(\d)_(PX|PY|KM)\t(\S+)\t9", line)
+        if m:
+            rows[(int(m.group(1)), m.group(2))] = float(m.group(3))
+    out = []
+    for line in lines:
+        m = re.fullmatch(r"1\t1\tCA_ROTOR(\d)_(PX|PY|KM)\t(\S+)\t9", line)
+        if not m:
+            out.append(line)
+            continue
+        i, axis = int(m.group(1)), m.group(2)
+        if swap and i in swap and axis != "KM":  # two motors' positions exchanged
+            i = swap[1 - swap.index(i)]
+        value = rows[(i, axis)]
+        if axis == "KM" and km is not None:
+            value = km
+        if axis != "KM":
+            value = value * scale if position is None else position
+        out.append(f"1\t1\tCA_ROTOR{m.group(1)}_{axis}\t{value!r}\t9")
+    return "\n".join(out) + "\n"
 
 
 DEEP = "[" * 100_000 + "]" * 100_000
@@ -731,8 +776,9 @@ CASES = {
     "px4-rotor-count-mismatch": Case(
         ("simulate", "--config", "x.toml"), "CA_ROTOR_COUNT",
         {"x.toml": 'controller = "px4"\n[vehicle]\nlayout = "PNPNPN"\n[px4]\nparams = "q.params"\n',
-         "q.params": "".join(f"param set CA_ROTOR{i}_{a} 1\n" for i in range(4)
-                             for a in ("PX", "PY", "KM")) + "param set CA_ROTOR_COUNT 4\n"},
+         "q.params": "".join(f"param set CA_ROTOR{i}_{a} {v}\n" for i, r in enumerate(QUAD)
+                             for a, v in zip(("PX", "PY", "KM"), r))
+                     + "param set CA_ROTOR_COUNT 4\n"},
     ),  # fmt: skip
     "certify-dt-zero": Case(("certify", "--dt", "0"), "--dt: must be >= 0.0001 and <= 0.05 s"),
     "certify-dt-steps": Case(("certify", "--dt", "0.007"), "in whole steps of --dt 0.007 s"),
@@ -743,6 +789,163 @@ CASES = {
     "px4-export-foreign-out": Case(
         ("export", "--px4", "gains.json", "--out", USER_FILE, "--force"), "not written by hexajax",
         {"gains.json": '{"controller": "px4", "tuned": {}, "vehicle": {}}'},
+    ),  # fmt: skip
+    # --- issue 29 #1: a gains file is checked in one place, for every command ----------------
+    "quad-gains-simulate": Case(
+        ("simulate", "--controller", "px4", "--gains", "g.json"),
+        "--gains: g.json: px4: CA_ROTOR_COUNT is 4, the vehicle has 6 rotors",
+        {"g.json": QUAD_GAINS},
+    ),  # fmt: skip
+    "quad-gains-certify": Case(
+        ("certify", "--gains", "g.json"), "CA_ROTOR_COUNT is 4, the vehicle has 6",
+        {"g.json": QUAD_GAINS},
+    ),  # fmt: skip
+    "quad-gains-sweep": Case(
+        ("sweep", "--config", "s.toml"), "CA_ROTOR_COUNT is 4, the vehicle has 6",
+        {"g.json": QUAD_GAINS, "s.toml": 'controllers = ["px4:g.json"]'},
+    ),  # fmt: skip
+    "export-out-fifo": Case(
+        ("export", "--px4", "gains.json", "--out", "f.params", "--force"), "is not a regular file",
+        {"gains.json": PX4_GAINS, "f.params": FIFO},
+    ),  # fmt: skip
+    "export-out-fifo-no-force": Case(
+        ("export", "--px4", "gains.json", "--out", "f.params"), "is not a regular file",
+        {"gains.json": PX4_GAINS, "f.params": FIFO},
+    ),  # fmt: skip
+    "export-out-directory": Case(
+        ("export", "--px4", "gains.json", "--out", "d"), "is a directory",
+        {"gains.json": PX4_GAINS, "d": None},
+    ),  # fmt: skip
+    # --- issue 29 #3: certification fidelity ---------------------------------------------------
+    "gains-sensor-cutoff-above-dt-simulate": Case(
+        ("simulate", "--gains", "g.json"), "sensors.tuned.gyro_cutoff_hz: at most 45 Hz",
+        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
+                               "sensors": {"tuned": {"gyro_cutoff_hz": 80}}})},
+    ),  # fmt: skip
+    "gains-sensor-cutoff-above-dt-certify": Case(
+        ("certify", "--gains", "g.json", "--dt", "0.02", "--duration", "4"),
+        "sensors.tuned.gyro_cutoff_hz: at most 22.5 Hz",
+        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
+                               "sensors": {"tuned": {"gyro_cutoff_hz": 30}}})},
+    ),  # fmt: skip
+    "gains-sensor-garbage-simulate": Case(
+        ("simulate", "--gains", "g.json"), "--gains: g.json: sensors must be a table",
+        {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "sensors": [1, 2]})},
+    ),  # fmt: skip
+    "gains-sensor-unknown-reproduce": Case(
+        ("reproduce", "--gains", "g.json"), "unknown sensor gain 'bogus'",
+        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
+                               "sensors": {"tuned": {"bogus": 1}}})},
+    ),  # fmt: skip
+    "certify-envelope-uncontrollable": Case(
+        ("certify", "--envelope", "e.toml"), "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
+        {"e.toml": '[envelope]\nfaults = ["F1:1+F1:2+F1:3"]'},
+    ),  # fmt: skip
+    "tune-envelope-uncontrollable": Case(
+        ("tune", "--config", "x.toml"), "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
+        {"x.toml": 'sensors = "typical"\n[envelope]\nfaults = ["F1:1+F1:2+F1:3"]'},
+    ),  # fmt: skip
+    # --- issue 29 #4: paths inside a config are relative to it --------------------------------
+    "config-params-relative-to-config": Case(
+        ("simulate", "--config", "sub/x.toml"), "sub/p.params: MC_ROLLRATE_P must be",
+        {"sub": None, "sub/x.toml": 'controller = "px4"\n[px4]\nparams = "p.params"\n',
+         "sub/p.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n"},
+    ),  # fmt: skip
+    # --- issue 29 #5: one meaning per parameter file -----------------------------------------
+    "params-conflicting-rows": Case(
+        ("certify", "--params", "p.params"), "line 2: MC_ROLL_P = 7.0, but line 1 sets it to 6.0",
+        {"p.params": "1\t1\tMC_ROLL_P\t6\t9\n1\t1\tMC_ROLL_P\t7\t9\n"},
+    ),  # fmt: skip
+    "params-conflicting-branches": Case(
+        ("certify", "--params", "p.sh"), "line 5: MC_ROLL_P = 5.0, but line 3 sets it to 6.0",
+        {"p.sh": "if [ $AUTOCNF = yes ]\nthen\n\tparam set MC_ROLL_P 6\nelse\n"
+                 "\tparam set MC_ROLL_P 5\nfi\n"},
+    ),  # fmt: skip
+    "params-two-vehicles": Case(
+        ("certify", "--params", "p.params"), "several vehicles (ids 1, 2)",
+        {"p.params": "1\t1\tMC_ROLL_P\t6\t9\n2\t1\tMC_PITCH_P\t6\t9\n"},
+    ),  # fmt: skip
+    "params-other-component-only": Case(
+        ("certify", "--params", "p.params"), "only components 154, not the autopilot's 1",
+        {"p.params": "1\t154\tMC_ROLL_P\t6\t9\n"},
+    ),  # fmt: skip
+    "params-lower-case-checked": Case(
+        ("certify", "--params", "p.params"), "MC_ROLL_P must be >= 0 and <= 12",
+        {"p.params": "1\t1\tmc_roll_p\t60\t9\n"},
+    ),  # fmt: skip
+    "params-empty": Case(("certify", "--params", "p.params"), "sets no parameters",
+                         {"p.params": ""}),
+    "params-comments-only": Case(("certify", "--params", "p.params"), "sets no parameters",
+                                 {"p.params": "# Onboard parameters\n#\n"}),
+    "params-bad-type": Case(
+        ("certify", "--params", "p.params"), "type '4' of MC_ROLL_P is not a PX4 parameter type",
+        {"p.params": "1\t1\tMC_ROLL_P\t6\t4\n"},
+    ),  # fmt: skip
+    "params-wrong-type": Case(
+        ("certify", "--params", "p.params"), "CA_ROTOR_COUNT has type 9 (REAL32); PX4's",
+        {"p.params": "1\t1\tCA_ROTOR_COUNT\t6\t9\n"},
+    ),  # fmt: skip
+    "params-digits-shown": Case(
+        ("certify", "--params", "p.params"), "<= 0.5 (PX4's range), got 0.5000005",
+        {"p.params": "1\t1\tMC_ROLLRATE_P\t0.5000005\t9\n"},
+    ),  # fmt: skip
+    # --- issue 29 #6: geometry against the vehicle --------------------------------------------
+    "params-typhoon-on-firefly": Case(
+        ("certify", "--params", "ty.params"), "CA_ROTOR4_KM = 0.05, but the vehicle's rotor 5",
+        {"ty.params": (ROOT / "examples" / "typhoon_h480.params").read_text()},
+    ),  # fmt: skip
+    "params-rotors-swapped": Case(
+        ("certify", "--params", "ty.params", "--config", "ty.toml"),
+        "is not where the vehicle's rotor 1 is",
+        {"ty.params": _typhoon_params(swap=(0, 3)), "ty.toml": TYPHOON},
+    ),  # fmt: skip
+    "params-every-km-zero": Case(
+        ("certify", "--params", "ty.params", "--config", "ty.toml"),
+        "cannot produce roll, pitch, yaw",
+        {"ty.params": _typhoon_params(km=0.0), "ty.toml": TYPHOON},
+    ),  # fmt: skip
+    "params-rotors-at-centre": Case(
+        ("simulate", "--config", "x.toml"), "weakest: roll",
+        {"ty.params": _typhoon_params(position=0.0),
+         "x.toml": 'controller = "px4"\n[vehicle]\npreset = "typhoon_h480"\n'
+                   '[px4]\nparams = "ty.params"\n'},
+    ),  # fmt: skip
+    "params-positions-huge": Case(
+        ("certify", "--params", "ty.params", "--config", "ty.toml"),
+        "CA_ROTOR0_PY must be from -100 to 100 (PX4's range), got 1e+30",
+        {"ty.params": _typhoon_params(scale=1e30), "ty.toml": TYPHOON},
+    ),  # fmt: skip
+    # --- issue 29 #7: physical bounds by the physics -------------------------------------------
+    "vehicle-thrust-to-weight": Case(
+        ("simulate", "--config", "x.toml"), "vehicle.thrust_to_weight: the vehicle's n b Ω_max² / "
+        "(m g) is 377.6", {"x.toml": "[vehicle]\nthrust_coeff_linear = 1.0"},
+    ),  # fmt: skip
+    "vehicle-too-weak-certify": Case(
+        ("certify", "--config", "x.toml"), "vehicle.thrust_to_weight",
+        {"x.toml": "[vehicle]\nmass = 5.0"},
+    ),  # fmt: skip
+    "sensors-truth-half": Case(
+        ("simulate", "--config", "x.toml"), "sensors.truth: must be 0 (the sensor model) or 1",
+        {"x.toml": '[sensors]\npreset = "typical"\ntruth = 0.5'},
+    ),  # fmt: skip
+    # --- issue 29 #8: messages name what the user gave ----------------------------------------
+    "envelope-huge-int-named": Case(
+        ("certify", "--envelope", "e.toml"), "--envelope: e.toml holds a number with more digits",
+        {"e.toml": "[envelope]\nmass_scale = [1, " + "9" * 5000 + "]"},
+    ),  # fmt: skip
+    "gains-bad-spec-named": Case(
+        ("certify", "--gains", "g.json"), "--gains: g.json: spec: unknown feature 'bogus'",
+        {"g.json": json.dumps({"controller": "tdc", "spec": "tdc+bogus", "tuned": {}})},
+    ),  # fmt: skip
+    "export-out-empty": Case(
+        ("export", "--px4", "gains.json", "--out", ""), "--out: must name a .params file",
+        {"gains.json": PX4_GAINS},
+    ),  # fmt: skip
+    "export-vehicle-other-airframe": Case(
+        ("export", "--px4", "gains.json", "--vehicle", "quad.toml"),
+        "--vehicle: quad.toml is not the airframe the gains were tuned for: CA_ROTOR_COUNT is 6",
+        {"gains.json": PX4_GAINS, "quad.toml": '[vehicle]\narm_angles_deg = [45, 135, 225, 315]\n'
+                                              "spin_signs = [1, -1, 1, -1]"},
     ),  # fmt: skip
 }
 
@@ -1124,3 +1327,117 @@ def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == ("hexajax simulate: error: duration: must be > 0.0 and <= "
                                    "3600.0, got -1"), proc.stderr  # fmt: skip
+
+
+# --- issue 29 #2: no run replaces another; temporary names are never a user's file ----------
+
+
+def _hold_claim(out) -> subprocess.Popen:
+    """Another hexajax process writing ``out`` (it prints "locked" once it holds the claim)."""
+    return _hold_lock(out)
+
+
+@pytest.mark.parametrize("argv", [
+    ("tune", "--force"), ("sweep", "--force"), ("simulate", "--force"), ("certify", "--force"),
+    ("reproduce", "--force"), ("certify",), ("simulate",),
+])  # fmt: skip
+def test_an_output_in_use_is_never_replaced_or_written(argv, tmp_path, capsys, monkeypatch):
+    from hexajax import rundir
+
+    monkeypatch.chdir(tmp_path)
+    out = rundir.fresh(tmp_path / "run", command="tune")
+    (out / "checkpoint.txt").write_text("the other run's work\n")
+    if "--force" not in argv:  # a second writer of an output that does not exist yet
+        out = tmp_path / "new"
+    holder = _hold_claim(out)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        before = _snapshot(tmp_path)
+        code = main([*argv, "--out", str(out)])
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "in use by another hexajax process" in err, err
+    assert _snapshot(tmp_path) == before
+
+
+def test_claims_are_exclusive_and_leave_no_lock_file_behind(tmp_path):
+    from hexajax import rundir
+
+    out = tmp_path / "c"
+    with rundir.claim(out):
+        assert rundir.lock_path(out).is_file()
+        holder = _hold_claim(out)
+        try:  # another process cannot take it while this one holds it
+            assert holder.wait(timeout=60) == 1
+        finally:
+            holder.kill()
+    assert not rundir.lock_path(out).exists()
+    with rundir.staged(out, command="test") as tmp:  # staged claims its output too
+        assert rundir.lock_path(out) in rundir._held
+        (tmp / "x").write_text("1")
+    assert (out / "x").is_file() and not rundir.lock_path(out).exists()
+
+
+def test_atomic_writes_never_touch_a_users_file_of_the_old_temporary_name(tmp_path):
+    from hexajax import io
+
+    mine = tmp_path / ".px4.tmp.params"  # the fixed temporary name writers used before
+    mine.write_text("my work\n")
+    io.write_text("new\n", tmp_path / "px4.params")
+    assert mine.read_text() == "my work\n" and (tmp_path / "px4.params").read_text() == "new\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".px4.tmp.params", "px4.params"]
+
+
+# --- issue 29 #1, #3: interrupts are honoured within a bounded time ------------------------
+
+
+def test_an_interrupt_that_finds_no_safe_point_exits_within_the_grace(tmp_path):
+    """A compiled call that never returns (here: a sleep) does not hold a SIGTERM forever: after
+    HEXAJAX_INTERRUPT_GRACE_S the process exits with 143, after its cleanups."""
+    script = ("import sys, time\nfrom hexajax import interrupt\n"
+              "with interrupt.handle_signals():\n"
+              "    interrupt.cleanups.append(lambda: open(sys.argv[1], 'w').write('cleaned'))\n"
+              "    print('ready', flush=True)\n    time.sleep(120)\n")  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "mark")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, HEXAJAX_INTERRUPT_GRACE_S="2"))  # fmt: skip
+    assert proc.stdout.readline().strip() == "ready"
+    start = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 143
+    assert time.monotonic() - start < 30
+    assert (tmp_path / "mark").read_text() == "cleaned"
+    assert "no safe point within 2 s; exiting now" in proc.stderr.read()
+
+
+# --- issue 29 #4: a run's identity covers every file it reads -------------------------------
+
+
+def test_a_resumed_tune_refuses_an_edited_params_file(tmp_path):
+    from hexajax.errors import ConfigError
+    from tuning import config as tune_config
+
+    params = tmp_path / "p.params"
+    params.write_text("1\t1\tMC_ROLL_P\t6\t9\n")
+    cfg = tune_config.build({"controller": "px4", "px4": {"params": str(params)}})
+    assert cfg.raw["inputs"] == {str(params): hashlib.sha256(params.read_bytes()).hexdigest()}
+    again = json.loads(json.dumps(cfg.raw))  # what config.json holds
+    assert tune_config.build(again).raw["inputs"] == cfg.raw["inputs"]
+    params.write_text("1\t1\tMC_ROLL_P\t7\t9\n")
+    with pytest.raises(ConfigError, match=r"inputs: .*p\.params has changed since this run"):
+        tune_config.build(again)
+
+
+def test_a_config_reads_its_files_relative_to_itself(tmp_path, monkeypatch):
+    from hexajax.userfiles import load_config
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "x.toml").write_text('[px4]\nparams = "p.params"\n')
+    monkeypatch.chdir(tmp_path)
+    doc = load_config("sub/x.toml")
+    assert doc["px4"]["params"] == str(tmp_path / "sub" / "p.params")
+    (tmp_path / "sub" / "y.toml").write_text('[px4]\nparams = "/abs/p.params"\n')
+    assert load_config("sub/y.toml")["px4"]["params"] == "/abs/p.params"

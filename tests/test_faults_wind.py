@@ -135,5 +135,5 @@ def test_turbulence_is_deterministic_per_key():
     a = hj.simulate(V, ctrl, sc, jax.random.PRNGKey(3))
     b = hj.simulate(V, ctrl, sc, jax.random.PRNGKey(3))
     c = hj.simulate(V, ctrl, sc, jax.random.PRNGKey(4))
-    np.testing.assert_array_equal(a.wind, b.wind)
+    np.testing.assert_array_equal(a.wind, b.wind)  # one compiled function, one key: exact
     assert np.max(np.abs(np.asarray(a.wind) - np.asarray(c.wind))) > 0.1

@@ -28,6 +28,9 @@ def test_share_is_exact_for_every_float():
 
 def test_share_keeps_values_and_gradients_bit_for_bit():
     x = jnp.linspace(-3.0, 3.0, 1001)
+    # Each consumer is one elementwise operation of the shared value (nothing to contract or
+    # reorder), so the barrier's program and the plain one agree exactly on any CPU; so do
+    # the elementwise gradients.
     for a, b in zip(_consumers(x, False), _consumers(x, True)):
         np.testing.assert_array_equal(a, b)
 
@@ -36,9 +39,11 @@ def test_share_keeps_values_and_gradients_bit_for_bit():
 
     np.testing.assert_array_equal(jax.grad(loss)(x, False), jax.grad(loss)(x, True))
     tangent = jnp.cos(x)
-    np.testing.assert_array_equal(
+    # A sum of 3,003 terms, whose order XLA chooses per program: equal to its round-off
+    # (3,003 × float64 eps ≈ 7e-13 relative at most).
+    np.testing.assert_allclose(
         jax.jvp(lambda x: loss(x, False), (x,), (tangent,))[1],
-        jax.jvp(lambda x: loss(x, True), (x,), (tangent,))[1],
+        jax.jvp(lambda x: loss(x, True), (x,), (tangent,))[1], rtol=1e-12,
     )
 
 

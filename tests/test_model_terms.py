@@ -1,10 +1,16 @@
 """The optional model terms (inflow drag, linear thrust/torque curve terms, asymmetric and
 quadratic motor) of docs/physics.md §2–§4: each does what its formula says, and at their
-defaults (off) the model's numbers are the ones pinned in tests/data/model_pin.npz bit for bit.
+defaults (off) the model's numbers are the ones pinned in tests/data/model_pin.npz.
 
 The pin was recorded before the optional terms existed (``python tests/test_model_terms.py
---record``); the jax version it was recorded with is stored beside it, and on another version
-the comparison falls back to a 1e-11 relative tolerance (XLA may fuse differently)."""
+--record``, on an Intel CPU with AVX-512). It is compared within PIN_RTOL of each channel's
+range, not bit for bit: XLA's float64 code differs in its last bits between CPUs (FMA
+contraction, vector width, its own vectorised transcendentals), and the closed loop through a
+rotor failure carries those differences on. Measured on a 2-core AMD EPYC (AVX2 only) against
+the pin: 3.6e-15 of the range in the open loop, 7.2e-11 in the closed loop's body rates (for
+scale: one ulp of the vehicle's mass moves them by 2.7e-15). PIN_RTOL = 1e-8 is 140× above
+that, and any optional term at 1e-3 of a typical value moves a channel by ≥ 2.6e-7 of its
+range (moment_coeff_linear; the others ≥ 6.4e-6): ``test_a_leaking_term_fails_the_pin``"""
 
 import sys
 from pathlib import Path
@@ -45,20 +51,43 @@ def _pinned_flights() -> dict:
     return out
 
 
-def test_optional_terms_off_keep_the_pinned_numbers():
+PIN_RTOL = 1e-8  # of each channel's range: see the module docstring
+# Typical magnitudes of the optional terms (docs/physics.md §2–§4); a leak is one at 1e-3 of it.
+TYPICAL = {"inflow_drag_coeff": 7.5e-7, "thrust_coeff_linear": -5e-6, "moment_coeff_linear": 3e-8,
+           "motor_quadratic_up": 1e-3, "motor_quadratic_down": 1e-3, "motor_spin_down_ratio": 0.5}
+
+
+def _pin_gap(flights: dict) -> dict:
+    """{channel: largest difference from the pin / the channel's range}."""
     pin = np.load(PIN)
+    gaps = {}
+    for key, value in flights.items():
+        if key == "closed_roll_rms":  # windows not flown: NaN now, 0.0 when the pin was made
+            value = np.where(np.isnan(value), 0.0, value)
+        scale = max(float(np.max(np.abs(pin[key]))), 1e-300)
+        gaps[key] = float(np.max(np.abs(value - pin[key]))) / scale
+    return gaps
+
+
+def test_optional_terms_off_keep_the_pinned_numbers():
     flights = _pinned_flights()
-    same_jax = str(pin["jax_version"]) == jax.__version__
     # The 12 s closed loop flies no 20–30 s or 30–50 s window: NaN since windows that were not
     # flown stopped reading 0.0 (the pin was recorded before), the flown ones unchanged.
     roll = flights["closed_roll_rms"]
     assert np.isnan(roll[3:]).all() and not np.isnan(roll[:3]).any()
-    flights["closed_roll_rms"] = np.where(np.isnan(roll), 0.0, roll)
-    for key, value in flights.items():
-        if same_jax:
-            np.testing.assert_array_equal(value, pin[key], err_msg=key)
-        else:
-            np.testing.assert_allclose(value, pin[key], rtol=1e-11, atol=1e-12, err_msg=key)
+    gaps = _pin_gap(flights)
+    assert max(gaps.values()) < PIN_RTOL, gaps
+
+
+@pytest.mark.parametrize("name", list(TYPICAL))
+def test_a_leaking_term_fails_the_pin(name, monkeypatch):
+    """The pin still catches an optional term that leaks into the default model, each at 1e-3
+    of its typical value (a deliberately broken model)."""
+    value = TYPICAL[name] * 1e-3
+    if name == "motor_spin_down_ratio":  # off is a ratio of 1
+        value = 1.0 + (TYPICAL[name] - 1.0) * 1e-3
+    monkeypatch.setattr(sys.modules[__name__], "V", V.replace(**{name: value}))
+    assert max(_pin_gap(_pinned_flights()).values()) > 10 * PIN_RTOL
 
 
 def _derivative(vehicle, speed, target=None, velocity=(0.0, 0.0, 0.0), body_rates=(0.0, 0.0, 0.0)):

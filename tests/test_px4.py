@@ -4,15 +4,17 @@ parameter files both ways and ``hexajax export``."""
 
 import dataclasses
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hexajax import Scenario, filters, simulate
+from hexajax import Scenario, filters, simulate, simulate_metrics
 from hexajax.errors import ConfigError
 from hexajax.faults import Faults
+from hexajax.metrics import CRASH_REASONS
 from hexajax.px4 import PX4, Airframe, PX4Gains, allocation, params
 from hexajax.px4.attitude import integrate, rate_setpoint, rate_torque
 from hexajax.px4.linear import roll_step
@@ -20,6 +22,7 @@ from hexajax.px4.typhoon import AIRFRAME_PARAMS, px4_controller, rigid_body, typ
 from hexajax.rotation import euler_to_quat
 from hexajax.scenario import CommandSchedule
 
+ROOT = Path(__file__).resolve().parents[1]
 P3 = jnp.array([6.5, 6.5, 2.8])
 RATE_MAX = jnp.radians(jnp.array([220.0, 220.0, 200.0]))
 
@@ -397,3 +400,33 @@ def test_a_px4_cutoff_above_the_loops_nyquist_edge_is_refused():
         build({"controller": "px4", "px4": {"IMU_GYRO_CUTOFF": 80.0}})
     build({"controller": "px4", "dt": 0.0025, "duration": 1.0, "px4": {"IMU_GYRO_CUTOFF": 80.0}})
 
+
+
+def test_a_full_qgroundcontrol_dump_reads_only_the_rotors_in_use(tmp_path):
+    """Unused CA_ROTOR slots (another CT, a tilt) are ignored as PX4 ignores them; lower-case
+    names are PX4's names; other components' rows are skipped (issue 29 #5)."""
+    text = (ROOT / "examples" / "typhoon_h480.params").read_text()
+    text += "".join(f"1\t1\tCA_ROTOR{i}_CT\t10\t9\n" for i in range(6))
+    text += "".join(f"1\t1\tCA_ROTOR{i}_CT\t6.5\t9\n1\t1\tCA_ROTOR{i}_PX\t0\t9\n"
+                    for i in range(6, 12))  # fmt: skip
+    # A tilt on an unused slot, another component's row, the same value again in lower case.
+    text += "1\t1\tCA_ROTOR9_AX\t0.5\t9\n1\t154\tMC_ROLL_P\t1\t9\n1\t1\tmc_pitch_p\t9.0\t9\n"
+    path = tmp_path / "full.params"
+    path.write_text(text)
+    c = params.read(path)
+    assert c.airframe.n_rotors == 6 and float(c.gains.mc_pitch_p) == 9.0
+    plain = params.read(ROOT / "examples" / "typhoon_h480.params")
+    assert float(c.gains.mc_roll_p) == float(plain.gains.mc_roll_p)  # not component 154's 1
+
+
+def test_a_non_finite_rotor_command_ends_the_flight_as_non_finite():
+    """A singular mix (every KM 0: the reader refuses it, built here by hand) gives NaN rotor
+    commands from the first step: the flight ends as non_finite, never as a ground crash."""
+    v = typhoon_h480()
+    frame = Airframe.of(v)
+    broken = dataclasses.replace(px4_controller(), airframe=Airframe(frame.px, frame.py,
+                                                                      (0.0,) * 6))  # fmt: skip
+    sc = Scenario.hover(v, duration=0.5)
+    m = simulate_metrics(v, broken, sc, jax.random.PRNGKey(0))
+    assert bool(m.crashed) and CRASH_REASONS[int(m.crash_reason)] == "non_finite"
+    assert float(m.crash_time_s) <= 0.02

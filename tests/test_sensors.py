@@ -1,7 +1,7 @@
 """Sensors, estimator and latency (hexajax/sensors.py): noise statistics against their stated
-densities, ``ideal`` against a flight without a sensor model (bit for bit, one compile for every
-preset), estimator convergence and accuracy, exact latency shifts, and noisy gradients against
-finite differences. Float64 (conftest).
+densities, ``ideal`` against a flight without a sensor model (to round-off, one compile for
+every preset), estimator convergence and accuracy, exact latency shifts, and noisy gradients
+against finite differences. Float64 (conftest).
 
 Flights share compiled functions: every closed-loop flight here has the structure of the
 paper's 12 s scenario (three fault entries, three command entries) or of one 20 s hover.
@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from roundoff import assert_same_to_roundoff  # tests/ is on sys.path (pytest rootdir)
 
 import hexajax as hj
 from hexajax import sensors as S
@@ -122,6 +123,7 @@ def test_gyro_bias_random_walk_variance_grows_linearly():
 def test_same_key_same_noise_and_presets_differ_only_in_values():
     a = _static_readings(S.Sensors.preset("typical"), jax.random.PRNGKey(4))
     b = _static_readings(S.Sensors.preset("typical"), jax.random.PRNGKey(4))
+    # The same compiled function on the same key: deterministic on any CPU, so exact.
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
     assert jax.tree.structure(S.Sensors.preset("typical")) == jax.tree.structure(
         S.Sensors.preset("harsh")
@@ -131,13 +133,14 @@ def test_same_key_same_noise_and_presets_differ_only_in_values():
 # --- ideal sensing and compile sharing -----------------------------------------------------
 
 
-def test_ideal_preset_equals_a_flight_without_sensors_bit_for_bit_and_presets_share_a_compile():
+def test_ideal_preset_equals_a_flight_without_sensors_and_presets_share_a_compile():
     sc = _paper()
     without = _fly(sc, None)
     before = _simulate_jit._cache_size()
     ideal = _fly(sc, S.Sensors.preset("ideal"))
+    # Two programs (with and without the sensor model): equal to round-off (tests/roundoff.py).
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(without), jax.tree.leaves(ideal)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=str(path))
+        assert_same_to_roundoff(np.asarray(b), np.asarray(a), err_msg=str(path))
     flights = {name: _fly(sc, S.Sensors.preset(name)) for name in ("typical", "harsh")}
     assert _simulate_jit._cache_size() == before + 1  # ideal, typical and harsh: one compile
     for name, traj in flights.items():
@@ -173,6 +176,7 @@ def test_measurement_latency_delays_the_response_by_exactly_k_steps(k):
     first = _first_deviation(base.rotor_command)
     assert 200 < first <= 203
     assert _first_deviation(late.rotor_command) == first + k
+    # The delayed reading is a copy out of the delay buffer: exact.
     np.testing.assert_array_equal(np.asarray(late.euler_read[first + k : first + k + 20]),
                                   np.asarray(late.euler[first : first + 20]))  # fmt: skip
 

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from distributed import free_port  # tests/ is on sys.path (pytest rootdir)
+from roundoff import assert_same_to_roundoff
 
 from hexajax.cli import main
 from hexajax.errors import ConfigError
@@ -258,7 +259,8 @@ def test_cli_resume_uses_the_sweeps_own_config(reference, tmp_path, capsys):
 
 def test_sensors_axis_splits_the_summary_and_ideal_rows_equal_the_plain_sweep(reference, tmp_path):
     """A sensors axis flies every member through the sensor model (one compile); its ideal rows
-    are the plain sweep's, bit for bit, and the report and summary tell the presets apart."""
+    are the plain sweep's (to round-off: two programs), and the report and summary tell the
+    presets apart."""
     _, whole = reference
     cfg = config.build(dict(TINY, controllers=["tdc"],
                             axes=dict(TINY["axes"], sensors=["ideal", "typical"])))  # fmt: skip
@@ -269,7 +271,8 @@ def test_sensors_axis_splits_the_summary_and_ideal_rows_equal_the_plain_sweep(re
     ideal = frame[frame["sensors"] == "ideal"].reset_index(drop=True)
     plain = whole[whole["controller"] == "tdc"].reset_index(drop=True)
     for column in ("roll_rms_deg", "pitch_rms_deg", "motor_activity", "crashed"):
-        np.testing.assert_array_equal(ideal[column].to_numpy(), plain[column].to_numpy())
+        # Two programs (with and without the sensor model): equal to round-off.
+        assert_same_to_roundoff(ideal[column].to_numpy(), plain[column].to_numpy(), column)
     assert (ideal["estimate_error_deg"] == 0).all()
     typical = frame[frame["sensors"] == "typical"]
     assert (typical["estimate_error_deg"] > 0).all()

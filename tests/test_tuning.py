@@ -127,6 +127,8 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, method):
     assert checkpoint.load(tmp_path / "split" / run.CHECKPOINT_DIR)[1]["step"] == half
     part, meta_part = run.search(p, tmp_path / "split", resume=True, progress=False)
     assert meta_part["step"] == meta_whole["step"]
+    # The same compiled functions on the same inputs (deterministic on any CPU): a resume is
+    # exact, as the README promises.
     for key in whole:
         np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_whole["history"]]
@@ -281,6 +283,8 @@ def test_minmax_rounds_fill_the_slots_with_worst_cases_and_resume_exactly(tmp_pa
     assert meta["rollouts"] == 4 * (3 + 2)
     run.search(p, tmp_path / "split", progress=False, stop_after=3)  # past the second round
     part, meta_part = run.search(p, tmp_path / "split", resume=True, progress=False)
+    # The same compiled functions on the same inputs (deterministic on any CPU): a resume is
+    # exact, as the README promises.
     for key in whole:
         np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
     assert meta_part["adversarial"] == meta["adversarial"]

@@ -69,21 +69,26 @@ def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weight
     return jnp.clip(u + step * jnp.sign(grad), 0.0, 1.0), costs, crashed, reason
 
 
-def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
-           seed: int = 0, weights: CostWeights = DEFAULT_WEIGHTS, adjust=None,
-           progress=None, stream: int = ADVERSARY_STREAM) -> pd.DataFrame:  # fmt: skip
-    """One row per start: its fixed axes, the worst parameters it reached, their cost and
-    whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly). The starts
-    are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
-    rows = env_mod.draw(env, budget.starts, seed, stream)
+CHUNK = 256  # starts per compiled call: memory and the time to the next interrupt check
+
+
+def chunk_size(starts: int) -> int:
+    """Starts per compiled call: at most CHUNK, split evenly over the devices."""
+    devices = sharding.member_devices()
+    size = min(starts, CHUNK)
+    return -(-size // devices) * devices
+
+
+def _ascend(controller, vehicle, rows, flight, budget, seed, stream, ranges, weights, adjust,
+            progress, part):  # fmt: skip
+    """The ascents of one chunk of starts: (best u, best cost, crashed, reason, start cost,
+    start crashed), one row per start."""
     # Padded by repeating the last start to split evenly over the devices (dropped at the end).
     devices = sharding.member_devices()
     padded = rows.iloc[list(range(len(rows))) + [len(rows) - 1] * (-len(rows) % devices)]
-    ens = ensemble.sharded(env_mod.build(flight, vehicle, padded.reset_index(drop=True), seed,
-                                         stream, "adversary"))  # fmt: skip
     rows_all = padded.reset_index(drop=True)
+    ens = ensemble.sharded(env_mod.build(flight, vehicle, rows_all, seed, stream, "adversary"))
     scenario = ens.scenario if adjust is None else adjust(ens.scenario)
-    ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
     lookup = dict(ranges)
     lo = np.array([lookup[p][0] for p in PARAMETERS])
     width = np.array([max(lookup[p][1] - lookup[p][0], 1e-12) for p in PARAMETERS])
@@ -91,6 +96,7 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
     best_u, best_cost = u.copy(), np.full(len(rows_all), -np.inf)
     best_crashed = np.zeros(len(rows_all), bool)
     best_reason = np.zeros(len(rows_all), int)
+    index, parts = part
     for k in range(budget.steps + 1):
         # The last pass only evaluates where the previous step went.
         new_u, costs, crashed, reason = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
@@ -104,12 +110,28 @@ def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = 
         best_u[worse], best_cost[worse] = u[worse], costs[worse]
         best_crashed[worse], best_reason[worse] = crashed[worse], reason[worse]
         u = np.asarray(new_u)
-        if progress is not None:
-            progress(k + 1, budget.steps + 1)
+        if progress is not None:  # the CLI's progress checks for an interrupt
+            progress(index * (budget.steps + 1) + k + 1, parts * (budget.steps + 1))
     n = len(rows)
-    best_u, best_cost, best_crashed, best_reason = (best_u[:n], best_cost[:n], best_crashed[:n],
-                                                    best_reason[:n])  # fmt: skip
-    start_cost, start_crashed = start_cost[:n], start_crashed[:n]
+    return (best_u[:n], best_cost[:n], best_crashed[:n], best_reason[:n], start_cost[:n],
+            start_crashed[:n])  # fmt: skip
+
+
+def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
+           seed: int = 0, weights: CostWeights = DEFAULT_WEIGHTS, adjust=None,
+           progress=None, stream: int = ADVERSARY_STREAM) -> pd.DataFrame:  # fmt: skip
+    """One row per start: its fixed axes, the worst parameters it reached, their cost and
+    whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly). The starts
+    are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
+    rows = env_mod.draw(env, budget.starts, seed, stream)
+    ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
+    chunk = chunk_size(len(rows))
+    parts = [_ascend(controller, vehicle, rows.iloc[i : i + chunk], flight, budget, seed, stream,
+                     ranges, weights, adjust, progress, (i // chunk, -(-len(rows) // chunk)))
+             for i in range(0, len(rows), chunk)]  # fmt: skip
+    best_u, best_cost, best_crashed, best_reason, start_cost, start_crashed = (
+        np.concatenate(a) for a in zip(*parts))  # fmt: skip
+    lookup = dict(ranges)
     out = rows.copy()
     for i, p in enumerate(PARAMETERS):
         lo, hi = lookup[p]

@@ -371,19 +371,21 @@ def _finite(value):
 def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
           seed: int, spec: str, env: env_mod.Envelope,
           sensor_gains: dict | None = None, gains: str | None = None,
-          px4_params: str | None = None) -> dict:  # fmt: skip
+          px4_params: str | None = None, inputs: dict | None = None) -> dict:  # fmt: skip
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
     gains {field: value} the members flew (recorded, and flown by the worst-case files);
     ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's);
-    ``px4_params``: the PX4 parameter file certified (the worst-case files fly it)."""
+    ``px4_params``: the PX4 parameter file certified (the worst-case files fly it); ``inputs``:
+    {file: SHA-256} of every file the certification read (what the certificate is about)."""
     from pathlib import Path
 
     from hexajax import io, plotting
 
     out = Path(out)
     summary = cert.summary() | {"controller": spec, "envelope": env.as_table(), "seed": seed,
-                                "sensor_gains": dict(sensor_gains or {})}  # fmt: skip
+                                "sensor_gains": dict(sensor_gains or {}),
+                                "inputs": dict(inputs or {})}  # fmt: skip
     table = cert.table
     io.write_table(table, out / "members.csv")
     by_class = crashes_by_class(table)
@@ -394,12 +396,16 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
                                                  ascending=False).head(WORST_CASES)  # fmt: skip
     cases = []
     (out / "worst_cases").mkdir(exist_ok=True)
-    for rank, (_, row) in enumerate(worst.iterrows(), 1):
-        name = f"worst_cases/{rank}_member{int(row['member'])}.toml"
-        io.write_text(case_toml(row, flight, vehicle_table, seed, spec,
+
+    def write_case(name, row, stream=CERTIFY_STREAM):
+        """One writer for every worst case: each flies what was certified, nothing dropped."""
+        io.write_text(case_toml(row, flight, vehicle_table, seed, spec, stream,
                                 sensor_gains=sensor_gains, gains=gains,
                                 px4_params=px4_params), out / name)  # fmt: skip
         cases.append((name, row))
+
+    for rank, (_, row) in enumerate(worst.iterrows(), 1):
+        write_case(f"worst_cases/{rank}_member{int(row['member'])}.toml", row)
     adversarial_lines = []
     if cert.adversarial is not None:
         from tuning.adversary import ADVERSARY_STREAM, PARAMETERS
@@ -408,11 +414,8 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
         a_ok = a[a["feasible"]].sort_values(["crashed", "cost"], ascending=False)
         io.write_table(a, out / "adversarial.csv")
         for rank, (_, row) in enumerate(a_ok.head(WORST_CASES).iterrows(), 1):
-            name = f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml"
-            io.write_text(case_toml(row, flight, vehicle_table, seed, spec, ADVERSARY_STREAM,
-                                    sensor_gains, gains),
-                          out / name)  # fmt: skip
-            cases.append((name, row))
+            write_case(f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml", row,
+                       ADVERSARY_STREAM)  # fmt: skip
         s_adv = cert.summary()["adversarial"]
         adversarial_lines = [
             "## Adversarial search", "",

@@ -54,6 +54,7 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
+from hexajax.userfiles import check_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
@@ -101,8 +102,8 @@ _FULL = _PAPER | {
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
-TOP_KEYS = {"preset", "method", "seed", "sensors", "controller", "free", "start", "flight",
-            *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope", "px4",
+TOP_KEYS = {"inputs", "preset", "method", "seed", "sensors", "controller", "free", "start",
+            "flight", *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope", "px4",
             "objective", "certify_members", "adversarial"}  # fmt: skip
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
@@ -235,7 +236,7 @@ PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D an
 FREE = {"pid": PID_FREE, "px4": PX4_FREE}  # default free gains of a kind (else DEFAULT_FREE)
 
 
-def _start(cfg, kind, vehicle, train_sensors, free, base) -> tuple[object, dict, dict]:
+def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, dict, dict]:
     """Starting gains: the paper's (for the command-form TDC with B̂⁻¹ scaled into the stable
     range of the training sensors, STABLE_START), sensor gains of the first non-ideal training
     preset, and a free gain whose default lies outside its tuning range moved inside it
@@ -258,7 +259,7 @@ def _start(cfg, kind, vehicle, train_sensors, free, base) -> tuple[object, dict,
         if name in given:
             raise ConfigError(f"start: {given[name]!r} and {key!r} name the same gain {name}")
         given[name] = key
-    space = params.GainSpace.for_controller(base, vehicle, list(known))
+    space = params.GainSpace.for_controller(base, vehicle, list(known), dt)
     declared = tunable.declared(gains)
     sensors = {}
     for name in known:
@@ -396,6 +397,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         from hexajax.px4 import table
 
         base = dataclasses.replace(table.read(read_table(merged, "px4")), features=features)
+    merged["inputs"] = check_inputs(merged)  # the run's identity covers the files it reads
     allowed = ", ".join(params.catalogue(base))
     free = merged.get("free", list(FREE.get(base_kind, DEFAULT_FREE)))
     if not isinstance(free, list) or not free:
@@ -416,6 +418,7 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     sensors = read_choice(merged, "sensors", "", "ideal", PRESET_NAMES)
     spec = _envelope(cfg or {}, merged, sensors, flight, vehicle.n_rotors)
     if spec is not None:
+        envelopes.check_controllable(spec.envelope, vehicle)  # the tune certifies over it
         merged["envelope"] = spec.as_table()  # resolved: config.json resumes the same members
     if spec is None:
         splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
@@ -440,9 +443,11 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
             and "learning_rate" not in user_optimizer):  # fmt: skip
         merged["optimizer"] = {**read_table(merged, "optimizer"),
                                "learning_rate": SENSOR_LEARNING_RATE}  # fmt: skip
-    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free, base)
+    _say_clamped(base, free, flight.dt)
+    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free, base,
+                                        flight.dt)  # fmt: skip
     _check_start_inside_bounds(dataclasses.replace(base, gains=start), sensor_start, free, vehicle,
-                               given)  # fmt: skip
+                               given, flight.dt)  # fmt: skip
     cfg = TuneConfig(
         preset=name,
         method=method_name,
@@ -511,18 +516,24 @@ CARRY_BYTES = 1024  # per member and checkpointed block boundary
 EVAL_BYTES = 16 * 1024  # per member of a forward evaluation (population × members at once)
 
 
+def gradient_bytes(steps: int, remat: bool = True) -> int:
+    """Memory [bytes] the reverse pass of one member's flight of ``steps`` steps stores (with
+    ``remat``: the carry at each block boundary and one block's residuals)."""
+    from hexajax.rollout import NOISE_BLOCK
+
+    blocks = -(-steps // NOISE_BLOCK)
+    return blocks * CARRY_BYTES + NOISE_BLOCK * RESIDUAL_BYTES if remat else steps * RESIDUAL_BYTES
+
+
 def check_memory(cfg: TuneConfig, variants: int = 1) -> None:
     """Refuse a job whose training step would not fit in memory (``variants``: a batch job)."""
     from hexajax import memory
-    from hexajax.rollout import NOISE_BLOCK
     from tuning.cmaes import CMAES
 
     steps = round(cfg.flight.duration / cfg.flight.dt)
     n = cfg.splits["train"].size
     if cfg.method == "adam":
-        blocks = -(-steps // NOISE_BLOCK)
-        per_member = (blocks * CARRY_BYTES + NOISE_BLOCK * RESIDUAL_BYTES
-                      if cfg.optimizer.remat else steps * RESIDUAL_BYTES)  # fmt: skip
+        per_member = gradient_bytes(steps, cfg.optimizer.remat)
         what = f"gradients of {n:,} members × {steps:,} steps"
     else:
         size = params.GainSpace.for_controller(cfg.controller, cfg.vehicle, cfg.free).size
@@ -534,8 +545,24 @@ def check_memory(cfg: TuneConfig, variants: int = 1) -> None:
     memory.require(variants * n * per_member, what, "train")
 
 
-def _check_start_inside_bounds(controller, sensor_start: dict, free, vehicle, given: dict):
-    space = params.GainSpace.for_controller(controller, vehicle, free)
+def _say_clamped(controller, free, dt) -> None:
+    """One warning per free filter cutoff whose tuning range the flight's dt cuts."""
+    import warnings
+
+    try:
+        cut = params.clamped(controller, dt)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    for name in free:
+        if name in cut:
+            rng, edge = cut[name]
+            warnings.warn(f"free: {name} is tuned in [{rng.lo:g}, {edge:g}] {rng.unit}, not "
+                          f"[{rng.lo:g}, {rng.hi:g}]: the dt = {dt:g} s loop runs no higher "
+                          "cutoff", stacklevel=2)  # fmt: skip
+
+
+def _check_start_inside_bounds(controller, sensor_start: dict, free, vehicle, given: dict, dt):
+    space = params.GainSpace.for_controller(controller, vehicle, free, dt)
     for n in free:
         lo, hi = space.bounds(n)
         value = (sensor_start[n] if params.is_sensor(n)

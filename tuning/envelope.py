@@ -162,6 +162,22 @@ def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
     return EnvelopeSpec(env, tuple(members.items()), **flags)
 
 
+def check_controllable(env: Envelope, vehicle: VehicleParams, path: str = "envelope.") -> None:
+    """Refuse, before anything flies, an envelope none of whose fault sets leaves hover
+    controllable at any of its masses (ACAI with yaw given up > 0 at the lightest): a
+    certificate is over controllable members only, and such an envelope has none."""
+    from hexajax.analysis import fault_set_acai
+    from hexajax.errors import ConfigError
+
+    light = dataclasses.replace(vehicle, mass=vehicle.mass * env.mass_scale[0])
+    if not any(fault_set_acai(f, light)[1] for f in env.faults):
+        shown = ", ".join(env.faults[:3]) + (", …" if len(env.faults) > 3 else "")
+        raise ConfigError(f"{path}faults: no fault set ({shown}) leaves hover controllable (ACAI "
+                          f"with yaw given up <= 0 even at mass x{env.mass_scale[0]:g}): no "
+                          "member could be certified; declare a controllable fault "
+                          "set")  # fmt: skip
+
+
 def halton(n: int, dims: int, shift: np.ndarray) -> np.ndarray:
     """(n, dims) points of the Halton sequence in [0, 1)^dims, skipping the first point (0) and
     rotated by ``shift`` modulo 1 (Cranley–Patterson: a random shift keeps the low discrepancy

@@ -32,8 +32,41 @@ DEFAULT_FREE = ("omega_n", "zeta", "b_hat_inv")
 SENSORS, OUTER = "sensors", "outer"
 
 
-def catalogue(controller) -> dict[str, tunable.Range]:
-    """{canonical name: Range} of every gain ``controller`` and the sensor model declare."""
+# Low-pass cutoffs [Hz]: above NYQUIST_FRACTION / dt the loop cannot run them (they are clipped
+# there, and refused in a config), so their tuning range stops at that edge.
+CUTOFFS = ("sensors.gyro_cutoff_hz", "px4.imu_gyro_cutoff", "px4.imu_dgyro_cutoff")
+
+
+def catalogue(controller, dt: float | None = None) -> dict[str, tunable.Range]:
+    """{canonical name: Range} of every gain ``controller`` and the sensor model declare; with
+    the flight's ``dt``, the filter cutoffs' ranges end at the edge that control rate allows
+    (``clamped`` says which)."""
+    out = _declared(controller)
+    for name, (rng, edge) in clamped(controller, dt).items():
+        out[name] = dataclasses.replace(rng, hi=edge)
+    return out
+
+
+def clamped(controller, dt: float | None) -> dict[str, tuple[tunable.Range, float]]:
+    """{cutoff name: (declared Range, the edge its tuning range is cut to)} at step ``dt``: the
+    cutoffs whose declared upper bound the control rate cannot run."""
+    if dt is None:
+        return {}
+    from hexajax.sensors import NYQUIST_FRACTION
+
+    edge = float(f"{NYQUIST_FRACTION / dt:.6g}")
+    out = {}
+    for name, rng in _declared(controller).items():
+        if name in CUTOFFS and rng.hi > edge:
+            if edge <= rng.lo:
+                raise ValueError(f"free: {name} cannot be tuned at dt = {dt:g} s: its range "
+                                 f"starts at {rng.lo:g} {rng.unit}, above the {edge:g} Hz "
+                                 "the loop can run")  # fmt: skip
+            out[name] = (rng, edge)
+    return out
+
+
+def _declared(controller) -> dict[str, tunable.Range]:
     out = {}
     overrides = getattr(controller, "range_overrides", {})  # a form's own ranges
     for path, rng in tunable.declared(controller.gains).items():
@@ -82,11 +115,14 @@ class GainSpace:
     inertia: tuple[float, float]  # the model's roll/pitch inertia (absolute bounds)
 
     @classmethod
-    def for_controller(cls, controller, vehicle: VehicleParams, names=DEFAULT_FREE) -> GainSpace:
+    def for_controller(cls, controller, vehicle: VehicleParams, names=DEFAULT_FREE,
+                       dt: float | None = None) -> GainSpace:  # fmt: skip
+        """The space of ``names``; the flight's ``dt`` cuts the filter cutoffs' ranges to what
+        its control rate runs (``catalogue``)."""
         names = tuple(canonical(controller, n) for n in names)
         if not names or len(set(names)) != len(names):
             raise ValueError(f"free: empty or repeated gain names {list(names)}")
-        known = catalogue(controller)
+        known = catalogue(controller, dt)
         lo, hi, rel = [], [], []
         for n in names:
             r = known[n]

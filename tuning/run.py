@@ -54,7 +54,7 @@ class Problem:
 def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
     """The splits' ensembles and objectives of ``cfg`` on its vehicle (``vehicle`` overrides)."""
     vehicle = vehicle or cfg.vehicle
-    space = GainSpace.for_controller(cfg.controller, vehicle, cfg.free)
+    space = GainSpace.for_controller(cfg.controller, vehicle, cfg.free, cfg.flight.dt)
     ensembles = {s: sharded(build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s),
                             f"the {s} split") for s in SPLITS}  # fmt: skip
     opt = cfg.optimizer
@@ -286,8 +286,8 @@ def run_job(out, resume: bool, force: bool, start, finish) -> dict:
     Interrupted before its first checkpoint, the job leaves nothing behind (``out`` is removed
     if this call created it); after it, ``TuneInterrupted`` says where to resume."""
     out = Path(out)
-    created = prepare_output(out, resume, force)
-    with rundir.lock(out):
+    with rundir.claim(out):  # before --force deletes anything: a run in use is never replaced
+        created = prepare_output(out, resume, force)
         try:
             state, meta = start()
         except KeyboardInterrupt:

@@ -29,6 +29,7 @@ from hexajax.config import VEHICLE_KEYS, VEHICLE_SCALARS, read_vehicle
 from hexajax.errors import ConfigError
 from hexajax.schema import show
 from hexajax.userfiles import load_json, load_toml, read_text
+from hexajax.validity import THRUST_TO_WEIGHT
 from hexajax.vehicle import VehicleParams
 
 WHAT = "--batch"
@@ -162,15 +163,16 @@ def _vehicle(row: dict, base: dict, where: str) -> VehicleParams:
         default = np.asarray(read_vehicle({"vehicle": dict(base)}).inertia, dtype=float)
         table["inertia"] = [row.get(c, float(default[i])) for i, c in enumerate(INERTIA_COLUMNS)]
     try:
-        vehicle = read_vehicle({"vehicle": table})
+        vehicle = read_vehicle({"vehicle": table}, derived="thrust_to_weight" not in row)
         if "thrust_to_weight" in row:
             if "rotor_speed_max" in row:
                 raise ConfigError("vehicle.thrust_to_weight: give it or rotor_speed_max, not both")
             ratio = row["thrust_to_weight"]
+            lo, hi = THRUST_TO_WEIGHT
             if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not (
-                    1.05 <= ratio <= 20.0):  # fmt: skip
-                raise ConfigError(f"vehicle.thrust_to_weight: must be a number from 1.05 to 20, "
-                                  f"got {show(ratio)}")  # fmt: skip
+                    lo <= ratio <= hi):  # fmt: skip
+                raise ConfigError(f"vehicle.thrust_to_weight: must be a number from {lo:g} to "
+                                  f"{hi:g}, got {show(ratio)}")  # fmt: skip
             per_rotor = ratio * float(vehicle.mass) * float(vehicle.gravity) / vehicle.n_rotors
             b, k1 = float(vehicle.thrust_coeff), float(vehicle.thrust_coeff_linear)
             # Solve b Ω² + k₁ Ω = per_rotor for Ω (the thrust curve of docs/physics.md §2).

@@ -85,8 +85,8 @@ def control_step(
 ):
     """Returns (memory, rotor speed commands (n-tuple) [rad/s], saturated flag, finite flag,
     the command the attitude law followed). The finite flag is False when the controller's
-    wrench demand is not finite — the allocator would turn it into rotors at rest, so the loop
-    ends the flight instead (crash reason non_finite).
+    wrench demand or the rotor commands are not finite — the allocator or the motors would turn
+    them into some rotor speed, so the loop ends the flight instead (crash reason non_finite).
 
     ``controller`` follows ``hexajax.control.protocol.AttitudeController``; ``coeffs`` is
     ``prepare(controller, model, dt)``, computed once per rollout; ``horizontal`` the
@@ -138,6 +138,9 @@ def control_step(
     # u(t−L) of the next step is this demand, bounded so that it cannot wind up without limit.
     att_mem = controller.record(att_mem, jnp.clip(moments, -alloc.moment_limit, alloc.moment_limit))
     rotor_cmd = share(rotor_cmd)
+    # A non-finite rotor command (a singular mix, say) ends the flight as non_finite too: the
+    # motors would clip it to some speed and the flight would end as something it was not.
+    finite = finite & jnp.all(jnp.isfinite(jnp.stack(rotor_cmd)))
     if feats.fdi:
         detector = fdi.advance(coeffs.fdi, detector, rotor_cmd)
     memory = ControllerMemory(att_mem, outer_mem, position_mem, detector, allocation)

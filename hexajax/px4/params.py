@@ -43,27 +43,80 @@ def _number(text: str, name: str, where: str) -> float:
     return value
 
 
+AUTOPILOT = 1  # MAV_COMP_ID_AUTOPILOT1: the component whose parameters PX4's controllers read
+TYPES = {INT32: "INT32", FLOAT: "REAL32"}  # the MAV_PARAM_TYPEs PX4's parameters have
+INTEGER_PARAMS = ("CA_ROTOR_COUNT", "MC_AIRMODE", "CA_AIRFRAME")  # the INT32 ones read here
+
+
+def _row_fields(fields, where):
+    """(NAME, value text, type or None, component or None) of one line's fields; None for a
+    shell line of an airframe script."""
+    if fields[0] in ("then", "else") and len(fields) > 1:  # `then param set ...` on one line
+        fields = fields[1:]
+    if fields[0] == "param" and len(fields) >= 4 and fields[1] in ("set", "set-default"):
+        return fields[2], fields[3], None, None
+    if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
+        if not fields[4].isdigit() or int(fields[4]) not in TYPES:
+            raise ConfigError(f"{where}: type {fields[4]!r} of {fields[2]} is not a PX4 parameter "
+                              f"type (6: INT32, 9: REAL32)")  # fmt: skip
+        return fields[2], fields[3], int(fields[4]), (int(fields[0]), int(fields[1]))
+    if fields[0] in (".", "set", "if", "fi", "then", "else") or "=" in fields[0]:
+        return None  # shell lines of an airframe script
+    raise ConfigError(f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a QGroundControl "
+                      f".params row) or 'param set NAME VALUE', got {' '.join(fields)[:60]!r}")
+
+
 def parse(text: str, what: str, path) -> dict[str, float]:
-    """{NAME: value} of a .params file or airframe script (every parameter it sets)."""
-    out = {}
+    """{NAME: value} of a .params file or airframe script: every parameter it sets, by PX4's
+    upper-case name, each with one value (a parameter set twice to different values, in two
+    rows or both branches of a script's if/else, is refused naming both lines). A .params dump
+    gives the autopilot's parameters (component 1) of one vehicle; rows of other components
+    (a gimbal, a camera) are skipped."""
+    rows: dict[str, tuple[float, int]] = {}
+    vehicles, others = set(), set()
     for number, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         where = f"{what}: {path} line {number}"
-        fields = line.split()
-        if fields[0] == "param" and len(fields) >= 4 and fields[1] in ("set", "set-default"):
-            name, value = fields[2], fields[3]
-        elif len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
-            name, value = fields[2], fields[3]
-        elif fields[0] in (".", "set", "if", "fi", "then", "else") or "=" in fields[0]:
-            continue  # shell lines of an airframe script
-        else:
-            raise ConfigError(f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a "
-                              f"QGroundControl .params row) or 'param set NAME VALUE', got "
-                              f"{line[:60]!r}")  # fmt: skip
-        out[name] = _number(value, name, where)
-    return out
+        row = _row_fields(line.split(), where)
+        if row is None:
+            continue
+        name, text_value, kind, ids = row
+        if ids is not None:
+            vehicles.add(ids[0])
+            if ids[1] != AUTOPILOT:
+                others.add(ids[1])
+                continue
+        name = name.upper()
+        value = _number(text_value, name, where)
+        _check_type(name, value, kind, where)
+        if name in rows and rows[name][0] != value:
+            raise ConfigError(f"{where}: {name} = {value!r}, but line {rows[name][1]} sets it to "
+                              f"{rows[name][0]!r}; a parameter must have one value")  # fmt: skip
+        rows.setdefault(name, (value, number))
+    if len(vehicles) > 1:
+        raise ConfigError(f"{what}: {path} holds the parameters of several vehicles (ids "
+                          f"{', '.join(map(str, sorted(vehicles)))}); give one "
+                          "vehicle's")  # fmt: skip
+    if not rows:
+        extra = (f" (only components {', '.join(map(str, sorted(others)))}, not the autopilot's "
+                 f"{AUTOPILOT})" if others else "")  # fmt: skip
+        raise ConfigError(f"{what}: {path} sets no parameters{extra}")
+    return {name: value for name, (value, _) in rows.items()}
+
+
+def _check_type(name: str, value: float, kind, where: str) -> None:
+    """The type column of a row against the parameter's PX4 type, where hexajax reads it."""
+    integer = name in INTEGER_PARAMS
+    modelled = (integer or name in gain_names() or name == "THR_MDL_FAC"
+                or ROTOR_PARAM.fullmatch(name))  # fmt: skip
+    if kind is not None and modelled and kind != (INT32 if integer else FLOAT):
+        raise ConfigError(f"{where}: {name} has type {kind} ({TYPES[kind]}); PX4's {name} is "
+                          f"{'INT32 (6)' if integer else 'REAL32 (9)'}")  # fmt: skip
+    if integer and value != int(value):
+        raise ConfigError(f"{where}: {name} = {value!r} is not an integer (PX4's {name} is "
+                          "INT32)")  # fmt: skip
 
 
 def read(path, what: str = "--params") -> PX4:
@@ -87,12 +140,12 @@ def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
         value = _at_bound(value, declared[gain].valid)
         if not declared[gain].accepts(value):
             raise ConfigError(f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
-                              f"range), got {value:g}")  # fmt: skip
+                              f"range), got {value!r}")  # fmt: skip
         gains = dataclasses.replace(gains, **{gain: value})
         used[name] = value
     fac = values.get("THR_MDL_FAC", 0.0)
     if not 0.0 <= fac <= 1.0:
-        raise ConfigError(f"{what}: {path}: THR_MDL_FAC must be >= 0 and <= 1, got {fac:g}")
+        raise ConfigError(f"{what}: {path}: THR_MDL_FAC must be >= 0 and <= 1, got {fac!r}")
     if "THR_MDL_FAC" in values:
         used["THR_MDL_FAC"] = fac
     return PX4(gains, _airframe(values, used, what, path), thr_mdl_fac=fac), used
@@ -111,19 +164,24 @@ def _at_bound(value: float, bounds) -> float:
 # value hexajax models (a file that sets another value is refused, not silently flown).
 MODELLED_AS = {"MC_AIRMODE": 0.0, "CA_AIRFRAME": 0.0}
 ROTOR_AXIS = re.compile(r"CA_ROTOR(\d+)_(AX|AY|AZ)")
+ROTOR_CT = re.compile(r"CA_ROTOR(\d+)_CT")
 
 
 def _check_modelled(values: dict, what: str, path) -> None:
+    """Refuse what would make PX4 fly another allocator than the one hexajax models. Rotor slots
+    beyond CA_ROTOR_COUNT are ignored, as PX4 ignores them (a full dump carries all 12)."""
     for name, modelled in MODELLED_AS.items():
         if name in values and values[name] != modelled:
             raise ConfigError(f"{what}: {path}: {name} = {values[name]:g}; hexajax models "
                               f"{name} = {modelled:g} only (docs/px4.md)")  # fmt: skip
+    used = int(values.get("CA_ROTOR_COUNT", 12))  # without it: the vehicle's, up to 12
     for name, value in values.items():
         axis = ROTOR_AXIS.fullmatch(name)
-        if axis and value != (-1.0 if axis.group(2) == "AZ" else 0.0):
+        if axis and int(axis.group(1)) < used and value != (-1.0 if axis.group(2) == "AZ" else 0.0):
             raise ConfigError(f"{what}: {path}: {name} = {value:g}: tilted rotors are not "
                               "modelled (thrust axis (0, 0, -1) only)")  # fmt: skip
-    cts = {v for n, v in values.items() if re.fullmatch(r"CA_ROTOR\d+_CT", n)}
+    cts = {v for n, v in values.items()
+           if (m := ROTOR_CT.fullmatch(n)) and int(m.group(1)) < used}  # fmt: skip
     if len(cts) > 1:
         raise ConfigError(f"{what}: {path}: the CA_ROTOR{{i}}_CT differ ({sorted(cts)}); hexajax "
                           "models equal thrust coefficients")  # fmt: skip
@@ -138,7 +196,7 @@ def _airframe(values, used, what, path) -> Airframe | None:
     count = values["CA_ROTOR_COUNT"]
     if count != int(count) or not 4 <= count <= 12:
         raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT must be an integer from 4 to 12 "
-                          f"(a multirotor hexajax flies), got {count:g}")  # fmt: skip
+                          f"(a multirotor hexajax flies), got {count!r}")  # fmt: skip
     count = int(count)
     used["CA_ROTOR_COUNT"] = count
     rotors = {axis: [] for axis in ("PX", "PY", "KM")}
@@ -148,9 +206,35 @@ def _airframe(values, used, what, path) -> Airframe | None:
             if name not in values:
                 raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT is {count} but {name} is not "
                                   "set (hexajax does not guess rotor geometry)")  # fmt: skip
+            lo, hi = ROTOR_RANGE[axis]
+            if not lo <= values[name] <= hi:
+                raise ConfigError(f"{what}: {path}: {name} must be from {lo:g} to {hi:g} (PX4's "
+                                  f"range), got {values[name]!r}")  # fmt: skip
             rotors[axis].append(values[name])
             used[name] = values[name]
-    return Airframe(tuple(rotors["PX"]), tuple(rotors["PY"]), tuple(rotors["KM"]))
+    frame = Airframe(tuple(rotors["PX"]), tuple(rotors["PY"]), tuple(rotors["KM"]))
+    check_allocatable(frame, f"{what}: {path}")
+    return frame
+
+
+ROTOR_RANGE = {"PX": (-100.0, 100.0), "PY": (-100.0, 100.0), "KM": (-1.0, 1.0)}  # PX4's [m], [m]
+CONDITION_MAX = 1e6  # of the effectiveness: beyond it the mix amplifies round-off into the motors
+
+
+def check_allocatable(frame: Airframe, where: str) -> None:
+    """Refuse a rotor geometry whose effectiveness cannot produce roll, pitch, yaw and the
+    collective independently (every rotor at the centre, every KM 0, a line of rotors): PX4's
+    pseudo-inverse of it is singular and its mix not finite."""
+    e = np.asarray(frame.effectiveness(), dtype=float)
+    sv = np.linalg.svd(e, compute_uv=False)
+    if not np.all(np.isfinite(sv)) or sv[-1] <= sv[0] / CONDITION_MAX:
+        axes = ("roll", "pitch", "yaw", "collective")
+        weak = axes[int(np.argmin(np.linalg.norm(e, axis=1)))]
+        cond = "infinite" if not sv[-1] > 0 else f"{sv[0] / sv[-1]:.3g}"
+        raise ConfigError(f"{where}: the CA_ROTOR* geometry cannot produce roll, pitch, yaw and "
+                          f"the collective independently (condition number {cond}, at most "
+                          f"{CONDITION_MAX:g}; weakest: {weak}); check "
+                          "CA_ROTOR{i}_PX/PY/KM")  # fmt: skip
 
 
 def _row(name, value, kind=FLOAT) -> str:
@@ -187,10 +271,10 @@ def write_text(controller: PX4, airframe: Airframe, source: str = "") -> str:
 
 
 def written_by_hexajax(path) -> bool:
+    """The file starts with hexajax's header (a FIFO or device is never opened)."""
     try:
-        with open(path, encoding="utf-8", errors="replace") as f:
-            return f.readline().startswith(HEADER)
-    except OSError:
+        return read_text(path, "--out").startswith(HEADER)
+    except ConfigError:
         return False
 
 

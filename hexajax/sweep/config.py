@@ -50,13 +50,14 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import read_presets
+from hexajax.userfiles import check_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 
 AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale",
         "sensors")  # fmt: skip
-TOP_KEYS = {"preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg", "sample",
-            "chunk_size", "controllers", "axes", "manoeuvre", "vehicle"}  # fmt: skip
+TOP_KEYS = {"inputs", "preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg",
+            "sample", "chunk_size", "controllers", "axes", "manoeuvre", "vehicle"}  # fmt: skip
 MANOEUVRES = ("hold", "steps")
 MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
 MAX_PRODUCT = 10**15  # the product a sample may be drawn from
@@ -229,6 +230,9 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
                           f"success is judged on at least {POST_FAULT_MIN_S:g} s after it, so "
                           f"it must be <= duration - {POST_FAULT_MIN_S:g} = "
                           f"{duration - POST_FAULT_MIN_S:g} s")  # fmt: skip
+    controllers = _controllers(merged, base_dir or Path.cwd())
+    # The run's identity covers the gains files it flies (a resume refuses an edited one).
+    merged["inputs"] = check_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
     cfg = SweepConfig(
         preset=name,
         seed=read_integer(merged, "seed", "", 0, 0),
@@ -239,7 +243,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
         success_rms_deg=read_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
         sample=read_integer(merged, "sample", "", 0, 0, MAX_FLIGHTS),
         chunk_size=read_integer(merged, "chunk_size", "", 0, 0, MAX_CHUNK),
-        controllers=_controllers(merged, base_dir or Path.cwd()),
+        controllers=controllers,
         faults=faults,
         onsets=onsets,
         turbulence=_turbulence(axes),
@@ -255,8 +259,8 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
     )
     from hexajax import gains_file
 
-    flown = [gains_file.read(c.gains_file, gains_file.paper_controller(c.kind), "controllers")
-             for c in cfg.controllers if c.gains_file]  # fmt: skip
+    flown = [gains_file.read(c.gains_file, gains_file.paper_controller(c.kind), "controllers",
+                             dt=dt) for c in cfg.controllers if c.gains_file]  # fmt: skip
     check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors},
                  controllers=flown)  # fmt: skip
     _check_size(cfg)

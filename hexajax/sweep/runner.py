@@ -235,9 +235,9 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     size = chunk_size(cfg.chunk_size, len(plan), devices)
     chunks = plan_chunks(plan, size)
     lead = jax.process_index() == 0  # with several processes only process 0 writes
-    if lead:
-        _prepare(out, cfg, resume, force, size, len(chunks))
-    with rundir.lock(out) if lead else contextlib.nullcontext():
+    with rundir.claim(out) if lead else contextlib.nullcontext():
+        if lead:  # under the claim: a sweep in use is never replaced
+            _prepare(out, cfg, resume, force, size, len(chunks))
         return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
                            lead)  # fmt: skip
 
