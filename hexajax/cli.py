@@ -6,18 +6,24 @@ Bad input gets one line on stderr naming the field and the allowed values, exit 
 
 from __future__ import annotations
 
+import os
+import sys
+
+from hexajax import interrupt
+
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "hexajax":
+    interrupt.record_early()  # a Ctrl-C while the rest loads is a request, never a traceback
+
 import argparse
 import dataclasses
 import datetime as _dt
 import functools
-import os
-import sys
 import time
 import warnings
 from pathlib import Path
 
 # Only light modules here: the console script installs its signal handlers before jax loads.
-from hexajax import compile_cache, interrupt, notices, rundir
+from hexajax import compile_cache, notices, rundir
 from hexajax.errors import ConfigError
 from hexajax.userfiles import load_config as load
 
@@ -67,6 +73,7 @@ def _simulate(args) -> int:
             raise ConfigError(
                 "--format: parquet needs pyarrow (pip install 'hexajax[parquet]')"
             ) from None
+    rundir.check_out(out, force=args.force, inputs=_inputs(args))  # before any warning
     margins = thrust_margins(cfg.vehicle, cfg.scenario.faults, cfg.scenario.duration)
     if warning := thrust_warning(margins):
         print(f"hexajax simulate: {warning}", file=sys.stderr)
@@ -149,16 +156,19 @@ def _reproduce(args) -> int:
 
     vehicle = _config_vehicle(args)
     # simulate's rules on the paper flight of this vehicle: whole steps, motor lag, gyro cutoff
-    build({"vehicle": vehicle_table(vehicle)}, duration=args.duration, sensors=args.sensors)
+    cfg = build({"vehicle": vehicle_table(vehicle)}, duration=args.duration,
+                sensors=args.sensors)  # fmt: skip
     out = _out(args, "reproduce")
     rundir.check_out(out, force=args.force, inputs=_inputs(args))
-    tdc = None
-    if args.gains:
-        tdc = gains_file.read(args.gains, TDC.paper(vehicle), "--gains", vehicle=vehicle)
+    tdc, sensor_gains = None, {}
+    if args.gains:  # its tuned sensor gains fly too, as in simulate and certify
+        dt = cfg.scenario.dt
+        tdc = gains_file.read(args.gains, TDC.paper(vehicle), "--gains", vehicle=vehicle, dt=dt)
+        sensor_gains = gains_file.sensor_gains(args.gains, dt=dt)
     _announce(args, f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)")
     rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
-                     vehicle=vehicle, inputs=_inputs(args),
-                     sensors=args.sensors or "ideal")  # fmt: skip
+                     vehicle=vehicle, inputs=_inputs(args), sensors=args.sensors or "ideal",
+                     sensor_gains=sensor_gains)  # fmt: skip
     for row in rows:
         print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
@@ -201,8 +211,9 @@ def _certify(args) -> int:
         spec = "px4"
     if spec is None and args.gains:
         data = load_json(args.gains, "--gains")
-        spec = data.get("spec", data.get("controller")) if isinstance(data, dict) else None
-        where = f"--gains: {args.gains}: spec"  # the file named it, not the user's option
+        key = "spec" if "spec" in data else "controller"
+        spec = data.get(key)
+        where = f"--gains: {args.gains}: {key}"  # the file named it, not the user's option
     spec = canonical(*check_spec(spec or "tdc", where))  # reports name one spelling
     controller = make(spec, vehicle=vehicle)
     if args.params:
@@ -229,8 +240,8 @@ def _certify(args) -> int:
     table = {}
     if args.envelope:
         doc = load(args.envelope, "--envelope")
-        check_keys(doc, {"envelope"}, "")
-        table = read_table(doc, "envelope")
+        check_keys(doc, {"envelope"}, f"--envelope: {args.envelope}")
+        table = read_table(doc, "envelope", f"--envelope: {args.envelope}: ")
     spec_env = envelope.read(table, flight.duration, vehicle.n_rotors, flight.fault_spacing)
     env = spec_env.envelope
     envelope.check_controllable(env, vehicle)
@@ -239,8 +250,8 @@ def _certify(args) -> int:
     flown = {n: with_values(Sensors.preset(n), sensor_gains) for n in env.sensors}  # as tuned
     where = "the tuned gyro_cutoff_hz" if "gyro_cutoff_hz" in sensor_gains else "its gyro_cutoff_hz"
     check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} ({where})": s
-                                      for n, s in flown.items()}, controllers=[controller],
-                 source=f"--params: {args.params}: " if args.params else "px4: ")  # fmt: skip
+                                      for n, s in flown.items()}, "--", controllers=[controller],
+                 source=f"--params: {args.params}: " if args.params else "px4.")  # fmt: skip
     thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
                                     rms_deg=args.rms_deg)  # fmt: skip
     for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),
@@ -572,9 +583,14 @@ def _export(args) -> int:
 def _config_vehicle(args):
     """The [vehicle] of ``--config`` (a file that may hold only that table), else the default."""
     from hexajax.config import vehicle_only
+    from hexajax.schema import check_keys
     from hexajax.vehicle import VehicleParams
 
-    return vehicle_only(load(args.config)) if args.config else VehicleParams.default()
+    if not args.config:
+        return VehicleParams.default()
+    doc = load(args.config)
+    check_keys(doc, {"vehicle"}, f"--config: {args.config}")  # this command reads nothing else
+    return vehicle_only(doc)
 
 
 def _cache_option(p) -> None:

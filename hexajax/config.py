@@ -418,7 +418,7 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     px4_file = read_table(cfg, "px4").get("params")
     check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors},
                  controllers=[controller],
-                 source=f"px4.params: {px4_file}: " if px4_file else "px4: ")  # fmt: skip
+                 source=f"px4.params: {px4_file}: " if px4_file else "px4.")  # fmt: skip
     seed = read_integer(cfg, "seed", "", 0, 0)
     realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
                    if "realisation" in cfg else None)  # fmt: skip

@@ -83,7 +83,7 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
                               f"and {key!r})")  # fmt: skip
         given[name] = key
         width = int(np.size(tunable.get(base.gains, name)))
-        value = _values(entry, name, known[name], width, what)
+        value = _values(entry, name, known[name], width, f"{what}: {path}")
         gains = tunable.replace(gains, name, value if width > 1 else float(value[0]))
     # Only a file that is accepted warns: a refused one is one line, the error.
     if vehicle is not None and isinstance(data.get("vehicle"), dict):
@@ -99,10 +99,14 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
         from hexajax.px4.params import with_airframe_table
 
         base = with_airframe_table(base, data["px4"], what, path)
-    if vehicle is not None:
-        from hexajax.validity import check_geometry
+    if vehicle is not None:  # a px4 file's geometry, and its filter cutoffs at the flight's dt
+        from hexajax.validity import check_flight, check_geometry
 
-        check_geometry(base, vehicle, f"{what}: {path}: px4: ")
+        where = f"{what}: {path}: px4."
+        if dt is None:
+            check_geometry(base, vehicle, where)
+        else:
+            check_flight(vehicle, dt, controllers=[base], source=where)
     return base
 
 

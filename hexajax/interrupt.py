@@ -82,6 +82,15 @@ def _exit_now(signum: int, why: str) -> None:
     os._exit(128 + signum)
 
 
+def record_early(signals=(signal.SIGINT, signal.SIGTERM)) -> None:
+    """Record the signals from now on, for a program that enters ``handle_signals`` once it has
+    loaded: what arrives in between is kept for its first ``check()`` (the program's whole life
+    counts as one block, so it is not cleared)."""
+    for s in signals:
+        signal.signal(s, _record)
+    _depth[0] += 1
+
+
 @contextlib.contextmanager
 def handle_signals(signals=(signal.SIGINT, signal.SIGTERM)):
     """Within the block, the given signals are recorded instead of raising. Nested blocks keep

@@ -22,7 +22,7 @@ from hexajax.faults import ABRUPT, INCIPIENT_RATE, fault_gain
 from hexajax.rollout import member, simulate_ensemble, stack
 from hexajax.scenario import Scenario
 from hexajax.schema import POST_FAULT_MIN_S
-from hexajax.sensors import Sensors
+from hexajax.sensors import Sensors, with_values
 from hexajax.vehicle import VehicleParams
 
 RUNS = ("tdc_wind", "tdc_calm", "pid_calm", "pid_wind")
@@ -275,16 +275,18 @@ def write_report(out: Path, metrics: dict, rows: list[dict], duration: float, wa
 
 
 def reproduce(out: Path, duration: float = 50.0, force: bool = False, tdc=None,
-              gains_source=None, vehicle=None, inputs=(),
-              sensors: str = "ideal") -> list[dict]:  # fmt: skip
+              gains_source=None, vehicle=None, inputs=(), sensors: str = "ideal",
+              sensor_gains: dict | None = None) -> list[dict]:  # fmt: skip
     """Fly the four runs and write figures, metrics.json and REPORT.md to ``out``. ``tdc``
     replaces the paper's TDC (e.g. tuned gains read from ``gains_source``); ``vehicle`` the
-    default vehicle (recorded in metrics.json); ``sensors`` the sensor preset flown."""
+    default vehicle (recorded in metrics.json); ``sensors`` the sensor preset flown, with the
+    tuned ``sensor_gains`` {field: value} of a gains file (ideal sensing reads the truth)."""
     import time
 
     with rundir.staged(out, force=force, command="reproduce", inputs=inputs) as tmp:
         start = time.perf_counter()
-        model = None if sensors == "ideal" else Sensors.preset(sensors)
+        model = None if sensors == "ideal" else with_values(Sensors.preset(sensors),
+                                                            sensor_gains or {})  # fmt: skip
         trajectories = fly(duration, tdc, vehicle=vehicle, sensors=model)
         jax.block_until_ready(trajectories)
         wall = time.perf_counter() - start

@@ -29,10 +29,11 @@ import tempfile
 from pathlib import Path
 
 from hexajax import interrupt
-from hexajax.errors import OutputError, OutputExistsError
+from hexajax.errors import ConfigError, OutputError, OutputExistsError
 
 MARKER = ".hexajax"  # JSON file in every directory hexajax writes: what --force may replace
 LOCK_SUFFIX = ".hexajax.lock"  # .NAME.hexajax.lock beside --out: its claim
+LOCK_TEXT = b"hexajax lock (an flock on this file claims the output beside it)\n"
 STAGING_SUFFIX = ".part"
 NAME_MAX = 255  # bytes per path component (ext4, xfs, btrfs, tmpfs)
 PATH_MAX = 4000
@@ -160,11 +161,13 @@ def remove_stale_staging(out: Path) -> list[Path]:
     """Remove the hidden staging siblings of ``out`` whose writer on this host is gone (a run
     killed by SIGKILL or a power cut); returns what was removed."""
     removed = []
+    from hexajax.userfiles import load_json
+
     for path in Path(out).parent.glob(f".{Path(out).name}.*{STAGING_SUFFIX}"):
-        try:
-            info = json.loads((path / MARKER).read_text())
+        try:  # load_json never blocks on a FIFO named like our marker
+            info = load_json(path / MARKER, "staging")
             stale = info["host"] == socket.gethostname() and not _process_alive(int(info["pid"]))
-        except (OSError, ValueError, KeyError, TypeError):
+        except (ConfigError, ValueError, KeyError, TypeError):
             continue  # not ours, or not readable: leave it
         if stale and path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
@@ -222,8 +225,8 @@ _held: set[Path] = set()  # the claims this process holds
 def lock_path(out) -> Path:
     """The lock file of the output ``out``: a hidden sibling, so that it exists before ``out``
     does and survives ``out`` being replaced."""
-    out = Path(out)
-    return out.absolute().parent / f".{out.name}{LOCK_SUFFIX}"
+    out = Path(out).resolve()  # one lock per directory, however it is named (a symlink too)
+    return out.parent / f".{out.name}{LOCK_SUFFIX}"
 
 
 def _in_use(out) -> OutputError:
@@ -284,6 +287,13 @@ def claim(out):
         if same:
             break
         os.close(fd)
+    content = os.pread(fd, len(LOCK_TEXT) + 1, 0)
+    if content and not content.startswith(LOCK_TEXT):  # a file of the user's by that name
+        os.close(fd)
+        raise OutputError(f"--out: {path} exists and was not written by hexajax (hexajax keeps "
+                          "the lock of --out under that name): move it")  # fmt: skip
+    if not content:
+        os.pwrite(fd, LOCK_TEXT, 0)
     _held.add(path)
 
     def release():

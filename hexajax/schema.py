@@ -48,6 +48,16 @@ def show(value, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def beyond(value: float, bound: float) -> str:
+    """``value`` with just the digits that show it on its side of ``bound`` (45.0000005 against
+    45, not 45)."""
+    for digits in range(4, 18):
+        text = f"{value:.{digits}g}"
+        if float(text) != bound and (float(text) < bound) == (value < bound):
+            return text
+    return repr(value)
+
+
 def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf, lo_open=False):
     value = table.get(key, default)
     name = f"{path}{key}"

@@ -25,12 +25,34 @@ THRUST_TO_WEIGHT = (1.05, 20.0)
 def check_vehicle(vehicle, path: str = "vehicle.") -> None:
     """Refuse a vehicle whose derived quantities no multirotor has, however the table set them
     (thrust_coeff, thrust_coeff_linear, rotor_speed_max, mass, gravity, the rotor count)."""
+    from hexajax.schema import beyond
+
     lo, hi = THRUST_TO_WEIGHT
     ratio = float(vehicle.thrust_to_weight())
     if not lo <= ratio <= hi:
         raise ConfigError(f"{path}thrust_to_weight: the vehicle's n b Ω_max² / (m g) is "
-                          f"{ratio:.4g}; must be from {lo:g} to {hi:g} (check thrust_coeff, "
-                          "thrust_coeff_linear, rotor_speed_max, mass and gravity)")  # fmt: skip
+                          f"{beyond(ratio, lo if ratio < lo else hi)}; must be from {lo:g} to "
+                          f"{hi:g} (check thrust_coeff, thrust_coeff_linear, rotor_speed_max, "
+                          "mass and gravity)")  # fmt: skip
+    check_rotor_layout(vehicle, path)
+
+
+CONDITION_MAX = 1e6  # of an effectiveness: beyond it the mix amplifies round-off into the motors
+
+
+def check_rotor_layout(vehicle, path: str = "vehicle.") -> None:
+    """Refuse rotors that cannot produce roll, pitch and the collective independently (every arm
+    at one angle, all in a line): no allocator can fly them. (Yaw authority may be missing: the
+    paper's fault-tolerant mode gives yaw up.)"""
+    import numpy as np
+
+    pos = np.asarray(vehicle.rotor_positions(), dtype=float)
+    e = np.stack([pos[:, 1], pos[:, 0], np.ones(len(pos))])  # roll, pitch, collective
+    sv = np.linalg.svd(e, compute_uv=False)
+    if not sv[-1] > sv[0] / CONDITION_MAX:
+        raise ConfigError(f"{path}arm_angles_deg: the rotors cannot produce roll, pitch and the "
+                          "collective independently (all on one arm or one line); give arms "
+                          "around the centre")  # fmt: skip
 
 
 def check_resolved(vehicle, dt: float, path: str = "") -> None:
@@ -46,18 +68,20 @@ def check_resolved(vehicle, dt: float, path: str = "") -> None:
 
 def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz") -> None:
     """A gyro low-pass the control rate can run (0.45 × 1/dt), or one ConfigError."""
+    from hexajax.schema import beyond
     from hexajax.sensors import NYQUIST_FRACTION
 
-    if cutoff > NYQUIST_FRACTION / dt:
-        raise ConfigError(f"{path}: at most {NYQUIST_FRACTION / dt:g} Hz ({NYQUIST_FRACTION} × "
-                          f"the {1 / dt:g} Hz control rate of dt = {dt:g} s), got "
-                          f"{cutoff:g}")  # fmt: skip
+    edge = NYQUIST_FRACTION / dt
+    if cutoff > edge:
+        raise ConfigError(f"{path}: at most {edge:g} Hz ({NYQUIST_FRACTION} × the {1 / dt:g} Hz "
+                          f"control rate of dt = {dt:g} s), got "
+                          f"{beyond(cutoff, edge)}")  # fmt: skip
 
 
 GEOMETRY_TOLERANCE = 0.1  # of the largest hub radius: a rotor PX4 believes elsewhere by more
 
 
-def check_geometry(controller, vehicle, where: str = "px4: ") -> None:
+def check_geometry(controller, vehicle, where: str = "px4.") -> None:
     """Refuse a px4 controller whose allocator geometry (CA_ROTOR*) is not the vehicle's: the
     rotor count, each rotor's spin direction (the sign of KM) and position. PX4's normalisation
     removes the unit of the positions, so they are compared as fractions of each geometry's
@@ -93,7 +117,7 @@ def check_geometry(controller, vehicle, where: str = "px4: ") -> None:
 
 
 def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = "",
-                 controllers=(), source: str = "px4: ") -> None:  # fmt: skip
+                 controllers=(), source: str = "px4.") -> None:  # fmt: skip
     """Refuse a flight of ``vehicle`` at step ``dt`` that would not fly what it names.
     ``sensors``: {where (for the message): a Sensors, a preset name, or None (ideal)}; ``path``:
     the prefix of the config's ``dt`` (``flight.``); ``controllers``: those it flies; ``source``:
@@ -106,7 +130,7 @@ def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = ""
             continue
         check_geometry(c, vehicle, source)
         for name in ("imu_gyro_cutoff", "imu_dgyro_cutoff"):
-            check_cutoff(float(getattr(c.gains, name)), dt, f"px4.{name.upper()}")
+            check_cutoff(float(getattr(c.gains, name)), dt, f"{source}{name.upper()}")
     for where, s in (sensors or {}).items():
         s = Sensors.preset(s) if isinstance(s, str) else s
         if s is not None and float(s.truth) < 0.5:  # ideal sensing reads no gyro

@@ -7,6 +7,9 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip setuptools
 .venv/bin/python -m pip install -q -e ".[dev]"
 export JAX_PLATFORMS=cpu
+# Which CPU ran the suite (XLA's float64 code differs in its last bits between CPUs: tests compare
+# such results to round-off, tests/roundoff.py), and its cores.
+echo "test machine: $(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs), $(nproc) cores; flags: $(grep -m1 -o -w 'avx512f\|avx2' /proc/cpuinfo 2>/dev/null | sort -u | xargs)"
 # One worker per core, each test file on one worker (tests share compiled functions within a
 # file); HEXAJAX_TEST_WORKERS=0 runs in this process.
 exec .venv/bin/python -m pytest -q -n "${HEXAJAX_TEST_WORKERS:-auto}" --dist loadfile "$@"

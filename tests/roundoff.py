@@ -20,14 +20,17 @@ PROGRAM_RTOL = 1e-9
 
 
 def assert_same_to_roundoff(actual, desired, err_msg: str = "", rtol: float = PROGRAM_RTOL):
-    """``actual`` equals ``desired`` to ``rtol`` of the desired array's range (NaN where NaN;
-    booleans and integers exactly)."""
+    """``actual`` equals ``desired`` to ``rtol`` of the range of its finite entries (NaN and inf
+    where they are; booleans and integers exactly)."""
     a, d = np.asarray(actual), np.asarray(desired)
     if a.dtype.kind in "biu" and d.dtype.kind in "biu":
         np.testing.assert_array_equal(a, d, err_msg=err_msg)
         return
-    np.testing.assert_array_equal(np.isnan(a), np.isnan(d), err_msg=f"{err_msg}: NaN pattern")
-    finite = ~np.isnan(d)
+    # Non-finite entries (NaN: not flown; inf: never recovered) must be the same ones, exactly.
+    np.testing.assert_array_equal(np.where(np.isfinite(a), 0.0, a),
+                                  np.where(np.isfinite(d), 0.0, d),
+                                  err_msg=f"{err_msg}: non-finite entries")  # fmt: skip
+    finite = np.isfinite(d)
     scale = float(np.max(np.abs(d[finite]), initial=0.0))
     gap = float(np.max(np.abs(a[finite] - d[finite]), initial=0.0))
     assert gap <= rtol * max(scale, 1e-300), (

@@ -793,7 +793,7 @@ CASES = {
     # --- issue 29 #1: a gains file is checked in one place, for every command ----------------
     "quad-gains-simulate": Case(
         ("simulate", "--controller", "px4", "--gains", "g.json"),
-        "--gains: g.json: px4: CA_ROTOR_COUNT is 4, the vehicle has 6 rotors",
+        "--gains: g.json: px4.CA_ROTOR_COUNT is 4, the vehicle has 6 rotors",
         {"g.json": QUAD_GAINS},
     ),  # fmt: skip
     "quad-gains-certify": Case(
@@ -938,8 +938,77 @@ CASES = {
         {"g.json": json.dumps({"controller": "tdc", "spec": "tdc+bogus", "tuned": {}})},
     ),  # fmt: skip
     "export-out-empty": Case(
-        ("export", "--px4", "gains.json", "--out", ""), "--out: must name a .params file",
+        ("export", "--px4", "gains.json", "--out", ""), "--out: must name a .params file, got ''",
         {"gains.json": PX4_GAINS},
+    ),  # fmt: skip
+    # --- issue 29: a hostile pass's variants of the classes above -----------------------------
+    "px4-gains-rotor-count-nan-export": Case(
+        ("export", "--px4", "g.json"), "px4 must be a table of finite parameter numbers",
+        {"g.json": QUAD_GAINS.replace('"CA_ROTOR_COUNT": 4', '"CA_ROTOR_COUNT": NaN')},
+    ),  # fmt: skip
+    "px4-gains-rotor-count-inf-sweep": Case(
+        ("sweep", "--config", "s.toml"), "px4 must be a table of finite parameter numbers",
+        {"g.json": QUAD_GAINS.replace('"CA_ROTOR_COUNT": 4', '"CA_ROTOR_COUNT": Infinity'),
+         "s.toml": 'controllers = ["px4:g.json"]'},
+    ),  # fmt: skip
+    "vehicle-rotors-on-one-arm": Case(
+        ("simulate", "--config", "x.toml"), "cannot produce roll, pitch and the collective",
+        {"x.toml": "[vehicle]\narm_angles_deg = [0, 0, 0, 0]\nspin_signs = [1, -1, 1, -1]"},
+    ),  # fmt: skip
+    "vehicle-rotors-on-one-arm-acai": Case(
+        ("acai", "--config", "x.toml"), "cannot produce roll, pitch and the collective",
+        {"x.toml": "[vehicle]\narm_angles_deg = [0, 0, 180, 180]\nspin_signs = [1, -1, 1, -1]"},
+    ),  # fmt: skip
+    "lock-name-is-a-users-file": Case(
+        ("export", "--px4", "gains.json", "--out", "px4.params"), "was not written by hexajax",
+        {"gains.json": PX4_GAINS, ".px4.params.hexajax.lock": "mine\n"},
+    ),  # fmt: skip
+    "px4-gains-cutoff-above-dt-simulate": Case(
+        ("simulate", "--controller", "px4", "--gains", "g.json"),
+        "--gains: g.json: px4.IMU_GYRO_CUTOFF: at most 45 Hz",
+        {"g.json": json.dumps({"controller": "px4", "tuned": {"imu_gyro_cutoff": {
+            "value": 300, "unit": "Hz"}}})},
+    ),  # fmt: skip
+    "simulate-out-error-comes-alone": Case(
+        ("simulate", "--sensors", "typical", "--out", "mine"), "already exists and was not",
+        {"mine": None},
+    ),  # fmt: skip
+    "cutoff-digits-shown": Case(
+        ("simulate", "--config", "x.toml"), "at most 45 Hz (0.45 × the 100 Hz control rate of dt "
+        "= 0.01 s), got 45.0000005",
+        {"x.toml": '[sensors]\npreset = "typical"\ngyro_cutoff_hz = 45.0000005'},
+    ),  # fmt: skip
+    "thrust-to-weight-digits-shown": Case(
+        ("certify", "--config", "x.toml"), "is 1.04999; must be from 1.05 to 20",
+        {"x.toml": "[vehicle]\nmass = 4.3719"},
+    ),  # fmt: skip
+    "certify-envelope-file-named": Case(
+        ("certify", "--envelope", "e.toml"), "--envelope: e.toml: unknown key 'vehicle'",
+        {"e.toml": "[vehicle]\nmass = 1.5"},
+    ),  # fmt: skip
+    "certify-config-file-named": Case(
+        ("certify", "--config", "c.toml"), "--config: c.toml: unknown key 'envelope'",
+        {"c.toml": "[envelope]\nsensors = [\"ideal\"]"},
+    ),  # fmt: skip
+    "sweep-gains-file-named": Case(
+        ("sweep", "--config", "s.toml"), "/g.json: px4.CA_ROTOR_COUNT is 4",
+        {"g.json": QUAD_GAINS, "s.toml": 'controllers = ["px4:g.json"]'},
+    ),  # fmt: skip
+    "export-gains-vehicle-named": Case(
+        ("export", "--px4", "g.json"), "--px4: g.json: vehicle.thrust_to_weight",
+        {"g.json": json.dumps({"controller": "px4", "tuned": {}, "vehicle": {"mass": 50.0}})},
+    ),  # fmt: skip
+    "gains-value-file-named": Case(
+        ("certify", "--gains", "g.json"), "--gains: g.json: omega_n.roll: must be",
+        {"g.json": '{"controller": "tdc", "tuned": {"omega_n": {"roll": NaN, "pitch": 1}}}'},
+    ),  # fmt: skip
+    "params-underscore-digits": Case(
+        ("certify", "--params", "p.params"), "MC_ROLL_P = '6_5' is not a number",
+        {"p.params": "1\t1\tMC_ROLL_P\t6_5\t9\n"},
+    ),  # fmt: skip
+    "certify-dt-named-in-motor-lag": Case(
+        ("certify", "--config", "x.toml", "--dt", "0.05", "--duration", "6"), "× --dt 0.05 s",
+        {"x.toml": "[vehicle]\nmotor_bandwidth = 60.0"},
     ),  # fmt: skip
     "export-vehicle-other-airframe": Case(
         ("export", "--px4", "gains.json", "--vehicle", "quad.toml"),
@@ -1441,3 +1510,29 @@ def test_a_config_reads_its_files_relative_to_itself(tmp_path, monkeypatch):
     assert doc["px4"]["params"] == str(tmp_path / "sub" / "p.params")
     (tmp_path / "sub" / "y.toml").write_text('[px4]\nparams = "/abs/p.params"\n')
     assert load_config("sub/y.toml")["px4"]["params"] == "/abs/p.params"
+
+
+def test_a_fifo_in_a_staging_directory_is_skipped_not_opened(tmp_path):
+    from hexajax import rundir
+
+    evil = tmp_path / f".run.evil{rundir.STAGING_SUFFIX}"
+    evil.mkdir()
+    os.mkfifo(evil / MARKER)  # reading it would block until a writer comes
+    assert rundir.remove_stale_staging(tmp_path / "run") == [] and evil.exists()
+
+
+def test_a_symlink_to_an_output_in_use_is_in_use(tmp_path):
+    from hexajax import rundir
+    from hexajax.errors import OutputError
+
+    busy = rundir.fresh(tmp_path / "busy", command="sweep")
+    (tmp_path / "alias").symlink_to(busy)
+    holder = _hold_claim(busy)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        for name in ("alias", "alias/", "busy/../busy"):
+            with pytest.raises(OutputError, match="in use by another hexajax process"):
+                rundir.check_out(tmp_path / name, resume=True)
+    finally:
+        holder.kill()
+        holder.wait()

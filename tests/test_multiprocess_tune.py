@@ -39,7 +39,7 @@ def test_two_processes_tune_and_certify_as_one(tmp_path):
     cfg = config.build(CFG)
     one = run.tune(cfg, tmp_path / "one", progress=False)  # meanwhile, in this process
     for p in procs:
-        _, err = p.communicate(timeout=600)
+        _, err = p.communicate(timeout=1800)  # a hang guard (324 s on a 2-core AMD EPYC)
         assert p.returncode == 0, err[-3000:]
     two = json.loads((out / "summary.json").read_text())
     for key in ("baseline", "tuned"):

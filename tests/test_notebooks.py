@@ -25,8 +25,10 @@ def test_notebook_is_stored_without_outputs(path):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_executes(path):
     nb = nbformat.read(path, as_version=4)
+    # The timeout guards against a hung kernel; it is not a performance check: the robust tuning
+    # notebook's cell of three tunes takes 7.5 min on a loaded 2-core AMD EPYC (AVX2).
     NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+        nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
     ).execute()
     cells = [cell for cell in nb.cells if cell.cell_type == "code"]
     outputs = [o for cell in cells for o in cell.get("outputs", [])]

@@ -411,6 +411,7 @@ def test_a_full_qgroundcontrol_dump_reads_only_the_rotors_in_use(tmp_path):
                     for i in range(6, 12))  # fmt: skip
     # A tilt on an unused slot, another component's row, the same value again in lower case.
     text += "1\t1\tCA_ROTOR9_AX\t0.5\t9\n1\t154\tMC_ROLL_P\t1\t9\n1\t1\tmc_pitch_p\t9.0\t9\n"
+    text += "1\t1\tCA_ROTOR7_PY\t0\t6\n"  # an unused slot's type is PX4's business
     path = tmp_path / "full.params"
     path.write_text(text)
     c = params.read(path)

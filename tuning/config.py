@@ -428,9 +428,11 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
             if split.size > MAX_MEMBERS:
                 raise ConfigError(f"envelope.{s}: {split.size:,} members with the corners; at "
                                   f"most {MAX_MEMBERS:,} per split")  # fmt: skip
+    px4_file = read_table(merged, "px4").get("params")
     check_flight(vehicle, flight.dt, {f"{s}.sensors: {n} (its gyro_cutoff_hz)": n
                                       for s in SPLITS for n in splits[s].sensors}, "flight.",
-                 controllers=[base])  # fmt: skip
+                 controllers=[base],
+                 source=f"px4.params: {px4_file}: " if px4_file else "px4.")  # fmt: skip
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]

@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from timing import cpu_model  # this folder is on sys.path when run as a script
+
 HERE = Path(__file__).resolve().parent
 PARTS = ("throughput", "compile", "gradient", "reverse_memory", "numpy_reference", "sensors",
          "features")  # fmt: skip
@@ -337,8 +339,8 @@ def main() -> int:
     sizes = [1, 256, 4096] if args.quick else [1, 16, 256, 1024, 4096, 16384]
     repeats = 1 if args.quick else 3
     cores = os.cpu_count() or 1
-    machine = dict(processor=platform.processor() or platform.machine(), cores=cores,
-                   python=platform.python_version())  # fmt: skip
+    machine = dict(processor=cpu_model(), cores=cores, python=platform.python_version())
+    print(f"machine: {machine['processor']}, {cores} cores, Python {machine['python']}")
     results["machine"] = machine
     if "throughput" in parts:
         rows = []

@@ -23,3 +23,20 @@ def first_and_median(calls: dict, rounds: int) -> tuple[dict, dict]:
             jax.block_until_ready(fn())
             times[name].append(time.perf_counter() - start)
     return first, {name: statistics.median(t) for name, t in times.items()}
+
+
+def cpu_model() -> str:
+    """The CPU that ran a measurement, as a report should name it: its model name and widest
+    vector extension (XLA's code, and so its speed and last bits, differ between them)."""
+    import platform
+
+    try:
+        text = open("/proc/cpuinfo", encoding="utf-8").read()
+    except OSError:  # not Linux
+        return platform.processor() or platform.machine()
+    name = next((line.split(":", 1)[1].strip() for line in text.splitlines()
+                 if line.startswith("model name")), platform.machine())  # fmt: skip
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
+                  if line.startswith("flags")), [])  # fmt: skip
+    vector = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"{name} ({vector})"

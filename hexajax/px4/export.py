@@ -32,7 +32,10 @@ def export(gains_path, out=None, vehicle_path=None, force: bool = False) -> tupl
     controller = gains_file.read(gains_path, make("px4"), what="--px4")
     tuned = controller.airframe  # the geometry the gains were tuned with, if the file has one
     if tuned is None and isinstance(data.get("vehicle"), dict):
-        tuned = Airframe.of(read_vehicle({"vehicle": data["vehicle"]}))
+        try:
+            tuned = Airframe.of(read_vehicle({"vehicle": data["vehicle"]}))
+        except ConfigError as e:  # the file's own vehicle table: name the file
+            raise ConfigError(f"--px4: {gains_path}: {e}") from None
     if vehicle_path is not None:
         vehicle = vehicle_only(load(vehicle_path, "--vehicle"))
         if tuned is not None:  # gains tuned on one airframe are not another's
@@ -57,7 +60,7 @@ def output_path(out, gains_path) -> Path:
     """``--out`` (default px4.params next to the gains file), refused when it cannot be a file
     hexajax writes."""
     if out is not None and not str(out).strip():
-        raise ConfigError("--out: must name a .params file, got an empty string")
+        raise ConfigError(f"--out: must name a .params file, got {str(out)!r}")
     path = Path(out) if out is not None else Path(gains_path).with_name("px4.params")
     if path.is_dir():
         raise ConfigError(f"--out: {path} is a directory; name the .params file")

@@ -22,6 +22,7 @@ from hexajax.errors import ConfigError
 from hexajax.px4.controller import PX4, Airframe
 from hexajax.px4.gains import PX4Gains
 from hexajax.userfiles import read_text
+from hexajax.validity import CONDITION_MAX
 
 HEADER = "# Written by hexajax"  # marks a file hexajax may replace (--force)
 FLOAT, INT32 = 9, 6  # MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
@@ -34,6 +35,8 @@ def gain_names() -> dict[str, str]:
 
 
 def _number(text: str, name: str, where: str) -> float:
+    if "_" in text:  # Python's float() reads 6_5 as 65; PX4 and QGroundControl do not
+        raise ConfigError(f"{where}: {name} = {text!r} is not a number")
     try:
         value = float(text)
     except ValueError:
@@ -74,6 +77,7 @@ def parse(text: str, what: str, path) -> dict[str, float]:
     (a gimbal, a camera) are skipped."""
     rows: dict[str, tuple[float, int]] = {}
     vehicles, others = set(), set()
+    kinds = []  # (name, value, type, where): checked once the rotors in use are known
     for number, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -90,7 +94,7 @@ def parse(text: str, what: str, path) -> dict[str, float]:
                 continue
         name = name.upper()
         value = _number(text_value, name, where)
-        _check_type(name, value, kind, where)
+        kinds.append((name, value, kind, where))
         if name in rows and rows[name][0] != value:
             raise ConfigError(f"{where}: {name} = {value!r}, but line {rows[name][1]} sets it to "
                               f"{rows[name][0]!r}; a parameter must have one value")  # fmt: skip
@@ -103,7 +107,16 @@ def parse(text: str, what: str, path) -> dict[str, float]:
         extra = (f" (only components {', '.join(map(str, sorted(others)))}, not the autopilot's "
                  f"{AUTOPILOT})" if others else "")  # fmt: skip
         raise ConfigError(f"{what}: {path} sets no parameters{extra}")
-    return {name: value for name, (value, _) in rows.items()}
+    values = {name: value for name, (value, _) in rows.items()}
+    used = rotors_in_use(values)
+    for name, value, kind, where in kinds:
+        slot = ROTOR_SLOT.fullmatch(name)
+        if slot is None or int(slot.group(1)) < used:  # PX4 ignores unused slots, and so do we
+            _check_type(name, value, kind, where)
+    return values
+
+
+ROTOR_SLOT = re.compile(r"CA_ROTOR(\d+)_\w+")
 
 
 def _check_type(name: str, value: float, kind, where: str) -> None:
@@ -167,6 +180,13 @@ ROTOR_AXIS = re.compile(r"CA_ROTOR(\d+)_(AX|AY|AZ)")
 ROTOR_CT = re.compile(r"CA_ROTOR(\d+)_CT")
 
 
+def rotors_in_use(values: dict) -> int:
+    """The rotor slots PX4 reads: CA_ROTOR_COUNT's (without it, or while it is not yet checked
+    to be a count, all 12 are taken as possibly in use)."""
+    count = values.get("CA_ROTOR_COUNT", 12)
+    return int(count) if _finite(count) and count == int(count) and 0 <= count <= 12 else 12
+
+
 def _check_modelled(values: dict, what: str, path) -> None:
     """Refuse what would make PX4 fly another allocator than the one hexajax models. Rotor slots
     beyond CA_ROTOR_COUNT are ignored, as PX4 ignores them (a full dump carries all 12)."""
@@ -174,7 +194,7 @@ def _check_modelled(values: dict, what: str, path) -> None:
         if name in values and values[name] != modelled:
             raise ConfigError(f"{what}: {path}: {name} = {values[name]:g}; hexajax models "
                               f"{name} = {modelled:g} only (docs/px4.md)")  # fmt: skip
-    used = int(values.get("CA_ROTOR_COUNT", 12))  # without it: the vehicle's, up to 12
+    used = rotors_in_use(values)
     for name, value in values.items():
         axis = ROTOR_AXIS.fullmatch(name)
         if axis and int(axis.group(1)) < used and value != (-1.0 if axis.group(2) == "AZ" else 0.0):
@@ -194,7 +214,7 @@ def _airframe(values, used, what, path) -> Airframe | None:
             raise ConfigError(f"{what}: {path} sets {stray[0]} but not CA_ROTOR_COUNT")
         return None
     count = values["CA_ROTOR_COUNT"]
-    if count != int(count) or not 4 <= count <= 12:
+    if not _finite(count) or count != int(count) or not 4 <= count <= 12:
         raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT must be an integer from 4 to 12 "
                           f"(a multirotor hexajax flies), got {count!r}")  # fmt: skip
     count = int(count)
@@ -218,7 +238,6 @@ def _airframe(values, used, what, path) -> Airframe | None:
 
 
 ROTOR_RANGE = {"PX": (-100.0, 100.0), "PY": (-100.0, 100.0), "KM": (-1.0, 1.0)}  # PX4's [m], [m]
-CONDITION_MAX = 1e6  # of the effectiveness: beyond it the mix amplifies round-off into the motors
 
 
 def check_allocatable(frame: Airframe, where: str) -> None:
@@ -290,11 +309,19 @@ def airframe_table(controller: PX4) -> dict:
     return out
 
 
+def _finite(v) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond any float
+        return False
+
+
 def with_airframe_table(controller: PX4, table, what: str, path) -> PX4:
     """``controller`` with the geometry and THR_MDL_FAC of a gains.json's ``px4`` table."""
     if not isinstance(table, dict) or not all(isinstance(v, (int, float)) and
-                                              not isinstance(v, bool) for v in table.values()):
-        raise ConfigError(f"{what}: {path}: px4 must be a table of parameter numbers")
+                                              not isinstance(v, bool) and _finite(v)
+                                              for v in table.values()):  # fmt: skip
+        raise ConfigError(f"{what}: {path}: px4 must be a table of finite parameter numbers")
     unknown = [k for k in table if k not in ("THR_MDL_FAC", "CA_ROTOR_COUNT")
                and not ROTOR_PARAM.fullmatch(k)]  # fmt: skip
     if unknown:

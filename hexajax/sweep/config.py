@@ -259,10 +259,13 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
     )
     from hexajax import gains_file
 
-    flown = [gains_file.read(c.gains_file, gains_file.paper_controller(c.kind), "controllers",
-                             dt=dt) for c in cfg.controllers if c.gains_file]  # fmt: skip
-    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors},
-                 controllers=flown)  # fmt: skip
+    for c in cfg.controllers:
+        if c.gains_file:  # each file named in its own messages
+            flown = gains_file.read(c.gains_file, gains_file.paper_controller(c.kind),
+                                    "controllers", dt=dt)  # fmt: skip
+            check_flight(vehicle, dt, controllers=[flown],
+                         source=f"controllers: {c.gains_file}: px4.")  # fmt: skip
+    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors})
     _check_size(cfg)
     return cfg
 
