@@ -431,3 +431,22 @@ def test_a_non_finite_rotor_command_ends_the_flight_as_non_finite():
     m = simulate_metrics(v, broken, sc, jax.random.PRNGKey(0))
     assert bool(m.crashed) and CRASH_REASONS[int(m.crash_reason)] == "non_finite"
     assert float(m.crash_time_s) <= 0.02
+
+
+def test_a_tune_at_a_coarse_dt_searches_cutoffs_only_up_to_the_loops_edge():
+    """At dt 0.02 (edge 22.5 Hz) imu_gyro_cutoff's tuning range [5, 45] Hz ends at 22.5, and a
+    warning says so (issue 29 #7)."""
+    import warnings
+
+    from tuning import config as tune_config
+    from tuning.params import GainSpace
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = tune_config.build({"controller": "px4", "flight": {"dt": 0.02, "duration": 4.0},
+                                 "px4": {"IMU_GYRO_CUTOFF": 20.0, "IMU_DGYRO_CUTOFF": 10.0},
+                                 "free": ["imu_gyro_cutoff", "mc_roll_p"]})  # fmt: skip
+    assert any("px4.imu_gyro_cutoff is tuned in [5, 22.5] Hz, not [5, 45]" in str(w.message)
+               for w in caught)  # fmt: skip
+    space = GainSpace.for_controller(cfg.controller, cfg.vehicle, cfg.free, cfg.flight.dt)
+    assert space.bounds("px4.imu_gyro_cutoff")[1][0] == 22.5
