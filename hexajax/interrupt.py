@@ -68,12 +68,31 @@ def _record(signum, frame):
     _timers.append(timer)
 
 
+_critical_lock = threading.Lock()  # held while a pair of writes must not be cut (``critical``)
+_deferred: list = []  # an exit asked for inside a critical section of the main thread
+
+
+@contextlib.contextmanager
+def critical():
+    """A section that an exit at once never cuts (a checkpoint's two files, a staged output's
+    replace): the grace timer waits for it, a second signal inside it exits right after it."""
+    with _critical_lock:
+        yield
+    if _deferred:
+        _exit_now(*_deferred[0])
+
+
 def _exit_now(signum: int, why: str) -> None:
-    """Exit at once (status 128 + signal) after the cleanups: interpreter shutdown with XLA's
-    threads inside a compiled call is what turns an exit into a segmentation fault."""
+    """Exit at once (status 128 + signal) after the cleanups, but never inside a ``critical``
+    section: interpreter shutdown with XLA's threads inside a compiled call is what turns an
+    exit into a segmentation fault."""
+    main = threading.current_thread() is threading.main_thread()
+    if not _critical_lock.acquire(blocking=not main):  # the main thread is inside one: after it
+        _deferred.append((signum, why))
+        return
     print(f"hexajax: {why}; exiting now (finished work is kept: --resume continues a tune or "
           "sweep)", file=sys.stderr, flush=True)  # fmt: skip
-    for cleanup in list(cleanups):
+    for cleanup in reversed(list(cleanups)):  # the latest first (staging before its lock)
         try:
             cleanup()
         except Exception:  # noqa: BLE001 - best effort on the way out

@@ -54,11 +54,14 @@ def _check_name(out: Path) -> None:
     text = os.fsencode(str(out))
     if len(text) > PATH_MAX:
         raise OutputError(f"--out: the path is longer than {PATH_MAX} bytes")
-    for part in out.parts:
-        if len(os.fsencode(part)) > NAME_MAX:
+    for i, part in enumerate(out.parts):
+        # the last part also names the lock file beside it (.NAME.hexajax.lock)
+        limit = NAME_MAX - (1 + len(LOCK_SUFFIX) if i == len(out.parts) - 1 else 0)
+        if len(os.fsencode(part)) > limit:
             raise OutputError(
                 f"--out: the name {part[:24]!r}… is {len(os.fsencode(part))} bytes long; "
-                f"a file system allows at most {NAME_MAX}"
+                f"at most {limit} here (a file system allows {NAME_MAX}, and hexajax names its "
+                "lock after it)"
             )
 
 
@@ -194,13 +197,14 @@ def staged(out, force: bool = False, command: str = "", inputs=()):
             os.chmod(tmp, 0o777 & ~umask())  # like any directory the user creates (mkdtemp: 0700)
             _write_marker(tmp, command)
             yield tmp
-            if out.exists() or out.is_symlink():  # it may have appeared while we ran
-                if not force:
-                    raise OutputExistsError(f"--out: {out} appeared while this run wrote it; "
-                                            "nothing was replaced")  # fmt: skip
-                check_replaceable(out, inputs)
-                shutil.rmtree(out)
-            os.replace(tmp, out)
+            with interrupt.critical():  # an exit at once never falls between the two
+                if out.exists() or out.is_symlink():  # it may have appeared while we ran
+                    if not force:
+                        raise OutputExistsError(f"--out: {out} appeared while this run wrote "
+                                                "it; nothing was replaced")  # fmt: skip
+                    check_replaceable(out, inputs)
+                    shutil.rmtree(out)
+                os.replace(tmp, out)
         except BaseException:
             remove()
             raise
@@ -297,6 +301,9 @@ def claim(out):
     _held.add(path)
 
     def release():
+        if path not in _held:  # released already (the main thread and an exit at once race)
+            return
+        _held.discard(path)
         try:
             os.unlink(path)  # while still held: whoever opened it before retries
         except OSError:
@@ -307,7 +314,6 @@ def claim(out):
         yield
     finally:
         interrupt.cleanups.remove(release)
-        _held.discard(path)
         release()
         os.close(fd)
 

@@ -51,7 +51,7 @@ def show(value, limit: int = 40) -> str:
 def beyond(value: float, bound: float) -> str:
     """``value`` with just the digits that show it on its side of ``bound`` (45.0000005 against
     45, not 45)."""
-    for digits in range(4, 18):
+    for digits in range(6, 18):
         text = f"{value:.{digits}g}"
         if float(text) != bound and (float(text) < bound) == (value < bound):
             return text

@@ -138,3 +138,14 @@ def check_inputs(doc: dict, files=(), what: str = "inputs") -> dict[str, str]:
                               f"{digest[:12]}…, now {now[name][:12]}…): restore it, or start a "
                               "new run")  # fmt: skip
     return now
+
+
+def record_inputs(doc: dict, files=()) -> None:
+    """``doc["inputs"]`` = ``check_inputs`` of it (refusing a changed file), only where the
+    config reads a file: a config that reads none keeps the identity it always had (a run
+    started before inputs were recorded still resumes)."""
+    digests = check_inputs(doc, files)
+    if digests:
+        doc["inputs"] = digests
+    else:
+        doc.pop("inputs", None)

@@ -29,14 +29,15 @@ def check_vehicle(vehicle, path: str = "vehicle.") -> None:
 
     lo, hi = THRUST_TO_WEIGHT
     ratio = float(vehicle.thrust_to_weight())
-    if not lo <= ratio <= hi:
-        raise ConfigError(f"{path}thrust_to_weight: the vehicle's n b Ω_max² / (m g) is "
+    if not lo * (1 - 1e-9) <= ratio <= hi * (1 + 1e-9):  # a T/W solved for lands on a bound
+        raise ConfigError(f"{path}thrust_to_weight: the vehicle's n T(Ω_max) / (m g) is "
                           f"{beyond(ratio, lo if ratio < lo else hi)}; must be from {lo:g} to "
                           f"{hi:g} (check thrust_coeff, thrust_coeff_linear, rotor_speed_max, "
                           "mass and gravity)")  # fmt: skip
     check_rotor_layout(vehicle, path)
 
 
+CUTOFF_ROUNDOFF = 1e-6  # a tuned float32 cutoff at the edge may land this far above it
 CONDITION_MAX = 1e6  # of an effectiveness: beyond it the mix amplifies round-off into the motors
 
 
@@ -72,7 +73,7 @@ def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz")
     from hexajax.sensors import NYQUIST_FRACTION
 
     edge = NYQUIST_FRACTION / dt
-    if cutoff > edge:
+    if cutoff > edge * (1.0 + CUTOFF_ROUNDOFF):
         raise ConfigError(f"{path}: at most {edge:g} Hz ({NYQUIST_FRACTION} × the {1 / dt:g} Hz "
                           f"control rate of dt = {dt:g} s), got "
                           f"{beyond(cutoff, edge)}")  # fmt: skip

@@ -917,8 +917,8 @@ CASES = {
     ),  # fmt: skip
     # --- issue 29 #7: physical bounds by the physics -------------------------------------------
     "vehicle-thrust-to-weight": Case(
-        ("simulate", "--config", "x.toml"), "vehicle.thrust_to_weight: the vehicle's n b Ω_max² / "
-        "(m g) is 377.6", {"x.toml": "[vehicle]\nthrust_coeff_linear = 1.0"},
+        ("simulate", "--config", "x.toml"), "vehicle.thrust_to_weight: the vehicle's n T(Ω_max) / "
+        "(m g) is 377.568", {"x.toml": "[vehicle]\nthrust_coeff_linear = 1.0"},
     ),  # fmt: skip
     "vehicle-too-weak-certify": Case(
         ("certify", "--config", "x.toml"), "vehicle.thrust_to_weight",
@@ -975,8 +975,8 @@ CASES = {
     ),  # fmt: skip
     "cutoff-digits-shown": Case(
         ("simulate", "--config", "x.toml"), "at most 45 Hz (0.45 × the 100 Hz control rate of dt "
-        "= 0.01 s), got 45.0000005",
-        {"x.toml": '[sensors]\npreset = "typical"\ngyro_cutoff_hz = 45.0000005'},
+        "= 0.01 s), got 45.0001",
+        {"x.toml": '[sensors]\npreset = "typical"\ngyro_cutoff_hz = 45.0001'},
     ),  # fmt: skip
     "thrust-to-weight-digits-shown": Case(
         ("certify", "--config", "x.toml"), "is 1.04999; must be from 1.05 to 20",
@@ -1438,11 +1438,11 @@ def test_claims_are_exclusive_and_leave_no_lock_file_behind(tmp_path):
     out = tmp_path / "c"
     with rundir.claim(out):
         assert rundir.lock_path(out).is_file()
-        holder = _hold_claim(out)
-        try:  # another process cannot take it while this one holds it
-            assert holder.wait(timeout=60) == 1
-        finally:
-            holder.kill()
+        holder = subprocess.run([sys.executable, "-c", "import sys; from hexajax import rundir\n"
+                                 "with rundir.claim(sys.argv[1]):\n pass", str(out)],
+                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        # another process cannot take it while this one holds it
+        assert holder.returncode == 1 and "in use by another hexajax process" in holder.stderr
     assert not rundir.lock_path(out).exists()
     with rundir.staged(out, command="test") as tmp:  # staged claims its output too
         assert rundir.lock_path(out) in rundir._held

@@ -76,7 +76,7 @@ def test_optional_terms_off_keep_the_pinned_numbers():
     roll = flights["closed_roll_rms"]
     assert np.isnan(roll[3:]).all() and not np.isnan(roll[:3]).any()
     gaps = _pin_gap(flights)
-    assert max(gaps.values()) < PIN_RTOL, gaps
+    assert all(gap < PIN_RTOL for gap in gaps.values()), gaps  # a NaN gap fails too
 
 
 @pytest.mark.parametrize("name", list(TYPICAL))

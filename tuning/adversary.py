@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from hexajax import ensemble, sharding
+from hexajax import ensemble, interrupt, sharding
 from hexajax.metrics import CRASH_REASONS
 from hexajax.rollout import ensemble_rollout
 from tuning import envelope as env_mod
@@ -110,7 +110,8 @@ def _ascend(controller, vehicle, rows, flight, budget, seed, stream, ranges, wei
         best_u[worse], best_cost[worse] = u[worse], costs[worse]
         best_crashed[worse], best_reason[worse] = crashed[worse], reason[worse]
         u = np.asarray(new_u)
-        if progress is not None:  # the CLI's progress checks for an interrupt
+        interrupt.check()  # a safe point after every ascent step of every chunk
+        if progress is not None:
             progress(index * (budget.steps + 1) + k + 1, parts * (budget.steps + 1))
     n = len(rows)
     return (best_u[:n], best_cost[:n], best_crashed[:n], best_reason[:n], start_cost[:n],

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexajax import interrupt
 from hexajax.errors import ConfigError
 from hexajax.io import replace_atomically, write_text
 from hexajax.userfiles import load_json, read_bytes
@@ -46,10 +47,11 @@ def save(directory: Path, state: dict, meta: dict) -> None:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
 
-    replace_atomically(directory / STATE, write_npz)
-    meta = dict(meta, state_sha256=_sha256(directory / STATE))
-    meta["meta_sha256"] = _meta_digest(meta)
-    write_text(json.dumps(meta, indent=1), directory / META)
+    with interrupt.critical():  # the pair: an exit at once never leaves one without the other
+        replace_atomically(directory / STATE, write_npz)
+        meta = dict(meta, state_sha256=_sha256(directory / STATE))
+        meta["meta_sha256"] = _meta_digest(meta)
+        write_text(json.dumps(meta, indent=1), directory / META)
 
 
 def _meta_digest(meta: dict) -> str:

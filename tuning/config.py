@@ -54,7 +54,7 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
-from hexajax.userfiles import check_inputs
+from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
@@ -393,11 +393,11 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
     kind = canonical_spec(base_kind, features)  # what reports and gains.json name (raw keeps kind)
     base = make(kind, vehicle=vehicle)
+    record_inputs(merged)  # before a file is parsed: an edited one is named as changed
     if base_kind == "px4":  # PX4's parameters: [px4] (a .params file, an airframe, values)
         from hexajax.px4 import table
 
         base = dataclasses.replace(table.read(read_table(merged, "px4")), features=features)
-    merged["inputs"] = check_inputs(merged)  # the run's identity covers the files it reads
     allowed = ", ".join(params.catalogue(base))
     free = merged.get("free", list(FREE.get(base_kind, DEFAULT_FREE)))
     if not isinstance(free, list) or not free:

@@ -19,6 +19,7 @@ fly a sensor model (not ``ideal``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -54,7 +55,7 @@ def clamped(controller, dt: float | None) -> dict[str, tuple[tunable.Range, floa
         return {}
     from hexajax.sensors import NYQUIST_FRACTION
 
-    edge = float(f"{NYQUIST_FRACTION / dt:.6g}")
+    edge = math.floor(NYQUIST_FRACTION / dt * 1e4) / 1e4  # rounded down: never past the edge
     out = {}
     for name, rng in _declared(controller).items():
         if name in CUTOFFS and rng.hi > edge:

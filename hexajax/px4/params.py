@@ -59,10 +59,12 @@ def _row_fields(fields, where):
     if fields[0] == "param" and len(fields) >= 4 and fields[1] in ("set", "set-default"):
         return fields[2], fields[3], None, None
     if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
-        if not fields[4].isdigit() or int(fields[4]) not in TYPES:
+        ids = (int(fields[0]), int(fields[1]))
+        if ids[1] == AUTOPILOT and (not fields[4].isdigit() or int(fields[4]) not in TYPES):
             raise ConfigError(f"{where}: type {fields[4]!r} of {fields[2]} is not a PX4 parameter "
                               f"type (6: INT32, 9: REAL32)")  # fmt: skip
-        return fields[2], fields[3], int(fields[4]), (int(fields[0]), int(fields[1]))
+        kind = int(fields[4]) if fields[4].isdigit() else None  # another component's: its own
+        return fields[2], fields[3], kind, ids
     if fields[0] in (".", "set", "if", "fi", "then", "else") or "=" in fields[0]:
         return None  # shell lines of an airframe script
     raise ConfigError(f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a QGroundControl "

@@ -50,7 +50,7 @@ from hexajax.schema import (
     turbulence_levels,
 )
 from hexajax.sensors import read_presets
-from hexajax.userfiles import check_inputs
+from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 
@@ -232,7 +232,7 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
                           f"{duration - POST_FAULT_MIN_S:g} s")  # fmt: skip
     controllers = _controllers(merged, base_dir or Path.cwd())
     # The run's identity covers the gains files it flies (a resume refuses an edited one).
-    merged["inputs"] = check_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
+    record_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
     cfg = SweepConfig(
         preset=name,
         seed=read_integer(merged, "seed", "", 0, 0),
