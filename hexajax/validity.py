@@ -41,6 +41,15 @@ CUTOFF_ROUNDOFF = 1e-6  # a tuned float32 cutoff at the edge may land this far a
 CONDITION_MAX = 1e6  # of an effectiveness: beyond it the mix amplifies round-off into the motors
 
 
+def condition_number(e) -> float:
+    """Of an effectiveness matrix (rows: the axes it must produce); inf where singular or not
+    finite."""
+    import numpy as np
+
+    sv = np.linalg.svd(np.asarray(e, dtype=float), compute_uv=False)
+    return float(sv[0] / sv[-1]) if np.all(np.isfinite(sv)) and sv[-1] > 0 else float("inf")
+
+
 def check_rotor_layout(vehicle, path: str = "vehicle.") -> None:
     """Refuse rotors that cannot produce roll, pitch and the collective independently (every arm
     at one angle, all in a line): no allocator can fly them. (Yaw authority may be missing: the
@@ -49,8 +58,7 @@ def check_rotor_layout(vehicle, path: str = "vehicle.") -> None:
 
     pos = np.asarray(vehicle.rotor_positions(), dtype=float)
     e = np.stack([pos[:, 1], pos[:, 0], np.ones(len(pos))])  # roll, pitch, collective
-    sv = np.linalg.svd(e, compute_uv=False)
-    if not sv[-1] > sv[0] / CONDITION_MAX:
+    if not condition_number(e) <= CONDITION_MAX:
         raise ConfigError(f"{path}arm_angles_deg: the rotors cannot produce roll, pitch and the "
                           "collective independently (all on one arm or one line); give arms "
                           "around the centre")  # fmt: skip

@@ -1401,11 +1401,6 @@ def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
 # --- issue 29 #2: no run replaces another; temporary names are never a user's file ----------
 
 
-def _hold_claim(out) -> subprocess.Popen:
-    """Another hexajax process writing ``out`` (it prints "locked" once it holds the claim)."""
-    return _hold_lock(out)
-
-
 @pytest.mark.parametrize("argv", [
     ("tune", "--force"), ("sweep", "--force"), ("simulate", "--force"), ("certify", "--force"),
     ("reproduce", "--force"), ("certify",), ("simulate",),
@@ -1418,7 +1413,7 @@ def test_an_output_in_use_is_never_replaced_or_written(argv, tmp_path, capsys, m
     (out / "checkpoint.txt").write_text("the other run's work\n")
     if "--force" not in argv:  # a second writer of an output that does not exist yet
         out = tmp_path / "new"
-    holder = _hold_claim(out)
+    holder = _hold_lock(out)
     try:
         assert holder.stdout.readline().strip() == "locked"
         before = _snapshot(tmp_path)
@@ -1527,7 +1522,7 @@ def test_a_symlink_to_an_output_in_use_is_in_use(tmp_path):
 
     busy = rundir.fresh(tmp_path / "busy", command="sweep")
     (tmp_path / "alias").symlink_to(busy)
-    holder = _hold_claim(busy)
+    holder = _hold_lock(busy)
     try:
         assert holder.stdout.readline().strip() == "locked"
         for name in ("alias", "alias/", "busy/../busy"):

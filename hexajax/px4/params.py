@@ -22,7 +22,7 @@ from hexajax.errors import ConfigError
 from hexajax.px4.controller import PX4, Airframe
 from hexajax.px4.gains import PX4Gains
 from hexajax.userfiles import read_text
-from hexajax.validity import CONDITION_MAX
+from hexajax.validity import CONDITION_MAX, condition_number
 
 HEADER = "# Written by hexajax"  # marks a file hexajax may replace (--force)
 FLOAT, INT32 = 9, 6  # MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
@@ -247,11 +247,11 @@ def check_allocatable(frame: Airframe, where: str) -> None:
     collective independently (every rotor at the centre, every KM 0, a line of rotors): PX4's
     pseudo-inverse of it is singular and its mix not finite."""
     e = np.asarray(frame.effectiveness(), dtype=float)
-    sv = np.linalg.svd(e, compute_uv=False)
-    if not np.all(np.isfinite(sv)) or sv[-1] <= sv[0] / CONDITION_MAX:
+    number = condition_number(e)
+    if not number <= CONDITION_MAX:
         axes = ("roll", "pitch", "yaw", "collective")
         weak = axes[int(np.argmin(np.linalg.norm(e, axis=1)))]
-        cond = "infinite" if not sv[-1] > 0 else f"{sv[0] / sv[-1]:.3g}"
+        cond = "infinite" if number == float("inf") else f"{number:.3g}"
         raise ConfigError(f"{where}: the CA_ROTOR* geometry cannot produce roll, pitch, yaw and "
                           f"the collective independently (condition number {cond}, at most "
                           f"{CONDITION_MAX:g}; weakest: {weak}); check "
