@@ -249,9 +249,16 @@ def _certify(args) -> int:
         env = dataclasses.replace(env, sensors=(args.sensors,))
     flown = {n: with_values(Sensors.preset(n), sensor_gains) for n in env.sensors}  # as tuned
     where = "the tuned gyro_cutoff_hz" if "gyro_cutoff_hz" in sensor_gains else "its gyro_cutoff_hz"
-    check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} ({where})": s
-                                      for n, s in flown.items()}, "--", controllers=[controller],
-                 source=f"--params: {args.params}: " if args.params else "px4.")  # fmt: skip
+    try:
+        check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} ({where})": s
+                                          for n, s in flown.items()}, "--",
+                     controllers=[controller],
+                     source=f"--params: {args.params}: " if args.params else "px4.")  # fmt: skip
+    except ConfigError as e:
+        if args.params and not args.config and "the vehicle" in str(e):
+            raise ConfigError(f"{e}; no --config was given, so the vehicle is the default one: "
+                              "give yours (the Typhoon: --config examples/typhoon.toml)") from None
+        raise
     thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
                                     rms_deg=args.rms_deg)  # fmt: skip
     for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),

@@ -891,7 +891,9 @@ CASES = {
     ),  # fmt: skip
     # --- issue 29 #6: geometry against the vehicle --------------------------------------------
     "params-typhoon-on-firefly": Case(
-        ("certify", "--params", "ty.params"), "CA_ROTOR4_KM = 0.05, but the vehicle's rotor 5",
+        ("certify", "--params", "ty.params"), "CA_ROTOR4_KM = 0.05, but the vehicle's rotor 5 "
+        "turns clockwise (KM sign -): the parameters are of another airframe or motor order; no "
+        "--config was given, so the vehicle is the default one",
         {"ty.params": (ROOT / "examples" / "typhoon_h480.params").read_text()},
     ),  # fmt: skip
     "params-rotors-swapped": Case(
