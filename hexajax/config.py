@@ -89,7 +89,12 @@ VEHICLE_BOUNDS = {"gravity": (0.1, 100.0), "air_density": (0.01, 10.0),
                   # The optional terms are off (0, or ratio 1) by default: ranges of their own.
                   "thrust_coeff_linear": (-1.0, 1.0), "moment_coeff_linear": (-0.1, 0.1),
                   "inflow_drag_coeff": (0.0, 0.01), "motor_spin_down_ratio": (0.0, 100.0),
-                  "motor_quadratic_up": (0.0, 1.0), "motor_quadratic_down": (0.0, 1.0)}  # fmt: skip
+                  "motor_quadratic_up": (0.0, 1.0), "motor_quadratic_down": (0.0, 1.0),
+                  # Rotor constants and inertias scale with size faster than the mass: a 27 g
+                  # Crazyflie has b ≈ 2e-8 N s² and I ≈ 1.5e-5 kg m², beyond a factor of 100.
+                  "thrust_coeff": (1e-10, 1e-3), "moment_coeff": (1e-13, 1e-4),
+                  "rotor_inertia": (1e-11, 0.1)}  # fmt: skip
+INERTIA_MIN = 1e-7  # [kg m²] a 10 g vehicle's
 ZERO_ALLOWED = ("rotor_speed_min", "rotor_drag_coeff", "rolling_moment_coeff", "body_drag_coeff")
 
 
@@ -140,7 +145,7 @@ def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
             changes[key] = read_number(t, key, "vehicle.", None, lo, hi)
     if "inertia" in t:
         default = np.asarray(v.inertia)
-        lo = float(f"{default.min() / VEHICLE_RANGE:.6g}")
+        lo = INERTIA_MIN
         hi = float(f"{default.max() * VEHICLE_RANGE:.6g}")
         changes["inertia"] = read_numbers(t, "inertia", "vehicle.", None, 3, lo, hi)
     v = v.replace(**changes)

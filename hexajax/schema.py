@@ -11,6 +11,7 @@ default (``None``: required)::
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -172,3 +173,53 @@ def check_keys(table, allowed, path):
             raise ConfigError(
                 f"{where}: unknown key {show(key)}; allowed: {', '.join(sorted(allowed))}"
             )
+
+
+# --- declarative fields (issue 30: new tables are declared, not hand-read) -------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Declared:
+    """A config field's declaration: valid range (numbers), allowed names (lists of names),
+    unit and meaning; the default is the dataclass field's own."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    unit: str = ""
+    doc: str = ""
+    choices: tuple[str, ...] = ()
+
+
+def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=()):
+    """A dataclass field with its ``Declared`` metadata (``read`` checks it)."""
+    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices))}
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def read(table: dict, cls, where: str):
+    """An instance of the dataclass ``cls`` from ``table``: every key declared, every value
+    within its declaration, each missing key at its default; one ``ConfigError`` line naming
+    ``where`` + key otherwise."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if "schema" in f.metadata}
+    check_keys(table, set(fields), where)
+    values = {}
+    for name, f in fields.items():
+        if name not in table:
+            continue
+        spec, default = f.metadata["schema"], getattr(cls(), name)
+        if spec.choices:
+            entries = read_list(table, name, where, None, f" of names ({', '.join(spec.choices)})")
+            for entry in entries:
+                read_choice({name: entry}, name, where, None, spec.choices)
+            values[name] = tuple(entries)
+        elif isinstance(default, bool):
+            if not isinstance(table[name], bool):
+                raise ConfigError(f"{where}{name}: expected true or false, got {show(table[name])}")
+            values[name] = table[name]
+        elif isinstance(default, int):
+            values[name] = read_integer(table, name, where, None, int(spec.lo), int(spec.hi))
+        else:
+            values[name] = read_number(table, name, where, None, spec.lo, spec.hi)
+    return cls(**values)

@@ -27,6 +27,15 @@ _TOO_LONG = "{what}: {path} holds a number with more digits than Python reads (4
 
 def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
     """The bytes of ``path``; ``what`` names it in the message (e.g. ``--config``)."""
+    data = read_head(path, what, max_bytes + 1)
+    if len(data) > max_bytes:
+        raise ConfigError(f"{what}: {path} is larger than {max_bytes // 2**20} MiB")
+    return data
+
+
+def read_head(path, what: str, count: int) -> bytes:
+    """The first ``count`` bytes of the regular file ``path`` (a flight log's magic number);
+    ``what`` names it in the message."""
     path = Path(path)
     try:
         # O_NONBLOCK: a FIFO opens at once (a blocking open would hold Ctrl-C with it forever)
@@ -38,7 +47,7 @@ def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
             if not stat.S_ISREG(mode):  # a FIFO or device would block the read forever
                 raise ConfigError(f"{what}: {path} is not a regular file")
             os.set_blocking(fd, True)
-            data = f.read(max_bytes + 1)
+            return f.read(count)
     except IsADirectoryError:
         raise ConfigError(f"{what}: {path} is a directory, not a file") from None
     except FileNotFoundError:
@@ -47,9 +56,6 @@ def read_bytes(path, what: str, max_bytes: int = MAX_BYTES) -> bytes:
         raise ConfigError(f"{what}: {path} is not readable (permission denied)") from None
     except OSError as e:
         raise ConfigError(f"{what}: cannot read {path} ({e.strerror or e})") from None
-    if len(data) > max_bytes:
-        raise ConfigError(f"{what}: {path} is larger than {max_bytes // 2**20} MiB")
-    return data
 
 
 def read_text(path, what: str, max_bytes: int = MAX_BYTES) -> str:

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
-from hexajax import ensemble
+from hexajax import ensemble, tomlfile
 from hexajax.analysis import fault_set_acai
 from hexajax.fault_sets import FaultSet
 from hexajax.metrics import CRASH_REASONS
@@ -214,14 +214,7 @@ def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
 # --- outputs -----------------------------------------------------------------------------------
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else str(v)
+_toml_value = tomlfile.value
 
 
 def _sensors_lines(preset: str, gains: dict | None) -> list[str]:

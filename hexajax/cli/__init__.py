@@ -45,7 +45,8 @@ def _out(args, command: str) -> Path:
 def _inputs(args) -> list:
     """The files a run reads, which --force must never delete."""
     names = ("config", "gains", "batch", "envelope", "params")
-    return [getattr(args, name, None) for name in names]
+    logs = [text.split("@")[0] for text in getattr(args, "logs", None) or ()]
+    return [getattr(args, name, None) for name in names] + logs
 
 
 def _simulate(args) -> int:
@@ -748,6 +749,12 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("--force", action="store_true",
                    help="replace an existing --out that hexajax wrote")  # fmt: skip
     x.set_defaults(run=_export)
+    from hexajax.cli import identify
+
+    i = sub.add_parser("identify", help="identify the vehicle, its motors and rotor health "
+                       "from flight logs (vehicle.toml, envelope.toml)")  # fmt: skip
+    identify.add_arguments(i)
+    i.set_defaults(run=identify.run)
     return p
 
 

@@ -1,0 +1,116 @@
+"""``hexajax identify LOG[@START:END] [LOG...]``: the vehicle, its motors and each rotor's health
+from flight logs (docs/identification.md). One module per command: ``add_arguments`` declares
+its options, ``run`` does it."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from hexajax.errors import ConfigError
+
+LOG_SPEC = re.compile(r"^(?P<path>.+?)(?:@(?P<start>[-+0-9.eE]+):(?P<end>[-+0-9.eE]+))?$")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG[@START:END]",
+        help="flight logs (PX4 ULog, ArduPilot DataFlash .bin, Crazyflie uSD, CSV); "
+        "@START:END keeps that window of the log [s]",
+    )
+    p.add_argument(
+        "--config",
+        help="TOML with the vehicle's [vehicle] (its mass, geometry and "
+        "the prior of what the log cannot determine) and an optional [identify]",
+    )
+    p.add_argument(
+        "--k-sigma",
+        type=float,
+        help="envelope.toml spans ± k standard errors (default 3; [identify] k_sigma)",
+    )
+    p.add_argument(
+        "--hold",
+        action="append",
+        metavar="NAME",
+        help="hold a parameter at the [vehicle]'s value (repeatable; [identify] hold)",
+    )
+    p.add_argument("--out", help="output directory (default runs/identify-<time>)")
+    p.add_argument("--force", action="store_true", help="replace an --out that hexajax wrote")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+
+
+def log_specs(values: list[str]) -> list[tuple[str, tuple[float, float] | None]]:
+    out = []
+    for text in values:
+        m = LOG_SPEC.match(text)
+        path, start, end = m["path"], m["start"], m["end"]
+        window = None
+        if start is not None:
+            window = (float(start), float(end))
+            if not window[0] < window[1]:
+                raise ConfigError(f"{text}: the window's start must be before its end")
+        out.append((path, window))
+    return out
+
+
+def options(args, doc: dict):
+    from hexajax import schema
+    from hexajax.identify.run import Options
+
+    table = schema.read_table(doc, "identify")
+    opts = schema.read(table, Options, "identify.")
+    cli = {}
+    if args.k_sigma is not None:
+        cli["k_sigma"] = args.k_sigma
+    if args.hold:
+        cli["hold"] = list(args.hold)
+    if cli:  # the command line's values go through the same declarations
+        merged = {"k_sigma": opts.k_sigma, "hold": list(opts.hold)} | cli
+        opts = schema.read(merged, Options, "--")
+    return opts
+
+
+def run(args) -> int:
+    import sys
+
+    from hexajax import rundir
+    from hexajax.cli import _out, load
+    from hexajax.config import read_vehicle
+    from hexajax.schema import check_keys
+
+    specs = log_specs(args.logs)
+    doc = load(args.config) if args.config else {}
+    check_keys(doc, {"vehicle", "identify"}, f"--config: {args.config}")
+    if "vehicle" not in doc or "mass" not in doc["vehicle"]:
+        raise ConfigError(
+            "--config: a [vehicle] table with the vehicle's mass is needed (a log's "
+            "accelerations give thrust / mass only); see examples/crazyflie.toml"
+        )
+    vehicle = read_vehicle(doc)
+    opts = options(args, doc)
+    out = _out(args, "identify")
+    inputs = [args.config, *(path for path, _ in specs)]
+    rundir.check_out(out, force=args.force, inputs=inputs)
+
+    def progress(message):
+        if not args.no_progress:
+            print(f"hexajax identify: {message}", file=sys.stderr, flush=True)
+
+    from hexajax.identify import write
+    from hexajax.identify.run import identify
+
+    result = identify(specs, vehicle, opts, progress)
+    with rundir.staged(out, force=args.force, command="identify", inputs=inputs) as tmp:
+        written = write.write(result, Path(tmp), opts.k_sigma, [str(p) for p, _ in specs])
+    for w in result.warnings:
+        print(f"hexajax identify: warning: {w}", file=sys.stderr)
+    oe, ee = result.metrics["output error"], result.metrics["equation error"]
+    roll = "angular_acceleration_x"
+    print(
+        f"hexajax identify: wrote {out}/ ({', '.join(written)}); held-out R² of roll angular "
+        f"acceleration {oe[roll]['r2']:.3f} (equation error {ee[roll]['r2']:.3f})"
+    )
+    return 0

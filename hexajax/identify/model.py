@@ -1,0 +1,249 @@
+"""The model identification fits: hexajax's own vehicle (``dynamics.body_derivative``, the motor
+lag of ``dynamics.motor_rate``, a rotor's health as the fault gain α of ``faults.motor_target``)
+driven by logged rotor commands, with a command map and IMU biases around it.
+
+Command map (PX4's ``THR_MDL_FAC`` form with an idle speed): a normalised command u ∈ [0, 1]
+asks for the rotor speed ``Ω_max · (idle + (1 − idle) √(f u² + (1 − f) u))``, so that with
+idle 0 the thrust b Ω² is ``T_max (f u² + (1 − f) u)``: PX4's thrust model, f = THR_MDL_FAC.
+
+The parameters are declared once (``PARAMETERS``): value range, unit, what the log must hold for
+them to be identifiable. Fitting works in a bounded coordinate z: θ = lo + (hi − lo) σ(z), on a
+log scale for the positive quantities that span decades.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax.dynamics import Body, body_derivative, hub_positions
+from hexajax.faults import motor_target
+from hexajax.vehicle import VehicleParams
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One identified quantity: its bounds relative to the prior (``relative``: lo, hi are
+    factors of the prior value) or absolute, its unit and meaning."""
+
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+    relative: bool = True
+    log: bool = True  # fitted on a log scale (positive, spans decades)
+
+
+PARAMETERS = {
+    "thrust_coeff": Parameter(0.05, 20.0, "N s²", "b: rotor thrust b Ω² (with Ω_max held)"),
+    "moment_coeff": Parameter(0.02, 50.0, "N m s²", "d: reaction torque d Ω²"),
+    "command_idle": Parameter(
+        0.0, 0.6, "-", "rotor speed at u = 0, as a fraction of Ω_max", relative=False, log=False
+    ),
+    "thr_mdl_fac": Parameter(
+        0.0, 1.0, "-", "f: PX4's THR_MDL_FAC, thrust ∝ f u² + (1 − f) u", relative=False, log=False
+    ),
+    "motor_bandwidth": Parameter(0.1, 10.0, "1/s", "1 / motor time constant (spin-up)"),
+    "motor_spin_down_ratio": Parameter(0.2, 5.0, "-", "spin-down bandwidth / spin-up bandwidth"),
+    "inertia_xx": Parameter(0.1, 10.0, "kg m²", "roll inertia"),
+    "inertia_yy": Parameter(0.1, 10.0, "kg m²", "pitch inertia"),
+    "inertia_zz": Parameter(0.1, 10.0, "kg m²", "yaw inertia"),
+    "rotor_drag_coeff": Parameter(0.0, 20.0, "N s/m per rad/s", "rotor H-force c_D", log=False),
+    "rotor_speed_max": Parameter(0.3, 3.0, "rad/s", "Ω_max: rotor speed at u = 1"),
+    **{
+        f"gyro_bias_{a}": Parameter(-0.2, 0.2, "rad/s", f"gyro bias, {a}", False, False)
+        for a in "xyz"
+    },
+    **{
+        f"accel_bias_{a}": Parameter(-2.0, 2.0, "m/s²", f"accelerometer bias, {a}", False, False)
+        for a in "xyz"
+    },
+}
+HEALTH = Parameter(0.05, 1.5, "-", "rotor effectiveness α (1 nominal, 0 dead)", False, False)
+
+
+def names(n_rotors: int) -> tuple[str, ...]:
+    return (*PARAMETERS, *(f"health_{i + 1}" for i in range(n_rotors)))
+
+
+def declaration(name: str) -> Parameter:
+    return HEALTH if name.startswith("health_") else PARAMETERS[name]
+
+
+def prior(vehicle: VehicleParams) -> dict[str, float]:
+    """Every parameter's value on ``vehicle`` (the prior; biases 0, healths 1)."""
+    v = vehicle
+    values = {k: float(getattr(v, k)) for k in PARAMETERS if hasattr(v, k)}
+    inertia = np.asarray(v.inertia, float)
+    values |= {"inertia_xx": inertia[0], "inertia_yy": inertia[1], "inertia_zz": inertia[2]}
+    idle = float(v.rotor_speed_min / v.rotor_speed_max)
+    values |= {"command_idle": idle, "thr_mdl_fac": 1.0}
+    values |= {k: 0.0 for k in PARAMETERS if "_bias_" in k}
+    values |= {f"health_{i + 1}": 1.0 for i in range(v.n_rotors)}
+    return values
+
+
+def bounds(name: str, prior_value: float) -> tuple[float, float]:
+    p = declaration(name)
+    if not p.relative:
+        return p.lo, p.hi
+    scale = abs(prior_value) if prior_value else 1e-6
+    return p.lo * scale, p.hi * scale
+
+
+def to_z(name: str, value: float, lo: float, hi: float) -> float:
+    """The bounded coordinate of ``value`` (clipped just inside the bounds)."""
+    p = declaration(name)
+    if p.log and lo > 0:
+        value, lo, hi = np.log(value), np.log(lo), np.log(hi)
+    s = np.clip((value - lo) / (hi - lo), 1e-6, 1 - 1e-6)
+    return float(np.log(s / (1 - s)))
+
+
+def from_z(name: str, z, lo: float, hi: float):
+    p = declaration(name)
+    s = jax.nn.sigmoid(z)
+    if p.log and lo > 0:
+        return jnp.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * s)
+    return lo + (hi - lo) * s
+
+
+def vehicle_of(theta: dict, base: VehicleParams) -> VehicleParams:
+    """``base`` with the identified quantities of ``theta`` (traced values allowed)."""
+    inertia = jnp.stack([theta["inertia_xx"], theta["inertia_yy"], theta["inertia_zz"]])
+    keys = (
+        "thrust_coeff",
+        "moment_coeff",
+        "motor_bandwidth",
+        "motor_spin_down_ratio",
+        "rotor_drag_coeff",
+        "rotor_speed_max",
+    )
+    return base.replace(
+        inertia=inertia,
+        rotor_speed_min=theta["command_idle"] * theta["rotor_speed_max"],
+        **{k: theta[k] for k in keys},
+    )
+
+
+def rotor_command(theta: dict, u):
+    """Rotor speed [rad/s] a normalised command ``u`` asks for (the command map)."""
+    f, idle = theta["thr_mdl_fac"], theta["command_idle"]
+    u = jnp.clip(u, 0.0, 1.0)
+    shape = jnp.sqrt(jnp.maximum(f * u * u + (1.0 - f) * u, 0.0) + 1e-12) - 1e-6
+    return theta["rotor_speed_max"] * (idle + (1.0 - idle) * shape)
+
+
+def health(theta: dict, n: int) -> tuple:
+    """The ``motor_target`` health of rotor effectivenesses α (no offset, design direction),
+    relative to their geometric mean: b and a common scale of every α enter as their product
+    only, so the fit carries the scale in b (the gauge); ``run`` reports α relative to the
+    median rotor."""
+    h = jnp.stack([theta[f"health_{i + 1}"] for i in range(n)])
+    h = h / jnp.exp(jnp.mean(jnp.log(h)))
+    return tuple(h[i] for i in range(n)), (0.0,) * n, (1.0,) * n
+
+
+@dataclasses.dataclass(frozen=True)
+class Window:
+    """A stretch of log to predict: ``command`` (P + L, n) from ``P`` samples of pre-roll before
+    the window on; ``gyro0`` the gyro at the window's first sample; ``velocity`` (L, 3) body
+    velocity (zeros when the log has none)."""
+
+    command: jnp.ndarray
+    gyro0: jnp.ndarray
+    velocity: jnp.ndarray
+
+
+jax.tree_util.register_dataclass(
+    Window, data_fields=["command", "gyro0", "velocity"], meta_fields=[]
+)
+
+
+def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
+    """(m, n) rotor speeds [rad/s] of the motor model driven by ``command`` (m, n), starting at
+    the first command's steady state (RK4 of ``dynamics.motor_rate``)."""
+    from hexajax.dynamics import motor_rate
+
+    v = vehicle_of(theta, base)
+    n = base.n_rotors
+    targets = jax.vmap(
+        lambda row: jnp.stack(
+            motor_target(
+                health(theta, n),
+                tuple(rotor_command(theta, row)),
+                v.rotor_speed_min,
+                v.rotor_speed_max,
+            )
+        )
+    )(command)
+
+    def step(spin, target):
+        def f(s):
+            return motor_rate(v, target, s)
+
+        k1 = f(spin)
+        k2 = f(spin + 0.5 * dt * k1)
+        k3 = f(spin + 0.5 * dt * k2)
+        k4 = f(spin + dt * k3)
+        new = spin + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return new, spin
+
+    _, spins = jax.lax.scan(step, targets[0], targets)
+    return spins
+
+
+def _rates(v: VehicleParams, hubs, omega, spin, velocity):
+    """(ω̇, specific force) of the body at rates ``omega`` (3,), rotor speeds ``spin`` (n,) and
+    body velocity (3,): ``body_derivative`` at the level attitude (the IMU sees neither gravity's
+    direction nor the position), the motors held."""
+    n = v.n_rotors
+    body = Body(
+        position=(0.0, 0.0, 0.0),
+        velocity=tuple(velocity[i] for i in range(3)),
+        quaternion=(1.0, 0.0, 0.0, 0.0),
+        body_rates=tuple(omega[i] for i in range(3)),
+        rotor_speed=tuple(spin[i] for i in range(n)),
+    )
+    d = body_derivative(body, v, tuple(spin[i] for i in range(n)), (0.0, 0.0, 0.0), hubs)
+    force = jnp.stack([d.velocity[0], d.velocity[1], d.velocity[2] + v.gravity])
+    return jnp.stack(d.body_rates), force
+
+
+def predict(theta: dict, base: VehicleParams, window: Window, dt: float, preroll: int):
+    """(gyro (L, 3), accel (L, 3), rotor speed (L, n)) over the window, from its commands and
+    its first gyro sample alone: the motors from the pre-roll on, the body rates by RK4."""
+    v = vehicle_of(theta, base)
+    hubs = hub_positions(v)
+    spins = rotor_speeds(theta, base, window.command, dt)[preroll:]
+    gyro_bias = jnp.stack([theta[f"gyro_bias_{a}"] for a in "xyz"])
+    accel_bias = jnp.stack([theta[f"accel_bias_{a}"] for a in "xyz"])
+
+    def step(omega, inputs):
+        spin, velocity = inputs
+
+        def f(w):
+            return _rates(v, hubs, w, spin, velocity)[0]
+
+        k1 = f(omega)
+        k2 = f(omega + 0.5 * dt * k1)
+        k3 = f(omega + 0.5 * dt * k2)
+        k4 = f(omega + dt * k3)
+        force = _rates(v, hubs, omega, spin, velocity)[1]
+        return omega + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), (omega, force)
+
+    _, (omega, force) = jax.lax.scan(step, window.gyro0 - gyro_bias, (spins, window.velocity))
+    return omega + gyro_bias, force + accel_bias, spins
+
+
+def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity):
+    """(m, 3) ω̇ and (m, 3) specific force at logged rates and predicted rotor speeds."""
+    v = vehicle_of(theta, base)
+    hubs = hub_positions(v)
+    bias = jnp.stack([theta[f"gyro_bias_{a}"] for a in "xyz"])
+    accel_bias = jnp.stack([theta[f"accel_bias_{a}"] for a in "xyz"])
+    dot, force = jax.vmap(lambda w, s, u: _rates(v, hubs, w - bias, s, u))(gyro, spins, velocity)
+    return dot, force + accel_bias

@@ -1,0 +1,201 @@
+"""Stage 2, output error: gradients through the differentiable open-loop model
+(``hexajax.identify.model.predict``) over many short windows of the logged commands (multiple
+shooting: each window starts from its measured gyro), vmapped; optax's Adam on a Huber loss in
+the bounded coordinates, then Gauss–Newton steps to the minimum.
+
+Uncertainty: the sandwich (cluster-robust) covariance ``A⁻¹ B A⁻¹`` with ``A = JᵀJ`` and
+``B = Σ_w J_wᵀ r_w r_wᵀ J_w`` summed over windows, so that residuals correlated within a window
+(1 kHz samples are) do not shrink the standard errors. A parameter whose relative standard
+error exceeds ``UNEXCITED`` is not excited by the log: it is held at its prior and the rest is
+fitted again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from hexajax.identify import model
+from hexajax.identify.data import Windows
+from hexajax.vehicle import VehicleParams
+
+ADAM_STEPS = 100
+ADAM_RATE = 0.05
+GAUSS_NEWTON_STEPS = 6
+HUBER_DELTA = 3.0  # [σ] residuals beyond it count linearly (a spike, a touch of the ground)
+UNEXCITED = 0.5  # relative standard error above which a parameter is held at its prior
+ABSOLUTE_UNEXCITED = 0.25  # the same for parameters without a scale (biases, f, idle, health): a
+# standard error above this fraction of the range
+
+
+@dataclasses.dataclass
+class Problem:
+    """What the fit needs: the base vehicle, the fixed values, which names are free, bounds."""
+
+    base: VehicleParams
+    values: dict  # name -> value (the start, and the value of every held name)
+    free: list[str]  # every name that z carries (one compile for every round)
+    bounds: dict  # name -> (lo, hi)
+    dt: float
+    preroll: int
+    scales: np.ndarray  # (3 + 3 + n_rpm,) channel scales: gyro, accel, rpm
+    mask: np.ndarray | None = None  # (len(free),) 1 where fitted, 0 where held at its value
+
+    def theta(self, z) -> dict:
+        theta = {k: jnp.asarray(v) for k, v in self.values.items()}
+        for i, k in enumerate(self.free):
+            theta[k] = model.from_z(k, z[i], *self.bounds[k])
+        return theta
+
+    def z0(self) -> np.ndarray:
+        return np.array([model.to_z(k, self.values[k], *self.bounds[k]) for k in self.free])
+
+
+def residuals(problem: Problem, z, w: Windows):
+    """(windows, L, channels) scaled residuals: gyro change since the window's start, specific
+    force, rotor speed where logged."""
+    theta = problem.theta(z)
+
+    def one(command, gyro, velocity):
+        win = model.Window(command, gyro[0], velocity)
+        return model.predict(theta, problem.base, win, problem.dt, problem.preroll)
+
+    gyro, accel, spins = jax.vmap(one)(w.command, w.gyro, w.velocity)
+    parts = [gyro - w.gyro, accel - w.accel]
+    if w.rpm is not None:
+        parts.append(spins - w.rpm)
+    return jnp.concatenate(parts, axis=-1) / problem.scales
+
+
+def _huber(r):
+    return optax.huber_loss(r, delta=HUBER_DELTA)
+
+
+class Compiled:
+    """The loss, its gradient and the residuals' Jacobian of one problem's shapes, compiled
+    once for every round of the fit (held names differ only in the mask)."""
+
+    def __init__(self, problem: Problem, w: Windows):
+        wj = jax.tree.map(jnp.asarray, w)
+        base = dataclasses.replace(problem, values=dict(problem.values))
+
+        def flat(z):
+            return residuals(base, z, wj).reshape(-1)
+
+        def loss(z):
+            return jnp.mean(_huber(flat(z)))
+
+        def per_window(x, z):
+            """Residuals per window with each name moved by x units (its value, or range)."""
+            theta = base.theta(z)
+            moved = dict(theta)
+            for i, k in enumerate(base.free):
+                moved[k] = theta[k] + _unit(k, theta[k]) * x[i]
+            p = dataclasses.replace(base, values=moved, free=[])
+            return residuals(p, jnp.zeros(0), wj).reshape(w.count, -1)
+
+        self.loss = jax.jit(loss)
+        self.grad = jax.jit(jax.value_and_grad(loss))
+        self.flat = jax.jit(flat)
+        self.jac = jax.jit(jax.jacfwd(flat))
+        self.per_window = jax.jit(per_window)
+        self.window_jac = jax.jit(jax.jacfwd(per_window))
+
+
+def fit(
+    problem: Problem,
+    compiled: Compiled,
+    z0,
+    progress: Callable[[str], None] = lambda _: None,
+    adam: bool = True,
+):
+    """The values at the minimum (bounded coordinates; held entries of ``problem.mask`` stay at
+    ``z0``) and the final loss."""
+    mask = jnp.asarray(problem.mask)
+    loss, grad = compiled.loss, compiled.grad
+    opt = optax.adam(ADAM_RATE)
+    z = jnp.asarray(z0)
+    state = opt.init(z)
+    for step in range(ADAM_STEPS if adam else 0):
+        value, g = grad(z)
+        # a window that diverges does not poison the step; held names do not move
+        g = jnp.where(jnp.isfinite(g), g, 0.0) * mask
+        updates, state = opt.update(g, state)
+        z = optax.apply_updates(z, updates)
+        if step % 25 == 0:
+            progress(f"output error: Adam step {step}/{ADAM_STEPS}, loss {float(value):.4g}")
+    z = gauss_newton(compiled, z, mask, progress)
+    return np.asarray(z), float(loss(z))
+
+
+def gauss_newton(compiled: Compiled, z, mask, progress):
+    """Levenberg–Marquardt steps on the Huber-weighted residuals (IRLS), from Adam's end; held
+    names (mask 0) keep their value."""
+    loss = compiled.loss
+    value, damping = float(loss(z)), 1e-3
+    keep = np.flatnonzero(np.asarray(mask) > 0)
+    for step in range(GAUSS_NEWTON_STEPS):
+        r, j = compiled.flat(z), compiled.jac(z)[:, keep]
+        weight = jnp.minimum(1.0, HUBER_DELTA / jnp.maximum(jnp.abs(r), 1e-12))
+        a = (j * weight[:, None]).T @ j
+        b = (j * weight[:, None]).T @ r
+        while damping < 1e6:
+            step_kept = jnp.linalg.solve(a + damping * jnp.diag(jnp.diag(a) + 1e-12), -b)
+            dz = jnp.zeros_like(z).at[keep].set(step_kept)
+            trial = float(loss(z + dz))
+            if np.isfinite(trial) and trial < value:
+                z, value, damping = z + dz, trial, max(damping / 3.0, 1e-7)
+                break
+            damping *= 4.0
+        else:
+            break
+        progress(f"output error: Gauss-Newton step {step + 1}, loss {value:.4g}")
+    return z
+
+
+def _unit(name: str, value):
+    """The unit step of ``name`` in the covariance: its value (relative), else its range."""
+    p = model.declaration(name)
+    if p.relative:
+        return jnp.maximum(jnp.abs(value), 1e-30)
+    return p.hi - p.lo
+
+
+def covariance(problem: Problem, compiled: Compiled, z) -> np.ndarray:
+    """Sandwich covariance of the fitted names (mask 1, in ``problem.free`` order) in their own
+    units."""
+    keep = np.flatnonzero(np.asarray(problem.mask) > 0)
+    x0 = jnp.zeros(len(problem.free))
+    r = np.asarray(compiled.per_window(x0, z), float)
+    j = np.asarray(compiled.window_jac(x0, z), float)[..., keep]  # (windows, samples, p)
+    flat = j.reshape(-1, j.shape[-1])
+    a_inv = np.linalg.pinv(flat.T @ flat)
+    scores = np.einsum("wsp,ws->wp", j, r)
+    scaled = a_inv @ (scores.T @ scores) @ a_inv
+    theta = problem.theta(z)
+    d = np.array([float(_unit(problem.free[i], theta[problem.free[i]])) for i in keep])
+    return scaled * np.outer(d, d)
+
+
+def fitted(problem: Problem) -> list[str]:
+    return [k for k, m in zip(problem.free, problem.mask) if m > 0]
+
+
+def unexcited(problem: Problem, values: dict, cov: np.ndarray) -> list[str]:
+    """Fitted names whose standard error says the log does not determine them."""
+    out = []
+    for i, k in enumerate(fitted(problem)):
+        se = float(np.sqrt(max(cov[i, i], 0.0)))
+        p = model.declaration(k)
+        if p.relative:
+            bad = se > UNEXCITED * abs(values[k]) or not np.isfinite(se)
+        else:
+            bad = se > ABSOLUTE_UNEXCITED * (p.hi - p.lo) or not np.isfinite(se)
+        if bad:
+            out.append(k)
+    return out

@@ -1,0 +1,361 @@
+"""Identification from logs to an identified vehicle: read, segment, split, equation error,
+output error, uncertainty, held-out validation. Computation only: ``hexajax.identify.write``
+turns the result into files."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax import logs, schema
+from hexajax.identify import data, equation_error, model, output_error
+from hexajax.identify.equation_error import r2
+from hexajax.logs import LogError
+from hexajax.vehicle import VehicleParams
+
+GEOMETRY_TOLERANCE = 0.1  # log's rotor positions against the vehicle's, in hub radii
+MIN_COMMAND_HZ = 50.0  # slower command logs do not show the motor lag
+
+
+HOLDABLE = tuple(model.PARAMETERS) + tuple(f"health_{i}" for i in range(1, 13))
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The ``[identify]`` table of a config (``schema.read``), or the command line's options."""
+
+    hold: tuple[str, ...] = schema.declared(
+        (), doc="parameters held at the [vehicle]'s values", choices=HOLDABLE
+    )
+    k_sigma: float = schema.declared(
+        3.0, 0.5, 10.0, "σ", "the envelope spans the identified values ± k_sigma standard errors"
+    )
+
+
+@dataclasses.dataclass
+class Identification:
+    values: dict  # every parameter name -> value
+    stderr: dict  # name -> standard error (nan where held)
+    source: dict  # name -> "output error" | "prior: <why>"
+    delay_s: float
+    equation_error: equation_error.Result
+    metrics: dict  # "equation error" / "output error" -> channel -> {r2, rmse}
+    vehicle: VehicleParams
+    warnings: list[str]
+    notes: list[str]
+    segments: list[tuple[str, float, float]]  # (log, start, end) [s]
+    samples: dict  # "fit" / "held out" -> count
+    series: dict  # figures' data: held-out predicted/measured, thrust curve points
+    loss: float
+
+
+def check_geometry(streams: logs.Streams, vehicle: VehicleParams) -> None:
+    """A log that says where its rotors are must agree with the vehicle flown."""
+    if streams.positions is None:
+        return
+    n = vehicle.n_rotors
+    if len(streams.positions) != n:
+        raise LogError(
+            f"{streams.name}: the log's vehicle has {len(streams.positions)} rotors, "
+            f"the vehicle given has {n} (give its [vehicle] with --config)"
+        )
+    ours = np.asarray(vehicle.rotor_positions())[:, :2]
+    radius = float(np.max(np.linalg.norm(ours, axis=1)))
+    off = np.linalg.norm(streams.positions - ours, axis=1) / radius
+    if np.any(off > GEOMETRY_TOLERANCE) or np.any(
+        streams.spin_signs != np.asarray(vehicle.spin_signs)
+    ):
+        i = int(np.argmax(off))
+        raise LogError(
+            f"{streams.name}: rotor {i + 1} of the log is at "
+            f"({streams.positions[i, 0]:.3f}, {streams.positions[i, 1]:.3f}) m (FLU), "
+            f"the vehicle's at ({ours[i, 0]:.3f}, {ours[i, 1]:.3f}) m, or spins the other "
+            "way: give the vehicle's [vehicle] with --config"
+        )
+
+
+def _delayed(prepared, delay: float):
+    out = []
+    for p in prepared:
+        s = p.segment
+        k = int(round(delay / s.dt))
+        cmd = np.concatenate([np.repeat(s.command[:1], k, 0), s.command[: len(s.command) - k]])
+        out.append(dataclasses.replace(p, segment=dataclasses.replace(s, command=cmd)))
+    return out
+
+
+def _structurally_held(vehicle, has_rpm, has_velocity, hold) -> dict:
+    """Names the log cannot determine whatever it holds, with the reason."""
+    held = {k: "held by the user" for k in hold}
+    if not has_rpm:
+        held.setdefault(
+            "rotor_speed_max",
+            "no rotor speeds in the log: only b Ω_max² is identifiable, so Ω_max is the vehicle's",
+        )
+    if not has_velocity:
+        held.setdefault("rotor_drag_coeff", "no velocity in the log")
+    for a in "xyz":  # each window starts from the measured gyro: its bias cancels
+        held.setdefault(
+            f"gyro_bias_{a}",
+            "a constant gyro bias does not change angular "
+            "acceleration; hexajax's estimator removes it in flight",
+        )
+    if "moment_coeff" not in held and "inertia_zz" not in held:
+        held["inertia_zz"] = (
+            "yaw gives only d / I_zz: I_zz is the vehicle's (hold moment_coeff instead to fit I_zz)"
+        )
+    return held
+
+
+def identify(
+    log_specs: list[tuple[str, tuple[float, float] | None]],
+    vehicle: VehicleParams,
+    options: Options = Options(),
+    progress: Callable[[str], None] = lambda _: None,
+) -> Identification:
+    """Identify ``vehicle``'s parameters from logs (path, optional (start, end) [s] window)."""
+    warnings, notes, segments = [], [], []
+    has_rpm = has_velocity = True
+    for path, window in log_specs:
+        progress(f"reading {path}")
+        streams = logs.read(path)
+        check_geometry(streams, vehicle)
+        if streams.command.values.shape[1] != vehicle.n_rotors:
+            raise LogError(
+                f"{path}: {streams.command.values.shape[1]} rotor commands, the "
+                f"vehicle has {vehicle.n_rotors} rotors (give its [vehicle] with --config)"
+            )
+        if streams.command.rate_hz < MIN_COMMAND_HZ:
+            warnings.append(
+                f"{path}: rotor commands logged at {streams.command.rate_hz:.0f} Hz: "
+                "the motor lag is below what the log resolves and stays the vehicle's"
+            )
+            options = dataclasses.replace(
+                options, hold=(*options.hold, "motor_bandwidth", "motor_spin_down_ratio")
+            )
+        notes.extend(f"{path}: {n}" for n in streams.notes)
+        found = logs.segments(streams, window)
+        has_rpm &= streams.rpm is not None
+        has_velocity &= streams.velocity is not None
+        segments.extend(found)
+    prepared = data.prepare(segments)
+    dt = prepared[0].segment.dt
+    if sum((~p.held).sum() for p in prepared) * dt < 5.0:
+        raise LogError(
+            f"identify: {sum((~p.held).sum() for p in prepared) * dt:.1f} s of "
+            "airborne log to fit; at least 5 s are needed"
+        )
+
+    progress("equation error (the anchors' regressions)")
+    ee = equation_error.fit(prepared, vehicle)
+    u_all = np.concatenate([p.segment.command for p in prepared])
+    t_max, idle, f = equation_error.command_map(
+        ee.poly, (float(np.percentile(u_all, 1)), float(np.percentile(u_all, 99)))
+    )
+    prior = model.prior(vehicle)
+    start = dict(prior)
+    start |= {
+        "thrust_coeff": t_max / float(vehicle.rotor_speed_max) ** 2,
+        "command_idle": idle,
+        "thr_mdl_fac": f,
+        "motor_bandwidth": 1.0 / ee.tau,
+        "inertia_xx": float(ee.inertia[0]),
+        "inertia_yy": float(ee.inertia[1]),
+    }
+    if ee.yaw_ratio > 0:
+        start["moment_coeff"] = ee.yaw_ratio * start["thrust_coeff"]
+    else:
+        warnings.append(
+            "the yaw regression has the wrong sign: the spin signs of the vehicle may "
+            "be reversed; moment_coeff starts at the vehicle's"
+        )
+    from_stage_1 = {
+        "thrust_coeff",
+        "command_idle",
+        "thr_mdl_fac",
+        "motor_bandwidth",
+        "inertia_xx",
+        "inertia_yy",
+        "moment_coeff",
+    }
+    held = _structurally_held(vehicle, has_rpm, has_velocity, options.hold)
+    for k in held:
+        start[k] = prior[k]
+
+    prepared = _delayed(prepared, ee.delay)
+    fit_windows = data.windows(prepared, False, dt)
+    scales = _channel_scales(fit_windows)
+    names = model.names(vehicle.n_rotors)
+    problem = output_error.Problem(
+        base=vehicle,
+        values=start,
+        free=list(names),
+        bounds={k: model.bounds(k, prior[k]) for k in names},
+        dt=dt,
+        preroll=int(round(data.PREROLL_S / dt)),
+        scales=scales,
+        mask=np.array([0.0 if k in held else 1.0 for k in names]),
+    )
+    compiled = output_error.Compiled(problem, fit_windows)
+    z = problem.z0()
+    for round_ in range(2):
+        progress(
+            f"output error: {fit_windows.count} windows of {data.WINDOW_S:g} s, "
+            f"{int(problem.mask.sum())} free parameters"
+        )
+        z, loss = output_error.fit(problem, compiled, z, progress, adam=round_ == 0)
+        z = np.array(z)
+        values = {k: float(v) for k, v in problem.theta(jnp.asarray(z)).items()}
+        cov = output_error.covariance(problem, compiled, jnp.asarray(z))
+        weak = output_error.unexcited(problem, values, cov)
+        if not weak or round_ == 1:
+            break
+        for k in weak:
+            stage = "equation error" if k in from_stage_1 else "the vehicle's value"
+            held[k] = f"not excited by the output-error fit: {stage}"
+            warnings.append(
+                f"{k}: not excited by the log's output error; left at {stage} "
+                f"{start[k]:.4g} {model.declaration(k).unit}"
+            )
+            z[names.index(k)] = model.to_z(k, start[k], *problem.bounds[k])
+        problem.mask = np.array([0.0 if k in held else 1.0 for k in names])
+    stderr = {k: float("nan") for k in values}
+    for i, k in enumerate(output_error.fitted(problem)):
+        stderr[k] = float(np.sqrt(max(cov[i, i], 0.0)))
+    source = {k: ("held: " + held[k]) if k in held else "output error" for k in values}
+    for k in output_error.fitted(problem):
+        lo, hi = problem.bounds[k]
+        if abs(model.to_z(k, values[k], lo, hi)) > 4.5:  # within ~1 % of a bound
+            warnings.append(
+                f"{k}: {values[k]:.4g} is at the edge of its range [{lo:.4g}, {hi:.4g}]"
+            )
+    values, stderr = _normalise_health(values, stderr, vehicle.n_rotors)
+    identified = model.vehicle_of({k: jnp.asarray(v) for k, v in values.items()}, vehicle)
+    identified = jax_free(identified)
+    progress("held-out validation")
+    metrics, series = validate(values, vehicle, prepared, ee, dt)
+    samples = {
+        "fit": int(sum((~p.held).sum() for p in prepared)),
+        "held out": int(sum(p.held.sum() for p in prepared)),
+    }
+    spans = [(s.log, float(s.t[0]), float(s.t[-1])) for s in segments]
+    return Identification(
+        values,
+        stderr,
+        source,
+        ee.delay,
+        ee,
+        metrics,
+        identified,
+        warnings,
+        notes,
+        spans,
+        samples,
+        series,
+        loss,
+    )
+
+
+def _z_of(problem, values):
+    return jnp.asarray([model.to_z(k, values[k], *problem.bounds[k]) for k in problem.free])
+
+
+def _channel_scales(w: data.Windows) -> np.ndarray:
+    """Each output channel's spread over the fitting windows (residuals are in these units)."""
+    gyro = (w.gyro - w.gyro[:, :1]).reshape(-1, 3).std(0)
+    accel = w.accel.reshape(-1, 3).std(0)
+    parts = [gyro, accel] + (
+        [w.rpm.reshape(-1, w.rpm.shape[-1]).std(0)] if w.rpm is not None else []
+    )
+    return np.maximum(np.concatenate(parts), 1e-3)
+
+
+def _normalise_health(values, stderr, n):
+    """Effectiveness relative to the median rotor. The model uses α relative to the geometric
+    mean (``model.health``); b carries the scale, so b is rescaled by the same factor."""
+    raw = np.array([values[f"health_{i + 1}"] for i in range(n)])
+    effective = raw / np.exp(np.mean(np.log(raw)))
+    scale = float(np.median(effective))
+    values = dict(values) | {f"health_{i + 1}": float(effective[i] / scale) for i in range(n)}
+    values["thrust_coeff"] *= scale
+    values["moment_coeff"] *= scale
+    ratio = effective / raw / scale
+    stderr = dict(stderr) | {
+        f"health_{i + 1}": stderr[f"health_{i + 1}"] * ratio[i] for i in range(n)
+    }
+    for k in ("thrust_coeff", "moment_coeff"):
+        stderr[k] *= scale
+    return values, stderr
+
+
+def jax_free(v: VehicleParams) -> VehicleParams:
+    """``v`` with plain floats and numpy arrays (for tables and files)."""
+    return v.replace(
+        **{
+            f.name: (float(x) if np.ndim(x) == 0 else np.asarray(x, float))
+            for f in dataclasses.fields(v)
+            for x in [getattr(v, f.name)]
+        }
+    )
+
+
+def _score(measured, predicted) -> dict:
+    return {
+        "r2": r2(measured, predicted),
+        "rmse": float(np.sqrt(np.mean((measured - predicted) ** 2))),
+    }
+
+
+def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[dict, dict]:
+    """Held-out R² and RMSE per channel for both stages, predicted from the commands alone
+    (rotor speeds from the segment's start on); angular acceleration and specific force are
+    low-passed as the measurements are."""
+    theta = {k: jnp.asarray(v) for k, v in values.items()}
+    measured, predicted = {}, {}
+    for p in prepared:
+        s = p.segment
+        spins = model.rotor_speeds(theta, vehicle, jnp.asarray(s.command), dt)
+        vel = s.velocity if s.velocity is not None else np.zeros_like(s.gyro)
+        dot, force = model.angular_acceleration(
+            theta, vehicle, jnp.asarray(p.gyro_f), spins, jnp.asarray(vel)
+        )
+        dot, force = (
+            data.lowpass(np.asarray(dot, float), dt),
+            data.lowpass(np.asarray(force, float), dt),
+        )
+        pairs = {
+            f"angular_acceleration_{a}": (p.omega_dot[:, i], dot[:, i]) for i, a in enumerate("xyz")
+        }
+        pairs |= {
+            f"specific_force_{a}": (p.accel_f[:, i], force[:, i]) for i, a in enumerate("xyz")
+        }
+        if s.rpm is not None:
+            pairs |= {
+                f"rotor_speed_{i + 1}": (s.rpm[:, i], np.asarray(spins)[:, i])
+                for i in range(s.rpm.shape[1])
+            }
+        for k, (m, q) in pairs.items():
+            measured.setdefault(k, []).append(m[p.held])
+            predicted.setdefault(k, []).append(q[p.held])
+    oe = {k: _score(np.concatenate(measured[k]), np.concatenate(predicted[k])) for k in measured}
+    anchor = {k: _score(*ee.held_pred[k]) for k in ee.held_pred}
+    held_w = data.windows(prepared, True, dt)
+    problem = output_error.Problem(
+        vehicle,
+        values,
+        [],
+        {},
+        dt,
+        int(round(data.PREROLL_S / dt)),
+        np.ones(3 + 3 + (0 if held_w.rpm is None else held_w.rpm.shape[-1])),
+    )
+    r = np.asarray(output_error.residuals(problem, jnp.zeros(0), held_w))
+    change = held_w.gyro - held_w.gyro[:, :1]
+    for i, a in enumerate("xyz"):
+        m = change[..., i].ravel()
+        oe[f"gyro_change_{a}"] = _score(m, m + r[..., i].ravel())
+    series = {k: (np.concatenate(measured[k]), np.concatenate(predicted[k])) for k in measured}
+    return {"equation error": anchor, "output error": oe}, series

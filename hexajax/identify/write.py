@@ -1,0 +1,209 @@
+"""The files of ``hexajax identify``: vehicle.toml, envelope.toml, identification.json,
+REPORT.md and figures (docs/identification.md says what each holds)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hexajax import tomlfile
+from hexajax.config import vehicle_table
+from hexajax.identify import model
+from hexajax.identify.run import Identification
+
+CHANNELS = (
+    "angular_acceleration_x",
+    "angular_acceleration_y",
+    "angular_acceleration_z",
+    "specific_force_z",
+)
+
+
+def inertia_scale(result: Identification, k_sigma: float) -> tuple[float, float]:
+    """The envelope's inertia_scale: 1 ± k σ of the least certain fitted inertia (one scale
+    acts on all three axes in hexajax's envelope), within the envelope's limits."""
+    rel = [
+        result.stderr[k] / result.values[k]
+        for k in ("inertia_xx", "inertia_yy", "inertia_zz")
+        if np.isfinite(result.stderr[k])
+    ]
+    spread = k_sigma * max(rel, default=0.0)
+    return max(0.5, 1.0 - spread), min(2.0, 1.0 + spread)
+
+
+def parameters_table(result: Identification) -> dict:
+    return {
+        k: {
+            "value": v,
+            "stderr": None if not np.isfinite(result.stderr[k]) else result.stderr[k],
+            "unit": model.declaration(k).unit,
+            "source": result.source[k],
+        }
+        for k, v in result.values.items()
+    }
+
+
+def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) -> list[str]:
+    """Write every output into ``out`` (a fresh directory); the names written."""
+    vehicle = vehicle_table(result.vehicle)
+    header = (
+        "Identified by hexajax identify from "
+        + ", ".join(inputs)
+        + "\nValues, standard errors and sources: identification.json"
+    )
+    (out / "vehicle.toml").write_text(tomlfile.dumps({"vehicle": vehicle}, header))
+    lo, hi = inertia_scale(result, k_sigma)
+    envelope = {"inertia_scale": [lo, hi], "mass_scale": [1.0, 1.0]}
+    note = (
+        f"The identified vehicle's uncertainty as a tuning envelope: inertia_scale spans "
+        f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia; the mass is given, not "
+        "identified. Every other range is the default envelope's (docs/identification.md)."
+    )
+    (out / "envelope.toml").write_text(
+        tomlfile.dumps({"vehicle": vehicle, "envelope": envelope}, note)
+    )
+    n = result.vehicle.n_rotors
+    doc = {
+        "inputs": inputs,
+        "segments": [{"log": log, "start_s": a, "end_s": b} for log, a, b in result.segments],
+        "samples": result.samples,
+        "parameters": parameters_table(result),
+        "command_map": {
+            "form": "rotor speed = rotor_speed_max * (idle + (1 - idle) * sqrt(f u^2 + (1 - f) u)),"
+            " "
+            "u the normalised command (0..1) delayed by delay_s; thrust = health * "
+            "thrust_coeff * speed^2 after a first-order lag (motor_bandwidth up, "
+            "motor_bandwidth * motor_spin_down_ratio down)",
+            "rotor_speed_max": result.values["rotor_speed_max"],
+            "idle": result.values["command_idle"],
+            "thr_mdl_fac": result.values["thr_mdl_fac"],
+            "delay_s": result.delay_s,
+        },
+        "health": [
+            {
+                "rotor": i + 1,
+                "value": result.values[f"health_{i + 1}"],
+                "stderr": parameters_table(result)[f"health_{i + 1}"]["stderr"],
+                "source": result.source[f"health_{i + 1}"],
+            }
+            for i in range(n)
+        ],
+        "held_out": result.metrics,
+        "equation_error": {
+            "tau_s": result.equation_error.tau,
+            "delay_s": result.equation_error.delay,
+            "thrust_polynomial_N": list(map(float, result.equation_error.poly)),
+            "inertia": list(map(float, result.equation_error.inertia)),
+            "r2_thrust_fit": result.equation_error.r2_thrust,
+            "health": list(map(float, result.equation_error.health)),
+        },
+        "vehicle": vehicle,
+        "envelope": envelope,
+        "warnings": result.warnings,
+        "notes": result.notes,
+    }
+    (out / "identification.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
+    (out / "REPORT.md").write_text(report(result, inputs, envelope))
+    figures(result, out)
+    return [
+        "vehicle.toml",
+        "envelope.toml",
+        "identification.json",
+        "REPORT.md",
+        "held_out.png",
+        "thrust_curve.png",
+        "health.png",
+    ]
+
+
+def _r2(m: dict, k: str) -> str:
+    return f"{m[k]['r2']:.3f}" if k in m else "—"
+
+
+def report(result: Identification, inputs: list[str], envelope: dict) -> str:
+    ee, oe = result.metrics["equation error"], result.metrics["output error"]
+    lines = [
+        "# Identification",
+        "",
+        f"Logs: {', '.join(inputs)}. Airborne segments: {len(result.segments)}; "
+        f"{result.samples['fit']:,} samples fitted, {result.samples['held out']:,} held out "
+        "(every fifth 2 s block, never fitted).",
+        "",
+        "## Held-out fit (predicted from the logged commands alone)",
+        "",
+        "| channel | R² equation error (anchors) | R² output error (hexajax) | RMSE output error |",
+        "|---|---|---|---|",
+    ]
+    for k in sorted(oe):
+        rmse = oe[k]["rmse"]
+        lines.append(f"| {k} | {_r2(ee, k)} | {_r2(oe, k)} | {rmse:.4g} |")
+    lines += [
+        "",
+        "Angular acceleration is the derivative of the low-passed gyro; gyro_change is "
+        "the change of the gyro over 0.25 s windows simulated from their first sample.",
+        "",
+        "## Parameters",
+        "",
+        "| parameter | value | standard error | unit | source |",
+        "|---|---|---|---|---|",
+    ]
+    for k, row in parameters_table(result).items():
+        se = "—" if row["stderr"] is None else f"{row['stderr']:.3g}"
+        lines.append(f"| {k} | {row['value']:.5g} | {se} | {row['unit']} | {row['source']} |")
+    lines += [
+        "",
+        f"Command delay (equation error's grid): {result.delay_s * 1e3:.0f} ms. "
+        f"Envelope: inertia_scale {envelope['inertia_scale'][0]:.3f} to "
+        f"{envelope['inertia_scale'][1]:.3f}.",
+        "",
+    ]
+    if result.warnings:
+        lines += ["## Warnings", ""] + [f"- {w}" for w in result.warnings] + [""]
+    if result.notes:
+        lines += ["## Assumed", ""] + [f"- {n}" for n in result.notes] + [""]
+    return "\n".join(lines)
+
+
+def figures(result: Identification, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(CHANNELS), 1, figsize=(8, 8), sharex=True)
+    for ax, k in zip(axes, CHANNELS):
+        measured, predicted = result.series[k]
+        m = min(len(measured), 3000)
+        ax.plot(measured[:m], lw=0.8, label="measured")
+        ax.plot(predicted[:m], lw=0.8, label="output error")
+        ax.set_ylabel(k.replace("_", " "), fontsize=7)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("held-out sample")
+    fig.tight_layout()
+    fig.savefig(out / "held_out.png", dpi=110)
+    plt.close(fig)
+
+    u = np.linspace(0.0, 1.0, 101)
+    theta = {k: np.float64(v) for k, v in result.values.items()}
+    speed = np.asarray(model.rotor_command(theta, u))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    poly = result.equation_error.poly
+    ax.plot(u, poly[0] + poly[1] * u + poly[2] * u**2, label="equation error polynomial")
+    ax.plot(u, result.values["thrust_coeff"] * speed**2, label="output error map")
+    ax.set_xlabel("normalised command u")
+    ax.set_ylabel("rotor thrust [N]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "thrust_curve.png", dpi=110)
+    plt.close(fig)
+
+    n = result.vehicle.n_rotors
+    h = [result.values[f"health_{i + 1}"] for i in range(n)]
+    err = [result.stderr[f"health_{i + 1}"] for i in range(n)]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.bar(range(1, n + 1), h, yerr=np.nan_to_num(err), capsize=4)
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.set_xlabel("rotor")
+    ax.set_ylabel("effectiveness α")
+    fig.tight_layout()
+    fig.savefig(out / "health.png", dpi=110)
+    plt.close(fig)
