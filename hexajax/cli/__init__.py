@@ -11,7 +11,8 @@ import sys
 
 from hexajax import interrupt
 
-if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "hexajax":
+# "-m": argv[0] while ``python -m hexajax.cli`` imports this package, before __main__.py runs
+if os.path.basename(sys.argv[0]) == "hexajax" or sys.argv[:1] == ["-m"]:
     interrupt.record_early()  # a Ctrl-C while the rest loads is a request, never a traceback
 
 import argparse
@@ -864,6 +865,3 @@ def entry() -> int:
         os._exit(code)
     return code
 
-
-if __name__ == "__main__":
-    sys.exit(entry())

@@ -236,7 +236,7 @@ def predict(theta: dict, base: VehicleParams, window: Window, dt: float, preroll
         return omega + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), (omega, force)
 
     _, (omega, force) = jax.lax.scan(step, window.gyro0 - gyro_bias, (spins, window.velocity))
-    return omega + gyro_bias, force + accel_bias, spins
+    return omega + gyro_bias[None, :], force + accel_bias[None, :], spins
 
 
 def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity):
@@ -246,4 +246,4 @@ def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity
     bias = jnp.stack([theta[f"gyro_bias_{a}"] for a in "xyz"])
     accel_bias = jnp.stack([theta[f"accel_bias_{a}"] for a in "xyz"])
     dot, force = jax.vmap(lambda w, s, u: _rates(v, hubs, w - bias, s, u))(gyro, spins, velocity)
-    return dot, force + accel_bias
+    return dot, force + accel_bias[None, :]

@@ -69,7 +69,7 @@ def residuals(problem: Problem, z, w: Windows):
     parts = [gyro - w.gyro, accel - w.accel]
     if w.rpm is not None:
         parts.append(spins - w.rpm)
-    return jnp.concatenate(parts, axis=-1) / problem.scales
+    return jnp.concatenate(parts, axis=-1) / jnp.asarray(problem.scales)[None, None, :]
 
 
 def _huber(r):

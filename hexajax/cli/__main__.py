@@ -1,0 +1,7 @@
+"""``python -m hexajax.cli``: the ``hexajax`` command."""
+
+import sys
+
+from hexajax.cli import entry
+
+sys.exit(entry())

@@ -1,0 +1,210 @@
+"""hexajax identify: the log readers on the real logs of ../shared/flightlogs, their one-line
+refusals, and the whole command on real Crazyflie flights against the anchors' equation error."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hexajax import logs, schema
+from hexajax.errors import ConfigError
+from hexajax.logs import LogError
+
+ROOT = Path(__file__).resolve().parents[1]
+LOGS = ROOT.parent / "shared" / "flightlogs"
+needs_logs = pytest.mark.skipif(not LOGS.is_dir(), reason="../shared/flightlogs is not here")
+CRAZYFLIE = LOGS / "crazyflie"
+
+
+@needs_logs
+def test_crazyflie_reader_units_and_rate():
+    s = logs.read(CRAZYFLIE / "log10")
+    assert s.command.values.shape[1] == 4
+    assert 990 < s.gyro.rate_hz < 1030  # ≈ 1 kHz, as the log's README says
+    at_rest = s.accel.values[s.accel.t < s.accel.t[0] + 2.0]
+    np.testing.assert_allclose(np.linalg.norm(at_rest.mean(0)), 9.81, rtol=0.01)  # g → m/s²
+    assert s.command.values.min() >= 0.0 and s.command.values.max() <= 1.0
+    (segment,) = logs.segments(s, (35.0, 65.0))  # one flight, thrust drops included
+    assert segment.duration > 29.0
+
+
+@needs_logs
+def test_a_damaged_crazyflie_log_is_one_line(tmp_path):
+    data = (CRAZYFLIE / "log15").read_bytes()
+    cut = tmp_path / "cut"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(LogError, match="CRC-32 does not match"):
+        logs.read(cut)
+    flipped = bytearray(data)
+    flipped[5000] ^= 0xFF
+    (tmp_path / "flipped").write_bytes(bytes(flipped))
+    with pytest.raises(LogError, match="CRC-32"):
+        logs.read(tmp_path / "flipped")
+
+
+@needs_logs
+def test_px4_ulogs_are_read_and_refused_for_what_they_lack():
+    real = logs.read(LOGS / "px4" / "real_fmuv5_quad_short.ulg")
+    assert real.command.rate_hz == pytest.approx(10.0, rel=0.05)  # actuator_outputs at 10 Hz
+    assert real.gyro.rate_hz > 150.0
+    with pytest.raises(LogError, match="no airborne segment"):
+        logs.segments(real)
+    sitl = logs.read(LOGS / "px4" / "sitl_quad_events.ulg")
+    assert sitl.rpm is not None and sitl.positions.shape == (4, 2)
+    # CA_ROTOR0 at PX 0.1515, PY 0.245 (FRD) is at y = -0.245 in hexajax's FLU; KM > 0 is
+    # counter-clockwise: spin sign -1
+    np.testing.assert_allclose(sitl.positions[0], [0.1515, -0.245], atol=1e-6)
+    assert sitl.spin_signs[0] == -1.0
+
+
+@needs_logs
+def test_gazebo_csv_is_read_in_hexajax_frame():
+    s = logs.read(LOGS / "gazebo_quadrotor" / "quadrotor_model.csv")
+    assert s.command.rate_hz == pytest.approx(100.0, rel=0.01)
+    assert np.median(s.accel.values[:, 2]) == pytest.approx(9.8, abs=0.3)  # FRD -9.8 → FLU up
+
+
+CSV_HEADER = "t,u1,u2,u3,u4,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z\n"
+
+
+def _csv(tmp_path, rows: str, header: str = CSV_HEADER) -> Path:
+    path = tmp_path / "log.csv"
+    path.write_text(header + rows)
+    return path
+
+
+@pytest.mark.parametrize(
+    "header, rows, message",
+    [
+        (
+            CSV_HEADER,
+            "0,0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n0,0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n",
+            "timestamps go backwards or repeat at sample 1",
+        ),
+        ("t,u1,gyro_x,gyro_y,gyro_z\n", "0,0.5,0,0,0\n0.1,0.5,0,0,0\n", "missing column"),
+        ("t,gyro_x\n", "0,1\n", "no rotor command columns"),
+        (CSV_HEADER, "0,0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n", "fewer than 2 samples"),
+    ],
+)
+def test_bad_csv_logs_are_one_line(tmp_path, header, rows, message):
+    with pytest.raises(LogError, match=message):
+        logs.segments(logs.read(_csv(tmp_path, rows, header)))
+
+
+def test_a_log_too_short_or_never_airborne_is_refused(tmp_path):
+    t = np.arange(0, 1.0, 0.01)
+    rows = "".join(f"{x},0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n" for x in t)
+    with pytest.raises(LogError, match="at least 1.6 s of flight"):
+        logs.segments(logs.read(_csv(tmp_path, rows)))
+    t = np.arange(0, 10.0, 0.01)
+    rows = "".join(f"{x},0.0,0.0,0.0,0.0,0,0,0,0,0,9.8\n" for x in t)
+    with pytest.raises(LogError, match="no airborne segment"):
+        logs.segments(logs.read(_csv(tmp_path, rows)))
+
+
+def test_a_binary_file_that_is_no_log_is_refused(tmp_path):
+    path = tmp_path / "x.bin"
+    path.write_bytes(b"\x00\x01\x02" * 10)
+    with pytest.raises(LogError, match="not a flight log hexajax reads"):
+        logs.read(path)
+    with pytest.raises(ConfigError, match="file not found"):
+        logs.read(tmp_path / "missing.ulg")
+
+
+def test_the_identify_table_is_read_by_its_declarations():
+    from hexajax.identify.run import Options
+
+    assert schema.read({}, Options, "identify.") == Options()
+    assert schema.read({"hold": ["inertia_zz"]}, Options, "identify.").hold == ("inertia_zz",)
+    with pytest.raises(ConfigError, match=r"identify.k_sigma: must be >= 0.5 and <= 10.0"):
+        schema.read({"k_sigma": 0.1}, Options, "identify.")
+    with pytest.raises(ConfigError, match=r"identify.hold: unknown 'mass'; allowed: thrust_coeff"):
+        schema.read({"hold": ["mass"]}, Options, "identify.")
+    with pytest.raises(ConfigError, match="identify: unknown key 'kappa'"):
+        schema.read({"kappa": 1}, Options, "identify.")
+
+
+def test_toml_writer_reads_back():
+    from hexajax import tomlfile
+
+    tables = {
+        "vehicle": {
+            "mass": 0.027,
+            "inertia": [1e-5, 2e-5, 3e-5],
+            "spin_signs": [1, -1],
+            "drag": False,
+            "name": 'a "b"',
+        }
+    }
+    assert tomllib.loads(tomlfile.dumps(tables, "header\nline")) == tables
+
+
+@needs_logs
+def test_identify_crazyflie_end_to_end(tmp_path, capsys):
+    """The command on two real Crazyflie flights: every file written, vehicle.toml flies, and
+    the output-error fit predicts held-out roll and pitch angular acceleration at least as well
+    as the anchors' equation-error method on the same split."""
+    from hexajax.cli import main
+    from hexajax.config import read_vehicle
+
+    out = tmp_path / "id"
+    code = main(
+        [
+            "identify",
+            f"{CRAZYFLIE / 'log10'}@35:65",
+            f"{CRAZYFLIE / 'log15'}@55:90",
+            "--config",
+            str(ROOT / "examples" / "crazyflie.toml"),
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    doc = json.loads((out / "identification.json").read_text())
+    oe, ee = doc["held_out"]["output error"], doc["held_out"]["equation error"]
+    for axis in "xy":
+        k = f"angular_acceleration_{axis}"
+        assert oe[k]["r2"] >= ee[k]["r2"] > 0.5, k
+    p = doc["parameters"]
+    for k in ("inertia_xx", "inertia_yy"):
+        # published: 1.03e-5 .. 1.66e-5 kg m² (notebook, Förster); a factor of 3 either side
+        assert 0.5e-5 < p[k]["value"] < 5e-5 and p[k]["stderr"] < 0.3 * p[k]["value"]
+        assert p[k]["source"] == "output error"
+    assert p["inertia_zz"]["source"].startswith("held")
+    vehicle = read_vehicle(tomllib.loads((out / "vehicle.toml").read_text()))
+    assert float(vehicle.mass) == 0.027
+    envelope = tomllib.loads((out / "envelope.toml").read_text())["envelope"]
+    assert envelope["inertia_scale"][0] < 1.0 < envelope["inertia_scale"][1]
+    for name in ("REPORT.md", "held_out.png", "thrust_curve.png", "health.png"):
+        assert (out / name).stat().st_size > 0
+    # a second run refuses to overwrite, one line, exit 2
+    assert (
+        main(
+            [
+                "identify",
+                str(CRAZYFLIE / "log15"),
+                "--config",
+                str(ROOT / "examples" / "crazyflie.toml"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
+    assert "exists" in capsys.readouterr().err
+
+
+def test_identify_needs_the_mass(tmp_path, capsys):
+    from hexajax.cli import main
+
+    cfg = tmp_path / "v.toml"
+    cfg.write_text("[vehicle]\nmotor_bandwidth = 30.0\n")
+    assert main(["identify", "x.csv", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert "the vehicle's mass is needed" in capsys.readouterr().err
