@@ -4,13 +4,11 @@ refusals, and the whole command on real Crazyflie flights against the anchors' e
 from __future__ import annotations
 
 import json
-import shutil
-import struct
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from hexajax import logs, schema
 from hexajax.errors import ConfigError
