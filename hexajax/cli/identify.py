@@ -14,6 +14,8 @@ LOG_SPEC = re.compile(r"^(?P<path>.+?)(?:@(?P<start>[-+0-9.eE]+):(?P<end>[-+0-9.
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from hexajax.cli import _cache_option
+
     p.add_argument(
         "logs",
         nargs="+",
@@ -40,6 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output directory (default runs/identify-<time>)")
     p.add_argument("--force", action="store_true", help="replace an --out that hexajax wrote")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    _cache_option(p)
 
 
 def log_specs(values: list[str]) -> list[tuple[str, tuple[float, float] | None]]:

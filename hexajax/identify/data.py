@@ -79,11 +79,12 @@ def window_starts(p: Prepared, held: bool, length: int, preroll: int) -> list[in
 
 @dataclasses.dataclass(frozen=True)
 class Windows:
-    """Stacked windows: command (w, P + L, n), gyro (w, L, 3) and accel (w, L, 3) measured
-    (low-passed), velocity (w, L, 3), rpm (w, L, n) or None."""
+    """Stacked windows: command (w, P + L, n); gyro, its derivative and accel (w, L, 3)
+    measured (low-passed); velocity (w, L, 3), rpm (w, L, n) or None."""
 
     command: np.ndarray
     gyro: np.ndarray
+    omega_dot: np.ndarray
     accel: np.ndarray
     velocity: np.ndarray
     rpm: np.ndarray | None
@@ -94,19 +95,23 @@ class Windows:
 
 
 jax.tree_util.register_dataclass(
-    Windows, data_fields=["command", "gyro", "accel", "velocity", "rpm"], meta_fields=[]
+    Windows,
+    data_fields=["command", "gyro", "omega_dot", "accel", "velocity", "rpm"],
+    meta_fields=[],
 )
 
 
 def windows(prepared: list[Prepared], held: bool, dt: float) -> Windows:
     length, preroll = int(round(WINDOW_S / dt)), int(round(PREROLL_S / dt))
-    parts = {k: [] for k in ("command", "gyro", "accel", "velocity", "rpm")}
+    names = ("command", "gyro", "omega_dot", "accel", "velocity")
+    parts = {k: [] for k in (*names, "rpm")}
     for p in prepared:
         s = p.segment
         for k in window_starts(p, held, length, preroll):
             span = slice(k, k + length)
             parts["command"].append(s.command[k - preroll : k + length])
             parts["gyro"].append(p.gyro_f[span])
+            parts["omega_dot"].append(p.omega_dot[span])
             parts["accel"].append(p.accel_f[span])
             vel = s.velocity[span] if s.velocity is not None else np.zeros((length, 3))
             parts["velocity"].append(vel)
@@ -118,4 +123,4 @@ def windows(prepared: list[Prepared], held: bool, dt: float) -> Windows:
             f"{WINDOW_S:g} s: the airborne segments are too short"
         )
     rpm = np.stack(parts["rpm"]) if len(parts["rpm"]) == len(parts["command"]) else None
-    return Windows(*(np.stack(parts[k]) for k in ("command", "gyro", "accel", "velocity")), rpm)
+    return Windows(*(np.stack(parts[k]) for k in names), rpm)

@@ -39,17 +39,18 @@ class Result:
     held_pred: dict  # channel -> (measured, predicted) on held-out samples
 
 
+def _delayed(x: np.ndarray, shift: int) -> np.ndarray:
+    """``x`` ``shift`` samples later, its first row held before it."""
+    return np.concatenate([np.repeat(x[:1], shift, 0), x[: len(x) - shift]]) if shift else x
+
+
 def _lagged(u: np.ndarray, dt: float, tau: float, delay: float) -> np.ndarray:
-    """Each column of ``u`` delayed by ``delay`` and through a first-order lag ``tau``."""
-    shift = int(round(delay / dt))
-    if shift:
-        u = np.concatenate([np.repeat(u[:1], shift, 0), u[:-shift]])
+    """Each column of ``u`` delayed by ``delay`` and through a first-order lag ``tau`` (from
+    the first command's steady state)."""
     a = np.exp(-dt / tau)
-    return signal.lfilter([1 - a], [1, -a], u, axis=0, zi=np.ones((1, u.shape[1])) * u[:1] * a)[0]
-
-
-def _stack(prepared, what, dt, tau, delay):
-    return np.concatenate([what(p, _lagged(p.segment.command, dt, tau, delay)) for p in prepared])
+    zi = np.ones((1, u.shape[1])) * u[:1] * a
+    lagged = signal.lfilter([1 - a], [1, -a], u, axis=0, zi=zi)[0]
+    return _delayed(lagged, int(round(delay / dt)))  # a delay commutes with the lag
 
 
 def _lstsq(x, y):
@@ -77,9 +78,13 @@ def fit(prepared: list[Prepared], vehicle: VehicleParams) -> Result:
         return np.stack([np.full(len(uf), uf.shape[1]), uf.sum(1), (uf**2).sum(1)], -1)
 
     best = None
-    for delay in DELAYS_S:
-        for tau in TAUS_S:
-            x = _stack(prepared, lambda p, uf: lowpass(features(uf), dt), dt, tau, delay)
+    for tau in TAUS_S:
+        # filtered once per τ: the delay, a shift, commutes with the lag, the pointwise
+        # features and (away from the ends) the low-pass
+        lagged = [lowpass(features(_lagged(p.segment.command, dt, tau, 0.0)), dt) for p in prepared]
+        for delay in DELAYS_S:
+            shift = int(round(delay / dt))
+            x = np.concatenate([_delayed(f, shift) for f in lagged])
             coef = _lstsq(x[train], force[train])
             score = r2(force[train], x[train] @ coef)
             if best is None or score > best[0]:
@@ -120,18 +125,16 @@ def fit(prepared: list[Prepared], vehicle: VehicleParams) -> Result:
 
 
 def command_map(poly: np.ndarray, u_range: tuple[float, float]) -> tuple[float, float, float]:
-    """(T_max [N], idle, f) of the command map whose thrust matches ``c0 + c1 u + c2 u²`` over
-    ``u_range`` (hexajax.identify.model.rotor_command)."""
+    """(T_max [N], idle, f) of the command map (hexajax.identify.model.rotor_command) closest
+    to the thrust ``c0 + c1 u + c2 u²`` over the logged ``u_range``: fitted there, not read off
+    the coefficients, since a polynomial fitted over a narrow range says little outside it."""
     u = np.linspace(*u_range, 50)
     target = poly[0] + poly[1] * u + poly[2] * u**2
 
-    def thrust(p):
+    def residual(p):
         t_max, idle, f = p
-        shape = np.sqrt(np.maximum(f * u * u + (1 - f) * u, 0.0))
-        return t_max * (idle + (1 - idle) * shape) ** 2
+        return t_max * (idle**2 + (1 - idle**2) * (f * u * u + (1 - f) * u)) - target
 
-    t0 = max(float(poly.sum()), 1e-6)
-    fit = optimize.least_squares(
-        lambda p: thrust(p) - target, [t0, 0.05, 0.8], bounds=([1e-9, 0.0, 0.0], [np.inf, 0.6, 1.0])
-    )
+    start = [max(float(poly.sum()), 1e-9), 0.1, 0.9]
+    fit = optimize.least_squares(residual, start, bounds=([1e-12, 0.0, 0.0], [np.inf, 0.6, 1.0]))
     return tuple(float(x) for x in fit.x)

@@ -3,8 +3,11 @@ lag of ``dynamics.motor_rate``, a rotor's health as the fault gain α of ``fault
 driven by logged rotor commands, with a command map and IMU biases around it.
 
 Command map (PX4's ``THR_MDL_FAC`` form with an idle speed): a normalised command u ∈ [0, 1]
-asks for the rotor speed ``Ω_max · (idle + (1 − idle) √(f u² + (1 − f) u))``, so that with
-idle 0 the thrust b Ω² is ``T_max (f u² + (1 − f) u)``: PX4's thrust model, f = THR_MDL_FAC.
+asks for the rotor speed ``Ω_max √(idle² + (1 − idle²)(f u² + (1 − f) u))``, so that the
+thrust b Ω² is ``T_max (idle² + (1 − idle²)(f u² + (1 − f) u))``: PX4's thrust model
+(f = THR_MDL_FAC) above an idle speed idle·Ω_max, and every quadratic thrust curve through
+full thrust at u = 1 with non-negative coefficients (an affine PWM → speed map such as
+Gazebo's among them).
 
 The parameters are declared once (``PARAMETERS``): value range, unit, what the log must hold for
 them to be identifiable. Fitting works in a bounded coordinate z: θ = lo + (hi − lo) σ(z), on a
@@ -19,7 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax.dynamics import Body, body_derivative, hub_positions
+from hexajax import integrators
+from hexajax.dynamics import Body, body_derivative, hub_positions, motor_rate
 from hexajax.faults import motor_target
 from hexajax.vehicle import VehicleParams
 
@@ -46,8 +50,11 @@ PARAMETERS = {
     "thr_mdl_fac": Parameter(
         0.0, 1.0, "-", "f: PX4's THR_MDL_FAC, thrust ∝ f u² + (1 − f) u", relative=False, log=False
     ),
+    "command_delay": Parameter(
+        0.0, 0.05, "s", "command to rotor delay (ESC, bus, logging)", relative=False, log=False
+    ),
     "motor_bandwidth": Parameter(0.1, 10.0, "1/s", "1 / motor time constant (spin-up)"),
-    "motor_spin_down_ratio": Parameter(0.2, 5.0, "-", "spin-down bandwidth / spin-up bandwidth"),
+    "motor_spin_down_ratio": Parameter(0.1, 10.0, "-", "spin-down bandwidth / spin-up bandwidth"),
     "inertia_xx": Parameter(0.1, 10.0, "kg m²", "roll inertia"),
     "inertia_yy": Parameter(0.1, 10.0, "kg m²", "pitch inertia"),
     "inertia_zz": Parameter(0.1, 10.0, "kg m²", "yaw inertia"),
@@ -80,7 +87,7 @@ def prior(vehicle: VehicleParams) -> dict[str, float]:
     inertia = np.asarray(v.inertia, float)
     values |= {"inertia_xx": inertia[0], "inertia_yy": inertia[1], "inertia_zz": inertia[2]}
     idle = float(v.rotor_speed_min / v.rotor_speed_max)
-    values |= {"command_idle": idle, "thr_mdl_fac": 1.0}
+    values |= {"command_idle": idle, "thr_mdl_fac": 1.0, "command_delay": 0.0}
     values |= {k: 0.0 for k in PARAMETERS if "_bias_" in k}
     values |= {f"health_{i + 1}": 1.0 for i in range(v.n_rotors)}
     return values
@@ -131,20 +138,23 @@ def vehicle_of(theta: dict, base: VehicleParams) -> VehicleParams:
 
 def rotor_command(theta: dict, u):
     """Rotor speed [rad/s] a normalised command ``u`` asks for (the command map)."""
-    f, idle = theta["thr_mdl_fac"], theta["command_idle"]
+    f, idle2 = theta["thr_mdl_fac"], theta["command_idle"] ** 2
     u = jnp.clip(u, 0.0, 1.0)
-    shape = jnp.sqrt(jnp.maximum(f * u * u + (1.0 - f) * u, 0.0) + 1e-12) - 1e-6
-    return theta["rotor_speed_max"] * (idle + (1.0 - idle) * shape)
+    thrust = idle2 + (1.0 - idle2) * (f * u * u + (1.0 - f) * u)  # of the full thrust
+    return theta["rotor_speed_max"] * jnp.sqrt(jnp.maximum(thrust, 0.0) + 1e-12)
 
 
 def health(theta: dict, n: int) -> tuple:
-    """The ``motor_target`` health of rotor effectivenesses α (no offset, design direction),
-    relative to their geometric mean: b and a common scale of every α enter as their product
-    only, so the fit carries the scale in b (the gauge); ``run`` reports α relative to the
-    median rotor."""
+    """The ``motor_target`` health of rotor effectivenesses α (no offset, design direction)."""
+    return tuple(theta[f"health_{i + 1}"] for i in range(n)), (0.0,) * n, (1.0,) * n
+
+
+def fix_gauge(theta: dict, n: int) -> dict:
+    """``theta`` with the effectivenesses divided by their geometric mean: b and a common
+    scale of every α enter as their product only, so the fit carries that scale in b."""
     h = jnp.stack([theta[f"health_{i + 1}"] for i in range(n)])
     h = h / jnp.exp(jnp.mean(jnp.log(h)))
-    return tuple(h[i] for i in range(n)), (0.0,) * n, (1.0,) * n
+    return theta | {f"health_{i + 1}": h[i] for i in range(n)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,37 +176,29 @@ jax.tree_util.register_dataclass(
 def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
     """(m, n) rotor speeds [rad/s] of the motor model driven by ``command`` (m, n), starting at
     the first command's steady state (RK4 of ``dynamics.motor_rate``)."""
-    from hexajax.dynamics import motor_rate
-
     v = vehicle_of(theta, base)
     n = base.n_rotors
-    targets = jax.vmap(
-        lambda row: jnp.stack(
-            motor_target(
-                health(theta, n),
-                tuple(rotor_command(theta, row)),
-                v.rotor_speed_min,
-                v.rotor_speed_max,
-            )
+
+    def target(row):
+        speeds = tuple(rotor_command(theta, row))
+        return jnp.stack(
+            motor_target(health(theta, n), speeds, v.rotor_speed_min, v.rotor_speed_max)
         )
-    )(command)
 
-    def step(spin, target):
-        def f(s):
-            return motor_rate(v, target, s)
+    # the delay as a fractional shift: linear interpolation keeps it differentiable
+    at = jnp.arange(command.shape[0], dtype=command.dtype) - theta["command_delay"] / dt
+    index = jnp.arange(command.shape[0], dtype=command.dtype)
+    command = jax.vmap(lambda column: jnp.interp(at, index, column), 1, 1)(command)
+    targets = jax.vmap(target)(command)
 
-        k1 = f(spin)
-        k2 = f(spin + 0.5 * dt * k1)
-        k3 = f(spin + 0.5 * dt * k2)
-        k4 = f(spin + dt * k3)
-        new = spin + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return new, spin
+    def step(spin, aim):
+        return integrators.rk4(lambda s: motor_rate(v, aim, s), spin, dt), spin
 
     _, spins = jax.lax.scan(step, targets[0], targets)
     return spins
 
 
-def _rates(v: VehicleParams, hubs, omega, spin, velocity):
+def rates(v: VehicleParams, hubs, omega, spin, velocity):
     """(ω̇, specific force) of the body at rates ``omega`` (3,), rotor speeds ``spin`` (n,) and
     body velocity (3,): ``body_derivative`` at the level attitude (the IMU sees neither gravity's
     direction nor the position), the motors held."""
@@ -213,37 +215,34 @@ def _rates(v: VehicleParams, hubs, omega, spin, velocity):
     return jnp.stack(d.body_rates), force
 
 
+def _biases(theta: dict, kind: str):
+    return jnp.stack([theta[f"{kind}_bias_{a}"] for a in "xyz"])
+
+
 def predict(theta: dict, base: VehicleParams, window: Window, dt: float, preroll: int):
-    """(gyro (L, 3), accel (L, 3), rotor speed (L, n)) over the window, from its commands and
-    its first gyro sample alone: the motors from the pre-roll on, the body rates by RK4."""
+    """(gyro, angular acceleration, accel (each (L, 3)), rotor speed (L, n)) over the window,
+    from its commands and its first gyro sample alone: the motors from the pre-roll on, the
+    body rates by RK4."""
     v = vehicle_of(theta, base)
     hubs = hub_positions(v)
     spins = rotor_speeds(theta, base, window.command, dt)[preroll:]
-    gyro_bias = jnp.stack([theta[f"gyro_bias_{a}"] for a in "xyz"])
-    accel_bias = jnp.stack([theta[f"accel_bias_{a}"] for a in "xyz"])
+    gyro_bias, accel_bias = _biases(theta, "gyro"), _biases(theta, "accel")
 
     def step(omega, inputs):
         spin, velocity = inputs
+        dot, force = rates(v, hubs, omega, spin, velocity)
+        new = integrators.rk4(lambda w: rates(v, hubs, w, spin, velocity)[0], omega, dt)
+        return new, (omega, dot, force)
 
-        def f(w):
-            return _rates(v, hubs, w, spin, velocity)[0]
-
-        k1 = f(omega)
-        k2 = f(omega + 0.5 * dt * k1)
-        k3 = f(omega + 0.5 * dt * k2)
-        k4 = f(omega + dt * k3)
-        force = _rates(v, hubs, omega, spin, velocity)[1]
-        return omega + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), (omega, force)
-
-    _, (omega, force) = jax.lax.scan(step, window.gyro0 - gyro_bias, (spins, window.velocity))
-    return omega + gyro_bias[None, :], force + accel_bias[None, :], spins
+    inputs = (spins, window.velocity)
+    _, (omega, dot, force) = jax.lax.scan(step, window.gyro0 - gyro_bias, inputs)
+    return omega + gyro_bias[None, :], dot, force + accel_bias[None, :], spins
 
 
 def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity):
     """(m, 3) ω̇ and (m, 3) specific force at logged rates and predicted rotor speeds."""
     v = vehicle_of(theta, base)
     hubs = hub_positions(v)
-    bias = jnp.stack([theta[f"gyro_bias_{a}"] for a in "xyz"])
-    accel_bias = jnp.stack([theta[f"accel_bias_{a}"] for a in "xyz"])
-    dot, force = jax.vmap(lambda w, s, u: _rates(v, hubs, w - bias, s, u))(gyro, spins, velocity)
-    return dot, force + accel_bias[None, :]
+    bias = _biases(theta, "gyro")
+    dot, force = jax.vmap(lambda w, s, u: rates(v, hubs, w - bias, s, u))(gyro, spins, velocity)
+    return dot, force + _biases(theta, "accel")[None, :]

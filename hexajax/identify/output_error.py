@@ -43,30 +43,34 @@ class Problem:
     bounds: dict  # name -> (lo, hi)
     dt: float
     preroll: int
-    scales: np.ndarray  # (3 + 3 + n_rpm,) channel scales: gyro, accel, rpm
+    scales: np.ndarray  # (3 + 3 + 3 + n_rpm,) channel scales: gyro, ω̇, accel, rpm
     mask: np.ndarray | None = None  # (len(free),) 1 where fitted, 0 where held at its value
 
     def theta(self, z) -> dict:
         theta = {k: jnp.asarray(v) for k, v in self.values.items()}
         for i, k in enumerate(self.free):
             theta[k] = model.from_z(k, z[i], *self.bounds[k])
-        return theta
+        return model.fix_gauge(theta, self.base.n_rotors)
 
     def z0(self) -> np.ndarray:
         return np.array([model.to_z(k, self.values[k], *self.bounds[k]) for k in self.free])
 
 
 def residuals(problem: Problem, z, w: Windows):
-    """(windows, L, channels) scaled residuals: gyro change since the window's start, specific
-    force, rotor speed where logged."""
-    theta = problem.theta(z)
+    """(windows, L, channels) scaled residuals: gyro (its change since the window's start),
+    angular acceleration, specific force, rotor speed where logged."""
+    return residuals_at(problem, problem.theta(z), w)
+
+
+def residuals_at(problem: Problem, theta: dict, w: Windows):
+    """``residuals`` at the parameter values ``theta``."""
 
     def one(command, gyro, velocity):
         win = model.Window(command, gyro[0], velocity)
         return model.predict(theta, problem.base, win, problem.dt, problem.preroll)
 
-    gyro, accel, spins = jax.vmap(one)(w.command, w.gyro, w.velocity)
-    parts = [gyro - w.gyro, accel - w.accel]
+    gyro, dot, accel, spins = jax.vmap(one)(w.command, w.gyro, w.velocity)
+    parts = [gyro - w.gyro, dot - w.omega_dot, accel - w.accel]
     if w.rpm is not None:
         parts.append(spins - w.rpm)
     return jnp.concatenate(parts, axis=-1) / jnp.asarray(problem.scales)[None, None, :]
@@ -90,21 +94,11 @@ class Compiled:
         def loss(z):
             return jnp.mean(_huber(flat(z)))
 
-        def per_window(x, z):
-            """Residuals per window with each name moved by x units (its value, or range)."""
-            theta = base.theta(z)
-            moved = dict(theta)
-            for i, k in enumerate(base.free):
-                moved[k] = theta[k] + _unit(k, theta[k]) * x[i]
-            p = dataclasses.replace(base, values=moved, free=[])
-            return residuals(p, jnp.zeros(0), wj).reshape(w.count, -1)
-
         self.loss = jax.jit(loss)
         self.grad = jax.jit(jax.value_and_grad(loss))
         self.flat = jax.jit(flat)
         self.jac = jax.jit(jax.jacfwd(flat))
-        self.per_window = jax.jit(per_window)
-        self.window_jac = jax.jit(jax.jacfwd(per_window))
+        self.windows = w.count
 
 
 def fit(
@@ -158,28 +152,36 @@ def gauss_newton(compiled: Compiled, z, mask, progress):
     return z
 
 
-def _unit(name: str, value):
+def _unit(name: str, value: float) -> float:
     """The unit step of ``name`` in the covariance: its value (relative), else its range."""
     p = model.declaration(name)
-    if p.relative:
-        return jnp.maximum(jnp.abs(value), 1e-30)
-    return p.hi - p.lo
+    return max(abs(value), 1e-30) if p.relative else p.hi - p.lo
 
 
 def covariance(problem: Problem, compiled: Compiled, z) -> np.ndarray:
     """Sandwich covariance of the fitted names (mask 1, in ``problem.free`` order) in their own
-    units."""
+    units, from the Gauss–Newton Jacobian (chain rule from the bounded coordinates)."""
     keep = np.flatnonzero(np.asarray(problem.mask) > 0)
-    x0 = jnp.zeros(len(problem.free))
-    r = np.asarray(compiled.per_window(x0, z), float)
-    j = np.asarray(compiled.window_jac(x0, z), float)[..., keep]  # (windows, samples, p)
-    flat = j.reshape(-1, j.shape[-1])
+    names = [problem.free[i] for i in keep]
+    theta = problem.theta(z)
+    slope = np.array(
+        [
+            float(jax.grad(lambda x, k=k: model.from_z(k, x, *problem.bounds[k]))(z[i]))
+            for k, i in zip(names, keep)
+        ]
+    )  # dθ/dz
+    units = np.array([_unit(k, float(theta[k])) for k in names])
+    r = np.asarray(compiled.flat(z), float).reshape(compiled.windows, -1)
+    pinned = np.abs(slope) < 1e-9 * units  # σ(z) saturated: the value sits on a bound
+    factor = np.where(pinned, 0.0, units / np.where(pinned, 1.0, slope))
+    j = np.asarray(compiled.jac(z), float)[:, keep] * factor  # d r / d(θ / unit)
+    j = j.reshape(compiled.windows, -1, len(keep))
+    flat = j.reshape(-1, len(keep))
     a_inv = np.linalg.pinv(flat.T @ flat)
     scores = np.einsum("wsp,ws->wp", j, r)
-    scaled = a_inv @ (scores.T @ scores) @ a_inv
-    theta = problem.theta(z)
-    d = np.array([float(_unit(problem.free[i], theta[problem.free[i]])) for i in keep])
-    return scaled * np.outer(d, d)
+    cov = a_inv @ (scores.T @ scores) @ a_inv * np.outer(units, units)
+    cov[pinned, pinned] = np.inf  # a bound, not the data, holds it
+    return cov
 
 
 def fitted(problem: Problem) -> list[str]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -40,7 +41,6 @@ class Identification:
     values: dict  # every parameter name -> value
     stderr: dict  # name -> standard error (nan where held)
     source: dict  # name -> "output error" | "prior: <why>"
-    delay_s: float
     equation_error: equation_error.Result
     metrics: dict  # "equation error" / "output error" -> channel -> {r2, rmse}
     vehicle: VehicleParams
@@ -75,16 +75,6 @@ def check_geometry(streams: logs.Streams, vehicle: VehicleParams) -> None:
             f"the vehicle's at ({ours[i, 0]:.3f}, {ours[i, 1]:.3f}) m, or spins the other "
             "way: give the vehicle's [vehicle] with --config"
         )
-
-
-def _delayed(prepared, delay: float):
-    out = []
-    for p in prepared:
-        s = p.segment
-        k = int(round(delay / s.dt))
-        cmd = np.concatenate([np.repeat(s.command[:1], k, 0), s.command[: len(s.command) - k]])
-        out.append(dataclasses.replace(p, segment=dataclasses.replace(s, command=cmd)))
-    return out
 
 
 def _structurally_held(vehicle, has_rpm, has_velocity, hold) -> dict:
@@ -134,7 +124,8 @@ def identify(
                 "the motor lag is below what the log resolves and stays the vehicle's"
             )
             options = dataclasses.replace(
-                options, hold=(*options.hold, "motor_bandwidth", "motor_spin_down_ratio")
+                options,
+                hold=(*options.hold, "motor_bandwidth", "motor_spin_down_ratio", "command_delay"),
             )
         notes.extend(f"{path}: {n}" for n in streams.notes)
         found = logs.segments(streams, window)
@@ -152,9 +143,8 @@ def identify(
     progress("equation error (the anchors' regressions)")
     ee = equation_error.fit(prepared, vehicle)
     u_all = np.concatenate([p.segment.command for p in prepared])
-    t_max, idle, f = equation_error.command_map(
-        ee.poly, (float(np.percentile(u_all, 1)), float(np.percentile(u_all, 99)))
-    )
+    u_range = (float(np.percentile(u_all, 1)), float(np.percentile(u_all, 99)))
+    t_max, idle, f = equation_error.command_map(ee.poly, u_range)
     prior = model.prior(vehicle)
     start = dict(prior)
     start |= {
@@ -162,6 +152,7 @@ def identify(
         "command_idle": idle,
         "thr_mdl_fac": f,
         "motor_bandwidth": 1.0 / ee.tau,
+        "command_delay": ee.delay,
         "inertia_xx": float(ee.inertia[0]),
         "inertia_yy": float(ee.inertia[1]),
     }
@@ -176,6 +167,7 @@ def identify(
         "thrust_coeff",
         "command_idle",
         "thr_mdl_fac",
+        "command_delay",
         "motor_bandwidth",
         "inertia_xx",
         "inertia_yy",
@@ -185,7 +177,6 @@ def identify(
     for k in held:
         start[k] = prior[k]
 
-    prepared = _delayed(prepared, ee.delay)
     fit_windows = data.windows(prepared, False, dt)
     scales = _channel_scales(fit_windows)
     names = model.names(vehicle.n_rotors)
@@ -210,14 +201,21 @@ def identify(
         z = np.array(z)
         values = {k: float(v) for k, v in problem.theta(jnp.asarray(z)).items()}
         cov = output_error.covariance(problem, compiled, jnp.asarray(z))
-        weak = output_error.unexcited(problem, values, cov)
+        # a value pressed against its range is not determined by the log within it either
+        unexcited = output_error.unexcited(problem, values, cov)
+        weak = [
+            k
+            for k in output_error.fitted(problem)
+            if k in unexcited or _at_edge(k, values[k], problem.bounds[k])
+        ]
         if not weak or round_ == 1:
             break
         for k in weak:
             stage = "equation error" if k in from_stage_1 else "the vehicle's value"
-            held[k] = f"not excited by the output-error fit: {stage}"
+            held[k] = f"not determined by the output-error fit: {stage}"
             warnings.append(
-                f"{k}: not excited by the log's output error; left at {stage} "
+                f"{k}: not determined by the log (standard error, or a range edge); "
+                f"left at {stage} "
                 f"{start[k]:.4g} {model.declaration(k).unit}"
             )
             z[names.index(k)] = model.to_z(k, start[k], *problem.bounds[k])
@@ -228,7 +226,7 @@ def identify(
     source = {k: ("held: " + held[k]) if k in held else "output error" for k in values}
     for k in output_error.fitted(problem):
         lo, hi = problem.bounds[k]
-        if abs(model.to_z(k, values[k], lo, hi)) > 4.5:  # within ~1 % of a bound
+        if _at_edge(k, values[k], (lo, hi)):
             warnings.append(
                 f"{k}: {values[k]:.4g} is at the edge of its range [{lo:.4g}, {hi:.4g}]"
             )
@@ -246,7 +244,6 @@ def identify(
         values,
         stderr,
         source,
-        ee.delay,
         ee,
         metrics,
         identified,
@@ -259,34 +256,31 @@ def identify(
     )
 
 
-def _z_of(problem, values):
-    return jnp.asarray([model.to_z(k, values[k], *problem.bounds[k]) for k in problem.free])
+def _at_edge(name: str, value: float, bounds) -> bool:
+    """Within about 1 % of a bound (in the fit's own bounded coordinate)."""
+    return abs(model.to_z(name, value, *bounds)) > 4.5
 
 
 def _channel_scales(w: data.Windows) -> np.ndarray:
     """Each output channel's spread over the fitting windows (residuals are in these units)."""
     gyro = (w.gyro - w.gyro[:, :1]).reshape(-1, 3).std(0)
+    dot = w.omega_dot.reshape(-1, 3).std(0)
     accel = w.accel.reshape(-1, 3).std(0)
-    parts = [gyro, accel] + (
+    parts = [gyro, dot, accel] + (
         [w.rpm.reshape(-1, w.rpm.shape[-1]).std(0)] if w.rpm is not None else []
     )
     return np.maximum(np.concatenate(parts), 1e-3)
 
 
 def _normalise_health(values, stderr, n):
-    """Effectiveness relative to the median rotor. The model uses α relative to the geometric
-    mean (``model.health``); b carries the scale, so b is rescaled by the same factor."""
-    raw = np.array([values[f"health_{i + 1}"] for i in range(n)])
-    effective = raw / np.exp(np.mean(np.log(raw)))
-    scale = float(np.median(effective))
-    values = dict(values) | {f"health_{i + 1}": float(effective[i] / scale) for i in range(n)}
-    values["thrust_coeff"] *= scale
-    values["moment_coeff"] *= scale
-    ratio = effective / raw / scale
-    stderr = dict(stderr) | {
-        f"health_{i + 1}": stderr[f"health_{i + 1}"] * ratio[i] for i in range(n)
-    }
+    """Effectiveness relative to the median rotor; b (and d) carry the scale (the fit's values
+    are relative to the geometric mean, ``model.fix_gauge``)."""
+    h = np.array([values[f"health_{i + 1}"] for i in range(n)])
+    scale = float(np.median(h))
+    values = dict(values) | {f"health_{i + 1}": float(h[i] / scale) for i in range(n)}
+    stderr = dict(stderr) | {f"health_{i + 1}": stderr[f"health_{i + 1}"] / scale for i in range(n)}
     for k in ("thrust_coeff", "moment_coeff"):
+        values[k] *= scale
         stderr[k] *= scale
     return values, stderr
 
@@ -309,23 +303,42 @@ def _score(measured, predicted) -> dict:
     }
 
 
+def _segment_predictions(theta, vehicle, prepared, dt):
+    """(rotor speeds, ω̇, specific force) of every segment from its commands, in one compiled
+    call (segments padded to the longest with their last sample)."""
+    longest = max(len(p.held) for p in prepared)
+
+    def padded(x):
+        return np.concatenate([x, np.repeat(x[-1:], longest - len(x), 0)])
+
+    def inputs(p):
+        s = p.segment
+        vel = s.velocity if s.velocity is not None else np.zeros_like(s.gyro)
+        return padded(s.command), padded(p.gyro_f), padded(vel)
+
+    command, gyro, vel = (jnp.asarray(np.stack(x)) for x in zip(*map(inputs, prepared)))
+
+    @jax.jit
+    def predict(theta, command, gyro, vel):
+        def one(c, g, u):
+            spins = model.rotor_speeds(theta, vehicle, c, dt)
+            return (spins, *model.angular_acceleration(theta, vehicle, g, spins, u))
+
+        return jax.vmap(one)(command, gyro, vel)
+
+    out = [np.asarray(x, float) for x in predict(theta, command, gyro, vel)]
+    return [tuple(x[i, : len(p.held)] for x in out) for i, p in enumerate(prepared)]
+
+
 def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[dict, dict]:
     """Held-out R² and RMSE per channel for both stages, predicted from the commands alone
     (rotor speeds from the segment's start on); angular acceleration and specific force are
     low-passed as the measurements are."""
     theta = {k: jnp.asarray(v) for k, v in values.items()}
     measured, predicted = {}, {}
-    for p in prepared:
+    for p, (spins, dot, force) in zip(prepared, _segment_predictions(theta, vehicle, prepared, dt)):
         s = p.segment
-        spins = model.rotor_speeds(theta, vehicle, jnp.asarray(s.command), dt)
-        vel = s.velocity if s.velocity is not None else np.zeros_like(s.gyro)
-        dot, force = model.angular_acceleration(
-            theta, vehicle, jnp.asarray(p.gyro_f), spins, jnp.asarray(vel)
-        )
-        dot, force = (
-            data.lowpass(np.asarray(dot, float), dt),
-            data.lowpass(np.asarray(force, float), dt),
-        )
+        dot, force = data.lowpass(dot, dt), data.lowpass(force, dt)
         pairs = {
             f"angular_acceleration_{a}": (p.omega_dot[:, i], dot[:, i]) for i, a in enumerate("xyz")
         }
@@ -344,15 +357,9 @@ def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[di
     anchor = {k: _score(*ee.held_pred[k]) for k in ee.held_pred}
     held_w = data.windows(prepared, True, dt)
     problem = output_error.Problem(
-        vehicle,
-        values,
-        [],
-        {},
-        dt,
-        int(round(data.PREROLL_S / dt)),
-        np.ones(3 + 3 + (0 if held_w.rpm is None else held_w.rpm.shape[-1])),
+        vehicle, values, [], {}, dt, int(round(data.PREROLL_S / dt)), _channel_scales(held_w)
     )
-    r = np.asarray(output_error.residuals(problem, jnp.zeros(0), held_w))
+    r = np.asarray(output_error.residuals_at(problem, theta, held_w)) * problem.scales
     change = held_w.gyro - held_w.gyro[:, :1]
     for i, a in enumerate("xyz"):
         m = change[..., i].ravel()

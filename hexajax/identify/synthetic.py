@@ -19,9 +19,10 @@ from hexajax.vehicle import VehicleParams
 GYRO_NOISE = 0.01  # [rad/s] white, per sample
 ACCEL_NOISE = 0.1  # [m/s²]
 LATENCY_S = 0.005  # the IMU's samples lag the truth by this
+EXCITATION_OMEGA_N = 6.0  # [rad/s] the flying controller's roll/pitch reference bandwidth
 
 
-def steps(duration: float, seed: int, every: float = 0.6, amplitude_deg: float = 10.0):
+def steps(duration: float, seed: int, every: float = 0.4, amplitude_deg: float = 10.0):
     """A schedule of random roll and pitch steps (the excitation)."""
     from hexajax.scenario import CommandSchedule
 
@@ -42,23 +43,28 @@ def fly(
     seed: int = 0,
 ) -> pd.DataFrame:
     """The flight as a CSV table of hexajax's log format (hexajax.logs.csvlog)."""
-    from hexajax.control import make
+    from hexajax.control import TDC, TDCGains
     from hexajax.rollout import simulate
     from hexajax.scenario import Scenario
 
     faults = Faults.make([dict(motor=damaged_rotor, onset=0.0, alpha=alpha)])
     scenario = Scenario.hover(vehicle, duration=duration, dt=dt, faults=faults)
     scenario = dataclasses.replace(scenario, commands=steps(duration, seed))
-    traj = simulate(vehicle, make("tdc", vehicle=vehicle), scenario, jax.random.PRNGKey(seed))
+    # A brisk TDC (the paper's ω_n of 1–1.5 rad/s barely moves the rotors): the excitation
+    gains = TDCGains(
+        omega_n=np.array([EXCITATION_OMEGA_N] * 2),
+        zeta=np.array([0.7, 0.7]),
+        b_hat_inv=np.asarray(vehicle.inertia)[:2].copy(),
+        tau=np.array([30.0, 30.0]),
+    )
+    traj = simulate(vehicle, TDC(gains), scenario, jax.random.PRNGKey(seed))
     q = np.asarray(traj.quaternion)
     rot = _rotations(q)
     v_body = np.einsum("mji,mj->mi", rot, np.asarray(traj.velocity))
-    theta = model.prior(vehicle)
     hubs = hub_positions(vehicle)
-    _, force = jax.vmap(lambda w, s, u: model._rates(vehicle, hubs, w, s, u))(
+    _, force = jax.vmap(lambda w, s, u: model.rates(vehicle, hubs, w, s, u))(
         jnp.asarray(traj.body_rates), jnp.asarray(traj.rotor_speed), jnp.asarray(v_body)
     )
-    del theta
     rng = np.random.default_rng(seed + 1)
     lag = int(round(LATENCY_S / dt))
     gyro = np.roll(np.asarray(traj.body_rates), lag, axis=0)

@@ -71,15 +71,15 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
         "samples": result.samples,
         "parameters": parameters_table(result),
         "command_map": {
-            "form": "rotor speed = rotor_speed_max * (idle + (1 - idle) * sqrt(f u^2 + (1 - f) u)),"
-            " "
-            "u the normalised command (0..1) delayed by delay_s; thrust = health * "
+            "form": "rotor speed = rotor_speed_max * sqrt(idle^2 + (1 - idle^2) "
+            "(f u^2 + (1 - f) u)), u the normalised command (0..1) delayed by command_delay; "
+            "thrust = health * "
             "thrust_coeff * speed^2 after a first-order lag (motor_bandwidth up, "
             "motor_bandwidth * motor_spin_down_ratio down)",
             "rotor_speed_max": result.values["rotor_speed_max"],
             "idle": result.values["command_idle"],
             "thr_mdl_fac": result.values["thr_mdl_fac"],
-            "delay_s": result.delay_s,
+            "command_delay_s": result.values["command_delay"],
         },
         "health": [
             {
@@ -154,7 +154,7 @@ def report(result: Identification, inputs: list[str], envelope: dict) -> str:
         lines.append(f"| {k} | {row['value']:.5g} | {se} | {row['unit']} | {row['source']} |")
     lines += [
         "",
-        f"Command delay (equation error's grid): {result.delay_s * 1e3:.0f} ms. "
+        f"Command delay: {result.values['command_delay'] * 1e3:.1f} ms. "
         f"Envelope: inertia_scale {envelope['inertia_scale'][0]:.3f} to "
         f"{envelope['inertia_scale'][1]:.3f}.",
         "",
