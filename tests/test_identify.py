@@ -206,3 +206,48 @@ def test_identify_needs_the_mass(tmp_path, capsys):
     cfg.write_text("[vehicle]\nmotor_bandwidth = 30.0\n")
     assert main(["identify", "x.csv", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
     assert "the vehicle's mass is needed" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def round_trip(tmp_path_factory):
+    """A hexacopter with known parameters and rotor 3 at α = 0.7, flown by hexajax (closed
+    loop, noisy IMU with 5 ms latency), written as a CSV log and identified from it."""
+    from hexajax.identify import synthetic
+    from hexajax.identify.run import identify
+    from hexajax.vehicle import VehicleParams
+
+    prior = VehicleParams.default()
+    truth = prior.replace(inertia=np.asarray(prior.inertia) * 1.2, motor_bandwidth=25.0)
+    path = tmp_path_factory.mktemp("round_trip") / "flight.csv"
+    synthetic.fly(truth, damaged_rotor=3, alpha=0.7, duration=20.0).to_csv(path, index=False)
+    return truth, identify([(str(path), None)], prior)
+
+
+def test_round_trip_recovers_the_vehicle_and_the_damaged_rotor(round_trip):
+    truth, result = round_trip
+    v = result.values
+    assert v["thrust_coeff"] == pytest.approx(float(truth.thrust_coeff), rel=0.02)
+    # tolerances: the spread over three flights (docs/identification.md#round-trip), where the
+    # IMU's 5 ms latency trades against the motor lag
+    assert v["motor_bandwidth"] == pytest.approx(25.0, rel=0.15)
+    for i, axis in enumerate("xy"):
+        assert v[f"inertia_{axis}{axis}"] == pytest.approx(float(truth.inertia[i]), rel=0.08)
+    health = np.array([v[f"health_{i}"] for i in range(1, 7)])
+    assert int(np.argmin(health)) == 2 and health[2] == pytest.approx(0.7, abs=0.05)
+    assert np.all(np.abs(np.delete(health, 2) - 1.0) < 0.08)
+    assert result.source["health_3"] == "output error" and result.stderr["health_3"] < 0.05
+    # the damaged rotor's true value within 2 standard errors
+    assert abs(health[2] - 0.7) < 2 * result.stderr["health_3"]
+
+
+@needs_logs
+def test_gazebo_csv_recovers_its_rotor_constants():
+    """The data-driven-dynamics CSV of PX4 SITL's iris: its thrust and torque constants
+    (motorConstant 5.84e-6, momentConstant 0.06) come back from a prior 30-40 % off."""
+    from hexajax.config import read_vehicle
+    from hexajax.identify.run import identify
+
+    vehicle = read_vehicle(tomllib.loads((ROOT / "examples" / "iris.toml").read_text()))
+    result = identify([(str(LOGS / "gazebo_quadrotor" / "quadrotor_model.csv"), None)], vehicle)
+    assert result.values["thrust_coeff"] == pytest.approx(5.84e-6, rel=0.1)
+    assert result.values["moment_coeff"] == pytest.approx(0.06 * 5.84e-6, rel=0.1)

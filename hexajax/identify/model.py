@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax import integrators
-from hexajax.dynamics import Body, body_derivative, hub_positions, motor_rate
+from hexajax.dynamics import Body, body_derivative, hub_positions
 from hexajax.faults import motor_target
 from hexajax.vehicle import VehicleParams
 
@@ -173,9 +173,21 @@ jax.tree_util.register_dataclass(
 )
 
 
+def check_linear_motor(vehicle: VehicleParams) -> None:
+    """The fitted motor is a first-order lag: a prior with quadratic motor terms is refused."""
+    from hexajax.errors import ConfigError
+
+    if float(vehicle.motor_quadratic_up) or float(vehicle.motor_quadratic_down):
+        raise ConfigError(
+            "vehicle.motor_quadratic_up: identify fits a first-order motor lag (up and down); "
+            "give motor_quadratic_up = motor_quadratic_down = 0"
+        )
+
+
 def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
     """(m, n) rotor speeds [rad/s] of the motor model driven by ``command`` (m, n), starting at
-    the first command's steady state (RK4 of ``dynamics.motor_rate``)."""
+    the first command's steady state (``dynamics.motor_rate`` without its quadratic terms,
+    which identification does not fit: ``check_linear_motor``)."""
     v = vehicle_of(theta, base)
     n = base.n_rotors
 
@@ -192,7 +204,11 @@ def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
     targets = jax.vmap(target)(command)
 
     def step(spin, aim):
-        return integrators.rk4(lambda s: motor_rate(v, aim, s), spin, dt), spin
+        # dynamics.motor_rate's law with κ = 0, stepped exactly over the held command: stable
+        # at any bandwidth × dt, where RK4 diverges once a fast spin-down meets a slow log
+        up = (jnp.abs(aim) > jnp.abs(spin)) & (aim * spin >= 0.0)
+        rate = jnp.where(up, v.motor_bandwidth, v.motor_bandwidth * v.motor_spin_down_ratio)
+        return aim + (spin - aim) * jnp.exp(-rate * dt), spin
 
     _, spins = jax.lax.scan(step, targets[0], targets)
     return spins

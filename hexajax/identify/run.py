@@ -107,6 +107,7 @@ def identify(
     progress: Callable[[str], None] = lambda _: None,
 ) -> Identification:
     """Identify ``vehicle``'s parameters from logs (path, optional (start, end) [s] window)."""
+    model.check_linear_motor(vehicle)
     warnings, notes, segments = [], [], []
     has_rpm = has_velocity = True
     for path, window in log_specs:
