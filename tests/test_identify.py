@@ -4,6 +4,7 @@ refusals, and the whole command on real Crazyflie flights against the anchors' e
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -251,3 +252,85 @@ def test_gazebo_csv_recovers_its_rotor_constants():
     result = identify([(str(LOGS / "gazebo_quadrotor" / "quadrotor_model.csv"), None)], vehicle)
     assert result.values["thrust_coeff"] == pytest.approx(5.84e-6, rel=0.1)
     assert result.values["moment_coeff"] == pytest.approx(0.06 * 5.84e-6, rel=0.1)
+
+
+# --- ArduPilot DataFlash: a log written here in the format's own terms ----------------------
+
+DF_HEAD = b"\xa3\x95"
+DF_TYPES = {  # name: (id, struct format, DataFlash format, columns)
+    "PARM": (64, "<Q16sf", "QNf", "TimeUS,Name,Value"),
+    "RCOU": (65, "<QHHHH", "QHHHH", "TimeUS,C1,C2,C3,C4"),
+    "IMU": (66, "<QBffffff", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ"),
+}
+
+
+def _df_fmt(msg_id: int, fmt: str, name: str, df_format: str, columns: str) -> bytes:
+    length = 3 + struct.calcsize(fmt)
+    payload = struct.pack(
+        "<BB4s16s64s", msg_id, length, name.encode(), df_format.encode(), columns.encode()
+    )
+    return DF_HEAD + bytes([128]) + payload
+
+
+def _df_message(name: str, *values) -> bytes:
+    msg_id, fmt, _, _ = DF_TYPES[name]
+    return DF_HEAD + bytes([msg_id]) + struct.pack(fmt, *values)
+
+
+def dataflash_log(path: Path, t, u, gyro_flu, accel_flu, params: dict) -> None:
+    """A DataFlash log of a quadrotor: PARM rows, RCOU as PWM 1000 + 1000 u, IMU in FRD."""
+    frd = np.array([1.0, -1.0, -1.0])
+    out = [_df_fmt(128, "<BB4s16s64s", "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")]
+    out += [_df_fmt(i, f, n, d, c) for n, (i, f, d, c) in DF_TYPES.items()]
+    out += [_df_message("PARM", 0, k.encode(), float(v)) for k, v in params.items()]
+    for k in range(len(t)):
+        us = int(round(t[k] * 1e6)) + 1
+        out.append(_df_message("RCOU", us, *(int(round(1000 + 1000 * x)) for x in u[k])))
+        out.append(_df_message("IMU", us, 0, *(gyro_flu[k] * frd), *(accel_flu[k] * frd)))
+    path.write_bytes(b"".join(out))
+
+
+COPTER = {
+    "FRAME_CLASS": 1,
+    "MOT_PWM_MIN": 1000,
+    "MOT_PWM_MAX": 2000,
+    **{f"SERVO{i}_FUNCTION": 32 + i for i in range(1, 5)},
+}
+
+
+def _flight(n=400, dt=0.005):
+    rng = np.random.default_rng(3)
+    t = np.arange(n) * dt
+    u = 0.5 + 0.1 * rng.uniform(-1, 1, (n, 4))
+    gyro = rng.normal(0, 0.2, (n, 3))
+    accel = np.column_stack([rng.normal(0, 0.2, (n, 2)), 9.8 + rng.normal(0, 0.2, n)])
+    return t, u, gyro, accel
+
+
+def test_dataflash_reader_gives_the_flight_back_in_hexajax_frame(tmp_path):
+    pytest.importorskip("pymavlink")
+    t, u, gyro, accel = _flight()
+    path = tmp_path / "copter.bin"
+    dataflash_log(path, t, u, gyro, accel, COPTER)
+    s = logs.read(path)
+    np.testing.assert_allclose(s.command.values, np.round(1000 * u) / 1000, atol=1e-9)
+    np.testing.assert_allclose(s.gyro.values, gyro, atol=1e-5)  # float32 in the log
+    np.testing.assert_allclose(s.accel.values, accel, atol=1e-5)
+    np.testing.assert_allclose(np.diff(s.gyro.t), np.diff(t), atol=1e-6)  # TimeUS in µs
+    assert s.rpm is None and "MOT_PWM_MIN/MAX" in s.notes[0]
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({**COPTER, "Q_ENABLE": 1}, "not a multicopter log"),
+        ({k: v for k, v in COPTER.items() if k != "FRAME_CLASS"}, "not a multicopter log"),
+        ({k: v for k, v in COPTER.items() if "SERVO" not in k}, "no SERVOn_FUNCTION is a motor"),
+    ],
+)
+def test_dataflash_refusals_are_one_line(tmp_path, params, message):
+    pytest.importorskip("pymavlink")
+    path = tmp_path / "x.bin"
+    dataflash_log(path, *_flight(50), params)
+    with pytest.raises(LogError, match=message):
+        logs.read(path)
