@@ -39,9 +39,13 @@ print(json.dumps(dict(devices=jax.device_count(), members=cfg.size, cold_s=walls
 def run_once(devices: int, preset: str, chunk: int) -> dict:
     env = host_devices_env(devices)
     with tempfile.TemporaryDirectory() as tmp:
-        out = subprocess.run([sys.executable, "-c", CHILD, preset, os.path.join(tmp, "s"),
-                              str(chunk)],
-                             env=env, check=True, capture_output=True, text=True)  # fmt: skip
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD, preset, os.path.join(tmp, "s"), str(chunk)],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -57,8 +61,11 @@ def main() -> int:
         for d in runs:
             r = run_once(d, args.preset, args.chunk_size)
             runs[d].append(r)
-            print(f"devices {r['devices']}: {r['members']} members, cold {r['cold_s']:.2f} s, "
-                  f"warm {r['warm_s']:.2f} s", flush=True)  # fmt: skip
+            print(
+                f"devices {r['devices']}: {r['members']} members, cold {r['cold_s']:.2f} s, "
+                f"warm {r['warm_s']:.2f} s",
+                flush=True,
+            )
     for phase in ("cold", "warm"):
         one = statistics.median(r[f"{phase}_s"] for r in runs[1])
         many = statistics.median(r[f"{phase}_s"] for r in runs[args.devices])

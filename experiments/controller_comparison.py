@@ -33,16 +33,19 @@ from tuning.run import tune
 
 plt = plotting.plt
 KINDS = ("pid", "tdc", "indi")
-FREE = {"pid": ["angle_gain", "rate_gain", "integral_gain"],
-        "tdc": ["omega_n", "zeta", "b_hat_inv", "tau"],
-        "indi": ["omega_n", "zeta", "b_hat_inv", "tau"]}  # fmt: skip
+FREE = {
+    "pid": ["angle_gain", "rate_gain", "integral_gain"],
+    "tdc": ["omega_n", "zeta", "b_hat_inv", "tau"],
+    "indi": ["omega_n", "zeta", "b_hat_inv", "tau"],
+}
 
 
 def tune_one(out: Path, kind: str, seed: int, sensors: str, reuse: bool) -> Path:
     run_dir = out / f"{kind}-seed{seed}"
     if not (reuse and (run_dir / "summary.json").exists()):
-        cfg = tune_config.build({"free": FREE[kind]}, preset="quick", seed=seed,
-                                sensors=sensors, controller=kind)  # fmt: skip
+        cfg = tune_config.build(
+            {"free": FREE[kind]}, preset="quick", seed=seed, sensors=sensors, controller=kind
+        )
         tune(cfg, run_dir, force=True, progress=False)
     return run_dir
 
@@ -68,18 +71,21 @@ def tuned_row(run_dir: Path, kind: str, seed: int) -> dict:
 def robustness_sweep(out: Path, runs: dict, sensors: str) -> pd.DataFrame:
     """Success rate by fault class of the paper's and the tuned gains of every controller."""
     controllers = list(KINDS) + [f"{k}:{d / 'gains.json'}" for k, d in runs.items()]
-    cfg = sweep_config.build({"controllers": controllers}, preset="quick", base_dir=Path.cwd(),
-                             sensors=sensors)  # fmt: skip
+    cfg = sweep_config.build(
+        {"controllers": controllers}, preset="quick", base_dir=Path.cwd(), sensors=sensors
+    )
     sweep(cfg, out / "sweep", force=True, progress=False)
     frame = pd.read_parquet(out / "sweep" / "results.parquet")
     frame["gains"] = np.where(frame["controller"].isin(KINDS), "paper", "tuned")
     frame["kind"] = frame["controller"].str.split("-").str[0]
     frame["worst_rms_deg"] = np.maximum(frame["roll_rms_deg"], frame["pitch_rms_deg"])
     table = frame.groupby(["fault_class", "kind", "gains"], sort=False).agg(
-        members=("member", "size"), success_rate=("success", "mean"),
-        crashes=("crashed", "sum"), controller_failures=("controller_failure", "sum"),
+        members=("member", "size"),
+        success_rate=("success", "mean"),
+        crashes=("crashed", "sum"),
+        controller_failures=("controller_failure", "sum"),
         median_worst_rms_deg=("worst_rms_deg", "median"),
-    )  # fmt: skip
+    )
     return table.reset_index()
 
 
@@ -90,8 +96,13 @@ def figure(tuned: pd.DataFrame, classes: pd.DataFrame):
         x = np.arange(len(g))
         for k, (tag, color) in enumerate((("start", "C3"), ("tuned", "C0"))):
             mean = g[f"test_cost_{tag}"].mean()
-            a.bar(x + (k - 0.5) * 0.4, mean, 0.4, color=color,
-                  label="paper gains" if tag == "start" else "tuned gains")  # fmt: skip
+            a.bar(
+                x + (k - 0.5) * 0.4,
+                mean,
+                0.4,
+                color=color,
+                label="paper gains" if tag == "start" else "tuned gains",
+            )
             if len(tuned) > len(g):  # several seeds: their spread
                 a.errorbar(
                     x + (k - 0.5) * 0.4,
@@ -107,8 +118,7 @@ def figure(tuned: pd.DataFrame, classes: pd.DataFrame):
         a.set_title("quick preset, same ensemble and budget")
         a.legend()
         tuned_only = classes[classes["gains"] == "tuned"]
-        pivot = tuned_only.pivot(index="fault_class", columns="kind",
-                                 values="median_worst_rms_deg")  # fmt: skip
+        pivot = tuned_only.pivot(index="fault_class", columns="kind", values="median_worst_rms_deg")
         pivot = pivot[[k for k in KINDS if k in pivot]]
         pivot.plot.bar(ax=b, rot=20, color=["C2", "C0", "C1"][: pivot.shape[1]])
         b.set_yscale("log")
@@ -120,17 +130,22 @@ def figure(tuned: pd.DataFrame, classes: pd.DataFrame):
 
 
 def _markdown(tuned: pd.DataFrame, classes: pd.DataFrame, sensors: str) -> str:
-    lines = [f"# Controller comparison (quick preset, sensors {sensors})", "",
-             "| controller | seed | test cost paper → tuned [deg² s] | tracking tuned | crashes "
-             "paper → tuned | recovered (tuned) | median recovery [s] | motor activity | "
-             "at a limit | wall [s] |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        f"# Controller comparison (quick preset, sensors {sensors})",
+        "",
+        "| controller | seed | test cost paper → tuned [deg² s] | tracking tuned | crashes "
+        "paper → tuned | recovered (tuned) | median recovery [s] | motor activity | "
+        "at a limit | wall [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in tuned.itertuples():
-        lines.append(f"| {r.controller} | {r.seed} | {r.test_cost_start:.1f} → "
-                     f"{r.test_cost_tuned:.1f} | {r.tracking_tuned:.1f} | {r.crashes_start} → "
-                     f"{r.crashes_tuned} / {r.members} | {r.recovered_tuned:.0%} | "
-                     f"{r.median_recovery_s_tuned:.2f} | {r.motor_activity_tuned:.4f} | "
-                     f"{r.at_limit_tuned:.3f} | {r.wall_s:.0f} |")  # fmt: skip
+        lines.append(
+            f"| {r.controller} | {r.seed} | {r.test_cost_start:.1f} → "
+            f"{r.test_cost_tuned:.1f} | {r.tracking_tuned:.1f} | {r.crashes_start} → "
+            f"{r.crashes_tuned} / {r.members} | {r.recovered_tuned:.0%} | "
+            f"{r.median_recovery_s_tuned:.2f} | {r.motor_activity_tuned:.4f} | "
+            f"{r.at_limit_tuned:.3f} | {r.wall_s:.0f} |"
+        )
     lines += [
         "",
         "Sweep success rate by fault class, paper / tuned gains (median post-fault RMS attitude "

@@ -38,8 +38,10 @@ from hexajax.sweep import results, runner
 PAPER_SPECS = ("tdc", "tdc+wls", "tdc+fdi")
 # With sensor latency the paper's command-form TDC is unstable at its own gains (README,
 # "Sensors"): the INDI form of the same law is flown instead.
-SWEEP_SPECS = {"ideal": ["tdc", "tdc+wls", "tdc+fdi", "pid", "pid+fdi"],
-               "typical": ["indi", "indi+wls", "indi+fdi", "pid", "pid+fdi"]}  # fmt: skip
+SWEEP_SPECS = {
+    "ideal": ["tdc", "tdc+wls", "tdc+fdi", "pid", "pid+fdi"],
+    "typical": ["indi", "indi+wls", "indi+fdi", "pid", "pid+fdi"],
+}
 SWEEP_FAULTS = ["none", "F1:*", "F4:*", "F1:*+F1:*", "F2:*:0.5"]
 FALSE_ALARM_SEEDS = 25  # fault-free flights: 25 seeds × 4 turbulence levels × 3 masses
 
@@ -61,11 +63,14 @@ def paper_flight(out: Path) -> pd.DataFrame:
         window = int(round(1.0 / scenario.dt))
         lowest = np.convolve(vertical[late], np.ones(window) / window, mode="valid").min()
         m = tr.metrics
-        row = dict(controller=spec, crashed=bool(m.crashed),
-                   altitude_loss_after_fault3_m=10.0 - float(z[late].min()),
-                   lowest_thrust_after_fault3=float(lowest),
-                   isolated_rotors=[i + 1 for i in range(6) if int(m.fdi_rotors) >> i & 1],
-                   isolation_delay_s=float(m.fdi_delay_s))  # fmt: skip
+        row = dict(
+            controller=spec,
+            crashed=bool(m.crashed),
+            altitude_loss_after_fault3_m=10.0 - float(z[late].min()),
+            lowest_thrust_after_fault3=float(lowest),
+            isolated_rotors=[i + 1 for i in range(6) if int(m.fdi_rotors) >> i & 1],
+            isolation_delay_s=float(m.fdi_delay_s),
+        )
         for w, (a, b) in enumerate(zip(np.asarray(m.t_start)[1:], np.asarray(m.t_end)[1:])):
             row[f"rms_{a:g}-{b:g}s_deg"] = float(max(m.roll_rms_deg[w + 1], m.pitch_rms_deg[w + 1]))
         rows.append(row)
@@ -90,18 +95,25 @@ def paper_flight(out: Path) -> pd.DataFrame:
 
 def sweep(out: Path, sensors: str) -> str:
     specs = SWEEP_SPECS.get(sensors, SWEEP_SPECS["typical"])
-    cfg = sweep_config.build({"controllers": specs, "axes": {"faults": SWEEP_FAULTS}},
-                             preset="quick", sensors=sensors)  # fmt: skip
+    cfg = sweep_config.build(
+        {"controllers": specs, "axes": {"faults": SWEEP_FAULTS}}, preset="quick", sensors=sensors
+    )
     frame = runner.run(cfg, out / f"sweep-{sensors}", force=True, progress=False)
     frame = results.add_success(frame, cfg.success_rms_deg)
     feasible = frame[frame["feasible"]]
-    success, crashed = (feasible.pivot_table(index="fault_class", columns="controller",
-                                             values=v, aggfunc="mean", sort=False)[specs]
-                        for v in ("success", "crashed"))  # fmt: skip
-    lines = [f"### Sweep, `{sensors}` sensing: success rate (crash rate) of the feasible "
-             f"members ({len(frame):,} flights, quick preset axes)", "",
-             "| fault class | " + " | ".join(specs) + " |",
-             "|---|" + "---:|" * len(specs)]  # fmt: skip
+    success, crashed = (
+        feasible.pivot_table(
+            index="fault_class", columns="controller", values=v, aggfunc="mean", sort=False
+        )[specs]
+        for v in ("success", "crashed")
+    )
+    lines = [
+        f"### Sweep, `{sensors}` sensing: success rate (crash rate) of the feasible "
+        f"members ({len(frame):,} flights, quick preset axes)",
+        "",
+        "| fault class | " + " | ".join(specs) + " |",
+        "|---|" + "---:|" * len(specs),
+    ]
     for fc, r in success.iterrows():
         cells = [f"{r[c]:.3f} ({crashed.loc[fc, c]:.2f})" for c in specs]
         lines.append(f"| {fc} | " + " | ".join(cells) + " |")
@@ -114,28 +126,39 @@ def sweep(out: Path, sensors: str) -> str:
     ]
     for _, r in detection.iterrows():
         delay = "—" if math.isnan(r["median_delay_s"]) else f"{r['median_delay_s']:.2f}"
-        lines.append(f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
-                     f"{r['isolated']:.3f} | {delay} | {r['false_alarm_rate']:.3f} | "
-                     f"{int(r['missed'])} |")  # fmt: skip
+        lines.append(
+            f"| {r['controller']} | {r['fault_class']} | {int(r['members'])} | "
+            f"{r['isolated']:.3f} | {delay} | {r['false_alarm_rate']:.3f} | "
+            f"{int(r['missed'])} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def false_alarms(out: Path, sensors: str) -> str:
     """Fault-free flights only, hovering and flying the tuning manoeuvre's ±5° steps."""
     specs = [s for s in SWEEP_SPECS.get(sensors, SWEEP_SPECS["typical"]) if "+fdi" in s]
-    lines = [f"### False alarms, `{sensors}` sensing, fault-free flights", "",
-             "| controller | manoeuvre | flights | with a false alarm | rate |",
-             "|---|---|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        f"### False alarms, `{sensors}` sensing, fault-free flights",
+        "",
+        "| controller | manoeuvre | flights | with a false alarm | rate |",
+        "|---|---|---:|---:|---:|",
+    ]
     for manoeuvre in ("hold", "steps"):
-        cfg = sweep_config.build({"controllers": specs, "manoeuvre": manoeuvre,
-                                  "axes": {"faults": ["none"], "seeds": FALSE_ALARM_SEEDS}},
-                                 preset="quick", sensors=sensors)  # fmt: skip
-        frame = runner.run(cfg, out / f"false-alarms-{sensors}-{manoeuvre}", force=True,
-                           progress=False)  # fmt: skip
+        cfg = sweep_config.build(
+            {
+                "controllers": specs,
+                "manoeuvre": manoeuvre,
+                "axes": {"faults": ["none"], "seeds": FALSE_ALARM_SEEDS},
+            },
+            preset="quick",
+            sensors=sensors,
+        )
+        frame = runner.run(
+            cfg, out / f"false-alarms-{sensors}-{manoeuvre}", force=True, progress=False
+        )
         for spec, f in frame.groupby("controller", sort=False):
             alarms = int((f["fdi_false_alarms"] > 0).sum())
-            lines.append(f"| {spec} | {manoeuvre} | {len(f)} | {alarms} | "
-                         f"{alarms / len(f):.3f} |")  # fmt: skip
+            lines.append(f"| {spec} | {manoeuvre} | {len(f)} | {alarms} | {alarms / len(f):.3f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -44,8 +44,13 @@ from tuning.config import STABLE_START
 from tuning.objective import evaluate_members
 from tuning.params import GainSpace
 
-FREE = ("outer.fdi.threshold", "outer.fdi.persistence", "outer.fdi.bandwidth",
-        "outer.fdi.isolation", "outer.fdi.holdoff")  # fmt: skip
+FREE = (
+    "outer.fdi.threshold",
+    "outer.fdi.persistence",
+    "outer.fdi.bandwidth",
+    "outer.fdi.isolation",
+    "outer.fdi.holdoff",
+)
 WEIGHTS = {"false_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
 
 
@@ -66,8 +71,17 @@ def _envelope() -> envelope.Envelope:
 
 def _ensembles(env, n, seed, flight, vehicle):
     rows = envelope.draw(env, n, seed, CERTIFY_STREAM + 17)
-    return [envelope.build(flight, vehicle, rows.iloc[i:i + CHUNK].reset_index(drop=True), seed,
-                           CERTIFY_STREAM + 17, "fdi") for i in range(0, n, CHUNK)]  # fmt: skip
+    return [
+        envelope.build(
+            flight,
+            vehicle,
+            rows.iloc[i : i + CHUNK].reset_index(drop=True),
+            seed,
+            CERTIFY_STREAM + 17,
+            "fdi",
+        )
+        for i in range(0, n, CHUNK)
+    ]
 
 
 def flights(controller, vehicle, ensembles) -> pd.DataFrame:
@@ -76,14 +90,18 @@ def flights(controller, vehicle, ensembles) -> pd.DataFrame:
     for ens in ensembles:
         _, m = evaluate_members(controller, vehicle, ens)
         dead = np.array(["F1" in f for f in ens.rows["faults"]])
-        parts.append(pd.DataFrame({
-            "sensors": ens.rows["sensors"].to_numpy(),
-            "false": np.asarray(m.fdi_false_alarms) > 0,
-            "dead": dead,
-            "missed": np.asarray(m.fdi_missed),
-            "delay": np.where(dead, np.asarray(m.fdi_delay_s), np.nan),
-            "crashed": np.asarray(m.crashed),
-        }))  # fmt: skip
+        parts.append(
+            pd.DataFrame(
+                {
+                    "sensors": ens.rows["sensors"].to_numpy(),
+                    "false": np.asarray(m.fdi_false_alarms) > 0,
+                    "dead": dead,
+                    "missed": np.asarray(m.fdi_missed),
+                    "delay": np.where(dead, np.asarray(m.fdi_delay_s), np.nan),
+                    "crashed": np.asarray(m.crashed),
+                }
+            )
+        )
     return pd.concat(parts, ignore_index=True)
 
 
@@ -91,9 +109,11 @@ def judge(frame: pd.DataFrame) -> dict:
     """The detector's record over the members (module docstring), with its score."""
     dead = frame[frame["dead"]]
     found = dead["delay"][np.isfinite(dead["delay"])]
-    out = dict(false_share=float(frame["false"].mean()),
-               missed_share=float(dead["missed"].mean()) if len(dead) else 0.0,
-               delay_s=float(found.mean()) if len(found) else float("nan"))  # fmt: skip
+    out = dict(
+        false_share=float(frame["false"].mean()),
+        missed_share=float(dead["missed"].mean()) if len(dead) else 0.0,
+        delay_s=float(found.mean()) if len(found) else float("nan"),
+    )
     # No dead rotor found at all scores as a 5 s delay: the search must not stop detecting.
     out["score"] = sum(w * (out[k] if np.isfinite(out[k]) else 5.0) for k, w in WEIGHTS.items())
     out["flights"] = len(frame)
@@ -136,8 +156,11 @@ def main(argv=None):
     p.add_argument("--members", type=int, default=512)
     p.add_argument("--generations", type=int, default=8)
     p.add_argument("--out", default="runs/fdi")
-    p.add_argument("--evaluate", help="JSON {name: {threshold: ..., ...}}: judge these detector "
-                   "gain sets on every spec instead of searching")
+    p.add_argument(
+        "--evaluate",
+        help="JSON {name: {threshold: ..., ...}}: judge these detector "
+        "gain sets on every spec instead of searching",
+    )
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -157,28 +180,35 @@ def main(argv=None):
                 c = dataclasses.replace(base, gains=dataclasses.replace(base.gains, outer=outer))
                 frame = flights(c, vehicle, test)
                 row = dict(spec=spec, gains=name, **judge(frame), **values)
-                row.update({f"false_{k}": float(g["false"].mean())
-                            for k, g in frame.groupby("sensors")})  # fmt: skip
+                row.update(
+                    {f"false_{k}": float(g["false"].mean()) for k, g in frame.groupby("sensors")}
+                )
                 results.append(row)
                 print(json.dumps(row), flush=True)
         args.specs = []
     for spec in args.specs:
-        controller, space, x0, best_x, start, best = search(spec, vehicle, train,
-                                                            args.generations)  # fmt: skip
+        controller, space, x0, best_x, start, best = search(spec, vehicle, train, args.generations)
         for phase, x, record in (("default", x0, start), ("searched", best_x, best)):
             frame = flights(controller(x), vehicle, test)
             row = dict(spec=spec, gains=phase, **judge(frame), train_score=record["score"])
-            row.update({f"false_{k}": float(g["false"].mean())
-                        for k, g in frame.groupby("sensors")})  # fmt: skip
-            row.update({n.split(".")[-1]: round(float(v[0]), 4)
-                        for n, v in space.values(space.unflatten(x)).items()})  # fmt: skip
+            row.update(
+                {f"false_{k}": float(g["false"].mean()) for k, g in frame.groupby("sensors")}
+            )
+            row.update(
+                {
+                    n.split(".")[-1]: round(float(v[0]), 4)
+                    for n, v in space.values(space.unflatten(x)).items()
+                }
+            )
             results.append(row)
             print(json.dumps(row), flush=True)
     frame = pd.DataFrame(results)
     frame.to_csv(out / "fdi.csv", index=False)
     header = "| " + " | ".join(frame.columns) + " |\n|" + "---|" * len(frame.columns) + "\n"
-    body = "".join("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r)
-                   + " |\n" for r in frame.to_numpy())  # fmt: skip
+    body = "".join(
+        "| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r) + " |\n"
+        for r in frame.to_numpy()
+    )
     (out / "fdi.md").write_text(header + body)
 
 

@@ -34,19 +34,27 @@ def main():
     v, c = typhoon_h480().without_drag(), px4_controller()
     s = math.radians(STEP_DEG)
     sc = Scenario.hover(v, duration=4.0, dt=args.dt)
-    sc = dataclasses.replace(sc, commands=CommandSchedule(
-        np.array([0.0, 1.0, 2.5]), np.array([[10.0, 0, 0, 0], [10.0, s, 0, 0], [10.0, -s, 0, 0]])))
+    sc = dataclasses.replace(
+        sc,
+        commands=CommandSchedule(
+            np.array([0.0, 1.0, 2.5]),
+            np.array([[10.0, 0, 0, 0], [10.0, s, 0, 0], [10.0, -s, 0, 0]]),
+        ),
+    )
     tr = simulate(v, c, sc)
     t, flown = np.asarray(tr.t), np.asarray(tr.euler)[:, 0]
     predicted = roll_step(c, v, t, np.where(t >= 2.5, -s, np.where(t >= 1.0, s, 0.0)), args.dt)
-    print(f"Typhoon H480, PX4 airframe 6011 gains, dt = {args.dt} s; roll moment per unit "
-          f"normalised torque at hover G = {roll_moment_gain(c, v):.3f} N m")
+    print(
+        f"Typhoon H480, PX4 airframe 6011 gains, dt = {args.dt} s; roll moment per unit "
+        f"normalised torque at hover G = {roll_moment_gain(c, v):.3f} N m"
+    )
     for name, phi in (("6-DOF flight", flown), ("linear prediction", predicted)):
         rise, over = rise_and_overshoot(t, phi, 1.0, 2.5)
         print(f"{name:18s} +10° step: rise (10-90 %) {1e3 * rise:.1f} ms, overshoot {over:.2f} %")
     gap = math.degrees(np.sqrt(np.mean((flown - predicted) ** 2)))
-    print(f"RMS gap over the flight (+10° then -10°): {gap:.3f}°; crashed: "
-          f"{bool(tr.metrics.crashed)}")
+    print(
+        f"RMS gap over the flight (+10° then -10°): {gap:.3f}°; crashed: {bool(tr.metrics.crashed)}"
+    )
 
 
 if __name__ == "__main__":

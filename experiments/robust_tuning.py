@@ -71,10 +71,18 @@ def main(argv=None):
     p.add_argument("--risks", nargs="+", default=["mean", "cvar", "blend"])
     p.add_argument("--out", default="runs/robust")
     p.add_argument("--reuse", action="store_true")
-    p.add_argument("--ideal-members", type=int, default=256,
-                   help="draws of the ideal-sensing envelope flown by each point")
-    p.add_argument("--adversary-starts", type=int, default=64,
-                   help="the adversarial search of each point (0: none)")
+    p.add_argument(
+        "--ideal-members",
+        type=int,
+        default=256,
+        help="draws of the ideal-sensing envelope flown by each point",
+    )
+    p.add_argument(
+        "--adversary-starts",
+        type=int,
+        default=64,
+        help="the adversarial search of each point (0: none)",
+    )
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -87,37 +95,54 @@ def main(argv=None):
     points["paper"] = (make(args.controller, vehicle=vehicle), float("nan"))
     rows, tables = [], {}
     for name, (controller, wall) in points.items():
-        cert = certify.certify(controller, vehicle, envelope.DEFAULT, n=args.members, seed=1,
-                               flight=flight)  # fmt: skip
+        cert = certify.certify(
+            controller, vehicle, envelope.DEFAULT, n=args.members, seed=1, flight=flight
+        )
         t = cert.table
         tables[name] = t
         ok = t[t["feasible"]]
-        row = dict(point=name, tune_wall_s=round(wall, 1), certified=cert.certified,
-                   pass_rate=round(float(ok["passed"].mean()), 4),
-                   crashes=int(ok["crashed"].sum()), members=len(ok))  # fmt: skip
+        row = dict(
+            point=name,
+            tune_wall_s=round(wall, 1),
+            certified=cert.certified,
+            pass_rate=round(float(ok["passed"].mean()), 4),
+            crashes=int(ok["crashed"].sum()),
+            members=len(ok),
+        )
         for preset in envelope.DEFAULT.sensors:
             part = ok[ok["sensors"] == preset]
             row[f"{preset}_crashes"] = int(part["crashed"].sum())
             row[f"{preset}_median_tracking"] = round(float(part["tracking_deg2s"].median()), 2)
-        for band, (lo, hi) in {"inertia_0.7-0.85": (0.0, 0.85),
-                               "inertia_1.15-1.3": (1.15, 9.0)}.items():  # fmt: skip
+        for band, (lo, hi) in {
+            "inertia_0.7-0.85": (0.0, 0.85),
+            "inertia_1.15-1.3": (1.15, 9.0),
+        }.items():
             part = ok[(ok["inertia_scale"] >= lo) & (ok["inertia_scale"] < hi)]
             row[f"{band}_crashes"] = int(part["crashed"].sum())
         # Ideal sensing: how much of the paper's noise-free performance the robust gains keep.
-        ideal = certify.certify(controller, vehicle, IDEAL, n=args.ideal_members, seed=1,
-                                flight=flight).table  # fmt: skip
+        ideal = certify.certify(
+            controller, vehicle, IDEAL, n=args.ideal_members, seed=1, flight=flight
+        ).table
         ideal = ideal[ideal["feasible"]]
         row["ideal_crashes"] = int(ideal["crashed"].sum())
         row["ideal_median_tracking"] = round(float(ideal["tracking_deg2s"].median()), 2)
         if args.adversary_starts:
-            found = certify.annotate(adversary.search(
-                controller, vehicle, envelope.DEFAULT, flight,
-                adversary.Budget(starts=args.adversary_starts), seed=1), vehicle)  # fmt: skip
+            found = certify.annotate(
+                adversary.search(
+                    controller,
+                    vehicle,
+                    envelope.DEFAULT,
+                    flight,
+                    adversary.Budget(starts=args.adversary_starts),
+                    seed=1,
+                ),
+                vehicle,
+            )
             row["adversary_crashes"] = int(found[found["feasible"]]["crashed"].sum())
             row["adversary_starts"] = args.adversary_starts
         costs = np.sort(ok["cost"].to_numpy())
         row["median_cost"] = round(float(np.median(costs)), 2)
-        row["cvar10_cost"] = round(float(costs[-max(1, len(costs) // 10):].mean()), 2)
+        row["cvar10_cost"] = round(float(costs[-max(1, len(costs) // 10) :].mean()), 2)
         row["worst_cost"] = round(float(costs[-1]), 2)
         rows.append(row)
         print(json.dumps(row), flush=True)
@@ -130,8 +155,12 @@ def main(argv=None):
     styles = ["-", "--", "-.", ":", (0, (5, 1))]  # overlapping curves stay distinguishable
     for k, (name, t) in enumerate(tables.items()):
         costs = np.sort(t[t["feasible"]]["cost"].to_numpy())
-        ax.plot(np.arange(1, len(costs) + 1) / len(costs), costs, label=name,
-                linestyle=styles[k % len(styles)])  # fmt: skip
+        ax.plot(
+            np.arange(1, len(costs) + 1) / len(costs),
+            costs,
+            label=name,
+            linestyle=styles[k % len(styles)],
+        )
     ax.set_yscale("log")
     ax.set_xlabel("share of controllable held-out members (sorted by cost)")
     ax.set_ylabel("member cost [deg² s]")

@@ -45,8 +45,9 @@ def _test_figures(problem, gains) -> dict:
         out[preset] = dict(
             tracking=float(np.nanmean(np.asarray(m.tracking_cost_deg2s)[idx, POST])),
             activity=float(np.mean(np.asarray(m.motor_activity)[idx, 0])),
-            crashes=int(np.sum(np.asarray(m.crashed)[idx])), members=len(idx),
-        )  # fmt: skip
+            crashes=int(np.sum(np.asarray(m.crashed)[idx])),
+            members=len(idx),
+        )
     return out
 
 
@@ -67,9 +68,17 @@ def _bound_checks(problem, gains) -> list[dict]:
                     moved[axis] = edge * beyond
                     trial = tunable.replace(gains, path, moved)
                     cost = float(obj.evaluate_controller(TDC(trial))[0])
-                    checks.append(dict(gain=n, axis=("roll", "pitch")[axis], at=float(g[axis]),
-                                       bound=float(edge), beyond=float(moved[axis]),
-                                       train_cost=base, train_cost_beyond=cost))  # fmt: skip
+                    checks.append(
+                        dict(
+                            gain=n,
+                            axis=("roll", "pitch")[axis],
+                            at=float(g[axis]),
+                            bound=float(edge),
+                            beyond=float(moved[axis]),
+                            train_cost=base,
+                            train_cost_beyond=cost,
+                        )
+                    )
     return checks
 
 
@@ -83,8 +92,12 @@ def _gains_text(g: TDCGains) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--weights", type=float, nargs="+",
-                   default=[0.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0])  # fmt: skip
+    p.add_argument(
+        "--weights",
+        type=float,
+        nargs="+",
+        default=[0.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0],
+    )
     p.add_argument("--out", default="runs/tradeoff")
     p.add_argument("--iterations", type=int, default=120)
     p.add_argument("--robust", action="store_true")
@@ -94,37 +107,69 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
 
     rows, checks = [], []
-    base_cfg = tune_config.build({"preset": "quick", "sensors": "typical",
-                                  "optimizer": {"iterations": args.iterations}})  # fmt: skip
+    base_cfg = tune_config.build(
+        {"preset": "quick", "sensors": "typical", "optimizer": {"iterations": args.iterations}}
+    )
     problem = run.setup(base_cfg)
-    references = {"paper gains (B̂⁻¹ = Î)": TDCGains.paper(problem.vehicle),
-                  "start: paper, B̂⁻¹ = 0.2 Î": base_cfg.start}  # fmt: skip
+    references = {
+        "paper gains (B̂⁻¹ = Î)": TDCGains.paper(problem.vehicle),
+        "start: paper, B̂⁻¹ = 0.2 Î": base_cfg.start,
+    }
     for name, gains in references.items():
-        rows.append(dict(point=name, weight=np.nan, gains=_gains_text(gains),
-                         **_flatten(_test_figures(problem, gains))))  # fmt: skip
+        rows.append(
+            dict(
+                point=name,
+                weight=np.nan,
+                gains=_gains_text(gains),
+                **_flatten(_test_figures(problem, gains)),
+            )
+        )
         print(rows[-1], flush=True)
     default_weight = tune_config.CostWeights().activity
     points = [(f"tuned, w_activity = {w:g}", w, f"activity_{w:g}", {}) for w in args.weights]
     if args.robust:
         both = {"sensors": ["typical", "harsh"]}
-        points.append((f"tuned on typical + harsh, w_activity = {default_weight:g}",
-                       default_weight, "robust", {"train": both, "validation": both}))  # fmt: skip
+        points.append(
+            (
+                f"tuned on typical + harsh, w_activity = {default_weight:g}",
+                default_weight,
+                "robust",
+                {"train": both, "validation": both},
+            )
+        )
     for name, w, folder, splits in points:
-        cfg = tune_config.build(_merge(tune_config.PRESETS["quick"], splits) | {
-            "preset": "quick", "sensors": "typical", "weights": {"activity": w},
-            "optimizer": {"iterations": args.iterations}})  # fmt: skip
+        cfg = tune_config.build(
+            _merge(tune_config.PRESETS["quick"], splits)
+            | {
+                "preset": "quick",
+                "sensors": "typical",
+                "weights": {"activity": w},
+                "optimizer": {"iterations": args.iterations},
+            }
+        )
         run_dir = out / folder
         if not (args.reuse and (run_dir / "summary.json").exists()):
             run.tune(cfg, run_dir, force=True, progress=False)
         summary = json.loads((run_dir / "summary.json").read_text())
         tuned = json.loads((run_dir / "gains.json").read_text())["tuned"]
         gains = dataclasses.replace(
-            cfg.start, **{k: np.array([v["roll"], v["pitch"]]) for k, v in tuned.items()
-                          if k in ("omega_n", "zeta", "b_hat_inv", "tau")})  # fmt: skip
+            cfg.start,
+            **{
+                k: np.array([v["roll"], v["pitch"]])
+                for k, v in tuned.items()
+                if k in ("omega_n", "zeta", "b_hat_inv", "tau")
+            },
+        )
         problem_w = run.setup(cfg)
-        rows.append(dict(point=name, weight=w, gains=_gains_text(gains),
-                         wall_s=summary["wall_s"],
-                         **_flatten(_test_figures(problem, gains))))  # fmt: skip
+        rows.append(
+            dict(
+                point=name,
+                weight=w,
+                gains=_gains_text(gains),
+                wall_s=summary["wall_s"],
+                **_flatten(_test_figures(problem, gains)),
+            )
+        )
         print(rows[-1], flush=True)
         checks += [dict(weight=w, point=name, **c) for c in _bound_checks(problem_w, gains)]
     frame = pd.DataFrame(rows)
@@ -146,9 +191,11 @@ def _flatten(figures: dict) -> dict:
 
 
 def _markdown(frame: pd.DataFrame, checks: pd.DataFrame) -> str:
-    lines = ["| point | gains (roll/pitch) | typical: tracking [deg² s] | typical: activity | "
-             "typical: crashes | harsh: tracking | harsh: activity | harsh: crashes |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        "| point | gains (roll/pitch) | typical: tracking [deg² s] | typical: activity | "
+        "typical: crashes | harsh: tracking | harsh: activity | harsh: crashes |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for _, r in frame.iterrows():
         lines.append(
             f"| {r['point']} | {r['gains']} | {r['typical_tracking']:.1f} | "
@@ -157,14 +204,20 @@ def _markdown(frame: pd.DataFrame, checks: pd.DataFrame) -> str:
             f"{r['harsh_activity']:.4f} | {r['harsh_crashes']}/{r['harsh_members']} |"
         )
     if len(checks):
-        lines += ["", "Gains within 10 % of a bound: training cost at the tuned point and 20 % "
-                  "beyond the bound (that gain only):", "",
-                  "| weight | gain | axis | tuned | bound | beyond | train cost | beyond |",
-                  "|---:|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        lines += [
+            "",
+            "Gains within 10 % of a bound: training cost at the tuned point and 20 % "
+            "beyond the bound (that gain only):",
+            "",
+            "| weight | gain | axis | tuned | bound | beyond | train cost | beyond |",
+            "|---:|---|---|---:|---:|---:|---:|---:|",
+        ]
         for _, c in checks.iterrows():
-            lines.append(f"| {c['weight']:g} | {c['gain']} | {c['axis']} | {c['at']:.4g} | "
-                         f"{c['bound']:.4g} | {c['beyond']:.4g} | {c['train_cost']:.2f} | "
-                         f"{c['train_cost_beyond']:.2f} |")  # fmt: skip
+            lines.append(
+                f"| {c['weight']:g} | {c['gain']} | {c['axis']} | {c['at']:.4g} | "
+                f"{c['bound']:.4g} | {c['beyond']:.4g} | {c['train_cost']:.2f} | "
+                f"{c['train_cost_beyond']:.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -173,15 +226,30 @@ def _figure(frame: pd.DataFrame):
         fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
         for ax, preset in zip(axes, ("typical", "harsh")):
             tuned = frame[frame["point"].str.startswith("tuned, w")]
-            ax.plot(tuned[f"{preset}_activity"], tuned[f"{preset}_tracking"], "o", color="C0",
-                    label="tuned on typical (label: w_activity)")  # fmt: skip
+            ax.plot(
+                tuned[f"{preset}_activity"],
+                tuned[f"{preset}_tracking"],
+                "o",
+                color="C0",
+                label="tuned on typical (label: w_activity)",
+            )
             for _, r in tuned.iterrows():
-                ax.annotate(f"{r['weight']:g}", (r[f"{preset}_activity"], r[f"{preset}_tracking"]),
-                            textcoords="offset points", xytext=(4, 4), fontsize=7)  # fmt: skip
+                ax.annotate(
+                    f"{r['weight']:g}",
+                    (r[f"{preset}_activity"], r[f"{preset}_tracking"]),
+                    textcoords="offset points",
+                    xytext=(4, 4),
+                    fontsize=7,
+                )
             others = frame[~frame["point"].str.startswith("tuned, w")]
             for (_, r), marker in zip(others.iterrows(), ("s", "^", "D")):
-                ax.plot(r[f"{preset}_activity"], r[f"{preset}_tracking"], marker, color="C3",
-                        label=r["point"])  # fmt: skip
+                ax.plot(
+                    r[f"{preset}_activity"],
+                    r[f"{preset}_tracking"],
+                    marker,
+                    color="C3",
+                    label=r["point"],
+                )
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel("motor activity (RMS ΔΩ_cmd / Ω_max per step)")

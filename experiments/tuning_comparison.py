@@ -53,20 +53,31 @@ def run_one(out, args, method, seed, budget=None) -> tuple[dict, pd.DataFrame]:
     if budget is not None:
         base = config.build(table, preset=args.preset, controller=args.controller)
         table["optimizer"] = {"iterations": base.optimizer.iterations * WALL_ITERATIONS}
-    cfg = config.build(table, preset=args.preset, method=method, seed=seed,
-                       controller=args.controller)  # fmt: skip
+    cfg = config.build(
+        table, preset=args.preset, method=method, seed=seed, controller=args.controller
+    )
     d = out / f"{name}-seed{seed}"
     summary = run.tune(cfg, d, force=True, progress=False, wall_budget_s=budget)
     history = pd.read_csv(d / "history.csv")
     search_s, first_s = _search_s(history)
-    row = dict(method=name, seed=seed, free_scalars=sum(len(x) for x in run.setup(cfg).space.lo),
-               rollouts=summary["rollouts"], steps=summary["iterations"],
-               search_s=round(search_s, 2), first_step_s=round(first_s, 2),
-               **{f"start_{k}": v for k, v in summary["baseline"].items()},
-               **{f"tuned_{k}": v for k, v in summary["tuned"].items()})  # fmt: skip
-    print(f"{name} seed {seed}: test {row['tuned_test_cost']:.2f} (start "
-          f"{row['start_test_cost']:.2f}), {search_s:.0f} s + {first_s:.0f} s first step, "
-          f"{row['rollouts']} rollouts", file=sys.stderr, flush=True)  # fmt: skip
+    row = dict(
+        method=name,
+        seed=seed,
+        free_scalars=sum(len(x) for x in run.setup(cfg).space.lo),
+        rollouts=summary["rollouts"],
+        steps=summary["iterations"],
+        search_s=round(search_s, 2),
+        first_step_s=round(first_s, 2),
+        **{f"start_{k}": v for k, v in summary["baseline"].items()},
+        **{f"tuned_{k}": v for k, v in summary["tuned"].items()},
+    )
+    print(
+        f"{name} seed {seed}: test {row['tuned_test_cost']:.2f} (start "
+        f"{row['start_test_cost']:.2f}), {search_s:.0f} s + {first_s:.0f} s first step, "
+        f"{row['rollouts']} rollouts",
+        file=sys.stderr,
+        flush=True,
+    )
     return row, history.assign(method=name, seed=seed)
 
 
@@ -106,8 +117,14 @@ def main(argv=None) -> int:
     curves = pd.concat(curves, ignore_index=True)
     curves.to_csv(out / "curves.csv", index=False)
     _figure(curves, out / "comparison.png")
-    cols = ["tuned_test_cost", "tuned_val_cost", "search_s", "first_step_s", "rollouts",
-            "adam_s_to_reach"]  # fmt: skip
+    cols = [
+        "tuned_test_cost",
+        "tuned_val_cost",
+        "search_s",
+        "first_step_s",
+        "rollouts",
+        "adam_s_to_reach",
+    ]
     summary = table.groupby("method", sort=False)[cols].agg(["mean", "min", "max"])
     print(summary.round(2).to_string())
     return 0

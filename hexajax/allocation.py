@@ -58,9 +58,13 @@ class Allocator:
     smoothing: float = static_field(default=0.0)  # > 0: smooth rotor limits (optimisation only)
 
     @classmethod
-    def for_vehicle(cls, vehicle: VehicleParams, smoothing: float = 0.0,
-                    yaw_weight: float = YAW_WEIGHT,
-                    regularisation: float = REGULARISATION) -> Allocator:  # fmt: skip
+    def for_vehicle(
+        cls,
+        vehicle: VehicleParams,
+        smoothing: float = 0.0,
+        yaw_weight: float = YAW_WEIGHT,
+        regularisation: float = REGULARISATION,
+    ) -> Allocator:
         """``yaw_weight`` w_ψ and ``regularisation`` λ (relative to the mean curvature of the
         wrench term) are the wls allocator's; the clip allocator ignores them."""
         gamma = effectiveness_matrix(vehicle)
@@ -76,8 +80,16 @@ class Allocator:
         h = k @ g
         null = jnp.eye(g.shape[1]) - pinv @ gamma  # projector onto the null space of Γ
         h = h + regularisation * jnp.trace(h) / g.shape[1] * null
-        return cls(pinv, vehicle.rotor_speed_min**2, sq_max, moment_limit, 0.5 * (h + h.T), k, g,
-                   float(smoothing))  # fmt: skip
+        return cls(
+            pinv,
+            vehicle.rotor_speed_min**2,
+            sq_max,
+            moment_limit,
+            0.5 * (h + h.T),
+            k,
+            g,
+            float(smoothing),
+        )
 
     def limit(self, request):
         """Clip a squared-speed request to [Ω_min², Ω_max²]; with ``smoothing`` = s a softplus
@@ -137,8 +149,17 @@ def wls_start(alloc: Allocator, rotor_speed: tuple):
     return x, never, never
 
 
-def allocate_wls(alloc: Allocator, thrust, roll_moment, pitch_moment, yaw_moment, off=None,
-                 start=None, iterations: int = WLS_ITERATIONS, tol: float = 1e-9):  # fmt: skip
+def allocate_wls(
+    alloc: Allocator,
+    thrust,
+    roll_moment,
+    pitch_moment,
+    yaw_moment,
+    off=None,
+    start=None,
+    iterations: int = WLS_ITERATIONS,
+    tol: float = 1e-9,
+):
     """The wls allocator: (rotor speed commands (n-tuple) [rad/s], whether a working rotor is at
     a limit, the solver state to warm-start the next step from). ``off``: n booleans, rotors
     held at the lowest speed Ω_min (isolated; 0 on the default vehicle: off); ``start``: the

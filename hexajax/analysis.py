@@ -151,8 +151,10 @@ def flown_health(faults, duration: float, n_rotors: int) -> np.ndarray:
     """Rotor thrust capacity η once every fault of a ``Faults`` schedule with its onset inside
     the flight has fully developed (as ``FaultSet.final_health``: a reversed rotor counts 0)."""
     eta = np.ones(n_rotors)
-    columns = [np.atleast_1d(np.asarray(getattr(faults, name), float))
-               for name in ("motor", "onset", "alpha", "offset", "reversed")]  # fmt: skip
+    columns = [
+        np.atleast_1d(np.asarray(getattr(faults, name), float))
+        for name in ("motor", "onset", "alpha", "offset", "reversed")
+    ]
     for motor, onset, alpha, offset, reverse in zip(*columns):
         if onset < duration:
             i = int(motor)
@@ -182,8 +184,11 @@ def thrust_warning(margins: dict) -> str | None:
     if margins["faults_acai_no_yaw"] > FEASIBLE_TOL:
         return None
     need = margins["faults_min_thrust_to_weight"]
-    fix = (f"needs T/W ≥ {need:.2f}" if need is not None
-           else "no T/W is enough for this rotor layout")  # fmt: skip
-    return (f"warning: the faults leave hover uncontrollable (ACAI with yaw given up "
-            f"{margins['faults_acai_no_yaw']:.3g} ≤ 0): T/W {margins['thrust_to_weight']:.2f} "
-            f"({fix}); a crash says nothing about the controller")  # fmt: skip
+    fix = (
+        f"needs T/W ≥ {need:.2f}" if need is not None else "no T/W is enough for this rotor layout"
+    )
+    return (
+        f"warning: the faults leave hover uncontrollable (ACAI with yaw given up "
+        f"{margins['faults_acai_no_yaw']:.3g} ≤ 0): T/W {margins['thrust_to_weight']:.2f} "
+        f"({fix}); a crash says nothing about the controller"
+    )

@@ -62,10 +62,15 @@ def _first(flags):
 def subproblem(h, c, x, fixed):
     """The minimiser with the ``fixed`` variables held at their values in ``x``."""
     n = len(c)
-    a = [[jnp.where(fixed[i] | fixed[j], float(i == j), h[i][j]) for j in range(n)]
-         for i in range(n)]  # fmt: skip
-    b = [jnp.where(fixed[i], x[i], c[i] - sum(jnp.where(fixed[j], h[i][j] * x[j], 0.0)
-                                              for j in range(n))) for i in range(n)]  # fmt: skip
+    a = [
+        [jnp.where(fixed[i] | fixed[j], float(i == j), h[i][j]) for j in range(n)] for i in range(n)
+    ]
+    b = [
+        jnp.where(
+            fixed[i], x[i], c[i] - sum(jnp.where(fixed[j], h[i][j] * x[j], 0.0) for j in range(n))
+        )
+        for i in range(n)
+    ]
     return _solve_spd(a, b)
 
 
@@ -117,10 +122,12 @@ def solve(h, c, lo, hi, iterations: int, start=None, locked=None, tol: float = 1
         grad = [sum(h[i][j] * x[j] for j in range(n)) - c[i] for i in range(n)]
         mult = [jnp.where(at_lo[i], grad[i], -grad[i]) for i in range(n)]
         releasable = [fixed[i] & ~locked[i] for i in range(n)]
-        worst = functools.reduce(jnp.minimum, [jnp.where(releasable[i], mult[i], jnp.inf)
-                                               for i in range(n)])  # fmt: skip
-        release = _first([~blocked & releasable[i] & (mult[i] <= worst) & (worst < -scale)
-                          for i in range(n)])  # fmt: skip
+        worst = functools.reduce(
+            jnp.minimum, [jnp.where(releasable[i], mult[i], jnp.inf) for i in range(n)]
+        )
+        release = _first(
+            [~blocked & releasable[i] & (mult[i] <= worst) & (worst < -scale) for i in range(n)]
+        )
         converged = ~blocked & ~(worst < -scale)
         at_lo = [(at_lo[i] | (hit[i] & (step[i] < 0))) & ~release[i] for i in range(n)]
         at_hi = [(at_hi[i] | (hit[i] & (step[i] > 0))) & ~release[i] for i in range(n)]

@@ -50,13 +50,15 @@ def enable() -> Path | None:
 
     path = directory()
     if path is None:
-        warnings.warn(f"compilation cache {os.environ[DIR_ENV]}: no such user's home directory; "
-                      "compiling without it", stacklevel=2)  # fmt: skip
+        warnings.warn(
+            f"compilation cache {os.environ[DIR_ENV]}: no such user's home directory; "
+            "compiling without it",
+            stacklevel=2,
+        )
         return None
     existing = next(p for p in (path, *path.parents) if p.exists())
     if not (existing.is_dir() and _writable(existing)):
-        warnings.warn(f"compilation cache {path}: not writable; compiling without it",
-                      stacklevel=2)  # fmt: skip
+        warnings.warn(f"compilation cache {path}: not writable; compiling without it", stacklevel=2)
         return None
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)

@@ -74,26 +74,49 @@ class SimulationConfig:
 # --- sections --------------------------------------------------------------------------------
 
 VEHICLE_SCALARS = (
-    "mass", "arm_length", "rotor_hub_height", "thrust_coeff", "moment_coeff", "rotor_inertia",
-    "motor_bandwidth", "rotor_speed_min", "rotor_speed_max", "gravity", "rotor_drag_coeff",
-    "rolling_moment_coeff", "body_drag_coeff", "body_area", "air_density",
-    "thrust_coeff_linear", "moment_coeff_linear", "inflow_drag_coeff", "motor_spin_down_ratio",
-    "motor_quadratic_up", "motor_quadratic_down",
-)  # fmt: skip
+    "mass",
+    "arm_length",
+    "rotor_hub_height",
+    "thrust_coeff",
+    "moment_coeff",
+    "rotor_inertia",
+    "motor_bandwidth",
+    "rotor_speed_min",
+    "rotor_speed_max",
+    "gravity",
+    "rotor_drag_coeff",
+    "rolling_moment_coeff",
+    "body_drag_coeff",
+    "body_area",
+    "air_density",
+    "thrust_coeff_linear",
+    "moment_coeff_linear",
+    "inflow_drag_coeff",
+    "motor_spin_down_ratio",
+    "motor_quadratic_up",
+    "motor_quadratic_down",
+)
 # Physical bounds: within a factor of VEHICLE_RANGE of the default vehicle (a 15 g to 150 kg
 # multirotor), except where physics gives a narrower range. Values outside are typing errors
 # (gravity 1e30) that would otherwise fly as a frozen, "successful" flight.
 VEHICLE_RANGE = 100.0
-VEHICLE_BOUNDS = {"gravity": (0.1, 100.0), "air_density": (0.01, 10.0),
-                  "rotor_hub_height": (-1.0, 1.0),
-                  # The optional terms are off (0, or ratio 1) by default: ranges of their own.
-                  "thrust_coeff_linear": (-1.0, 1.0), "moment_coeff_linear": (-0.1, 0.1),
-                  "inflow_drag_coeff": (0.0, 0.01), "motor_spin_down_ratio": (0.0, 100.0),
-                  "motor_quadratic_up": (0.0, 1.0), "motor_quadratic_down": (0.0, 1.0),
-                  # Rotor constants and inertias scale with size faster than the mass: a 27 g
-                  # Crazyflie has b ≈ 2e-8 N s² and I ≈ 1.5e-5 kg m², beyond a factor of 100.
-                  "thrust_coeff": (1e-10, 1e-3), "moment_coeff": (1e-13, 1e-4),
-                  "rotor_inertia": (1e-11, 0.1)}  # fmt: skip
+VEHICLE_BOUNDS = {
+    "gravity": (0.1, 100.0),
+    "air_density": (0.01, 10.0),
+    "rotor_hub_height": (-1.0, 1.0),
+    # The optional terms are off (0, or ratio 1) by default: ranges of their own.
+    "thrust_coeff_linear": (-1.0, 1.0),
+    "moment_coeff_linear": (-0.1, 0.1),
+    "inflow_drag_coeff": (0.0, 0.01),
+    "motor_spin_down_ratio": (0.0, 100.0),
+    "motor_quadratic_up": (0.0, 1.0),
+    "motor_quadratic_down": (0.0, 1.0),
+    # Rotor constants and inertias scale with size faster than the mass: a 27 g
+    # Crazyflie has b ≈ 2e-8 N s² and I ≈ 1.5e-5 kg m², beyond a factor of 100.
+    "thrust_coeff": (1e-10, 1e-3),
+    "moment_coeff": (1e-13, 1e-4),
+    "rotor_inertia": (1e-11, 0.1),
+}
 INERTIA_MIN = 1e-7  # [kg m²] a 10 g vehicle's
 ZERO_ALLOWED = ("rotor_speed_min", "rotor_drag_coeff", "rolling_moment_coeff", "body_drag_coeff")
 
@@ -109,8 +132,14 @@ def _vehicle_bounds(key) -> tuple[float, float]:
     return float(f"{lo:.6g}"), float(f"{hi:.6g}")  # 1.53 / 100 is 0.0153, not ...0001
 
 
-VEHICLE_KEYS = set(VEHICLE_SCALARS) | {"layout", "inertia", "drag", "arm_angles_deg",
-                                       "spin_signs", "preset"}  # fmt: skip
+VEHICLE_KEYS = set(VEHICLE_SCALARS) | {
+    "layout",
+    "inertia",
+    "drag",
+    "arm_angles_deg",
+    "spin_signs",
+    "preset",
+}
 VEHICLE_PRESETS = ("firefly", "typhoon_h480")  # the default vehicle; PX4 SITL's hexacopter
 MAX_ROTORS = 12
 
@@ -133,8 +162,9 @@ def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
     if "arm_angles_deg" in t or "spin_signs" in t:
         if "layout" in t:
             raise ConfigError("vehicle.layout: give either layout or arm_angles_deg + spin_signs")
-        angles = read_number_list(t, "arm_angles_deg", "vehicle.", None, -360.0, 360.0, 4,
-                                  MAX_ROTORS)  # fmt: skip
+        angles = read_number_list(
+            t, "arm_angles_deg", "vehicle.", None, -360.0, 360.0, 4, MAX_ROTORS
+        )
         signs = read_numbers(t, "spin_signs", "vehicle.", None, len(angles), -1.0, 1.0)
         if not np.all(np.abs(signs) == 1.0):
             raise ConfigError(f"vehicle.spin_signs: each must be +1 or -1, got {signs.tolist()}")
@@ -152,11 +182,15 @@ def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
     if v.rotor_speed_min >= v.rotor_speed_max:
         raise ConfigError("vehicle.rotor_speed_min: must be below vehicle.rotor_speed_max")
     if v.motor_spin_down_ratio == 0.0 and v.motor_quadratic_down == 0.0:
-        raise ConfigError("vehicle.motor_spin_down_ratio: 0 with motor_quadratic_down 0 leaves "
-                          "the motors unable to slow down; give either a positive value")
+        raise ConfigError(
+            "vehicle.motor_spin_down_ratio: 0 with motor_quadratic_down 0 leaves "
+            "the motors unable to slow down; give either a positive value"
+        )
     if not float(v.max_rotor_thrust()) > 0.0:
-        raise ConfigError(f"vehicle.thrust_coeff_linear: the rotors give no thrust at "
-                          f"rotor_speed_max ({float(v.max_rotor_thrust()):g} N)")  # fmt: skip
+        raise ConfigError(
+            f"vehicle.thrust_coeff_linear: the rotors give no thrust at "
+            f"rotor_speed_max ({float(v.max_rotor_thrust()):g} N)"
+        )
     if derived:
         check_vehicle(v)
     drag = t.get("drag", True)
@@ -224,8 +258,9 @@ def _controller(cfg, kind, vehicle):
         accel_filter = t.get("accel_filter", indi)
         if not isinstance(accel_filter, bool):
             raise ConfigError(f"tdc.accel_filter: expected true or false, got {accel_filter!r}")
-        delayed = read_choice(t, "delayed_input", "tdc.",
-                              "actuator_model" if indi else "command", DELAYED_INPUTS)  # fmt: skip
+        delayed = read_choice(
+            t, "delayed_input", "tdc.", "actuator_model" if indi else "command", DELAYED_INPUTS
+        )
         if indi and (delayed, accel_filter) != ("actuator_model", True):
             raise ConfigError(
                 "tdc.delayed_input: controller indi is the actuator_model form with "
@@ -252,8 +287,9 @@ def _faults(cfg, duration, n_rotors) -> Faults:
             raise ConfigError(f"{path}motor: must be an integer 1..{n_rotors}, got {motor!r}")
         rate = e.get("rate", "abrupt")
         if rate != "abrupt" and (isinstance(rate, str) or isinstance(rate, bool)):
-            raise ConfigError(f"{path}rate: expected \"abrupt\" or a number > 0 [1/s], got "
-                              f"{show(rate)}")  # fmt: skip
+            raise ConfigError(
+                f'{path}rate: expected "abrupt" or a number > 0 [1/s], got {show(rate)}'
+            )
         rate = ABRUPT if rate == "abrupt" else read_number(e, "rate", path, None, 0.0, lo_open=True)
         reversed_ = e.get("reversed", False)
         if not isinstance(reversed_, bool):
@@ -275,15 +311,27 @@ def _wind(cfg) -> Wind:
     if "wind" not in cfg:
         return Wind.paper()
     t = read_table(cfg, "wind")
-    check_keys(t, {"shear_w20", "shear_z0_ft", "direction_deg", "gust_amplitude", "gust_onset",
-                    "gust_duration", "turbulence", "airspeed_floor"}, "wind.")  # fmt: skip
+    check_keys(
+        t,
+        {
+            "shear_w20",
+            "shear_z0_ft",
+            "direction_deg",
+            "gust_amplitude",
+            "gust_onset",
+            "gust_duration",
+            "turbulence",
+            "airspeed_floor",
+        },
+        "wind.",
+    )
     return Wind(
         shear_w20=read_number(t, "shear_w20", "wind.", 0.0, 0.0, SHEAR_MAX),
         shear_z0_ft=read_number(t, "shear_z0_ft", "wind.", 0.15, 0.0, 10.0, lo_open=True),
         direction=math.radians(read_number(t, "direction_deg", "wind.", 0.0, -360.0, 360.0)),
         gust_amplitude=read_numbers(
             t, "gust_amplitude", "wind.", [0.0, 0.0, 0.0], 3, -GUST_MAX, GUST_MAX
-        ),  # fmt: skip
+        ),
         gust_onset=read_number(t, "gust_onset", "wind.", 1e9, 0.0, 1e9),
         gust_duration=read_number(t, "gust_duration", "wind.", 1.0, 0.0, 3600.0, lo_open=True),
         turbulence_w20=turbulence_level(t.get("turbulence", "calm"), "wind."),
@@ -317,8 +365,10 @@ def _initial(cfg, vehicle):
     check_keys(t, {"position", "velocity", "euler_deg", "body_rates"}, "initial.")
     position = read_numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3, -1e4, 1e4)
     if not 0.0 <= position[2] <= ALTITUDE_MAX:
-        raise ConfigError(f"initial.position: altitude must be >= 0 and <= {ALTITUDE_MAX:g} m, "
-                          f"got {position[2]!r}")  # fmt: skip
+        raise ConfigError(
+            f"initial.position: altitude must be >= 0 and <= {ALTITUDE_MAX:g} m, "
+            f"got {position[2]!r}"
+        )
     return initial_state(
         vehicle,
         position=position,
@@ -329,10 +379,25 @@ def _initial(cfg, vehicle):
 
 
 TOP_KEYS = {
-    "duration", "dt", "controller", "integrator", "seed", "decimation", "windows", "vehicle",
-    "tdc", "pid", "px4", "commands", "faults", "wind", "initial", "sensors", "realisation",
+    "duration",
+    "dt",
+    "controller",
+    "integrator",
+    "seed",
+    "decimation",
+    "windows",
+    "vehicle",
+    "tdc",
+    "pid",
+    "px4",
+    "commands",
+    "faults",
+    "wind",
+    "initial",
+    "sensors",
+    "realisation",
     "flown",
-}  # fmt: skip
+}
 FLOWN_SCALE = (0.5, 2.0)  # flown / model mass and inertia (beyond: a typing error)
 
 
@@ -344,11 +409,14 @@ def _flown(cfg) -> dict:
     check_keys(t, {"mass_scale", "inertia_scale"}, "flown.")
     lo, hi = FLOWN_SCALE
     inertia = t.get("inertia_scale", 1.0)
-    inertia = (read_numbers(t, "inertia_scale", "flown.", None, 3, lo, hi)
-               if isinstance(inertia, list)
-               else np.full(3, read_number(t, "inertia_scale", "flown.", 1.0, lo, hi)))  # fmt: skip
-    return dict(mass_scale=read_number(t, "mass_scale", "flown.", 1.0, lo, hi),
-                inertia_scale=inertia)
+    inertia = (
+        read_numbers(t, "inertia_scale", "flown.", None, 3, lo, hi)
+        if isinstance(inertia, list)
+        else np.full(3, read_number(t, "inertia_scale", "flown.", 1.0, lo, hi))
+    )
+    return dict(
+        mass_scale=read_number(t, "mass_scale", "flown.", 1.0, lo, hi), inertia_scale=inertia
+    )
 
 
 def read_sensors(cfg: dict):
@@ -368,22 +436,31 @@ def read_sensors(cfg: dict):
             read = read_integer if isinstance(hi, int) else read_number
             changes[key] = float(read(table, key, "sensors.", None, lo, hi))
     if changes.get("truth", 0.0) not in (0.0, 1.0):  # a switch: the rollout tests truth > 0.5
-        raise ConfigError(f"sensors.truth: must be 0 (the sensor model) or 1 (the true state), "
-                          f"got {changes['truth']!r}")  # fmt: skip
+        raise ConfigError(
+            f"sensors.truth: must be 0 (the sensor model) or 1 (the true state), "
+            f"got {changes['truth']!r}"
+        )
     if "gyro_filter" in table:
-        changes["gyro_filter"] = read_choice(table, "gyro_filter", "sensors.", None,
-                                             sensors.GYRO_FILTERS)  # fmt: skip
+        changes["gyro_filter"] = read_choice(
+            table, "gyro_filter", "sensors.", None, sensors.GYRO_FILTERS
+        )
     if name == "ideal" and not changes:
         return None
     if name == "ideal" and set(changes) - {"measurement_delay", "actuator_delay"}:
-        raise ConfigError("sensors: the ideal preset hands the controllers the true state, so "
-                          "only latency overrides act on it; set sensors.preset to typical or "
-                          "harsh")  # fmt: skip
+        raise ConfigError(
+            "sensors: the ideal preset hands the controllers the true state, so "
+            "only latency overrides act on it; set sensors.preset to typical or "
+            "harsh"
+        )
     return dataclasses.replace(sensors.Sensors.preset(name), **changes)
 
 
-def build(cfg: dict, controller: str | None = None, duration: float | None = None,
-          sensors: str | None = None):  # fmt: skip
+def build(
+    cfg: dict,
+    controller: str | None = None,
+    duration: float | None = None,
+    sensors: str | None = None,
+):
     """A validated SimulationConfig from a parsed TOML table (CLI options override it)."""
     check_keys(cfg, TOP_KEYS, "")
     dur = duration if duration is not None else cfg.get("duration", 50.0)
@@ -396,14 +473,24 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
-    if "windows" in cfg and isinstance(cfg["windows"], list) and any(
+    if (
+        "windows" in cfg
+        and isinstance(cfg["windows"], list)
+        and any(
             isinstance(w, (int, float)) and not isinstance(w, bool) and w > dur
-            for w in cfg["windows"]):  # fmt: skip
-        raise ConfigError(f"windows: {show(cfg['windows'])} reaches past the {dur:g} s flight; "
-                          "shorten the list, or drop `windows` for the default windows of the "
-                          "faults")  # fmt: skip
-    edges = read_number_list(cfg, "windows", "", None, 0.0, dur, min_length=2, max_length=64) if (
-        "windows" in cfg) else default_windows(faults, dur, start)  # fmt: skip
+            for w in cfg["windows"]
+        )
+    ):
+        raise ConfigError(
+            f"windows: {show(cfg['windows'])} reaches past the {dur:g} s flight; "
+            "shorten the list, or drop `windows` for the default windows of the "
+            "faults"
+        )
+    edges = (
+        read_number_list(cfg, "windows", "", None, 0.0, dur, min_length=2, max_length=64)
+        if ("windows" in cfg)
+        else default_windows(faults, dur, start)
+    )
     if np.any(np.diff(edges) <= 0):
         raise ConfigError("windows: need at least two strictly increasing times within the flight")
     if sensors is not None:
@@ -421,12 +508,17 @@ def build(cfg: dict, controller: str | None = None, duration: float | None = Non
     )
     controller = dataclasses.replace(_controller(cfg, kind, vehicle), features=features)
     px4_file = read_table(cfg, "px4").get("params")
-    check_flight(vehicle, dt, {"sensors.gyro_cutoff_hz": scenario.sensors},
-                 controllers=[controller],
-                 source=f"px4.params: {px4_file}: " if px4_file else "px4.")  # fmt: skip
+    check_flight(
+        vehicle,
+        dt,
+        {"sensors.gyro_cutoff_hz": scenario.sensors},
+        controllers=[controller],
+        source=f"px4.params: {px4_file}: " if px4_file else "px4.",
+    )
     seed = read_integer(cfg, "seed", "", 0, 0)
-    realisation = (read_integer(cfg, "realisation", "", None, 0, 2**31 - 1)
-                   if "realisation" in cfg else None)  # fmt: skip
+    realisation = (
+        read_integer(cfg, "realisation", "", None, 0, 2**31 - 1) if "realisation" in cfg else None
+    )
     decimation = read_integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
     return SimulationConfig(
         vehicle=vehicle,

@@ -33,8 +33,17 @@ from hexajax.wind import Wind
 PRE_FAULT, POST_FAULT = 1, 2  # metric intervals (0 is the whole flight)
 MANOEUVRES = ("hold", "steps")
 # The axes of a member row, in product order (outermost first), and their column names.
-AXES = ("faults", "onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "seed", "mass_scale",
-        "inertia_scale", "sensors")  # fmt: skip
+AXES = (
+    "faults",
+    "onset_s",
+    "turbulence_w20",
+    "gust_m_s",
+    "shear_w20",
+    "seed",
+    "mass_scale",
+    "inertia_scale",
+    "sensors",
+)
 PERMUTATION_MAX = 10_000_000  # products up to this are sampled by numpy's choice
 
 
@@ -114,8 +123,10 @@ def scenarios(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, size: 
     """Stacked scenarios (leading axis = rows); ``size`` fault entries per member."""
     n = len(rows)
     onset = rows["onset_s"].to_numpy(float)
-    faults = [_faults(f, o, flight.fault_spacing, size, vehicle.n_rotors)
-              for f, o in zip(rows["faults"], onset)]  # fmt: skip
+    faults = [
+        _faults(f, o, flight.fault_spacing, size, vehicle.n_rotors)
+        for f, o in zip(rows["faults"], onset)
+    ]
     gust = np.zeros((n, 3))
     gust[:, 0] = rows["gust_m_s"].to_numpy(float)
     gust[:, 1:] = flight.gust_lateral
@@ -129,8 +140,11 @@ def scenarios(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, size: 
         turbulence_w20=rows["turbulence_w20"].to_numpy(float),
         airspeed_floor=np.full(n, Wind().airspeed_floor),
     )
-    commands = (CommandSchedule.hold(altitude=flight.altitude) if flight.manoeuvre == "hold"
-                else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude))  # fmt: skip
+    commands = (
+        CommandSchedule.hold(altitude=flight.altitude)
+        if flight.manoeuvre == "hold"
+        else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude)
+    )
     template = Scenario(
         commands=commands,
         faults=faults[0],
@@ -145,9 +159,15 @@ def scenarios(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, size: 
     edges = np.stack([np.zeros(n), onset, np.full(n, flight.duration)], axis=1)
     inertia = np.repeat(rows["inertia_scale"].to_numpy(float)[:, None], 3, axis=1)
     sensors = stack_presets(list(rows["sensors"])) if flight.sensing else None
-    return dataclasses.replace(batch, faults=stacked_faults, wind=wind, window_edges=edges,
-                               mass_scale=rows["mass_scale"].to_numpy(float),
-                               inertia_scale=inertia, sensors=sensors)  # fmt: skip
+    return dataclasses.replace(
+        batch,
+        faults=stacked_faults,
+        wind=wind,
+        window_edges=edges,
+        mass_scale=rows["mass_scale"].to_numpy(float),
+        inertia_scale=inertia,
+        sensors=sensors,
+    )
 
 
 def keys(seed: int, realisation, stream: int = 0) -> np.ndarray:
@@ -168,8 +188,10 @@ def sharded(ens: Ensemble, what: str = "the ensemble") -> Ensemble:
     if devices == 1:
         return ens
     if ens.size % devices:
-        raise ConfigError(f"{what}: {ens.size} members do not split evenly over {devices} "
-                          f"devices; use a multiple of {devices}")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {ens.size} members do not split evenly over {devices} "
+            f"devices; use a multiple of {devices}"
+        )
     scenario, keys = sharding.shard_members((ens.scenario, ens.keys))
     return dataclasses.replace(ens, scenario=scenario, keys=keys)
 
@@ -179,10 +201,12 @@ def uses_sensors(presets) -> bool:
     return any(p != "ideal" for p in presets)
 
 
-def build(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, key_table,
-          fault_sets=None) -> Ensemble:  # fmt: skip
+def build(
+    flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, key_table, fault_sets=None
+) -> Ensemble:
     """The ensemble of ``rows`` (columns AXES) with their (n, 2) keys; fault entries per member
     from ``fault_sets`` if given (so that ensembles of other rows stack alike), else the rows."""
-    size = fault_entries(rows["faults"].unique() if fault_sets is None else fault_sets,
-                         vehicle.n_rotors)  # fmt: skip
+    size = fault_entries(
+        rows["faults"].unique() if fault_sets is None else fault_sets, vehicle.n_rotors
+    )
     return Ensemble(scenarios(flight, vehicle, rows, size), np.asarray(key_table), rows)

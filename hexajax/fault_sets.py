@@ -63,8 +63,13 @@ def _one(spec: str, n_rotors: int) -> dict:
             value = float(parts[2])
         except ValueError:
             _fail(spec, "value must be a number")
-    entry = dict(motor=rotor, alpha=0.0, offset=0.0, reversed=False,
-                 rate=INCIPIENT_RATE if incipient else ABRUPT)  # fmt: skip
+    entry = dict(
+        motor=rotor,
+        alpha=0.0,
+        offset=0.0,
+        reversed=False,
+        rate=INCIPIENT_RATE if incipient else ABRUPT,
+    )
     if kind == "F2":
         if not 0.0 <= value <= 1.0:
             _fail(spec, f"α must be in [0, 1], got {value!r}")
@@ -126,8 +131,16 @@ class FaultSet:
     @property
     def kinds(self) -> tuple[str, ...]:
         """F1..F4 of each fault, in order."""
-        return tuple("F4" if e["reversed"] else "F3" if e["offset"] < 0
-                     else "F1" if e["alpha"] == 0 else "F2" for e in self.entries)  # fmt: skip
+        return tuple(
+            "F4"
+            if e["reversed"]
+            else "F3"
+            if e["offset"] < 0
+            else "F1"
+            if e["alpha"] == 0
+            else "F2"
+            for e in self.entries
+        )
 
     @property
     def fault_class(self) -> str:
@@ -167,8 +180,9 @@ def _parsed(spec, n_rotors) -> FaultSet:
     return FaultSet(spec.strip(), n_rotors, tuple(parse(spec, n_rotors)))
 
 
-def to_faults(spec: str, onset: float, spacing: float = 1.0, size: int | None = None,
-              n_rotors: int = 6) -> Faults:  # fmt: skip
+def to_faults(
+    spec: str, onset: float, spacing: float = 1.0, size: int | None = None, n_rotors: int = 6
+) -> Faults:
     """``FaultSet.to_faults`` of a fault-set string."""
     return FaultSet.parse(spec, n_rotors).to_faults(onset, spacing, size)
 

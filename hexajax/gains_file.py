@@ -42,8 +42,11 @@ def gains_table(gains) -> dict:
     out = {}
     for path, rng in tunable.declared(gains).items():
         values = np.asarray(tunable.get(gains, path), dtype=float)
-        entry = ({axis: float(v) for axis, v in zip(AXES, values)} if values.ndim
-                 else {"value": float(values)})  # fmt: skip
+        entry = (
+            {axis: float(v) for axis, v in zip(AXES, values)}
+            if values.ndim
+            else {"value": float(values)}
+        )
         out[path] = entry | {"unit": rng.unit}
     return out
 
@@ -63,11 +66,14 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
     _sensor_table(data, path, what, dt)
     kind = data.get("controller", "tdc")
     if kind not in KINDS:
-        raise ConfigError(f"{what}: {path} names controller {show(kind)}; allowed: "
-                          f"{', '.join(KINDS)}")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path} names controller {show(kind)}; allowed: {', '.join(KINDS)}"
+        )
     if kind != form_of(base):
-        raise ConfigError(f"{what}: {path} holds {kind} gains; fly them as the {kind} "
-                          f"controller (this run flies {form_of(base)})")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path} holds {kind} gains; fly them as the {kind} "
+            f"controller (this run flies {form_of(base)})"
+        )
     table = data.get("tuned")
     if not isinstance(table, dict):
         raise ConfigError(f"{what}: {path} has no 'tuned' table")
@@ -76,11 +82,13 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
     for key, entry in table.items():
         name = _path(key, base)
         if name not in known:
-            raise ConfigError(f"{what}: unknown gain {show(name)} for {kind}; allowed: "
-                              f"{', '.join(known)}")  # fmt: skip
+            raise ConfigError(
+                f"{what}: unknown gain {show(name)} for {kind}; allowed: {', '.join(known)}"
+            )
         if name in given:  # two spellings of one gain: neither may silently win
-            raise ConfigError(f"{what}: {path} names the gain {name} twice ({given[name]!r} "
-                              f"and {key!r})")  # fmt: skip
+            raise ConfigError(
+                f"{what}: {path} names the gain {name} twice ({given[name]!r} and {key!r})"
+            )
         given[name] = key
         width = int(np.size(tunable.get(base.gains, name)))
         value = _values(entry, name, known[name], width, f"{what}: {path}")
@@ -91,9 +99,12 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
 
         differ = vehicle_differences(data["vehicle"], vehicle_table(vehicle))
         if differ:
-            warnings.warn(f"{what}: {path} was tuned for another vehicle (it differs in "
-                          f"{', '.join(differ[:4])}); flying its gains on this one",
-                          OtherVehicleWarning, stacklevel=2)  # fmt: skip
+            warnings.warn(
+                f"{what}: {path} was tuned for another vehicle (it differs in "
+                f"{', '.join(differ[:4])}); flying its gains on this one",
+                OtherVehicleWarning,
+                stacklevel=2,
+            )
     base = dataclasses.replace(base, gains=gains)
     if kind == "px4" and "px4" in data:  # the rotor geometry PX4's allocator was tuned with
         from hexajax.px4.params import with_airframe_table
@@ -131,8 +142,9 @@ def _sensor_table(data, path, what: str, dt) -> dict:
     out = {}
     for key in table:
         if key not in known:
-            raise ConfigError(f"{what}: {path}: unknown sensor gain {show(key)}; allowed: "
-                              f"{', '.join(known)}")  # fmt: skip
+            raise ConfigError(
+                f"{what}: {path}: unknown sensor gain {show(key)}; allowed: {', '.join(known)}"
+            )
         out[key] = float(read_gain(table, key, f"{what}: {path}: sensors.tuned.", known[key], 1))
     if dt is not None and out.get("gyro_cutoff_hz"):  # 0: the filter is off
         check_cutoff(out["gyro_cutoff_hz"], dt, f"{what}: {path}: sensors.tuned.gyro_cutoff_hz")
@@ -160,12 +172,16 @@ def _values(entry, name: str, rng: tunable.Range, width: int, what: str) -> np.n
     unit = rng.unit
     keys = AXES if width > 1 else ("value",)
     if not isinstance(entry, dict):
-        raise ConfigError(f"{what}: {name} must be a table with {' and '.join(map(repr, keys))}, "
-                          f"got {show(entry)}")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {name} must be a table with {' and '.join(map(repr, keys))}, "
+            f"got {show(entry)}"
+        )
     unknown = set(entry) - {*keys, "unit"}
     if unknown:
-        raise ConfigError(f"{what}: {name} has unknown axis {show(sorted(unknown)[0])}; "
-                          f"allowed: {', '.join(keys)} (and 'unit')")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {name} has unknown axis {show(sorted(unknown)[0])}; "
+            f"allowed: {', '.join(keys)} (and 'unit')"
+        )
     if entry.get("unit", unit) != unit:
         raise ConfigError(f"{what}: {name} must be in {unit!r}, got unit {show(entry['unit'])}")
     if "value" in keys:

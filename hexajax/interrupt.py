@@ -59,9 +59,13 @@ def _record(signum, frame):
         _exit_now(_pending[0], "a second signal")
     _pending.append(signum)
     name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
-    print(f"\nhexajax: {name} received; stopping at the next safe point (after the current "
-          f"compile, step or chunk; at most {GRACE_S:g} s, or at once on a second "
-          f"{name})", file=sys.stderr, flush=True)  # fmt: skip
+    print(
+        f"\nhexajax: {name} received; stopping at the next safe point (after the current "
+        f"compile, step or chunk; at most {GRACE_S:g} s, or at once on a second "
+        f"{name})",
+        file=sys.stderr,
+        flush=True,
+    )
     timer = threading.Timer(GRACE_S, _exit_now, (signum, f"no safe point within {GRACE_S:g} s"))
     timer.daemon = True
     timer.start()
@@ -90,8 +94,11 @@ def _exit_now(signum: int, why: str) -> None:
     if not _critical_lock.acquire(blocking=not main):  # the main thread is inside one: after it
         _deferred.append((signum, why))
         return
-    print(f"hexajax: {why}; exiting now (finished work is kept: --resume continues a tune or "
-          "sweep)", file=sys.stderr, flush=True)  # fmt: skip
+    print(
+        f"hexajax: {why}; exiting now (finished work is kept: --resume continues a tune or sweep)",
+        file=sys.stderr,
+        flush=True,
+    )
     for cleanup in reversed(list(cleanups)):  # the latest first (staging before its lock)
         try:
             cleanup()

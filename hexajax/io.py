@@ -71,12 +71,23 @@ def metrics_dict(metrics: Metrics, window_names=None) -> dict:
     def interval(j):
         t0, t1 = float(metrics.t_start[j]), float(metrics.t_end[j])
         reached = t1 > t0 and flown[j]
-        status = ("after_crash" if crash_time <= t0 else "not_reached" if not reached
-                  else "crashed" if crash_time < t1 else "flown")  # fmt: skip
+        status = (
+            "after_crash"
+            if crash_time <= t0
+            else "not_reached"
+            if not reached
+            else "crashed"
+            if crash_time < t1
+            else "flown"
+        )
         empty = status in ("not_reached", "after_crash")
         entry = {"t_start": _json_number(t0), "t_end": _json_number(t1), "status": status}
-        entry.update({f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j])
-                      for f in WINDOWED})  # fmt: skip
+        entry.update(
+            {
+                f: None if empty else _json_number(np.asarray(getattr(metrics, f))[j])
+                for f in WINDOWED
+            }
+        )
         return entry
 
     return {
@@ -102,8 +113,9 @@ def replace_atomically(path, write) -> Path:
     from hexajax.rundir import umask
 
     path = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
-                                dir=path.parent)  # fmt: skip
+    fd, name = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
     os.close(fd)
     tmp = Path(name)
     try:

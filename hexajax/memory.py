@@ -30,5 +30,7 @@ def require(need: int, what: str, field: str, fraction: float = 0.5, have: int |
     ``fraction`` of the available memory."""
     have = available() if have is None else have
     if need > fraction * have:
-        raise ConfigError(f"{field}: {what}: about {need / 2**30:.1f} GiB needed (estimate), "
-                          f"{have / 2**30:.1f} GiB available")  # fmt: skip
+        raise ConfigError(
+            f"{field}: {what}: about {need / 2**30:.1f} GiB needed (estimate), "
+            f"{have / 2**30:.1f} GiB available"
+        )

@@ -138,7 +138,7 @@ def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator
             zero,
             start,
             jnp.full((), jnp.inf, dtype),
-        )  # fmt: skip
+        )
         for start, end in bounds
     )
 
@@ -175,8 +175,20 @@ def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturate
     )
 
 
-def accumulate(acc: tuple, t, dt, meas, cmd, effort, saturated, band, hold, activity=0.0,
-               estimate_errors=(0.0, 0.0), drift=0.0) -> tuple:  # fmt: skip
+def accumulate(
+    acc: tuple,
+    t,
+    dt,
+    meas,
+    cmd,
+    effort,
+    saturated,
+    band,
+    hold,
+    activity=0.0,
+    estimate_errors=(0.0, 0.0),
+    drift=0.0,
+) -> tuple:
     """Add the step at time t (state before the step) to every interval. ``meas`` is the true
     state; ``activity`` mean_i (ΔΩ_cmd,i / Ω_max)² of the step; ``estimate_errors`` the roll and
     pitch errors of the onboard estimate [rad]; ``drift`` the horizontal distance from the
@@ -219,11 +231,20 @@ def crash_reason(body, airborne, non_finite):
 
 # The per-interval figures: NaN where the interval was not flown.
 WINDOWED = (
-    "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
-    "tracking_cost_deg2s", "altitude_rms_m", "altitude_max_dev_m", "control_effort",
-    "saturated_fraction", "motor_activity", "estimate_error_deg", "horizontal_max_dev_m",
+    "roll_rms_deg",
+    "pitch_rms_deg",
+    "roll_max_abs_deg",
+    "pitch_max_abs_deg",
+    "tracking_cost_deg2s",
+    "altitude_rms_m",
+    "altitude_max_dev_m",
+    "control_effort",
+    "saturated_fraction",
+    "motor_activity",
+    "estimate_error_deg",
+    "horizontal_max_dev_m",
     "recovery_time_s",
-)  # fmt: skip
+)
 
 
 def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason, log=None, missed=0) -> Metrics:

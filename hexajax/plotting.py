@@ -11,8 +11,14 @@ import numpy as np
 
 from hexajax.metrics import RAD2DEG
 
-STYLE = {"figure.dpi": 150, "font.size": 8, "axes.grid": True, "grid.alpha": 0.3,
-         "lines.linewidth": 1.0, "legend.fontsize": 7}  # fmt: skip
+STYLE = {
+    "figure.dpi": 150,
+    "font.size": 8,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.linewidth": 1.0,
+    "legend.fontsize": 7,
+}
 
 
 def fault_onsets(faults, duration):
@@ -42,10 +48,15 @@ def _fault_name(alpha, offset, reverse) -> str:
 
 def _fault_rows(faults, duration):
     """(onset [s], rotor index, fault name) of every fault whose onset lies inside the flight."""
-    cols = [np.atleast_1d(np.asarray(getattr(faults, k), float))
-            for k in ("onset", "motor", "alpha", "offset", "reversed")]  # fmt: skip
-    return [(float(o), int(m), _fault_name(a, off, rev))
-            for o, m, a, off, rev in zip(*cols) if 0 < o < duration]  # fmt: skip
+    cols = [
+        np.atleast_1d(np.asarray(getattr(faults, k), float))
+        for k in ("onset", "motor", "alpha", "offset", "reversed")
+    ]
+    return [
+        (float(o), int(m), _fault_name(a, off, rev))
+        for o, m, a, off, rev in zip(*cols)
+        if 0 < o < duration
+    ]
 
 
 def isolated_rotors(metrics) -> list[int]:
@@ -96,8 +107,9 @@ def rotor_labels(n_rotors: int, faults=None, duration: float = np.inf) -> list[s
     for onset, m, name in _fault_rows(faults, duration) if faults is not None else []:
         if 0 <= m < n_rotors:
             notes[m].append(f"{name} @{onset:g} s")
-    return [f"r{i + 1}" + (f" ({', '.join(notes[i])})" if notes[i] else "")
-            for i in range(n_rotors)]  # fmt: skip
+    return [
+        f"r{i + 1}" + (f" ({', '.join(notes[i])})" if notes[i] else "") for i in range(n_rotors)
+    ]
 
 
 def _mark(ax, events, label=False):
@@ -110,15 +122,26 @@ def _mark(ax, events, label=False):
         if _is_crash(name):
             ax.axvspan(t, ax.dataLim.x1, color="0.6", alpha=0.25, linewidth=0, zorder=0)
         if label and name:
-            ax.annotate(name, (t, 1.0), xycoords=("data", "axes fraction"),
-                        xytext=(2, 2 + 8 * (k % 3)), textcoords="offset points",
-                        fontsize=6, color=color, va="bottom")  # fmt: skip
+            ax.annotate(
+                name,
+                (t, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(2, 2 + 8 * (k % 3)),
+                textcoords="offset points",
+                fontsize=6,
+                color=color,
+                va="bottom",
+            )
 
 
 def _signals(traj):
     """(t [s], Euler angles [deg], commands [alt m, roll, pitch, yaw rad], body rates [rad/s])."""
-    return (np.asarray(traj.t), np.asarray(traj.euler) * RAD2DEG, np.asarray(traj.command),
-            np.asarray(traj.body_rates))  # fmt: skip
+    return (
+        np.asarray(traj.t),
+        np.asarray(traj.euler) * RAD2DEG,
+        np.asarray(traj.command),
+        np.asarray(traj.body_rates),
+    )
 
 
 def _panel(ax, t, lines, label, onsets, legend=True, top=False):
@@ -141,11 +164,17 @@ def time_history(traj, onsets, title=""):
         panels = [
             (axes[0], [(euler[:, 0], "φ"), (cmd[:, 1] * RAD2DEG, "φ command")], "roll [deg]"),
             (axes[1], [(euler[:, 1], "θ"), (cmd[:, 2] * RAD2DEG, "θ command")], "pitch [deg]"),
-            (axes[2], [(np.asarray(traj.position)[:, 2], "h"), (cmd[:, 0], "h command")],
-             "altitude [m]"),
-            (axes[3], [(rates[:, 0], "p"), (rates[:, 1], "q"), (rates[:, 2], "r")],
-             "body rates [rad/s]"),
-        ]  # fmt: skip
+            (
+                axes[2],
+                [(np.asarray(traj.position)[:, 2], "h"), (cmd[:, 0], "h command")],
+                "altitude [m]",
+            ),
+            (
+                axes[3],
+                [(rates[:, 0], "p"), (rates[:, 1], "q"), (rates[:, 2], "r")],
+                "body rates [rad/s]",
+            ),
+        ]
         for k, (ax, lines, label) in enumerate(panels):
             _panel(ax, t, lines, label, onsets, top=k == 0)
         axes[-1].set_xlabel("time [s]")
@@ -171,10 +200,17 @@ def rotor_speeds(traj, onsets, title="", faults=None, duration=np.inf):
         for i in range(speed.shape[1]):
             # staggered marker positions: coinciding traces still show every marker
             every = (i * max(len(t) // 60, 1) // speed.shape[1], max(len(t) // 10, 1))
-            ax.plot(t, speed[:, i], label=labels[i], color=f"C{i % 10}",
-                    linestyle=ROTOR_STYLES[i % len(ROTOR_STYLES)],
-                    marker=ROTOR_MARKERS[i % len(ROTOR_MARKERS)], markevery=every, ms=3.5,
-                    markerfacecolor="none")  # fmt: skip
+            ax.plot(
+                t,
+                speed[:, i],
+                label=labels[i],
+                color=f"C{i % 10}",
+                linestyle=ROTOR_STYLES[i % len(ROTOR_STYLES)],
+                marker=ROTOR_MARKERS[i % len(ROTOR_MARKERS)],
+                markevery=every,
+                ms=3.5,
+                markerfacecolor="none",
+            )
         ax.set_xlabel("time [s]")
         ax.set_ylabel("rotor speed [rad/s]")
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
@@ -193,8 +229,7 @@ def wind_components(traj, title="", onsets=()):
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.5, 3.0))
         for i, axis in enumerate("xyz"):
-            ax.plot(t, wind[:, i], label=f"w_{axis} (inertial {axis})",
-                    linestyle=ROTOR_STYLES[i])  # fmt: skip
+            ax.plot(t, wind[:, i], label=f"w_{axis} (inertial {axis})", linestyle=ROTOR_STYLES[i])
         ax.set_xlabel("time [s]")
         ax.set_ylabel("wind velocity, inertial frame [m/s]")
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: hides no trace
@@ -231,8 +266,7 @@ def paper_states(traj, onsets, title=""):
         ]
         for col, panels in ((0, left), (1, right)):
             for row, (lines, label) in enumerate(panels):
-                _panel(axes[row, col], t, lines, label, onsets, legend=len(lines) > 1,
-                       top=row == 0)  # fmt: skip
+                _panel(axes[row, col], t, lines, label, onsets, legend=len(lines) > 1, top=row == 0)
         axes[3, 0].axis("off")
         axes[2, 0].xaxis.set_tick_params(labelbottom=True)
         axes[2, 0].set_xlabel("time [s]")

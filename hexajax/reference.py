@@ -23,33 +23,63 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-READERS = ("read_number", "read_numbers", "read_integer", "read_choice", "read_list",
-           "read_number_list", "check_keys")  # fmt: skip
+READERS = (
+    "read_number",
+    "read_numbers",
+    "read_integer",
+    "read_choice",
+    "read_list",
+    "read_number_list",
+    "check_keys",
+)
 SUFFIX_UNITS = {"_deg": "deg", "_hz": "Hz", "_m_s": "m/s", "_w20": "m/s (W20)", "_s": "s"}
 # Units of keys with no dataclass comment and no unit suffix.
 UNITS = {
-    "altitude": "m", "position": "m (z up)", "velocity": "m/s", "body_rates": "rad/s",
-    "times": "s", "duration": "s", "dt": "s", "onset": "s", "onsets": "s", "fault_spacing": "s",
-    "gust_amplitude": "m/s [x, y, z]", "gust_onset": "s", "gust_duration": "s", "gust": "m/s",
+    "altitude": "m",
+    "position": "m (z up)",
+    "velocity": "m/s",
+    "body_rates": "rad/s",
+    "times": "s",
+    "duration": "s",
+    "dt": "s",
+    "onset": "s",
+    "onsets": "s",
+    "fault_spacing": "s",
+    "gust_amplitude": "m/s [x, y, z]",
+    "gust_onset": "s",
+    "gust_duration": "s",
+    "gust": "m/s",
     "shear": "m/s (W20)",
-    "offset": "thrust offset / (b Ω_max²)", "mass_scale": "flown / model",
-    "inertia_scale": "flown / model", "windows": "s (window edges)", "sigma0": "in z units",
-    "seeds": "count", "decimation": "steps per stored sample", "certify_members": "count",
-    "members": "count (adversarial slots; 0: off)", "every": "optimiser steps",
-    "starts": "count", "steps": "ascent steps", "iterations": "optimiser steps",
-    "popsize": "0: CMA-ES's default", "sample": "0: the full product",
-    "chunk_size": "0: from the memory", "realisation": "noise key fold_in(seed, this)",
-    "faults[0].alpha": "remaining effectiveness (0: dead)", "objective.alpha": "CVaR level: "
-    "the worst share of members", "objective.blend": "share of CVaR in a blend with the mean",
-} | {f"weights.{w}": "deg² s per unit of its term (tuning/objective.py)"
-     for w in ("nominal", "altitude", "effort", "saturation", "activity", "crash",
-               "false_alarm")}  # fmt: skip
+    "offset": "thrust offset / (b Ω_max²)",
+    "mass_scale": "flown / model",
+    "inertia_scale": "flown / model",
+    "windows": "s (window edges)",
+    "sigma0": "in z units",
+    "seeds": "count",
+    "decimation": "steps per stored sample",
+    "certify_members": "count",
+    "members": "count (adversarial slots; 0: off)",
+    "every": "optimiser steps",
+    "starts": "count",
+    "steps": "ascent steps",
+    "iterations": "optimiser steps",
+    "popsize": "0: CMA-ES's default",
+    "sample": "0: the full product",
+    "chunk_size": "0: from the memory",
+    "realisation": "noise key fold_in(seed, this)",
+    "faults[0].alpha": "remaining effectiveness (0: dead)",
+    "objective.alpha": "CVaR level: the worst share of members",
+    "objective.blend": "share of CVaR in a blend with the mean",
+} | {
+    f"weights.{w}": "deg² s per unit of its term (tuning/objective.py)"
+    for w in ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")
+}
 # What a reader checks by hand (no schema reader to record): said once, here.
 NOTES = {
     "controller": "controller spec: tdc | indi | pid | px4, each with optional +wls +fdi +hold",
     "px4": "table: `params` (a PX4 .params file or airframe script) or `airframe` "
-           "(typhoon_h480), then PX4 parameters by name, e.g. MC_ROLLRATE_P = 0.1 "
-           "([docs/px4.md](px4.md))",
+    "(typhoon_h480), then PX4 parameters by name, e.g. MC_ROLLRATE_P = 0.1 "
+    "([docs/px4.md](px4.md))",
     "train_corners": "true | false (default): the training split flies the corners too",
     "vehicle.preset": "firefly (the default vehicle) | typhoon_h480 (PX4 SITL's, docs/px4.md)",
     "controllers": "list of controller specs; KIND:PATH flies the gains.json at PATH",
@@ -71,8 +101,8 @@ NOTES = {
     "start": "table of starting gains by name (see Gains)",
     "vehicle": "table (see [vehicle])",
     "inputs": "written by hexajax into a run's config.json: {file: SHA-256} of every file the "
-              "config reads (`[px4] params`, a sweep's gains files); a resume refuses a file "
-              "that changed since",
+    "config reads (`[px4] params`, a sweep's gains files); a resume refuses a file "
+    "that changed since",
 }
 
 
@@ -207,8 +237,12 @@ def _rows(path, keys, log, declared, comments, tables) -> list[str]:
 
 
 def _table(title, path, keys, log, declared=None, comments=None, tables=()) -> list[str]:
-    head = [f"### {title}", "", "| key | default | accepted | unit / meaning |",
-            "|---|---|---|---|"]  # fmt: skip
+    head = [
+        f"### {title}",
+        "",
+        "| key | default | accepted | unit / meaning |",
+        "|---|---|---|---|",
+    ]
     return head + _rows(path, keys, log, declared or {}, comments or {}, tables) + [""]
 
 
@@ -228,14 +262,23 @@ def _vehicle_declared() -> dict:
     from hexajax.vehicle import VehicleParams
 
     comments = _field_comments(VehicleParams)
-    out = {k: (_fmt(float(getattr(VehicleParams, k))), _bound(*_vehicle_bounds(k)),
-               comments.get(k, "")) for k in VEHICLE_SCALARS}  # fmt: skip
+    out = {
+        k: (
+            _fmt(float(getattr(VehicleParams, k))),
+            _bound(*_vehicle_bounds(k)),
+            comments.get(k, ""),
+        )
+        for k in VEHICLE_SCALARS
+    }
     from hexajax.config import read_vehicle
 
     v = VehicleParams.default()
     accepted = _refusal(lambda: read_vehicle({"vehicle": {"inertia": [-1.0, 1.0, 1.0]}}))
-    out["inertia"] = (_fmt([float(x) for x in v.inertia]), f"3 numbers, each {accepted}",
-                      "[Ixx, Iyy, Izz] kg m²")  # fmt: skip
+    out["inertia"] = (
+        _fmt([float(x) for x in v.inertia]),
+        f"3 numbers, each {accepted}",
+        "[Ixx, Iyy, Izz] kg m²",
+    )
     return out
 
 
@@ -258,18 +301,28 @@ def _sensors_declared() -> dict:
     gains = declared(Sensors())
     comments = _field_comments(Sensors)
     switch = {"truth": "0 or 1"}  # config.read_sensors refuses anything between
-    return {k: ("preset's", switch.get(k) or (_bound(lo, hi) if k not in gains
-                                              else gains[k].allowed),
-                comments.get(k, gains[k].unit if k in gains else ""))
-            for k, (lo, hi) in LIMITS.items()}  # fmt: skip
+    return {
+        k: (
+            "preset's",
+            switch.get(k) or (_bound(lo, hi) if k not in gains else gains[k].allowed),
+            comments.get(k, gains[k].unit if k in gains else ""),
+        )
+        for k, (lo, hi) in LIMITS.items()
+    }
 
 
 def _envelope_declared() -> dict:
     from tuning.envelope import DEFAULT_MEMBERS, LIMITS, MAX_MEMBERS, Envelope
 
     comments, d = _field_comments(Envelope), Envelope()
-    out = {k: (_fmt(list(getattr(d, k))), f"[low, high], {lo:g} <= low <= high <= {hi:g}",
-               comments.get(k, _unit(k, {}))) for k, (lo, hi) in LIMITS.items()}  # fmt: skip
+    out = {
+        k: (
+            _fmt(list(getattr(d, k))),
+            f"[low, high], {lo:g} <= low <= high <= {hi:g}",
+            comments.get(k, _unit(k, {})),
+        )
+        for k, (lo, hi) in LIMITS.items()
+    }
     for split, n in DEFAULT_MEMBERS.items():
         out[split] = (str(n), f"integer from 1 to {MAX_MEMBERS}", "members drawn for the split")
     out["faults"] = ("every single F1 and F2 at 50 %", NOTES["faults"], "")
@@ -287,24 +340,37 @@ def _simulate(lines):
     with _recording(log, tables):
         cfg = config.load(EXAMPLES / "paper.toml")
         config.build(cfg)
-        config.build({**cfg, "sensors": {"preset": "typical"}, "realisation": 0},
-                     controller="pid")  # fmt: skip
+        config.build({**cfg, "sensors": {"preset": "typical"}, "realisation": 0}, controller="pid")
     v = VehicleParams.default()
     motor = _refusal(lambda: config.build({"faults": [{"motor": 0}]}))
     declared = {"motor": ("—", motor, "rotor number")}
-    lines += ["## `hexajax simulate --config FILE` (and `reproduce`, `acai`: `[vehicle]` only)",
-              "", "Example: [`examples/paper.toml`](../examples/paper.toml).", ""]  # fmt: skip
+    lines += [
+        "## `hexajax simulate --config FILE` (and `reproduce`, `acai`: `[vehicle]` only)",
+        "",
+        "Example: [`examples/paper.toml`](../examples/paper.toml).",
+        "",
+    ]
     lines += _table("top level", "", tables[""], log, tables=tables)
     lines += ["`[vehicle]`: see [its section](#vehicle) below.", ""]
-    lines += _table("[tdc] (also indi)", "tdc.", tables["tdc."], log,
-                    _gains_declared(TDCGains.paper(v), True))  # fmt: skip
+    lines += _table(
+        "[tdc] (also indi)", "tdc.", tables["tdc."], log, _gains_declared(TDCGains.paper(v), True)
+    )
     lines += _table("[pid]", "pid.", tables["pid."], log, _gains_declared(PIDGains.paper(v), True))
-    for title, path in (("[commands]", "commands."), ("[[faults]]", "faults[0]."),
-                        ("[initial]", "initial."), ("[flown]", "flown.")):  # fmt: skip
+    for title, path in (
+        ("[commands]", "commands."),
+        ("[[faults]]", "faults[0]."),
+        ("[initial]", "initial."),
+        ("[flown]", "flown."),
+    ):
         lines += _table(title, path, tables[path], log, declared)
     lines += _table("[wind]", "wind.", tables["wind."], log, comments=_field_comments(Wind))
-    lines += _table("[sensors] (or `sensors = \"typical\"`)", "sensors.", tables["sensors."],
-                    log, _sensors_declared())  # fmt: skip
+    lines += _table(
+        '[sensors] (or `sensors = "typical"`)',
+        "sensors.",
+        tables["sensors."],
+        log,
+        _sensors_declared(),
+    )
 
 
 def _tune(lines):
@@ -316,22 +382,30 @@ def _tune(lines):
     with _recording(log, tables):
         config.build(_toml(EXAMPLES / "tune.toml"))
         config.build({"sensors": "typical"})
-    lines += ["## `hexajax tune --config FILE`", "",
-              "Example, every key explained: [`examples/tune.toml`](../examples/tune.toml). "
-              "A preset (`quick`, `paper`, `full`) sets the defaults; the file overrides them. "
-              "Defaults below are the `quick` preset's.", ""]  # fmt: skip
+    lines += [
+        "## `hexajax tune --config FILE`",
+        "",
+        "Example, every key explained: [`examples/tune.toml`](../examples/tune.toml). "
+        "A preset (`quick`, `paper`, `full`) sets the defaults; the file overrides them. "
+        "Defaults below are the `quick` preset's.",
+        "",
+    ]
     lines += _table("top level", "", tables[""], log, tables=tables)
-    lines += ["`[start]`: any gain of [Gains](#gains) by name. `[vehicle]`: "
-              "[below](#vehicle).", ""]  # fmt: skip
-    lines += _table("[flight]", "flight.", tables["flight."], log,
-                    comments=_field_comments(Flight))  # fmt: skip
+    lines += ["`[start]`: any gain of [Gains](#gains) by name. `[vehicle]`: [below](#vehicle).", ""]
+    lines += _table("[flight]", "flight.", tables["flight."], log, comments=_field_comments(Flight))
     for s in SPLITS:
-        lines += _table(f"[{s}] (Cartesian splits, `envelope = false`)", f"{s}.", tables[f"{s}."],
-                        log)  # fmt: skip
+        lines += _table(
+            f"[{s}] (Cartesian splits, `envelope = false`)", f"{s}.", tables[f"{s}."], log
+        )
     for name in ("weights", "objective", "optimizer", "cmaes", "adversarial"):
         lines += _table(f"[{name}]", f"{name}.", tables[f"{name}."], log)
-    lines += _table("[envelope] (also `hexajax certify --envelope FILE`)", "envelope.",
-                    tables["envelope."], log, _envelope_declared())  # fmt: skip
+    lines += _table(
+        "[envelope] (also `hexajax certify --envelope FILE`)",
+        "envelope.",
+        tables["envelope."],
+        log,
+        _envelope_declared(),
+    )
 
 
 def _toml(path):
@@ -346,9 +420,13 @@ def _sweep(lines):
     log, tables = {}, {}
     with _recording(log, tables):
         config.build(_toml(EXAMPLES / "sweep.toml"), base_dir=EXAMPLES)
-    lines += ["## `hexajax sweep --config FILE`", "",
-              "Example: [`examples/sweep.toml`](../examples/sweep.toml). Each `[axes]` key is a "
-              "list of values (`seeds`: a count); the sweep flies their product.", ""]  # fmt: skip
+    lines += [
+        "## `hexajax sweep --config FILE`",
+        "",
+        "Example: [`examples/sweep.toml`](../examples/sweep.toml). Each `[axes]` key is a "
+        "list of values (`seeds`: a count); the sweep flies their product.",
+        "",
+    ]
     lines += _table("top level", "", tables[""], log, tables=tables)
     lines += _table("[axes]", "axes.", tables["axes."], log)
 
@@ -373,14 +451,24 @@ def _batch_and_vehicle(lines):
     }
     extra |= {c: ("—", refused(c), "kg m² (one entry of `inertia`)") for c in INERTIA_COLUMNS}
     assert set(extra) == set(EXTRA), "a --batch column without a description"
-    lines += ["## `hexajax tune --batch FILE` columns", "",
-              f"A CSV (or TOML `[[variant]]` tables) of at most {MAX_VARIANTS} rows; example "
-              "[`examples/variants.csv`](../examples/variants.csv). Columns: any `[vehicle]` key "
-              "(below) and these, which exist only here:", ""]  # fmt: skip
+    lines += [
+        "## `hexajax tune --batch FILE` columns",
+        "",
+        f"A CSV (or TOML `[[variant]]` tables) of at most {MAX_VARIANTS} rows; example "
+        "[`examples/variants.csv`](../examples/variants.csv). Columns: any `[vehicle]` key "
+        "(below) and these, which exist only here:",
+        "",
+    ]
     lines += _table("--batch only", "batch.", set(extra), {}, extra)
-    lines += ['<a id="vehicle"></a>', "", "## `[vehicle]` (every command)", "",
-              "Defaults: the AscTec Firefly-class hexacopter of docs/physics.md; optional rotor "
-              "terms (docs/physics.md §3) are off at their defaults.", ""]  # fmt: skip
+    lines += [
+        '<a id="vehicle"></a>',
+        "",
+        "## `[vehicle]` (every command)",
+        "",
+        "Defaults: the AscTec Firefly-class hexacopter of docs/physics.md; optional rotor "
+        "terms (docs/physics.md §3) are off at their defaults.",
+        "",
+    ]
     lines += _table("[vehicle]", "vehicle.", VEHICLE_KEYS, {}, vehicle)
 
 
@@ -399,29 +487,40 @@ def _gains(lines):
         }
         | {f"sensors.{k}": g for k, g in _gains_declared(Sensors(), False).items()}
     )
-    declared = {(k if k.startswith(("outer.", "pid.", "sensors.")) else f"tdc.{k}"): g
-                for k, g in declared.items()}  # fmt: skip
-    lines += ['<a id="gains"></a>', "", "## Gains", "",
-              "Every declared gain (hexajax/tunable.py): the values any reader accepts (a "
-              "config's `[tdc]`/`[pid]` table, a gains file, a tune's `[start]`) and the range "
-              "`hexajax tune` searches. `free` names them dotted; `[tdc]`/`[pid]` tables take "
-              "the controller's and the `outer.` gains without their prefix.", ""]  # fmt: skip
+    declared = {
+        (k if k.startswith(("outer.", "pid.", "sensors.")) else f"tdc.{k}"): g
+        for k, g in declared.items()
+    }
+    lines += [
+        '<a id="gains"></a>',
+        "",
+        "## Gains",
+        "",
+        "Every declared gain (hexajax/tunable.py): the values any reader accepts (a "
+        "config's `[tdc]`/`[pid]` table, a gains file, a tune's `[start]`) and the range "
+        "`hexajax tune` searches. `free` names them dotted; `[tdc]`/`[pid]` tables take "
+        "the controller's and the `outer.` gains without their prefix.",
+        "",
+    ]
     lines += _table("declared gains", "gains.", set(declared), {}, declared)
 
 
 def render() -> str:
-    lines = ["# Config key reference", "",
-             "Generated by `python -m hexajax.reference > docs/config_reference.md` from the "
-             "readers' own checks (hexajax/reference.py); do not edit by hand. Every key is "
-             "optional; — means no single default (the preset, the example's flight or a "
-             "table of its own gives it). A bad value is one line naming the key, exit status "
-             "2. Ranges that depend on the flight (an onset within its "
-             "duration, a motor number within the rotor count) are shown for the example "
-             "config. A file that a config names (`[px4] params`, a sweep's `KIND:PATH` "
-             "gains) is read relative to that config's own directory, whatever the working "
-             "directory (an absolute path is used as it is); a resumable run records each "
-             "such file's SHA-256 (`inputs`) and refuses to resume once one has changed.",
-             ""]  # fmt: skip
+    lines = [
+        "# Config key reference",
+        "",
+        "Generated by `python -m hexajax.reference > docs/config_reference.md` from the "
+        "readers' own checks (hexajax/reference.py); do not edit by hand. Every key is "
+        "optional; — means no single default (the preset, the example's flight or a "
+        "table of its own gives it). A bad value is one line naming the key, exit status "
+        "2. Ranges that depend on the flight (an onset within its "
+        "duration, a motor number within the rotor count) are shown for the example "
+        "config. A file that a config names (`[px4] params`, a sweep's `KIND:PATH` "
+        "gains) is read relative to that config's own directory, whatever the working "
+        "directory (an absolute path is used as it is); a resumable run records each "
+        "such file's SHA-256 (`inputs`) and refuses to resume once one has changed.",
+        "",
+    ]
     for part in (_simulate, _tune, _sweep, _batch_and_vehicle, _gains):
         part(lines)
     return "\n".join(lines).rstrip() + "\n"

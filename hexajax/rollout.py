@@ -25,8 +25,17 @@ from hexajax.step import NOISE_BLOCK, ClosedLoop, block_noise, sample, turbulent
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import N_NOISE, Wind, stationary_dryden_state, wind_frame
 
-__all__ = ["NOISE_BLOCK", "Trajectory", "ensemble_rollout", "member", "simulate",
-           "simulate_ensemble", "simulate_metrics", "simulate_open_loop", "stack"]  # fmt: skip
+__all__ = [
+    "NOISE_BLOCK",
+    "Trajectory",
+    "ensemble_rollout",
+    "member",
+    "simulate",
+    "simulate_ensemble",
+    "simulate_metrics",
+    "simulate_open_loop",
+    "stack",
+]
 
 
 @pytree_dataclass
@@ -85,16 +94,28 @@ def _run_blocks(step, carry, draw, n_steps, record, remat=False):
 
 
 def _rollout(
-    vehicle, controller, scenario: Scenario, key, integrator, decimation, record, remat=False,
+    vehicle,
+    controller,
+    scenario: Scenario,
+    key,
+    integrator,
+    decimation,
+    record,
+    remat=False,
     smoothing=0.0,
-):  # fmt: skip
-    loop = ClosedLoop(vehicle, controller, scenario, integrator=integrator, record=record,
-                      smoothing=smoothing)  # fmt: skip
+):
+    loop = ClosedLoop(
+        vehicle, controller, scenario, integrator=integrator, record=record, smoothing=smoothing
+    )
     key_init, key_noise = jax.random.split(key)
     carry, samples = _run_blocks(
-        loop.step, loop.init(key_init), functools.partial(loop.block, key_noise),
-        scenario.n_steps, record, remat,
-    )  # fmt: skip
+        loop.step,
+        loop.init(key_init),
+        functools.partial(loop.block, key_noise),
+        scenario.n_steps,
+        record,
+        remat,
+    )
     metrics = loop.finish(carry)
     if not record:
         return metrics
@@ -145,9 +166,18 @@ BATCHABLE = ("vehicle", "controller", "scenario", "key")
 
 
 def ensemble_rollout(
-    vehicle, controller, scenario, keys, *, batched, integrator="rk4", record=False,
-    decimation=1, remat=False, smoothing=0.0,
-):  # fmt: skip
+    vehicle,
+    controller,
+    scenario,
+    keys,
+    *,
+    batched,
+    integrator="rk4",
+    record=False,
+    decimation=1,
+    remat=False,
+    smoothing=0.0,
+):
     """The traced (not jitted) ensemble rollout behind ``simulate_ensemble``, for use inside a
     caller's own ``jit``/``grad`` (e.g. a tuning loss). ``batched`` is a tuple of argument
     names with a leading member axis. ``remat`` recomputes blocks of steps in the backward pass
@@ -155,18 +185,28 @@ def ensemble_rollout(
     ones of that relative width (for optimisation only: it changes the model)."""
     axes = tuple(0 if name in batched else None for name in BATCHABLE)
     run = functools.partial(
-        _rollout, integrator=integrator, decimation=decimation, record=record, remat=remat,
+        _rollout,
+        integrator=integrator,
+        decimation=decimation,
+        record=record,
+        remat=remat,
         smoothing=smoothing,
-    )  # fmt: skip
+    )
     return jax.vmap(run, in_axes=axes)(vehicle, controller, scenario, keys)
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC + ("batched",))
 def _ensemble_jit(vehicle, controller, scenario, keys, integrator, decimation, record, batched):
     return ensemble_rollout(
-        vehicle, controller, scenario, keys, batched=batched, integrator=integrator,
-        record=record, decimation=decimation,
-    )  # fmt: skip
+        vehicle,
+        controller,
+        scenario,
+        keys,
+        batched=batched,
+        integrator=integrator,
+        record=record,
+        decimation=decimation,
+    )
 
 
 def simulate_ensemble(
@@ -222,8 +262,9 @@ def _open_loop_jit(vehicle, commands, dt, state0, wind, key, integrator):
         t = k.astype(dtype) * dt
         w, dryden = turbulent_wind(wind, frame, dryden, noise, t, state, dt)
         commanded = tuple(cmd[i] for i in range(n_rotors))
-        target = motor_target(healthy(n_rotors), commanded, vehicle.rotor_speed_min,
-                              vehicle.rotor_speed_max)  # fmt: skip
+        target = motor_target(
+            healthy(n_rotors), commanded, vehicle.rotor_speed_min, vehicle.rotor_speed_max
+        )
 
         def deriv(b):
             return body_derivative(b, vehicle, target, w, hubs)

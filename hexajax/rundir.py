@@ -79,16 +79,21 @@ def check_replaceable(out: Path, inputs=()) -> None:
     """Refuse to let ``--force`` delete anything but a directory that hexajax wrote, or one that
     holds an input of the run (``inputs``: the config, gains files)."""
     if Path(out).is_symlink():
-        raise OutputError(f"--out: {out} is a symbolic link; --force never replaces one "
-                          "(name the directory itself)")  # fmt: skip
+        raise OutputError(
+            f"--out: {out} is a symbolic link; --force never replaces one "
+            "(name the directory itself)"
+        )
     resolved = Path(out).resolve()
     cwd = Path.cwd().resolve()
     if resolved == cwd or resolved in cwd.parents:
-        raise OutputError(f"--out: {out} is the working directory or one of its parents; "
-                          "--force never replaces it")  # fmt: skip
+        raise OutputError(
+            f"--out: {out} is the working directory or one of its parents; "
+            "--force never replaces it"
+        )
     if resolved == Path.home().resolve() or resolved == Path(resolved.anchor):
-        raise OutputError(f"--out: {out} is the home directory or a file-system root; "
-                          "--force never replaces it")  # fmt: skip
+        raise OutputError(
+            f"--out: {out} is the home directory or a file-system root; --force never replaces it"
+        )
     if not is_hexajax_dir(out):
         raise OutputError(
             f"--out: {out} was not written by hexajax (no {MARKER} marker in it); --force "
@@ -96,12 +101,14 @@ def check_replaceable(out: Path, inputs=()) -> None:
         )
     for path in inputs:
         if path and (resolved == Path(path).resolve() or resolved in Path(path).resolve().parents):
-            raise OutputError(f"--out: {out} holds {path}, an input of this run; --force would "
-                              "delete it")  # fmt: skip
+            raise OutputError(
+                f"--out: {out} holds {path}, an input of this run; --force would delete it"
+            )
 
 
-def check_out(out, force: bool = False, resume: bool = False, resumable: bool = False,
-              inputs=()) -> Path:  # fmt: skip
+def check_out(
+    out, force: bool = False, resume: bool = False, resumable: bool = False, inputs=()
+) -> Path:
     """``out`` as a Path if the command may write it as asked; one OutputError line if not.
     ``resumable``: the command has ``--resume`` (named in the message); ``inputs``: files the
     run reads, which ``--force`` must not delete."""
@@ -117,10 +124,15 @@ def check_out(out, force: bool = False, resume: bool = False, resumable: bool = 
             return out
         if not force:
             if not is_hexajax_dir(out):  # --force could not replace it either
-                raise OutputExistsError(f"--out: {out} already exists and was not written by "
-                                        "hexajax: choose another --out")  # fmt: skip
-            hint = "--resume to continue it, --force to replace it" if resumable else (
-                "--force to replace it")  # fmt: skip
+                raise OutputExistsError(
+                    f"--out: {out} already exists and was not written by "
+                    "hexajax: choose another --out"
+                )
+            hint = (
+                "--resume to continue it, --force to replace it"
+                if resumable
+                else ("--force to replace it")
+            )
             raise OutputExistsError(f"--out: {out} already exists (use {hint})")
         check_replaceable(out, inputs)
         check_not_in_use(out)
@@ -187,8 +199,9 @@ def staged(out, force: bool = False, command: str = "", inputs=()):
     with claim(out):
         remove_stale_staging(out)
         try:
-            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGING_SUFFIX,
-                                        dir=out.parent))  # fmt: skip
+            tmp = Path(
+                tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGING_SUFFIX, dir=out.parent)
+            )
         except OSError as e:
             raise OutputError(f"--out: cannot write in {out.parent} ({e.strerror or e})") from None
         remove = functools.partial(shutil.rmtree, tmp, ignore_errors=True)
@@ -200,8 +213,9 @@ def staged(out, force: bool = False, command: str = "", inputs=()):
             with interrupt.critical():  # an exit at once never falls between the two
                 if out.exists() or out.is_symlink():  # it may have appeared while we ran
                     if not force:
-                        raise OutputExistsError(f"--out: {out} appeared while this run wrote "
-                                                "it; nothing was replaced")  # fmt: skip
+                        raise OutputExistsError(
+                            f"--out: {out} appeared while this run wrote it; nothing was replaced"
+                        )
                     check_replaceable(out, inputs)
                     shutil.rmtree(out)
                 os.replace(tmp, out)
@@ -234,8 +248,9 @@ def lock_path(out) -> Path:
 
 
 def _in_use(out) -> OutputError:
-    return OutputError(f"--out: {out} is in use by another hexajax process; wait for it to "
-                       "finish or stop it first")  # fmt: skip
+    return OutputError(
+        f"--out: {out} is in use by another hexajax process; wait for it to finish or stop it first"
+    )
 
 
 def check_not_in_use(out) -> None:
@@ -271,12 +286,14 @@ def claim(out):
         try:
             fd = os.open(path, os.O_CREAT | os.O_RDWR | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
         except OSError as e:
-            raise OutputError(f"--out: cannot create the lock file {path} "
-                              f"({e.strerror or e})") from None  # fmt: skip
+            raise OutputError(
+                f"--out: cannot create the lock file {path} ({e.strerror or e})"
+            ) from None
         try:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise OutputError(f"--out: {path} is not a regular file; hexajax keeps its lock "
-                                  "there: remove it")  # fmt: skip
+                raise OutputError(
+                    f"--out: {path} is not a regular file; hexajax keeps its lock there: remove it"
+                )
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
@@ -294,8 +311,10 @@ def claim(out):
     content = os.pread(fd, len(LOCK_TEXT) + 1, 0)
     if content and not content.startswith(LOCK_TEXT):  # a file of the user's by that name
         os.close(fd)
-        raise OutputError(f"--out: {path} exists and was not written by hexajax (hexajax keeps "
-                          "the lock of --out under that name): move it")  # fmt: skip
+        raise OutputError(
+            f"--out: {path} exists and was not written by hexajax (hexajax keeps "
+            "the lock of --out under that name): move it"
+        )
     if not content:
         os.pwrite(fd, LOCK_TEXT, 0)
     _held.add(path)

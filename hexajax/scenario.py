@@ -38,8 +38,13 @@ class CommandSchedule:
         The manoeuvre of tuning ensembles and robustness sweeps."""
         s = math.radians(step_deg)
         times = [0.0, 0.5, 1.0, 0.55 * duration, 0.75 * duration]
-        values = [[altitude, 0.0, 0.0, 0.0], [altitude, 0.0, s, 0.0], [altitude, s, s, 0.0],
-                  [altitude, s, -s, 0.0], [altitude, 0.0, -s, 0.0]]  # fmt: skip
+        values = [
+            [altitude, 0.0, 0.0, 0.0],
+            [altitude, 0.0, s, 0.0],
+            [altitude, s, s, 0.0],
+            [altitude, s, -s, 0.0],
+            [altitude, 0.0, -s, 0.0],
+        ]
         return cls(np.array(times), np.array(values))
 
     @classmethod
@@ -49,17 +54,22 @@ class CommandSchedule:
         points = np.asarray(points, dtype=float)
         times = np.asarray(times, dtype=float).reshape(-1)
         if points.ndim != 2 or points.shape[-1] != 2 or len(points) == 0:
-            raise ValueError(f"waypoints: points must be a non-empty (k, 2) array of (x, y) [m], "
-                             f"got shape {points.shape}")  # fmt: skip
+            raise ValueError(
+                f"waypoints: points must be a non-empty (k, 2) array of (x, y) [m], "
+                f"got shape {points.shape}"
+            )
         if len(times) != len(points):
-            raise ValueError(f"waypoints: {len(times)} times for {len(points)} points; give one "
-                             "time per point")  # fmt: skip
+            raise ValueError(
+                f"waypoints: {len(times)} times for {len(points)} points; give one time per point"
+            )
         if times[0] != 0.0 or np.any(np.diff(times) <= 0) or not np.all(np.isfinite(times)):
-            raise ValueError(f"waypoints: times must start at 0 and increase strictly, got "
-                             f"{times.tolist()}")  # fmt: skip
+            raise ValueError(
+                f"waypoints: times must start at 0 and increase strictly, got {times.tolist()}"
+            )
         k = len(points)
-        values = np.column_stack([np.full(k, altitude), np.zeros(k), np.zeros(k),
-                                  np.full(k, yaw), points])  # fmt: skip
+        values = np.column_stack(
+            [np.full(k, altitude), np.zeros(k), np.zeros(k), np.full(k, yaw), points]
+        )
         return cls(times, values)
 
     def at(self, t) -> Command:
@@ -90,11 +100,14 @@ class Scenario:
     def __post_init__(self):
         # The static fields only (leaves may be tracers): the invariants the rollout relies on.
         if not (self.dt > 0 and self.duration > 0):
-            raise ValueError(f"Scenario: duration and dt must be > 0, got {self.duration}, "
-                             f"{self.dt}")  # fmt: skip
+            raise ValueError(
+                f"Scenario: duration and dt must be > 0, got {self.duration}, {self.dt}"
+            )
         if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
-            raise ValueError(f"Scenario: duration {self.duration} s is not a whole number of "
-                             f"steps of dt = {self.dt} s")  # fmt: skip
+            raise ValueError(
+                f"Scenario: duration {self.duration} s is not a whole number of "
+                f"steps of dt = {self.dt} s"
+            )
 
     @property
     def n_steps(self) -> int:

@@ -76,14 +76,16 @@ def read_gain(table, key, path, rng, width: int, default=None):
     return read_number(table, key, path, default, lo, hi, rng.valid_lo_open)
 
 
-def read_number_list(table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1,
-                max_length=10_000):  # fmt: skip
+def read_number_list(
+    table, key, path, default, lo=-math.inf, hi=math.inf, min_length=1, max_length=10_000
+):
     """A list of ``min_length``..``max_length`` numbers in [lo, hi], as a float array."""
     value = table.get(key, default)
     name = f"{path}{key}"
     if not isinstance(value, (list, tuple)) or not min_length <= len(value) <= max_length:
-        raise ConfigError(f"{name}: expected a list of {min_length} to {max_length} numbers, "
-                          f"got {show(value)}")  # fmt: skip
+        raise ConfigError(
+            f"{name}: expected a list of {min_length} to {max_length} numbers, got {show(value)}"
+        )
     return np.array([read_number({key: v}, key, path, None, lo, hi) for v in value])
 
 
@@ -100,8 +102,7 @@ def read_list(table, key, path, default, what="", max_length=10_000):
 def read_integer(table, key, path, default, lo, hi=SEED_MAX):
     value = table.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ConfigError(f"{path}{key}: must be an integer from {lo} to {hi}, "
-                          f"got {show(value)}")  # fmt: skip
+        raise ConfigError(f"{path}{key}: must be an integer from {lo} to {hi}, got {show(value)}")
     return value
 
 
@@ -142,8 +143,10 @@ def turbulence_level(v, path) -> float:
     if isinstance(v, str):
         name = TURBULENCE_ALIASES.get(v, v)
         if name not in TURBULENCE_LEVELS:
-            raise ConfigError(f"{path}turbulence: unknown {show(v)}; allowed: "
-                              f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s")  # fmt: skip
+            raise ConfigError(
+                f"{path}turbulence: unknown {show(v)}; allowed: "
+                f"{', '.join(TURBULENCE_LEVELS)} or W20 in m/s"
+            )
         return TURBULENCE_LEVELS[name]
     return read_number({"turbulence": v}, "turbulence", path, None, 0.0, TURBULENCE_MAX)
 

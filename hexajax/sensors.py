@@ -85,29 +85,55 @@ class Sensors:
     actuator_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
     # The onboard processing's gains (tunable, hexajax.tunable); 0 switches a filter off.
     gyro_cutoff_hz: float = gain(
-        default=0.0, lo=5.0, hi=45.0, unit="Hz",  # valid to 1000: checked against dt
+        default=0.0,
+        lo=5.0,
+        hi=45.0,
+        unit="Hz",  # valid to 1000: checked against dt
         why="gyro low-pass cutoff: below 5 Hz its lag alone destabilises the TDC; 45 Hz is the "
         "0.45/dt the biquad allows at dt = 0.01 s (clipped there at a larger dt)",
-    )  # fmt: skip
-    attitude_kp: float = gain(default=0.2, lo=0.02, hi=5.0, unit="rad/s", valid=(0.0, 20.0),
-                              why="Mahony accelerometer (proportional) weight")  # fmt: skip
-    attitude_ki: float = gain(default=0.01, lo=1e-4, hi=0.5, unit="1/s", valid=(0.0, 5.0),
-                              why="Mahony integral (gyro bias) gain (k_i < k_p²/4 keeps the "
-                              "loop overdamped: not enforced)")  # fmt: skip
+    )
+    attitude_kp: float = gain(
+        default=0.2,
+        lo=0.02,
+        hi=5.0,
+        unit="rad/s",
+        valid=(0.0, 20.0),
+        why="Mahony accelerometer (proportional) weight",
+    )
+    attitude_ki: float = gain(
+        default=0.01,
+        lo=1e-4,
+        hi=0.5,
+        unit="1/s",
+        valid=(0.0, 5.0),
+        why="Mahony integral (gyro bias) gain (k_i < k_p²/4 keeps the "
+        "loop overdamped: not enforced)",
+    )
     altitude_bandwidth: float = gain(
-        default=1.0, lo=0.1, hi=10.0, unit="rad/s", valid=(0.05, 20.0),
+        default=1.0,
+        lo=0.1,
+        hi=10.0,
+        unit="rad/s",
+        valid=(0.05, 20.0),
         why="baro/accelerometer complementary filter, below the heave loop's 4 rad/s ×2.5",
-    )  # fmt: skip
-    aiding_bandwidth: float = gain(default=2.0, lo=0.2, hi=20.0, unit="rad/s", valid=(0.0, 50.0),
-                                   why="GNSS acceleration low-pass; 0 (no aiding) is not "
-                                   "reachable by tuning")  # fmt: skip
+    )
+    aiding_bandwidth: float = gain(
+        default=2.0,
+        lo=0.2,
+        hi=20.0,
+        unit="rad/s",
+        valid=(0.0, 50.0),
+        why="GNSS acceleration low-pass; 0 (no aiding) is not reachable by tuning",
+    )
     max_delay: int = static_field(default=MAX_DELAY)
     gyro_filter: str = static_field(default="biquad")
 
     def __post_init__(self):
         if self.gyro_filter not in GYRO_FILTERS:
-            raise ValueError(f"sensors.gyro_filter: unknown {self.gyro_filter!r}; allowed: "
-                             f"{', '.join(GYRO_FILTERS)}")  # fmt: skip
+            raise ValueError(
+                f"sensors.gyro_filter: unknown {self.gyro_filter!r}; allowed: "
+                f"{', '.join(GYRO_FILTERS)}"
+            )
 
     @classmethod
     def preset(cls, name: str) -> Sensors:
@@ -141,27 +167,52 @@ _ESTIMATOR = dict(attitude_kp=0.2, attitude_ki=0.01, altitude_bandwidth=1.0, gyr
 PRESETS = {
     "ideal": dict(truth=1.0),
     "typical": dict(
-        gyro_noise=3.394e-4, gyro_bias=0.0087, gyro_walk=3.8785e-5, gyro_vibration=0.015,
-        accel_noise=0.004, accel_bias=0.196, accel_vibration=0.35,
-        baro_noise=0.1, baro_walk=0.01, measurement_delay=1.0, actuator_delay=1.0, **_ESTIMATOR,
+        gyro_noise=3.394e-4,
+        gyro_bias=0.0087,
+        gyro_walk=3.8785e-5,
+        gyro_vibration=0.015,
+        accel_noise=0.004,
+        accel_bias=0.196,
+        accel_vibration=0.35,
+        baro_noise=0.1,
+        baro_walk=0.01,
+        measurement_delay=1.0,
+        actuator_delay=1.0,
+        **_ESTIMATOR,
     ),
     "harsh": dict(
-        gyro_noise=6.788e-4, gyro_bias=0.0174, gyro_walk=7.757e-5, gyro_vibration=0.06,
-        accel_noise=0.008, accel_bias=0.392, accel_vibration=1.4,
-        baro_noise=0.5, baro_walk=0.05, measurement_delay=2.0, actuator_delay=2.0, **_ESTIMATOR,
+        gyro_noise=6.788e-4,
+        gyro_bias=0.0174,
+        gyro_walk=7.757e-5,
+        gyro_vibration=0.06,
+        accel_noise=0.008,
+        accel_bias=0.392,
+        accel_vibration=1.4,
+        baro_noise=0.5,
+        baro_walk=0.05,
+        measurement_delay=2.0,
+        actuator_delay=2.0,
+        **_ESTIMATOR,
     ),
-}  # fmt: skip
+}
 PRESET_NAMES = tuple(PRESETS)  # mildest first
 
 # Config bounds of each field (lo, hi): generous physical ranges, refused outside them; the
 # tunable gains' are their declared valid ranges.
 LIMITS = {
-    "truth": (0.0, 1.0), "gyro_noise": (0.0, 0.1), "gyro_bias": (0.0, 1.0),
-    "gyro_walk": (0.0, 0.1), "gyro_vibration": (0.0, 2.0), "accel_noise": (0.0, 1.0),
-    "accel_bias": (0.0, 5.0), "accel_vibration": (0.0, 50.0), "baro_noise": (0.0, 10.0),
-    "baro_walk": (0.0, 1.0), "measurement_delay": (0, MAX_DELAY),
+    "truth": (0.0, 1.0),
+    "gyro_noise": (0.0, 0.1),
+    "gyro_bias": (0.0, 1.0),
+    "gyro_walk": (0.0, 0.1),
+    "gyro_vibration": (0.0, 2.0),
+    "accel_noise": (0.0, 1.0),
+    "accel_bias": (0.0, 5.0),
+    "accel_vibration": (0.0, 50.0),
+    "baro_noise": (0.0, 10.0),
+    "baro_walk": (0.0, 1.0),
+    "measurement_delay": (0, MAX_DELAY),
     "actuator_delay": (0, MAX_DELAY),
-} | {path: rng.valid for path, rng in declared(Sensors()).items()}  # fmt: skip
+} | {path: rng.valid for path, rng in declared(Sensors()).items()}
 
 
 def sensors_table(s: Sensors | None) -> dict:
@@ -170,8 +221,10 @@ def sensors_table(s: Sensors | None) -> dict:
         return {"preset": "ideal"}
     values = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
     named = next((n for n in PRESET_NAMES if Sensors.preset(n) == s), None)
-    return {"preset": named or "custom", **{k: v if isinstance(v, str) else float(v)
-                                             for k, v in values.items()}}  # fmt: skip
+    return {
+        "preset": named or "custom",
+        **{k: v if isinstance(v, str) else float(v) for k, v in values.items()},
+    }
 
 
 def read_presets(table, key, path, default) -> tuple[str, ...]:
@@ -227,8 +280,9 @@ def prepare(s: Sensors, dt) -> SensorCoefficients:
     # Off (cutoff 0): coefficients of a harmless filter at a quarter of the rate, never used
     # (a near-zero cutoff would round 1 + a1 + a2 to 0 in float32 and put NaN in the carry).
     on = s.gyro_cutoff_hz > 0
-    cutoff = jnp.where(on, jnp.clip(jnp.asarray(s.gyro_cutoff_hz), 1e-3, NYQUIST_FRACTION / dt),
-                       0.25 / dt)  # fmt: skip
+    cutoff = jnp.where(
+        on, jnp.clip(jnp.asarray(s.gyro_cutoff_hz), 1e-3, NYQUIST_FRACTION / dt), 0.25 / dt
+    )
     if s.gyro_filter == "first_order":
         alpha = 1.0 - jnp.exp(-2.0 * math.pi * cutoff * dt)
         zero = jnp.zeros_like(alpha)
@@ -322,8 +376,17 @@ def vibration_scale(rotor_speed: tuple, hover_speed):
     return sum(w * w for w in rotor_speed) / (len(rotor_speed) * hover_speed**2)
 
 
-def sense(s: Sensors, k: SensorCoefficients, st: SensorState, body, truth: Measurement, noise,
-          dt, gravity, hover_speed):  # fmt: skip
+def sense(
+    s: Sensors,
+    k: SensorCoefficients,
+    st: SensorState,
+    body,
+    truth: Measurement,
+    noise,
+    dt,
+    gravity,
+    hover_speed,
+):
     """One control period of sensing and estimation. ``body`` is the true state before the step,
     ``truth`` its exact Measurement, ``noise`` N_SENSOR_NOISE standard normals of the step then
     N_WALK_NOISE random-walk increments (per √step: nonzero at a block's first step only,
@@ -338,10 +401,13 @@ def sense(s: Sensors, k: SensorCoefficients, st: SensorState, body, truth: Measu
     accel_sigma = safe_sqrt(s.accel_noise**2 * rate + s.accel_vibration**2 * shake2)
     walk = jnp.sqrt(dt)
     gyro_bias = tuple(b + s.gyro_walk * walk * noise[7 + i] for i, b in enumerate(st.gyro_bias))
-    gyro = tuple(w + b + gyro_sigma * noise[i]
-                 for i, (w, b) in enumerate(zip(body.body_rates, gyro_bias)))  # fmt: skip
-    accel = tuple(f + b + accel_sigma * noise[3 + i]
-                  for i, (f, b) in enumerate(zip(st.specific_force, st.accel_bias)))  # fmt: skip
+    gyro = tuple(
+        w + b + gyro_sigma * noise[i] for i, (w, b) in enumerate(zip(body.body_rates, gyro_bias))
+    )
+    accel = tuple(
+        f + b + accel_sigma * noise[3 + i]
+        for i, (f, b) in enumerate(zip(st.specific_force, st.accel_bias))
+    )
     baro_bias = st.baro_bias + s.baro_walk * walk * noise[10]
     baro = body.position[2] + baro_bias + s.baro_noise * noise[6]
     # Each reading feeds several outputs: computed once (hexajax.fusion).
@@ -372,12 +438,20 @@ def sense(s: Sensors, k: SensorCoefficients, st: SensorState, body, truth: Measu
     read = jax.tree.map(lambda t, m: jnp.where(s.truth > 0.5, t, m), truth, estimate)
     read, buffer = _delayed(st.measurements, read, s.measurement_delay, s.max_delay)
     read = share(read)  # what every controller output depends on: computed once
-    errors = tuple(jnp.where(s.truth > 0.5, 0.0, estimate.euler[i] - truth.euler[i])
-                   for i in range(2))  # fmt: skip
+    errors = tuple(
+        jnp.where(s.truth > 0.5, 0.0, estimate.euler[i] - truth.euler[i]) for i in range(2)
+    )
     new = dataclasses.replace(
-        st, gyro_bias=gyro_bias, baro_bias=baro_bias, quaternion=q, bias_estimate=bias_estimate,
-        altitude=altitude, climb_rate=climb, gyro_filter=filter_state, measurements=buffer,
-    )  # fmt: skip
+        st,
+        gyro_bias=gyro_bias,
+        baro_bias=baro_bias,
+        quaternion=q,
+        bias_estimate=bias_estimate,
+        altitude=altitude,
+        climb_rate=climb,
+        gyro_filter=filter_state,
+        measurements=buffer,
+    )
     return new, read, errors
 
 

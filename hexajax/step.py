@@ -149,8 +149,9 @@ class ClosedLoop:
         self.fdi = features_of(controller).fdi
         if self.fdi:  # per rotor, the earliest fault onset [s] (inf: none): once per rollout
             f = scenario.faults
-            self.onsets = tuple(jnp.min(jnp.where(f.motor == i, f.onset, jnp.inf))
-                                for i in range(vehicle.n_rotors))  # fmt: skip
+            self.onsets = tuple(
+                jnp.min(jnp.where(f.motor == i, f.onset, jnp.inf)) for i in range(vehicle.n_rotors)
+            )
         self.hubs = hub_positions(self.flown)
         self.integrate = get_integrator(integrator)
         self.sensors = scenario.sensors
@@ -227,15 +228,33 @@ class ClosedLoop:
         meas, sensor_state, estimate_errors = truth, c.sensing, (0.0, 0.0)
         if self.sensors is not None:
             sensor_state, meas, estimate_errors = sensing.sense(
-                self.sensors, self.sensor_coeffs, c.sensing, c.body, truth, sensor_noise, dt,
-                model.gravity, self.hover_speed,
-            )  # fmt: skip
-        horizontal = (c.body.position[0], c.body.position[1], c.body.velocity[0],
-                      c.body.velocity[1])  # the truth: GNSS is not modelled  # fmt: skip
+                self.sensors,
+                self.sensor_coeffs,
+                c.sensing,
+                c.body,
+                truth,
+                sensor_noise,
+                dt,
+                model.gravity,
+                self.hover_speed,
+            )
+        horizontal = (
+            c.body.position[0],
+            c.body.position[1],
+            c.body.velocity[0],
+            c.body.velocity[1],
+        )  # the truth: GNSS is not modelled
         memory, rotor_cmd, saturated, demand_finite, cmd = control_step(
-            self.controller, self.coeffs, c.memory, meas, sc.commands.at(t), model, self.alloc,
-            dt, horizontal,
-        )  # fmt: skip
+            self.controller,
+            self.coeffs,
+            c.memory,
+            meas,
+            sc.commands.at(t),
+            model,
+            self.alloc,
+            dt,
+            horizontal,
+        )
         applied = rotor_cmd
         if self.sensors is not None:
             sensor_state, applied = sensing.actuate(self.sensors, sensor_state, rotor_cmd)
@@ -245,8 +264,9 @@ class ClosedLoop:
         isolations = c.isolations
         if self.fdi:
             faulty = tuple((g < 0.999) | (o < 0.0) | (s < 0.0) for g, o, s in zip(*health))
-            isolations = log_isolations(isolations, t, c.memory.fdi.isolated,
-                                        memory.fdi.isolated, faulty, self.onsets)  # fmt: skip
+            isolations = log_isolations(
+                isolations, t, c.memory.fdi.isolated, memory.fdi.isolated, faulty, self.onsets
+            )
         target = motor_target(health, applied, flown.rotor_speed_min, flown.rotor_speed_max)
 
         def deriv(b):
@@ -261,26 +281,62 @@ class ClosedLoop:
             non_finite = non_finite | ~jnp.isfinite(leaf)
         new_body, memory, sensor_state = jax.tree.map(
             lambda new, old: jnp.where(jnp.isfinite(new), new, old),
-            (new_body, memory, sensor_state), (c.body, c.memory, c.sensing),
-        )  # fmt: skip
+            (new_body, memory, sensor_state),
+            (c.body, c.memory, c.sensing),
+        )
         if self.sensors is not None:
-            sensor_state = sensing.observe_motion(self.sensors, sensor_state, c.body, new_body,
-                                                  dt, flown.gravity)  # fmt: skip
+            sensor_state = sensing.observe_motion(
+                self.sensors, sensor_state, c.body, new_body, dt, flown.gravity
+            )
         scale = 1.0 / (n_rotors * model.rotor_speed_max**2)
         effort = sum(u * u for u in rotor_cmd) * scale
         activity = sum((u - v) ** 2 for u, v in zip(rotor_cmd, c.last_command)) * scale
         drift = jnp.sqrt((horizontal[0] - cmd.x) ** 2 + (horizontal[1] - cmd.y) ** 2)
         acc = accumulate(
-            c.acc, t, dt, truth, cmd, effort, saturated, sc.recovery_band_deg,
-            sc.recovery_hold_s, activity, estimate_errors, drift,
-        )  # fmt: skip
+            c.acc,
+            t,
+            dt,
+            truth,
+            cmd,
+            effort,
+            saturated,
+            sc.recovery_band_deg,
+            sc.recovery_hold_s,
+            activity,
+            estimate_errors,
+            drift,
+        )
         airborne = c.airborne | (c.body.position[2] > AIRBORNE_ALTITUDE)
-        advanced = LoopState(new_body, memory, dryden, acc, crashed, crash_time, reason,
-                             non_finite, airborne, c.step + 1, tuple(rotor_cmd),
-                             sensor_state, isolations)  # fmt: skip
-        frozen = LoopState(c.body, c.memory, c.dryden, c.acc, crashed, crash_time, reason,
-                           c.non_finite, c.airborne, c.step + 1, c.last_command,
-                           c.sensing, c.isolations)  # fmt: skip
+        advanced = LoopState(
+            new_body,
+            memory,
+            dryden,
+            acc,
+            crashed,
+            crash_time,
+            reason,
+            non_finite,
+            airborne,
+            c.step + 1,
+            tuple(rotor_cmd),
+            sensor_state,
+            isolations,
+        )
+        frozen = LoopState(
+            c.body,
+            c.memory,
+            c.dryden,
+            c.acc,
+            crashed,
+            crash_time,
+            reason,
+            c.non_finite,
+            c.airborne,
+            c.step + 1,
+            c.last_command,
+            c.sensing,
+            c.isolations,
+        )
         new = _freeze(crashed, frozen, advanced)
         if not self.record:
             return new, None
@@ -293,8 +349,16 @@ class ClosedLoop:
         ended = c.crashed | (last > 0)
         crash_time = jnp.where(ended & ~c.crashed, self.scenario.duration, c.crash_time)
         reason = jnp.where(ended & ~c.crashed, last, c.reason)
-        return finalize(c.acc, self.dt, ended, crash_time, c.body.body_rates[2], reason,
-                        c.isolations, self.missed(c))  # fmt: skip
+        return finalize(
+            c.acc,
+            self.dt,
+            ended,
+            crash_time,
+            c.body.body_rates[2],
+            reason,
+            c.isolations,
+            self.missed(c),
+        )
 
     def missed(self, c: LoopState):
         """Dead or reversed rotors (fault onset ≥ 1 s before the end) the FDI did not isolate

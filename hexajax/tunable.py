@@ -41,8 +41,9 @@ class Range:
         if not 0.0 < self.lo < self.hi:
             raise ValueError(f"tuning range needs 0 < lo < hi, got {self.lo}, {self.hi}")
         if not self.per_inertia and not self.valid[0] <= self.lo < self.hi <= self.valid[1]:
-            raise ValueError(f"tuning range [{self.lo}, {self.hi}] must lie in the valid range "
-                             f"{self.valid}")  # fmt: skip
+            raise ValueError(
+                f"tuning range [{self.lo}, {self.hi}] must lie in the valid range {self.valid}"
+            )
 
     @property
     def allowed(self) -> str:
@@ -52,13 +53,25 @@ class Range:
 
     def accepts(self, value: float) -> bool:
         lo, hi = self.valid
-        return math.isfinite(value) and (lo < value if self.valid_lo_open else lo <= value) and (
-            value <= hi)  # fmt: skip
+        return (
+            math.isfinite(value)
+            and (lo < value if self.valid_lo_open else lo <= value)
+            and (value <= hi)
+        )
 
 
-def gain(*, lo: float, hi: float, unit: str, per_inertia: bool = False, why: str = "",
-         valid=(0.0, GAIN_MAX), valid_lo_open: bool = False, default=dataclasses.MISSING,
-         **field_kwargs):  # fmt: skip
+def gain(
+    *,
+    lo: float,
+    hi: float,
+    unit: str,
+    per_inertia: bool = False,
+    why: str = "",
+    valid=(0.0, GAIN_MAX),
+    valid_lo_open: bool = False,
+    default=dataclasses.MISSING,
+    **field_kwargs,
+):
     """A dataclass field that is a tunable gain (a traced pytree leaf) with its tuning range
     and the range of values it accepts at all (``valid``)."""
     meta = {RANGE_KEY: Range(lo, hi, unit, per_inertia, why, tuple(valid), valid_lo_open)}
@@ -106,5 +119,6 @@ def check_fields(obj) -> None:
         except OverflowError:  # an int beyond any float
             value_ok = False
         if not value_ok:
-            raise ValueError(f"{type(obj).__name__}.{f.name}: must be {rng.allowed}, got "
-                             f"{value!r:.40}")  # fmt: skip
+            raise ValueError(
+                f"{type(obj).__name__}.{f.name}: must be {rng.allowed}, got {value!r:.40}"
+            )

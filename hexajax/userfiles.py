@@ -136,13 +136,17 @@ def check_inputs(doc: dict, files=(), what: str = "inputs") -> dict[str, str]:
         now[str(path)] = sha256(path, str(path))
     recorded = doc.get("inputs", {})
     if not isinstance(recorded, dict) or not all(isinstance(v, str) for v in recorded.values()):
-        raise ConfigError(f"{what}: expected a table of file SHA-256 digests (hexajax records "
-                          f"it), got {recorded!r}")  # fmt: skip
+        raise ConfigError(
+            f"{what}: expected a table of file SHA-256 digests (hexajax records "
+            f"it), got {recorded!r}"
+        )
     for name, digest in recorded.items():
         if name in now and now[name] != digest:
-            raise ConfigError(f"{what}: {name} has changed since this run started (SHA-256 "
-                              f"{digest[:12]}…, now {now[name][:12]}…): restore it, or start a "
-                              "new run")  # fmt: skip
+            raise ConfigError(
+                f"{what}: {name} has changed since this run started (SHA-256 "
+                f"{digest[:12]}…, now {now[name][:12]}…): restore it, or start a "
+                "new run"
+            )
     return now
 
 

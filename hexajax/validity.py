@@ -30,10 +30,12 @@ def check_vehicle(vehicle, path: str = "vehicle.") -> None:
     lo, hi = THRUST_TO_WEIGHT
     ratio = float(vehicle.thrust_to_weight())
     if not lo * (1 - 1e-9) <= ratio <= hi * (1 + 1e-9):  # a T/W solved for lands on a bound
-        raise ConfigError(f"{path}thrust_to_weight: the vehicle's n T(Ω_max) / (m g) is "
-                          f"{beyond(ratio, lo if ratio < lo else hi)}; must be from {lo:g} to "
-                          f"{hi:g} (check thrust_coeff, thrust_coeff_linear, rotor_speed_max, "
-                          "mass and gravity)")  # fmt: skip
+        raise ConfigError(
+            f"{path}thrust_to_weight: the vehicle's n T(Ω_max) / (m g) is "
+            f"{beyond(ratio, lo if ratio < lo else hi)}; must be from {lo:g} to "
+            f"{hi:g} (check thrust_coeff, thrust_coeff_linear, rotor_speed_max, "
+            "mass and gravity)"
+        )
     check_rotor_layout(vehicle, path)
 
 
@@ -59,9 +61,11 @@ def check_rotor_layout(vehicle, path: str = "vehicle.") -> None:
     pos = np.asarray(vehicle.rotor_positions(), dtype=float)
     e = np.stack([pos[:, 1], pos[:, 0], np.ones(len(pos))])  # roll, pitch, collective
     if not condition_number(e) <= CONDITION_MAX:
-        raise ConfigError(f"{path}arm_angles_deg: the rotors cannot produce roll, pitch and the "
-                          "collective independently (all on one arm or one line); give arms "
-                          "around the centre")  # fmt: skip
+        raise ConfigError(
+            f"{path}arm_angles_deg: the rotors cannot produce roll, pitch and the "
+            "collective independently (all on one arm or one line); give arms "
+            "around the centre"
+        )
 
 
 def check_resolved(vehicle, dt: float, path: str = "") -> None:
@@ -70,9 +74,11 @@ def check_resolved(vehicle, dt: float, path: str = "") -> None:
     rate = float(vehicle.max_motor_rate())
     product = rate * dt
     if product > MOTOR_LAG_STEP_MAX:
-        raise ConfigError(f"vehicle.motor_bandwidth: the motor's fastest rate {rate:g} 1/s × "
-                          f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
-                          f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)")  # fmt: skip
+        raise ConfigError(
+            f"vehicle.motor_bandwidth: the motor's fastest rate {rate:g} 1/s × "
+            f"{path}dt {dt:g} s = {product:g}; the step cannot resolve the motor "
+            f"lag above {MOTOR_LAG_STEP_MAX} (use a smaller dt)"
+        )
 
 
 def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz") -> None:
@@ -82,9 +88,11 @@ def check_cutoff(cutoff: float, dt: float, path: str = "sensors.gyro_cutoff_hz")
 
     edge = NYQUIST_FRACTION / dt
     if cutoff > edge * (1.0 + CUTOFF_ROUNDOFF):
-        raise ConfigError(f"{path}: at most {edge:g} Hz ({NYQUIST_FRACTION} × the {1 / dt:g} Hz "
-                          f"control rate of dt = {dt:g} s), got "
-                          f"{beyond(cutoff, edge)}")  # fmt: skip
+        raise ConfigError(
+            f"{path}: at most {edge:g} Hz ({NYQUIST_FRACTION} × the {1 / dt:g} Hz "
+            f"control rate of dt = {dt:g} s), got "
+            f"{beyond(cutoff, edge)}"
+        )
 
 
 GEOMETRY_TOLERANCE = 0.1  # of the largest hub radius: a rotor PX4 believes elsewhere by more
@@ -102,31 +110,43 @@ def check_geometry(controller, vehicle, where: str = "px4.") -> None:
     if getattr(controller, "kind", None) != "px4" or frame is None:
         return
     if frame.n_rotors != vehicle.n_rotors:
-        raise ConfigError(f"{where}CA_ROTOR_COUNT is {frame.n_rotors}, the vehicle has "
-                          f"{vehicle.n_rotors} rotors (PX4 motor i is hexajax rotor "
-                          "i)")  # fmt: skip
+        raise ConfigError(
+            f"{where}CA_ROTOR_COUNT is {frame.n_rotors}, the vehicle has "
+            f"{vehicle.n_rotors} rotors (PX4 motor i is hexajax rotor "
+            "i)"
+        )
     from hexajax.px4.controller import vehicle_geometry
 
     px, py, km = (np.asarray(a, dtype=float) for a in vehicle_geometry(vehicle))
     fx, fy, fk = (np.asarray(a, dtype=float) for a in (frame.px, frame.py, frame.km))
     for i in np.flatnonzero(np.sign(fk) != np.sign(km)):
         turn = "counter-clockwise" if km[i] > 0 else "clockwise"
-        raise ConfigError(f"{where}CA_ROTOR{i}_KM = {fk[i]:g}, but the vehicle's rotor {i + 1} "
-                          f"turns {turn} (KM sign {'+' if km[i] > 0 else '-'}): the parameters "
-                          "are of another airframe or motor order")  # fmt: skip
+        raise ConfigError(
+            f"{where}CA_ROTOR{i}_KM = {fk[i]:g}, but the vehicle's rotor {i + 1} "
+            f"turns {turn} (KM sign {'+' if km[i] > 0 else '-'}): the parameters "
+            "are of another airframe or motor order"
+        )
     r_vehicle, r_frame = np.hypot(px, py).max(), np.hypot(fx, fy).max()
     off = np.hypot(fx / r_frame - px / r_vehicle, fy / r_frame - py / r_vehicle)
     i = int(np.argmax(off))
     if off[i] > GEOMETRY_TOLERANCE:
-        raise ConfigError(f"{where}CA_ROTOR{i}_PX/PY = ({fx[i]:g}, {fy[i]:g}) is not where the "
-                          f"vehicle's rotor {i + 1} is ({px[i]:.4g}, {py[i]:.4g}) m FRD: "
-                          f"{off[i]:.2f} of the hub radius apart, more than "
-                          f"{GEOMETRY_TOLERANCE:g} (the parameters are of another airframe or "
-                          "motor order)")  # fmt: skip
+        raise ConfigError(
+            f"{where}CA_ROTOR{i}_PX/PY = ({fx[i]:g}, {fy[i]:g}) is not where the "
+            f"vehicle's rotor {i + 1} is ({px[i]:.4g}, {py[i]:.4g}) m FRD: "
+            f"{off[i]:.2f} of the hub radius apart, more than "
+            f"{GEOMETRY_TOLERANCE:g} (the parameters are of another airframe or "
+            "motor order)"
+        )
 
 
-def check_flight(vehicle, dt: float, sensors: dict | None = None, path: str = "",
-                 controllers=(), source: str = "px4.") -> None:  # fmt: skip
+def check_flight(
+    vehicle,
+    dt: float,
+    sensors: dict | None = None,
+    path: str = "",
+    controllers=(),
+    source: str = "px4.",
+) -> None:
     """Refuse a flight of ``vehicle`` at step ``dt`` that would not fly what it names.
     ``sensors``: {where (for the message): a Sensors, a preset name, or None (ideal)}; ``path``:
     the prefix of the config's ``dt`` (``flight.``); ``controllers``: those it flies; ``source``:

@@ -66,9 +66,12 @@ class VehicleParams:
     def without_drag(self) -> VehicleParams:
         """A copy with every aerodynamic term switched off."""
         return dataclasses.replace(
-            self, rotor_drag_coeff=0.0, rolling_moment_coeff=0.0, body_drag_coeff=0.0,
+            self,
+            rotor_drag_coeff=0.0,
+            rolling_moment_coeff=0.0,
+            body_drag_coeff=0.0,
             inflow_drag_coeff=0.0,
-        )  # fmt: skip
+        )
 
     def replace(self, **changes) -> VehicleParams:
         return dataclasses.replace(self, **changes)

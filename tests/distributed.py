@@ -24,7 +24,8 @@ def initialize() -> tuple[str, dict]:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.config.update("jax_enable_x64", True)
     n, pid, port, out, cfg_json = sys.argv[1:6]
-    jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=int(n),
-                               process_id=int(pid))  # fmt: skip
+    jax.distributed.initialize(
+        coordinator_address=f"127.0.0.1:{port}", num_processes=int(n), process_id=int(pid)
+    )
     assert jax.process_count() == int(n) and jax.device_count() == int(n), jax.devices()
     return out, json.loads(cfg_json)

@@ -24,8 +24,9 @@ cfg = config.build(raw)
 run.tune(cfg, out, progress=False)
 multihost_utils.sync_global_devices("tuned")  # process 0 has written gains.json
 tuned = gains_file.read(f"{out}/gains.json", make(cfg.kind, vehicle=cfg.vehicle))
-cert = certify.certify(tuned, cfg.vehicle, cfg.envelope.envelope, n=4, seed=1,
-                       flight=cfg.flight.shared())  # fmt: skip
+cert = certify.certify(
+    tuned, cfg.vehicle, cfg.envelope.envelope, n=4, seed=1, flight=cfg.flight.shared()
+)
 if jax.process_index() == 0:
     with open(f"{out}.cert.json", "w") as f:
         json.dump(cert.table[["cost", "crashed"]].to_dict("list"), f)

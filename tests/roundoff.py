@@ -27,9 +27,11 @@ def assert_same_to_roundoff(actual, desired, err_msg: str = "", rtol: float = PR
         np.testing.assert_array_equal(a, d, err_msg=err_msg)
         return
     # Non-finite entries (NaN: not flown; inf: never recovered) must be the same ones, exactly.
-    np.testing.assert_array_equal(np.where(np.isfinite(a), 0.0, a),
-                                  np.where(np.isfinite(d), 0.0, d),
-                                  err_msg=f"{err_msg}: non-finite entries")  # fmt: skip
+    np.testing.assert_array_equal(
+        np.where(np.isfinite(a), 0.0, a),
+        np.where(np.isfinite(d), 0.0, d),
+        err_msg=f"{err_msg}: non-finite entries",
+    )
     finite = np.isfinite(d)
     scale = float(np.max(np.abs(d[finite]), initial=0.0))
     gap = float(np.max(np.abs(a[finite] - d[finite]), initial=0.0))

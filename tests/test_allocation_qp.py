@@ -137,8 +137,9 @@ def test_gradients_are_finite_and_match_finite_differences_away_from_switches():
     cold = jax.jit(lambda w: allocate_wls(ALLOC, *w)[2])
 
     def run(w, state):
-        cmd, _, (_, at_lo, at_hi) = allocate_wls(ALLOC, *w, start=state,
-                                                 iterations=WLS_STEP_ITERATIONS)  # fmt: skip
+        cmd, _, (_, at_lo, at_hi) = allocate_wls(
+            ALLOC, *w, start=state, iterations=WLS_STEP_ITERATIONS
+        )
         return jnp.stack(cmd), jnp.stack(at_lo + at_hi)
 
     speeds = jax.jit(lambda w, state: run(w, state)[0])
@@ -159,8 +160,10 @@ def test_gradients_are_finite_and_match_finite_differences_away_from_switches():
             # Not smaller: the null-space regulariser makes the solve amplify round-off (the
             # output noise is ~1e-10 relative in float64, tests/test_allocation_qp.py).
             e[r] = h = 1e-3 * FULL[r]
-            same = [np.array_equal(working_set(w + s * e, state), working_set(w, state))
-                    for s in (1, -1)]  # fmt: skip
+            same = [
+                np.array_equal(working_set(w + s * e, state), working_set(w, state))
+                for s in (1, -1)
+            ]
             if not all(same):
                 continue  # a multiplier at zero: a switching point
             fd = (np.asarray(speeds(w + e, state)) - np.asarray(speeds(w - e, state))) / (2 * h)
@@ -177,14 +180,18 @@ def test_warm_started_iterations_track_the_exact_solution_in_a_loop():
     steps = 600
     t = np.arange(steps)
     walk = np.cumsum(rng.normal(0.0, 0.02, (steps, 3)), axis=0)
-    wrench = np.column_stack([V.mass * V.gravity * (1.3 + 0.5 * np.sin(t / 100)),
-                              *(0.3 * np.sin(walk[:, i] + t / (50 + 30 * i)) * FULL[i + 1]
-                                for i in range(3))])  # fmt: skip
+    wrench = np.column_stack(
+        [
+            V.mass * V.gravity * (1.3 + 0.5 * np.sin(t / 100)),
+            *(0.3 * np.sin(walk[:, i] + t / (50 + 30 * i)) * FULL[i + 1] for i in range(3)),
+        ]
+    )
     for off in [(False,) * N, (True, False, True, False, False, False)]:
 
         def step(state, w, off=off):
-            cmd, _, state = allocate_wls(ALLOC, *w, off=off, start=state,
-                                         iterations=WLS_STEP_ITERATIONS)  # fmt: skip
+            cmd, _, state = allocate_wls(
+                ALLOC, *w, off=off, start=state, iterations=WLS_STEP_ITERATIONS
+            )
             exact = allocate_wls(ALLOC, *w, off=off, iterations=WLS_ITERATIONS)[0]
             return state, (jnp.stack(cmd), jnp.stack(exact))
 

@@ -64,12 +64,15 @@ def test_toml_variants_survive_the_resume_round_trip(tmp_path):
     assert float(vehicles[1].body_drag_coeff) == 0.0
 
 
-@pytest.mark.parametrize("text, message", [
-    ("name,mass\n001,1_5\n", "vehicle.mass"),  # no Python-style digit separators
-    ("name,mass\na,1.5,7\n", "row 1: 3 cells for 2 columns"),
-    ("name,mass,mass\na,1.5,1.6\n", "column 'mass' appears twice"),
-    ("name, mass\na, 1.5\nb, 1.5\nb, 1.6\n", "variant names repeated: b"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("name,mass\n001,1_5\n", "vehicle.mass"),  # no Python-style digit separators
+        ("name,mass\na,1.5,7\n", "row 1: 3 cells for 2 columns"),
+        ("name,mass,mass\na,1.5,1.6\n", "column 'mass' appears twice"),
+        ("name, mass\na, 1.5\nb, 1.5\nb, 1.6\n", "variant names repeated: b"),
+    ],
+)
 def test_bad_csv_cells_are_named(tmp_path, text, message):
     path = tmp_path / "v.csv"
     path.write_text(text)
@@ -95,8 +98,7 @@ def test_batch_equals_separate_runs(tiny_batch, tmp_path):
         np.testing.assert_allclose(state["z"][k], s["z"], rtol=1e-7, atol=1e-9)
         assert meta["best_val"][k] == pytest.approx(m["best_val"], rel=1e-9)
         train = [r["train_cost"][k] for r in meta["history"][1:]]
-        np.testing.assert_allclose(train, [r["train_cost"] for r in m["history"][1:]],
-                                   rtol=1e-9)  # fmt: skip
+        np.testing.assert_allclose(train, [r["train_cost"] for r in m["history"][1:]], rtol=1e-9)
     assert not np.allclose(state["selected_z"][0], state["selected_z"][1])  # variants differ
 
 
@@ -113,16 +115,25 @@ def test_batch_resume_equals_an_uninterrupted_run(tiny_batch, tmp_path):
 def test_cli_batch_job_writes_one_row_per_variant(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "v.csv").write_text(ROWS)
-    cfg = "\n".join(f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
-                    for k, v in TINY.items())  # fmt: skip
+    cfg = "\n".join(
+        f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
+        for k, v in TINY.items()
+    )
     (tmp_path / "tiny.toml").write_text(cfg)
-    code = main(["tune", "--config", "tiny.toml", "--batch", "v.csv", "--out", "b",
-                 "--no-progress"])  # fmt: skip
+    code = main(
+        ["tune", "--config", "tiny.toml", "--batch", "v.csv", "--out", "b", "--no-progress"]
+    )
     assert code == 0, capsys.readouterr().err
     frame = pd.read_parquet(tmp_path / "b" / "gains.parquet")
     assert list(frame["name"]) == ["light", "heavy"]
-    for col in ("tdc.omega_n.roll", "tdc.b_hat_inv.pitch", "test_cost_start", "test_cost_tuned",
-                "validation_cost_tuned", "test_crashes_tuned"):  # fmt: skip
+    for col in (
+        "tdc.omega_n.roll",
+        "tdc.b_hat_inv.pitch",
+        "test_cost_start",
+        "test_cost_tuned",
+        "validation_cost_tuned",
+        "test_crashes_tuned",
+    ):
         assert frame[col].notna().all(), col
     lo, hi = 0.1 * 0.03, 1.5 * 0.03  # the light variant's own B̂⁻¹ bounds (per inertia)
     assert lo < frame.loc[0, "tdc.b_hat_inv.roll"] < hi

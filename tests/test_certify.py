@@ -24,9 +24,16 @@ from tuning import certify, envelope
 from tuning.objective import CostWeights, aggregate, cvar
 
 V = hj.VehicleParams.default()
-SMALL = envelope.Envelope(faults=("F1:3", "F2:2:0.5"), sensors=("ideal",), onset_s=(1.0, 1.5),
-                          turbulence_w20=(0.0, 7.7), gust_m_s=(0.0, 2.0), shear_w20=(0.0, 3.0),
-                          mass_scale=(0.95, 1.05), inertia_scale=(0.8, 1.2))  # fmt: skip
+SMALL = envelope.Envelope(
+    faults=("F1:3", "F2:2:0.5"),
+    sensors=("ideal",),
+    onset_s=(1.0, 1.5),
+    turbulence_w20=(0.0, 7.7),
+    gust_m_s=(0.0, 2.0),
+    shear_w20=(0.0, 3.0),
+    mass_scale=(0.95, 1.05),
+    inertia_scale=(0.8, 1.2),
+)
 FLIGHT = Flight(duration=3.0)
 
 
@@ -54,13 +61,15 @@ def test_envelope_table_errors_are_one_line_naming_the_key():
     assert spec.envelope.inertia_scale == (0.6, 1.4) and len(spec.envelope.faults) == 6
     assert spec.count("test") == 8
     assert read(spec.as_table(), 6.0, 6) == spec
-    cases = [({"inertia_scale": [1.4, 0.6]}, "envelope.inertia_scale: expected 0.5 <= low"),
-             ({"inertia_scale": 1.3}, "envelope.inertia_scale: expected [low, high]"),
-             ({"faults": ["F9:1"]}, "envelope.faults"),
-             ({"sensors": ["noisy"]}, "envelope.sensors"),
-             ({"train": 0}, "envelope.train"),
-             ({"bogus": 1}, "envelope: unknown key 'bogus'"),
-             ({"onset_s": [1.0, 5.5]}, "envelope.onset_s: the last fault starts")]  # fmt: skip
+    cases = [
+        ({"inertia_scale": [1.4, 0.6]}, "envelope.inertia_scale: expected 0.5 <= low"),
+        ({"inertia_scale": 1.3}, "envelope.inertia_scale: expected [low, high]"),
+        ({"faults": ["F9:1"]}, "envelope.faults"),
+        ({"sensors": ["noisy"]}, "envelope.sensors"),
+        ({"train": 0}, "envelope.train"),
+        ({"bogus": 1}, "envelope: unknown key 'bogus'"),
+        ({"onset_s": [1.0, 5.5]}, "envelope.onset_s: the last fault starts"),
+    ]
     for table, message in cases:
         with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace(".", r"\.")):
             read(table, 6.0, 6)
@@ -94,8 +103,15 @@ def test_certificate_judges_member_by_member(small_certificate):
     assert s["crashes"] == int(ok["crashed"].sum())
     assert s["worst_cost"] == pytest.approx(ok["cost"].max())
     assert cert.certified == (s["pass_rate"] >= 0.95 and s["crashes"] == 0)
-    strict = certify.certify(hj.TDC.paper(V), V, SMALL, n=12, seed=3, flight=FLIGHT,
-                             thresholds=certify.Thresholds(rms_deg=1e-3))  # fmt: skip
+    strict = certify.certify(
+        hj.TDC.paper(V),
+        V,
+        SMALL,
+        n=12,
+        seed=3,
+        flight=FLIGHT,
+        thresholds=certify.Thresholds(rms_deg=1e-3),
+    )
     assert not strict.certified and "pass rate" in strict.reasons[0]
 
 
@@ -114,18 +130,38 @@ def test_a_worst_case_file_flies_the_member_exactly(small_certificate, tmp_path)
 
 
 def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "hexajax.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env={"JAX_PLATFORMS": "cpu", "PATH": "",
-                                                   "HEXAJAX_NO_CACHE": "1"})  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "hexajax.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={"JAX_PLATFORMS": "cpu", "PATH": "", "HEXAJAX_NO_CACHE": "1"},
+    )
 
 
 def test_certify_command_exit_status_and_outputs(tmp_path):
     env_file = tmp_path / "env.toml"
-    env_file.write_text('[envelope]\nfaults = ["F1:3"]\nsensors = ["ideal"]\n'
-                        "onset_s = [1.0, 1.2]\ninertia_scale = [0.9, 1.1]\n")  # fmt: skip
-    ok = _cli("certify", "--envelope", str(env_file), "--members", "6", "--duration", "3",
-              "--manoeuvre", "hold", "--adversarial-starts", "0", "--out", "c1", "--no-progress",
-              cwd=tmp_path)  # fmt: skip
+    env_file.write_text(
+        '[envelope]\nfaults = ["F1:3"]\nsensors = ["ideal"]\n'
+        "onset_s = [1.0, 1.2]\ninertia_scale = [0.9, 1.1]\n"
+    )
+    ok = _cli(
+        "certify",
+        "--envelope",
+        str(env_file),
+        "--members",
+        "6",
+        "--duration",
+        "3",
+        "--manoeuvre",
+        "hold",
+        "--adversarial-starts",
+        "0",
+        "--out",
+        "c1",
+        "--no-progress",
+        cwd=tmp_path,
+    )
     assert ok.returncode == 0, ok.stderr
     assert "CERTIFIED" in ok.stdout
     out = tmp_path / "c1"
@@ -133,9 +169,21 @@ def test_certify_command_exit_status_and_outputs(tmp_path):
     assert doc["certified"] and doc["members"] == 6 + 4
     assert (out / "REPORT.md").is_file() and (out / "distribution.png").is_file()
     assert len(list((out / "worst_cases").glob("*.toml"))) == 5
-    strict = _cli("certify", "--envelope", str(env_file), "--members", "6", "--duration", "3",
-                  "--adversarial-starts", "0", "--out", "c2", "--no-progress",
-                  cwd=tmp_path)  # fmt: skip
+    strict = _cli(
+        "certify",
+        "--envelope",
+        str(env_file),
+        "--members",
+        "6",
+        "--duration",
+        "3",
+        "--adversarial-starts",
+        "0",
+        "--out",
+        "c2",
+        "--no-progress",
+        cwd=tmp_path,
+    )
     # The paper's slow gains do not follow the tuning manoeuvre's 5° steps within 5° RMS.
     assert strict.returncode == 1 and "NOT certified" in strict.stdout
     bad = _cli("certify", "--pass-rate", "2", "--out", "c3", cwd=tmp_path)
@@ -158,8 +206,14 @@ def test_adversarial_ascent_stays_inside_the_envelope_and_keeps_the_worst_point(
     assert (found["cost"] >= found["start_cost"]).all() or found["crashed"].any()
     # The ascent moved somewhere worse for at least one start (the gradient has a sign).
     assert (found["cost"] > found["start_cost"] * 1.0001).any()
-    assert set(found["crash_reason"]) <= {"none", "ground", "tilt", "rate_limit", "speed_limit",
-                                          "non_finite"}  # what a worst-case file reports
+    assert set(found["crash_reason"]) <= {
+        "none",
+        "ground",
+        "tilt",
+        "rate_limit",
+        "speed_limit",
+        "non_finite",
+    }  # what a worst-case file reports
 
 
 def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certified(tmp_path):
@@ -167,11 +221,18 @@ def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certi
     assert quad.faults == envelope.default_faults(4) and len(quad.faults) == 8
     assert envelope.read({}, 6.0, 6).envelope == envelope.DEFAULT
     doomed = envelope.Envelope(faults=("F1:1+F1:2",), sensors=("ideal",), onset_s=(1.0, 1.2))
-    cert = certify.certify(hj.TDC.paper(V), V, doomed, n=2, seed=0, flight=FLIGHT,
-                           adversarial=None)  # fmt: skip
+    cert = certify.certify(hj.TDC.paper(V), V, doomed, n=2, seed=0, flight=FLIGHT, adversarial=None)
     assert not cert.certified and "no member" in cert.reasons[0]
-    summary = certify.write(cert, tmp_path, title="doomed", flight=FLIGHT,
-                            vehicle_table=vehicle_table(V), seed=0, spec="tdc", env=doomed)
+    summary = certify.write(
+        cert,
+        tmp_path,
+        title="doomed",
+        flight=FLIGHT,
+        vehicle_table=vehicle_table(V),
+        seed=0,
+        spec="tdc",
+        env=doomed,
+    )
     assert summary["pass_rate"] is None
     assert json.loads((tmp_path / "certificate.json").read_text())["certified"] is False
 
@@ -184,8 +245,10 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
     path.write_text(json.dumps(doc))
     gains = gains_file.sensor_gains(path)
     assert gains == {"gyro_cutoff_hz": 21.5}
-    for bad, message in (({"gyro_cutoff_hz": 5000}, "sensors.tuned.gyro_cutoff_hz: must be"),
-                         ({"bogus": 1.0}, "unknown sensor gain 'bogus'")):  # fmt: skip
+    for bad, message in (
+        ({"gyro_cutoff_hz": 5000}, "sensors.tuned.gyro_cutoff_hz: must be"),
+        ({"bogus": 1.0}, "unknown sensor gain 'bogus'"),
+    ):
         path.write_text(json.dumps(dict(doc, sensors={"tuned": bad})))
         with pytest.raises(ConfigError, match=message):
             gains_file.sensor_gains(path)
@@ -197,8 +260,14 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
     cfg = simulate_config(load_toml(tmp_path / "case.toml"))
     assert float(cfg.scenario.sensors.gyro_cutoff_hz) == 21.5
     # The stacked scenarios of a certification fly them too.
-    ens = envelope.build(FLIGHT, V, envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)),
-                                                   2, 0, 0), 0, 0, "x")  # fmt: skip
+    ens = envelope.build(
+        FLIGHT,
+        V,
+        envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)), 2, 0, 0),
+        0,
+        0,
+        "x",
+    )
     flown = gains_file.with_sensor_gains(ens.scenario, gains).sensors
     np.testing.assert_array_equal(np.asarray(flown.gyro_cutoff_hz), [21.5, 21.5])
 
@@ -209,10 +278,20 @@ def test_every_worst_case_file_carries_what_was_certified(small_certificate, tmp
     t = small_certificate.table
     adversarial = t.head(3).assign(start_cost=t["cost"].head(3), start_crashed=False)
     cert = dataclasses.replace(small_certificate, adversarial=adversarial)
-    certify.write(cert, tmp_path, title="t", flight=FLIGHT, vehicle_table=vehicle_table(V),
-                  seed=3, spec="px4", env=SMALL, sensor_gains={"gyro_cutoff_hz": 21.5},
-                  gains=None, px4_params="/abs/p.params",
-                  inputs={"/abs/p.params": "0" * 64})  # fmt: skip
+    certify.write(
+        cert,
+        tmp_path,
+        title="t",
+        flight=FLIGHT,
+        vehicle_table=vehicle_table(V),
+        seed=3,
+        spec="px4",
+        env=SMALL,
+        sensor_gains={"gyro_cutoff_hz": 21.5},
+        gains=None,
+        px4_params="/abs/p.params",
+        inputs={"/abs/p.params": "0" * 64},
+    )
     files = sorted((tmp_path / "worst_cases").glob("*.toml"))
     assert any(f.name.startswith("adversarial_") for f in files)
     for f in files:
@@ -228,8 +307,21 @@ def test_certify_refuses_adversarial_gradients_that_do_not_fit(monkeypatch, caps
     from hexajax.cli import main
 
     monkeypatch.setattr(memory, "available", lambda: 2 * 2**30)
-    code = main(["certify", "--adversarial-starts", "4096", "--adversarial-steps", "1000",
-                 "--duration", "120", "--dt", "0.0001", "--out", "never"])  # fmt: skip
+    code = main(
+        [
+            "certify",
+            "--adversarial-starts",
+            "4096",
+            "--adversarial-steps",
+            "1000",
+            "--duration",
+            "120",
+            "--dt",
+            "0.0001",
+            "--out",
+            "never",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err
     assert "--adversarial-starts: the adversarial gradients of 256 starts × 1,200,000 steps" in err
@@ -243,13 +335,19 @@ def test_a_tuned_cutoff_is_checked_against_the_flights_dt(tmp_path):
     from hexajax.validity import check_flight
 
     path = tmp_path / "g.json"
-    path.write_text(json.dumps({"controller": "tdc", "tuned": {},
-                                "sensors": {"tuned": {"gyro_cutoff_hz": 5.0}}}))  # fmt: skip
+    path.write_text(
+        json.dumps(
+            {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 5.0}}}
+        )
+    )
     gains = gains_file.sensor_gains(path, dt=0.05)
     check_flight(V, 0.05, {"typical": with_values(Sensors.preset("typical"), gains)})
     with pytest.raises(ConfigError, match="at most 9 Hz"):
         check_flight(V, 0.05, {"typical": Sensors.preset("typical")})
-    path.write_text(json.dumps({"controller": "tdc", "tuned": {},
-                                "sensors": {"tuned": {"gyro_cutoff_hz": 80.0}}}))  # fmt: skip
+    path.write_text(
+        json.dumps(
+            {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 80.0}}}
+        )
+    )
     with pytest.raises(ConfigError, match="sensors.tuned.gyro_cutoff_hz: at most 45 Hz"):
         gains_file.sensor_gains(path, dt=0.01)

@@ -87,21 +87,40 @@ def test_simulate_writes_outputs_and_refuses_to_overwrite(tmp_path, capsys):
     assert len(frame) == 1200 and {"t_s", "roll_deg", "rotor3_rad_s", "wind_x_m_s"} <= set(frame)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["crashed"] is False and len(metrics["windows"]) == 2
-    assert {p.name for p in out.glob("*.png")} == {"time_history.png", "rotor_speeds.png",
-                                                   "wind.png"}  # fmt: skip
+    assert {p.name for p in out.glob("*.png")} == {
+        "time_history.png",
+        "rotor_speeds.png",
+        "wind.png",
+    }
     before = (out / "metrics.json").stat().st_mtime_ns
     err = _error(capsys, ["simulate", "--config", str(config), "--out", str(out)])
     assert "already exists" in err and (out / "metrics.json").stat().st_mtime_ns == before
-    assert main(["simulate", "--config", str(config), "--out", str(out), "--force",
-                 "--controller", "pid", "--format", "parquet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--config",
+                str(config),
+                "--out",
+                str(out),
+                "--force",
+                "--controller",
+                "pid",
+                "--format",
+                "parquet",
+            ]
+        )
+        == 0
+    )
     assert len(pd.read_parquet(out / "trajectory.parquet")) == 1200
 
 
 def test_console_script_runs_without_traceback():
     proc = subprocess.run(
         [sys.executable, "-m", "hexajax.cli", "simulate", "--duration", "0"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "duration: must be > 0.0" in proc.stderr
     assert "Traceback" not in proc.stderr
 
@@ -145,16 +164,29 @@ def test_one_vehicle_table_for_every_command(tmp_path, capsys):
     # reproduce and acai take a file that holds the vehicle and nothing else
     path.write_text("duration = 5.0\n" + HEAVY)
     for command in ("reproduce", "acai"):
-        assert main([command, "--config", str(path), "--out", str(tmp_path / "o")][: 3 if
-                    command == "acai" else 5]) == 2  # fmt: skip
+        assert (
+            main(
+                [command, "--config", str(path), "--out", str(tmp_path / "o")][
+                    : 3 if command == "acai" else 5
+                ]
+            )
+            == 2
+        )
         assert "unknown key 'duration'; allowed: vehicle" in capsys.readouterr().err
 
 
 def test_custom_layout_round_trips_through_its_table():
     from hexajax.config import read_vehicle, vehicle_differences, vehicle_table
 
-    octo = read_vehicle({"vehicle": {"arm_angles_deg": [0, 45, 90, 135, 180, 225, 270, 315],
-                                     "spin_signs": [1, -1] * 4, "mass": 2.5}})  # fmt: skip
+    octo = read_vehicle(
+        {
+            "vehicle": {
+                "arm_angles_deg": [0, 45, 90, 135, 180, 225, 270, 315],
+                "spin_signs": [1, -1] * 4,
+                "mass": 2.5,
+            }
+        }
+    )
     assert octo.n_rotors == 8
     again = read_vehicle({"vehicle": vehicle_table(octo)})
     assert vehicle_differences(vehicle_table(octo), vehicle_table(again)) == []
@@ -177,15 +209,32 @@ def test_windows_after_a_crash_are_null_not_perfect():
     from hexajax.metrics import Metrics
 
     ones = np.ones(4)
-    m = Metrics(t_start=np.array([0.0, 0.0, 5.0, 10.0]), t_end=np.array([20.0, 5.0, 10.0, 20.0]),
-                **{f: 0.0 * ones for f in ("roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
-                   "pitch_max_abs_deg", "tracking_cost_deg2s", "altitude_rms_m",
-                   "altitude_max_dev_m",
-                   "control_effort", "saturated_fraction", "motor_activity",
-                   "estimate_error_deg", "horizontal_max_dev_m", "recovery_time_s")},
-                crashed=np.array(True), crash_time_s=np.array(7.0),
-                yaw_rate_final_rad_s=np.array(0.0),
-                crash_reason=np.array(2))  # fmt: skip
+    m = Metrics(
+        t_start=np.array([0.0, 0.0, 5.0, 10.0]),
+        t_end=np.array([20.0, 5.0, 10.0, 20.0]),
+        **{
+            f: 0.0 * ones
+            for f in (
+                "roll_rms_deg",
+                "pitch_rms_deg",
+                "roll_max_abs_deg",
+                "pitch_max_abs_deg",
+                "tracking_cost_deg2s",
+                "altitude_rms_m",
+                "altitude_max_dev_m",
+                "control_effort",
+                "saturated_fraction",
+                "motor_activity",
+                "estimate_error_deg",
+                "horizontal_max_dev_m",
+                "recovery_time_s",
+            )
+        },
+        crashed=np.array(True),
+        crash_time_s=np.array(7.0),
+        yaw_rate_final_rad_s=np.array(0.0),
+        crash_reason=np.array(2),
+    )
     d = metrics_dict(m)
     assert d["crash_reason"] == "tilt"
     assert [w["status"] for w in d["windows"]] == ["flown", "crashed", "after_crash"]
@@ -195,11 +244,17 @@ def test_windows_after_a_crash_are_null_not_perfect():
 def test_toml_faults_split_the_windows_like_scenario_hover():
     from hexajax.scenario import default_windows
 
-    cfg = build({"duration": 8.0, "commands": {"times": [0.0]},
-                 "faults": [{"motor": 1, "onset": 4.0}, {"motor": 2, "onset": 2.0}]})  # fmt: skip
+    cfg = build(
+        {
+            "duration": 8.0,
+            "commands": {"times": [0.0]},
+            "faults": [{"motor": 1, "onset": 4.0}, {"motor": 2, "onset": 2.0}],
+        }
+    )
     assert list(cfg.scenario.window_edges) == [0.0, 2.0, 4.0, 8.0]
-    np.testing.assert_array_equal(cfg.scenario.window_edges,
-                                  default_windows(cfg.scenario.faults, 8.0))  # fmt: skip
+    np.testing.assert_array_equal(
+        cfg.scenario.window_edges, default_windows(cfg.scenario.faults, 8.0)
+    )
 
 
 def test_version(capsys):
@@ -213,8 +268,10 @@ def test_version(capsys):
 @pytest.mark.parametrize("argv", [["--version"], ["--help"], ["tune", "--help"]])
 def test_version_and_help_do_not_load_jax(argv):
     """They answer in a fraction of a second: jax alone takes seconds to import."""
-    code = ("import sys; from hexajax.cli import entry; sys.argv = ['hexajax', *sys.argv[1:]]\n"
-            "try:\n    entry()\nexcept SystemExit:\n    print('jax' in sys.modules)")  # fmt: skip
+    code = (
+        "import sys; from hexajax.cli import entry; sys.argv = ['hexajax', *sys.argv[1:]]\n"
+        "try:\n    entry()\nexcept SystemExit:\n    print('jax' in sys.modules)"
+    )
     proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.splitlines()[-1] == "False", proc.stderr
 
@@ -222,16 +279,19 @@ def test_version_and_help_do_not_load_jax(argv):
 def test_console_script_keeps_xla_log_lines_away(tmp_path):
     """XLA's C++ LOG(ERROR) lines (its slow-compile alarm among them) do not reach the user of
     the console script; a dump directory XLA cannot create makes it log one on any compile."""
-    code = ("import sys; from hexajax import cli\n"
-            "if sys.argv[1] == 'quiet': cli._quiet_xla_logs()\n"
-            "import jax; print(jax.jit(lambda x: x + 1)(1.0))")  # fmt: skip
+    code = (
+        "import sys; from hexajax import cli\n"
+        "if sys.argv[1] == 'quiet': cli._quiet_xla_logs()\n"
+        "import jax; print(jax.jit(lambda x: x + 1)(1.0))"
+    )
     env = {k: v for k, v in os.environ.items() if k != "TF_CPP_MIN_LOG_LEVEL"}
     env.update(JAX_PLATFORMS="cpu", XLA_FLAGS=f"--xla_dump_to={tmp_path / 'file' / 'dump'}")
     (tmp_path / "file").write_text("not a directory")
 
     def stderr(mode):
-        proc = subprocess.run([sys.executable, "-c", code, mode], capture_output=True,
-                              text=True, env=env)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-c", code, mode], capture_output=True, text=True, env=env
+        )
         assert proc.returncode == 0 and proc.stdout.strip() == "2.0", proc.stderr
         return proc.stderr
 
@@ -248,8 +308,16 @@ def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
 
     def finished_search(problem, out, resume=False, progress=True, announce=None, **_):
         state = {"selected_z": np.zeros(6)}
-        meta = dict(step=1, rollouts=1, wall_s=0.0, best_val=1.0, history=[],
-                    fingerprint="", method="adam", rng={})  # fmt: skip
+        meta = dict(
+            step=1,
+            rollouts=1,
+            wall_s=0.0,
+            best_val=1.0,
+            history=[],
+            fingerprint="",
+            method="adam",
+            rng={},
+        )
         checkpoint.save(Path(out) / run.CHECKPOINT_DIR, state, meta)
         return state, meta
 

@@ -17,8 +17,13 @@ def _hexajax(args, cache: Path, **env):
     environ = {k: v for k, v in os.environ.items() if k != "HEXAJAX_NO_CACHE"}
     environ |= {"HEXAJAX_CACHE_DIR": str(cache), "JAX_PLATFORMS": "cpu", **env}
     code = "import sys; from hexajax.cli import entry; sys.exit(entry())"
-    return subprocess.run([sys.executable, "-c", code, *args], env=environ, capture_output=True,
-                          text=True, timeout=600)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def _entries(cache: Path) -> list[Path]:

@@ -48,11 +48,15 @@ def test_unknown_delayed_input_is_rejected():
 def _step_response(controller):
     sc = hj.Scenario.hover(V, duration=8.0)
     sc = hj.Scenario(
-        commands=hj.CommandSchedule(np.array([0.0, 1.0]),
-                                    np.array([[10.0, 0, 0, 0], [10.0, 0.05, 0.05, 0.0]])),
-        faults=sc.faults, wind=sc.wind, initial=sc.initial, window_edges=np.array([6.0, 8.0]),
+        commands=hj.CommandSchedule(
+            np.array([0.0, 1.0]), np.array([[10.0, 0, 0, 0], [10.0, 0.05, 0.05, 0.0]])
+        ),
+        faults=sc.faults,
+        wind=sc.wind,
+        initial=sc.initial,
+        window_edges=np.array([6.0, 8.0]),
         duration=8.0,
-    )  # fmt: skip
+    )
     return hj.simulate(V, controller, sc).metrics
 
 

@@ -30,7 +30,7 @@ def _batch():
         commands = hj.CommandSchedule(
             np.array([0.0, 0.2]), np.array([[10.0, 0.0, 0.0, 0.0], [10.0, 0.05, -0.05, 0.0]])
         )
-        scenarios.append(dataclasses.replace(base, commands=commands))  # fmt: skip
+        scenarios.append(dataclasses.replace(base, commands=commands))
     return hj.stack(scenarios), jax.random.split(jax.random.PRNGKey(0), 2)
 
 
@@ -53,8 +53,7 @@ def test_user_controller_follows_the_protocol_and_tunes_by_gradient():
         log_kd = log_kd - 0.5 * grad / (jnp.linalg.norm(grad) + 1e-12)
     tuned, _ = value_and_grad(log_kd)
     assert float(tuned) < 0.9 * float(first)
-    m = hj.simulate_ensemble(V, PD(dataclasses.replace(pd.gains, k_d=jnp.exp(log_kd))), batch,
-                             keys)  # fmt: skip
+    m = hj.simulate_ensemble(V, PD(dataclasses.replace(pd.gains, k_d=jnp.exp(log_kd))), batch, keys)
     assert not np.any(np.asarray(m.crashed))
 
 

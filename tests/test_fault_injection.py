@@ -125,18 +125,16 @@ CASES = {
         ("simulate", "--out", "mine", "--force"),
         "not written by hexajax",
         {"mine": None, f"mine/{USER_FILE}": "x"},
-    ),  # fmt: skip
+    ),
     "force-foreign-tune": Case(
         ("tune", "--out", "mine", "--force"),
         "not written by hexajax",
         {"mine": None, f"mine/{USER_FILE}": "x"},
-    ),  # fmt: skip
+    ),
     "force-foreign-reproduce": Case(
         ("reproduce", "--out", "mine", "--force"), "not written by hexajax", {"mine": None}
-    ),  # fmt: skip
-    "out-exists-reproduce": Case(
-        ("reproduce", "--out", "mine"), "already exists", {"mine": None}
-    ),  # fmt: skip
+    ),
+    "out-exists-reproduce": Case(("reproduce", "--out", "mine"), "already exists", {"mine": None}),
     "out-is-file-force": Case(("simulate", "--out", USER_FILE, "--force"), "not a directory"),
     "out-is-file-resume": Case(("tune", "--out", USER_FILE, "--resume"), "not a directory"),
     "out-is-file-sweep": Case(("sweep", "--out", USER_FILE, "--resume"), "not a directory"),
@@ -144,7 +142,7 @@ CASES = {
     "out-name-too-long": Case(("simulate", "--out", "r" * 300), "bytes long"),
     "out-read-only": Case(
         ("simulate", "--out", "ro/run"), "not writable", {"ro": None}, needs_non_root=True
-    ),  # fmt: skip
+    ),
     "resume-missing": Case(("sweep", "--out", "nothing", "--resume"), "does not exist"),
     # --- files --------------------------------------------------------------------------------
     "config-directory": Case(("simulate", "--config", "cfg"), "is a directory", {"cfg": None}),
@@ -152,86 +150,116 @@ CASES = {
     "config-not-utf8": Case(("sweep", "--config", "x.toml"), "not UTF-8", {"x.toml": b"a=\xff"}),
     "config-unreadable": Case(
         ("simulate", "--config", "x.toml"), "not readable", {"x.toml": "a = 1"}, needs_non_root=True
-    ),  # fmt: skip
+    ),
     "config-deep": Case(("simulate", "--config", "x.toml"), "--config", {"x.toml": "a = " + DEEP}),
     "gains-directory": Case(("simulate", "--gains", "g"), "is a directory", {"g": None}),
     "gains-binary": Case(("reproduce", "--gains", "g.json"), "binary", {"g.json": b"\x00{}"}),
     "gains-deep": Case(("simulate", "--gains", "g.json"), "nested too deeply", {"g.json": DEEP}),
     "gains-list": Case(("simulate", "--gains", "g.json"), "object", {"g.json": "[1, 2]"}),
     # a 5,000-digit integer: Python's int-conversion limit, in every reader (issue 23 #4)
-    "huge-int-simulate-config": Case(("simulate", "--config", "x.toml"), "more digits",
-                                     {"x.toml": "duration = " + "9" * 5000}),
-    "huge-int-tune-config": Case(("tune", "--config", "x.toml"), "more digits",
-                                 {"x.toml": "seed = " + "9" * 5000}),
-    "huge-int-gains": Case(("simulate", "--gains", "g.json"), "more digits",
-                           {"g.json": '{"controller": "tdc", "x": ' + "9" * 5000 + "}"}),
-    "huge-int-batch": Case(("tune", "--batch", "v.toml", "--out", "b"), "more digits",
-                           {"v.toml": "[[variant]]\nmass = " + "9" * 5000}),
-    "huge-int-envelope": Case(("certify", "--envelope", "e.toml"), "more digits",
-                              {"e.toml": "[envelope]\ntest = " + "9" * 5000}),
-    "tilde-unknown-user": Case(("sweep", "--config", "s.toml"), "no such user",
-                               {"s.toml": 'controllers = ["tdc:~nosuchuser0/gains.json"]'}),
+    "huge-int-simulate-config": Case(
+        ("simulate", "--config", "x.toml"), "more digits", {"x.toml": "duration = " + "9" * 5000}
+    ),
+    "huge-int-tune-config": Case(
+        ("tune", "--config", "x.toml"), "more digits", {"x.toml": "seed = " + "9" * 5000}
+    ),
+    "huge-int-gains": Case(
+        ("simulate", "--gains", "g.json"),
+        "more digits",
+        {"g.json": '{"controller": "tdc", "x": ' + "9" * 5000 + "}"},
+    ),
+    "huge-int-batch": Case(
+        ("tune", "--batch", "v.toml", "--out", "b"),
+        "more digits",
+        {"v.toml": "[[variant]]\nmass = " + "9" * 5000},
+    ),
+    "huge-int-envelope": Case(
+        ("certify", "--envelope", "e.toml"),
+        "more digits",
+        {"e.toml": "[envelope]\ntest = " + "9" * 5000},
+    ),
+    "tilde-unknown-user": Case(
+        ("sweep", "--config", "s.toml"),
+        "no such user",
+        {"s.toml": 'controllers = ["tdc:~nosuchuser0/gains.json"]'},
+    ),
     # certify's own options and envelope file (issue 22)
     "certify-pass-rate": Case(("certify", "--pass-rate", "1.5"), "--pass-rate: must be"),
     "certify-members": Case(("certify", "--members", "0"), "--members: must be"),
     "certify-duration": Case(("certify", "--duration", "1.5"), "--duration: must be"),
     "certify-adversary": Case(("certify", "--adversarial-starts", "-1"), "--adversarial-starts"),
-    "certify-envelope-range": Case(("certify", "--envelope", "e.toml"), "envelope.inertia_scale",
-                                   {"e.toml": "[envelope]\ninertia_scale = [1.3, 0.7]"}),
-    "certify-envelope-key": Case(("certify", "--envelope", "e.toml"), "unknown key 'masss'",
-                                 {"e.toml": "[envelope]\nmasss = [1.0, 1.1]"}),
-    "certify-envelope-top": Case(("certify", "--envelope", "e.toml"), "unknown key 'vehicle'",
-                                 {"e.toml": "[vehicle]\nmass = 2.0"}),
+    "certify-envelope-range": Case(
+        ("certify", "--envelope", "e.toml"),
+        "envelope.inertia_scale",
+        {"e.toml": "[envelope]\ninertia_scale = [1.3, 0.7]"},
+    ),
+    "certify-envelope-key": Case(
+        ("certify", "--envelope", "e.toml"),
+        "unknown key 'masss'",
+        {"e.toml": "[envelope]\nmasss = [1.0, 1.1]"},
+    ),
+    "certify-envelope-top": Case(
+        ("certify", "--envelope", "e.toml"),
+        "unknown key 'vehicle'",
+        {"e.toml": "[vehicle]\nmass = 2.0"},
+    ),
     "certify-controller": Case(("certify", "--controller", "tdc+fdi+fdi"), "--controller"),
-    "tune-envelope-type": Case(("tune", "--config", "x.toml"), "envelope: expected a table",
-                               {"x.toml": "envelope = 3"}),
-    "tune-objective-risk": Case(("tune", "--config", "x.toml"), "objective.risk: unknown",
-                                {"x.toml": "[objective]\nrisk = 'max'"}),
-    "simulate-flown": Case(("simulate", "--config", "x.toml"), "flown.inertia_scale: must be",
-                           {"x.toml": "[flown]\ninertia_scale = 5.0"}),
+    "tune-envelope-type": Case(
+        ("tune", "--config", "x.toml"), "envelope: expected a table", {"x.toml": "envelope = 3"}
+    ),
+    "tune-objective-risk": Case(
+        ("tune", "--config", "x.toml"),
+        "objective.risk: unknown",
+        {"x.toml": "[objective]\nrisk = 'max'"},
+    ),
+    "simulate-flown": Case(
+        ("simulate", "--config", "x.toml"),
+        "flown.inertia_scale: must be",
+        {"x.toml": "[flown]\ninertia_scale = 5.0"},
+    ),
     # --- values -------------------------------------------------------------------------------
     "windows-scalar": Case(
         ("simulate", "--config", "x.toml"), "windows: expected a list", {"x.toml": "windows = 5"}
-    ),  # fmt: skip
+    ),
     "number-400-digits": Case(
         ("simulate", "--config", "x.toml"), "duration: ", {"x.toml": "duration = 1" + "0" * 400}
-    ),  # fmt: skip
+    ),
     "seed-30-digits": Case(("tune", "--seed", "1" * 30), "--seed: must be an integer from 0"),
     "seed-negative": Case(("tune", "--seed", "-1"), "--seed"),
     "toml-seed-huge": Case(
         ("simulate", "--config", "x.toml"),
         "seed: must be an integer",
         {"x.toml": "seed = 9223372036854775807"},
-    ),  # fmt: skip
+    ),
     "free-nested": Case(
         ("tune", "--config", "x.toml"), "free: unknown gain", {"x.toml": 'free = [["omega_n"]]'}
-    ),  # fmt: skip
+    ),
     "free-other-controller": Case(
         ("tune", "--controller", "pid", "--config", "x.toml"),
         "free: unknown gain 'omega_n' for the pid controller; allowed: pid.angle_gain",
         {"x.toml": 'free = ["omega_n"]'},
-    ),  # fmt: skip
+    ),
     "free-unused-filter": Case(
         ("tune", "--config", "x.toml"),
         "free: gain 'accel_filter_bandwidth' is not read by this form of the tdc controller",
         {"x.toml": 'free = ["accel_filter_bandwidth"]'},
-    ),  # fmt: skip
+    ),
     "start-unknown-gain": Case(
         ("tune", "--controller", "pid", "--config", "x.toml"),
         "start: unknown gain 'zeta' for the pid controller",
         {"x.toml": "[start]\nzeta = [1.0, 1.0]"},
-    ),  # fmt: skip
+    ),
     "batch-missing": Case(("tune", "--batch", "v.csv"), "--batch: file not found: v.csv"),
     "batch-unknown-field": Case(
         ("tune", "--batch", "v.csv"),
         "--batch: v.csv row 1: unknown field 'colour'; allowed: name",
         {"v.csv": "name,colour\na,red\n"},
-    ),  # fmt: skip
+    ),
     "batch-bad-mass": Case(
         ("tune", "--batch", "v.csv"),
         "--batch: v.csv row 2: vehicle.mass",
         {"v.csv": "mass\n1.5\nheavy\n"},
-    ),  # fmt: skip
+    ),
     "batch-rotor-counts": Case(
         ("tune", "--batch", "v.toml"),
         "one batch tunes one rotor count",
@@ -239,74 +267,74 @@ CASES = {
             "v.toml": "[[variant]]\nmass = 1.5\n[[variant]]\narm_angles_deg = [45, 135, 225, 315]"
             "\nspin_signs = [1, -1, 1, -1]\n"
         },
-    ),  # fmt: skip
+    ),
     "batch-duplicate-names": Case(
         ("tune", "--batch", "v.csv"),
         "variant names repeated: a",
         {"v.csv": "name,mass\na,1.5\na,1.6\n"},
-    ),  # fmt: skip
+    ),
     "batch-thrust-and-speed": Case(
         ("tune", "--batch", "v.csv"),
         "thrust_to_weight: give it or rotor_speed_max, not both",
         {"v.csv": "thrust_to_weight,rotor_speed_max\n2.0,900\n"},
-    ),  # fmt: skip
+    ),
     "batch-empty": Case(("tune", "--batch", "v.csv"), "--batch: v.csv", {"v.csv": ""}),
     "batch-cmaes": Case(
         ("tune", "--method", "cmaes", "--batch", "v.csv"),
         "--batch: runs gradient descent only",
         {"v.csv": "mass\n1.5\n"},
-    ),  # fmt: skip
+    ),
     "batch-resume-given": Case(
         ("tune", "--out", "r", "--resume", "--batch", "v.csv"), "drop --batch", {"r": None}
-    ),  # fmt: skip
+    ),
     "preset-list": Case(
         ("tune", "--config", "x.toml"), "preset: unknown", {"x.toml": 'preset = ["quick"]'}
-    ),  # fmt: skip
+    ),
     "sweep-preset-table": Case(
         ("sweep", "--config", "x.toml"), "preset: unknown", {"x.toml": "[preset]\na = 1"}
-    ),  # fmt: skip
+    ),
     "optimizer-name-list": Case(
         ("tune", "--config", "x.toml"),
         "optimizer.name: unknown",
         {"x.toml": '[optimizer]\nname = ["adam"]'},
-    ),  # fmt: skip
+    ),
     "method-number": Case(
         ("tune", "--config", "x.toml"), "method: unknown", {"x.toml": "method = 3"}
-    ),  # fmt: skip
+    ),
     "manoeuvre-list": Case(
         ("sweep", "--config", "x.toml"), "manoeuvre: unknown", {"x.toml": 'manoeuvre = ["hold"]'}
-    ),  # fmt: skip
+    ),
     "fault-bad-rotor": Case(
         ("sweep", "--config", "x.toml"),
         "rotor must be an integer",
         {"x.toml": '[axes]\nfaults = ["F1:x+F1:*"]'},
-    ),  # fmt: skip
+    ),
     "fault-none-plus": Case(
         ("sweep", "--config", "x.toml"),
         "'none' cannot be combined",
         {"x.toml": '[axes]\nfaults = ["none+F1:*"]'},
-    ),  # fmt: skip
+    ),
     "fault-missing-rotor": Case(
         ("sweep", "--config", "x.toml"), "missing rotor", {"x.toml": '[axes]\nfaults = ["F1+F1:*"]'}
-    ),  # fmt: skip
+    ),
     "fault-too-many-wild": Case(
         ("sweep", "--config", "x.toml"),
         "distinct free rotors",
         {"x.toml": '[axes]\nfaults = ["' + "+".join(["F1:*"] * 7) + '"]'},
-    ),  # fmt: skip
+    ),
     "fault-not-string": Case(
         ("tune", "--config", "x.toml"), "train.faults", {"x.toml": "[train]\nfaults = [3]"}
-    ),  # fmt: skip
+    ),
     "gains-true": Case(
         ("simulate", "--gains", "g.json"),
         "omega_n.roll: expected a number",
         {"g.json": _gains({"omega_n": {"roll": True, "pitch": 1.0}})},
-    ),  # fmt: skip
+    ),
     "gains-string": Case(
         ("simulate", "--gains", "g.json"),
         "zeta.roll: expected a number",
         {"g.json": _gains({"zeta": {"roll": "2.5", "pitch": 1.0}})},
-    ),  # fmt: skip
+    ),
     "gains-unknown-axis": Case(
         ("simulate", "--gains", "g.json"),
         "unknown axis 'yaw'",
@@ -321,27 +349,27 @@ CASES = {
         ("simulate", "--gains", "g.json"),
         "tau.roll: must be >= 1e-06 and <= 1000.0",
         {"g.json": _gains({"tau": {"roll": 10**400, "pitch": 1}})},
-    ),  # fmt: skip
+    ),
     "gains-unknown-kind": Case(
         ("simulate", "--gains", "g.json"),
         "names controller 'lqr'; allowed: tdc, indi, pid",
         {"g.json": '{"controller": "lqr", "tuned": {}}'},
-    ),  # fmt: skip
+    ),
     "sweep-gains-kind-mismatch": Case(
         ("sweep", "--config", "x.toml", "--out", "new"),
         "g.json holds tdc gains; fly them as the tdc controller",
         {"x.toml": 'controllers = ["pid:g.json"]', "g.json": _gains({})},
-    ),  # fmt: skip
+    ),
     "gains-pid-other-vehicle": Case(  # refused: the error alone, no vehicle warning before it
         ("simulate", "--gains", "g.json", "--controller", "pid"),
         "holds tdc gains",
         {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "vehicle": {"mass": 9.0}})},
-    ),  # fmt: skip
+    ),
     "gains-pid": Case(
         ("simulate", "--gains", "g.json", "--controller", "pid"),
         "holds tdc gains; fly them as the tdc controller (this run flies pid)",
         {"g.json": _gains({})},
-    ),  # fmt: skip
+    ),
     "sweep-bad-gains-file": Case(
         ("sweep", "--config", "x.toml", "--out", "new"),
         "controllers: ",
@@ -360,109 +388,109 @@ CASES = {
         ("simulate", "--config", "x.toml"),
         "wind.gust_amplitude",
         {"x.toml": "[wind]\ngust_amplitude = [1e20, 0, 0]"},
-    ),  # fmt: skip
+    ),
     "shear-1e30": Case(
         ("simulate", "--config", "x.toml"), "wind.shear_w20", {"x.toml": "[wind]\nshear_w20 = 1e30"}
-    ),  # fmt: skip
+    ),
     "turbulence-1e30": Case(
         ("simulate", "--config", "x.toml"),
         "wind.turbulence",
         {"x.toml": "[wind]\nturbulence = 1e30"},
-    ),  # fmt: skip
+    ),
     "gravity-1e30": Case(
         ("simulate", "--config", "x.toml"),
         "vehicle.gravity: must be",
         {"x.toml": "[vehicle]\ngravity = 1e30"},
-    ),  # fmt: skip
+    ),
     "altitude-1e30": Case(
         ("simulate", "--config", "x.toml"),
         "initial.position",
         {"x.toml": "[initial]\nposition = [0, 0, 1e30]"},
-    ),  # fmt: skip
+    ),
     "inertia-zero": Case(
         ("simulate", "--config", "x.toml"),
         "vehicle.inertia",
         {"x.toml": "[vehicle]\ninertia = [0, 1, 1]"},
-    ),  # fmt: skip
+    ),
     "omega-huge": Case(
         ("simulate", "--config", "x.toml"), "tdc.omega_n", {"x.toml": "[tdc]\nomega_n = [1e9, 1]"}
-    ),  # fmt: skip
+    ),
     # --- sensors -----------------------------------------------------------------------------
     "sensors-unknown-preset": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.preset: unknown 'noisy'; allowed: ideal, typical, harsh",
         {"x.toml": 'sensors = "noisy"'},
-    ),  # fmt: skip
+    ),
     "sensors-unknown-field": Case(
         ("simulate", "--config", "x.toml"),
         "sensors: unknown key 'gyro_nosie'; allowed: accel_bias",
         {"x.toml": '[sensors]\npreset = "typical"\ngyro_nosie = 0.1'},
-    ),  # fmt: skip
+    ),
     "sensors-delay-too-long": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.measurement_delay: must be an integer from 0 to 2",
         {"x.toml": "[sensors]\nmeasurement_delay = 9"},
-    ),  # fmt: skip
+    ),
     "sensors-delay-not-integer": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.actuator_delay: must be an integer",
         {"x.toml": "[sensors]\nactuator_delay = 1.5"},
-    ),  # fmt: skip
+    ),
     "sensors-cutoff-above-nyquist": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.gyro_cutoff_hz: at most 45 Hz",
         {"x.toml": '[sensors]\npreset = "typical"\ngyro_cutoff_hz = 80'},
-    ),  # fmt: skip
+    ),
     "sensors-negative-noise": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.gyro_vibration",
         {"x.toml": "[sensors]\ngyro_vibration = -1"},
-    ),  # fmt: skip
+    ),
     "sensors-ideal-override": Case(
         ("simulate", "--config", "x.toml"),
         "sensors: the ideal preset hands the controllers the true state",
         {"x.toml": "[sensors]\ngyro_noise = 0.01"},
-    ),  # fmt: skip
+    ),
     "sensors-cutoff-too-high-for-dt": Case(
         ("simulate", "--config", "x.toml"),
         "sensors.gyro_cutoff_hz: at most 22.5 Hz",
         {"x.toml": 'dt = 0.02\nduration = 10.0\nsensors = "typical"'},
-    ),  # fmt: skip
+    ),
     "sensors-not-a-table": Case(
         ("simulate", "--config", "x.toml"),
         "sensors: expected a preset name or a table",
         {"x.toml": "sensors = 3"},
-    ),  # fmt: skip
+    ),
     "sensors-option": Case(("simulate", "--sensors", "noisy"), "--sensors: invalid choice"),
     "sweep-sensors-axis": Case(
         ("sweep", "--config", "x.toml"),
         "axes.sensors: unknown 'bad'",
         {"x.toml": '[axes]\nsensors = ["typical", "bad"]'},
-    ),  # fmt: skip
+    ),
     "sweep-sensors-repeated": Case(
         ("sweep", "--config", "x.toml"),
         "axes.sensors: repeated presets",
         {"x.toml": '[axes]\nsensors = ["typical", "typical"]'},
-    ),  # fmt: skip
+    ),
     "tune-test-sensors": Case(
         ("tune", "--config", "x.toml"),
         "test.sensors: unknown 'lab'",
         {"x.toml": '[test]\nsensors = ["lab"]'},
-    ),  # fmt: skip
+    ),
     "tune-sensor-gain-without-sensors": Case(
         ("tune", "--config", "x.toml"),
         "free: sensors.gyro_cutoff_hz tune the sensor model",
         {"x.toml": 'free = ["omega_n", "gyro_cutoff_hz"]'},
-    ),  # fmt: skip
+    ),
     "tune-resume-with-sensors": Case(
         ("tune", "--out", "runs/x", "--resume", "--sensors", "typical"), "--resume: "
-    ),  # fmt: skip
+    ),
     # --- post-fault window: no verdict without flight after the fault -------------------------
     "sweep-onset-at-end": Case(
         ("sweep", "--config", "x.toml"),
         "axes.onsets: the last fault",
         {"x.toml": 'duration = 6.0\n[axes]\nfaults = ["F1:*"]\nonsets = [5.99]'},
-    ),  # fmt: skip
+    ),
     "reproduce-no-steps": Case(("reproduce", "--duration", "0.001"), "whole number of steps"),
     "reproduce-zero": Case(("reproduce", "--duration", "0"), "duration: must be > 0"),
     # --- sizes: refused with the estimate, before anything is built ---------------------------
@@ -470,7 +498,7 @@ CASES = {
         ("sweep", "--config", "x.toml"),
         "axes.seeds: must be an integer",
         {"x.toml": "[axes]\nseeds = 1000000000"},
-    ),  # fmt: skip
+    ),
     "sweep-too-many": Case(
         ("sweep", "--config", "x.toml"),
         "flights; at most",
@@ -480,17 +508,17 @@ CASES = {
         ("sweep", "--config", "x.toml"),
         "sample: must be an integer",
         {"x.toml": "sample = 1000000000"},
-    ),  # fmt: skip
+    ),
     "sweep-chunk-huge": Case(
         ("sweep", "--config", "x.toml"),
         "chunk_size: must be",
         {"x.toml": "chunk_size = 1000000000"},
-    ),  # fmt: skip
+    ),
     "tune-iterations": Case(
         ("tune", "--config", "x.toml"),
         "optimizer.iterations: must be",
         {"x.toml": "[optimizer]\niterations = 1000000000"},
-    ),  # fmt: skip
+    ),
     "tune-checkpoint-every": Case(
         ("tune", "--config", "x.toml"),
         "checkpoint_every: must be",
@@ -500,7 +528,7 @@ CASES = {
         ("tune", "--config", "x.toml"),
         "cmaes.popsize: must be",
         {"x.toml": "[cmaes]\npopsize = 1000000"},
-    ),  # fmt: skip
+    ),
     "tune-members": Case(
         ("tune", "--config", "x.toml"),
         "train: 10,000 members",
@@ -532,20 +560,18 @@ CASES = {
                 {"controller": "indi", "tuned": {"accel_filter_bandwidth": {"value": 0}}}
             )
         },
-    ),  # fmt: skip
+    ),
     "gains-b-hat-tiny": Case(
         ("simulate", "--gains", "g.json"),
         "b_hat_inv.roll: must be",
         {"g.json": _gains({"b_hat_inv": {"roll": 1e-300, "pitch": 1}})},
     ),
-    "config-fifo": Case(
-        ("simulate", "--config", "c.toml"), "not a regular file", {"c.toml": FIFO}
-    ),  # fmt: skip
+    "config-fifo": Case(("simulate", "--config", "c.toml"), "not a regular file", {"c.toml": FIFO}),
     "resume-config-fifo": Case(
         ("tune", "--out", "run", "--resume"),
         "not a regular file",
         {"run": None, "run/config.json": FIFO},
-    ),  # fmt: skip
+    ),
     "force-deletes-inputs": Case(
         ("simulate", "--config", "hx/my.toml", "--out", "hx", "--force"),
         "an input of this run",
@@ -555,18 +581,18 @@ CASES = {
         ("simulate", "--out", "ln", "--force"),
         "symbolic link",
         {"hx": None, f"hx/{MARKER}": "{}", "ln": _link("hx")},
-    ),  # fmt: skip
+    ),
     "out-empty": Case(("simulate", "--out", ""), "--out: must name a directory"),
     "fault-two-spellings": Case(
         ("sweep", "--config", "x.toml"),
         "listed twice: F1:1",
         {"x.toml": '[axes]\nfaults = ["F1:1", "f1:01"]'},
-    ),  # fmt: skip
+    ),
     "simulate-huge": Case(
         ("simulate", "--config", "x.toml"),
         "GiB needed",
         {"x.toml": "duration = 3600.0\ndt = 0.0001"},
-    ),  # fmt: skip
+    ),
     "motor-lag-unresolved": Case(
         ("simulate", "--config", "x.toml"),
         "cannot resolve the motor",
@@ -576,13 +602,13 @@ CASES = {
         ("tune", "--config", "x.toml"),
         "flight.dt",
         {"x.toml": "[vehicle]\nmotor_bandwidth = 1000.0"},
-    ),  # fmt: skip
+    ),
     # --- damaged or foreign resume state ------------------------------------------------------
     "tune-config-list": Case(
         ("tune", "--out", "run", "--resume"),
         "must hold an object",
         {"run": None, "run/config.json": "[1, 2]"},
-    ),  # fmt: skip
+    ),
     "tune-config-garbage": Case(
         ("tune", "--out", "run", "--resume"),
         "not a valid tune config",
@@ -597,12 +623,12 @@ CASES = {
         ("tune", "--out", "run", "--resume"),
         "no checkpoint",
         {"run": None, "run/config.json": "{}"},
-    ),  # fmt: skip
+    ),
     "sweep-manifest-truncated": Case(
         ("sweep", "--out", "s", "--resume"),
         "sweep.json is not",
         {"s": None, "s/sweep.json": '{"finger'},
-    ),  # fmt: skip
+    ),
     "sweep-manifest-no-fingerprint": Case(
         ("sweep", "--out", "s", "--resume"),
         "'fingerprint'",
@@ -610,7 +636,7 @@ CASES = {
     ),
     "sweep-manifest-missing": Case(
         ("sweep", "--out", "s", "--resume"), "sweep.json missing", {"s": None}
-    ),  # fmt: skip
+    ),
     # --- issue 23: declared ranges at every reader (#1) ---------------------------------------
     "gains-fdi-threshold-1000": Case(
         ("simulate", "--controller", "tdc+fdi", "--gains", "g.json"),
@@ -625,9 +651,11 @@ CASES = {
     "gains-fdi-isolation-zero": Case(
         ("sweep", "--config", "x.toml"),
         "outer.fdi.isolation: must be > 0.0 and <= 1.0",
-        {"x.toml": 'controllers = ["tdc+fdi:g.json"]',
-         "g.json": _gains({"outer.fdi.isolation": {"value": 0}})},
-    ),  # fmt: skip
+        {
+            "x.toml": 'controllers = ["tdc+fdi:g.json"]',
+            "g.json": _gains({"outer.fdi.isolation": {"value": 0}}),
+        },
+    ),
     "gains-position-negative": Case(
         ("certify", "--controller", "tdc+hold", "--gains", "g.json"),
         "outer.position.kp: must be >= 0",
@@ -728,9 +756,12 @@ CASES = {
     "gains-two-spellings": Case(
         ("simulate", "--gains", "g.json"),
         "names the gain omega_n twice ('omega_n' and 'tdc.omega_n')",
-        {"g.json": _gains({"omega_n": {"roll": 1, "pitch": 1},
-                           "tdc.omega_n": {"roll": 2, "pitch": 2}})},
-    ),  # fmt: skip
+        {
+            "g.json": _gains(
+                {"omega_n": {"roll": 1, "pitch": 1}, "tdc.omega_n": {"roll": 2, "pitch": 2}}
+            )
+        },
+    ),
     # --- issue 23: one bad input, one line: environment notices wait for the input (#5) -------
     "cache-dir-under-file": Case(
         ("simulate", "--config", "x.toml"),
@@ -752,272 +783,359 @@ CASES = {
     ),
     # --- PX4 parameter files and export (docs/px4.md) ----------------------------------------
     "px4-params-out-of-range": Case(
-        ("simulate", "--config", "x.toml"), "MC_ROLLRATE_P must be >= 0.01 and <= 0.5",
-        {"x.toml": 'controller = "px4"\n[px4]\nparams = "my.params"\n',
-         "my.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n"},
-    ),  # fmt: skip
+        ("simulate", "--config", "x.toml"),
+        "MC_ROLLRATE_P must be >= 0.01 and <= 0.5",
+        {
+            "x.toml": 'controller = "px4"\n[px4]\nparams = "my.params"\n',
+            "my.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n",
+        },
+    ),
     "px4-params-binary": Case(
-        ("tune", "--config", "x.toml"), "is a binary file",
+        ("tune", "--config", "x.toml"),
+        "is a binary file",
         {"x.toml": 'controller = "px4"\n[px4]\nparams = "my.params"\n', "my.params": b"\x00\x01"},
-    ),  # fmt: skip
+    ),
     "px4-params-geometry-missing": Case(
-        ("certify", "--params", "my.params"), "CA_ROTOR1_PX is not set",
-        {"my.params": "1\t1\tCA_ROTOR_COUNT\t6\t6\n1\t1\tCA_ROTOR0_PX\t1\t9\n"
-                      "1\t1\tCA_ROTOR0_PY\t0\t9\n1\t1\tCA_ROTOR0_KM\t0.05\t9\n"},
-    ),  # fmt: skip
+        ("certify", "--params", "my.params"),
+        "CA_ROTOR1_PX is not set",
+        {
+            "my.params": "1\t1\tCA_ROTOR_COUNT\t6\t6\n1\t1\tCA_ROTOR0_PX\t1\t9\n"
+            "1\t1\tCA_ROTOR0_PY\t0\t9\n1\t1\tCA_ROTOR0_KM\t0.05\t9\n"
+        },
+    ),
     "px4-params-with-tdc": Case(
-        ("certify", "--params", "my.params", "--controller", "tdc"), "flies the px4 controller",
+        ("certify", "--params", "my.params", "--controller", "tdc"),
+        "flies the px4 controller",
         {"my.params": "1\t1\tMC_ROLL_P\t6\t9\n"},
-    ),  # fmt: skip
+    ),
     "px4-table-unknown": Case(
-        ("simulate", "--config", "x.toml"), "px4.MC_ROLL_PP: not a PX4 parameter",
+        ("simulate", "--config", "x.toml"),
+        "px4.MC_ROLL_PP: not a PX4 parameter",
         {"x.toml": 'controller = "px4"\n[px4]\nMC_ROLL_PP = 6\n'},
-    ),  # fmt: skip
+    ),
     "px4-rotor-count-mismatch": Case(
-        ("simulate", "--config", "x.toml"), "CA_ROTOR_COUNT",
-        {"x.toml": 'controller = "px4"\n[vehicle]\nlayout = "PNPNPN"\n[px4]\nparams = "q.params"\n',
-         "q.params": "".join(f"param set CA_ROTOR{i}_{a} {v}\n" for i, r in enumerate(QUAD)
-                             for a, v in zip(("PX", "PY", "KM"), r))
-                     + "param set CA_ROTOR_COUNT 4\n"},
-    ),  # fmt: skip
+        ("simulate", "--config", "x.toml"),
+        "CA_ROTOR_COUNT",
+        {
+            "x.toml": 'controller = "px4"\n[vehicle]\nlayout = "PNPNPN"\n'
+            '[px4]\nparams = "q.params"\n',
+            "q.params": "".join(
+                f"param set CA_ROTOR{i}_{a} {v}\n"
+                for i, r in enumerate(QUAD)
+                for a, v in zip(("PX", "PY", "KM"), r)
+            )
+            + "param set CA_ROTOR_COUNT 4\n",
+        },
+    ),
     "certify-dt-zero": Case(("certify", "--dt", "0"), "--dt: must be >= 0.0001 and <= 0.05 s"),
     "certify-dt-steps": Case(("certify", "--dt", "0.007"), "in whole steps of --dt 0.007 s"),
     "px4-export-not-px4": Case(
-        ("export", "--px4", "gains.json"), "only px4 gains export",
+        ("export", "--px4", "gains.json"),
+        "only px4 gains export",
         {"gains.json": '{"controller": "tdc", "tuned": {}}'},
-    ),  # fmt: skip
+    ),
     "px4-export-foreign-out": Case(
-        ("export", "--px4", "gains.json", "--out", USER_FILE, "--force"), "not written by hexajax",
+        ("export", "--px4", "gains.json", "--out", USER_FILE, "--force"),
+        "not written by hexajax",
         {"gains.json": '{"controller": "px4", "tuned": {}, "vehicle": {}}'},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #1: a gains file is checked in one place, for every command ----------------
     "quad-gains-simulate": Case(
         ("simulate", "--controller", "px4", "--gains", "g.json"),
         "--gains: g.json: px4.CA_ROTOR_COUNT is 4, the vehicle has 6 rotors",
         {"g.json": QUAD_GAINS},
-    ),  # fmt: skip
+    ),
     "quad-gains-certify": Case(
-        ("certify", "--gains", "g.json"), "CA_ROTOR_COUNT is 4, the vehicle has 6",
+        ("certify", "--gains", "g.json"),
+        "CA_ROTOR_COUNT is 4, the vehicle has 6",
         {"g.json": QUAD_GAINS},
-    ),  # fmt: skip
+    ),
     "quad-gains-sweep": Case(
-        ("sweep", "--config", "s.toml"), "CA_ROTOR_COUNT is 4, the vehicle has 6",
+        ("sweep", "--config", "s.toml"),
+        "CA_ROTOR_COUNT is 4, the vehicle has 6",
         {"g.json": QUAD_GAINS, "s.toml": 'controllers = ["px4:g.json"]'},
-    ),  # fmt: skip
+    ),
     "export-out-fifo": Case(
-        ("export", "--px4", "gains.json", "--out", "f.params", "--force"), "is not a regular file",
+        ("export", "--px4", "gains.json", "--out", "f.params", "--force"),
+        "is not a regular file",
         {"gains.json": PX4_GAINS, "f.params": FIFO},
-    ),  # fmt: skip
+    ),
     "export-out-fifo-no-force": Case(
-        ("export", "--px4", "gains.json", "--out", "f.params"), "is not a regular file",
+        ("export", "--px4", "gains.json", "--out", "f.params"),
+        "is not a regular file",
         {"gains.json": PX4_GAINS, "f.params": FIFO},
-    ),  # fmt: skip
+    ),
     "export-out-directory": Case(
-        ("export", "--px4", "gains.json", "--out", "d"), "is a directory",
+        ("export", "--px4", "gains.json", "--out", "d"),
+        "is a directory",
         {"gains.json": PX4_GAINS, "d": None},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #3: certification fidelity ---------------------------------------------------
     "gains-sensor-cutoff-above-dt-simulate": Case(
-        ("simulate", "--gains", "g.json"), "sensors.tuned.gyro_cutoff_hz: at most 45 Hz",
-        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
-                               "sensors": {"tuned": {"gyro_cutoff_hz": 80}}})},
-    ),  # fmt: skip
+        ("simulate", "--gains", "g.json"),
+        "sensors.tuned.gyro_cutoff_hz: at most 45 Hz",
+        {
+            "g.json": json.dumps(
+                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 80}}}
+            )
+        },
+    ),
     "gains-sensor-cutoff-above-dt-certify": Case(
         ("certify", "--gains", "g.json", "--dt", "0.02", "--duration", "4"),
         "sensors.tuned.gyro_cutoff_hz: at most 22.5 Hz",
-        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
-                               "sensors": {"tuned": {"gyro_cutoff_hz": 30}}})},
-    ),  # fmt: skip
+        {
+            "g.json": json.dumps(
+                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 30}}}
+            )
+        },
+    ),
     "gains-sensor-garbage-simulate": Case(
-        ("simulate", "--gains", "g.json"), "--gains: g.json: sensors must be a table",
+        ("simulate", "--gains", "g.json"),
+        "--gains: g.json: sensors must be a table",
         {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "sensors": [1, 2]})},
-    ),  # fmt: skip
+    ),
     "gains-sensor-unknown-reproduce": Case(
-        ("reproduce", "--gains", "g.json"), "unknown sensor gain 'bogus'",
-        {"g.json": json.dumps({"controller": "tdc", "tuned": {},
-                               "sensors": {"tuned": {"bogus": 1}}})},
-    ),  # fmt: skip
+        ("reproduce", "--gains", "g.json"),
+        "unknown sensor gain 'bogus'",
+        {
+            "g.json": json.dumps(
+                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"bogus": 1}}}
+            )
+        },
+    ),
     "certify-envelope-uncontrollable": Case(
-        ("certify", "--envelope", "e.toml"), "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
+        ("certify", "--envelope", "e.toml"),
+        "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
         {"e.toml": '[envelope]\nfaults = ["F1:1+F1:2+F1:3"]'},
-    ),  # fmt: skip
+    ),
     "tune-envelope-uncontrollable": Case(
-        ("tune", "--config", "x.toml"), "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
+        ("tune", "--config", "x.toml"),
+        "envelope.faults: no fault set (F1:1+F1:2+F1:3)",
         {"x.toml": 'sensors = "typical"\n[envelope]\nfaults = ["F1:1+F1:2+F1:3"]'},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #4: paths inside a config are relative to it --------------------------------
     "config-params-relative-to-config": Case(
-        ("simulate", "--config", "sub/x.toml"), "sub/p.params: MC_ROLLRATE_P must be",
-        {"sub": None, "sub/x.toml": 'controller = "px4"\n[px4]\nparams = "p.params"\n',
-         "sub/p.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n"},
-    ),  # fmt: skip
+        ("simulate", "--config", "sub/x.toml"),
+        "sub/p.params: MC_ROLLRATE_P must be",
+        {
+            "sub": None,
+            "sub/x.toml": 'controller = "px4"\n[px4]\nparams = "p.params"\n',
+            "sub/p.params": "1\t1\tMC_ROLLRATE_P\t3\t9\n",
+        },
+    ),
     # --- issue 29 #5: one meaning per parameter file -----------------------------------------
     "params-conflicting-rows": Case(
-        ("certify", "--params", "p.params"), "line 2: MC_ROLL_P = 7.0, but line 1 sets it to 6.0",
+        ("certify", "--params", "p.params"),
+        "line 2: MC_ROLL_P = 7.0, but line 1 sets it to 6.0",
         {"p.params": "1\t1\tMC_ROLL_P\t6\t9\n1\t1\tMC_ROLL_P\t7\t9\n"},
-    ),  # fmt: skip
+    ),
     "params-conflicting-branches": Case(
-        ("certify", "--params", "p.sh"), "line 5: MC_ROLL_P = 5.0, but line 3 sets it to 6.0",
-        {"p.sh": "if [ $AUTOCNF = yes ]\nthen\n\tparam set MC_ROLL_P 6\nelse\n"
-                 "\tparam set MC_ROLL_P 5\nfi\n"},
-    ),  # fmt: skip
+        ("certify", "--params", "p.sh"),
+        "line 5: MC_ROLL_P = 5.0, but line 3 sets it to 6.0",
+        {
+            "p.sh": "if [ $AUTOCNF = yes ]\nthen\n\tparam set MC_ROLL_P 6\nelse\n"
+            "\tparam set MC_ROLL_P 5\nfi\n"
+        },
+    ),
     "params-two-vehicles": Case(
-        ("certify", "--params", "p.params"), "several vehicles (ids 1, 2)",
+        ("certify", "--params", "p.params"),
+        "several vehicles (ids 1, 2)",
         {"p.params": "1\t1\tMC_ROLL_P\t6\t9\n2\t1\tMC_PITCH_P\t6\t9\n"},
-    ),  # fmt: skip
+    ),
     "params-other-component-only": Case(
-        ("certify", "--params", "p.params"), "only components 154, not the autopilot's 1",
+        ("certify", "--params", "p.params"),
+        "only components 154, not the autopilot's 1",
         {"p.params": "1\t154\tMC_ROLL_P\t6\t9\n"},
-    ),  # fmt: skip
+    ),
     "params-lower-case-checked": Case(
-        ("certify", "--params", "p.params"), "MC_ROLL_P must be >= 0 and <= 12",
+        ("certify", "--params", "p.params"),
+        "MC_ROLL_P must be >= 0 and <= 12",
         {"p.params": "1\t1\tmc_roll_p\t60\t9\n"},
-    ),  # fmt: skip
-    "params-empty": Case(("certify", "--params", "p.params"), "sets no parameters",
-                         {"p.params": ""}),
-    "params-comments-only": Case(("certify", "--params", "p.params"), "sets no parameters",
-                                 {"p.params": "# Onboard parameters\n#\n"}),
+    ),
+    "params-empty": Case(
+        ("certify", "--params", "p.params"), "sets no parameters", {"p.params": ""}
+    ),
+    "params-comments-only": Case(
+        ("certify", "--params", "p.params"),
+        "sets no parameters",
+        {"p.params": "# Onboard parameters\n#\n"},
+    ),
     "params-bad-type": Case(
-        ("certify", "--params", "p.params"), "type '4' of MC_ROLL_P is not a PX4 parameter type",
+        ("certify", "--params", "p.params"),
+        "type '4' of MC_ROLL_P is not a PX4 parameter type",
         {"p.params": "1\t1\tMC_ROLL_P\t6\t4\n"},
-    ),  # fmt: skip
+    ),
     "params-wrong-type": Case(
-        ("certify", "--params", "p.params"), "CA_ROTOR_COUNT has type 9 (REAL32); PX4's",
+        ("certify", "--params", "p.params"),
+        "CA_ROTOR_COUNT has type 9 (REAL32); PX4's",
         {"p.params": "1\t1\tCA_ROTOR_COUNT\t6\t9\n"},
-    ),  # fmt: skip
+    ),
     "params-digits-shown": Case(
-        ("certify", "--params", "p.params"), "<= 0.5 (PX4's range), got 0.5000005",
+        ("certify", "--params", "p.params"),
+        "<= 0.5 (PX4's range), got 0.5000005",
         {"p.params": "1\t1\tMC_ROLLRATE_P\t0.5000005\t9\n"},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #6: geometry against the vehicle --------------------------------------------
     "params-typhoon-on-firefly": Case(
-        ("certify", "--params", "ty.params"), "CA_ROTOR4_KM = 0.05, but the vehicle's rotor 5 "
+        ("certify", "--params", "ty.params"),
+        "CA_ROTOR4_KM = 0.05, but the vehicle's rotor 5 "
         "turns clockwise (KM sign -): the parameters are of another airframe or motor order; no "
         "--config was given, so the vehicle is the default one",
         {"ty.params": (ROOT / "examples" / "typhoon_h480.params").read_text()},
-    ),  # fmt: skip
+    ),
     "params-rotors-swapped": Case(
         ("certify", "--params", "ty.params", "--config", "ty.toml"),
         "is not where the vehicle's rotor 1 is",
         {"ty.params": _typhoon_params(swap=(0, 3)), "ty.toml": TYPHOON},
-    ),  # fmt: skip
+    ),
     "params-every-km-zero": Case(
         ("certify", "--params", "ty.params", "--config", "ty.toml"),
         "cannot produce roll, pitch, yaw",
         {"ty.params": _typhoon_params(km=0.0), "ty.toml": TYPHOON},
-    ),  # fmt: skip
+    ),
     "params-rotors-at-centre": Case(
-        ("simulate", "--config", "x.toml"), "weakest: roll",
-        {"ty.params": _typhoon_params(position=0.0),
-         "x.toml": 'controller = "px4"\n[vehicle]\npreset = "typhoon_h480"\n'
-                   '[px4]\nparams = "ty.params"\n'},
-    ),  # fmt: skip
+        ("simulate", "--config", "x.toml"),
+        "weakest: roll",
+        {
+            "ty.params": _typhoon_params(position=0.0),
+            "x.toml": 'controller = "px4"\n[vehicle]\npreset = "typhoon_h480"\n'
+            '[px4]\nparams = "ty.params"\n',
+        },
+    ),
     "params-positions-huge": Case(
         ("certify", "--params", "ty.params", "--config", "ty.toml"),
         "CA_ROTOR0_PY must be from -100 to 100 (PX4's range), got 1e+30",
         {"ty.params": _typhoon_params(scale=1e30), "ty.toml": TYPHOON},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #7: physical bounds by the physics -------------------------------------------
     "vehicle-thrust-to-weight": Case(
-        ("simulate", "--config", "x.toml"), "vehicle.thrust_to_weight: the vehicle's n T(Ω_max) / "
-        "(m g) is 377.568", {"x.toml": "[vehicle]\nthrust_coeff_linear = 1.0"},
-    ),  # fmt: skip
+        ("simulate", "--config", "x.toml"),
+        "vehicle.thrust_to_weight: the vehicle's n T(Ω_max) / (m g) is 377.568",
+        {"x.toml": "[vehicle]\nthrust_coeff_linear = 1.0"},
+    ),
     "vehicle-too-weak-certify": Case(
-        ("certify", "--config", "x.toml"), "vehicle.thrust_to_weight",
+        ("certify", "--config", "x.toml"),
+        "vehicle.thrust_to_weight",
         {"x.toml": "[vehicle]\nmass = 5.0"},
-    ),  # fmt: skip
+    ),
     "sensors-truth-half": Case(
-        ("simulate", "--config", "x.toml"), "sensors.truth: must be 0 (the sensor model) or 1",
+        ("simulate", "--config", "x.toml"),
+        "sensors.truth: must be 0 (the sensor model) or 1",
         {"x.toml": '[sensors]\npreset = "typical"\ntruth = 0.5'},
-    ),  # fmt: skip
+    ),
     # --- issue 29 #8: messages name what the user gave ----------------------------------------
     "envelope-huge-int-named": Case(
-        ("certify", "--envelope", "e.toml"), "--envelope: e.toml holds a number with more digits",
+        ("certify", "--envelope", "e.toml"),
+        "--envelope: e.toml holds a number with more digits",
         {"e.toml": "[envelope]\nmass_scale = [1, " + "9" * 5000 + "]"},
-    ),  # fmt: skip
+    ),
     "gains-bad-spec-named": Case(
-        ("certify", "--gains", "g.json"), "--gains: g.json: spec: unknown feature 'bogus'",
+        ("certify", "--gains", "g.json"),
+        "--gains: g.json: spec: unknown feature 'bogus'",
         {"g.json": json.dumps({"controller": "tdc", "spec": "tdc+bogus", "tuned": {}})},
-    ),  # fmt: skip
+    ),
     "export-out-empty": Case(
-        ("export", "--px4", "gains.json", "--out", ""), "--out: must name a .params file, got ''",
+        ("export", "--px4", "gains.json", "--out", ""),
+        "--out: must name a .params file, got ''",
         {"gains.json": PX4_GAINS},
-    ),  # fmt: skip
+    ),
     # --- issue 29: a hostile pass's variants of the classes above -----------------------------
     "px4-gains-rotor-count-nan-export": Case(
-        ("export", "--px4", "g.json"), "px4 must be a table of finite parameter numbers",
+        ("export", "--px4", "g.json"),
+        "px4 must be a table of finite parameter numbers",
         {"g.json": QUAD_GAINS.replace('"CA_ROTOR_COUNT": 4', '"CA_ROTOR_COUNT": NaN')},
-    ),  # fmt: skip
+    ),
     "px4-gains-rotor-count-inf-sweep": Case(
-        ("sweep", "--config", "s.toml"), "px4 must be a table of finite parameter numbers",
-        {"g.json": QUAD_GAINS.replace('"CA_ROTOR_COUNT": 4', '"CA_ROTOR_COUNT": Infinity'),
-         "s.toml": 'controllers = ["px4:g.json"]'},
-    ),  # fmt: skip
+        ("sweep", "--config", "s.toml"),
+        "px4 must be a table of finite parameter numbers",
+        {
+            "g.json": QUAD_GAINS.replace('"CA_ROTOR_COUNT": 4', '"CA_ROTOR_COUNT": Infinity'),
+            "s.toml": 'controllers = ["px4:g.json"]',
+        },
+    ),
     "vehicle-rotors-on-one-arm": Case(
-        ("simulate", "--config", "x.toml"), "cannot produce roll, pitch and the collective",
+        ("simulate", "--config", "x.toml"),
+        "cannot produce roll, pitch and the collective",
         {"x.toml": "[vehicle]\narm_angles_deg = [0, 0, 0, 0]\nspin_signs = [1, -1, 1, -1]"},
-    ),  # fmt: skip
+    ),
     "vehicle-rotors-on-one-arm-acai": Case(
-        ("acai", "--config", "x.toml"), "cannot produce roll, pitch and the collective",
+        ("acai", "--config", "x.toml"),
+        "cannot produce roll, pitch and the collective",
         {"x.toml": "[vehicle]\narm_angles_deg = [0, 0, 180, 180]\nspin_signs = [1, -1, 1, -1]"},
-    ),  # fmt: skip
+    ),
     "lock-name-is-a-users-file": Case(
-        ("export", "--px4", "gains.json", "--out", "px4.params"), "was not written by hexajax",
+        ("export", "--px4", "gains.json", "--out", "px4.params"),
+        "was not written by hexajax",
         {"gains.json": PX4_GAINS, ".px4.params.hexajax.lock": "mine\n"},
-    ),  # fmt: skip
+    ),
     "px4-gains-cutoff-above-dt-simulate": Case(
         ("simulate", "--controller", "px4", "--gains", "g.json"),
         "--gains: g.json: px4.IMU_GYRO_CUTOFF: at most 45 Hz",
-        {"g.json": json.dumps({"controller": "px4", "tuned": {"imu_gyro_cutoff": {
-            "value": 300, "unit": "Hz"}}})},
-    ),  # fmt: skip
+        {
+            "g.json": json.dumps(
+                {"controller": "px4", "tuned": {"imu_gyro_cutoff": {"value": 300, "unit": "Hz"}}}
+            )
+        },
+    ),
     "simulate-out-error-comes-alone": Case(
-        ("simulate", "--sensors", "typical", "--out", "mine"), "already exists and was not",
+        ("simulate", "--sensors", "typical", "--out", "mine"),
+        "already exists and was not",
         {"mine": None},
-    ),  # fmt: skip
+    ),
     "cutoff-digits-shown": Case(
-        ("simulate", "--config", "x.toml"), "at most 45 Hz (0.45 × the 100 Hz control rate of dt "
-        "= 0.01 s), got 45.0001",
+        ("simulate", "--config", "x.toml"),
+        "at most 45 Hz (0.45 × the 100 Hz control rate of dt = 0.01 s), got 45.0001",
         {"x.toml": '[sensors]\npreset = "typical"\ngyro_cutoff_hz = 45.0001'},
-    ),  # fmt: skip
+    ),
     "thrust-to-weight-digits-shown": Case(
-        ("certify", "--config", "x.toml"), "is 1.04999; must be from 1.05 to 20",
+        ("certify", "--config", "x.toml"),
+        "is 1.04999; must be from 1.05 to 20",
         {"x.toml": "[vehicle]\nmass = 4.3719"},
-    ),  # fmt: skip
+    ),
     "certify-envelope-file-named": Case(
-        ("certify", "--envelope", "e.toml"), "--envelope: e.toml: unknown key 'vehicle'",
+        ("certify", "--envelope", "e.toml"),
+        "--envelope: e.toml: unknown key 'vehicle'",
         {"e.toml": "[vehicle]\nmass = 1.5"},
-    ),  # fmt: skip
+    ),
     "certify-config-file-named": Case(
-        ("certify", "--config", "c.toml"), "--config: c.toml: unknown key 'envelope'",
-        {"c.toml": "[envelope]\nsensors = [\"ideal\"]"},
-    ),  # fmt: skip
+        ("certify", "--config", "c.toml"),
+        "--config: c.toml: unknown key 'envelope'",
+        {"c.toml": '[envelope]\nsensors = ["ideal"]'},
+    ),
     "sweep-gains-file-named": Case(
-        ("sweep", "--config", "s.toml"), "/g.json: px4.CA_ROTOR_COUNT is 4",
+        ("sweep", "--config", "s.toml"),
+        "/g.json: px4.CA_ROTOR_COUNT is 4",
         {"g.json": QUAD_GAINS, "s.toml": 'controllers = ["px4:g.json"]'},
-    ),  # fmt: skip
+    ),
     "export-gains-vehicle-named": Case(
-        ("export", "--px4", "g.json"), "--px4: g.json: vehicle.thrust_to_weight",
+        ("export", "--px4", "g.json"),
+        "--px4: g.json: vehicle.thrust_to_weight",
         {"g.json": json.dumps({"controller": "px4", "tuned": {}, "vehicle": {"mass": 50.0}})},
-    ),  # fmt: skip
+    ),
     "gains-value-file-named": Case(
-        ("certify", "--gains", "g.json"), "--gains: g.json: omega_n.roll: must be",
+        ("certify", "--gains", "g.json"),
+        "--gains: g.json: omega_n.roll: must be",
         {"g.json": '{"controller": "tdc", "tuned": {"omega_n": {"roll": NaN, "pitch": 1}}}'},
-    ),  # fmt: skip
+    ),
     "params-underscore-digits": Case(
-        ("certify", "--params", "p.params"), "MC_ROLL_P = '6_5' is not a number",
+        ("certify", "--params", "p.params"),
+        "MC_ROLL_P = '6_5' is not a number",
         {"p.params": "1\t1\tMC_ROLL_P\t6_5\t9\n"},
-    ),  # fmt: skip
+    ),
     "certify-dt-named-in-motor-lag": Case(
-        ("certify", "--config", "x.toml", "--dt", "0.05", "--duration", "6"), "× --dt 0.05 s",
+        ("certify", "--config", "x.toml", "--dt", "0.05", "--duration", "6"),
+        "× --dt 0.05 s",
         {"x.toml": "[vehicle]\nmotor_bandwidth = 60.0"},
-    ),  # fmt: skip
+    ),
     "export-vehicle-other-airframe": Case(
         ("export", "--px4", "gains.json", "--vehicle", "quad.toml"),
         "--vehicle: quad.toml is not the airframe the gains were tuned for: CA_ROTOR_COUNT is 6",
-        {"gains.json": PX4_GAINS, "quad.toml": '[vehicle]\narm_angles_deg = [45, 135, 225, 315]\n'
-                                              "spin_signs = [1, -1, 1, -1]"},
-    ),  # fmt: skip
+        {
+            "gains.json": PX4_GAINS,
+            "quad.toml": "[vehicle]\narm_angles_deg = [45, 135, 225, 315]\n"
+            "spin_signs = [1, -1, 1, -1]",
+        },
+    ),
 }
 
 
@@ -1093,8 +1211,12 @@ def test_force_replaces_what_hexajax_wrote_and_permissions_match(tmp_path):
 def test_stale_staging_of_a_killed_run_is_removed(tmp_path):
     from hexajax import rundir
 
-    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     dead_pid = int(proc.stdout)
     stale = tmp_path / f".run.abc{rundir.STAGING_SUFFIX}"
     stale.mkdir()
@@ -1110,10 +1232,16 @@ def test_stale_staging_of_a_killed_run_is_removed(tmp_path):
 def _hold_lock(out) -> subprocess.Popen:
     """Another process that holds ``out``'s lock (it prints "locked" once it does)."""
     return subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from hexajax import rundir\n"
-         "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)", str(out)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from hexajax import rundir\n"
+            "with rundir.lock(sys.argv[1]):\n print('locked', flush=True); time.sleep(60)",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_second_process_on_the_same_run_is_refused(tmp_path):
@@ -1142,8 +1270,13 @@ def test_sinking_before_take_off_is_a_ground_crash():
 
     def body(z):
         one, zero = jnp.ones(()), jnp.zeros(())
-        return Body((zero, zero, jnp.asarray(z)), (zero,) * 3, (one, zero, zero, zero), (zero,) * 3,
-                    (zero,) * 6)  # fmt: skip
+        return Body(
+            (zero, zero, jnp.asarray(z)),
+            (zero,) * 3,
+            (one, zero, zero, zero),
+            (zero,) * 3,
+            (zero,) * 6,
+        )
 
     never_flew, no = jnp.zeros((), bool), jnp.zeros((), bool)
     assert CRASH_REASONS[int(crash_reason(body(-0.05), never_flew, no))] == "none"  # on the pad
@@ -1186,9 +1319,16 @@ def checkpoint_run(tmp_path_factory):
     rng = np.random.default_rng(cfg.seed)
     state = method.init(problem.z0, rng)
     state["selected_z"] = np.asarray(problem.space.flatten(problem.z0))
-    meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=1.0, history=[],
-                fingerprint=run._fingerprint(cfg), method=method.name,
-                rng=rng.bit_generator.state)  # fmt: skip
+    meta = dict(
+        step=0,
+        rollouts=0,
+        wall_s=0.0,
+        best_val=1.0,
+        history=[],
+        fingerprint=run._fingerprint(cfg),
+        method=method.name,
+        rng=rng.bit_generator.state,
+    )
     checkpoint.save(out / run.CHECKPOINT_DIR, state, meta)
     return out, state, meta
 
@@ -1216,11 +1356,16 @@ def _damage(kind, ckpt: Path, state: dict, meta: dict):
         checkpoint.save(ckpt, {k: v for k, v in state.items() if k != "selected_z"}, meta)
 
 
-DAMAGE = {"truncated-npz": "does not match meta.json", "empty-npz": "does not match meta.json",
-          "bad-meta": "not a hexajax checkpoint", "meta-list": "must hold an object",
-          "edited-meta": "was edited or damaged",
-          "nan-z": "'z' holds non-finite values", "short-z": "'z' has shape (3,)",
-          "missing-entry": "missing ['selected_z']"}  # fmt: skip
+DAMAGE = {
+    "truncated-npz": "does not match meta.json",
+    "empty-npz": "does not match meta.json",
+    "bad-meta": "not a hexajax checkpoint",
+    "meta-list": "must hold an object",
+    "edited-meta": "was edited or damaged",
+    "nan-z": "'z' holds non-finite values",
+    "short-z": "'z' has shape (3,)",
+    "missing-entry": "missing ['selected_z']",
+}
 
 
 @pytest.mark.parametrize("kind", list(DAMAGE))
@@ -1255,8 +1400,13 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
     paper = hj.TDC.paper(v)
     absurd = hj.TDC(dataclasses.replace(paper.gains, omega_n=np.array([1e200, 1e200])))
     controllers = hj.stack([paper, paper, absurd])  # an infinite demand, not rotors at rest
-    m = hj.simulate_ensemble(v, controllers, batch, jax.random.split(jax.random.PRNGKey(0), 3),
-                             batched=("controller", "scenario", "key"))  # fmt: skip
+    m = hj.simulate_ensemble(
+        v,
+        controllers,
+        batch,
+        jax.random.split(jax.random.PRNGKey(0), 3),
+        batched=("controller", "scenario", "key"),
+    )
     np.testing.assert_array_equal(np.asarray(m.crashed), [False, True, True])
     stormy, wild = metrics_dict(hj.member(m, 1)), metrics_dict(hj.member(m, 2))
     assert stormy["crash_reason"] == "non_finite" and 0.2 <= stormy["crash_time_s"] < 0.5
@@ -1270,8 +1420,9 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
         expected = ~flown.copy()
         if name == "recovery_time_s":
             expected[:, 0] = True
-        np.testing.assert_array_equal(np.isnan(np.asarray(getattr(m, name), float)), expected,
-                                      err_msg=name)  # fmt: skip
+        np.testing.assert_array_equal(
+            np.isnan(np.asarray(getattr(m, name), float)), expected, err_msg=name
+        )
     others = [getattr(m, f.name) for f in dataclasses.fields(m) if f.name not in WINDOWED]
     for leaf in jax.tree.leaves(others):
         assert not np.any(np.isnan(np.asarray(leaf, float)))
@@ -1282,8 +1433,14 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
 
 def _start(argv, cwd):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    return subprocess.Popen([sys.executable, "-m", "hexajax.cli", *argv], cwd=cwd, env=env,
-                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "hexajax.cli", *argv],
+        cwd=cwd,
+        env=env,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _wait_for(proc, text, timeout=120):
@@ -1299,8 +1456,10 @@ def _wait_for(proc, text, timeout=120):
     raise AssertionError(f"never saw {text!r}: {''.join(seen)}")
 
 
-@pytest.mark.parametrize("signum, when", [(signal.SIGINT, "compile"), (signal.SIGTERM, "compile"),
-                                          (signal.SIGINT, "start-up")])  # fmt: skip
+@pytest.mark.parametrize(
+    "signum, when",
+    [(signal.SIGINT, "compile"), (signal.SIGTERM, "compile"), (signal.SIGINT, "start-up")],
+)
 def test_signal_exits_cleanly_and_leaves_nothing(signum, when, tmp_path):
     proc = _start(["simulate", "--duration", "2", "--out", "run"], tmp_path)
     if when == "compile":
@@ -1391,22 +1550,36 @@ def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
     # matplotlib warns while it is imported (not in this process, where it is loaded already)
     (tmp_path / USER_FILE).write_text("my work\n")
     (tmp_path / "x.toml").write_text("duration = -1\n")
-    env = dict(os.environ, JAX_PLATFORMS="cpu", MPLCONFIGDIR=str(tmp_path / USER_FILE / "mpl"),
-               HEXAJAX_NO_CACHE="", HEXAJAX_CACHE_DIR=str(tmp_path / USER_FILE / "c"))  # fmt: skip
+    env = dict(
+        os.environ,
+        JAX_PLATFORMS="cpu",
+        MPLCONFIGDIR=str(tmp_path / USER_FILE / "mpl"),
+        HEXAJAX_NO_CACHE="",
+        HEXAJAX_CACHE_DIR=str(tmp_path / USER_FILE / "c"),
+    )
     argv = [sys.executable, "-m", "hexajax.cli", "simulate", "--config", "x.toml"]
     proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.strip() == ("hexajax simulate: error: duration: must be > 0.0 and <= "
-                                   "3600.0, got -1"), proc.stderr  # fmt: skip
+    assert proc.stderr.strip() == (
+        "hexajax simulate: error: duration: must be > 0.0 and <= 3600.0, got -1"
+    ), proc.stderr
 
 
 # --- issue 29 #2: no run replaces another; temporary names are never a user's file ----------
 
 
-@pytest.mark.parametrize("argv", [
-    ("tune", "--force"), ("sweep", "--force"), ("simulate", "--force"), ("certify", "--force"),
-    ("reproduce", "--force"), ("certify",), ("simulate",),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("tune", "--force"),
+        ("sweep", "--force"),
+        ("simulate", "--force"),
+        ("certify", "--force"),
+        ("reproduce", "--force"),
+        ("certify",),
+        ("simulate",),
+    ],
+)
 def test_an_output_in_use_is_never_replaced_or_written(argv, tmp_path, capsys, monkeypatch):
     from hexajax import rundir
 
@@ -1435,9 +1608,17 @@ def test_claims_are_exclusive_and_leave_no_lock_file_behind(tmp_path):
     out = tmp_path / "c"
     with rundir.claim(out):
         assert rundir.lock_path(out).is_file()
-        holder = subprocess.run([sys.executable, "-c", "import sys; from hexajax import rundir\n"
-                                 "with rundir.claim(sys.argv[1]):\n pass", str(out)],
-                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        holder = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "import sys; from hexajax import rundir\nwith rundir.claim(sys.argv[1]):\n pass",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         # another process cannot take it while this one holds it
         assert holder.returncode == 1 and "in use by another hexajax process" in holder.stderr
     assert not rundir.lock_path(out).exists()
@@ -1463,13 +1644,19 @@ def test_atomic_writes_never_touch_a_users_file_of_the_old_temporary_name(tmp_pa
 def test_an_interrupt_that_finds_no_safe_point_exits_within_the_grace(tmp_path):
     """A compiled call that never returns (here: a sleep) does not hold a SIGTERM forever: after
     HEXAJAX_INTERRUPT_GRACE_S the process exits with 143, after its cleanups."""
-    script = ("import sys, time\nfrom hexajax import interrupt\n"
-              "with interrupt.handle_signals():\n"
-              "    interrupt.cleanups.append(lambda: open(sys.argv[1], 'w').write('cleaned'))\n"
-              "    print('ready', flush=True)\n    time.sleep(120)\n")  # fmt: skip
-    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "mark")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, HEXAJAX_INTERRUPT_GRACE_S="2"))  # fmt: skip
+    script = (
+        "import sys, time\nfrom hexajax import interrupt\n"
+        "with interrupt.handle_signals():\n"
+        "    interrupt.cleanups.append(lambda: open(sys.argv[1], 'w').write('cleaned'))\n"
+        "    print('ready', flush=True)\n    time.sleep(120)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script, str(tmp_path / "mark")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, HEXAJAX_INTERRUPT_GRACE_S="2"),
+    )
     assert proc.stdout.readline().strip() == "ready"
     start = time.monotonic()
     proc.send_signal(signal.SIGTERM)

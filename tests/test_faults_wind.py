@@ -24,10 +24,13 @@ def test_fault_profile_follows_the_documented_alpha():
 
 def test_rotor_health_combines_entries():
     faults = hj.Faults.make(
-        [dict(motor=2, onset=1.0, alpha=0.5), dict(motor=2, onset=2.0, alpha=0.5),
-         dict(motor=5, onset=1.0, alpha=1.0, offset=-0.1), dict(motor=6, onset=1.0, alpha=1.0,
-                                                                reversed=True)]
-    )  # fmt: skip
+        [
+            dict(motor=2, onset=1.0, alpha=0.5),
+            dict(motor=2, onset=2.0, alpha=0.5),
+            dict(motor=5, onset=1.0, alpha=1.0, offset=-0.1),
+            dict(motor=6, onset=1.0, alpha=1.0, reversed=True),
+        ]
+    )
     gain, offset, sign = (np.array(x) for x in rotor_health(faults, 3.0, 6))
     np.testing.assert_allclose(gain, [1, 0.25, 1, 1, 1, 1])
     np.testing.assert_allclose(offset, [0, 0, 0, 0, -0.1, 0])
@@ -45,15 +48,19 @@ def test_one_speed_rule_commands_clip_to_the_esc_range_faults_act_after():
     target = np.array(motor_target(healthy(6), cmd, 100.0, 937.0))
     np.testing.assert_allclose(target, [100.0, 100.0, 937.0, 500.0, 500.0, 500.0])
     # A fault acts on the clipped drive: a dead rotor stops below Ω_min, F4 still reverses.
-    faults = hj.Faults.make([dict(motor=1, onset=0.0), dict(motor=2, onset=0.0, alpha=1.0,
-                                                            reversed=True)])  # fmt: skip
+    faults = hj.Faults.make(
+        [dict(motor=1, onset=0.0), dict(motor=2, onset=0.0, alpha=1.0, reversed=True)]
+    )
     target = np.array(motor_target(rotor_health(faults, 1.0, 6), cmd, 100.0, 937.0))
     assert target[0] == 0.0 and target[1] == pytest.approx(-100.0)
     # simulate_open_loop uses the same rule.
     v = V.replace(rotor_speed_min=100.0)
     traj = hj.simulate_open_loop(v, jnp.full((200, 6), -500.0), 0.01)
-    np.testing.assert_allclose(traj.final_state.rotor_speed, 100.0 + (v.hover_rotor_speed() - 100.0)
-                               * np.exp(-20.0 * 2.0), rtol=1e-3)  # fmt: skip
+    np.testing.assert_allclose(
+        traj.final_state.rotor_speed,
+        100.0 + (v.hover_rotor_speed() - 100.0) * np.exp(-20.0 * 2.0),
+        rtol=1e-3,
+    )
 
 
 def test_f1_rotor_produces_no_thrust_after_onset():
@@ -77,8 +84,9 @@ def test_paper_fault_preset():
 
 
 def test_shear_and_gust():
-    w = hj.Wind(shear_w20=5.0, gust_amplitude=np.array([2.0, 0.0, 0.0]), gust_onset=1.0,
-                gust_duration=2.0)  # fmt: skip
+    w = hj.Wind(
+        shear_w20=5.0, gust_amplitude=np.array([2.0, 0.0, 0.0]), gust_onset=1.0, gust_duration=2.0
+    )
     assert float(shear_speed(w, 20 * FT)) == pytest.approx(5.0)
     assert float(shear_speed(w, 0.1)) == pytest.approx(float(shear_speed(w, 3 * FT)))
     assert float(shear_speed(w, 10.0)) > 5.0

@@ -14,8 +14,12 @@ ONSET = 1.0
 
 
 def _hover(faults=None, turbulence=0.0, gust=(0.0, 0.0, 0.0), duration=3.0, commands=None):
-    wind = hj.Wind(turbulence_w20=turbulence, gust_amplitude=np.asarray(gust, float),
-                   gust_onset=1.0, gust_duration=1.0)  # fmt: skip
+    wind = hj.Wind(
+        turbulence_w20=turbulence,
+        gust_amplitude=np.asarray(gust, float),
+        gust_onset=1.0,
+        gust_duration=1.0,
+    )
     sc = hj.Scenario.hover(V, duration=duration, faults=faults or hj.Faults.none(), wind=wind)
     # The same windows for every member (an ensemble needs equal shapes): before / after 1 s.
     sc = hj.pytree.replace(sc, window_edges=np.array([0.0, ONSET, duration]))
@@ -32,8 +36,9 @@ def single_faults():
         for kind, entry in (("F1", {}), ("F4", dict(alpha=1.0, reversed=True))):
             for w20 in (light, moderate):
                 rows.append((rotor, kind))
-                scenarios.append(_hover(hj.Faults.make([dict(motor=rotor, onset=ONSET, **entry)]),
-                                        w20))  # fmt: skip
+                scenarios.append(
+                    _hover(hj.Faults.make([dict(motor=rotor, onset=ONSET, **entry)]), w20)
+                )
     for _ in range(8):
         rows.append((0, "none"))
         scenarios.append(_hover(turbulence=severe))
@@ -96,8 +101,10 @@ def _fast_tdc(spec):
     """The TDC with an attitude loop of 4 rad/s (the paper's 1–1.5 rad/s is too slow for a
     position loop of useful bandwidth; tuned TDC gains reach 12 rad/s, README)."""
     c = make(spec, vehicle=V)
-    return hj.pytree.replace(c, gains=hj.pytree.replace(c.gains, omega_n=np.array([4.0, 4.0]),
-                                                         tau=np.array([30.0, 30.0])))  # fmt: skip
+    return hj.pytree.replace(
+        c,
+        gains=hj.pytree.replace(c.gains, omega_n=np.array([4.0, 4.0]), tau=np.array([30.0, 30.0])),
+    )
 
 
 def _distance(tr):

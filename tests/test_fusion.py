@@ -43,7 +43,8 @@ def test_share_keeps_values_and_gradients_bit_for_bit():
     # (3,003 × float64 eps ≈ 7e-13 relative at most).
     np.testing.assert_allclose(
         jax.jvp(lambda x: loss(x, False), (x,), (tangent,))[1],
-        jax.jvp(lambda x: loss(x, True), (x,), (tangent,))[1], rtol=1e-12,
+        jax.jvp(lambda x: loss(x, True), (x,), (tangent,))[1],
+        rtol=1e-12,
     )
 
 

@@ -32,8 +32,11 @@ def test_every_declared_gain_stays_inside_its_bounds(kind):
         gains, flown = space.to_gains(z, controller.gains), space.to_sensors(z, sensors)
         for n in names:
             lo, hi = space.bounds(n)
-            value = (getattr(flown, n.split(".", 1)[1]) if is_sensor(n)
-                     else tunable.get(gains, gain_path(n)))  # fmt: skip
+            value = (
+                getattr(flown, n.split(".", 1)[1])
+                if is_sensor(n)
+                else tunable.get(gains, gain_path(n))
+            )
             assert np.shape(value) == (() if len(lo) == 1 else (2,)), n
             value = np.atleast_1d(np.asarray(value, dtype=float))
             assert np.all(value >= lo * (1 - 1e-12)) and np.all(value <= hi * (1 + 1e-12)), n
@@ -52,10 +55,13 @@ def test_unknown_and_unused_gains_are_refused():
     assert names.names == ("tdc.accel_filter_bandwidth", "outer.climb_kp")
 
 
-@pytest.mark.parametrize("kind, free", [
-    ("pid", ["pid.rate_gain", "outer.climb_kp"]),
-    ("indi", ["tdc.accel_filter_bandwidth", "outer.yaw_rate_kp"]),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "kind, free",
+    [
+        ("pid", ["pid.rate_gain", "outer.climb_kp"]),
+        ("indi", ["tdc.accel_filter_bandwidth", "outer.yaw_rate_kp"]),
+    ],
+)
 def test_gradient_of_pid_outer_and_filter_gains_matches_finite_differences(kind, free):
     p = run.setup(config.build(dict(TINY, free=free), controller=kind))
     obj = p.objectives["train"]
@@ -69,8 +75,9 @@ def test_gradient_of_pid_outer_and_filter_gains_matches_finite_differences(kind,
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_gains_files_of_every_controller_round_trip(kind, tmp_path):
     controller = KINDS[kind]
-    space = GainSpace.for_controller(controller, V, [n for n in catalogue(controller)
-                                                     if not is_sensor(n)])  # fmt: skip
+    space = GainSpace.for_controller(
+        controller, V, [n for n in catalogue(controller) if not is_sensor(n)]
+    )
     z = space.unflatten(np.random.default_rng(2).normal(0.0, 1.0, space.size))
     tuned = space.to_gains(z, controller.gains)
     path = tmp_path / "gains.json"
@@ -93,13 +100,16 @@ def test_every_gain_declares_a_valid_range_around_its_tuning_range():
                 assert all(rng.accepts(float(v)) for v in value.ravel()), name
 
 
-@pytest.mark.parametrize("make, field", [
-    (lambda: __import__("hexajax").control.FDIGains(threshold=1000.0), "FDIGains.threshold"),
-    (lambda: __import__("hexajax").control.FDIGains(bandwidth=0.0), "FDIGains.bandwidth"),
-    (lambda: __import__("hexajax").control.FDIGains(isolation=0), "FDIGains.isolation"),
-    (lambda: __import__("hexajax").control.OuterGains(climb_kp=-1.0), "OuterGains.climb_kp"),
-    (lambda: __import__("hexajax").control.PositionGains(kp=1e400), "PositionGains.kp"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: __import__("hexajax").control.FDIGains(threshold=1000.0), "FDIGains.threshold"),
+        (lambda: __import__("hexajax").control.FDIGains(bandwidth=0.0), "FDIGains.bandwidth"),
+        (lambda: __import__("hexajax").control.FDIGains(isolation=0), "FDIGains.isolation"),
+        (lambda: __import__("hexajax").control.OuterGains(climb_kp=-1.0), "OuterGains.climb_kp"),
+        (lambda: __import__("hexajax").control.PositionGains(kp=1e400), "PositionGains.kp"),
+    ],
+)
 def test_gains_constructors_refuse_values_outside_the_declared_range(make, field):
     with pytest.raises(ValueError, match=field):
         make()
@@ -128,8 +138,9 @@ def test_gains_file_refuses_two_spellings_and_out_of_range_fdi(tmp_path):
     path.write_text(json.dumps({"controller": "tdc", "tuned": two}))
     with pytest.raises(ConfigError, match="names the gain omega_n twice"):
         gains_file.read(path, base)
-    path.write_text(json.dumps({"controller": "tdc",
-                                "tuned": {"outer.fdi.threshold": {"value": 2.5}}}))  # fmt: skip
+    path.write_text(
+        json.dumps({"controller": "tdc", "tuned": {"outer.fdi.threshold": {"value": 2.5}}})
+    )
     with pytest.raises(ConfigError, match=r"outer.fdi.threshold: must be > 0.0 and <= 2.0"):
         gains_file.read(path, base)
 

@@ -37,8 +37,9 @@ def _pinned_flights() -> dict:
     cmd[:, 3] -= 40.0 * np.sign(np.sin(3.0 * t))
     wind = hj.Wind(shear_w20=5.0, turbulence_w20=15.0)
     s0 = hj.initial_state(V, position=(0.0, 0.0, 5.0), velocity=(3.0, -1.0, 0.5))
-    open_loop = hj.simulate_open_loop(V, cmd, 0.01, initial_state=s0, wind=wind,
-                                      key=jax.random.PRNGKey(3))  # fmt: skip
+    open_loop = hj.simulate_open_loop(
+        V, cmd, 0.01, initial_state=s0, wind=wind, key=jax.random.PRNGKey(3)
+    )
     scenario = hj.Scenario.paper(V, duration=12.0)
     closed = hj.simulate(V, hj.TDC.paper(V), scenario, jax.random.PRNGKey(0))
     out = {}
@@ -53,8 +54,14 @@ def _pinned_flights() -> dict:
 
 PIN_RTOL = 1e-8  # of each channel's range: see the module docstring
 # Typical magnitudes of the optional terms (docs/physics.md §2–§4); a leak is one at 1e-3 of it.
-TYPICAL = {"inflow_drag_coeff": 7.5e-7, "thrust_coeff_linear": -5e-6, "moment_coeff_linear": 3e-8,
-           "motor_quadratic_up": 1e-3, "motor_quadratic_down": 1e-3, "motor_spin_down_ratio": 0.5}
+TYPICAL = {
+    "inflow_drag_coeff": 7.5e-7,
+    "thrust_coeff_linear": -5e-6,
+    "moment_coeff_linear": 3e-8,
+    "motor_quadratic_up": 1e-3,
+    "motor_quadratic_down": 1e-3,
+    "motor_spin_down_ratio": 0.5,
+}
 
 
 def _pin_gap(flights: dict) -> dict:
@@ -118,7 +125,8 @@ def test_linear_curve_terms_hover_and_torque():
     d = _derivative(v, np.full(6, hover))
     assert abs(float(d.velocity[2])) < 1e-12  # the full curve carries the weight
     assert float(v.thrust_to_weight()) == pytest.approx(
-        6 * (v.thrust_coeff * 937.0**2 - 2e-4 * 937.0) / (v.mass * v.gravity))
+        6 * (v.thrust_coeff * 937.0**2 - 2e-4 * 937.0) / (v.mass * v.gravity)
+    )
     one = np.zeros(6)
     one[0] = 500.0
     base = float(_derivative(V.without_drag(), one).body_rates[2])
@@ -157,8 +165,12 @@ def test_without_drag_switches_the_inflow_drag_off_too():
 def test_vehicle_table_reads_the_optional_terms_and_refuses_a_motor_that_cannot_slow():
     from hexajax.config import ConfigError, check_resolved, read_vehicle, vehicle_table
 
-    table = {"motor_spin_down_ratio": 0.5, "inflow_drag_coeff": 7.5e-7,
-             "thrust_coeff_linear": -5e-6, "motor_quadratic_down": 2e-3}  # fmt: skip
+    table = {
+        "motor_spin_down_ratio": 0.5,
+        "inflow_drag_coeff": 7.5e-7,
+        "thrust_coeff_linear": -5e-6,
+        "motor_quadratic_down": 2e-3,
+    }
     v = read_vehicle({"vehicle": table})
     assert float(v.motor_spin_down_ratio) == 0.5 and float(v.inflow_drag_coeff) == 7.5e-7
     assert vehicle_table(read_vehicle({"vehicle": vehicle_table(v)})) == vehicle_table(v)

@@ -20,22 +20,38 @@ from tuning import certify, config, run
 
 CFG = {
     "flight": {"duration": 2.0},
-    "envelope": {"faults": ["F1:3", "F2:1:0.5"], "sensors": ["ideal"], "onset_s": [0.8, 1.0],
-                 "train": 2, "validation": 2, "test": 2, "corners": False},
+    "envelope": {
+        "faults": ["F1:3", "F2:1:0.5"],
+        "sensors": ["ideal"],
+        "onset_s": [0.8, 1.0],
+        "train": 2,
+        "validation": 2,
+        "test": 2,
+        "corners": False,
+    },
     "optimizer": {"iterations": 2, "eval_every": 1},
     "certify_members": 2,
-}  # fmt: skip
+}
 
 
 def test_two_processes_tune_and_certify_as_one(tmp_path):
     root = Path(__file__).resolve().parents[1]
-    env = dict(os.environ, JAX_PLATFORMS="cpu",
-               XLA_FLAGS="--xla_force_host_platform_device_count=1")  # fmt: skip
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=1"
+    )
     out, port = tmp_path / "mp", free_port()
     argv = [sys.executable, str(root / "tests" / "multiprocess_tune.py"), "2"]
-    procs = [subprocess.Popen([*argv, str(i), str(port), str(out), json.dumps(CFG)], env=env,
-                              cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for i in range(2)]  # fmt: skip
+    procs = [
+        subprocess.Popen(
+            [*argv, str(i), str(port), str(out), json.dumps(CFG)],
+            env=env,
+            cwd=root,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
     cfg = config.build(CFG)
     one = run.tune(cfg, tmp_path / "one", progress=False)  # meanwhile, in this process
     for p in procs:
@@ -51,8 +67,14 @@ def test_two_processes_tune_and_certify_as_one(tmp_path):
     z1, z2 = (np.load(d / run.CHECKPOINT_DIR / "state.npz")["z"] for d in (tmp_path / "one", out))
     np.testing.assert_allclose(z2, z1, rtol=1e-9, atol=1e-12)
     base = make(cfg.kind, vehicle=cfg.vehicle)
-    cert = certify.certify(gains_file.read(out / "gains.json", base), cfg.vehicle,
-                           cfg.envelope.envelope, n=4, seed=1, flight=cfg.flight.shared())
+    cert = certify.certify(
+        gains_file.read(out / "gains.json", base),
+        cfg.vehicle,
+        cfg.envelope.envelope,
+        n=4,
+        seed=1,
+        flight=cfg.flight.shared(),
+    )
     shared = json.loads(out.with_suffix(".cert.json").read_text())
     np.testing.assert_allclose(shared["cost"], cert.table["cost"], rtol=1e-9)
     assert shared["crashed"] == list(cert.table["crashed"])

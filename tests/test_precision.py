@@ -21,13 +21,19 @@ print(json.dumps({"dtype": str(traj.position.dtype),
 
 
 def test_float32_default_matches_float64():
-    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
-                         check=True, env={"JAX_PLATFORMS": "cpu", "PATH": ""})  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={"JAX_PLATFORMS": "cpu", "PATH": ""},
+    )
     f32 = json.loads(out.stdout.strip().splitlines()[-1])
     assert f32["dtype"] == "float32"
     v = hj.VehicleParams.default()
-    traj = hj.simulate(v, hj.TDC.paper(v), hj.Scenario.paper(v, duration=15.0, wind=False),
-                       jax.random.PRNGKey(0))  # fmt: skip
+    traj = hj.simulate(
+        v, hj.TDC.paper(v), hj.Scenario.paper(v, duration=15.0, wind=False), jax.random.PRNGKey(0)
+    )
     assert traj.position.dtype == np.float64
     # 15 s through a fault at 10 s (calm air: the turbulence draws differ between dtypes);
     # measured: 0.0009° at most.

@@ -52,8 +52,9 @@ def test_attitude_law_yaw_weight_scales_the_yaw_angle_and_mc_yaw_p_compensates()
 def test_attitude_law_limits_each_axis_to_its_max_rate():
     roll = rate_setpoint(_q(), _q(roll=1.2), P3, 0.4, RATE_MAX)
     pitch = rate_setpoint(_q(), _q(pitch=-1.0), P3, 0.4, RATE_MAX)
-    np.testing.assert_allclose([roll[0], pitch[1]], [math.radians(220.0), -math.radians(220.0)],
-                               rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        [roll[0], pitch[1]], [math.radians(220.0), -math.radians(220.0)], rtol=1e-12
+    )
 
 
 def test_attitude_law_opposite_thrust_axes_turn_about_a_perpendicular_axis():
@@ -78,7 +79,12 @@ def test_attitude_law_tilt_is_served_before_yaw():
 def test_rate_law_p_i_d_ff_by_hand():
     # K = 2 scales P, I, D (PX4's ideal form); FF does not.
     k, p, i, d, ff = 2.0, 0.15, 0.2, 0.003, 0.05
-    sp, rate, accel, integ = jnp.array([1.0, 0, 0]), jnp.array([0.4, 0, 0]), jnp.array([3.0, 0, 0]), jnp.array([0.02, 0, 0])  # noqa: E501
+    sp, rate, accel, integ = (
+        jnp.array([1.0, 0, 0]),
+        jnp.array([0.4, 0, 0]),
+        jnp.array([3.0, 0, 0]),
+        jnp.array([0.02, 0, 0]),
+    )  # noqa: E501
     torque = rate_torque(sp, rate, accel, integ, k * p, k * d, ff)
     assert float(torque[0]) == pytest.approx(2 * 0.15 * 0.6 + 0.02 - 2 * 0.003 * 3.0 + 0.05 * 1.0)
     new = integrate(integ, sp - rate, k * i, 0.3, jnp.zeros(3), 0.01)
@@ -90,8 +96,9 @@ def test_integrator_fades_out_at_400_deg_s_is_clamped_and_stops_toward_saturatio
     e = jnp.radians(jnp.array([200.0, 400.0, 500.0]))
     new = integrate(jnp.zeros(3), e, 1.0, 10.0, jnp.zeros(3), 0.01)
     np.testing.assert_allclose(new, [0.75 * float(e[0]) * 0.01, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(integrate(jnp.full(3, 0.29), jnp.full(3, 1.0), 1.0, 0.3,
-                                         jnp.zeros(3), 1.0), 0.3)  # fmt: skip
+    np.testing.assert_allclose(
+        integrate(jnp.full(3, 0.29), jnp.full(3, 1.0), 1.0, 0.3, jnp.zeros(3), 1.0), 0.3
+    )
     # saturated positive: a positive error does not grow it, a negative one still shrinks it
     sat = jnp.array([1.0, 1.0, -1.0])
     new = integrate(jnp.full(3, 0.1), jnp.array([0.5, -0.5, -0.5]), 1.0, 0.3, sat, 0.01)
@@ -216,8 +223,13 @@ def roll_steps():
     c = px4_controller()
     s = math.radians(10.0)
     sc = Scenario.hover(v, duration=4.0, dt=DT)
-    sc = dataclasses.replace(sc, commands=CommandSchedule(
-        np.array([0.0, 1.0, 2.5]), np.array([[10.0, 0, 0, 0], [10.0, s, 0, 0], [10.0, -s, 0, 0]])))
+    sc = dataclasses.replace(
+        sc,
+        commands=CommandSchedule(
+            np.array([0.0, 1.0, 2.5]),
+            np.array([[10.0, 0, 0, 0], [10.0, s, 0, 0], [10.0, -s, 0, 0]]),
+        ),
+    )
     tr = simulate(v, c, sc)
     t = np.asarray(tr.t)
     cmd = np.where(t >= 2.5, -s, np.where(t >= 1.0, s, 0.0))
@@ -270,8 +282,10 @@ def test_derivative_through_the_px4_loop_matches_finite_differences():
 
 def test_params_file_round_trips_exactly(tmp_path):
     c = px4_controller()
-    c = dataclasses.replace(c, gains=dataclasses.replace(c.gains, mc_rollrate_p=0.1 + 3e-17 + 1e-9,
-                                                         imu_dgyro_cutoff=41.5))  # fmt: skip
+    c = dataclasses.replace(
+        c,
+        gains=dataclasses.replace(c.gains, mc_rollrate_p=0.1 + 3e-17 + 1e-9, imu_dgyro_cutoff=41.5),
+    )
     path = tmp_path / "tuned.params"
     path.write_text(params.write_text(c, c.airframe, "test"))
     back = params.read(path)
@@ -284,8 +298,10 @@ def test_params_file_round_trips_exactly(tmp_path):
 
 def test_params_reader_takes_an_airframe_script_and_skips_what_it_does_not_model(tmp_path):
     path = tmp_path / "6011_typhoon"
-    path.write_text("#!/bin/sh\n. ${R}etc/init.d/rc.mc_defaults\nparam set-default MAV_TYPE 13\n"
-                    + "".join(f"param set-default {k} {v}\n" for k, v in AIRFRAME_PARAMS.items()))
+    path.write_text(
+        "#!/bin/sh\n. ${R}etc/init.d/rc.mc_defaults\nparam set-default MAV_TYPE 13\n"
+        + "".join(f"param set-default {k} {v}\n" for k, v in AIRFRAME_PARAMS.items())
+    )
     c = params.read(path)
     assert c.gains.mc_roll_p == 9.0 and c.gains.mc_rollrate_d == 0.001
     assert c.airframe == px4_controller().airframe
@@ -293,23 +309,28 @@ def test_params_reader_takes_an_airframe_script_and_skips_what_it_does_not_model
 
 def test_params_at_a_range_edge_in_qgcs_float32_digits_are_accepted(tmp_path):
     path = tmp_path / "qgc.params"
-    path.write_text("1\t1\tMC_PITCHRATE_P\t0.600000023841857910\t9\n"
-                    "1\t1\tMC_ROLLRATE_P\t0.009999999776482582\t9\n")
+    path.write_text(
+        "1\t1\tMC_PITCHRATE_P\t0.600000023841857910\t9\n"
+        "1\t1\tMC_ROLLRATE_P\t0.009999999776482582\t9\n"
+    )
     g = params.read(path).gains
     assert (g.mc_pitchrate_p, g.mc_rollrate_p) == (0.6, 0.01)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("1\t1\tMC_ROLLRATE_P\t0.9\t9\n", "MC_ROLLRATE_P must be >= 0.01 and <= 0.5"),
-    ("1\t1\tMC_AIRMODE\t1\t6\n", "MC_AIRMODE = 1; hexajax models MC_AIRMODE = 0 only"),
-    ("1\t1\tCA_AIRFRAME\t2\t6\n", "CA_AIRFRAME = 2; hexajax models CA_AIRFRAME = 0 only"),
-    ("1\t1\tCA_ROTOR2_AX\t0.1\t9\n", "tilted rotors are not modelled"),
-    ("1\t1\tCA_ROTOR0_CT\t6.5\t9\n1\t1\tCA_ROTOR1_CT\t7\t9\n", "CT differ"),
-    ("1\t1\tMC_ROLL_P\tabc\t9\n", "MC_ROLL_P = 'abc' is not a number"),
-    ("1\t1\tCA_ROTOR_COUNT\t6\t6\n", "CA_ROTOR0_PX is not set"),
-    ("1\t1\tCA_ROTOR0_PX\t1\t9\n", "sets CA_ROTOR0_PX but not CA_ROTOR_COUNT"),
-    ("hello world\n", "expected 'VEHICLE COMPONENT NAME VALUE TYPE'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("1\t1\tMC_ROLLRATE_P\t0.9\t9\n", "MC_ROLLRATE_P must be >= 0.01 and <= 0.5"),
+        ("1\t1\tMC_AIRMODE\t1\t6\n", "MC_AIRMODE = 1; hexajax models MC_AIRMODE = 0 only"),
+        ("1\t1\tCA_AIRFRAME\t2\t6\n", "CA_AIRFRAME = 2; hexajax models CA_AIRFRAME = 0 only"),
+        ("1\t1\tCA_ROTOR2_AX\t0.1\t9\n", "tilted rotors are not modelled"),
+        ("1\t1\tCA_ROTOR0_CT\t6.5\t9\n1\t1\tCA_ROTOR1_CT\t7\t9\n", "CT differ"),
+        ("1\t1\tMC_ROLL_P\tabc\t9\n", "MC_ROLL_P = 'abc' is not a number"),
+        ("1\t1\tCA_ROTOR_COUNT\t6\t6\n", "CA_ROTOR0_PX is not set"),
+        ("1\t1\tCA_ROTOR0_PX\t1\t9\n", "sets CA_ROTOR0_PX but not CA_ROTOR_COUNT"),
+        ("hello world\n", "expected 'VEHICLE COMPONENT NAME VALUE TYPE'"),
+    ],
+)
 def test_bad_params_files_are_one_line_errors(tmp_path, text, message):
     path = tmp_path / "bad.params"
     path.write_text(text)
@@ -323,9 +344,13 @@ def test_bad_params_files_are_one_line_errors(tmp_path, text, message):
 def test_px4_table_reads_an_airframe_then_single_parameters_by_px4_name():
     from hexajax.config import build
 
-    cfg = build({"controller": "px4+fdi", "vehicle": {"preset": "typhoon_h480"},
-                 "px4": {"airframe": "typhoon_h480", "MC_ROLLRATE_P": 0.1,
-                         "imu_gyro_cutoff": 40.0}})  # fmt: skip
+    cfg = build(
+        {
+            "controller": "px4+fdi",
+            "vehicle": {"preset": "typhoon_h480"},
+            "px4": {"airframe": "typhoon_h480", "MC_ROLLRATE_P": 0.1, "imu_gyro_cutoff": 40.0},
+        }
+    )
     c = cfg.controller
     assert c.kind == "px4" and c.features.fdi
     assert (c.gains.mc_rollrate_p, c.gains.mc_roll_p, c.gains.imu_gyro_cutoff) == (0.1, 9.0, 40.0)
@@ -333,13 +358,16 @@ def test_px4_table_reads_an_airframe_then_single_parameters_by_px4_name():
     assert float(cfg.vehicle.mass) == pytest.approx(2.665)
 
 
-@pytest.mark.parametrize("table, message", [
-    ({"MC_ROLLRATE_P": 0.9}, "px4.MC_ROLLRATE_P: must be >= 0.01 and <= 0.5"),
-    ({"MC_ROLLRATE_P": 0.1, "mc_rollrate_p": 0.2}, "name the same parameter"),
-    ({"airframe": "iris"}, "px4.airframe: .*allowed: typhoon_h480"),
-    ({"MC_FOO": 1.0}, "px4.MC_FOO: not a PX4 parameter hexajax models"),
-    ({"params": "missing.params"}, "px4.params: file not found"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"MC_ROLLRATE_P": 0.9}, "px4.MC_ROLLRATE_P: must be >= 0.01 and <= 0.5"),
+        ({"MC_ROLLRATE_P": 0.1, "mc_rollrate_p": 0.2}, "name the same parameter"),
+        ({"airframe": "iris"}, "px4.airframe: .*allowed: typhoon_h480"),
+        ({"MC_FOO": 1.0}, "px4.MC_FOO: not a PX4 parameter hexajax models"),
+        ({"params": "missing.params"}, "px4.params: file not found"),
+    ],
+)
 def test_bad_px4_tables_are_one_line_errors(table, message):
     from hexajax.config import build
 
@@ -356,8 +384,12 @@ def _gains_json(tmp_path, controller="px4"):
 
     c = px4_controller()
     tuned = dataclasses.replace(c.gains, mc_rollrate_p=0.1, mc_roll_p=7.5)
-    doc = dict(controller=controller, tuned=gains_table(tuned), px4=airframe_table(c),
-               vehicle=vehicle_table(typhoon_h480()))  # fmt: skip
+    doc = dict(
+        controller=controller,
+        tuned=gains_table(tuned),
+        px4=airframe_table(c),
+        vehicle=vehicle_table(typhoon_h480()),
+    )
     path = tmp_path / "gains.json"
     path.write_text(json.dumps(doc))
     return path, tuned
@@ -401,14 +433,14 @@ def test_a_px4_cutoff_above_the_loops_nyquist_edge_is_refused():
     build({"controller": "px4", "dt": 0.0025, "duration": 1.0, "px4": {"IMU_GYRO_CUTOFF": 80.0}})
 
 
-
 def test_a_full_qgroundcontrol_dump_reads_only_the_rotors_in_use(tmp_path):
     """Unused CA_ROTOR slots (another CT, a tilt) are ignored as PX4 ignores them; lower-case
     names are PX4's names; other components' rows are skipped (issue 29 #5)."""
     text = (ROOT / "examples" / "typhoon_h480.params").read_text()
     text += "".join(f"1\t1\tCA_ROTOR{i}_CT\t10\t9\n" for i in range(6))
-    text += "".join(f"1\t1\tCA_ROTOR{i}_CT\t6.5\t9\n1\t1\tCA_ROTOR{i}_PX\t0\t9\n"
-                    for i in range(6, 12))  # fmt: skip
+    text += "".join(
+        f"1\t1\tCA_ROTOR{i}_CT\t6.5\t9\n1\t1\tCA_ROTOR{i}_PX\t0\t9\n" for i in range(6, 12)
+    )
     # A tilt on an unused slot, another component's row, the same value again in lower case.
     text += "1\t1\tCA_ROTOR9_AX\t0.5\t9\n1\t154\tMC_ROLL_P\t1\t9\n1\t1\tmc_pitch_p\t9.0\t9\n"
     text += "1\t1\tCA_ROTOR7_PY\t0\t6\n"  # an unused slot's type is PX4's business
@@ -425,8 +457,9 @@ def test_a_non_finite_rotor_command_ends_the_flight_as_non_finite():
     commands from the first step: the flight ends as non_finite, never as a ground crash."""
     v = typhoon_h480()
     frame = Airframe.of(v)
-    broken = dataclasses.replace(px4_controller(), airframe=Airframe(frame.px, frame.py,
-                                                                      (0.0,) * 6))  # fmt: skip
+    broken = dataclasses.replace(
+        px4_controller(), airframe=Airframe(frame.px, frame.py, (0.0,) * 6)
+    )
     sc = Scenario.hover(v, duration=0.5)
     m = simulate_metrics(v, broken, sc, jax.random.PRNGKey(0))
     assert bool(m.crashed) and CRASH_REASONS[int(m.crash_reason)] == "non_finite"
@@ -443,10 +476,17 @@ def test_a_tune_at_a_coarse_dt_searches_cutoffs_only_up_to_the_loops_edge():
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        cfg = tune_config.build({"controller": "px4", "flight": {"dt": 0.02, "duration": 4.0},
-                                 "px4": {"IMU_GYRO_CUTOFF": 20.0, "IMU_DGYRO_CUTOFF": 10.0},
-                                 "free": ["imu_gyro_cutoff", "mc_roll_p"]})  # fmt: skip
-    assert any("px4.imu_gyro_cutoff is tuned in [5, 22.5] Hz, not [5, 45]" in str(w.message)
-               for w in caught)  # fmt: skip
+        cfg = tune_config.build(
+            {
+                "controller": "px4",
+                "flight": {"dt": 0.02, "duration": 4.0},
+                "px4": {"IMU_GYRO_CUTOFF": 20.0, "IMU_DGYRO_CUTOFF": 10.0},
+                "free": ["imu_gyro_cutoff", "mc_roll_p"],
+            }
+        )
+    assert any(
+        "px4.imu_gyro_cutoff is tuned in [5, 22.5] Hz, not [5, 45]" in str(w.message)
+        for w in caught
+    )
     space = GainSpace.for_controller(cfg.controller, cfg.vehicle, cfg.free, cfg.flight.dt)
     assert space.bounds("px4.imu_gyro_cutoff")[1][0] == 22.5

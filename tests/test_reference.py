@@ -28,25 +28,33 @@ def flights():
     duration, onset = 3.0, 1.2
     schedule = CommandSchedule.step_manoeuvre(duration)
     scenarios = [
-        hj.Scenario(commands=schedule, faults=fault_sets.to_faults(c, onset, 0.6, size=2),
-                    wind=hj.Wind.calm(), initial=hj.initial_state(vehicle, position=(0, 0, 10.0)),
-                    window_edges=np.array([0.0, duration]), duration=duration)
+        hj.Scenario(
+            commands=schedule,
+            faults=fault_sets.to_faults(c, onset, 0.6, size=2),
+            wind=hj.Wind.calm(),
+            initial=hj.initial_state(vehicle, position=(0, 0, 10.0)),
+            window_edges=np.array([0.0, duration]),
+            duration=duration,
+        )
         for c in CASES
-    ]  # fmt: skip
+    ]
     keys = np.stack([np.asarray(jax.random.PRNGKey(0))] * len(CASES))
-    traj = hj.simulate_ensemble(vehicle, hj.TDC.paper(vehicle), hj.stack(scenarios), keys,
-                                record=True)  # fmt: skip
+    traj = hj.simulate_ensemble(
+        vehicle, hj.TDC.paper(vehicle), hj.stack(scenarios), keys, record=True
+    )
     times, values = np.asarray(schedule.times), np.asarray(schedule.values)
 
     def commands(t):
         row = values[max(np.searchsorted(times, t, side="right") - 1, 0)]
         return np.tile(row, (len(CASES), 1))
 
-    faults = [[dict(e, onset=onset + 0.6 * k) for k, e in enumerate(fault_sets.parse(c))]
-              for c in CASES]  # fmt: skip
+    faults = [
+        [dict(e, onset=onset + 0.6 * k) for k, e in enumerate(fault_sets.parse(c))] for c in CASES
+    ]
     p = hj.TDCGains.paper(vehicle)
-    gains = ref.Gains(np.asarray(p.omega_n), np.asarray(p.zeta), np.asarray(p.b_hat_inv),
-                      np.asarray(p.tau))  # fmt: skip
+    gains = ref.Gains(
+        np.asarray(p.omega_n), np.asarray(p.zeta), np.asarray(p.b_hat_inv), np.asarray(p.tau)
+    )
     out = ref.simulate(ref.Vehicle.from_hexajax(vehicle), gains, faults, commands, duration)
     return traj, out
 

@@ -8,17 +8,30 @@ from hexajax.cli import main
 from hexajax.reproduce import RUNS, WINDOW_NAMES, claims, fly, metrics_table
 
 WINDOW_KEYS = {
-    "name", "t_start", "t_end", "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg",
-    "pitch_max_abs_deg", "altitude_max_dev_m", "recovery_time_s",
-}  # fmt: skip
+    "name",
+    "t_start",
+    "t_end",
+    "roll_rms_deg",
+    "pitch_rms_deg",
+    "roll_max_abs_deg",
+    "pitch_max_abs_deg",
+    "altitude_max_dev_m",
+    "recovery_time_s",
+}
 
 
 def test_short_reproduction_end_to_end(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--duration", "12", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == set(RUNS) | {"vehicle", "sensors", "thrust_to_weight", "hover_throttle",
-                                        "faults_acai_no_yaw", "faults_min_thrust_to_weight"}
+    assert set(metrics) == set(RUNS) | {
+        "vehicle",
+        "sensors",
+        "thrust_to_weight",
+        "hover_throttle",
+        "faults_acai_no_yaw",
+        "faults_min_thrust_to_weight",
+    }
     assert metrics["thrust_to_weight"] == pytest.approx(3.0, abs=0.01)
     assert metrics["vehicle"]["mass"] == 1.53
     for run in (metrics[name] for name in RUNS):

@@ -19,10 +19,11 @@ TDC = hj.TDC.paper(V)
 
 def _scenario(fault_motor=1, alpha=0.6, onset=1.0, roll_deg=2.0, w20=6.0, duration=3.0):
     base = hj.Scenario.hover(
-        V, duration=duration,
+        V,
+        duration=duration,
         faults=hj.Faults.make([dict(motor=fault_motor, onset=onset, alpha=alpha, rate=2.0)]),
         wind=hj.Wind(shear_w20=2.0, turbulence_w20=w20),
-    )  # fmt: skip
+    )
     commands = hj.CommandSchedule(
         np.array([0.0, 0.5]),
         np.array([[10.0, 0.0, 0.0, 0.0], [10.0, math.radians(roll_deg), 0.0, 0.0]]),
@@ -31,8 +32,10 @@ def _scenario(fault_motor=1, alpha=0.6, onset=1.0, roll_deg=2.0, w20=6.0, durati
 
 
 def test_ensemble_equals_single_runs_and_does_not_recompile():
-    scenarios = [_scenario(m, a, o, r) for m, a, o, r in
-                 [(1, 0.6, 1.0, 2.0), (3, 0.0, 1.5, -1.0), (5, 0.8, 0.7, 3.0)]]  # fmt: skip
+    scenarios = [
+        _scenario(m, a, o, r)
+        for m, a, o, r in [(1, 0.6, 1.0, 2.0), (3, 0.0, 1.5, -1.0), (5, 0.8, 0.7, 3.0)]
+    ]
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     batch = hj.stack(scenarios)
     ens = hj.simulate_ensemble(V, TDC, batch, keys)
@@ -52,8 +55,9 @@ def test_ensemble_equals_single_runs_and_does_not_recompile():
 
 def test_batched_gains_and_bad_batch_names():
     gains = hj.stack([TDC.gains, dataclasses.replace(TDC.gains, zeta=np.array([0.5, 0.5]))])
-    m = hj.simulate_ensemble(V, hj.TDC(gains), _scenario(), jax.random.PRNGKey(0),
-                             batched=("controller",))  # fmt: skip
+    m = hj.simulate_ensemble(
+        V, hj.TDC(gains), _scenario(), jax.random.PRNGKey(0), batched=("controller",)
+    )
     assert m.roll_rms_deg.shape == (2, 3)  # members × (whole flight + 2 windows)
     assert float(m.roll_rms_deg[0, 0]) != float(m.roll_rms_deg[1, 0])
     with pytest.raises(ValueError, match="batched"):
@@ -67,8 +71,17 @@ def test_trajectory_fields_and_decimation():
     assert full.t.shape == (300,) and dec.t.shape == (30,)
     np.testing.assert_allclose(dec.position, full.position[::10], rtol=1e-12)
     np.testing.assert_allclose(dec.t, np.arange(30) * 0.1, atol=1e-12)
-    for field in ("velocity", "quaternion", "euler", "body_rates", "rotor_speed",
-                  "rotor_command", "wind", "command", "health"):  # fmt: skip
+    for field in (
+        "velocity",
+        "quaternion",
+        "euler",
+        "body_rates",
+        "rotor_speed",
+        "rotor_command",
+        "wind",
+        "command",
+        "health",
+    ):
         assert np.all(np.isfinite(getattr(dec, field)))
     np.testing.assert_allclose(
         full.final_state.position, hj.simulate(V, TDC, sc, decimation=7).final_state.position
@@ -125,8 +138,12 @@ def test_crashed_member_freezes_and_poisons_nothing():
     assert crashed_at > 0
     after = np.asarray(traj.position[crashed_at:])
     np.testing.assert_array_equal(after, np.broadcast_to(after[0], after.shape))
-    m = hj.simulate_ensemble(V, pid, hj.stack([crash, _scenario(duration=4.0)]),
-                             jax.random.split(jax.random.PRNGKey(0), 2))  # fmt: skip
+    m = hj.simulate_ensemble(
+        V,
+        pid,
+        hj.stack([crash, _scenario(duration=4.0)]),
+        jax.random.split(jax.random.PRNGKey(0), 2),
+    )
     flown = np.asarray(m.flown)
     for name in WINDOWED:  # NaN only where not flown (and the whole flight's recovery)
         value = np.asarray(getattr(m, name))
@@ -140,8 +157,9 @@ def test_crashed_member_freezes_and_poisons_nothing():
 def test_windows_after_a_crash_or_past_the_end_are_nan_and_null():
     """PID crashes at ~1.7 s with rotors 3 and 1 dead: the window from a fault at 2.5 s starts
     after the crash, and so does one past the 3 s flight (the crash came first)."""
-    faults = hj.Faults.make([dict(motor=3, onset=0.5), dict(motor=1, onset=1.0),
-                             dict(motor=5, onset=2.5, alpha=0.5)])  # fmt: skip
+    faults = hj.Faults.make(
+        [dict(motor=3, onset=0.5), dict(motor=1, onset=1.0), dict(motor=5, onset=2.5, alpha=0.5)]
+    )
     sc = hj.Scenario.hover(V, duration=3.0, faults=faults)
     sc = dataclasses.replace(sc, window_edges=np.append(np.asarray(sc.window_edges), 5.0))
     m = hj.simulate_metrics(V, hj.PID.paper(V), sc)
@@ -150,8 +168,13 @@ def test_windows_after_a_crash_or_past_the_end_are_nan_and_null():
     assert np.all(np.isnan(np.asarray(m.roll_rms_deg)[4:]))
     assert np.isnan(float(m.recovery_time_s[0]))  # the whole flight starts in the band
     d = metrics_dict(m)
-    assert [w["status"] for w in d["windows"]] == ["flown", "flown", "crashed", "after_crash",
-                                                   "after_crash"]  # fmt: skip
+    assert [w["status"] for w in d["windows"]] == [
+        "flown",
+        "flown",
+        "crashed",
+        "after_crash",
+        "after_crash",
+    ]
     assert d["overall"]["recovery_time_s"] is None
     assert d["windows"][4]["tracking_cost_deg2s"] is None
     cost = for_cost(m)

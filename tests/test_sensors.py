@@ -41,8 +41,13 @@ def _hover_like_paper(fault_at=2.0, duration=12.0):
     sc = _paper(duration)
     faults = Faults.make([dict(motor=1, onset=fault_at)] + [dict(motor=1, onset=math.inf)] * 2)
     commands = CommandSchedule(np.zeros(3), np.tile([10.0, 0.0, 0.0, 0.0], (3, 1)))
-    return dataclasses.replace(sc, faults=faults, commands=commands, wind=hj.Wind.calm(),
-                               initial=initial_state(V, position=(0.0, 0.0, 10.0)))  # fmt: skip
+    return dataclasses.replace(
+        sc,
+        faults=faults,
+        commands=commands,
+        wind=hj.Wind.calm(),
+        initial=initial_state(V, position=(0.0, 0.0, 10.0)),
+    )
 
 
 def _tdc(inertia_fraction):
@@ -54,8 +59,9 @@ def _tdc(inertia_fraction):
 
 
 def _fly(scenario, sensors, controller=None):
-    return hj.simulate(V, controller or hj.TDC.paper(V),
-                       dataclasses.replace(scenario, sensors=sensors))  # fmt: skip
+    return hj.simulate(
+        V, controller or hj.TDC.paper(V), dataclasses.replace(scenario, sensors=sensors)
+    )
 
 
 # The command-form TDC is stable for B·B̂⁻¹ < 0.35 with typical latency, < 0.25 with two
@@ -80,8 +86,9 @@ def _static_readings(s: S.Sensors, key, n_steps=4000):
 
     def step(state, k):
         _, noise = loop.noise(key, k)
-        state, read, _ = S.sense(s, coeffs, state, body, truth, noise, DT, V.gravity,
-                                 V.hover_rotor_speed())  # fmt: skip
+        state, read, _ = S.sense(
+            s, coeffs, state, body, truth, noise, DT, V.gravity, V.hover_rotor_speed()
+        )
         return state, (read.body_rates[0] - truth.body_rates[0], state.gyro_bias[0])
 
     _, (error, bias) = jax.lax.scan(step, state0, jnp.arange(n_steps))
@@ -127,7 +134,7 @@ def test_same_key_same_noise_and_presets_differ_only_in_values():
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
     assert jax.tree.structure(S.Sensors.preset("typical")) == jax.tree.structure(
         S.Sensors.preset("harsh")
-    )  # fmt: skip
+    )
 
 
 # --- ideal sensing and compile sharing -----------------------------------------------------
@@ -177,8 +184,10 @@ def test_measurement_latency_delays_the_response_by_exactly_k_steps(k):
     assert 200 < first <= 203
     assert _first_deviation(late.rotor_command) == first + k
     # The delayed reading is a copy out of the delay buffer: exact.
-    np.testing.assert_array_equal(np.asarray(late.euler_read[first + k : first + k + 20]),
-                                  np.asarray(late.euler[first : first + 20]))  # fmt: skip
+    np.testing.assert_array_equal(
+        np.asarray(late.euler_read[first + k : first + k + 20]),
+        np.asarray(late.euler[first : first + 20]),
+    )
 
 
 @pytest.mark.parametrize("m", [1, 2])
@@ -195,8 +204,9 @@ def test_actuator_latency_delays_the_healthy_rotors_by_exactly_m_steps(m):
 
 # --- estimator -----------------------------------------------------------------------------
 
-HOVER_20 = dataclasses.replace(hj.Scenario.hover(V, duration=20.0),
-                               commands=CommandSchedule.step_manoeuvre(20.0))  # fmt: skip
+HOVER_20 = dataclasses.replace(
+    hj.Scenario.hover(V, duration=20.0), commands=CommandSchedule.step_manoeuvre(20.0)
+)
 
 
 @jax.jit
@@ -209,10 +219,12 @@ def _fly_with_estimate_error(sensors, roll_error_deg, key):
     key_init, key_noise = jax.random.split(key)
     state = loop.init(key_init)
     q = euler_to_quat(jnp.stack([jnp.radians(roll_error_deg), 0.0, 0.0]))
-    state = dataclasses.replace(state, sensing=dataclasses.replace(
-        state.sensing, quaternion=tuple(q[i] for i in range(4))))  # fmt: skip
-    state, rows = jax.lax.scan(lambda c, k: loop.step(c, loop.noise(key_noise, k)), state,
-                               jnp.arange(sc.n_steps))  # fmt: skip
+    state = dataclasses.replace(
+        state, sensing=dataclasses.replace(state.sensing, quaternion=tuple(q[i] for i in range(4)))
+    )
+    state, rows = jax.lax.scan(
+        lambda c, k: loop.step(c, loop.noise(key_noise, k)), state, jnp.arange(sc.n_steps)
+    )
     error = jnp.max(jnp.abs(rows["euler_read"][:, :2] - rows["euler"][:, :2]), axis=1)
     bx, by, _ = state.sensing.accel_bias
     bias_tilt = jnp.degrees(jnp.arctan(jnp.maximum(jnp.abs(bx), jnp.abs(by)) / V.gravity))
@@ -220,8 +232,9 @@ def _fly_with_estimate_error(sensors, roll_error_deg, key):
 
 
 def test_estimator_converges_from_a_10_degree_error():
-    t, error, crashed, _ = _fly_with_estimate_error(S.Sensors.preset("typical"), 10.0,
-                                                    jax.random.PRNGKey(5))  # fmt: skip
+    t, error, crashed, _ = _fly_with_estimate_error(
+        S.Sensors.preset("typical"), 10.0, jax.random.PRNGKey(5)
+    )
     t, error = np.asarray(t), np.asarray(error)
     assert not bool(crashed)
     assert error[:5].max() == pytest.approx(10.0, abs=0.3)  # read one step late (typical)
@@ -234,7 +247,8 @@ def test_estimator_converges_from_a_10_degree_error():
 def test_estimate_stays_within_a_degree_of_its_bias_tilt_with_typical_sensors():
     for seed in (6, 7, 8):
         t, error, crashed, bias_tilt = _fly_with_estimate_error(
-            S.Sensors.preset("typical"), 0.0, jax.random.PRNGKey(seed))  # fmt: skip
+            S.Sensors.preset("typical"), 0.0, jax.random.PRNGKey(seed)
+        )
         assert not bool(crashed)
         # The accelerometer's turn-on bias tilts the estimate by b/g (σ = 0.196 m/s²: 1.1°),
         # which no estimator without another reference removes; noise, the manoeuvre's
@@ -277,8 +291,10 @@ def test_noisy_gradient_matches_central_differences():
     for i in range(flat.size):  # common random numbers: the same keys in every evaluation
         e = np.zeros_like(flat)
         e[i] = h
-        fd = (float(objective.evaluate(space.unflatten(flat + e))[0])
-              - float(objective.evaluate(space.unflatten(flat - e))[0])) / (2 * h)  # fmt: skip
+        fd = (
+            float(objective.evaluate(space.unflatten(flat + e))[0])
+            - float(objective.evaluate(space.unflatten(flat - e))[0])
+        ) / (2 * h)
         assert fd == pytest.approx(slope[i], rel=1e-4, abs=1e-7), i
 
 
@@ -327,8 +343,9 @@ def test_ideal_member_has_finite_gradients_and_an_off_filter_has_a_finite_state(
         s = dataclasses.replace(ideal, truth=0.0, gyro_vibration=vibration)
         k = S.prepare(s, DT)
         state = S.init_state(s, k, body, truth, jax.random.PRNGKey(0), V.gravity)
-        _, read, _ = S.sense(s, k, state, body, truth, (jnp.ones(()),) * 11, DT, V.gravity,
-                             V.hover_rotor_speed())  # fmt: skip
+        _, read, _ = S.sense(
+            s, k, state, body, truth, (jnp.ones(()),) * 11, DT, V.gravity, V.hover_rotor_speed()
+        )
         return read.body_rates[0]
 
     assert np.isfinite(float(jax.grad(read_rate)(0.0)))

@@ -23,18 +23,43 @@ TINY = {
     "fault_spacing": 0.5,
     "chunk_size": 4,
     "controllers": ["pid", "tdc"],
-    "axes": {"faults": ["none", "F1:1", "F1:1+F1:2"], "onsets": [0.5],
-             "turbulence": ["calm", "moderate"], "gust": [0.0], "shear": [0.0], "seeds": 2,
-             "mass_scale": [1.0], "inertia_scale": [1.0]},
-}  # fmt: skip
-AXES = ["controller", "faults", "onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "seed",
-        "mass_scale", "inertia_scale", "sensors"]  # fmt: skip
+    "axes": {
+        "faults": ["none", "F1:1", "F1:1+F1:2"],
+        "onsets": [0.5],
+        "turbulence": ["calm", "moderate"],
+        "gust": [0.0],
+        "shear": [0.0],
+        "seeds": 2,
+        "mass_scale": [1.0],
+        "inertia_scale": [1.0],
+    },
+}
+AXES = [
+    "controller",
+    "faults",
+    "onset_s",
+    "turbulence_w20",
+    "gust_m_s",
+    "shear_w20",
+    "seed",
+    "mass_scale",
+    "inertia_scale",
+    "sensors",
+]
 
 
 def test_expansion_is_the_full_product_without_repeats():
-    cfg = config.build({"controllers": ["pid", "tdc"], "axes": {
-        "faults": ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"], "turbulence": ["calm", "light"],
-        "seeds": 2, "mass_scale": [0.9, 1.1]}})  # fmt: skip
+    cfg = config.build(
+        {
+            "controllers": ["pid", "tdc"],
+            "axes": {
+                "faults": ["none", "F1:*", "F1:*+F1:*", "F2:*:0.5"],
+                "turbulence": ["calm", "light"],
+                "seeds": 2,
+                "mass_scale": [0.9, 1.1],
+            },
+        }
+    )
     rows = plan.members(cfg, VehicleParams.default())
     assert len(cfg.faults) == 1 + 6 + 15 + 6
     assert len(rows) == cfg.size == 2 * 28 * 1 * 2 * 1 * 1 * 2 * 2 * 1
@@ -114,16 +139,25 @@ runner.run(cfg, sys.argv[1], progress=False, shard=True).to_parquet(sys.argv[2])
 
 def test_sharded_over_two_host_devices_equals_unsharded(reference, tmp_path):
     cfg, whole = reference
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")  # fmt: skip
+    env = dict(
+        os.environ,
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        JAX_ENABLE_X64="1",
+        JAX_PLATFORMS="cpu",
+    )
     script = SHARDED.format(tiny=TINY)
-    subprocess.run([sys.executable, "-c", script, str(tmp_path / "s"), str(tmp_path / "r.pq")],
-                   check=True, env=env, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "s"), str(tmp_path / "r.pq")],
+        check=True,
+        env=env,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     sharded = pd.read_parquet(tmp_path / "r.pq")
     numeric = whole.select_dtypes("number").columns
     pd.testing.assert_frame_equal(sharded.drop(columns=numeric), whole.drop(columns=numeric))
-    np.testing.assert_allclose(sharded[numeric].to_numpy(float), whole[numeric].to_numpy(float),
-                               rtol=1e-9, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        sharded[numeric].to_numpy(float), whole[numeric].to_numpy(float), rtol=1e-9, atol=1e-12
+    )
 
 
 def test_outputs(reference, tmp_path):
@@ -169,8 +203,11 @@ def test_bad_sweep_configs_are_one_line_errors(cfg, key, tmp_path, capsys):
         config.build(cfg, base_dir=tmp_path)
     path = tmp_path / "bad.toml"
     top = [f"{k} = {json.dumps(v)}" for k, v in cfg.items() if not isinstance(v, dict)]
-    tables = [f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
-              for k, v in cfg.items() if isinstance(v, dict)]  # fmt: skip
+    tables = [
+        f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
+        for k, v in cfg.items()
+        if isinstance(v, dict)
+    ]
     path.write_text("\n".join(top + tables) + "\n")
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
@@ -201,13 +238,22 @@ def test_tuned_gains_file_is_a_controller(reference, tmp_path):
 def _processes(out, resume=False):
     """Two processes of one sweep (jax.distributed on localhost, gloo CPU collectives)."""
     root = Path(__file__).resolve().parents[1]
-    env = dict(os.environ, JAX_PLATFORMS="cpu",
-               XLA_FLAGS="--xla_force_host_platform_device_count=1")  # fmt: skip
+    env = dict(
+        os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=1"
+    )
     port, extra = free_port(), ["--resume"] if resume else []
     argv = [sys.executable, str(root / "tests" / "multiprocess_sweep.py"), "2"]
-    return [subprocess.Popen([*argv, str(i), str(port), str(out), json.dumps(TINY), *extra],
-                             env=env, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True) for i in range(2)]  # fmt: skip
+    return [
+        subprocess.Popen(
+            [*argv, str(i), str(port), str(out), json.dumps(TINY), *extra],
+            env=env,
+            cwd=root,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
 
 
 def test_two_processes_equal_one_and_resume_after_one_is_killed(reference, tmp_path):
@@ -236,8 +282,9 @@ def test_two_processes_equal_one_and_resume_after_one_is_killed(reference, tmp_p
     table = pd.read_parquet(out.with_suffix(".parquet"))
     numeric = whole.select_dtypes("number").columns
     pd.testing.assert_frame_equal(table.drop(columns=numeric), whole.drop(columns=numeric))
-    np.testing.assert_allclose(table[numeric].to_numpy(float), whole[numeric].to_numpy(float),
-                               rtol=1e-9, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        table[numeric].to_numpy(float), whole[numeric].to_numpy(float), rtol=1e-9, atol=1e-12
+    )
 
 
 def test_cli_resume_uses_the_sweeps_own_config(reference, tmp_path, capsys):
@@ -262,8 +309,9 @@ def test_sensors_axis_splits_the_summary_and_ideal_rows_equal_the_plain_sweep(re
     are the plain sweep's (to round-off: two programs), and the report and summary tell the
     presets apart."""
     _, whole = reference
-    cfg = config.build(dict(TINY, controllers=["tdc"],
-                            axes=dict(TINY["axes"], sensors=["ideal", "typical"])))  # fmt: skip
+    cfg = config.build(
+        dict(TINY, controllers=["tdc"], axes=dict(TINY["axes"], sensors=["ideal", "typical"]))
+    )
     out = tmp_path / "run"
     info = sweep(cfg, out, progress=False)
     frame = pd.read_parquet(out / "results.parquet")
@@ -288,15 +336,34 @@ def test_figures_and_fdi_table_split_by_every_varied_axis():
     from hexajax.sweep import figures, results
 
     rows = []
-    for sensors, w20, ok in (("ideal", 0.0, True), ("harsh", 0.0, False),
-                             ("ideal", 7.7167, True), ("harsh", 7.7167, False)):  # fmt: skip
+    for sensors, w20, ok in (
+        ("ideal", 0.0, True),
+        ("harsh", 0.0, False),
+        ("ideal", 7.7167, True),
+        ("harsh", 7.7167, False),
+    ):
         for member, (fc, a, b) in enumerate((("1×F1", 1, 0), ("2×F1", 1, 2))):
-            rows.append(dict(member=member, controller="tdc+fdi+hold", sensors=sensors,
-                             turbulence_w20=w20, fault_class=fc, rotor_a=a, rotor_b=b,
-                             feasible=True, success=ok, fdi_delay_s=0.2, fdi_false_alarms=0,
-                             fdi_missed=0, roll_rms_deg=1.0, pitch_rms_deg=1.0))  # fmt: skip
-    frame = pd.DataFrame(rows).assign(turbulence=lambda f: f["turbulence_w20"].map(
-        results._turbulence_name))  # fmt: skip
+            rows.append(
+                dict(
+                    member=member,
+                    controller="tdc+fdi+hold",
+                    sensors=sensors,
+                    turbulence_w20=w20,
+                    fault_class=fc,
+                    rotor_a=a,
+                    rotor_b=b,
+                    feasible=True,
+                    success=ok,
+                    fdi_delay_s=0.2,
+                    fdi_false_alarms=0,
+                    fdi_missed=0,
+                    roll_rms_deg=1.0,
+                    pitch_rms_deg=1.0,
+                )
+            )
+    frame = pd.DataFrame(rows).assign(
+        turbulence=lambda f: f["turbulence_w20"].map(results._turbulence_name)
+    )
     assert figures.varied(frame) == ["sensors", "turbulence"]
     fig = figures.pair_heatmaps(frame, 6)
     assert len([ax for ax in fig.axes if ax.images]) == 4  # not one pooled 0.50 panel
@@ -316,7 +383,11 @@ def test_dodge_stays_within_the_x_spacing_and_one_value_is_categorical():
     assert categorical and 7 * step == pytest.approx(0.6)
     assert figures.dodge([0.5, 1.0], 1) == (0.0, False)
     assert [figures.fault_group(c) for c in ("none", "1×F2", "2×F1", "1×F1+1×F2")] == [
-        "no fault", "single fault", "double fault", "double fault"]  # fmt: skip
+        "no fault",
+        "single fault",
+        "double fault",
+        "double fault",
+    ]
 
 
 def test_report_and_summary_split_every_varied_axis():
@@ -325,18 +396,42 @@ def test_report_and_summary_split_every_varied_axis():
 
     from hexajax.sweep import results
 
-    rows = [dict(member=k, controller="tdc", sensors="ideal", turbulence_w20=0.0, onset_s=onset,
-                 fault_class="1×F1", feasible=True, crashed=False, roll_rms_deg=rms,
-                 pitch_rms_deg=1.0, motor_activity=0.0)
-            for k, (onset, rms) in enumerate(((1.0, 1.0), (2.0, 9.0)))]  # fmt: skip
+    rows = [
+        dict(
+            member=k,
+            controller="tdc",
+            sensors="ideal",
+            turbulence_w20=0.0,
+            onset_s=onset,
+            fault_class="1×F1",
+            feasible=True,
+            crashed=False,
+            roll_rms_deg=rms,
+            pitch_rms_deg=1.0,
+            motor_activity=0.0,
+        )
+        for k, (onset, rms) in enumerate(((1.0, 1.0), (2.0, 9.0)))
+    ]
     frame = results.add_success(pd.DataFrame(rows), 5.0)
     table = results.summary(frame)
     assert list(table["success_rate"]) == [1.0, 0.0] and "onset_s" in table
-    cfg = types.SimpleNamespace(preset="t", duration=5.0, faults=[1], success_rms_deg=5.0,
-                                controllers=[types.SimpleNamespace(name="tdc")],
-                                manoeuvre="hold")  # fmt: skip
-    info = dict(members=2, wall_s=1.0, peak_rss_mb=1, crashes=0, controller_failures=0,
-                infeasible_crashes=0, infeasible_members=0)  # fmt: skip
+    cfg = types.SimpleNamespace(
+        preset="t",
+        duration=5.0,
+        faults=[1],
+        success_rms_deg=5.0,
+        controllers=[types.SimpleNamespace(name="tdc")],
+        manoeuvre="hold",
+    )
+    info = dict(
+        members=2,
+        wall_s=1.0,
+        peak_rss_mb=1,
+        crashes=0,
+        controller_failures=0,
+        infeasible_crashes=0,
+        infeasible_members=0,
+    )
     report = results._report(cfg, frame, table, info)
     assert "| 1×F1 | tdc | onset 1 s | 1 | 1.000 |" in report
     assert "| 1×F1 | tdc | onset 2 s | 1 | 0.000 |" in report

@@ -64,8 +64,11 @@ def test_gradient_matches_finite_differences_near_the_stability_edge():
     """B·B̂⁻¹ = 1.45 / 0.78 = 1.86 (the command-form edge is 1.95–2.0): B̂⁻¹ near its upper
     bound on a vehicle flown with 78 % of the model inertia (same shapes: no recompilation)."""
     inertia = np.asarray(VehicleParams.default().inertia)[:2]
-    edge = dict(TINY, train=dict(TINY["train"], inertia_scale=[0.78]),
-                start={"b_hat_inv": list(1.45 * inertia)})  # fmt: skip
+    edge = dict(
+        TINY,
+        train=dict(TINY["train"], inertia_scale=[0.78]),
+        start={"b_hat_inv": list(1.45 * inertia)},
+    )
     p = run.setup(config.build(edge))
     obj, z = p.objectives["train"], p.z0
     value, grad = obj.value_and_grad(z, "reverse")
@@ -148,13 +151,15 @@ def test_cmaes_minimises_a_rotated_ellipsoid():
 
 
 def test_fault_strings():
-    assert fault_sets.parse("F1:3") == [dict(motor=3, alpha=0.0, offset=0.0, reversed=False,
-                                             rate=np.inf)]  # fmt: skip
+    assert fault_sets.parse("F1:3") == [
+        dict(motor=3, alpha=0.0, offset=0.0, reversed=False, rate=np.inf)
+    ]
     two = fault_sets.to_faults("F1:3+F2:4:0.5:incipient", onset=2.0, spacing=1.5, size=3)
     assert list(np.asarray(two.onset)) == [2.0, 3.5, np.inf]
     assert list(np.asarray(two.motor)) == [2, 3, 0]
-    np.testing.assert_allclose(fault_sets.final_health("F2:4:0.5+F3:2:-0.1"),
-                               [1, 0.9, 1, 0.5, 1, 1])  # fmt: skip
+    np.testing.assert_allclose(
+        fault_sets.final_health("F2:4:0.5+F3:2:-0.1"), [1, 0.9, 1, 0.5, 1, 1]
+    )
     assert len(fault_sets.double()) == 15 and len(set(fault_sets.double())) == 15
     for bad in ("F1:7", "F5:1", "F2:1", "F2:1:1.5", "F1", ""):
         with pytest.raises(fault_sets.FaultSpecError):
@@ -190,8 +195,11 @@ def test_bad_configs_are_one_line_errors(cfg, key, tmp_path, capsys):
 
 def _toml(cfg: dict) -> str:
     top = [f"{k} = {json.dumps(v)}" for k, v in cfg.items() if not isinstance(v, dict)]
-    tables = [f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
-              for k, v in cfg.items() if isinstance(v, dict)]  # fmt: skip
+    tables = [
+        f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
+        for k, v in cfg.items()
+        if isinstance(v, dict)
+    ]
     return "\n".join(top + tables) + "\n"
 
 
@@ -200,16 +208,31 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     path.write_text(_toml(dict(TINY, vehicle={"mass": 1.6})))  # a user's own vehicle
     out = tmp_path / "run"
     assert main(["tune", "--config", str(path), "--out", str(out), "--no-progress"]) == 0
-    names = ("gains.json", "history.csv", "summary.json", "REPORT.md", "scenarios.csv",
-             "cost_curves.png", "held_out_case.png", "per_scenario.png", "config.json")  # fmt: skip
+    names = (
+        "gains.json",
+        "history.csv",
+        "summary.json",
+        "REPORT.md",
+        "scenarios.csv",
+        "cost_curves.png",
+        "held_out_case.png",
+        "per_scenario.png",
+        "config.json",
+    )
     for name in names:
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["baseline"]) == {"train_cost", "val_cost", "test_cost"}
     assert summary["rollouts"] == 4 * 2 and summary["method"] == "adam"
     history = pd.read_csv(out / "history.csv")
-    assert list(history.columns) == ["step", "rollouts", "train_cost", "val_cost", "grad_norm",
-                                     "wall_s"]  # fmt: skip
+    assert list(history.columns) == [
+        "step",
+        "rollouts",
+        "train_cost",
+        "val_cost",
+        "grad_norm",
+        "wall_s",
+    ]
     gains = json.loads((out / "gains.json").read_text())
     assert gains["tuned"]["omega_n"]["unit"] == "rad/s"
     assert gains["vehicle"]["mass"] == 1.6  # what the gains were tuned for
@@ -237,8 +260,13 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
 def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     """Sensors as split axes (test adds harsh), a free gyro cutoff, the activity metrics and
     the step response in the report; CMA-ES (evaluations only: one compile)."""
-    cfg = dict(TINY, method="cmaes", sensors="typical", free=["b_hat_inv", "gyro_cutoff_hz"],
-               optimizer=dict(TINY["optimizer"], iterations=2))  # fmt: skip
+    cfg = dict(
+        TINY,
+        method="cmaes",
+        sensors="typical",
+        free=["b_hat_inv", "gyro_cutoff_hz"],
+        optimizer=dict(TINY["optimizer"], iterations=2),
+    )
     parsed = config.build(cfg)
     assert parsed.splits["train"].sensors == ("typical",)
     assert parsed.splits["test"].sensors == ("typical", "harsh")
@@ -261,10 +289,19 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     assert "| sensors.gyro_cutoff_hz |" in (out / "REPORT.md").read_text()
 
 
-MINMAX = dict(TINY, envelope={"faults": ["F1:3", "F2:1:0.5"], "sensors": ["ideal"],
-                              "onset_s": [0.8, 1.0], "train": 3, "validation": 2, "test": 2,
-                              "corners": False},
-              adversarial={"members": 2, "every": 2, "starts": 3, "steps": 1})  # fmt: skip
+MINMAX = dict(
+    TINY,
+    envelope={
+        "faults": ["F1:3", "F2:1:0.5"],
+        "sensors": ["ideal"],
+        "onset_s": [0.8, 1.0],
+        "train": 3,
+        "validation": 2,
+        "test": 2,
+        "corners": False,
+    },
+    adversarial={"members": 2, "every": 2, "starts": 3, "steps": 1},
+)
 
 
 def test_minmax_rounds_fill_the_slots_with_worst_cases_and_resume_exactly(tmp_path):
@@ -294,8 +331,13 @@ def test_minmax_rounds_fill_the_slots_with_worst_cases_and_resume_exactly(tmp_pa
 def test_worst_cases_put_crashes_first_and_skip_what_hover_cannot_survive():
     from tuning import minmax
 
-    found = pd.DataFrame({"cost": [5.0, 9.0, 1.0, 7.0], "crashed": [False, False, True, True],
-                          "feasible": [True, True, True, False]})  # fmt: skip
+    found = pd.DataFrame(
+        {
+            "cost": [5.0, 9.0, 1.0, 7.0],
+            "crashed": [False, False, True, True],
+            "feasible": [True, True, True, False],
+        }
+    )
     assert list(minmax.worst_cases(found, 2)["cost"]) == [1.0, 9.0]
     assert list(minmax.worst_cases(found, 4)["cost"]) == [1.0, 9.0, 5.0, 1.0]  # repeats
     assert minmax.worst_cases(found[found["crashed"] & ~found["feasible"]], 2) is None

@@ -50,17 +50,25 @@ def _apply(scenario, u, ranges):
     wind = dataclasses.replace(
         scenario.wind,
         gust_amplitude=jnp.asarray(scenario.wind.gust_amplitude).at[:, 0].set(gust),
-        turbulence_w20=turbulence, shear_w20=shear,
-    )  # fmt: skip
-    return dataclasses.replace(scenario, wind=wind, mass_scale=mass,
-                               inertia_scale=jnp.repeat(inertia[:, None], 3, axis=1))  # fmt: skip
+        turbulence_w20=turbulence,
+        shear_w20=shear,
+    )
+    return dataclasses.replace(
+        scenario, wind=wind, mass_scale=mass, inertia_scale=jnp.repeat(inertia[:, None], 3, axis=1)
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("ranges", "weights"))
 def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weights):
     def total(u):
-        metrics = ensemble_rollout(vehicle, controller, _apply(scenario, u, ranges), keys,
-                                   batched=("key", "scenario"), remat=True)  # fmt: skip
+        metrics = ensemble_rollout(
+            vehicle,
+            controller,
+            _apply(scenario, u, ranges),
+            keys,
+            batched=("key", "scenario"),
+            remat=True,
+        )
         costs = member_costs(metrics, weights)
         return jnp.sum(costs), (costs, metrics.crashed, metrics.crash_reason)
 
@@ -79,8 +87,9 @@ def chunk_size(starts: int) -> int:
     return -(-size // devices) * devices
 
 
-def _ascend(controller, vehicle, rows, flight, budget, seed, stream, ranges, weights, adjust,
-            progress, part):  # fmt: skip
+def _ascend(
+    controller, vehicle, rows, flight, budget, seed, stream, ranges, weights, adjust, progress, part
+):
     """The ascents of one chunk of starts: (best u, best cost, crashed, reason, start cost,
     start crashed), one row per start."""
     # Padded by repeating the last start to split evenly over the devices (dropped at the end).
@@ -99,9 +108,16 @@ def _ascend(controller, vehicle, rows, flight, budget, seed, stream, ranges, wei
     index, parts = part
     for k in range(budget.steps + 1):
         # The last pass only evaluates where the previous step went.
-        new_u, costs, crashed, reason = _ascent_step(jnp.asarray(u), controller, vehicle, scenario,
-                                             ens.keys, budget.step, ranges=ranges,
-                                             weights=weights)  # fmt: skip
+        new_u, costs, crashed, reason = _ascent_step(
+            jnp.asarray(u),
+            controller,
+            vehicle,
+            scenario,
+            ens.keys,
+            budget.step,
+            ranges=ranges,
+            weights=weights,
+        )
         new_u, costs, crashed, reason = sharding.gather((new_u, costs, crashed, reason))
         if k == 0:
             start_cost, start_crashed = costs.copy(), crashed.copy()
@@ -114,24 +130,54 @@ def _ascend(controller, vehicle, rows, flight, budget, seed, stream, ranges, wei
         if progress is not None:
             progress(index * (budget.steps + 1) + k + 1, parts * (budget.steps + 1))
     n = len(rows)
-    return (best_u[:n], best_cost[:n], best_crashed[:n], best_reason[:n], start_cost[:n],
-            start_crashed[:n])  # fmt: skip
+    return (
+        best_u[:n],
+        best_cost[:n],
+        best_crashed[:n],
+        best_reason[:n],
+        start_cost[:n],
+        start_crashed[:n],
+    )
 
 
-def search(controller, vehicle, env: env_mod.Envelope, flight, budget: Budget = Budget(),
-           seed: int = 0, weights: CostWeights = DEFAULT_WEIGHTS, adjust=None,
-           progress=None, stream: int = ADVERSARY_STREAM) -> pd.DataFrame:  # fmt: skip
+def search(
+    controller,
+    vehicle,
+    env: env_mod.Envelope,
+    flight,
+    budget: Budget = Budget(),
+    seed: int = 0,
+    weights: CostWeights = DEFAULT_WEIGHTS,
+    adjust=None,
+    progress=None,
+    stream: int = ADVERSARY_STREAM,
+) -> pd.DataFrame:
     """One row per start: its fixed axes, the worst parameters it reached, their cost and
     whether that flight crashed (``adjust(scenario)``: as in tuning.certify.fly). The starts
     are draws of ``stream``; a row's noise key is that of its ``seed`` column in ``stream``."""
     rows = env_mod.draw(env, budget.starts, seed, stream)
     ranges = tuple((p, tuple(map(float, getattr(env, p)))) for p in PARAMETERS)
     chunk = chunk_size(len(rows))
-    parts = [_ascend(controller, vehicle, rows.iloc[i : i + chunk], flight, budget, seed, stream,
-                     ranges, weights, adjust, progress, (i // chunk, -(-len(rows) // chunk)))
-             for i in range(0, len(rows), chunk)]  # fmt: skip
+    parts = [
+        _ascend(
+            controller,
+            vehicle,
+            rows.iloc[i : i + chunk],
+            flight,
+            budget,
+            seed,
+            stream,
+            ranges,
+            weights,
+            adjust,
+            progress,
+            (i // chunk, -(-len(rows) // chunk)),
+        )
+        for i in range(0, len(rows), chunk)
+    ]
     best_u, best_cost, best_crashed, best_reason, start_cost, start_crashed = (
-        np.concatenate(a) for a in zip(*parts))  # fmt: skip
+        np.concatenate(a) for a in zip(*parts)
+    )
     lookup = dict(ranges)
     out = rows.copy()
     for i, p in enumerate(PARAMETERS):

@@ -63,8 +63,7 @@ def configs(cfg, vehicles, names=None) -> list:
     from tuning import config as tune_config
 
     if cfg.method != "adam":
-        raise ConfigError(f"--batch: runs gradient descent only (method adam), not "
-                          f"{cfg.method!r}")  # fmt: skip
+        raise ConfigError(f"--batch: runs gradient descent only (method adam), not {cfg.method!r}")
     if cfg.optimizer.gradient == "forward":
         raise ConfigError(
             "optimizer.gradient: a batch takes reverse-mode gradients (one "
@@ -72,9 +71,11 @@ def configs(cfg, vehicles, names=None) -> list:
         )
     steps = len(vehicles) * cfg.optimizer.iterations
     if steps > MAX_VARIANT_STEPS:
-        raise ConfigError(f"--batch: {len(vehicles)} variants × {cfg.optimizer.iterations} "
-                          f"iterations; at most {MAX_VARIANT_STEPS:,} variant-steps per job "
-                          "(the checkpoint keeps every step's costs)")  # fmt: skip
+        raise ConfigError(
+            f"--batch: {len(vehicles)} variants × {cfg.optimizer.iterations} "
+            f"iterations; at most {MAX_VARIANT_STEPS:,} variant-steps per job "
+            "(the checkpoint keeps every step's costs)"
+        )
     cfgs = []
     for i, v in enumerate(vehicles):
         try:
@@ -97,9 +98,12 @@ def build(cfg, rows: pd.DataFrame, vehicles, cfgs=None) -> Batch:
         keys = problems[0].ensembles[s].keys
         if any(not np.array_equal(p.ensembles[s].keys, keys) for p in problems):
             raise ValueError("batch variants must share their noise keys")  # by construction
-        args[s] = (stack([p.cfg.controller for p in problems]),
-                   stack([p.vehicle for p in problems]),
-                   stack([p.ensembles[s].scenario for p in problems]), keys)  # fmt: skip
+        args[s] = (
+            stack([p.cfg.controller for p in problems]),
+            stack([p.vehicle for p in problems]),
+            stack([p.ensembles[s].scenario for p in problems]),
+            keys,
+        )
     z0 = np.stack([np.asarray(space.flatten(p.z0)) for p in problems])
     return Batch(cfg, rows.reset_index(drop=True), problems, space, args, z0)
 
@@ -114,8 +118,20 @@ _STATIC = ("space", "weights", "smoothing", "remat", "opt")
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _step(flat, opt_state, controllers, vehicles, scenarios, keys, *, space, weights, smoothing,
-          remat, opt):  # fmt: skip
+def _step(
+    flat,
+    opt_state,
+    controllers,
+    vehicles,
+    scenarios,
+    keys,
+    *,
+    space,
+    weights,
+    smoothing,
+    remat,
+    opt,
+):
     """One adam step of every variant: (flat z, opt state, cost before, |∇|, accepted), each with
     a leading variant axis. A variant whose cost or gradient is not finite keeps its z and state
     (as ``tuning.search.gradient_step``)."""
@@ -141,9 +157,9 @@ def _evaluate(flat, controllers, vehicles, scenarios, keys, *, space, weights):
     real model."""
 
     def one(flat, controller, vehicle, scenario):
-        value, (costs, metrics) = _mean_cost(space.unflatten(flat), controller, vehicle,
-                                             scenario, keys, space, weights, 0.0,
-                                             False)  # fmt: skip
+        value, (costs, metrics) = _mean_cost(
+            space.unflatten(flat), controller, vehicle, scenario, keys, space, weights, 0.0, False
+        )
         return value, costs, metrics.crashed
 
     return jax.vmap(one)(flat, controllers, vehicles, scenarios)
@@ -157,16 +173,23 @@ def _fingerprint(batch: Batch) -> str:
     return json.dumps([batch.cfg.raw, batch.rows.astype(str).to_dict("records")], sort_keys=True)
 
 
-def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
-           stop_after: int | None = None, announce=None) -> tuple[dict, dict]:  # fmt: skip
+def search(
+    batch: Batch,
+    out: Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+    announce=None,
+) -> tuple[dict, dict]:
     """Run (or continue) the batched search; returns (state, meta): ``state["selected_z"]``
     (K, P) is each variant's validation-selected point, ``meta["best_val"]`` its cost."""
     from tqdm.auto import tqdm
 
     o = batch.cfg.optimizer
     opt = _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
-    static = dict(space=batch.space, weights=batch.cfg.weights, smoothing=o.smoothing,
-                  remat=o.remat, opt=opt)  # fmt: skip
+    static = dict(
+        space=batch.space, weights=batch.cfg.weights, smoothing=o.smoothing, remat=o.remat, opt=opt
+    )
     opt0 = jax.vmap(lambda f: opt.init(batch.space.unflatten(f)))(jnp.asarray(batch.z0))
     treedef = jax.tree.structure(opt0)
     fresh = dict(z=batch.z0, selected_z=batch.z0)
@@ -175,8 +198,10 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
     if resume:
         state, meta = checkpoint.load(ckpt, fresh)
         if meta["fingerprint"] != _fingerprint(batch):
-            raise OutputError(f"--resume: the checkpoint in {ckpt} was written with a different "
-                              "config or batch file")  # fmt: skip
+            raise OutputError(
+                f"--resume: the checkpoint in {ckpt} was written with a different "
+                "config or batch file"
+            )
     if announce:
         announce()
     if not resume:
@@ -198,8 +223,14 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
     total = o.iterations
     members = batch.size * batch.problems[0].ensembles["train"].size  # rollouts per step
     committed = (state, meta)
-    bar = tqdm(total=total, initial=meta["step"], desc=f"tune --batch ({batch.size} variants)",
-               disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=total,
+        initial=meta["step"],
+        desc=f"tune --batch ({batch.size} variants)",
+        disable=not progress,
+        unit="step",
+        dynamic_ncols=True,
+    )
     done_here = 0
     try:
         while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
@@ -231,8 +262,12 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
                 val_cost=val,
                 grad_norm=gnorm.tolist(),
             )  # one per step, lists over variants (compact)
-            meta.update(step=step, rollouts=meta["rollouts"] + members, wall_s=wall,
-                        history=meta["history"] + [row])  # fmt: skip
+            meta.update(
+                step=step,
+                rollouts=meta["rollouts"] + members,
+                wall_s=wall,
+                history=meta["history"] + [row],
+            )
             committed = (state, meta)
             done_here += 1
             bar.update(1)
@@ -248,9 +283,17 @@ def search(batch: Batch, out: Path, resume: bool = False, progress: bool = True,
     return committed
 
 
-def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
-               force: bool = False, progress: bool = True, announce=None,
-               cfgs=None) -> dict:  # fmt: skip
+def tune_batch(
+    cfg,
+    rows: pd.DataFrame,
+    vehicles,
+    out,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    announce=None,
+    cfgs=None,
+) -> dict:
     """A whole batch job into ``out``; returns the summary (also in summary.json). ``--resume``
     reads the variants back from ``out/batch.json``; ``cfgs``: the variants' ``configs`` if the
     caller already checked them."""
@@ -266,8 +309,9 @@ def tune_batch(cfg, rows: pd.DataFrame, vehicles, out, resume: bool = False,
         batch = build(cfg, rows, vehicles, cfgs)
         return search(batch, out, resume=resume, progress=progress, announce=announce)
 
-    return run_job(out, resume, force, start,
-                   lambda state, meta: write_outputs(out, batch, state, meta))  # fmt: skip
+    return run_job(
+        out, resume, force, start, lambda state, meta: write_outputs(out, batch, state, meta)
+    )
 
 
 def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:
@@ -283,8 +327,11 @@ def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:
         for tag, flat in (("start", batch.z0[k]), ("tuned", state["selected_z"][k])):
             for name, value in space.values(space.unflatten(flat)).items():
                 i = space.names.index(name)
-                scale = inertia[: value.size] / np.asarray(space.inertia)[: value.size] if (
-                    space.per_inertia[i]) else 1.0  # fmt: skip
+                scale = (
+                    inertia[: value.size] / np.asarray(space.inertia)[: value.size]
+                    if (space.per_inertia[i])
+                    else 1.0
+                )
                 for a, v in zip(("roll", "pitch") if value.size == 2 else ("",), value * scale):
                     col = f"{name}.{a}" if a else name
                     frame.loc[k, col if tag == "tuned" else f"{col}_start"] = float(v)
@@ -304,8 +351,10 @@ def history_frame(meta: dict, names: list) -> pd.DataFrame:
     rows = []
     for h in meta["history"]:
         for k, name in enumerate(names):
-            pick = {c: (h[c][k] if h[c] is not None else None)
-                    for c in ("train_cost", "val_cost", "grad_norm")}  # fmt: skip
+            pick = {
+                c: (h[c][k] if h[c] is not None else None)
+                for c in ("train_cost", "val_cost", "grad_norm")
+            }
             rows.append(dict(step=h["step"], variant=name, wall_s=h["wall_s"], **pick))
     return pd.DataFrame(rows)
 
@@ -328,8 +377,14 @@ def figure(frame: pd.DataFrame, free, field: str | None):
         for ax, name in zip(axes[0], free):
             cols = [c for c in (f"{name}.roll", f"{name}.pitch", name) if c in frame]
             for c, color in zip(cols, ("C0", "C1", "C0")):
-                ax.plot(x.iloc[order], frame[c].iloc[order], "o-", color=color, ms=3,
-                        label=c.rsplit(".", 1)[-1] if c != name else None)  # fmt: skip
+                ax.plot(
+                    x.iloc[order],
+                    frame[c].iloc[order],
+                    "o-",
+                    color=color,
+                    ms=3,
+                    label=c.rsplit(".", 1)[-1] if c != name else None,
+                )
             ax.set_title(name, fontsize=9)
             values = frame[cols].to_numpy(float)
             mid, half = float(np.mean(values)), float(np.ptp(values)) / 2
@@ -339,8 +394,14 @@ def figure(frame: pd.DataFrame, free, field: str | None):
                 ax.legend(fontsize=7)
         ax = axes[0][-1]
         for tag, color in (("start", "C3"), ("tuned", "C0")):
-            ax.plot(x.iloc[order], frame[f"test_cost_{tag}"].iloc[order], "o-", color=color,
-                    ms=3, label=f"{tag} gains")  # fmt: skip
+            ax.plot(
+                x.iloc[order],
+                frame[f"test_cost_{tag}"].iloc[order],
+                "o-",
+                color=color,
+                ms=3,
+                label=f"{tag} gains",
+            )
         ax.set_yscale("log")
         ax.set_title("held-out test cost [deg² s]", fontsize=9)
         ax.legend(fontsize=7)
@@ -359,17 +420,28 @@ def write_outputs(out: Path, batch: Batch, state: dict, meta: dict) -> dict:
         z = batch.space.unflatten(state["selected_z"][k])
         tuned = batch.space.to_gains(z, p.cfg.start, jnp.asarray(p.vehicle.inertia))
         doc = gains_document(p.cfg, "adam", tuned, batch.space.sensor_values(z), p.vehicle)
-        io.write_json(doc | {"variant": str(batch.rows["name"][k])},
-                      out / "gains" / f"{batch.rows['name'][k]}.json")  # fmt: skip
+        io.write_json(
+            doc | {"variant": str(batch.rows["name"][k])},
+            out / "gains" / f"{batch.rows['name'][k]}.json",
+        )
     field = varied_field(batch.rows)
     plotting.save(figure(frame, batch.cfg.free, field), out / "gains_vs_field.png")
-    summary = dict(variants=batch.size, controller=batch.cfg.kind, preset=batch.cfg.preset,
-                   iterations=int(meta["step"]), wall_s=round(float(meta["wall_s"]), 2),
-                   members={s: batch.problems[0].ensembles[s].size for s in SPLITS},
-                   test_cost=dict(start=float(frame["test_cost_start"].mean()),
-                                  tuned=float(frame["test_cost_tuned"].mean())),
-                   test_crashes=dict(start=int(frame["test_crashes_start"].sum()),
-                                     tuned=int(frame["test_crashes_tuned"].sum())))  # fmt: skip
+    summary = dict(
+        variants=batch.size,
+        controller=batch.cfg.kind,
+        preset=batch.cfg.preset,
+        iterations=int(meta["step"]),
+        wall_s=round(float(meta["wall_s"]), 2),
+        members={s: batch.problems[0].ensembles[s].size for s in SPLITS},
+        test_cost=dict(
+            start=float(frame["test_cost_start"].mean()),
+            tuned=float(frame["test_cost_tuned"].mean()),
+        ),
+        test_crashes=dict(
+            start=int(frame["test_crashes_start"].sum()),
+            tuned=int(frame["test_crashes_tuned"].sum()),
+        ),
+    )
     io.write_text(_report(summary, frame, batch.cfg, field), out / "REPORT.md")
     io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
     return summary
@@ -398,9 +470,14 @@ def _report(summary, frame, cfg, field) -> str:
             + f"{r['test_cost_start']:.2f} → {r['test_cost_tuned']:.2f} | "
             f"{r['test_crashes_start']} → {r['test_crashes_tuned']} |"
         )
-    lines += ["", "![gains against the varied field](gains_vs_field.png)", "",
-              "Every tuned gain and cost: `gains.parquet`; a variant's gains file: "
-              "`gains/NAME.json` (`hexajax simulate --gains`).", ""]  # fmt: skip
+    lines += [
+        "",
+        "![gains against the varied field](gains_vs_field.png)",
+        "",
+        "Every tuned gain and cost: `gains.parquet`; a variant's gains file: "
+        "`gains/NAME.json` (`hexajax simulate --gains`).",
+        "",
+    ]
     return "\n".join(lines)
 
 

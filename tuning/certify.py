@@ -54,7 +54,7 @@ class Certificate:
         t = self.table
         ok = t[t["feasible"]]
         costs = np.sort(ok["cost"].to_numpy())
-        tail = costs[-max(1, int(np.ceil(TAIL * len(costs)))):] if len(costs) else costs
+        tail = costs[-max(1, int(np.ceil(TAIL * len(costs)))) :] if len(costs) else costs
         return {
             "certified": self.certified,
             "reasons": list(self.reasons),
@@ -75,29 +75,36 @@ class Certificate:
         if a is None:
             return {"adversarial": None}
         ok = a[a["feasible"]]
-        return {"adversarial": {
-            "starts": int(len(a)), "controllable_starts": int(len(ok)),
-            "crashes": int(ok["crashed"].sum()),
-            "crashes_at_start": int(ok["start_crashed"].sum()),
-            "worst_cost": float(ok["cost"].max()) if len(ok) else float("nan"),
-            "median_cost_gain": float(np.median(ok["cost"] / ok["start_cost"])) if len(ok)
-            else float("nan"),
-        }}  # fmt: skip
+        return {
+            "adversarial": {
+                "starts": int(len(a)),
+                "controllable_starts": int(len(ok)),
+                "crashes": int(ok["crashed"].sum()),
+                "crashes_at_start": int(ok["start_crashed"].sum()),
+                "worst_cost": float(ok["cost"].max()) if len(ok) else float("nan"),
+                "median_cost_gain": float(np.median(ok["cost"] / ok["start_cost"]))
+                if len(ok)
+                else float("nan"),
+            }
+        }
 
     def line(self) -> str:
         s = self.summary()
         if not s["controllable_members"]:
             return f"NOT certified: {'; '.join(self.reasons)}"
         verdict = "CERTIFIED" if self.certified else "NOT certified"
-        return (f"{verdict}: {s['pass_rate']:.1%} of {s['controllable_members']} controllable "
-                f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
-                + ("" if self.certified else f" ({'; '.join(self.reasons)})"))  # fmt: skip
+        return (
+            f"{verdict}: {s['pass_rate']:.1%} of {s['controllable_members']} controllable "
+            f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
+            + ("" if self.certified else f" ({'; '.join(self.reasons)})")
+        )
 
 
 def members(env: env_mod.Envelope, n: int, seed: int) -> pd.DataFrame:
     """``n`` envelope draws plus its corners, with their fault class and controllability."""
-    rows = pd.concat([env_mod.draw(env, n, seed, CERTIFY_STREAM), env_mod.corners(env)],
-                     ignore_index=True)  # fmt: skip
+    rows = pd.concat(
+        [env_mod.draw(env, n, seed, CERTIFY_STREAM), env_mod.corners(env)], ignore_index=True
+    )
     rows["seed"] = np.arange(len(rows))  # the noise realisation of each member
     rows.insert(0, "kind", ["draw"] * n + ["corner"] * (len(rows) - n))
     rows.insert(0, "member", np.arange(len(rows)))
@@ -131,18 +138,22 @@ def chunk_size() -> int:
     return -(-CHUNK // devices) * devices
 
 
-def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progress=None,
-        adjust=None):  # fmt: skip
+def fly(
+    controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progress=None, adjust=None
+):
     """Metrics columns of every member row, in chunks of CHUNK (the last one padded);
     ``adjust(scenario)`` may change the stacked scenarios (tuned sensor gains)."""
     out = []
     size = chunk_size()
     for start in range(0, len(rows), size):
-        part = rows.iloc[start:start + size]
+        part = rows.iloc[start : start + size]
         pad = size - len(part)
         padded = pd.concat([part, part.iloc[[-1] * pad]], ignore_index=True) if pad else part
-        ens = ensemble.sharded(env_mod.build(flight, vehicle, padded.reset_index(drop=True),
-                                             seed, CERTIFY_STREAM, "certify"))  # fmt: skip
+        ens = ensemble.sharded(
+            env_mod.build(
+                flight, vehicle, padded.reset_index(drop=True), seed, CERTIFY_STREAM, "certify"
+            )
+        )
         if adjust is not None:
             ens = dataclasses.replace(ens, scenario=adjust(ens.scenario))
         costs, m = evaluate_members(controller, vehicle, ens, weights)
@@ -156,16 +167,26 @@ def fly(controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progre
             "fdi_false_alarms": m.fdi_false_alarms,
         }
         frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
-        out.append(frame.iloc[:len(part)])
+        out.append(frame.iloc[: len(part)])
         if progress is not None:
             progress(min(start + size, len(rows)), len(rows))
     return pd.concat(out, ignore_index=True)
 
 
-def certify(controller, vehicle: VehicleParams, env: env_mod.Envelope, *, n: int = 2048,
-            seed: int = 0, flight: ensemble.Flight | None = None,
-            thresholds: Thresholds = Thresholds(), fdi: bool = False, progress=None,
-            adjust=None, adversarial=None) -> Certificate:  # fmt: skip
+def certify(
+    controller,
+    vehicle: VehicleParams,
+    env: env_mod.Envelope,
+    *,
+    n: int = 2048,
+    seed: int = 0,
+    flight: ensemble.Flight | None = None,
+    thresholds: Thresholds = Thresholds(),
+    fdi: bool = False,
+    progress=None,
+    adjust=None,
+    adversarial=None,
+) -> Certificate:
     """Fly ``n`` envelope draws and the corners with ``controller``; judge them (module doc).
     ``adversarial``: a tuning.adversary.Budget — its gradient ascents join the verdict (a crash
     it finds in a controllable case counts like a member's)."""
@@ -178,8 +199,10 @@ def certify(controller, vehicle: VehicleParams, env: env_mod.Envelope, *, n: int
     ok = table[table["feasible"]]
     reasons = []
     if not len(ok):
-        reasons.append("no member of the envelope is controllable (every fault set leaves hover "
-                       "infeasible): nothing to certify")  # fmt: skip
+        reasons.append(
+            "no member of the envelope is controllable (every fault set leaves hover "
+            "infeasible): nothing to certify"
+        )
     elif ok["passed"].mean() < thresholds.pass_rate:
         reasons.append(f"pass rate {ok['passed'].mean():.1%} < {thresholds.pass_rate:.1%}")
     if int(ok["crashed"].sum()) > thresholds.max_crashes:
@@ -188,27 +211,40 @@ def certify(controller, vehicle: VehicleParams, env: env_mod.Envelope, *, n: int
     if adversarial is not None and adversarial.starts > 0:
         from tuning import adversary
 
-        found = annotate(adversary.search(controller, vehicle, env, flight, adversarial, seed,
-                                          adjust=adjust), vehicle)  # fmt: skip
+        found = annotate(
+            adversary.search(controller, vehicle, env, flight, adversarial, seed, adjust=adjust),
+            vehicle,
+        )
         crashes = int(found[found["feasible"]]["crashed"].sum())
         if crashes and int(ok["crashed"].sum()) + crashes > thresholds.max_crashes:
-            reasons.append(f"the adversarial search found {crashes} crash(es) in controllable "
-                           f"cases")  # fmt: skip
+            reasons.append(
+                f"the adversarial search found {crashes} crash(es) in controllable cases"
+            )
     if fdi and table["fdi_false_alarms"].mean() > thresholds.false_alarms:
-        reasons.append(f"{table['fdi_false_alarms'].mean():.3f} false isolations per flight > "
-                       f"{thresholds.false_alarms}")  # fmt: skip
+        reasons.append(
+            f"{table['fdi_false_alarms'].mean():.3f} false isolations per flight > "
+            f"{thresholds.false_alarms}"
+        )
     return Certificate(not reasons, tuple(reasons), table, thresholds, found)
 
 
 def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
     """Pass and crash counts by fault class × sensor preset × inertia band."""
-    bands = pd.cut(table["inertia_scale"], [0.0, 0.85, 1.15, np.inf],
-                   labels=["low (< 0.85)", "nominal", "high (> 1.15)"])  # fmt: skip
-    g = table.assign(inertia=bands).groupby(["fault_class", "sensors", "inertia"],
-                                            observed=True, sort=True)  # fmt: skip
-    return g.agg(members=("passed", "size"), passed=("passed", "sum"),
-                 crashes=("crashed", "sum"), infeasible=("feasible", lambda s: int((~s).sum())),
-                 median_cost=("cost", "median")).reset_index()  # fmt: skip
+    bands = pd.cut(
+        table["inertia_scale"],
+        [0.0, 0.85, 1.15, np.inf],
+        labels=["low (< 0.85)", "nominal", "high (> 1.15)"],
+    )
+    g = table.assign(inertia=bands).groupby(
+        ["fault_class", "sensors", "inertia"], observed=True, sort=True
+    )
+    return g.agg(
+        members=("passed", "size"),
+        passed=("passed", "sum"),
+        crashes=("crashed", "sum"),
+        infeasible=("feasible", lambda s: int((~s).sum())),
+        median_cost=("cost", "median"),
+    ).reset_index()
 
 
 # --- outputs -----------------------------------------------------------------------------------
@@ -222,13 +258,24 @@ def _sensors_lines(preset: str, gains: dict | None) -> list[str]:
     member reads the true state: its gains change nothing)."""
     if not gains or preset == "ideal":
         return [f"sensors = {_toml_value(preset)}"]
-    return [f"sensors = {{ preset = {_toml_value(preset)}, "
-            + ", ".join(f"{k} = {_toml_value(float(v))}" for k, v in gains.items()) + " }"]
+    return [
+        f"sensors = {{ preset = {_toml_value(preset)}, "
+        + ", ".join(f"{k} = {_toml_value(float(v))}" for k, v in gains.items())
+        + " }"
+    ]
 
 
-def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec: str,
-              stream: int = CERTIFY_STREAM, sensor_gains: dict | None = None,
-              gains: str | None = None, px4_params: str | None = None) -> str:  # fmt: skip
+def case_toml(
+    row,
+    flight: ensemble.Flight,
+    vehicle_table: dict,
+    seed: int,
+    spec: str,
+    stream: int = CERTIFY_STREAM,
+    sensor_gains: dict | None = None,
+    gains: str | None = None,
+    px4_params: str | None = None,
+) -> str:
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
     flew it: the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains`` {field:
     value}, if any), flown mass/inertia and noise realisation; its header says how to fly it
@@ -237,10 +284,12 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
     from hexajax.scenario import CommandSchedule
 
     n = len(vehicle_table["spin_signs"])
-    faults = FaultSet.parse(row["faults"], n).to_faults(float(row["onset_s"]),
-                                                          flight.fault_spacing)  # fmt: skip
-    commands = (CommandSchedule.hold(altitude=flight.altitude) if flight.manoeuvre == "hold"
-                else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude))  # fmt: skip
+    faults = FaultSet.parse(row["faults"], n).to_faults(float(row["onset_s"]), flight.fault_spacing)
+    commands = (
+        CommandSchedule.hold(altitude=flight.altitude)
+        if flight.manoeuvre == "hold"
+        else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude)
+    )
     values = np.asarray(commands.values)
     lines = [
         f"# Member {int(row['member'])} of a certification: {row['faults']} at "
@@ -248,8 +297,13 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
         f" mass x{row['mass_scale']:.3f}; cost {row['cost']:.1f} deg² s, "
         + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
         f"# Fly it: hexajax simulate --config THIS.toml --controller {spec}"
-        + (f" --gains {gains}" if gains else "  (the parameter file of its [px4] table)"
-           if px4_params else "  (the controller's default gains)"),
+        + (
+            f" --gains {gains}"
+            if gains
+            else "  (the parameter file of its [px4] table)"
+            if px4_params
+            else "  (the controller's default gains)"
+        ),
         f"duration = {_toml_value(float(flight.duration))}",
         f"dt = {_toml_value(float(flight.dt))}",
         f"controller = {_toml_value(spec)}",
@@ -285,12 +339,16 @@ def case_toml(row, flight: ensemble.Flight, vehicle_table: dict, seed: int, spec
         if not np.isfinite(faults.onset[i]):
             continue
         rate = faults.rate[i]
-        lines += ["", "[[faults]]", f"motor = {int(faults.motor[i]) + 1}",
-                  f"onset = {_toml_value(float(faults.onset[i]))}",
-                  f"alpha = {_toml_value(float(faults.alpha[i]))}",
-                  f"rate = {_toml_value('abrupt' if np.isinf(rate) else float(rate))}",
-                  f"offset = {_toml_value(float(faults.offset[i]))}",
-                  f"reversed = {_toml_value(bool(faults.reversed[i] > 0.5))}"]  # fmt: skip
+        lines += [
+            "",
+            "[[faults]]",
+            f"motor = {int(faults.motor[i]) + 1}",
+            f"onset = {_toml_value(float(faults.onset[i]))}",
+            f"alpha = {_toml_value(float(faults.alpha[i]))}",
+            f"rate = {_toml_value('abrupt' if np.isinf(rate) else float(rate))}",
+            f"offset = {_toml_value(float(faults.offset[i]))}",
+            f"reversed = {_toml_value(bool(faults.reversed[i] > 0.5))}",
+        ]
     if px4_params:
         lines += ["", "[px4]", f"params = {_toml_value(px4_params)}"]
     lines += ["", "[vehicle]"]
@@ -327,8 +385,13 @@ def figure(table: pd.DataFrame, title: str, rms_deg: float = Thresholds.rms_deg)
             (crashed, dict(s=30, marker="x", color=color), "crashed"),
         ):
             if len(rows):
-                right.scatter(rows["inertia_scale"], rows["cost"], alpha=0.7,
-                              label=f"{preset}: {what} ({len(rows)})", **style)  # fmt: skip
+                right.scatter(
+                    rows["inertia_scale"],
+                    rows["cost"],
+                    alpha=0.7,
+                    label=f"{preset}: {what} ({len(rows)})",
+                    **style,
+                )
     plain = FuncFormatter(lambda v, _: f"{v:g}")
     for ax in (left, right):
         ax.set_yscale("log")
@@ -346,8 +409,10 @@ def figure(table: pd.DataFrame, title: str, rms_deg: float = Thresholds.rms_deg)
     if right.get_legend_handles_labels()[0]:
         right.legend(fontsize=7)
     right.grid(True, which="both", alpha=0.3)
-    fig.suptitle(f"{title}\npass = no crash and post-fault roll and pitch RMS < {rms_deg:g}° "
-                 "(the cost is not the pass criterion)")  # fmt: skip
+    fig.suptitle(
+        f"{title}\npass = no crash and post-fault roll and pitch RMS < {rms_deg:g}° "
+        "(the cost is not the pass criterion)"
+    )
     fig.tight_layout()
     return fig
 
@@ -361,10 +426,21 @@ def _finite(value):
     return value
 
 
-def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicle_table: dict,
-          seed: int, spec: str, env: env_mod.Envelope,
-          sensor_gains: dict | None = None, gains: str | None = None,
-          px4_params: str | None = None, inputs: dict | None = None) -> dict:  # fmt: skip
+def write(
+    cert: Certificate,
+    out,
+    *,
+    title: str,
+    flight: ensemble.Flight,
+    vehicle_table: dict,
+    seed: int,
+    spec: str,
+    env: env_mod.Envelope,
+    sensor_gains: dict | None = None,
+    gains: str | None = None,
+    px4_params: str | None = None,
+    inputs: dict | None = None,
+) -> dict:
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
     gains {field: value} the members flew (recorded, and flown by the worst-case files);
@@ -376,25 +452,41 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
     from hexajax import io, plotting
 
     out = Path(out)
-    summary = cert.summary() | {"controller": spec, "envelope": env.as_table(), "seed": seed,
-                                "sensor_gains": dict(sensor_gains or {}),
-                                "inputs": dict(inputs or {})}  # fmt: skip
+    summary = cert.summary() | {
+        "controller": spec,
+        "envelope": env.as_table(),
+        "seed": seed,
+        "sensor_gains": dict(sensor_gains or {}),
+        "inputs": dict(inputs or {}),
+    }
     table = cert.table
     io.write_table(table, out / "members.csv")
     by_class = crashes_by_class(table)
     io.write_table(by_class, out / "by_class.csv")
     plotting.save(figure(table, title, cert.thresholds.rms_deg), out / "distribution.png")
     # Crashes first: a crash ends the cost integral early, so cost alone ranks them too low.
-    worst = table[table["feasible"]].sort_values(["crashed", "cost"],
-                                                 ascending=False).head(WORST_CASES)  # fmt: skip
+    worst = (
+        table[table["feasible"]].sort_values(["crashed", "cost"], ascending=False).head(WORST_CASES)
+    )
     cases = []
     (out / "worst_cases").mkdir(exist_ok=True)
 
     def write_case(name, row, stream=CERTIFY_STREAM):
         """One writer for every worst case: each flies what was certified, nothing dropped."""
-        io.write_text(case_toml(row, flight, vehicle_table, seed, spec, stream,
-                                sensor_gains=sensor_gains, gains=gains,
-                                px4_params=px4_params), out / name)  # fmt: skip
+        io.write_text(
+            case_toml(
+                row,
+                flight,
+                vehicle_table,
+                seed,
+                spec,
+                stream,
+                sensor_gains=sensor_gains,
+                gains=gains,
+                px4_params=px4_params,
+            ),
+            out / name,
+        )
         cases.append((name, row))
 
     for rank, (_, row) in enumerate(worst.iterrows(), 1):
@@ -407,30 +499,43 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
         a_ok = a[a["feasible"]].sort_values(["crashed", "cost"], ascending=False)
         io.write_table(a, out / "adversarial.csv")
         for rank, (_, row) in enumerate(a_ok.head(WORST_CASES).iterrows(), 1):
-            write_case(f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml", row,
-                       ADVERSARY_STREAM)  # fmt: skip
+            write_case(
+                f"worst_cases/adversarial_{rank}_start{int(row['member'])}.toml",
+                row,
+                ADVERSARY_STREAM,
+            )
         s_adv = cert.summary()["adversarial"]
         adversarial_lines = [
-            "## Adversarial search", "",
+            "## Adversarial search",
+            "",
             f"Projected gradient ascent of {s_adv['starts']} starts (envelope draws) on "
             f"{', '.join(PARAMETERS)} within the envelope (tuning/adversary.py): "
             f"{s_adv['crashes']} crash(es) in {s_adv['controllable_starts']} controllable cases "
             f"({s_adv['crashes_at_start']} of them at the start point); the median start's cost "
             f"rose ×{s_adv['median_cost_gain']:.2f}, the worst reached {s_adv['worst_cost']:.1f} "
-            "deg² s. `adversarial.csv` holds every start's worst point.", "",
-        ]  # fmt: skip
+            "deg² s. `adversarial.csv` holds every start's worst point.",
+            "",
+        ]
     summary["worst_cases"] = [name for name, _ in cases]
     io.write_json(_finite(summary), out / "certificate.json")
     s = summary
     lines = [
-        f"# Certification: {title}", "",
-        f"**{cert.line()}**", "",
+        f"# Certification: {title}",
+        "",
+        f"**{cert.line()}**",
+        "",
         f"Thresholds: pass rate ≥ {cert.thresholds.pass_rate:.0%} of the controllable members, "
         f"at most {cert.thresholds.max_crashes} crash(es) among them, a pass = no crash and "
         f"post-fault roll and pitch RMS < {cert.thresholds.rms_deg:g}°"
-        + ("; false isolations per flight ≤ " f"{cert.thresholds.false_alarms:g}"
-           if "fdi" in spec else "") + ".", "",
-        "| | |", "|---|---|",
+        + (
+            f"; false isolations per flight ≤ {cert.thresholds.false_alarms:g}"
+            if "fdi" in spec
+            else ""
+        )
+        + ".",
+        "",
+        "| | |",
+        "|---|---|",
         f"| members | {s['members']} ({s['members'] - len(env_mod.corners(env))} drawn + "
         f"{len(env_mod.corners(env))} corners) |",
         f"| controllable (ACAI with yaw given up > 0) | {s['controllable_members']} |",
@@ -438,29 +543,43 @@ def write(cert: Certificate, out, *, title: str, flight: ensemble.Flight, vehicl
         f"| crashes (controllable / infeasible) | {s['crashes']} / {s['infeasible_crashes']} |",
         f"| median / CVaR10 / worst cost [deg² s] | {s['median_cost']:.1f} / "
         f"{s['cvar10_cost']:.1f} / {s['worst_cost']:.1f} |",
-        f"| FDI false isolations per flight | {s['false_alarms_per_flight']:.3f} |", "",
+        f"| FDI false isolations per flight | {s['false_alarms_per_flight']:.3f} |",
+        "",
         "The envelope (members drawn by a scrambled Halton sequence, plus every fault set × "
-        "sensor preset × inertia bound × mass bound in the strongest wind):", "",
-        "| axis | range |", "|---|---|",
+        "sensor preset × inertia bound × mass bound in the strongest wind):",
+        "",
+        "| axis | range |",
+        "|---|---|",
         *[f"| {k} | {v} |" for k, v in env.as_table().items() if k != "faults"],
-        f"| faults | {', '.join(env.faults)} |", "",
-        "## By fault class, sensors and inertia", "",
+        f"| faults | {', '.join(env.faults)} |",
+        "",
+        "## By fault class, sensors and inertia",
+        "",
         "| fault class | sensors | inertia | members | passed | crashes | infeasible | median "
-        "cost |", "|---|---|---|---:|---:|---:|---:|---:|",
-        *[f"| {r.fault_class} | {r.sensors} | {r.inertia} | {r.members} | {r.passed} | "
-          f"{r.crashes} | {r.infeasible} | {r.median_cost:.1f} |"
-          for r in by_class.itertuples()],
-        "", "![cost distribution](distribution.png)", "",
+        "cost |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+        *[
+            f"| {r.fault_class} | {r.sensors} | {r.inertia} | {r.members} | {r.passed} | "
+            f"{r.crashes} | {r.infeasible} | {r.median_cost:.1f} |"
+            for r in by_class.itertuples()
+        ],
+        "",
+        "![cost distribution](distribution.png)",
+        "",
         *adversarial_lines,
-        "## Worst controllable members", "",
+        "## Worst controllable members",
+        "",
         "Each is a `hexajax simulate` config that flies the member exactly as certified "
-        "(same noise realisation, flown inertia and mass):", "",
+        "(same noise realisation, flown inertia and mass):",
+        "",
         "| file | faults | sensors | inertia | mass | cost | outcome |",
         "|---|---|---|---:|---:|---:|---|",
-        *[f"| `{name}` | {r['faults']} | {r['sensors']} | {r['inertia_scale']:.3f} | "
-          f"{r['mass_scale']:.3f} | {r['cost']:.1f} | "
-          f"{'crashed (' + r['crash_reason'] + ')' if r['crashed'] else 'flown'} |"
-          for name, r in cases],
-    ]  # fmt: skip
+        *[
+            f"| `{name}` | {r['faults']} | {r['sensors']} | {r['inertia_scale']:.3f} | "
+            f"{r['mass_scale']:.3f} | {r['cost']:.1f} | "
+            f"{'crashed (' + r['crash_reason'] + ')' if r['crashed'] else 'flown'} |"
+            for name, r in cases
+        ],
+    ]
     io.write_text("\n".join(lines) + "\n", out / "REPORT.md")
     return _finite(summary)

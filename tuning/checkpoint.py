@@ -25,10 +25,18 @@ from hexajax.userfiles import load_json, read_bytes
 
 STATE, META = "state.npz", "meta.json"
 # best_val: a list for a batch job (one per variant, tuning/batch.py)
-META_KEYS = {"step": int, "rollouts": int, "wall_s": float, "best_val": (float, int, list),
-             "history": list,
-             "fingerprint": str, "method": str, "rng": dict, "state_sha256": str,
-             "meta_sha256": str}  # fmt: skip
+META_KEYS = {
+    "step": int,
+    "rollouts": int,
+    "wall_s": float,
+    "best_val": (float, int, list),
+    "history": list,
+    "fingerprint": str,
+    "method": str,
+    "rng": dict,
+    "state_sha256": str,
+    "meta_sha256": str,
+}
 INFINITE_OK = ("best_train",)  # +inf until the first population is evaluated
 
 
@@ -69,8 +77,9 @@ def _check_meta(meta: dict, path: Path) -> None:
         value = meta.get(key)
         ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
         if not ok or isinstance(value, bool):
-            raise ConfigError(f"--resume: {path} is not a hexajax checkpoint (bad or missing "
-                              f"{key!r})")  # fmt: skip
+            raise ConfigError(
+                f"--resume: {path} is not a hexajax checkpoint (bad or missing {key!r})"
+            )
 
 
 def _check_state(state: dict, template: dict | None, path: Path) -> None:
@@ -84,14 +93,18 @@ def _check_state(state: dict, template: dict | None, path: Path) -> None:
         return
     if set(state) != set(template):
         missing, extra = sorted(set(template) - set(state)), sorted(set(state) - set(template))
-        raise ConfigError(f"--resume: {path} does not match this run's optimiser state "
-                          f"(missing {missing}, unexpected {extra})")  # fmt: skip
+        raise ConfigError(
+            f"--resume: {path} does not match this run's optimiser state "
+            f"(missing {missing}, unexpected {extra})"
+        )
     for key, expected in template.items():
         expected = np.asarray(expected)
         if state[key].shape != expected.shape or state[key].dtype.kind != expected.dtype.kind:
-            raise ConfigError(f"--resume: {path}: entry {key!r} has shape {state[key].shape} "
-                              f"({state[key].dtype}), expected {expected.shape} "
-                              f"({expected.dtype})")  # fmt: skip
+            raise ConfigError(
+                f"--resume: {path}: entry {key!r} has shape {state[key].shape} "
+                f"({state[key].dtype}), expected {expected.shape} "
+                f"({expected.dtype})"
+            )
 
 
 def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
@@ -101,8 +114,9 @@ def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
     meta = load_json(directory / META, "--resume")
     _check_meta(meta, directory / META)
     if _meta_digest(meta) != meta["meta_sha256"]:
-        raise ConfigError(f"--resume: {directory / META} was edited or damaged (its checksum "
-                          "does not match)")  # fmt: skip
+        raise ConfigError(
+            f"--resume: {directory / META} was edited or damaged (its checksum does not match)"
+        )
     npz = directory / STATE
     raw = read_bytes(npz, "--resume", max_bytes=2**30)
     if hashlib.sha256(raw).hexdigest() != meta["state_sha256"]:
@@ -116,7 +130,9 @@ def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
         raise ConfigError(f"--resume: {npz} is not a hexajax checkpoint (no step)")
     step = int(state.pop("__step__"))
     if step != meta["step"]:
-        raise ConfigError(f"--resume: checkpoint in {directory}: state is of step {step}, "
-                          f"meta of step {meta['step']}")  # fmt: skip
+        raise ConfigError(
+            f"--resume: checkpoint in {directory}: state is of step {step}, "
+            f"meta of step {meta['step']}"
+        )
     _check_state(state, template, npz)
     return state, meta

@@ -52,8 +52,9 @@ class CMAES:
 
     def init(self, mean, sigma: float) -> CMAState:
         n = self.n
-        return CMAState(np.array(mean, dtype=float), float(sigma), np.eye(n), np.zeros(n),
-                        np.zeros(n))  # fmt: skip
+        return CMAState(
+            np.array(mean, dtype=float), float(sigma), np.eye(n), np.zeros(n), np.zeros(n)
+        )
 
     def ask(self, state: CMAState, rng: np.random.Generator) -> np.ndarray:
         """(λ, n) candidates x = m + σ B D z."""
@@ -80,8 +81,11 @@ class CMAES:
         )
         pc = (1 - cc) * state.path_c + hsig * math.sqrt(cc * (2 - cc) * mueff) * step
         rank_mu = (y.T * w) @ y
-        cov = ((1 - c1 - cmu + (1 - hsig) * c1 * cc * (2 - cc)) * state.cov
-               + c1 * np.outer(pc, pc) + cmu * rank_mu)  # fmt: skip
+        cov = (
+            (1 - c1 - cmu + (1 - hsig) * c1 * cc * (2 - cc)) * state.cov
+            + c1 * np.outer(pc, pc)
+            + cmu * rank_mu
+        )
         cov = (cov + cov.T) / 2
         sigma = state.sigma * math.exp(min(1.0, (cs / damps) * (np.linalg.norm(ps) / chi_n - 1)))
         return CMAState(mean, sigma, cov, pc, ps, g)

@@ -67,44 +67,98 @@ from tuning.search import METHODS, OPTIMIZERS
 
 _QUICK = {
     "flight": {"duration": 6.0},
-    "train": {"faults": ["F1:1", "F1:2", "F1:3", "F2:5:0.5", "F1:1+F1:4"],
-              "onsets": [1.5, 2.0], "turbulence": ["light", "moderate"]},
-    "validation": {"faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"], "onsets": [1.75],
-                   "turbulence": ["light", "moderate"]},
-    "test": {"faults": ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
-             "onsets": [1.5, 2.25], "turbulence": ["light", "moderate", "severe"]},
-    "optimizer": {"iterations": 120, "learning_rate": 0.3, "eval_every": 5,
-                  "checkpoint_every": 10},
-}  # fmt: skip
+    "train": {
+        "faults": ["F1:1", "F1:2", "F1:3", "F2:5:0.5", "F1:1+F1:4"],
+        "onsets": [1.5, 2.0],
+        "turbulence": ["light", "moderate"],
+    },
+    "validation": {
+        "faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"],
+        "onsets": [1.75],
+        "turbulence": ["light", "moderate"],
+    },
+    "test": {
+        "faults": ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
+        "onsets": [1.5, 2.25],
+        "turbulence": ["light", "moderate", "severe"],
+    },
+    "optimizer": {"iterations": 120, "learning_rate": 0.3, "eval_every": 5, "checkpoint_every": 10},
+}
 _PAPER = {
-    "flight": {"duration": 8.0, "shear_w20": 5.0, "gust_amplitude": [3.0, 2.0, 0.0],
-               "gust_delay": 1.0, "gust_duration": 2.0},
-    "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.5:incipient",
-                                                         "F1:1+F1:4", "F1:3+F1:5"],
-              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate"]},
-    "validation": {"faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"], "onsets": [2.0],
-                   "turbulence": ["light", "moderate"], "seeds": 2},
-    "test": {"faults": ["F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F4:4", "F1:3+F1:6",
-                        "F1:2+F1:4", "F1:1+F2:4:0.5"],
-             "onsets": [1.5, 3.0], "turbulence": ["light", "moderate", "severe"]},
-    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 5,
-                  "checkpoint_every": 10},
-}  # fmt: skip
+    "flight": {
+        "duration": 8.0,
+        "shear_w20": 5.0,
+        "gust_amplitude": [3.0, 2.0, 0.0],
+        "gust_delay": 1.0,
+        "gust_duration": 2.0,
+    },
+    "train": {
+        "faults": fault_sets.single("F1")[:4]
+        + ["F2:5:0.5", "F2:6:0.5:incipient", "F1:1+F1:4", "F1:3+F1:5"],
+        "onsets": [1.5, 2.5],
+        "turbulence": ["light", "moderate"],
+    },
+    "validation": {
+        "faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"],
+        "onsets": [2.0],
+        "turbulence": ["light", "moderate"],
+        "seeds": 2,
+    },
+    "test": {
+        "faults": [
+            "F1:6",
+            "F2:1:0.4:incipient",
+            "F3:2:-0.15",
+            "F4:4",
+            "F1:3+F1:6",
+            "F1:2+F1:4",
+            "F1:1+F2:4:0.5",
+        ],
+        "onsets": [1.5, 3.0],
+        "turbulence": ["light", "moderate", "severe"],
+    },
+    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 5, "checkpoint_every": 10},
+}
 _FULL = _PAPER | {
-    "train": {"faults": fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.3:incipient",
-                                                         "F3:1:-0.1", "F1:1+F1:4",
-                                                         "F1:3+F1:5", "F1:2+F1:6"],
-              "onsets": [1.5, 2.5], "turbulence": ["light", "moderate", "severe"],
-              "mass_scale": [0.9, 1.1], "inertia_scale": [0.9, 1.1]},
-    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 10,
-                  "checkpoint_every": 10},
-}  # fmt: skip
+    "train": {
+        "faults": fault_sets.single("F1")[:4]
+        + ["F2:5:0.5", "F2:6:0.3:incipient", "F3:1:-0.1", "F1:1+F1:4", "F1:3+F1:5", "F1:2+F1:6"],
+        "onsets": [1.5, 2.5],
+        "turbulence": ["light", "moderate", "severe"],
+        "mass_scale": [0.9, 1.1],
+        "inertia_scale": [0.9, 1.1],
+    },
+    "optimizer": {
+        "iterations": 120,
+        "learning_rate": 0.1,
+        "eval_every": 10,
+        "checkpoint_every": 10,
+    },
+}
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
-TOP_KEYS = {"inputs", "preset", "method", "seed", "sensors", "controller", "free", "start",
-            "flight", *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "envelope", "px4",
-            "objective", "certify_members", "adversarial"}  # fmt: skip
+TOP_KEYS = {
+    "inputs",
+    "preset",
+    "method",
+    "seed",
+    "sensors",
+    "controller",
+    "free",
+    "start",
+    "flight",
+    *SPLITS,
+    "weights",
+    "optimizer",
+    "cmaes",
+    "vehicle",
+    "envelope",
+    "px4",
+    "objective",
+    "certify_members",
+    "adversarial",
+}
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
 DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
@@ -159,8 +213,11 @@ class TuneConfig:
 def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
     path = f"{name}."
     t = read_table(cfg, name)
-    check_keys(t, {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale",
-                   "sensors"}, path)  # fmt: skip
+    check_keys(
+        t,
+        {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale", "sensors"},
+        path,
+    )
     faults = read_list(t, "faults", path, None, " of fault sets", max_length=1000)
     for f in faults:
         try:
@@ -195,9 +252,11 @@ def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
         **scales,
     )
     if spec.size > MAX_MEMBERS:
-        raise ConfigError(f"{name}: {spec.size:,} members (faults × onsets × turbulence × seeds × "
-                          f"mass × inertia × sensors); at most {MAX_MEMBERS:,} per "
-                          "split")  # fmt: skip
+        raise ConfigError(
+            f"{name}: {spec.size:,} members (faults × onsets × turbulence × seeds × "
+            f"mass × inertia × sensors); at most {MAX_MEMBERS:,} per "
+            "split"
+        )
     return spec
 
 
@@ -216,11 +275,11 @@ def _flight(cfg) -> Flight:
         shear_w20=read_number(t, "shear_w20", "flight.", d["shear_w20"], 0.0, 30.0),
         gust_amplitude=tuple(
             read_numbers(t, "gust_amplitude", "flight.", list(d["gust_amplitude"]), 3, -20.0, 20.0)
-        ),  # fmt: skip
+        ),
         gust_delay=read_number(t, "gust_delay", "flight.", d["gust_delay"], 0.0, 60.0),
         gust_duration=read_number(
             t, "gust_duration", "flight.", d["gust_duration"], 0.0, 60.0, lo_open=True
-        ),  # fmt: skip
+        ),
     )
 
 
@@ -254,8 +313,10 @@ def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, d
         try:
             name = params.canonical(base, key)
         except ValueError:
-            raise ConfigError(f"start: unknown gain {show(key)} for the {kind} controller; "
-                              f"allowed: {', '.join(known)}") from None  # fmt: skip
+            raise ConfigError(
+                f"start: unknown gain {show(key)} for the {kind} controller; "
+                f"allowed: {', '.join(known)}"
+            ) from None
         if name in given:
             raise ConfigError(f"start: {given[name]!r} and {key!r} name the same gain {name}")
         given[name] = key
@@ -269,8 +330,9 @@ def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, d
             if name in free and key is None:
                 default = float(params.inside(default, *space.bounds(name)))
             field = name.split(".", 1)[1]
-            value = (read_gain(t, key, "start.", tunable.declared(preset)[field], 1) if key
-                     else default)  # fmt: skip
+            value = (
+                read_gain(t, key, "start.", tunable.declared(preset)[field], 1) if key else default
+            )
             sensors[name] = value
             continue
         path = params.gain_path(name)
@@ -298,9 +360,10 @@ def _px4_defaults(merged: dict, given: dict, method_given: bool) -> None:
         merged["method"] = PX4_DEFAULTS["method"]
     user = given.get("optimizer", {}) if isinstance(given.get("optimizer"), dict) else {}
     if merged.get("method") == "cmaes":
-        merged["optimizer"] = {**read_table(merged, "optimizer"),
-                               **{k: PX4_DEFAULTS[k] for k in ("iterations", "eval_every")
-                                  if k not in user}}  # fmt: skip
+        merged["optimizer"] = {
+            **read_table(merged, "optimizer"),
+            **{k: PX4_DEFAULTS[k] for k in ("iterations", "eval_every") if k not in user},
+        }
 
 
 def _weights(cfg, robust: bool) -> CostWeights:
@@ -314,8 +377,9 @@ def _weights(cfg, robust: bool) -> CostWeights:
     check_keys(o, {"risk", "alpha", "blend"}, "objective.")
     base = DEFAULT_ROBUST_RISK if robust else {}
     risk = read_choice(o, "risk", "objective.", base.get("risk", d.risk), RISKS)
-    alpha = read_number(o, "alpha", "objective.", base.get("alpha", d.alpha), 0.0, 1.0,
-                        lo_open=True)  # fmt: skip
+    alpha = read_number(
+        o, "alpha", "objective.", base.get("alpha", d.alpha), 0.0, 1.0, lo_open=True
+    )
     blend = read_number(o, "blend", "objective.", base.get("blend", d.blend), 0.0, 1.0)
     return CostWeights(**values, risk=risk, alpha=alpha, blend=blend)
 
@@ -333,11 +397,15 @@ def _adversarial(cfg, spec) -> Alternation:
         steps=read_integer(t, "steps", "adversarial.", d.steps, 0, 100),
     )
     if alt.members > alt.starts:
-        raise ConfigError(f"adversarial.members: at most adversarial.starts = {alt.starts} (the "
-                          f"worst cases come from the starts), got {alt.members}")  # fmt: skip
+        raise ConfigError(
+            f"adversarial.members: at most adversarial.starts = {alt.starts} (the "
+            f"worst cases come from the starts), got {alt.members}"
+        )
     if alt.on and spec is None:
-        raise ConfigError("adversarial: the worst cases are searched inside an envelope; declare "
-                          "[envelope] (or train with sensors = \"typical\" or \"harsh\")")
+        raise ConfigError(
+            "adversarial: the worst cases are searched inside an envelope; declare "
+            '[envelope] (or train with sensors = "typical" or "harsh")'
+        )
     return alt
 
 
@@ -354,7 +422,7 @@ def _optimizer(cfg) -> OptimizerSettings:
         name=name,
         learning_rate=read_number(
             t, "learning_rate", "optimizer.", d.learning_rate, 0.0, 10.0, lo_open=True
-        ),  # fmt: skip
+        ),
         clip_norm=read_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
         iterations=read_integer(t, "iterations", "optimizer.", d.iterations, 1, MAX_ITERATIONS),
         gradient=gradient,
@@ -363,13 +431,19 @@ def _optimizer(cfg) -> OptimizerSettings:
         eval_every=read_integer(t, "eval_every", "optimizer.", d.eval_every, 1, MAX_ITERATIONS),
         checkpoint_every=read_integer(
             t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1, MAX_ITERATIONS
-        ),  # fmt: skip
+        ),
     )
 
 
-def build(cfg: dict | None = None, preset: str | None = None, method: str | None = None,
-          seed: int | None = None, vehicle: VehicleParams | None = None,
-          sensors: str | None = None, controller: str | None = None) -> TuneConfig:  # fmt: skip
+def build(
+    cfg: dict | None = None,
+    preset: str | None = None,
+    method: str | None = None,
+    seed: int | None = None,
+    vehicle: VehicleParams | None = None,
+    sensors: str | None = None,
+    controller: str | None = None,
+) -> TuneConfig:
     """A validated TuneConfig: ``preset`` (CLI) or cfg's ``preset`` (default quick), overridden
     by the rest of ``cfg``, then by the CLI's ``method``, ``seed``, ``sensors`` and
     ``controller``."""
@@ -405,8 +479,9 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
     canonical = []
     for g in free:
         if not isinstance(g, str):
-            raise ConfigError(f"free: unknown gain {show(g)} for the {kind} controller; "
-                              f"allowed: {allowed}")  # fmt: skip
+            raise ConfigError(
+                f"free: unknown gain {show(g)} for the {kind} controller; allowed: {allowed}"
+            )
         try:
             canonical.append(params.canonical(base, g))
         except ValueError as e:
@@ -426,30 +501,45 @@ def build(cfg: dict | None = None, preset: str | None = None, method: str | None
         splits = {s: EnvelopeSplit(spec, s) for s in SPLITS}
         for s, split in splits.items():
             if split.size > MAX_MEMBERS:
-                raise ConfigError(f"envelope.{s}: {split.size:,} members with the corners; at "
-                                  f"most {MAX_MEMBERS:,} per split")  # fmt: skip
+                raise ConfigError(
+                    f"envelope.{s}: {split.size:,} members with the corners; at "
+                    f"most {MAX_MEMBERS:,} per split"
+                )
     px4_file = read_table(merged, "px4").get("params")
-    check_flight(vehicle, flight.dt, {f"{s}.sensors: {n} (its gyro_cutoff_hz)": n
-                                      for s in SPLITS for n in splits[s].sensors}, "flight.",
-                 controllers=[base],
-                 source=f"px4.params: {px4_file}: " if px4_file else "px4.")  # fmt: skip
+    check_flight(
+        vehicle,
+        flight.dt,
+        {f"{s}.sensors: {n} (its gyro_cutoff_hz)": n for s in SPLITS for n in splits[s].sensors},
+        "flight.",
+        controllers=[base],
+        source=f"px4.params: {px4_file}: " if px4_file else "px4.",
+    )
     cm = read_table(merged, "cmaes")
     check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
-        raise ConfigError(f"free: {', '.join(sensor_free)} tune the sensor model, which ideal "
-                          "sensing does not fly; train with sensors = \"typical\" or "
-                          "\"harsh\"")  # fmt: skip
+        raise ConfigError(
+            f"free: {', '.join(sensor_free)} tune the sensor model, which ideal "
+            'sensing does not fly; train with sensors = "typical" or '
+            '"harsh"'
+        )
     user_optimizer = (cfg or {}).get("optimizer", {})
-    if (any(s != "ideal" for s in splits["train"].sensors) and isinstance(user_optimizer, dict)
-            and "learning_rate" not in user_optimizer):  # fmt: skip
-        merged["optimizer"] = {**read_table(merged, "optimizer"),
-                               "learning_rate": SENSOR_LEARNING_RATE}  # fmt: skip
+    if (
+        any(s != "ideal" for s in splits["train"].sensors)
+        and isinstance(user_optimizer, dict)
+        and "learning_rate" not in user_optimizer
+    ):
+        merged["optimizer"] = {
+            **read_table(merged, "optimizer"),
+            "learning_rate": SENSOR_LEARNING_RATE,
+        }
     _say_clamped(base, free, flight.dt)
-    start, sensor_start, given = _start(merged, kind, vehicle, splits["train"].sensors, free, base,
-                                        flight.dt)  # fmt: skip
-    _check_start_inside_bounds(dataclasses.replace(base, gains=start), sensor_start, free, vehicle,
-                               given, flight.dt)  # fmt: skip
+    start, sensor_start, given = _start(
+        merged, kind, vehicle, splits["train"].sensors, free, base, flight.dt
+    )
+    _check_start_inside_bounds(
+        dataclasses.replace(base, gains=start), sensor_start, free, vehicle, given, flight.dt
+    )
     cfg = TuneConfig(
         preset=name,
         method=method_name,
@@ -501,8 +591,9 @@ class EnvelopeSplit:
 
     @property
     def size(self) -> int:
-        corners = len(envelopes.corners(self.spec.envelope)) if (
-            self.spec.with_corners(self.name)) else 0  # fmt: skip
+        corners = (
+            len(envelopes.corners(self.spec.envelope)) if (self.spec.with_corners(self.name)) else 0
+        )
         return self.spec.count(self.name) + corners
 
     @property
@@ -558,17 +649,23 @@ def _say_clamped(controller, free, dt) -> None:
     for name in free:
         if name in cut:
             rng, edge = cut[name]
-            warnings.warn(f"free: {name} is tuned in [{rng.lo:g}, {edge:g}] {rng.unit}, not "
-                          f"[{rng.lo:g}, {rng.hi:g}]: the dt = {dt:g} s loop runs no higher "
-                          "cutoff", stacklevel=2)  # fmt: skip
+            warnings.warn(
+                f"free: {name} is tuned in [{rng.lo:g}, {edge:g}] {rng.unit}, not "
+                f"[{rng.lo:g}, {rng.hi:g}]: the dt = {dt:g} s loop runs no higher "
+                "cutoff",
+                stacklevel=2,
+            )
 
 
 def _check_start_inside_bounds(controller, sensor_start: dict, free, vehicle, given: dict, dt):
     space = params.GainSpace.for_controller(controller, vehicle, free, dt)
     for n in free:
         lo, hi = space.bounds(n)
-        value = (sensor_start[n] if params.is_sensor(n)
-                 else tunable.get(controller.gains, params.gain_path(n)))  # fmt: skip
+        value = (
+            sensor_start[n]
+            if params.is_sensor(n)
+            else tunable.get(controller.gains, params.gain_path(n))
+        )
         g = np.atleast_1d(np.asarray(value, dtype=float))
         if np.any(g <= lo) or np.any(g >= hi):
             raise ConfigError(

@@ -39,8 +39,15 @@ class SplitSpec:
 
     @property
     def size(self) -> int:
-        return (len(self.faults) * len(self.onsets) * len(self.turbulence) * self.seeds
-                * len(self.mass_scale) * len(self.inertia_scale) * len(self.sensors))  # fmt: skip
+        return (
+            len(self.faults)
+            * len(self.onsets)
+            * len(self.turbulence)
+            * self.seeds
+            * len(self.mass_scale)
+            * len(self.inertia_scale)
+            * len(self.sensors)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,11 +63,16 @@ class Flight:
     gust_duration: float = 1.0  # [s]
 
     def shared(self, sensing: bool = False) -> ensemble.Flight:
-        return ensemble.Flight(duration=self.duration, dt=self.dt,
-                               fault_spacing=self.fault_spacing, manoeuvre="steps",
-                               gust_delay=self.gust_delay, gust_duration=self.gust_duration,
-                               gust_lateral=tuple(self.gust_amplitude[1:]),
-                               sensing=sensing)  # fmt: skip
+        return ensemble.Flight(
+            duration=self.duration,
+            dt=self.dt,
+            fault_spacing=self.fault_spacing,
+            manoeuvre="steps",
+            gust_delay=self.gust_delay,
+            gust_duration=self.gust_duration,
+            gust_lateral=tuple(self.gust_amplitude[1:]),
+            sensing=sensing,
+        )
 
 
 def build(spec, flight: Flight, vehicle: VehicleParams, seed: int, split: str) -> Ensemble:
@@ -76,11 +88,17 @@ def build(spec, flight: Flight, vehicle: VehicleParams, seed: int, split: str) -
             rows = pd.concat([rows, envelope.corners(env)], ignore_index=True)
             rows["seed"] = np.arange(len(rows))
         return envelope.build(flight.shared(), vehicle, rows, seed, stream, split)
-    axes = [("faults", list(spec.faults)), ("onset_s", list(spec.onsets)),
-            ("turbulence_w20", list(spec.turbulence)), ("gust_m_s", [flight.gust_amplitude[0]]),
-            ("shear_w20", [flight.shear_w20]), ("seed", list(range(spec.seeds))),
-            ("mass_scale", list(spec.mass_scale)), ("inertia_scale", list(spec.inertia_scale)),
-            ("sensors", list(spec.sensors))]  # fmt: skip
+    axes = [
+        ("faults", list(spec.faults)),
+        ("onset_s", list(spec.onsets)),
+        ("turbulence_w20", list(spec.turbulence)),
+        ("gust_m_s", [flight.gust_amplitude[0]]),
+        ("shear_w20", [flight.shear_w20]),
+        ("seed", list(range(spec.seeds))),
+        ("mass_scale", list(spec.mass_scale)),
+        ("inertia_scale", list(spec.inertia_scale)),
+        ("sensors", list(spec.sensors)),
+    ]
     rows = ensemble.product_rows(axes)
     rows.insert(0, "split", split)
     keys = ensemble.keys(seed, np.arange(len(rows)), stream)

@@ -36,8 +36,7 @@ from hexajax.vehicle import VehicleParams
 
 PRIMES = (2, 3, 5, 7, 11, 13, 17, 19)
 # Ranges: (low, high) of each continuous axis; the columns of hexajax.ensemble.AXES they fill.
-CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale",
-              "inertia_scale")  # fmt: skip
+CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale", "inertia_scale")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +64,8 @@ class Envelope:
 def default_faults(n_rotors: int = 6) -> tuple[str, ...]:
     """Every single F1 and every single F2 at 50 % of an n-rotor vehicle."""
     return tuple(fault_sets.single("F1", n_rotors)) + tuple(
-        f"F2:{i}:0.5" for i in range(1, n_rotors + 1))
+        f"F2:{i}:0.5" for i in range(1, n_rotors + 1)
+    )
 
 
 def for_vehicle(env: Envelope, n_rotors: int) -> Envelope:
@@ -75,8 +75,14 @@ def for_vehicle(env: Envelope, n_rotors: int) -> Envelope:
 
 DEFAULT = for_vehicle(Envelope(), 6)
 # Physical bounds of each range (beyond them a typing error, not an envelope).
-LIMITS = {"onset_s": (0.0, 1e4), "turbulence_w20": (0.0, 30.0), "gust_m_s": (0.0, 20.0),
-          "shear_w20": (0.0, 30.0), "mass_scale": (0.5, 2.0), "inertia_scale": (0.5, 2.0)}
+LIMITS = {
+    "onset_s": (0.0, 1e4),
+    "turbulence_w20": (0.0, 30.0),
+    "gust_m_s": (0.0, 20.0),
+    "shear_w20": (0.0, 30.0),
+    "mass_scale": (0.5, 2.0),
+    "inertia_scale": (0.5, 2.0),
+}
 MEMBER_KEYS = ("train", "validation", "test")  # member counts drawn per split
 DEFAULT_MEMBERS = {"train": 32, "validation": 16, "test": 64}
 MAX_MEMBERS = 8192
@@ -106,8 +112,14 @@ class EnvelopeSpec:
         return self.envelope.as_table() | dict(self.members) | {"corners": self.corners} | extra
 
 
-def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
-         path: str = "envelope.", base: EnvelopeSpec = EnvelopeSpec()) -> EnvelopeSpec:  # fmt: skip
+def read(
+    table: dict,
+    duration: float,
+    n_rotors: int,
+    spacing: float = 1.0,
+    path: str = "envelope.",
+    base: EnvelopeSpec = EnvelopeSpec(),
+) -> EnvelopeSpec:
     """An ``[envelope]`` table over ``base`` (one-line ConfigErrors naming the key)."""
     from hexajax.errors import ConfigError
     from hexajax.schema import POST_FAULT_MIN_S, check_keys, read_integer, read_list, show
@@ -135,21 +147,28 @@ def read(table: dict, duration: float, n_rotors: int, spacing: float = 1.0,
             continue
         lo_limit, hi_limit = LIMITS[name]
         value = table[name]
-        if (not isinstance(value, list) or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                           for v in value)):  # fmt: skip
+        if (
+            not isinstance(value, list)
+            or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        ):
             raise ConfigError(f"{path}{name}: expected [low, high], got {show(value)}")
         lo, hi = (float(v) for v in value)
         if not (lo_limit <= lo <= hi <= hi_limit):
-            raise ConfigError(f"{path}{name}: expected {lo_limit:g} <= low <= high <= "
-                              f"{hi_limit:g}, got {show(value)}")  # fmt: skip
+            raise ConfigError(
+                f"{path}{name}: expected {lo_limit:g} <= low <= high <= "
+                f"{hi_limit:g}, got {show(value)}"
+            )
         changes[name] = (lo, hi)
     env = dataclasses.replace(env, **changes)
-    latest = env.onset_s[1] + spacing * max(len(fault_sets.parse(f, n_rotors)) - 1
-                                           for f in env.faults)
+    latest = env.onset_s[1] + spacing * max(
+        len(fault_sets.parse(f, n_rotors)) - 1 for f in env.faults
+    )
     if latest > duration - POST_FAULT_MIN_S:
-        raise ConfigError(f"{path}onset_s: the last fault starts at {latest:g} s, less than "
-                          f"{POST_FAULT_MIN_S:g} s before the flight ends ({duration:g} s)")
+        raise ConfigError(
+            f"{path}onset_s: the last fault starts at {latest:g} s, less than "
+            f"{POST_FAULT_MIN_S:g} s before the flight ends ({duration:g} s)"
+        )
     members = dict(base.members)
     for split in MEMBER_KEYS:
         if split in table:
@@ -172,10 +191,12 @@ def check_controllable(env: Envelope, vehicle: VehicleParams, path: str = "envel
     light = dataclasses.replace(vehicle, mass=vehicle.mass * env.mass_scale[0])
     if not any(fault_set_acai(f, light)[1] for f in env.faults):
         shown = ", ".join(env.faults[:3]) + (", …" if len(env.faults) > 3 else "")
-        raise ConfigError(f"{path}faults: no fault set ({shown}) leaves hover controllable (ACAI "
-                          f"with yaw given up <= 0 even at mass x{env.mass_scale[0]:g}): no "
-                          "member could be certified; declare a controllable fault "
-                          "set")  # fmt: skip
+        raise ConfigError(
+            f"{path}faults: no fault set ({shown}) leaves hover controllable (ACAI "
+            f"with yaw given up <= 0 even at mass x{env.mass_scale[0]:g}): no "
+            "member could be certified; declare a controllable fault "
+            "set"
+        )
 
 
 def halton(n: int, dims: int, shift: np.ndarray) -> np.ndarray:
@@ -206,7 +227,8 @@ def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
 
     def choose(column, options):
         return np.asarray(options, dtype=object)[
-            np.minimum((column * len(options)).astype(int), len(options) - 1)]
+            np.minimum((column * len(options)).astype(int), len(options) - 1)
+        ]
 
     columns = {"sensors": choose(u[:, 0], env.sensors), "faults": choose(u[:, 1], env.faults)}
     for j, name in enumerate(CONTINUOUS, start=2):
@@ -223,15 +245,30 @@ def corners(env: Envelope) -> pd.DataFrame:
     for faults, sensors, inertia, mass in itertools.product(
         env.faults, env.sensors, env.inertia_scale, env.mass_scale
     ):
-        rows.append({"faults": faults, "onset_s": env.onset_s[0],
-                     "turbulence_w20": env.turbulence_w20[1], "gust_m_s": env.gust_m_s[1],
-                     "shear_w20": env.shear_w20[1], "seed": len(rows), "mass_scale": mass,
-                     "inertia_scale": inertia, "sensors": sensors})  # fmt: skip
+        rows.append(
+            {
+                "faults": faults,
+                "onset_s": env.onset_s[0],
+                "turbulence_w20": env.turbulence_w20[1],
+                "gust_m_s": env.gust_m_s[1],
+                "shear_w20": env.shear_w20[1],
+                "seed": len(rows),
+                "mass_scale": mass,
+                "inertia_scale": inertia,
+                "sensors": sensors,
+            }
+        )
     return pd.DataFrame(rows, columns=list(ensemble.AXES))
 
 
-def build(flight: ensemble.Flight, vehicle: VehicleParams, rows: pd.DataFrame, seed: int,
-          stream: int, split: str) -> Ensemble:  # fmt: skip
+def build(
+    flight: ensemble.Flight,
+    vehicle: VehicleParams,
+    rows: pd.DataFrame,
+    seed: int,
+    stream: int,
+    split: str,
+) -> Ensemble:
     """The ensemble of envelope ``rows``; member i's noise key is
     fold_in(PRNGKey(seed), stream + its ``seed`` column) (``hexajax.ensemble.keys``)."""
     rows = rows.copy()

@@ -57,30 +57,53 @@ def worst_cases(found: pd.DataFrame, k: int) -> pd.DataFrame:
     return ok.iloc[picks].reset_index(drop=True)
 
 
-def search_round(controller, vehicle, env, flight, alt: Alternation, seed: int, round_index: int,
-                 weights, adjust=None) -> pd.DataFrame | None:  # fmt: skip
+def search_round(
+    controller,
+    vehicle,
+    env,
+    flight,
+    alt: Alternation,
+    seed: int,
+    round_index: int,
+    weights,
+    adjust=None,
+) -> pd.DataFrame | None:
     """The slots' rows of one round (ensemble AXES + ``stream``, ``cost``, ``crashed``)."""
     s = stream(round_index)
-    found = adversary.search(controller, vehicle, env, flight, alt.budget(), seed,
-                             weights=weights, adjust=adjust, stream=s)  # fmt: skip
+    found = adversary.search(
+        controller,
+        vehicle,
+        env,
+        flight,
+        alt.budget(),
+        seed,
+        weights=weights,
+        adjust=adjust,
+        stream=s,
+    )
     worst = worst_cases(annotate(found, vehicle), alt.members)
     if worst is None:
         return None
     return worst[list(ensemble.AXES) + ["cost", "crashed"]].assign(stream=s)
 
 
-def training_ensemble(base: ensemble.Ensemble, slots: pd.DataFrame, flight, vehicle, env,
-                      seed: int) -> ensemble.Ensemble:  # fmt: skip
+def training_ensemble(
+    base: ensemble.Ensemble, slots: pd.DataFrame, flight, vehicle, env, seed: int
+) -> ensemble.Ensemble:
     """The training split's draws followed by the adversarial slots, stacked alike whatever
     fault sets the slots hold (fault entries and sensing from the envelope)."""
     adv_rows = slots[list(ensemble.AXES)].copy()
     adv_rows.insert(0, "split", "adversarial")
-    keys = np.concatenate([
-        ensemble.keys(seed, [r], int(s)) for r, s in zip(slots["seed"], slots["stream"])
-    ])  # fmt: skip
+    keys = np.concatenate(
+        [ensemble.keys(seed, [r], int(s)) for r, s in zip(slots["seed"], slots["stream"])]
+    )
     rows = pd.concat([base.rows, adv_rows], ignore_index=True)
     sensing = ensemble.uses_sensors(env.sensors)
-    ens = ensemble.build(dataclasses.replace(flight, sensing=sensing), vehicle, rows,
-                         np.concatenate([sharding.gather(base.keys), keys]),
-                         fault_sets=env.faults)  # fmt: skip
+    ens = ensemble.build(
+        dataclasses.replace(flight, sensing=sensing),
+        vehicle,
+        rows,
+        np.concatenate([sharding.gather(base.keys), keys]),
+        fault_sets=env.faults,
+    )
     return ensemble.sharded(ens, "the training split with its adversarial slots")

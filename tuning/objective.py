@@ -75,7 +75,7 @@ def cvar(costs, alpha: float):
     """Mean of the worst ⌈alpha · N⌉ of (N,) costs (N static)."""
     n = costs.shape[-1]
     k = max(1, min(n, math.ceil(alpha * n - 1e-9)))  # 0.07 × 100 is 7, not 8
-    return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k:], axis=-1)
+    return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k :], axis=-1)
 
 
 def aggregate(costs, weights: CostWeights):
@@ -123,8 +123,9 @@ GRADIENT_MODES = ("auto", "reverse", "forward")
 FORWARD_MAX_PARAMS = 3
 
 
-def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing, remat,
-               per_member=False):  # fmt: skip
+def _mean_cost(
+    z, controller, vehicle, scenario, keys, space, weights, smoothing, remat, per_member=False
+):
     gains = space.to_gains(z, controller.gains, jnp.asarray(vehicle.inertia))
     scenario = space.with_sensors(z, scenario)
     controller = dataclasses.replace(controller, gains=gains)
@@ -136,8 +137,9 @@ def _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smoothing
         n = keys.shape[0]
         controller = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), controller)
         batched += ("controller",)
-    metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=batched,
-                               remat=remat, smoothing=smoothing)  # fmt: skip
+    metrics = ensemble_rollout(
+        vehicle, controller, scenario, keys, batched=batched, remat=remat, smoothing=smoothing
+    )
     costs = member_costs(metrics, weights)
     return aggregate(costs, weights), (costs, metrics)
 
@@ -166,8 +168,9 @@ def _forward(z, *args, space, weights, smoothing, remat, per_member):
     flat = space.flatten(z)
 
     def f(x):
-        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat,
-                          per_member)[0]  # fmt: skip
+        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat, per_member)[
+            0
+        ]
 
     basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
     values, slopes = jax.vmap(lambda t: jax.jvp(f, (flat,), (t,)))(basis)
@@ -178,7 +181,8 @@ def _forward(z, *args, space, weights, smoothing, remat, per_member):
 def _population(zs, *args, space, weights, smoothing, remat, per_member):
     """Mean cost of each of P candidates (z leaves with a leading axis P) in one call."""
     return jax.vmap(
-        lambda z: _mean_cost(z, *args, space, weights, smoothing, remat, per_member)[0])(zs)
+        lambda z: _mean_cost(z, *args, space, weights, smoothing, remat, per_member)[0]
+    )(zs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,9 +207,13 @@ class Objective:
         return (self.controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys)
 
     def _static(self, smooth=True):
-        return dict(space=self.space, weights=self.weights,
-                    smoothing=self.smoothing if smooth else 0.0, remat=self.remat,
-                    per_member=self.per_member)  # fmt: skip
+        return dict(
+            space=self.space,
+            weights=self.weights,
+            smoothing=self.smoothing if smooth else 0.0,
+            remat=self.remat,
+            per_member=self.per_member,
+        )
 
     def controller_for(self, z):
         return dataclasses.replace(
@@ -226,8 +234,9 @@ class Objective:
     def evaluate_controller(self, controller):
         """(mean cost, member costs (N,), metrics) of ``controller`` as given — any gains, no
         tuning bounds (the paper's PID integral gain 0, a design outside the search space)."""
-        return _evaluate_fixed(controller, self.vehicle, self.ensemble.scenario,
-                               self.ensemble.keys, self.weights)  # fmt: skip
+        return _evaluate_fixed(
+            controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys, self.weights
+        )
 
     def __call__(self, z):
         """Mean cost as optimised (smoothed limits if ``smoothing`` > 0); traceable."""

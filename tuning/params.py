@@ -60,9 +60,11 @@ def clamped(controller, dt: float | None) -> dict[str, tuple[tunable.Range, floa
     for name, rng in _declared(controller).items():
         if name in CUTOFFS and rng.hi > edge:
             if edge <= rng.lo:
-                raise ValueError(f"free: {name} cannot be tuned at dt = {dt:g} s: its range "
-                                 f"starts at {rng.lo:g} {rng.unit}, above the {edge:g} Hz "
-                                 "the loop can run")  # fmt: skip
+                raise ValueError(
+                    f"free: {name} cannot be tuned at dt = {dt:g} s: its range "
+                    f"starts at {rng.lo:g} {rng.unit}, above the {edge:g} Hz "
+                    "the loop can run"
+                )
             out[name] = (rng, edge)
     return out
 
@@ -89,11 +91,15 @@ def canonical(controller, name: str) -> str:
             if f"{prefix}.{name}" in known:
                 return f"{prefix}.{name}"
     if name.split(".")[-1] in getattr(controller, "unused_gains", ()):
-        raise ValueError(f"free: gain {name!r} is not read by this form of the "
-                         f"{controller.kind} controller (the INDI form reads it: --controller "
-                         f"indi); allowed: {', '.join(known)}")  # fmt: skip
-    raise ValueError(f"free: unknown gain {name!r} for the {controller.kind} controller; "
-                     f"allowed: {', '.join(known)}")  # fmt: skip
+        raise ValueError(
+            f"free: gain {name!r} is not read by this form of the "
+            f"{controller.kind} controller (the INDI form reads it: --controller "
+            f"indi); allowed: {', '.join(known)}"
+        )
+    raise ValueError(
+        f"free: unknown gain {name!r} for the {controller.kind} controller; "
+        f"allowed: {', '.join(known)}"
+    )
 
 
 def is_sensor(name: str) -> bool:
@@ -116,8 +122,9 @@ class GainSpace:
     inertia: tuple[float, float]  # the model's roll/pitch inertia (absolute bounds)
 
     @classmethod
-    def for_controller(cls, controller, vehicle: VehicleParams, names=DEFAULT_FREE,
-                       dt: float | None = None) -> GainSpace:  # fmt: skip
+    def for_controller(
+        cls, controller, vehicle: VehicleParams, names=DEFAULT_FREE, dt: float | None = None
+    ) -> GainSpace:
         """The space of ``names``; the flight's ``dt`` cuts the filter cutoffs' ranges to what
         its control rate runs (``catalogue``)."""
         names = tuple(canonical(controller, n) for n in names)
@@ -180,8 +187,14 @@ class GainSpace:
         member (traceable); None stays None (no member flies a sensor model)."""
         from hexajax.sensors import with_values
 
-        return with_values(sensors, {n.split(".", 1)[1]: self._value(z, i)[..., 0]
-                                     for i, n in enumerate(self.names) if is_sensor(n)})
+        return with_values(
+            sensors,
+            {
+                n.split(".", 1)[1]: self._value(z, i)[..., 0]
+                for i, n in enumerate(self.names)
+                if is_sensor(n)
+            },
+        )
 
     def with_sensors(self, z: dict, scenario):
         """``scenario`` (stacked or not) flying the free sensor gains of z (traceable)."""
@@ -189,8 +202,11 @@ class GainSpace:
 
     def sensor_values(self, z: dict) -> dict:
         """{free sensor gain: value} of z (host floats)."""
-        return {n: float(np.asarray(self._value(z, i))[0]) for i, n in enumerate(self.names)
-                if is_sensor(n)}  # fmt: skip
+        return {
+            n: float(np.asarray(self._value(z, i))[0])
+            for i, n in enumerate(self.names)
+            if is_sensor(n)
+        }
 
     def values(self, z: dict) -> dict:
         """{free gain: host array (width,)} of z, for the model vehicle."""

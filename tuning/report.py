@@ -55,9 +55,7 @@ def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
                     row[f"{name}_{tag}"] = float(getattr(m, name)[i, 0])
                 for axis in ("roll", "pitch"):
                     row[f"{axis}_rms_deg_{tag}"] = float(getattr(m, f"{axis}_rms_deg")[i, POST])
-                    row[f"{axis}_max_deg_{tag}"] = float(
-                        getattr(m, f"{axis}_max_abs_deg")[i, POST]
-                    )  # fmt: skip
+                    row[f"{axis}_max_deg_{tag}"] = float(getattr(m, f"{axis}_max_abs_deg")[i, POST])
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -99,11 +97,12 @@ def step_response(problem, z_flat) -> dict:
     scenario = dataclasses.replace(
         template,
         commands=dataclasses.replace(template.commands, times=times, values=values),
-        faults=dataclasses.replace(template.faults,
-                                   onset=np.full_like(np.asarray(template.faults.onset), np.inf)),
+        faults=dataclasses.replace(
+            template.faults, onset=np.full_like(np.asarray(template.faults.onset), np.inf)
+        ),
         wind=Wind.calm(),
         sensors=sensors,
-    )  # fmt: skip
+    )
     traj = fly(problem, z_flat, scenario, train.keys[0])
     t = np.asarray(traj.t)
     pitch = np.asarray(traj.euler)[:, 1] * RAD2DEG
@@ -115,8 +114,11 @@ def step_response(problem, z_flat) -> dict:
     outside = after & (np.abs(pitch - final) > SETTLING_BAND * STEP_DEG)
     settle = (t[outside][-1] + (t[1] - t[0]) - STEP_AT_S) if outside.any() else 0.0
     settled = not bool(traj.metrics.crashed) and settle < t[-1] - 1.0 - STEP_AT_S
-    return dict(overshoot_pct=round(float(overshoot), 2), final_deg=round(final, 3),
-                settling_s=round(float(settle), 3) if settled else None)  # fmt: skip
+    return dict(
+        overshoot_pct=round(float(overshoot), 2),
+        final_deg=round(final, 3),
+        settling_s=round(float(settle), 3) if settled else None,
+    )
 
 
 def flight_figures(frame: pd.DataFrame) -> dict:
@@ -157,8 +159,9 @@ def before_after(problem, z_start, z_tuned, index: int):
     """Roll and pitch time histories of one test member, start vs tuned gains."""
     ens = problem.ensembles["test"]
     scenario, key = member(ens.scenario, index), ens.keys[index]
-    trajs = {tag: fly(problem, z, scenario, key) for tag, z in (("start", z_start),
-                                                                 ("tuned", z_tuned))}  # fmt: skip
+    trajs = {
+        tag: fly(problem, z, scenario, key) for tag, z in (("start", z_start), ("tuned", z_tuned))
+    }
     label = ens.labels[index]
     onsets = plotting.fault_onsets(scenario.faults, scenario.duration)
     with plt.rc_context(plotting.STYLE):
@@ -166,17 +169,28 @@ def before_after(problem, z_start, z_tuned, index: int):
         for k, (name, col) in enumerate((("roll", 1), ("pitch", 2))):
             ax = axes[k]
             t = np.asarray(trajs["start"].t)
-            ax.plot(t, np.asarray(trajs["start"].command)[:, col] * RAD2DEG, "k--", lw=0.8,
-                    label="command")  # fmt: skip
+            ax.plot(
+                t,
+                np.asarray(trajs["start"].command)[:, col] * RAD2DEG,
+                "k--",
+                lw=0.8,
+                label="command",
+            )
             for tag, color in (("start", "C3"), ("tuned", "C0")):
                 tr = trajs[tag]
-                ax.plot(np.asarray(tr.t), np.asarray(tr.euler)[:, k] * RAD2DEG, color=color,
-                        label=f"{tag} gains")  # fmt: skip
+                ax.plot(
+                    np.asarray(tr.t),
+                    np.asarray(tr.euler)[:, k] * RAD2DEG,
+                    color=color,
+                    label=f"{tag} gains",
+                )
             ax.set_ylabel(f"{name} [deg]")
             plotting._mark(ax, onsets)
         axes[0].legend(ncol=3)
-        axes[0].set_title(f"held-out test case: {label['faults']}, onset {label['onset_s']:g} s, "
-                          f"W20 = {label['turbulence_w20']:.1f} m/s")  # fmt: skip
+        axes[0].set_title(
+            f"held-out test case: {label['faults']}, onset {label['onset_s']:g} s, "
+            f"W20 = {label['turbulence_w20']:.1f} m/s"
+        )
         axes[-1].set_xlabel("time [s]")
         fig.tight_layout()
     return fig
@@ -214,8 +228,12 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     z_start = np.asarray(space.flatten(problem.z0))
     z_tuned = np.asarray(state["selected_z"])
     sizes = "/".join(str(problem.objectives[s].ensemble.size) for s in SPLITS)
-    print(f"hexajax tune: evaluating the starting and tuned gains on every split ({sizes} "
-          "members)...", file=sys.stderr, flush=True)  # fmt: skip
+    print(
+        f"hexajax tune: evaluating the starting and tuned gains on every split ({sizes} "
+        "members)...",
+        file=sys.stderr,
+        flush=True,
+    )
     before, after = evaluate(problem, z_start), evaluate(problem, z_tuned)
     tuned = space.to_gains(space.unflatten(z_tuned), cfg.start)
     tuned_sensors = space.sensor_values(space.unflatten(z_tuned))
@@ -223,8 +241,10 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     frame = scenario_frame(problem, before, after)
     io.write_table(history, out / "history.csv")
     io.write_table(frame, out / "scenarios.csv")
-    io.write_json(gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle),
-                  out / "gains.json")  # fmt: skip
+    io.write_json(
+        gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle),
+        out / "gains.json",
+    )
     plotting.save(cost_curves(history, meta["method"]), out / "cost_curves.png")
     case = held_out_case(frame)
     plotting.save(before_after(problem, z_start, z_tuned, case), out / "held_out_case.png")
@@ -235,19 +255,25 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     for tag in steps:
         flights[tag]["step_response"] = steps[tag]
     summary = dict(
-        baseline=_split_costs(before), tuned=_split_costs(after), method=meta["method"],
+        baseline=_split_costs(before),
+        tuned=_split_costs(after),
+        method=meta["method"],
         test_flights=flights,
-        preset=cfg.preset, iterations=int(meta["step"]), rollouts=int(meta["rollouts"]),
+        preset=cfg.preset,
+        iterations=int(meta["step"]),
+        rollouts=int(meta["rollouts"]),
         wall_s=round(float(meta["wall_s"]), 2),
         members={s: problem.ensembles[s].size for s in SPLITS},
         test_crashes=dict(
-            start=int(test["crashed_start"].sum()), tuned=int(test["crashed_tuned"].sum()),
+            start=int(test["crashed_start"].sum()),
+            tuned=int(test["crashed_tuned"].sum()),
             tuned_survivable=int((test["crashed_tuned"] & test["survivable"]).sum()),
-            new_crashes=int((test["crashed_tuned"] & ~test["crashed_start"]
-                             & test["survivable"]).sum()),
+            new_crashes=int(
+                (test["crashed_tuned"] & ~test["crashed_start"] & test["survivable"]).sum()
+            ),
             infeasible_members=int((~test["survivable"]).sum()),
         ),
-    )  # fmt: skip
+    )
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
     certificate = certify_result(problem, z_tuned, out / "certificate")
@@ -262,9 +288,19 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     return summary
 
 
-CERTIFICATE_KEYS = ("certified", "reasons", "members", "controllable_members", "pass_rate",
-                    "crashes", "cvar10_cost", "worst_cost", "false_alarms_per_flight",
-                    "envelope", "thresholds")  # fmt: skip
+CERTIFICATE_KEYS = (
+    "certified",
+    "reasons",
+    "members",
+    "controllable_members",
+    "pass_rate",
+    "crashes",
+    "cvar10_cost",
+    "worst_cost",
+    "false_alarms_per_flight",
+    "envelope",
+    "thresholds",
+)
 
 
 def certification_envelope(cfg):
@@ -277,9 +313,12 @@ def certification_envelope(cfg):
         return cfg.envelope.envelope
     # The training split's sensors and onsets: the onsets fit the tune's flight by construction.
     onsets = cfg.splits["train"].onsets
-    base = dataclasses.replace(envelope.DEFAULT, sensors=tuple(cfg.splits["train"].sensors),
-                               onset_s=(float(min(onsets)), float(max(onsets))),
-                               faults=envelope.default_faults(cfg.vehicle.n_rotors))  # fmt: skip
+    base = dataclasses.replace(
+        envelope.DEFAULT,
+        sensors=tuple(cfg.splits["train"].sensors),
+        onset_s=(float(min(onsets)), float(max(onsets))),
+        faults=envelope.default_faults(cfg.vehicle.n_rotors),
+    )
     return base
 
 
@@ -293,19 +332,37 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
     controller = problem.objectives["test"].controller_for(z)
     env = certification_envelope(cfg)
 
-    print(f"hexajax tune: certifying the tuned gains over the envelope "
-          f"({cfg.certify_members} members + corners)...", file=sys.stderr, flush=True)
+    print(
+        f"hexajax tune: certifying the tuned gains over the envelope "
+        f"({cfg.certify_members} members + corners)...",
+        file=sys.stderr,
+        flush=True,
+    )
     flight = cfg.flight.shared()
     fdi = "+fdi" in cfg.kind
-    cert = certify.certify(controller, problem.vehicle, env, n=cfg.certify_members,
-                           seed=cfg.seed, flight=flight, fdi=fdi,
-                           adjust=functools.partial(problem.space.with_sensors, z))  # fmt: skip
+    cert = certify.certify(
+        controller,
+        problem.vehicle,
+        env,
+        n=cfg.certify_members,
+        seed=cfg.seed,
+        flight=flight,
+        fdi=fdi,
+        adjust=functools.partial(problem.space.with_sensors, z),
+    )
     out.mkdir(parents=True, exist_ok=True)
-    return certify.write(cert, out, title=f"tuned {cfg.kind} gains", flight=flight,
-                         vehicle_table=vehicle_table(problem.vehicle), seed=cfg.seed,
-                         spec=cfg.kind, env=env,
-                         sensor_gains=_fields(problem.space.sensor_values(z)),
-                         gains=str((out.parent / "gains.json").resolve()))  # fmt: skip
+    return certify.write(
+        cert,
+        out,
+        title=f"tuned {cfg.kind} gains",
+        flight=flight,
+        vehicle_table=vehicle_table(problem.vehicle),
+        seed=cfg.seed,
+        spec=cfg.kind,
+        env=env,
+        sensor_gains=_fields(problem.space.sensor_values(z)),
+        gains=str((out.parent / "gains.json").resolve()),
+    )
 
 
 def verdict(summary: dict) -> dict:
@@ -315,14 +372,18 @@ def verdict(summary: dict) -> dict:
     c, cert = summary["test_crashes"], summary["certificate"]
     lines = []
     if t > b:
-        lines.append(f"WORSE than the start on the held-out test split: {b:.1f} -> {t:.1f} "
-                     f"deg^2 s; do not use these gains")  # fmt: skip
+        lines.append(
+            f"WORSE than the start on the held-out test split: {b:.1f} -> {t:.1f} "
+            f"deg^2 s; do not use these gains"
+        )
     if c["new_crashes"]:
-        lines.append(f"the tuned gains crash {c['new_crashes']} held-out member(s) the start "
-                     f"gains flew")  # fmt: skip
+        lines.append(
+            f"the tuned gains crash {c['new_crashes']} held-out member(s) the start gains flew"
+        )
     if not cert["certified"]:
-        lines.append(f"NOT certified over the envelope: {'; '.join(cert['reasons'])} "
-                     f"(certificate/REPORT.md)")  # fmt: skip
+        lines.append(
+            f"NOT certified over the envelope: {'; '.join(cert['reasons'])} (certificate/REPORT.md)"
+        )
     return {"ok": not lines, "lines": lines}
 
 
@@ -330,17 +391,30 @@ def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dic
     """What gains.json holds: the controller's tuned and starting gains with units, the tuned
     sensor gains (if any were free) and the vehicle tuned for."""
     return dict(
-        controller=form_of(cfg.controller), spec=cfg.kind, method=method, preset=cfg.preset,
+        controller=form_of(cfg.controller),
+        spec=cfg.kind,
+        method=method,
+        preset=cfg.preset,
         free=list(cfg.free),
-        tuned=gains_table(tuned), start=gains_table(cfg.start),
+        tuned=gains_table(tuned),
+        start=gains_table(cfg.start),
         note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
-             "free ones tuned, the rest as flown",
+        "free ones tuned, the rest as flown",
         vehicle=vehicle_table(vehicle),
         **_px4_block(cfg.controller),
-        **({"sensors": dict(tuned=_fields(tuned_sensors), start=_fields(cfg.sensor_start),
-                            note="onboard sensor processing (hexajax/sensors.py): fly it "
-                                 "with a [sensors] table")} if tuned_sensors else {}),
-    )  # fmt: skip
+        **(
+            {
+                "sensors": dict(
+                    tuned=_fields(tuned_sensors),
+                    start=_fields(cfg.sensor_start),
+                    note="onboard sensor processing (hexajax/sensors.py): fly it "
+                    "with a [sensors] table",
+                )
+            }
+            if tuned_sensors
+            else {}
+        ),
+    )
 
 
 def _px4_block(controller) -> dict:
@@ -381,22 +455,33 @@ def _rounds_lines(rounds, cfg) -> list[str]:
     """REPORT.md's sentence on the min–max rounds, if the tune had any."""
     if not rounds:
         return []
-    found = "; ".join(f"step {r['step']}: {r['crashes']} crash(es), worst {r['worst_cost']:.1f}"
-                      for r in rounds)  # fmt: skip
-    return [f"Min–max rounds (`[adversarial]`, tuning/minmax.py): {len(rounds)} searches of "
-            f"{cfg.adversarial.starts} starts put their {cfg.adversarial.members} worst cases "
-            f"into the training split ({found} deg² s).", ""]
+    found = "; ".join(
+        f"step {r['step']}: {r['crashes']} crash(es), worst {r['worst_cost']:.1f}" for r in rounds
+    )
+    return [
+        f"Min–max rounds (`[adversarial]`, tuning/minmax.py): {len(rounds)} searches of "
+        f"{cfg.adversarial.starts} starts put their {cfg.adversarial.members} worst cases "
+        f"into the training split ({found} deg² s).",
+        "",
+    ]
 
 
 def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     b, t = summary["baseline"], summary["tuned"]
     v, cert = summary["verdict"], summary["certificate"]
-    verdict_lines = ([f"**Verdict: {line}.**" for line in v["lines"]] if not v["ok"] else
-                     ["**Verdict: better than the start on the held-out test split, no new "
-                      "crashes, and certified over the envelope.**"])  # fmt: skip
+    verdict_lines = (
+        [f"**Verdict: {line}.**" for line in v["lines"]]
+        if not v["ok"]
+        else [
+            "**Verdict: better than the start on the held-out test split, no new "
+            "crashes, and certified over the envelope.**"
+        ]
+    )
     lines = [
-        f"# Tuning report — preset `{cfg.preset}`, method `{summary['method']}`", "",
-        *verdict_lines, "",
+        f"# Tuning report — preset `{cfg.preset}`, method `{summary['method']}`",
+        "",
+        *verdict_lines,
+        "",
         f"Certification (`certificate/REPORT.md`): {_share(cert['pass_rate'])} of "
         f"{cert['controllable_members']} controllable envelope members pass, {cert['crashes']} "
         f"crash; CVaR10 cost {_num(cert['cvar10_cost'])} deg² s, worst "
@@ -407,16 +492,23 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         + ", ".join(f"{k} {v}" for k, v in summary["members"].items())
         + ". Cost per member: post-fault ∫(e_φ² + e_θ²) dt [deg² s] plus the weighted terms of "
         f"`tuning/objective.py` (weights {dataclasses.asdict(cfg.weights)}); a split's cost is "
-        f"the members' {_risk_words(cfg.weights)}.", "",
+        f"the members' {_risk_words(cfg.weights)}.",
+        "",
         *_rounds_lines(summary.get("adversarial_rounds"), cfg),
-        "| split | start gains | tuned gains | tuned / start |", "|---|---:|---:|---:|",
-    ]  # fmt: skip
+        "| split | start gains | tuned gains | tuned / start |",
+        "|---|---:|---:|---:|",
+    ]
     for s in SPLITS:
         k = SUMMARY_KEYS[s]
         ratio = t[k] / b[k] if b[k] > 0 else math.nan
         lines.append(f"| {s} | {b[k]:.2f} | {t[k]:.2f} | {ratio:.3f} |")
-    lines += ["", f"Free gains of the `{cfg.kind}` controller (roll / pitch where two):", "",
-              "| gain | start | tuned |", "|---|---:|---:|"]  # fmt: skip
+    lines += [
+        "",
+        f"Free gains of the `{cfg.kind}` controller (roll / pitch where two):",
+        "",
+        "| gain | start | tuned |",
+        "|---|---:|---:|",
+    ]
     for name in cfg.free:
         if params.is_sensor(name):
             start, end = f"{cfg.sensor_start[name]:.4g}", f"{tuned_sensors[name]:.4g}"
@@ -424,32 +516,47 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
             start, end = _fmt_gain(cfg.start, name), _fmt_gain(tuned, name)
         lines.append(f"| {name} | {start} | {end} |")
     f = summary["test_flights"]
-    lines += ["", "Test split, mean per member, and the nominal step response (+5° pitch in hover, "
-              "no fault, calm air, the training sensors; overshoot and settling against the final "
-              "value):", "",
-              "| gains | tracking cost [deg² s] | motor activity | effort | at a limit | "
-              "estimate error [deg] | final pitch [deg] | overshoot [%] | settling (5 %) [s] |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines += [
+        "",
+        "Test split, mean per member, and the nominal step response (+5° pitch in hover, "
+        "no fault, calm air, the training sensors; overshoot and settling against the final "
+        "value):",
+        "",
+        "| gains | tracking cost [deg² s] | motor activity | effort | at a limit | "
+        "estimate error [deg] | final pitch [deg] | overshoot [%] | settling (5 %) [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for tag in ("start", "tuned"):
         m, step = f[tag], f[tag]["step_response"]
         settle = "not settled" if step["settling_s"] is None else f"{step['settling_s']:.2f}"
-        lines.append(f"| {tag} | {m['tracking_cost_deg2s']:.2f} | {m['motor_activity']:.4f} | "
-                     f"{m['control_effort']:.3f} | {m['saturated_fraction']:.3f} | "
-                     f"{m['estimate_error_deg']:.2f} | {step['final_deg']:.2f} | "
-                     f"{step['overshoot_pct']:.1f} | {settle} |")  # fmt: skip
+        lines.append(
+            f"| {tag} | {m['tracking_cost_deg2s']:.2f} | {m['motor_activity']:.4f} | "
+            f"{m['control_effort']:.3f} | {m['saturated_fraction']:.3f} | "
+            f"{m['estimate_error_deg']:.2f} | {step['final_deg']:.2f} | "
+            f"{step['overshoot_pct']:.1f} | {settle} |"
+        )
     sensors = sorted({s for s in frame["sensors"]}) if "sensors" in frame else ["ideal"]
-    lines += ["", f"Sensor presets flown: {', '.join(sensors)} (train: "
-              f"{', '.join(cfg.splits['train'].sensors)}; test: "
-              f"{', '.join(cfg.splits['test'].sensors)}). Motor activity: RMS over steps and "
-              "rotors of the step-to-step rotor command change / Ω_max."]  # fmt: skip
+    lines += [
+        "",
+        f"Sensor presets flown: {', '.join(sensors)} (train: "
+        f"{', '.join(cfg.splits['train'].sensors)}; test: "
+        f"{', '.join(cfg.splits['test'].sensors)}). Motor activity: RMS over steps and "
+        "rotors of the step-to-step rotor command change / Ω_max.",
+    ]
     c = summary["test_crashes"]
     lines += [
-        "", f"Test crashes: start gains {c['start']}, tuned gains {c['tuned']} "
+        "",
+        f"Test crashes: start gains {c['start']}, tuned gains {c['tuned']} "
         f"({c['tuned_survivable']} of them in physically survivable cases; "
-        f"{c['infeasible_members']} test members are infeasible by ACAI with yaw given up).", "",
-        "![cost curves](cost_curves.png)", "",
-        "![held-out case](held_out_case.png)", "",
-        "![per scenario](per_scenario.png)", "",
-        "Per-member costs and metrics: `scenarios.csv`; history: `history.csv`.", "",
-    ]  # fmt: skip
+        f"{c['infeasible_members']} test members are infeasible by ACAI with yaw given up).",
+        "",
+        "![cost curves](cost_curves.png)",
+        "",
+        "![held-out case](held_out_case.png)",
+        "",
+        "![per scenario](per_scenario.png)",
+        "",
+        "Per-member costs and metrics: `scenarios.csv`; history: `history.csv`.",
+        "",
+    ]
     return "\n".join(lines)

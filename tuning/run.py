@@ -55,15 +55,24 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
     """The splits' ensembles and objectives of ``cfg`` on its vehicle (``vehicle`` overrides)."""
     vehicle = vehicle or cfg.vehicle
     space = GainSpace.for_controller(cfg.controller, vehicle, cfg.free, cfg.flight.dt)
-    ensembles = {s: sharded(build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s),
-                            f"the {s} split") for s in SPLITS}  # fmt: skip
+    ensembles = {
+        s: sharded(build(cfg.splits[s], cfg.flight, vehicle, cfg.seed, s), f"the {s} split")
+        for s in SPLITS
+    }
     opt = cfg.optimizer
     objectives = {
-        s: Objective(space, cfg.controller, vehicle, e, cfg.weights,
-                     smoothing=opt.smoothing if s == "train" else 0.0, remat=opt.remat,
-                     per_member=per_member_gains(e.size))
+        s: Objective(
+            space,
+            cfg.controller,
+            vehicle,
+            e,
+            cfg.weights,
+            smoothing=opt.smoothing if s == "train" else 0.0,
+            remat=opt.remat,
+            per_member=per_member_gains(e.size),
+        )
         for s, e in ensembles.items()
-    }  # fmt: skip
+    }
     z0 = space.from_gains(cfg.start, cfg.sensor_start)
     return Problem(cfg, vehicle, space, ensembles, objectives, z0)
 
@@ -103,9 +112,15 @@ def _fingerprint(cfg) -> str:
     return json.dumps(cfg.raw, sort_keys=True)
 
 
-def search(problem: Problem, out: Path, resume: bool = False, progress: bool = True,
-           stop_after: int | None = None, announce=None,
-           wall_budget_s: float | None = None) -> tuple[dict, dict]:  # fmt: skip
+def search(
+    problem: Problem,
+    out: Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+    announce=None,
+    wall_budget_s: float | None = None,
+) -> tuple[dict, dict]:
     """Run (or continue) the search; returns (state, meta) with ``state["selected_z"]`` the
     validation-selected point and ``meta["history"]`` one row per step.
 
@@ -138,14 +153,24 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
         announce()
     if not resume:
         z0 = np.asarray(space.flatten(problem.z0))
-        _say(f"evaluating the starting gains on the validation split ({val.ensemble.size} "
-             "members; compiling)...")  # fmt: skip
+        _say(
+            f"evaluating the starting gains on the validation split ({val.ensemble.size} "
+            "members; compiling)..."
+        )
         val0 = val.cost(problem.z0)
         state["selected_z"] = z0
-        meta = dict(step=0, rollouts=0, wall_s=0.0, best_val=val0, history=[],
-                    fingerprint=_fingerprint(cfg), method=method.name)  # fmt: skip
-        meta["history"].append(dict(step=0, rollouts=0, train_cost=None, val_cost=val0,
-                                    grad_norm=None, wall_s=0.0))  # fmt: skip
+        meta = dict(
+            step=0,
+            rollouts=0,
+            wall_s=0.0,
+            best_val=val0,
+            history=[],
+            fingerprint=_fingerprint(cfg),
+            method=method.name,
+        )
+        meta["history"].append(
+            dict(step=0, rollouts=0, train_cost=None, val_cost=val0, grad_norm=None, wall_s=0.0)
+        )
         if alternation:
             meta = alternation.round(meta, z0, 0, 0)
     total = n_steps(problem, method)
@@ -164,11 +189,20 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
     if committed[1]["step"] < total:  # the bar stands at its first step until this is done
         what = "gradient" if isinstance(method, GradientMethod) else "population step"
         _say(f"compiling the training {what} ({method.objective.ensemble.size} members)...")
-    bar = tqdm(total=total, initial=meta["step"], desc=f"tune ({method.name})",
-               disable=not progress, unit="step", dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=total,
+        initial=meta["step"],
+        desc=f"tune ({method.name})",
+        disable=not progress,
+        unit="step",
+        dynamic_ncols=True,
+    )
     try:
-        while (committed[1]["step"] < total and (stop_after is None or done_here < stop_after)
-               and not _over(committed[1], wall_budget_s)):  # fmt: skip
+        while (
+            committed[1]["step"] < total
+            and (stop_after is None or done_here < stop_after)
+            and not _over(committed[1], wall_budget_s)
+        ):
             interrupt.check()
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
@@ -176,8 +210,9 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
             per_step = method.rollouts_per_step(method.objective.ensemble.size)
             step, rollouts = meta["step"] + 1, meta["rollouts"] + per_step
             if alternation and step % cfg.adversarial.every == 0 and step < total:
-                meta = alternation.round(meta, method.current(state),
-                                         step // cfg.adversarial.every, step)  # fmt: skip
+                meta = alternation.round(
+                    meta, method.current(state), step // cfg.adversarial.every, step
+                )
             val_cost = None
             if step % eval_every == 0 or step == total:
                 current = method.current(state)
@@ -187,8 +222,14 @@ def search(problem: Problem, out: Path, resume: bool = False, progress: bool = T
                     state["selected_z"] = np.array(current)
             wall = meta["wall_s"] + time.perf_counter() - start
             grad_norm = None if math.isnan(info["grad_norm"]) else float(info["grad_norm"])
-            row = dict(step=step, rollouts=rollouts, train_cost=float(info["train_cost"]),
-                       val_cost=val_cost, grad_norm=grad_norm, wall_s=round(wall, 3))  # fmt: skip
+            row = dict(
+                step=step,
+                rollouts=rollouts,
+                train_cost=float(info["train_cost"]),
+                val_cost=val_cost,
+                grad_norm=grad_norm,
+                wall_s=round(wall, 3),
+            )
             meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
             committed = (state, meta, rng.bit_generator.state)
             done_here += 1
@@ -220,17 +261,22 @@ class _Alternation:
         self.env = problem.cfg.envelope.envelope
         from hexajax import sharding
 
-        size, devices = self.base.ensemble.size + problem.cfg.adversarial.members, (
-            sharding.member_devices())  # fmt: skip
+        size, devices = (
+            self.base.ensemble.size + problem.cfg.adversarial.members,
+            (sharding.member_devices()),
+        )
         if size % devices:
-            raise ConfigError(f"adversarial.members: the training split with its slots has "
-                              f"{size} members, which do not split evenly over {devices} "
-                              f"devices; use a multiple of {devices}")  # fmt: skip
+            raise ConfigError(
+                f"adversarial.members: the training split with its slots has "
+                f"{size} members, which do not split evenly over {devices} "
+                f"devices; use a multiple of {devices}"
+            )
 
     def _install(self, slots):
         p = self.problem
-        ens = minmax.training_ensemble(p.ensembles["train"], slots, p.cfg.flight.shared(),
-                                       p.vehicle, self.env, p.cfg.seed)  # fmt: skip
+        ens = minmax.training_ensemble(
+            p.ensembles["train"], slots, p.cfg.flight.shared(), p.vehicle, self.env, p.cfg.seed
+        )
         self.method.objective = dataclasses.replace(self.base, ensemble=ens)
 
     def restore(self, meta: dict):
@@ -240,20 +286,35 @@ class _Alternation:
         """Search the current gains' worst cases and install them; the new meta."""
         p, space = self.problem, self.problem.space
         z = space.unflatten(np.asarray(z_flat))
-        slots = minmax.search_round(self.base.controller_for(z), p.vehicle, self.env,
-                                    p.cfg.flight.shared(), p.cfg.adversarial, p.cfg.seed, index,
-                                    p.cfg.weights,
-                                    adjust=functools.partial(space.with_sensors, z))  # fmt: skip
+        slots = minmax.search_round(
+            self.base.controller_for(z),
+            p.vehicle,
+            self.env,
+            p.cfg.flight.shared(),
+            p.cfg.adversarial,
+            p.cfg.seed,
+            index,
+            p.cfg.weights,
+            adjust=functools.partial(space.with_sensors, z),
+        )
         if slots is None:  # nothing controllable found: keep the slots of the last round
             if "adversarial" not in meta:
                 raise OutputError("adversarial: the envelope has no controllable fault set")
             return meta
         self._install(slots)
-        record = dict(round=index, step=step, crashes=int(slots["crashed"].sum()),
-                      worst_cost=float(slots["cost"].max()))  # fmt: skip
-        print(f"hexajax tune: adversarial round {index} at step {step}: {record['crashes']} "
-              f"crash(es) among the {len(slots)} worst cases, worst cost "
-              f"{record['worst_cost']:.1f} deg^2 s", file=sys.stderr, flush=True)  # fmt: skip
+        record = dict(
+            round=index,
+            step=step,
+            crashes=int(slots["crashed"].sum()),
+            worst_cost=float(slots["cost"].max()),
+        )
+        print(
+            f"hexajax tune: adversarial round {index} at step {step}: {record['crashes']} "
+            f"crash(es) among the {len(slots)} worst cases, worst cost "
+            f"{record['worst_cost']:.1f} deg^2 s",
+            file=sys.stderr,
+            flush=True,
+        )
         rounds = meta.get("adversarial", {}).get("rounds", []) + [record]
         slots_json = json.loads(slots.to_json(orient="records"))
         return dict(meta, adversarial=dict(slots=slots_json, rounds=rounds))
@@ -265,8 +326,7 @@ def _over(meta: dict, budget: float | None) -> bool:
     return budget is not None and len(h) > 1 and meta["wall_s"] - h[1]["wall_s"] >= budget
 
 
-def prepare_output(out: Path, resume: bool, force: bool, create: bool = True,
-                   inputs=()) -> bool:  # fmt: skip
+def prepare_output(out: Path, resume: bool, force: bool, create: bool = True, inputs=()) -> bool:
     """Check (resume) or create ``out`` (``create``: False only checks); True if created.
     ``inputs``: files the run reads, which ``--force`` must not delete."""
     out = rundir.check_out(out, force=force, resume=resume, resumable=True, inputs=inputs)
@@ -298,13 +358,21 @@ def run_job(out, resume: bool, force: bool, start, finish) -> dict:
             interrupt.check()
             return finish(state, meta)
         except KeyboardInterrupt as e:
-            raise TuneInterrupted(str(out / CHECKPOINT_DIR), interrupt.signum_of(e),
-                                  search_done=True) from None  # fmt: skip
+            raise TuneInterrupted(
+                str(out / CHECKPOINT_DIR), interrupt.signum_of(e), search_done=True
+            ) from None
 
 
-def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
-         vehicle: VehicleParams | None = None, announce=None,
-         wall_budget_s: float | None = None) -> dict:  # fmt: skip
+def tune(
+    cfg,
+    out,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    vehicle: VehicleParams | None = None,
+    announce=None,
+    wall_budget_s: float | None = None,
+) -> dict:
     """Run a whole tuning job into ``out``; returns the summary (also in summary.json).
 
     Several processes (``jax.distributed``) run one job together, each with the same ``cfg``:
@@ -320,9 +388,12 @@ def tune(cfg, out, resume: bool = False, force: bool = False, progress: bool = T
     import os
     import tempfile
 
-    with (tempfile.TemporaryDirectory(prefix="hexajax-tune-peer-") as scratch,
-          open(os.devnull, "w") as quiet, contextlib.redirect_stderr(quiet),
-          contextlib.redirect_stdout(quiet)):  # fmt: skip
+    with (
+        tempfile.TemporaryDirectory(prefix="hexajax-tune-peer-") as scratch,
+        open(os.devnull, "w") as quiet,
+        contextlib.redirect_stderr(quiet),
+        contextlib.redirect_stdout(quiet),
+    ):
         private = Path(scratch) / "run"
         if resume:
             rundir.fresh(private, command="tune")
@@ -340,8 +411,15 @@ def _tune(cfg, out: Path, resume, force, progress, vehicle, announce, wall_budge
         if not resume:
             write_text(json.dumps(cfg.raw, indent=2) + "\n", out / "config.json")
         problem = setup(cfg, vehicle)
-        return search(problem, out, resume=resume, progress=progress, announce=announce,
-                      wall_budget_s=wall_budget_s)  # fmt: skip
+        return search(
+            problem,
+            out,
+            resume=resume,
+            progress=progress,
+            announce=announce,
+            wall_budget_s=wall_budget_s,
+        )
 
-    return run_job(out, resume, force, start,
-                   lambda state, meta: write_outputs(out, problem, state, meta))  # fmt: skip
+    return run_job(
+        out, resume, force, start, lambda state, meta: write_outputs(out, problem, state, meta)
+    )

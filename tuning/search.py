@@ -19,8 +19,7 @@ import optax
 from tuning.cmaes import CMAES, CMAState
 
 METHODS = ("adam", "cmaes", "random")
-OPTIMIZERS = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd,
-              "rmsprop": optax.rmsprop}  # fmt: skip
+OPTIMIZERS = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "rmsprop": optax.rmsprop}
 RANDOM_Z_RANGE = 3.0  # random search: z ~ U(−3, 3), i.e. σ(z) ∈ [0.05, 0.95] of each log-range
 
 
@@ -70,8 +69,11 @@ class GradientMethod:
         value, grad = self.objective.value_and_grad(z, self.mode)
         grad_norm = float(np.sqrt(sum(np.sum(np.square(g)) for g in jax.tree.leaves(grad))))
         z_new, opt_state, ok = gradient_step(self.opt, self._opt_state(state), z, value, grad)
-        new = dict(state, z=np.asarray(self.space.flatten(z_new)),
-                   rejected=state["rejected"] + (0 if ok else 1))  # fmt: skip
+        new = dict(
+            state,
+            z=np.asarray(self.space.flatten(z_new)),
+            rejected=state["rejected"] + (0 if ok else 1),
+        )
         new.update({f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))})
         info = dict(train_cost=float(value), grad_norm=grad_norm, evaluated=np.asarray(state["z"]))
         return new, info
@@ -129,15 +131,29 @@ class CMAESMethod(_PopulationMethod):
         )
 
     def step(self, state, rng):
-        cma = CMAState(state["mean"], state["sigma"], state["cov"], state["path_c"],
-                       state["path_sigma"], state["generation"])  # fmt: skip
+        cma = CMAState(
+            state["mean"],
+            state["sigma"],
+            state["cov"],
+            state["path_c"],
+            state["path_sigma"],
+            state["generation"],
+        )
         x = self.strategy.ask(cma, rng)
         state, costs = self._evaluate(state, x)
         cma = self.strategy.tell(cma, x, costs)
-        state = dict(state, mean=cma.mean, sigma=cma.sigma, cov=cma.cov, path_c=cma.path_c,
-                     path_sigma=cma.path_sigma, generation=cma.generation)  # fmt: skip
-        return state, dict(train_cost=state["best_train"], grad_norm=math.nan,
-                           population_best=float(np.min(costs)))  # fmt: skip
+        state = dict(
+            state,
+            mean=cma.mean,
+            sigma=cma.sigma,
+            cov=cma.cov,
+            path_c=cma.path_c,
+            path_sigma=cma.path_sigma,
+            generation=cma.generation,
+        )
+        return state, dict(
+            train_cost=state["best_train"], grad_norm=math.nan, population_best=float(np.min(costs))
+        )
 
 
 class RandomMethod(_PopulationMethod):
@@ -147,13 +163,15 @@ class RandomMethod(_PopulationMethod):
     name = "random"
 
     def init(self, z0: dict, rng) -> dict:
-        return dict(best_train=math.inf, best_z=np.asarray(self.space.flatten(z0), dtype=float),
-                    first=1)  # fmt: skip
+        return dict(
+            best_train=math.inf, best_z=np.asarray(self.space.flatten(z0), dtype=float), first=1
+        )
 
     def step(self, state, rng):
         x = rng.uniform(-RANDOM_Z_RANGE, RANDOM_Z_RANGE, (self.popsize, self.space.size))
         if state["first"]:
             x[0] = state["best_z"]  # the starting gains are one of the candidates
         state, costs = self._evaluate(dict(state, first=0), x)
-        return state, dict(train_cost=state["best_train"], grad_norm=math.nan,
-                           population_best=float(np.min(costs)))  # fmt: skip
+        return state, dict(
+            train_cost=state["best_train"], grad_norm=math.nan, population_best=float(np.min(costs))
+        )

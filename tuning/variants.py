@@ -51,13 +51,16 @@ def read(path, base_vehicle: dict | None = None) -> tuple[pd.DataFrame, list[Veh
         where = f"{WHAT}: {path} row {i + 1}"
         unknown = sorted(set(row) - VEHICLE_KEYS - EXTRA)
         if unknown:
-            raise ConfigError(f"{where}: unknown field {show(unknown[0])}; allowed: name, "
-                              f"thrust_to_weight, {', '.join(sorted(VEHICLE_KEYS))}, "
-                              f"{', '.join(INERTIA_COLUMNS)}")  # fmt: skip
+            raise ConfigError(
+                f"{where}: unknown field {show(unknown[0])}; allowed: name, "
+                f"thrust_to_weight, {', '.join(sorted(VEHICLE_KEYS))}, "
+                f"{', '.join(INERTIA_COLUMNS)}"
+            )
         name = row.get("name", f"row{i + 1}")
         if not isinstance(name, str) or not NAME.match(name):
-            raise ConfigError(f"{where}: name must be 1-64 letters, digits or _.+-, got "
-                              f"{show(name)}")  # fmt: skip
+            raise ConfigError(
+                f"{where}: name must be 1-64 letters, digits or _.+-, got {show(name)}"
+            )
         names.append(name)
         vehicles.append(_vehicle(row, base_vehicle or {}, where))
     if len(set(names)) != len(names):
@@ -65,10 +68,13 @@ def read(path, base_vehicle: dict | None = None) -> tuple[pd.DataFrame, list[Veh
         raise ConfigError(f"{WHAT}: {path}: variant names repeated: {', '.join(dup[:5])}")
     counts = sorted({v.n_rotors for v in vehicles})
     if len(counts) > 1:
-        raise ConfigError(f"{WHAT}: {path}: variants with {counts} rotors; one batch tunes one "
-                          "rotor count (split the file)")  # fmt: skip
-    frame = pd.DataFrame([{"name": n} | {k: v for k, v in r.items() if k != "name"}
-                          for n, r in zip(names, rows)])  # fmt: skip
+        raise ConfigError(
+            f"{WHAT}: {path}: variants with {counts} rotors; one batch tunes one "
+            "rotor count (split the file)"
+        )
+    frame = pd.DataFrame(
+        [{"name": n} | {k: v for k, v in r.items() if k != "name"} for n, r in zip(names, rows)]
+    )
     return frame, vehicles
 
 
@@ -94,8 +100,10 @@ def records(frame: pd.DataFrame) -> list[dict]:
     def given(v):
         return not (isinstance(v, float) and math.isnan(v))
 
-    return [{k: (v.item() if isinstance(v, np.generic) else v) for k, v in r.items() if given(v)}
-            for r in frame.to_dict("records")]  # fmt: skip
+    return [
+        {k: (v.item() if isinstance(v, np.generic) else v) for k, v in r.items() if given(v)}
+        for r in frame.to_dict("records")
+    ]
 
 
 def _rows(path) -> list[dict]:
@@ -109,8 +117,10 @@ def _rows(path) -> list[dict]:
         data = load_toml(path, WHAT)
         unknown = sorted(set(data) - {"variant"})
         if unknown or not isinstance(data.get("variant"), list):
-            raise ConfigError(f"{WHAT}: {path} must hold [[variant]] tables (one per variant)"
-                              + (f", not {show(unknown[0])}" if unknown else ""))  # fmt: skip
+            raise ConfigError(
+                f"{WHAT}: {path} must hold [[variant]] tables (one per variant)"
+                + (f", not {show(unknown[0])}" if unknown else "")
+            )
         if not all(isinstance(r, dict) for r in data["variant"]):
             raise ConfigError(f"{WHAT}: {path}: each variant must be a table")
         return [dict(r) for r in data["variant"]]
@@ -121,13 +131,16 @@ def _rows(path) -> list[dict]:
     header = [h.strip() for h in lines[0]]
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup or "" in header:
-        raise ConfigError(f"{WHAT}: {path}: " + (f"column {show(dup[0])} appears twice" if dup
-                                                   else "a column has no name"))  # fmt: skip
+        raise ConfigError(
+            f"{WHAT}: {path}: "
+            + (f"column {show(dup[0])} appears twice" if dup else "a column has no name")
+        )
     rows = []
     for i, line in enumerate(lines[1:], start=1):
         if len(line) != len(header):
-            raise ConfigError(f"{WHAT}: {path} row {i}: {len(line)} cells for {len(header)} "
-                              "columns")  # fmt: skip
+            raise ConfigError(
+                f"{WHAT}: {path} row {i}: {len(line)} cells for {len(header)} columns"
+            )
         rows.append({h: _cell(h, c) for h, c in zip(header, line) if c.strip() != ""})
     return rows
 
@@ -169,10 +182,15 @@ def _vehicle(row: dict, base: dict, where: str) -> VehicleParams:
                 raise ConfigError("vehicle.thrust_to_weight: give it or rotor_speed_max, not both")
             ratio = row["thrust_to_weight"]
             lo, hi = THRUST_TO_WEIGHT
-            if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not (
-                    lo <= ratio <= hi):  # fmt: skip
-                raise ConfigError(f"vehicle.thrust_to_weight: must be a number from {lo:g} to "
-                                  f"{hi:g}, got {show(ratio)}")  # fmt: skip
+            if (
+                isinstance(ratio, bool)
+                or not isinstance(ratio, (int, float))
+                or not (lo <= ratio <= hi)
+            ):
+                raise ConfigError(
+                    f"vehicle.thrust_to_weight: must be a number from {lo:g} to "
+                    f"{hi:g}, got {show(ratio)}"
+                )
             per_rotor = ratio * float(vehicle.mass) * float(vehicle.gravity) / vehicle.n_rotors
             b, k1 = float(vehicle.thrust_coeff), float(vehicle.thrust_coeff_linear)
             # Solve b Ω² + k₁ Ω = per_rotor for Ω (the thrust curve of docs/physics.md §2).

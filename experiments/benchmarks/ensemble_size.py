@@ -35,24 +35,32 @@ def measure(members: int, rounds: int) -> dict:
     if jax.device_count() > 1:
         ens = obj.ensemble
         placed = sharding.shard_members((ens.scenario, ens.keys))
-        obj = dataclasses.replace(obj, ensemble=dataclasses.replace(
-            ens, scenario=placed[0], keys=placed[1]))  # fmt: skip
+        obj = dataclasses.replace(
+            obj, ensemble=dataclasses.replace(ens, scenario=placed[0], keys=placed[1])
+        )
     calls = {
         "shared": lambda: obj.value_and_grad(z, "reverse"),
-        "per_member": lambda: dataclasses.replace(obj, per_member=True).value_and_grad(z,
-                                                                                        "reverse"),
-    }  # fmt: skip
+        "per_member": lambda: dataclasses.replace(obj, per_member=True).value_and_grad(
+            z, "reverse"
+        ),
+    }
     first, median = first_and_median(calls, rounds)
     # Both forms give one gradient (to rounding): the copies only move where the sum happens.
     (_, g1), (_, g2) = calls["shared"](), calls["per_member"]()
     diff = max(float(abs(a - b).max()) for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)))
     scale = max(float(abs(a).max()) for a in jax.tree.leaves(g1))
-    return dict(devices=jax.device_count(), members=members, free=problem.space.size,
-                steps=round(cfg.flight.duration / cfg.flight.dt), rounds=rounds,
-                step_s={k: round(v, 3) for k, v in median.items()},
-                per_member_step_s={k: round(v / members * 1e3, 3) for k, v in median.items()},
-                per_member_over_shared=round(median["per_member"] / median["shared"], 3),
-                gradient_rel_diff=float(f"{diff / scale:.2e}"), first_call_s=first)  # fmt: skip
+    return dict(
+        devices=jax.device_count(),
+        members=members,
+        free=problem.space.size,
+        steps=round(cfg.flight.duration / cfg.flight.dt),
+        rounds=rounds,
+        step_s={k: round(v, 3) for k, v in median.items()},
+        per_member_step_s={k: round(v / members * 1e3, 3) for k, v in median.items()},
+        per_member_over_shared=round(median["per_member"] / median["shared"], 3),
+        gradient_rel_diff=float(f"{diff / scale:.2e}"),
+        first_call_s=first,
+    )
 
 
 def main(argv=None):
@@ -69,8 +77,15 @@ def main(argv=None):
     from hexajax import sharding
 
     for d in args.devices:
-        cmd = [sys.executable, __file__, "--child", "--rounds", str(args.rounds), "--members",
-               *map(str, args.members)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            __file__,
+            "--child",
+            "--rounds",
+            str(args.rounds),
+            "--members",
+            *map(str, args.members),
+        ]
         subprocess.run(cmd, env=sharding.host_devices_env(d), check=True)
 
 

@@ -20,9 +20,17 @@ from timing import first_and_median  # this folder is on sys.path when run as a 
 
 FREE = {
     6: ["omega_n", "zeta", "b_hat_inv"],
-    12: ["omega_n", "zeta", "b_hat_inv", "tau", "outer.altitude_kp", "outer.climb_kp",
-         "outer.climb_ki", "outer.yaw_rate_kp"],
-}  # fmt: skip
+    12: [
+        "omega_n",
+        "zeta",
+        "b_hat_inv",
+        "tau",
+        "outer.altitude_kp",
+        "outer.climb_kp",
+        "outer.climb_ki",
+        "outer.yaw_rate_kp",
+    ],
+}
 
 
 def _half(objective):
@@ -33,9 +41,11 @@ def _half(objective):
     ens = objective.ensemble
     n = ens.size // 2
     half = dataclasses.replace(
-        ens, scenario=jax.tree.map(lambda x: x[:n], ens.scenario), keys=ens.keys[:n],
+        ens,
+        scenario=jax.tree.map(lambda x: x[:n], ens.scenario),
+        keys=ens.keys[:n],
         rows=ens.rows.iloc[:n],
-    )  # fmt: skip
+    )
     return dataclasses.replace(objective, ensemble=half)
 
 
@@ -56,11 +66,15 @@ def measure(n_free: int, rounds: int) -> dict:
         "reverse_half_batch": lambda: half.value_and_grad(z, "reverse"),
     }
     compile_s, median = first_and_median(calls, rounds)
-    out = dict(free_scalars=problem.space.size, members=problem.ensembles["train"].size,
-               steps=round(cfg.flight.duration / cfg.flight.dt), rounds=rounds,
-               seconds={k: round(v, 4) for k, v in median.items()},
-               over_evaluate={k: round(v / median["evaluate"], 2) for k, v in median.items()},
-               first_call_s=compile_s)  # fmt: skip
+    out = dict(
+        free_scalars=problem.space.size,
+        members=problem.ensembles["train"].size,
+        steps=round(cfg.flight.duration / cfg.flight.dt),
+        rounds=rounds,
+        seconds={k: round(v, 4) for k, v in median.items()},
+        over_evaluate={k: round(v / median["evaluate"], 2) for k, v in median.items()},
+        first_call_s=compile_s,
+    )
     return out
 
 

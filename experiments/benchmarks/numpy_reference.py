@@ -48,26 +48,47 @@ class Vehicle:
     def from_hexajax(cls, v) -> Vehicle:
         """Copy the parameter values of a hexajax VehicleParams (values only, no code)."""
         return cls(
-            mass=float(v.mass), inertia=tuple(float(x) for x in np.asarray(v.inertia)),
-            arm_length=float(v.arm_length), hub_height=float(v.rotor_hub_height),
-            b=float(v.thrust_coeff), d=float(v.moment_coeff),
-            rotor_inertia=float(v.rotor_inertia), motor_bandwidth=float(v.motor_bandwidth),
-            omega_min=float(v.rotor_speed_min), omega_max=float(v.rotor_speed_max),
-            gravity=float(v.gravity), rotor_drag=float(v.rotor_drag_coeff),
-            rolling_moment=float(v.rolling_moment_coeff), body_drag=float(v.body_drag_coeff),
-            body_area=float(v.body_area), air_density=float(v.air_density),
-            arm_angles=np.asarray(v.arm_angles, float), spin_signs=np.asarray(v.spin_signs, float),
-        )  # fmt: skip
+            mass=float(v.mass),
+            inertia=tuple(float(x) for x in np.asarray(v.inertia)),
+            arm_length=float(v.arm_length),
+            hub_height=float(v.rotor_hub_height),
+            b=float(v.thrust_coeff),
+            d=float(v.moment_coeff),
+            rotor_inertia=float(v.rotor_inertia),
+            motor_bandwidth=float(v.motor_bandwidth),
+            omega_min=float(v.rotor_speed_min),
+            omega_max=float(v.rotor_speed_max),
+            gravity=float(v.gravity),
+            rotor_drag=float(v.rotor_drag_coeff),
+            rolling_moment=float(v.rolling_moment_coeff),
+            body_drag=float(v.body_drag_coeff),
+            body_area=float(v.body_area),
+            air_density=float(v.air_density),
+            arm_angles=np.asarray(v.arm_angles, float),
+            spin_signs=np.asarray(v.spin_signs, float),
+        )
 
     def hubs(self):
         a = self.arm_angles
-        return np.stack([self.arm_length * np.cos(a), self.arm_length * np.sin(a),
-                         np.full_like(a, self.hub_height)], axis=1)  # fmt: skip
+        return np.stack(
+            [
+                self.arm_length * np.cos(a),
+                self.arm_length * np.sin(a),
+                np.full_like(a, self.hub_height),
+            ],
+            axis=1,
+        )
 
     def gamma(self):
         a, b = self.arm_angles, self.b
-        return np.stack([np.full_like(a, b), self.arm_length * b * np.sin(a),
-                         -self.arm_length * b * np.cos(a), self.d * self.spin_signs])  # fmt: skip
+        return np.stack(
+            [
+                np.full_like(a, b),
+                self.arm_length * b * np.sin(a),
+                -self.arm_length * b * np.cos(a),
+                self.d * self.spin_signs,
+            ]
+        )
 
 
 @dataclasses.dataclass
@@ -89,11 +110,14 @@ class Gains:
 def rotation(q):
     """(N, 3, 3) body→inertial of quaternions (N, 4) [w, x, y, z]."""
     w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=1)  # fmt: skip
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
 
 
 def euler(q):
@@ -108,9 +132,14 @@ def euler_rates(angles, omega):
     """ZYX Euler-angle rates from body rates."""
     phi, theta = angles[:, 0], angles[:, 1]
     p, q, r = omega.T
-    return np.stack([p + (q * np.sin(phi) + r * np.cos(phi)) * np.tan(theta),
-                     q * np.cos(phi) - r * np.sin(phi),
-                     (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta)], axis=1)  # fmt: skip
+    return np.stack(
+        [
+            p + (q * np.sin(phi) + r * np.cos(phi)) * np.tan(theta),
+            q * np.cos(phi) - r * np.sin(phi),
+            (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta),
+        ],
+        axis=1,
+    )
 
 
 def derivative(veh: Vehicle, pos, vel, q, omega, spin, target):
@@ -126,11 +155,14 @@ def derivative(veh: Vehicle, pos, vel, q, omega, spin, target):
     dx, dy = -veh.rotor_drag * mag * hvx, -veh.rotor_drag * mag * hvy
     roll_m = veh.rolling_moment * veh.spin_signs * spin  # turns with the spin direction (§4)
     force = np.stack([dx.sum(1), dy.sum(1), thrust.sum(1)], axis=1)
-    m = np.stack([
-        (hubs[:, 1] * thrust - hubs[:, 2] * dy + roll_m * hvx).sum(1),
-        (-hubs[:, 0] * thrust + hubs[:, 2] * dx + roll_m * hvy).sum(1),
-        (veh.d / veh.b * veh.spin_signs * thrust + hubs[:, 0] * dy - hubs[:, 1] * dx).sum(1),
-    ], axis=1)  # fmt: skip
+    m = np.stack(
+        [
+            (hubs[:, 1] * thrust - hubs[:, 2] * dy + roll_m * hvx).sum(1),
+            (-hubs[:, 0] * thrust + hubs[:, 2] * dx + roll_m * hvy).sum(1),
+            (veh.d / veh.b * veh.spin_signs * thrust + hubs[:, 0] * dy - hubs[:, 1] * dx).sum(1),
+        ],
+        axis=1,
+    )
     speed = np.sqrt(np.sum(va * va, axis=1, keepdims=True) + 1e-18)
     force = force - 0.5 * veh.air_density * veh.body_drag * veh.body_area * speed * va
     acc = np.einsum("nij,nj->ni", R, force) / veh.mass - np.array([0.0, 0.0, veh.gravity])
@@ -143,8 +175,15 @@ def derivative(veh: Vehicle, pos, vel, q, omega, spin, target):
     inertia = np.array(veh.inertia)
     omega_dot = (m - np.cross(omega, omega * inertia)) / inertia
     w, x, y, z = q.T
-    q_dot = 0.5 * np.stack([-x * p - y * qq - z * r, w * p + y * r - z * qq,
-                            w * qq - x * r + z * p, w * r + x * qq - y * p], axis=1)  # fmt: skip
+    q_dot = 0.5 * np.stack(
+        [
+            -x * p - y * qq - z * r,
+            w * p + y * r - z * qq,
+            w * qq - x * r + z * p,
+            w * r + x * qq - y * p,
+        ],
+        axis=1,
+    )
     return vel, acc, q_dot, omega_dot, spin_dot
 
 
@@ -156,8 +195,9 @@ def rk4(veh, state, target, dt):
     k2 = derivative(veh, *add(state, k1, dt / 2), target)
     k3 = derivative(veh, *add(state, k2, dt / 2), target)
     k4 = derivative(veh, *add(state, k3, dt), target)
-    new = tuple(s + dt / 6 * (a + 2 * b + 2 * c + d)
-                for s, a, b, c, d in zip(state, k1, k2, k3, k4))  # fmt: skip
+    new = tuple(
+        s + dt / 6 * (a + 2 * b + 2 * c + d) for s, a, b, c, d in zip(state, k1, k2, k3, k4)
+    )
     pos, vel, q, omega, spin = new
     return pos, vel, q / np.linalg.norm(q, axis=1, keepdims=True), omega, spin
 
@@ -216,8 +256,12 @@ def simulate(veh: Vehicle, gains: Gains, faults, commands, duration, dt=0.01, al
     steps = int(round(duration / dt))
     for k in range(steps + 1):
         angles = euler(q)
-        for key, val in (("position", pos), ("euler", angles), ("body_rates", omega),
-                         ("rotor_speed", spin)):  # fmt: skip
+        for key, val in (
+            ("position", pos),
+            ("euler", angles),
+            ("body_rates", omega),
+            ("rotor_speed", spin),
+        ):
             out[key].append(val.copy())
         if k == steps:
             break
@@ -232,8 +276,9 @@ def simulate(veh: Vehicle, gains: Gains, faults, commands, duration, dt=0.01, al
         moments = u_prev + np.asarray(g.b_hat_inv) * (desired - accel)
         rate_prev = rates
         # heave: altitude → climb-rate command → PI → thrust with tilt compensation
-        climb_cmd = np.clip(g.altitude_kp * (cmd[:, 0] - pos[:, 2]), -g.climb_rate_max,
-                            g.climb_rate_max)  # fmt: skip
+        climb_cmd = np.clip(
+            g.altitude_kp * (cmd[:, 0] - pos[:, 2]), -g.climb_rate_max, g.climb_rate_max
+        )
         climb_err = climb_cmd - vel[:, 2]
         i_max = 4.0 / max(g.climb_ki, 1e-6)
         climb_int = np.clip(climb_int + climb_err * dt, -i_max, i_max)
@@ -250,8 +295,7 @@ def simulate(veh: Vehicle, gains: Gains, faults, commands, duration, dt=0.01, al
         y_max = 2.0 / max(g.yaw_rate_ki, 1e-6)
         yaw_int = np.clip(yaw_int + rate_err * dt, -y_max, y_max)
         yaw_m = inertia[2] * (g.yaw_rate_kp * rate_err + g.yaw_rate_ki * yaw_int)
-        rotor_cmd = allocate(veh, pinv,
-                             np.column_stack([thrust, moments, yaw_m]))  # fmt: skip
+        rotor_cmd = allocate(veh, pinv, np.column_stack([thrust, moments, yaw_m]))
         u_prev = np.clip(moments, -moment_limit, moment_limit)
         gain, off, sign = fault_health(faults, t, n)
         top = veh.omega_max**2

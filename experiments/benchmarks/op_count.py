@@ -17,15 +17,60 @@ import collections
 
 import jax
 
-TRANSCENDENTAL = {"exp", "log", "log1p", "expm1", "sin", "cos", "tan", "atan2", "asin", "acos",
-                  "atan", "sqrt", "rsqrt", "pow", "erf_inv", "erf", "tanh", "logistic",
-                  "cbrt"}  # fmt: skip
-FREE = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "slice",
-        "dynamic_slice", "concatenate", "copy", "copy_p", "stop_gradient", "iota",
-        "dynamic_update_slice", "transpose", "gather", "select_n", "pjit", "closed_call",
-        "custom_jvp_call", "custom_vjp_call", "scan", "while", "cond", "random_bits",
-        "random_wrap", "random_unwrap", "random_seed", "random_fold_in", "random_split",
-        "threefry2x32", "shift_right_logical", "shift_left"}  # fmt: skip
+TRANSCENDENTAL = {
+    "exp",
+    "log",
+    "log1p",
+    "expm1",
+    "sin",
+    "cos",
+    "tan",
+    "atan2",
+    "asin",
+    "acos",
+    "atan",
+    "sqrt",
+    "rsqrt",
+    "pow",
+    "erf_inv",
+    "erf",
+    "tanh",
+    "logistic",
+    "cbrt",
+}
+FREE = {
+    "broadcast_in_dim",
+    "reshape",
+    "squeeze",
+    "convert_element_type",
+    "slice",
+    "dynamic_slice",
+    "concatenate",
+    "copy",
+    "copy_p",
+    "stop_gradient",
+    "iota",
+    "dynamic_update_slice",
+    "transpose",
+    "gather",
+    "select_n",
+    "pjit",
+    "closed_call",
+    "custom_jvp_call",
+    "custom_vjp_call",
+    "scan",
+    "while",
+    "cond",
+    "random_bits",
+    "random_wrap",
+    "random_unwrap",
+    "random_seed",
+    "random_fold_in",
+    "random_split",
+    "threefry2x32",
+    "shift_right_logical",
+    "shift_left",
+}
 
 
 def _size(aval) -> int:
@@ -82,10 +127,14 @@ def main() -> int:
     counts = collections.Counter()
     count(jaxpr.jaxpr, counts)
     per = {k: v / args.steps for k, v in counts.items()}
-    print(f"per member-step over {args.steps} steps (paper scenario, TDC, wind, RK4, metrics, "
-          f"sensors {args.sensors}):")  # fmt: skip
-    print(f"  arithmetic {per['arithmetic']:.0f}, transcendental {per['transcendental']:.0f}, "
-          f"random 32-bit words {per.get('random_words', 0):.1f}")  # fmt: skip
+    print(
+        f"per member-step over {args.steps} steps (paper scenario, TDC, wind, RK4, metrics, "
+        f"sensors {args.sensors}):"
+    )
+    print(
+        f"  arithmetic {per['arithmetic']:.0f}, transcendental {per['transcendental']:.0f}, "
+        f"random 32-bit words {per.get('random_words', 0):.1f}"
+    )
     top = sorted(((v, k) for k, v in per.items() if k.startswith("op:")), reverse=True)[:8]
     print("  largest:", ", ".join(f"{k[3:]} {v:.0f}" for v, k in top))
     return 0

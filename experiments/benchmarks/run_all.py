@@ -36,8 +36,15 @@ from pathlib import Path
 from timing import cpu_model  # this folder is on sys.path when run as a script
 
 HERE = Path(__file__).resolve().parent
-PARTS = ("throughput", "compile", "gradient", "reverse_memory", "numpy_reference", "sensors",
-         "features")  # fmt: skip
+PARTS = (
+    "throughput",
+    "compile",
+    "gradient",
+    "reverse_memory",
+    "numpy_reference",
+    "sensors",
+    "features",
+)
 
 
 def _timed(fn, repeats):
@@ -82,11 +89,18 @@ def throughput_child(sizes, dtype, repeats, sensors="ideal", controller="tdc"):
         run()
         first = time.perf_counter() - start
         median = _timed(run, repeats)
-        rows.append(dict(n=n, dtype=dtype, devices=jax.device_count(), sensors=sensors,
-                         controller=controller_spec,
-                         run_s=median,
-                         compile_s=first - median,
-                         member_steps_per_s=n * scenario.n_steps / median))  # fmt: skip
+        rows.append(
+            dict(
+                n=n,
+                dtype=dtype,
+                devices=jax.device_count(),
+                sensors=sensors,
+                controller=controller_spec,
+                run_s=median,
+                compile_s=first - median,
+                member_steps_per_s=n * scenario.n_steps / median,
+            )
+        )
     print(json.dumps(rows))
 
 
@@ -103,11 +117,11 @@ def run_child(args, devices, source_tree=None):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal",
-                controller=None):  # fmt: skip
+def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal", controller=None):
     extra = [sensors] + ([controller] if controller else [])
-    return run_child(["--child", dtype, ",".join(map(str, sizes)), repeats, *extra], devices,
-                     source_tree)  # fmt: skip
+    return run_child(
+        ["--child", dtype, ",".join(map(str, sizes)), repeats, *extra], devices, source_tree
+    )
 
 
 def _alternating(variants: dict, sizes, rounds, repeats) -> list[dict]:
@@ -117,26 +131,35 @@ def _alternating(variants: dict, sizes, rounds, repeats) -> list[dict]:
     for _ in range(rounds):
         for name, kwargs in variants.items():
             runs[name].append(_throughput(sizes, "float32", 1, repeats, **kwargs))
-    return [{name: statistics.median(r[i]["member_steps_per_s"] for r in rs)
-             for name, rs in runs.items()} for i in range(len(sizes))]  # fmt: skip
+    return [
+        {
+            name: statistics.median(r[i]["member_steps_per_s"] for r in rs)
+            for name, rs in runs.items()
+        }
+        for i in range(len(sizes))
+    ]
 
 
-def feature_throughput(sizes=(1024, 4096), rounds=3, repeats=3,
-                       specs=("tdc", "tdc+wls", "tdc+fdi")):  # fmt: skip
+def feature_throughput(
+    sizes=(1024, 4096), rounds=3, repeats=3, specs=("tdc", "tdc+wls", "tdc+fdi")
+):
     """Member-steps/s of each controller spec (ideal sensing); medians over the rounds and the
     ratio to the first spec."""
     meds = _alternating({s: dict(controller=s) for s in specs}, sizes, rounds, repeats)
-    return [dict(n=n, **med, **{f"{s}/{specs[0]}": med[s] / med[specs[0]] for s in specs[1:]})
-            for n, med in zip(sizes, meds)]  # fmt: skip
+    return [
+        dict(n=n, **med, **{f"{s}/{specs[0]}": med[s] / med[specs[0]] for s in specs[1:]})
+        for n, med in zip(sizes, meds)
+    ]
 
 
 def sensor_throughput(sizes=(1024, 4096), rounds=3, repeats=3):
     """Member-steps/s with `ideal` and `typical` sensors; medians over the rounds and their
     ratio per N."""
-    meds = _alternating({p: dict(sensors=p) for p in ("ideal", "typical")}, sizes, rounds,
-                        repeats)  # fmt: skip
-    return [dict(n=n, ideal=m["ideal"], typical=m["typical"], ratio=m["typical"] / m["ideal"])
-            for n, m in zip(sizes, meds)]  # fmt: skip
+    meds = _alternating({p: dict(sensors=p) for p in ("ideal", "typical")}, sizes, rounds, repeats)
+    return [
+        dict(n=n, ideal=m["ideal"], typical=m["typical"], ratio=m["typical"] / m["ideal"])
+        for n, m in zip(sizes, meds)
+    ]
 
 
 def compile_times():
@@ -169,9 +192,12 @@ def _gradient_problem(n, steps, remat):
 
     vehicle = hj.VehicleParams.default()
     duration = steps * 0.01
-    scenario = hj.Scenario.hover(vehicle, duration=duration,
-                                 faults=hj.Faults.make([dict(motor=3, onset=duration / 3)]),
-                                 wind=hj.Wind.paper())  # fmt: skip
+    scenario = hj.Scenario.hover(
+        vehicle,
+        duration=duration,
+        faults=hj.Faults.make([dict(motor=3, onset=duration / 3)]),
+        wind=hj.Wind.paper(),
+    )
     scenario = dataclasses.replace(scenario, window_edges=[0.0, duration / 3, duration])
     import jax
     import numpy as np
@@ -225,10 +251,13 @@ def _reference_setup(duration):
     vehicle = hj.VehicleParams.default()
     schedule = CommandSchedule.step_manoeuvre(duration)
     scenario = hj.Scenario(
-        commands=schedule, faults=fault_sets.to_faults("F1:3", 1.0), wind=hj.Wind.calm(),
+        commands=schedule,
+        faults=fault_sets.to_faults("F1:3", 1.0),
+        wind=hj.Wind.calm(),
         initial=hj.initial_state(vehicle, (0, 0, 10.0)),
-        window_edges=np.array([0.0, 1.0, duration]), duration=duration,
-    )  # fmt: skip
+        window_edges=np.array([0.0, 1.0, duration]),
+        duration=duration,
+    )
     return vehicle, schedule, scenario
 
 
@@ -246,8 +275,10 @@ def reference_child(n, duration, repeats):
     if jax.device_count() > 1:
         batch, keys = sharding.shard_members((batch, keys))
     controller = hj.TDC.paper(vehicle)
-    seconds = _timed(lambda: jax.block_until_ready(
-        hj.simulate_ensemble(vehicle, controller, batch, keys)), repeats)  # fmt: skip
+    seconds = _timed(
+        lambda: jax.block_until_ready(hj.simulate_ensemble(vehicle, controller, batch, keys)),
+        repeats,
+    )
     print(json.dumps(dict(devices=jax.device_count(), steps_per_s=n * scenario.n_steps / seconds)))
 
 
@@ -286,8 +317,12 @@ def numpy_reference(repeats=1, batched_n=1024, duration=2.0, devices=(1,)):
     loop_rate = loop_members * steps / (time.perf_counter() - start)
     batched = _timed(lambda: fly(batched_n), repeats)
     batched_rate = batched_n * steps / batched
-    out = dict(numpy_loop_steps_per_s=loop_rate, numpy_batched_steps_per_s=batched_rate,
-               n=batched_n, dtype_hexajax="float32")  # fmt: skip
+    out = dict(
+        numpy_loop_steps_per_s=loop_rate,
+        numpy_batched_steps_per_s=batched_rate,
+        n=batched_n,
+        dtype_hexajax="float32",
+    )
     for d in devices:
         rate = run_child(["--reference-child", batched_n, duration], d)["steps_per_s"]
         out[f"hexajax_{d}dev_steps_per_s"] = rate
@@ -305,8 +340,12 @@ def _plot(rows, path):
         keys = sorted({(r["dtype"], r["devices"]) for r in rows})
         for dtype, devices in keys:
             sel = [r for r in rows if r["dtype"] == dtype and r["devices"] == devices]
-            ax.loglog([r["n"] for r in sel], [r["member_steps_per_s"] for r in sel], "o-",
-                      label=f"{dtype}, {devices} device(s)")  # fmt: skip
+            ax.loglog(
+                [r["n"] for r in sel],
+                [r["member_steps_per_s"] for r in sel],
+                "o-",
+                label=f"{dtype}, {devices} device(s)",
+            )
         ax.set_xlabel("ensemble size N")
         ax.set_ylabel("member-steps / s")
         ax.legend()
@@ -316,8 +355,9 @@ def _plot(rows, path):
 
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        throughput_child([int(s) for s in sys.argv[3].split(",")], sys.argv[2], int(sys.argv[4]),
-                         *sys.argv[5:7])  # fmt: skip
+        throughput_child(
+            [int(s) for s in sys.argv[3].split(",")], sys.argv[2], int(sys.argv[4]), *sys.argv[5:7]
+        )
         return 0
     if len(sys.argv) > 1 and sys.argv[1] == "--reference-child":
         reference_child(int(sys.argv[2]), float(sys.argv[3]), repeats=9)
@@ -325,9 +365,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/bench")
     p.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
-    p.add_argument("--parts", default=",".join(PARTS),
-                   help=f"comma-separated subset of {','.join(PARTS)} (others kept from an "
-                   "existing bench.json)")  # fmt: skip
+    p.add_argument(
+        "--parts",
+        default=",".join(PARTS),
+        help=f"comma-separated subset of {','.join(PARTS)} (others kept from an "
+        "existing bench.json)",
+    )
     args = p.parse_args()
     from hexajax.io import write_json
 
@@ -349,15 +392,21 @@ def main() -> int:
                 part = _throughput(sizes, dtype, devices, repeats)
                 rows += part
                 for r in part:
-                    print(f"throughput {dtype} {devices} dev N={r['n']:>5}: "
-                          f"{r['member_steps_per_s']:.3e} member-steps/s", flush=True)  # fmt: skip
+                    print(
+                        f"throughput {dtype} {devices} dev N={r['n']:>5}: "
+                        f"{r['member_steps_per_s']:.3e} member-steps/s",
+                        flush=True,
+                    )
         results["throughput"] = rows
     steps = 1000 if args.quick else 5000
-    jobs = dict(compile=compile_times, gradient=lambda: gradient_cost(steps=steps),
-                reverse_memory=lambda: reverse_memory(steps=steps),
-                numpy_reference=lambda: numpy_reference(devices=sorted({1, cores})),
-                sensors=lambda: sensor_throughput(rounds=1 if args.quick else 3),
-                features=lambda: feature_throughput(rounds=1 if args.quick else 3))  # fmt: skip
+    jobs = dict(
+        compile=compile_times,
+        gradient=lambda: gradient_cost(steps=steps),
+        reverse_memory=lambda: reverse_memory(steps=steps),
+        numpy_reference=lambda: numpy_reference(devices=sorted({1, cores})),
+        sensors=lambda: sensor_throughput(rounds=1 if args.quick else 3),
+        features=lambda: feature_throughput(rounds=1 if args.quick else 3),
+    )
     for name, fn in jobs.items():
         if name in parts:
             results[name] = fn()
@@ -369,8 +418,10 @@ def main() -> int:
         return 0
     _plot(rows, out / "bench.png")
     best = max(rows, key=lambda r: r["member_steps_per_s"])
-    print(f"best: {best['member_steps_per_s']:.3e} member-steps/s ({best['dtype']}, N={best['n']},"
-          f" {best['devices']} devices); wrote {out}/bench.json, bench.png")  # fmt: skip
+    print(
+        f"best: {best['member_steps_per_s']:.3e} member-steps/s ({best['dtype']}, N={best['n']},"
+        f" {best['devices']} devices); wrote {out}/bench.json, bench.png"
+    )
     return 0
 
 

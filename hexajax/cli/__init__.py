@@ -61,8 +61,9 @@ def _simulate(args) -> int:
     from hexajax.rollout import simulate
     from hexajax.sensors import sensors_table
 
-    cfg = build(load(args.config) if args.config else {}, args.controller, args.duration,
-                args.sensors)  # fmt: skip
+    cfg = build(
+        load(args.config) if args.config else {}, args.controller, args.duration, args.sensors
+    )
     _check_trajectory_size(cfg)
     if args.gains:
         cfg = _with_gains(cfg, args.gains)
@@ -89,9 +90,13 @@ def _simulate(args) -> int:
         )
         _announce(args, f"hexajax simulate: {what} (compiling...)")
         traj = simulate(
-            cfg.vehicle, cfg.controller, cfg.scenario, cfg.key(),
-            integrator=cfg.integrator, decimation=cfg.decimation,
-        )  # fmt: skip
+            cfg.vehicle,
+            cfg.controller,
+            cfg.scenario,
+            cfg.key(),
+            integrator=cfg.integrator,
+            decimation=cfg.decimation,
+        )
         jax.block_until_ready(traj)
         interrupt.check()
         wall = time.perf_counter() - start
@@ -108,19 +113,30 @@ def _simulate(args) -> int:
         io.write_table(io.trajectory_frame(traj), tmp / f"trajectory{suffix}")
         io.write_json(metrics, tmp / "metrics.json")
         onsets = plotting.flight_events(cfg.scenario.faults, cfg.scenario.duration, traj.metrics)
-        title = plotting.flight_title(_label(cfg.controller), metrics["sensors"]["preset"],
-                                      margins["thrust_to_weight"], traj.metrics)  # fmt: skip
+        title = plotting.flight_title(
+            _label(cfg.controller),
+            metrics["sensors"]["preset"],
+            margins["thrust_to_weight"],
+            traj.metrics,
+        )
         duration = cfg.scenario.duration
         plotting.save(plotting.time_history(traj, onsets, title), tmp / "time_history.png")
-        plotting.save(plotting.rotor_speeds(traj, onsets, title, cfg.scenario.faults, duration),
-                      tmp / "rotor_speeds.png")  # fmt: skip
+        plotting.save(
+            plotting.rotor_speeds(traj, onsets, title, cfg.scenario.faults, duration),
+            tmp / "rotor_speeds.png",
+        )
         plotting.save(plotting.wind_components(traj, title, onsets), tmp / "wind.png")
         interrupt.check()  # before the outputs are committed
-    status = (f"crashed ({metrics['crash_reason']}) at {metrics['crash_time_s']:.2f} s"
-              if metrics["crashed"] else "no crash")  # fmt: skip
+    status = (
+        f"crashed ({metrics['crash_reason']}) at {metrics['crash_time_s']:.2f} s"
+        if metrics["crashed"]
+        else "no crash"
+    )
     rms = metrics["overall"]
-    print(f"{status}; roll RMS {rms['roll_rms_deg']:.2f} deg, pitch RMS {rms['pitch_rms_deg']:.2f} "
-          f"deg over the flight; wrote {out}/ in {wall:.1f} s")  # fmt: skip
+    print(
+        f"{status}; roll RMS {rms['roll_rms_deg']:.2f} deg, pitch RMS {rms['pitch_rms_deg']:.2f} "
+        f"deg over the flight; wrote {out}/ in {wall:.1f} s"
+    )
     return 0
 
 
@@ -134,8 +150,12 @@ def _check_trajectory_size(cfg) -> None:
 
     steps = cfg.scenario.n_steps
     need = steps * SAMPLE_BYTES + (steps // cfg.decimation) * ROW_BYTES
-    memory.require(need, f"the trajectory of {steps:,} steps (use a larger dt or decimation)",
-                   "duration", have=memory.host())  # fmt: skip
+    memory.require(
+        need,
+        f"the trajectory of {steps:,} steps (use a larger dt or decimation)",
+        "duration",
+        have=memory.host(),
+    )
 
 
 def _with_gains(cfg, path):
@@ -158,8 +178,7 @@ def _reproduce(args) -> int:
 
     vehicle = _config_vehicle(args)
     # simulate's rules on the paper flight of this vehicle: whole steps, motor lag, gyro cutoff
-    cfg = build({"vehicle": vehicle_table(vehicle)}, duration=args.duration,
-                sensors=args.sensors)  # fmt: skip
+    cfg = build({"vehicle": vehicle_table(vehicle)}, duration=args.duration, sensors=args.sensors)
     out = _out(args, "reproduce")
     rundir.check_out(out, force=args.force, inputs=_inputs(args))
     tdc, sensor_gains = None, {}
@@ -168,9 +187,17 @@ def _reproduce(args) -> int:
         tdc = gains_file.read(args.gains, TDC.paper(vehicle), "--gains", vehicle=vehicle, dt=dt)
         sensor_gains = gains_file.sensor_gains(args.gains, dt=dt)
     _announce(args, f"hexajax reproduce: 4 flights of {args.duration:g} s (compiling...)")
-    rows = reproduce(out, args.duration, force=args.force, tdc=tdc, gains_source=args.gains,
-                     vehicle=vehicle, inputs=_inputs(args), sensors=args.sensors or "ideal",
-                     sensor_gains=sensor_gains)  # fmt: skip
+    rows = reproduce(
+        out,
+        args.duration,
+        force=args.force,
+        tdc=tdc,
+        gains_source=args.gains,
+        vehicle=vehicle,
+        inputs=_inputs(args),
+        sensors=args.sensors or "ideal",
+        sensor_gains=sensor_gains,
+    )
     for row in rows:
         print(f"[{verdict(row['held'])}] {row['claim']}")
     print(f"wrote {out}/ (REPORT.md, metrics.json, figures)")
@@ -184,12 +211,17 @@ def _warn_latency(command: str, controllers, vehicle, presets) -> None:
     from hexajax.sensors import Sensors
 
     for name, controller in controllers:
-        lines = {p: latency_warning(controller, vehicle, Sensors.preset(p))
-                 for p in presets if p != "ideal"}  # fmt: skip
+        lines = {
+            p: latency_warning(controller, vehicle, Sensors.preset(p))
+            for p in presets
+            if p != "ideal"
+        }
         flagged = [p for p, line in lines.items() if line]
         if flagged:  # the last preset's edge is the lowest (presets run ideal → harsh)
-            print(f"hexajax {command}: {name} with {'/'.join(flagged)} sensors: "
-                  f"{lines[flagged[-1]]}", file=sys.stderr)  # fmt: skip
+            print(
+                f"hexajax {command}: {name} with {'/'.join(flagged)} sensors: {lines[flagged[-1]]}",
+                file=sys.stderr,
+            )
 
 
 def _certify(args) -> int:
@@ -222,8 +254,9 @@ def _certify(args) -> int:
         if args.gains:
             raise ConfigError("--params: give either --params or --gains")
         if controller.kind != "px4":
-            raise ConfigError(f"--params: a PX4 parameter file flies the px4 controller, not "
-                              f"{spec}")  # fmt: skip
+            raise ConfigError(
+                f"--params: a PX4 parameter file flies the px4 controller, not {spec}"
+            )
         from hexajax.px4.params import read as read_params
 
         controller = dataclasses.replace(read_params(args.params), features=controller.features)
@@ -231,13 +264,14 @@ def _certify(args) -> int:
         raise ConfigError(f"--dt: must be >= 0.0001 and <= 0.05 s, got {args.dt!r}")
     steps = args.duration / args.dt
     if not 2.0 <= args.duration <= 120.0 or abs(steps - round(steps)) > 1e-6:
-        raise ConfigError(f"--duration: must be from 2 to 120 s in whole steps of --dt "
-                          f"{args.dt:g} s, got {args.duration!r}")  # fmt: skip
+        raise ConfigError(
+            f"--duration: must be from 2 to 120 s in whole steps of --dt "
+            f"{args.dt:g} s, got {args.duration!r}"
+        )
     flight = Flight(duration=args.duration, dt=args.dt, manoeuvre=args.manoeuvre)
     sensor_gains = {}
     if args.gains:
-        controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle,
-                                     dt=args.dt)  # fmt: skip
+        controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle, dt=args.dt)
         sensor_gains = gains_file.sensor_gains(args.gains, dt=args.dt)  # flown as tuned
     table = {}
     if args.envelope:
@@ -252,68 +286,102 @@ def _certify(args) -> int:
     flown = {n: with_values(Sensors.preset(n), sensor_gains) for n in env.sensors}  # as tuned
     where = "the tuned gyro_cutoff_hz" if "gyro_cutoff_hz" in sensor_gains else "its gyro_cutoff_hz"
     try:
-        check_flight(vehicle, flight.dt, {f"envelope.sensors: {n} ({where})": s
-                                          for n, s in flown.items()}, "--",
-                     controllers=[controller],
-                     source=f"--params: {args.params}: " if args.params else "px4.")  # fmt: skip
+        check_flight(
+            vehicle,
+            flight.dt,
+            {f"envelope.sensors: {n} ({where})": s for n, s in flown.items()},
+            "--",
+            controllers=[controller],
+            source=f"--params: {args.params}: " if args.params else "px4.",
+        )
     except ConfigError as e:
         if args.params and not args.config and "the vehicle" in str(e):
-            raise ConfigError(f"{e}; no --config was given, so the vehicle is the default one: "
-                              "give yours (the Typhoon: --config examples/typhoon.toml)") from None
+            raise ConfigError(
+                f"{e}; no --config was given, so the vehicle is the default one: "
+                "give yours (the Typhoon: --config examples/typhoon.toml)"
+            ) from None
         raise
-    thresholds = certify.Thresholds(pass_rate=args.pass_rate, max_crashes=args.max_crashes,
-                                    rms_deg=args.rms_deg)  # fmt: skip
-    for name, value, lo, hi in (("--pass-rate", args.pass_rate, 0.0, 1.0),
-                                ("--rms-deg", args.rms_deg, 1e-3, 90.0)):  # fmt: skip
+    thresholds = certify.Thresholds(
+        pass_rate=args.pass_rate, max_crashes=args.max_crashes, rms_deg=args.rms_deg
+    )
+    for name, value, lo, hi in (
+        ("--pass-rate", args.pass_rate, 0.0, 1.0),
+        ("--rms-deg", args.rms_deg, 1e-3, 90.0),
+    ):
         if not lo <= value <= hi:
             raise ConfigError(f"{name}: must be from {lo:g} to {hi:g}, got {value!r}")
     if args.max_crashes < 0:
         raise ConfigError(f"--max-crashes: must be >= 0, got {args.max_crashes}")
     if not 0 <= args.adversarial_starts <= 4096 or not 1 <= args.adversarial_steps <= 1000:
-        raise ConfigError(f"--adversarial-starts: must be from 0 to 4096 (and --adversarial-steps "
-                          f"from 1 to 1000), got {args.adversarial_starts} and "
-                          f"{args.adversarial_steps}")  # fmt: skip
+        raise ConfigError(
+            f"--adversarial-starts: must be from 0 to 4096 (and --adversarial-steps "
+            f"from 1 to 1000), got {args.adversarial_starts} and "
+            f"{args.adversarial_steps}"
+        )
     if not 1 <= args.members <= certify.MAX_MEMBERS:
-        raise ConfigError(f"--members: must be from 1 to {certify.MAX_MEMBERS}, got "
-                          f"{args.members}")  # fmt: skip
+        raise ConfigError(f"--members: must be from 1 to {certify.MAX_MEMBERS}, got {args.members}")
     _check_certify_memory(args)
     digests = _input_digests(args)  # what is certified: the files as read (all checked by now)
     out = rundir.check_out(_out(args, "certify"), force=args.force, inputs=_inputs(args))
     _warn_latency("certify", [(spec, controller)], vehicle, env.sensors)
     total = args.members + len(envelope.corners(env))
     with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
-        _announce(args, f"hexajax certify: {spec} over {total} envelope members ({args.members} "
-                  f"drawn + corners), {flight.duration:g} s flights, manoeuvre "
-                  f"{flight.manoeuvre} (compiling...)")  # fmt: skip
+        _announce(
+            args,
+            f"hexajax certify: {spec} over {total} envelope members ({args.members} "
+            f"drawn + corners), {flight.duration:g} s flights, manoeuvre "
+            f"{flight.manoeuvre} (compiling...)",
+        )
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=total, desc="certify", unit="member", disable=args.no_progress,
-                   dynamic_ncols=True)  # fmt: skip
+        bar = tqdm(
+            total=total, desc="certify", unit="member", disable=args.no_progress, dynamic_ncols=True
+        )
 
         def progress(done, _total):
             interrupt.check()
             bar.update(done - bar.n)
             if done == _total and args.adversarial_starts:
-                print(f"hexajax certify: adversarial search, {args.adversarial_starts} starts × "
-                      f"{args.adversarial_steps} gradient steps (compiling...)", file=sys.stderr,
-                      flush=True)  # fmt: skip
+                print(
+                    f"hexajax certify: adversarial search, {args.adversarial_starts} starts × "
+                    f"{args.adversarial_steps} gradient steps (compiling...)",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
         try:
             budget = adversary.Budget(starts=args.adversarial_starts, steps=args.adversarial_steps)
-            cert = certify.certify(controller, vehicle, env, n=args.members, seed=args.seed or 0,
-                                   flight=flight, thresholds=thresholds, fdi="+fdi" in spec,
-                                   progress=progress, adversarial=budget,
-                                   adjust=functools.partial(gains_file.with_sensor_gains,
-                                                            gains=sensor_gains))  # fmt: skip
+            cert = certify.certify(
+                controller,
+                vehicle,
+                env,
+                n=args.members,
+                seed=args.seed or 0,
+                flight=flight,
+                thresholds=thresholds,
+                fdi="+fdi" in spec,
+                progress=progress,
+                adversarial=budget,
+                adjust=functools.partial(gains_file.with_sensor_gains, gains=sensor_gains),
+            )
         finally:
             bar.close()
         source = args.gains or args.params
         title = f"{spec} gains of {source}" if source else f"the default {spec} gains"
-        certify.write(cert, tmp, title=title, flight=flight, vehicle_table=vehicle_table(vehicle),
-                      seed=args.seed or 0, spec=spec, env=env, sensor_gains=sensor_gains,
-                      gains=str(Path(args.gains).resolve()) if args.gains else None,
-                      px4_params=(str(Path(args.params).resolve()) if args.params
-                                  else None), inputs=digests)  # fmt: skip
+        certify.write(
+            cert,
+            tmp,
+            title=title,
+            flight=flight,
+            vehicle_table=vehicle_table(vehicle),
+            seed=args.seed or 0,
+            spec=spec,
+            env=env,
+            sensor_gains=sensor_gains,
+            gains=str(Path(args.gains).resolve()) if args.gains else None,
+            px4_params=(str(Path(args.params).resolve()) if args.params else None),
+            inputs=digests,
+        )
         interrupt.check()
     print(cert.line())
     print(f"wrote {out}/ (REPORT.md, certificate.json, members.csv, worst_cases/)")
@@ -335,20 +403,29 @@ def _check_certify_memory(args) -> None:
     from tuning.config import EVAL_BYTES, gradient_bytes
 
     steps = round(args.duration / args.dt)
-    memory.require(certify.chunk_size() * EVAL_BYTES, f"flights of {certify.chunk_size()} "
-                   f"members × {steps:,} steps", "--members")  # fmt: skip
+    memory.require(
+        certify.chunk_size() * EVAL_BYTES,
+        f"flights of {certify.chunk_size()} members × {steps:,} steps",
+        "--members",
+    )
     if args.adversarial_starts:
         chunk = adversary.chunk_size(args.adversarial_starts)
-        memory.require(chunk * gradient_bytes(steps), f"the adversarial gradients of {chunk} "
-                       f"starts × {steps:,} steps (use a larger --dt or a shorter --duration)",
-                       "--adversarial-starts")  # fmt: skip
+        memory.require(
+            chunk * gradient_bytes(steps),
+            f"the adversarial gradients of {chunk} "
+            f"starts × {steps:,} steps (use a larger --dt or a shorter --duration)",
+            "--adversarial-starts",
+        )
 
 
 def _interrupted(e, out) -> int:
     """Where an interrupted tune stands and how to continue it; the exit status."""
     done = "the search is complete; " if e.search_done else ""
-    print(f"hexajax tune: interrupted; {done}checkpoint saved in {e}; continue with "
-          f"`hexajax tune --out {out} --resume`", file=sys.stderr)  # fmt: skip
+    print(
+        f"hexajax tune: interrupted; {done}checkpoint saved in {e}; continue with "
+        f"`hexajax tune --out {out} --resume`",
+        file=sys.stderr,
+    )
     return 128 + e.signum
 
 
@@ -363,20 +440,33 @@ def _tune_batch(args, cfg, path, out) -> int:
     prepare_output(out, args.resume, args.force, create=False, inputs=_inputs(args))
 
     def announce():
-        _announce(args, f"hexajax tune --batch: {len(rows)} variants, controller {cfg.kind}, "
-                  f"preset {cfg.preset}, {cfg.splits['train'].size} training members each, "
-                  f"{cfg.flight.duration:g} s flights (compiling...)")  # fmt: skip
+        _announce(
+            args,
+            f"hexajax tune --batch: {len(rows)} variants, controller {cfg.kind}, "
+            f"preset {cfg.preset}, {cfg.splits['train'].size} training members each, "
+            f"{cfg.flight.duration:g} s flights (compiling...)",
+        )
 
     try:
-        summary = batch.tune_batch(cfg, rows, vehicles, out, resume=args.resume,
-                                   force=args.force, progress=not args.no_progress,
-                                   announce=announce, cfgs=cfgs)  # fmt: skip
+        summary = batch.tune_batch(
+            cfg,
+            rows,
+            vehicles,
+            out,
+            resume=args.resume,
+            force=args.force,
+            progress=not args.no_progress,
+            announce=announce,
+            cfgs=cfgs,
+        )
     except TuneInterrupted as e:
         return _interrupted(e, out)
     t = summary["test_cost"]
-    print(f"{summary['variants']} variants: mean test cost {t['start']:.2f} -> {t['tuned']:.2f} "
-          f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
-          "(gains.parquet, gains/, REPORT.md)")  # fmt: skip
+    print(
+        f"{summary['variants']} variants: mean test cost {t['start']:.2f} -> {t['tuned']:.2f} "
+        f"deg^2 s; {summary['iterations']} steps in {summary['wall_s']:.0f} s; wrote {out}/ "
+        "(gains.parquet, gains/, REPORT.md)"
+    )
     return 0
 
 
@@ -401,8 +491,10 @@ def _list_gains(kind: str) -> int:
     from tuning.params import catalogue
 
     check_spec(kind, "--controller")
-    print(f"tunable gains of the {kind} controller (free = [...] in a tune config; bounds per "
-          "unit model inertia where marked):")  # fmt: skip
+    print(
+        f"tunable gains of the {kind} controller (free = [...] in a tune config; bounds per "
+        "unit model inertia where marked):"
+    )
     for name, r in catalogue(paper_controller(kind)).items():
         per = " × inertia" if r.per_inertia else ""
         print(f"  {name:28s} [{r.lo:g}, {r.hi:g}]{per} {r.unit}  {r.why}")
@@ -420,8 +512,11 @@ def _tune(args) -> int:
     if args.resume:
         if not args.out:
             raise ConfigError("--resume: name the run to continue with --out DIR")
-        given = [f"--{n}" for n in ("preset", "config", "method", "seed", "sensors",
-                                    "controller", "batch") if getattr(args, n)]  # fmt: skip
+        given = [
+            f"--{n}"
+            for n in ("preset", "config", "method", "seed", "sensors", "controller", "batch")
+            if getattr(args, n)
+        ]
         if given:
             raise ConfigError(
                 f"--resume: the run's own config.json is used; drop {', '.join(given)}"
@@ -438,12 +533,21 @@ def _tune(args) -> int:
     else:
         _check_seed(args.seed)
         raw = load(args.config) if args.config else {}
-        cfg = tune_config.build(raw, args.preset, args.method, args.seed,
-                                sensors=args.sensors, controller=args.controller)  # fmt: skip
+        cfg = tune_config.build(
+            raw,
+            args.preset,
+            args.method,
+            args.seed,
+            sensors=args.sensors,
+            controller=args.controller,
+        )
     out = _out(args, "tune")
     kept = Path(out) / "batch.json"  # a batch job's variants, for --resume
-    batch = args.batch if args.batch is not None else (
-        str(kept) if args.resume and kept.is_file() else None)  # fmt: skip
+    batch = (
+        args.batch
+        if args.batch is not None
+        else (str(kept) if args.resume and kept.is_file() else None)
+    )
     if batch == "":
         raise ConfigError("--batch: name a CSV, TOML or JSON file of vehicle variants")
     if batch is not None:
@@ -459,23 +563,39 @@ def _tune(args) -> int:
         _announce(args, f"hexajax tune: {what}, {cfg.flight.duration:g} s flights (compiling...)")
 
     try:
-        summary = tune(cfg, out, resume=args.resume, force=args.force,
-                       progress=not args.no_progress, announce=announce)  # fmt: skip
+        summary = tune(
+            cfg,
+            out,
+            resume=args.resume,
+            force=args.force,
+            progress=not args.no_progress,
+            announce=announce,
+        )
     except TuneInterrupted as e:
         return _interrupted(e, out)
     b, t = summary["baseline"], summary["tuned"]
-    print(f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
-          f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
-          f"{t['val_cost']:.2f}; {summary['rollouts']} rollouts in "
-          f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)")  # fmt: skip
+    print(
+        f"test cost {b['test_cost']:.2f} -> {t['test_cost']:.2f} deg^2 s "
+        f"(x{t['test_cost'] / b['test_cost']:.3f}); validation {b['val_cost']:.2f} -> "
+        f"{t['val_cost']:.2f}; {summary['rollouts']} rollouts in "
+        f"{summary['wall_s']:.0f} s; wrote {out}/ (gains.json, REPORT.md)"
+    )
     verdict, cert = summary["verdict"], summary["certificate"]
     rate = "—" if cert["pass_rate"] is None else f"{cert['pass_rate']:.1%}"
-    print(f"certificate: {rate} of {cert['controllable_members']} controllable "
-          f"envelope members pass, {cert['crashes']} crash ({out}/certificate/)")  # fmt: skip
+    print(
+        f"certificate: {rate} of {cert['controllable_members']} controllable "
+        f"envelope members pass, {cert['crashes']} crash ({out}/certificate/)"
+    )
     for line in verdict["lines"]:
         print(f"WARNING: {line}")
-    print("verdict: " + ("OK: better than the start, no new crashes, certified" if verdict["ok"]
-                         else "NOT OK (see the warnings above and REPORT.md)"))  # fmt: skip
+    print(
+        "verdict: "
+        + (
+            "OK: better than the start, no new crashes, certified"
+            if verdict["ok"]
+            else "NOT OK (see the warnings above and REPORT.md)"
+        )
+    )
     return 0
 
 
@@ -494,40 +614,51 @@ def _sweep(args) -> int:
         saved = runner.read_manifest(out).get("config")
         given = [f"--{n}" for n in ("preset", "config", "sensors") if getattr(args, n)]
         if saved is not None and given:
-            raise ConfigError(f"--resume: the sweep's own config (in {out}/{runner.MANIFEST}) "
-                              f"is used; drop {', '.join(given)}")  # fmt: skip
+            raise ConfigError(
+                f"--resume: the sweep's own config (in {out}/{runner.MANIFEST}) "
+                f"is used; drop {', '.join(given)}"
+            )
     if saved is not None:
         try:
             cfg = sweep_config.build(saved["raw"], base_dir=Path(saved["base_dir"]))
         except (ConfigError, KeyError, TypeError) as e:
-            raise ConfigError(f"--resume: {out}/{runner.MANIFEST} holds no valid sweep config "
-                              f"({e})") from None  # fmt: skip
+            raise ConfigError(
+                f"--resume: {out}/{runner.MANIFEST} holds no valid sweep config ({e})"
+            ) from None
     else:  # a new sweep (or one whose sweep.json predates the saved config)
         raw, base = {}, Path.cwd()
         if args.config:
             raw, base = load(args.config), Path(args.config).resolve().parent
         cfg = sweep_config.build(raw, args.preset, base_dir=base, sensors=args.sensors)
     gains = [c.gains_file for c in cfg.controllers if c.gains_file]
-    rundir.check_out(out, force=args.force, resume=args.resume, resumable=True,
-                     inputs=_inputs(args) + gains)  # fmt: skip
+    rundir.check_out(
+        out, force=args.force, resume=args.resume, resumable=True, inputs=_inputs(args) + gains
+    )
     if args.resume:
         runner.check_resumable(out, cfg)
     flown = [(c.name, runner.controller_of(c, cfg.vehicle)) for c in cfg.controllers]
     _warn_latency("sweep", flown, cfg.vehicle, cfg.sensors)
-    _announce(args, f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of "
-              f"{cfg.duration:g} s, controllers {', '.join(c.name for c in cfg.controllers)} "
-              "(compiling...)")  # fmt: skip
+    _announce(
+        args,
+        f"hexajax sweep: preset {cfg.preset}, {cfg.size} flights of "
+        f"{cfg.duration:g} s, controllers {', '.join(c.name for c in cfg.controllers)} "
+        "(compiling...)",
+    )
     try:
-        info = sweep(cfg, out, resume=args.resume, force=args.force,
-                     progress=not args.no_progress)  # fmt: skip
+        info = sweep(cfg, out, resume=args.resume, force=args.force, progress=not args.no_progress)
     except runner.SweepInterrupted as e:
-        print(f"hexajax sweep: interrupted; finished chunks are in {out}/chunks; continue with "
-              f"`hexajax sweep --out {out} --resume`", file=sys.stderr)  # fmt: skip
+        print(
+            f"hexajax sweep: interrupted; finished chunks are in {out}/chunks; continue with "
+            f"`hexajax sweep --out {out} --resume`",
+            file=sys.stderr,
+        )
         return 128 + e.signum
     rates = ", ".join(f"{c} {v['success_rate']:.3f}" for c, v in info["by_controller"].items())
-    print(f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "
-          f"{info['controller_failures']} controller failures, {info['infeasible_crashes']} "
-          f"crashes in infeasible cases; wrote {out}/ (results.parquet, REPORT.md)")  # fmt: skip
+    print(
+        f"{info['members']} flights in {info['wall_s']:.1f} s; success rate {rates}; "
+        f"{info['controller_failures']} controller failures, {info['infeasible_crashes']} "
+        f"crashes in infeasible cases; wrote {out}/ (results.parquet, REPORT.md)"
+    )
     return 0
 
 
@@ -555,8 +686,9 @@ def _acai(args) -> int:
     for name in ("mass", "arm_length", "max_rotor_thrust", "moment_ratio"):
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and 0 < value <= 1e6):
-            raise ConfigError(f"--{name.replace('_', '-')}: must be > 0 and <= 1e6 (finite), "
-                              f"got {value!r}")  # fmt: skip
+            raise ConfigError(
+                f"--{name.replace('_', '-')}: must be > 0 and <= 1e6 (finite), got {value!r}"
+            )
         if value is not None:
             overrides[name] = value
     kwargs = acai_arguments(vehicle) | overrides
@@ -565,10 +697,13 @@ def _acai(args) -> int:
     kwargs.pop("max_rotor_thrust")
     tw = min_thrust_to_weight(health=health, yaw=yaw, **kwargs)
     result = {
-        "layout": args.layout or "config", "health": health, "yaw": yaw,
-        "acai": index if math.isfinite(index) else None, "controllable": bool(index > 1e-9),
+        "layout": args.layout or "config",
+        "health": health,
+        "yaw": yaw,
+        "acai": index if math.isfinite(index) else None,
+        "controllable": bool(index > 1e-9),
         "min_thrust_to_weight_for_hover": None if math.isinf(tw) else tw,
-    }  # fmt: skip
+    }
     if args.json:
         print(json.dumps(result, allow_nan=False))
     else:
@@ -584,8 +719,10 @@ def _export(args) -> int:
     from hexajax.px4.export import export
 
     path, count = export(args.px4, args.out, args.vehicle, args.force)
-    print(f"hexajax export: wrote {path} ({count} PX4 parameters; load it in QGroundControl: "
-          "Vehicle Setup > Parameters > Tools > Load from file)")  # fmt: skip
+    print(
+        f"hexajax export: wrote {path} ({count} PX4 parameters; load it in QGroundControl: "
+        "Vehicle Setup > Parameters > Tools > Load from file)"
+    )
     return 0
 
 
@@ -603,9 +740,12 @@ def _config_vehicle(args):
 
 
 def _cache_option(p) -> None:
-    p.add_argument("--no-cache", action="store_true",
-                   help="do not use the persistent compilation cache (hexajax/compile_cache.py; "
-                   "also HEXAJAX_NO_CACHE=1)")  # fmt: skip
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (hexajax/compile_cache.py; "
+        "also HEXAJAX_NO_CACHE=1)",
+    )
 
 
 def _job_options(p, command: str) -> None:
@@ -621,9 +761,12 @@ SENSOR_PRESETS = ("ideal", "typical", "harsh")  # hexajax.sensors.PRESET_NAMES (
 
 
 def _sensors_option(p, what: str) -> None:
-    p.add_argument("--sensors", choices=SENSOR_PRESETS,
-                   help=f"sensor preset: ideal reads the true state; typical and harsh add IMU "
-                   f"noise, vibration, an estimator and latency ({what})")  # fmt: skip
+    p.add_argument(
+        "--sensors",
+        choices=SENSOR_PRESETS,
+        help=f"sensor preset: ideal reads the true state; typical and harsh add IMU "
+        f"noise, vibration, an estimator and latency ({what})",
+    )
 
 
 def parser() -> argparse.ArgumentParser:
@@ -664,12 +807,18 @@ def parser() -> argparse.ArgumentParser:
     _cache_option(r)
     r.set_defaults(run=_reproduce)
     t = sub.add_parser("tune", help="tune a controller's gains on a fault/wind ensemble (main job)")
-    t.add_argument("--preset", choices=("quick", "paper", "full"),
-                   help="ensemble and budget (default: the config's, else quick)")  # fmt: skip
+    t.add_argument(
+        "--preset",
+        choices=("quick", "paper", "full"),
+        help="ensemble and budget (default: the config's, else quick)",
+    )
     t.add_argument("--config", help="TOML file overriding the preset (see examples/tune.toml)")
-    t.add_argument("--method", choices=("adam", "cmaes", "random"),
-                   help="adam: gradients through the rollouts (default); cmaes, random: "
-                   "gradient-free baselines at the same rollout budget")  # fmt: skip
+    t.add_argument(
+        "--method",
+        choices=("adam", "cmaes", "random"),
+        help="adam: gradients through the rollouts (default); cmaes, random: "
+        "gradient-free baselines at the same rollout budget",
+    )
     t.add_argument("--seed", type=int, help="noise keys and baseline sampling (default 0)")
     _sensors_option(t, "train and validation; test adds harsh after typical; default ideal")
     t.add_argument(
@@ -678,53 +827,98 @@ def parser() -> argparse.ArgumentParser:
         "+hold (default: the config's, else tdc; indi: the INDI form of the TDC; px4: PX4's "
         "controllers, docs/px4.md)",
     )
-    # fmt: skip
-    t.add_argument("--batch", metavar="FILE",
-                   help="CSV or TOML, one vehicle variant per row: tune every row in one "
-                   "vmapped run (tuning/variants.py); writes gains.parquet")  # fmt: skip
-    t.add_argument("--list-gains", action="store_true",
-                   help="print the tunable gains of --controller with bounds and units, "
-                   "then exit")  # fmt: skip
+
+    t.add_argument(
+        "--batch",
+        metavar="FILE",
+        help="CSV or TOML, one vehicle variant per row: tune every row in one "
+        "vmapped run (tuning/variants.py); writes gains.parquet",
+    )
+    t.add_argument(
+        "--list-gains",
+        action="store_true",
+        help="print the tunable gains of --controller with bounds and units, then exit",
+    )
     _job_options(t, "tune")
     t.set_defaults(run=_tune)
     w = sub.add_parser("sweep", help="robustness sweep over faults, wind, vehicle, controllers")
-    w.add_argument("--preset", choices=("quick", "full"),
-                   help="axes and sizes (default: the config's, else quick)")  # fmt: skip
+    w.add_argument(
+        "--preset",
+        choices=("quick", "full"),
+        help="axes and sizes (default: the config's, else quick)",
+    )
     w.add_argument("--config", help="TOML file overriding the preset (see examples/sweep.toml)")
     _sensors_option(w, "replaces the sensors axis; default: the config's, else ideal")
     _job_options(w, "sweep")
     w.set_defaults(run=_sweep)
-    c = sub.add_parser("certify", help="certify gains over an uncertainty envelope "
-                       "(exit 0: certified, 1: not)")  # fmt: skip
+    c = sub.add_parser(
+        "certify", help="certify gains over an uncertainty envelope (exit 0: certified, 1: not)"
+    )
     c.add_argument("--gains", help="gains.json to certify (default: the paper's gains)")
-    c.add_argument("--controller", help="controller spec, e.g. tdc, indi+fdi (default: the gains "
-                   "file's, else tdc)")  # fmt: skip
+    c.add_argument(
+        "--controller",
+        help="controller spec, e.g. tdc, indi+fdi (default: the gains file's, else tdc)",
+    )
     _sensors_option(c, "replaces the envelope's presets; default typical and harsh")
-    c.add_argument("--envelope", help="TOML file with an [envelope] table (tuning/envelope.py; "
-                   "default: the documented default envelope)")  # fmt: skip
+    c.add_argument(
+        "--envelope",
+        help="TOML file with an [envelope] table (tuning/envelope.py; "
+        "default: the documented default envelope)",
+    )
     c.add_argument("--config", help="TOML file with a [vehicle] table (default: the Firefly)")
-    c.add_argument("--params", help="PX4 .params file or airframe script: certify these px4 "
-                   "gains (docs/px4.md)")  # fmt: skip
-    c.add_argument("--members", type=int, default=2048,
-                   help="envelope draws besides the corners (default 2048)")  # fmt: skip
+    c.add_argument(
+        "--params",
+        help="PX4 .params file or airframe script: certify these px4 gains (docs/px4.md)",
+    )
+    c.add_argument(
+        "--members",
+        type=int,
+        default=2048,
+        help="envelope draws besides the corners (default 2048)",
+    )
     c.add_argument("--duration", type=float, default=6.0, help="flight length [s] (default 6)")
-    c.add_argument("--dt", type=float, default=0.01,
-                   help="control period [s] (default 0.01; PX4's rate loop: 0.0025)")  # fmt: skip
-    c.add_argument("--manoeuvre", choices=("steps", "hold"), default="steps",
-                   help="steps: the tuning manoeuvre's ±5° attitude steps (default); hold: level "
-                   "attitude, as sweeps fly")  # fmt: skip
+    c.add_argument(
+        "--dt",
+        type=float,
+        default=0.01,
+        help="control period [s] (default 0.01; PX4's rate loop: 0.0025)",
+    )
+    c.add_argument(
+        "--manoeuvre",
+        choices=("steps", "hold"),
+        default="steps",
+        help="steps: the tuning manoeuvre's ±5° attitude steps (default); hold: level "
+        "attitude, as sweeps fly",
+    )
     c.add_argument("--seed", type=int, help="draws and noise keys (default 0)")
-    c.add_argument("--pass-rate", type=float, default=0.95,
-                   help="share of controllable members that must pass (default 0.95)")  # fmt: skip
-    c.add_argument("--max-crashes", type=int, default=0,
-                   help="crashes allowed among controllable members (default 0)")  # fmt: skip
-    c.add_argument("--rms-deg", type=float, default=5.0,
-                   help="post-fault roll and pitch RMS of a pass [deg] (default 5)")  # fmt: skip
-    c.add_argument("--adversarial-starts", type=int, default=64,
-                   help="gradient ascents on inertia, mass, gust, turbulence and shear inside the "
-                   "envelope (tuning/adversary.py; default 64, 0: none)")  # fmt: skip
-    c.add_argument("--adversarial-steps", type=int, default=8,
-                   help="gradient steps per ascent (default 8)")  # fmt: skip
+    c.add_argument(
+        "--pass-rate",
+        type=float,
+        default=0.95,
+        help="share of controllable members that must pass (default 0.95)",
+    )
+    c.add_argument(
+        "--max-crashes",
+        type=int,
+        default=0,
+        help="crashes allowed among controllable members (default 0)",
+    )
+    c.add_argument(
+        "--rms-deg",
+        type=float,
+        default=5.0,
+        help="post-fault roll and pitch RMS of a pass [deg] (default 5)",
+    )
+    c.add_argument(
+        "--adversarial-starts",
+        type=int,
+        default=64,
+        help="gradient ascents on inertia, mass, gust, turbulence and shear inside the "
+        "envelope (tuning/adversary.py; default 64, 0: none)",
+    )
+    c.add_argument(
+        "--adversarial-steps", type=int, default=8, help="gradient steps per ascent (default 8)"
+    )
     c.add_argument("--out", help="output directory (default runs/certify-<time>)")
     c.add_argument("--force", action="store_true", help="replace an existing --out")
     c.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -742,18 +936,29 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--json", action="store_true", help="print JSON")
     a.set_defaults(run=_acai)
     x = sub.add_parser("export", help="write tuned px4 gains as a PX4 parameter file (.params)")
-    x.add_argument("--px4", required=True, metavar="GAINS.json",
-                   help="gains.json of a px4 tune (hexajax tune --controller px4)")
-    x.add_argument("--vehicle", help="TOML file with a [vehicle] table whose rotor geometry "
-                   "gives CA_ROTOR* (default: the gains file's own, else its vehicle's)")
+    x.add_argument(
+        "--px4",
+        required=True,
+        metavar="GAINS.json",
+        help="gains.json of a px4 tune (hexajax tune --controller px4)",
+    )
+    x.add_argument(
+        "--vehicle",
+        help="TOML file with a [vehicle] table whose rotor geometry "
+        "gives CA_ROTOR* (default: the gains file's own, else its vehicle's)",
+    )
     x.add_argument("--out", help="the .params file (default: px4.params next to GAINS.json)")
-    x.add_argument("--force", action="store_true",
-                   help="replace an existing --out that hexajax wrote")  # fmt: skip
+    x.add_argument(
+        "--force", action="store_true", help="replace an existing --out that hexajax wrote"
+    )
     x.set_defaults(run=_export)
     from hexajax.cli import identify
 
-    i = sub.add_parser("identify", help="identify the vehicle, its motors and rotor health "
-                       "from flight logs (vehicle.toml, envelope.toml)")  # fmt: skip
+    i = sub.add_parser(
+        "identify",
+        help="identify the vehicle, its motors and rotor health "
+        "from flight logs (vehicle.toml, envelope.toml)",
+    )
     identify.add_arguments(i)
     i.set_defaults(run=identify.run)
     return p
@@ -800,8 +1005,11 @@ def main(argv=None) -> int:
 
 
 def _main(args) -> int:
-    args.notices = notices.Notices(lambda message: print(
-        f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr))  # fmt: skip
+    args.notices = notices.Notices(
+        lambda message: print(
+            f"hexajax {args.command}: warning: {_one_line(message)}", file=sys.stderr
+        )
+    )
     with args.notices.capturing("matplotlib"):  # its config-directory warning, at import
         return _run(args)
 
@@ -815,8 +1023,10 @@ def _run(args) -> int:
     def show(message, *_, **__):
         if compile_cache.is_damage_warning(message):  # jax's, several lines: one of ours
             if not damaged:  # held like any notice: a bad input's error comes alone
-                args.notices.add(f"a damaged compilation cache entry in {cache} was ignored; "
-                                 "compiling afresh and storing it again")  # fmt: skip
+                args.notices.add(
+                    f"a damaged compilation cache entry in {cache} was ignored; "
+                    "compiling afresh and storing it again"
+                )
             damaged.append(message)
             if cache is not None:  # now, before jax writes the fresh compile (it keeps a file)
                 try:
@@ -844,8 +1054,10 @@ def _run(args) -> int:
             return 128 + interrupt.signum_of(e)
         except OSError as e:  # the file system said no (disk full, read-only, quota...)
             where = f"{e.filename}: " if e.filename else ""
-            print(f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"hexajax {args.command}: error: {where}{e.strerror or _one_line(e)}",
+                file=sys.stderr,
+            )
             return 2
 
 
@@ -864,4 +1076,3 @@ def entry() -> int:
         sys.stderr.flush()
         os._exit(code)
     return code
-

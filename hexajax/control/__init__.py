@@ -32,11 +32,28 @@ def make(spec: str, gains=None, vehicle=None):
     elif kind == "tdc":
         base = TDC(gains or TDCGains.paper(vehicle))
     else:
-        raise ValueError(f"controller: unknown {kind!r}; allowed: {', '.join(KINDS)}, each with "
-                         f"optional +{' +'.join(FEATURES)}")  # fmt: skip
+        raise ValueError(
+            f"controller: unknown {kind!r}; allowed: {', '.join(KINDS)}, each with "
+            f"optional +{' +'.join(FEATURES)}"
+        )
     return dataclasses.replace(base, features=features)
 
 
-__all__ = ["FEATURES", "KINDS", "AttitudeController", "FDIGains", "Features", "NoCoefficients",
-           "OuterGains", "PID", "PIDGains", "PositionGains", "TDC", "TDCGains", "control_step",
-           "init_memory", "make", "parse"]  # fmt: skip
+__all__ = [
+    "FEATURES",
+    "KINDS",
+    "AttitudeController",
+    "FDIGains",
+    "Features",
+    "NoCoefficients",
+    "OuterGains",
+    "PID",
+    "PIDGains",
+    "PositionGains",
+    "TDC",
+    "TDCGains",
+    "control_step",
+    "init_memory",
+    "make",
+    "parse",
+]

@@ -53,10 +53,16 @@ class FDIGains:
     # (experiments/fdi_envelope.py; docs/robust_tuning.md): no healthy rotor isolated in 512
     # held-out flights of tdc+fdi, indi+fdi or pid+fdi, where the former defaults (0.6, 0.1 s,
     # 20 rad/s, 0.3, 0.5 s) isolated one in 20 % of tdc+fdi flights (28 % with harsh sensing).
-    threshold: float = gain(default=0.52, lo=0.2, hi=1.5, unit="-", valid=(0.0, 2.0),
-                            valid_lo_open=True,
-                            why="isolate a rotor that gives this fraction of its thrust less "
-                            "than commanded (1: dead, 2: reversed)")  # fmt: skip
+    threshold: float = gain(
+        default=0.52,
+        lo=0.2,
+        hi=1.5,
+        unit="-",
+        valid=(0.0, 2.0),
+        valid_lo_open=True,
+        why="isolate a rotor that gives this fraction of its thrust less "
+        "than commanded (1: dead, 2: reversed)",
+    )
     persistence: float = gain(
         default=0.2,
         lo=0.02,
@@ -73,10 +79,15 @@ class FDIGains:
         valid_lo_open=True,
         why="residual low-pass: below the Nyquist rate, near the motors'",
     )
-    isolation: float = gain(default=0.19, lo=0.05, hi=0.7, unit="-", valid=(0.0, 1.0),
-                            valid_lo_open=True,
-                            why="largest unexplained share of the residual; a neighbouring "
-                            "rotor's column leaves 0.75")  # fmt: skip
+    isolation: float = gain(
+        default=0.19,
+        lo=0.05,
+        hi=0.7,
+        unit="-",
+        valid=(0.0, 1.0),
+        valid_lo_open=True,
+        why="largest unexplained share of the residual; a neighbouring rotor's column leaves 0.75",
+    )
     holdoff: float = gain(
         default=0.2,
         lo=0.05,
@@ -129,8 +140,15 @@ def init_memory(body_rates: tuple, rotor_speed: tuple) -> FDIMemory:
     zero = jnp.zeros_like(body_rates[0])
     sq = tuple(w * w for w in rotor_speed)
     n = len(rotor_speed)
-    return FDIMemory(tuple(body_rates), tuple(rotor_speed), sq, (zero,) * 3, (zero,) * n,
-                     (jnp.zeros((), bool),) * n, zero + jnp.inf)  # fmt: skip
+    return FDIMemory(
+        tuple(body_rates),
+        tuple(rotor_speed),
+        sq,
+        (zero,) * 3,
+        (zero,) * n,
+        (jnp.zeros((), bool),) * n,
+        zero + jnp.inf,
+    )
 
 
 def detect(g: FDIGains, k: FDICoefficients, mem: FDIMemory, meas, dt) -> FDIMemory:
@@ -138,8 +156,9 @@ def detect(g: FDIGains, k: FDICoefficients, mem: FDIMemory, meas, dt) -> FDIMemo
     w = meas.body_rates
     inertia = k.inertia
     momentum = tuple(j * x for j, x in zip(inertia, w))
-    observed = vec.add(tuple(j * (x - x0) / dt for j, x, x0 in zip(inertia, w, mem.rates)),
-                       vec.cross(w, momentum))  # fmt: skip
+    observed = vec.add(
+        tuple(j * (x - x0) / dt for j, x, x0 in zip(inertia, w, mem.rates)), vec.cross(w, momentum)
+    )
     sq_now = tuple(s * s for s in mem.speed)
     mean_sq = tuple(0.5 * (a + b) for a, b in zip(mem.speed_sq_prev, sq_now))
     expected = (0.0, 0.0, 0.0)

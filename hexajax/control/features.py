@@ -30,17 +30,21 @@ class Features:
 
     def __post_init__(self):
         if self.allocator not in ALLOCATORS:
-            raise ValueError(f"allocator: unknown {self.allocator!r}; allowed: "
-                             f"{', '.join(ALLOCATORS)}")  # fmt: skip
+            raise ValueError(
+                f"allocator: unknown {self.allocator!r}; allowed: {', '.join(ALLOCATORS)}"
+            )
         if self.fdi and self.allocator != "wls":
-            raise ValueError("fdi: needs the wls allocator (the clip allocator cannot take a "
-                             "rotor out)")  # fmt: skip
+            raise ValueError(
+                "fdi: needs the wls allocator (the clip allocator cannot take a rotor out)"
+            )
 
     @property
     def suffix(self) -> str:
         """'+fdi+hold' etc. (empty for the paper's setting)."""
-        parts = ["fdi" if self.fdi else "wls" if self.allocator == "wls" else "",
-                 "hold" if self.hold else ""]  # fmt: skip
+        parts = [
+            "fdi" if self.fdi else "wls" if self.allocator == "wls" else "",
+            "hold" if self.hold else "",
+        ]
         return "".join(f"+{p}" for p in parts if p)
 
     @property
@@ -59,8 +63,9 @@ def parse(spec: str) -> tuple[str, Features]:
     kind, *extras = str(spec).split("+")
     unknown = [e for e in extras if e not in FEATURES]
     if unknown:
-        raise ValueError(f"unknown feature {unknown[0]!r} in {spec!r}; allowed: "
-                         f"KIND[+{'][+'.join(FEATURES)}]")  # fmt: skip
+        raise ValueError(
+            f"unknown feature {unknown[0]!r} in {spec!r}; allowed: KIND[+{'][+'.join(FEATURES)}]"
+        )
     twice = [e for e in FEATURES if extras.count(e) > 1]
     if twice:
         raise ValueError(f"feature {twice[0]!r} given twice in {spec!r}")

@@ -22,8 +22,14 @@ from hexajax.fusion import share
 from hexajax.pytree import pytree_dataclass
 from hexajax.vehicle import VehicleParams
 
-__all__ = ["ControllerMemory", "LoopCoefficients", "control_step", "features_of", "init_memory",
-           "prepare"]  # fmt: skip
+__all__ = [
+    "ControllerMemory",
+    "LoopCoefficients",
+    "control_step",
+    "features_of",
+    "init_memory",
+    "prepare",
+]
 
 
 @pytree_dataclass
@@ -56,8 +62,9 @@ def prepare(controller, model: VehicleParams, dt) -> LoopCoefficients:
     return LoopCoefficients(controller.prepare(model, dt), detector)
 
 
-def init_memory(controller, meas: Measurement, cmd: Command, rotor_speed=None,
-                alloc: Allocator | None = None) -> ControllerMemory:  # fmt: skip
+def init_memory(
+    controller, meas: Measurement, cmd: Command, rotor_speed=None, alloc: Allocator | None = None
+) -> ControllerMemory:
     """Memory at t = 0; ``rotor_speed`` (n-tuple) starts the fault detector's motor model and
     the wls allocator (of ``alloc``) from the rotors as they spin."""
     feats = features_of(controller)
@@ -103,9 +110,14 @@ def control_step(
     position_mem, detector, allocation = mem.position, mem.fdi, mem.allocation
     if feats.hold:
         position_mem, cmd = position_command(
-            controller.gains.outer.position, mem.position, cmd, horizontal, meas.euler[2],
-            model.gravity, dt,
-        )  # fmt: skip
+            controller.gains.outer.position,
+            mem.position,
+            cmd,
+            horizontal,
+            meas.euler[2],
+            model.gravity,
+            dt,
+        )
     if feats.fdi:
         detector = fdi.detect(controller.gains.outer.fdi, coeffs.fdi, mem.fdi, meas, dt)
     att_mem, moments = controller.attitude(mem.attitude, coeffs.attitude, meas, cmd, dt)
@@ -114,9 +126,15 @@ def control_step(
         outer_mem, thrust, yaw_moment = own_outer(mem.outer, meas, cmd, model, dt)
     else:
         outer_mem, thrust, yaw_moment = heave_yaw(
-            controller.gains.outer, mem.outer, meas, cmd, model.mass, model.gravity,
-            model.inertia[2], dt,
-        )  # fmt: skip
+            controller.gains.outer,
+            mem.outer,
+            meas,
+            cmd,
+            model.mass,
+            model.gravity,
+            model.inertia[2],
+            dt,
+        )
     if moments.shape[0] == 3:  # the attitude law controls yaw too
         moments, yaw_moment = moments[:2], moments[2]
     # Every rotor command depends on the whole wrench: computed once (hexajax.fusion).
@@ -126,8 +144,9 @@ def control_step(
     own_allocate = getattr(controller, "allocate", None)
     if own_allocate is not None:
         off = detector.isolated if feats.fdi else None
-        rotor_cmd, saturated, att_mem = own_allocate(alloc, att_mem, coeffs.attitude, *wrench,
-                                                     model, off=off)  # fmt: skip
+        rotor_cmd, saturated, att_mem = own_allocate(
+            alloc, att_mem, coeffs.attitude, *wrench, model, off=off
+        )
     elif feats.allocator == "wls":
         off = detector.isolated if feats.fdi else None
         rotor_cmd, saturated, allocation = allocate_wls(

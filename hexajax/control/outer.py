@@ -28,17 +28,21 @@ class OuterGains:
     # the inner climb-rate and yaw-rate loops, where the motor lag limits them (the altitude
     # term drives climb_kp to 27–30 1/s at 12 free gains, experiments/tuning_comparison.py),
     # 10 1/s for the outer ones. The rate limits are flight-envelope settings: not tunable.
-    altitude_kp: float = gain(default=1.0, lo=0.1, hi=10.0, unit="1/s",
-                              why="climb-rate command per altitude error")  # fmt: skip
+    altitude_kp: float = gain(
+        default=1.0, lo=0.1, hi=10.0, unit="1/s", why="climb-rate command per altitude error"
+    )
     climb_rate_max: float = 2.0  # [m/s]
-    climb_kp: float = gain(default=4.0, lo=0.4, hi=30.0, unit="1/s",
-                           why="vertical acceleration per climb-rate error")  # fmt: skip
+    climb_kp: float = gain(
+        default=4.0, lo=0.4, hi=30.0, unit="1/s", why="vertical acceleration per climb-rate error"
+    )
     climb_ki: float = gain(default=2.0, lo=0.05, hi=30.0, unit="1/s^2")
-    yaw_kp: float = gain(default=1.5, lo=0.1, hi=10.0, unit="1/s",
-                         why="yaw-rate command per heading error")  # fmt: skip
+    yaw_kp: float = gain(
+        default=1.5, lo=0.1, hi=10.0, unit="1/s", why="yaw-rate command per heading error"
+    )
     yaw_rate_max: float = 2.0  # [rad/s]
-    yaw_rate_kp: float = gain(default=3.0, lo=0.3, hi=30.0, unit="1/s",
-                              why="yaw acceleration per yaw-rate error")  # fmt: skip
+    yaw_rate_kp: float = gain(
+        default=3.0, lo=0.3, hi=30.0, unit="1/s", why="yaw acceleration per yaw-rate error"
+    )
     yaw_rate_ki: float = gain(default=1.0, lo=0.05, hi=10.0, unit="1/s^2")
     position: PositionGains = dataclasses.field(default_factory=PositionGains)
     fdi: FDIGains = dataclasses.field(default_factory=FDIGains)

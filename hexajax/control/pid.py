@@ -30,18 +30,27 @@ class PIDGains:
     # Bounds per unit model inertia, i.e. in rad/s² of commanded acceleration per rad, rad/s
     # and rad s: angle/I = ω², rate/I = 2ζω of the closed loop's second-order response.
     angle_gain: jnp.ndarray = gain(
-        lo=0.25, hi=400.0, unit="N m/rad", per_inertia=True,
+        lo=0.25,
+        hi=400.0,
+        unit="N m/rad",
+        per_inertia=True,
         why="ω² for ω from 0.5 to 20 rad/s (the motors' bandwidth); paper: 14 / 4.4",
-    )  # fmt: skip
+    )
     rate_gain: jnp.ndarray = gain(
-        lo=0.2, hi=60.0, unit="N m s/rad", per_inertia=True,
+        lo=0.2,
+        hi=60.0,
+        unit="N m s/rad",
+        per_inertia=True,
         why="2ζω up to ζ = 1.5 at 20 rad/s; paper: 29 / 11",
-    )  # fmt: skip
+    )
     integral_gain: jnp.ndarray = gain(
-        lo=0.01, hi=500.0, unit="N m/(rad s)", per_inertia=True,
+        lo=0.01,
+        hi=500.0,
+        unit="N m/(rad s)",
+        per_inertia=True,
         why="up to ω³ at ω ≈ 8 rad/s; the paper's 0 lies below the range (a tune starts 5 % "
         "into it)",
-    )  # fmt: skip
+    )
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
 
     @classmethod

@@ -25,31 +25,45 @@ def _discretise(b_true, lam, dt):
     # Zero-order-hold input map ∫ e^{Aτ} dτ · b (A is singular: midpoint sum of 200 sub-steps).
     sub = jax.scipy.linalg.expm(a * dt / 200)
     half = jax.scipy.linalg.expm(a * dt / 400)
-    gamma = (sum(jnp.linalg.matrix_power(sub, k) for k in range(200)) @ half
-             @ jnp.array([0.0, 0.0, lam * dt / 200]))  # fmt: skip
+    gamma = (
+        sum(jnp.linalg.matrix_power(sub, k) for k in range(200))
+        @ half
+        @ jnp.array([0.0, 0.0, lam * dt / 200])
+    )
     return phi, gamma
 
 
-def scalar_loop_growth(ratio: float, delayed_input: str = "command", accel_filter: bool = False,
-                       measurement_delay: int = 0, actuator_delay: int = 0,
-                       gyro_cutoff_hz: float = 0.0, dt: float = 0.01, n_steps: int = 3000,
-                       vehicle: VehicleParams | None = None) -> float:  # fmt: skip
+def scalar_loop_growth(
+    ratio: float,
+    delayed_input: str = "command",
+    accel_filter: bool = False,
+    measurement_delay: int = 0,
+    actuator_delay: int = 0,
+    gyro_cutoff_hz: float = 0.0,
+    dt: float = 0.01,
+    n_steps: int = 3000,
+    vehicle: VehicleParams | None = None,
+) -> float:
     """max |θ̇| over the last 500 steps / the initial 0.1 rad/s (< 1: stable) of the pitch loop
     with B·B̂⁻¹ = ``ratio`` (ω_n = 0.5, ζ = 0.9, B̂⁻¹ = I_y)."""
     v = vehicle or VehicleParams.default()
     inertia = float(v.inertia[1])
     phi, gamma = _discretise(ratio / inertia, float(v.motor_bandwidth), dt)
-    gains = TDCGains(omega_n=np.array([0.5, 0.5]), zeta=np.array([0.9, 0.9]),
-                     b_hat_inv=np.array([float(v.inertia[0]), inertia]),
-                     tau=np.array([50.0, 50.0]))  # fmt: skip
+    gains = TDCGains(
+        omega_n=np.array([0.5, 0.5]),
+        zeta=np.array([0.9, 0.9]),
+        b_hat_inv=np.array([float(v.inertia[0]), inertia]),
+        tau=np.array([50.0, 50.0]),
+    )
     tdc = TDC(gains, accel_filter=accel_filter, delayed_input=delayed_input)
     filt = sensors.prepare(sensors.Sensors(gyro_cutoff_hz=gyro_cutoff_hz), dt)
     zero = jnp.zeros(())
     cmd = Command(zero, zero, zero, zero)
 
     def meas(angle, rate):
-        return Measurement((zero, angle, zero), (zero, rate, zero), (zero, rate, zero), zero,
-                           zero, zero + 1.0)  # fmt: skip
+        return Measurement(
+            (zero, angle, zero), (zero, rate, zero), (zero, rate, zero), zero, zero, zero + 1.0
+        )
 
     def step(carry, _):
         x, mem, seen, sent, fstate = carry
@@ -66,8 +80,13 @@ def scalar_loop_growth(ratio: float, delayed_input: str = "command", accel_filte
     coeffs = tdc.prepare(v, dt)
     seen = jnp.tile(jnp.array([0.0, 0.1]), (measurement_delay + 1, 1))
     sent = jnp.zeros(actuator_delay + 1)
-    carry = (x0, tdc.init_memory(meas(zero, zero + 0.1), cmd), seen, sent,
-             sensors._filter_at_rest(filt, zero + 0.1))  # fmt: skip
+    carry = (
+        x0,
+        tdc.init_memory(meas(zero, zero + 0.1), cmd),
+        seen,
+        sent,
+        sensors._filter_at_rest(filt, zero + 0.1),
+    )
     _, rates = jax.lax.scan(step, carry, None, length=n_steps)
     return float(jnp.max(rates[-500:])) / 0.1
 
@@ -101,8 +120,11 @@ def latency_warning(controller, vehicle: VehicleParams, sensors) -> str | None:
     if getattr(controller, "kind", None) != "tdc":
         return None
     edges = LATENCY_EDGES.get((controller.delayed_input, bool(controller.accel_filter)), {})
-    delays = ((0, 0) if sensors is None or bool(np.all(np.asarray(sensors.truth)))
-              else (int(np.max(sensors.measurement_delay)), int(np.max(sensors.actuator_delay))))
+    delays = (
+        (0, 0)
+        if sensors is None or bool(np.all(np.asarray(sensors.truth)))
+        else (int(np.max(sensors.measurement_delay)), int(np.max(sensors.actuator_delay)))
+    )
     edge = edges.get(delays)
     if edge is None:
         return None
@@ -112,6 +134,8 @@ def latency_warning(controller, vehicle: VehicleParams, sensors) -> str | None:
     # beyond its edge is called out: the paper's B̂⁻¹ = Î sits at ×2.9 (typical) and ×4 (harsh).
     if ratio < WELL_BEYOND * edge:
         return None
-    return (f"warning: B·B̂⁻¹ = {ratio:.2f} is well beyond the TDC's stable edge {edge:g} for "
-            f"this sensing's latency (docs/physics.md §8): expect it to diverge before any "
-            f"fault; set tdc.b_hat_inv below {edge:g} × the inertia, or tune with these sensors")
+    return (
+        f"warning: B·B̂⁻¹ = {ratio:.2f} is well beyond the TDC's stable edge {edge:g} for "
+        f"this sensing's latency (docs/physics.md §8): expect it to diverge before any "
+        f"fault; set tdc.b_hat_inv below {edge:g} × the inertia, or tune with these sensors"
+    )

@@ -44,26 +44,41 @@ class TDCGains:
 
     # reference-model natural frequency
     omega_n: jnp.ndarray = gain(
-        lo=0.5, hi=12.0, unit="rad/s", valid=(1e-6, 300.0),
+        lo=0.5,
+        hi=12.0,
+        unit="rad/s",
+        valid=(1e-6, 300.0),
         why="the time-delay estimate assumes a closed loop slower than the 20 rad/s motors; "
         "with zeta = 0.25 the quick training set crashes at 18 rad/s (a cliff in the cost)",
-    )  # fmt: skip
-    zeta: jnp.ndarray = gain(lo=0.2, hi=3.0, unit="-", valid=(1e-6, 50.0),
-                             why="reference-model damping ratio")  # fmt: skip
+    )
+    zeta: jnp.ndarray = gain(
+        lo=0.2, hi=3.0, unit="-", valid=(1e-6, 50.0), why="reference-model damping ratio"
+    )
     b_hat_inv: jnp.ndarray = gain(
-        lo=0.1, hi=1.5, unit="kg m^2", per_inertia=True, valid=(1e-9, 10.0),
+        lo=0.1,
+        hi=1.5,
+        unit="kg m^2",
+        per_inertia=True,
+        valid=(1e-9, 10.0),
         why="B̂⁻¹ [× model inertia]: the command-form loop is stable for B·B̂⁻¹ < 1.95 (ideal "
         "sensing); 1.5 keeps it below that edge for a flown inertia down to 77 % of the model's",
-    )  # fmt: skip
+    )
     tau: jnp.ndarray = gain(
-        lo=0.5, hi=100.0, unit="rad/s", valid=(1e-6, 1000.0),
+        lo=0.5,
+        hi=100.0,
+        unit="rad/s",
+        valid=(1e-6, 1000.0),
         why="command pre-filter bandwidth, well below π/dt",
-    )  # fmt: skip
+    )
     accel_filter_bandwidth: float = gain(
-        default=40.0, lo=5.0, hi=200.0, unit="rad/s", valid_lo_open=True,  # 0 freezes it
+        default=40.0,
+        lo=5.0,
+        hi=200.0,
+        unit="rad/s",
+        valid_lo_open=True,  # 0 freezes it
         why="rate filter before the finite difference (accel_filter=True only): faster than the "
         "closed loop, below the Nyquist rate π/dt = 314 rad/s at dt = 0.01 s",
-    )  # fmt: skip
+    )
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
 
     def __post_init__(self):
@@ -117,8 +132,9 @@ class TDC:
     def indi(cls, gains: TDCGains | None = None, vehicle: VehicleParams | None = None) -> TDC:
         """The INDI form (docs/physics.md §8): actuator-model delayed input, synchronised rate
         filter — the form whose stable range survives sensor latency."""
-        return cls(gains or TDCGains.paper(vehicle), accel_filter=True,
-                   delayed_input="actuator_model")  # fmt: skip
+        return cls(
+            gains or TDCGains.paper(vehicle), accel_filter=True, delayed_input="actuator_model"
+        )
 
     @property
     def form(self) -> str:
@@ -134,9 +150,14 @@ class TDC:
         if self.form != "indi":
             return {}
         declared = TDCGains.__dataclass_fields__["b_hat_inv"].metadata[RANGE_KEY]
-        return {"b_hat_inv": dataclasses.replace(
-            declared, hi=8.0, why="B̂⁻¹ [× model inertia], INDI form: stable below 11.5 (ideal "
-            "sensing), 2.5 (typical)")}  # fmt: skip
+        return {
+            "b_hat_inv": dataclasses.replace(
+                declared,
+                hi=8.0,
+                why="B̂⁻¹ [× model inertia], INDI form: stable below 11.5 (ideal "
+                "sensing), 2.5 (typical)",
+            )
+        }
 
     @property
     def unused_gains(self) -> tuple[str, ...]:

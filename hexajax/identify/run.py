@@ -297,6 +297,30 @@ def jax_free(v: VehicleParams) -> VehicleParams:
     )
 
 
+def envelope_table(result: Identification, k_sigma: float) -> dict:
+    """The ``[envelope]`` of the identified vehicle's uncertainty: inertia_scale 1 ± k σ of the
+    least certain fitted inertia (one scale acts on all three axes in hexajax's envelope,
+    within its limits); the default faults that leave hover controllable (a quadrotor loses
+    no whole rotor and keeps hovering); the rest the default envelope's."""
+    from hexajax.analysis import fault_set_acai
+    from tuning import envelope
+
+    names = ("inertia_xx", "inertia_yy", "inertia_zz")
+    rel = [result.stderr[k] / result.values[k] for k in names if np.isfinite(result.stderr[k])]
+    spread = k_sigma * max(rel, default=0.0)
+    lo, hi = envelope.LIMITS["inertia_scale"]
+    faults = [
+        f
+        for f in envelope.default_faults(result.vehicle.n_rotors)
+        if fault_set_acai(f, result.vehicle)[1]
+    ]
+    return {
+        "inertia_scale": [max(lo, 1.0 - spread), min(hi, 1.0 + spread)],
+        "mass_scale": [1.0, 1.0],
+        "faults": faults,
+    }
+
+
 def _score(measured, predicted) -> dict:
     return {
         "r2": r2(measured, predicted),

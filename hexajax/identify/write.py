@@ -11,7 +11,7 @@ import numpy as np
 from hexajax import tomlfile
 from hexajax.config import vehicle_table
 from hexajax.identify import model
-from hexajax.identify.run import Identification
+from hexajax.identify.run import Identification, envelope_table
 
 CHANNELS = (
     "angular_acceleration_x",
@@ -19,18 +19,6 @@ CHANNELS = (
     "angular_acceleration_z",
     "specific_force_z",
 )
-
-
-def inertia_scale(result: Identification, k_sigma: float) -> tuple[float, float]:
-    """The envelope's inertia_scale: 1 ± k σ of the least certain fitted inertia (one scale
-    acts on all three axes in hexajax's envelope), within the envelope's limits."""
-    rel = [
-        result.stderr[k] / result.values[k]
-        for k in ("inertia_xx", "inertia_yy", "inertia_zz")
-        if np.isfinite(result.stderr[k])
-    ]
-    spread = k_sigma * max(rel, default=0.0)
-    return max(0.5, 1.0 - spread), min(2.0, 1.0 + spread)
 
 
 def parameters_table(result: Identification) -> dict:
@@ -54,12 +42,14 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
         + "\nValues, standard errors and sources: identification.json"
     )
     (out / "vehicle.toml").write_text(tomlfile.dumps({"vehicle": vehicle}, header))
-    lo, hi = inertia_scale(result, k_sigma)
-    envelope = {"inertia_scale": [lo, hi], "mass_scale": [1.0, 1.0]}
+    envelope = envelope_table(result, k_sigma)
+    lo, hi = envelope["inertia_scale"]
     note = (
         f"The identified vehicle's uncertainty as a tuning envelope: inertia_scale spans "
         f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia; the mass is given, not "
-        "identified. Every other range is the default envelope's (docs/identification.md)."
+        "identified; the faults are the default ones that leave this vehicle's hover\n"
+        "controllable. Wind and sensing are the default envelope's, sized for a 1.5 kg "
+        "hexacopter: set them for yours (docs/identification.md)."
     )
     (out / "envelope.toml").write_text(
         tomlfile.dumps({"vehicle": vehicle, "envelope": envelope}, note)

@@ -64,11 +64,16 @@ def shortest_rotation(u, v):
     opposite = (sum(c * c for c in cross) < 1e-10) & (dot < 0)
     a = [jnp.abs(c) for c in u]
     smallest = [(a[0] <= a[1]) & (a[0] <= a[2]), (a[1] < a[0]) & (a[1] <= a[2])]
-    e = (jnp.where(smallest[0], 1.0, 0.0), jnp.where(smallest[1], 1.0, 0.0),
-         jnp.where(smallest[0] | smallest[1], 0.0, 1.0))  # fmt: skip
+    e = (
+        jnp.where(smallest[0], 1.0, 0.0),
+        jnp.where(smallest[1], 1.0, 0.0),
+        jnp.where(smallest[0] | smallest[1], 0.0, 1.0),
+    )
     half = (u[1] * e[2] - u[2] * e[1], u[2] * e[0] - u[0] * e[2], u[0] * e[1] - u[1] * e[0])
-    q = (jnp.where(opposite, 0.0, 1.0 + dot),
-         *(jnp.where(opposite, h, c) for h, c in zip(half, cross)))  # fmt: skip
+    q = (
+        jnp.where(opposite, 0.0, 1.0 + dot),
+        *(jnp.where(opposite, h, c) for h, c in zip(half, cross)),
+    )
     norm = jnp.sqrt(sum(c * c for c in q) + 1e-30)
     return tuple(c / norm for c in q)
 
@@ -86,9 +91,13 @@ def rate_setpoint(q, qd, gains_p, yaw_weight, rate_max):
     qd = qmul(red, (jnp.cos(half), 0.0, 0.0, jnp.sin(half)))
     qe = canonical(qmul(qinv(q), qd))
     error = 2.0 * jnp.stack(qe[1:])
-    p = jnp.stack([gains_p[0], gains_p[1],
-                   jnp.where(w > YAW_WEIGHT_MIN, gains_p[2] / jnp.maximum(w, YAW_WEIGHT_MIN),
-                             gains_p[2])])  # fmt: skip
+    p = jnp.stack(
+        [
+            gains_p[0],
+            gains_p[1],
+            jnp.where(w > YAW_WEIGHT_MIN, gains_p[2] / jnp.maximum(w, YAW_WEIGHT_MIN), gains_p[2]),
+        ]
+    )
     return jnp.clip(error * p, -rate_max, rate_max)
 
 

@@ -48,8 +48,10 @@ class Airframe:
     def __post_init__(self):
         n = len(self.px)
         if not (len(self.py) == len(self.km) == n) or not 4 <= n <= 12:
-            raise ValueError(f"CA_ROTOR_COUNT: need 4 to 12 rotors with PX, PY and KM each, "
-                             f"got {len(self.px)}, {len(self.py)}, {len(self.km)}")  # fmt: skip
+            raise ValueError(
+                f"CA_ROTOR_COUNT: need 4 to 12 rotors with PX, PY and KM each, "
+                f"got {len(self.px)}, {len(self.py)}, {len(self.km)}"
+            )
 
     @property
     def n_rotors(self) -> int:
@@ -124,26 +126,39 @@ class PX4:
         g = self.gains
         frame = self.airframe
         if frame is not None and frame.n_rotors != model.n_rotors:
-            raise ValueError(f"CA_ROTOR_COUNT: the px4 airframe has {frame.n_rotors} rotors, "
-                             f"the vehicle {model.n_rotors}")  # fmt: skip
-        e = (allocation.effectiveness(*vehicle_geometry(model)) if frame is None
-             else frame.effectiveness())  # fmt: skip
+            raise ValueError(
+                f"CA_ROTOR_COUNT: the px4 airframe has {frame.n_rotors} rotors, "
+                f"the vehicle {model.n_rotors}"
+            )
+        e = (
+            allocation.effectiveness(*vehicle_geometry(model))
+            if frame is None
+            else frame.effectiveness()
+        )
         scale = allocation.scales(e)
         return PX4Coefficients(
             filters.butterworth(_cutoff(g.imu_gyro_cutoff, dt), dt),
             filters.alpha(jnp.asarray(g.imu_dgyro_cutoff), dt),
             jnp.asarray(g.imu_gyro_cutoff) > 0,
-            filters.alpha(jnp.asarray(g.mc_yaw_tq_cutoff), dt), e, scale,
+            filters.alpha(jnp.asarray(g.mc_yaw_tq_cutoff), dt),
+            e,
+            scale,
             allocation.mix(e, scale),
-        )  # fmt: skip
+        )
 
     def init_memory(self, meas, cmd) -> PX4Memory:
         rates = tuple(meas.body_rates)
         zero = jnp.zeros_like(meas.altitude)
         # Filters start empty: hexajax's flights start at rest (zero body rates).
         empty = tuple((zero, zero) for _ in rates)
-        return PX4Memory(empty, (zero,) * 3, (zero,) * 3, jnp.zeros(3, zero.dtype), zero,
-                         jnp.zeros(3, zero.dtype))  # fmt: skip
+        return PX4Memory(
+            empty,
+            (zero,) * 3,
+            (zero,) * 3,
+            jnp.zeros(3, zero.dtype),
+            zero,
+            jnp.zeros(3, zero.dtype),
+        )
 
     def attitude(self, mem: PX4Memory, k: PX4Coefficients, meas, cmd, dt):
         """(memory, (3,) roll/pitch/yaw torque, normalised, hexajax's body frame)."""
@@ -156,14 +171,16 @@ class PX4:
             rates.append(jnp.where(k.gyro_on, out, raw[axis]))
         # PX4 (VehicleAngularVelocity) differentiates the low-passed gyro and low-passes the
         # difference with a first-order AlphaFilter.
-        accel = [mem.dgyro[axis] + k.dgyro * ((rates[axis] - mem.last_rates[axis]) / dt
-                                              - mem.dgyro[axis]) for axis in range(3)]  # fmt: skip
+        accel = [
+            mem.dgyro[axis]
+            + k.dgyro * ((rates[axis] - mem.last_rates[axis]) / dt - mem.dgyro[axis])
+            for axis in range(3)
+        ]
         memory_rates, rates, accel = tuple(rates), jnp.stack(rates), jnp.stack(accel)
         q = tuple(euler_to_quat(jnp.stack(meas.euler)))
         qd = tuple(euler_to_quat(jnp.stack([cmd.roll, cmd.pitch, cmd.yaw])))
         p = jnp.stack([g.mc_roll_p, g.mc_pitch_p, g.mc_yaw_p])
-        rate_max = jnp.radians(jnp.stack([g.mc_rollrate_max, g.mc_pitchrate_max,
-                                          g.mc_yawrate_max]))  # fmt: skip
+        rate_max = jnp.radians(jnp.stack([g.mc_rollrate_max, g.mc_pitchrate_max, g.mc_yawrate_max]))
         rate_sp = rate_setpoint(q, qd, p, g.mc_yaw_weight, rate_max)
         kk = jnp.stack([g.mc_rollrate_k, g.mc_pitchrate_k, g.mc_yawrate_k])
         kp = kk * jnp.stack([g.mc_rollrate_p, g.mc_pitchrate_p, g.mc_yawrate_p])
@@ -175,15 +192,15 @@ class PX4:
         integral = integrate(mem.integral, rate_sp - rates, ki, limit, mem.saturation, dt)
         yaw = mem.yaw_torque + k.yaw_alpha * (torque[2] - mem.yaw_torque)
         torque = jnp.stack([torque[0], torque[1], yaw])
-        memory = PX4Memory(tuple(gyro), tuple(accel), memory_rates, integral, yaw,
-                           mem.saturation)  # fmt: skip
+        memory = PX4Memory(tuple(gyro), tuple(accel), memory_rates, integral, yaw, mem.saturation)
         return memory, torque
 
     def heave_yaw(self, mem, meas, cmd, model: VehicleParams, dt):
         """hexajax's heave loop for PX4's altitude control; its thrust [N] normalised through
         the model's rotor curve (u of the output that gives it, through THR_MDL_FAC)."""
-        mem, thrust, _ = heave_yaw(self.gains.outer, mem, meas, cmd, model.mass, model.gravity,
-                                   model.inertia[2], dt)  # fmt: skip
+        mem, thrust, _ = heave_yaw(
+            self.gains.outer, mem, meas, cmd, model.mass, model.gravity, model.inertia[2], dt
+        )
         per_rotor = jnp.maximum(thrust, 0.0) / model.n_rotors
         speed = jnp.sqrt(per_rotor / model.thrust_coeff + 1e-12)
         lo, hi = model.rotor_speed_min, model.rotor_speed_max
@@ -191,8 +208,18 @@ class PX4:
         f = self.thr_mdl_fac
         return mem, f * s * s + (1.0 - f) * s, jnp.zeros_like(thrust)
 
-    def allocate(self, alloc, mem: PX4Memory, k: PX4Coefficients, thrust, roll, pitch, yaw,
-                 model: VehicleParams, off=None):  # fmt: skip
+    def allocate(
+        self,
+        alloc,
+        mem: PX4Memory,
+        k: PX4Coefficients,
+        thrust,
+        roll,
+        pitch,
+        yaw,
+        model: VehicleParams,
+        off=None,
+    ):
         """(rotor speed commands (n-tuple) [rad/s], saturated, memory with the allocator's
         saturation feedback). ``off``: rotors the fault detector isolated (PX4 removes the
         first of them)."""

@@ -27,8 +27,10 @@ def export(gains_path, out=None, vehicle_path=None, force: bool = False) -> tupl
 
     data = load_json(gains_path, "--px4")
     if data.get("controller") != "px4":
-        raise ConfigError(f"--px4: {gains_path} holds {data.get('controller', 'tdc')!r} gains; "
-                          "only px4 gains export to PX4 (tune with --controller px4)")  # fmt: skip
+        raise ConfigError(
+            f"--px4: {gains_path} holds {data.get('controller', 'tdc')!r} gains; "
+            "only px4 gains export to PX4 (tune with --controller px4)"
+        )
     controller = gains_file.read(gains_path, make("px4"), what="--px4")
     tuned = controller.airframe  # the geometry the gains were tuned with, if the file has one
     if tuned is None and isinstance(data.get("vehicle"), dict):
@@ -39,9 +41,11 @@ def export(gains_path, out=None, vehicle_path=None, force: bool = False) -> tupl
     if vehicle_path is not None:
         vehicle = vehicle_only(load(vehicle_path, "--vehicle"))
         if tuned is not None:  # gains tuned on one airframe are not another's
-            check_geometry(dataclasses.replace(controller, airframe=tuned), vehicle,
-                           f"--vehicle: {vehicle_path} is not the airframe the gains were "
-                           "tuned for: ")  # fmt: skip
+            check_geometry(
+                dataclasses.replace(controller, airframe=tuned),
+                vehicle,
+                f"--vehicle: {vehicle_path} is not the airframe the gains were tuned for: ",
+            )
         frame = Airframe.of(vehicle)
     elif tuned is not None:
         frame = tuned
@@ -79,5 +83,6 @@ def check_replaceable(path: Path, force: bool) -> None:
     if not force:
         raise ConfigError(f"--out: {path} exists; --force replaces it")
     if not params.written_by_hexajax(path):
-        raise ConfigError(f"--out: {path} was not written by hexajax; --force replaces only "
-                          "files hexajax wrote")  # fmt: skip
+        raise ConfigError(
+            f"--out: {path} was not written by hexajax; --force replaces only files hexajax wrote"
+        )

@@ -29,8 +29,10 @@ _RATE_FF = "normalised torque per rad/s of rate set point; PX4 default 0 lies be
 _RATE_K = "scales P, I and D (PX4's ideal form; 1 = parallel form)"
 _INT_LIM = "bound on the integrator's normalised torque; PX4 declares no maximum"
 _RATE_MAX = "bound on the attitude loop's rate set point"
-_CUTOFF = ("at the control rate; PX4 allows 0 (off) to 1000 Hz; tuned up to the 45 Hz Nyquist "
-           "edge of hexajax's default 100 Hz loop")
+_CUTOFF = (
+    "at the control rate; PX4 allows 0 (off) to 1000 Hz; tuned up to the 45 Hz Nyquist "
+    "edge of hexajax's default 100 Hz loop"
+)
 
 
 @pytree_dataclass
@@ -42,8 +44,9 @@ class PX4Gains:
     mc_roll_p: float = _param(6.5, 1.0, 12.0, "1/s", (0.0, 12.0), _ANGLE)
     mc_pitch_p: float = _param(6.5, 1.0, 12.0, "1/s", (0.0, 12.0), _ANGLE)
     mc_yaw_p: float = _param(2.8, 0.3, 5.0, "1/s", (0.0, 5.0), _ANGLE)
-    mc_yaw_weight: float = _param(0.4, 0.05, 1.0, "-", (0.0, 1.0),
-                                  "share of the yaw error the attitude loop acts on")  # fmt: skip
+    mc_yaw_weight: float = _param(
+        0.4, 0.05, 1.0, "-", (0.0, 1.0), "share of the yaw error the attitude loop acts on"
+    )
     mc_rollrate_max: float = _param(220.0, 30.0, 1800.0, "deg/s", (0.0, 1800.0), _RATE_MAX)
     mc_pitchrate_max: float = _param(220.0, 30.0, 1800.0, "deg/s", (0.0, 1800.0), _RATE_MAX)
     mc_yawrate_max: float = _param(200.0, 30.0, 1800.0, "deg/s", (0.0, 1800.0), _RATE_MAX)
@@ -55,24 +58,34 @@ class PX4Gains:
     mc_rr_int_lim: float = _param(0.3, 0.02, 1.0, "-", (0.0, GAIN_MAX), _INT_LIM)
     mc_pitchrate_p: float = _param(0.15, 0.01, 0.6, "1/(rad/s)", (0.01, 0.6), _RATE_P)
     mc_pitchrate_i: float = _param(0.2, 0.01, 2.0, "1/rad", (0.0, GAIN_MAX), _RATE_I)
-    mc_pitchrate_d: float = _param(0.003, 1e-4, 0.01, "1/(rad/s^2)", (0.0, GAIN_MAX),
-                                   _RATE_D + "; PX4 declares no maximum")  # fmt: skip
+    mc_pitchrate_d: float = _param(
+        0.003, 1e-4, 0.01, "1/(rad/s^2)", (0.0, GAIN_MAX), _RATE_D + "; PX4 declares no maximum"
+    )
     mc_pitchrate_ff: float = _param(0.0, 1e-3, 0.5, "1/(rad/s)", (0.0, GAIN_MAX), _RATE_FF)
     mc_pitchrate_k: float = _param(1.0, 0.1, 5.0, "-", (0.01, 5.0), _RATE_K)
     mc_pr_int_lim: float = _param(0.3, 0.02, 1.0, "-", (0.0, GAIN_MAX), _INT_LIM)
     mc_yawrate_p: float = _param(0.2, 0.02, 0.6, "1/(rad/s)", (0.0, 0.6), _RATE_P)
     mc_yawrate_i: float = _param(0.1, 0.01, 2.0, "1/rad", (0.0, GAIN_MAX), _RATE_I)
-    mc_yawrate_d: float = _param(0.0, 1e-4, 0.01, "1/(rad/s^2)", (0.0, GAIN_MAX),
-                                 _RATE_D + "; PX4 default 0 lies below the range")  # fmt: skip
+    mc_yawrate_d: float = _param(
+        0.0,
+        1e-4,
+        0.01,
+        "1/(rad/s^2)",
+        (0.0, GAIN_MAX),
+        _RATE_D + "; PX4 default 0 lies below the range",
+    )
     mc_yawrate_ff: float = _param(0.0, 1e-3, 0.5, "1/(rad/s)", (0.0, GAIN_MAX), _RATE_FF)
     mc_yawrate_k: float = _param(1.0, 0.1, 5.0, "-", (0.01, 5.0), _RATE_K)
     mc_yr_int_lim: float = _param(0.3, 0.02, 1.0, "-", (0.0, GAIN_MAX), _INT_LIM)
-    mc_yaw_tq_cutoff: float = _param(2.0, 0.5, 10.0, "Hz", (0.0, 10.0),
-                                     "first-order low-pass of the yaw torque; 0: off")  # fmt: skip
-    imu_gyro_cutoff: float = _param(40.0, 5.0, 45.0, "Hz", (0.0, 1000.0),
-                                    "2nd-order Butterworth of the gyro " + _CUTOFF)  # fmt: skip
-    imu_dgyro_cutoff: float = _param(20.0, 5.0, 45.0, "Hz", (0.0, 1000.0),
-                                     "first-order low-pass of the D-term " + _CUTOFF)  # fmt: skip
+    mc_yaw_tq_cutoff: float = _param(
+        2.0, 0.5, 10.0, "Hz", (0.0, 10.0), "first-order low-pass of the yaw torque; 0: off"
+    )
+    imu_gyro_cutoff: float = _param(
+        40.0, 5.0, 45.0, "Hz", (0.0, 1000.0), "2nd-order Butterworth of the gyro " + _CUTOFF
+    )
+    imu_dgyro_cutoff: float = _param(
+        20.0, 5.0, 45.0, "Hz", (0.0, 1000.0), "first-order low-pass of the D-term " + _CUTOFF
+    )
     outer: OuterGains = dataclasses.field(default_factory=OuterGains)
 
     def __post_init__(self):
@@ -80,5 +93,13 @@ class PX4Gains:
 
 
 # The gains a PX4 user retunes for an airframe: attitude P and the roll/pitch rate PID.
-PX4_FREE = ("mc_roll_p", "mc_pitch_p", "mc_rollrate_p", "mc_pitchrate_p", "mc_rollrate_i",
-            "mc_pitchrate_i", "mc_rollrate_d", "mc_pitchrate_d")  # fmt: skip
+PX4_FREE = (
+    "mc_roll_p",
+    "mc_pitch_p",
+    "mc_rollrate_p",
+    "mc_pitchrate_p",
+    "mc_rollrate_i",
+    "mc_pitchrate_i",
+    "mc_rollrate_d",
+    "mc_pitchrate_d",
+)

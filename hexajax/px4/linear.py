@@ -28,8 +28,11 @@ def roll_moment_gain(controller, vehicle) -> float:
     from hexajax.px4.controller import vehicle_geometry
 
     frame = controller.airframe
-    e = (allocation.effectiveness(*vehicle_geometry(vehicle)) if frame is None
-         else frame.effectiveness())  # fmt: skip
+    e = (
+        allocation.effectiveness(*vehicle_geometry(vehicle))
+        if frame is None
+        else frame.effectiveness()
+    )
     m = np.asarray(allocation.mix(e, allocation.scales(e)))[:, 0]
     y = np.asarray(vehicle.rotor_positions())[:, 1]  # hexajax: roll moment Σ y_i thrust_i
     hover = float(vehicle.hover_rotor_speed())
@@ -63,8 +66,9 @@ def roll_step(controller, vehicle, times, roll_cmd, dt) -> np.ndarray:
         error = rate_sp - rate
         torque = kp * error + integral - kd * accel + g.mc_rollrate_ff * rate_sp
         fade = max(0.0, 1.0 - (error / math.radians(400.0)) ** 2)
-        integral = float(np.clip(integral + fade * ki * error * dt, -g.mc_rr_int_lim,
-                                 g.mc_rr_int_lim))  # fmt: skip
+        integral = float(
+            np.clip(integral + fade * ki * error * dt, -g.mc_rr_int_lim, g.mc_rr_int_lim)
+        )
         moment_cmd = gain * torque
         lag_up += up * (moment_cmd - lag_up)
         lag_down += down * (moment_cmd - lag_down)

@@ -61,14 +61,18 @@ def _row_fields(fields, where):
     if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
         ids = (int(fields[0]), int(fields[1]))
         if ids[1] == AUTOPILOT and (not fields[4].isdigit() or int(fields[4]) not in TYPES):
-            raise ConfigError(f"{where}: type {fields[4]!r} of {fields[2]} is not a PX4 parameter "
-                              f"type (6: INT32, 9: REAL32)")  # fmt: skip
+            raise ConfigError(
+                f"{where}: type {fields[4]!r} of {fields[2]} is not a PX4 parameter "
+                f"type (6: INT32, 9: REAL32)"
+            )
         kind = int(fields[4]) if fields[4].isdigit() else None  # another component's: its own
         return fields[2], fields[3], kind, ids
     if fields[0] in (".", "set", "if", "fi", "then", "else") or "=" in fields[0]:
         return None  # shell lines of an airframe script
-    raise ConfigError(f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a QGroundControl "
-                      f".params row) or 'param set NAME VALUE', got {' '.join(fields)[:60]!r}")
+    raise ConfigError(
+        f"{where}: expected 'VEHICLE COMPONENT NAME VALUE TYPE' (a QGroundControl "
+        f".params row) or 'param set NAME VALUE', got {' '.join(fields)[:60]!r}"
+    )
 
 
 def parse(text: str, what: str, path) -> dict[str, float]:
@@ -98,16 +102,24 @@ def parse(text: str, what: str, path) -> dict[str, float]:
         value = _number(text_value, name, where)
         kinds.append((name, value, kind, where))
         if name in rows and rows[name][0] != value:
-            raise ConfigError(f"{where}: {name} = {value!r}, but line {rows[name][1]} sets it to "
-                              f"{rows[name][0]!r}; a parameter must have one value")  # fmt: skip
+            raise ConfigError(
+                f"{where}: {name} = {value!r}, but line {rows[name][1]} sets it to "
+                f"{rows[name][0]!r}; a parameter must have one value"
+            )
         rows.setdefault(name, (value, number))
     if len(vehicles) > 1:
-        raise ConfigError(f"{what}: {path} holds the parameters of several vehicles (ids "
-                          f"{', '.join(map(str, sorted(vehicles)))}); give one "
-                          "vehicle's")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path} holds the parameters of several vehicles (ids "
+            f"{', '.join(map(str, sorted(vehicles)))}); give one "
+            "vehicle's"
+        )
     if not rows:
-        extra = (f" (only components {', '.join(map(str, sorted(others)))}, not the autopilot's "
-                 f"{AUTOPILOT})" if others else "")  # fmt: skip
+        extra = (
+            f" (only components {', '.join(map(str, sorted(others)))}, not the autopilot's "
+            f"{AUTOPILOT})"
+            if others
+            else ""
+        )
         raise ConfigError(f"{what}: {path} sets no parameters{extra}")
     values = {name: value for name, (value, _) in rows.items()}
     used = rotors_in_use(values)
@@ -124,14 +136,16 @@ ROTOR_SLOT = re.compile(r"CA_ROTOR(\d+)_\w+")
 def _check_type(name: str, value: float, kind, where: str) -> None:
     """The type column of a row against the parameter's PX4 type, where hexajax reads it."""
     integer = name in INTEGER_PARAMS
-    modelled = (integer or name in gain_names() or name == "THR_MDL_FAC"
-                or ROTOR_PARAM.fullmatch(name))  # fmt: skip
+    modelled = (
+        integer or name in gain_names() or name == "THR_MDL_FAC" or ROTOR_PARAM.fullmatch(name)
+    )
     if kind is not None and modelled and kind != (INT32 if integer else FLOAT):
-        raise ConfigError(f"{where}: {name} has type {kind} ({TYPES[kind]}); PX4's {name} is "
-                          f"{'INT32 (6)' if integer else 'REAL32 (9)'}")  # fmt: skip
+        raise ConfigError(
+            f"{where}: {name} has type {kind} ({TYPES[kind]}); PX4's {name} is "
+            f"{'INT32 (6)' if integer else 'REAL32 (9)'}"
+        )
     if integer and value != int(value):
-        raise ConfigError(f"{where}: {name} = {value!r} is not an integer (PX4's {name} is "
-                          "INT32)")  # fmt: skip
+        raise ConfigError(f"{where}: {name} = {value!r} is not an integer (PX4's {name} is INT32)")
 
 
 def read(path, what: str = "--params") -> PX4:
@@ -154,8 +168,10 @@ def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
             continue
         value = _at_bound(value, declared[gain].valid)
         if not declared[gain].accepts(value):
-            raise ConfigError(f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
-                              f"range), got {value!r}")  # fmt: skip
+            raise ConfigError(
+                f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
+                f"range), got {value!r}"
+            )
         gains = dataclasses.replace(gains, **{gain: value})
         used[name] = value
     fac = values.get("THR_MDL_FAC", 0.0)
@@ -194,19 +210,24 @@ def _check_modelled(values: dict, what: str, path) -> None:
     beyond CA_ROTOR_COUNT are ignored, as PX4 ignores them (a full dump carries all 12)."""
     for name, modelled in MODELLED_AS.items():
         if name in values and values[name] != modelled:
-            raise ConfigError(f"{what}: {path}: {name} = {values[name]:g}; hexajax models "
-                              f"{name} = {modelled:g} only (docs/px4.md)")  # fmt: skip
+            raise ConfigError(
+                f"{what}: {path}: {name} = {values[name]:g}; hexajax models "
+                f"{name} = {modelled:g} only (docs/px4.md)"
+            )
     used = rotors_in_use(values)
     for name, value in values.items():
         axis = ROTOR_AXIS.fullmatch(name)
         if axis and int(axis.group(1)) < used and value != (-1.0 if axis.group(2) == "AZ" else 0.0):
-            raise ConfigError(f"{what}: {path}: {name} = {value:g}: tilted rotors are not "
-                              "modelled (thrust axis (0, 0, -1) only)")  # fmt: skip
-    cts = {v for n, v in values.items()
-           if (m := ROTOR_CT.fullmatch(n)) and int(m.group(1)) < used}  # fmt: skip
+            raise ConfigError(
+                f"{what}: {path}: {name} = {value:g}: tilted rotors are not "
+                "modelled (thrust axis (0, 0, -1) only)"
+            )
+    cts = {v for n, v in values.items() if (m := ROTOR_CT.fullmatch(n)) and int(m.group(1)) < used}
     if len(cts) > 1:
-        raise ConfigError(f"{what}: {path}: the CA_ROTOR{{i}}_CT differ ({sorted(cts)}); hexajax "
-                          "models equal thrust coefficients")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path}: the CA_ROTOR{{i}}_CT differ ({sorted(cts)}); hexajax "
+            "models equal thrust coefficients"
+        )
 
 
 def _airframe(values, used, what, path) -> Airframe | None:
@@ -217,8 +238,10 @@ def _airframe(values, used, what, path) -> Airframe | None:
         return None
     count = values["CA_ROTOR_COUNT"]
     if not _finite(count) or count != int(count) or not 4 <= count <= 12:
-        raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT must be an integer from 4 to 12 "
-                          f"(a multirotor hexajax flies), got {count!r}")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path}: CA_ROTOR_COUNT must be an integer from 4 to 12 "
+            f"(a multirotor hexajax flies), got {count!r}"
+        )
     count = int(count)
     used["CA_ROTOR_COUNT"] = count
     rotors = {axis: [] for axis in ("PX", "PY", "KM")}
@@ -226,12 +249,16 @@ def _airframe(values, used, what, path) -> Airframe | None:
         for axis in rotors:
             name = f"CA_ROTOR{i}_{axis}"
             if name not in values:
-                raise ConfigError(f"{what}: {path}: CA_ROTOR_COUNT is {count} but {name} is not "
-                                  "set (hexajax does not guess rotor geometry)")  # fmt: skip
+                raise ConfigError(
+                    f"{what}: {path}: CA_ROTOR_COUNT is {count} but {name} is not "
+                    "set (hexajax does not guess rotor geometry)"
+                )
             lo, hi = ROTOR_RANGE[axis]
             if not lo <= values[name] <= hi:
-                raise ConfigError(f"{what}: {path}: {name} must be from {lo:g} to {hi:g} (PX4's "
-                                  f"range), got {values[name]!r}")  # fmt: skip
+                raise ConfigError(
+                    f"{what}: {path}: {name} must be from {lo:g} to {hi:g} (PX4's "
+                    f"range), got {values[name]!r}"
+                )
             rotors[axis].append(values[name])
             used[name] = values[name]
     frame = Airframe(tuple(rotors["PX"]), tuple(rotors["PY"]), tuple(rotors["KM"]))
@@ -252,10 +279,12 @@ def check_allocatable(frame: Airframe, where: str) -> None:
         axes = ("roll", "pitch", "yaw", "collective")
         weak = axes[int(np.argmin(np.linalg.norm(e, axis=1)))]
         cond = "infinite" if number == float("inf") else f"{number:.3g}"
-        raise ConfigError(f"{where}: the CA_ROTOR* geometry cannot produce roll, pitch, yaw and "
-                          f"the collective independently (condition number {cond}, at most "
-                          f"{CONDITION_MAX:g}; weakest: {weak}); check "
-                          "CA_ROTOR{i}_PX/PY/KM")  # fmt: skip
+        raise ConfigError(
+            f"{where}: the CA_ROTOR* geometry cannot produce roll, pitch, yaw and "
+            f"the collective independently (condition number {cond}, at most "
+            f"{CONDITION_MAX:g}; weakest: {weak}); check "
+            "CA_ROTOR{i}_PX/PY/KM"
+        )
 
 
 def _row(name, value, kind=FLOAT) -> str:
@@ -270,11 +299,14 @@ def write_text(controller: PX4, airframe: Airframe, source: str = "") -> str:
     and THR_MDL_FAC, in QGroundControl's format."""
     gains = controller.gains
     declared = tunable.declared(gains)
-    lines = [HEADER + (f" from {source}" if source else ""),
-             "# PX4 parameters hexajax models, for QGroundControl (Vehicle Setup > Parameters > "
-             "Tools > Load from file).",
-             "# hexajax's heave loop stands in for PX4's altitude control: its gains are not "
-             "exported.", "#", "# Vehicle-Id Component-Id Name Value Type"]  # fmt: skip
+    lines = [
+        HEADER + (f" from {source}" if source else ""),
+        "# PX4 parameters hexajax models, for QGroundControl (Vehicle Setup > Parameters > "
+        "Tools > Load from file).",
+        "# hexajax's heave loop stands in for PX4's altitude control: its gains are not exported.",
+        "#",
+        "# Vehicle-Id Component-Id Name Value Type",
+    ]
     for name, gain in gain_names().items():
         rng = declared[gain]
         lines.append(f"# {name}: {rng.why} [{rng.unit}]; accepted {rng.allowed}")
@@ -282,10 +314,15 @@ def write_text(controller: PX4, airframe: Airframe, source: str = "") -> str:
     lines.append("# CA_ROTOR_COUNT: number of rotors of the multirotor allocation")
     lines.append(_row("CA_ROTOR_COUNT", airframe.n_rotors, INT32))
     for i in range(airframe.n_rotors):
-        lines.append(f"# CA_ROTOR{i}: motor {i + 1} position (PX forward, PY right) and "
-                     "moment ratio KM (> 0: counter-clockwise)")  # fmt: skip
-        lines += [_row(f"CA_ROTOR{i}_PX", airframe.px[i]), _row(f"CA_ROTOR{i}_PY", airframe.py[i]),
-                  _row(f"CA_ROTOR{i}_KM", airframe.km[i])]  # fmt: skip
+        lines.append(
+            f"# CA_ROTOR{i}: motor {i + 1} position (PX forward, PY right) and "
+            "moment ratio KM (> 0: counter-clockwise)"
+        )
+        lines += [
+            _row(f"CA_ROTOR{i}_PX", airframe.px[i]),
+            _row(f"CA_ROTOR{i}_PY", airframe.py[i]),
+            _row(f"CA_ROTOR{i}_KM", airframe.km[i]),
+        ]
     lines.append("# THR_MDL_FAC: thrust model factor (0: thrust linear in the motor signal)")
     lines.append(_row("THR_MDL_FAC", controller.thr_mdl_fac))
     return "\n".join(lines) + "\n"
@@ -306,8 +343,11 @@ def airframe_table(controller: PX4) -> dict:
     if frame is not None:
         out["CA_ROTOR_COUNT"] = frame.n_rotors
         for i in range(frame.n_rotors):
-            out |= {f"CA_ROTOR{i}_PX": frame.px[i], f"CA_ROTOR{i}_PY": frame.py[i],
-                    f"CA_ROTOR{i}_KM": frame.km[i]}  # fmt: skip
+            out |= {
+                f"CA_ROTOR{i}_PX": frame.px[i],
+                f"CA_ROTOR{i}_PY": frame.py[i],
+                f"CA_ROTOR{i}_KM": frame.km[i],
+            }
     return out
 
 
@@ -320,14 +360,20 @@ def _finite(v) -> bool:
 
 def with_airframe_table(controller: PX4, table, what: str, path) -> PX4:
     """``controller`` with the geometry and THR_MDL_FAC of a gains.json's ``px4`` table."""
-    if not isinstance(table, dict) or not all(isinstance(v, (int, float)) and
-                                              not isinstance(v, bool) and _finite(v)
-                                              for v in table.values()):  # fmt: skip
+    if not isinstance(table, dict) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and _finite(v)
+        for v in table.values()
+    ):
         raise ConfigError(f"{what}: {path}: px4 must be a table of finite parameter numbers")
-    unknown = [k for k in table if k not in ("THR_MDL_FAC", "CA_ROTOR_COUNT")
-               and not ROTOR_PARAM.fullmatch(k)]  # fmt: skip
+    unknown = [
+        k
+        for k in table
+        if k not in ("THR_MDL_FAC", "CA_ROTOR_COUNT") and not ROTOR_PARAM.fullmatch(k)
+    ]
     if unknown:
-        raise ConfigError(f"{what}: {path}: px4 has unknown parameter {unknown[0]!r}; allowed: "
-                          "CA_ROTOR_COUNT, CA_ROTOR{i}_PX/PY/KM, THR_MDL_FAC")  # fmt: skip
+        raise ConfigError(
+            f"{what}: {path}: px4 has unknown parameter {unknown[0]!r}; allowed: "
+            "CA_ROTOR_COUNT, CA_ROTOR{i}_PX/PY/KM, THR_MDL_FAC"
+        )
     frame = from_values(dict(table), what, path)[0]
     return dataclasses.replace(controller, airframe=frame.airframe, thr_mdl_fac=frame.thr_mdl_fac)

@@ -28,8 +28,10 @@ def read(t: dict, path: str = "px4.") -> PX4:
     names = params.gain_names()
     unknown = [k for k in t if k not in ("params", "airframe") and k.upper() not in names]
     if unknown:
-        raise ConfigError(f"{path}{unknown[0]}: not a PX4 parameter hexajax models; allowed: "
-                          f"params, airframe, {', '.join(names)}")  # fmt: skip
+        raise ConfigError(
+            f"{path}{unknown[0]}: not a PX4 parameter hexajax models; allowed: "
+            f"params, airframe, {', '.join(names)}"
+        )
     if "params" in t and "airframe" in t:
         raise ConfigError(f"{path}params: give either params or airframe")
     if "params" in t:

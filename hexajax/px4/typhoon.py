@@ -58,16 +58,33 @@ ZERO_POSITION_ARMED = 100.0  # [rad/s]
 # PX4's airframe 6011 (rc.mc_defaults plus these): CA_ROTOR{i}_PX/PY/KM and the gains it sets.
 AIRFRAME_PARAMS = {
     "CA_ROTOR_COUNT": 6,
-    "CA_ROTOR0_PX": 0.0, "CA_ROTOR0_PY": 1.0, "CA_ROTOR0_KM": -0.05,
-    "CA_ROTOR1_PX": 0.0, "CA_ROTOR1_PY": -1.0, "CA_ROTOR1_KM": 0.05,
-    "CA_ROTOR2_PX": 0.866025, "CA_ROTOR2_PY": -0.5, "CA_ROTOR2_KM": -0.05,
-    "CA_ROTOR3_PX": -0.866025, "CA_ROTOR3_PY": 0.5, "CA_ROTOR3_KM": 0.05,
-    "CA_ROTOR4_PX": 0.866025, "CA_ROTOR4_PY": 0.5, "CA_ROTOR4_KM": 0.05,
-    "CA_ROTOR5_PX": -0.866025, "CA_ROTOR5_PY": -0.5, "CA_ROTOR5_KM": -0.05,
-    "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0,
-    "MC_ROLLRATE_P": 0.08, "MC_ROLLRATE_I": 0.04, "MC_ROLLRATE_D": 0.001,
-    "MC_PITCHRATE_P": 0.08, "MC_PITCHRATE_I": 0.04, "MC_PITCHRATE_D": 0.001,
-}  # fmt: skip
+    "CA_ROTOR0_PX": 0.0,
+    "CA_ROTOR0_PY": 1.0,
+    "CA_ROTOR0_KM": -0.05,
+    "CA_ROTOR1_PX": 0.0,
+    "CA_ROTOR1_PY": -1.0,
+    "CA_ROTOR1_KM": 0.05,
+    "CA_ROTOR2_PX": 0.866025,
+    "CA_ROTOR2_PY": -0.5,
+    "CA_ROTOR2_KM": -0.05,
+    "CA_ROTOR3_PX": -0.866025,
+    "CA_ROTOR3_PY": 0.5,
+    "CA_ROTOR3_KM": 0.05,
+    "CA_ROTOR4_PX": 0.866025,
+    "CA_ROTOR4_PY": 0.5,
+    "CA_ROTOR4_KM": 0.05,
+    "CA_ROTOR5_PX": -0.866025,
+    "CA_ROTOR5_PY": -0.5,
+    "CA_ROTOR5_KM": -0.05,
+    "MC_ROLL_P": 9.0,
+    "MC_PITCH_P": 9.0,
+    "MC_ROLLRATE_P": 0.08,
+    "MC_ROLLRATE_I": 0.04,
+    "MC_ROLLRATE_D": 0.001,
+    "MC_PITCHRATE_P": 0.08,
+    "MC_PITCHRATE_I": 0.04,
+    "MC_PITCHRATE_D": 0.001,
+}
 
 
 def _rot_z(yaw):

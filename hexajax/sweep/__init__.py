@@ -12,8 +12,9 @@ from pathlib import Path
 from hexajax.sweep import config, plan, results, runner
 
 
-def sweep(cfg, out, resume: bool = False, force: bool = False, progress: bool = True,
-          vehicle=None) -> dict:  # fmt: skip
+def sweep(
+    cfg, out, resume: bool = False, force: bool = False, progress: bool = True, vehicle=None
+) -> dict:
     """Run (or continue) a sweep into ``out`` and write its tables, figures and report
     (process 0 only, when several processes share the sweep; the others return {})."""
     frame = runner.run(cfg, out, resume=resume, force=force, progress=progress, vehicle=vehicle)

@@ -54,10 +54,32 @@ from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 
-AXES = ("faults", "onsets", "turbulence", "gust", "shear", "seeds", "mass_scale", "inertia_scale",
-        "sensors")  # fmt: skip
-TOP_KEYS = {"inputs", "preset", "seed", "duration", "dt", "fault_spacing", "success_rms_deg",
-            "sample", "chunk_size", "controllers", "axes", "manoeuvre", "vehicle"}  # fmt: skip
+AXES = (
+    "faults",
+    "onsets",
+    "turbulence",
+    "gust",
+    "shear",
+    "seeds",
+    "mass_scale",
+    "inertia_scale",
+    "sensors",
+)
+TOP_KEYS = {
+    "inputs",
+    "preset",
+    "seed",
+    "duration",
+    "dt",
+    "fault_spacing",
+    "success_rms_deg",
+    "sample",
+    "chunk_size",
+    "controllers",
+    "axes",
+    "manoeuvre",
+    "vehicle",
+}
 MANOEUVRES = ("hold", "steps")
 MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
 MAX_PRODUCT = 10**15  # the product a sample may be drawn from
@@ -66,16 +88,34 @@ MAX_CHUNK = 65_536
 
 _COMMON_FAULTS = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75"]
 PRESETS = {
-    "quick": {"duration": 6.0, "controllers": ["pid", "tdc"],
-              "axes": {"faults": _COMMON_FAULTS, "onsets": [2.0],
-                       "turbulence": ["calm", "light", "moderate", "severe"], "gust": [0.0],
-                       "shear": [0.0], "seeds": 3, "mass_scale": [0.9, 1.0, 1.1]}},
-    "full": {"duration": 8.0, "controllers": ["pid", "tdc"],
-             "axes": {"faults": _COMMON_FAULTS + ["F3:*:-0.1", "F4:*"], "onsets": [2.0, 3.0],
-                      "turbulence": ["calm", "light", "moderate", "severe"], "gust": [0.0, 3.0],
-                      "shear": [0.0], "seeds": 4, "mass_scale": [0.9, 1.0, 1.1],
-                      "inertia_scale": [0.9, 1.0, 1.1]}},
-}  # fmt: skip
+    "quick": {
+        "duration": 6.0,
+        "controllers": ["pid", "tdc"],
+        "axes": {
+            "faults": _COMMON_FAULTS,
+            "onsets": [2.0],
+            "turbulence": ["calm", "light", "moderate", "severe"],
+            "gust": [0.0],
+            "shear": [0.0],
+            "seeds": 3,
+            "mass_scale": [0.9, 1.0, 1.1],
+        },
+    },
+    "full": {
+        "duration": 8.0,
+        "controllers": ["pid", "tdc"],
+        "axes": {
+            "faults": _COMMON_FAULTS + ["F3:*:-0.1", "F4:*"],
+            "onsets": [2.0, 3.0],
+            "turbulence": ["calm", "light", "moderate", "severe"],
+            "gust": [0.0, 3.0],
+            "shear": [0.0],
+            "seeds": 4,
+            "mass_scale": [0.9, 1.0, 1.1],
+            "inertia_scale": [0.9, 1.0, 1.1],
+        },
+    },
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,9 +152,18 @@ class SweepConfig:
 
     @property
     def product_size(self) -> int:
-        sizes = [len(self.controllers), len(self.faults), len(self.onsets), len(self.turbulence),
-                 len(self.gust), len(self.shear), self.seeds, len(self.mass_scale),
-                 len(self.inertia_scale), len(self.sensors)]  # fmt: skip
+        sizes = [
+            len(self.controllers),
+            len(self.faults),
+            len(self.onsets),
+            len(self.turbulence),
+            len(self.gust),
+            len(self.shear),
+            self.seeds,
+            len(self.mass_scale),
+            len(self.inertia_scale),
+            len(self.sensors),
+        ]
         return math.prod(sizes)
 
     @property
@@ -135,8 +184,9 @@ def _distinct(key, given, values) -> tuple:
 
 def _values(table, key, lo, hi, default):
     values = read_list(table, key, "axes.", default, " of numbers")
-    return _distinct(key, values, [read_number({key: v}, key, "axes.", None, lo, hi)
-                                   for v in values])  # fmt: skip
+    return _distinct(
+        key, values, [read_number({key: v}, key, "axes.", None, lo, hi) for v in values]
+    )
 
 
 def _turbulence(table):
@@ -162,8 +212,10 @@ def _controllers(table, base_dir: Path):
     from hexajax.control.features import FEATURES, canonical, parse
 
     kinds = gains_file.KINDS
-    allowed = (f"{', '.join(kinds)}, each with optional +{' +'.join(FEATURES)} (e.g. tdc+fdi), "
-               "or SPEC:FILE (a gains.json of that controller)")  # fmt: skip
+    allowed = (
+        f"{', '.join(kinds)}, each with optional +{' +'.join(FEATURES)} (e.g. tdc+fdi), "
+        "or SPEC:FILE (a gains.json of that controller)"
+    )
     value = read_list(table, "controllers", "", ["tdc"], f" of {allowed}", 16)
     out, given = [], {}
     for entry in value:
@@ -182,8 +234,10 @@ def _controllers(table, base_dir: Path):
         try:
             path = Path(file).expanduser()
         except RuntimeError:  # ~user of a user this machine does not have
-            raise ConfigError(f"controllers: {show(entry)}: cannot expand {file.split('/')[0]!r} "
-                              "(no such user's home directory)") from None  # fmt: skip
+            raise ConfigError(
+                f"controllers: {show(entry)}: cannot expand {file.split('/')[0]!r} "
+                "(no such user's home directory)"
+            ) from None
         path = path if path.is_absolute() else base_dir / path
         gains_file.read(path, gains_file.paper_controller(spec), what="controllers")  # now
         # a tune's RUN/gains.json is named by its run, a batch's RUN/gains/NAME.json by variant
@@ -199,9 +253,13 @@ def _controllers(table, base_dir: Path):
     return tuple(out)
 
 
-def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | None = None,
-          vehicle: VehicleParams | None = None,
-          sensors: str | None = None) -> SweepConfig:  # fmt: skip
+def build(
+    cfg: dict | None = None,
+    preset: str | None = None,
+    base_dir: Path | None = None,
+    vehicle: VehicleParams | None = None,
+    sensors: str | None = None,
+) -> SweepConfig:
     """A validated SweepConfig; ``base_dir`` resolves relative gains paths (the config's folder);
     ``vehicle`` (Python) replaces the config's ``[vehicle]`` and ``sensors`` (CLI) its sensors
     axis, both recorded in ``raw``."""
@@ -225,11 +283,13 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
     longest = max(len(fault_sets.parse(f, n_rotors)) for f in faults)
     last = max(onsets) + spacing * (max(longest, 1) - 1)
     if last > duration - POST_FAULT_MIN_S:
-        raise ConfigError(f"axes.onsets: the last fault of a set starts at {last:g} s "
-                          f"(onset {max(onsets):g} s + {max(longest - 1, 0)} × {spacing:g} s); "
-                          f"success is judged on at least {POST_FAULT_MIN_S:g} s after it, so "
-                          f"it must be <= duration - {POST_FAULT_MIN_S:g} = "
-                          f"{duration - POST_FAULT_MIN_S:g} s")  # fmt: skip
+        raise ConfigError(
+            f"axes.onsets: the last fault of a set starts at {last:g} s "
+            f"(onset {max(onsets):g} s + {max(longest - 1, 0)} × {spacing:g} s); "
+            f"success is judged on at least {POST_FAULT_MIN_S:g} s after it, so "
+            f"it must be <= duration - {POST_FAULT_MIN_S:g} = "
+            f"{duration - POST_FAULT_MIN_S:g} s"
+        )
     controllers = _controllers(merged, base_dir or Path.cwd())
     # The run's identity covers the gains files it flies (a resume refuses an edited one).
     record_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
@@ -261,10 +321,12 @@ def build(cfg: dict | None = None, preset: str | None = None, base_dir: Path | N
 
     for c in cfg.controllers:
         if c.gains_file:  # each file named in its own messages
-            flown = gains_file.read(c.gains_file, gains_file.paper_controller(c.kind),
-                                    "controllers", dt=dt)  # fmt: skip
-            check_flight(vehicle, dt, controllers=[flown],
-                         source=f"controllers: {c.gains_file}: px4.")  # fmt: skip
+            flown = gains_file.read(
+                c.gains_file, gains_file.paper_controller(c.kind), "controllers", dt=dt
+            )
+            check_flight(
+                vehicle, dt, controllers=[flown], source=f"controllers: {c.gains_file}: px4."
+            )
     check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors})
     _check_size(cfg)
     return cfg
@@ -276,10 +338,15 @@ ROW_BYTES = 2048  # host memory per flight: plan row, metrics, results table and
 def _check_size(cfg: SweepConfig) -> None:
     """Refuse, before anything runs, a sweep too large to sample or to hold its results."""
     if cfg.product_size > MAX_PRODUCT:
-        raise ConfigError(f"axes: the product has {cfg.product_size:.3g} flights; at most "
-                          f"{MAX_PRODUCT:.0e}, even with a sample")  # fmt: skip
+        raise ConfigError(
+            f"axes: the product has {cfg.product_size:.3g} flights; at most "
+            f"{MAX_PRODUCT:.0e}, even with a sample"
+        )
     if cfg.size > MAX_FLIGHTS:
-        raise ConfigError(f"axes: {cfg.size:,} flights; at most {MAX_FLIGHTS:,} per sweep (use "
-                          "sample = N, or split the sweep)")  # fmt: skip
-    memory.require(cfg.size * ROW_BYTES, f"the tables of {cfg.size:,} flights", "axes",
-                   have=memory.host())  # fmt: skip
+        raise ConfigError(
+            f"axes: {cfg.size:,} flights; at most {MAX_FLIGHTS:,} per sweep (use "
+            "sample = N, or split the sweep)"
+        )
+    memory.require(
+        cfg.size * ROW_BYTES, f"the tables of {cfg.size:,} flights", "axes", have=memory.host()
+    )

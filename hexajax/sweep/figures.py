@@ -14,10 +14,22 @@ from hexajax import plotting
 plt = plotting.plt
 
 # Condition axes of a sweep (results.parquet columns); "turbulence" is the named W20.
-FACETS = ("sensors", "turbulence", "onset_s", "gust_m_s", "shear_w20", "mass_scale",
-          "inertia_scale")  # fmt: skip
-NAMES = {"onset_s": "onset {} s", "gust_m_s": "gust {} m/s", "shear_w20": "shear {} m/s",
-         "mass_scale": "mass ×{}", "inertia_scale": "inertia ×{}"}  # fmt: skip
+FACETS = (
+    "sensors",
+    "turbulence",
+    "onset_s",
+    "gust_m_s",
+    "shear_w20",
+    "mass_scale",
+    "inertia_scale",
+)
+NAMES = {
+    "onset_s": "onset {} s",
+    "gust_m_s": "gust {} m/s",
+    "shear_w20": "shear {} m/s",
+    "mass_scale": "mass ×{}",
+    "inertia_scale": "inertia ×{}",
+}
 MARKERS = "osD^v<>pP*X"
 LINESTYLES = ("-", "--", "-.", ":")
 
@@ -29,8 +41,10 @@ def varied(frame: pd.DataFrame, exclude=()) -> list[str]:
 
 def condition_label(keys, values) -> str:
     values = values if isinstance(values, tuple) else (values,)
-    return ", ".join(NAMES.get(k, "{}").format(f"{v:g}" if isinstance(v, float) else v)
-                     for k, v in zip(keys, values))  # fmt: skip
+    return ", ".join(
+        NAMES.get(k, "{}").format(f"{v:g}" if isinstance(v, float) else v)
+        for k, v in zip(keys, values)
+    )
 
 
 def _groups(frame: pd.DataFrame, keys: list[str]):
@@ -68,8 +82,13 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
     feasible = _pair_matrix(frame.assign(feasible=frame["feasible"].astype(float)), "feasible", n)
     rows = _groups(frame, varied(frame))
     with plt.rc_context(plotting.STYLE):
-        fig, axes = plt.subplots(len(rows), len(controllers), squeeze=False, layout="constrained",
-                                 figsize=(3.2 * len(controllers), 3.2 * len(rows)))  # fmt: skip
+        fig, axes = plt.subplots(
+            len(rows),
+            len(controllers),
+            squeeze=False,
+            layout="constrained",
+            figsize=(3.2 * len(controllers), 3.2 * len(rows)),
+        )
         for r, (condition, part) in enumerate(rows):
             for k, (ax, c) in enumerate(zip(axes[r], controllers)):
                 mine = part[part["controller"] == c]
@@ -77,11 +96,25 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
                 count = _pair_matrix(mine, "success", n, "size")
                 im = ax.imshow(m, vmin=0, vmax=1, cmap="RdYlGn")
                 for i, j in zip(*np.nonzero(~np.isnan(m))):
-                    ax.text(j, i, f"{m[i, j]:.2f}\nn={count[i, j]:.0f}", ha="center",
-                            va="center", fontsize=5, linespacing=1.1)  # fmt: skip
+                    ax.text(
+                        j,
+                        i,
+                        f"{m[i, j]:.2f}\nn={count[i, j]:.0f}",
+                        ha="center",
+                        va="center",
+                        fontsize=5,
+                        linespacing=1.1,
+                    )
                     if feasible[i, j] < 1:  # in the cell's corner, clear of the numbers
-                        ax.text(j + 0.45, i - 0.45, "×", ha="right", va="top", fontsize=7,
-                                fontweight="bold")  # fmt: skip
+                        ax.text(
+                            j + 0.45,
+                            i - 0.45,
+                            "×",
+                            ha="right",
+                            va="top",
+                            fontsize=7,
+                            fontweight="bold",
+                        )
                 ax.set_xticks(range(n), range(1, n + 1))
                 ax.set_yticks(range(n), range(1, n + 1))
                 if r == len(rows) - 1:  # outer labels only: inner ones collide with neighbours
@@ -91,8 +124,10 @@ def pair_heatmaps(frame: pd.DataFrame, n_rotors: int | None = None):
                 title = _wrap(c) + (f"\n{_wrap(condition, 36)}" if condition else "")
                 ax.set_title(title, fontsize=7)
                 ax.grid(False)
-        fig.suptitle("success rate (n: members), single (diagonal) and double F1 faults; "
-                     "× (corner): hover infeasible")  # fmt: skip
+        fig.suptitle(
+            "success rate (n: members), single (diagonal) and double F1 faults; "
+            "× (corner): hover infeasible"
+        )
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
     return fig
 
@@ -121,8 +156,15 @@ def _lines(ax, frame, x: str, y: str, keys: list[str], how: str, legend=True) ->
         r = f.groupby(x)[y].agg(how)
         shift = (k - (len(groups) - 1) / 2) * step
         where = np.zeros(len(r)) if categorical else r.index.to_numpy(float)
-        ax.plot(where + shift, r.values, color=f"C{k % 10}", marker=MARKERS[k % len(MARKERS)],
-                linestyle=LINESTYLES[k % len(LINESTYLES)], ms=4, label=label)  # fmt: skip
+        ax.plot(
+            where + shift,
+            r.values,
+            color=f"C{k % 10}",
+            marker=MARKERS[k % len(MARKERS)],
+            linestyle=LINESTYLES[k % len(LINESTYLES)],
+            ms=4,
+            label=label,
+        )
     if categorical:
         value = float(frame[x].iloc[0])
         ax.set_xticks([0.0], [f"{value:g}"])
@@ -163,12 +205,18 @@ def success_vs_wind(frame: pd.DataFrame):
     classes = list(dict.fromkeys(sorted(feasible["fault_class"], key=_class_order)))
     keys = ["controller", *varied(feasible, exclude=("turbulence",))]
     with plt.rc_context(plotting.STYLE):
-        fig, axes = plt.subplots(1, max(len(classes), 1), squeeze=False, sharey=True,
-                                 figsize=(2.6 * max(len(classes), 1) + 1.8, 3.2))  # fmt: skip
+        fig, axes = plt.subplots(
+            1,
+            max(len(classes), 1),
+            squeeze=False,
+            sharey=True,
+            figsize=(2.6 * max(len(classes), 1) + 1.8, 3.2),
+        )
         for k, (ax, fc) in enumerate(zip(axes[0], classes)):
             part = feasible[feasible["fault_class"] == fc]
-            note = _lines(ax, part, "turbulence_w20", "success", keys, "mean",
-                          legend=k == len(classes) - 1)  # fmt: skip
+            note = _lines(
+                ax, part, "turbulence_w20", "success", keys, "mean", legend=k == len(classes) - 1
+            )
             ax.set_title(f"{fault_group(fc)}: {fc}" if fc != "none" else "no fault", fontsize=7)
             ax.set_xlabel("Dryden intensity W20 [m/s]")
             ax.set_ylim(-0.02, 1.02)

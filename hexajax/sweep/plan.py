@@ -22,15 +22,27 @@ from hexajax.vehicle import VehicleParams
 
 
 def flight(cfg) -> ensemble.Flight:
-    return ensemble.Flight(duration=cfg.duration, dt=cfg.dt, fault_spacing=cfg.fault_spacing,
-                           manoeuvre=cfg.manoeuvre,
-                           sensing=ensemble.uses_sensors(cfg.sensors))  # fmt: skip
+    return ensemble.Flight(
+        duration=cfg.duration,
+        dt=cfg.dt,
+        fault_spacing=cfg.fault_spacing,
+        manoeuvre=cfg.manoeuvre,
+        sensing=ensemble.uses_sensors(cfg.sensors),
+    )
 
 
 def _axes(cfg):
-    values = [list(cfg.faults), list(cfg.onsets), list(cfg.turbulence), list(cfg.gust),
-              list(cfg.shear), list(range(cfg.seeds)), list(cfg.mass_scale),
-              list(cfg.inertia_scale), list(cfg.sensors)]  # fmt: skip
+    values = [
+        list(cfg.faults),
+        list(cfg.onsets),
+        list(cfg.turbulence),
+        list(cfg.gust),
+        list(cfg.shear),
+        list(range(cfg.seeds)),
+        list(cfg.mass_scale),
+        list(cfg.inertia_scale),
+        list(cfg.sensors),
+    ]
     return [("controller", [c.name for c in cfg.controllers]), *zip(ensemble.AXES, values)]
 
 
@@ -43,20 +55,28 @@ def _describe(spec: str, n_rotors: int) -> dict:
     fs = FaultSet.parse(spec, n_rotors)
     rotors = fs.rotors
     partial = [e["alpha"] for e in fs.entries if 0 < e["alpha"] < 1]
-    return dict(fault_class=fs.fault_class, n_faults=len(fs),
-                rotor_a=rotors[0] if rotors else 0, rotor_b=rotors[1] if len(rotors) > 1 else 0,
-                alpha=min(partial) if partial else np.nan)  # fmt: skip
+    return dict(
+        fault_class=fs.fault_class,
+        n_faults=len(fs),
+        rotor_a=rotors[0] if rotors else 0,
+        rotor_b=rotors[1] if len(rotors) > 1 else 0,
+        alpha=min(partial) if partial else np.nan,
+    )
 
 
 def members(cfg, vehicle: VehicleParams) -> pd.DataFrame:
     """One row per member: ``member`` (0..N−1), the axis values, fault description, and the
     controllability index of the fully developed faults (``acai_no_yaw``, ``feasible``)."""
     frame = ensemble.product_rows(_axes(cfg), cfg.sample, cfg.seed)
-    described = pd.DataFrame([_describe(f, vehicle.n_rotors) for f in cfg.faults],
-                             index=list(cfg.faults))  # fmt: skip
+    described = pd.DataFrame(
+        [_describe(f, vehicle.n_rotors) for f in cfg.faults], index=list(cfg.faults)
+    )
     frame = frame.join(described, on="faults")
-    acai = {(f, m): fault_set_acai(f, dataclasses.replace(vehicle, mass=vehicle.mass * m))
-            for f in cfg.faults for m in cfg.mass_scale}  # fmt: skip
+    acai = {
+        (f, m): fault_set_acai(f, dataclasses.replace(vehicle, mass=vehicle.mass * m))
+        for f in cfg.faults
+        for m in cfg.mass_scale
+    }
     pairs = list(zip(frame["faults"], frame["mass_scale"]))
     frame["acai_no_yaw"] = [acai[p][0] for p in pairs]
     frame["feasible"] = [acai[p][1] for p in pairs]

@@ -44,20 +44,29 @@ def _turbulence_name(w20: float) -> str:
 def summary_keys(frame: pd.DataFrame) -> list[str]:
     """Fault class, turbulence, controller, sensors and every other varied condition axis
     (onset, gust, shear, mass and inertia scales: ``figures.varied``): nothing varied is pooled."""
-    return ["fault_class", "turbulence", "controller", "sensors",
-            *varied(frame, exclude=("turbulence", "sensors"))]  # fmt: skip
+    return [
+        "fault_class",
+        "turbulence",
+        "controller",
+        "sensors",
+        *varied(frame, exclude=("turbulence", "sensors")),
+    ]
 
 
 def summary(frame: pd.DataFrame) -> pd.DataFrame:
     """Success rate by fault class × turbulence × controller × sensors (× any other varied
     condition), with crashes split."""
     g = frame.groupby(summary_keys(frame), sort=False)
-    out = g.agg(members=("member", "size"), success_rate=("success", "mean"),
-                crash_rate=("crashed", "mean"), controller_failures=("controller_failure", "sum"),
-                infeasible_members=("feasible", lambda s: int((~s).sum())),
-                median_roll_rms_deg=("roll_rms_deg", "median"),
-                median_pitch_rms_deg=("pitch_rms_deg", "median"),
-                median_motor_activity=("motor_activity", "median"))  # fmt: skip
+    out = g.agg(
+        members=("member", "size"),
+        success_rate=("success", "mean"),
+        crash_rate=("crashed", "mean"),
+        controller_failures=("controller_failure", "sum"),
+        infeasible_members=("feasible", lambda s: int((~s).sum())),
+        median_roll_rms_deg=("roll_rms_deg", "median"),
+        median_pitch_rms_deg=("pitch_rms_deg", "median"),
+        median_motor_activity=("motor_activity", "median"),
+    )
     return out.reset_index()
 
 
@@ -73,16 +82,24 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
     if alpha is not None:  # no single F2 fault: no figure (not an empty axes)
         plotting.save(alpha, out / "error_vs_alpha.png")
     crashes = frame[frame["crashed"]]
-    info = dict(members=len(frame), wall_s=round(wall_s, 2), peak_rss_mb=round(peak_rss_mb),
-                success_rate=float(frame["success"].mean()), crashes=len(crashes),
-                controller_failures=int(crashes["feasible"].sum()),
-                infeasible_crashes=int((~crashes["feasible"]).sum()),
-                infeasible_members=int((~frame["feasible"]).sum()))  # fmt: skip
+    info = dict(
+        members=len(frame),
+        wall_s=round(wall_s, 2),
+        peak_rss_mb=round(peak_rss_mb),
+        success_rate=float(frame["success"].mean()),
+        crashes=len(crashes),
+        controller_failures=int(crashes["feasible"].sum()),
+        infeasible_crashes=int((~crashes["feasible"]).sum()),
+        infeasible_members=int((~frame["feasible"]).sum()),
+    )
     by_controller = frame.groupby(_flown_by(frame), sort=False).agg(
-        success_rate=("success", "mean"), crashes=("crashed", "sum"),
-        controller_failures=("controller_failure", "sum"))  # fmt: skip
-    info["by_controller"] = {c: {k: float(v) for k, v in row.items()}
-                             for c, row in by_controller.iterrows()}  # fmt: skip
+        success_rate=("success", "mean"),
+        crashes=("crashed", "sum"),
+        controller_failures=("controller_failure", "sum"),
+    )
+    info["by_controller"] = {
+        c: {k: float(v) for k, v in row.items()} for c, row in by_controller.iterrows()
+    }
     io.write_json(info, out / "summary.json")
     io.write_text(_report(cfg, frame, table, info, alpha is not None), out / "REPORT.md")
     return info
@@ -105,12 +122,20 @@ def fdi_table(frame: pd.DataFrame) -> pd.DataFrame:
     if f.empty:
         return pd.DataFrame()
     g = f.assign(isolated=np.isfinite(f["fdi_delay_s"]), false_alarm=f["fdi_false_alarms"] > 0)
-    return g.groupby(["controller", *varied(f), "fault_class"], sort=False).agg(
-        members=("member", "size"), isolated=("isolated", "mean"),
-        median_delay_s=("fdi_delay_s", lambda s: float(np.median(s[np.isfinite(s)]))
-                        if np.isfinite(s).any() else np.nan),
-        false_alarm_rate=("false_alarm", "mean"), missed=("fdi_missed", "sum"),
-    ).reset_index()  # fmt: skip
+    return (
+        g.groupby(["controller", *varied(f), "fault_class"], sort=False)
+        .agg(
+            members=("member", "size"),
+            isolated=("isolated", "mean"),
+            median_delay_s=(
+                "fdi_delay_s",
+                lambda s: float(np.median(s[np.isfinite(s)])) if np.isfinite(s).any() else np.nan,
+            ),
+            false_alarm_rate=("false_alarm", "mean"),
+            missed=("fdi_missed", "sum"),
+        )
+        .reset_index()
+    )
 
 
 def _delay(seconds: float) -> str:
@@ -120,47 +145,64 @@ def _delay(seconds: float) -> str:
 def _report(cfg, frame, table, info, alpha_figure=True) -> str:
     keys = varied(frame, exclude=("sensors",))  # the sensors are in the controller column
     by_class = frame.groupby([frame["fault_class"], _flown_by(frame), *keys], sort=False).agg(
-        members=("member", "size"), success=("success", "mean"), crashes=("crashed", "sum"),
+        members=("member", "size"),
+        success=("success", "mean"),
+        crashes=("crashed", "sum"),
         controller_failures=("controller_failure", "sum"),
-        infeasible=("feasible", lambda s: int((~s).sum())))  # fmt: skip
+        infeasible=("feasible", lambda s: int((~s).sum())),
+    )
     lines = [
-        f"# Robustness sweep — preset `{cfg.preset}`", "",
+        f"# Robustness sweep — preset `{cfg.preset}`",
+        "",
         f"{info['members']} flights of {cfg.duration:g} s ({len(cfg.faults)} fault sets, "
         f"controllers {', '.join(c.name for c in cfg.controllers)}) in {info['wall_s']:.1f} s "
         f"(compile included; peak resident memory {info['peak_rss_mb']} MB). Success: no crash "
         f"and post-fault roll and pitch RMS < {cfg.success_rms_deg:g}° "
-        f"(manoeuvre: {cfg.manoeuvre}).", "",
+        f"(manoeuvre: {cfg.manoeuvre}).",
+        "",
         f"Crashes: {info['crashes']}, of which **{info['controller_failures']} controller "
         f"failures** (hover was feasible: ACAI with yaw given up > 0) and "
         f"{info['infeasible_crashes']} in infeasible cases ({info['infeasible_members']} members "
         "are infeasible: no controller can hold them). Reversed rotors (F4) count as η = 0 for "
         "the index, which is optimistic: a fault-unaware allocator drives a reversed rotor harder.",
-        "", "| fault class | controller | conditions | members | success rate | crashes | "
-        "controller failures | infeasible members |", "|---|---|---|---:|---:|---:|---:|---:|",
-    ]  # fmt: skip
+        "",
+        "| fault class | controller | conditions | members | success rate | crashes | "
+        "controller failures | infeasible members |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
     for (fc, c, *values), r in by_class.iterrows():
         condition = condition_label(keys, tuple(values)) or "—"
-        lines.append(f"| {fc} | {c} | {condition} | {int(r['members'])} | {r['success']:.3f} | "
-                     f"{int(r['crashes'])} | {int(r['controller_failures'])} | "
-                     f"{int(r['infeasible'])} |")  # fmt: skip
+        lines.append(
+            f"| {fc} | {c} | {condition} | {int(r['members'])} | {r['success']:.3f} | "
+            f"{int(r['crashes'])} | {int(r['controller_failures'])} | "
+            f"{int(r['infeasible'])} |"
+        )
     detection = fdi_table(frame)
     if not detection.empty:
-        lines += ["", "Fault detection and isolation (controllers with +fdi): isolated = the first "
-                  "isolation hit a faulty rotor; false alarms = members that isolated a healthy "
-                  "rotor; missed = dead or reversed rotors left working.", "",
-                  "| controller | conditions | fault class | members | isolated | "
-                  "median delay [s] | false-alarm rate | missed |",
-                  "|---|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        lines += [
+            "",
+            "Fault detection and isolation (controllers with +fdi): isolated = the first "
+            "isolation hit a faulty rotor; false alarms = members that isolated a healthy "
+            "rotor; missed = dead or reversed rotors left working.",
+            "",
+            "| controller | conditions | fault class | members | isolated | "
+            "median delay [s] | false-alarm rate | missed |",
+            "|---|---|---|---:|---:|---:|---:|---:|",
+        ]
         keys = [c for c in detection.columns if c in FACETS]
         for _, r in detection.iterrows():
             condition = condition_label(keys, tuple(r[k] for k in keys)) or "—"
-            lines.append(f"| {r['controller']} | {condition} | {r['fault_class']} | "
-                         f"{int(r['members'])} | "
-                         f"{r['isolated']:.3f} | {_delay(r['median_delay_s'])} | "
-                         f"{r['false_alarm_rate']:.3f} | {int(r['missed'])} |")  # fmt: skip
+            lines.append(
+                f"| {r['controller']} | {condition} | {r['fault_class']} | "
+                f"{int(r['members'])} | "
+                f"{r['isolated']:.3f} | {_delay(r['median_delay_s'])} | "
+                f"{r['false_alarm_rate']:.3f} | {int(r['missed'])} |"
+            )
     lines += ["", "![pairs](pair_heatmaps.png)", "", "![wind](success_vs_wind.png)", ""]
     lines += ["![alpha](error_vs_alpha.png)", ""] if alpha_figure else []
     lines += [
-              "Tables: `results.parquet` (one row per flight), `summary.csv` (by "
-              f"{' × '.join(k.replace('_', ' ') for k in summary_keys(frame))}).", ""]  # fmt: skip
+        "Tables: `results.parquet` (one row per flight), `summary.csv` (by "
+        f"{' × '.join(k.replace('_', ' ') for k in summary_keys(frame))}).",
+        "",
+    ]
     return "\n".join(lines)

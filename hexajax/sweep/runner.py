@@ -47,8 +47,9 @@ class SweepInterrupted(Exception):
 def chunk_size(requested: int, n_members: int, devices: int) -> int:
     """``requested`` (0: a quarter of the available memory at BYTES_PER_MEMBER, within
     [256, 8192]), never above what the sweep needs, rounded up to a multiple of the devices."""
-    size = requested or int(np.clip(memory.available() // 4 // BYTES_PER_MEMBER, MIN_CHUNK,
-                                    MAX_CHUNK))  # fmt: skip
+    size = requested or int(
+        np.clip(memory.available() // 4 // BYTES_PER_MEMBER, MIN_CHUNK, MAX_CHUNK)
+    )
     size = min(size, max(n_members, 1))
     return -(-size // devices) * devices
 
@@ -62,21 +63,38 @@ def controller_of(spec, vehicle):
 
 def metric_columns(m: Metrics) -> dict:
     """Per-member columns (window after the first fault, plus flight-level flags)."""
-    post = {k: getattr(m, k)[:, POST_FAULT] for k in (
-        "roll_rms_deg", "pitch_rms_deg", "roll_max_abs_deg", "pitch_max_abs_deg",
-        "tracking_cost_deg2s", "altitude_rms_m", "altitude_max_dev_m",
-        "recovery_time_s")}  # fmt: skip
+    post = {
+        k: getattr(m, k)[:, POST_FAULT]
+        for k in (
+            "roll_rms_deg",
+            "pitch_rms_deg",
+            "roll_max_abs_deg",
+            "pitch_max_abs_deg",
+            "tracking_cost_deg2s",
+            "altitude_rms_m",
+            "altitude_max_dev_m",
+            "recovery_time_s",
+        )
+    }
     return dict(
-        crashed=m.crashed, crash_time_s=m.crash_time_s, crash_reason=m.crash_reason, **post,
+        crashed=m.crashed,
+        crash_time_s=m.crash_time_s,
+        crash_reason=m.crash_reason,
+        **post,
         pre_fault_roll_rms_deg=m.roll_rms_deg[:, PRE_FAULT],
         pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, PRE_FAULT],
-        control_effort=m.control_effort[:, 0], saturated_fraction=m.saturated_fraction[:, 0],
-        motor_activity=m.motor_activity[:, 0], estimate_error_deg=m.estimate_error_deg[:, 0],
+        control_effort=m.control_effort[:, 0],
+        saturated_fraction=m.saturated_fraction[:, 0],
+        motor_activity=m.motor_activity[:, 0],
+        estimate_error_deg=m.estimate_error_deg[:, 0],
         yaw_rate_final_rad_s=m.yaw_rate_final_rad_s,
-        horizontal_max_dev_m=m.horizontal_max_dev_m[:, 0], fdi_rotors=m.fdi_rotors,
-        fdi_time_s=m.fdi_time_s, fdi_delay_s=m.fdi_delay_s,
-        fdi_false_alarms=m.fdi_false_alarms, fdi_missed=m.fdi_missed,
-    )  # fmt: skip
+        horizontal_max_dev_m=m.horizontal_max_dev_m[:, 0],
+        fdi_rotors=m.fdi_rotors,
+        fdi_time_s=m.fdi_time_s,
+        fdi_delay_s=m.fdi_delay_s,
+        fdi_false_alarms=m.fdi_false_alarms,
+        fdi_missed=m.fdi_missed,
+    )
 
 
 def plan_chunks(plan: pd.DataFrame, size: int) -> list[np.ndarray]:
@@ -103,8 +121,9 @@ def read_manifest(out: Path) -> dict:
     manifest = load_json(path, "--resume")
     for key, kind in MANIFEST_KEYS.items():
         if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
-            raise ConfigError(f"--resume: {path} is not a hexajax sweep manifest (bad or "
-                              f"missing {key!r})")  # fmt: skip
+            raise ConfigError(
+                f"--resume: {path} is not a hexajax sweep manifest (bad or missing {key!r})"
+            )
     wall = manifest.get("wall_s", 0.0)
     if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not 0 <= wall < 1e9:
         raise ConfigError(f"--resume: {path} is not a hexajax sweep manifest (bad 'wall_s')")
@@ -121,14 +140,21 @@ def check_resumable(out: Path, cfg) -> dict:
 
 
 def _prepare(out: Path, cfg, resume: bool, force: bool, size: int, n_chunks: int):
-    manifest = dict(fingerprint=_fingerprint(cfg), chunk_size=size, chunks=n_chunks,
-                    members=cfg.size, wall_s=0.0,
-                    config=dict(raw=cfg.raw, base_dir=str(cfg.base_dir)))  # fmt: skip
+    manifest = dict(
+        fingerprint=_fingerprint(cfg),
+        chunk_size=size,
+        chunks=n_chunks,
+        members=cfg.size,
+        wall_s=0.0,
+        config=dict(raw=cfg.raw, base_dir=str(cfg.base_dir)),
+    )
     if resume:
         old = check_resumable(out, cfg)
         if old["chunk_size"] != size:
-            raise ConfigError(f"--resume: {out} used chunk_size {old['chunk_size']}; set "
-                              f"chunk_size = {old['chunk_size']} to continue it")  # fmt: skip
+            raise ConfigError(
+                f"--resume: {out} used chunk_size {old['chunk_size']}; set "
+                f"chunk_size = {old['chunk_size']} to continue it"
+            )
         (out / CHUNKS).mkdir(exist_ok=True)
         return
     rundir.fresh(out, force, command="sweep")
@@ -149,15 +175,32 @@ def chunk_path(out: Path, i: int) -> Path:
     return Path(out) / CHUNKS / f"chunk-{i:05d}.parquet"
 
 
-METRIC_COLUMNS = {"crashed": "b", "crash_time_s": "f", "crash_reason": "O", "roll_rms_deg": "f",
-                  "pitch_rms_deg": "f", "roll_max_abs_deg": "f", "pitch_max_abs_deg": "f",
-                  "tracking_cost_deg2s": "f", "altitude_rms_m": "f", "altitude_max_dev_m": "f",
-                  "recovery_time_s": "f", "pre_fault_roll_rms_deg": "f",
-                  "pre_fault_pitch_rms_deg": "f", "control_effort": "f",
-                  "saturated_fraction": "f", "motor_activity": "f", "estimate_error_deg": "f",
-                  "yaw_rate_final_rad_s": "f", "horizontal_max_dev_m": "f", "fdi_rotors": "i",
-                  "fdi_time_s": "f", "fdi_delay_s": "f", "fdi_false_alarms": "i",
-                  "fdi_missed": "i"}  # fmt: skip
+METRIC_COLUMNS = {
+    "crashed": "b",
+    "crash_time_s": "f",
+    "crash_reason": "O",
+    "roll_rms_deg": "f",
+    "pitch_rms_deg": "f",
+    "roll_max_abs_deg": "f",
+    "pitch_max_abs_deg": "f",
+    "tracking_cost_deg2s": "f",
+    "altitude_rms_m": "f",
+    "altitude_max_dev_m": "f",
+    "recovery_time_s": "f",
+    "pre_fault_roll_rms_deg": "f",
+    "pre_fault_pitch_rms_deg": "f",
+    "control_effort": "f",
+    "saturated_fraction": "f",
+    "motor_activity": "f",
+    "estimate_error_deg": "f",
+    "yaw_rate_final_rad_s": "f",
+    "horizontal_max_dev_m": "f",
+    "fdi_rotors": "i",
+    "fdi_time_s": "f",
+    "fdi_delay_s": "f",
+    "fdi_false_alarms": "i",
+    "fdi_missed": "i",
+}
 
 
 def chunk_ok(path: Path, rows: pd.DataFrame) -> bool:
@@ -187,8 +230,9 @@ def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
         if chunk_ok(path, plan.iloc[positions]):
             done.add(i)
         else:
-            print(f"hexajax sweep: {path} is damaged or incomplete; recomputing it",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"hexajax sweep: {path} is damaged or incomplete; recomputing it", file=sys.stderr
+            )
             path.unlink()
     return done
 
@@ -222,8 +266,9 @@ def run_chunk(cfg, vehicle, plan, positions, size, controller, shard):
     return frame
 
 
-def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_after=None,
-        shard=True) -> pd.DataFrame:  # fmt: skip
+def run(
+    cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_after=None, shard=True
+) -> pd.DataFrame:
     """Run (or continue) a sweep into ``out``; returns the full results table.
 
     ``stop_after``: stop after this many new chunks (tests of resume); ``shard=False`` keeps
@@ -238,8 +283,7 @@ def run(cfg, out, resume=False, force=False, progress=True, vehicle=None, stop_a
     with rundir.claim(out) if lead else contextlib.nullcontext():
         if lead:  # under the claim: a sweep in use is never replaced
             _prepare(out, cfg, resume, force, size, len(chunks))
-        return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after,
-                           lead)  # fmt: skip
+        return _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after, lead)
 
 
 def _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_after, lead):
@@ -247,8 +291,14 @@ def _run_chunks(cfg, out, vehicle, plan, chunks, size, shard, progress, stop_aft
 
     controllers = {c.name: controller_of(c, vehicle) for c in cfg.controllers}
     done = _agreed_done_chunks(out, plan, chunks, lead)
-    bar = tqdm(total=len(plan), initial=sum(len(chunks[i]) for i in done), unit="member",
-               desc="sweep", disable=not (progress and lead), dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=len(plan),
+        initial=sum(len(chunks[i]) for i in done),
+        unit="member",
+        desc="sweep",
+        disable=not (progress and lead),
+        dynamic_ncols=True,
+    )
     new = 0
     start = time.perf_counter()
     try:

@@ -71,8 +71,9 @@ def _schedule(hover, n, dt, spin_signs, positions, yaw=0.08, roll=0.06, brake=No
     signs = np.asarray(spin_signs, float)
     side = np.sign(np.asarray(positions)[:, 1])  # +y rotors raise roll
     doublet = np.where(t < 0.4, 0.0, np.where(t < 0.9, 1.0, np.where(t < 1.4, -1.0, 0.0)))
-    cmd = hover * (1.0 + yaw * signs[None, :] * (t[:, None] > 0.1) + roll * doublet[:, None]
-                   * side[None, :])  # fmt: skip
+    cmd = hover * (
+        1.0 + yaw * signs[None, :] * (t[:, None] > 0.1) + roll * doublet[:, None] * side[None, :]
+    )
     if brake is not None:
         cmd[(t > 1.5) & (t < 1.8), 0] = brake * hover
     return cmd
@@ -111,15 +112,28 @@ def _crazyflow_vehicle(p) -> hj.VehicleParams:
     assert k0 == 0.0 and t0 == 0.0  # hexajax's curves have no constant term
     up_lin, up_quad, down_lin, down_quad = p["rotor_dyn_coef"]
     return hj.VehicleParams.with_layout(
-        angles, signs, mass=float(p["mass"]), inertia=np.diag(p["J"]), arm_length=length,
-        rotor_hub_height=0.0, thrust_coeff=k2 * RPM**2, thrust_coeff_linear=k1 * RPM,
-        moment_coeff=t2 * RPM**2, moment_coeff_linear=t1 * RPM,
-        rotor_inertia=float(p["prop_inertia"]), motor_bandwidth=up_lin,
-        motor_spin_down_ratio=down_lin / up_lin, motor_quadratic_up=up_quad * RPM,
-        motor_quadratic_down=down_quad * RPM, rotor_speed_min=0.0, rotor_speed_max=4000.0,
-        gravity=-float(p["gravity_vec"][2]), rotor_drag_coeff=0.0, rolling_moment_coeff=0.0,
+        angles,
+        signs,
+        mass=float(p["mass"]),
+        inertia=np.diag(p["J"]),
+        arm_length=length,
+        rotor_hub_height=0.0,
+        thrust_coeff=k2 * RPM**2,
+        thrust_coeff_linear=k1 * RPM,
+        moment_coeff=t2 * RPM**2,
+        moment_coeff_linear=t1 * RPM,
+        rotor_inertia=float(p["prop_inertia"]),
+        motor_bandwidth=up_lin,
+        motor_spin_down_ratio=down_lin / up_lin,
+        motor_quadratic_up=up_quad * RPM,
+        motor_quadratic_down=down_quad * RPM,
+        rotor_speed_min=0.0,
+        rotor_speed_max=4000.0,
+        gravity=-float(p["gravity_vec"][2]),
+        rotor_drag_coeff=0.0,
+        rolling_moment_coeff=0.0,
         body_drag_coeff=0.0,
-    )  # fmt: skip
+    )
 
 
 def _fly_crazyflow(dynamics, p, cmd_rad, dt, rotor0_rad):
@@ -141,16 +155,23 @@ def _fly_crazyflow(dynamics, p, cmd_rad, dt, rotor0_rad):
         x = _rk4(lambda s, c=cmd: deriv(s, c), x, dt)
         x[3:7] /= np.linalg.norm(x[3:7])
     states = np.asarray(states)
-    return {"position": states[:, 0:3], "attitude": _matrices_xyzw(states[:, 3:7]),
-            "body_rates": states[:, 10:13], "rotor_speed": states[:, 13:17] / RPM}  # fmt: skip
+    return {
+        "position": states[:, 0:3],
+        "attitude": _matrices_xyzw(states[:, 3:7]),
+        "body_rates": states[:, 10:13],
+        "rotor_speed": states[:, 13:17] / RPM,
+    }
 
 
 def _fly_hexajax(vehicle, cmd_rad, dt, rotor0_rad, velocity=(0.0, 0.0, 0.0)):
     s0 = hj.initial_state(vehicle, velocity=velocity, rotor_speed=jnp.asarray(rotor0_rad))
     traj = hj.simulate_open_loop(vehicle, jnp.asarray(cmd_rad), dt, initial_state=s0)
-    return {"position": np.asarray(traj.position), "attitude": _matrices_wxyz(traj.quaternion),
-            "body_rates": np.asarray(traj.body_rates),
-            "rotor_speed": np.asarray(traj.rotor_speed)}  # fmt: skip
+    return {
+        "position": np.asarray(traj.position),
+        "attitude": _matrices_wxyz(traj.quaternion),
+        "body_rates": np.asarray(traj.body_rates),
+        "rotor_speed": np.asarray(traj.rotor_speed),
+    }
 
 
 def _compare(a, b, rates, attitude_deg, position):
@@ -220,8 +241,9 @@ def _rotorpy_params(asymmetric=False, drag=True):
         d = np.linalg.norm(quad_params["rotor_pos"]["r1"])
         # 85° and 95° between arms; opposite pairs, so equal speeds still trim roll and pitch.
         angles = np.radians([35.0, -50.0, -145.0, 130.0])
-        q["rotor_pos"] = {f"r{i + 1}": d * np.array([np.cos(a), np.sin(a), 0.0])
-                          for i, a in enumerate(angles)}  # fmt: skip
+        q["rotor_pos"] = {
+            f"r{i + 1}": d * np.array([np.cos(a), np.sin(a), 0.0]) for i, a in enumerate(angles)
+        }
         q["Ixx"], q["Iyy"], q["Izz"] = 1.2e-5, 1.7e-5, 3.1e-5
     if drag:
         q["c_Dx"] = q["c_Dy"] = q["c_Dz"] = 2e-4  # parasitic drag, isotropic as hexajax's
@@ -235,23 +257,46 @@ def _rotorpy_vehicle(q, drag=True) -> hj.VehicleParams:
     positions = np.array([q["rotor_pos"][f"r{i + 1}"][:2] for i in range(4)])
     angles, length, signs = _layout(positions, q["rotor_directions"])
     return hj.VehicleParams.with_layout(
-        angles, signs, mass=q["mass"], inertia=np.array([q["Ixx"], q["Iyy"], q["Izz"]]),
-        arm_length=length, rotor_hub_height=0.0, thrust_coeff=q["k_eta"], moment_coeff=q["k_m"],
-        rotor_inertia=0.0, motor_bandwidth=1.0 / q["tau_m"], rotor_speed_min=q["rotor_speed_min"],
-        rotor_speed_max=q["rotor_speed_max"], gravity=9.81,
-        rotor_drag_coeff=q["k_d"] if drag else 0.0, inflow_drag_coeff=q["k_z"] if drag else 0.0,
-        rolling_moment_coeff=0.0, body_drag_coeff=1.0 if drag else 0.0,
-        air_density=2.0, body_area=q["c_Dx"] if drag else 0.0,  # ½ ρ C_D A = rotorpy's c_D
-    )  # fmt: skip
+        angles,
+        signs,
+        mass=q["mass"],
+        inertia=np.array([q["Ixx"], q["Iyy"], q["Izz"]]),
+        arm_length=length,
+        rotor_hub_height=0.0,
+        thrust_coeff=q["k_eta"],
+        moment_coeff=q["k_m"],
+        rotor_inertia=0.0,
+        motor_bandwidth=1.0 / q["tau_m"],
+        rotor_speed_min=q["rotor_speed_min"],
+        rotor_speed_max=q["rotor_speed_max"],
+        gravity=9.81,
+        rotor_drag_coeff=q["k_d"] if drag else 0.0,
+        inflow_drag_coeff=q["k_z"] if drag else 0.0,
+        rolling_moment_coeff=0.0,
+        body_drag_coeff=1.0 if drag else 0.0,
+        air_density=2.0,
+        body_area=q["c_Dx"] if drag else 0.0,  # ½ ρ C_D A = rotorpy's c_D
+    )
 
 
 def _fly_rotorpy(q, cmd, dt, rotor0, velocity, aero):
     from rotorpy.vehicles.multirotor import Multirotor
 
-    state = {"x": np.zeros(3), "v": np.asarray(velocity, float), "q": np.array([0, 0, 0, 1.0]),
-             "w": np.zeros(3), "wind": np.zeros(3), "rotor_speeds": np.asarray(rotor0, float)}
-    model = Multirotor(q, initial_state=state, control_abstraction="cmd_motor_speeds", aero=aero,
-                       integrator_kwargs={"method": "RK45", "rtol": 1e-10, "atol": 1e-12})
+    state = {
+        "x": np.zeros(3),
+        "v": np.asarray(velocity, float),
+        "q": np.array([0, 0, 0, 1.0]),
+        "w": np.zeros(3),
+        "wind": np.zeros(3),
+        "rotor_speeds": np.asarray(rotor0, float),
+    }
+    model = Multirotor(
+        q,
+        initial_state=state,
+        control_abstraction="cmd_motor_speeds",
+        aero=aero,
+        integrator_kwargs={"method": "RK45", "rtol": 1e-10, "atol": 1e-12},
+    )
     out = {"position": [], "quat": [], "body_rates": [], "rotor_speed": []}
     for c in cmd:
         out["position"].append(state["x"].copy())
@@ -285,6 +330,7 @@ def test_rotorpy_from_a_moving_start(asymmetric, drag):
     # RK4 at 1 ms against RK45 at rtol 1e-10: integration error only.
     _compare(ours, peer, rates=1e-6, attitude_deg=1e-5, position=1e-7)
     if drag:  # and the drag mattered: without k_z the flights part visibly
-        no_inflow = _fly_hexajax(vehicle.replace(inflow_drag_coeff=0.0), cmd, dt,
-                                 np.full(4, hover), velocity)  # fmt: skip
+        no_inflow = _fly_hexajax(
+            vehicle.replace(inflow_drag_coeff=0.0), cmd, dt, np.full(4, hover), velocity
+        )
         assert np.max(np.abs(no_inflow["position"] - peer["position"])) > 1e-3
