@@ -115,6 +115,13 @@ def _typhoon_params(swap=None, km=None, position=None, scale=1.0) -> str:
 
 DEEP = "[" * 100_000 + "]" * 100_000
 SWEEP_BAD_GAINS = 'controllers = ["tdc:bad.json"]\n'
+
+
+def tdc_gains(**fields) -> str:
+    """A TDC gains file at the default gains with ``fields`` added (sensors, vehicle...)."""
+    return json.dumps({"controller": "tdc", "tuned": {}, **fields})
+
+
 CASES = {
     # --- data loss: --force replaces only what hexajax wrote ---------------------------------
     "force-cwd-simulate": Case(("simulate", "--out", ".", "--force"), "working directory"),
@@ -363,7 +370,7 @@ CASES = {
     "gains-pid-other-vehicle": Case(  # refused: the error alone, no vehicle warning before it
         ("simulate", "--gains", "g.json", "--controller", "pid"),
         "holds tdc gains",
-        {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "vehicle": {"mass": 9.0}})},
+        {"g.json": tdc_gains(vehicle={"mass": 9.0})},
     ),
     "gains-pid": Case(
         ("simulate", "--gains", "g.json", "--controller", "pid"),
@@ -874,34 +881,22 @@ CASES = {
     "gains-sensor-cutoff-above-dt-simulate": Case(
         ("simulate", "--gains", "g.json"),
         "sensors.tuned.gyro_cutoff_hz: at most 45 Hz",
-        {
-            "g.json": json.dumps(
-                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 80}}}
-            )
-        },
+        {"g.json": tdc_gains(sensors={"tuned": {"gyro_cutoff_hz": 80}})},
     ),
     "gains-sensor-cutoff-above-dt-certify": Case(
         ("certify", "--gains", "g.json", "--dt", "0.02", "--duration", "4"),
         "sensors.tuned.gyro_cutoff_hz: at most 22.5 Hz",
-        {
-            "g.json": json.dumps(
-                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"gyro_cutoff_hz": 30}}}
-            )
-        },
+        {"g.json": tdc_gains(sensors={"tuned": {"gyro_cutoff_hz": 30}})},
     ),
     "gains-sensor-garbage-simulate": Case(
         ("simulate", "--gains", "g.json"),
         "--gains: g.json: sensors must be a table",
-        {"g.json": json.dumps({"controller": "tdc", "tuned": {}, "sensors": [1, 2]})},
+        {"g.json": tdc_gains(sensors=[1, 2])},
     ),
     "gains-sensor-unknown-reproduce": Case(
         ("reproduce", "--gains", "g.json"),
         "unknown sensor gain 'bogus'",
-        {
-            "g.json": json.dumps(
-                {"controller": "tdc", "tuned": {}, "sensors": {"tuned": {"bogus": 1}}}
-            )
-        },
+        {"g.json": tdc_gains(sensors={"tuned": {"bogus": 1}})},
     ),
     "certify-envelope-uncontrollable": Case(
         ("certify", "--envelope", "e.toml"),
