@@ -201,28 +201,30 @@ def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=()):
     return dataclasses.field(default=default, metadata=meta)
 
 
-def read(table: dict, cls, where: str):
+def read(table: dict, cls, where: str, spelling=None):
     """An instance of the dataclass ``cls`` from ``table``: every key declared, every value
     within its declaration, each missing key at its default; one ``ConfigError`` line naming
-    ``where`` + key otherwise."""
-    fields = {f.name: f for f in dataclasses.fields(cls) if "schema" in f.metadata}
+    ``where`` + key otherwise. ``spelling``: the key of each field name in ``table`` (the
+    command line's ``k-sigma`` for ``k_sigma``); default the name itself."""
+    spell = spelling or (lambda name: name)
+    fields = {spell(f.name): f for f in dataclasses.fields(cls) if "schema" in f.metadata}
     check_keys(table, set(fields), where)
     values = {}
-    for name, f in fields.items():
-        if name not in table:
+    for key, f in fields.items():
+        if key not in table:
             continue
-        spec, default = f.metadata["schema"], getattr(cls(), name)
+        spec, default = f.metadata["schema"], getattr(cls(), f.name)
         if spec.choices:
-            entries = read_list(table, name, where, None, f" of names ({', '.join(spec.choices)})")
+            entries = read_list(table, key, where, None, f" of names ({', '.join(spec.choices)})")
             for entry in entries:
-                read_choice({name: entry}, name, where, None, spec.choices)
-            values[name] = tuple(entries)
+                read_choice({key: entry}, key, where, None, spec.choices)
+            values[f.name] = tuple(entries)
         elif isinstance(default, bool):
-            if not isinstance(table[name], bool):
-                raise ConfigError(f"{where}{name}: expected true or false, got {show(table[name])}")
-            values[name] = table[name]
+            if not isinstance(table[key], bool):
+                raise ConfigError(f"{where}{key}: expected true or false, got {show(table[key])}")
+            values[f.name] = table[key]
         elif isinstance(default, int):
-            values[name] = read_integer(table, name, where, None, int(spec.lo), int(spec.hi))
+            values[f.name] = read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
         else:
-            values[name] = read_number(table, name, where, None, spec.lo, spec.hi)
+            values[f.name] = read_number(table, key, where, None, spec.lo, spec.hi)
     return cls(**values)

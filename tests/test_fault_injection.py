@@ -214,6 +214,89 @@ CASES = {
     "tune-envelope-type": Case(
         ("tune", "--config", "x.toml"), "envelope: expected a table", {"x.toml": "envelope = 3"}
     ),
+    "tune-envelope-file-and-config": Case(
+        ("tune", "--config", "x.toml", "--envelope", "e.toml"),
+        "--envelope: x.toml has its own [envelope]; give one of the two",
+        {"x.toml": "[envelope]\nmass_scale = [0.9, 1.1]", "e.toml": "[envelope]\n"},
+    ),
+    "tune-envelope-file-foreign-table": Case(
+        ("tune", "--envelope", "e.toml"),
+        "--envelope: e.toml: unknown key 'vehicle'; allowed: envelope",
+        {"e.toml": "[vehicle]\nmass = 2.0"},
+    ),
+    "tune-envelope-file-bad-range": Case(
+        ("tune", "--envelope", "e.toml"),
+        "envelope.inertia_scale",
+        {"e.toml": "[envelope]\ninertia_scale = [0.1, 1.0]"},
+    ),
+    "tune-resume-with-envelope": Case(
+        ("tune", "--resume", "--out", "r", "--envelope", "e.toml"),
+        "--resume: the run's own config.json is used; drop --envelope",
+        {"e.toml": "[envelope]\n"},
+    ),
+    "identify-window-backwards": Case(
+        ("identify", "log.csv@9:1", "--config", "v.toml"),
+        "log.csv@9:1: the window's start must be before its end",
+        {"v.toml": "[vehicle]\nmass = 1.5"},
+    ),
+    "identify-config-without-mass": Case(
+        ("identify", "log.csv", "--config", "v.toml"),
+        "a [vehicle] table with the vehicle's mass is needed",
+        {"v.toml": "[vehicle]\nmotor_bandwidth = 30.0"},
+    ),
+    "identify-unknown-table": Case(
+        ("identify", "log.csv", "--config", "v.toml"),
+        "unknown key 'tune'",
+        {"v.toml": "[vehicle]\nmass = 1.5\n[tune]\n"},
+    ),
+    "identify-k-sigma": Case(
+        ("identify", "log.csv", "--config", "v.toml", "--k-sigma", "100"),
+        "--k-sigma: must be >= 0.5 and <= 10.0, got 100.0",
+        {"v.toml": "[vehicle]\nmass = 1.5"},
+    ),
+    "identify-hold-unknown": Case(
+        ("identify", "log.csv", "--config", "v.toml", "--hold", "mass"),
+        "--hold: unknown 'mass'",
+        {"v.toml": "[vehicle]\nmass = 1.5"},
+    ),
+    "identify-log-missing": Case(
+        ("identify", "nope.ulg", "--config", "v.toml"),
+        "nope.ulg: file not found",
+        {"v.toml": "[vehicle]\nmass = 1.5"},
+    ),
+    "identify-log-empty": Case(
+        ("identify", "e.csv", "--config", "v.toml"),
+        "not a flight log hexajax reads",
+        {"v.toml": "[vehicle]\nmass = 1.5", "e.csv": ""},
+    ),
+    "identify-log-directory": Case(
+        ("identify", "d", "--config", "v.toml"),
+        "is a directory",
+        {"v.toml": "[vehicle]\nmass = 1.5", "d": None},
+    ),
+    "identify-log-garbage-text": Case(
+        ("identify", "g.csv", "--config", "v.toml"),
+        "missing column(s) t",
+        {"v.toml": "[vehicle]\nmass = 1.5", "g.csv": "hello world\nfoo bar\n"},
+    ),
+    "identify-log-backwards": Case(
+        ("identify", "b.csv", "--config", "v.toml"),
+        "timestamps go backwards or repeat at sample 2",
+        {
+            "v.toml": "[vehicle]\nmass = 1.5",
+            "b.csv": "t,u1,u2,u3,u4,u5,u6,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z\n"
+            + "".join(f"{t},0.5,0.5,0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n" for t in (0, 0.1, 0.05, 0.2)),
+        },
+    ),
+    "identify-log-rotor-count": Case(
+        ("identify", "q.csv", "--config", "v.toml"),
+        "4 rotor commands, the vehicle has 6 rotors",
+        {
+            "v.toml": "[vehicle]\nmass = 1.5",
+            "q.csv": "t,u1,u2,u3,u4,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z\n"
+            + "".join(f"{k * 0.01},0.5,0.5,0.5,0.5,0,0,0,0,0,9.8\n" for k in range(500)),
+        },
+    ),
     "tune-objective-risk": Case(
         ("tune", "--config", "x.toml"),
         "objective.risk: unknown",

@@ -232,7 +232,6 @@ def _certify(args) -> int:
     from hexajax.control import make
     from hexajax.control.features import canonical, check_spec
     from hexajax.ensemble import Flight
-    from hexajax.schema import check_keys, read_table
     from hexajax.sensors import Sensors, with_values
     from hexajax.userfiles import load_json
     from hexajax.validity import check_flight
@@ -273,11 +272,7 @@ def _certify(args) -> int:
     if args.gains:
         controller = gains_file.read(args.gains, controller, "--gains", vehicle=vehicle, dt=args.dt)
         sensor_gains = gains_file.sensor_gains(args.gains, dt=args.dt)  # flown as tuned
-    table = {}
-    if args.envelope:
-        doc = load(args.envelope, "--envelope")
-        check_keys(doc, {"envelope"}, f"--envelope: {args.envelope}")
-        table = read_table(doc, "envelope", f"--envelope: {args.envelope}: ")
+    table = _envelope_file(args) or {}
     spec_env = envelope.read(table, flight.duration, vehicle.n_rotors, flight.fault_spacing)
     env = spec_env.envelope
     envelope.check_controllable(env, vehicle)
@@ -501,6 +496,17 @@ def _list_gains(kind: str) -> int:
     return 0
 
 
+def _envelope_file(args) -> dict | None:
+    """The [envelope] table of ``--envelope FILE`` (tune, certify), None without one."""
+    from hexajax.schema import check_keys, read_table
+
+    if not args.envelope:
+        return None
+    doc = load(args.envelope, "--envelope")
+    check_keys(doc, {"envelope"}, f"--envelope: {args.envelope}")
+    return read_table(doc, "envelope", f"--envelope: {args.envelope}: ")
+
+
 def _tune(args) -> int:
     from hexajax.userfiles import load_json
     from tuning import config as tune_config
@@ -514,7 +520,16 @@ def _tune(args) -> int:
             raise ConfigError("--resume: name the run to continue with --out DIR")
         given = [
             f"--{n}"
-            for n in ("preset", "config", "method", "seed", "sensors", "controller", "batch")
+            for n in (
+                "preset",
+                "config",
+                "envelope",
+                "method",
+                "seed",
+                "sensors",
+                "controller",
+                "batch",
+            )
             if getattr(args, n)
         ]
         if given:
@@ -533,6 +548,13 @@ def _tune(args) -> int:
     else:
         _check_seed(args.seed)
         raw = load(args.config) if args.config else {}
+        envelope = _envelope_file(args)
+        if envelope is not None:
+            if "envelope" in raw:
+                raise ConfigError(
+                    f"--envelope: {args.config} has its own [envelope]; give one of the two"
+                )
+            raw = raw | {"envelope": envelope}
         cfg = tune_config.build(
             raw,
             args.preset,
@@ -813,6 +835,11 @@ def parser() -> argparse.ArgumentParser:
         help="ensemble and budget (default: the config's, else quick)",
     )
     t.add_argument("--config", help="TOML file overriding the preset (see examples/tune.toml)")
+    t.add_argument(
+        "--envelope",
+        help="TOML file with an [envelope] table to tune over (e.g. hexajax identify's "
+        "envelope.toml; or [envelope] in --config)",
+    )
     t.add_argument(
         "--method",
         choices=("adam", "cmaes", "random"),

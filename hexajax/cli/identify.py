@@ -5,6 +5,7 @@ its options, ``run`` does it."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 from pathlib import Path
 
@@ -67,12 +68,14 @@ def options(args, doc: dict):
     opts = schema.read(table, Options, "identify.")
     cli = {}
     if args.k_sigma is not None:
-        cli["k_sigma"] = args.k_sigma
+        cli["k-sigma"] = args.k_sigma
     if args.hold:
         cli["hold"] = list(args.hold)
-    if cli:  # the command line's values go through the same declarations
-        merged = {"k_sigma": opts.k_sigma, "hold": list(opts.hold)} | cli
-        opts = schema.read(merged, Options, "--")
+    if cli:  # the command line's values go through the same declarations, in its spelling
+        checked = schema.read(cli, Options, "--", spelling=lambda name: name.replace("_", "-"))
+        opts = dataclasses.replace(
+            opts, **{k.replace("-", "_"): getattr(checked, k.replace("-", "_")) for k in cli}
+        )
     return opts
 
 

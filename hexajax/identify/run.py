@@ -111,8 +111,7 @@ def identify(
     warnings, notes, segments = [], [], []
     has_rpm = has_velocity = True
     for path, window in log_specs:
-        progress(f"reading {path}")
-        streams = logs.read(path)
+        streams = logs.read(path)  # reported once read: a bad first log's error comes alone
         check_geometry(streams, vehicle)
         if streams.command.values.shape[1] != vehicle.n_rotors:
             raise LogError(
@@ -130,6 +129,8 @@ def identify(
             )
         notes.extend(f"{path}: {n}" for n in streams.notes)
         found = logs.segments(streams, window)
+        airborne = sum(x.duration for x in found)
+        progress(f"read {path}: {len(found)} airborne segment(s), {airborne:.1f} s")
         has_rpm &= streams.rpm is not None
         has_velocity &= streams.velocity is not None
         segments.extend(found)

@@ -43,7 +43,6 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
     )
     (out / "vehicle.toml").write_text(tomlfile.dumps({"vehicle": vehicle}, header))
     envelope = envelope_table(result, k_sigma)
-    lo, hi = envelope["inertia_scale"]
     note = (
         f"The identified vehicle's uncertainty as a tuning envelope: inertia_scale spans "
         f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia; the mass is given, not "
@@ -51,9 +50,8 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
         "controllable. Wind and sensing are the default envelope's, sized for a 1.5 kg "
         "hexacopter: set them for yours (docs/identification.md)."
     )
-    (out / "envelope.toml").write_text(
-        tomlfile.dumps({"vehicle": vehicle, "envelope": envelope}, note)
-    )
+    note += "\nUse: hexajax tune|certify --config vehicle.toml --envelope envelope.toml"
+    (out / "envelope.toml").write_text(tomlfile.dumps({"envelope": envelope}, note))
     n = result.vehicle.n_rotors
     doc = {
         "inputs": inputs,
