@@ -505,6 +505,43 @@ def _gains(lines):
     lines += _table("declared gains", "gains.", set(declared), {}, declared)
 
 
+def declared_rows(cls) -> dict:
+    """{key: (default, accepted, unit / meaning)} of a table declared with
+    ``schema.declared`` (issue 30's form: walked, not probed)."""
+    import dataclasses
+
+    out = {}
+    for f in dataclasses.fields(cls):
+        spec = f.metadata.get("schema")
+        if spec is None:
+            continue
+        default = getattr(cls(), f.name)
+        if spec.choices:
+            accepted = "list of: " + " | ".join(spec.choices)
+        else:
+            accepted = _bound(spec.lo, spec.hi)
+        meaning = f"{spec.unit}; {spec.doc}" if spec.unit else spec.doc
+        out[f.name] = (
+            _fmt(list(default) if isinstance(default, tuple) else default),
+            accepted,
+            meaning,
+        )
+    return out
+
+
+def _identify(lines):
+    from hexajax.identify.run import Options
+
+    declared = declared_rows(Options)
+    lines += [
+        "## `hexajax identify LOG… --config FILE`",
+        "",
+        "`[vehicle]` (below; `mass` required) is the prior, and `[identify]`:",
+        "",
+    ]
+    lines += _table("[identify]", "identify.", set(declared), {}, declared)
+
+
 def render() -> str:
     lines = [
         "# Config key reference",
@@ -521,7 +558,7 @@ def render() -> str:
         "such file's SHA-256 (`inputs`) and refuses to resume once one has changed.",
         "",
     ]
-    for part in (_simulate, _tune, _sweep, _batch_and_vehicle, _gains):
+    for part in (_simulate, _tune, _sweep, _identify, _batch_and_vehicle, _gains):
         part(lines)
     return "\n".join(lines).rstrip() + "\n"
 

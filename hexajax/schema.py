@@ -215,7 +215,9 @@ def read(table: dict, cls, where: str, spelling=None):
             continue
         spec, default = f.metadata["schema"], getattr(cls(), f.name)
         if spec.choices:
-            entries = read_list(table, key, where, None, f" of names ({', '.join(spec.choices)})")
+            entries = table[key]
+            if not isinstance(entries, list):
+                raise ConfigError(f"{where}{key}: expected a list of names, got {show(entries)}")
             for entry in entries:
                 read_choice({key: entry}, key, where, None, spec.choices)
             values[f.name] = tuple(entries)

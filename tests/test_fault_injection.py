@@ -117,6 +117,12 @@ DEEP = "[" * 100_000 + "]" * 100_000
 SWEEP_BAD_GAINS = 'controllers = ["tdc:bad.json"]\n'
 
 
+# A 5 s hexacopter hover log in hexajax's CSV format (docs/identification.md)
+HOVER_LOG = "t,u1,u2,u3,u4,u5,u6,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z\n" + "".join(
+    f"{k * 0.01:.2f},0.6,0.6,0.6,0.6,0.6,0.6,0,0,0,0,0,9.8\n" for k in range(500)
+)
+
+
 def tdc_gains(**fields) -> str:
     """A TDC gains file at the default gains with ``fields`` added (sensors, vehicle...)."""
     return json.dumps({"controller": "tdc", "tuned": {}, **fields})
@@ -237,7 +243,18 @@ CASES = {
     "identify-window-backwards": Case(
         ("identify", "log.csv@9:1", "--config", "v.toml"),
         "log.csv@9:1: the window's start must be before its end",
-        {"v.toml": "[vehicle]\nmass = 1.5"},
+        {"v.toml": "[vehicle]\nmass = 1.5", "log.csv": HOVER_LOG},
+    ),
+    "identify-window-malformed": Case(
+        ("identify", "log.csv@e:5", "--config", "v.toml"),
+        "log.csv@e:5: the window after @ must be START:END in seconds of the log's clock, "
+        "got 'e:5'",
+        {"v.toml": "[vehicle]\nmass = 1.5", "log.csv": HOVER_LOG},
+    ),
+    "identify-window-outside-the-log": Case(
+        ("identify", "log.csv@500:600", "--config", "v.toml"),
+        "log.csv: the window 500..600 s is outside the log's clock, which runs 0.0..5.0 s",
+        {"v.toml": "[vehicle]\nmass = 1.5", "log.csv": HOVER_LOG},
     ),
     "identify-config-without-mass": Case(
         ("identify", "log.csv", "--config", "v.toml"),

@@ -210,7 +210,9 @@ class TuneConfig:
         return dataclasses.replace(self.base, gains=self.start)
 
 
-def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
+def _split(cfg, name, flight: Flight, n_rotors, sensors, preset: str = "") -> SplitSpec:
+    """One Cartesian split; ``preset``: the preset's name where its faults are the preset's
+    (not the user's), for the message when they do not fit the vehicle."""
     path = f"{name}."
     t = read_table(cfg, name)
     check_keys(
@@ -223,6 +225,12 @@ def _split(cfg, name, flight: Flight, n_rotors, sensors) -> SplitSpec:
         try:
             fault_sets.parse(f, n_rotors)
         except fault_sets.FaultSpecError as e:
+            if preset:
+                raise ConfigError(
+                    f"{path}faults: the {preset} preset's {f!r} does not fit a vehicle of "
+                    f"{n_rotors} rotors ({e}); give [{name}] faults of your own, or an "
+                    "[envelope] (tune --envelope FILE)"
+                ) from None
             raise ConfigError(f"{path}faults: {e}") from None
     onsets = read_list(t, "onsets", path, [1.5], max_length=100)
     latest = flight.duration - POST_FAULT_MIN_S
@@ -496,7 +504,18 @@ def build(
         envelopes.check_controllable(spec.envelope, vehicle)  # the tune certifies over it
         merged["envelope"] = spec.as_table()  # resolved: config.json resumes the same members
     if spec is None:
-        splits = {s: _split(merged, s, flight, vehicle.n_rotors, sensors) for s in SPLITS}
+        user = cfg or {}
+        splits = {
+            s: _split(
+                merged,
+                s,
+                flight,
+                vehicle.n_rotors,
+                sensors,
+                "" if "faults" in read_table(user, s) else name,
+            )
+            for s in SPLITS
+        }
     else:
         splits = {s: EnvelopeSplit(spec, s) for s in SPLITS}
         for s, split in splits.items():

@@ -6,12 +6,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import re
+import math
 from pathlib import Path
 
 from hexajax.errors import ConfigError
-
-LOG_SPEC = re.compile(r"^(?P<path>.+?)(?:@(?P<start>[-+0-9.eE]+):(?P<end>[-+0-9.eE]+))?$")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--config",
+        required=True,
         help="TOML with the vehicle's [vehicle] (its mass, geometry and "
         "the prior of what the log cannot determine) and an optional [identify]",
     )
@@ -47,15 +46,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def log_specs(values: list[str]) -> list[tuple[str, tuple[float, float] | None]]:
+    """(path, window) of each ``LOG[@START:END]``: an ``@`` after an existing file's name
+    starts its window, which must be two numbers of seconds, start before end."""
     out = []
     for text in values:
-        m = LOG_SPEC.match(text)
-        path, start, end = m["path"], m["start"], m["end"]
-        window = None
-        if start is not None:
+        path, at, window_text = text.rpartition("@")
+        if not at or not Path(path).exists():
+            out.append((text, None))
+            continue
+        start, colon, end = window_text.partition(":")
+        try:
             window = (float(start), float(end))
-            if not window[0] < window[1]:
-                raise ConfigError(f"{text}: the window's start must be before its end")
+        except ValueError:
+            window = None
+        if not colon or window is None or not all(map(math.isfinite, window)):
+            raise ConfigError(
+                f"{text}: the window after @ must be START:END in seconds of the log's clock, "
+                f"got {window_text!r}"
+            )
+        if not window[0] < window[1]:
+            raise ConfigError(f"{text}: the window's start must be before its end")
         out.append((path, window))
     return out
 
@@ -88,7 +98,7 @@ def run(args) -> int:
     from hexajax.schema import check_keys
 
     specs = log_specs(args.logs)
-    doc = load(args.config) if args.config else {}
+    doc = load(args.config)
     check_keys(doc, {"vehicle", "identify"}, f"--config: {args.config}")
     if "vehicle" not in doc or "mass" not in doc["vehicle"]:
         raise ConfigError(

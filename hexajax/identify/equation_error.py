@@ -18,6 +18,7 @@ import dataclasses
 import numpy as np
 from scipy import optimize, signal
 
+from hexajax import interrupt
 from hexajax.identify.data import Prepared, lowpass
 from hexajax.vehicle import VehicleParams
 
@@ -79,6 +80,7 @@ def fit(prepared: list[Prepared], vehicle: VehicleParams) -> Result:
 
     best = None
     for tau in TAUS_S:
+        interrupt.check()
         # filtered once per τ: the delay, a shift, commutes with the lag, the pointwise
         # features and (away from the ends) the low-pass
         lagged = [lowpass(features(_lagged(p.segment.command, dt, tau, 0.0)), dt) for p in prepared]

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from hexajax import interrupt
 from hexajax.identify import model
 from hexajax.identify.data import Windows
 from hexajax.vehicle import VehicleParams
@@ -116,6 +117,7 @@ def fit(
     z = jnp.asarray(z0)
     state = opt.init(z)
     for step in range(ADAM_STEPS if adam else 0):
+        interrupt.check()  # a safe point every step: nothing is written before the end
         value, g = grad(z)
         # a window that diverges does not poison the step; held names do not move
         g = jnp.where(jnp.isfinite(g), g, 0.0) * mask
@@ -134,6 +136,7 @@ def gauss_newton(compiled: Compiled, z, mask, progress):
     value, damping = float(loss(z)), 1e-3
     keep = np.flatnonzero(np.asarray(mask) > 0)
     for step in range(GAUSS_NEWTON_STEPS):
+        interrupt.check()
         r, j = compiled.flat(z), compiled.jac(z)[:, keep]
         weight = jnp.minimum(1.0, HUBER_DELTA / jnp.maximum(jnp.abs(r), 1e-12))
         a = (j * weight[:, None]).T @ j

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax import logs, schema
+from hexajax import interrupt, logs, schema
 from hexajax.identify import data, equation_error, model, output_error
 from hexajax.identify.equation_error import r2
 from hexajax.logs import LogError
@@ -19,6 +19,7 @@ from hexajax.vehicle import VehicleParams
 
 GEOMETRY_TOLERANCE = 0.1  # log's rotor positions against the vehicle's, in hub radii
 MIN_COMMAND_HZ = 50.0  # slower command logs do not show the motor lag
+MAX_ROUNDS = 4  # output-error fits, each holding what the last one did not determine
 
 
 HOLDABLE = tuple(model.PARAMETERS) + tuple(f"health_{i}" for i in range(1, 13))
@@ -142,6 +143,7 @@ def identify(
             "airborne log to fit; at least 5 s are needed"
         )
 
+    interrupt.check()
     progress("equation error (the anchors' regressions)")
     ee = equation_error.fit(prepared, vehicle)
     u_all = np.concatenate([p.segment.command for p in prepared])
@@ -194,7 +196,7 @@ def identify(
     )
     compiled = output_error.Compiled(problem, fit_windows)
     z = problem.z0()
-    for round_ in range(2):
+    for round_ in range(MAX_ROUNDS):
         progress(
             f"output error: {fit_windows.count} windows of {data.WINDOW_S:g} s, "
             f"{int(problem.mask.sum())} free parameters"
@@ -210,33 +212,36 @@ def identify(
             for k in output_error.fitted(problem)
             if k in unexcited or _at_edge(k, values[k], problem.bounds[k])
         ]
-        if not weak or round_ == 1:
+        if not weak:
             break
-        for k in weak:
+        for k in weak:  # held from the next round on (the last round refits once more)
+            lo, hi = problem.bounds[k]
+            held_at = min(max(start[k], lo), hi)
             stage = "equation error" if k in from_stage_1 else "the vehicle's value"
-            held[k] = f"not determined by the output-error fit: {stage}"
+            clipped = " clipped to its range" if held_at != start[k] else ""
+            held[k] = f"not determined by the output-error fit: {stage}{clipped}"
             warnings.append(
-                f"{k}: not determined by the log (standard error, or a range edge); "
-                f"left at {stage} "
-                f"{start[k]:.4g} {model.declaration(k).unit}"
+                f"{k}: not determined by the log (standard error, or a range edge); left at "
+                f"{stage}{clipped}, {held_at:.4g}{_unit(k)}"
             )
-            z[names.index(k)] = model.to_z(k, start[k], *problem.bounds[k])
+            z[names.index(k)] = model.to_z(k, held_at, lo, hi)
         problem.mask = np.array([0.0 if k in held else 1.0 for k in names])
+    # held values exactly as stated (the fit flew them through its bounded coordinate)
+    for k in held:
+        values[k] = min(max(start[k], problem.bounds[k][0]), problem.bounds[k][1])
     stderr = {k: float("nan") for k in values}
     for i, k in enumerate(output_error.fitted(problem)):
         stderr[k] = float(np.sqrt(max(cov[i, i], 0.0)))
     source = {k: ("held: " + held[k]) if k in held else "output error" for k in values}
-    for k in output_error.fitted(problem):
-        lo, hi = problem.bounds[k]
-        if _at_edge(k, values[k], (lo, hi)):
-            warnings.append(
-                f"{k}: {values[k]:.4g} is at the edge of its range [{lo:.4g}, {hi:.4g}]"
-            )
     values, stderr = _normalise_health(values, stderr, vehicle.n_rotors)
     identified = model.vehicle_of({k: jnp.asarray(v) for k, v in values.items()}, vehicle)
+    if source["command_idle"] != "output error":  # an extrapolated idle would clip the ESCs
+        identified = identified.replace(rotor_speed_min=vehicle.rotor_speed_min)
     identified = jax_free(identified)
+    interrupt.check()
     progress("held-out validation")
     metrics, series = validate(values, vehicle, prepared, ee, dt)
+    warnings += _fit_warnings(metrics)
     samples = {
         "fit": int(sum((~p.held).sum() for p in prepared)),
         "held out": int(sum(p.held.sum() for p in prepared)),
@@ -256,6 +261,11 @@ def identify(
         series,
         loss,
     )
+
+
+def _unit(name: str) -> str:
+    unit = model.declaration(name).unit
+    return "" if unit == "-" else f" {unit}"
 
 
 def _at_edge(name: str, value: float, bounds) -> bool:
@@ -296,6 +306,28 @@ def jax_free(v: VehicleParams) -> VehicleParams:
             for x in [getattr(v, f.name)]
         }
     )
+
+
+MAIN_CHANNELS = ("angular_acceleration_x", "angular_acceleration_y", "specific_force_z")
+
+
+def _fit_warnings(metrics: dict) -> list[str]:
+    """What the held-out figures say against the fitted values."""
+    out = []
+    ee, oe = metrics["equation error"], metrics["output error"]
+    for k in MAIN_CHANNELS:
+        r2_oe, r2_ee = oe[k]["r2"], ee[k]["r2"]
+        if not r2_oe > 0.0:
+            out.append(
+                f"held-out R² of {k} is {r2_oe:.3g}: the model predicts it no better than its "
+                "mean; check the vehicle's geometry, spin signs and the log's units"
+            )
+        elif r2_oe < r2_ee - 0.05:
+            out.append(
+                f"output error predicts held-out {k} worse than equation error (R² {r2_oe:.3f} "
+                f"against {r2_ee:.3f}): the model does not fit this log well"
+            )
+    return out
 
 
 def envelope_table(result: Identification, k_sigma: float) -> dict:

@@ -92,7 +92,7 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
         "warnings": result.warnings,
         "notes": result.notes,
     }
-    (out / "identification.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
+    (out / "identification.json").write_text(json.dumps(_finite(doc), indent=2, allow_nan=False))
     (out / "REPORT.md").write_text(report(result, inputs, envelope))
     figures(result, out)
     return [
@@ -106,8 +106,20 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
     ]
 
 
+def _finite(value):
+    """``value`` with every NaN or infinity as None (JSON has neither): an R² of a channel
+    that never varied is undefined."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def _r2(m: dict, k: str) -> str:
-    return f"{m[k]['r2']:.3f}" if k in m else "—"
+    return f"{m[k]['r2']:.3f}" if k in m and np.isfinite(m[k]["r2"]) else "—"
 
 
 def report(result: Identification, inputs: list[str], envelope: dict) -> str:
@@ -133,6 +145,9 @@ def report(result: Identification, inputs: list[str], envelope: dict) -> str:
         "the change of the gyro over 0.25 s windows simulated from their first sample.",
         "",
         "## Parameters",
+        "",
+        "Standard errors are statistical (a sandwich estimate over windows): they do not "
+        "include the model's own error, which the held-out figures above measure.",
         "",
         "| parameter | value | standard error | unit | source |",
         "|---|---|---|---|---|",

@@ -155,6 +155,11 @@ def segments(streams: Streams, window: tuple[float, float] | None = None) -> lis
     lo = max(s.t[0] for s in (streams.command, streams.gyro, streams.accel))
     hi = min(s.t[-1] for s in (streams.command, streams.gyro, streams.accel))
     if window is not None:
+        if window[1] <= lo or window[0] >= hi:
+            raise LogError(
+                f"{streams.name}: the window {window[0]:g}..{window[1]:g} s is outside the "
+                f"log's clock, which runs {lo:.1f}..{hi:.1f} s"
+            )
         lo, hi = max(lo, window[0]), min(hi, window[1])
     if not hi - lo > 2 * EDGE_S + MIN_SEGMENT_S:
         raise LogError(
