@@ -244,7 +244,8 @@ def test_round_trip_recovers_the_vehicle_and_the_damaged_rotor(round_trip):
 @needs_logs
 def test_gazebo_csv_recovers_its_rotor_constants():
     """The data-driven-dynamics CSV of PX4 SITL's iris: its thrust and torque constants
-    (motorConstant 5.84e-6, momentConstant 0.06) come back from a prior 30-40 % off."""
+    (motorConstant 5.84e-6, momentConstant 0.06) come back from a prior 30-40 % off, its
+    rotor drag from none."""
     from hexajax.config import read_vehicle
     from hexajax.identify.run import identify
 
@@ -252,6 +253,9 @@ def test_gazebo_csv_recovers_its_rotor_constants():
     result = identify([(str(LOGS / "gazebo_quadrotor" / "quadrotor_model.csv"), None)], vehicle)
     assert result.values["thrust_coeff"] == pytest.approx(5.84e-6, rel=0.1)
     assert result.values["moment_coeff"] == pytest.approx(0.06 * 5.84e-6, rel=0.1)
+    # rotorDragCoefficient 1.75e-4, from the CSV's velocities rotated into the body
+    assert result.values["rotor_drag_coeff"] == pytest.approx(1.75e-4, rel=0.2)
+    assert result.metrics["output error"]["specific_force_x"]["r2"] > 0.95
 
 
 # --- ArduPilot DataFlash: a log written here in the format's own terms ----------------------

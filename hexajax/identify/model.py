@@ -58,7 +58,10 @@ PARAMETERS = {
     "inertia_xx": Parameter(0.1, 10.0, "kg m²", "roll inertia"),
     "inertia_yy": Parameter(0.1, 10.0, "kg m²", "pitch inertia"),
     "inertia_zz": Parameter(0.1, 10.0, "kg m²", "yaw inertia"),
-    "rotor_drag_coeff": Parameter(0.0, 20.0, "N s/m per rad/s", "rotor H-force c_D", log=False),
+    # absolute: a prior of 0 (no drag) must not pin the range at 0
+    "rotor_drag_coeff": Parameter(
+        0.0, 1e-3, "N s/m per rad/s", "rotor H-force c_D", relative=False, log=False
+    ),
     "rotor_speed_max": Parameter(0.3, 3.0, "rad/s", "Ω_max: rotor speed at u = 1"),
     **{
         f"gyro_bias_{a}": Parameter(-0.2, 0.2, "rad/s", f"gyro bias, {a}", False, False)

@@ -78,22 +78,44 @@ def read(path, name: str) -> Streams:
     )
 
 
+def _body_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rᵀ v: the world-frame velocities ``v`` (m, 3) in the body frame of the attitude
+    quaternions ``q`` (m, 4) [w, x, y, z], body → world."""
+    w, x, y, z = q.T
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    rotation = np.stack([np.stack(r, -1) for r in rows], -2)  # (m, 3, 3) body → world
+    return np.einsum("mji,mj->mi", rotation, v)
+
+
 def _data_driven_dynamics(df, name) -> Streams:
-    """data-driven-dynamics' CSV: PX4 SITL outputs as PWM 1000..2000, FRD body frame."""
+    """data-driven-dynamics' CSV: PX4 SITL outputs as PWM 1000..2000, body signals in FRD,
+    ``vx/vy/vz`` in the world frame (NED) with ``q0..q3`` the attitude, body → NED: rotated
+    into the body, they explain the body-frame specific force of rotor drag (correlation
+    -0.999 on the iris CSV, against +0.98 unrotated)."""
     t = _need(df, ["timestamp"], name)[:, 0] * 1e-6
     u = (_need(df, _numbered(df.columns, "u", 0), name) - 1000.0) / 1000.0
     gyro = _need(df, ["ang_vel_x", "ang_vel_y", "ang_vel_z"], name) * FRD
     accel = _need(df, ["acc_b_x", "acc_b_y", "acc_b_z"], name) * FRD
     flying = 1.0 - _need(df, ["landed"], name) if "landed" in df.columns else None
+    velocity = None
+    if {"vx", "vy", "vz", "q0", "q1", "q2", "q3"} <= set(df.columns):
+        world = _need(df, ["vx", "vy", "vz"], name)
+        body = _body_velocity(_need(df, ["q0", "q1", "q2", "q3"], name), world) * FRD
+        velocity = check_stream(name, "velocity", t, body)
     stream = check_stream(name, "timestamp", t, u)
     return Streams(
         name,
         stream,
         check_stream(name, "ang_vel", t, gyro),
         check_stream(name, "acc_b", t, accel),
+        velocity=velocity,
         airborne=None if flying is None else Stream(stream.t, flying),
         notes=(
             "data-driven-dynamics CSV: u0..u3 PWM normalised as (pwm - 1000) / 1000, FRD "
-            "frame turned into FLU",
+            "frame turned into FLU, vx/vy/vz (NED) rotated into the body by q0..q3",
         ),
     )
