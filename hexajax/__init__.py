@@ -5,6 +5,22 @@ command line can install its signal handlers before jax starts.
 """
 
 import importlib
+import os
+import sys
+
+
+def _run_as_the_cli() -> bool:
+    """Whether this process is the ``hexajax`` command (console script or ``python -m
+    hexajax.cli``), known before anything else loads."""
+    argv = getattr(sys, "orig_argv", sys.argv)
+    by_module = sys.argv[:1] == ["-m"] and "hexajax.cli" in argv
+    return by_module or os.path.basename(sys.argv[0]) == "hexajax"
+
+
+if _run_as_the_cli():  # a Ctrl-C while numpy and jax load is a request, never a traceback
+    from hexajax import interrupt
+
+    interrupt.record_early()
 
 # Eager: ``layout`` is also a submodule's name, and importing the submodule would shadow it.
 from hexajax.layout import LAYOUTS, custom_layout, layout  # noqa: F401 (numpy only)

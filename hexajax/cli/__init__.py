@@ -6,25 +6,19 @@ Bad input gets one line on stderr naming the field and the allowed values, exit 
 
 from __future__ import annotations
 
-import os
-import sys
-
-from hexajax import interrupt
-
-# "-m": argv[0] while ``python -m hexajax.cli`` imports this package, before __main__.py runs
-if os.path.basename(sys.argv[0]) == "hexajax" or sys.argv[:1] == ["-m"]:
-    interrupt.record_early()  # a Ctrl-C while the rest loads is a request, never a traceback
-
+# The signal handlers went in with the hexajax package (hexajax/__init__.py), before numpy.
 import argparse
 import dataclasses
 import datetime as _dt
 import functools
+import os
+import sys
 import time
 import warnings
 from pathlib import Path
 
 # Only light modules here: the console script installs its signal handlers before jax loads.
-from hexajax import compile_cache, notices, rundir
+from hexajax import compile_cache, interrupt, notices, rundir
 from hexajax.errors import ConfigError
 from hexajax.userfiles import load_config as load
 
