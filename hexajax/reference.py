@@ -96,7 +96,7 @@ NOTES = {
     "reversed": "true | false (F4)",
     "accel_filter": "true | false (indi: true)",
     "remat": "true | false (checkpoint the reverse pass per block)",
-    "corners": "true | false (the test split adds the envelope's corners)",
+    "corners": "true | false (the test split and the certification add the envelope's corners)",
     "envelope": "a table (below) or false",
     "start": "table of starting gains by name (see Gains)",
     "vehicle": "table (see [vehicle])",

@@ -17,7 +17,7 @@ import pytest
 import hexajax as hj
 from hexajax.config import build as simulate_config
 from hexajax.config import load as load_toml
-from hexajax.config import vehicle_table
+from hexajax.control import make
 from hexajax.ensemble import Flight
 from hexajax.errors import ConfigError
 from tuning import certify, envelope
@@ -53,6 +53,28 @@ def test_draws_fill_the_envelope_reproducibly_and_streams_differ():
     corners = envelope.corners(SMALL)
     assert len(corners) == 2 * 1 * 2 * 2
     assert set(corners["inertia_scale"]) == {0.8, 1.2} and (corners["turbulence_w20"] == 7.7).all()
+
+
+@pytest.mark.parametrize("n", [32, 1024])
+def test_no_two_axes_of_a_draw_are_correlated(n):
+    # the Halton sequence this replaced paired mass with inertia at r ≈ 0.68 over its first draws
+    for seed, stream in [(0, 0), (1, 3), (7, 2)]:
+        rows = envelope.draw(envelope.DEFAULT, n, seed, stream)
+        columns = [rows[name].to_numpy(float) for name in envelope.CONTINUOUS]
+        for name, options in [
+            ("sensors", envelope.DEFAULT.sensors),
+            ("faults", envelope.DEFAULT.faults),
+        ]:
+            columns.append(rows[name].map({o: i for i, o in enumerate(options)}).to_numpy(float))
+        r = np.corrcoef(np.stack(columns))
+        worst = np.abs(r - np.eye(len(columns))).max()
+        assert worst < 0.1, (seed, stream, worst)
+        # and each axis still covers its range evenly (the reordering keeps the values)
+        for name, (lo, hi) in envelope.DEFAULT.ranges().items():
+            counts = np.bincount(
+                ((rows[name] - lo) / (hi - lo) * 8).astype(int).clip(0, 7), minlength=8
+            )
+            assert counts.min() >= n // 8 - 1, (name, counts)
 
 
 def test_envelope_table_errors_are_one_line_naming_the_key():
@@ -118,7 +140,7 @@ def test_certificate_judges_member_by_member(small_certificate):
 def test_a_worst_case_file_flies_the_member_exactly(small_certificate, tmp_path):
     cert = small_certificate
     row = cert.table.sort_values("cost").iloc[-1]
-    text = certify.case_toml(row, FLIGHT, vehicle_table(V), 3, "tdc")
+    text = certify.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3)
     path = tmp_path / "case.toml"
     path.write_text(text)
     cfg = simulate_config(load_toml(path))
@@ -228,7 +250,8 @@ def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certi
         tmp_path,
         title="doomed",
         flight=FLIGHT,
-        vehicle_table=vehicle_table(V),
+        vehicle=V,
+        controller=hj.TDC.paper(V),
         seed=0,
         spec="tdc",
         env=doomed,
@@ -255,7 +278,7 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
     row = envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)), 1, 0, 0).iloc[0]
     row = row.copy()
     row["member"], row["cost"], row["crashed"] = 0, 1.0, False
-    text = certify.case_toml(row, FLIGHT, vehicle_table(V), 3, "tdc", sensor_gains=gains)
+    text = certify.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3, sensor_gains=gains)
     (tmp_path / "case.toml").write_text(text)
     cfg = simulate_config(load_toml(tmp_path / "case.toml"))
     assert float(cfg.scenario.sensors.gyro_cutoff_hz) == 21.5
@@ -283,7 +306,8 @@ def test_every_worst_case_file_carries_what_was_certified(small_certificate, tmp
         tmp_path,
         title="t",
         flight=FLIGHT,
-        vehicle_table=vehicle_table(V),
+        vehicle=V,
+        controller=make("px4", vehicle=V),
         seed=3,
         spec="px4",
         env=SMALL,

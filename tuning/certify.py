@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import numpy as np
 import pandas as pd
 
@@ -59,6 +60,8 @@ class Certificate:
             "certified": self.certified,
             "reasons": list(self.reasons),
             "members": int(len(t)),
+            "drawn": int((t["kind"] == "draw").sum()),
+            "corners": int((t["kind"] == "corner").sum()),
             "controllable_members": int(len(ok)),
             "pass_rate": float(ok["passed"].mean()) if len(ok) else float("nan"),
             "crashes": int(ok["crashed"].sum()),
@@ -100,11 +103,11 @@ class Certificate:
         )
 
 
-def members(env: env_mod.Envelope, n: int, seed: int) -> pd.DataFrame:
-    """``n`` envelope draws plus its corners, with their fault class and controllability."""
-    rows = pd.concat(
-        [env_mod.draw(env, n, seed, CERTIFY_STREAM), env_mod.corners(env)], ignore_index=True
-    )
+def members(env: env_mod.Envelope, n: int, seed: int, corners: bool = True) -> pd.DataFrame:
+    """``n`` envelope draws plus (``corners``) its corners."""
+    parts = [env_mod.draw(env, n, seed, CERTIFY_STREAM)]
+    parts += [env_mod.corners(env)] if corners else []
+    rows = pd.concat(parts, ignore_index=True)
     rows["seed"] = np.arange(len(rows))  # the noise realisation of each member
     rows.insert(0, "kind", ["draw"] * n + ["corner"] * (len(rows) - n))
     rows.insert(0, "member", np.arange(len(rows)))
@@ -186,12 +189,14 @@ def certify(
     progress=None,
     adjust=None,
     adversarial=None,
+    corners: bool = True,
 ) -> Certificate:
-    """Fly ``n`` envelope draws and the corners with ``controller``; judge them (module doc).
+    """Fly ``n`` envelope draws and (``corners``: ``[envelope] corners``) the corners with
+    ``controller``; judge them (module doc).
     ``adversarial``: a tuning.adversary.Budget — its gradient ascents join the verdict (a crash
     it finds in a controllable case counts like a member's)."""
     flight = flight or ensemble.Flight()
-    rows = annotate(members(env, n, seed), vehicle)
+    rows = annotate(members(env, n, seed, corners), vehicle)
     flown = fly(controller, vehicle, rows, flight, seed, progress=progress, adjust=adjust)
     table = pd.concat([rows.reset_index(drop=True), flown], axis=1)
     worst = np.maximum(table["roll_rms_deg"], table["pitch_rms_deg"])
@@ -250,111 +255,78 @@ def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
 # --- outputs -----------------------------------------------------------------------------------
 
 
-_toml_value = tomlfile.value
+def member_config(
+    row,
+    flight: ensemble.Flight,
+    vehicle: VehicleParams,
+    controller,
+    seed: int,
+    stream: int = CERTIFY_STREAM,
+    sensor_gains: dict | None = None,
+):
+    """The simulate config of member ``row``, made from the scenario certification flew (the
+    same envelope.build, the tuned ``sensor_gains`` on its sensors, its noise key)."""
+    from hexajax import gains_file
+    from hexajax.config import SimulationConfig
 
-
-def _sensors_lines(preset: str, gains: dict | None) -> list[str]:
-    """The config's sensors: the preset's name, or a table with the tuned gains (an ideal
-    member reads the true state: its gains change nothing)."""
-    if not gains or preset == "ideal":
-        return [f"sensors = {_toml_value(preset)}"]
-    return [
-        f"sensors = {{ preset = {_toml_value(preset)}, "
-        + ", ".join(f"{k} = {_toml_value(float(v))}" for k, v in gains.items())
-        + " }"
-    ]
+    rows = pd.DataFrame([row])[list(ensemble.AXES)].reset_index(drop=True)
+    ens = env_mod.build(flight, vehicle, rows, seed, stream, "case")
+    scenario = ens.scenario
+    if sensor_gains and scenario.sensors is not None:
+        scenario = gains_file.with_sensor_gains(scenario, sensor_gains)
+    member = jax.tree.map(lambda x: np.asarray(x)[0], scenario)
+    return SimulationConfig(
+        vehicle=vehicle,
+        controller=controller,
+        scenario=member,
+        seed=seed,
+        integrator="rk4",
+        decimation=1,
+        realisation=stream + int(row["seed"]),
+    )
 
 
 def case_toml(
     row,
     flight: ensemble.Flight,
-    vehicle_table: dict,
+    vehicle: VehicleParams,
+    controller,
     seed: int,
-    spec: str,
     stream: int = CERTIFY_STREAM,
     sensor_gains: dict | None = None,
     gains: str | None = None,
     px4_params: str | None = None,
 ) -> str:
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
-    flew it: the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains`` {field:
-    value}, if any), flown mass/inertia and noise realisation; its header says how to fly it
-    with ``gains`` (the gains file certified; None: the controller's defaults), or its [px4]
-    table names the PX4 parameter file certified (``px4_params``)."""
-    from hexajax.scenario import CommandSchedule
+    flew it, written through the inverse of the simulate reader (hexajax.config_table): the
+    controller's gains, the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains``),
+    flown mass and inertia and noise realisation. ``gains``: the gains file certified (its FDI
+    and position gains are not in a [tdc] table: the header says to fly it); ``px4_params``:
+    the PX4 parameter file certified (its airframe and thrust model)."""
+    from hexajax import config_table
 
-    n = len(vehicle_table["spin_signs"])
-    faults = FaultSet.parse(row["faults"], n).to_faults(float(row["onset_s"]), flight.fault_spacing)
-    commands = (
-        CommandSchedule.hold(altitude=flight.altitude)
-        if flight.manoeuvre == "hold"
-        else CommandSchedule.step_manoeuvre(flight.duration, flight.altitude)
-    )
-    values = np.asarray(commands.values)
-    lines = [
-        f"# Member {int(row['member'])} of a certification: {row['faults']} at "
-        f"{row['onset_s']:.3f} s, sensors {row['sensors']}, inertia x{row['inertia_scale']:.3f},"
-        f" mass x{row['mass_scale']:.3f}; cost {row['cost']:.1f} deg² s, "
-        + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
-        f"# Fly it: hexajax simulate --config THIS.toml --controller {spec}"
-        + (
-            f" --gains {gains}"
-            if gains
-            else "  (the parameter file of its [px4] table)"
-            if px4_params
-            else "  (the controller's default gains)"
-        ),
-        f"duration = {_toml_value(float(flight.duration))}",
-        f"dt = {_toml_value(float(flight.dt))}",
-        f"controller = {_toml_value(spec)}",
-        f"seed = {seed}",
-        f"realisation = {stream + int(row['seed'])}   # noise key: "
-        "fold_in(PRNGKey(seed), realisation)",
-        f"windows = {_toml_value([0.0, float(row['onset_s']), float(flight.duration)])}",
-        *_sensors_lines(str(row["sensors"]), sensor_gains),
-        "",
-        "[flown]   # the vehicle flown, relative to the [vehicle] the controller assumes",
-        f"mass_scale = {_toml_value(float(row['mass_scale']))}",
-        f"inertia_scale = {_toml_value(float(row['inertia_scale']))}",
-        "",
-        "[initial]",
-        f"position = [0.0, 0.0, {_toml_value(float(flight.altitude))}]",
-        "",
-        "[commands]",
-        f"times = {_toml_value([float(t) for t in np.asarray(commands.times)])}",
-        f"altitude = {_toml_value([float(x) for x in values[:, 0]])}",
-        f"roll_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 1]])}",
-        f"pitch_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 2]])}",
-        f"yaw_deg = {_toml_value([float(np.degrees(x)) for x in values[:, 3]])}",
-        "",
-        "[wind]",
-        f"shear_w20 = {_toml_value(float(row['shear_w20']))}",
-        "gust_amplitude = "
-        f"{_toml_value([float(row['gust_m_s']), *map(float, flight.gust_lateral)])}",
-        f"gust_onset = {_toml_value(float(row['onset_s']) + flight.gust_delay)}",
-        f"gust_duration = {_toml_value(float(flight.gust_duration))}",
-        f"turbulence = {_toml_value(float(row['turbulence_w20']))}",
-    ]
-    for i in range(faults.size):
-        if not np.isfinite(faults.onset[i]):
-            continue
-        rate = faults.rate[i]
-        lines += [
-            "",
-            "[[faults]]",
-            f"motor = {int(faults.motor[i]) + 1}",
-            f"onset = {_toml_value(float(faults.onset[i]))}",
-            f"alpha = {_toml_value(float(faults.alpha[i]))}",
-            f"rate = {_toml_value('abrupt' if np.isinf(rate) else float(rate))}",
-            f"offset = {_toml_value(float(faults.offset[i]))}",
-            f"reversed = {_toml_value(bool(faults.reversed[i] > 0.5))}",
+    cfg = member_config(row, flight, vehicle, controller, seed, stream, sensor_gains)
+    source = {"params": px4_params} if px4_params else None
+    header = "\n".join(
+        [
+            f"Member {int(row['member'])} of a certification: {row['faults']} at "
+            f"{row['onset_s']:.3f} s, sensors {row['sensors']}, inertia "
+            f"x{row['inertia_scale']:.3f}, mass x{row['mass_scale']:.3f}; cost "
+            f"{row['cost']:.1f} deg² s, "
+            + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
+            "Fly it: hexajax simulate --config THIS.toml"
+            + (
+                f" --gains {gains}"
+                if gains
+                else "  (the parameter file of its [px4] table)"
+                if px4_params
+                else ""
+            ),
+            "The noise key is fold_in(PRNGKey(seed), realisation); [flown] is the vehicle "
+            "flown, relative to the [vehicle] the controller assumes.",
         ]
-    if px4_params:
-        lines += ["", "[px4]", f"params = {_toml_value(px4_params)}"]
-    lines += ["", "[vehicle]"]
-    for key, value in vehicle_table.items():
-        lines.append(f"{key} = {_toml_value(value)}")
-    return "\n".join(lines) + "\n"
+    )
+    return tomlfile.dumps(config_table.table(cfg, source), header)
 
 
 WORST_CASES = 5  # worst members written as simulate configs
@@ -432,7 +404,8 @@ def write(
     *,
     title: str,
     flight: ensemble.Flight,
-    vehicle_table: dict,
+    vehicle: VehicleParams,
+    controller,
     seed: int,
     spec: str,
     env: env_mod.Envelope,
@@ -477,9 +450,9 @@ def write(
             case_toml(
                 row,
                 flight,
-                vehicle_table,
+                vehicle,
+                controller,
                 seed,
-                spec,
                 stream,
                 sensor_gains=sensor_gains,
                 gains=gains,
@@ -536,8 +509,7 @@ def write(
         "",
         "| | |",
         "|---|---|",
-        f"| members | {s['members']} ({s['members'] - len(env_mod.corners(env))} drawn + "
-        f"{len(env_mod.corners(env))} corners) |",
+        f"| members | {s['members']} ({s['drawn']} drawn + {s['corners']} corners) |",
         f"| controllable (ACAI with yaw given up > 0) | {s['controllable_members']} |",
         f"| pass rate (controllable) | {s['pass_rate']:.1%} |",
         f"| crashes (controllable / infeasible) | {s['crashes']} / {s['infeasible_crashes']} |",
@@ -545,8 +517,13 @@ def write(
         f"{s['cvar10_cost']:.1f} / {s['worst_cost']:.1f} |",
         f"| FDI false isolations per flight | {s['false_alarms_per_flight']:.3f} |",
         "",
-        "The envelope (members drawn by a scrambled Halton sequence, plus every fault set × "
-        "sensor preset × inertia bound × mass bound in the strongest wind):",
+        "The envelope (members drawn by a decorrelated scrambled Sobol sequence"
+        + (
+            ", plus every fault set × sensor preset × inertia bound × mass bound in the "
+            "strongest wind):"
+            if s["corners"]
+            else "; its corners were not flown, `[envelope] corners = false`):"
+        ),
         "",
         "| axis | range |",
         "|---|---|",

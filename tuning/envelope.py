@@ -1,10 +1,11 @@
 """An uncertainty envelope, declared once: the ranges a vehicle is expected to fly in (sensing,
 airframe error, faults, wind), from which tuning and certification draw their members.
 
-Members are drawn by a scrambled Halton sequence (low discrepancy: N members cover the box more
-evenly than N random draws, so a small training set still sees the envelope's edges). Each draw
-``stream`` (train, validation, test, certification) gets its own random shift of the sequence and
-its own noise keys, so the splits share no member. ``corners`` adds the envelope's extremes:
+Members are drawn by a scrambled Sobol sequence whose axes are then decorrelated (``spread``: low
+discrepancy, N members cover the box more evenly than N random draws, so a small training set
+still sees the envelope's edges, and no two axes are paired). Each draw ``stream`` (train,
+validation, test, certification) gets its own scramble and its own noise keys, so the splits
+share no member. ``corners`` adds the envelope's extremes:
 the worst combination of each airframe bound with each sensor preset and the strongest wind,
 where the mean-optimal gains fail first.
 
@@ -29,12 +30,12 @@ import itertools
 
 import numpy as np
 import pandas as pd
+from scipy.stats import qmc
 
 from hexajax import ensemble, fault_sets
 from hexajax.ensemble import Ensemble
 from hexajax.vehicle import VehicleParams
 
-PRIMES = (2, 3, 5, 7, 11, 13, 17, 19)
 # Ranges: (low, high) of each continuous axis; the columns of hexajax.ensemble.AXES they fill.
 CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale", "inertia_scale")
 
@@ -91,9 +92,10 @@ KEYS = {*CONTINUOUS, "faults", "sensors", *MEMBER_KEYS, "corners", "train_corner
 
 @dataclasses.dataclass(frozen=True)
 class EnvelopeSpec:
-    """An envelope and how many members each tuning split draws from it (the test split adds
-    the corners when ``corners``, the training split when ``train_corners``: the extremes
-    where stiffer gains fail first, trained on instead of only judged)."""
+    """An envelope and how many members each tuning split draws from it (the test split and
+    the certification add the corners when ``corners``, the training split when
+    ``train_corners``: the extremes where stiffer gains fail first, trained on instead of only
+    judged)."""
 
     envelope: Envelope = DEFAULT
     members: tuple[tuple[str, int], ...] = tuple(DEFAULT_MEMBERS.items())
@@ -104,7 +106,9 @@ class EnvelopeSpec:
         return dict(self.members)[split]
 
     def with_corners(self, split: str) -> bool:
-        return (split == "test" and self.corners) or (split == "train" and self.train_corners)
+        return (split in ("test", "certify") and self.corners) or (
+            split == "train" and self.train_corners
+        )
 
     def as_table(self) -> dict:
         """The ``[envelope]`` table that reads back as this spec."""
@@ -199,31 +203,43 @@ def check_controllable(env: Envelope, vehicle: VehicleParams, path: str = "envel
         )
 
 
-def halton(n: int, dims: int, shift: np.ndarray) -> np.ndarray:
-    """(n, dims) points of the Halton sequence in [0, 1)^dims, skipping the first point (0) and
-    rotated by ``shift`` modulo 1 (Cranley–Patterson: a random shift keeps the low discrepancy
-    and gives each stream its own points)."""
-    if dims > len(PRIMES):
-        raise ValueError(f"halton: at most {len(PRIMES)} dimensions")
-    out = np.empty((n, dims))
-    index = np.arange(1, n + 1)
-    for d in range(dims):
-        base, i, f, x = PRIMES[d], index.copy(), 1.0, np.zeros(n)
-        while np.any(i > 0):
-            f /= base
-            x += f * (i % base)
-            i //= base
-        out[:, d] = x
-    return (out + shift[None, :dims]) % 1.0
+def spread(n: int, dims: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, dims) points in [0, 1)^dims: a scrambled Sobol sequence whose columns are then
+    decorrelated by reordering (Owen's correlation control, 1994).
+
+    Scrambled Sobol alone is low discrepancy, but with n = 32 points in 8 dimensions its pairs
+    still correlate at |r| ≈ 0.38 (median over seeds of the worst pair; the earlier Halton
+    sequence's mass and inertia bases reached 0.68): a small training set would pair, say, heavy
+    with stiff. Each column's values are kept (so each axis stays stratified) and only their
+    order among members changes, until no pair correlates: worst pair |r| 0.03 at 32 points,
+    0.0005 at 1,024, where hardly a value moves and the centred discrepancy is unchanged
+    (experiments/envelope_correlation.py).
+    """
+    sobol = qmc.Sobol(dims, scramble=True, seed=rng)
+    u = sobol.random_base2(max(int(np.ceil(np.log2(max(n, 2)))), 1))[:n]
+    return decorrelated(u)
+
+
+def decorrelated(u: np.ndarray, sweeps: int = 3) -> np.ndarray:
+    """``u`` with each column's values reordered so that no two columns' ranks correlate: each
+    sweep regresses one column's ranks on all the others' and reorders it by the residual."""
+    n, dims = u.shape
+    if n < dims + 2:
+        return u
+    ranks = np.argsort(np.argsort(u, axis=0), axis=0).astype(float)
+    for _ in range(sweeps):
+        for j in range(dims):
+            centred = ranks - ranks.mean(axis=0)
+            others = np.delete(centred, j, axis=1)
+            fit, *_ = np.linalg.lstsq(others, centred[:, j], rcond=None)
+            ranks[:, j] = np.argsort(np.argsort(centred[:, j] - others @ fit))
+    return np.take_along_axis(np.sort(u, axis=0), ranks.astype(int), axis=0)
 
 
 def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
     """``n`` member rows (columns of hexajax.ensemble.AXES) spread over the envelope."""
-    # The choices take the smallest bases (2: sensors, 3: faults): high Halton bases are
-    # correlated with each other over the first points, which would pair fault and preset.
     dims = len(CONTINUOUS) + 2
-    shift = np.random.default_rng([seed, stream]).random(dims)
-    u = halton(n, dims, shift)
+    u = spread(n, dims, np.random.default_rng([seed, stream]))
 
     def choose(column, options):
         return np.asarray(options, dtype=object)[

@@ -331,10 +331,11 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
     z = problem.space.unflatten(z_tuned)
     controller = problem.objectives["test"].controller_for(z)
     env = certification_envelope(cfg)
-
+    # A tune without an [envelope] is certified with the corners of the default envelope.
+    corners = cfg.envelope is None or cfg.envelope.with_corners("certify")
     print(
         f"hexajax tune: certifying the tuned gains over the envelope "
-        f"({cfg.certify_members} members + corners)...",
+        f"({cfg.certify_members} members{' + corners' if corners else ', no corners'})...",
         file=sys.stderr,
         flush=True,
     )
@@ -349,6 +350,7 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
         flight=flight,
         fdi=fdi,
         adjust=functools.partial(problem.space.with_sensors, z),
+        corners=corners,
     )
     out.mkdir(parents=True, exist_ok=True)
     return certify.write(
@@ -356,7 +358,8 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
         out,
         title=f"tuned {cfg.kind} gains",
         flight=flight,
-        vehicle_table=vehicle_table(problem.vehicle),
+        vehicle=problem.vehicle,
+        controller=controller,
         seed=cfg.seed,
         spec=cfg.kind,
         env=env,

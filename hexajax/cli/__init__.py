@@ -222,7 +222,6 @@ def _certify(args) -> int:
     """Certify gains over an envelope (tuning/certify.py): exit 0 certified, 1 not, 2 bad
     input."""
     from hexajax import gains_file
-    from hexajax.config import vehicle_table
     from hexajax.control import make
     from hexajax.control.features import canonical, check_spec
     from hexajax.ensemble import Flight
@@ -313,12 +312,14 @@ def _certify(args) -> int:
     digests = _input_digests(args)  # what is certified: the files as read (all checked by now)
     out = rundir.check_out(_out(args, "certify"), force=args.force, inputs=_inputs(args))
     _warn_latency("certify", [(spec, controller)], vehicle, env.sensors)
-    total = args.members + len(envelope.corners(env))
+    corners = spec_env.with_corners("certify")
+    total = args.members + (len(envelope.corners(env)) if corners else 0)
     with rundir.staged(out, force=args.force, command="certify", inputs=_inputs(args)) as tmp:
         _announce(
             args,
             f"hexajax certify: {spec} over {total} envelope members ({args.members} "
-            f"drawn + corners), {flight.duration:g} s flights, manoeuvre "
+            f"drawn{' + corners' if corners else ', no corners'}), "
+            f"{flight.duration:g} s flights, manoeuvre "
             f"{flight.manoeuvre} (compiling...)",
         )
         from tqdm.auto import tqdm
@@ -352,6 +353,7 @@ def _certify(args) -> int:
                 progress=progress,
                 adversarial=budget,
                 adjust=functools.partial(gains_file.with_sensor_gains, gains=sensor_gains),
+                corners=corners,
             )
         finally:
             bar.close()
@@ -362,7 +364,8 @@ def _certify(args) -> int:
             tmp,
             title=title,
             flight=flight,
-            vehicle_table=vehicle_table(vehicle),
+            vehicle=vehicle,
+            controller=controller,
             seed=args.seed or 0,
             spec=spec,
             env=env,

@@ -1,0 +1,172 @@
+"""The readers themselves (hexajax/schema.py) and the inverse of the simulate reader
+(hexajax/config_table.py): each reader's value and its one-line error, ``read`` of a declared
+dataclass, the TOML writer against tomllib, and every kind of controller's config written and
+read back to the same flight (a certification's worst cases are written this way)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+import tomllib
+
+from hexajax import config_table, schema, tomlfile
+from hexajax.config import build, vehicle_table
+from hexajax.errors import ConfigError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+# --- the readers ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "table, call, message",
+    [
+        ({"x": "3"}, lambda t: schema.read_number(t, "x", "a.", None), "a.x: expected a number"),
+        ({"x": 7.0}, lambda t: schema.read_number(t, "x", "a.", None, 0.0, 5.0), "a.x: must be"),
+        ({"x": 0.0}, lambda t: schema.read_number(t, "x", "", None, 0.0, lo_open=True), "x: "),
+        ({"x": True}, lambda t: schema.read_number(t, "x", "", None), "x: "),
+        ({"x": math.nan}, lambda t: schema.read_number(t, "x", "", None), "x: "),
+        ({"x": [1.0]}, lambda t: schema.read_numbers(t, "x", "", None, 3), "x: "),
+        ({"x": 2.5}, lambda t: schema.read_integer(t, "x", "", None, 0), "x: "),
+        ({"x": "fast"}, lambda t: schema.read_choice(t, "x", "m.", None, ("a", "b")), "a, b"),
+        ({"x": 1}, lambda t: schema.read_table(t, "x"), "x: expected a table"),
+        ({"y": 1}, lambda t: schema.check_keys(t, {"x"}, "s."), "s: unknown key 'y'; allowed: x"),
+        ({}, lambda t: schema.read_number(t, "x", "a.", None), "a.x"),
+    ],
+)
+def test_each_reader_refuses_in_one_line_naming_the_key(table, call, message):
+    with pytest.raises(ConfigError) as e:
+        call(table)
+    text = str(e.value)
+    assert message in text and "\n" not in text, text
+
+
+def test_readers_return_the_value_or_the_default():
+    assert schema.read_number({}, "x", "", 2.5) == 2.5
+    assert schema.read_number({"x": 3}, "x", "", None, 0.0, 5.0) == 3.0
+    np.testing.assert_array_equal(
+        schema.read_numbers({"x": [1, 2, 3]}, "x", "", None, 3), [1, 2, 3]
+    )
+    assert schema.read_integer({"x": 4}, "x", "", None, 0) == 4
+    assert schema.turbulence_level("light", "wind.") == pytest.approx(7.7, abs=0.1)
+    assert schema.turbulence_level(3.0, "wind.") == 3.0
+    with pytest.raises(ConfigError, match="wind.turbulence: unknown"):
+        schema.turbulence_level("gale", "wind.")
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    rounds: int = schema.declared(3, 1, 10, doc="rounds")
+    gain: float = schema.declared(0.5, 0.0, 1.0, unit="1")
+    strict: bool = schema.declared(False)
+    parts: tuple = schema.declared((), choices=("a", "b"))
+
+
+def test_read_of_a_declared_dataclass_checks_every_field():
+    assert schema.read({}, Options, "o.") == Options()
+    got = schema.read({"rounds": 4, "gain": 0.25, "strict": True, "parts": ["b"]}, Options, "o.")
+    assert got == Options(rounds=4, gain=0.25, strict=True, parts=("b",))
+    cases = [
+        ({"rounds": 11}, "o.rounds"),
+        ({"rounds": 1.5}, "o.rounds"),
+        ({"gain": -1.0}, "o.gain"),
+        ({"strict": 1}, "o.strict: expected true or false"),
+        ({"parts": "a"}, "o.parts: expected a list of names"),
+        ({"parts": ["c"]}, "o.parts: unknown 'c'; allowed: a, b"),
+        ({"bogus": 1}, "o: unknown key 'bogus'; allowed: gain, parts, rounds, strict"),
+    ]
+    for table, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            schema.read(table, Options, "o.")
+    spelled = schema.read({"k-rounds": 2}, Options, "--", spelling=lambda n: f"k-{n}")
+    assert spelled.rounds == 2
+
+
+def test_toml_writer_is_the_inverse_of_tomllib():
+    doc = {
+        "name": 'a "quoted" \\ path',
+        "count": 3,
+        "on": True,
+        "values": [0.1, 1e-12, 3.0],
+        "none": [],
+        "table": {"x": 1.5, "list": [1, 2]},
+        "entries": [{"motor": 1, "rate": "abrupt"}, {"motor": 2, "rate": 0.5}],
+    }
+    assert tomllib.loads(tomlfile.dumps(doc, "a header\n\nline")) == doc
+
+
+# --- the inverse of the simulate reader -------------------------------------------------------
+
+BASE = {
+    "duration": 4.0,
+    "dt": 0.005,
+    "seed": 5,
+    "realisation": 11,
+    "integrator": "rk4",
+    "commands": {"times": [0.0, 1.0], "roll_deg": [0.0, 4.0], "yaw_deg": [0.0, 170.0]},
+    "faults": [
+        {"motor": 2, "onset": 1.5, "alpha": 0.3, "rate": 2.0},
+        {"motor": 5, "onset": 2.0, "offset": -0.1, "reversed": True},
+    ],
+    "wind": {"shear_w20": 2.0, "direction_deg": 30.0, "gust_amplitude": [1.0, 0.5, 0.0]},
+    "initial": {"position": [1.0, 0.0, 12.0], "euler_deg": [3.0, -2.0, 40.0]},
+    "flown": {"mass_scale": 1.05, "inertia_scale": [0.9, 1.1, 1.2]},
+    "sensors": {"preset": "typical", "gyro_cutoff_hz": 35.0, "actuator_delay": 2},
+}
+KINDS = [
+    ("tdc", {"tdc": {"omega_n": [3.0, 2.0], "zeta": [0.8, 0.85]}}),
+    (
+        "indi+fdi",
+        {"tdc": {"omega_n": [4.0, 4.0], "accel_filter": True, "delayed_input": "actuator_model"}},
+    ),
+    ("pid+hold", {"pid": {"angle_gain": [5.0, 5.0]}}),
+    ("px4", {"px4": {"MC_ROLL_P": 5.5}}),
+    ("px4+wls", {"px4": {"params": str(EXAMPLES / "typhoon_h480.params")}}),
+]
+
+
+def _same(a, b):
+    leaves_a, tree_a = jax.tree.flatten(a)
+    leaves_b, tree_b = jax.tree.flatten(b)
+    assert tree_a == tree_b
+    for x, y in zip(leaves_a, leaves_b):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("spec, tables", KINDS, ids=[k for k, _ in KINDS])
+def test_a_written_config_reads_back_as_the_same_flight(spec, tables, tmp_path):
+    cfg = {**BASE, "controller": spec, **tables}
+    if spec.startswith("px4+"):  # the Typhoon's parameter file brings its own geometry
+        cfg["vehicle"] = tomllib.loads((EXAMPLES / "typhoon.toml").read_text())["vehicle"]
+    sim = build(cfg)
+    source = {"params": cfg["px4"]["params"]} if "params" in cfg.get("px4", {}) else None
+    path = tmp_path / "case.toml"
+    path.write_text(tomlfile.dumps(config_table.table(sim, source)))
+    again = build(tomllib.loads(path.read_text()))
+    assert again.controller.features == sim.controller.features
+    _same(again.controller, sim.controller)
+    _same(again.scenario, sim.scenario)
+    _same(again.vehicle, sim.vehicle)
+    assert (again.seed, again.realisation, again.integrator, again.decimation) == (
+        sim.seed,
+        sim.realisation,
+        sim.integrator,
+        sim.decimation,
+    )
+    assert vehicle_table(again.vehicle) == vehicle_table(sim.vehicle)
+
+
+def test_a_px4_airframe_is_not_written_without_its_source():
+    cfg = {**BASE, "controller": "px4", "px4": {"params": str(EXAMPLES / "typhoon_h480.params")}}
+    cfg["vehicle"] = tomllib.loads((EXAMPLES / "typhoon.toml").read_text())["vehicle"]
+    sim = build(cfg)
+    if sim.controller.airframe is None and sim.controller.thr_mdl_fac == 0.0:
+        pytest.skip("the parameter file brings no airframe")
+    with pytest.raises(ValueError, match="px4_source"):
+        config_table.table(sim)
