@@ -73,3 +73,23 @@ def test_tdc_and_pid_track_a_step_in_hover():
     # happened to help pitch: 1.35°/1.44°.
     assert float(pid.roll_max_abs_deg[1]) < 1.3 and float(pid.pitch_max_abs_deg[1]) < 2.1
     assert float(tdc.altitude_max_dev_m[1]) < 0.05
+
+
+def test_heading_rate_command_is_continuous_through_the_wrap():
+    # A heading error crossing ±π (a spinning vehicle) must not step the yaw-rate demand from
+    # +max to −max: with a dead rotor that yaw-moment step leaks into roll and pitch.
+    from hexajax.control.outer import HEADING_TAPER, OuterGains, heading_rate_command
+
+    g = OuterGains()
+    d = 1e-4
+    below, above = (float(heading_rate_command(g, e)) for e in (np.pi - d, -np.pi + d))
+    assert abs(below) < 1e-3 and abs(above) < 1e-3, (below, above)
+    errors = np.linspace(-3 * np.pi, 3 * np.pi, 20001)
+    rates = np.asarray(heading_rate_command(g, errors))
+    assert np.max(np.abs(np.diff(rates))) < 0.01  # no step anywhere, on any branch
+    # Away from the wrap the law is the plain limited P law, with the turn the short way round.
+    small = np.array([-0.5, -0.1, 0.1, 0.5, 1.0])
+    np.testing.assert_allclose(
+        heading_rate_command(g, small), np.clip(g.yaw_kp * small, -2.0, 2.0), rtol=1e-6
+    )
+    assert float(heading_rate_command(g, np.pi - HEADING_TAPER)) == g.yaw_rate_max

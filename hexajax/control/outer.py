@@ -5,13 +5,14 @@ read only when the controller's features switch them on (hexajax.control.feature
 
 Heave is a cascade: altitude error → climb-rate command (P, limited) → PI on climb rate → vertical
 acceleration, turned into thrust with hover feed-forward and tilt compensation. Yaw: heading
-error → yaw-rate command (P) → PI on body yaw rate r → yaw moment. Integrators are clamped
-(anti-windup), since yaw authority disappears after rotor loss.
+error → yaw-rate command (P, tapered to zero at the ±π wrap) → PI on body yaw rate r → yaw
+moment. Integrators are clamped (anti-windup), since yaw authority disappears after rotor loss.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax.numpy as jnp
 
@@ -61,6 +62,22 @@ CLIMB_INTEGRAL_ACCEL_MAX = 4.0  # [m/s²] clamp on the integral term's contribut
 YAW_INTEGRAL_ACCEL_MAX = 2.0  # [rad/s²]
 
 
+# The heading command tapers to zero over the last HEADING_TAPER before the ±π wrap: a plain
+# P law on the wrapped error flips from +yaw_rate_max to −yaw_rate_max when the error crosses
+# ±π, and with a rotor dead (unknown to the allocator) that yaw-moment step leaks into roll and
+# pitch: a 3.7° attitude transient on the paper scenario at the first wrap (17.5 s), 0.7° with
+# the taper (docs/reproduction.md). Near ±π either turn direction is as short, so nothing is lost.
+HEADING_TAPER = math.radians(45.0)
+
+
+def heading_rate_command(g: OuterGains, heading_error):
+    """Yaw-rate command [rad/s] for a heading error [rad] on any branch: P, limited, continuous
+    through the ±π wrap (zero there)."""
+    e = wrap_angle(heading_error)
+    rate = jnp.clip(g.yaw_kp * e, -g.yaw_rate_max, g.yaw_rate_max)
+    return rate * jnp.clip((jnp.pi - jnp.abs(e)) / HEADING_TAPER, 0.0, 1.0)
+
+
 def init_outer(dtype) -> OuterMemory:
     return OuterMemory(jnp.zeros((), dtype), jnp.zeros((), dtype))
 
@@ -77,9 +94,7 @@ def heave_yaw(g: OuterGains, mem: OuterMemory, meas, cmd, mass, gravity, inertia
     tilt = jnp.maximum(meas.cos_tilt, 0.5)
     thrust = mass * (gravity + accel) / tilt
 
-    rate_cmd = jnp.clip(
-        g.yaw_kp * wrap_angle(cmd.yaw - meas.euler[2]), -g.yaw_rate_max, g.yaw_rate_max
-    )
+    rate_cmd = heading_rate_command(g, cmd.yaw - meas.euler[2])
     rate_err = rate_cmd - meas.body_rates[2]
     y_max = YAW_INTEGRAL_ACCEL_MAX / jnp.maximum(g.yaw_rate_ki, 1e-6)
     yaw_int = jnp.clip(mem.yaw_integral + rate_err * dt, -y_max, y_max)
