@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from hexajax.cli import main
@@ -64,8 +65,13 @@ def test_short_reproduction_end_to_end(tmp_path, capsys):
 
 
 @pytest.fixture(scope="module")
-def full_flight():
-    return metrics_table(fly(50.0, decimation=10))
+def full_trajectories():
+    return fly(50.0, decimation=10)
+
+
+@pytest.fixture(scope="module")
+def full_flight(full_trajectories):
+    return metrics_table(full_trajectories)
 
 
 @pytest.mark.slow
@@ -84,3 +90,18 @@ def test_full_scenario_qualitative(full_flight):
             assert w["recovery_time_s"] is not None and w["recovery_time_s"] < 5.0
     rows = claims(m)
     assert rows[1]["held"] and len(rows) == 5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("run", ["tdc_calm", "tdc_wind"])
+def test_flying_through_the_heading_wrap_leaves_roll_and_pitch_alone(full_trajectories, run):
+    # After the first fault the yaw is given up and the vehicle turns through ±180° (17.5 s calm,
+    # 16.9 s in wind). A heading law that flips its yaw demand there kicked roll and pitch by
+    # 3.4-3.6° in the second after the wrap (0.03-0.08° in the second before); the taper of
+    # hexajax.control.outer leaves 0.9-1.1°.
+    t = full_trajectories[run]
+    yaw, times = np.asarray(t.euler[:, 2]), np.asarray(t.t)
+    wrap = times[np.flatnonzero(np.abs(np.diff(yaw)) > np.pi)[0] + 1]
+    error = np.abs(np.degrees(np.asarray(t.euler[:, :2]) - np.asarray(t.command[:, 1:3])))
+    after = (times >= wrap) & (times <= wrap + 1.0)
+    assert 10.0 < wrap < 20.0 and error[after].max() < 2.0, (wrap, error[after].max())
