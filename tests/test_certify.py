@@ -191,6 +191,11 @@ def test_certify_command_exit_status_and_outputs(tmp_path):
     assert doc["certified"] and doc["members"] == 6 + 4
     assert (out / "REPORT.md").is_file() and (out / "distribution.png").is_file()
     assert len(list((out / "worst_cases").glob("*.toml"))) == 5
+    # The paper's TDC gains are slow: a 5° step rises (10-90 %) in about 2 s on either axis.
+    for axis in ("roll", "pitch"):
+        assert 1.0 < doc["handling"][axis]["rise_s"] < 4.0, doc["handling"]
+        assert 0.3 < doc["handling"][axis]["bandwidth_rad_s"] < 3.0, doc["handling"]
+    assert "## Handling qualities" in (out / "REPORT.md").read_text()
     strict = _cli(
         "certify",
         "--envelope",

@@ -285,7 +285,13 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     assert 5.0 < gains["sensors"]["tuned"]["gyro_cutoff_hz"] < 45.0
     flights = summary["test_flights"]
     assert flights["start"]["motor_activity"] > 0 and flights["tuned"]["estimate_error_deg"] > 0
-    assert "overshoot_pct" in flights["tuned"]["step_response"]
+    handling = summary["handling"]
+    for tag in ("start", "tuned"):
+        for axis in ("roll", "pitch"):
+            m = handling[tag][axis]
+            assert 0.0 < m["rise_s"] < 4.0 and 0.3 < m["bandwidth_rad_s"] < 60.0, (tag, axis, m)
+    assert gains["handling"]["tuned"] == handling["tuned"]
+    assert "| tuned | pitch |" in (out / "REPORT.md").read_text()
     assert "| sensors.gyro_cutoff_hz |" in (out / "REPORT.md").read_text()
 
 

@@ -413,13 +413,15 @@ def write(
     gains: str | None = None,
     px4_params: str | None = None,
     inputs: dict | None = None,
+    handling: dict | None = None,
 ) -> dict:
     """REPORT.md, certificate.json, members.csv, by_class.csv, distribution.png and
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
     gains {field: value} the members flew (recorded, and flown by the worst-case files);
     ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's);
     ``px4_params``: the PX4 parameter file certified (the worst-case files fly it); ``inputs``:
-    {file: SHA-256} of every file the certification read (what the certificate is about)."""
+    {file: SHA-256} of every file the certification read (what the certificate is about);
+    ``handling``: the gains' fault-free step response per axis (hexajax.handling.fly)."""
     from pathlib import Path
 
     from hexajax import io, plotting
@@ -431,6 +433,7 @@ def write(
         "seed": seed,
         "sensor_gains": dict(sensor_gains or {}),
         "inputs": dict(inputs or {}),
+        "handling": handling,
     }
     table = cert.table
     io.write_table(table, out / "members.csv")
@@ -543,6 +546,7 @@ def write(
         "",
         "![cost distribution](distribution.png)",
         "",
+        *_handling_lines(handling),
         *adversarial_lines,
         "## Worst controllable members",
         "",
@@ -560,3 +564,18 @@ def write(
     ]
     io.write_text("\n".join(lines) + "\n", out / "REPORT.md")
     return _finite(summary)
+
+
+def _handling_lines(handling: dict | None) -> list[str]:
+    from hexajax import handling as hq
+
+    if not handling:
+        return []
+    return [
+        "## Handling qualities",
+        "",
+        f"The gains' fault-free loop ({hq.NOTE}; against the final value; — : not settled):",
+        "",
+        *hq.table({"certified": handling}),
+        "",
+    ]

@@ -20,6 +20,7 @@ Schema (all keys optional; see ``examples/tune.toml``)::
     [train] / [validation] / [test]   # faults, onsets, turbulence, seeds, mass_scale,
                                 # inertia_scale, sensors
     [weights]                   # nominal, altitude, effort, saturation, activity, crash (>= 0)
+    [objective]                 # risk, alpha, blend; min_bandwidth_ratio (handling floor)
     [optimizer]                 # name, learning_rate, clip_norm, iterations, gradient, smoothing,
                                 # remat, eval_every, checkpoint_every
     [cmaes]                     # sigma0, popsize
@@ -160,6 +161,10 @@ TOP_KEYS = {
     "adversarial",
 }
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
+# A tune may not buy post-fault tracking with a soft fault-free loop: 0.8 lets the optimiser trade
+# a fifth of the start's attitude bandwidth (a rise time 25 % longer), no more, before the verdict
+# flags it (docs/robust_tuning.md, "Handling qualities"); 0 turns the check off.
+MIN_BANDWIDTH_RATIO = 0.8
 # The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
 DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
@@ -202,6 +207,9 @@ class TuneConfig:
     certify_members: int = CERTIFY_MEMBERS
     adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
     base: object = None  # the controller the start gains go into (px4: its airframe); None: kind's
+    # [objective] min_bandwidth_ratio: the tuned fault-free attitude bandwidth, each axis, at
+    # least this share of the start's, else the verdict says the loop was softened (report.py).
+    min_bandwidth_ratio: float = MIN_BANDWIDTH_RATIO
 
     @property
     def controller(self):
@@ -382,7 +390,7 @@ def _weights(cfg, robust: bool) -> CostWeights:
     check_keys(t, set(WEIGHT_NAMES), "weights.")
     values = {k: read_number(t, k, "weights.", getattr(d, k), lo=0.0) for k in WEIGHT_NAMES}
     o = read_table(cfg, "objective")
-    check_keys(o, {"risk", "alpha", "blend"}, "objective.")
+    check_keys(o, {"risk", "alpha", "blend", "min_bandwidth_ratio"}, "objective.")
     base = DEFAULT_ROBUST_RISK if robust else {}
     risk = read_choice(o, "risk", "objective.", base.get("risk", d.risk), RISKS)
     alpha = read_number(
@@ -579,6 +587,14 @@ def build(
         certify_members=read_integer(merged, "certify_members", "", CERTIFY_MEMBERS, 1, 65536),
         adversarial=_adversarial(merged, spec),
         base=base,
+        min_bandwidth_ratio=read_number(
+            read_table(merged, "objective"),
+            "min_bandwidth_ratio",
+            "objective.",
+            MIN_BANDWIDTH_RATIO,
+            0.0,
+            1.0,
+        ),
     )
     check_memory(cfg)
     return cfg

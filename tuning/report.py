@@ -12,13 +12,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import interrupt, io, plotting, tunable
+from hexajax import handling, interrupt, io, plotting, tunable
 from hexajax.analysis import fault_set_acai
 from hexajax.config import vehicle_table
 from hexajax.gains_file import form_of, gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
-from hexajax.wind import Wind
 from tuning import params
 from tuning.ensemble import SPLITS
 from tuning.objective import POST
@@ -70,55 +69,20 @@ def fly(problem, z_flat, scenario, key):
 
 
 FLIGHT_METRICS = ("motor_activity", "control_effort", "saturated_fraction", "estimate_error_deg")
-STEP_DEG = 5.0  # the nominal step response: +5° pitch at STEP_AT_S, no fault, calm air
-STEP_AT_S = 0.5
-SETTLING_BAND = 0.05  # settled: within 5 % of the step of the final value from then on
 
 
 def step_response(problem, z_flat) -> dict:
-    """Overshoot [% of the step] over the final value, the final value [deg] and the 5 % settling
-    time [s] (None: not settled a second before the end) of the pitch response to a +5° step in
-    hover,
-    no fault, calm air, with the train split's sensors (its first member's preset and key): the
-    test ensemble's first member with faults, wind and commands replaced, so that the flight
-    reuses the compiled recorder of ``before_after``."""
-    ens = problem.ensembles["test"]
-    template = member(ens.scenario, 0)
+    """Handling qualities of the fault-free loop (hexajax.handling, per axis) with the train
+    split's sensors (its first member's preset and key): the test ensemble's first member
+    flying the handling steps, so that the flight reuses the compiled recorder of
+    ``before_after``."""
+    template = member(problem.ensembles["test"].scenario, 0)
     train = problem.ensembles["train"]
-    k = len(template.commands.times)
-    altitude = float(template.commands.values[0][0])
-    values = np.zeros((k, 4))
-    values[:, 0] = altitude
-    values[1:, 2] = math.radians(STEP_DEG)
-    times = np.concatenate([[0.0, STEP_AT_S], np.full(k - 2, 2 * template.duration)])
     sensors = template.sensors
     if sensors is not None and train.scenario.sensors is not None:
         sensors = member(train.scenario.sensors, 0)
-    scenario = dataclasses.replace(
-        template,
-        commands=dataclasses.replace(template.commands, times=times, values=values),
-        faults=dataclasses.replace(
-            template.faults, onset=np.full_like(np.asarray(template.faults.onset), np.inf)
-        ),
-        wind=Wind.calm(),
-        sensors=sensors,
-    )
-    traj = fly(problem, z_flat, scenario, train.keys[0])
-    t = np.asarray(traj.t)
-    pitch = np.asarray(traj.euler)[:, 1] * RAD2DEG
-    # Against the final value (mean of the last second), not the command: with real sensors
-    # the vehicle settles where its estimate says 5° (the accelerometer bias tilts it).
-    final = float(np.mean(pitch[t >= t[-1] - 1.0]))
-    after = t >= STEP_AT_S
-    overshoot = max(0.0, (pitch[after].max() - final) / STEP_DEG * 100.0)
-    outside = after & (np.abs(pitch - final) > SETTLING_BAND * STEP_DEG)
-    settle = (t[outside][-1] + (t[1] - t[0]) - STEP_AT_S) if outside.any() else 0.0
-    settled = not bool(traj.metrics.crashed) and settle < t[-1] - 1.0 - STEP_AT_S
-    return dict(
-        overshoot_pct=round(float(overshoot), 2),
-        final_deg=round(final, 3),
-        settling_s=round(float(settle), 3) if settled else None,
-    )
+    scenario = dataclasses.replace(handling.step_scenario(template), sensors=sensors)
+    return handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
 
 
 def flight_figures(frame: pd.DataFrame) -> dict:
@@ -252,8 +216,6 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     test = frame[frame["split"] == "test"]
     steps = {tag: step_response(problem, z) for tag, z in (("start", z_start), ("tuned", z_tuned))}
     flights = flight_figures(frame)
-    for tag in steps:
-        flights[tag]["step_response"] = steps[tag]
     summary = dict(
         baseline=_split_costs(before),
         tuned=_split_costs(after),
@@ -276,11 +238,13 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     )
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
-    certificate = certify_result(problem, z_tuned, out / "certificate")
+    certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
     summary["certificate"] = certificate
+    summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
     summary["verdict"] = verdict(summary)
     document = gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle)
     document["certificate"] = {k: certificate[k] for k in CERTIFICATE_KEYS}
+    document["handling"] = summary["handling"]
     document["verdict"] = summary["verdict"]
     io.write_json(document, out / "gains.json")  # again, with its certificate
     io.write_text(_report(summary, cfg, frame, tuned, case, tuned_sensors), out / "REPORT.md")
@@ -322,7 +286,7 @@ def certification_envelope(cfg):
     return base
 
 
-def certify_result(problem, z_tuned, out: Path) -> dict:
+def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) -> dict:
     """Certify the tuned gains over ``certification_envelope`` (tuning/certify.py) and write the
     certificate's files into ``out``; its summary."""
     from tuning import certify
@@ -365,6 +329,7 @@ def certify_result(problem, z_tuned, out: Path) -> dict:
         env=env,
         sensor_gains=_fields(problem.space.sensor_values(z)),
         gains=str((out.parent / "gains.json").resolve()),
+        handling=handling,
     )
 
 
@@ -387,7 +352,37 @@ def verdict(summary: dict) -> dict:
         lines.append(
             f"NOT certified over the envelope: {'; '.join(cert['reasons'])} (certificate/REPORT.md)"
         )
+    lines += summary["handling"]["softened"]
     return {"ok": not lines, "lines": lines}
+
+
+def handling_summary(steps: dict, min_ratio: float) -> dict:
+    """Start and tuned handling per axis, and a line for each axis whose fault-free bandwidth
+    the tune cut below ``min_ratio`` of the start's ([objective] min_bandwidth_ratio), or lost
+    (the tuned loop no longer settles where the start's did)."""
+    softened = []
+    for axis in handling.AXES:
+        b, t = steps["start"][axis]["bandwidth_rad_s"], steps["tuned"][axis]["bandwidth_rad_s"]
+        if b is None or not min_ratio:
+            continue
+        if t is None:
+            softened.append(
+                f"the tuned {axis} loop no longer settles after a fault-free 5° step (the start's "
+                f"did, at {b:.1f} rad/s bandwidth): check handling before flying"
+            )
+        elif t < min_ratio * b:
+            softened.append(
+                f"SOFTER {axis} loop: fault-free attitude bandwidth {b:.1f} -> {t:.1f} rad/s "
+                f"(x{t / b:.2f} < {min_ratio} allowed, [objective] min_bandwidth_ratio); rise "
+                f"time {steps['start'][axis]['rise_s']} -> {steps['tuned'][axis]['rise_s']} s"
+            )
+    return dict(
+        start=steps["start"],
+        tuned=steps["tuned"],
+        min_bandwidth_ratio=min_ratio,
+        softened=softened,
+        note=f"{handling.NOTE}, the training sensors",
+    )
 
 
 def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dict:
@@ -521,23 +516,20 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     f = summary["test_flights"]
     lines += [
         "",
-        "Test split, mean per member, and the nominal step response (+5° pitch in hover, "
-        "no fault, calm air, the training sensors; overshoot and settling against the final "
-        "value):",
+        "Test split, mean per member:",
         "",
         "| gains | tracking cost [deg² s] | motor activity | effort | at a limit | "
-        "estimate error [deg] | final pitch [deg] | overshoot [%] | settling (5 %) [s] |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "estimate error [deg] |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for tag in ("start", "tuned"):
-        m, step = f[tag], f[tag]["step_response"]
-        settle = "not settled" if step["settling_s"] is None else f"{step['settling_s']:.2f}"
+        m = f[tag]
         lines.append(
             f"| {tag} | {m['tracking_cost_deg2s']:.2f} | {m['motor_activity']:.4f} | "
             f"{m['control_effort']:.3f} | {m['saturated_fraction']:.3f} | "
-            f"{m['estimate_error_deg']:.2f} | {step['final_deg']:.2f} | "
-            f"{step['overshoot_pct']:.1f} | {settle} |"
+            f"{m['estimate_error_deg']:.2f} |"
         )
+    lines += ["", *handling_table(summary["handling"])]
     sensors = sorted({s for s in frame["sensors"]}) if "sensors" in frame else ["ideal"]
     lines += [
         "",
@@ -563,3 +555,12 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def handling_table(h: dict) -> list[str]:
+    """REPORT.md lines: rise time, overshoot, settling and bandwidth, start and tuned, per axis."""
+    return [
+        f"Handling qualities ({h['note']}; against the final value; — : not settled):",
+        "",
+        *handling.table({tag: h[tag] for tag in ("start", "tuned")}),
+    ]

@@ -221,7 +221,9 @@ def _warn_latency(command: str, controllers, vehicle, presets) -> None:
 def _certify(args) -> int:
     """Certify gains over an envelope (tuning/certify.py): exit 0 certified, 1 not, 2 bad
     input."""
-    from hexajax import gains_file
+    import jax
+
+    from hexajax import gains_file, handling
     from hexajax.control import make
     from hexajax.control.features import canonical, check_spec
     from hexajax.ensemble import Flight
@@ -357,6 +359,14 @@ def _certify(args) -> int:
             )
         finally:
             bar.close()
+        # Handling on the envelope's first sensor preset: what a pilot of these gains feels.
+        quality = handling.fly(
+            vehicle,
+            controller,
+            sensors=flown[env.sensors[0]],
+            dt=flight.dt,
+            key=jax.random.PRNGKey(args.seed or 0),
+        )
         source = args.gains or args.params
         title = f"{spec} gains of {source}" if source else f"the default {spec} gains"
         certify.write(
@@ -373,6 +383,7 @@ def _certify(args) -> int:
             gains=str(Path(args.gains).resolve()) if args.gains else None,
             px4_params=(str(Path(args.params).resolve()) if args.params else None),
             inputs=digests,
+            handling=quality,
         )
         interrupt.check()
     print(cert.line())

@@ -1,0 +1,48 @@
+"""Handling-quality metrics against the closed forms of a second-order loop."""
+
+import numpy as np
+import pytest
+
+from hexajax.handling import step_metrics
+
+STEP_AT = 0.5
+
+
+def _second_order(zeta, wn, dt=0.02, duration=4.0):
+    """Unit step at STEP_AT of ω_n² / (s² + 2ζω_n s + ω_n²), exactly (underdamped)."""
+    t = np.arange(0.0, duration, dt)
+    s = np.clip(t - STEP_AT, 0.0, None)
+    wd = wn * np.sqrt(1 - zeta**2)
+    y = 1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * s))
+    return t, 5.0 * y  # a 5° step
+
+
+@pytest.mark.parametrize("zeta, wn", [(0.3, 12.0), (0.5, 10.0), (0.7, 6.0)])
+def test_step_metrics_of_a_second_order_loop(zeta, wn):
+    t, y = _second_order(zeta, wn)
+    m = step_metrics(t, y, STEP_AT)
+    assert m["change"] == pytest.approx(5.0, rel=1e-3)
+    overshoot = 100 * np.exp(-np.pi * zeta / np.sqrt(1 - zeta**2))
+    assert m["overshoot_pct"] == pytest.approx(overshoot, abs=0.5)
+    bandwidth = wn * np.sqrt(1 - 2 * zeta**2 + np.sqrt(4 * zeta**4 - 4 * zeta**2 + 2))
+    assert m["bandwidth_rad_s"] == pytest.approx(bandwidth, rel=0.02)
+    # the 10–90 % rise time, from the same response sampled 100× finer
+    tf, yf = _second_order(zeta, wn, dt=0.0002)
+    rise = tf[np.argmax(yf >= 4.5)] - tf[np.argmax(yf >= 0.5)]
+    assert m["rise_s"] == pytest.approx(rise, abs=0.004)
+    assert 0 < m["settling_s"] < 4.0 / (zeta * wn)
+
+
+def test_a_softer_loop_has_a_lower_bandwidth_and_a_longer_rise():
+    stiff = step_metrics(*_second_order(0.7, 10.0), STEP_AT)
+    soft = step_metrics(*_second_order(0.7, 5.0), STEP_AT)
+    assert soft["bandwidth_rad_s"] == pytest.approx(stiff["bandwidth_rad_s"] / 2, rel=0.03)
+    assert soft["rise_s"] == pytest.approx(2 * stiff["rise_s"], rel=0.03)
+
+
+def test_a_response_that_has_not_settled_has_no_bandwidth():
+    t, y = _second_order(0.05, 3.0)  # lightly damped: still ringing at the end
+    m = step_metrics(t, y, STEP_AT)
+    assert m["settling_s"] is None and m["bandwidth_rad_s"] is None
+    flat = step_metrics(t, np.zeros_like(t), STEP_AT)  # no response at all
+    assert flat["rise_s"] is None and flat["bandwidth_rad_s"] is None
