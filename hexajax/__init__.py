@@ -7,6 +7,7 @@ command line can install its signal handlers before jax starts.
 import importlib
 import os
 import sys
+from typing import TYPE_CHECKING
 
 
 def _run_as_the_cli() -> bool:
@@ -30,6 +31,9 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "Allocator": "hexajax.allocation",
     "allocate": "hexajax.allocation",
+    "ClosedLoop": "hexajax.step",
+    "make": "hexajax.control",
+    "PX4": "hexajax.px4.controller",
     "PID": "hexajax.control",
     "TDC": "hexajax.control",
     "OuterGains": "hexajax.control",
@@ -62,6 +66,28 @@ _EXPORTS = {
     "Wind": "hexajax.wind",
 }
 
+if TYPE_CHECKING:  # what type checkers and editors see; at run time each loads on first use
+    from hexajax.allocation import Allocator, allocate
+    from hexajax.control import PID, TDC, OuterGains, PIDGains, TDCGains, make
+    from hexajax.dynamics import State, initial_state, state_derivative
+    from hexajax.faults import ABRUPT, INCIPIENT_RATE, Faults, fault_gain
+    from hexajax.metrics import Metrics
+    from hexajax.px4.controller import PX4
+    from hexajax.pytree import stack
+    from hexajax.rollout import (
+        Trajectory,
+        member,
+        simulate,
+        simulate_ensemble,
+        simulate_metrics,
+        simulate_open_loop,
+    )
+    from hexajax.scenario import CommandSchedule, Scenario
+    from hexajax.sensors import Sensors
+    from hexajax.step import ClosedLoop
+    from hexajax.vehicle import VehicleParams, effectiveness_matrix
+    from hexajax.wind import TURBULENCE_W20, Wind
+
 
 def __getattr__(name):
     if name in _EXPORTS:
@@ -78,4 +104,40 @@ def __dir__():
     return sorted(list(globals()) + list(_EXPORTS))
 
 
-__all__ = sorted(_EXPORTS)
+__all__ = [  # explicit, as optax's: tests/test_vehicle.py checks it against _EXPORTS
+    "ABRUPT",
+    "INCIPIENT_RATE",
+    "LAYOUTS",
+    "TURBULENCE_W20",
+    "Allocator",
+    "ClosedLoop",
+    "CommandSchedule",
+    "Faults",
+    "Metrics",
+    "OuterGains",
+    "PID",
+    "PIDGains",
+    "PX4",
+    "Scenario",
+    "Sensors",
+    "State",
+    "TDC",
+    "TDCGains",
+    "Trajectory",
+    "VehicleParams",
+    "Wind",
+    "allocate",
+    "custom_layout",
+    "effectiveness_matrix",
+    "fault_gain",
+    "initial_state",
+    "layout",
+    "make",
+    "member",
+    "simulate",
+    "simulate_ensemble",
+    "simulate_metrics",
+    "simulate_open_loop",
+    "stack",
+    "state_derivative",
+]

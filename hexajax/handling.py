@@ -26,7 +26,7 @@ STEP_AT_S = 0.5
 # Long enough for the paper's slow TDC gains to settle (5 % in ≈ 4 s) a second before the end.
 DURATION_S = 6.0
 AXES = ("roll", "pitch")
-NOTE = "+5° roll and pitch steps in hover, no fault, calm air (hexajax/handling.py)"
+NOTE = "+5° roll and pitch steps in hover, no fault, calm air"
 SETTLING_BAND = 0.05  # settled: within 5 % of the change from then on
 SETTLED_TAIL_S = 1.0  # the final value: the mean of the record's last second
 HALF_POWER = 1.0 / np.sqrt(2.0)
@@ -162,7 +162,8 @@ def table(flights: dict) -> list[str]:
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for label, rows in flights.items():
-        for axis, m in rows.items():
+        for axis in AXES:
+            m = rows[axis]
             lines.append(
                 f"| {label} | {axis} | {cell(m['rise_s'], '.3f')} | "
                 f"{cell(m['overshoot_pct'], '.1f')} | {cell(m['settling_s'], '.2f')} | "

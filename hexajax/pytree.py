@@ -8,8 +8,17 @@ or differentiated.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Sequence
 from typing import Any, TypeVar
+
+if sys.version_info >= (3, 11):
+    from typing import dataclass_transform
+else:  # type checkers read the 3.11 branch; at run time the decorator only has to exist
+
+    def dataclass_transform(**_kwargs):
+        return lambda f: f
+
 
 import jax
 import numpy as np
@@ -17,15 +26,17 @@ import numpy as np
 T = TypeVar("T")
 
 
+def static_field(**kwargs: Any) -> Any:
+    """A dataclass field stored as pytree metadata (hashable, not traced)."""
+    return dataclasses.field(metadata={"static": True}, **kwargs)
+
+
+# PEP 681: type checkers see the generated __init__ (keyword and positional fields).
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field))
 def pytree_dataclass(cls: type[T]) -> type[T]:
     """Turn ``cls`` into a frozen dataclass that is a JAX pytree."""
     cls = dataclasses.dataclass(frozen=True)(cls)
     return jax.tree_util.register_dataclass(cls)
-
-
-def static_field(**kwargs: Any) -> Any:
-    """A dataclass field stored as pytree metadata (hashable, not traced)."""
-    return dataclasses.field(metadata={"static": True}, **kwargs)
 
 
 def replace(obj: T, **changes: Any) -> T:

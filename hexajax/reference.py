@@ -70,6 +70,8 @@ UNITS = {
     "faults[0].alpha": "remaining effectiveness (0: dead)",
     "objective.alpha": "CVaR level: the worst share of members",
     "objective.blend": "share of CVaR in a blend with the mean",
+    "objective.min_bandwidth_ratio": "tuned / start fault-free attitude bandwidth below which "
+    "the verdict flags a softened loop (0: off)",
 } | {
     f"weights.{w}": "deg² s per unit of its term (tuning/objective.py)"
     for w in ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")

@@ -64,3 +64,23 @@ def test_layouts():
         hj.layout("XYZ")
     with pytest.raises(ValueError, match="spin_signs"):
         hj.custom_layout([0, 90, 180, 270], [1, 2, 1, -1])
+
+
+def test_the_public_names_are_one_list_that_type_checkers_see_too():
+    # __all__, the lazy table and the TYPE_CHECKING imports name the same objects, and each
+    # resolves: a name added to one and not the others is an export a type checker cannot see.
+    import ast
+    import inspect
+
+    import hexajax as hj
+
+    tree = ast.parse(inspect.getsource(hj))
+    guarded = next(
+        n for n in tree.body if isinstance(n, ast.If) and "TYPE_CHECKING" in ast.unparse(n.test)
+    )
+    imported = {alias.name: node.module for node in guarded.body for alias in node.names}
+    eager = {"LAYOUTS", "custom_layout", "layout"}  # imported at the top of hexajax/__init__.py
+    assert imported == {k: v for k, v in hj._EXPORTS.items() if k not in eager}
+    assert sorted(hj.__all__) == sorted(hj._EXPORTS) and len(set(hj.__all__)) == len(hj.__all__)
+    for name in hj.__all__:
+        assert getattr(hj, name) is not None, name

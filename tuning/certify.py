@@ -421,7 +421,8 @@ def write(
     ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's);
     ``px4_params``: the PX4 parameter file certified (the worst-case files fly it); ``inputs``:
     {file: SHA-256} of every file the certification read (what the certificate is about);
-    ``handling``: the gains' fault-free step response per axis (hexajax.handling.fly)."""
+    ``handling``: the gains' fault-free step response per axis (hexajax.handling.fly) and the
+    ``sensors`` preset it flew."""
     from pathlib import Path
 
     from hexajax import io, plotting
@@ -574,7 +575,8 @@ def _handling_lines(handling: dict | None) -> list[str]:
     return [
         "## Handling qualities",
         "",
-        f"The gains' fault-free loop ({hq.NOTE}; against the final value; — : not settled):",
+        f"The gains' fault-free loop ({hq.NOTE}, {handling['sensors']} sensing; "
+        "hexajax/handling.py; against the final value; — : not settled):",
         "",
         *hq.table({"certified": handling}),
         "",

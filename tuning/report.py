@@ -238,7 +238,11 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     )
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
-    certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
+    rows = problem.ensembles["train"].rows  # step_response flies its first member's sensors
+    trained = str(rows["sensors"].iloc[0]) if "sensors" in rows else "ideal"
+    certificate = certify_result(
+        problem, z_tuned, out / "certificate", dict(steps["tuned"], sensors=trained)
+    )
     summary["certificate"] = certificate
     summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
     summary["verdict"] = verdict(summary)
@@ -381,7 +385,7 @@ def handling_summary(steps: dict, min_ratio: float) -> dict:
         tuned=steps["tuned"],
         min_bandwidth_ratio=min_ratio,
         softened=softened,
-        note=f"{handling.NOTE}, the training sensors",
+        note=f"{handling.NOTE}, the training sensors; hexajax/handling.py",
     )
 
 

@@ -383,7 +383,7 @@ def _certify(args) -> int:
             gains=str(Path(args.gains).resolve()) if args.gains else None,
             px4_params=(str(Path(args.params).resolve()) if args.params else None),
             inputs=digests,
-            handling=quality,
+            handling=dict(quality, sensors=env.sensors[0]),
         )
         interrupt.check()
     print(cert.line())
