@@ -24,16 +24,18 @@ def _numbers(x) -> float | list[float]:
     return float(a) if a.ndim == 0 else [float(v) for v in a.ravel()]
 
 
-def controller_tables(controller, px4_source: dict | None = None) -> dict:
+def controller_tables(controller, px4_source: dict | None = None, carried: bool = False) -> dict:
     """``controller`` and its gain table ([tdc], [pid] or [px4]). ``px4_source``: where a px4
     controller's airframe came from ({"params": file} or {"airframe": name}); a px4 controller
-    with its own airframe or thrust model cannot be written without it."""
+    with its own airframe or thrust model cannot be written without it, unless ``carried``: a
+    gains file flown with the config carries them (``hexajax simulate --gains``)."""
     spec = controller.kind + controller.features.suffix
     if controller.kind == "px4":
         from hexajax.px4 import params
 
         source = dict(px4_source or {})
-        if not source and (controller.airframe is not None or controller.thr_mdl_fac != 0.0):
+        own = controller.airframe is not None or controller.thr_mdl_fac != 0.0
+        if not source and own and not carried:
             raise ValueError(
                 "a px4 controller with its own airframe or THR_MDL_FAC needs px4_source "
                 "(the parameter file or airframe it was read from)"
@@ -140,10 +142,11 @@ def scenario_tables(scenario) -> dict:
     }
 
 
-def table(sim: SimulationConfig, px4_source: dict | None = None) -> dict:
-    """The whole config of ``sim``: ``hexajax.config.build`` of it gives ``sim`` back."""
+def table(sim: SimulationConfig, px4_source: dict | None = None, carried: bool = False) -> dict:
+    """The whole config of ``sim``: ``hexajax.config.build`` of it gives ``sim`` back (with the
+    gains file, where ``carried``: controller_tables)."""
     out = {
-        **controller_tables(sim.controller, px4_source),
+        **controller_tables(sim.controller, px4_source, carried),
         "seed": int(sim.seed),
         "integrator": sim.integrator,
         "decimation": int(sim.decimation),

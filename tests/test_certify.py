@@ -318,7 +318,7 @@ def test_every_worst_case_file_carries_what_was_certified(small_certificate, tmp
         env=SMALL,
         sensor_gains={"gyro_cutoff_hz": 21.5},
         gains=None,
-        px4_params="/abs/p.params",
+        px4_source={"params": "/abs/p.params"},
         inputs={"/abs/p.params": "0" * 64},
     )
     files = sorted((tmp_path / "worst_cases").glob("*.toml"))

@@ -128,6 +128,7 @@ KINDS = [
     ("pid+hold", {"pid": {"angle_gain": [5.0, 5.0]}}),
     ("px4", {"px4": {"MC_ROLL_P": 5.5}}),
     ("px4+wls", {"px4": {"params": str(EXAMPLES / "typhoon_h480.params")}}),
+    ("px4+fdi", {"px4": {"airframe": "typhoon_h480", "MC_PITCH_P": 7.0}}),  # the PX4 example's
 ]
 
 
@@ -145,7 +146,8 @@ def test_a_written_config_reads_back_as_the_same_flight(spec, tables, tmp_path):
     if spec.startswith("px4+"):  # the Typhoon's parameter file brings its own geometry
         cfg["vehicle"] = tomllib.loads((EXAMPLES / "typhoon.toml").read_text())["vehicle"]
     sim = build(cfg)
-    source = {"params": cfg["px4"]["params"]} if "params" in cfg.get("px4", {}) else None
+    px4 = cfg.get("px4", {})
+    source = {k: px4[k] for k in ("params", "airframe") if k in px4} or None
     path = tmp_path / "case.toml"
     path.write_text(tomlfile.dumps(config_table.table(sim, source)))
     again = build(tomllib.loads(path.read_text()))
@@ -170,3 +172,20 @@ def test_a_px4_airframe_is_not_written_without_its_source():
         pytest.skip("the parameter file brings no airframe")
     with pytest.raises(ValueError, match="px4_source"):
         config_table.table(sim)
+
+
+def test_a_px4_tune_names_its_airframe_for_its_worst_cases():
+    # A px4 tune's certification writes its worst cases with the tune's own [px4] source (the
+    # Typhoon example names an airframe): without it the writer refused, and the tune crashed.
+    from types import SimpleNamespace
+
+    from tuning.report import px4_source
+
+    def cfg(kind, px4):
+        return SimpleNamespace(kind=kind, raw={"px4": px4})
+
+    assert px4_source(cfg("px4+fdi", {"airframe": "typhoon_h480", "MC_ROLL_P": 6})) == {
+        "airframe": "typhoon_h480"
+    }
+    assert px4_source(cfg("px4", {"params": "/abs/x.params"})) == {"params": "/abs/x.params"}
+    assert px4_source(cfg("px4", {})) is None and px4_source(cfg("tdc+fdi", {})) is None

@@ -295,18 +295,19 @@ def case_toml(
     stream: int = CERTIFY_STREAM,
     sensor_gains: dict | None = None,
     gains: str | None = None,
-    px4_params: str | None = None,
+    px4_source: dict | None = None,
 ) -> str:
     """A ``hexajax simulate --config`` file that flies member ``row`` exactly as certification
     flew it, written through the inverse of the simulate reader (hexajax.config_table): the
     controller's gains, the manoeuvre, faults, wind, sensors (with the tuned ``sensor_gains``),
     flown mass and inertia and noise realisation. ``gains``: the gains file certified (its FDI
-    and position gains are not in a [tdc] table: the header says to fly it); ``px4_params``:
-    the PX4 parameter file certified (its airframe and thrust model)."""
+    and position gains are not in a [tdc] table: the header says to fly it); ``px4_source``:
+    where a px4 controller's airframe and thrust model come from, as a [px4] table takes it
+    ({"params": absolute file} or {"airframe": name}); without one, a px4 controller's own
+    geometry is carried by the ``gains`` file alone (the header says to fly it)."""
     from hexajax import config_table
 
     cfg = member_config(row, flight, vehicle, controller, seed, stream, sensor_gains)
-    source = {"params": px4_params} if px4_params else None
     header = "\n".join(
         [
             f"Member {int(row['member'])} of a certification: {row['faults']} at "
@@ -319,14 +320,14 @@ def case_toml(
                 f" --gains {gains}"
                 if gains
                 else "  (the parameter file of its [px4] table)"
-                if px4_params
+                if px4_source and "params" in px4_source
                 else ""
             ),
             "The noise key is fold_in(PRNGKey(seed), realisation); [flown] is the vehicle "
             "flown, relative to the [vehicle] the controller assumes.",
         ]
     )
-    return tomlfile.dumps(config_table.table(cfg, source), header)
+    return tomlfile.dumps(config_table.table(cfg, px4_source, carried=gains is not None), header)
 
 
 WORST_CASES = 5  # worst members written as simulate configs
@@ -411,7 +412,7 @@ def write(
     env: env_mod.Envelope,
     sensor_gains: dict | None = None,
     gains: str | None = None,
-    px4_params: str | None = None,
+    px4_source: dict | None = None,
     inputs: dict | None = None,
     handling: dict | None = None,
 ) -> dict:
@@ -419,7 +420,7 @@ def write(
     worst_cases/*.toml into ``out`` (an existing directory); ``sensor_gains``: the tuned sensor
     gains {field: value} the members flew (recorded, and flown by the worst-case files);
     ``gains``: the gains file certified, for the worst-case files' headers (None: the paper's);
-    ``px4_params``: the PX4 parameter file certified (the worst-case files fly it); ``inputs``:
+    ``px4_source``: where a px4 controller's airframe came from (case_toml); ``inputs``:
     {file: SHA-256} of every file the certification read (what the certificate is about);
     ``handling``: the gains' fault-free step response per axis (hexajax.handling.fly) and the
     ``sensors`` preset it flew."""
@@ -460,7 +461,7 @@ def write(
                 stream,
                 sensor_gains=sensor_gains,
                 gains=gains,
-                px4_params=px4_params,
+                px4_source=px4_source,
             ),
             out / name,
         )

@@ -333,8 +333,19 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
         env=env,
         sensor_gains=_fields(problem.space.sensor_values(z)),
         gains=str((out.parent / "gains.json").resolve()),
+        px4_source=px4_source(cfg),
         handling=handling,
     )
+
+
+def px4_source(cfg) -> dict | None:
+    """Where a px4 tune's airframe came from, as its worst-case files' [px4] table takes it."""
+    if cfg.kind.split("+")[0] != "px4":
+        return None
+    t = cfg.raw.get("px4") or {}
+    if "params" in t:
+        return {"params": str(Path(t["params"]).resolve())}
+    return {"airframe": t["airframe"]} if "airframe" in t else None
 
 
 def verdict(summary: dict) -> dict:

@@ -381,7 +381,7 @@ def _certify(args) -> int:
             env=env,
             sensor_gains=sensor_gains,
             gains=str(Path(args.gains).resolve()) if args.gains else None,
-            px4_params=(str(Path(args.params).resolve()) if args.params else None),
+            px4_source={"params": str(Path(args.params).resolve())} if args.params else None,
             inputs=digests,
             handling=dict(quality, sensors=env.sensors[0]),
         )
