@@ -46,3 +46,23 @@ def test_a_response_that_has_not_settled_has_no_bandwidth():
     assert m["settling_s"] is None and m["bandwidth_rad_s"] is None
     flat = step_metrics(t, np.zeros_like(t), STEP_AT)  # no response at all
     assert flat["rise_s"] is None and flat["bandwidth_rad_s"] is None
+
+
+def test_a_tune_that_softens_the_loop_is_flagged_in_its_verdict():
+    from tuning.report import handling_summary
+
+    def rows(roll, pitch):
+        return {
+            axis: {"bandwidth_rad_s": bw, "rise_s": None if bw is None else 2.0 / bw}
+            for axis, bw in (("roll", roll), ("pitch", pitch))
+        }
+
+    crisper = handling_summary({"start": rows(2.0, 2.0), "tuned": rows(6.0, 6.0)}, 0.8)
+    assert crisper["softened"] == []
+    softer = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(5.5, 3.0)}, 0.8)
+    assert len(softer["softened"]) == 1 and "SOFTER pitch loop" in softer["softened"][0]
+    assert "6.0 -> 3.0 rad/s" in softer["softened"][0]
+    lost = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(None, 6.0)}, 0.8)
+    assert "roll loop no longer settles" in lost["softened"][0]
+    off = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(1.0, 1.0)}, 0.0)
+    assert off["softened"] == []
