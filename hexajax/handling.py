@@ -113,10 +113,12 @@ def step_scenario(template):
 
 
 def measure(traj) -> dict:
-    """{axis: report row} of a recorded ``step_scenario`` flight (its true attitude, against
-    the final value: with real sensors the vehicle settles where its estimate says 5°, the
-    accelerometer bias tilts it)."""
-    t, euler = np.asarray(traj.t), np.degrees(np.asarray(traj.euler))
+    """{axis: report row} of a recorded ``step_scenario`` flight: the attitude the controller
+    reads (its estimate), the loop it closes. The true attitude differs by the estimate's
+    error, which with real sensors creeps over seconds (turn-on biases through the estimator's
+    5 s time constant) and would pass for a slow loop; that error is the sensing floor
+    (experiments/sensing_floor.py), the same for every controller."""
+    t, euler = np.asarray(traj.t), np.degrees(np.asarray(traj.euler_read))
     crashed = traj.metrics is not None and bool(traj.metrics.crashed)
     return {
         axis: report_row(step_metrics(t, euler[:, i], STEP_AT_S), crashed)
