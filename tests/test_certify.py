@@ -12,6 +12,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 import pytest
 
 import hexajax as hj
@@ -380,3 +381,26 @@ def test_a_tuned_cutoff_is_checked_against_the_flights_dt(tmp_path):
     )
     with pytest.raises(ConfigError, match="sensors.tuned.gyro_cutoff_hz: at most 45 Hz"):
         gains_file.sensor_gains(path, dt=0.01)
+
+
+def test_a_false_alarm_verdict_names_where_the_false_isolations_happen():
+    from tuning.certify import crashes_by_class, false_alarm_reason
+
+    n = 40
+    table = pd.DataFrame(
+        {
+            "fault_class": ["1×F1"] * 20 + ["1×F2"] * 20,
+            "sensors": ["typical", "harsh"] * 20,
+            "inertia_scale": np.linspace(0.7, 1.3, n),
+            "passed": True,
+            "crashed": False,
+            "feasible": True,
+            "cost": 1.0,
+            "fdi_false_alarms": [0] * n,
+        }
+    )
+    table.loc[[32, 34, 36, 14], "fdi_false_alarms"] = 1  # three in 1×F2, typical, high inertia
+    assert int(crashes_by_class(table)["false_isolations"].sum()) == 4
+    reason = false_alarm_reason(table, 0.01)
+    assert reason.startswith("0.100 false isolations per flight > 0.01"), reason
+    assert "(3 of 4 in 1×F2, typical sensing, inertia high (> 1.15))" in reason, reason

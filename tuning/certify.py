@@ -226,15 +226,12 @@ def certify(
                 f"the adversarial search found {crashes} crash(es) in controllable cases"
             )
     if fdi and table["fdi_false_alarms"].mean() > thresholds.false_alarms:
-        reasons.append(
-            f"{table['fdi_false_alarms'].mean():.3f} false isolations per flight > "
-            f"{thresholds.false_alarms}"
-        )
+        reasons.append(false_alarm_reason(table, thresholds.false_alarms))
     return Certificate(not reasons, tuple(reasons), table, thresholds, found)
 
 
 def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
-    """Pass and crash counts by fault class × sensor preset × inertia band."""
+    """Pass, crash and false-isolation counts by fault class × sensor preset × inertia band."""
     bands = pd.cut(
         table["inertia_scale"],
         [0.0, 0.85, 1.15, np.inf],
@@ -248,8 +245,21 @@ def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
         passed=("passed", "sum"),
         crashes=("crashed", "sum"),
         infeasible=("feasible", lambda s: int((~s).sum())),
+        false_isolations=("fdi_false_alarms", "sum"),
         median_cost=("cost", "median"),
     ).reset_index()
+
+
+def false_alarm_reason(table: pd.DataFrame, limit: float) -> str:
+    """The certificate's reason for too many false isolations, naming where they happen: the
+    fault class × sensors × inertia band that holds most of them."""
+    rate = table["fdi_false_alarms"].mean()
+    by = crashes_by_class(table).sort_values("false_isolations", ascending=False).iloc[0]
+    total = int(table["fdi_false_alarms"].sum())
+    return (
+        f"{rate:.3f} false isolations per flight > {limit} ({int(by.false_isolations)} of "
+        f"{total} in {by.fault_class}, {by.sensors} sensing, inertia {by.inertia})"
+    )
 
 
 # --- outputs -----------------------------------------------------------------------------------
@@ -537,12 +547,12 @@ def write(
         "",
         "## By fault class, sensors and inertia",
         "",
-        "| fault class | sensors | inertia | members | passed | crashes | infeasible | median "
-        "cost |",
-        "|---|---|---|---:|---:|---:|---:|---:|",
+        "| fault class | sensors | inertia | members | passed | crashes | infeasible | false "
+        "isolations | median cost |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
         *[
             f"| {r.fault_class} | {r.sensors} | {r.inertia} | {r.members} | {r.passed} | "
-            f"{r.crashes} | {r.infeasible} | {r.median_cost:.1f} |"
+            f"{r.crashes} | {r.infeasible} | {r.false_isolations} | {r.median_cost:.1f} |"
             for r in by_class.itertuples()
         ],
         "",
