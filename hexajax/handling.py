@@ -63,27 +63,36 @@ def bandwidth(t, y, step_at: float) -> float | None:
     return float(np.exp(w))
 
 
-def step_metrics(t, y, step_at: float) -> dict:
+def step_metrics(t, y, step_at: float, command: float | None = None) -> dict:
     """Rise time (10–90 % of the change) [s], overshoot [% of the change], 5 % settling time [s]
     after ``step_at``, the change itself (final minus initial value) and the bandwidth [rad/s]
-    of a step response y(t) (any unit, uniform samples). Times are None when the response never
-    gets there, and settling and bandwidth are None when it has not settled a second before the
-    record ends."""
+    of a step response y(t) (any unit, uniform samples). Settling and bandwidth are None when
+    the response has not settled a second before the record ends; rise time and overshoot are
+    then read against ``command`` (the step commanded, where given), not against a tail that
+    is still moving. Times are None when the response never gets there; all is None for a
+    response that is not finite."""
     t, y = np.asarray(t, float), np.asarray(y, float)
+    if not np.isfinite(y).all():
+        return dict.fromkeys(("change", "rise_s", "overshoot_pct", "settling_s", "bandwidth_rad_s"))
     before = t < step_at
     initial = float(np.mean(y[before])) if before.any() else float(y[0])
     final = float(np.mean(y[t >= t[-1] - SETTLED_TAIL_S]))
     change = final - initial
     after = t >= step_at
-    ts, ys = t[after], (y[after] - initial) / change if change else np.zeros(after.sum())
-    t10, t90 = _crossing(ts, ys, 0.1), _crossing(ts, ys, 0.9)
-    outside = np.abs(ys - 1.0) > SETTLING_BAND
+    ts = t[after]
+
+    def normalised(scale):
+        return (y[after] - initial) / scale if scale else np.zeros(after.sum())
+
+    outside = np.abs(normalised(change) - 1.0) > SETTLING_BAND
     settle = float(ts[outside][-1] + (ts[1] - ts[0]) - step_at) if outside.any() else 0.0
     settled = bool(change) and settle < ts[-1] - SETTLED_TAIL_S - step_at
+    ys = normalised(change if settled or command is None else command)
+    t10, t90 = _crossing(ts, ys, 0.1), _crossing(ts, ys, 0.9)
     return dict(
         change=change,
         rise_s=None if t10 is None or t90 is None else t90 - t10,
-        overshoot_pct=max(0.0, float(ys.max() - 1.0) * 100.0) if change else 0.0,
+        overshoot_pct=max(0.0, float(ys.max() - 1.0) * 100.0) if ys.any() else 0.0,
         settling_s=settle if settled else None,
         bandwidth_rad_s=bandwidth(t, y, step_at) if settled else None,
     )
@@ -121,7 +130,7 @@ def measure(traj) -> dict:
     t, euler = np.asarray(traj.t), np.degrees(np.asarray(traj.euler_read))
     crashed = traj.metrics is not None and bool(traj.metrics.crashed)
     return {
-        axis: report_row(step_metrics(t, euler[:, i], STEP_AT_S), crashed)
+        axis: report_row(step_metrics(t, euler[:, i], STEP_AT_S, STEP_DEG), crashed)
         for i, axis in enumerate(AXES)
     }
 

@@ -77,19 +77,24 @@ def test_tdc_and_pid_track_a_step_in_hover():
 
 def test_heading_rate_command_is_continuous_through_the_wrap():
     # A heading error crossing ±π (a spinning vehicle) must not step the yaw-rate demand from
-    # +max to −max: with a dead rotor that yaw-moment step leaks into roll and pitch.
-    from hexajax.control.outer import HEADING_TAPER, OuterGains, heading_rate_command
+    # +max to −max: with a dead rotor that yaw-moment step leaks into roll and pitch. What is
+    # left at the wrap is the floor's ±, a twentieth of the plain law's step.
+    from hexajax.control.outer import HEADING_FLOOR, HEADING_TAPER, OuterGains
+    from hexajax.control.outer import heading_rate_command as command
 
     g = OuterGains()
+    floor = HEADING_FLOOR * g.yaw_rate_max
     d = 1e-4
-    below, above = (float(heading_rate_command(g, e)) for e in (np.pi - d, -np.pi + d))
-    assert abs(below) < 1e-3 and abs(above) < 1e-3, (below, above)
+    below, above = float(command(g, np.pi - d)), float(command(g, -np.pi + d))
+    assert below == pytest.approx(floor, abs=1e-3) and above == pytest.approx(-floor, abs=1e-3)
+    assert abs(below - above) <= 0.05 * 2 * (2 * g.yaw_rate_max)
     errors = np.linspace(-3 * np.pi, 3 * np.pi, 20001)
-    rates = np.asarray(heading_rate_command(g, errors))
-    assert np.max(np.abs(np.diff(rates))) < 0.01  # no step anywhere, on any branch
+    steps = np.abs(np.diff(np.asarray(command(g, errors))))
+    wraps = np.abs(np.diff(np.asarray(hj.rotation.wrap_angle(errors)))) > np.pi
+    assert np.max(steps[~wraps]) < 0.01 and np.max(steps[wraps]) <= 2 * floor + 1e-6
+    # A commanded 180° turn from rest does not sit at ±π: the floor turns it.
+    assert abs(float(command(g, np.pi))) == pytest.approx(floor)
     # Away from the wrap the law is the plain limited P law, with the turn the short way round.
     small = np.array([-0.5, -0.1, 0.1, 0.5, 1.0])
-    np.testing.assert_allclose(
-        heading_rate_command(g, small), np.clip(g.yaw_kp * small, -2.0, 2.0), rtol=1e-6
-    )
-    assert float(heading_rate_command(g, np.pi - HEADING_TAPER)) == g.yaw_rate_max
+    np.testing.assert_allclose(command(g, small), np.clip(g.yaw_kp * small, -2.0, 2.0), rtol=1e-6)
+    assert float(command(g, np.pi - HEADING_TAPER)) == g.yaw_rate_max

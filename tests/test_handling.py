@@ -53,7 +53,11 @@ def test_a_tune_that_softens_the_loop_is_flagged_in_its_verdict():
 
     def rows(roll, pitch):
         return {
-            axis: {"bandwidth_rad_s": bw, "rise_s": None if bw is None else 2.0 / bw}
+            axis: {
+                "bandwidth_rad_s": bw,
+                "rise_s": None if bw is None else 2.0 / bw,
+                "final_deg": 5.0,
+            }
             for axis, bw in (("roll", roll), ("pitch", pitch))
         }
 
@@ -66,3 +70,14 @@ def test_a_tune_that_softens_the_loop_is_flagged_in_its_verdict():
     assert "roll loop no longer settles" in lost["softened"][0]
     off = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(1.0, 1.0)}, 0.0)
     assert off["softened"] == []
+
+
+def test_an_unsettled_or_broken_response_is_read_against_the_command():
+    t, y = _second_order(0.7, 6.0)
+    ramp = np.where(t > STEP_AT, (t - STEP_AT) * 3.0, 0.0)  # never settles, tail above 5°
+    m = step_metrics(t, ramp, STEP_AT, command=5.0)
+    assert m["settling_s"] is None and m["bandwidth_rad_s"] is None
+    assert m["rise_s"] == pytest.approx(4.0 / 3.0, abs=0.03)  # 0.5° to 4.5° at 3°/s
+    broken = y.copy()
+    broken[100:] = np.nan
+    assert all(v is None for v in step_metrics(t, broken, STEP_AT, command=5.0).values())

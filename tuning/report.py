@@ -381,9 +381,12 @@ def handling_summary(steps: dict, min_ratio: float) -> dict:
         if b is None or not min_ratio:
             continue
         if t is None:
+            what = (
+                "crashes in" if steps["tuned"][axis]["final_deg"] is None else "no longer settles"
+            )
             softened.append(
-                f"the tuned {axis} loop no longer settles after a fault-free 5° step (the start's "
-                f"did, at {b:.1f} rad/s bandwidth): check handling before flying"
+                f"the tuned {axis} loop {what} after a fault-free 5° step (the start's settled, at "
+                f"{b:.1f} rad/s bandwidth): check handling before flying"
             )
         elif t < min_ratio * b:
             softened.append(

@@ -5,7 +5,7 @@ read only when the controller's features switch them on (hexajax.control.feature
 
 Heave is a cascade: altitude error → climb-rate command (P, limited) → PI on climb rate → vertical
 acceleration, turned into thrust with hover feed-forward and tilt compensation. Yaw: heading
-error → yaw-rate command (P, tapered to zero at the ±π wrap) → PI on body yaw rate r → yaw
+error → yaw-rate command (P, tapered near the ±π wrap) → PI on body yaw rate r → yaw
 moment. Integrators are clamped (anti-windup), since yaw authority disappears after rotor loss.
 """
 
@@ -62,20 +62,27 @@ CLIMB_INTEGRAL_ACCEL_MAX = 4.0  # [m/s²] clamp on the integral term's contribut
 YAW_INTEGRAL_ACCEL_MAX = 2.0  # [rad/s²]
 
 
-# The heading command tapers to zero over the last HEADING_TAPER before the ±π wrap: a plain
-# P law on the wrapped error flips from +yaw_rate_max to −yaw_rate_max when the error crosses
-# ±π, and with a rotor dead (unknown to the allocator) that yaw-moment step leaks into roll and
-# pitch: a 3.7° attitude transient on the paper scenario at the first wrap (17.5 s), 0.7° with
-# the taper (docs/reproduction.md). Near ±π either turn direction is as short, so nothing is lost.
+# The heading command tapers over the last HEADING_TAPER before the ±π wrap, down to a floor of
+# HEADING_FLOOR × yaw_rate_max: a plain P law on the wrapped error flips from +yaw_rate_max to
+# −yaw_rate_max when the error crosses ±π, and with a rotor dead (unknown to the allocator) that
+# yaw-moment step leaks into roll and pitch: a 3.7° attitude transient on the paper scenario at
+# the first wrap (17.5 s), under 1° with the taper (docs/reproduction.md). The floor keeps a
+# commanded 180° turn from resting at ±π, an equilibrium of a taper to zero; the step left at
+# the wrap is 2 × the floor, a twentieth of the plain law's.
 HEADING_TAPER = math.radians(45.0)
+HEADING_FLOOR = 0.05
 
 
 def heading_rate_command(g: OuterGains, heading_error):
-    """Yaw-rate command [rad/s] for a heading error [rad] on any branch: P, limited, continuous
-    through the ±π wrap (zero there)."""
+    """Yaw-rate command [rad/s] for a heading error [rad] on any branch: P, limited, tapered
+    near the ±π wrap to HEADING_FLOOR of its limit, the short way round."""
     e = wrap_angle(heading_error)
     rate = jnp.clip(g.yaw_kp * e, -g.yaw_rate_max, g.yaw_rate_max)
-    return rate * jnp.clip((jnp.pi - jnp.abs(e)) / HEADING_TAPER, 0.0, 1.0)
+    taper = jnp.clip((jnp.pi - jnp.abs(e)) / HEADING_TAPER, 0.0, 1.0)
+    floor = HEADING_FLOOR * g.yaw_rate_max
+    near = jnp.abs(e) > jnp.pi - HEADING_TAPER
+    tapered = jnp.sign(e) * jnp.maximum(jnp.abs(rate) * taper, floor)
+    return jnp.where(near, tapered, rate)
 
 
 def init_outer(dtype) -> OuterMemory:
