@@ -141,7 +141,7 @@ def report_row(m: dict, crashed: bool = False) -> dict:
     def r(x, digits):
         return None if crashed or x is None else round(float(x), digits)
 
-    bw = None if crashed else m["bandwidth_rad_s"]
+    bw = m["bandwidth_rad_s"]
     return dict(
         final_deg=r(m["change"], 3),
         rise_s=r(m["rise_s"], 3),

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from hexajax import ensemble, tomlfile
+from hexajax import handling as hq
 from hexajax.analysis import fault_set_acai
 from hexajax.fault_sets import FaultSet
 from hexajax.metrics import CRASH_REASONS
@@ -579,8 +580,6 @@ def write(
 
 
 def _handling_lines(handling: dict | None) -> list[str]:
-    from hexajax import handling as hq
-
     if not handling:
         return []
     return [

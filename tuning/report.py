@@ -76,13 +76,14 @@ def step_response(problem, z_flat) -> dict:
     split's sensors (its first member's preset and key): the test ensemble's first member
     flying the handling steps, so that the flight reuses the compiled recorder of
     ``before_after``."""
-    template = member(problem.ensembles["test"].scenario, 0)
-    train = problem.ensembles["train"]
-    sensors = template.sensors
-    if sensors is not None and train.scenario.sensors is not None:
-        sensors = member(train.scenario.sensors, 0)
+    test, train = problem.ensembles["test"], problem.ensembles["train"]
+    template = member(test.scenario, 0)
+    flown = train if template.sensors is not None and train.scenario.sensors is not None else test
+    sensors = None if template.sensors is None else member(flown.scenario.sensors, 0)
     scenario = dataclasses.replace(handling.step_scenario(template), sensors=sensors)
-    return handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
+    rows = handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
+    label = str(flown.rows["sensors"].iloc[0]) if sensors is not None else "ideal"
+    return rows | {"sensors": label}
 
 
 def flight_figures(frame: pd.DataFrame) -> dict:
@@ -238,11 +239,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     )
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
-    rows = problem.ensembles["train"].rows  # step_response flies its first member's sensors
-    trained = str(rows["sensors"].iloc[0]) if "sensors" in rows else "ideal"
-    certificate = certify_result(
-        problem, z_tuned, out / "certificate", dict(steps["tuned"], sensors=trained)
-    )
+    certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
     summary["certificate"] = certificate
     summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
     summary["verdict"] = verdict(summary)
@@ -381,11 +378,10 @@ def handling_summary(steps: dict, min_ratio: float) -> dict:
         if b is None or not min_ratio:
             continue
         if t is None:
-            what = (
-                "crashes in" if steps["tuned"][axis]["final_deg"] is None else "no longer settles"
-            )
+            crashed = steps["tuned"][axis]["final_deg"] is None
+            what = "crashes in" if crashed else "no longer settles after"
             softened.append(
-                f"the tuned {axis} loop {what} after a fault-free 5° step (the start's settled, at "
+                f"the tuned {axis} loop {what} a fault-free 5° step (the start's settled, at "
                 f"{b:.1f} rad/s bandwidth): check handling before flying"
             )
         elif t < min_ratio * b:
