@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from hexajax import boxqp
 from hexajax.fusion import share
 from hexajax.numerics import safe_divide, safe_sqrt
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass, static_field
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
 ALLOCATORS = ("clip", "wls")
@@ -48,13 +48,13 @@ WLS_STEP_ITERATIONS = 2  # per control period, warm-started from the previous on
 class Allocator:
     """Precomputed allocation data for one (model) vehicle."""
 
-    gamma_pinv: jnp.ndarray  # (n, 4)
-    sq_min: jnp.ndarray  # Ω_min² [rad²/s²]
-    sq_max: jnp.ndarray  # Ω_max²
-    moment_limit: jnp.ndarray  # (2,) bound on roll/pitch demands kept in memory [N m]
-    qp_h: jnp.ndarray  # (n, n) Hessian of the wls objective (in x = Ω²/Ω_max²)
-    qp_k: jnp.ndarray  # (n, 4) wrench → linear term of the wls objective
-    gamma: jnp.ndarray  # (4, n) effectiveness in x: wrench = gamma x
+    gamma_pinv: Leaf  # (n, 4)
+    sq_min: Scalar  # Ω_min² [rad²/s²]
+    sq_max: Scalar  # Ω_max²
+    moment_limit: Leaf  # (2,) bound on roll/pitch demands kept in memory [N m]
+    qp_h: Leaf  # (n, n) Hessian of the wls objective (in x = Ω²/Ω_max²)
+    qp_k: Leaf  # (n, 4) wrench → linear term of the wls objective
+    gamma: Leaf  # (4, n) effectiveness in x: wrench = gamma x
     smoothing: float = static_field(default=0.0)  # > 0: smooth rotor limits (optimisation only)
 
     @classmethod
@@ -107,7 +107,7 @@ class Allocator:
 
 def _largest_feasible_scale(base: tuple, direction: tuple, lo, hi):
     """Largest s ∈ [0, 1] with lo ≤ base + s·direction ≤ hi for every rotor."""
-    s = 1.0
+    s: Scalar = 1.0
     for b, d in zip(base, direction):
         room = jnp.where(d > 0, hi - b, lo - b)
         s = jnp.minimum(s, safe_divide(room, d, eps=1e-9, fill=jnp.inf))

@@ -114,7 +114,9 @@ def solve(h, c, lo, hi, iterations: int, start=None, locked=None, tol: float = 1
             moving = ~fixed[i] & (jnp.abs(step[i]) > 0)
             safe = jnp.where(moving, step[i], 1.0)
             ratios.append(jnp.where(moving, jnp.clip(room / safe, 0.0, jnp.inf), jnp.inf))
-        alpha = functools.reduce(jnp.minimum, ratios, 1.0)
+        alpha = jnp.minimum(1.0, ratios[0])
+        for ratio in ratios[1:]:
+            alpha = jnp.minimum(alpha, ratio)
         blocked = alpha < 1.0
         hit = _first([blocked & (r <= alpha) for r in ratios])
         x = tuple(x[i] + alpha * step[i] for i in range(n))

@@ -35,6 +35,7 @@ from hexajax.schema import (
     read_table,
     show,
     turbulence_level,
+    whole_steps,
 )
 from hexajax.userfiles import load_config
 from hexajax.validity import (  # noqa: F401 (check_resolved, MOTOR_LAG_STEP_MAX: re-exported)
@@ -202,7 +203,7 @@ def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
 def vehicle_table(v: VehicleParams) -> dict:
     """The complete ``[vehicle]`` table of ``v`` (``read_vehicle`` of it gives ``v`` back), as
     recorded in gains.json, metrics.json and a run's config.json."""
-    table = {k: float(getattr(v, k)) for k in VEHICLE_SCALARS}
+    table: dict[str, Any] = {k: float(getattr(v, k)) for k in VEHICLE_SCALARS}
     table["inertia"] = [float(x) for x in np.asarray(v.inertia)]
     table["arm_angles_deg"] = [float(np.degrees(a)) for a in np.asarray(v.arm_angles)]
     table["spin_signs"] = [int(x) for x in np.asarray(v.spin_signs)]
@@ -430,7 +431,7 @@ def read_sensors(cfg: dict):
         raise ConfigError(f"sensors: expected a preset name or a table, got {show(value)}")
     check_keys(table, {"preset", "gyro_filter", *sensors.LIMITS}, "sensors.")
     name = read_choice(table, "preset", "sensors.", "ideal", sensors.PRESET_NAMES)
-    changes = {}
+    changes: dict[str, Any] = {}
     for key, (lo, hi) in sensors.LIMITS.items():
         if key in table:
             read = read_integer if isinstance(hi, int) else read_number
@@ -466,8 +467,7 @@ def build(
     dur = duration if duration is not None else cfg.get("duration", 50.0)
     dur = read_number({"duration": dur}, "duration", "", None, 0.0, 3600.0, lo_open=True)
     dt = read_number(cfg, "dt", "", 0.01, 1e-4, 0.05)
-    if abs(dur / dt - round(dur / dt)) > 1e-6:
-        raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}, got {dur}")
+    whole_steps(dur, dt)
     kind, features = check_spec(controller or cfg.get("controller", "tdc"))
     vehicle = read_vehicle(cfg)
     faults = _faults(cfg, dur, vehicle.n_rotors)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from hexajax import vec
 from hexajax.fusion import share
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, pytree_dataclass
 from hexajax.rotation import euler_to_quat
 from hexajax.vehicle import VehicleParams
 
@@ -31,11 +31,11 @@ class State:
     [w, x, y, z] body→inertial; body_rates (3,) [p, q, r] [rad/s]; rotor_speed (n,) [rad/s],
     signed (negative = turning against its design direction)."""
 
-    position: jnp.ndarray
-    velocity: jnp.ndarray
-    quaternion: jnp.ndarray
-    body_rates: jnp.ndarray
-    rotor_speed: jnp.ndarray
+    position: Leaf
+    velocity: Leaf
+    quaternion: Leaf
+    body_rates: Leaf
+    rotor_speed: Leaf
 
 
 @pytree_dataclass

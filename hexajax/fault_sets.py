@@ -71,10 +71,12 @@ def _one(spec: str, n_rotors: int) -> dict:
         rate=INCIPIENT_RATE if incipient else ABRUPT,
     )
     if kind == "F2":
+        assert value is not None  # needs_value
         if not 0.0 <= value <= 1.0:
             _fail(spec, f"α must be in [0, 1], got {value!r}")
         entry["alpha"] = value
     elif kind == "F3":
+        assert value is not None
         if not -1.0 <= value <= 0.0:
             _fail(spec, f"offset must be in [-1, 0], got {value!r}")
         entry.update(alpha=1.0, offset=value)

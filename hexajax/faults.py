@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax.numerics import safe_sqrt
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 
 ABRUPT = math.inf
 INCIPIENT_RATE = 0.5  # [1/s] evolution rate of the paper's incipient fault
@@ -38,12 +38,12 @@ class Faults:
     An entry with onset = inf never fires (used to pad ensembles to a common k).
     """
 
-    motor: jnp.ndarray
-    onset: jnp.ndarray
-    alpha: jnp.ndarray
-    rate: jnp.ndarray
-    offset: jnp.ndarray
-    reversed: jnp.ndarray
+    motor: Leaf
+    onset: Leaf
+    alpha: Leaf
+    rate: Leaf
+    offset: Leaf
+    reversed: Leaf
 
     @classmethod
     def none(cls, k: int = 1) -> Faults:
@@ -58,7 +58,9 @@ class Faults:
         """
         if not entries:
             return cls.none()
-        cols = {k: [] for k in ("motor", "onset", "alpha", "rate", "offset", "reversed")}
+        cols: dict[str, list] = {
+            k: [] for k in ("motor", "onset", "alpha", "rate", "offset", "reversed")
+        }
         for e in entries:
             cols["motor"].append(int(e["motor"]) - 1)
             cols["onset"].append(float(e.get("onset", 0.0)))
@@ -101,7 +103,9 @@ def rotor_health(faults: Faults, t, n_rotors: int):
 
     Gains of several entries on one rotor multiply, offsets add.
     """
-    gain, offset, sign = [1.0] * n_rotors, [0.0] * n_rotors, [1.0] * n_rotors
+    gain: list[Scalar] = [1.0] * n_rotors
+    offset: list[Scalar] = [0.0] * n_rotors
+    sign: list[Scalar] = [1.0] * n_rotors
     for f in range(faults.size):
         motor, onset = faults.motor[f], faults.onset[f]
         g = fault_gain(t, onset, faults.alpha[f], faults.rate[f])

@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 
 
-def butterworth(cutoff_hz, dt) -> tuple:
+def butterworth(cutoff_hz, dt) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """(b0, b1, b2, a1, a2) of the 2nd-order Butterworth low-pass at ``cutoff_hz`` for the
     sample period ``dt`` [s]; the caller keeps the cutoff inside (0, Nyquist)."""
     ohm = jnp.tan(math.pi * cutoff_hz * dt)

@@ -78,7 +78,8 @@ def read(path, base, what: str = "--gains", vehicle=None, dt: float | None = Non
     if not isinstance(table, dict):
         raise ConfigError(f"{what}: {path} has no 'tuned' table")
     known = tunable.declared(base.gains)
-    gains, given = base.gains, {}
+    gains = base.gains
+    given: dict[str, str] = {}  # gain path -> the key that named it
     for key, entry in table.items():
         name = _path(key, base)
         if name not in known:

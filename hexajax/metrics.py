@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 
 RAD2DEG = 180.0 / math.pi
 TILT_LIMIT_DEG = 60.0
@@ -35,54 +35,54 @@ GROUND_TOLERANCE = 0.1  # [m] below the ground a vehicle that never took off may
 class IntervalAccumulator:
     """Running sums of one interval (scalars per member)."""
 
-    start: jnp.ndarray  # [s]
-    end: jnp.ndarray
-    count: jnp.ndarray
-    roll_sq: jnp.ndarray  # Σ e_φ² [rad²]
-    pitch_sq: jnp.ndarray
-    roll_max: jnp.ndarray  # max |e_φ| [rad]
-    pitch_max: jnp.ndarray
-    alt_sq: jnp.ndarray  # Σ (h − h_c)² [m²]
-    alt_max: jnp.ndarray
-    effort: jnp.ndarray  # Σ mean_i (Ω_cmd,i / Ω_max)²
-    saturated: jnp.ndarray  # steps with the allocator at a limit
-    activity: jnp.ndarray  # Σ mean_i (ΔΩ_cmd,i / Ω_max)² over steps
-    estimate_sq: jnp.ndarray  # Σ (φ̂ − φ)² + (θ̂ − θ)² [rad²]
-    drift_max: jnp.ndarray  # max horizontal distance from the position set point [m]
-    streak_start: jnp.ndarray  # start of the current in-band streak [s]
-    recovery: jnp.ndarray  # recovery time from interval start [s], inf until recovered
+    start: Leaf  # [s]
+    end: Leaf
+    count: Leaf
+    roll_sq: Leaf  # Σ e_φ² [rad²]
+    pitch_sq: Leaf
+    roll_max: Leaf  # max |e_φ| [rad]
+    pitch_max: Leaf
+    alt_sq: Leaf  # Σ (h − h_c)² [m²]
+    alt_max: Leaf
+    effort: Leaf  # Σ mean_i (Ω_cmd,i / Ω_max)²
+    saturated: Leaf  # steps with the allocator at a limit
+    activity: Leaf  # Σ mean_i (ΔΩ_cmd,i / Ω_max)² over steps
+    estimate_sq: Leaf  # Σ (φ̂ − φ)² + (θ̂ − θ)² [rad²]
+    drift_max: Leaf  # max horizontal distance from the position set point [m]
+    streak_start: Leaf  # start of the current in-band streak [s]
+    recovery: Leaf  # recovery time from interval start [s], inf until recovered
 
 
 @pytree_dataclass
 class Metrics:
     """Final metrics of one flight. Arrays of shape (W+1,): index 0 whole flight, then windows."""
 
-    t_start: jnp.ndarray
-    t_end: jnp.ndarray
-    roll_rms_deg: jnp.ndarray
-    pitch_rms_deg: jnp.ndarray
-    roll_max_abs_deg: jnp.ndarray
-    pitch_max_abs_deg: jnp.ndarray
-    tracking_cost_deg2s: jnp.ndarray  # ∫ (e_φ² + e_θ²) dt [deg² s]
-    altitude_rms_m: jnp.ndarray
-    altitude_max_dev_m: jnp.ndarray
-    control_effort: jnp.ndarray  # time mean of mean_i (Ω_cmd,i / Ω_max)² [-]
-    saturated_fraction: jnp.ndarray  # share of steps with the allocator at a rotor limit
-    motor_activity: jnp.ndarray  # RMS over steps and rotors of ΔΩ_cmd / Ω_max per step [-]
-    estimate_error_deg: jnp.ndarray  # RMS of the attitude estimate's roll/pitch error [deg]
-    horizontal_max_dev_m: jnp.ndarray  # max distance from the horizontal set point [m]
-    recovery_time_s: jnp.ndarray  # inf: not recovered within the interval
-    crashed: jnp.ndarray  # bool
-    crash_time_s: jnp.ndarray  # inf if not crashed
-    yaw_rate_final_rad_s: jnp.ndarray  # body yaw rate r at the end (or at the crash) [rad/s]
-    crash_reason: jnp.ndarray  # int index into CRASH_REASONS (0: no crash)
-    flown: jnp.ndarray = True  # (W+1,) bool: the interval saw at least one step before the end
+    t_start: Leaf
+    t_end: Leaf
+    roll_rms_deg: Leaf
+    pitch_rms_deg: Leaf
+    roll_max_abs_deg: Leaf
+    pitch_max_abs_deg: Leaf
+    tracking_cost_deg2s: Leaf  # ∫ (e_φ² + e_θ²) dt [deg² s]
+    altitude_rms_m: Leaf
+    altitude_max_dev_m: Leaf
+    control_effort: Leaf  # time mean of mean_i (Ω_cmd,i / Ω_max)² [-]
+    saturated_fraction: Leaf  # share of steps with the allocator at a rotor limit
+    motor_activity: Leaf  # RMS over steps and rotors of ΔΩ_cmd / Ω_max per step [-]
+    estimate_error_deg: Leaf  # RMS of the attitude estimate's roll/pitch error [deg]
+    horizontal_max_dev_m: Leaf  # max distance from the horizontal set point [m]
+    recovery_time_s: Leaf  # inf: not recovered within the interval
+    crashed: Leaf  # bool
+    crash_time_s: Leaf  # inf if not crashed
+    yaw_rate_final_rad_s: Leaf  # body yaw rate r at the end (or at the crash) [rad/s]
+    crash_reason: Leaf  # int index into CRASH_REASONS (0: no crash)
+    flown: Scalar = True  # (W+1,) bool: the interval saw at least one step before the end
     # Fault detection and isolation (hexajax.control.fdi; zeros / inf for controllers without):
-    fdi_rotors: jnp.ndarray = 0  # isolated rotors, a bit mask (bit i: rotor i + 1)
-    fdi_time_s: jnp.ndarray = math.inf  # first isolation [s]
-    fdi_delay_s: jnp.ndarray = math.inf  # first isolation of a faulty rotor − its fault onset
-    fdi_false_alarms: jnp.ndarray = 0  # isolations of a rotor healthy at the time
-    fdi_missed: jnp.ndarray = 0  # dead or reversed rotors (onset ≥ 1 s before the end) not
+    fdi_rotors: Scalar = 0  # isolated rotors, a bit mask (bit i: rotor i + 1)
+    fdi_time_s: Scalar = math.inf  # first isolation [s]
+    fdi_delay_s: Scalar = math.inf  # first isolation of a faulty rotor − its fault onset
+    fdi_false_alarms: Scalar = 0  # isolations of a rotor healthy at the time
+    fdi_missed: Scalar = 0  # dead or reversed rotors (onset ≥ 1 s before the end) not
     # isolated
 
 
@@ -90,10 +90,10 @@ class Metrics:
 class IsolationLog:
     """Isolations of a flight, judged against the scenario's faults as they happen."""
 
-    rotors: jnp.ndarray  # bit mask
-    first: jnp.ndarray  # [s]
-    delay: jnp.ndarray  # [s]
-    false_alarms: jnp.ndarray
+    rotors: Leaf  # bit mask
+    first: Leaf  # [s]
+    delay: Leaf  # [s]
+    false_alarms: Leaf
 
 
 def init_isolation_log(dtype) -> IsolationLog:

@@ -6,12 +6,15 @@ non-interactive Agg backend itself (``hexajax.cli.main``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.typing import RcKeyType
 
 from hexajax.metrics import RAD2DEG
 
-STYLE = {
+STYLE: dict[RcKeyType, Any] = {
     "figure.dpi": 150,
     "font.size": 8,
     "axes.grid": True,
@@ -103,7 +106,7 @@ def flight_title(controller: str, sensors: str, thrust_to_weight: float, metrics
 
 def rotor_labels(n_rotors: int, faults=None, duration: float = np.inf) -> list[str]:
     """Legend label per rotor, faulted ones with their faults, e.g. "r2 (F1 @5 s)"."""
-    notes = {i: [] for i in range(n_rotors)}
+    notes: dict[int, list[str]] = {i: [] for i in range(n_rotors)}
     for onset, m, name in _fault_rows(faults, duration) if faults is not None else []:
         if 0 <= m < n_rotors:
             notes[m].append(f"{name} @{onset:g} s")

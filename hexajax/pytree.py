@@ -23,6 +23,11 @@ else:  # type checkers read the 3.11 branch; at run time the decorator only has 
 import jax
 import numpy as np
 
+# A pytree field's leaf: a numpy array where built on the host, a jax array (or a tracer) once
+# it has been through jit or vmap; a Scalar may also be a Python float until then.
+Leaf = jax.Array | np.ndarray
+Scalar = jax.Array | np.ndarray | float
+
 T = TypeVar("T")
 
 
@@ -41,7 +46,7 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
 
 def replace(obj: T, **changes: Any) -> T:
     """``dataclasses.replace`` re-exported for convenience."""
-    return dataclasses.replace(obj, **changes)
+    return dataclasses.replace(obj, **changes)  # type: ignore[type-var]  # T: any dataclass
 
 
 def stack(trees: Sequence):
@@ -55,7 +60,7 @@ def stack(trees: Sequence):
         raise ValueError("stack: need at least one member")
     first = jax.tree.structure(trees[0])
     for i, tree in enumerate(trees[1:], start=1):
-        if jax.tree.structure(tree) != first:
+        if jax.tree.structure(tree) != first:  # type: ignore[operator]  # PyTreeDef has __eq__
             raise ValueError(
                 f"stack: member {i} differs from member 0 in its static fields (duration, dt, "
                 "controller options) or structure; an ensemble needs them identical"

@@ -509,7 +509,7 @@ def _gains(lines):
 
 def declared_rows(cls) -> dict:
     """{key: (default, accepted, unit / meaning)} of a table declared with
-    ``schema.declared`` (issue 30's form: walked, not probed)."""
+    ``fields.declared`` (issue 30's form: walked, not probed)."""
     import dataclasses
 
     out = {}
@@ -518,8 +518,12 @@ def declared_rows(cls) -> dict:
         if spec is None:
             continue
         default = getattr(cls(), f.name)
-        if spec.choices:
+        if spec.choices and isinstance(default, str):
+            accepted = " | ".join(spec.choices)
+        elif spec.choices:
             accepted = "list of: " + " | ".join(spec.choices)
+        elif isinstance(default, int) and not isinstance(default, bool):
+            accepted = f"integer from {int(spec.lo)} to {int(spec.hi)}"
         else:
             accepted = _bound(spec.lo, spec.hi)
         meaning = f"{spec.unit}; {spec.doc}" if spec.unit else spec.doc
@@ -544,6 +548,20 @@ def _identify(lines):
     lines += _table("[identify]", "identify.", set(declared), {}, declared)
 
 
+def _certify(lines):
+    from tuning.certify_options import Options
+
+    declared = declared_rows(Options)
+    lines += [
+        "## `hexajax certify --config FILE`",
+        "",
+        "`[vehicle]` (below) and `[certify]`; each key is also an option of the same name "
+        "(`--pass-rate` for `pass_rate`), which wins over the file:",
+        "",
+    ]
+    lines += _table("[certify]", "certify.", set(declared), {}, declared)
+
+
 def render() -> str:
     lines = [
         "# Config key reference",
@@ -560,7 +578,7 @@ def render() -> str:
         "such file's SHA-256 (`inputs`) and refuses to resume once one has changed.",
         "",
     ]
-    for part in (_simulate, _tune, _sweep, _identify, _batch_and_vehicle, _gains):
+    for part in (_simulate, _tune, _sweep, _certify, _identify, _batch_and_vehicle, _gains):
         part(lines)
     return "\n".join(lines).rstrip() + "\n"
 

@@ -19,7 +19,7 @@ from hexajax.dynamics import initial_state as hover_state
 from hexajax.faults import healthy, motor_target
 from hexajax.integrators import get_integrator
 from hexajax.metrics import Metrics
-from hexajax.pytree import pytree_dataclass, stack  # noqa: F401 (stack: re-exported)
+from hexajax.pytree import Leaf, pytree_dataclass, stack  # noqa: F401 (stack: re-exported)
 from hexajax.scenario import Scenario
 from hexajax.step import NOISE_BLOCK, ClosedLoop, block_noise, sample, turbulent_wind
 from hexajax.vehicle import VehicleParams
@@ -50,19 +50,19 @@ class Trajectory:
     of the flight (frozen at the crash).
     """
 
-    t: jnp.ndarray
-    position: jnp.ndarray
-    velocity: jnp.ndarray
-    quaternion: jnp.ndarray
-    euler: jnp.ndarray
-    euler_read: jnp.ndarray
-    body_rates: jnp.ndarray
-    rotor_speed: jnp.ndarray
-    rotor_command: jnp.ndarray
-    wind: jnp.ndarray
-    command: jnp.ndarray
-    health: jnp.ndarray
-    crashed: jnp.ndarray
+    t: Leaf
+    position: Leaf
+    velocity: Leaf
+    quaternion: Leaf
+    euler: Leaf
+    euler_read: Leaf
+    body_rates: Leaf
+    rotor_speed: Leaf
+    rotor_command: Leaf
+    wind: Leaf
+    command: Leaf
+    health: Leaf
+    crashed: Leaf
     final_state: State
     metrics: Metrics | None = None
 

@@ -7,7 +7,9 @@ the inertial frame (``v_I = R(q) v_B``); Euler angles are ZYX (yaw ψ, then pitc
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from hexajax.vec import quat_rotation
 
@@ -44,7 +46,7 @@ def euler_components(q):
     return roll, pitch, yaw
 
 
-def quat_to_euler(q: jnp.ndarray) -> jnp.ndarray:
+def quat_to_euler(q: ArrayLike) -> jax.Array:
     """Unit quaternion (..., 4) → ZYX Euler angles (..., 3) [φ, θ, ψ] [rad]."""
     q = jnp.asarray(q)
     return jnp.stack(euler_components(tuple(q[..., i] for i in range(4))), axis=-1)

@@ -11,7 +11,7 @@ import numpy as np
 from hexajax.control.loop import Command
 from hexajax.dynamics import State, initial_state
 from hexajax.faults import Faults
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import Leaf, pytree_dataclass, static_field
 from hexajax.sensors import Sensors
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
@@ -24,8 +24,8 @@ class CommandSchedule:
     point [x, y] [m] (6 columns; read by position hold only, default the origin). ``times[0]``
     should be 0."""
 
-    times: jnp.ndarray  # (K,) [s], ascending
-    values: jnp.ndarray  # (K, 4) or (K, 6)
+    times: Leaf  # (K,) [s], ascending
+    values: Leaf  # (K, 4) or (K, 6)
 
     @classmethod
     def hold(cls, altitude=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> CommandSchedule:
@@ -88,9 +88,9 @@ class Scenario:
     faults: Faults
     wind: Wind
     initial: State
-    window_edges: jnp.ndarray  # (W+1,) [s] metric windows [e_j, e_{j+1})
+    window_edges: Leaf  # (W+1,) [s] metric windows [e_j, e_{j+1})
     mass_scale: float = 1.0  # flown vehicle mass / model mass
-    inertia_scale: jnp.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    inertia_scale: Leaf = dataclasses.field(default_factory=lambda: np.ones(3))
     recovery_band_deg: float = 1.0  # recovered: roll and pitch error within this band...
     recovery_hold_s: float = 1.0  # ...for this long
     sensors: Sensors | None = None  # None: the controllers read the true state

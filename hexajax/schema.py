@@ -17,15 +17,15 @@ import math
 import numpy as np
 
 from hexajax.errors import ConfigError
+from hexajax.fields import SEED_MAX
 from hexajax.wind import TURBULENCE_W20
 
 POST_FAULT_MIN_S = 1.0  # [s] flown after the last fault, for any verdict on it (tune, sweep)
-SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
 SHEAR_MAX = 30.0  # [m/s] mean wind at 20 ft (a gale)
 GUST_MAX = 20.0  # [m/s] per component
 
 
-def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=False):
+def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=False, unit=""):
     value = table.get(key, default)
     name = f"{path}{key}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -39,8 +39,21 @@ def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=Fa
     if not math.isfinite(value) or too_low or value > hi:
         bound = f"> {lo}" if lo_open else f">= {lo}"
         allowed = f"{bound}" + (f" and <= {hi}" if math.isfinite(hi) else "")
+        allowed += f" {unit}" if unit else ""
         raise ConfigError(f"{name}: must be {allowed}, got {show(given)}")
     return value
+
+
+def whole_steps(duration: float, dt: float, path: str = "", dt_name: str = "dt") -> int:
+    """The steps of a flight of ``duration`` at ``dt``: a whole number of them, the derived check
+    of every command's flight (one ConfigError naming ``path`` + duration otherwise)."""
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(
+            f"{path}duration: must be a whole number of steps of {dt_name} = {dt:g}, "
+            f"got {duration:g}"
+        )
+    return round(steps)
 
 
 def show(value, limit: int = 40) -> str:
@@ -124,7 +137,7 @@ def merge_tables(base: dict, override: dict) -> dict:
     return out
 
 
-def apply_preset(cfg: dict, presets: dict, top_keys, preset: str | None = None):
+def apply_preset(cfg: dict | None, presets: dict, top_keys, preset: str | None = None):
     """(preset name, ``presets[name]`` with the rest of ``cfg`` laid over it): the name is the
     ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset."""
     cfg = dict(cfg or {})
@@ -178,27 +191,7 @@ def check_keys(table, allowed, path):
             )
 
 
-# --- declarative fields (issue 30: new tables are declared, not hand-read) -------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class Declared:
-    """A config field's declaration: valid range (numbers), allowed names (lists of names),
-    unit and meaning; the default is the dataclass field's own."""
-
-    lo: float = -math.inf
-    hi: float = math.inf
-    unit: str = ""
-    doc: str = ""
-    choices: tuple[str, ...] = ()
-
-
-def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=()):
-    """A dataclass field with its ``Declared`` metadata (``read`` checks it)."""
-    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices))}
-    if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
-    return dataclasses.field(default=default, metadata=meta)
+# --- declared fields (hexajax.fields), read ------------------------------------------------
 
 
 def read(table: dict, cls, where: str, spelling=None):
@@ -214,7 +207,9 @@ def read(table: dict, cls, where: str, spelling=None):
         if key not in table:
             continue
         spec, default = f.metadata["schema"], getattr(cls(), f.name)
-        if spec.choices:
+        if spec.choices and isinstance(default, str):
+            values[f.name] = read_choice(table, key, where, None, spec.choices)
+        elif spec.choices:
             entries = table[key]
             if not isinstance(entries, list):
                 raise ConfigError(f"{where}{key}: expected a list of names, got {show(entries)}")
@@ -228,5 +223,5 @@ def read(table: dict, cls, where: str, spelling=None):
         elif isinstance(default, int):
             values[f.name] = read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
         else:
-            values[f.name] = read_number(table, key, where, None, spec.lo, spec.hi)
+            values[f.name] = read_number(table, key, where, None, spec.lo, spec.hi, unit=spec.unit)
     return cls(**values)

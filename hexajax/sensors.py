@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -55,7 +56,7 @@ from hexajax.control.measurement import Measurement, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
 from hexajax.numerics import safe_sqrt
-from hexajax.pytree import pytree_dataclass, stack, static_field
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass, stack, static_field
 from hexajax.tunable import declared, gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
@@ -164,7 +165,7 @@ class Sensors:
 #   (hexajax's choice: a 5–10 Hz GNSS velocity differentiated and smoothed). Gyro low-pass:
 #   30 Hz, PX4's IMU_GYRO_CUTOFF default of PR #11950 (below the 45 Hz this 100 Hz loop allows).
 _ESTIMATOR = dict(attitude_kp=0.2, attitude_ki=0.01, altitude_bandwidth=1.0, gyro_cutoff_hz=30.0)
-PRESETS = {
+PRESETS: dict[str, dict[str, Any]] = {
     "ideal": dict(truth=1.0),
     "typical": dict(
         gyro_noise=3.394e-4,
@@ -266,12 +267,12 @@ def stack_presets(names) -> Sensors:
 class SensorCoefficients:
     """Per-rollout constants of the gyro filter (``prepare``)."""
 
-    b0: jnp.ndarray
-    b1: jnp.ndarray
-    b2: jnp.ndarray
-    a1: jnp.ndarray
-    a2: jnp.ndarray
-    on: jnp.ndarray  # cutoff > 0
+    b0: Leaf
+    b1: Leaf
+    b2: Leaf
+    a1: Leaf
+    a2: Leaf
+    on: Scalar  # cutoff > 0
 
 
 def prepare(s: Sensors, dt) -> SensorCoefficients:
@@ -306,18 +307,18 @@ class SensorState:
 
     gyro_bias: tuple  # true gyro bias (3) [rad/s]
     accel_bias: tuple  # (3) [m/s²]
-    baro_bias: jnp.ndarray  # [m]
+    baro_bias: Leaf  # [m]
     specific_force: tuple  # true specific force over the last step, body frame (3) [m/s²]
     aiding: tuple  # GNSS-derived inertial acceleration (3) [m/s²]
     quaternion: tuple  # estimated attitude (4)
     bias_estimate: tuple  # Mahony integral term (3) [rad/s]
-    altitude: jnp.ndarray  # estimated [m]
-    climb_rate: jnp.ndarray  # estimated [m/s]
+    altitude: Leaf  # estimated [m]
+    climb_rate: Leaf  # estimated [m/s]
     gyro_filter: tuple  # (3) filter states (d1, d2)
     # The last max_delay readings and rotor commands, newest first, each step's packed into one
     # row: (max_delay, 12) and (max_delay, n) arrays (two loop-carried values instead of ~70).
-    measurements: jnp.ndarray
-    commands: jnp.ndarray
+    measurements: Leaf
+    commands: Leaf
 
 
 def _rest_force(quaternion, gravity):

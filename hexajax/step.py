@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from hexajax import sensors as sensing
 from hexajax import vec
 from hexajax.allocation import Allocator
-from hexajax.control.loop import control_step, features_of, init_memory, prepare
+from hexajax.control.loop import ControllerMemory, control_step, features_of, init_memory, prepare
 from hexajax.control.measurement import measure
 from hexajax.dynamics import Body, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.faults import fault_gain, motor_target, rotor_health
@@ -31,6 +31,7 @@ from hexajax.fusion import share
 from hexajax.integrators import get_integrator
 from hexajax.metrics import (
     AIRBORNE_ALTITUDE,
+    IsolationLog,
     Metrics,
     accumulate,
     crash_reason,
@@ -39,9 +40,10 @@ from hexajax.metrics import (
     init_isolation_log,
     log_isolations,
 )
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, pytree_dataclass
 from hexajax.rotation import quat_to_euler
 from hexajax.scenario import Scenario, flown_vehicle
+from hexajax.sensors import SensorState
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import (
     N_NOISE,
@@ -64,18 +66,18 @@ class LoopState:
     """What one flight carries from step to step."""
 
     body: Body  # rigid body and rotors (structure of arrays)
-    memory: object  # controller memory (hexajax.control.loop.ControllerMemory)
-    dryden: jnp.ndarray  # turbulence filter states
-    acc: object  # streamed metric accumulators (hexajax.metrics)
-    crashed: jnp.ndarray
-    crash_time: jnp.ndarray
-    reason: jnp.ndarray  # CRASH_REASONS index, set at the crash
-    non_finite: jnp.ndarray  # the last step produced a non-finite state (kept out of the carry)
-    airborne: jnp.ndarray
-    step: jnp.ndarray
+    memory: ControllerMemory
+    dryden: Leaf  # turbulence filter states
+    acc: tuple  # streamed metric accumulators (hexajax.metrics)
+    crashed: Leaf
+    crash_time: Leaf
+    reason: Leaf  # CRASH_REASONS index, set at the crash
+    non_finite: Leaf  # the last step produced a non-finite state (kept out of the carry)
+    airborne: Leaf
+    step: Leaf
     last_command: tuple  # the controller's rotor commands of the previous step [rad/s]
-    sensing: object = None  # hexajax.sensors.SensorState (None: the controllers read the truth)
-    isolations: object = None  # hexajax.metrics.IsolationLog (controllers with FDI only)
+    sensing: SensorState | None = None  # None: the controllers read the truth
+    isolations: IsolationLog | None = None  # controllers with FDI only
 
 
 def _freeze(stop, old, new):
@@ -226,7 +228,8 @@ class ClosedLoop:
         wind_noise, sensor_noise = noise
         truth = measure(c.body)
         meas, sensor_state, estimate_errors = truth, c.sensing, (0.0, 0.0)
-        if self.sensors is not None:
+        if self.sensors is not None:  # then the carry holds the sensors' state
+            assert c.sensing is not None
             sensor_state, meas, estimate_errors = sensing.sense(
                 self.sensors,
                 self.sensor_coeffs,
@@ -257,12 +260,14 @@ class ClosedLoop:
         )
         applied = rotor_cmd
         if self.sensors is not None:
+            assert sensor_state is not None
             sensor_state, applied = sensing.actuate(self.sensors, sensor_state, rotor_cmd)
         wind, dryden = turbulent_wind(sc.wind, self.frame, c.dryden, wind_noise, t, c.body, dt)
         health = rotor_health(sc.faults, t, n_rotors)
         saturated, wind, health = share((saturated, wind, health))  # used by several outputs
         isolations = c.isolations
-        if self.fdi:
+        if self.fdi:  # then the carry holds the FDI's memory and its isolation log
+            assert isolations is not None and c.memory.fdi is not None and memory.fdi is not None
             faulty = tuple((g < 0.999) | (o < 0.0) | (s < 0.0) for g, o, s in zip(*health))
             isolations = log_isolations(
                 isolations, t, c.memory.fdi.isolated, memory.fdi.isolated, faulty, self.onsets
@@ -366,7 +371,7 @@ class ClosedLoop:
         f, end = self.scenario.faults, self.scenario.duration
         final = fault_gain(jnp.inf, f.onset, f.alpha, f.rate) + f.offset
         severe = (f.onset <= end - 1.0) & ((final <= 0.25) | (f.reversed > 0.5))
-        rotors = c.isolations.rotors if self.fdi else 0
+        rotors = c.isolations.rotors if self.fdi and c.isolations is not None else 0
         missed = jnp.zeros((), jnp.int32)
         for i in range(self.vehicle.n_rotors):
             hit = jnp.any(severe & (f.motor == i))

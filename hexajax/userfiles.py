@@ -93,7 +93,8 @@ def load_json(path, what: str, expect: type | None = dict):
     except ValueError:  # Python's integer-digits limit (a 5,000-digit number)
         raise ConfigError(_TOO_LONG.format(what=what, path=path)) from None
     if expect is not None and not isinstance(data, expect):
-        kind = {dict: "an object", list: "an array"}.get(expect, expect.__name__)
+        names: dict[type, str] = {dict: "an object", list: "an array"}
+        kind = names.get(expect, expect.__name__)
         raise ConfigError(f"{what}: {path} must hold {kind} at the top level")
     return data
 

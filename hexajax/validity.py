@@ -128,12 +128,12 @@ def check_geometry(controller, vehicle, where: str = "px4.") -> None:
         )
     r_vehicle, r_frame = np.hypot(px, py).max(), np.hypot(fx, fy).max()
     off = np.hypot(fx / r_frame - px / r_vehicle, fy / r_frame - py / r_vehicle)
-    i = int(np.argmax(off))
-    if off[i] > GEOMETRY_TOLERANCE:
+    k = int(np.argmax(off))
+    if off[k] > GEOMETRY_TOLERANCE:
         raise ConfigError(
-            f"{where}CA_ROTOR{i}_PX/PY = ({fx[i]:g}, {fy[i]:g}) is not where the "
-            f"vehicle's rotor {i + 1} is ({px[i]:.4g}, {py[i]:.4g}) m FRD: "
-            f"{off[i]:.2f} of the hub radius apart, more than "
+            f"{where}CA_ROTOR{k}_PX/PY = ({fx[k]:g}, {fy[k]:g}) is not where the "
+            f"vehicle's rotor {k + 1} is ({px[k]:.4g}, {py[k]:.4g}) m FRD: "
+            f"{off[k]:.2f} of the hub radius apart, more than "
             f"{GEOMETRY_TOLERANCE:g} (the parameters are of another airframe or "
             "motor order)"
         )

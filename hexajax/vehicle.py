@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax.layout import custom_layout, layout
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 
 
 @pytree_dataclass
@@ -21,7 +21,7 @@ class VehicleParams:
     """
 
     mass: float = 1.53  # [kg]
-    inertia: jnp.ndarray = dataclasses.field(
+    inertia: Leaf = dataclasses.field(
         default_factory=lambda: np.array([0.0347563, 0.0458929, 0.0977])
     )  # (3,) principal inertia Ixx, Iyy, Izz [kg m²]
     arm_length: float = 0.215  # [m]
@@ -33,8 +33,8 @@ class VehicleParams:
     rotor_speed_min: float = 0.0  # [rad/s]
     rotor_speed_max: float = 937.0  # [rad/s]
     gravity: float = 9.81  # [m/s²]
-    arm_angles: jnp.ndarray = dataclasses.field(default_factory=lambda: layout("PNPNPN")[0])
-    spin_signs: jnp.ndarray = dataclasses.field(default_factory=lambda: layout("PNPNPN")[1])
+    arm_angles: Leaf = dataclasses.field(default_factory=lambda: layout("PNPNPN")[0])
+    spin_signs: Leaf = dataclasses.field(default_factory=lambda: layout("PNPNPN")[1])
     # Aerodynamics (docs/physics.md §4); all act through the air-relative velocity.
     rotor_drag_coeff: float = 8.06428e-5  # H-force c_D [N per (rad/s · m/s)]
     rolling_moment_coeff: float = 1e-6  # c_R [N m per (rad/s · m/s)]
@@ -101,12 +101,12 @@ class VehicleParams:
         curve = (jnp.sqrt(k1 * k1 + 4.0 * b * weight / n) - k1) / (2.0 * b)
         return jnp.where(k1 == 0.0, quadratic, curve)
 
-    def max_rotor_thrust(self) -> jnp.ndarray:
+    def max_rotor_thrust(self) -> Scalar:
         """Thrust of one rotor at ``rotor_speed_max`` [N]."""
         top = self.rotor_speed_max
         return self.thrust_coeff * top**2 + self.thrust_coeff_linear * top
 
-    def thrust_to_weight(self) -> jnp.ndarray:
+    def thrust_to_weight(self) -> Scalar:
         return self.n_rotors * self.max_rotor_thrust() / (self.mass * self.gravity)
 
     def max_motor_rate(self) -> jnp.ndarray:

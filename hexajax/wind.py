@@ -19,7 +19,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 
 FT = 0.3048  # [m]
 KNOT = 0.514444  # [m/s]
@@ -31,16 +31,16 @@ N_NOISE = 5  # standard normals per step: u, (v1, v2), (w1, w2)
 class Wind:
     """Wind settings (all traced). Speeds in m/s, times in s, angles in rad."""
 
-    shear_w20: float = 0.0  # mean wind at 20 ft
-    shear_z0_ft: float = 0.15  # surface roughness length [ft] (terminal phase)
-    direction: float = 0.0  # heading the mean wind blows towards
-    gust_amplitude: jnp.ndarray = dataclasses.field(
+    shear_w20: Scalar = 0.0  # mean wind at 20 ft
+    shear_z0_ft: Scalar = 0.15  # surface roughness length [ft] (terminal phase)
+    direction: Scalar = 0.0  # heading the mean wind blows towards
+    gust_amplitude: Leaf = dataclasses.field(
         default_factory=lambda: np.zeros(3)
     )  # (3,) inertial v_m of the 1−cos gust
-    gust_onset: float = math.inf
-    gust_duration: float = 1.0
-    turbulence_w20: float = 0.0  # Dryden intensity W20 (light/moderate/severe: 15/30/45 kt)
-    airspeed_floor: float = 1.0  # V floor for frozen turbulence
+    gust_onset: Scalar = math.inf
+    gust_duration: Scalar = 1.0
+    turbulence_w20: Scalar = 0.0  # Dryden intensity W20 (light/moderate/severe: 15/30/45 kt)
+    airspeed_floor: Scalar = 1.0  # V floor for frozen turbulence
 
     @classmethod
     def calm(cls) -> Wind:
@@ -64,9 +64,9 @@ class Wind:
 class WindFrame:
     """Constants of one flight's wind, computed once before the rollout (not per step)."""
 
-    cos_heading: jnp.ndarray
-    sin_heading: jnp.ndarray
-    shear_scale: jnp.ndarray  # W20 / ln(20 ft / z0)
+    cos_heading: Leaf
+    sin_heading: Leaf
+    shear_scale: Leaf  # W20 / ln(20 ft / z0)
 
 
 def wind_frame(wind: Wind) -> WindFrame:

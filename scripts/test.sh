@@ -7,9 +7,11 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip setuptools
 .venv/bin/python -m pip install -q -e ".[dev]"
 export JAX_PLATFORMS=cpu
-# The style is the formatter's and the linter's (pyproject.toml [tool.ruff]): CI fails on either.
+# The style is the formatter's and the linter's (pyproject.toml [tool.ruff]), the types the type
+# checker's on hexajax/ and tuning/ ([tool.mypy]): CI fails on any of them.
 .venv/bin/ruff format --check --quiet hexajax tuning tests experiments scripts examples notebooks
 .venv/bin/ruff check --quiet hexajax tuning tests experiments scripts examples notebooks
+.venv/bin/mypy
 # Which CPU ran the suite (XLA's float64 code differs in its last bits between CPUs: tests compare
 # such results to round-off, tests/roundoff.py), and its cores.
 echo "test machine: $(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs), $(nproc) cores; flags: $(grep -m1 -o -w 'avx512f\|avx2' /proc/cpuinfo 2>/dev/null | sort -u | xargs)"

@@ -268,7 +268,7 @@ CASES = {
     ),
     "identify-k-sigma": Case(
         ("identify", "log.csv", "--config", "v.toml", "--k-sigma", "100"),
-        "--k-sigma: must be >= 0.5 and <= 10.0, got 100.0",
+        "--k-sigma: must be >= 0.5 and <= 10.0 σ, got 100.0",
         {"v.toml": "[vehicle]\nmass = 1.5"},
     ),
     "identify-hold-unknown": Case(
@@ -935,7 +935,7 @@ CASES = {
         },
     ),
     "certify-dt-zero": Case(("certify", "--dt", "0"), "--dt: must be >= 0.0001 and <= 0.05 s"),
-    "certify-dt-steps": Case(("certify", "--dt", "0.007"), "in whole steps of --dt 0.007 s"),
+    "certify-dt-steps": Case(("certify", "--dt", "0.007"), "--duration: must be a whole number of steps of --dt = 0.007"),
     "px4-export-not-px4": Case(
         ("export", "--px4", "gains.json"),
         "only px4 gains export",
@@ -1196,6 +1196,26 @@ CASES = {
         ("certify", "--config", "c.toml"),
         "--config: c.toml: unknown key 'envelope'",
         {"c.toml": '[envelope]\nsensors = ["ideal"]'},
+    ),
+    "certify-config-option": Case(
+        ("certify", "--config", "c.toml"),
+        "--config: c.toml: certify.members: must be an integer from 1 to 65536, got 0",
+        {"c.toml": "[certify]\nmembers = 0"},
+    ),
+    "certify-config-option-unknown": Case(
+        ("certify", "--config", "c.toml"),
+        "--config: c.toml: certify: unknown key 'member'; allowed: adversarial_starts",
+        {"c.toml": "[certify]\nmember = 10"},
+    ),
+    "certify-config-manoeuvre": Case(
+        ("certify", "--config", "c.toml"),
+        "certify.manoeuvre: unknown 'loop'; allowed: steps, hold",
+        {"c.toml": '[certify]\nmanoeuvre = "loop"'},
+    ),
+    "certify-option-over-config": Case(
+        ("certify", "--config", "c.toml", "--rms-deg", "0"),
+        "--rms-deg: must be >= 0.001 and <= 90.0 deg, got 0.0",
+        {"c.toml": "[certify]\nrms_deg = 4.0"},
     ),
     "sweep-gains-file-named": Case(
         ("sweep", "--config", "s.toml"),

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import tomllib
 
-from hexajax import config_table, schema, tomlfile
+from hexajax import config_table, fields, schema, tomlfile
 from hexajax.config import build, vehicle_table
 from hexajax.errors import ConfigError
 
@@ -62,10 +62,10 @@ def test_readers_return_the_value_or_the_default():
 
 @dataclasses.dataclass(frozen=True)
 class Options:
-    rounds: int = schema.declared(3, 1, 10, doc="rounds")
-    gain: float = schema.declared(0.5, 0.0, 1.0, unit="1")
-    strict: bool = schema.declared(False)
-    parts: tuple = schema.declared((), choices=("a", "b"))
+    rounds: int = fields.declared(3, 1, 10, doc="rounds")
+    gain: float = fields.declared(0.5, 0.0, 1.0, unit="1")
+    strict: bool = fields.declared(False)
+    parts: tuple = fields.declared((), choices=("a", "b"))
 
 
 def test_read_of_a_declared_dataclass_checks_every_field():
@@ -86,6 +86,39 @@ def test_read_of_a_declared_dataclass_checks_every_field():
             schema.read(table, Options, "o.")
     spelled = schema.read({"k-rounds": 2}, Options, "--", spelling=lambda n: f"k-{n}")
     assert spelled.rounds == 2
+
+
+def test_command_line_options_are_derived_from_the_declarations():
+    """``add_declared`` makes one option per declared field; ``options`` lays the given ones over
+    the config's table, each checked in the command line's spelling."""
+    import argparse
+
+    from hexajax.cli import common
+
+    @dataclasses.dataclass(frozen=True)
+    class Numbers:
+        rounds: int = fields.declared(3, 1, 10, doc="rounds")
+        max_gain: float = fields.declared(0.5, 0.0, 1.0, unit="1", doc="gain")
+        mode: str = fields.declared("a", doc="mode", choices=("a", "b"))
+
+    p = common.Parser(prog="t")
+    common.add_declared(p, Numbers)
+    assert "(default 0.5 1)" in p.format_help() and "{a,b}" in p.format_help()
+    args = p.parse_args(["--max-gain", "0.75"])
+    got = common.options(args, Numbers, {"rounds": 4, "max_gain": 0.1}, "t.")
+    assert got == Numbers(rounds=4, max_gain=0.75, mode="a")  # the option wins, the table fills
+    assert common.options(p.parse_args([]), Numbers, {}, "t.") == Numbers()
+    with pytest.raises(ConfigError, match=r"^--max-gain: must be >= 0.0 and <= 1.0 1, got 2.0$"):
+        common.options(p.parse_args(["--max-gain", "2"]), Numbers, {}, "t.")
+    with pytest.raises(ConfigError, match=r"^t.rounds: must be an integer from 1 to 10, got 0$"):
+        common.options(p.parse_args([]), Numbers, {"rounds": 0}, "t.")
+
+
+def test_every_flight_length_is_whole_steps_of_its_dt():
+    assert schema.whole_steps(6.0, 0.01) == 600
+    assert schema.whole_steps(1.0, 0.0025) == 400
+    with pytest.raises(ConfigError, match=r"^--duration: .* of --dt = 0.007, got 6$"):
+        schema.whole_steps(6.0, 0.007, "--", "--dt")
 
 
 def test_toml_writer_is_the_inverse_of_tomllib():

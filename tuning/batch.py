@@ -32,6 +32,7 @@ from hexajax import interrupt, io, plotting
 from hexajax.errors import ConfigError, OutputError
 from hexajax.rollout import stack
 from tuning import checkpoint, params, variants
+from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
 from tuning.report import gains_document
@@ -45,7 +46,7 @@ BATCH_FILE = "batch.json"  # the variants as given (types kept), read back by --
 
 @dataclasses.dataclass(frozen=True)
 class Batch:
-    cfg: object  # the job's config (its vehicle: the base the variants' fields replace)
+    cfg: TuneConfig  # the job's config (its vehicle: the base the variants' fields replace)
     rows: pd.DataFrame  # the variants as given
     problems: list  # tuning.run.Problem per variant
     space: params.GainSpace
@@ -238,7 +239,8 @@ def search(
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
             opt_state = jax.tree.unflatten(
-                treedef, [state[f"opt_{i}"] for i in range(treedef.num_leaves)]
+                treedef,
+                [state[f"opt_{i}"] for i in range(treedef.num_leaves)],  # type: ignore[attr-defined]
             )
             flat, opt_state, value, gnorm, _ = _step(
                 jnp.asarray(state["z"]), opt_state, *batch.args["train"], **static
@@ -309,9 +311,11 @@ def tune_batch(
         batch = build(cfg, rows, vehicles, cfgs)
         return search(batch, out, resume=resume, progress=progress, announce=announce)
 
-    return run_job(
-        out, resume, force, start, lambda state, meta: write_outputs(out, batch, state, meta)
-    )
+    def write(state, meta):
+        assert batch is not None  # start() ran first
+        return write_outputs(out, batch, state, meta)
+
+    return run_job(out, resume, force, start, write)
 
 
 def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:

@@ -21,13 +21,13 @@ import pandas as pd
 from hexajax import ensemble, tomlfile
 from hexajax import handling as hq
 from hexajax.analysis import fault_set_acai
+from hexajax.control.loop import features_of
 from hexajax.fault_sets import FaultSet
 from hexajax.metrics import CRASH_REASONS
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as env_mod
 from tuning.objective import POST, CostWeights, evaluate_members
 
-MAX_MEMBERS = 65536
 CHUNK = 256  # members per compiled call: every certification of a controller shares one compile
 CERTIFY_STREAM = 7_000_003  # noise keys never shared with a tuning split
 DEFAULT_WEIGHTS = CostWeights()
@@ -518,7 +518,7 @@ def write(
         f"post-fault roll and pitch RMS < {cert.thresholds.rms_deg:g}°"
         + (
             f"; false isolations per flight ≤ {cert.thresholds.false_alarms:g}"
-            if "fdi" in spec
+            if features_of(controller).fdi
             else ""
         )
         + ".",

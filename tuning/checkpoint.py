@@ -25,7 +25,7 @@ from hexajax.userfiles import load_json, read_bytes
 
 STATE, META = "state.npz", "meta.json"
 # best_val: a list for a batch job (one per variant, tuning/batch.py)
-META_KEYS = {
+META_KEYS: dict[str, type | tuple[type, ...]] = {
     "step": int,
     "rollouts": int,
     "wall_s": float,

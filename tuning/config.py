@@ -53,6 +53,7 @@ from hexajax.schema import (
     read_table,
     show,
     turbulence_levels,
+    whole_steps,
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
 from hexajax.userfiles import record_inputs
@@ -194,7 +195,7 @@ class TuneConfig:
     free: tuple[str, ...]  # canonical names (tuning.params)
     start: object  # the controller's starting gains (TDCGains or PIDGains)
     flight: Flight
-    splits: dict  # split name -> SplitSpec
+    splits: dict  # split name -> SplitSpec or EnvelopeSplit (the same size and sensors)
     weights: CostWeights
     optimizer: OptimizerSettings
     cmaes_sigma0: float
@@ -282,8 +283,7 @@ def _flight(cfg) -> Flight:
     d = FLIGHT_DEFAULTS
     duration = read_number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
     dt = read_number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
-    if abs(duration / dt - round(duration / dt)) > 1e-6:
-        raise ConfigError(f"flight.duration: must be a whole number of steps of dt = {dt}")
+    whole_steps(duration, dt, "flight.")
     return Flight(
         duration=duration,
         dt=dt,
@@ -324,7 +324,7 @@ def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, d
         gains = dataclasses.replace(gains, b_hat_inv=np.asarray(gains.b_hat_inv) * scale)
     preset = Sensors.preset(next((s for s in train_sensors if s != "ideal"), "ideal"))
     known = params.catalogue(base)
-    given = {}
+    given: dict[str, str] = {}
     for key in t:
         try:
             name = params.canonical(base, key)
@@ -342,12 +342,12 @@ def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, d
     for name in known:
         key = given.get(name)
         if params.is_sensor(name):
-            default = float(getattr(preset, name.split(".", 1)[1]))
+            start = float(getattr(preset, name.split(".", 1)[1]))
             if name in free and key is None:
-                default = float(params.inside(default, *space.bounds(name)))
+                start = float(params.inside(start, *space.bounds(name)))
             field = name.split(".", 1)[1]
             value = (
-                read_gain(t, key, "start.", tunable.declared(preset)[field], 1) if key else default
+                read_gain(t, key, "start.", tunable.declared(preset)[field], 1) if key else start
             )
             sensors[name] = value
             continue
@@ -513,7 +513,7 @@ def build(
         merged["envelope"] = spec.as_table()  # resolved: config.json resumes the same members
     if spec is None:
         user = cfg or {}
-        splits = {
+        splits: dict[str, SplitSpec | EnvelopeSplit] = {
             s: _split(
                 merged,
                 s,
@@ -567,7 +567,7 @@ def build(
     _check_start_inside_bounds(
         dataclasses.replace(base, gains=start), sensor_start, free, vehicle, given, flight.dt
     )
-    cfg = TuneConfig(
+    built = TuneConfig(
         preset=name,
         method=method_name,
         seed=read_integer(merged, "seed", "", 0, 0),
@@ -596,8 +596,8 @@ def build(
             1.0,
         ),
     )
-    check_memory(cfg)
-    return cfg
+    check_memory(built)
+    return built
 
 
 def _envelope(user: dict, merged: dict, sensors: str, flight: Flight, n_rotors: int):

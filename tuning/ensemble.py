@@ -70,7 +70,7 @@ class Flight:
             manoeuvre="steps",
             gust_delay=self.gust_delay,
             gust_duration=self.gust_duration,
-            gust_lateral=tuple(self.gust_amplitude[1:]),
+            gust_lateral=(self.gust_amplitude[1], self.gust_amplitude[2]),
             sensing=sensing,
         )
 

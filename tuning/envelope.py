@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -135,7 +136,7 @@ def read(
     env = base.envelope
     if env.faults == default_faults(6) and n_rotors != 6:  # the default, for this vehicle
         env = dataclasses.replace(env, faults=default_faults(n_rotors))
-    changes = {}
+    changes: dict[str, Any] = {}
     if "faults" in table:
         faults = []
         for pattern in read_list(table, "faults", path, None, " of fault sets", 1000):
@@ -257,7 +258,7 @@ def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
 def corners(env: Envelope) -> pd.DataFrame:
     """The extremes: every fault set × sensor preset × inertia bound × mass bound, each in the
     strongest wind of the envelope and at its earliest onset."""
-    rows = []
+    rows: list[dict] = []
     for faults, sensors, inertia, mass in itertools.product(
         env.faults, env.sensors, env.inertia_scale, env.mass_scale
     ):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -42,6 +43,12 @@ from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
+from hexajax.vehicle import VehicleParams
+
+if TYPE_CHECKING:
+    from hexajax.control.protocol import AttitudeController
+    from tuning.ensemble import Ensemble
+    from tuning.params import GainSpace
 
 CRASH_SOFT_DEG = 45.0
 CRASH_SOFT_WIDTH_DEG = 5.0
@@ -194,10 +201,10 @@ class Objective:
     static settings and ensemble size share one compiled function.
     """
 
-    space: object  # tuning.params.GainSpace
-    controller: object  # the controller whose gains are the base for the free ones
-    vehicle: object
-    ensemble: object  # tuning.ensemble.Ensemble
+    space: GainSpace
+    controller: AttitudeController  # the controller whose gains are the base for the free ones
+    vehicle: VehicleParams
+    ensemble: Ensemble
     weights: CostWeights = CostWeights()
     smoothing: float = 0.0
     remat: bool = True

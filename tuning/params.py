@@ -138,7 +138,8 @@ class GainSpace:
             lo.append((float(r.lo),) * w)
             hi.append((float(r.hi),) * w)
             rel.append(r.per_inertia)
-        inertia = tuple(float(x) for x in np.asarray(vehicle.inertia, dtype=float)[:2])
+        ixx, iyy = (float(x) for x in np.asarray(vehicle.inertia, dtype=float)[:2])
+        inertia = (ixx, iyy)
         return cls(names, tuple(lo), tuple(hi), tuple(rel), inertia)
 
     @classmethod

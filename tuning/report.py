@@ -15,6 +15,7 @@ import pandas as pd
 from hexajax import handling, interrupt, io, plotting, tunable
 from hexajax.analysis import fault_set_acai
 from hexajax.config import vehicle_table
+from hexajax.control.loop import features_of
 from hexajax.gains_file import form_of, gains_table
 from hexajax.metrics import RAD2DEG
 from hexajax.rollout import member, simulate
@@ -305,7 +306,7 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
         flush=True,
     )
     flight = cfg.flight.shared()
-    fdi = "+fdi" in cfg.kind
+    fdi = features_of(controller).fdi
     cert = certify.certify(
         controller,
         problem.vehicle,

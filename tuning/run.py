@@ -24,6 +24,7 @@ from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, minmax
+from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS, build
 from tuning.objective import Objective
 from tuning.params import GainSpace
@@ -43,7 +44,7 @@ class TuneInterrupted(Exception):
 
 @dataclasses.dataclass(frozen=True)
 class Problem:
-    cfg: object  # tuning.config.TuneConfig
+    cfg: TuneConfig
     vehicle: VehicleParams
     space: GainSpace
     ensembles: dict  # split -> Ensemble
@@ -258,6 +259,7 @@ class _Alternation:
     def __init__(self, problem: Problem, method):
         self.problem, self.method = problem, method
         self.base = method.objective
+        assert problem.cfg.envelope is not None  # min-max rounds need an envelope (config.py)
         self.env = problem.cfg.envelope.envelope
         from hexajax import sharding
 

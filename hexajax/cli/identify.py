@@ -5,16 +5,14 @@ its options, ``run`` does it."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 from pathlib import Path
 
+from hexajax.cli import common
 from hexajax.errors import ConfigError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from hexajax.cli import _cache_option
-
     p.add_argument(
         "logs",
         nargs="+",
@@ -39,16 +37,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="hold a parameter at the [vehicle]'s value (repeatable; [identify] hold)",
     )
-    p.add_argument("--out", help="output directory (default runs/identify-<time>)")
-    p.add_argument("--force", action="store_true", help="replace an --out that hexajax wrote")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines")
-    _cache_option(p)
+    common.add_output(p, "identify")
 
 
 def log_specs(values: list[str]) -> list[tuple[str, tuple[float, float] | None]]:
     """(path, window) of each ``LOG[@START:END]``: an ``@`` after an existing file's name
     starts its window, which must be two numbers of seconds, start before end."""
-    out = []
+    out: list[tuple[str, tuple[float, float] | None]] = []
     for text in values:
         path, at, window_text = text.rpartition("@")
         if not at or not Path(path).exists():
@@ -74,31 +69,21 @@ def options(args, doc: dict):
     from hexajax import schema
     from hexajax.identify.run import Options
 
-    table = schema.read_table(doc, "identify")
-    opts = schema.read(table, Options, "identify.")
-    cli = {}
-    if args.k_sigma is not None:
-        cli["k-sigma"] = args.k_sigma
+    cli = {"k_sigma": args.k_sigma} if args.k_sigma is not None else {}
     if args.hold:
         cli["hold"] = list(args.hold)
-    if cli:  # the command line's values go through the same declarations, in its spelling
-        checked = schema.read(cli, Options, "--", spelling=lambda name: name.replace("_", "-"))
-        opts = dataclasses.replace(
-            opts, **{k.replace("-", "_"): getattr(checked, k.replace("-", "_")) for k in cli}
-        )
-    return opts
+    return common.options(args, Options, schema.read_table(doc, "identify"), "identify.", cli)
 
 
 def run(args) -> int:
     import sys
 
     from hexajax import rundir
-    from hexajax.cli import _out, load
     from hexajax.config import read_vehicle
     from hexajax.schema import check_keys
 
     specs = log_specs(args.logs)
-    doc = load(args.config)
+    doc = common.load(args.config)
     check_keys(doc, {"vehicle", "identify"}, f"--config: {args.config}")
     if "vehicle" not in doc or "mass" not in doc["vehicle"]:
         raise ConfigError(
@@ -107,7 +92,7 @@ def run(args) -> int:
         )
     vehicle = read_vehicle(doc)
     opts = options(args, doc)
-    out = _out(args, "identify")
+    out = common.out_dir(args, "identify")
     inputs = [args.config, *(path for path, _ in specs)]
     rundir.check_out(out, force=args.force, inputs=inputs)
 

@@ -2,6 +2,7 @@
 control: hexajax.px4) with shared heave/yaw loops."""
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 from hexajax.control.fdi import FDIGains
 from hexajax.control.features import FEATURES, Features, parse
@@ -12,6 +13,9 @@ from hexajax.control.position import PositionGains
 from hexajax.control.protocol import AttitudeController, NoCoefficients
 from hexajax.control.tdc import TDC, TDCGains
 
+if TYPE_CHECKING:
+    from hexajax.px4 import PX4
+
 # The controllers a config, a gains file or a sweep names (indi: the INDI form of the TDC; px4:
 # PX4's attitude and rate control with its allocation).
 KINDS = ("tdc", "indi", "pid", "px4")
@@ -21,14 +25,15 @@ def make(spec: str, gains=None, vehicle=None):
     """The controller of ``spec`` = KIND[+FEATURE...] (``hexajax.control.features``: e.g.
     "tdc+fdi") with ``gains`` (default: the paper's for ``vehicle``)."""
     kind, features = parse(spec)
+    base: PID | TDC | PX4
     if kind == "pid":
         base = PID(gains or PIDGains.paper(vehicle))
     elif kind == "indi":
         base = TDC.indi(gains, vehicle)
     elif kind == "px4":
-        from hexajax.px4 import PX4, PX4Gains  # hexajax.px4 builds on this package
+        from hexajax import px4  # hexajax.px4 builds on this package
 
-        base = PX4(gains or PX4Gains())
+        base = px4.PX4(gains or px4.PX4Gains())
     elif kind == "tdc":
         base = TDC(gains or TDCGains.paper(vehicle))
     else:

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 
 from hexajax import vec
 from hexajax.fusion import share
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 from hexajax.tunable import check_fields, gain
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
@@ -108,9 +108,9 @@ class FDICoefficients:
 
     columns: tuple  # n moment columns (3-tuples) [N m per rad²/s²]
     inertia: tuple  # model inertia (3,) [kg m²]
-    lag: jnp.ndarray  # motor model step, 1 − exp(−ω_motor dt)
-    smooth: jnp.ndarray  # residual filter step, 1 − exp(−bandwidth dt)
-    floor: jnp.ndarray  # Ω̂² floor [rad²/s²]
+    lag: Leaf  # motor model step, 1 − exp(−ω_motor dt)
+    smooth: Leaf  # residual filter step, 1 − exp(−bandwidth dt)
+    floor: Scalar  # Ω̂² floor [rad²/s²]
 
 
 @pytree_dataclass
@@ -121,7 +121,7 @@ class FDIMemory:
     residual: tuple  # filtered moment residual (3,) [N m]
     timer: tuple  # how long each rotor's condition has held (n,) [s]
     isolated: tuple  # latched decisions (n,) bool
-    quiet: jnp.ndarray  # time since the last isolation [s] (inf: none yet)
+    quiet: Leaf  # time since the last isolation [s] (inf: none yet)
 
 
 def prepare(g: FDIGains, model: VehicleParams, dt) -> FDICoefficients:

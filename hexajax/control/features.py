@@ -93,3 +93,20 @@ def check_spec(spec, key: str = "controller") -> tuple[str, Features]:
     if kind not in KINDS:
         raise ConfigError(f"{key}: unknown controller {kind!r}; allowed: {allowed}")
     return kind, features
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A controller spec parsed once: its attitude law (``kind``) and ``features``; ``str`` is
+    its canonical spelling, what tables, reports and gains files name."""
+
+    kind: str
+    features: Features = Features()
+
+    @classmethod
+    def read(cls, text, key: str = "controller") -> Spec:
+        """The spec of user input ``text`` (``check_spec``'s one-line errors naming ``key``)."""
+        return cls(*check_spec(text, key))
+
+    def __str__(self) -> str:
+        return canonical(self.kind, self.features)

@@ -75,7 +75,7 @@ def init_memory(
         init_outer(dtype),
         init_position(dtype) if feats.hold else None,
         fdi.init_memory(meas.body_rates, tuple(rotor_speed)) if feats.fdi else None,
-        wls_start(alloc, tuple(rotor_speed)) if wls else None,
+        wls_start(alloc, tuple(rotor_speed)) if wls and alloc is not None else None,
     )
 
 
@@ -108,10 +108,12 @@ def control_step(
     """
     feats = features_of(controller)
     position_mem, detector, allocation = mem.position, mem.fdi, mem.allocation
+    # A feature's memory is in the carry exactly when the feature is on (init_memory, prepare).
     if feats.hold:
+        assert position_mem is not None
         position_mem, cmd = position_command(
             controller.gains.outer.position,
-            mem.position,
+            position_mem,
             cmd,
             horizontal,
             meas.euler[2],
@@ -119,7 +121,8 @@ def control_step(
             dt,
         )
     if feats.fdi:
-        detector = fdi.detect(controller.gains.outer.fdi, coeffs.fdi, mem.fdi, meas, dt)
+        assert detector is not None and coeffs.fdi is not None
+        detector = fdi.detect(controller.gains.outer.fdi, coeffs.fdi, detector, meas, dt)
     att_mem, moments = controller.attitude(mem.attitude, coeffs.attitude, meas, cmd, dt)
     own_outer = getattr(controller, "heave_yaw", None)
     if own_outer is not None:
@@ -143,12 +146,12 @@ def control_step(
     wrench = (thrust, moments[0], moments[1], yaw_moment)
     own_allocate = getattr(controller, "allocate", None)
     if own_allocate is not None:
-        off = detector.isolated if feats.fdi else None
+        off = detector.isolated if detector is not None else None
         rotor_cmd, saturated, att_mem = own_allocate(
             alloc, att_mem, coeffs.attitude, *wrench, model, off=off
         )
     elif feats.allocator == "wls":
-        off = detector.isolated if feats.fdi else None
+        off = detector.isolated if detector is not None else None
         rotor_cmd, saturated, allocation = allocate_wls(
             alloc, *wrench, off=off, start=mem.allocation, iterations=WLS_STEP_ITERATIONS
         )
@@ -160,7 +163,8 @@ def control_step(
     # A non-finite rotor command (a singular mix, say) ends the flight as non_finite too: the
     # motors would clip it to some speed and the flight would end as something it was not.
     finite = finite & jnp.all(jnp.isfinite(jnp.stack(rotor_cmd)))
-    if feats.fdi:
+    if detector is not None:
+        assert coeffs.fdi is not None
         detector = fdi.advance(coeffs.fdi, detector, rotor_cmd)
     memory = ControllerMemory(att_mem, outer_mem, position_mem, detector, allocation)
     return memory, rotor_cmd, saturated, finite, cmd

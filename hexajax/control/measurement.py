@@ -6,7 +6,7 @@ import jax.numpy as jnp
 
 from hexajax.dynamics import Body
 from hexajax.fusion import share
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass
 from hexajax.rotation import euler_components, euler_rate_components
 
 
@@ -18,19 +18,19 @@ class Measurement:
     euler: tuple  # (φ, θ, ψ) [rad]
     euler_rate: tuple  # (φ̇, θ̇, ψ̇) [rad/s]
     body_rates: tuple  # (p, q, r) [rad/s]
-    altitude: jnp.ndarray  # [m]
-    climb_rate: jnp.ndarray  # [m/s]
-    cos_tilt: jnp.ndarray  # cos φ cos θ: body z · inertial z
+    altitude: Leaf  # [m]
+    climb_rate: Leaf  # [m/s]
+    cos_tilt: Leaf  # cos φ cos θ: body z · inertial z
 
 
 @pytree_dataclass
 class Command:
-    altitude: jnp.ndarray  # [m]
-    roll: jnp.ndarray  # [rad]
-    pitch: jnp.ndarray  # [rad]
-    yaw: jnp.ndarray  # [rad]
-    x: jnp.ndarray = 0.0  # horizontal position set point [m] (position hold only)
-    y: jnp.ndarray = 0.0
+    altitude: Leaf  # [m]
+    roll: Leaf  # [rad]
+    pitch: Leaf  # [rad]
+    yaw: Leaf  # [rad]
+    x: Scalar = 0.0  # horizontal position set point [m] (position hold only)
+    y: Scalar = 0.0
 
 
 def measure(body: Body) -> Measurement:

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from hexajax.control.fdi import FDIGains
 from hexajax.control.position import PositionGains
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, pytree_dataclass
 from hexajax.rotation import wrap_angle
 from hexajax.tunable import check_fields, gain
 
@@ -54,8 +54,8 @@ class OuterGains:
 
 @pytree_dataclass
 class OuterMemory:
-    climb_integral: jnp.ndarray  # ∫ climb-rate error [m]
-    yaw_integral: jnp.ndarray  # ∫ yaw-rate error [rad]
+    climb_integral: Leaf  # ∫ climb-rate error [m]
+    yaw_integral: Leaf  # ∫ yaw-rate error [rad]
 
 
 CLIMB_INTEGRAL_ACCEL_MAX = 4.0  # [m/s²] clamp on the integral term's contribution

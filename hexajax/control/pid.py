@@ -18,7 +18,7 @@ from hexajax.control.features import Features
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
 from hexajax.control.protocol import NoCoefficients
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import Leaf, pytree_dataclass, static_field
 from hexajax.tunable import gain
 from hexajax.vehicle import VehicleParams
 
@@ -29,21 +29,21 @@ class PIDGains:
 
     # Bounds per unit model inertia, i.e. in rad/s² of commanded acceleration per rad, rad/s
     # and rad s: angle/I = ω², rate/I = 2ζω of the closed loop's second-order response.
-    angle_gain: jnp.ndarray = gain(
+    angle_gain: Leaf = gain(
         lo=0.25,
         hi=400.0,
         unit="N m/rad",
         per_inertia=True,
         why="ω² for ω from 0.5 to 20 rad/s (the motors' bandwidth); paper: 14 / 4.4",
     )
-    rate_gain: jnp.ndarray = gain(
+    rate_gain: Leaf = gain(
         lo=0.2,
         hi=60.0,
         unit="N m s/rad",
         per_inertia=True,
         why="2ζω up to ζ = 1.5 at 20 rad/s; paper: 29 / 11",
     )
-    integral_gain: jnp.ndarray = gain(
+    integral_gain: Leaf = gain(
         lo=0.01,
         hi=500.0,
         unit="N m/(rad s)",
@@ -65,7 +65,7 @@ class PIDGains:
 
 @pytree_dataclass
 class PIDMemory:
-    integral: jnp.ndarray  # ∫ attitude error (2,) [rad s]
+    integral: Leaf  # ∫ attitude error (2,) [rad s]
 
 
 @pytree_dataclass

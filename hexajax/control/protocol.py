@@ -33,8 +33,14 @@ class NoCoefficients:
 
 @runtime_checkable
 class AttitudeController(Protocol):
-    kind: str  # a short name for tables and messages ("tdc", "pid", ...)
-    gains: Any  # a pytree; ``gains.outer`` (OuterGains) unless the controller has heave_yaw
+    # Read-only members: a controller is a frozen dataclass, changed by dataclasses.replace.
+    @property
+    def kind(self) -> str:
+        """A short name for tables and messages ("tdc", "pid", ...)."""
+
+    @property
+    def gains(self) -> Any:
+        """A pytree; ``gains.outer`` (OuterGains) unless the controller has heave_yaw."""
 
     def prepare(self, model, dt) -> Any:
         """Per-rollout constants (a pytree) from the model vehicle and the step [s]."""

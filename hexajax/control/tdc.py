@@ -31,7 +31,7 @@ import numpy as np
 from hexajax.control.features import Features
 from hexajax.control.measurement import roll_pitch
 from hexajax.control.outer import OuterGains
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import Leaf, Scalar, pytree_dataclass, static_field
 from hexajax.tunable import RANGE_KEY, check_fields, gain
 from hexajax.vehicle import VehicleParams
 
@@ -43,7 +43,7 @@ class TDCGains:
     """TDC gains, (2,) arrays ordered [roll, pitch]."""
 
     # reference-model natural frequency
-    omega_n: jnp.ndarray = gain(
+    omega_n: Leaf = gain(
         lo=0.5,
         hi=12.0,
         unit="rad/s",
@@ -51,10 +51,10 @@ class TDCGains:
         why="the time-delay estimate assumes a closed loop slower than the 20 rad/s motors; "
         "with zeta = 0.25 the quick training set crashes at 18 rad/s (a cliff in the cost)",
     )
-    zeta: jnp.ndarray = gain(
+    zeta: Leaf = gain(
         lo=0.2, hi=3.0, unit="-", valid=(1e-6, 50.0), why="reference-model damping ratio"
     )
-    b_hat_inv: jnp.ndarray = gain(
+    b_hat_inv: Leaf = gain(
         lo=0.1,
         hi=1.5,
         unit="kg m^2",
@@ -63,7 +63,7 @@ class TDCGains:
         why="B̂⁻¹ [× model inertia]: the command-form loop is stable for B·B̂⁻¹ < 1.95 (ideal "
         "sensing); 1.5 keeps it below that edge for a flown inertia down to 77 % of the model's",
     )
-    tau: jnp.ndarray = gain(
+    tau: Leaf = gain(
         lo=0.5,
         hi=100.0,
         unit="rad/s",
@@ -101,18 +101,18 @@ class TDCGains:
 class TDCCoefficients:
     """Per-rollout constants of the TDC law (``TDC.prepare``): first-order filter gains."""
 
-    command: jnp.ndarray  # command pre-filter, 1 − exp(−τ dt) (2,)
-    rate: jnp.ndarray  # rate filter before the finite difference (1: no filter)
-    lag: jnp.ndarray  # actuator model, 1 − exp(−ω_motor dt)
+    command: Leaf  # command pre-filter, 1 − exp(−τ dt) (2,)
+    rate: Scalar  # rate filter before the finite difference (1: no filter)
+    lag: Leaf  # actuator model, 1 − exp(−ω_motor dt)
 
 
 @pytree_dataclass
 class TDCMemory:
-    command: jnp.ndarray  # pre-filtered attitude command θ_d (2,) [rad]
-    rate: jnp.ndarray  # (filtered) Euler rate at the previous step (2,) [rad/s]
-    u_prev: jnp.ndarray  # moment demanded at the previous step, after allocation (2,) [N m]
-    u_model: jnp.ndarray  # actuator-model output (2,) [N m]
-    u_sync: jnp.ndarray  # actuator-model output through the rate filter (2,) [N m]
+    command: Leaf  # pre-filtered attitude command θ_d (2,) [rad]
+    rate: Leaf  # (filtered) Euler rate at the previous step (2,) [rad/s]
+    u_prev: Leaf  # moment demanded at the previous step, after allocation (2,) [N m]
+    u_model: Leaf  # actuator-model output (2,) [N m]
+    u_sync: Leaf  # actuator-model output through the rate filter (2,) [N m]
 
 
 @pytree_dataclass

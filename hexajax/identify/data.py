@@ -104,7 +104,7 @@ jax.tree_util.register_dataclass(
 def windows(prepared: list[Prepared], held: bool, dt: float) -> Windows:
     length, preroll = int(round(WINDOW_S / dt)), int(round(PREROLL_S / dt))
     names = ("command", "gyro", "omega_dot", "accel", "velocity")
-    parts = {k: [] for k in (*names, "rpm")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*names, "rpm")}
     for p in prepared:
         s = p.segment
         for k in window_starts(p, held, length, preroll):
@@ -123,4 +123,4 @@ def windows(prepared: list[Prepared], held: bool, dt: float) -> Windows:
             f"{WINDOW_S:g} s: the airborne segments are too short"
         )
     rpm = np.stack(parts["rpm"]) if len(parts["rpm"]) == len(parts["command"]) else None
-    return Windows(*(np.stack(parts[k]) for k in names), rpm)
+    return Windows(**{k: np.stack(parts[k]) for k in names}, rpm=rpm)

@@ -91,6 +91,7 @@ def fit(prepared: list[Prepared], vehicle: VehicleParams) -> Result:
             score = r2(force[train], x[train] @ coef)
             if best is None or score > best[0]:
                 best = (score, tau, delay, coef)
+    assert best is not None  # TAUS_S and DELAYS_S are not empty
     score, tau, delay, poly = best
     uf = np.concatenate([_lagged(p.segment.command, dt, tau, delay) for p in prepared])
     # (m, n) per-rotor thrust [N], low-passed as the measurements are
@@ -139,4 +140,5 @@ def command_map(poly: np.ndarray, u_range: tuple[float, float]) -> tuple[float, 
 
     start = [max(float(poly.sum()), 1e-9), 0.1, 0.9]
     fit = optimize.least_squares(residual, start, bounds=([1e-12, 0.0, 0.0], [np.inf, 0.6, 1.0]))
-    return tuple(float(x) for x in fit.x)
+    t_max, idle, f = (float(x) for x in fit.x)
+    return t_max, idle, f

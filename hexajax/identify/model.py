@@ -25,6 +25,7 @@ import numpy as np
 from hexajax import integrators
 from hexajax.dynamics import Body, body_derivative, hub_positions
 from hexajax.faults import motor_target
+from hexajax.pytree import Leaf
 from hexajax.vehicle import VehicleParams
 
 
@@ -166,9 +167,9 @@ class Window:
     the window on; ``gyro0`` the gyro at the window's first sample; ``velocity`` (L, 3) body
     velocity (zeros when the log has none)."""
 
-    command: jnp.ndarray
-    gyro0: jnp.ndarray
-    velocity: jnp.ndarray
+    command: Leaf
+    gyro0: Leaf
+    velocity: Leaf
 
 
 jax.tree_util.register_dataclass(

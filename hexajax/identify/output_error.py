@@ -188,6 +188,8 @@ def covariance(problem: Problem, compiled: Compiled, z) -> np.ndarray:
 
 
 def fitted(problem: Problem) -> list[str]:
+    if problem.mask is None:  # every name is fitted
+        return list(problem.free)
     return [k for k, m in zip(problem.free, problem.mask) if m > 0]
 
 

@@ -11,10 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax import interrupt, logs, schema
+from hexajax import fields, interrupt, logs
 from hexajax.identify import data, equation_error, model, output_error
 from hexajax.identify.equation_error import r2
 from hexajax.logs import LogError
+from hexajax.logs.flightlog import Segment
 from hexajax.vehicle import VehicleParams
 
 GEOMETRY_TOLERANCE = 0.1  # log's rotor positions against the vehicle's, in hub radii
@@ -29,10 +30,10 @@ HOLDABLE = tuple(model.PARAMETERS) + tuple(f"health_{i}" for i in range(1, 13))
 class Options:
     """The ``[identify]`` table of a config (``schema.read``), or the command line's options."""
 
-    hold: tuple[str, ...] = schema.declared(
+    hold: tuple[str, ...] = fields.declared(
         (), doc="parameters held at the [vehicle]'s values", choices=HOLDABLE
     )
-    k_sigma: float = schema.declared(
+    k_sigma: float = fields.declared(
         3.0, 0.5, 10.0, "σ", "the envelope spans the identified values ± k_sigma standard errors"
     )
 
@@ -109,7 +110,9 @@ def identify(
 ) -> Identification:
     """Identify ``vehicle``'s parameters from logs (path, optional (start, end) [s] window)."""
     model.check_linear_motor(vehicle)
-    warnings, notes, segments = [], [], []
+    warnings: list[str] = []
+    notes: list[str] = []
+    segments: list[Segment] = []
     has_rpm = has_velocity = True
     for path, window in log_specs:
         streams = logs.read(path)  # reported once read: a bad first log's error comes alone
@@ -199,7 +202,7 @@ def identify(
     for round_ in range(MAX_ROUNDS):
         progress(
             f"output error: {fit_windows.count} windows of {data.WINDOW_S:g} s, "
-            f"{int(problem.mask.sum())} free parameters"
+            f"{len(output_error.fitted(problem))} free parameters"
         )
         z, loss = output_error.fit(problem, compiled, z, progress, adam=round_ == 0)
         z = np.array(z)
@@ -393,7 +396,8 @@ def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[di
     (rotor speeds from the segment's start on); angular acceleration and specific force are
     low-passed as the measurements are."""
     theta = {k: jnp.asarray(v) for k, v in values.items()}
-    measured, predicted = {}, {}
+    measured: dict[str, list] = {}
+    predicted: dict[str, list] = {}
     for p, (spins, dot, force) in zip(prepared, _segment_predictions(theta, vehicle, prepared, dt)):
         s = p.segment
         dot, force = data.lowpass(dot, dt), data.lowpass(force, dt)

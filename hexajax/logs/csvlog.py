@@ -46,7 +46,8 @@ def read(path, name: str) -> Streams:
     if not u_cols and not pwm_cols:
         raise LogError(f"{name}: no rotor command columns (u1..un, or pwm1..n)")
     if u_cols:
-        command, notes = _need(df, u_cols, name), ()
+        command = _need(df, u_cols, name)
+        notes: tuple[str, ...] = ()
     else:
         pwm = _need(df, pwm_cols, name)
         command = (pwm - 1000.0) / 1000.0

@@ -27,8 +27,8 @@ def read(path, name: str) -> Streams:
         ) from None
     try:
         log = DFReader.DFReader_binary(str(path), zero_time_base=True)
-        rows = {"RCOU": [], "IMU": [], "ESC": []}
-        params = {}
+        rows: dict[str, list] = {"RCOU": [], "IMU": [], "ESC": []}
+        params: dict[str, float] = {}
         while True:
             m = log.recv_match(type=["RCOU", "IMU", "ESC", "PARM"])
             if m is None:

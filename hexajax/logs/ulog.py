@@ -42,7 +42,7 @@ def _columns(d, prefix: str, count: int) -> np.ndarray:
 
 def _motor_channels(params: dict, n: int) -> list[int]:
     """Output channel (0-based) of each motor: PWM_MAIN_FUNCn where set, else channel i."""
-    channels = {}
+    channels: dict[int, int] = {}
     for ch in range(16):
         function = params.get(f"PWM_MAIN_FUNC{ch + 1}")
         if function is not None and MOTOR_FUNCTION <= function < MOTOR_FUNCTION + 12:

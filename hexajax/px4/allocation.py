@@ -26,7 +26,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from hexajax.pytree import pytree_dataclass
+from hexajax.pytree import Leaf, pytree_dataclass
 
 YAW_MARGIN = 0.15  # PX4's MINIMUM_YAW_MARGIN
 WEAK_ENTRY = 0.2  # rotors with a smaller mix entry do not vote in a desaturation
@@ -93,9 +93,9 @@ def _desaturate(u, v, hi=1.0, reduce_only=False):
 
 @pytree_dataclass
 class Allocation:
-    outputs: jnp.ndarray  # (n,) rotor outputs in [0, 1]
-    saturated: jnp.ndarray  # some output was clipped
-    unallocated: jnp.ndarray  # (3,) torque set point − realised torque (normalised, FRD)
+    outputs: Leaf  # (n,) rotor outputs in [0, 1]
+    saturated: Leaf  # some output was clipped
+    unallocated: Leaf  # (3,) torque set point − realised torque (normalised, FRD)
 
 
 def allocate(m, e, scale, torque, thrust_z) -> Allocation:

@@ -29,7 +29,7 @@ from hexajax.control.outer import heave_yaw
 from hexajax.px4 import allocation
 from hexajax.px4.attitude import integrate, rate_setpoint, rate_torque
 from hexajax.px4.gains import PX4Gains
-from hexajax.pytree import pytree_dataclass, static_field
+from hexajax.pytree import Leaf, pytree_dataclass, static_field
 from hexajax.rotation import euler_to_quat
 from hexajax.vehicle import VehicleParams
 
@@ -79,12 +79,12 @@ def vehicle_geometry(vehicle: VehicleParams) -> tuple:
 @pytree_dataclass
 class PX4Coefficients:
     gyro: tuple  # biquad coefficients (IMU_GYRO_CUTOFF)
-    dgyro: jnp.ndarray  # AlphaFilter weight of the D-term (IMU_DGYRO_CUTOFF; 1: off)
-    gyro_on: jnp.ndarray
-    yaw_alpha: jnp.ndarray  # MC_YAW_TQ_CUTOFF's AlphaFilter weight
-    effectiveness: jnp.ndarray  # (4, n) FRD
-    scale: jnp.ndarray  # (4,) PX4's normalisation
-    mix: jnp.ndarray  # (n, 4) healthy mix
+    dgyro: Leaf  # AlphaFilter weight of the D-term (IMU_DGYRO_CUTOFF; 1: off)
+    gyro_on: Leaf
+    yaw_alpha: Leaf  # MC_YAW_TQ_CUTOFF's AlphaFilter weight
+    effectiveness: Leaf  # (4, n) FRD
+    scale: Leaf  # (4,) PX4's normalisation
+    mix: Leaf  # (n, 4) healthy mix
 
 
 @pytree_dataclass
@@ -92,9 +92,9 @@ class PX4Memory:
     gyro: tuple  # per axis (d1, d2) of the gyro low-pass
     dgyro: tuple  # per axis: the D-term low-pass's output (3)
     last_rates: tuple  # low-passed gyro of the previous step (3)
-    integral: jnp.ndarray  # (3,) rate integrators (normalised torque)
-    yaw_torque: jnp.ndarray  # low-passed yaw torque
-    saturation: jnp.ndarray  # (3,) allocator feedback of the last step (+1 / −1 / 0)
+    integral: Leaf  # (3,) rate integrators (normalised torque)
+    yaw_torque: Leaf  # low-passed yaw torque
+    saturation: Leaf  # (3,) allocator feedback of the last step (+1 / −1 / 0)
 
 
 FLU_TO_FRD = np.array([1.0, -1.0, -1.0])  # x forward: y and z flip between the frames
@@ -176,7 +176,7 @@ class PX4:
             + k.dgyro * ((rates[axis] - mem.last_rates[axis]) / dt - mem.dgyro[axis])
             for axis in range(3)
         ]
-        memory_rates, rates, accel = tuple(rates), jnp.stack(rates), jnp.stack(accel)
+        memory_rates, rate_vector, accel_vector = tuple(rates), jnp.stack(rates), jnp.stack(accel)
         q = tuple(euler_to_quat(jnp.stack(meas.euler)))
         qd = tuple(euler_to_quat(jnp.stack([cmd.roll, cmd.pitch, cmd.yaw])))
         p = jnp.stack([g.mc_roll_p, g.mc_pitch_p, g.mc_yaw_p])
@@ -188,8 +188,8 @@ class PX4:
         kd = kk * jnp.stack([g.mc_rollrate_d, g.mc_pitchrate_d, g.mc_yawrate_d])
         ff = jnp.stack([g.mc_rollrate_ff, g.mc_pitchrate_ff, g.mc_yawrate_ff])
         limit = jnp.stack([g.mc_rr_int_lim, g.mc_pr_int_lim, g.mc_yr_int_lim])
-        torque = rate_torque(rate_sp, rates, accel, mem.integral, kp, kd, ff)
-        integral = integrate(mem.integral, rate_sp - rates, ki, limit, mem.saturation, dt)
+        torque = rate_torque(rate_sp, rate_vector, accel_vector, mem.integral, kp, kd, ff)
+        integral = integrate(mem.integral, rate_sp - rate_vector, ki, limit, mem.saturation, dt)
         yaw = mem.yaw_torque + k.yaw_alpha * (torque[2] - mem.yaw_torque)
         torque = jnp.stack([torque[0], torque[1], yaw])
         memory = PX4Memory(tuple(gyro), tuple(accel), memory_rates, integral, yaw, mem.saturation)
@@ -235,7 +235,7 @@ class PX4:
         if f > 0:  # PX4's thrust model: the signal s whose thrust share is u
             # (kept off 0 inside the root: at f = 1 a rotor at 0 would have an infinite slope)
             root = jnp.sqrt(jnp.maximum((1.0 - f) ** 2 + 4.0 * f * u, 1e-12))
-            s = (root - (1.0 - f)) / (2.0 * f)
+            s: Leaf = (root - (1.0 - f)) / (2.0 * f)
         else:
             s = u
         lo, hi = model.rotor_speed_min, model.rotor_speed_max

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from typing import Any
 
 import numpy as np
 
@@ -172,7 +173,8 @@ def from_values(values: dict, what: str, path) -> tuple[PX4, dict]:
                 f"{what}: {path}: {name} must be {declared[gain].allowed} (PX4's "
                 f"range), got {value!r}"
             )
-        gains = dataclasses.replace(gains, **{gain: value})
+        change: dict[str, Any] = {gain: value}
+        gains = dataclasses.replace(gains, **change)
         used[name] = value
     fac = values.get("THR_MDL_FAC", 0.0)
     if not 0.0 <= fac <= 1.0:
@@ -244,7 +246,7 @@ def _airframe(values, used, what, path) -> Airframe | None:
         )
     count = int(count)
     used["CA_ROTOR_COUNT"] = count
-    rotors = {axis: [] for axis in ("PX", "PY", "KM")}
+    rotors: dict[str, list[float]] = {axis: [] for axis in ("PX", "PY", "KM")}
     for i in range(count):
         for axis in rotors:
             name = f"CA_ROTOR{i}_{axis}"

@@ -46,7 +46,8 @@ def read(t: dict, path: str = "px4.") -> PX4:
     else:
         base = PX4(PX4Gains())
     declared = tunable.declared(base.gains)
-    gains, given = base.gains, {}
+    gains = base.gains
+    given: dict[str, str] = {}  # gain path -> the key that named it
     for key in t:
         if key in ("params", "airframe"):
             continue

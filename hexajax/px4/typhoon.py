@@ -103,7 +103,7 @@ def rigid_body() -> tuple[float, np.ndarray, np.ndarray]:
         r = _rot_z(yaw)
         d = c - cg
         inertia += r @ i @ r.T + m * (d @ d * np.eye(3) - np.outer(d, d))
-    return float(mass), cg, inertia
+    return float(mass), np.asarray(cg), inertia
 
 
 def typhoon_h480() -> VehicleParams:

@@ -48,6 +48,7 @@ from hexajax.schema import (
     read_table,
     show,
     turbulence_levels,
+    whole_steps,
 )
 from hexajax.sensors import read_presets
 from hexajax.userfiles import record_inputs
@@ -217,7 +218,8 @@ def _controllers(table, base_dir: Path):
         "or SPEC:FILE (a gains.json of that controller)"
     )
     value = read_list(table, "controllers", "", ["tdc"], f" of {allowed}", 16)
-    out, given = [], {}
+    out: list = []
+    given: dict[str, str] = {}
     for entry in value:
         spec, _, file = entry.partition(":") if isinstance(entry, str) else ("", "", "")
         try:
@@ -275,8 +277,7 @@ def build(
     check_keys(axes, set(AXES), "axes.")
     duration = read_number(merged, "duration", "", 6.0, 1.0, 600.0)
     dt = read_number(merged, "dt", "", 0.01, 1e-3, 0.05)
-    if abs(duration / dt - round(duration / dt)) > 1e-6:
-        raise ConfigError(f"duration: must be a whole number of steps of dt = {dt}")
+    whole_steps(duration, dt)
     spacing = read_number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
     faults = _faults(axes, n_rotors)
     onsets = _values(axes, "onsets", 0.0, duration, [2.0])
@@ -293,7 +294,7 @@ def build(
     controllers = _controllers(merged, base_dir or Path.cwd())
     # The run's identity covers the gains files it flies (a resume refuses an edited one).
     record_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
-    cfg = SweepConfig(
+    built = SweepConfig(
         preset=name,
         seed=read_integer(merged, "seed", "", 0, 0),
         duration=duration,
@@ -319,7 +320,7 @@ def build(
     )
     from hexajax import gains_file
 
-    for c in cfg.controllers:
+    for c in built.controllers:
         if c.gains_file:  # each file named in its own messages
             flown = gains_file.read(
                 c.gains_file, gains_file.paper_controller(c.kind), "controllers", dt=dt
@@ -327,9 +328,9 @@ def build(
             check_flight(
                 vehicle, dt, controllers=[flown], source=f"controllers: {c.gains_file}: px4."
             )
-    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in cfg.sensors})
-    _check_size(cfg)
-    return cfg
+    check_flight(vehicle, dt, {f"axes.sensors: {n} (its gyro_cutoff_hz)": n for n in built.sensors})
+    _check_size(built)
+    return built
 
 
 ROW_BYTES = 2048  # host memory per flight: plan row, metrics, results table and its copies

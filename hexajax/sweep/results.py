@@ -9,6 +9,7 @@ controller could have held that vehicle.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -82,7 +83,7 @@ def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float
     if alpha is not None:  # no single F2 fault: no figure (not an empty axes)
         plotting.save(alpha, out / "error_vs_alpha.png")
     crashes = frame[frame["crashed"]]
-    info = dict(
+    info: dict[str, Any] = dict(
         members=len(frame),
         wall_s=round(wall_s, 2),
         peak_rss_mb=round(peak_rss_mb),

@@ -1,0 +1,36 @@
+"""One field declaration for every config table and command option: default, valid range,
+unit and meaning (``declared``), read by ``hexajax.schema.read``, walked by the config reference
+and turned into command-line options by ``hexajax.cli.common.add_declared``.
+
+Free of numpy and jax: the command line is parsed from these declarations before jax loads.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+
+__all__ = ["SEED_MAX", "Declared", "declared"]
+
+SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
+
+
+@dataclasses.dataclass(frozen=True)
+class Declared:
+    """A field's declaration: valid range (numbers), allowed names (a name, or lists of names),
+    unit and meaning; the default is the dataclass field's own."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    unit: str = ""
+    doc: str = ""
+    choices: tuple[str, ...] = ()
+
+
+def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=()):
+    """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it)."""
+    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices))}
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
