@@ -7,9 +7,11 @@ Euler angles and Euler rates,
 with the shared heave/yaw loops. It flies wherever TDC and PID fly (simulate, ensembles, and
 its gains are differentiable: ``tests/test_examples.py`` tunes k_d by gradient descent).
 
+    import jax
     import hexajax as hj
     from examples.pd_controller import PD
-    traj = hj.simulate(hj.VehicleParams.default(), PD.default(), hj.Scenario.paper(duration=15))
+    scenario = hj.Scenario.paper(duration=15)  # wind with turbulence: the flight takes a key
+    traj = hj.simulate(hj.VehicleParams.default(), PD.default(), scenario, jax.random.PRNGKey(0))
 """
 
 from __future__ import annotations

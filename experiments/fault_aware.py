@@ -25,6 +25,7 @@ import argparse
 import math
 from pathlib import Path
 
+import jax
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -51,7 +52,7 @@ def paper_flight(out: Path) -> pd.DataFrame:
     scenario = hj.Scenario.paper(vehicle)
     rows, traces = [], {}
     for spec in PAPER_SPECS:
-        tr = hj.simulate(vehicle, make(spec, vehicle=vehicle), scenario)
+        tr = hj.simulate(vehicle, make(spec, vehicle=vehicle), scenario, jax.random.PRNGKey(0))
         t = np.asarray(tr.t)
         z = np.asarray(tr.position)[:, 2]
         speed = np.asarray(tr.rotor_speed)

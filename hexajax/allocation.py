@@ -36,7 +36,6 @@ from hexajax.numerics import safe_divide, safe_sqrt
 from hexajax.pytree import Leaf, Scalar, pytree_dataclass, static_field
 from hexajax.vehicle import VehicleParams, effectiveness_matrix
 
-ALLOCATORS = ("clip", "wls")
 YAW_WEIGHT = 0.1  # w_ψ: a unit of yaw shortfall costs 1 % of a unit of roll/pitch error
 REGULARISATION = 1e-6  # bias on a feasible request: ≤ 6e-5 of a row's full range (measured)
 WLS_ITERATIONS = 8  # from a cold start: enough for every random request of

@@ -19,8 +19,8 @@ from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
 from hexajax.errors import ConfigError
 from hexajax.faults import ABRUPT, Faults
-from hexajax.integrators import INTEGRATORS
 from hexajax.layout import LAYOUTS, custom_layout
+from hexajax.modes import GYRO_FILTERS, INTEGRATORS
 from hexajax.scenario import CommandSchedule, Scenario, default_windows
 from hexajax.schema import (
     GUST_MAX,
@@ -442,9 +442,7 @@ def read_sensors(cfg: dict):
             f"got {changes['truth']!r}"
         )
     if "gyro_filter" in table:
-        changes["gyro_filter"] = read_choice(
-            table, "gyro_filter", "sensors.", None, sensors.GYRO_FILTERS
-        )
+        changes["gyro_filter"] = read_choice(table, "gyro_filter", "sensors.", None, GYRO_FILTERS)
     if name == "ideal" and not changes:
         return None
     if name == "ideal" and set(changes) - {"measurement_delay", "actuator_delay"}:

@@ -59,7 +59,8 @@ def controller_tables(controller, px4_source: dict | None = None, carried: bool 
 
 def sensors_table(sensors) -> str | dict:
     """``sensors``: a preset's name, or the nearest preset with the fields that differ."""
-    from hexajax.sensors import GYRO_FILTERS, LIMITS, PRESET_NAMES, Sensors
+    from hexajax.modes import GYRO_FILTERS
+    from hexajax.sensors import LIMITS, PRESET_NAMES, Sensors
 
     if sensors is None:
         return "ideal"

@@ -25,13 +25,13 @@ from hexajax.dynamics import initial_state
 from hexajax.errors import ConfigError
 from hexajax.fault_sets import FaultSet
 from hexajax.faults import Faults
+from hexajax.modes import Manoeuvre
 from hexajax.scenario import CommandSchedule, Scenario
 from hexajax.sensors import stack_presets
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
 PRE_FAULT, POST_FAULT = 1, 2  # metric intervals (0 is the whole flight)
-MANOEUVRES = ("hold", "steps")
 # The axes of a member row, in product order (outermost first), and their column names.
 AXES = (
     "faults",
@@ -54,7 +54,7 @@ class Flight:
     duration: float = 6.0  # [s]
     dt: float = 0.01  # [s]
     fault_spacing: float = 1.0  # [s] between the faults of a multi-fault set
-    manoeuvre: str = "steps"  # steps: ±5° attitude steps (CommandSchedule.step_manoeuvre); hold
+    manoeuvre: Manoeuvre = "steps"  # steps: CommandSchedule.step_manoeuvre's ±5° steps
     altitude: float = 10.0  # [m] start and commanded altitude
     gust_delay: float = 0.5  # [s] gust onset after the first fault
     gust_duration: float = 1.0  # [s]

@@ -152,7 +152,7 @@ def report_row(m: dict, crashed: bool = False) -> dict:
     )
 
 
-def fly(vehicle, controller, *, sensors=None, dt: float = 0.01, key=None):
+def fly(vehicle, controller, *, key, sensors=None, dt: float = 0.01):
     """The handling flight of ``controller`` on ``vehicle`` from hover at 10 m; {axis: row}."""
     hover = Scenario.hover(vehicle, duration=DURATION_S, dt=dt, sensors=sensors)
     hover = dataclasses.replace(

@@ -9,10 +9,9 @@ import jax
 import jax.numpy as jnp
 
 from hexajax.fusion import share
+from hexajax.modes import INTEGRATORS
 
 Derivative = Callable[[Any], Any]
-
-INTEGRATORS = ("rk4", "euler")
 
 
 def _axpy(a, x, y):

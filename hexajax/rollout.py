@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
@@ -131,8 +132,25 @@ def _simulate_jit(vehicle, controller, scenario, key, integrator, decimation, re
     return _rollout(vehicle, controller, scenario, key, integrator, decimation, record)
 
 
-def _default_key(key):
-    return jax.random.PRNGKey(0) if key is None else key
+def _default_key(key, wind: Wind, sensors=None):
+    """``key``, or key 0 for a flight that draws no noise (calm air, the controllers reading the
+    truth). A flight with turbulence or sensor noise must be given its key: a default one
+    would fly every such call on the same noise without saying so."""
+    if key is not None:
+        return key
+    noisy = [wind.turbulence_w20]
+    if sensors is not None:
+        noisy.append(1.0 - sensors.truth)
+    try:
+        quiet = all(not np.any(np.asarray(x) > 0) for x in noisy)
+    except jax.errors.TracerArrayConversionError:  # traced: whether it is noisy is not known
+        quiet = False
+    if not quiet:
+        raise ValueError(
+            "key: this flight draws turbulence or sensor noise; pass its PRNG key "
+            "(e.g. jax.random.PRNGKey(seed))"
+        )
+    return jax.random.PRNGKey(0)
 
 
 def simulate(
@@ -144,7 +162,8 @@ def simulate(
     integrator: str = "rk4",
     decimation: int = 1,
 ) -> Trajectory:
-    """Fly one scenario closed loop. ``key`` (PRNG key) drives the turbulence (default key 0).
+    """Fly one scenario closed loop. ``key`` (PRNG key) drives the turbulence and the sensor
+    noise; it may be left out only for a flight that has neither.
 
     Returns a Trajectory sampled every ``decimation`` steps with its streamed ``metrics``.
     """
@@ -152,14 +171,28 @@ def simulate(
         raise ValueError(f"decimation: must be ≥ 1, got {decimation}")
     get_integrator(integrator)  # validate before tracing
     return _simulate_jit(
-        vehicle, controller, scenario, _default_key(key), integrator, decimation, True
+        vehicle,
+        controller,
+        scenario,
+        _default_key(key, scenario.wind, scenario.sensors),
+        integrator,
+        decimation,
+        True,
     )
 
 
 def simulate_metrics(vehicle, controller, scenario, key=None, *, integrator="rk4") -> Metrics:
     """Fly one scenario and return only the streamed metrics (no trajectory stored)."""
     get_integrator(integrator)
-    return _simulate_jit(vehicle, controller, scenario, _default_key(key), integrator, 1, False)
+    return _simulate_jit(
+        vehicle,
+        controller,
+        scenario,
+        _default_key(key, scenario.wind, scenario.sensors),
+        integrator,
+        1,
+        False,
+    )
 
 
 BATCHABLE = ("vehicle", "controller", "scenario", "key")
@@ -311,12 +344,13 @@ def simulate_open_loop(
     if not dt > 0:
         raise ValueError(f"dt: must be > 0, got {dt}")
     state0 = initial_state if initial_state is not None else hover_state(vehicle)
+    wind = wind if wind is not None else Wind.calm()
     return _open_loop_jit(
         vehicle,
         commands,
         dt,
         state0,
-        wind if wind is not None else Wind.calm(),
-        _default_key(key),
+        wind,
+        _default_key(key, wind),
         integrator,
     )

@@ -55,13 +55,13 @@ from hexajax import filters, vec
 from hexajax.control.measurement import Measurement, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
+from hexajax.modes import GYRO_FILTERS, GyroFilter
 from hexajax.numerics import safe_sqrt
 from hexajax.pytree import Leaf, Scalar, pytree_dataclass, stack, static_field
 from hexajax.tunable import declared, gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
 N_WALK_NOISE = 4  # per block of steps: gyro bias walk (3), baro bias walk
-GYRO_FILTERS = ("biquad", "first_order")
 MAX_DELAY = 2  # [steps] default static bound of both latencies (harsh's); a larger max_delay
 # recompiles, and every step copies the buffers (PERF_NOTES entry 28: ≈ 12 % of the step)
 NYQUIST_FRACTION = 0.45  # a gyro cutoff above this fraction of the control rate is refused
@@ -127,7 +127,7 @@ class Sensors:
         why="GNSS acceleration low-pass; 0 (no aiding) is not reachable by tuning",
     )
     max_delay: int = static_field(default=MAX_DELAY)
-    gyro_filter: str = static_field(default="biquad")
+    gyro_filter: GyroFilter = static_field(default="biquad")
 
     def __post_init__(self):
         if self.gyro_filter not in GYRO_FILTERS:

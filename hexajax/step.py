@@ -17,6 +17,8 @@ returns its state unchanged).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
@@ -313,34 +315,23 @@ class ClosedLoop:
         )
         airborne = c.airborne | (c.body.position[2] > AIRBORNE_ALTITUDE)
         advanced = LoopState(
-            new_body,
-            memory,
-            dryden,
-            acc,
-            crashed,
-            crash_time,
-            reason,
-            non_finite,
-            airborne,
-            c.step + 1,
-            tuple(rotor_cmd),
-            sensor_state,
-            isolations,
+            body=new_body,
+            memory=memory,
+            dryden=dryden,
+            acc=acc,
+            crashed=crashed,
+            crash_time=crash_time,
+            reason=reason,
+            non_finite=non_finite,
+            airborne=airborne,
+            step=c.step + 1,
+            last_command=tuple(rotor_cmd),
+            sensing=sensor_state,
+            isolations=isolations,
         )
-        frozen = LoopState(
-            c.body,
-            c.memory,
-            c.dryden,
-            c.acc,
-            crashed,
-            crash_time,
-            reason,
-            c.non_finite,
-            c.airborne,
-            c.step + 1,
-            c.last_command,
-            c.sensing,
-            c.isolations,
+        # A crashed member keeps its state, frozen; only the crash record and the clock move.
+        frozen = dataclasses.replace(
+            c, crashed=crashed, crash_time=crash_time, reason=reason, step=c.step + 1
         )
         new = _freeze(crashed, frozen, advanced)
         if not self.record:

@@ -21,7 +21,7 @@ from hexajax.config import load as load_toml
 from hexajax.control import make
 from hexajax.ensemble import Flight
 from hexajax.errors import ConfigError
-from tuning import certify, envelope
+from tuning import certificate_files, certify, envelope
 from tuning.objective import CostWeights, aggregate, cvar
 
 V = hj.VehicleParams.default()
@@ -141,7 +141,7 @@ def test_certificate_judges_member_by_member(small_certificate):
 def test_a_worst_case_file_flies_the_member_exactly(small_certificate, tmp_path):
     cert = small_certificate
     row = cert.table.sort_values("cost").iloc[-1]
-    text = certify.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3)
+    text = certificate_files.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3)
     path = tmp_path / "case.toml"
     path.write_text(text)
     cfg = simulate_config(load_toml(path))
@@ -251,7 +251,7 @@ def test_default_envelope_fits_the_vehicle_and_nothing_controllable_is_not_certi
     doomed = envelope.Envelope(faults=("F1:1+F1:2",), sensors=("ideal",), onset_s=(1.0, 1.2))
     cert = certify.certify(hj.TDC.paper(V), V, doomed, n=2, seed=0, flight=FLIGHT, adversarial=None)
     assert not cert.certified and "no member" in cert.reasons[0]
-    summary = certify.write(
+    summary = certificate_files.write(
         cert,
         tmp_path,
         title="doomed",
@@ -284,7 +284,7 @@ def test_tuned_sensor_gains_are_read_checked_and_written_into_worst_cases(tmp_pa
     row = envelope.draw(dataclasses.replace(SMALL, sensors=("typical",)), 1, 0, 0).iloc[0]
     row = row.copy()
     row["member"], row["cost"], row["crashed"] = 0, 1.0, False
-    text = certify.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3, sensor_gains=gains)
+    text = certificate_files.case_toml(row, FLIGHT, V, hj.TDC.paper(V), 3, sensor_gains=gains)
     (tmp_path / "case.toml").write_text(text)
     cfg = simulate_config(load_toml(tmp_path / "case.toml"))
     assert float(cfg.scenario.sensors.gyro_cutoff_hz) == 21.5
@@ -307,7 +307,7 @@ def test_every_worst_case_file_carries_what_was_certified(small_certificate, tmp
     t = small_certificate.table
     adversarial = t.head(3).assign(start_cost=t["cost"].head(3), start_crashed=False)
     cert = dataclasses.replace(small_certificate, adversarial=adversarial)
-    certify.write(
+    certificate_files.write(
         cert,
         tmp_path,
         title="t",

@@ -935,7 +935,9 @@ CASES = {
         },
     ),
     "certify-dt-zero": Case(("certify", "--dt", "0"), "--dt: must be >= 0.0001 and <= 0.05 s"),
-    "certify-dt-steps": Case(("certify", "--dt", "0.007"), "--duration: must be a whole number of steps of --dt = 0.007"),
+    "certify-dt-steps": Case(
+        ("certify", "--dt", "0.007"), "--duration: must be a whole number of steps of --dt = 0.007"
+    ),
     "px4-export-not-px4": Case(
         ("export", "--px4", "gains.json"),
         "only px4 gains export",
@@ -1209,7 +1211,7 @@ CASES = {
     ),
     "certify-config-manoeuvre": Case(
         ("certify", "--config", "c.toml"),
-        "certify.manoeuvre: unknown 'loop'; allowed: steps, hold",
+        "certify.manoeuvre: unknown 'loop'; allowed: hold, steps",
         {"c.toml": '[certify]\nmanoeuvre = "loop"'},
     ),
     "certify-option-over-config": Case(

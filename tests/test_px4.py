@@ -256,7 +256,7 @@ def test_typhoon_flies_px4s_defaults_through_the_paper_manoeuvres_and_a_gust():
     v = typhoon_h480()
     sc = Scenario.paper(v, duration=20.0, dt=0.005)
     sc = dataclasses.replace(sc, faults=Faults.none())
-    m = simulate(v, px4_controller(), sc).metrics
+    m = simulate(v, px4_controller(), sc, jax.random.PRNGKey(0)).metrics
     assert not bool(m.crashed)
     assert float(np.nanmax(m.roll_max_abs_deg)) < 8.0
 

@@ -15,6 +15,7 @@ from hexajax.rollout import _ensemble_jit, _simulate_jit
 
 V = hj.VehicleParams.default()
 TDC = hj.TDC.paper(V)
+KEY = jax.random.PRNGKey(0)  # the turbulence of _scenario
 
 
 def _scenario(fault_motor=1, alpha=0.6, onset=1.0, roll_deg=2.0, w20=6.0, duration=3.0):
@@ -66,8 +67,8 @@ def test_batched_gains_and_bad_batch_names():
 
 def test_trajectory_fields_and_decimation():
     sc = _scenario()
-    full = hj.simulate(V, TDC, sc)
-    dec = hj.simulate(V, TDC, sc, decimation=10)
+    full = hj.simulate(V, TDC, sc, KEY)
+    dec = hj.simulate(V, TDC, sc, KEY, decimation=10)
     assert full.t.shape == (300,) and dec.t.shape == (30,)
     np.testing.assert_allclose(dec.position, full.position[::10], rtol=1e-12)
     np.testing.assert_allclose(dec.t, np.arange(30) * 0.1, atol=1e-12)
@@ -84,7 +85,7 @@ def test_trajectory_fields_and_decimation():
     ):
         assert np.all(np.isfinite(getattr(dec, field)))
     np.testing.assert_allclose(
-        full.final_state.position, hj.simulate(V, TDC, sc, decimation=7).final_state.position
+        full.final_state.position, hj.simulate(V, TDC, sc, KEY, decimation=7).final_state.position
     )
 
 
@@ -121,7 +122,7 @@ def test_gradients_stay_finite_with_two_dead_rotors_and_in_a_crash():
 
     pid = hj.PID.paper(V)
     crash = dataclasses.replace(two_dead, duration=4.0)
-    metrics = hj.simulate_metrics(V, pid, crash)
+    metrics = hj.simulate_metrics(V, pid, crash, KEY)
     assert bool(metrics.crashed) and 0.5 < float(metrics.crash_time_s) < 4.0
     value, g = jax.value_and_grad(_cost)(pid.gains, crash, pid)
     assert np.isfinite(float(value))  # a window the crash cut off counts 0 in a cost, not NaN
@@ -133,7 +134,7 @@ def test_crashed_member_freezes_and_poisons_nothing():
         _scenario(duration=4.0), faults=hj.Faults.make([dict(motor=3, onset=0.5)])
     )
     pid = hj.PID.paper(V)
-    traj = hj.simulate(V, pid, crash)
+    traj = hj.simulate(V, pid, crash, KEY)
     crashed_at = np.argmax(np.asarray(traj.crashed))
     assert crashed_at > 0
     after = np.asarray(traj.position[crashed_at:])
@@ -194,7 +195,7 @@ def test_metrics_windows_and_recovery():
 
 def test_simulate_compiles_once_for_new_values():
     sc = _scenario()
-    hj.simulate(V, TDC, sc)
+    hj.simulate(V, TDC, sc, KEY)
     size = _simulate_jit._cache_size()
     hj.simulate(V, TDC, _scenario(4, 0.2, 2.0, 1.0), jax.random.PRNGKey(5))
     assert _simulate_jit._cache_size() == size

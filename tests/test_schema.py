@@ -91,7 +91,6 @@ def test_read_of_a_declared_dataclass_checks_every_field():
 def test_command_line_options_are_derived_from_the_declarations():
     """``add_declared`` makes one option per declared field; ``options`` lays the given ones over
     the config's table, each checked in the command line's spelling."""
-    import argparse
 
     from hexajax.cli import common
 

@@ -59,9 +59,8 @@ def _tdc(inertia_fraction):
 
 
 def _fly(scenario, sensors, controller=None):
-    return hj.simulate(
-        V, controller or hj.TDC.paper(V), dataclasses.replace(scenario, sensors=sensors)
-    )
+    flown = dataclasses.replace(scenario, sensors=sensors)
+    return hj.simulate(V, controller or hj.TDC.paper(V), flown, jax.random.PRNGKey(0))
 
 
 # The command-form TDC is stable for B·B̂⁻¹ < 0.35 with typical latency, < 0.25 with two

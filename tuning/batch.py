@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -31,12 +30,12 @@ import pandas as pd
 from hexajax import interrupt, io, plotting
 from hexajax.errors import ConfigError, OutputError
 from hexajax.rollout import stack
-from tuning import checkpoint, params, variants
+from tuning import checkpoint, driver, params, variants
 from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
 from tuning.report import gains_document
-from tuning.run import CHECKPOINT_DIR, TuneInterrupted, run_job, setup
+from tuning.run import CHECKPOINT_DIR, run_job, setup
 from tuning.search import make_optimizer
 
 plt = plotting.plt
@@ -184,7 +183,6 @@ def search(
 ) -> tuple[dict, dict]:
     """Run (or continue) the batched search; returns (state, meta): ``state["selected_z"]``
     (K, P) is each variant's validation-selected point, ``meta["best_val"]`` its cost."""
-    from tqdm.auto import tqdm
 
     o = batch.cfg.optimizer
     opt = _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
@@ -192,7 +190,8 @@ def search(
         space=batch.space, weights=batch.cfg.weights, smoothing=o.smoothing, remat=o.remat, opt=opt
     )
     opt0 = jax.vmap(lambda f: opt.init(batch.space.unflatten(f)))(jnp.asarray(batch.z0))
-    treedef = jax.tree.structure(opt0)
+    leaves, treedef = jax.tree.flatten(opt0)
+    n_leaves = len(leaves)
     fresh = dict(z=batch.z0, selected_z=batch.z0)
     fresh |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt0))}
     ckpt = Path(out) / CHECKPOINT_DIR
@@ -221,68 +220,28 @@ def search(
             ],
         )
         checkpoint.save(ckpt, state, meta)
-    total = o.iterations
     members = batch.size * batch.problems[0].ensembles["train"].size  # rollouts per step
-    committed = (state, meta)
-    bar = tqdm(
-        total=total,
-        initial=meta["step"],
+
+    def step(state):
+        opt_state = jax.tree.unflatten(treedef, [state[f"opt_{i}"] for i in range(n_leaves)])
+        flat, opt_state, value, gnorm, _ = _step(
+            jnp.asarray(state["z"]), opt_state, *batch.args["train"], **static
+        )
+        state = dict(state, z=np.asarray(flat))
+        state |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}
+        return state, dict(train_cost=np.asarray(value), grad_norm=np.asarray(gnorm))
+
+    loop = driver.Search(
+        step=step,
+        current=lambda state: state["z"],
+        validate=lambda z: np.asarray(evaluate(batch, z, "validation")[0], dtype=float),
+        total=o.iterations,
+        rollouts_per_step=lambda: members,
+        eval_every=o.eval_every,
+        checkpoint_every=o.checkpoint_every,
         desc=f"tune --batch ({batch.size} variants)",
-        disable=not progress,
-        unit="step",
-        dynamic_ncols=True,
     )
-    done_here = 0
-    try:
-        while committed[1]["step"] < total and (stop_after is None or done_here < stop_after):
-            interrupt.check()
-            state, meta = dict(committed[0]), dict(committed[1])
-            start = time.perf_counter()
-            opt_state = jax.tree.unflatten(
-                treedef,
-                [state[f"opt_{i}"] for i in range(treedef.num_leaves)],  # type: ignore[attr-defined]
-            )
-            flat, opt_state, value, gnorm, _ = _step(
-                jnp.asarray(state["z"]), opt_state, *batch.args["train"], **static
-            )
-            step = meta["step"] + 1
-            state["z"] = np.asarray(flat)
-            state |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}
-            val = None
-            if step % o.eval_every == 0 or step == total:
-                cost = np.asarray(evaluate(batch, state["z"], "validation")[0], dtype=float)
-                better = cost < np.asarray(meta["best_val"])
-                state["selected_z"] = np.where(better[:, None], state["z"], state["selected_z"])
-                meta["best_val"] = np.where(better, cost, meta["best_val"]).tolist()
-                val = cost.tolist()
-            value, gnorm = np.asarray(value, dtype=float), np.asarray(gnorm, dtype=float)
-            wall = meta["wall_s"] + time.perf_counter() - start
-            row = dict(
-                step=step,
-                wall_s=round(wall, 3),
-                train_cost=value.tolist(),
-                val_cost=val,
-                grad_norm=gnorm.tolist(),
-            )  # one per step, lists over variants (compact)
-            meta.update(
-                step=step,
-                rollouts=meta["rollouts"] + members,
-                wall_s=wall,
-                history=meta["history"] + [row],
-            )
-            committed = (state, meta)
-            done_here += 1
-            bar.update(1)
-            bar.set_postfix(mean_train=f"{value.mean():.4g}")
-            if step % o.checkpoint_every == 0:
-                checkpoint.save(ckpt, *committed)
-    except KeyboardInterrupt as e:
-        checkpoint.save(ckpt, *committed)
-        raise TuneInterrupted(str(ckpt), interrupt.signum_of(e)) from None
-    finally:
-        bar.close()
-    checkpoint.save(ckpt, *committed)
-    return committed
+    return driver.run(loop, ckpt, state, meta, progress=progress, stop_after=stop_after)
 
 
 def tune_batch(

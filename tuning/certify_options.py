@@ -9,9 +9,9 @@ from __future__ import annotations
 import dataclasses
 
 from hexajax.fields import SEED_MAX, declared
+from hexajax.modes import MANOEUVRES, Manoeuvre
 
 MAX_MEMBERS = 65536
-MANOEUVRES = ("steps", "hold")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -19,7 +19,7 @@ class Options:
     members: int = declared(2048, 1, MAX_MEMBERS, doc="envelope draws besides the corners")
     duration: float = declared(6.0, 2.0, 120.0, "s", "flight length")
     dt: float = declared(0.01, 1e-4, 0.05, "s", "control period (PX4's rate loop: 0.0025)")
-    manoeuvre: str = declared(
+    manoeuvre: Manoeuvre = declared(
         "steps",
         doc="steps: the tuning manoeuvre's ±5° attitude steps; hold: level attitude, as sweeps fly",
         choices=MANOEUVRES,

@@ -39,6 +39,7 @@ from hexajax.control import KINDS, make
 from hexajax.control.features import canonical as canonical_spec
 from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
+from hexajax.modes import METHODS, Method
 from hexajax.px4.gains import PX4_FREE
 from hexajax.schema import (
     POST_FAULT_MIN_S,
@@ -65,7 +66,7 @@ from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, WEIGHT_NAMES, CostWeights
 from tuning.params import DEFAULT_FREE
-from tuning.search import METHODS, OPTIMIZERS
+from tuning.search import OPTIMIZERS
 
 _QUICK = {
     "flight": {"duration": 6.0},
@@ -190,7 +191,7 @@ class OptimizerSettings:
 @dataclasses.dataclass(frozen=True)
 class TuneConfig:
     preset: str
-    method: str
+    method: Method
     seed: int
     free: tuple[str, ...]  # canonical names (tuning.params)
     start: object  # the controller's starting gains (TDCGains or PIDGains)

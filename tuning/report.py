@@ -291,7 +291,7 @@ def certification_envelope(cfg):
 def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) -> dict:
     """Certify the tuned gains over ``certification_envelope`` (tuning/certify.py) and write the
     certificate's files into ``out``; its summary."""
-    from tuning import certify
+    from tuning import certificate_files, certify
 
     cfg = problem.cfg
     z = problem.space.unflatten(z_tuned)
@@ -319,7 +319,7 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
         corners=corners,
     )
     out.mkdir(parents=True, exist_ok=True)
-    return certify.write(
+    return certificate_files.write(
         cert,
         out,
         title=f"tuned {cfg.kind} gains",

@@ -9,10 +9,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import shutil
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,23 +21,15 @@ from hexajax.ensemble import sharded
 from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
 from hexajax.vehicle import VehicleParams
-from tuning import checkpoint, minmax
+from tuning import checkpoint, driver, minmax
 from tuning.config import TuneConfig
+from tuning.driver import TuneInterrupted
 from tuning.ensemble import SPLITS, build
 from tuning.objective import Objective
 from tuning.params import GainSpace
 from tuning.search import CMAESMethod, GradientMethod, RandomMethod, make_optimizer
 
 CHECKPOINT_DIR = "checkpoint"
-
-
-class TuneInterrupted(Exception):
-    """Raised after Ctrl-C or SIGTERM, once the checkpoint is on disk (``search_done``: the
-    search had finished and only the final evaluation and report were left)."""
-
-    def __init__(self, checkpoint_dir: str, signum: int = 2, search_done: bool = False):
-        super().__init__(checkpoint_dir)
-        self.signum, self.search_done = signum, search_done
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,9 +87,9 @@ def make_method(problem: Problem):
     if cfg.method == "adam":
         o = cfg.optimizer
         opt = make_optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
-        return GradientMethod(train, opt, o.gradient)
-    cma = CMAESMethod(train, cfg.cmaes_sigma0, cfg.cmaes_popsize)
-    return cma if cfg.method == "cmaes" else RandomMethod(train, cma.popsize)
+        return GradientMethod(train.space, opt, o.gradient)
+    cma = CMAESMethod(train.space, cfg.cmaes_sigma0, cfg.cmaes_popsize)
+    return cma if cfg.method == "cmaes" else RandomMethod(train.space, cma.popsize)
 
 
 def n_steps(problem: Problem, method) -> int:
@@ -129,11 +119,10 @@ def search(
     ``announce()`` is called once everything is checked, before the first compile;
     ``wall_budget_s``: also stop once the search has run this long after its first step (which
     holds the compile) — equal-wall-time comparisons of methods."""
-    from tqdm.auto import tqdm
-
     cfg, space = problem.cfg, problem.space
     method = make_method(problem)
-    alternation = _Alternation(problem, method) if cfg.adversarial.on else None
+    alternation = _Alternation(problem) if cfg.adversarial.on else None
+    train = problem.objectives["train"]
     rng = np.random.default_rng(cfg.seed)
     state = method.init(problem.z0, rng)
     ckpt = Path(out) / CHECKPOINT_DIR
@@ -178,73 +167,42 @@ def search(
     per_step = method.rollouts_per_step(problem.ensembles["train"].size)
     eval_every = max(1, cfg.optimizer.eval_every * problem.ensembles["train"].size // per_step)
 
-    def save(committed):
-        state, meta, rng_state = committed
-        checkpoint.save(ckpt, state, dict(meta, rng=rng_state))
-
-    # ``committed`` is replaced in one store per step, so Ctrl-C always finds a consistent one.
-    committed = (state, meta, rng.bit_generator.state)
-    if not resume:
-        save(committed)  # step 0: from here on an interrupted run can be resumed
-    done_here = 0
-    if committed[1]["step"] < total:  # the bar stands at its first step until this is done
+    if not resume:  # step 0: from here on an interrupted run can be resumed
+        checkpoint.save(ckpt, state, dict(meta, rng=rng.bit_generator.state))
+    if meta["step"] < total:  # the bar stands at its first step until this is done
         what = "gradient" if isinstance(method, GradientMethod) else "population step"
-        _say(f"compiling the training {what} ({method.objective.ensemble.size} members)...")
-    bar = tqdm(
+        _say(f"compiling the training {what} ({train.ensemble.size} members)...")
+
+    def objective():  # this round's training objective
+        return alternation.objective if alternation else train
+
+    def after_step(step, state, meta):
+        if alternation and step % cfg.adversarial.every == 0 and step < total:
+            index = step // cfg.adversarial.every
+            return alternation.round(meta, method.current(state), index, step)
+        return meta
+
+    loop = driver.Search(
+        step=lambda state: method.step(state, rng, objective()),
+        current=method.current,
+        validate=lambda current: val.cost(space.unflatten(current)),
         total=total,
-        initial=meta["step"],
+        rollouts_per_step=lambda: method.rollouts_per_step(objective().ensemble.size),
+        eval_every=eval_every,
+        checkpoint_every=cfg.optimizer.checkpoint_every,
         desc=f"tune ({method.name})",
-        disable=not progress,
-        unit="step",
-        dynamic_ncols=True,
+        after_step=after_step,
+        rng=rng,
     )
-    try:
-        while (
-            committed[1]["step"] < total
-            and (stop_after is None or done_here < stop_after)
-            and not _over(committed[1], wall_budget_s)
-        ):
-            interrupt.check()
-            state, meta = dict(committed[0]), dict(committed[1])
-            start = time.perf_counter()
-            state, info = method.step(state, rng)
-            per_step = method.rollouts_per_step(method.objective.ensemble.size)
-            step, rollouts = meta["step"] + 1, meta["rollouts"] + per_step
-            if alternation and step % cfg.adversarial.every == 0 and step < total:
-                meta = alternation.round(
-                    meta, method.current(state), step // cfg.adversarial.every, step
-                )
-            val_cost = None
-            if step % eval_every == 0 or step == total:
-                current = method.current(state)
-                val_cost = val.cost(space.unflatten(current))
-                if val_cost < meta["best_val"]:
-                    meta["best_val"] = val_cost
-                    state["selected_z"] = np.array(current)
-            wall = meta["wall_s"] + time.perf_counter() - start
-            grad_norm = None if math.isnan(info["grad_norm"]) else float(info["grad_norm"])
-            row = dict(
-                step=step,
-                rollouts=rollouts,
-                train_cost=float(info["train_cost"]),
-                val_cost=val_cost,
-                grad_norm=grad_norm,
-                wall_s=round(wall, 3),
-            )
-            meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
-            committed = (state, meta, rng.bit_generator.state)
-            done_here += 1
-            bar.update(1)
-            bar.set_postfix(train=f"{info['train_cost']:.4g}", best_val=f"{meta['best_val']:.4g}")
-            if step % cfg.optimizer.checkpoint_every == 0:
-                save(committed)
-    except KeyboardInterrupt as e:
-        save(committed)
-        raise TuneInterrupted(str(ckpt), interrupt.signum_of(e)) from None
-    finally:
-        bar.close()
-    save(committed)
-    return committed[0], committed[1]
+    return driver.run(
+        loop,
+        ckpt,
+        state,
+        meta,
+        progress=progress,
+        stop_after=stop_after,
+        wall_budget_s=wall_budget_s,
+    )
 
 
 def _say(message: str) -> None:
@@ -256,9 +214,9 @@ class _Alternation:
     """The min–max rounds of a search (tuning/minmax.py): each replaces the training
     objective's adversarial slots; the slots' rows live in ``meta["adversarial"]``."""
 
-    def __init__(self, problem: Problem, method):
-        self.problem, self.method = problem, method
-        self.base = method.objective
+    def __init__(self, problem: Problem):
+        self.problem = problem
+        self.base = self.objective = problem.objectives["train"]
         assert problem.cfg.envelope is not None  # min-max rounds need an envelope (config.py)
         self.env = problem.cfg.envelope.envelope
         from hexajax import sharding
@@ -279,7 +237,7 @@ class _Alternation:
         ens = minmax.training_ensemble(
             p.ensembles["train"], slots, p.cfg.flight.shared(), p.vehicle, self.env, p.cfg.seed
         )
-        self.method.objective = dataclasses.replace(self.base, ensemble=ens)
+        self.objective = dataclasses.replace(self.base, ensemble=ens)
 
     def restore(self, meta: dict):
         self._install(pd.DataFrame(meta["adversarial"]["slots"]))
@@ -320,12 +278,6 @@ class _Alternation:
         rounds = meta.get("adversarial", {}).get("rounds", []) + [record]
         slots_json = json.loads(slots.to_json(orient="records"))
         return dict(meta, adversarial=dict(slots=slots_json, rounds=rounds))
-
-
-def _over(meta: dict, budget: float | None) -> bool:
-    """The search has spent ``budget`` seconds after its first step."""
-    h = meta["history"]
-    return budget is not None and len(h) > 1 and meta["wall_s"] - h[1]["wall_s"] >= budget
 
 
 def prepare_output(out: Path, resume: bool, force: bool, create: bool = True, inputs=()) -> bool:

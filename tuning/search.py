@@ -2,7 +2,9 @@
 
 Each method is an explicit state machine on host arrays — ``init`` → repeated ``step`` — whose
 state is a flat dict of NumPy arrays and plain numbers, so a checkpoint is exact (npz + JSON,
-no pickle) and a resumed run repeats an uninterrupted one bit for bit.
+no pickle) and a resumed run repeats an uninterrupted one bit for bit. A method holds only its
+settings: ``step(state, rng, objective)`` is given the objective it descends, so a min–max
+search (tuning/run.py) hands it each round's training ensemble without changing the method.
 
 Budgets are counted in rollouts of the training ensemble: a gradient step costs one rollout per
 member (forward and backward pass), a population of λ candidates λ rollouts per member.
@@ -18,7 +20,6 @@ import optax
 
 from tuning.cmaes import CMAES, CMAState
 
-METHODS = ("adam", "cmaes", "random")
 OPTIMIZERS = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "rmsprop": optax.rmsprop}
 RANDOM_Z_RANGE = 3.0  # random search: z ~ U(−3, 3), i.e. σ(z) ∈ [0.05, 0.95] of each log-range
 
@@ -48,25 +49,29 @@ class GradientMethod:
 
     name = "adam"
 
-    def __init__(self, objective, optimizer, gradient_mode="auto"):
-        self.objective, self.opt, self.mode = objective, optimizer, gradient_mode
-        self.space = objective.space
+    def __init__(self, space, optimizer, gradient_mode="auto"):
+        self.space, self.opt, self.mode = space, optimizer, gradient_mode
+        # The optimiser state's structure, fixed by the space (its leaves live in the state).
+        leaves, self.treedef = jax.tree.flatten(
+            self.opt.init(space.unflatten(np.zeros(space.size)))
+        )
+        self.n_leaves = len(leaves)
 
     def init(self, z0: dict, rng) -> dict:
         opt_state = self.opt.init(z0)
         state = dict(z=self.space.flatten(z0), rejected=0)
         state.update({f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))})
-        self._treedef = jax.tree.structure(opt_state)
         return state
 
     def _opt_state(self, state):
-        n = self._treedef.num_leaves
-        return jax.tree.unflatten(self._treedef, [state[f"opt_{i}"] for i in range(n)])
+        leaves = [state[f"opt_{i}"] for i in range(self.n_leaves)]
+        return jax.tree.unflatten(self.treedef, leaves)
 
-    def step(self, state: dict, rng) -> tuple[dict, dict]:
-        """One gradient step; info: the cost at the current z (before the step) and |∇|."""
+    def step(self, state: dict, rng, objective) -> tuple[dict, dict]:
+        """One gradient step on ``objective``; info: its cost at the current z (before the
+        step) and |∇|."""
         z = self.space.unflatten(np.asarray(state["z"]))
-        value, grad = self.objective.value_and_grad(z, self.mode)
+        value, grad = objective.value_and_grad(z, self.mode)
         grad_norm = float(np.sqrt(sum(np.sum(np.square(g)) for g in jax.tree.leaves(grad))))
         z_new, opt_state, ok = gradient_step(self.opt, self._opt_state(state), z, value, grad)
         new = dict(
@@ -89,11 +94,11 @@ class GradientMethod:
 class _PopulationMethod:
     """Shared bookkeeping of population methods: best candidate seen so far on train."""
 
-    def __init__(self, objective, popsize: int):
-        self.objective, self.space, self.popsize = objective, objective.space, popsize
+    def __init__(self, space, popsize: int):
+        self.space, self.popsize = space, popsize
 
-    def _evaluate(self, state, x):
-        costs = np.asarray(self.objective.population(self.space.unflatten(x)), dtype=float)
+    def _evaluate(self, state, x, objective):
+        costs = np.asarray(objective.population(self.space.unflatten(x)), dtype=float)
         costs = np.where(np.isfinite(costs), costs, np.inf)
         i = int(np.argmin(costs))
         if costs[i] < state["best_train"]:
@@ -111,9 +116,9 @@ class _PopulationMethod:
 class CMAESMethod(_PopulationMethod):
     name = "cmaes"
 
-    def __init__(self, objective, sigma0: float = 0.5, popsize: int = 0):
-        self.strategy = CMAES(objective.space.size, popsize)
-        super().__init__(objective, self.strategy.lam)
+    def __init__(self, space, sigma0: float = 0.5, popsize: int = 0):
+        self.strategy = CMAES(space.size, popsize)
+        super().__init__(space, self.strategy.lam)
         self.sigma0 = sigma0
 
     def init(self, z0: dict, rng) -> dict:
@@ -130,7 +135,7 @@ class CMAESMethod(_PopulationMethod):
             best_z=x0,
         )
 
-    def step(self, state, rng):
+    def step(self, state, rng, objective):
         cma = CMAState(
             state["mean"],
             state["sigma"],
@@ -140,7 +145,7 @@ class CMAESMethod(_PopulationMethod):
             state["generation"],
         )
         x = self.strategy.ask(cma, rng)
-        state, costs = self._evaluate(state, x)
+        state, costs = self._evaluate(state, x, objective)
         cma = self.strategy.tell(cma, x, costs)
         state = dict(
             state,
@@ -167,11 +172,11 @@ class RandomMethod(_PopulationMethod):
             best_train=math.inf, best_z=np.asarray(self.space.flatten(z0), dtype=float), first=1
         )
 
-    def step(self, state, rng):
+    def step(self, state, rng, objective):
         x = rng.uniform(-RANDOM_Z_RANGE, RANDOM_Z_RANGE, (self.popsize, self.space.size))
         if state["first"]:
             x[0] = state["best_z"]  # the starting gains are one of the candidates
-        state, costs = self._evaluate(dict(state, first=0), x)
+        state, costs = self._evaluate(dict(state, first=0), x, objective)
         return state, dict(
             train_cost=state["best_train"], grad_norm=math.nan, population_best=float(np.min(costs))
         )

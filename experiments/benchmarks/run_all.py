@@ -170,7 +170,10 @@ def compile_times():
 
     vehicle = hj.VehicleParams.default()
     start = time.perf_counter()
-    jax.block_until_ready(hj.simulate(vehicle, hj.TDC.paper(vehicle), hj.Scenario.paper(vehicle)))
+    key = jax.random.PRNGKey(0)
+    jax.block_until_ready(
+        hj.simulate(vehicle, hj.TDC.paper(vehicle), hj.Scenario.paper(vehicle), key)
+    )
     simulate_s = time.perf_counter() - start
     problem = run.setup(config.build(preset="quick"))
     obj = problem.objectives["train"]

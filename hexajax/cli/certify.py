@@ -75,7 +75,7 @@ def run(args) -> int:
     from hexajax.schema import whole_steps
     from hexajax.sensors import Sensors, with_values
     from hexajax.validity import check_flight
-    from tuning import adversary, certify, envelope
+    from tuning import adversary, certificate_files, certify, envelope
 
     vehicle, opts = read(args)
     spec = controller_spec(args)
@@ -183,7 +183,7 @@ def run(args) -> int:
         )
         source = args.gains or args.params
         title = f"{spec} gains of {source}" if source else f"the default {spec} gains"
-        certify.write(
+        certificate_files.write(
             cert,
             tmp,
             title=title,

@@ -10,7 +10,7 @@ from hexajax.control.loop import control_step, init_memory
 from hexajax.control.outer import OuterGains
 from hexajax.control.pid import PID, PIDGains
 from hexajax.control.position import PositionGains
-from hexajax.control.protocol import AttitudeController, NoCoefficients
+from hexajax.control.protocol import Allocates, AttitudeController, HeaveYaw, NoCoefficients
 from hexajax.control.tdc import TDC, TDCGains
 
 if TYPE_CHECKING:
@@ -47,9 +47,11 @@ def make(spec: str, gains=None, vehicle=None):
 __all__ = [
     "FEATURES",
     "KINDS",
+    "Allocates",
     "AttitudeController",
     "FDIGains",
     "Features",
+    "HeaveYaw",
     "NoCoefficients",
     "OuterGains",
     "PID",

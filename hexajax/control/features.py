@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 
-from hexajax.allocation import ALLOCATORS
+from hexajax.modes import ALLOCATORS, AllocatorName
 
 FEATURES = ("wls", "fdi", "hold")
 
 
 @dataclasses.dataclass(frozen=True)
 class Features:
-    allocator: str = "clip"  # hexajax.allocation.ALLOCATORS
+    allocator: AllocatorName = "clip"
     fdi: bool = False
     hold: bool = False
 

@@ -18,6 +18,7 @@ from hexajax.control.features import Features
 from hexajax.control.measurement import Command, Measurement
 from hexajax.control.outer import OuterMemory, heave_yaw, init_outer
 from hexajax.control.position import PositionMemory, init_position, position_command
+from hexajax.control.protocol import Allocates, HeaveYaw
 from hexajax.fusion import share
 from hexajax.pytree import pytree_dataclass
 from hexajax.vehicle import VehicleParams
@@ -69,7 +70,7 @@ def init_memory(
     the wls allocator (of ``alloc``) from the rotors as they spin."""
     feats = features_of(controller)
     dtype = meas.altitude.dtype
-    wls = feats.allocator == "wls" and not hasattr(controller, "allocate")
+    wls = feats.allocator == "wls" and not isinstance(controller, Allocates)
     return ControllerMemory(
         controller.init_memory(meas, cmd),
         init_outer(dtype),
@@ -124,9 +125,8 @@ def control_step(
         assert detector is not None and coeffs.fdi is not None
         detector = fdi.detect(controller.gains.outer.fdi, coeffs.fdi, detector, meas, dt)
     att_mem, moments = controller.attitude(mem.attitude, coeffs.attitude, meas, cmd, dt)
-    own_outer = getattr(controller, "heave_yaw", None)
-    if own_outer is not None:
-        outer_mem, thrust, yaw_moment = own_outer(mem.outer, meas, cmd, model, dt)
+    if isinstance(controller, HeaveYaw):
+        outer_mem, thrust, yaw_moment = controller.heave_yaw(mem.outer, meas, cmd, model, dt)
     else:
         outer_mem, thrust, yaw_moment = heave_yaw(
             controller.gains.outer,
@@ -144,10 +144,9 @@ def control_step(
     thrust, moments, yaw_moment = share((thrust, moments, yaw_moment))
     finite = jnp.isfinite(thrust) & jnp.all(jnp.isfinite(moments)) & jnp.isfinite(yaw_moment)
     wrench = (thrust, moments[0], moments[1], yaw_moment)
-    own_allocate = getattr(controller, "allocate", None)
-    if own_allocate is not None:
+    if isinstance(controller, Allocates):
         off = detector.isolated if detector is not None else None
-        rotor_cmd, saturated, att_mem = own_allocate(
+        rotor_cmd, saturated, att_mem = controller.allocate(
             alloc, att_mem, coeffs.attitude, *wrench, model, off=off
         )
     elif feats.allocator == "wls":

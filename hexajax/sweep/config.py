@@ -35,6 +35,7 @@ from pathlib import Path
 from hexajax import fault_sets, memory
 from hexajax.config import read_vehicle, vehicle_table
 from hexajax.errors import ConfigError
+from hexajax.modes import MANOEUVRES, Manoeuvre
 from hexajax.schema import (
     GUST_MAX,
     POST_FAULT_MIN_S,
@@ -81,7 +82,6 @@ TOP_KEYS = {
     "manoeuvre",
     "vehicle",
 }
-MANOEUVRES = ("hold", "steps")
 MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
 MAX_PRODUCT = 10**15  # the product a sample may be drawn from
 MAX_SEEDS = 100_000
@@ -133,7 +133,7 @@ class SweepConfig:
     duration: float
     dt: float
     fault_spacing: float
-    manoeuvre: str
+    manoeuvre: Manoeuvre
     success_rms_deg: float
     sample: int
     chunk_size: int

@@ -1,0 +1,160 @@
+"""The one search loop of every tune (``tune``, its min–max rounds, and ``tune --batch``): it
+owns the step count, validation selection, the history, checkpoints, the progress bar and
+interrupts. What a step does is the caller's ``Search``: a method's step on one problem
+(tuning/run.py) or one vmapped step of every variant (tuning/batch.py).
+
+State is host arrays (``state``) and JSON (``meta``); ``committed`` is replaced in one store
+per step, so Ctrl-C always finds a consistent pair to checkpoint. A resumed run repeats an
+uninterrupted one bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexajax import interrupt
+from tuning import checkpoint
+
+
+class TuneInterrupted(Exception):
+    """Raised after Ctrl-C or SIGTERM, once the checkpoint is on disk (``search_done``: the
+    search had finished and only the final evaluation and report were left)."""
+
+    def __init__(self, checkpoint_dir: str, signum: int = 2, search_done: bool = False):
+        super().__init__(checkpoint_dir)
+        self.signum, self.search_done = signum, search_done
+
+
+@dataclasses.dataclass
+class Search:
+    """One search, as the loop drives it.
+
+    ``step(state) -> (state, info)``: one step (``info``: ``train_cost`` and ``grad_norm``,
+    numbers or one per variant); ``current(state)``: the point(s) to validate;
+    ``validate(current)``: their validation cost(s); ``after_step(step, state, meta)``: the new
+    meta (a min–max round), or None; ``rng``: a generator whose state is checkpointed with meta.
+    """
+
+    step: Callable[[dict], tuple[dict, dict]]
+    current: Callable[[dict], np.ndarray]
+    validate: Callable[[np.ndarray], Any]
+    total: int  # steps of the whole search
+    rollouts_per_step: Callable[[], int]
+    eval_every: int
+    checkpoint_every: int
+    desc: str  # the progress bar's
+    after_step: Callable[[int, dict, dict], dict] | None = None
+    rng: np.random.Generator | None = None
+
+
+def select(best, selected: np.ndarray, cost, current: np.ndarray):
+    """(best cost(s), selected point(s)) after validating ``current`` at ``cost``: a point is kept
+    where its cost is lower than the best so far (one point, or one per variant: rows)."""
+    cost, best_arr = np.asarray(cost, dtype=float), np.asarray(best, dtype=float)
+    better = cost < best_arr
+    if better.ndim:  # one point per variant (rows)
+        selected = np.where(better[:, None], current, selected)
+    elif better:
+        selected = np.array(current)
+    return np.where(better, cost, best_arr).tolist(), selected
+
+
+def _number_or_list(x, nan_is_none: bool = False):
+    """A history entry: a number, or a list of one per variant (None stays None)."""
+    if x is None:
+        return None
+    a = np.asarray(x, dtype=float)
+    if a.ndim:
+        return a.tolist()
+    return None if nan_is_none and math.isnan(float(a)) else float(a)
+
+
+def run(
+    search: Search,
+    ckpt: Path,
+    state: dict,
+    meta: dict,
+    *,
+    progress: bool = True,
+    stop_after: int | None = None,
+    wall_budget_s: float | None = None,
+) -> tuple[dict, dict]:
+    """Drive ``search`` from (``state``, ``meta``) to its last step (or ``stop_after`` steps in
+    this call, or ``wall_budget_s`` seconds after its first step); (state, meta) at the end."""
+    from tqdm.auto import tqdm
+
+    def save(committed):
+        s, m, rng_state = committed
+        checkpoint.save(ckpt, s, m if rng_state is None else dict(m, rng=rng_state))
+
+    def rng_state():
+        return None if search.rng is None else search.rng.bit_generator.state
+
+    committed = (state, meta, rng_state())
+    bar = tqdm(
+        total=search.total,
+        initial=meta["step"],
+        desc=search.desc,
+        disable=not progress,
+        unit="step",
+        dynamic_ncols=True,
+    )
+    done_here = 0
+    try:
+        while (
+            committed[1]["step"] < search.total
+            and (stop_after is None or done_here < stop_after)
+            and not _over(committed[1], wall_budget_s)
+        ):
+            interrupt.check()
+            state, meta = dict(committed[0]), dict(committed[1])
+            start = time.perf_counter()
+            state, info = search.step(state)
+            step = meta["step"] + 1
+            rollouts = meta["rollouts"] + search.rollouts_per_step()
+            if search.after_step is not None:
+                meta = search.after_step(step, state, meta)
+            val_cost = None
+            if step % search.eval_every == 0 or step == search.total:
+                current = search.current(state)
+                val_cost = search.validate(current)
+                meta["best_val"], state["selected_z"] = select(
+                    meta["best_val"], state["selected_z"], val_cost, current
+                )
+            wall = meta["wall_s"] + time.perf_counter() - start
+            row = dict(
+                step=step,
+                rollouts=rollouts,
+                train_cost=_number_or_list(info["train_cost"]),
+                val_cost=_number_or_list(val_cost),
+                grad_norm=_number_or_list(info["grad_norm"], nan_is_none=True),  # populations
+                wall_s=round(wall, 3),
+            )
+            meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
+            committed = (state, meta, rng_state())
+            done_here += 1
+            bar.update(1)
+            train = np.mean(info["train_cost"])
+            bar.set_postfix(train=f"{train:.4g}", best_val=f"{np.mean(meta['best_val']):.4g}")
+            if step % search.checkpoint_every == 0:
+                save(committed)
+    except KeyboardInterrupt as e:
+        save(committed)
+        raise TuneInterrupted(str(ckpt), interrupt.signum_of(e)) from None
+    finally:
+        bar.close()
+    save(committed)
+    return committed[0], committed[1]
+
+
+def _over(meta: dict, budget: float | None) -> bool:
+    """The search has spent ``budget`` seconds after its first step."""
+    h = meta["history"]
+    return budget is not None and len(h) > 1 and meta["wall_s"] - h[1]["wall_s"] >= budget
