@@ -26,11 +26,12 @@ class Declared:
     unit: str = ""
     doc: str = ""
     choices: tuple[str, ...] = ()
+    lo_open: bool = False  # lo itself is outside the range (> lo)
 
 
-def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=()):
+def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=(), lo_open=False):
     """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it)."""
-    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices))}
+    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices), lo_open)}
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)

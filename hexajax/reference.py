@@ -183,6 +183,8 @@ def _bound(lo, hi, lo_open=False) -> str:
 def _fmt(value) -> str:
     if value is None:
         return "—"
+    if isinstance(value, bool):  # as TOML spells it
+        return "true" if value else "false"
     if isinstance(value, float):
         return f"{value:g}"
     if isinstance(value, (list, tuple)):
@@ -399,8 +401,16 @@ def _tune(lines):
         lines += _table(
             f"[{s}] (Cartesian splits, `envelope = false`)", f"{s}.", tables[f"{s}."], log
         )
+    from tuning.config import PRESETS, OptimizerSettings
+    from tuning.minmax import Alternation
+
+    quick = PRESETS["quick"]
+    declared = {  # tables read from their declarations (hexajax.fields)
+        "optimizer": declared_rows(OptimizerSettings, quick.get("optimizer")),
+        "adversarial": declared_rows(Alternation, quick.get("adversarial")),
+    }
     for name in ("weights", "objective", "optimizer", "cmaes", "adversarial"):
-        lines += _table(f"[{name}]", f"{name}.", tables[f"{name}."], log)
+        lines += _table(f"[{name}]", f"{name}.", tables[f"{name}."], log, declared.get(name))
     lines += _table(
         "[envelope] (also `hexajax certify --envelope FILE`)",
         "envelope.",
@@ -507,9 +517,10 @@ def _gains(lines):
     lines += _table("declared gains", "gains.", set(declared), {}, declared)
 
 
-def declared_rows(cls) -> dict:
+def declared_rows(cls, preset: dict | None = None) -> dict:
     """{key: (default, accepted, unit / meaning)} of a table declared with
-    ``fields.declared`` (issue 30's form: walked, not probed)."""
+    ``fields.declared`` (issue 30's form: walked, not probed); ``preset``: the values a preset
+    gives instead of the declared defaults."""
     import dataclasses
 
     out = {}
@@ -517,15 +528,17 @@ def declared_rows(cls) -> dict:
         spec = f.metadata.get("schema")
         if spec is None:
             continue
-        default = getattr(cls(), f.name)
+        default = (preset or {}).get(f.name, getattr(cls(), f.name))
         if spec.choices and isinstance(default, str):
             accepted = " | ".join(spec.choices)
         elif spec.choices:
             accepted = "list of: " + " | ".join(spec.choices)
         elif isinstance(default, int) and not isinstance(default, bool):
             accepted = f"integer from {int(spec.lo)} to {int(spec.hi)}"
+        elif isinstance(default, bool):
+            accepted = "true | false"
         else:
-            accepted = _bound(spec.lo, spec.hi)
+            accepted = _bound(spec.lo, spec.hi, spec.lo_open)
         meaning = f"{spec.unit}; {spec.doc}" if spec.unit else spec.doc
         out[f.name] = (
             _fmt(list(default) if isinstance(default, tuple) else default),

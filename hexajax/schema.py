@@ -223,5 +223,7 @@ def read(table: dict, cls, where: str, spelling=None):
         elif isinstance(default, int):
             values[f.name] = read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
         else:
-            values[f.name] = read_number(table, key, where, None, spec.lo, spec.hi, unit=spec.unit)
+            values[f.name] = read_number(
+                table, key, where, None, spec.lo, spec.hi, spec.lo_open, unit=spec.unit
+            )
     return cls(**values)

@@ -98,3 +98,16 @@ def test_heading_rate_command_is_continuous_through_the_wrap():
     small = np.array([-0.5, -0.1, 0.1, 0.5, 1.0])
     np.testing.assert_allclose(command(g, small), np.clip(g.yaw_kp * small, -2.0, 2.0), rtol=1e-6)
     assert float(command(g, np.pi - HEADING_TAPER)) == g.yaw_rate_max
+
+
+def test_optional_hooks_are_declared_protocols():
+    """PX4 brings its own heave/yaw loops and allocation; the paper's controllers use the
+    shared ones (hexajax.control.protocol)."""
+    from hexajax.control import Allocates, AttitudeController, HeaveYaw, make
+
+    px4 = make("px4")
+    assert isinstance(px4, HeaveYaw) and isinstance(px4, Allocates)
+    for spec in ("tdc", "pid", "indi+fdi"):
+        c = make(spec, vehicle=V)
+        assert isinstance(c, AttitudeController)
+        assert not isinstance(c, HeaveYaw) and not isinstance(c, Allocates)

@@ -49,7 +49,7 @@ def test_a_response_that_has_not_settled_has_no_bandwidth():
 
 
 def test_a_tune_that_softens_the_loop_is_flagged_in_its_verdict():
-    from tuning.report import handling_summary
+    from tuning.evaluation import handling_summary
 
     def rows(roll, pitch):
         return {

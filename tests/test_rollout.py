@@ -201,6 +201,20 @@ def test_simulate_compiles_once_for_new_values():
     assert _simulate_jit._cache_size() == size
 
 
+def test_a_flight_with_noise_is_never_flown_on_a_silent_default_key():
+    """Turbulence or sensor noise needs its key; a calm flight on the true state needs none."""
+    with pytest.raises(ValueError, match="key: this flight draws turbulence or sensor noise"):
+        hj.simulate_metrics(V, TDC, _scenario())  # light turbulence
+    noisy = dataclasses.replace(_scenario(w20=0.0), sensors=hj.Sensors.preset("typical"))
+    with pytest.raises(ValueError, match="key:"):
+        hj.simulate_metrics(V, TDC, noisy)
+    calm = _scenario(w20=0.0)
+    np.testing.assert_array_equal(
+        hj.simulate_metrics(V, TDC, calm).roll_rms_deg,
+        hj.simulate_metrics(V, TDC, calm, jax.random.PRNGKey(0)).roll_rms_deg,
+    )
+
+
 def test_bad_python_arguments_are_rejected_before_tracing():
     sc = _scenario()
     with pytest.raises(ValueError, match="integrator: unknown 'rk45'; allowed: rk4, euler"):

@@ -221,3 +221,26 @@ def test_a_px4_tune_names_its_airframe_for_its_worst_cases():
     }
     assert px4_source(cfg("px4", {"params": "/abs/x.params"})) == {"params": "/abs/x.params"}
     assert px4_source(cfg("px4", {})) is None and px4_source(cfg("tdc+fdi", {})) is None
+
+
+def test_tune_tables_read_from_their_declarations():
+    """[optimizer] and [adversarial] are declared tables: the reader is schema.read, the
+    reference walks the same declarations."""
+    from hexajax.reference import declared_rows
+    from tuning.config import OptimizerSettings
+    from tuning.minmax import Alternation
+
+    assert schema.read({}, OptimizerSettings, "optimizer.") == OptimizerSettings()
+    got = schema.read({"learning_rate": 0.2, "remat": False}, OptimizerSettings, "optimizer.")
+    assert got.learning_rate == 0.2 and got.remat is False
+    for table, message in [
+        ({"learning_rate": 0.0}, r"^optimizer.learning_rate: must be > 0.0 and <= 10.0, got 0.0$"),
+        ({"name": "lbfgs"}, r"^optimizer.name: unknown 'lbfgs'; allowed: adam, adamw"),
+        ({"remat": 1}, r"^optimizer.remat: expected true or false, got 1$"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            schema.read(table, OptimizerSettings, "optimizer.")
+    with pytest.raises(ConfigError, match=r"^adversarial.starts: must be an integer from 1 to"):
+        schema.read({"starts": 0}, Alternation, "adversarial.")
+    rows = declared_rows(OptimizerSettings, {"iterations": 120})
+    assert rows["iterations"][0] == "120" and rows["learning_rate"][1] == "> 0 and <= 10"

@@ -39,12 +39,14 @@ from hexajax.control import KINDS, make
 from hexajax.control.features import canonical as canonical_spec
 from hexajax.control.features import check_spec
 from hexajax.errors import ConfigError
+from hexajax.fields import declared
 from hexajax.modes import METHODS, Method
 from hexajax.px4.gains import PX4_FREE
 from hexajax.schema import (
     POST_FAULT_MIN_S,
     apply_preset,
     check_keys,
+    read,
     read_choice,
     read_gain,
     read_integer,
@@ -61,12 +63,12 @@ from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
-from tuning import minmax, params
+from tuning import params
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, WEIGHT_NAMES, CostWeights
 from tuning.params import DEFAULT_FREE
-from tuning.search import OPTIMIZERS
+from tuning.search import MAX_ITERATIONS, OPTIMIZERS
 
 _QUICK = {
     "flight": {"duration": 6.0},
@@ -171,21 +173,28 @@ MIN_BANDWIDTH_RATIO = 0.8
 DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
 FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
-MAX_ITERATIONS = 100_000
 MAX_POPULATION = 4096
 
 
 @dataclasses.dataclass(frozen=True)
 class OptimizerSettings:
-    name: str = "adam"
-    learning_rate: float = 0.1
-    clip_norm: float = 1.0
-    iterations: int = 60
-    gradient: str = "auto"
-    smoothing: float = 0.0
-    remat: bool = True
-    eval_every: int = 5
-    checkpoint_every: int = 10
+    """``[optimizer]`` of a tune config, declared (hexajax.fields); a preset sets some."""
+
+    name: str = declared("adam", doc="the gradient search's optax optimiser", choices=OPTIMIZERS)
+    learning_rate: float = declared(
+        0.1, 0.0, 10.0, doc="start of the cosine decay (to a tenth)", lo_open=True
+    )
+    clip_norm: float = declared(1.0, 0.0, doc="global gradient-norm clip", lo_open=True)
+    iterations: int = declared(60, 1, MAX_ITERATIONS, doc="optimiser steps")
+    gradient: str = declared(
+        "auto", doc="reverse or forward mode (auto: by the free gains)", choices=GRADIENT_MODES
+    )
+    smoothing: float = declared(
+        0.0, 0.0, 0.5, doc="allocator limits smoothed while optimising (0: the real model)"
+    )
+    remat: bool = declared(True, doc="checkpoint the reverse pass per block (less memory)")
+    eval_every: int = declared(5, 1, MAX_ITERATIONS, doc="optimiser steps between validations")
+    checkpoint_every: int = declared(10, 1, MAX_ITERATIONS, doc="steps between checkpoints")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -402,17 +411,9 @@ def _weights(cfg, robust: bool) -> CostWeights:
 
 
 def _adversarial(cfg, spec) -> Alternation:
-    """[adversarial]: members (slots; 0 off), every (steps), starts, steps (tuning/minmax.py)."""
-    t = read_table(cfg, "adversarial")
-    d = Alternation()
-    check_keys(t, {f.name for f in dataclasses.fields(Alternation)}, "adversarial.")
-    starts = read_integer(t, "starts", "adversarial.", d.starts, 1, minmax.ROUND_STRIDE)
-    alt = Alternation(
-        members=read_integer(t, "members", "adversarial.", d.members, 0, minmax.ROUND_STRIDE),
-        every=read_integer(t, "every", "adversarial.", d.every, 1, MAX_ITERATIONS),
-        starts=starts,
-        steps=read_integer(t, "steps", "adversarial.", d.steps, 0, 100),
-    )
+    """[adversarial] (tuning/minmax.py): read from its declarations, then the checks between
+    its fields and the envelope."""
+    alt = read(read_table(cfg, "adversarial"), Alternation, "adversarial.")
     if alt.members > alt.starts:
         raise ConfigError(
             f"adversarial.members: at most adversarial.starts = {alt.starts} (the "
@@ -427,29 +428,7 @@ def _adversarial(cfg, spec) -> Alternation:
 
 
 def _optimizer(cfg) -> OptimizerSettings:
-    t = read_table(cfg, "optimizer")
-    d = OptimizerSettings()
-    check_keys(t, {f.name for f in dataclasses.fields(OptimizerSettings)}, "optimizer.")
-    name = read_choice(t, "name", "optimizer.", d.name, tuple(OPTIMIZERS))
-    gradient = read_choice(t, "gradient", "optimizer.", d.gradient, tuple(GRADIENT_MODES))
-    remat = t.get("remat", d.remat)
-    if not isinstance(remat, bool):
-        raise ConfigError(f"optimizer.remat: expected true or false, got {remat!r}")
-    return OptimizerSettings(
-        name=name,
-        learning_rate=read_number(
-            t, "learning_rate", "optimizer.", d.learning_rate, 0.0, 10.0, lo_open=True
-        ),
-        clip_norm=read_number(t, "clip_norm", "optimizer.", d.clip_norm, 0.0, lo_open=True),
-        iterations=read_integer(t, "iterations", "optimizer.", d.iterations, 1, MAX_ITERATIONS),
-        gradient=gradient,
-        smoothing=read_number(t, "smoothing", "optimizer.", d.smoothing, 0.0, 0.5),
-        remat=remat,
-        eval_every=read_integer(t, "eval_every", "optimizer.", d.eval_every, 1, MAX_ITERATIONS),
-        checkpoint_every=read_integer(
-            t, "checkpoint_every", "optimizer.", d.checkpoint_every, 1, MAX_ITERATIONS
-        ),
-    )
+    return read(read_table(cfg, "optimizer"), OptimizerSettings, "optimizer.")
 
 
 def build(

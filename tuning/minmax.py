@@ -20,20 +20,22 @@ import numpy as np
 import pandas as pd
 
 from hexajax import ensemble, sharding
+from hexajax.fields import declared
 from tuning import adversary
 from tuning.certify import annotate
+from tuning.search import MAX_ITERATIONS
 
 ROUND_STRIDE = 1_000  # round r's starts: adversary stream + (r + 1) × this (starts ≤ this)
 
 
 @dataclasses.dataclass(frozen=True)
 class Alternation:
-    """``[adversarial]`` of a tune config (``members`` 0: off)."""
+    """``[adversarial]`` of a tune config (``members`` 0: off), declared (hexajax.fields)."""
 
-    members: int = 0  # adversarial training slots
-    every: int = 20  # optimiser steps between rounds
-    starts: int = 32  # the adversary's vmapped ascents per round
-    steps: int = 4  # gradient steps per ascent
+    members: int = declared(0, 0, ROUND_STRIDE, doc="adversarial training slots (0: off)")
+    every: int = declared(20, 1, MAX_ITERATIONS, doc="optimiser steps between rounds")
+    starts: int = declared(32, 1, ROUND_STRIDE, doc="the adversary's vmapped ascents per round")
+    steps: int = declared(4, 0, 100, doc="gradient steps per ascent")
 
     @property
     def on(self) -> bool:

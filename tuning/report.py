@@ -1,5 +1,5 @@
-"""Evaluation of the start and tuned gains on every split, and the files of a tuning run:
-gains.json, history.csv, scenarios.csv, summary.json, figures and REPORT.md."""
+"""The files of a tuning run: gains.json, history.csv, scenarios.csv, summary.json, figures and
+REPORT.md, of the evaluation in tuning/evaluation.py."""
 
 from __future__ import annotations
 
@@ -12,79 +12,29 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import handling, interrupt, io, plotting, tunable
-from hexajax.analysis import fault_set_acai
+from hexajax import handling, io, plotting, tunable
 from hexajax.config import vehicle_table
 from hexajax.control.loop import features_of
 from hexajax.gains_file import form_of, gains_table
 from hexajax.metrics import RAD2DEG
-from hexajax.rollout import member, simulate
+from hexajax.rollout import member
 from tuning import params
 from tuning.ensemble import SPLITS
-from tuning.objective import POST
+from tuning.evaluation import (
+    FLIGHT_METRICS,
+    SUMMARY_KEYS,
+    certification_envelope,
+    evaluate,
+    fly,
+    handling_summary,
+    held_out_case,
+    scenario_frame,
+    split_costs,
+    step_response,
+    verdict,
+)
 
 plt = plotting.plt
-
-
-def evaluate(problem, z_flat: np.ndarray) -> dict:
-    """{split: (mean cost, member costs, metrics)} with the real model."""
-    z = problem.space.unflatten(z_flat)
-    out = {}
-    for s in SPLITS:
-        interrupt.check()  # a long final evaluation stays interruptible
-        out[s] = problem.objectives[s].evaluate(z)
-    return out
-
-
-def scenario_frame(problem, before: dict, after: dict) -> pd.DataFrame:
-    """One row per member of every split: its axes, ACAI and start/tuned cost and metrics."""
-    rows = []
-    for split in SPLITS:
-        _, cost0, m0 = before[split]
-        _, cost1, m1 = after[split]
-        for i, label in enumerate(problem.ensembles[split].labels):
-            index, ok = fault_set_acai(label["faults"], problem.vehicle)
-            row = dict(label, acai_no_yaw=index, survivable=ok)
-            for tag, cost, m in (("start", cost0, m0), ("tuned", cost1, m1)):
-                row[f"cost_{tag}"] = float(cost[i])
-                row[f"crashed_{tag}"] = bool(m.crashed[i])
-                row[f"tracking_deg2s_{tag}"] = float(m.tracking_cost_deg2s[i, POST])
-                recovery = float(m.recovery_time_s[i, POST])  # after the first fault; inf: never
-                row[f"recovery_s_{tag}"] = recovery if math.isfinite(recovery) else math.nan
-                for name in FLIGHT_METRICS:
-                    row[f"{name}_{tag}"] = float(getattr(m, name)[i, 0])
-                for axis in ("roll", "pitch"):
-                    row[f"{axis}_rms_deg_{tag}"] = float(getattr(m, f"{axis}_rms_deg")[i, POST])
-                    row[f"{axis}_max_deg_{tag}"] = float(getattr(m, f"{axis}_max_abs_deg")[i, POST])
-            rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def fly(problem, z_flat, scenario, key):
-    """One recorded flight (every 2nd step) of ``scenario`` with the gains of z — the
-    controller's and the sensor gains, as the objective flies them."""
-    z = problem.space.unflatten(z_flat)
-    controller = problem.objectives["test"].controller_for(z)
-    scenario = problem.space.with_sensors(z, scenario)
-    return simulate(problem.vehicle, controller, scenario, key, decimation=2)
-
-
-FLIGHT_METRICS = ("motor_activity", "control_effort", "saturated_fraction", "estimate_error_deg")
-
-
-def step_response(problem, z_flat) -> dict:
-    """Handling qualities of the fault-free loop (hexajax.handling, per axis) with the train
-    split's sensors (its first member's preset and key): the test ensemble's first member
-    flying the handling steps, so that the flight reuses the compiled recorder of
-    ``before_after``."""
-    test, train = problem.ensembles["test"], problem.ensembles["train"]
-    template = member(test.scenario, 0)
-    flown = train if template.sensors is not None and train.scenario.sensors is not None else test
-    sensors = None if template.sensors is None else member(flown.scenario.sensors, 0)
-    scenario = dataclasses.replace(handling.step_scenario(template), sensors=sensors)
-    rows = handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
-    label = str(flown.rows["sensors"].iloc[0]) if sensors is not None else "ideal"
-    return rows | {"sensors": label}
 
 
 def flight_figures(frame: pd.DataFrame) -> dict:
@@ -111,14 +61,6 @@ def cost_curves(history: pd.DataFrame, method: str):
         ax.legend()
         fig.tight_layout()
     return fig
-
-
-def held_out_case(frame: pd.DataFrame) -> int:
-    """Index (within the test split) of the survivable test member where the start gains did
-    worst: the most telling before/after comparison."""
-    test = frame[frame["split"] == "test"].reset_index(drop=True)
-    pool = test[test["survivable"]] if test["survivable"].any() else test
-    return int(pool["cost_start"].idxmax())
 
 
 def before_after(problem, z_start, z_tuned, index: int):
@@ -180,13 +122,6 @@ def per_scenario(frame: pd.DataFrame):
     return fig
 
 
-SUMMARY_KEYS = {"train": "train_cost", "validation": "val_cost", "test": "test_cost"}
-
-
-def _split_costs(results):
-    return {SUMMARY_KEYS[s]: float(results[s][0]) for s in SPLITS}
-
-
 def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     """Evaluate start and tuned gains and write every output file; returns the summary."""
     out = Path(out)
@@ -219,8 +154,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     steps = {tag: step_response(problem, z) for tag, z in (("start", z_start), ("tuned", z_tuned))}
     flights = flight_figures(frame)
     summary = dict(
-        baseline=_split_costs(before),
-        tuned=_split_costs(after),
+        baseline=split_costs(before),
+        tuned=split_costs(after),
         method=meta["method"],
         test_flights=flights,
         preset=cfg.preset,
@@ -267,25 +202,6 @@ CERTIFICATE_KEYS = (
     "envelope",
     "thresholds",
 )
-
-
-def certification_envelope(cfg):
-    """What a tune's result is certified over: its own envelope, else the default envelope's
-    airframe, fault and wind ranges with the training sensors (an ideal tune is judged on ideal
-    sensing, not on noise it never claimed to handle)."""
-    from tuning import envelope
-
-    if cfg.envelope is not None:
-        return cfg.envelope.envelope
-    # The training split's sensors and onsets: the onsets fit the tune's flight by construction.
-    onsets = cfg.splits["train"].onsets
-    base = dataclasses.replace(
-        envelope.DEFAULT,
-        sensors=tuple(cfg.splits["train"].sensors),
-        onset_s=(float(min(onsets)), float(max(onsets))),
-        faults=envelope.default_faults(cfg.vehicle.n_rotors),
-    )
-    return base
 
 
 def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) -> dict:
@@ -344,60 +260,6 @@ def px4_source(cfg) -> dict | None:
     if "params" in t:
         return {"params": str(Path(t["params"]).resolve())}
     return {"airframe": t["airframe"]} if "airframe" in t else None
-
-
-def verdict(summary: dict) -> dict:
-    """The honest verdict on a tune: worse than the start on the test split, crashes the start
-    did not have, a failed certification — each said plainly (``lines``), ``ok`` if none."""
-    b, t = summary["baseline"]["test_cost"], summary["tuned"]["test_cost"]
-    c, cert = summary["test_crashes"], summary["certificate"]
-    lines = []
-    if t > b:
-        lines.append(
-            f"WORSE than the start on the held-out test split: {b:.1f} -> {t:.1f} "
-            f"deg^2 s; do not use these gains"
-        )
-    if c["new_crashes"]:
-        lines.append(
-            f"the tuned gains crash {c['new_crashes']} held-out member(s) the start gains flew"
-        )
-    if not cert["certified"]:
-        lines.append(
-            f"NOT certified over the envelope: {'; '.join(cert['reasons'])} (certificate/REPORT.md)"
-        )
-    lines += summary["handling"]["softened"]
-    return {"ok": not lines, "lines": lines}
-
-
-def handling_summary(steps: dict, min_ratio: float) -> dict:
-    """Start and tuned handling per axis, and a line for each axis whose fault-free bandwidth
-    the tune cut below ``min_ratio`` of the start's ([objective] min_bandwidth_ratio), or lost
-    (the tuned loop no longer settles where the start's did)."""
-    softened = []
-    for axis in handling.AXES:
-        b, t = steps["start"][axis]["bandwidth_rad_s"], steps["tuned"][axis]["bandwidth_rad_s"]
-        if b is None or not min_ratio:
-            continue
-        if t is None:
-            crashed = steps["tuned"][axis]["final_deg"] is None
-            what = "crashes in" if crashed else "no longer settles after"
-            softened.append(
-                f"the tuned {axis} loop {what} a fault-free 5° step (the start's settled, at "
-                f"{b:.1f} rad/s bandwidth): check handling before flying"
-            )
-        elif t < min_ratio * b:
-            softened.append(
-                f"SOFTER {axis} loop: fault-free attitude bandwidth {b:.1f} -> {t:.1f} rad/s "
-                f"(x{t / b:.2f} < {min_ratio} allowed, [objective] min_bandwidth_ratio); rise "
-                f"time {steps['start'][axis]['rise_s']} -> {steps['tuned'][axis]['rise_s']} s"
-            )
-    return dict(
-        start=steps["start"],
-        tuned=steps["tuned"],
-        min_bandwidth_ratio=min_ratio,
-        softened=softened,
-        note=f"{handling.NOTE}, the training sensors; hexajax/handling.py",
-    )
 
 
 def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dict:

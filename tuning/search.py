@@ -21,6 +21,7 @@ import optax
 from tuning.cmaes import CMAES, CMAState
 
 OPTIMIZERS = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "rmsprop": optax.rmsprop}
+MAX_ITERATIONS = 100_000  # steps of a search at most (and of any count of steps in its config)
 RANDOM_Z_RANGE = 3.0  # random search: z ~ U(−3, 3), i.e. σ(z) ∈ [0.05, 0.95] of each log-range
 
 
