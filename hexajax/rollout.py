@@ -139,8 +139,8 @@ def _default_key(key, wind: Wind, sensors=None):
     if key is not None:
         return key
     noisy = [wind.turbulence_w20]
-    if sensors is not None:
-        noisy.append(1.0 - sensors.truth)
+    if sensors is not None:  # truth is a switch: below 0.5 the controllers read the sensors
+        noisy.append(0.5 - sensors.truth)
     try:
         quiet = all(not np.any(np.asarray(x) > 0) for x in noisy)
     except jax.errors.TracerArrayConversionError:  # traced: whether it is noisy is not known

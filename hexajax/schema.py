@@ -44,14 +44,13 @@ def read_number(table, key, path, default, lo=-math.inf, hi=math.inf, lo_open=Fa
     return value
 
 
-def whole_steps(duration: float, dt: float, path: str = "", dt_name: str = "dt") -> int:
+def whole_steps(duration: float, dt: float, name: str = "duration", dt_name: str = "dt") -> int:
     """The steps of a flight of ``duration`` at ``dt``: a whole number of them, the derived check
-    of every command's flight (one ConfigError naming ``path`` + duration otherwise)."""
+    of every command's flight (one ConfigError naming the duration's ``name`` otherwise)."""
     steps = duration / dt
     if abs(steps - round(steps)) > 1e-6:
         raise ConfigError(
-            f"{path}duration: must be a whole number of steps of {dt_name} = {dt:g}, "
-            f"got {duration:g}"
+            f"{name}: must be a whole number of steps of {dt_name} = {dt!r}, got {duration!r}"
         )
     return round(steps)
 

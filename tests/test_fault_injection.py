@@ -1214,6 +1214,12 @@ CASES = {
         "certify.manoeuvre: unknown 'loop'; allowed: hold, steps",
         {"c.toml": '[certify]\nmanoeuvre = "loop"'},
     ),
+    "certify-config-whole-steps": Case(
+        ("certify", "--config", "c.toml"),
+        "--config: c.toml: certify.duration: must be a whole number of steps of certify.dt = 0.01, "
+        "got 6.005",
+        {"c.toml": "[certify]\nduration = 6.005"},
+    ),
     "certify-option-over-config": Case(
         ("certify", "--config", "c.toml", "--rms-deg", "0"),
         "--rms-deg: must be >= 0.001 and <= 90.0 deg, got 0.0",

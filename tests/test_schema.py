@@ -116,8 +116,8 @@ def test_command_line_options_are_derived_from_the_declarations():
 def test_every_flight_length_is_whole_steps_of_its_dt():
     assert schema.whole_steps(6.0, 0.01) == 600
     assert schema.whole_steps(1.0, 0.0025) == 400
-    with pytest.raises(ConfigError, match=r"^--duration: .* of --dt = 0.007, got 6$"):
-        schema.whole_steps(6.0, 0.007, "--", "--dt")
+    with pytest.raises(ConfigError, match=r"^--duration: .* of --dt = 0.007, got 6.0$"):
+        schema.whole_steps(6.0, 0.007, "--duration", "--dt")
 
 
 def test_toml_writer_is_the_inverse_of_tomllib():

@@ -26,7 +26,7 @@ class Options:
     )
     seed: int = declared(0, 0, SEED_MAX, doc="draws and noise keys")
     pass_rate: float = declared(0.95, 0.0, 1.0, doc="share of controllable members that must pass")
-    max_crashes: int = declared(0, 0, MAX_MEMBERS, doc="crashes allowed among controllable members")
+    max_crashes: int = declared(0, 0, SEED_MAX, doc="crashes allowed among controllable members")
     rms_deg: float = declared(5.0, 1e-3, 90.0, "deg", "post-fault roll and pitch RMS of a pass")
     adversarial_starts: int = declared(
         64,

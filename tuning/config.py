@@ -293,7 +293,7 @@ def _flight(cfg) -> Flight:
     d = FLIGHT_DEFAULTS
     duration = read_number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
     dt = read_number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
-    whole_steps(duration, dt, "flight.")
+    whole_steps(duration, dt, "flight.duration")
     return Flight(
         duration=duration,
         dt=dt,

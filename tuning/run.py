@@ -169,12 +169,13 @@ def search(
 
     if not resume:  # step 0: from here on an interrupted run can be resumed
         checkpoint.save(ckpt, state, dict(meta, rng=rng.bit_generator.state))
+
+    def objective():  # this round's training objective (with its adversarial slots)
+        return alternation.objective if alternation else train
+
     if meta["step"] < total:  # the bar stands at its first step until this is done
         what = "gradient" if isinstance(method, GradientMethod) else "population step"
-        _say(f"compiling the training {what} ({train.ensemble.size} members)...")
-
-    def objective():  # this round's training objective
-        return alternation.objective if alternation else train
+        _say(f"compiling the training {what} ({objective().ensemble.size} members)...")
 
     def after_step(step, state, meta):
         if alternation and step % cfg.adversarial.every == 0 and step < total:

@@ -90,7 +90,8 @@ def run(args) -> int:
         from hexajax.px4.params import read as read_params
 
         controller = dataclasses.replace(read_params(args.params), features=spec.features)
-    whole_steps(opts.duration, opts.dt, "--", "--dt")
+    dt_name = "--dt" if args.dt is not None or not args.config else "certify.dt"
+    whole_steps(opts.duration, opts.dt, named(args, "duration"), dt_name)
     flight = Flight(duration=opts.duration, dt=opts.dt, manoeuvre=opts.manoeuvre)
     sensor_gains = {}
     if args.gains:
@@ -123,7 +124,7 @@ def run(args) -> int:
     thresholds = certify.Thresholds(
         pass_rate=opts.pass_rate, max_crashes=opts.max_crashes, rms_deg=opts.rms_deg
     )
-    check_memory(opts)
+    check_memory(args, opts)
     digests = common.input_digests(args)  # what is certified: the files as read (all checked)
     inputs = common.inputs(args)
     out = rundir.check_out(common.out_dir(args, "certify"), force=args.force, inputs=inputs)
@@ -205,7 +206,15 @@ def run(args) -> int:
     return 0 if cert.certified else 1
 
 
-def check_memory(opts) -> None:
+def named(args, field: str) -> str:
+    """An option as a message names it: its flag where the command line gave it (or there is no
+    --config), else its key in the [certify] table of --config."""
+    if getattr(args, field) is not None or not args.config:
+        return f"--{field.replace('_', '-')}"
+    return f"--config: {args.config}: certify.{field}"
+
+
+def check_memory(args, opts) -> None:
     """Refuse, before compiling, a certification whose compiled calls would not fit: the member
     flights (metrics only) and the adversarial search's gradients, chunk by chunk."""
     from hexajax import memory
@@ -216,13 +225,13 @@ def check_memory(opts) -> None:
     memory.require(
         certify.chunk_size() * EVAL_BYTES,
         f"flights of {certify.chunk_size()} members × {steps:,} steps",
-        "--members",
+        named(args, "members"),
     )
     if opts.adversarial_starts:
         chunk = adversary.chunk_size(opts.adversarial_starts)
         memory.require(
             chunk * gradient_bytes(steps),
             f"the adversarial gradients of {chunk} "
-            f"starts × {steps:,} steps (use a larger --dt or a shorter --duration)",
-            "--adversarial-starts",
+            f"starts × {steps:,} steps (use a larger dt or a shorter duration)",
+            named(args, "adversarial_starts"),
         )

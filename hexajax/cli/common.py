@@ -174,11 +174,11 @@ def check_resume(args, command: str, own: str, options: tuple[str, ...]) -> None
         return
     if not args.out:
         raise ConfigError(f"--resume: name the {command} to continue with --out DIR")
-    if args.force:
-        raise ConfigError("--resume: cannot be combined with --force")
     given = [f"--{n}" for n in options if getattr(args, n)]
     if given:
         raise ConfigError(f"--resume: {own} is used; drop {', '.join(given)}")
+    if args.force:
+        raise ConfigError("--resume: cannot be combined with --force")
 
 
 def job(args) -> dict:

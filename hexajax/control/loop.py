@@ -63,6 +63,12 @@ def prepare(controller, model: VehicleParams, dt) -> LoopCoefficients:
     return LoopCoefficients(controller.prepare(model, dt), detector)
 
 
+def _allocator(alloc: Allocator | None) -> Allocator:
+    if alloc is None:
+        raise ValueError("alloc: the wls allocator starts from the Allocator of the flight")
+    return alloc
+
+
 def init_memory(
     controller, meas: Measurement, cmd: Command, rotor_speed=None, alloc: Allocator | None = None
 ) -> ControllerMemory:
@@ -76,7 +82,7 @@ def init_memory(
         init_outer(dtype),
         init_position(dtype) if feats.hold else None,
         fdi.init_memory(meas.body_rates, tuple(rotor_speed)) if feats.fdi else None,
-        wls_start(alloc, tuple(rotor_speed)) if wls and alloc is not None else None,
+        wls_start(_allocator(alloc), tuple(rotor_speed)) if wls else None,
     )
 
 
