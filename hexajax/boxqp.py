@@ -22,6 +22,7 @@ gradients are exact away from the points where the working set changes.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import jax.numpy as jnp
 
@@ -31,7 +32,7 @@ from hexajax.fusion import share
 def _solve_spd(a, b):
     """x with a x = b for an SPD matrix (nested tuples), by an unrolled Cholesky factorisation."""
     n = len(b)
-    low = [[0.0] * n for _ in range(n)]
+    low: list[list[Any]] = [[0.0] * n for _ in range(n)]
     for j in range(n):
         d = a[j][j] - sum(low[j][k] * low[j][k] for k in range(j))
         low[j][j] = jnp.sqrt(jnp.maximum(d, 1e-30))

@@ -7,7 +7,6 @@ starts from the paper's §4 flight and overrides what it names (see ``examples/p
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -18,15 +17,24 @@ from hexajax.control.features import check_spec
 from hexajax.control.tdc import DELAYED_INPUTS
 from hexajax.dynamics import initial_state
 from hexajax.errors import ConfigError
-from hexajax.faults import ABRUPT, Faults
+from hexajax.faults import Faults
+from hexajax.flight_tables import (
+    MAX_ROTORS,
+    CommandsTable,
+    FaultEntry,
+    FlightSettings,
+    FlownTable,
+    InitialTable,
+    WindTable,
+)
 from hexajax.layout import LAYOUTS, custom_layout
-from hexajax.modes import GYRO_FILTERS, INTEGRATORS
+from hexajax.modes import GYRO_FILTERS
 from hexajax.scenario import CommandSchedule, Scenario, default_windows
 from hexajax.schema import (
-    GUST_MAX,
-    SHEAR_MAX,
     check_keys,
+    read,
     read_choice,
+    read_field,
     read_gain,
     read_integer,
     read_number,
@@ -34,7 +42,6 @@ from hexajax.schema import (
     read_numbers,
     read_table,
     show,
-    turbulence_level,
     whole_steps,
 )
 from hexajax.userfiles import load_config
@@ -74,63 +81,12 @@ class SimulationConfig:
 
 # --- sections --------------------------------------------------------------------------------
 
-VEHICLE_SCALARS = (
-    "mass",
-    "arm_length",
-    "rotor_hub_height",
-    "thrust_coeff",
-    "moment_coeff",
-    "rotor_inertia",
-    "motor_bandwidth",
-    "rotor_speed_min",
-    "rotor_speed_max",
-    "gravity",
-    "rotor_drag_coeff",
-    "rolling_moment_coeff",
-    "body_drag_coeff",
-    "body_area",
-    "air_density",
-    "thrust_coeff_linear",
-    "moment_coeff_linear",
-    "inflow_drag_coeff",
-    "motor_spin_down_ratio",
-    "motor_quadratic_up",
-    "motor_quadratic_down",
-)
-# Physical bounds: within a factor of VEHICLE_RANGE of the default vehicle (a 15 g to 150 kg
-# multirotor), except where physics gives a narrower range. Values outside are typing errors
-# (gravity 1e30) that would otherwise fly as a frozen, "successful" flight.
-VEHICLE_RANGE = 100.0
-VEHICLE_BOUNDS = {
-    "gravity": (0.1, 100.0),
-    "air_density": (0.01, 10.0),
-    "rotor_hub_height": (-1.0, 1.0),
-    # The optional terms are off (0, or ratio 1) by default: ranges of their own.
-    "thrust_coeff_linear": (-1.0, 1.0),
-    "moment_coeff_linear": (-0.1, 0.1),
-    "inflow_drag_coeff": (0.0, 0.01),
-    "motor_spin_down_ratio": (0.0, 100.0),
-    "motor_quadratic_up": (0.0, 1.0),
-    "motor_quadratic_down": (0.0, 1.0),
-    # Rotor constants and inertias scale with size faster than the mass: a 27 g
-    # Crazyflie has b ≈ 2e-8 N s² and I ≈ 1.5e-5 kg m², beyond a factor of 100.
-    "thrust_coeff": (1e-10, 1e-3),
-    "moment_coeff": (1e-13, 1e-4),
-    "rotor_inertia": (1e-11, 0.1),
+_DECLARED = {
+    f.name: f.metadata["schema"]
+    for f in dataclasses.fields(VehicleParams)
+    if "schema" in f.metadata
 }
-INERTIA_MIN = 1e-7  # [kg m²] a 10 g vehicle's
-ZERO_ALLOWED = ("rotor_speed_min", "rotor_drag_coeff", "rolling_moment_coeff", "body_drag_coeff")
-
-
-def _vehicle_bounds(key) -> tuple[float, float]:
-    if key in VEHICLE_BOUNDS:
-        return VEHICLE_BOUNDS[key]
-    default = getattr(VehicleParams, key)
-    hi = max(default, 1e-6) * VEHICLE_RANGE
-    if key == "rotor_speed_min":
-        hi = VehicleParams.rotor_speed_max * VEHICLE_RANGE
-    lo = 0.0 if key in ZERO_ALLOWED else default / VEHICLE_RANGE
-    return float(f"{lo:.6g}"), float(f"{hi:.6g}")  # 1.53 / 100 is 0.0153, not ...0001
+VEHICLE_SCALARS = tuple(k for k, spec in _DECLARED.items() if not spec.length)
 
 
 VEHICLE_KEYS = set(VEHICLE_SCALARS) | {
@@ -142,7 +98,6 @@ VEHICLE_KEYS = set(VEHICLE_SCALARS) | {
     "preset",
 }
 VEHICLE_PRESETS = ("firefly", "typhoon_h480")  # the default vehicle; PX4 SITL's hexacopter
-MAX_ROTORS = 12
 
 
 def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
@@ -170,15 +125,11 @@ def read_vehicle(cfg, derived: bool = True) -> VehicleParams:
         if not np.all(np.abs(signs) == 1.0):
             raise ConfigError(f"vehicle.spin_signs: each must be +1 or -1, got {signs.tolist()}")
         changes["arm_angles"], changes["spin_signs"] = custom_layout(angles, signs)
-    for key in VEHICLE_SCALARS:
+    for key, spec in _DECLARED.items():
         if key in t:
-            lo, hi = _vehicle_bounds(key)
-            changes[key] = read_number(t, key, "vehicle.", None, lo, hi)
-    if "inertia" in t:
-        default = np.asarray(v.inertia)
-        lo = INERTIA_MIN
-        hi = float(f"{default.max() * VEHICLE_RANGE:.6g}")
-        changes["inertia"] = read_numbers(t, "inertia", "vehicle.", None, 3, lo, hi)
+            changes[key] = read_field(t, key, "vehicle.", spec, 0.0)  # every one a number
+    if "inertia" in changes:
+        changes["inertia"] = np.asarray(changes["inertia"])
     v = v.replace(**changes)
     if v.rotor_speed_min >= v.rotor_speed_max:
         raise ConfigError("vehicle.rotor_speed_min: must be below vehicle.rotor_speed_max")
@@ -282,142 +233,57 @@ def _faults(cfg, duration, n_rotors) -> Faults:
         path = f"faults[{i}]."
         if not isinstance(e, dict):
             raise ConfigError(f"faults[{i}]: expected a table")
-        check_keys(e, {"motor", "onset", "alpha", "rate", "offset", "reversed"}, path)
-        motor = e.get("motor")
+        motor = e.get("motor")  # required, and within this vehicle's rotors
         if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= n_rotors:
-            raise ConfigError(f"{path}motor: must be an integer 1..{n_rotors}, got {motor!r}")
-        rate = e.get("rate", "abrupt")
-        if rate != "abrupt" and (isinstance(rate, str) or isinstance(rate, bool)):
+            raise ConfigError(f"{path}motor: must be an integer 1..{n_rotors}, got {show(motor)}")
+        entry = read(e, FaultEntry, path)
+        if entry.onset > duration:
             raise ConfigError(
-                f'{path}rate: expected "abrupt" or a number > 0 [1/s], got {show(rate)}'
+                f"{path}onset: must be within the flight (<= {duration:g} s), got {entry.onset:g}"
             )
-        rate = ABRUPT if rate == "abrupt" else read_number(e, "rate", path, None, 0.0, lo_open=True)
-        reversed_ = e.get("reversed", False)
-        if not isinstance(reversed_, bool):
-            raise ConfigError(f"{path}reversed: expected true or false, got {reversed_!r}")
-        out.append(
-            dict(
-                motor=motor,
-                onset=read_number(e, "onset", path, 0.0, 0.0, duration),
-                alpha=read_number(e, "alpha", path, 0.0, 0.0, 1.0),
-                rate=rate,
-                offset=read_number(e, "offset", path, 0.0, -1.0, 0.0),
-                reversed=reversed_,
-            )
-        )
+        out.append(dataclasses.asdict(entry))
     return Faults.make(out) if out else Faults.none()
 
 
 def _wind(cfg) -> Wind:
     if "wind" not in cfg:
         return Wind.paper()
-    t = read_table(cfg, "wind")
-    check_keys(
-        t,
-        {
-            "shear_w20",
-            "shear_z0_ft",
-            "direction_deg",
-            "gust_amplitude",
-            "gust_onset",
-            "gust_duration",
-            "turbulence",
-            "airspeed_floor",
-        },
-        "wind.",
-    )
-    return Wind(
-        shear_w20=read_number(t, "shear_w20", "wind.", 0.0, 0.0, SHEAR_MAX),
-        shear_z0_ft=read_number(t, "shear_z0_ft", "wind.", 0.15, 0.0, 10.0, lo_open=True),
-        direction=math.radians(read_number(t, "direction_deg", "wind.", 0.0, -360.0, 360.0)),
-        gust_amplitude=read_numbers(
-            t, "gust_amplitude", "wind.", [0.0, 0.0, 0.0], 3, -GUST_MAX, GUST_MAX
-        ),
-        gust_onset=read_number(t, "gust_onset", "wind.", 1e9, 0.0, 1e9),
-        gust_duration=read_number(t, "gust_duration", "wind.", 1.0, 0.0, 3600.0, lo_open=True),
-        turbulence_w20=turbulence_level(t.get("turbulence", "calm"), "wind."),
-        airspeed_floor=read_number(t, "airspeed_floor", "wind.", 1.0, 0.0, 10.0, lo_open=True),
-    )
+    return read(read_table(cfg, "wind"), WindTable, "wind.").wind()
 
 
 def _commands(cfg, duration) -> CommandSchedule:
     if "commands" not in cfg:
         return Scenario.paper(duration=duration).commands
-    t = read_table(cfg, "commands")
-    check_keys(t, {"times", "altitude", "roll_deg", "pitch_deg", "yaw_deg"}, "commands.")
-    times = read_number_list(t, "times", "commands.", None, 0.0, duration)
-    k = len(times)
-    if times[0] != 0.0 or np.any(np.diff(times) <= 0):
-        raise ConfigError("commands.times: must start at 0 and increase strictly")
-    columns = [
-        read_numbers(t, "altitude", "commands.", [10.0] * k, k, 0.0, ALTITUDE_MAX),
-        np.radians(read_numbers(t, "roll_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
-        np.radians(read_numbers(t, "pitch_deg", "commands.", [0.0] * k, k, -45.0, 45.0)),
-        np.radians(read_numbers(t, "yaw_deg", "commands.", [0.0] * k, k, -360.0, 360.0)),
-    ]
-    return CommandSchedule(times, np.stack(columns, axis=1))
-
-
-ALTITUDE_MAX = 1000.0  # [m] start and commanded altitude (the wind models are for low level)
+    t = read(read_table(cfg, "commands"), CommandsTable, "commands.")
+    if "times" not in read_table(cfg, "commands"):
+        raise ConfigError("commands.times: required, the times [s] the set-points start at")
+    if t.times[-1] > duration:
+        raise ConfigError(
+            f"commands.times: must be within the flight (<= {duration:g} s), got {t.times[-1]:g}"
+        )
+    return CommandSchedule(np.asarray(t.times), t.columns())
 
 
 def _initial(cfg, vehicle):
-    t = read_table(cfg, "initial")
-    check_keys(t, {"position", "velocity", "euler_deg", "body_rates"}, "initial.")
-    position = read_numbers(t, "position", "initial.", [0.0, 0.0, 0.0], 3, -1e4, 1e4)
-    if not 0.0 <= position[2] <= ALTITUDE_MAX:
-        raise ConfigError(
-            f"initial.position: altitude must be >= 0 and <= {ALTITUDE_MAX:g} m, "
-            f"got {position[2]!r}"
-        )
+    t = read(read_table(cfg, "initial"), InitialTable, "initial.")
     return initial_state(
         vehicle,
-        position=position,
-        velocity=read_numbers(t, "velocity", "initial.", [0.0, 0.0, 0.0], 3, -50.0, 50.0),
-        euler=np.radians(read_numbers(t, "euler_deg", "initial.", [0.0, 0.0, 0.0], 3, -80.0, 80.0)),
-        body_rates=read_numbers(t, "body_rates", "initial.", [0.0, 0.0, 0.0], 3, -50.0, 50.0),
+        position=np.asarray(t.position),
+        velocity=np.asarray(t.velocity),
+        euler=np.radians(t.euler_deg),
+        body_rates=np.asarray(t.body_rates),
     )
 
 
-TOP_KEYS = {
-    "duration",
-    "dt",
-    "controller",
-    "integrator",
-    "seed",
-    "decimation",
-    "windows",
-    "vehicle",
-    "tdc",
-    "pid",
-    "px4",
-    "commands",
-    "faults",
-    "wind",
-    "initial",
-    "sensors",
-    "realisation",
-    "flown",
-}
-FLOWN_SCALE = (0.5, 2.0)  # flown / model mass and inertia (beyond: a typing error)
+SETTINGS = {f.name for f in dataclasses.fields(FlightSettings)}
+TABLES = {"vehicle", "tdc", "pid", "px4", "commands", "faults", "wind", "initial", "sensors"}
+TOP_KEYS = SETTINGS | TABLES | {"flown"}
 
 
 def _flown(cfg) -> dict:
-    """``[flown]``: the vehicle flown relative to the [vehicle] the controller assumes (the
-    model error of a certification's worst case): ``mass_scale``, ``inertia_scale`` (one number
-    or [x, y, z])."""
-    t = read_table(cfg, "flown")
-    check_keys(t, {"mass_scale", "inertia_scale"}, "flown.")
-    lo, hi = FLOWN_SCALE
-    inertia = t.get("inertia_scale", 1.0)
-    inertia = (
-        read_numbers(t, "inertia_scale", "flown.", None, 3, lo, hi)
-        if isinstance(inertia, list)
-        else np.full(3, read_number(t, "inertia_scale", "flown.", 1.0, lo, hi))
-    )
-    return dict(
-        mass_scale=read_number(t, "mass_scale", "flown.", 1.0, lo, hi), inertia_scale=inertia
-    )
+    """``[flown]``: the vehicle flown relative to the [vehicle] the controller assumes."""
+    t = read(read_table(cfg, "flown"), FlownTable, "flown.")
+    return dict(mass_scale=t.mass_scale, inertia_scale=np.asarray(t.inertia_scale))
 
 
 def read_sensors(cfg: dict):
@@ -462,35 +328,24 @@ def build(
 ):
     """A validated SimulationConfig from a parsed TOML table (CLI options override it)."""
     check_keys(cfg, TOP_KEYS, "")
-    dur = duration if duration is not None else cfg.get("duration", 50.0)
-    dur = read_number({"duration": dur}, "duration", "", None, 0.0, 3600.0, lo_open=True)
-    dt = read_number(cfg, "dt", "", 0.01, 1e-4, 0.05)
+    given = {k: v for k, v in cfg.items() if k in SETTINGS}
+    given |= {"duration": duration} if duration is not None else {}
+    given |= {"controller": controller} if controller is not None else {}
+    top = read(given, FlightSettings, "")
+    dur, dt = top.duration, top.dt
     whole_steps(dur, dt)
-    kind, features = check_spec(controller or cfg.get("controller", "tdc"))
+    kind, features = check_spec(top.controller)
     vehicle = read_vehicle(cfg)
     faults = _faults(cfg, dur, vehicle.n_rotors)
     # The paper's flight climbs for its first 6 s: its nominal window starts after that.
     start = PAPER_NOMINAL_START if "commands" not in cfg else 0.0
-    if (
-        "windows" in cfg
-        and isinstance(cfg["windows"], list)
-        and any(
-            isinstance(w, (int, float)) and not isinstance(w, bool) and w > dur
-            for w in cfg["windows"]
-        )
-    ):
+    if top.windows and top.windows[-1] > dur:
         raise ConfigError(
             f"windows: {show(cfg['windows'])} reaches past the {dur:g} s flight; "
             "shorten the list, or drop `windows` for the default windows of the "
             "faults"
         )
-    edges = (
-        read_number_list(cfg, "windows", "", None, 0.0, dur, min_length=2, max_length=64)
-        if ("windows" in cfg)
-        else default_windows(faults, dur, start)
-    )
-    if np.any(np.diff(edges) <= 0):
-        raise ConfigError("windows: need at least two strictly increasing times within the flight")
+    edges = np.asarray(top.windows) if top.windows else default_windows(faults, dur, start)
     if sensors is not None:
         cfg = {**cfg, "sensors": sensors}
     scenario = Scenario(
@@ -513,19 +368,19 @@ def build(
         controllers=[controller],
         source=f"px4.params: {px4_file}: " if px4_file else "px4.",
     )
-    seed = read_integer(cfg, "seed", "", 0, 0)
-    realisation = (
-        read_integer(cfg, "realisation", "", None, 0, 2**31 - 1) if "realisation" in cfg else None
-    )
-    decimation = read_integer(cfg, "decimation", "", 1, 1, scenario.n_steps)
+    if top.decimation > scenario.n_steps:
+        raise ConfigError(
+            f"decimation: must be an integer from 1 to {scenario.n_steps} (the flight's "
+            f"steps), got {top.decimation}"
+        )
     return SimulationConfig(
         vehicle=vehicle,
         controller=controller,
         scenario=scenario,
-        seed=seed,
-        integrator=read_choice(cfg, "integrator", "", "rk4", INTEGRATORS),
-        decimation=decimation,
-        realisation=realisation,
+        seed=top.seed,
+        integrator=top.integrator,
+        decimation=top.decimation,
+        realisation=top.realisation,
     )
 
 

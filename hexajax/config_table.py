@@ -16,8 +16,6 @@ from hexajax import tunable
 from hexajax.config import SimulationConfig, _table_keys, vehicle_table
 from hexajax.rotation import quat_to_euler
 
-GUST_NEVER = 1e9  # [s] the reader's "no gust" onset (Wind's own default is inf, not TOML)
-
 
 def _numbers(x) -> float | list[float]:
     a = np.asarray(x, dtype=float)
@@ -134,11 +132,11 @@ def scenario_tables(scenario) -> dict:
             "shear_z0_ft": float(np.asarray(w.shear_z0_ft)),
             "direction_deg": float(np.degrees(np.asarray(w.direction))),
             "gust_amplitude": _numbers(w.gust_amplitude),
-            "gust_onset": min(onset, GUST_NEVER),
             "gust_duration": float(np.asarray(w.gust_duration)),
             "turbulence": float(np.asarray(w.turbulence_w20)),
             "airspeed_floor": float(np.asarray(w.airspeed_floor)),
-        },
+        }
+        | ({"gust_onset": onset} if math.isfinite(onset) else {}),  # default: never
         "faults": faults,
     }
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Callable
+from typing import Any
 
 __all__ = ["SEED_MAX", "Declared", "declared"]
 
@@ -19,7 +21,11 @@ SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's in
 @dataclasses.dataclass(frozen=True)
 class Declared:
     """A field's declaration: valid range (numbers), allowed names (a name, or lists of names),
-    unit and meaning; the default is the dataclass field's own."""
+    unit and meaning; the default is the dataclass field's own.
+
+    ``length``: a list of exactly that many numbers, each in the range. ``parse``: the reader of
+    a value that no range says (a turbulence name or a number; one number or three), called as
+    ``parse(table, key, where, declaration)``, with ``accepted`` its accepted values in words."""
 
     lo: float = -math.inf
     hi: float = math.inf
@@ -27,11 +33,30 @@ class Declared:
     doc: str = ""
     choices: tuple[str, ...] = ()
     lo_open: bool = False  # lo itself is outside the range (> lo)
+    length: int = 0
+    parse: Callable[[dict, str, str, Declared], Any] | None = None
+    accepted: str = ""
 
 
-def declared(default, lo=-math.inf, hi=math.inf, unit="", doc="", choices=(), lo_open=False):
-    """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it)."""
-    meta = {"schema": Declared(lo, hi, unit, doc, tuple(choices), lo_open)}
+def declared(
+    default,
+    lo=-math.inf,
+    hi=math.inf,
+    unit="",
+    doc="",
+    choices=(),
+    lo_open=False,
+    length=0,
+    parse=None,
+    accepted="",
+    factory=None,
+):
+    """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it);
+    ``factory``: makes the default (an array), instead of ``default``."""
+    spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted)
+    meta = {"schema": spec}
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=meta)
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)

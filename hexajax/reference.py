@@ -1,174 +1,40 @@
-"""Every config key of every command, with its default, accepted values and unit, generated from
-the readers themselves: ``python -m hexajax.reference > docs/config_reference.md``.
+"""Every config key of every command, with its default, accepted values and unit, walked from
+the declarations themselves: ``python -m hexajax.reference > docs/config_reference.md``.
 
-Nothing here restates a range. Each command's reader (hexajax.config, tuning.config,
-hexajax.sweep.config, tuning.envelope) reads its example config while the schema's readers
-(hexajax.schema) record what they were asked to accept: ``check_keys`` gives each table's keys,
-``read_number``/``read_integer``/... their defaults and bounds. Keys a reader only reads when
-present take their ranges from their declarations: the gains' ``valid`` ranges
-(hexajax.tunable), the ``[vehicle]`` bounds (hexajax.config), the sensor limits
-(hexajax.sensors.LIMITS) and the envelope limits (tuning.envelope.LIMITS). Units come from the
-key's suffix or the comment on its dataclass field. tests/test_examples.py checks that the
-committed docs/config_reference.md is this module's output.
+Nothing here restates a range or runs a reader. Each table is a dataclass whose fields are
+declared with ``hexajax.fields.declared`` (default, range, unit, meaning; a ``parse`` with its
+accepted values in words where no range says them), read by ``hexajax.schema.read``; the gains
+are declared with ``hexajax.tunable.gain``. What is not one field (a table, a list of gain
+names, the controller spec's grammar) is said once, in NOTES. tests/test_examples.py checks that
+the committed docs/config_reference.md is this module's output.
 """
 
 from __future__ import annotations
 
-import contextlib
-import inspect
+import dataclasses
 import math
-import re
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples"
-READERS = (
-    "read_number",
-    "read_numbers",
-    "read_integer",
-    "read_choice",
-    "read_list",
-    "read_number_list",
-    "check_keys",
-)
-SUFFIX_UNITS = {"_deg": "deg", "_hz": "Hz", "_m_s": "m/s", "_w20": "m/s (W20)", "_s": "s"}
-# Units of keys with no dataclass comment and no unit suffix.
-UNITS = {
-    "altitude": "m",
-    "position": "m (z up)",
-    "velocity": "m/s",
-    "body_rates": "rad/s",
-    "times": "s",
-    "duration": "s",
-    "dt": "s",
-    "onset": "s",
-    "onsets": "s",
-    "fault_spacing": "s",
-    "gust_amplitude": "m/s [x, y, z]",
-    "gust_onset": "s",
-    "gust_duration": "s",
-    "gust": "m/s",
-    "shear": "m/s (W20)",
-    "offset": "thrust offset / (b Ω_max²)",
-    "mass_scale": "flown / model",
-    "inertia_scale": "flown / model",
-    "windows": "s (window edges)",
-    "sigma0": "in z units",
-    "seeds": "count",
-    "decimation": "steps per stored sample",
-    "certify_members": "count",
-    "members": "count (adversarial slots; 0: off)",
-    "every": "optimiser steps",
-    "starts": "count",
-    "steps": "ascent steps",
-    "iterations": "optimiser steps",
-    "popsize": "0: CMA-ES's default",
-    "sample": "0: the full product",
-    "chunk_size": "0: from the memory",
-    "realisation": "noise key fold_in(seed, this)",
-    "faults[0].alpha": "remaining effectiveness (0: dead)",
-    "objective.alpha": "CVaR level: the worst share of members",
-    "objective.blend": "share of CVaR in a blend with the mean",
-    "objective.min_bandwidth_ratio": "tuned / start fault-free attitude bandwidth below which "
-    "the verdict flags a softened loop (0: off)",
-} | {
-    f"weights.{w}": "deg² s per unit of its term (tuning/objective.py)"
-    for w in ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")
-}
-# What a reader checks by hand (no schema reader to record): said once, here.
+# What is not one declared field: said once, here.
 NOTES = {
-    "controller": "controller spec: tdc | indi | pid | px4, each with optional +wls +fdi +hold",
     "px4": "table: `params` (a PX4 .params file or airframe script) or `airframe` "
     "(typhoon_h480), then PX4 parameters by name, e.g. MC_ROLLRATE_P = 0.1 "
     "([docs/px4.md](px4.md))",
-    "train_corners": "true | false (default): the training split flies the corners too",
-    "vehicle.preset": "firefly (the default vehicle) | typhoon_h480 (PX4 SITL's, docs/px4.md)",
+    "preset": "firefly (the default vehicle) | typhoon_h480 (PX4 SITL's, docs/px4.md)",
     "controllers": "list of controller specs; KIND:PATH flies the gains.json at PATH",
     "free": "list of declared gain names (`hexajax tune --list-gains`)",
-    "faults": "fault sets: F1:3, F2:4:0.5, F3:2:-0.15, F4:5, patterns F1:* / F1:*+F1:*",
-    "turbulence": "calm | light | moderate | severe, or Dryden W20 [m/s] from 0 to 50",
-    "sensors": "sensor preset(s): ideal | typical | harsh",
     "drag": "true | false (false: no rotor H-force, rolling moment or airframe drag)",
     "layout": "PNPNPN | PPNNPN",
     "arm_angles_deg": "4 to 12 arm angles in [-360, 360] deg, with spin_signs",
     "spin_signs": "+1 or -1 per rotor (with arm_angles_deg)",
-    "motor": "integer 1 .. number of rotors",
-    "rate": '"abrupt", or the incipient fault\'s rate > 0 [1/s]',
-    "reversed": "true | false (F4)",
-    "accel_filter": "true | false (indi: true)",
-    "remat": "true | false (checkpoint the reverse pass per block)",
-    "corners": "true | false (the test split and the certification add the envelope's corners)",
     "envelope": "a table (below) or false",
+    "sensors": "a preset name (ideal | typical | harsh) or a table `[sensors]` (below)",
     "start": "table of starting gains by name (see Gains)",
     "vehicle": "table (see [vehicle])",
     "inputs": "written by hexajax into a run's config.json: {file: SHA-256} of every file the "
     "config reads (`[px4] params`, a sweep's gains files); a resume refuses a file "
     "that changed since",
 }
-
-
-def _field_comments(cls) -> dict[str, str]:
-    """{field: its trailing comment} of a dataclass's source (units are in these comments)."""
-    try:
-        lines = inspect.getsource(cls).splitlines()
-    except (OSError, TypeError):
-        return {}
-    out = {}
-    for line in lines:
-        m = re.match(r"^    (\w+): [^#]*=[^#]*#\s*(.+)$", line)
-        if m:
-            out[m.group(1)] = m.group(2).strip()
-    return out
-
-
-def _unit(key: str, comments: dict, path: str = "") -> str:
-    if path + key in UNITS:
-        return UNITS[path + key]
-    if key in comments:
-        return comments[key]
-    for suffix, unit in SUFFIX_UNITS.items():
-        if key.endswith(suffix):
-            return unit
-    return UNITS.get(key, "")
-
-
-@contextlib.contextmanager
-def _recording(log: dict, tables: dict):
-    """Wrap the schema's readers in every loaded hexajax/tuning module; record each call."""
-    from hexajax import schema
-
-    originals = {name: getattr(schema, name) for name in READERS}
-
-    def wrap(name, f):
-        signature = inspect.signature(f)
-
-        def recorded(*args, **kwargs):
-            a = signature.bind(*args, **kwargs)
-            a.apply_defaults()
-            a = dict(a.arguments)
-            if name == "check_keys":
-                tables.setdefault(a["path"], set()).update(a["allowed"])
-            else:
-                log.setdefault((a["path"], a["key"]), dict(a, reader=name))
-            return f(*args, **kwargs)
-
-        return recorded
-
-    wrapped = {name: wrap(name, f) for name, f in originals.items()}
-    patched = []
-    for module in list(sys.modules.values()):
-        if not getattr(module, "__name__", "").startswith(("hexajax", "tuning")):
-            continue
-        for name, f in originals.items():
-            if getattr(module, name, None) is f:
-                setattr(module, name, wrapped[name])
-                patched.append((module, name, f))
-    try:
-        yield
-    finally:
-        for module, name, f in patched:
-            setattr(module, name, f)
 
 
 def _bound(lo, hi, lo_open=False) -> str:
@@ -192,23 +58,6 @@ def _fmt(value) -> str:
     return repr(value) if isinstance(value, str) else str(value)
 
 
-def _recorded(entry) -> tuple[str, str]:
-    """(default, accepted values) of one recorded read."""
-    r, lo, hi = entry["reader"], entry.get("lo"), entry.get("hi")
-    bound = _bound(lo, hi, entry.get("lo_open", False))
-    accepted = {
-        "read_number": lambda: bound,
-        "read_numbers": lambda: f"{entry.get('length')} numbers, each {bound}",
-        "read_number_list": lambda: (
-            f"{entry.get('min_length')} to {entry.get('max_length')} numbers, each {bound}"
-        ),
-        "read_integer": lambda: f"integer from {lo} to {hi}",
-        "read_choice": lambda: " | ".join(entry["allowed"]),
-        "read_list": lambda: f"non-empty list (at most {entry['max_length']})",
-    }[r]()
-    return _fmt(entry["default"]), accepted
-
-
 def _gain(rng, default) -> tuple[str, str, str]:
     """(default, accepted values, unit and tuning range) of a declared gain."""
     scale = " × the model's inertia" if rng.per_inertia else ""
@@ -220,70 +69,27 @@ def _cell(text: str) -> str:
     return str(text).replace("|", "\\|")
 
 
-def _rows(path, keys, log, declared, comments, tables) -> list[str]:
-    rows = []
-    for key in sorted(keys):
-        if key in declared:
-            default, accepted, unit = declared[key]
-        elif (path, key) in log:
-            default, accepted = _recorded(log[(path, key)])
-            unit = _unit(key, comments, path)
-            if key in NOTES and not unit and f"{path}{key}" not in NOTES:
-                unit = NOTES[key]
-        elif f"{path}{key}." in tables and key not in NOTES:
-            default, accepted, unit = "—", f"table `[{path}{key}]` (below)", ""
-        else:
-            note = NOTES.get(f"{path}{key}", NOTES.get(key, "see the example config"))
-            default, accepted, unit = "—", note, ""
-        cells = (f"`{key}`", default, accepted, unit)
-        rows.append("| " + " | ".join(_cell(c) for c in cells) + " |")
-    return rows
-
-
-def _table(title, path, keys, log, declared=None, comments=None, tables=()) -> list[str]:
+def _table(title: str, rows: dict) -> list[str]:
+    """A markdown table of {key: (default, accepted, unit / meaning)}, by key."""
     head = [
         f"### {title}",
         "",
         "| key | default | accepted | unit / meaning |",
         "|---|---|---|---|",
     ]
-    return head + _rows(path, keys, log, declared or {}, comments or {}, tables) + [""]
-
-
-def _refusal(call) -> str:
-    """What a hand-written check accepts, in its own words: the error it gives a bad value."""
-    from hexajax.errors import ConfigError
-
-    try:
-        call()
-    except ConfigError as e:
-        return str(e).split("must be ", 1)[-1].split(", got")[0]
-    raise AssertionError("the probe value was accepted")
+    body = [
+        "| " + " | ".join(_cell(c) for c in (f"`{key}`", *rows[key])) + " |" for key in sorted(rows)
+    ]
+    return head + body + [""]
 
 
 def _vehicle_declared() -> dict:
-    from hexajax.config import VEHICLE_SCALARS, _vehicle_bounds
     from hexajax.vehicle import VehicleParams
 
-    comments = _field_comments(VehicleParams)
-    out = {
-        k: (
-            _fmt(float(getattr(VehicleParams, k))),
-            _bound(*_vehicle_bounds(k)),
-            comments.get(k, ""),
-        )
-        for k in VEHICLE_SCALARS
+    return declared_rows(VehicleParams, {"inertia": list(VehicleParams.default().inertia)}) | {
+        key: ("—", NOTES[key], "")
+        for key in ("layout", "preset", "drag", "arm_angles_deg", "spin_signs")
     }
-    from hexajax.config import read_vehicle
-
-    v = VehicleParams.default()
-    accepted = _refusal(lambda: read_vehicle({"vehicle": {"inertia": [-1.0, 1.0, 1.0]}}))
-    out["inertia"] = (
-        _fmt([float(x) for x in v.inertia]),
-        f"3 numbers, each {accepted}",
-        "[Ixx, Iyy, Izz] kg m²",
-    )
-    return out
 
 
 def _gains_declared(gains, strip_outer: bool) -> dict:
@@ -299,93 +105,94 @@ def _gains_declared(gains, strip_outer: bool) -> dict:
 
 
 def _sensors_declared() -> dict:
-    from hexajax.sensors import LIMITS, Sensors
+    from hexajax.modes import GYRO_FILTERS
+    from hexajax.sensors import LIMITS, PRESET_NAMES, Sensors
     from hexajax.tunable import declared
 
-    gains = declared(Sensors())
-    comments = _field_comments(Sensors)
-    switch = {"truth": "0 or 1"}  # config.read_sensors refuses anything between
-    return {
-        k: (
-            "preset's",
-            switch.get(k) or (_bound(lo, hi) if k not in gains else gains[k].allowed),
-            comments.get(k, gains[k].unit if k in gains else ""),
-        )
-        for k, (lo, hi) in LIMITS.items()
-    }
-
-
-def _envelope_declared() -> dict:
-    from tuning.envelope import DEFAULT_MEMBERS, LIMITS, MAX_MEMBERS, Envelope
-
-    comments, d = _field_comments(Envelope), Envelope()
+    gains, fields = declared(Sensors()), declared_rows(Sensors)
     out = {
-        k: (
-            _fmt(list(getattr(d, k))),
-            f"[low, high], {lo:g} <= low <= high <= {hi:g}",
-            comments.get(k, _unit(k, {})),
-        )
-        for k, (lo, hi) in LIMITS.items()
+        k: ("preset's", gains[k].allowed, gains[k].unit)
+        if k in gains
+        else ("preset's", *fields[k][1:])
+        for k in LIMITS
     }
-    for split, n in DEFAULT_MEMBERS.items():
-        out[split] = (str(n), f"integer from 1 to {MAX_MEMBERS}", "members drawn for the split")
-    out["faults"] = ("every single F1 and F2 at 50 %", NOTES["faults"], "")
-    out["sensors"] = (_fmt(list(d.sensors)), NOTES["sensors"], "")
+    out["truth"] = ("preset's", "0 or 1", fields["truth"][2])  # read_sensors refuses between
+    out["preset"] = ("'ideal'", " | ".join(PRESET_NAMES), "the suite the overrides start from")
+    out["gyro_filter"] = ("preset's", " | ".join(GYRO_FILTERS), "the gyro low-pass's form")
     return out
 
 
-def _simulate(lines):
-    from hexajax import config
-    from hexajax.control import PIDGains, TDCGains
-    from hexajax.vehicle import VehicleParams
-    from hexajax.wind import Wind
+def _declared_table(title, cls, preset=None, extra=None) -> list[str]:
+    """The table of a declared dataclass (and of ``extra``, read into the same table)."""
+    rows = declared_rows(cls, preset) | (declared_rows(extra) if extra else {})
+    return _table(title, rows)
 
-    log, tables = {}, {}
-    with _recording(log, tables):
-        cfg = config.load(EXAMPLES / "paper.toml")
-        config.build(cfg)
-        config.build({**cfg, "sensors": {"preset": "typical"}, "realisation": 0}, controller="pid")
+
+def _simulate(lines):
+    from hexajax.config import TABLES, _table_keys
+    from hexajax.control import PIDGains, TDCGains
+    from hexajax.control.tdc import DELAYED_INPUTS
+    from hexajax.flight_tables import (
+        CommandsTable,
+        FaultEntry,
+        FlightSettings,
+        FlownTable,
+        InitialTable,
+        WindTable,
+    )
+    from hexajax.vehicle import VehicleParams
+
     v = VehicleParams.default()
-    motor = _refusal(lambda: config.build({"faults": [{"motor": 0}]}))
-    declared = {"motor": ("—", motor, "rotor number")}
+    top = declared_rows(FlightSettings) | {
+        key: ("—", NOTES.get(key, f"table `[{key}]` (below)"), "") for key in TABLES | {"flown"}
+    }
+    top["faults"] = ("the paper's", "`[[faults]]` tables (below)", "")
+    tdc = _gains_declared(TDCGains.paper(v), True)
+    tdc = {k: tdc[k] for k in _table_keys(TDCGains.paper(v))} | {
+        "accel_filter": ("false", "true | false", "indi: true"),
+        "delayed_input": ("'command'", " | ".join(DELAYED_INPUTS), "indi: actuator_model"),
+    }
+    pid = _gains_declared(PIDGains.paper(v), True)
+    pid = {k: pid[k] for k in _table_keys(PIDGains.paper(v))}
     lines += [
         "## `hexajax simulate --config FILE` (and `reproduce`, `acai`: `[vehicle]` only)",
         "",
         "Example: [`examples/paper.toml`](../examples/paper.toml).",
         "",
     ]
-    lines += _table("top level", "", tables[""], log, tables=tables)
+    lines += _table("top level", top)
     lines += ["`[vehicle]`: see [its section](#vehicle) below.", ""]
-    lines += _table(
-        "[tdc] (also indi)", "tdc.", tables["tdc."], log, _gains_declared(TDCGains.paper(v), True)
-    )
-    lines += _table("[pid]", "pid.", tables["pid."], log, _gains_declared(PIDGains.paper(v), True))
-    for title, path in (
-        ("[commands]", "commands."),
-        ("[[faults]]", "faults[0]."),
-        ("[initial]", "initial."),
-        ("[flown]", "flown."),
-    ):
-        lines += _table(title, path, tables[path], log, declared)
-    lines += _table("[wind]", "wind.", tables["wind."], log, comments=_field_comments(Wind))
-    lines += _table(
-        '[sensors] (or `sensors = "typical"`)',
-        "sensors.",
-        tables["sensors."],
-        log,
-        _sensors_declared(),
-    )
+    lines += _table("[tdc] (also indi)", tdc)
+    lines += _table("[pid]", pid)
+    lines += _declared_table("[commands] (without it: the paper's flight)", CommandsTable)
+    lines += _declared_table("[[faults]] (each entry)", FaultEntry)
+    lines += _declared_table("[initial]", InitialTable)
+    lines += _declared_table("[flown]", FlownTable)
+    lines += _declared_table("[wind] (without it: the paper's wind)", WindTable)
+    sensors = _sensors_declared()
+    lines += _table('[sensors] (or `sensors = "typical"`)', sensors)
 
 
 def _tune(lines):
-    from hexajax.ensemble import Flight
-    from tuning import config
-    from tuning.ensemble import SPLITS
+    from tuning.config import (
+        PRESETS,
+        TABLES,
+        CmaesTable,
+        ObjectiveTable,
+        OptimizerSettings,
+        TuneSettings,
+    )
+    from tuning.ensemble import SPLITS, Flight, SplitSpec
+    from tuning.envelope import Draws, Envelope
+    from tuning.minmax import Alternation
+    from tuning.objective import CostWeights
 
-    log, tables = {}, {}
-    with _recording(log, tables):
-        config.build(_toml(EXAMPLES / "tune.toml"))
-        config.build({"sensors": "typical"})
+    quick = PRESETS["quick"]
+    top = declared_rows(TuneSettings, quick) | {
+        key: ("—", NOTES.get(key, f"table `[{key}]` (below)"), "")
+        for key in TABLES | {"objective", "adversarial", "free", "envelope", "inputs"}
+    }
+    top["preset"] = ("'quick'", " | ".join(PRESETS), "the defaults below are quick's")
     lines += [
         "## `hexajax tune --config FILE`",
         "",
@@ -394,44 +201,37 @@ def _tune(lines):
         "Defaults below are the `quick` preset's.",
         "",
     ]
-    lines += _table("top level", "", tables[""], log, tables=tables)
+    lines += _table("top level", top)
     lines += ["`[start]`: any gain of [Gains](#gains) by name. `[vehicle]`: [below](#vehicle).", ""]
-    lines += _table("[flight]", "flight.", tables["flight."], log, comments=_field_comments(Flight))
+    lines += _declared_table("[flight]", Flight, quick.get("flight"))
     for s in SPLITS:
-        lines += _table(
-            f"[{s}] (Cartesian splits, `envelope = false`)", f"{s}.", tables[f"{s}."], log
-        )
-    from tuning.config import PRESETS, OptimizerSettings
-    from tuning.minmax import Alternation
-
-    quick = PRESETS["quick"]
-    declared = {  # tables read from their declarations (hexajax.fields)
-        "optimizer": declared_rows(OptimizerSettings, quick.get("optimizer")),
-        "adversarial": declared_rows(Alternation, quick.get("adversarial")),
-    }
-    for name in ("weights", "objective", "optimizer", "cmaes", "adversarial"):
-        lines += _table(f"[{name}]", f"{name}.", tables[f"{name}."], log, declared.get(name))
-    lines += _table(
-        "[envelope] (also `hexajax certify --envelope FILE`)",
-        "envelope.",
-        tables["envelope."],
-        log,
-        _envelope_declared(),
+        title = f"[{s}] (Cartesian splits, `envelope = false`; the quick preset's)"
+        lines += _declared_table(title, SplitSpec, quick[s])
+    for title, cls in (
+        ("[weights]", CostWeights),
+        ("[objective] (an envelope tune's risk: cvar)", ObjectiveTable),
+        ("[optimizer]", OptimizerSettings),
+        ("[cmaes]", CmaesTable),
+        ("[adversarial]", Alternation),
+    ):
+        table = title.split()[0].strip("[]")
+        lines += _declared_table(title, cls, quick.get(table))
+    lines += _declared_table(
+        "[envelope] (also `hexajax certify --envelope FILE`)", Envelope, extra=Draws
     )
 
 
-def _toml(path):
-    from hexajax.userfiles import load_toml
-
-    return load_toml(path, "--config")
-
-
 def _sweep(lines):
-    from hexajax.sweep import config
+    from hexajax.sweep.config import PRESETS, Axes, SweepSettings
 
-    log, tables = {}, {}
-    with _recording(log, tables):
-        config.build(_toml(EXAMPLES / "sweep.toml"), base_dir=EXAMPLES)
+    quick = PRESETS["quick"]
+    top = declared_rows(SweepSettings, quick) | {
+        "preset": ("'quick'", " | ".join(PRESETS), "the defaults below are quick's"),
+        "controllers": (_fmt(quick["controllers"]), NOTES["controllers"], ""),
+        "inputs": ("—", NOTES["inputs"], ""),
+        "vehicle": ("—", NOTES["vehicle"], ""),
+        "axes": ("—", "table `[axes]` (below)", ""),
+    }
     lines += [
         "## `hexajax sweep --config FILE`",
         "",
@@ -439,29 +239,30 @@ def _sweep(lines):
         "list of values (`seeds`: a count); the sweep flies their product.",
         "",
     ]
-    lines += _table("top level", "", tables[""], log, tables=tables)
-    lines += _table("[axes]", "axes.", tables["axes."], log)
+    lines += _table("top level", top)
+    lines += _declared_table("[axes]", Axes, quick["axes"])
 
 
 def _batch_and_vehicle(lines):
     from hexajax.config import VEHICLE_KEYS
-    from tuning.variants import EXTRA, INERTIA_COLUMNS, MAX_VARIANTS
+    from hexajax.vehicle import VehicleParams
+    from tuning.variants import EXTRA, INERTIA_COLUMNS, MAX_VARIANTS, NAME, THRUST_TO_WEIGHT
 
     vehicle = _vehicle_declared()
-    from tuning.variants import NAME, _vehicle
-
-    def refused(column):
-        return _refusal(lambda: _vehicle({column: -1.0}, {}, "row"))
-
+    inertia = next(f for f in dataclasses.fields(VehicleParams) if f.name == "inertia")
+    spec = inertia.metadata["schema"]
     extra = {
         "name": ("row number", f"matches `{NAME.pattern}`", "the variant's name"),
         "thrust_to_weight": (
             "—",
-            refused("thrust_to_weight"),
+            "a number from {:g} to {:g}".format(*THRUST_TO_WEIGHT),
             "sets rotor_speed_max for this thrust-to-weight ratio",
         ),
     }
-    extra |= {c: ("—", refused(c), "kg m² (one entry of `inertia`)") for c in INERTIA_COLUMNS}
+    extra |= {
+        c: ("—", _bound(spec.lo, spec.hi), "kg m² (one entry of `inertia`)")
+        for c in INERTIA_COLUMNS
+    }
     assert set(extra) == set(EXTRA), "a --batch column without a description"
     lines += [
         "## `hexajax tune --batch FILE` columns",
@@ -471,7 +272,7 @@ def _batch_and_vehicle(lines):
         "(below) and these, which exist only here:",
         "",
     ]
-    lines += _table("--batch only", "batch.", set(extra), {}, extra)
+    lines += _table("--batch only", extra)
     lines += [
         '<a id="vehicle"></a>',
         "",
@@ -481,7 +282,8 @@ def _batch_and_vehicle(lines):
         "terms (docs/physics.md §3) are off at their defaults.",
         "",
     ]
-    lines += _table("[vehicle]", "vehicle.", VEHICLE_KEYS, {}, vehicle)
+    assert set(vehicle) == VEHICLE_KEYS, "a [vehicle] key without a row"
+    lines += _table("[vehicle]", vehicle)
 
 
 def _gains(lines):
@@ -514,7 +316,7 @@ def _gains(lines):
         "the controller's and the `outer.` gains without their prefix.",
         "",
     ]
-    lines += _table("declared gains", "gains.", set(declared), {}, declared)
+    lines += _table("declared gains", declared)
 
 
 def declared_rows(cls, preset: dict | None = None) -> dict:
@@ -529,7 +331,11 @@ def declared_rows(cls, preset: dict | None = None) -> dict:
         if spec is None:
             continue
         default = (preset or {}).get(f.name, getattr(cls(), f.name))
-        if spec.choices and isinstance(default, str):
+        if spec.accepted:
+            accepted = spec.accepted
+        elif spec.length:
+            accepted = f"{spec.length} numbers, each {_bound(spec.lo, spec.hi, spec.lo_open)}"
+        elif spec.choices and isinstance(default, str):
             accepted = " | ".join(spec.choices)
         elif spec.choices:
             accepted = "list of: " + " | ".join(spec.choices)
@@ -539,9 +345,11 @@ def declared_rows(cls, preset: dict | None = None) -> dict:
             accepted = "true | false"
         else:
             accepted = _bound(spec.lo, spec.hi, spec.lo_open)
-        meaning = f"{spec.unit}; {spec.doc}" if spec.unit else spec.doc
+        meaning = "; ".join(part for part in (spec.unit, spec.doc) if part)
         out[f.name] = (
-            _fmt(list(default) if isinstance(default, tuple) else default),
+            "—"
+            if default == ()
+            else _fmt(list(default) if isinstance(default, tuple) else default),
             accepted,
             meaning,
         )
@@ -558,7 +366,7 @@ def _identify(lines):
         "`[vehicle]` (below; `mass` required) is the prior, and `[identify]`:",
         "",
     ]
-    lines += _table("[identify]", "identify.", set(declared), {}, declared)
+    lines += _table("[identify]", declared)
 
 
 def _certify(lines):
@@ -572,7 +380,7 @@ def _certify(lines):
         "(`--pass-rate` for `pass_rate`), which wins over the file:",
         "",
     ]
-    lines += _table("[certify]", "certify.", set(declared), {}, declared)
+    lines += _table("[certify]", declared)
 
 
 def render() -> str:

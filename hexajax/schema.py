@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from hexajax.errors import ConfigError
-from hexajax.fields import SEED_MAX
+from hexajax.fields import SEED_MAX, declared
 from hexajax.wind import TURBULENCE_W20
 
 POST_FAULT_MIN_S = 1.0  # [s] flown after the last fault, for any verdict on it (tune, sweep)
@@ -111,6 +111,40 @@ def read_list(table, key, path, default, what="", max_length=10_000):
     return value
 
 
+PATTERNS_ACCEPTED = "fault sets: none, F1:3, F2:4:0.5, F3:2:-0.15, F4:5, patterns F1:* / F1:*+F1:*"
+
+
+def parse_patterns(table, key, where, spec=None) -> tuple[str, ...]:
+    """A declared field's fault patterns, as given (hexajax.fault_sets expands them for the
+    vehicle's rotors, once its rotor count is known)."""
+    return tuple(read_list(table, key, where, None, " of fault sets", 1000))
+
+
+def parse_distinct(table, key, where, spec) -> tuple[float, ...]:
+    """A declared field's non-empty list of distinct numbers, each within the declaration."""
+    given = read_list(table, key, where, None, " of numbers")
+    values = [read_number({key: v}, key, where, None, spec.lo, spec.hi) for v in given]
+    return distinct(f"{where}{key}", given, values)
+
+
+def number_list(default: tuple[float, ...], lo: float, hi: float, unit: str, doc: str):
+    """A declared field: a list of distinct numbers, each in [lo, hi] (a sweep's axis, a tune
+    split's)."""
+    accepted = f"list of distinct numbers, each >= {lo:g} and <= {hi:g}"
+    return declared(default, lo, hi, unit, doc, parse=parse_distinct, accepted=accepted)
+
+
+def distinct(name, given, values) -> tuple:
+    """``values`` (parsed from the list ``given``) if no two are one value ("off" and "calm",
+    2 and 2.0 would fly every case twice)."""
+    for i, v in enumerate(values):
+        if v in values[:i]:
+            first = given[values.index(v)]
+            same = "is listed twice" if first == given[i] else f"and {show(given[i])} are one value"
+            raise ConfigError(f"{name}: {show(first)} {same} ({v:g}); list each once")
+    return tuple(values)
+
+
 def read_integer(table, key, path, default, lo, hi=SEED_MAX):
     value = table.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -150,6 +184,9 @@ TURBULENCE_ALIASES = {"off": "calm"}  # the word the first simulate configs used
 TURBULENCE_MAX = 50.0  # [m/s] W20; "severe" is 23 m/s
 
 
+TURBULENCE_ACCEPTED = f"{' | '.join(TURBULENCE_LEVELS)}, or W20 from 0 to {TURBULENCE_MAX:g} m/s"
+
+
 def turbulence_level(v, path) -> float:
     """Dryden W20 [m/s] of a level name (calm, light, moderate, severe) or a number."""
     if isinstance(v, str):
@@ -165,6 +202,24 @@ def turbulence_level(v, path) -> float:
 
 def turbulence_levels(values, path) -> tuple:
     return tuple(turbulence_level(v, path) for v in values)
+
+
+def parse_turbulences(table, key, where, spec=None) -> tuple[float, ...]:
+    """A declared field's list of distinct turbulence levels (names or W20 in m/s)."""
+    given = read_list(table, key, where, None)
+    return distinct(f"{where}{key}", given, list(turbulence_levels(given, where)))
+
+
+def turbulence_list(default: tuple[float, ...]):
+    """A declared field: a list of distinct turbulence levels."""
+    accepted = f"list of {TURBULENCE_ACCEPTED}"
+    return declared(
+        default,
+        unit="m/s (W20)",
+        doc="Dryden intensity",
+        parse=parse_turbulences,
+        accepted=accepted,
+    )
 
 
 def read_choice(table, key, path, default, allowed):
@@ -193,36 +248,44 @@ def check_keys(table, allowed, path):
 # --- declared fields (hexajax.fields), read ------------------------------------------------
 
 
-def read(table: dict, cls, where: str, spelling=None):
+def read(table: dict, cls, where: str, spelling=None, base=None):
     """An instance of the dataclass ``cls`` from ``table``: every key declared, every value
     within its declaration, each missing key at its default; one ``ConfigError`` line naming
     ``where`` + key otherwise. ``spelling``: the key of each field name in ``table`` (the
-    command line's ``k-sigma`` for ``k_sigma``); default the name itself."""
+    command line's ``k-sigma`` for ``k_sigma``); default the name itself. ``base``: the
+    instance whose values are the defaults (a preset's), default ``cls()``."""
     spell = spelling or (lambda name: name)
+    base = cls() if base is None else base
     fields = {spell(f.name): f for f in dataclasses.fields(cls) if "schema" in f.metadata}
     check_keys(table, set(fields), where)
     values = {}
     for key, f in fields.items():
-        if key not in table:
-            continue
-        spec, default = f.metadata["schema"], getattr(cls(), f.name)
-        if spec.choices and isinstance(default, str):
-            values[f.name] = read_choice(table, key, where, None, spec.choices)
-        elif spec.choices:
-            entries = table[key]
-            if not isinstance(entries, list):
-                raise ConfigError(f"{where}{key}: expected a list of names, got {show(entries)}")
-            for entry in entries:
-                read_choice({key: entry}, key, where, None, spec.choices)
-            values[f.name] = tuple(entries)
-        elif isinstance(default, bool):
-            if not isinstance(table[key], bool):
-                raise ConfigError(f"{where}{key}: expected true or false, got {show(table[key])}")
-            values[f.name] = table[key]
-        elif isinstance(default, int):
-            values[f.name] = read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
-        else:
-            values[f.name] = read_number(
-                table, key, where, None, spec.lo, spec.hi, spec.lo_open, unit=spec.unit
-            )
-    return cls(**values)
+        if key in table:
+            spec, default = f.metadata["schema"], getattr(base, f.name)
+            values[f.name] = read_field(table, key, where, spec, default)
+    return dataclasses.replace(base, **values)
+
+
+def read_field(table, key, where, spec, default):
+    """``table[key]`` read by its declaration ``spec`` (hexajax.fields.Declared)."""
+    if spec.parse is not None:
+        return spec.parse(table, key, where, spec)
+    if spec.length:
+        values = read_numbers(table, key, where, None, spec.length, spec.lo, spec.hi, spec.lo_open)
+        return tuple(float(v) for v in values)
+    if spec.choices and isinstance(default, str):
+        return read_choice(table, key, where, None, spec.choices)
+    if spec.choices:
+        entries = table[key]
+        if not isinstance(entries, list):
+            raise ConfigError(f"{where}{key}: expected a list of names, got {show(entries)}")
+        for entry in entries:
+            read_choice({key: entry}, key, where, None, spec.choices)
+        return tuple(entries)
+    if isinstance(default, bool):
+        if not isinstance(table[key], bool):
+            raise ConfigError(f"{where}{key}: expected true or false, got {show(table[key])}")
+        return table[key]
+    if isinstance(default, int):
+        return read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
+    return read_number(table, key, where, None, spec.lo, spec.hi, spec.lo_open, unit=spec.unit)

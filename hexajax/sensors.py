@@ -51,7 +51,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from hexajax import filters, vec
+from hexajax import fields, filters, vec
 from hexajax.control.measurement import Measurement, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
@@ -67,23 +67,32 @@ MAX_DELAY = 2  # [steps] default static bound of both latencies (harsh's); a lar
 NYQUIST_FRACTION = 0.45  # a gyro cutoff above this fraction of the control rate is refused
 
 
+def _spec(hi: float, unit: str, doc: str):
+    """A sensor quantity from 0 (off) to ``hi`` (an int ``hi``: a count of steps)."""
+    return (
+        fields.declared(0.0, 0, hi, unit, doc)
+        if isinstance(hi, int)
+        else fields.declared(0.0, 0.0, hi, unit, doc)
+    )
+
+
 @pytree_dataclass
 class Sensors:
     """The sensor suite and onboard estimator of a flight (every field a traced scalar but the
     two static ones). Build one with ``Sensors.preset(name)``."""
 
-    truth: float = 0.0  # a switch: 1 the controllers read the true state (ideal), 0 sensors
-    gyro_noise: float = 0.0  # white noise density [rad/s/√Hz]
-    gyro_bias: float = 0.0  # turn-on bias σ [rad/s]
-    gyro_walk: float = 0.0  # bias random walk [rad/s²/√Hz]
-    gyro_vibration: float = 0.0  # vibration σ at hover rotor speed [rad/s]
-    accel_noise: float = 0.0  # [m/s²/√Hz]
-    accel_bias: float = 0.0  # turn-on bias σ [m/s²]
-    accel_vibration: float = 0.0  # vibration σ at hover rotor speed [m/s²]
-    baro_noise: float = 0.0  # σ per sample [m]
-    baro_walk: float = 0.0  # bias random walk [m/√s]
-    measurement_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
-    actuator_delay: float = 0.0  # [control steps], rounded, ≤ max_delay
+    truth: float = _spec(1.0, "", "a switch: 1 the controllers read the true state, 0 sensors")
+    gyro_noise: float = _spec(0.1, "rad/s/√Hz", "gyro white noise density")
+    gyro_bias: float = _spec(1.0, "rad/s", "gyro turn-on bias σ")
+    gyro_walk: float = _spec(0.1, "rad/s²/√Hz", "gyro bias random walk")
+    gyro_vibration: float = _spec(2.0, "rad/s", "gyro vibration σ at hover rotor speed")
+    accel_noise: float = _spec(1.0, "m/s²/√Hz", "accelerometer white noise density")
+    accel_bias: float = _spec(5.0, "m/s²", "accelerometer turn-on bias σ")
+    accel_vibration: float = _spec(50.0, "m/s²", "accelerometer vibration σ at hover speed")
+    baro_noise: float = _spec(10.0, "m", "barometer σ per sample")
+    baro_walk: float = _spec(1.0, "m/√s", "barometer bias random walk")
+    measurement_delay: float = _spec(MAX_DELAY, "control steps", "rounded, ≤ max_delay")
+    actuator_delay: float = _spec(MAX_DELAY, "control steps", "rounded, ≤ max_delay")
     # The onboard processing's gains (tunable, hexajax.tunable); 0 switches a filter off.
     gyro_cutoff_hz: float = gain(
         default=0.0,
@@ -200,19 +209,11 @@ PRESET_NAMES = tuple(PRESETS)  # mildest first
 
 # Config bounds of each field (lo, hi): generous physical ranges, refused outside them; the
 # tunable gains' are their declared valid ranges.
+# What a [sensors] table accepts for each field: its declaration, or its gain's valid range.
 LIMITS = {
-    "truth": (0.0, 1.0),
-    "gyro_noise": (0.0, 0.1),
-    "gyro_bias": (0.0, 1.0),
-    "gyro_walk": (0.0, 0.1),
-    "gyro_vibration": (0.0, 2.0),
-    "accel_noise": (0.0, 1.0),
-    "accel_bias": (0.0, 5.0),
-    "accel_vibration": (0.0, 50.0),
-    "baro_noise": (0.0, 10.0),
-    "baro_walk": (0.0, 1.0),
-    "measurement_delay": (0, MAX_DELAY),
-    "actuator_delay": (0, MAX_DELAY),
+    f.name: (f.metadata["schema"].lo, f.metadata["schema"].hi)
+    for f in dataclasses.fields(Sensors)
+    if "schema" in f.metadata
 } | {path: rng.valid for path, rng in declared(Sensors()).items()}
 
 
@@ -237,6 +238,11 @@ def read_presets(table, key, path, default) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ConfigError(f"{path}{key}: repeated presets in {list(names)}")
     return names
+
+
+def parse_presets(table, key, where, spec=None) -> tuple[str, ...]:
+    """A declared field's list of distinct preset names (hexajax.fields ``parse``)."""
+    return read_presets(table, key, where, None)
 
 
 def harsher(name: str) -> tuple[str, ...]:

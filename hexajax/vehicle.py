@@ -7,8 +7,27 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from hexajax.fields import declared
 from hexajax.layout import custom_layout, layout
 from hexajax.pytree import Leaf, Scalar, pytree_dataclass
+
+# Physical bounds of a [vehicle] (hexajax.config reads them from these declarations): within a
+# factor of VEHICLE_RANGE of the default vehicle (a 15 g to 150 kg multirotor), except where
+# physics gives a narrower range. Values outside are typing errors (gravity 1e30) that would
+# otherwise fly as a frozen, "successful" flight.
+VEHICLE_RANGE = 100.0
+INERTIA_MIN = 1e-7  # [kg m²] a 10 g vehicle's
+
+
+def _rounded(x: float) -> float:
+    return float(f"{x:.6g}")  # 1.53 / 100 is 0.0153, not ...0001
+
+
+def _scaled(default: float, unit: str, doc: str = "", lo: float | None = None):
+    """A quantity within a factor of VEHICLE_RANGE of the default vehicle's (``lo``: a lower
+    bound of its own, 0 for a term that may be off)."""
+    low = _rounded(default / VEHICLE_RANGE) if lo is None else lo
+    return declared(default, low, _rounded(default * VEHICLE_RANGE), unit, doc)
 
 
 @pytree_dataclass
@@ -20,38 +39,48 @@ class VehicleParams:
     (docs/physics.md §3: the paper's F1+F1+F2 sequence needs T/W ≥ 2.4 to hover with yaw given up).
     """
 
-    mass: float = 1.53  # [kg]
-    inertia: Leaf = dataclasses.field(
-        default_factory=lambda: np.array([0.0347563, 0.0458929, 0.0977])
-    )  # (3,) principal inertia Ixx, Iyy, Izz [kg m²]
-    arm_length: float = 0.215  # [m]
-    rotor_hub_height: float = 0.037  # rotor hubs above the CG [m]
-    thrust_coeff: float = 8.54858e-6  # b: rotor thrust = b Ω² [N s²]
-    moment_coeff: float = 1.3678e-7  # d: reaction torque = d Ω² [N m s²]
-    rotor_inertia: float = 4.3e-6  # J_r [kg m²]
-    motor_bandwidth: float = 20.0  # first-order lag on rotor speed [rad/s]
-    rotor_speed_min: float = 0.0  # [rad/s]
-    rotor_speed_max: float = 937.0  # [rad/s]
-    gravity: float = 9.81  # [m/s²]
+    mass: float = _scaled(1.53, "kg", "mass")
+    inertia: Leaf = declared(
+        None,
+        INERTIA_MIN,
+        _rounded(0.0977 * VEHICLE_RANGE),
+        "kg m²",
+        "(3,) principal inertia [Ixx, Iyy, Izz]",
+        length=3,
+        factory=lambda: np.array([0.0347563, 0.0458929, 0.0977]),
+    )
+    arm_length: float = _scaled(0.215, "m", "arm length")
+    rotor_hub_height: float = declared(0.037, -1.0, 1.0, "m", "rotor hubs above the CG")
+    # Rotor constants and inertias scale with size faster than the mass: a 27 g Crazyflie has
+    # b ≈ 2e-8 N s² and I ≈ 1.5e-5 kg m², beyond a factor of 100.
+    thrust_coeff: float = declared(8.54858e-6, 1e-10, 1e-3, "N s²", "b: rotor thrust = b Ω²")
+    moment_coeff: float = declared(1.3678e-7, 1e-13, 1e-4, "N m s²", "d: reaction torque = d Ω²")
+    rotor_inertia: float = declared(4.3e-6, 1e-11, 0.1, "kg m²", "J_r")
+    motor_bandwidth: float = _scaled(20.0, "rad/s", "first-order lag on rotor speed")
+    rotor_speed_min: float = declared(0.0, 0.0, _rounded(937.0 * VEHICLE_RANGE), "rad/s", "idle")
+    rotor_speed_max: float = _scaled(937.0, "rad/s", "full throttle")
+    gravity: float = declared(9.81, 0.1, 100.0, "m/s²", "gravitational acceleration")
     arm_angles: Leaf = dataclasses.field(default_factory=lambda: layout("PNPNPN")[0])
     spin_signs: Leaf = dataclasses.field(default_factory=lambda: layout("PNPNPN")[1])
     # Aerodynamics (docs/physics.md §4); all act through the air-relative velocity.
-    rotor_drag_coeff: float = 8.06428e-5  # H-force c_D [N per (rad/s · m/s)]
-    rolling_moment_coeff: float = 1e-6  # c_R [N m per (rad/s · m/s)]
-    body_drag_coeff: float = 1.0  # C_D of the airframe [-]
-    body_area: float = 0.03  # reference area of the airframe [m²]
-    air_density: float = 1.225  # ρ [kg/m³]
+    rotor_drag_coeff: float = _scaled(8.06428e-5, "N per (rad/s · m/s)", "H-force c_D", 0.0)
+    rolling_moment_coeff: float = _scaled(1e-6, "N m per (rad/s · m/s)", "c_R", 0.0)
+    body_drag_coeff: float = _scaled(1.0, "-", "C_D of the airframe", 0.0)
+    body_area: float = _scaled(0.03, "m²", "reference area of the airframe")
+    air_density: float = declared(1.225, 0.01, 10.0, "kg/m³", "ρ")
     # Optional rotor and motor terms of peer models (docs/physics.md §2, §4); these defaults
-    # switch them off. Rotor curves: thrust b Ω|Ω| + k₁ Ω, reaction torque s (d Ω|Ω| + d₁ Ω).
-    thrust_coeff_linear: float = 0.0  # k₁ [N s]
-    moment_coeff_linear: float = 0.0  # d₁ [N m s]
-    # k_z: axial force −k_z |Ω| v_z at each hub [N per (rad/s · m/s)]
-    inflow_drag_coeff: float = 0.0
+    # switch them off (ranges of their own). Rotor curves: thrust b Ω|Ω| + k₁ Ω, reaction
+    # torque s (d Ω|Ω| + d₁ Ω).
+    thrust_coeff_linear: float = declared(0.0, -1.0, 1.0, "N s", "k₁")
+    moment_coeff_linear: float = declared(0.0, -0.1, 0.1, "N m s", "d₁")
+    inflow_drag_coeff: float = declared(
+        0.0, 0.0, 0.01, "N per (rad/s · m/s)", "k_z: axial force −k_z |Ω| v_z at each hub"
+    )
     # Motor: dΩ/dt = λ (c − Ω) + κ (c|c| − Ω|Ω|), λ = motor_bandwidth while spinning up and
     # motor_bandwidth × motor_spin_down_ratio while spinning down; κ = motor_quadratic_up/_down.
-    motor_spin_down_ratio: float = 1.0  # [-]
-    motor_quadratic_up: float = 0.0  # [1/rad]
-    motor_quadratic_down: float = 0.0  # [1/rad]
+    motor_spin_down_ratio: float = declared(1.0, 0.0, 100.0, "-", "spin-down / spin-up lag")
+    motor_quadratic_up: float = declared(0.0, 0.0, 1.0, "1/rad", "κ spinning up")
+    motor_quadratic_down: float = declared(0.0, 0.0, 1.0, "1/rad", "κ spinning down")
 
     @classmethod
     def default(cls, layout_name: str = "PNPNPN") -> VehicleParams:

@@ -60,9 +60,9 @@ def test_user_controller_follows_the_protocol_and_tunes_by_gradient():
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_config_reference_is_generated_from_the_readers():
+def test_config_reference_is_generated_from_the_declarations():
     """docs/config_reference.md is what ``python -m hexajax.reference`` prints: it cannot drift
-    from the readers (regenerate it after changing a key or a range)."""
+    from the declarations (regenerate it after changing a key or a range)."""
     from hexajax import reference
 
     committed = (ROOT / "docs" / "config_reference.md").read_text(encoding="utf-8")

@@ -1684,7 +1684,7 @@ def test_matplotlib_cache_warning_waits_for_the_input(tmp_path):
     proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == (
-        "hexajax simulate: error: duration: must be > 0.0 and <= 3600.0, got -1"
+        "hexajax simulate: error: duration: must be > 0.0 and <= 3600.0 s, got -1"
     ), proc.stderr
 
 

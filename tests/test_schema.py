@@ -244,3 +244,86 @@ def test_tune_tables_read_from_their_declarations():
         schema.read({"starts": 0}, Alternation, "adversarial.")
     rows = declared_rows(OptimizerSettings, {"iterations": 120})
     assert rows["iterations"][0] == "120" and rows["learning_rate"][1] == "> 0 and <= 10"
+
+
+def test_flight_tables_read_from_their_declarations():
+    """[wind], [initial] and [flown] of a simulate config, [flight], [weights], [objective] and
+    [cmaes] of a tune and its [envelope]: each is one declared dataclass, read by schema.read,
+    with its defaults the core object's own (a [wind] table without a gust never gusts: inf,
+    as Wind's default, not a stand-in 1e9)."""
+    from hexajax.flight_tables import (
+        CommandsTable,
+        FaultEntry,
+        FlightSettings,
+        FlownTable,
+        InitialTable,
+        WindTable,
+    )
+    from hexajax.sweep.config import Axes, SweepSettings
+    from hexajax.vehicle import VehicleParams
+    from hexajax.wind import Wind
+    from tuning.config import CmaesTable, ObjectiveTable, TuneSettings
+    from tuning.ensemble import Flight, SplitSpec
+    from tuning.envelope import Draws, Envelope
+    from tuning.objective import CostWeights
+
+    calm = schema.read({}, WindTable, "wind.").wind()
+    assert dataclasses.asdict(calm).keys() == dataclasses.asdict(Wind()).keys()
+    assert calm.gust_onset == math.inf and calm.turbulence_w20 == 0.0
+    wind = schema.read({"turbulence": "light", "direction_deg": 90.0}, WindTable, "wind.").wind()
+    assert wind.turbulence_w20 == pytest.approx(7.7, abs=0.1)
+    assert wind.direction == pytest.approx(math.pi / 2)
+    assert schema.read({"inertia_scale": 1.2}, FlownTable, "flown.").inertia_scale == (1.2,) * 3
+    shaped = schema.read({"inertia_scale": [1.0, 1.2, 0.9]}, FlownTable, "flown.")
+    assert shaped.inertia_scale == (1.0, 1.2, 0.9)
+    commands = schema.read({"times": [0.0, 2.0], "roll_deg": [0.0, 5.0]}, CommandsTable, "c.")
+    np.testing.assert_allclose(commands.columns()[:, :2], [[10.0, 0.0], [10.0, math.radians(5)]])
+    with pytest.raises(ConfigError, match=r"^commands.altitude: expected a list of 2 numbers"):
+        schema.read({"times": [0.0, 2.0], "altitude": [1.0]}, CommandsTable, "c.").columns()
+    assert schema.read({"rate": 0.5}, FaultEntry, "f.").rate == 0.5
+    assert schema.read({}, FaultEntry, "f.").rate == math.inf  # abrupt
+    # a vehicle's bounds are its declarations: within a factor of 100 of the default vehicle's
+    mass = next(f for f in dataclasses.fields(VehicleParams) if f.name == "mass")
+    assert (mass.metadata["schema"].lo, mass.metadata["schema"].hi) == (0.0153, 153.0)
+    robust = ObjectiveTable(risk="cvar")
+    assert schema.read({"alpha": 0.1}, ObjectiveTable, "objective.", base=robust).risk == "cvar"
+    for table, cls, where, message in [
+        ({"turbulence": "gale"}, WindTable, "wind.", r"^wind.turbulence: unknown 'gale'"),
+        ({"turbulence": 60}, WindTable, "wind.", r"^wind.turbulence: must be >= 0.0 and <= 50"),
+        ({"gust_amplitude": [1, 2]}, WindTable, "wind.", r"^wind.gust_amplitude: expected a list"),
+        ({"gust_onset": math.inf}, WindTable, "wind.", r"^wind.gust_onset: must be"),
+        ({"position": [0, 0, -1]}, InitialTable, "initial.", r"altitude must be >= 0"),
+        ({"inertia_scale": [1, 3, 1]}, FlownTable, "flown.", r"^flown.inertia_scale: must be"),
+        ({"dt": 1.0}, Flight, "flight.", r"^flight.dt: must be >= 0.001 and <= 0.05 s, got 1"),
+        ({"crash": -1}, CostWeights, "weights.", r"^weights.crash: must be >= 0.0, got -1$"),
+        ({"risk": "max"}, ObjectiveTable, "objective.", r"^objective.risk: unknown 'max'"),
+        ({"popsize": 1.5}, CmaesTable, "cmaes.", r"^cmaes.popsize: must be an integer"),
+        ({"mass_scale": [1.2, 0.8]}, Envelope, "envelope.", r"0.5 <= low <= high <= 2, got"),
+        ({"train": 0}, Draws, "envelope.", r"^envelope.train: must be an integer from 1"),
+        ({"rate": "slow"}, FaultEntry, "faults[0].", r'^faults\[0\].rate: expected "abrupt"'),
+        ({"motor": 13}, FaultEntry, "faults[0].", r"^faults\[0\].motor: must be an integer"),
+        ({"times": [1.0]}, CommandsTable, "commands.", r"^commands.times: must start at 0"),
+        ({"controller": "lqr"}, FlightSettings, "", r"^controller: unknown controller 'lqr'"),
+        ({"windows": [3.0, 1.0]}, FlightSettings, "", r"^windows: need at least two strictly"),
+        ({"method": "bfgs"}, TuneSettings, "", r"^method: unknown 'bfgs'"),
+        ({"onsets": [2, 2.0]}, SplitSpec, "train.", r"^train.onsets: 2 is listed twice"),
+        ({"turbulence": ["off", "calm"]}, Axes, "axes.", r"'off' and 'calm' are one value"),
+        ({"manoeuvre": "loop"}, SweepSettings, "", r"^manoeuvre: unknown 'loop'"),
+        ({"mass": 1e5}, VehicleParams, "vehicle.", r"^vehicle.mass: must be >= 0.0153"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            schema.read(table, cls, where)
+
+
+def test_the_config_reference_walks_the_declared_tables():
+    """A declared table's row is its declaration: default, the accepted values (a parser's in
+    its own words) and the unit with the meaning."""
+    from hexajax.flight_tables import FlownTable, WindTable
+    from hexajax.reference import declared_rows
+    from tuning.envelope import Envelope
+
+    wind = declared_rows(WindTable)
+    assert wind["gust_amplitude"][:2] == ("[0, 0, 0]", "3 numbers, each >= -20 and <= 20")
+    assert wind["turbulence"][1].startswith("calm | light | moderate | severe, or W20")
+    assert declared_rows(FlownTable)["inertia_scale"][1].startswith("one number or 3")
+    assert declared_rows(Envelope)["onset_s"][1] == "[low, high], 0 <= low <= high <= 10000"

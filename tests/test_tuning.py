@@ -6,6 +6,7 @@ function is shared across the tests of this module.
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
@@ -106,9 +107,21 @@ def test_non_finite_gradient_leaves_parameters_unchanged():
     for bad_value, bad_grad in ((1.0, np.nan), (np.inf, 0.5)):
         grad = {"omega_n": jnp.array([bad_grad, 0.1])}
         z_new, state_new, ok = gradient_step(opt, state, z, bad_value, grad)
-        assert not ok and z_new is z and state_new is state
+        assert not ok
+        np.testing.assert_array_equal(z_new["omega_n"], z["omega_n"])
+        for new, old in zip(jax.tree.leaves(state_new), jax.tree.leaves(state)):
+            np.testing.assert_array_equal(new, old)
     z_new, _, ok = gradient_step(opt, state, z, 1.0, {"omega_n": jnp.array([1.0, -1.0])})
     assert ok and not np.allclose(z_new["omega_n"], z["omega_n"])
+    # the same pure step, vmapped over two variants (tune --batch), one of them non-finite
+    zs = {"omega_n": jnp.stack([z["omega_n"]] * 2)}
+    grads = {"omega_n": jnp.array([[1.0, -1.0], [np.nan, 0.1]])}
+    states = jax.vmap(opt.init)(zs)
+    batched = jax.vmap(lambda *a: gradient_step(opt, *a))
+    z_b, _, ok_b = batched(states, zs, jnp.array([1.0, 1.0]), grads)
+    assert ok_b.tolist() == [True, False]
+    np.testing.assert_allclose(z_b["omega_n"][0], z_new["omega_n"], rtol=1e-6)
+    np.testing.assert_array_equal(z_b["omega_n"][1], z["omega_n"])
 
 
 def test_tiny_run_lowers_the_training_cost(problem, tmp_path):

@@ -24,7 +24,6 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pandas as pd
 
 from hexajax import interrupt, io, plotting
@@ -36,7 +35,7 @@ from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
 from tuning.report import gains_document
 from tuning.run import CHECKPOINT_DIR, run_job, setup
-from tuning.search import make_optimizer
+from tuning.search import gradient_step, make_optimizer
 
 plt = plotting.plt
 MAX_VARIANT_STEPS = 100_000  # variants × iterations: the history in meta.json stays < 16 MiB
@@ -132,21 +131,18 @@ def _step(
     remat,
     opt,
 ):
-    """One adam step of every variant: (flat z, opt state, cost before, |∇|, accepted), each with
-    a leading variant axis. A variant whose cost or gradient is not finite keeps its z and state
-    (as ``tuning.search.gradient_step``)."""
+    """One gradient step of every variant: the single tune's update (``gradient_step``),
+    vmapped: (flat z, opt state, cost before, |∇|, accepted), each with a leading variant axis.
+    A variant whose cost or gradient is not finite keeps its z and state."""
 
     def one(flat, state, controller, vehicle, scenario):
         z = space.unflatten(flat)
         (value, _), grad = jax.value_and_grad(_mean_cost, has_aux=True)(
             z, controller, vehicle, scenario, keys, space, weights, smoothing, remat
         )
-        g = space.flatten(grad)
-        ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(g))
-        updates, new_state = opt.update(grad, state, z)
-        new = space.flatten(optax.apply_updates(z, updates))
-        keep = functools.partial(jax.tree.map, lambda a, b: jnp.where(ok, a, b))
-        return keep(new, flat), keep(new_state, state), value, jnp.linalg.norm(g), ok
+        new_z, new_state, ok = gradient_step(opt, state, z, value, grad)
+        grad_norm = jnp.linalg.norm(space.flatten(grad))
+        return space.flatten(new_z), new_state, value, grad_norm, ok
 
     return jax.vmap(one)(flat, opt_state, controllers, vehicles, scenarios)
 

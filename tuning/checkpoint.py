@@ -15,6 +15,7 @@ import io
 import json
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def save(directory: Path, state: dict, meta: dict) -> None:
     """``state``: str → array or number; ``meta``: JSON-serialisable, with an int ``step``."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    arrays = {k: np.asarray(v) for k, v in state.items()}
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in state.items()}
     arrays["__step__"] = np.asarray(meta["step"])
 
     def write_npz(tmp):

@@ -36,29 +36,23 @@ import numpy as np
 from hexajax import fault_sets, tunable
 from hexajax.config import read_vehicle, vehicle_table
 from hexajax.control import KINDS, make
+from hexajax.control.features import SPEC_ACCEPTED, check_spec, parse_spec
 from hexajax.control.features import canonical as canonical_spec
-from hexajax.control.features import check_spec
+from hexajax.control.protocol import AttitudeController
 from hexajax.errors import ConfigError
-from hexajax.fields import declared
+from hexajax.fields import SEED_MAX, declared
 from hexajax.modes import METHODS, Method
 from hexajax.px4.gains import PX4_FREE
 from hexajax.schema import (
     POST_FAULT_MIN_S,
     apply_preset,
-    check_keys,
     read,
-    read_choice,
     read_gain,
-    read_integer,
-    read_list,
-    read_number,
-    read_numbers,
     read_table,
     show,
-    turbulence_levels,
     whole_steps,
 )
-from hexajax.sensors import PRESET_NAMES, Sensors, harsher, read_presets
+from hexajax.sensors import PRESET_NAMES, Sensors, harsher
 from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
@@ -66,7 +60,7 @@ from tuning import envelope as envelopes
 from tuning import params
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
-from tuning.objective import GRADIENT_MODES, RISKS, WEIGHT_NAMES, CostWeights
+from tuning.objective import GRADIENT_MODES, RISKS, CostWeights
 from tuning.params import DEFAULT_FREE
 from tuning.search import MAX_ITERATIONS, OPTIMIZERS
 
@@ -143,35 +137,34 @@ _FULL = _PAPER | {
 PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
-TOP_KEYS = {
-    "inputs",
-    "preset",
-    "method",
-    "seed",
-    "sensors",
-    "controller",
-    "free",
-    "start",
-    "flight",
-    *SPLITS,
-    "weights",
-    "optimizer",
-    "cmaes",
-    "vehicle",
-    "envelope",
-    "px4",
-    "objective",
-    "certify_members",
-    "adversarial",
-}
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    """The top-level values of a tune config (its tables, ``free`` and ``envelope`` are read
+    apart)."""
+
+    method: Method = declared("adam", doc="the search (tuning/search.py)", choices=METHODS)
+    seed: int = declared(0, 0, SEED_MAX, doc="draws, noise keys and the search's randomness")
+    sensors: str = declared(
+        "ideal", doc="the training sensors (typical, harsh: an envelope tune)", choices=PRESET_NAMES
+    )
+    controller: str = declared(
+        "tdc", doc="the controller tuned", parse=parse_spec, accepted=SPEC_ACCEPTED
+    )
+    certify_members: int = declared(
+        CERTIFY_MEMBERS, 1, 65536, doc="envelope draws of the tune's own certification"
+    )
+
+
+SETTINGS = {f.name for f in dataclasses.fields(TuneSettings)}
+TABLES = {"start", "flight", *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "px4"}
+TOP_KEYS = SETTINGS | TABLES | {"inputs", "preset", "free", "envelope", "objective", "adversarial"}
 # A tune may not buy post-fault tracking with a soft fault-free loop: 0.8 lets the optimiser trade
 # a fifth of the start's attitude bandwidth (a rise time 25 % longer), no more, before the verdict
 # flags it (docs/robust_tuning.md, "Handling qualities"); 0 turns the check off.
 MIN_BANDWIDTH_RATIO = 0.8
-# The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
-DEFAULT_ROBUST_RISK = {"risk": "cvar", "alpha": 0.2, "blend": 0.5}
-FLIGHT_DEFAULTS = dataclasses.asdict(Flight())
 MAX_MEMBERS = 8192  # per split: one vmapped call holds them all
 MAX_POPULATION = 4096
 
@@ -197,6 +190,44 @@ class OptimizerSettings:
     checkpoint_every: int = declared(10, 1, MAX_ITERATIONS, doc="steps between checkpoints")
 
 
+_COST = CostWeights()
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveTable:
+    """``[objective]``: how member costs become one number (tuning/objective.py), and the
+    handling floor of the verdict."""
+
+    risk: str = declared(
+        _COST.risk,
+        doc="cvar: the mean of the worst alpha share; blend: with the mean",
+        choices=RISKS,
+    )
+    alpha: float = declared(
+        _COST.alpha, 0.0, 1.0, doc="CVaR level: the worst share of members", lo_open=True
+    )
+    blend: float = declared(_COST.blend, 0.0, 1.0, doc="share of the mean in blend")
+    min_bandwidth_ratio: float = declared(
+        MIN_BANDWIDTH_RATIO,
+        0.0,
+        1.0,
+        doc="tuned / start fault-free attitude bandwidth below which the verdict flags a "
+        "softened loop (0: off)",
+    )
+
+
+# The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
+ROBUST_OBJECTIVE = ObjectiveTable(risk="cvar", alpha=0.2, blend=0.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class CmaesTable:
+    """``[cmaes]``: CMA-ES's start (method = "cmaes")."""
+
+    sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
+    popsize: int = declared(0, 0, MAX_POPULATION, doc="population (0: CMA-ES's default)")
+
+
 @dataclasses.dataclass(frozen=True)
 class TuneConfig:
     preset: str
@@ -217,7 +248,8 @@ class TuneConfig:
     envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
     certify_members: int = CERTIFY_MEMBERS
     adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
-    base: object = None  # the controller the start gains go into (px4: its airframe); None: kind's
+    # The controller the start gains go into (px4: its airframe); None: the kind's own.
+    base: AttitudeController | None = None
     # [objective] min_bandwidth_ratio: the tuned fault-free attitude bandwidth, each axis, at
     # least this share of the start's, else the verdict says the loop was softened (report.py).
     min_bandwidth_ratio: float = MIN_BANDWIDTH_RATIO
@@ -234,13 +266,11 @@ def _split(cfg, name, flight: Flight, n_rotors, sensors, preset: str = "") -> Sp
     (not the user's), for the message when they do not fit the vehicle."""
     path = f"{name}."
     t = read_table(cfg, name)
-    check_keys(
-        t,
-        {"faults", "onsets", "turbulence", "seeds", "mass_scale", "inertia_scale", "sensors"},
-        path,
-    )
-    faults = read_list(t, "faults", path, None, " of fault sets", max_length=1000)
-    for f in faults:
+    given_sensors = harsher(sensors) if name == "test" and sensors != "ideal" else (sensors,)
+    spec = read(t, SplitSpec, path, base=SplitSpec(sensors=tuple(given_sensors)))
+    if "faults" not in t:
+        raise ConfigError(f"{path}faults: required, a non-empty list of fault sets")
+    for f in spec.faults:
         try:
             fault_sets.parse(f, n_rotors)
         except fault_sets.FaultSpecError as e:
@@ -251,33 +281,19 @@ def _split(cfg, name, flight: Flight, n_rotors, sensors, preset: str = "") -> Sp
                     "[envelope] (tune --envelope FILE)"
                 ) from None
             raise ConfigError(f"{path}faults: {e}") from None
-    onsets = read_list(t, "onsets", path, [1.5], max_length=100)
     latest = flight.duration - POST_FAULT_MIN_S
-    onsets = tuple(read_number({"onsets": o}, "onsets", path, None, 0.0, latest) for o in onsets)
-    for f in faults:
-        last = max(onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
+    if max(spec.onsets) > latest:
+        raise ConfigError(
+            f"{path}onsets: at most duration - {POST_FAULT_MIN_S:g} s = {latest:g} s (a verdict "
+            f"needs the flight after the fault), got {max(spec.onsets):g}"
+        )
+    for f in spec.faults:
+        last = max(spec.onsets) + flight.fault_spacing * (len(fault_sets.parse(f, n_rotors)) - 1)
         if last >= flight.duration:
             raise ConfigError(
                 f"{path}faults: {f!r} starts after the flight ends "
                 f"(last onset {last:g} s >= duration {flight.duration:g} s)"
             )
-    scales = {
-        k: tuple(read_number({k: v}, k, path, None, 0.5, 2.0) for v in read_list(t, k, path, [1.0]))
-        for k in ("mass_scale", "inertia_scale")
-    }
-    spec = SplitSpec(
-        faults=tuple(faults),
-        onsets=onsets,
-        turbulence=turbulence_levels(read_list(t, "turbulence", path, ["light"]), path),
-        seeds=read_integer(t, "seeds", path, 1, 1, 1000),
-        sensors=read_presets(
-            t,
-            "sensors",
-            path,
-            list(harsher(sensors) if name == "test" and sensors != "ideal" else [sensors]),
-        ),
-        **scales,
-    )
     if spec.size > MAX_MEMBERS:
         raise ConfigError(
             f"{name}: {spec.size:,} members (faults × onsets × turbulence × seeds × "
@@ -288,25 +304,9 @@ def _split(cfg, name, flight: Flight, n_rotors, sensors, preset: str = "") -> Sp
 
 
 def _flight(cfg) -> Flight:
-    t = read_table(cfg, "flight")
-    check_keys(t, set(FLIGHT_DEFAULTS), "flight.")
-    d = FLIGHT_DEFAULTS
-    duration = read_number(t, "duration", "flight.", d["duration"], 2.0, 120.0)
-    dt = read_number(t, "dt", "flight.", d["dt"], 1e-3, 0.05)
-    whole_steps(duration, dt, "flight.duration")
-    return Flight(
-        duration=duration,
-        dt=dt,
-        fault_spacing=read_number(t, "fault_spacing", "flight.", d["fault_spacing"], 0.0, 60.0),
-        shear_w20=read_number(t, "shear_w20", "flight.", d["shear_w20"], 0.0, 30.0),
-        gust_amplitude=tuple(
-            read_numbers(t, "gust_amplitude", "flight.", list(d["gust_amplitude"]), 3, -20.0, 20.0)
-        ),
-        gust_delay=read_number(t, "gust_delay", "flight.", d["gust_delay"], 0.0, 60.0),
-        gust_duration=read_number(
-            t, "gust_duration", "flight.", d["gust_duration"], 0.0, 60.0, lo_open=True
-        ),
-    )
+    flight = read(read_table(cfg, "flight"), Flight, "flight.")
+    whole_steps(flight.duration, flight.dt, "flight.duration")
+    return flight
 
 
 # B̂⁻¹ / Î of the default start per training sensor preset: the command-form TDC with the
@@ -392,22 +392,13 @@ def _px4_defaults(merged: dict, given: dict, method_given: bool) -> None:
         }
 
 
-def _weights(cfg, robust: bool) -> CostWeights:
-    """[weights] (every term >= 0) and [objective] (risk, alpha, blend; the default risk of an
-    envelope tune is DEFAULT_ROBUST_RISK, else the mean)."""
-    t = read_table(cfg, "weights")
-    d = CostWeights()
-    check_keys(t, set(WEIGHT_NAMES), "weights.")
-    values = {k: read_number(t, k, "weights.", getattr(d, k), lo=0.0) for k in WEIGHT_NAMES}
-    o = read_table(cfg, "objective")
-    check_keys(o, {"risk", "alpha", "blend", "min_bandwidth_ratio"}, "objective.")
-    base = DEFAULT_ROBUST_RISK if robust else {}
-    risk = read_choice(o, "risk", "objective.", base.get("risk", d.risk), RISKS)
-    alpha = read_number(
-        o, "alpha", "objective.", base.get("alpha", d.alpha), 0.0, 1.0, lo_open=True
-    )
-    blend = read_number(o, "blend", "objective.", base.get("blend", d.blend), 0.0, 1.0)
-    return CostWeights(**values, risk=risk, alpha=alpha, blend=blend)
+def _weights(cfg, robust: bool) -> tuple[CostWeights, ObjectiveTable]:
+    """[weights] and [objective] (the default risk of an envelope tune is ROBUST_OBJECTIVE's,
+    else the mean)."""
+    weights = read(read_table(cfg, "weights"), CostWeights, "weights.")
+    base = ROBUST_OBJECTIVE if robust else ObjectiveTable()
+    o = read(read_table(cfg, "objective"), ObjectiveTable, "objective.", base=base)
+    return dataclasses.replace(weights, risk=o.risk, alpha=o.alpha, blend=o.blend), o
 
 
 def _adversarial(cfg, spec) -> Alternation:
@@ -460,7 +451,8 @@ def build(
     base_kind, features = check_spec(kind)
     if base_kind == "px4":  # its defaults where the user set none (PX4_DEFAULTS)
         _px4_defaults(merged, cfg or {}, method_given=method is not None)
-    method_name = read_choice(merged, "method", "", "adam", tuple(METHODS))
+    top = read({k: v for k, v in merged.items() if k in SETTINGS}, TuneSettings, "")
+    method_name = top.method
     kind = canonical_spec(base_kind, features)  # what reports and gains.json name (raw keeps kind)
     base = make(kind, vehicle=vehicle)
     record_inputs(merged)  # before a file is parsed: an edited one is named as changed
@@ -486,7 +478,7 @@ def build(
         raise ConfigError(f"free: repeated gain names in {free}")
     free = canonical
     flight = _flight(merged)
-    sensors = read_choice(merged, "sensors", "", "ideal", PRESET_NAMES)
+    sensors = top.sensors
     spec = _envelope(cfg or {}, merged, sensors, flight, vehicle.n_rotors)
     if spec is not None:
         envelopes.check_controllable(spec.envelope, vehicle)  # the tune certifies over it
@@ -521,8 +513,7 @@ def build(
         controllers=[base],
         source=f"px4.params: {px4_file}: " if px4_file else "px4.",
     )
-    cm = read_table(merged, "cmaes")
-    check_keys(cm, {"sigma0", "popsize"}, "cmaes.")
+    cm = read(read_table(merged, "cmaes"), CmaesTable, "cmaes.")
     sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
         raise ConfigError(
@@ -547,34 +538,28 @@ def build(
     _check_start_inside_bounds(
         dataclasses.replace(base, gains=start), sensor_start, free, vehicle, given, flight.dt
     )
+    weights, objective = _weights(merged, spec is not None)
     built = TuneConfig(
         preset=name,
         method=method_name,
-        seed=read_integer(merged, "seed", "", 0, 0),
+        seed=top.seed,
         free=tuple(free),
         start=start,
         flight=flight,
         splits=splits,
-        weights=_weights(merged, spec is not None),
+        weights=weights,
         optimizer=_optimizer(merged),
-        cmaes_sigma0=read_number(cm, "sigma0", "cmaes.", 0.5, 0.0, 5.0, lo_open=True),
-        cmaes_popsize=read_integer(cm, "popsize", "cmaes.", 0, 0, MAX_POPULATION),
+        cmaes_sigma0=cm.sigma0,
+        cmaes_popsize=cm.popsize,
         raw=merged,
         vehicle=vehicle,
         sensor_start={n: v for n, v in sensor_start.items() if n in free},
         kind=kind,
         envelope=spec,
-        certify_members=read_integer(merged, "certify_members", "", CERTIFY_MEMBERS, 1, 65536),
+        certify_members=top.certify_members,
         adversarial=_adversarial(merged, spec),
         base=base,
-        min_bandwidth_ratio=read_number(
-            read_table(merged, "objective"),
-            "min_bandwidth_ratio",
-            "objective.",
-            MIN_BANDWIDTH_RATIO,
-            0.0,
-            1.0,
-        ),
+        min_bandwidth_ratio=objective.min_bandwidth_ratio,
     )
     check_memory(built)
     return built

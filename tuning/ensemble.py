@@ -17,6 +17,17 @@ import pandas as pd
 
 from hexajax import ensemble
 from hexajax.ensemble import Ensemble
+from hexajax.fields import declared
+from hexajax.schema import (
+    GUST_MAX,
+    PATTERNS_ACCEPTED,
+    SHEAR_MAX,
+    TURBULENCE_LEVELS,
+    number_list,
+    parse_patterns,
+    turbulence_list,
+)
+from hexajax.sensors import parse_presets
 from hexajax.vehicle import VehicleParams
 
 SPLITS = ("train", "validation", "test")
@@ -27,15 +38,25 @@ __all__ = ["SPLITS", "Ensemble", "Flight", "SplitSpec", "build"]
 
 @dataclasses.dataclass(frozen=True)
 class SplitSpec:
-    """The axes of one split; members are their Cartesian product."""
+    """The axes of one split; members are their Cartesian product (``[train]``,
+    ``[validation]``, ``[test]`` of a tune config with ``envelope = false``)."""
 
-    faults: tuple[str, ...]
-    onsets: tuple[float, ...] = (1.5,)
-    turbulence: tuple[float, ...] = (0.0,)  # Dryden W20 [m/s]
-    seeds: int = 1  # turbulence seeds per case
-    mass_scale: tuple[float, ...] = (1.0,)
-    inertia_scale: tuple[float, ...] = (1.0,)
-    sensors: tuple[str, ...] = ("ideal",)  # sensor presets (hexajax.sensors)
+    faults: tuple[str, ...] = declared(
+        (), doc="required", parse=parse_patterns, accepted=PATTERNS_ACCEPTED
+    )
+    onsets: tuple[float, ...] = number_list(
+        (1.5,), 0.0, 120.0, "s", "first fault (<= duration - 1 s)"
+    )
+    turbulence: tuple[float, ...] = turbulence_list((TURBULENCE_LEVELS["light"],))
+    seeds: int = declared(1, 1, 1000, doc="turbulence seeds per case")
+    mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
+    inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
+    sensors: tuple[str, ...] = declared(
+        ("ideal",),
+        doc="test: the training sensors and every harsher preset",
+        parse=parse_presets,
+        accepted="list of ideal | typical | harsh",
+    )
 
     @property
     def size(self) -> int:
@@ -52,15 +73,18 @@ class SplitSpec:
 
 @dataclasses.dataclass(frozen=True)
 class Flight:
-    """What all members share: length, step, fault spacing, mean wind and gust."""
+    """What all members share: length, step, fault spacing, mean wind and gust (``[flight]``
+    of a tune config)."""
 
-    duration: float = 6.0
-    dt: float = 0.01
-    fault_spacing: float = 1.0  # [s] between the faults of a multi-fault set
-    shear_w20: float = 0.0  # [m/s]
-    gust_amplitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s]
-    gust_delay: float = 0.5  # [s] gust onset after the first fault
-    gust_duration: float = 1.0  # [s]
+    duration: float = declared(6.0, 2.0, 120.0, "s", "each member's flight")
+    dt: float = declared(0.01, 1e-3, 0.05, "s", "time step; duration is whole steps of it")
+    fault_spacing: float = declared(1.0, 0.0, 60.0, "s", "between the faults of a multi-fault set")
+    shear_w20: float = declared(0.0, 0.0, SHEAR_MAX, "m/s (W20)", "mean wind at 20 ft")
+    gust_amplitude: tuple[float, ...] = declared(
+        (0.0, 0.0, 0.0), -GUST_MAX, GUST_MAX, "m/s", "the 1−cos gust's peak [x, y, z]", length=3
+    )
+    gust_delay: float = declared(0.5, 0.0, 60.0, "s", "gust onset after the first fault")
+    gust_duration: float = declared(1.0, 0.0, 60.0, "s", "the gust's rise time", lo_open=True)
 
     def shared(self, sensing: bool = False) -> ensemble.Flight:
         return ensemble.Flight(

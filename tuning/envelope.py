@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -35,24 +34,66 @@ from scipy.stats import qmc
 
 from hexajax import ensemble, fault_sets
 from hexajax.ensemble import Ensemble
+from hexajax.fields import declared
+from hexajax.schema import PATTERNS_ACCEPTED, parse_patterns
+from hexajax.sensors import parse_presets
 from hexajax.vehicle import VehicleParams
 
 # Ranges: (low, high) of each continuous axis; the columns of hexajax.ensemble.AXES they fill.
 CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale", "inertia_scale")
 
 
+def _interval(table, key, where, spec) -> tuple[float, float]:
+    from hexajax.errors import ConfigError
+    from hexajax.schema import show
+
+    value = table[key]
+    if (
+        not isinstance(value, list)
+        or len(value) != 2
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
+        raise ConfigError(f"{where}{key}: expected [low, high], got {show(value)}")
+    lo, hi = (float(v) for v in value)
+    if not (spec.lo <= lo <= hi <= spec.hi):
+        raise ConfigError(
+            f"{where}{key}: expected {spec.lo:g} <= low <= high <= {spec.hi:g}, got {show(value)}"
+        )
+    return lo, hi
+
+
+def _range(default: tuple[float, float], lo: float, hi: float, unit: str, doc: str):
+    """A continuous axis: [low, high] within the physical bounds lo, hi (beyond them a typing
+    error, not an envelope)."""
+    accepted = f"[low, high], {lo:g} <= low <= high <= {hi:g}"
+    return declared(default, lo, hi, unit, doc, parse=_interval, accepted=accepted)
+
+
 @dataclasses.dataclass(frozen=True)
 class Envelope:
     """Ranges (low, high) of each continuous axis and the choices of each categorical one."""
 
-    faults: tuple[str, ...] = ()  # () = default_faults of the vehicle's rotor count
-    sensors: tuple[str, ...] = ("typical", "harsh")
-    onset_s: tuple[float, float] = (1.5, 2.5)
-    turbulence_w20: tuple[float, float] = (0.0, 15.4)  # Dryden W20 [m/s]
-    gust_m_s: tuple[float, float] = (0.0, 3.0)  # 1−cos gust amplitude along x [m/s]
-    shear_w20: tuple[float, float] = (0.0, 5.0)  # [m/s]
-    mass_scale: tuple[float, float] = (0.9, 1.1)
-    inertia_scale: tuple[float, float] = (0.7, 1.3)
+    faults: tuple[str, ...] = declared(
+        (),
+        doc="[] (the default): every single F1 and F2 at 50 % of the vehicle's rotors",
+        parse=parse_patterns,
+        accepted=PATTERNS_ACCEPTED,
+    )
+    sensors: tuple[str, ...] = declared(
+        ("typical", "harsh"), parse=parse_presets, accepted="list of ideal | typical | harsh"
+    )
+    onset_s: tuple[float, float] = _range((1.5, 2.5), 0.0, 1e4, "s", "first fault's onset")
+    turbulence_w20: tuple[float, float] = _range(
+        (0.0, 15.4), 0.0, 30.0, "m/s", "Dryden intensity W20"
+    )
+    gust_m_s: tuple[float, float] = _range(
+        (0.0, 3.0), 0.0, 20.0, "m/s", "1−cos gust amplitude along x"
+    )
+    shear_w20: tuple[float, float] = _range((0.0, 5.0), 0.0, 30.0, "m/s", "mean wind at 20 ft")
+    mass_scale: tuple[float, float] = _range((0.9, 1.1), 0.5, 2.0, "flown / model", "mass")
+    inertia_scale: tuple[float, float] = _range(
+        (0.7, 1.3), 0.5, 2.0, "flown / model", "inertia, all axes"
+    )
 
     def ranges(self) -> dict:
         return {name: getattr(self, name) for name in CONTINUOUS}
@@ -76,19 +117,37 @@ def for_vehicle(env: Envelope, n_rotors: int) -> Envelope:
 
 
 DEFAULT = for_vehicle(Envelope(), 6)
-# Physical bounds of each range (beyond them a typing error, not an envelope).
+# Physical bounds of each range (from its declaration; beyond them a typing error).
 LIMITS = {
-    "onset_s": (0.0, 1e4),
-    "turbulence_w20": (0.0, 30.0),
-    "gust_m_s": (0.0, 20.0),
-    "shear_w20": (0.0, 30.0),
-    "mass_scale": (0.5, 2.0),
-    "inertia_scale": (0.5, 2.0),
+    f.name: (f.metadata["schema"].lo, f.metadata["schema"].hi)
+    for f in dataclasses.fields(Envelope)
+    if f.name in CONTINUOUS
 }
 MEMBER_KEYS = ("train", "validation", "test")  # member counts drawn per split
 DEFAULT_MEMBERS = {"train": 32, "validation": 16, "test": 64}
 MAX_MEMBERS = 8192
-KEYS = {*CONTINUOUS, "faults", "sensors", *MEMBER_KEYS, "corners", "train_corners"}
+
+
+def _count(split: str):
+    return declared(DEFAULT_MEMBERS[split], 1, MAX_MEMBERS, doc=f"members drawn for {split}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Draws:
+    """The ``[envelope]`` keys of an ``EnvelopeSpec``: members per split and the corners."""
+
+    train: int = _count("train")
+    validation: int = _count("validation")
+    test: int = _count("test")
+    corners: bool = declared(True, doc="the test split and the certification add the corners")
+    train_corners: bool = declared(False, doc="the training split flies the corners too")
+
+
+def _keys(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls) if "schema" in f.metadata}
+
+
+KEYS = _keys(Envelope) | _keys(Draws)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,9 +185,9 @@ def read(
     base: EnvelopeSpec = EnvelopeSpec(),
 ) -> EnvelopeSpec:
     """An ``[envelope]`` table over ``base`` (one-line ConfigErrors naming the key)."""
+    from hexajax import schema
     from hexajax.errors import ConfigError
-    from hexajax.schema import POST_FAULT_MIN_S, check_keys, read_integer, read_list, show
-    from hexajax.sensors import read_presets
+    from hexajax.schema import POST_FAULT_MIN_S, check_keys, show
 
     if not isinstance(table, dict):
         raise ConfigError(f"{path.rstrip('.')}: expected a table, got {show(table)}")
@@ -136,36 +195,16 @@ def read(
     env = base.envelope
     if env.faults == default_faults(6) and n_rotors != 6:  # the default, for this vehicle
         env = dataclasses.replace(env, faults=default_faults(n_rotors))
-    changes: dict[str, Any] = {}
+    given = {k: v for k, v in table.items() if k in _keys(Envelope)}
+    env = schema.read(given, Envelope, path, base=env)
     if "faults" in table:
         faults = []
-        for pattern in read_list(table, "faults", path, None, " of fault sets", 1000):
+        for pattern in env.faults:
             try:
                 faults += fault_sets.expand(pattern, n_rotors)
             except (fault_sets.FaultSpecError, TypeError) as e:
                 raise ConfigError(f"{path}faults: {e}") from None
-        changes["faults"] = tuple(dict.fromkeys(faults))  # canonical, each once
-    if "sensors" in table:
-        changes["sensors"] = read_presets(table, "sensors", path, None)
-    for name in CONTINUOUS:
-        if name not in table:
-            continue
-        lo_limit, hi_limit = LIMITS[name]
-        value = table[name]
-        if (
-            not isinstance(value, list)
-            or len(value) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        ):
-            raise ConfigError(f"{path}{name}: expected [low, high], got {show(value)}")
-        lo, hi = (float(v) for v in value)
-        if not (lo_limit <= lo <= hi <= hi_limit):
-            raise ConfigError(
-                f"{path}{name}: expected {lo_limit:g} <= low <= high <= "
-                f"{hi_limit:g}, got {show(value)}"
-            )
-        changes[name] = (lo, hi)
-    env = dataclasses.replace(env, **changes)
+        env = dataclasses.replace(env, faults=tuple(dict.fromkeys(faults)))  # canonical, once
     latest = env.onset_s[1] + spacing * max(
         len(fault_sets.parse(f, n_rotors)) - 1 for f in env.faults
     )
@@ -174,16 +213,11 @@ def read(
             f"{path}onset_s: the last fault starts at {latest:g} s, less than "
             f"{POST_FAULT_MIN_S:g} s before the flight ends ({duration:g} s)"
         )
-    members = dict(base.members)
-    for split in MEMBER_KEYS:
-        if split in table:
-            members[split] = read_integer(table, split, path, None, 1, MAX_MEMBERS)
-    flags = {}
-    for key in ("corners", "train_corners"):
-        flags[key] = table.get(key, getattr(base, key))
-        if not isinstance(flags[key], bool):
-            raise ConfigError(f"{path}{key}: expected true or false, got {show(flags[key])}")
-    return EnvelopeSpec(env, tuple(members.items()), **flags)
+    draws = Draws(**dict(base.members), corners=base.corners, train_corners=base.train_corners)
+    given = {k: v for k, v in table.items() if k in _keys(Draws)}
+    draws = schema.read(given, Draws, path, base=draws)
+    members = tuple((split, getattr(draws, split)) for split in MEMBER_KEYS)
+    return EnvelopeSpec(env, members, draws.corners, draws.train_corners)
 
 
 def check_controllable(env: Envelope, vehicle: VehicleParams, path: str = "envelope.") -> None:

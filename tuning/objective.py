@@ -41,6 +41,7 @@ import jax.numpy as jnp
 
 from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
+from hexajax.fields import declared
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
 from hexajax.vehicle import VehicleParams
@@ -55,19 +56,26 @@ CRASH_SOFT_WIDTH_DEG = 5.0
 PRE, POST = PRE_FAULT, POST_FAULT  # metric windows of the ensembles (hexajax.ensemble)
 
 
+def _weight(default: float, term: str):
+    return declared(default, 0.0, doc=f"deg² s per unit of {term}")
+
+
 @dataclasses.dataclass(frozen=True)
 class CostWeights:
-    nominal: float = 0.0
-    altitude: float = 10.0
-    effort: float = 0.0
-    saturation: float = 0.0
+    """The cost's weights (``[weights]`` of a tune config, each >= 0, in deg² s per unit of its
+    term) and how member costs become one number (``[objective]``: ``ObjectiveTable``)."""
+
+    nominal: float = _weight(0.0, "fault-free tracking")
+    altitude: float = _weight(10.0, "altitude error")
+    effort: float = _weight(0.0, "rotor effort")
+    saturation: float = _weight(0.0, "time at a rotor limit")
     # 100 deg² s per unit of RMS command change: the paper's gains fly the quick test split at
     # an activity of about 0.01 without sensors, so the term is ~1 deg² s until noise makes the
     # rotor commands swing (experiments/sensor_tradeoff.py scans this weight).
-    activity: float = 100.0
-    crash: float = 500.0
+    activity: float = _weight(100.0, "RMS rotor command change")
+    crash: float = _weight(500.0, "a crashed member")
     # A healthy rotor switched off costs the flight its margin (deg² s per false alarm).
-    false_alarm: float = 200.0
+    false_alarm: float = _weight(200.0, "a false isolation (+fdi)")
     # How member costs become one number (module docstring); not weights, read from [objective].
     risk: str = "mean"
     alpha: float = 0.2  # CVaR level: the worst share of members
@@ -75,7 +83,7 @@ class CostWeights:
 
 
 RISKS = ("mean", "cvar", "blend")
-WEIGHT_NAMES = ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")
+WEIGHT_NAMES = tuple(f.name for f in dataclasses.fields(CostWeights) if "schema" in f.metadata)
 
 
 def cvar(costs, alpha: float):
@@ -136,7 +144,7 @@ def _mean_cost(
     gains = space.to_gains(z, controller.gains, jnp.asarray(vehicle.inertia))
     scenario = space.with_sensors(z, scenario)
     controller = dataclasses.replace(controller, gains=gains)
-    batched = ("key", "scenario")
+    batched: tuple[str, ...] = ("key", "scenario")
     if per_member:
         # Each member flies its own copy of the gains: reverse mode then accumulates each
         # member's gain cotangent on its own (sharded) member and sums them once, at the
@@ -173,11 +181,12 @@ _reverse = jax.jit(jax.value_and_grad(_mean_cost, has_aux=True), static_argnames
 def _forward(z, *args, space, weights, smoothing, remat, per_member):
     """Value and gradient by one jvp per parameter (vmapped): cheap for few parameters."""
     flat = space.flatten(z)
+    settings = dict(
+        space=space, weights=weights, smoothing=smoothing, remat=remat, per_member=per_member
+    )
 
     def f(x):
-        return _mean_cost(space.unflatten(x), *args, space, weights, smoothing, remat, per_member)[
-            0
-        ]
+        return _mean_cost(space.unflatten(x), *args, **settings)[0]
 
     basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
     values, slopes = jax.vmap(lambda t: jax.jvp(f, (flat,), (t,)))(basis)
@@ -187,9 +196,10 @@ def _forward(z, *args, space, weights, smoothing, remat, per_member):
 @functools.partial(jax.jit, static_argnames=_STATIC)
 def _population(zs, *args, space, weights, smoothing, remat, per_member):
     """Mean cost of each of P candidates (z leaves with a leading axis P) in one call."""
-    return jax.vmap(
-        lambda z: _mean_cost(z, *args, space, weights, smoothing, remat, per_member)[0]
-    )(zs)
+    settings = dict(
+        space=space, weights=weights, smoothing=smoothing, remat=remat, per_member=per_member
+    )
+    return jax.vmap(lambda z: _mean_cost(z, *args, **settings)[0])(zs)
 
 
 @dataclasses.dataclass(frozen=True)

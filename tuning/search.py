@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -33,16 +34,21 @@ def make_optimizer(name: str, learning_rate: float, clip_norm: float, steps: int
 
 
 def gradient_step(opt, opt_state, z, value, grad):
-    """One optax update; a non-finite value or gradient leaves z and the state unchanged.
+    """One optax update, a pure function of arrays (so a ``--batch`` tune vmaps this same step
+    over its variants, tuning/batch.py): a non-finite value or gradient leaves z and the state
+    as they were.
 
     Returns (z, opt_state, accepted)."""
-    finite = bool(np.isfinite(value)) and all(
-        bool(np.all(np.isfinite(g))) for g in jax.tree.leaves(grad)
-    )
-    if not finite:
-        return z, opt_state, False
-    updates, opt_state = opt.update(grad, opt_state, z)
-    return optax.apply_updates(z, updates), opt_state, True
+    ok = jnp.isfinite(value)
+    for g in jax.tree.leaves(grad):
+        ok = ok & jnp.all(jnp.isfinite(g))
+    updates, new_state = opt.update(grad, opt_state, z)
+    new_z = optax.apply_updates(z, updates)
+
+    def keep(new, old):
+        return jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)
+
+    return keep(new_z, z), keep(new_state, opt_state), ok
 
 
 class GradientMethod:
@@ -78,7 +84,7 @@ class GradientMethod:
         new = dict(
             state,
             z=np.asarray(self.space.flatten(z_new)),
-            rejected=state["rejected"] + (0 if ok else 1),
+            rejected=state["rejected"] + (0 if bool(ok) else 1),
         )
         new.update({f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))})
         info = dict(train_cost=float(value), grad_norm=grad_norm, evaluated=np.asarray(state["z"]))

@@ -1,5 +1,5 @@
 """``hexajax export --px4 GAINS.json``: tuned px4 gains as a PX4 parameter file (.params) for
-QGroundControl (hexajax/px4/export.py)."""
+QGroundControl (hexajax/export.py)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from hexajax.px4.export import export
+    from hexajax.export import export
 
     path, count = export(args.px4, args.out, args.vehicle, args.force)
     print(

@@ -78,6 +78,15 @@ def canonical(kind: str, features: Features) -> str:
     return kind + features.suffix
 
 
+SPEC_ACCEPTED = "tdc | indi | pid | px4, each with optional +wls +fdi +hold"
+
+
+def parse_spec(table, key, where, spec=None) -> str:
+    """A declared field's controller spec (hexajax.fields ``parse``), checked, as given."""
+    check_spec(table[key], f"{where}{key}")
+    return table[key]
+
+
 def check_spec(spec, key: str = "controller") -> tuple[str, Features]:
     """``parse`` for user input: a ConfigError naming ``key`` and the allowed values."""
     from hexajax.control import KINDS

@@ -23,7 +23,7 @@ is a complete user controller.
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from hexajax.pytree import pytree_dataclass
 
@@ -35,7 +35,10 @@ class NoCoefficients:
 
 @runtime_checkable
 class AttitudeController(Protocol):
-    # Read-only members: a controller is a frozen dataclass, changed by dataclasses.replace.
+    # Read-only members: a controller is a frozen dataclass, changed by dataclasses.replace
+    # (the dataclass fields, declared: what dataclasses.replace asks of its argument).
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
     @property
     def kind(self) -> str:
         """A short name for tables and messages ("tdc", "pid", ...)."""

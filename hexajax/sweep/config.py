@@ -35,57 +35,91 @@ from pathlib import Path
 from hexajax import fault_sets, memory
 from hexajax.config import read_vehicle, vehicle_table
 from hexajax.errors import ConfigError
+from hexajax.fields import SEED_MAX, declared
 from hexajax.modes import MANOEUVRES, Manoeuvre
 from hexajax.schema import (
     GUST_MAX,
+    PATTERNS_ACCEPTED,
     POST_FAULT_MIN_S,
     SHEAR_MAX,
+    TURBULENCE_LEVELS,
     apply_preset,
-    check_keys,
-    read_choice,
-    read_integer,
+    number_list,
+    parse_patterns,
+    read,
     read_list,
-    read_number,
     read_table,
     show,
-    turbulence_levels,
+    turbulence_list,
     whole_steps,
 )
-from hexajax.sensors import read_presets
+from hexajax.sensors import parse_presets
 from hexajax.userfiles import record_inputs
 from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 
-AXES = (
-    "faults",
-    "onsets",
-    "turbulence",
-    "gust",
-    "shear",
-    "seeds",
-    "mass_scale",
-    "inertia_scale",
-    "sensors",
-)
-TOP_KEYS = {
-    "inputs",
-    "preset",
-    "seed",
-    "duration",
-    "dt",
-    "fault_spacing",
-    "success_rms_deg",
-    "sample",
-    "chunk_size",
-    "controllers",
-    "axes",
-    "manoeuvre",
-    "vehicle",
-}
 MAX_FLIGHTS = 10_000_000  # per sweep (and per sample); memory is checked against the machine
 MAX_PRODUCT = 10**15  # the product a sample may be drawn from
 MAX_SEEDS = 100_000
 MAX_CHUNK = 65_536
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSettings:
+    """The top-level numbers of a sweep config (its ``controllers``, ``[axes]`` and
+    ``[vehicle]`` are read apart)."""
+
+    seed: int = declared(0, 0, SEED_MAX, doc="turbulence keys (common random numbers)")
+    duration: float = declared(6.0, 1.0, 600.0, "s", "per flight")
+    dt: float = declared(0.01, 1e-3, 0.05, "s", "time step; duration is whole steps of it")
+    fault_spacing: float = declared(1.0, 0.0, 60.0, "s", "between the faults of a set")
+    manoeuvre: Manoeuvre = declared(
+        "hold", doc="hold: level at 10 m; steps: the tuning manoeuvre", choices=MANOEUVRES
+    )
+    success_rms_deg: float = declared(
+        5.0, 0.0, 90.0, "deg", "success: no crash, post-fault roll/pitch RMS below", lo_open=True
+    )
+    sample: int = declared(0, 0, MAX_FLIGHTS, doc="> 0: a uniform random sample of the product")
+    chunk_size: int = declared(0, 0, MAX_CHUNK, doc="members per compiled call; 0: from memory")
+
+
+@dataclasses.dataclass(frozen=True)
+class Axes:
+    """``[axes]``: each a list of values (``seeds``: a count); the sweep flies their product."""
+
+    faults: tuple[str, ...] = declared(
+        ("none",),
+        doc="patterns of hexajax.fault_sets",
+        parse=parse_patterns,
+        accepted=PATTERNS_ACCEPTED,
+    )
+    onsets: tuple[float, ...] = number_list(
+        (2.0,), 0.0, 600.0, "s", "first fault (the last <= duration - 1 s)"
+    )
+    turbulence: tuple[float, ...] = turbulence_list((TURBULENCE_LEVELS["light"],))
+    gust: tuple[float, ...] = number_list(
+        (0.0,), 0.0, GUST_MAX, "m/s", "1−cos gust along the mean wind"
+    )
+    shear: tuple[float, ...] = number_list(
+        (0.0,), 0.0, SHEAR_MAX, "m/s (W20)", "mean wind at 20 ft"
+    )
+    seeds: int = declared(1, 1, MAX_SEEDS, doc="turbulence seeds per case")
+    mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
+    inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
+    sensors: tuple[str, ...] = declared(
+        ("ideal",), parse=parse_presets, accepted="list of ideal | typical | harsh"
+    )
+
+
+AXES = tuple(f.name for f in dataclasses.fields(Axes))
+_SETTINGS = {f.name for f in dataclasses.fields(SweepSettings)}
+TOP_KEYS = _SETTINGS | {
+    "inputs",
+    "preset",
+    "controllers",
+    "axes",
+    "vehicle",
+}
 
 _COMMON_FAULTS = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75"]
 PRESETS = {
@@ -172,35 +206,12 @@ class SweepConfig:
         return min(self.sample, self.product_size) if self.sample else self.product_size
 
 
-def _distinct(key, given, values) -> tuple:
-    """``values`` (parsed from the list ``given``) if no two are one value ("off" and "calm",
-    2 and 2.0 would fly every case twice)."""
-    for i, v in enumerate(values):
-        if v in values[:i]:
-            first = given[values.index(v)]
-            same = "is listed twice" if first == given[i] else f"and {show(given[i])} are one value"
-            raise ConfigError(f"axes.{key}: {show(first)} {same} ({v:g}); list each once")
-    return tuple(values)
-
-
-def _values(table, key, lo, hi, default):
-    values = read_list(table, key, "axes.", default, " of numbers")
-    return _distinct(
-        key, values, [read_number({key: v}, key, "axes.", None, lo, hi) for v in values]
-    )
-
-
-def _turbulence(table):
-    given = read_list(table, "turbulence", "axes.", ["light"])
-    return _distinct("turbulence", given, list(turbulence_levels(given, "axes.")))
-
-
-def _faults(table, n_rotors):
+def _faults(patterns, n_rotors):
     out = []
-    for pattern in read_list(table, "faults", "axes.", ["none"], " of fault patterns"):
+    for pattern in patterns:
         try:
             out += fault_sets.expand(pattern, n_rotors)
-        except fault_sets.FaultSpecError as e:
+        except (fault_sets.FaultSpecError, TypeError) as e:
             raise ConfigError(f"axes.faults: {e}") from None
     if len(set(out)) != len(out):
         dup = sorted({f for f in out if out.count(f) > 1})
@@ -273,14 +284,12 @@ def build(
         merged["vehicle"] = vehicle_table(vehicle)
     vehicle = read_vehicle(merged)
     n_rotors = vehicle.n_rotors
-    axes = read_table(merged, "axes")
-    check_keys(axes, set(AXES), "axes.")
-    duration = read_number(merged, "duration", "", 6.0, 1.0, 600.0)
-    dt = read_number(merged, "dt", "", 0.01, 1e-3, 0.05)
+    axes = read(read_table(merged, "axes"), Axes, "axes.")
+    top = read({k: v for k, v in merged.items() if k in _SETTINGS}, SweepSettings, "")
+    duration, dt, spacing = top.duration, top.dt, top.fault_spacing
     whole_steps(duration, dt)
-    spacing = read_number(merged, "fault_spacing", "", 1.0, 0.0, 60.0)
-    faults = _faults(axes, n_rotors)
-    onsets = _values(axes, "onsets", 0.0, duration, [2.0])
+    faults = _faults(axes.faults, n_rotors)
+    onsets = axes.onsets
     longest = max(len(fault_sets.parse(f, n_rotors)) for f in faults)
     last = max(onsets) + spacing * (max(longest, 1) - 1)
     if last > duration - POST_FAULT_MIN_S:
@@ -296,24 +305,24 @@ def build(
     record_inputs(merged, [c.gains_file for c in controllers if c.gains_file])
     built = SweepConfig(
         preset=name,
-        seed=read_integer(merged, "seed", "", 0, 0),
+        seed=top.seed,
         duration=duration,
         dt=dt,
         fault_spacing=spacing,
-        manoeuvre=read_choice(merged, "manoeuvre", "", "hold", MANOEUVRES),
-        success_rms_deg=read_number(merged, "success_rms_deg", "", 5.0, 0.0, 90.0, lo_open=True),
-        sample=read_integer(merged, "sample", "", 0, 0, MAX_FLIGHTS),
-        chunk_size=read_integer(merged, "chunk_size", "", 0, 0, MAX_CHUNK),
+        manoeuvre=top.manoeuvre,
+        success_rms_deg=top.success_rms_deg,
+        sample=top.sample,
+        chunk_size=top.chunk_size,
         controllers=controllers,
         faults=faults,
         onsets=onsets,
-        turbulence=_turbulence(axes),
-        gust=_values(axes, "gust", 0.0, GUST_MAX, [0.0]),
-        shear=_values(axes, "shear", 0.0, SHEAR_MAX, [0.0]),
-        seeds=read_integer(axes, "seeds", "axes.", 1, 1, MAX_SEEDS),
-        mass_scale=_values(axes, "mass_scale", 0.5, 2.0, [1.0]),
-        inertia_scale=_values(axes, "inertia_scale", 0.5, 2.0, [1.0]),
-        sensors=read_presets(axes, "sensors", "axes.", ["ideal"]),
+        turbulence=axes.turbulence,
+        gust=axes.gust,
+        shear=axes.shear,
+        seeds=axes.seeds,
+        mass_scale=axes.mass_scale,
+        inertia_scale=axes.inertia_scale,
+        sensors=axes.sensors,
         raw=merged,
         vehicle=vehicle,
         base_dir=Path(base_dir or Path.cwd()).resolve(),
