@@ -16,5 +16,6 @@ export JAX_PLATFORMS=cpu
 # such results to round-off, tests/roundoff.py), and its cores.
 echo "test machine: $(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | xargs), $(nproc) cores; flags: $(grep -m1 -o -w 'avx512f\|avx2' /proc/cpuinfo 2>/dev/null | sort -u | xargs)"
 # One worker per core, each test file on one worker (tests share compiled functions within a
-# file); HEXAJAX_TEST_WORKERS=0 runs in this process.
-exec .venv/bin/python -m pytest -q -n "${HEXAJAX_TEST_WORKERS:-auto}" --dist loadfile "$@"
+# file); HEXAJAX_TEST_WORKERS=0 runs in this process. The slowest tests are listed at the end
+# (the suite is over its ~20 min goal on 2 cores: this is where to look).
+exec .venv/bin/python -m pytest -q --durations=15 -n "${HEXAJAX_TEST_WORKERS:-auto}" --dist loadfile "$@"
