@@ -147,7 +147,8 @@ def _keys(cls) -> set[str]:
     return {f.name for f in dataclasses.fields(cls) if "schema" in f.metadata}
 
 
-KEYS = _keys(Envelope) | _keys(Draws)
+ENVELOPE_KEYS, DRAWS_KEYS = _keys(Envelope), _keys(Draws)
+KEYS = ENVELOPE_KEYS | DRAWS_KEYS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,7 +196,7 @@ def read(
     env = base.envelope
     if env.faults == default_faults(6) and n_rotors != 6:  # the default, for this vehicle
         env = dataclasses.replace(env, faults=default_faults(n_rotors))
-    given = {k: v for k, v in table.items() if k in _keys(Envelope)}
+    given = {k: v for k, v in table.items() if k in ENVELOPE_KEYS}
     env = schema.read(given, Envelope, path, base=env)
     if "faults" in table:
         faults = []
@@ -214,7 +215,7 @@ def read(
             f"{POST_FAULT_MIN_S:g} s before the flight ends ({duration:g} s)"
         )
     draws = Draws(**dict(base.members), corners=base.corners, train_corners=base.train_corners)
-    given = {k: v for k, v in table.items() if k in _keys(Draws)}
+    given = {k: v for k, v in table.items() if k in DRAWS_KEYS}
     draws = schema.read(given, Draws, path, base=draws)
     members = tuple((split, getattr(draws, split)) for split in MEMBER_KEYS)
     return EnvelopeSpec(env, members, draws.corners, draws.train_corners)
