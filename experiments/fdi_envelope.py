@@ -31,6 +31,8 @@ import dataclasses
 import json
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -132,19 +134,19 @@ def search(spec: str, vehicle, train, generations: int):
         return dataclasses.replace(base, gains=space.to_gains(z, base.gains))
 
     x0 = np.asarray(space.flatten(space.from_gains(base.gains)))
-    strategy, rng = CMAES(space.size), np.random.default_rng(0)
+    strategy, key = CMAES(space.size), jax.random.PRNGKey(0)
     state = strategy.init(x0, 0.5)
     start = best = judge(flights(base, vehicle, train))
     best_x = x0
     for g in range(generations):
-        xs = strategy.ask(state, rng)
+        xs = np.asarray(strategy.ask(state, jax.random.fold_in(key, g)))
         scores = []
         for x in xs:
             record = judge(flights(controller(x), vehicle, train))
             scores.append(record["score"])
             if record["score"] < best["score"]:
                 best_x, best = x.copy(), record
-        state = strategy.tell(state, xs, np.asarray(scores))
+        state = strategy.tell(state, jnp.asarray(xs), jnp.asarray(scores))
         print(json.dumps(dict(spec=spec, generation=g + 1, best_train=best)), flush=True)
     return controller, space, x0, best_x, start, best
 

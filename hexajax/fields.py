@@ -37,6 +37,17 @@ class Declared:
     parse: Callable[[dict, str, str, Declared], Any] | None = None
     accepted: str = ""
 
+    @property
+    def allowed(self) -> str:
+        """The range in words, for a one-line error: '> 0 and <= 1000'."""
+        text = f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        return text + (f" and <= {self.hi:g}" if math.isfinite(self.hi) else "")
+
+    def accepts(self, value: float) -> bool:
+        """``value`` is a finite number within the range."""
+        above = self.lo < value if self.lo_open else self.lo <= value
+        return math.isfinite(value) and above and value <= self.hi
+
 
 def declared(
     default,
@@ -50,11 +61,13 @@ def declared(
     parse=None,
     accepted="",
     factory=None,
+    metadata=None,
 ):
     """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it);
-    ``factory``: makes the default (an array), instead of ``default``."""
+    ``factory``: makes the default (an array), instead of ``default``; ``metadata``: more of it
+    (a gain's tuning range, hexajax.tunable)."""
     spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted)
-    meta = {"schema": spec}
+    meta = {"schema": spec, **(metadata or {})}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     if isinstance(default, (list, dict)):

@@ -80,12 +80,12 @@ def read_numbers(table, key, path, default, length, lo=-math.inf, hi=math.inf, l
 
 
 def read_gain(table, key, path, rng, width: int, default=None):
-    """A declared gain (``hexajax.tunable.Range``) within its valid range: a float, or a list of
-    ``width`` numbers ([roll, pitch]) as an array."""
-    lo, hi = rng.valid
+    """A declared gain (``hexajax.tunable.Range``) within its valid range (its declaration,
+    ``rng.spec``): a float, or a list of ``width`` numbers ([roll, pitch]) as an array."""
+    s = rng.spec
     if width > 1:
-        return read_numbers(table, key, path, default, width, lo, hi, rng.valid_lo_open)
-    return read_number(table, key, path, default, lo, hi, rng.valid_lo_open)
+        return read_numbers(table, key, path, default, width, s.lo, s.hi, s.lo_open)
+    return read_number(table, key, path, default, s.lo, s.hi, s.lo_open)
 
 
 def read_number_list(

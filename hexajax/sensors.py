@@ -58,7 +58,7 @@ from hexajax.fusion import share
 from hexajax.modes import GYRO_FILTERS, GyroFilter
 from hexajax.numerics import safe_sqrt
 from hexajax.pytree import Leaf, Scalar, pytree_dataclass, stack, static_field
-from hexajax.tunable import declared, gain
+from hexajax.tunable import gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
 N_WALK_NOISE = 4  # per block of steps: gyro bias walk (3), baro bias walk
@@ -207,14 +207,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 PRESET_NAMES = tuple(PRESETS)  # mildest first
 
-# Config bounds of each field (lo, hi): generous physical ranges, refused outside them; the
-# tunable gains' are their declared valid ranges.
-# What a [sensors] table accepts for each field: its declaration, or its gain's valid range.
+# What a [sensors] table accepts for each field (lo, hi): its declaration (generous physical
+# ranges; a tunable gain's is its valid range).
 LIMITS = {
     f.name: (f.metadata["schema"].lo, f.metadata["schema"].hi)
     for f in dataclasses.fields(Sensors)
     if "schema" in f.metadata
-} | {path: rng.valid for path, rng in declared(Sensors()).items()}
+}
 
 
 def sensors_table(s: Sensors | None) -> dict:

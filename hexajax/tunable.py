@@ -13,13 +13,17 @@ mechanism serves the TDC, PID, heave/yaw loops and the sensor processing alike. 
 
 Each gain also declares the values it accepts at all (``valid``, absolute units, wider than the
 tuning range): the one range every reader applies — a config's [tdc]/[pid] table, a gains file,
-a tune's [start] and the gains dataclasses' own constructors (``check_fields``).
+a tune's [start] and the gains dataclasses' own constructors (``check_fields``). A gain is a
+declared field like every config key (``hexajax.fields.declared``: its valid range, unit and
+meaning under the field's ``"schema"`` metadata, ``Range.spec``), plus its tuning range.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+
+from hexajax import fields
+from hexajax.fields import Declared
 
 RANGE_KEY = "tuning_range"
 GAIN_MAX = 1000.0  # the default upper limit of a gain: a typing error beyond it, not a design
@@ -46,18 +50,18 @@ class Range:
             )
 
     @property
+    def spec(self) -> Declared:
+        """The gain's field declaration: what any input may set, its unit and meaning."""
+        lo, hi = self.valid
+        return Declared(lo, hi, self.unit, self.why, lo_open=self.valid_lo_open)
+
+    @property
     def allowed(self) -> str:
         """The valid range in words, for a one-line error: '> 0 and <= 1000'."""
-        lo, hi = self.valid
-        return f"{'>' if self.valid_lo_open else '>='} {lo:g} and <= {hi:g}"
+        return self.spec.allowed
 
     def accepts(self, value: float) -> bool:
-        lo, hi = self.valid
-        return (
-            math.isfinite(value)
-            and (lo < value if self.valid_lo_open else lo <= value)
-            and (value <= hi)
-        )
+        return self.spec.accepts(value)
 
 
 def gain(
@@ -70,12 +74,15 @@ def gain(
     valid=(0.0, GAIN_MAX),
     valid_lo_open: bool = False,
     default=dataclasses.MISSING,
-    **field_kwargs,
 ):
-    """A dataclass field that is a tunable gain (a traced pytree leaf) with its tuning range
-    and the range of values it accepts at all (``valid``)."""
-    meta = {RANGE_KEY: Range(lo, hi, unit, per_inertia, why, tuple(valid), valid_lo_open)}
-    return dataclasses.field(default=default, metadata=meta, **field_kwargs)
+    """A declared field (``hexajax.fields.declared``: the range of values it accepts at all,
+    ``valid``, its unit and meaning) that is a tunable gain (a traced pytree leaf) with its
+    tuning range."""
+    rng = Range(lo, hi, unit, per_inertia, why, tuple(valid), valid_lo_open)
+    s = rng.spec
+    return fields.declared(
+        default, s.lo, s.hi, s.unit, s.doc, lo_open=s.lo_open, metadata={RANGE_KEY: rng}
+    )
 
 
 def declared(obj, prefix: str = "") -> dict[str, Range]:

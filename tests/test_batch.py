@@ -95,7 +95,7 @@ def test_batch_equals_separate_runs(tiny_batch, tmp_path):
         single = run.setup(config.build(TINY, vehicle=vehicle))
         s, m = run.search(single, tmp_path / f"single{k}", progress=False)
         np.testing.assert_allclose(state["selected_z"][k], s["selected_z"], rtol=1e-7, atol=1e-9)
-        np.testing.assert_allclose(state["z"][k], s["z"], rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(state["search"].z[k], s["search"].z, rtol=1e-7, atol=1e-9)
         assert meta["best_val"][k] == pytest.approx(m["best_val"], rel=1e-9)
         train = [r["train_cost"][k] for r in meta["history"][1:]]
         np.testing.assert_allclose(train, [r["train_cost"] for r in m["history"][1:]], rtol=1e-9)
@@ -108,8 +108,25 @@ def test_batch_resume_equals_an_uninterrupted_run(tiny_batch, tmp_path):
     batch.search(b, tmp_path / "split", progress=False, stop_after=2)
     part, meta = batch.search(b, tmp_path / "split", resume=True, progress=False)
     assert meta["step"] == TINY["optimizer"]["iterations"]
-    for key in whole:  # the same compiled functions on the same inputs: a resume is exact
-        np.testing.assert_array_equal(part[key], whole[key])
+    # the same compiled functions on the same inputs: a resume is exact
+    for a, b in zip(jax.tree.leaves(part), jax.tree.leaves(whole), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_batch_cmaes_equals_separate_runs(tiny_batch, tmp_path):
+    """A batch is vmap of the method's step, CMA-ES's too: each variant's populations (its
+    PRNG key, the single run's seed) and distribution are those of its single run."""
+    _, rows, vehicles, _ = tiny_batch
+    b = batch.build(config.build(TINY, method="cmaes"), rows, vehicles)
+    state, meta = batch.search(b, tmp_path / "batch", progress=False)
+    assert meta["method"] == "cmaes" and meta["step"] == 2  # the gradient run's rollout budget
+    for k, vehicle in enumerate(vehicles):
+        single = run.setup(config.build(TINY, method="cmaes", vehicle=vehicle))
+        s, m = run.search(single, tmp_path / f"single{k}", progress=False)
+        np.testing.assert_allclose(state["selected_z"][k], s["selected_z"], rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(state["search"].cma.cov[k], s["search"].cma.cov, rtol=1e-7)
+        train = [r["train_cost"][k] for r in meta["history"][1:]]
+        np.testing.assert_allclose(train, [r["train_cost"] for r in m["history"][1:]], rtol=1e-9)
 
 
 def test_cli_batch_job_writes_one_row_per_variant(tmp_path, monkeypatch, capsys):

@@ -316,7 +316,6 @@ def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
             history=[],
             fingerprint="",
             method="adam",
-            rng={},
         )
         checkpoint.save(Path(out) / run.CHECKPOINT_DIR, state, meta)
         return state, meta

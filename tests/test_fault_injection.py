@@ -386,10 +386,10 @@ CASES = {
         {"v.csv": "thrust_to_weight,rotor_speed_max\n2.0,900\n"},
     ),
     "batch-empty": Case(("tune", "--batch", "v.csv"), "--batch: v.csv", {"v.csv": ""}),
-    "batch-cmaes": Case(
-        ("tune", "--method", "cmaes", "--batch", "v.csv"),
-        "--batch: runs gradient descent only",
-        {"v.csv": "mass\n1.5\n"},
+    "batch-forward": Case(
+        ("tune", "--config", "x.toml", "--batch", "v.csv"),
+        "optimizer.gradient: a batch takes reverse-mode gradients",
+        {"v.csv": "mass\n1.5\n", "x.toml": '[optimizer]\ngradient = "forward"'},
     ),
     "batch-resume-given": Case(
         ("tune", "--out", "r", "--resume", "--batch", "v.csv"), "drop --batch", {"r": None}
@@ -1427,6 +1427,8 @@ def test_acai_json_is_valid_json_for_degenerate_health(capsys):
 @pytest.fixture(scope="module")
 def checkpoint_run(tmp_path_factory):
     """A tune run directory as a run interrupted at step 0 leaves it."""
+    import jax
+
     from hexajax.config import load
     from tuning import checkpoint, run
     from tuning import config as tune_config
@@ -1439,9 +1441,8 @@ def checkpoint_run(tmp_path_factory):
     (out / "config.json").write_text(json.dumps(cfg.raw))
     problem = run.setup(cfg)
     method = run.make_method(problem)
-    rng = np.random.default_rng(cfg.seed)
-    state = method.init(problem.z0, rng)
-    state["selected_z"] = np.asarray(problem.space.flatten(problem.z0))
+    z0 = problem.space.flatten(problem.z0)
+    state = dict(search=method.init(z0, jax.random.PRNGKey(cfg.seed)), selected_z=z0)
     meta = dict(
         step=0,
         rollouts=0,
@@ -1450,7 +1451,6 @@ def checkpoint_run(tmp_path_factory):
         history=[],
         fingerprint=run._fingerprint(cfg),
         method=method.name,
-        rng=rng.bit_generator.state,
     )
     checkpoint.save(out / run.CHECKPOINT_DIR, state, meta)
     return out, state, meta
@@ -1472,9 +1472,12 @@ def _damage(kind, ckpt: Path, state: dict, meta: dict):
         edited = json.loads((ckpt / checkpoint.META).read_text())
         (ckpt / checkpoint.META).write_text(json.dumps(dict(edited, history=[1, "x"])))
     elif kind == "nan-z":  # a consistent checkpoint (checksum rewritten) with a NaN in it
-        checkpoint.save(ckpt, dict(state, z=np.full_like(state["z"], np.nan)), meta)
+        search = state["search"]._replace(z=np.full_like(state["search"].z, np.nan))
+        checkpoint.save(ckpt, dict(state, search=search), meta)
     elif kind == "short-z":
-        checkpoint.save(ckpt, dict(state, z=state["z"][:3]), meta)
+        checkpoint.save(
+            ckpt, dict(state, search=state["search"]._replace(z=state["search"].z[:3])), meta
+        )
     elif kind == "missing-entry":
         checkpoint.save(ckpt, {k: v for k, v in state.items() if k != "selected_z"}, meta)
 
@@ -1485,8 +1488,8 @@ DAMAGE = {
     "bad-meta": "not a hexajax checkpoint",
     "meta-list": "must hold an object",
     "edited-meta": "was edited or damaged",
-    "nan-z": "'z' holds non-finite values",
-    "short-z": "'z' has shape (3,)",
+    "nan-z": "'search.z' holds non-finite values",
+    "short-z": "'search.z' has shape (3,)",
     "missing-entry": "missing ['selected_z']",
 }
 

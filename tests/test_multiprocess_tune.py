@@ -64,7 +64,9 @@ def test_two_processes_tune_and_certify_as_one(tmp_path):
     # The search itself ran in lockstep: every step's training cost and the last point agree.
     h1, h2 = (pd.read_csv(d / "history.csv") for d in (tmp_path / "one", out))
     np.testing.assert_allclose(h2["train_cost"], h1["train_cost"], rtol=1e-9)
-    z1, z2 = (np.load(d / run.CHECKPOINT_DIR / "state.npz")["z"] for d in (tmp_path / "one", out))
+    z1, z2 = (
+        np.load(d / run.CHECKPOINT_DIR / "state.npz")["search.z"] for d in (tmp_path / "one", out)
+    )
     np.testing.assert_allclose(z2, z1, rtol=1e-9, atol=1e-12)
     base = make(cfg.kind, vehicle=cfg.vehicle)
     cert = certify.certify(

@@ -19,7 +19,13 @@ from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, config, run
 from tuning.cmaes import CMAES
 from tuning.params import GainSpace, gain_path
-from tuning.search import gradient_step, make_optimizer
+from tuning.search import (
+    CMAESMethod,
+    GradientMethod,
+    RandomMethod,
+    gradient_step,
+    make_optimizer,
+)
 
 TINY = {
     "flight": {"duration": 2.0},
@@ -127,7 +133,7 @@ def test_non_finite_gradient_leaves_parameters_unchanged():
 def test_tiny_run_lowers_the_training_cost(problem, tmp_path):
     state, meta = run.search(problem, tmp_path, progress=False)
     costs = [r["train_cost"] for r in meta["history"] if r["train_cost"] is not None]
-    final = float(problem.objectives["train"](problem.space.unflatten(state["z"])))
+    final = float(problem.objectives["train"](problem.space.unflatten(state["search"].z)))
     assert final < costs[0]
     assert meta["rollouts"] == 4 * problem.ensembles["train"].size
 
@@ -145,22 +151,71 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, method):
     assert meta_part["step"] == meta_whole["step"]
     # The same compiled functions on the same inputs (deterministic on any CPU): a resume is
     # exact, as the README promises.
-    for key in whole:
-        np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
+    for (path, a), b in zip(
+        jax.tree_util.tree_flatten_with_path(part)[0], jax.tree.leaves(whole), strict=True
+    ):
+        np.testing.assert_array_equal(a, b, err_msg=jax.tree_util.keystr(path))
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_whole["history"]]
     assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_part["history"]]
 
 
 def test_cmaes_minimises_a_rotated_ellipsoid():
-    rng = np.random.default_rng(1)
+    """In float32, as a tune runs it: from f = 4·tr(H) ≈ 4,000 to below 1e-8."""
+    q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(6, 6)))
+    h = jnp.asarray(q @ np.diag(np.logspace(0, 3, 6)) @ q.T, jnp.float32)
     es = CMAES(6)
-    q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    h = q @ np.diag(np.logspace(0, 3, 6)) @ q.T
-    s = es.init(np.full(6, 2.0), 1.0)
-    for _ in range(300):
-        x = es.ask(s, rng)
-        s = es.tell(s, x, np.einsum("ij,jk,ik->i", x, h, x))
+    ask, tell = jax.jit(es.ask), jax.jit(es.tell)
+    s, key = es.init(jnp.full(6, 2.0), 1.0), jax.random.PRNGKey(1)
+    for i in range(300):
+        x = ask(s, jax.random.fold_in(key, i))
+        s = tell(s, x, jnp.einsum("ij,jk,ik->i", x, h, x))
     assert float(s.mean @ h @ s.mean) < 1e-8
+
+
+def _quadratic_methods():
+    """Every search method on the four coordinates of omega_n and tau ([roll, pitch] each),
+    with the evaluation each is given: a quadratic bowl at z = 0.5."""
+    space = GainSpace.for_vehicle(VehicleParams.default(), ("omega_n", "tau"))
+
+    def cost(z):
+        return sum(jnp.sum(jnp.square(v - 0.5), axis=-1) for v in z.values())
+
+    gradient = lambda z: jax.value_and_grad(cost)(z)  # noqa: E731
+    methods = (
+        GradientMethod(space, make_optimizer("adam", 0.1, 1.0, 10)),
+        CMAESMethod(space, 0.5, 4),
+        RandomMethod(space, 4),
+    )
+    return space, [(m, gradient if m.evaluates == "gradient" else cost) for m in methods]
+
+
+@pytest.mark.parametrize("index", [0, 1, 2], ids=["adam", "cmaes", "random"])
+def test_search_steps_are_pure_and_vmap_to_separate_runs(index):
+    """A method is (init, step) on a state pytree: its step jitted equals it eager, vmapped
+    over two starts equals two separate runs (a --batch tune is vmap(step)), and it lowers
+    the cost."""
+    space, methods = _quadratic_methods()
+    method, evaluate = methods[index]
+    starts = jnp.array([[-2.0] * space.size, [-1.0] * space.size])
+    key = jax.random.PRNGKey(3)
+    step = jax.jit(lambda s: method.step(s, evaluate))
+    batched = jax.jit(jax.vmap(lambda s: method.step(s, evaluate)))
+    singles = [method.init(z0, key) for z0 in starts]
+    states = jax.vmap(method.init, in_axes=(0, None))(starts, key)
+    for _ in range(6):
+        states, info = batched(states)
+        for k in range(2):
+            eager, _ = method.step(singles[k], evaluate)
+            singles[k], _ = step(singles[k])
+            for a, b, c in zip(*(jax.tree.leaves(t) for t in (singles[k], eager, states))):
+                np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+                np.testing.assert_allclose(a, c[k], rtol=1e-6, atol=1e-7)
+    for k in range(2):
+        assert cost_of(space, method.current(singles[k])) < cost_of(space, starts[k])
+
+
+def cost_of(space, flat):
+    return float(sum(jnp.sum(jnp.square(v - 0.5)) for v in space.unflatten(flat).values()))
 
 
 def test_fault_strings():

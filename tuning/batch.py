@@ -2,12 +2,12 @@
 
 Each variant k is the tuning job ``tune(cfg on vehicle k)`` — its own ensembles (the same
 members and noise keys on its vehicle), its own starting gains (the paper's for that vehicle),
-its own adam state and its own validation selection. One compiled step computes every
-variant's gradient and optax update at once (``jax.vmap`` over variants, of the per-member vmap
-inside the objective), so a batch equals K separate runs with the same seed (tested) at the cost
-of one compile. Only gradient descent (``method = "adam"``) runs in a batch, with reverse-mode
-gradients (a single run's ``gradient = "auto"`` takes forward mode for ≤ 3 scalars: the same
-gradient to rounding).
+its own search state (adam's, or CMA-ES's distribution and PRNG key) and its own validation
+selection. One compiled step is the single tune's ``method.step`` vmapped over the variants
+(tuning/search.py; of the per-member vmap inside the objective), so a batch equals K separate
+runs with the same seed (tested) at the cost of one compile. Every method runs in a batch;
+gradient descent takes reverse-mode gradients (a single run's ``gradient = "auto"`` takes
+forward mode for ≤ 3 scalars: the same gradient to rounding).
 
 Outputs: ``gains.parquet`` (one row per variant: its fields, the tuned gains, start and tuned
 cost per split, test crashes), ``gains/NAME.json`` (fly a variant's gains with ``--gains``),
@@ -34,8 +34,8 @@ from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
 from tuning.report import gains_document
-from tuning.run import CHECKPOINT_DIR, run_job, setup
-from tuning.search import gradient_step, make_optimizer
+from tuning.run import CHECKPOINT_DIR, eval_interval, make_method, n_steps, run_job, setup
+from tuning.search import GradientMethod, make_optimizer
 
 plt = plotting.plt
 MAX_VARIANT_STEPS = 100_000  # variants × iterations: the history in meta.json stays < 16 MiB
@@ -61,9 +61,7 @@ def configs(cfg, vehicles, names=None) -> list:
     an error names the variant); refuses what a batch cannot run before anything compiles."""
     from tuning import config as tune_config
 
-    if cfg.method != "adam":
-        raise ConfigError(f"--batch: runs gradient descent only (method adam), not {cfg.method!r}")
-    if cfg.optimizer.gradient == "forward":
+    if cfg.method == "adam" and cfg.optimizer.gradient == "forward":
         raise ConfigError(
             "optimizer.gradient: a batch takes reverse-mode gradients (one "
             'compiled step for every variant); use "auto" or "reverse"'
@@ -113,38 +111,54 @@ def _optimizer(name, learning_rate, clip_norm, steps):
     return make_optimizer(name, learning_rate, clip_norm, steps)
 
 
-_STATIC = ("space", "weights", "smoothing", "remat", "opt")
+def _method(problem):
+    """The single tune's method (tuning/run.py), its optax chain shared between calls."""
+    method = make_method(problem)
+    if isinstance(method, GradientMethod):
+        o = problem.cfg.optimizer
+        method = GradientMethod(
+            method.space, _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
+        )
+    return method
+
+
+_STATIC = ("method", "space", "weights", "smoothing", "remat")
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
 def _step(
-    flat,
-    opt_state,
+    states,
     controllers,
     vehicles,
     scenarios,
     keys,
     *,
+    method,
     space,
     weights,
     smoothing,
     remat,
-    opt,
 ):
-    """One gradient step of every variant: the single tune's update (``gradient_step``),
-    vmapped: (flat z, opt state, cost before, |∇|, accepted), each with a leading variant axis.
-    A variant whose cost or gradient is not finite keeps its z and state."""
+    """One step of every variant: the single tune's ``method.step``, vmapped over the variants'
+    states, controllers, vehicles and scenarios: (states, info), each with a leading variant
+    axis. It is given what a single tune's step is: the cost and gradient as optimised
+    (``smoothing``), or a population's costs with the real model. A variant whose cost or
+    gradient is not finite keeps its z and state."""
 
-    def one(flat, state, controller, vehicle, scenario):
-        z = space.unflatten(flat)
-        (value, _), grad = jax.value_and_grad(_mean_cost, has_aux=True)(
-            z, controller, vehicle, scenario, keys, space, weights, smoothing, remat
-        )
-        new_z, new_state, ok = gradient_step(opt, state, z, value, grad)
-        grad_norm = jnp.linalg.norm(space.flatten(grad))
-        return space.flatten(new_z), new_state, value, grad_norm, ok
+    def one(state, controller, vehicle, scenario):
+        def cost(z, smooth):
+            return _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smooth, remat)
 
-    return jax.vmap(one)(flat, opt_state, controllers, vehicles, scenarios)
+        def cost_and_grad(z):
+            (value, _), grad = jax.value_and_grad(cost, has_aux=True)(z, smoothing)
+            return value, grad
+
+        def population(zs):
+            return jax.vmap(lambda z: cost(z, 0.0)[0])(zs)
+
+        return method.step(state, cost_and_grad if method.evaluates == "gradient" else population)
+
+    return jax.vmap(one)(states, controllers, vehicles, scenarios)
 
 
 @functools.partial(jax.jit, static_argnames=("space", "weights"))
@@ -180,16 +194,18 @@ def search(
     """Run (or continue) the batched search; returns (state, meta): ``state["selected_z"]``
     (K, P) is each variant's validation-selected point, ``meta["best_val"]`` its cost."""
 
-    o = batch.cfg.optimizer
-    opt = _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
+    o, first = batch.cfg.optimizer, batch.problems[0]
+    method = _method(first)
     static = dict(
-        space=batch.space, weights=batch.cfg.weights, smoothing=o.smoothing, remat=o.remat, opt=opt
+        method=method,
+        space=batch.space,
+        weights=batch.cfg.weights,
+        smoothing=o.smoothing,
+        remat=o.remat,
     )
-    opt0 = jax.vmap(lambda f: opt.init(batch.space.unflatten(f)))(jnp.asarray(batch.z0))
-    leaves, treedef = jax.tree.flatten(opt0)
-    n_leaves = len(leaves)
-    fresh = dict(z=batch.z0, selected_z=batch.z0)
-    fresh |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt0))}
+    z0 = jnp.asarray(batch.z0)
+    key = jax.random.PRNGKey(batch.cfg.seed)  # every variant's: the draws of its single run
+    fresh = dict(search=jax.vmap(method.init, in_axes=(0, None))(z0, key), selected_z=z0)
     ckpt = Path(out) / CHECKPOINT_DIR
     if resume:
         state, meta = checkpoint.load(ckpt, fresh)
@@ -209,31 +225,21 @@ def search(
             wall_s=0.0,
             best_val=val0.tolist(),
             fingerprint=_fingerprint(batch),
-            method="adam",
-            rng={},  # the batch has no random state (the keys are fixed)
+            method=method.name,
             history=[
                 dict(step=0, wall_s=0.0, train_cost=None, val_cost=val0.tolist(), grad_norm=None)
             ],
         )
         checkpoint.save(ckpt, state, meta)
-    members = batch.size * batch.problems[0].ensembles["train"].size  # rollouts per step
-
-    def step(state):
-        opt_state = jax.tree.unflatten(treedef, [state[f"opt_{i}"] for i in range(n_leaves)])
-        flat, opt_state, value, gnorm, _ = _step(
-            jnp.asarray(state["z"]), opt_state, *batch.args["train"], **static
-        )
-        state = dict(state, z=np.asarray(flat))
-        state |= {f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}
-        return state, dict(train_cost=np.asarray(value), grad_norm=np.asarray(gnorm))
+    per_step = batch.size * method.rollouts_per_step(first.ensembles["train"].size)
 
     loop = driver.Search(
-        step=step,
-        current=lambda state: state["z"],
+        step=lambda states: _step(states, *batch.args["train"], **static),
+        current=method.current,
         validate=lambda z: np.asarray(evaluate(batch, z, "validation")[0], dtype=float),
-        total=o.iterations,
-        rollouts_per_step=lambda: members,
-        eval_every=o.eval_every,
+        total=n_steps(first, method),
+        rollouts_per_step=lambda: per_step,
+        eval_every=eval_interval(first, method),
         checkpoint_every=o.checkpoint_every,
         desc=f"tune --batch ({batch.size} variants)",
     )
@@ -378,7 +384,7 @@ def write_outputs(out: Path, batch: Batch, state: dict, meta: dict) -> dict:
     for k, p in enumerate(batch.problems):
         z = batch.space.unflatten(state["selected_z"][k])
         tuned = batch.space.to_gains(z, p.cfg.start, jnp.asarray(p.vehicle.inertia))
-        doc = gains_document(p.cfg, "adam", tuned, batch.space.sensor_values(z), p.vehicle)
+        doc = gains_document(p.cfg, p.cfg.method, tuned, batch.space.sensor_values(z), p.vehicle)
         io.write_json(
             doc | {"variant": str(batch.rows["name"][k])},
             out / "gains" / f"{batch.rows['name'][k]}.json",
@@ -389,6 +395,7 @@ def write_outputs(out: Path, batch: Batch, state: dict, meta: dict) -> dict:
         variants=batch.size,
         controller=batch.cfg.kind,
         preset=batch.cfg.preset,
+        method=str(meta["method"]),
         iterations=int(meta["step"]),
         wall_s=round(float(meta["wall_s"]), 2),
         members={s: batch.problems[0].ensembles[s].size for s in SPLITS},
@@ -411,7 +418,7 @@ def _report(summary, frame, cfg, field) -> str:
         f"# Batch tuning — {summary['variants']} variants, controller `{cfg.kind}`, preset "
         f"`{cfg.preset}`",
         "",
-        f"{summary['iterations']} adam steps for every variant at once in "
+        f"{summary['iterations']} {summary['method']} steps for every variant at once in "
         f"{summary['wall_s']:.1f} s of search (compile included). Each variant: its own "
         "ensembles on its vehicle, start, optimiser state and validation selection. Mean "
         f"held-out test cost {summary['test_cost']['start']:.2f} → "

@@ -1,4 +1,5 @@
-"""Checkpoints without pickle: arrays in ``state.npz``, everything else in ``meta.json``.
+"""Checkpoints without pickle: the state pytree's arrays in ``state.npz`` (each named by its
+path, ``search.opt_state.0.mu.omega_n``), everything else in ``meta.json``.
 
 Both files are written to temporary names and moved into place (npz first), and each carries
 the step it belongs to, so a run killed while saving leaves the previous checkpoint readable
@@ -17,6 +18,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 
 from hexajax import interrupt
@@ -34,11 +36,23 @@ META_KEYS: dict[str, type | tuple[type, ...]] = {
     "history": list,
     "fingerprint": str,
     "method": str,
-    "rng": dict,
     "state_sha256": str,
     "meta_sha256": str,
 }
 INFINITE_OK = ("best_train",)  # +inf until the first population is evaluated
+
+
+def _part(key) -> str:
+    for attr in ("key", "name", "idx"):  # DictKey, GetAttrKey, SequenceKey
+        if hasattr(key, attr):
+            return str(getattr(key, attr))
+    return str(key)
+
+
+def arrays(state) -> dict[str, np.ndarray]:
+    """{path name: array} of a state pytree (dicts, NamedTuples, optax states, numbers)."""
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
+    return {".".join(_part(k) for k in path): np.asarray(v) for path, v in leaves}
 
 
 def _sha256(path: Path) -> str:
@@ -46,15 +60,16 @@ def _sha256(path: Path) -> str:
 
 
 def save(directory: Path, state: dict, meta: dict) -> None:
-    """``state``: str → array or number; ``meta``: JSON-serialisable, with an int ``step``."""
+    """``state``: a pytree of arrays and numbers; ``meta``: JSON-serialisable, with an int
+    ``step``."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in state.items()}
-    arrays["__step__"] = np.asarray(meta["step"])
+    named: dict[str, Any] = arrays(state)
+    named["__step__"] = np.asarray(meta["step"])
 
     def write_npz(tmp):
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+            np.savez(f, **named)
 
     with interrupt.critical():  # the pair: an exit at once never leaves one without the other
         replace_atomically(directory / STATE, write_npz)
@@ -87,7 +102,7 @@ def _check_state(state: dict, template: dict | None, path: Path) -> None:
     for key, value in state.items():
         if value.dtype.kind not in "biuf":
             raise ConfigError(f"--resume: {path}: entry {key!r} is not numeric")
-        bad = np.isnan(value) if key in INFINITE_OK else ~np.isfinite(value)
+        bad = np.isnan(value) if key.split(".")[-1] in INFINITE_OK else ~np.isfinite(value)
         if value.dtype.kind == "f" and np.any(bad):
             raise ConfigError(f"--resume: {path}: entry {key!r} holds non-finite values")
     if template is None:
@@ -108,9 +123,10 @@ def _check_state(state: dict, template: dict | None, path: Path) -> None:
             )
 
 
-def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
+def load(directory: Path, template=None) -> tuple[Any, dict]:
     """(state, meta); numbers of the state come back as 0-d arrays of their saved dtype.
-    ``template``: the state a fresh run starts from, which the saved one must match."""
+    ``template``: the state pytree a fresh run starts from, which the saved one must match and
+    whose structure it is returned in (without one: {path name: array})."""
     directory = Path(directory)
     meta = load_json(directory / META, "--resume")
     _check_meta(meta, directory / META)
@@ -135,5 +151,10 @@ def load(directory: Path, template: dict | None = None) -> tuple[dict, dict]:
             f"--resume: checkpoint in {directory}: state is of step {step}, "
             f"meta of step {meta['step']}"
         )
-    _check_state(state, template, npz)
-    return state, meta
+    if template is None:
+        _check_state(state, None, npz)
+        return state, meta
+    _check_state(state, arrays(template), npz)
+    names = list(arrays(template))
+    treedef = jax.tree.structure(template)
+    return jax.tree.unflatten(treedef, [state[name] for name in names]), meta

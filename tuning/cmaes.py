@@ -1,28 +1,34 @@
 """CMA-ES (μ/μ_w, λ) with rank-one and rank-μ updates, after Hansen's tutorial (arXiv:1604.00772,
 "The CMA Evolution Strategy: A Tutorial", Table 1 defaults) and its reference ``purecma``.
 
-A careful NumPy implementation rather than a dependency: evosax pulls in flax, orbax and the
-Google Cloud client libraries, and pycma's state can only be saved by pickling, whereas here
-the whole state is a handful of arrays that a checkpoint writes to .npz and reads back exactly.
-Minimises; ask/tell interface so a whole population is evaluated in one vmapped call.
+Pure JAX functions of a state pytree (``CMAState``): ``ask(state, key)`` draws a population,
+``tell(state, x, cost)`` updates from its costs. A careful implementation rather than a
+dependency: evosax pulls in flax, orbax and the Google Cloud client libraries, and pycma's
+state can only be saved by pickling, whereas here the whole state is a handful of arrays that a
+checkpoint writes to .npz and reads back exactly, and a ``--batch`` tune vmaps the update.
+Minimises; the whole population is evaluated in one vmapped call between ask and tell.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+EIGEN_FLOOR = 1e-20  # eigenvalues of C below this are round-off: kept off zero and negatives
 
-@dataclasses.dataclass
-class CMAState:
-    mean: np.ndarray  # (n,)
-    sigma: float
-    cov: np.ndarray  # (n, n)
-    path_c: np.ndarray  # evolution path of C
-    path_sigma: np.ndarray  # conjugate evolution path of σ
-    generation: int = 0
+
+class CMAState(NamedTuple):
+    mean: jax.Array  # (n,)
+    sigma: jax.Array  # step size
+    cov: jax.Array  # (n, n)
+    path_c: jax.Array  # evolution path of C
+    path_sigma: jax.Array  # conjugate evolution path of σ
+    generation: jax.Array  # int32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,41 +57,44 @@ class CMAES:
         return mu, w, mueff, cc, cs, c1, cmu, damps, chi_n
 
     def init(self, mean, sigma: float) -> CMAState:
-        n = self.n
+        mean = jnp.asarray(mean)
+        n, dtype = self.n, mean.dtype
+        zeros = jnp.zeros(n, dtype)
         return CMAState(
-            np.array(mean, dtype=float), float(sigma), np.eye(n), np.zeros(n), np.zeros(n)
+            mean, jnp.asarray(sigma, dtype), jnp.eye(n, dtype=dtype), zeros, zeros, jnp.int32(0)
         )
 
-    def ask(self, state: CMAState, rng: np.random.Generator) -> np.ndarray:
+    def ask(self, state: CMAState, key: jax.Array) -> jax.Array:
         """(λ, n) candidates x = m + σ B D z."""
-        vals, vecs = np.linalg.eigh(state.cov)
-        scale = vecs * np.sqrt(np.maximum(vals, 1e-20))
-        z = rng.standard_normal((self.lam, self.n))
-        return state.mean + state.sigma * z @ scale.T
+        vals, vecs = jnp.linalg.eigh(state.cov)
+        scale = vecs * jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]
+        z = jax.random.normal(key, (self.lam, self.n), state.mean.dtype)
+        return state.mean[None, :] + state.sigma * z @ scale.T
 
-    def tell(self, state: CMAState, x: np.ndarray, cost: np.ndarray) -> CMAState:
+    def tell(self, state: CMAState, x: jax.Array, cost: jax.Array) -> CMAState:
         """Update from candidates ``x`` (λ, n) and their costs (λ,); non-finite costs rank last."""
         mu, w, mueff, cc, cs, c1, cmu, damps, chi_n = self._constants()
-        cost = np.where(np.isfinite(cost), cost, np.inf)
-        order = np.argsort(cost, kind="stable")[:mu]
+        w = jnp.asarray(w, x.dtype)
+        cost = jnp.where(jnp.isfinite(cost), cost, jnp.inf)
+        order = jnp.argsort(cost, stable=True)[:mu]
         old = state.mean
-        y = (x[order] - old) / state.sigma  # (μ, n)
-        mean = old + state.sigma * (w @ y)
-        vals, vecs = np.linalg.eigh(state.cov)
-        inv_sqrt = vecs @ np.diag(1 / np.sqrt(np.maximum(vals, 1e-20))) @ vecs.T
+        y = (x[order] - old[None, :]) / state.sigma  # (μ, n)
         step = w @ y
+        mean = old + state.sigma * step
+        vals, vecs = jnp.linalg.eigh(state.cov)
+        inv_sqrt = (vecs / jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]) @ vecs.T
         g = state.generation + 1
         ps = (1 - cs) * state.path_sigma + math.sqrt(cs * (2 - cs) * mueff) * inv_sqrt @ step
-        hsig = np.linalg.norm(ps) / math.sqrt(1 - (1 - cs) ** (2 * g)) / chi_n < 1.4 + 2 / (
-            self.n + 1
-        )
+        norm_ps = jnp.linalg.norm(ps)
+        hsig = norm_ps / jnp.sqrt(1 - (1 - cs) ** (2 * g)) / chi_n < 1.4 + 2 / (self.n + 1)
+        hsig = hsig.astype(x.dtype)
         pc = (1 - cc) * state.path_c + hsig * math.sqrt(cc * (2 - cc) * mueff) * step
-        rank_mu = (y.T * w) @ y
+        rank_mu = (y.T * w[None, :]) @ y
         cov = (
             (1 - c1 - cmu + (1 - hsig) * c1 * cc * (2 - cc)) * state.cov
-            + c1 * np.outer(pc, pc)
+            + c1 * jnp.outer(pc, pc)
             + cmu * rank_mu
         )
         cov = (cov + cov.T) / 2
-        sigma = state.sigma * math.exp(min(1.0, (cs / damps) * (np.linalg.norm(ps) / chi_n - 1)))
+        sigma = state.sigma * jnp.exp(jnp.minimum(1.0, (cs / damps) * (norm_ps / chi_n - 1)))
         return CMAState(mean, sigma, cov, pc, ps, g)

@@ -3,9 +3,10 @@ owns the step count, validation selection, the history, checkpoints, the progres
 interrupts. What a step does is the caller's ``Search``: a method's step on one problem
 (tuning/run.py) or one vmapped step of every variant (tuning/batch.py).
 
-State is host arrays (``state``) and JSON (``meta``); ``committed`` is replaced in one store
-per step, so Ctrl-C always finds a consistent pair to checkpoint. A resumed run repeats an
-uninterrupted one bit for bit.
+State is ``{"search": the method's state pytree, "selected_z": the validation-selected
+point(s)}`` (arrays) and JSON (``meta``); ``committed`` is replaced in one store per step, so
+Ctrl-C always finds a consistent pair to checkpoint. The randomness is the state's own PRNG key:
+a resumed run repeats an uninterrupted one bit for bit.
 """
 
 from __future__ import annotations
@@ -36,22 +37,21 @@ class TuneInterrupted(Exception):
 class Search:
     """One search, as the loop drives it.
 
-    ``step(state) -> (state, info)``: one step (``info``: ``train_cost`` and ``grad_norm``,
-    numbers or one per variant); ``current(state)``: the point(s) to validate;
-    ``validate(current)``: their validation cost(s); ``after_step(step, state, meta)``: the new
-    meta (a min–max round), or None; ``rng``: a generator whose state is checkpointed with meta.
+    ``step(search) -> (search, info)``: one step of the method's state (``info``: ``train_cost``
+    and ``grad_norm``, numbers or one per variant); ``current(search)``: the point(s) to
+    validate; ``validate(current)``: their validation cost(s); ``after_step(step, search,
+    meta)``: the new meta (a min–max round), or None.
     """
 
-    step: Callable[[dict], tuple[dict, dict]]
-    current: Callable[[dict], np.ndarray]
+    step: Callable[[Any], tuple[Any, dict]]
+    current: Callable[[Any], Any]
     validate: Callable[[np.ndarray], Any]
     total: int  # steps of the whole search
     rollouts_per_step: Callable[[], int]
     eval_every: int
     checkpoint_every: int
     desc: str  # the progress bar's
-    after_step: Callable[[int, dict, dict], dict] | None = None
-    rng: np.random.Generator | None = None
+    after_step: Callable[[int, Any, dict], dict] | None = None
 
 
 def select(best, selected: np.ndarray, cost, current: np.ndarray):
@@ -91,13 +91,9 @@ def run(
     from tqdm.auto import tqdm
 
     def save(committed):
-        s, m, rng_state = committed
-        checkpoint.save(ckpt, s, m if rng_state is None else dict(m, rng=rng_state))
+        checkpoint.save(ckpt, *committed)
 
-    def rng_state():
-        return None if search.rng is None else search.rng.bit_generator.state
-
-    committed = (state, meta, rng_state())
+    committed = (state, meta)
     bar = tqdm(
         total=search.total,
         initial=meta["step"],
@@ -116,14 +112,14 @@ def run(
             interrupt.check()
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
-            state, info = search.step(state)
+            state["search"], info = search.step(state["search"])
             step = meta["step"] + 1
             rollouts = meta["rollouts"] + search.rollouts_per_step()
             if search.after_step is not None:
-                meta = search.after_step(step, state, meta)
+                meta = search.after_step(step, state["search"], meta)
             val_cost = None
             if step % search.eval_every == 0 or step == search.total:
-                current = search.current(state)
+                current = np.asarray(search.current(state["search"]))
                 val_cost = search.validate(current)
                 meta["best_val"], state["selected_z"] = select(
                     meta["best_val"], state["selected_z"], val_cost, current
@@ -138,7 +134,7 @@ def run(
                 wall_s=round(wall, 3),
             )
             meta.update(step=step, rollouts=rollouts, wall_s=wall, history=meta["history"] + [row])
-            committed = (state, meta, rng_state())
+            committed = (state, meta)
             done_here += 1
             bar.update(1)
             train = np.mean(info["train_cost"])

@@ -13,6 +13,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pandas as pd
 
@@ -27,7 +28,7 @@ from tuning.driver import TuneInterrupted
 from tuning.ensemble import SPLITS, build
 from tuning.objective import Objective
 from tuning.params import GainSpace
-from tuning.search import CMAESMethod, GradientMethod, RandomMethod, make_optimizer
+from tuning.search import CMAESMethod, GradientMethod, Method, RandomMethod, make_optimizer
 
 CHECKPOINT_DIR = "checkpoint"
 
@@ -82,14 +83,23 @@ def per_member_gains(members: int) -> bool:
     return sharding.member_devices() > 1 or members >= PER_MEMBER_MIN
 
 
-def make_method(problem: Problem):
-    cfg, train = problem.cfg, problem.objectives["train"]
+def make_method(problem: Problem) -> Method:
+    cfg, space = problem.cfg, problem.objectives["train"].space
     if cfg.method == "adam":
         o = cfg.optimizer
-        opt = make_optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
-        return GradientMethod(train.space, opt, o.gradient)
-    cma = CMAESMethod(train.space, cfg.cmaes_sigma0, cfg.cmaes_popsize)
-    return cma if cfg.method == "cmaes" else RandomMethod(train.space, cma.popsize)
+        return GradientMethod(
+            space, make_optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
+        )
+    cma = CMAESMethod(space, cfg.cmaes_sigma0, cfg.cmaes_popsize)
+    return cma if cfg.method == "cmaes" else RandomMethod(space, cma.strategy.lam)
+
+
+def evaluator(method: Method, objective, gradient_mode: str):
+    """What ``method.step`` is given to evaluate on ``objective``: its cost and gradient at z
+    (``gradient_mode``: forward, reverse or auto), or the costs of a population."""
+    if method.evaluates == "gradient":
+        return lambda z: objective.value_and_grad(z, gradient_mode)
+    return objective.population
 
 
 def n_steps(problem: Problem, method) -> int:
@@ -97,6 +107,13 @@ def n_steps(problem: Problem, method) -> int:
     members = problem.ensembles["train"].size
     budget = problem.cfg.optimizer.iterations * members
     return max(1, budget // method.rollouts_per_step(members))
+
+
+def eval_interval(problem: Problem, method) -> int:
+    """Steps between validations: ``optimizer.eval_every`` gradient steps' worth of rollouts."""
+    members = problem.ensembles["train"].size
+    per_step = method.rollouts_per_step(members)
+    return max(1, problem.cfg.optimizer.eval_every * members // per_step)
 
 
 def _fingerprint(cfg) -> str:
@@ -123,32 +140,28 @@ def search(
     method = make_method(problem)
     alternation = _Alternation(problem) if cfg.adversarial.on else None
     train = problem.objectives["train"]
-    rng = np.random.default_rng(cfg.seed)
-    state = method.init(problem.z0, rng)
+    z0 = space.flatten(problem.z0)
+    state = dict(search=method.init(z0, jax.random.PRNGKey(cfg.seed)), selected_z=z0)
     ckpt = Path(out) / CHECKPOINT_DIR
     val = problem.objectives["validation"]
     if resume:
-        template = dict(state, selected_z=np.asarray(space.flatten(problem.z0)))
-        saved, meta = checkpoint.load(ckpt, template)
+        saved, meta = checkpoint.load(ckpt, state)
         if meta["fingerprint"] != _fingerprint(cfg):
             raise OutputError(
                 f"--resume: the checkpoint in {ckpt} was written with a different config "
                 "(preset, method, seed or file)"
             )
         state = saved
-        rng.bit_generator.state = meta["rng"]
         if alternation:
             alternation.restore(meta)
     if announce:
         announce()
     if not resume:
-        z0 = np.asarray(space.flatten(problem.z0))
         _say(
             f"evaluating the starting gains on the validation split ({val.ensemble.size} "
             "members; compiling)..."
         )
         val0 = val.cost(problem.z0)
-        state["selected_z"] = z0
         meta = dict(
             step=0,
             rollouts=0,
@@ -162,38 +175,36 @@ def search(
             dict(step=0, rollouts=0, train_cost=None, val_cost=val0, grad_norm=None, wall_s=0.0)
         )
         if alternation:
-            meta = alternation.round(meta, z0, 0, 0)
+            meta = alternation.round(meta, np.asarray(z0), 0, 0)
     total = n_steps(problem, method)
-    per_step = method.rollouts_per_step(problem.ensembles["train"].size)
-    eval_every = max(1, cfg.optimizer.eval_every * problem.ensembles["train"].size // per_step)
 
     if not resume:  # step 0: from here on an interrupted run can be resumed
-        checkpoint.save(ckpt, state, dict(meta, rng=rng.bit_generator.state))
+        checkpoint.save(ckpt, state, meta)
 
     def objective():  # this round's training objective (with its adversarial slots)
         return alternation.objective if alternation else train
 
     if meta["step"] < total:  # the bar stands at its first step until this is done
-        what = "gradient" if isinstance(method, GradientMethod) else "population step"
+        what = "gradient" if method.evaluates == "gradient" else "population step"
         _say(f"compiling the training {what} ({objective().ensemble.size} members)...")
 
-    def after_step(step, state, meta):
+    def after_step(step, search_state, meta):
         if alternation and step % cfg.adversarial.every == 0 and step < total:
             index = step // cfg.adversarial.every
-            return alternation.round(meta, method.current(state), index, step)
+            return alternation.round(meta, np.asarray(method.current(search_state)), index, step)
         return meta
 
+    mode = cfg.optimizer.gradient
     loop = driver.Search(
-        step=lambda state: method.step(state, rng, objective()),
+        step=lambda s: method.step(s, evaluator(method, objective(), mode)),
         current=method.current,
         validate=lambda current: val.cost(space.unflatten(current)),
         total=total,
         rollouts_per_step=lambda: method.rollouts_per_step(objective().ensemble.size),
-        eval_every=eval_every,
+        eval_every=eval_interval(problem, method),
         checkpoint_every=cfg.optimizer.checkpoint_every,
         desc=f"tune ({method.name})",
         after_step=after_step,
-        rng=rng,
     )
     return driver.run(
         loop,

@@ -1,10 +1,13 @@
 """Search methods over z: gradient descent with optax, CMA-ES and random search.
 
-Each method is an explicit state machine on host arrays — ``init`` → repeated ``step`` — whose
-state is a flat dict of NumPy arrays and plain numbers, so a checkpoint is exact (npz + JSON,
-no pickle) and a resumed run repeats an uninterrupted one bit for bit. A method holds only its
-settings: ``step(state, rng, objective)`` is given the objective it descends, so a min–max
-search (tuning/run.py) hands it each round's training ensemble without changing the method.
+Each method is shaped like an optax transformation: a frozen dataclass of settings whose
+``init(z0, key)`` and ``step(state, evaluate)`` are pure functions of a state pytree (a
+NamedTuple of arrays, its PRNG key included). ``evaluate`` is given, not held: a gradient
+method's ``(cost, gradient)`` of a point, a population method's costs of λ candidates
+(``evaluates`` says which). So one step serves a tune's training ensemble, each min–max round's
+(tuning/minmax.py) and, vmapped, every variant of a ``--batch`` tune at once (tuning/batch.py);
+a checkpoint of the state is exact (tuning/checkpoint.py writes any state pytree) and a resumed
+run repeats an uninterrupted one bit for bit.
 
 Budgets are counted in rollouts of the training ensemble: a gradient step costs one rollout per
 member (forward and backward pass), a population of λ candidates λ rollouts per member.
@@ -12,14 +15,16 @@ member (forward and backward pass), a population of λ candidates λ rollouts pe
 
 from __future__ import annotations
 
-import math
+import dataclasses
+from collections.abc import Callable
+from typing import Any, ClassVar, Literal, NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from tuning.cmaes import CMAES, CMAState
+from tuning.params import GainSpace
 
 OPTIMIZERS = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "rmsprop": optax.rmsprop}
 MAX_ITERATIONS = 100_000  # steps of a search at most (and of any count of steps in its config)
@@ -51,139 +56,143 @@ def gradient_step(opt, opt_state, z, value, grad):
     return keep(new_z, z), keep(new_state, opt_state), ok
 
 
+Evaluates = Literal["gradient", "population"]
+Info = dict[str, jax.Array]  # train_cost and grad_norm (nan for populations) of the step
+
+
+class GradientState(NamedTuple):
+    z: jax.Array  # (n,) flat coordinates
+    opt_state: Any  # optax's state pytree
+    rejected: jax.Array  # steps refused: a non-finite cost or gradient (int32)
+
+
+@dataclasses.dataclass(frozen=True)
 class GradientMethod:
-    """optax descent on the training cost (gradients through the rollouts)."""
+    """optax descent on the training cost (gradients through the rollouts); ``evaluate(z)`` is
+    (cost, gradient) at the z dict."""
 
-    name = "adam"
+    space: GainSpace
+    opt: optax.GradientTransformation
+    name: ClassVar[str] = "adam"
+    evaluates: ClassVar[Evaluates] = "gradient"
 
-    def __init__(self, space, optimizer, gradient_mode="auto"):
-        self.space, self.opt, self.mode = space, optimizer, gradient_mode
-        # The optimiser state's structure, fixed by the space (its leaves live in the state).
-        leaves, self.treedef = jax.tree.flatten(
-            self.opt.init(space.unflatten(np.zeros(space.size)))
-        )
-        self.n_leaves = len(leaves)
+    def init(self, z0: jax.Array, key: jax.Array | None = None) -> GradientState:
+        z0 = jnp.asarray(z0)
+        return GradientState(z0, self.opt.init(self.space.unflatten(z0)), jnp.int32(0))
 
-    def init(self, z0: dict, rng) -> dict:
-        opt_state = self.opt.init(z0)
-        state = dict(z=self.space.flatten(z0), rejected=0)
-        state.update({f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))})
-        return state
-
-    def _opt_state(self, state):
-        leaves = [state[f"opt_{i}"] for i in range(self.n_leaves)]
-        return jax.tree.unflatten(self.treedef, leaves)
-
-    def step(self, state: dict, rng, objective) -> tuple[dict, dict]:
-        """One gradient step on ``objective``; info: its cost at the current z (before the
-        step) and |∇|."""
-        z = self.space.unflatten(np.asarray(state["z"]))
-        value, grad = objective.value_and_grad(z, self.mode)
-        grad_norm = float(np.sqrt(sum(np.sum(np.square(g)) for g in jax.tree.leaves(grad))))
-        z_new, opt_state, ok = gradient_step(self.opt, self._opt_state(state), z, value, grad)
-        new = dict(
-            state,
-            z=np.asarray(self.space.flatten(z_new)),
-            rejected=state["rejected"] + (0 if bool(ok) else 1),
-        )
-        new.update({f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))})
-        info = dict(train_cost=float(value), grad_norm=grad_norm, evaluated=np.asarray(state["z"]))
-        return new, info
+    def step(self, state: GradientState, evaluate: Callable) -> tuple[GradientState, Info]:
+        """One gradient step; info: the cost at the current z (before the step) and |∇|."""
+        z = self.space.unflatten(state.z)
+        value, grad = evaluate(z)
+        grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grad)))
+        z_new, opt_state, ok = gradient_step(self.opt, state.opt_state, z, value, grad)
+        rejected = state.rejected + jnp.where(ok, 0, 1).astype(jnp.int32)
+        new = GradientState(self.space.flatten(z_new), opt_state, rejected)
+        return new, dict(train_cost=value, grad_norm=grad_norm)
 
     def rollouts_per_step(self, members: int) -> int:
         return members
 
     @staticmethod
-    def current(state):
-        return np.asarray(state["z"])
+    def current(state: GradientState) -> jax.Array:
+        return state.z
 
 
-class _PopulationMethod:
-    """Shared bookkeeping of population methods: best candidate seen so far on train."""
+class RandomState(NamedTuple):
+    best_train: jax.Array  # the lowest training cost seen (+inf before the first population)
+    best_z: jax.Array  # (n,) where
+    key: jax.Array  # PRNG key of the next population
 
-    def __init__(self, space, popsize: int):
-        self.space, self.popsize = space, popsize
 
-    def _evaluate(self, state, x, objective):
-        costs = np.asarray(objective.population(self.space.unflatten(x)), dtype=float)
-        costs = np.where(np.isfinite(costs), costs, np.inf)
-        i = int(np.argmin(costs))
-        if costs[i] < state["best_train"]:
-            state = dict(state, best_train=float(costs[i]), best_z=x[i].copy())
-        return state, costs
+class CMAESState(NamedTuple):
+    best_train: jax.Array
+    best_z: jax.Array
+    key: jax.Array
+    cma: CMAState  # the search distribution
+
+
+PopulationState = TypeVar("PopulationState", RandomState, CMAESState)
+
+
+def _keep_best(state: PopulationState, x, costs) -> tuple[PopulationState, Info]:
+    """``state`` with the best of candidates ``x`` (λ, n) at ``costs`` (λ,) kept when better
+    than the best so far; a non-finite cost is never best."""
+    costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+    i = jnp.argmin(costs)
+    better = costs[i] < state.best_train
+    best_train = jnp.where(better, costs[i], state.best_train)
+    best_z = jnp.where(better, x[i], state.best_z)
+    info = dict(train_cost=best_train, grad_norm=jnp.nan, population_best=costs[i])
+    return state._replace(best_train=best_train, best_z=best_z), info
+
+
+def _population_init(z0, key) -> RandomState:
+    z0 = jnp.asarray(z0)
+    return RandomState(jnp.asarray(jnp.inf, z0.dtype), z0, key)
+
+
+@dataclasses.dataclass(frozen=True)
+class CMAESMethod:
+    """CMA-ES (tuning/cmaes.py) over z from the start, step size ``sigma0``; ``evaluate(zs)``
+    is the (λ,) costs of the z dict of λ candidates."""
+
+    space: GainSpace
+    sigma0: float = 0.5
+    popsize: int = 0
+    name: ClassVar[str] = "cmaes"
+    evaluates: ClassVar[Evaluates] = "population"
+
+    @property
+    def strategy(self) -> CMAES:
+        return CMAES(self.space.size, self.popsize)
+
+    def init(self, z0: jax.Array, key: jax.Array) -> CMAESState:
+        start = _population_init(z0, key)
+        return CMAESState(*start, cma=self.strategy.init(start.best_z, self.sigma0))
+
+    def step(self, state: CMAESState, evaluate: Callable) -> tuple[CMAESState, Info]:
+        key, draw = jax.random.split(state.key)
+        x = self.strategy.ask(state.cma, draw)
+        costs = evaluate(self.space.unflatten(x))
+        state, info = _keep_best(state, x, costs)
+        return state._replace(key=key, cma=self.strategy.tell(state.cma, x, costs)), info
+
+    def rollouts_per_step(self, members: int) -> int:
+        return self.strategy.lam * members
+
+    @staticmethod
+    def current(state: CMAESState) -> jax.Array:
+        return state.best_z
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomMethod:
+    """Random search: the start, then z uniform in [−3, 3] per coordinate (log-uniform gains
+    over 90 % of each bounded log-range), λ candidates per step."""
+
+    space: GainSpace
+    popsize: int
+    name: ClassVar[str] = "random"
+    evaluates: ClassVar[Evaluates] = "population"
+
+    def init(self, z0: jax.Array, key: jax.Array) -> RandomState:
+        return _population_init(z0, key)
+
+    def step(self, state: RandomState, evaluate: Callable) -> tuple[RandomState, Info]:
+        key, draw = jax.random.split(state.key)
+        shape = (self.popsize, self.space.size)
+        x = jax.random.uniform(draw, shape, state.best_z.dtype, -RANDOM_Z_RANGE, RANDOM_Z_RANGE)
+        # The starting gains are a candidate until a population has scored (the first).
+        x = x.at[0].set(jnp.where(jnp.isinf(state.best_train), state.best_z, x[0]))
+        state, info = _keep_best(state, x, evaluate(self.space.unflatten(x)))
+        return state._replace(key=key), info
 
     def rollouts_per_step(self, members: int) -> int:
         return self.popsize * members
 
     @staticmethod
-    def current(state):
-        return np.asarray(state["best_z"])
+    def current(state: RandomState) -> jax.Array:
+        return state.best_z
 
 
-class CMAESMethod(_PopulationMethod):
-    name = "cmaes"
-
-    def __init__(self, space, sigma0: float = 0.5, popsize: int = 0):
-        self.strategy = CMAES(space.size, popsize)
-        super().__init__(space, self.strategy.lam)
-        self.sigma0 = sigma0
-
-    def init(self, z0: dict, rng) -> dict:
-        s = self.strategy.init(self.space.flatten(z0), self.sigma0)
-        x0 = np.asarray(self.space.flatten(z0), dtype=float)
-        return dict(
-            mean=s.mean,
-            sigma=s.sigma,
-            cov=s.cov,
-            path_c=s.path_c,
-            path_sigma=s.path_sigma,
-            generation=0,
-            best_train=math.inf,
-            best_z=x0,
-        )
-
-    def step(self, state, rng, objective):
-        cma = CMAState(
-            state["mean"],
-            state["sigma"],
-            state["cov"],
-            state["path_c"],
-            state["path_sigma"],
-            state["generation"],
-        )
-        x = self.strategy.ask(cma, rng)
-        state, costs = self._evaluate(state, x, objective)
-        cma = self.strategy.tell(cma, x, costs)
-        state = dict(
-            state,
-            mean=cma.mean,
-            sigma=cma.sigma,
-            cov=cma.cov,
-            path_c=cma.path_c,
-            path_sigma=cma.path_sigma,
-            generation=cma.generation,
-        )
-        return state, dict(
-            train_cost=state["best_train"], grad_norm=math.nan, population_best=float(np.min(costs))
-        )
-
-
-class RandomMethod(_PopulationMethod):
-    """Random search: the start, then z uniform in [−3, 3] per coordinate (log-uniform gains
-    over 90 % of each bounded log-range), λ candidates per step."""
-
-    name = "random"
-
-    def init(self, z0: dict, rng) -> dict:
-        return dict(
-            best_train=math.inf, best_z=np.asarray(self.space.flatten(z0), dtype=float), first=1
-        )
-
-    def step(self, state, rng, objective):
-        x = rng.uniform(-RANDOM_Z_RANGE, RANDOM_Z_RANGE, (self.popsize, self.space.size))
-        if state["first"]:
-            x[0] = state["best_z"]  # the starting gains are one of the candidates
-        state, costs = self._evaluate(dict(state, first=0), x, objective)
-        return state, dict(
-            train_cost=state["best_train"], grad_norm=math.nan, population_best=float(np.min(costs))
-        )
+Method = GradientMethod | CMAESMethod | RandomMethod
