@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
-from test_tuning import TINY
+from test_tuning import TINY, assert_states_equal
 
 from hexajax.cli import main
 from hexajax.errors import ConfigError
@@ -108,9 +108,7 @@ def test_batch_resume_equals_an_uninterrupted_run(tiny_batch, tmp_path):
     batch.search(b, tmp_path / "split", progress=False, stop_after=2)
     part, meta = batch.search(b, tmp_path / "split", resume=True, progress=False)
     assert meta["step"] == TINY["optimizer"]["iterations"]
-    # the same compiled functions on the same inputs: a resume is exact
-    for a, b in zip(jax.tree.leaves(part), jax.tree.leaves(whole), strict=True):
-        np.testing.assert_array_equal(a, b)
+    assert_states_equal(part, whole)  # the same compiled functions on the same inputs: exact
 
 
 def test_batch_cmaes_equals_separate_runs(tiny_batch, tmp_path):

@@ -151,12 +151,17 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, method):
     assert meta_part["step"] == meta_whole["step"]
     # The same compiled functions on the same inputs (deterministic on any CPU): a resume is
     # exact, as the README promises.
+    assert_states_equal(part, whole)
+    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_whole["history"]]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_part["history"]]
+
+
+def assert_states_equal(part, whole):
+    """Two search states (pytrees) equal leaf by leaf, bit for bit, each named by its path."""
     for (path, a), b in zip(
         jax.tree_util.tree_flatten_with_path(part)[0], jax.tree.leaves(whole), strict=True
     ):
         np.testing.assert_array_equal(a, b, err_msg=jax.tree_util.keystr(path))
-    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_whole["history"]]
-    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in meta_part["history"]]
 
 
 def test_cmaes_minimises_a_rotated_ellipsoid():
@@ -396,8 +401,7 @@ def test_minmax_rounds_fill_the_slots_with_worst_cases_and_resume_exactly(tmp_pa
     part, meta_part = run.search(p, tmp_path / "split", resume=True, progress=False)
     # The same compiled functions on the same inputs (deterministic on any CPU): a resume is
     # exact, as the README promises.
-    for key in whole:
-        np.testing.assert_array_equal(np.asarray(part[key]), np.asarray(whole[key]), err_msg=key)
+    assert_states_equal(part, whole)
     assert meta_part["adversarial"] == meta["adversarial"]
     assert envelope.draw(env, 3, 0, 0)["faults"].isin(env.faults).all()
 
