@@ -185,7 +185,7 @@ def _quadratic_methods():
     def cost(z):
         return sum(jnp.sum(jnp.square(v - 0.5), axis=-1) for v in z.values())
 
-    gradient = lambda z: jax.value_and_grad(cost)(z)  # noqa: E731
+    gradient = jax.value_and_grad(cost)
     methods = (
         GradientMethod(space, make_optimizer("adam", 0.1, 1.0, 10)),
         CMAESMethod(space, 0.5, 4),

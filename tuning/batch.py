@@ -35,7 +35,6 @@ from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost
 from tuning.report import gains_document
 from tuning.run import CHECKPOINT_DIR, eval_interval, make_method, n_steps, run_job, setup
-from tuning.search import GradientMethod, make_optimizer
 
 plt = plotting.plt
 MAX_VARIANT_STEPS = 100_000  # variants × iterations: the history in meta.json stays < 16 MiB
@@ -103,23 +102,6 @@ def build(cfg, rows: pd.DataFrame, vehicles, cfgs=None) -> Batch:
         )
     z0 = np.stack([np.asarray(space.flatten(p.z0)) for p in problems])
     return Batch(cfg, rows.reset_index(drop=True), problems, space, args, z0)
-
-
-@functools.lru_cache(maxsize=8)
-def _optimizer(name, learning_rate, clip_norm, steps):
-    """One optax chain per setting, so that the compiled step is shared (a static argument)."""
-    return make_optimizer(name, learning_rate, clip_norm, steps)
-
-
-def _method(problem):
-    """The single tune's method (tuning/run.py), its optax chain shared between calls."""
-    method = make_method(problem)
-    if isinstance(method, GradientMethod):
-        o = problem.cfg.optimizer
-        method = GradientMethod(
-            method.space, _optimizer(o.name, o.learning_rate, o.clip_norm, o.iterations)
-        )
-    return method
 
 
 _STATIC = ("method", "space", "weights", "smoothing", "remat")
@@ -195,7 +177,7 @@ def search(
     (K, P) is each variant's validation-selected point, ``meta["best_val"]`` its cost."""
 
     o, first = batch.cfg.optimizer, batch.problems[0]
-    method = _method(first)
+    method = make_method(first)
     static = dict(
         method=method,
         space=batch.space,

@@ -154,7 +154,6 @@ def load(directory: Path, template=None) -> tuple[Any, dict]:
     if template is None:
         _check_state(state, None, npz)
         return state, meta
-    _check_state(state, arrays(template), npz)
-    names = list(arrays(template))
-    treedef = jax.tree.structure(template)
-    return jax.tree.unflatten(treedef, [state[name] for name in names]), meta
+    expected = arrays(template)
+    _check_state(state, expected, npz)
+    return jax.tree.unflatten(jax.tree.structure(template), [state[k] for k in expected]), meta

@@ -22,6 +22,12 @@ import numpy as np
 EIGEN_FLOOR = 1e-20  # eigenvalues of C below this are round-off: kept off zero and negatives
 
 
+def _eigen(cov):
+    """(B, √D) of C = B D Bᵀ, the eigenvalues floored (a rows-broadcast (1, n))."""
+    vals, vecs = jnp.linalg.eigh(cov)
+    return vecs, jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]
+
+
 class CMAState(NamedTuple):
     mean: jax.Array  # (n,)
     sigma: jax.Array  # step size
@@ -66,8 +72,8 @@ class CMAES:
 
     def ask(self, state: CMAState, key: jax.Array) -> jax.Array:
         """(λ, n) candidates x = m + σ B D z."""
-        vals, vecs = jnp.linalg.eigh(state.cov)
-        scale = vecs * jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]
+        vecs, root = _eigen(state.cov)
+        scale = vecs * root
         z = jax.random.normal(key, (self.lam, self.n), state.mean.dtype)
         return state.mean[None, :] + state.sigma * z @ scale.T
 
@@ -81,8 +87,8 @@ class CMAES:
         y = (x[order] - old[None, :]) / state.sigma  # (μ, n)
         step = w @ y
         mean = old + state.sigma * step
-        vals, vecs = jnp.linalg.eigh(state.cov)
-        inv_sqrt = (vecs / jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]) @ vecs.T
+        vecs, root = _eigen(state.cov)
+        inv_sqrt = (vecs / root) @ vecs.T
         g = state.generation + 1
         ps = (1 - cs) * state.path_sigma + math.sqrt(cs * (2 - cs) * mueff) * inv_sqrt @ step
         norm_ps = jnp.linalg.norm(ps)

@@ -16,6 +16,7 @@ member (forward and backward pass), a population of λ candidates λ rollouts pe
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any, ClassVar, Literal, NamedTuple, TypeVar
 
@@ -31,9 +32,12 @@ MAX_ITERATIONS = 100_000  # steps of a search at most (and of any count of steps
 RANDOM_Z_RANGE = 3.0  # random search: z ~ U(−3, 3), i.e. σ(z) ∈ [0.05, 0.95] of each log-range
 
 
+@functools.lru_cache(maxsize=8)
 def make_optimizer(name: str, learning_rate: float, clip_norm: float, steps: int):
     """optax chain: clip the global gradient norm, then ``name`` (adam, adamw, sgd, rmsprop)
-    with a cosine learning-rate decay from ``learning_rate`` to a tenth of it over ``steps``."""
+    with a cosine learning-rate decay from ``learning_rate`` to a tenth of it over ``steps``.
+    One chain per setting, so a method that holds it hashes alike between calls and the
+    compiled step that takes it as a static argument is shared (tuning/batch.py)."""
     schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
     return optax.chain(optax.clip_by_global_norm(clip_norm), OPTIMIZERS[name](schedule))
 
