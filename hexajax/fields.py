@@ -13,8 +13,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["SEED_MAX", "Declared", "declared"]
+__all__ = ["SCHEMA_KEY", "SEED_MAX", "Declared", "declared"]
 
+SCHEMA_KEY = "schema"  # a field's Declared, in its dataclass metadata
 SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
 
 
@@ -61,13 +62,11 @@ def declared(
     parse=None,
     accepted="",
     factory=None,
-    metadata=None,
 ):
     """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it);
-    ``factory``: makes the default (an array), instead of ``default``; ``metadata``: more of it
-    (a gain's tuning range, hexajax.tunable)."""
+    ``factory``: makes the default (an array), instead of ``default``."""
     spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted)
-    meta = {"schema": spec, **(metadata or {})}
+    meta = {SCHEMA_KEY: spec}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     if isinstance(default, (list, dict)):

@@ -14,16 +14,16 @@ mechanism serves the TDC, PID, heave/yaw loops and the sensor processing alike. 
 Each gain also declares the values it accepts at all (``valid``, absolute units, wider than the
 tuning range): the one range every reader applies — a config's [tdc]/[pid] table, a gains file,
 a tune's [start] and the gains dataclasses' own constructors (``check_fields``). A gain is a
-declared field like every config key (``hexajax.fields.declared``: its valid range, unit and
-meaning under the field's ``"schema"`` metadata, ``Range.spec``), plus its tuning range.
+declared field like every config key (a ``hexajax.fields.Declared`` of its valid range, unit and
+meaning under the field's ``SCHEMA_KEY`` metadata, ``Range.spec``), plus its tuning range.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
-from hexajax import fields
-from hexajax.fields import Declared
+from hexajax.fields import SCHEMA_KEY, Declared
 
 RANGE_KEY = "tuning_range"
 GAIN_MAX = 1000.0  # the default upper limit of a gain: a typing error beyond it, not a design
@@ -49,7 +49,7 @@ class Range:
                 f"tuning range [{self.lo}, {self.hi}] must lie in the valid range {self.valid}"
             )
 
-    @property
+    @functools.cached_property
     def spec(self) -> Declared:
         """The gain's field declaration: what any input may set, its unit and meaning."""
         lo, hi = self.valid
@@ -75,14 +75,11 @@ def gain(
     valid_lo_open: bool = False,
     default=dataclasses.MISSING,
 ):
-    """A declared field (``hexajax.fields.declared``: the range of values it accepts at all,
+    """A declared field (``hexajax.fields.Declared``: the range of values it accepts at all,
     ``valid``, its unit and meaning) that is a tunable gain (a traced pytree leaf) with its
     tuning range."""
     rng = Range(lo, hi, unit, per_inertia, why, tuple(valid), valid_lo_open)
-    s = rng.spec
-    return fields.declared(
-        default, s.lo, s.hi, s.unit, s.doc, lo_open=s.lo_open, metadata={RANGE_KEY: rng}
-    )
+    return dataclasses.field(default=default, metadata={SCHEMA_KEY: rng.spec, RANGE_KEY: rng})
 
 
 def declared(obj, prefix: str = "") -> dict[str, Range]:

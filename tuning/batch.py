@@ -32,7 +32,7 @@ from hexajax.rollout import stack
 from tuning import checkpoint, driver, params, variants
 from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS
-from tuning.objective import _mean_cost
+from tuning.objective import _mean_cost, _population, _reverse
 from tuning.report import gains_document
 from tuning.run import CHECKPOINT_DIR, eval_interval, make_method, n_steps, run_job, setup
 
@@ -127,16 +127,17 @@ def _step(
     (``smoothing``), or a population's costs with the real model. A variant whose cost or
     gradient is not finite keeps its z and state."""
 
+    settings = dict(space=space, weights=weights, remat=remat, per_member=False)
+
     def one(state, controller, vehicle, scenario):
-        def cost(z, smooth):
-            return _mean_cost(z, controller, vehicle, scenario, keys, space, weights, smooth, remat)
+        args = (controller, vehicle, scenario, keys)
 
         def cost_and_grad(z):
-            (value, _), grad = jax.value_and_grad(cost, has_aux=True)(z, smoothing)
+            (value, _), grad = _reverse(z, *args, smoothing=smoothing, **settings)
             return value, grad
 
         def population(zs):
-            return jax.vmap(lambda z: cost(z, 0.0)[0])(zs)
+            return _population(zs, *args, smoothing=0.0, **settings)
 
         return method.step(state, cost_and_grad if method.evaluates == "gradient" else population)
 

@@ -12,6 +12,7 @@ Minimises; the whole population is evaluated in one vmapped call between ask and
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import NamedTuple
 
@@ -48,6 +49,7 @@ class CMAES:
     def lam(self) -> int:
         return self.popsize or 4 + int(3 * math.log(self.n))
 
+    @functools.cached_property
     def _constants(self):
         n, lam = self.n, self.lam
         mu = lam // 2
@@ -79,7 +81,7 @@ class CMAES:
 
     def tell(self, state: CMAState, x: jax.Array, cost: jax.Array) -> CMAState:
         """Update from candidates ``x`` (λ, n) and their costs (λ,); non-finite costs rank last."""
-        mu, w, mueff, cc, cs, c1, cmu, damps, chi_n = self._constants()
+        mu, w, mueff, cc, cs, c1, cmu, damps, chi_n = self._constants
         w = jnp.asarray(w, x.dtype)
         cost = jnp.where(jnp.isfinite(cost), cost, jnp.inf)
         order = jnp.argsort(cost, stable=True)[:mu]
@@ -92,7 +94,7 @@ class CMAES:
         g = state.generation + 1
         ps = (1 - cs) * state.path_sigma + math.sqrt(cs * (2 - cs) * mueff) * inv_sqrt @ step
         norm_ps = jnp.linalg.norm(ps)
-        hsig = norm_ps / jnp.sqrt(1 - (1 - cs) ** (2 * g)) / chi_n < 1.4 + 2 / (self.n + 1)
+        hsig = norm_ps / jnp.sqrt(1 - (1 - cs) ** (2.0 * g)) / chi_n < 1.4 + 2 / (self.n + 1)
         hsig = hsig.astype(x.dtype)
         pc = (1 - cc) * state.path_c + hsig * math.sqrt(cc * (2 - cc) * mueff) * step
         rank_mu = (y.T * w[None, :]) @ y
