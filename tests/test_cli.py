@@ -299,11 +299,16 @@ def test_console_script_keeps_xla_log_lines_away(tmp_path):
     assert stderr("quiet") == ""
 
 
+@pytest.mark.parametrize("when", ["writing", "evaluating"])
 def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
-    tmp_path, capsys, monkeypatch
+    tmp_path, capsys, monkeypatch, when
 ):
     """Ctrl-C after the search, while the report is written: the checkpoint is complete and
-    the message says so (not "nothing was written")."""
+    the message says so (not "nothing was written"). ``evaluating``: the signal arrives while
+    the gains are evaluated (the handler defers it): the job stops there, before certifying
+    and writing, with status 130 — not an exit 0 that dropped it."""
+    import signal
+
     from tuning import checkpoint, report, run
 
     def finished_search(problem, out, resume=False, progress=True, announce=None, **_):
@@ -323,8 +328,22 @@ def test_interrupt_during_the_final_evaluation_says_the_search_is_complete(
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
+    sent = []
+
+    def signalled(problem, z):  # the start's evaluation and the tuned gains': one Ctrl-C
+        if not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGINT))
+
+    def never(*args, **kwargs):
+        raise AssertionError("certified after a Ctrl-C")
+
     monkeypatch.setattr(run, "search", finished_search)
-    monkeypatch.setattr(report, "write_outputs", interrupted)
+    if when == "writing":
+        monkeypatch.setattr(report, "write_outputs", interrupted)
+    else:
+        monkeypatch.setattr(report, "evaluate", signalled)
+        monkeypatch.setattr(report, "certify_result", never)
     assert main(["tune", "--out", str(tmp_path / "run"), "--no-progress"]) == 130
     err = capsys.readouterr().err
     assert "the search is complete; checkpoint saved" in err and "--resume" in err
+    assert not (tmp_path / "run" / "summary.json").exists()

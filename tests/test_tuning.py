@@ -138,8 +138,15 @@ def test_tiny_run_lowers_the_training_cost(problem, tmp_path):
     assert meta["rollouts"] == 4 * problem.ensembles["train"].size
 
 
-@pytest.mark.parametrize("method", ["adam", "cmaes"])
+@pytest.mark.parametrize("method", ["adam", "cmaes", "cmaes-float32"])
 def test_resume_equals_an_uninterrupted_run(tmp_path, method):
+    """``cmaes-float32``: as the CLI runs (the suite runs float64), where a checkpoint read back
+    as NumPy arrays once made the resumed CMA-ES steps drift in the last bits."""
+    with jax.enable_x64(not method.endswith("float32")):
+        _resume_equals_an_uninterrupted_run(tmp_path, method.split("-")[0])
+
+
+def _resume_equals_an_uninterrupted_run(tmp_path, method):
     cfg = config.build(TINY, method=method)
     p = run.setup(cfg)
     whole, meta_whole = run.search(p, tmp_path / "whole", progress=False)

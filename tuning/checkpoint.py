@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from hexajax import interrupt
@@ -126,7 +127,7 @@ def _check_state(state: dict, template: dict | None, path: Path) -> None:
 def load(directory: Path, template=None) -> tuple[Any, dict]:
     """(state, meta); numbers of the state come back as 0-d arrays of their saved dtype.
     ``template``: the state pytree a fresh run starts from, which the saved one must match and
-    whose structure it is returned in (without one: {path name: array})."""
+    whose structure it is returned in, as JAX arrays (without one: {path name: NumPy array})."""
     directory = Path(directory)
     meta = load_json(directory / META, "--resume")
     _check_meta(meta, directory / META)
@@ -156,4 +157,8 @@ def load(directory: Path, template=None) -> tuple[Any, dict]:
         return state, meta
     expected = arrays(template)
     _check_state(state, expected, npz)
-    return jax.tree.unflatten(jax.tree.structure(template), [state[k] for k in expected]), meta
+    # JAX arrays, as a running search holds them: NumPy's would make an eager step's mixed
+    # arithmetic NumPy's (an np.float64 constant promotes a float32 state to float64), and a
+    # resumed run would drift from an uninterrupted one in the last bits.
+    leaves = [jnp.asarray(state[k]) for k in expected]
+    return jax.tree.unflatten(jax.tree.structure(template), leaves), meta

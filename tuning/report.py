@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexajax import handling, io, plotting, tunable
+from hexajax import handling, interrupt, io, plotting, tunable
 from hexajax.config import vehicle_table
 from hexajax.control.loop import features_of
 from hexajax.gains_file import form_of, gains_table
@@ -136,6 +136,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
         flush=True,
     )
     before, after = evaluate(problem, z_start), evaluate(problem, z_tuned)
+    interrupt.check()  # a Ctrl-C during the evaluation stops here, not after the certificate
     tuned = space.to_gains(space.unflatten(z_tuned), cfg.start)
     tuned_sensors = space.sensor_values(space.unflatten(z_tuned))
     history = pd.DataFrame(meta["history"])
@@ -175,7 +176,9 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     )
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
+    interrupt.check()
     certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
+    interrupt.check()
     summary["certificate"] = certificate
     summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
     summary["verdict"] = verdict(summary)

@@ -60,6 +60,11 @@ def gradient_step(opt, opt_state, z, value, grad):
     return keep(new_z, z), keep(new_state, opt_state), ok
 
 
+# A population method's arithmetic around ``evaluate`` is jitted with the method static (its
+# settings are hashable): a single tune, which calls ``step`` eagerly, would otherwise run it op
+# by op (and CMA-ES compile a power per generation).
+_jit_method = functools.partial(jax.jit, static_argnums=0)
+
 Evaluates = Literal["gradient", "population"]
 Info = dict[str, jax.Array]  # train_cost and grad_norm (nan for populations) of the step
 
@@ -86,11 +91,13 @@ class GradientMethod:
 
     def step(self, state: GradientState, evaluate: Callable) -> tuple[GradientState, Info]:
         """One gradient step; info: the cost at the current z (before the step) and |∇|."""
+        # Eager in a single tune: the op-by-op update (~9 ms) is ~1.5 % of a quick-preset step
+        # (~575 ms on 2 cores); the batch's vmapped step is jitted whole.
         z = self.space.unflatten(state.z)
         value, grad = evaluate(z)
-        grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grad)))
         z_new, opt_state, ok = gradient_step(self.opt, state.opt_state, z, value, grad)
         rejected = state.rejected + jnp.where(ok, 0, 1).astype(jnp.int32)
+        grad_norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grad)))
         new = GradientState(self.space.flatten(z_new), opt_state, rejected)
         return new, dict(train_cost=value, grad_norm=grad_norm)
 
@@ -106,6 +113,7 @@ class RandomState(NamedTuple):
     best_train: jax.Array  # the lowest training cost seen (+inf before the first population)
     best_z: jax.Array  # (n,) where
     key: jax.Array  # PRNG key of the next population
+    first: jax.Array  # no population drawn yet: the start is the first one's first candidate
 
 
 class CMAESState(NamedTuple):
@@ -130,9 +138,10 @@ def _keep_best(state: PopulationState, x, costs) -> tuple[PopulationState, Info]
     return state._replace(best_train=best_train, best_z=best_z), info
 
 
-def _population_init(z0, key) -> RandomState:
+def _population_init(z0, key) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(best_train, best_z, key) of a population search from ``z0``."""
     z0 = jnp.asarray(z0)
-    return RandomState(jnp.asarray(jnp.inf, z0.dtype), z0, key)
+    return jnp.asarray(jnp.inf, z0.dtype), z0, key
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,19 +155,26 @@ class CMAESMethod:
     name: ClassVar[str] = "cmaes"
     evaluates: ClassVar[Evaluates] = "population"
 
-    @property
+    @functools.cached_property
     def strategy(self) -> CMAES:
         return CMAES(self.space.size, self.popsize)
 
     def init(self, z0: jax.Array, key: jax.Array) -> CMAESState:
-        start = _population_init(z0, key)
-        return CMAESState(*start, cma=self.strategy.init(start.best_z, self.sigma0))
+        best_train, best_z, key = _population_init(z0, key)
+        return CMAESState(best_train, best_z, key, self.strategy.init(best_z, self.sigma0))
 
     def step(self, state: CMAESState, evaluate: Callable) -> tuple[CMAESState, Info]:
-        key, draw = jax.random.split(state.key)
-        x = self.strategy.ask(state.cma, draw)
-        costs = evaluate(self.space.unflatten(x))
+        x = self._ask(state)
+        return self._tell(state, x, evaluate(self.space.unflatten(x)))
+
+    @_jit_method
+    def _ask(self, state: CMAESState) -> jax.Array:
+        return self.strategy.ask(state.cma, jax.random.split(state.key)[1])
+
+    @_jit_method
+    def _tell(self, state: CMAESState, x, costs) -> tuple[CMAESState, Info]:
         state, info = _keep_best(state, x, costs)
+        key = jax.random.split(state.key)[0]
         return state._replace(key=key, cma=self.strategy.tell(state.cma, x, costs)), info
 
     def rollouts_per_step(self, members: int) -> int:
@@ -180,16 +196,23 @@ class RandomMethod:
     evaluates: ClassVar[Evaluates] = "population"
 
     def init(self, z0: jax.Array, key: jax.Array) -> RandomState:
-        return _population_init(z0, key)
+        return RandomState(*_population_init(z0, key), first=jnp.bool_(True))
 
     def step(self, state: RandomState, evaluate: Callable) -> tuple[RandomState, Info]:
-        key, draw = jax.random.split(state.key)
+        x = self._draw(state)
+        return self._keep(state, x, evaluate(self.space.unflatten(x)))
+
+    @_jit_method
+    def _draw(self, state: RandomState) -> jax.Array:
         shape = (self.popsize, self.space.size)
+        draw = jax.random.split(state.key)[1]
         x = jax.random.uniform(draw, shape, state.best_z.dtype, -RANDOM_Z_RANGE, RANDOM_Z_RANGE)
-        # The starting gains are a candidate until a population has scored (the first).
-        x = x.at[0].set(jnp.where(jnp.isinf(state.best_train), state.best_z, x[0]))
-        state, info = _keep_best(state, x, evaluate(self.space.unflatten(x)))
-        return state._replace(key=key), info
+        return x.at[0].set(jnp.where(state.first, state.best_z, x[0]))
+
+    @_jit_method
+    def _keep(self, state: RandomState, x, costs) -> tuple[RandomState, Info]:
+        state, info = _keep_best(state, x, costs)
+        return state._replace(key=jax.random.split(state.key)[0], first=jnp.bool_(False)), info
 
     def rollouts_per_step(self, members: int) -> int:
         return self.popsize * members
