@@ -129,8 +129,9 @@ def handle_signals(signals=(signal.SIGINT, signal.SIGTERM)):
         yield
     finally:
         _depth[0] -= 1
-        if _depth[0] == 0:  # the command is over: its request needs no deadline
+        if _depth[0] == 0:  # the command is over: its request is answered, needs no deadline
             while _timers:
                 _timers.pop().cancel()
+            _pending.clear()  # nor outlives it (a later search in this process would stop)
         for s, handler in previous.items():
             signal.signal(s, handler)
