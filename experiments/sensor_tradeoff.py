@@ -139,7 +139,7 @@ def main(argv=None):
         )
     for name, w, folder, splits in points:
         cfg = tune_config.build(
-            _merge(tune_config.PRESETS["quick"], splits)
+            splits  # merged key by key over the quick preset's splits
             | {
                 "preset": "quick",
                 "sensors": "typical",
@@ -179,11 +179,6 @@ def main(argv=None):
     (out / "tradeoff.md").write_text(text)
     plotting.save(_figure(frame), out / "tradeoff.png")
     print(text)
-
-
-def _merge(preset: dict, splits: dict) -> dict:
-    """The preset's split tables with ``splits``' keys added (a tune config)."""
-    return {k: dict(preset[k], **v) for k, v in splits.items()}
 
 
 def _flatten(figures: dict) -> dict:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from hexajax import tunable
+from hexajax import fields, tunable
 from hexajax.control import KINDS, PID, TDC, PIDGains, TDCGains
 from hexajax.control.features import check_spec
 from hexajax.control.tdc import DELAYED_INPUTS
@@ -81,11 +81,7 @@ class SimulationConfig:
 
 # --- sections --------------------------------------------------------------------------------
 
-_DECLARED = {
-    f.name: f.metadata["schema"]
-    for f in dataclasses.fields(VehicleParams)
-    if "schema" in f.metadata
-}
+_DECLARED = fields.specs(VehicleParams)
 VEHICLE_SCALARS = tuple(k for k, spec in _DECLARED.items() if not spec.length)
 
 

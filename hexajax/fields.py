@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["SCHEMA_KEY", "SEED_MAX", "Declared", "declared"]
+__all__ = ["SCHEMA_KEY", "SEED_MAX", "Declared", "declared", "specs"]
 
 SCHEMA_KEY = "schema"  # a field's Declared, in its dataclass metadata
 SEED_MAX = 2**31 - 1  # PRNG seeds and counts of seeds: what every platform's int32 holds
@@ -26,7 +26,9 @@ class Declared:
 
     ``length``: a list of exactly that many numbers, each in the range. ``parse``: the reader of
     a value that no range says (a turbulence name or a number; one number or three), called as
-    ``parse(table, key, where, declaration)``, with ``accepted`` its accepted values in words."""
+    ``parse(table, key, where, declaration)``, with ``accepted`` its accepted values in words;
+    ``write``: its inverse, the TOML value of a field's value (a W20 back to its level's name),
+    for ``hexajax.schema.table``."""
 
     lo: float = -math.inf
     hi: float = math.inf
@@ -37,6 +39,7 @@ class Declared:
     length: int = 0
     parse: Callable[[dict, str, str, Declared], Any] | None = None
     accepted: str = ""
+    write: Callable[[Any], Any] | None = None
 
     @property
     def allowed(self) -> str:
@@ -62,13 +65,21 @@ def declared(
     parse=None,
     accepted="",
     factory=None,
+    write=None,
 ):
     """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it);
     ``factory``: makes the default (an array), instead of ``default``."""
-    spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted)
+    spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted, write)
     meta = {SCHEMA_KEY: spec}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+def specs(cls) -> dict[str, Declared]:
+    """{field name: its declaration} of a dataclass's declared fields, in field order."""
+    return {
+        f.name: f.metadata[SCHEMA_KEY] for f in dataclasses.fields(cls) if SCHEMA_KEY in f.metadata
+    }

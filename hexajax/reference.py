@@ -86,7 +86,7 @@ def _table(title: str, rows: dict) -> list[str]:
 def _vehicle_declared() -> dict:
     from hexajax.vehicle import VehicleParams
 
-    return declared_rows(VehicleParams, {"inertia": list(VehicleParams.default().inertia)}) | {
+    return declared_rows(VehicleParams, VehicleParams.default()) | {
         key: ("—", NOTES[key], "")
         for key in ("layout", "preset", "drag", "arm_angles_deg", "spin_signs")
     }
@@ -188,7 +188,7 @@ def _tune(lines):
     from tuning.objective import CostWeights
 
     quick = PRESETS["quick"]
-    top = declared_rows(TuneSettings, quick) | {
+    top = declared_rows(TuneSettings) | {
         key: ("—", NOTES.get(key, f"table `[{key}]` (below)"), "")
         for key in TABLES | {"objective", "adversarial", "free", "envelope", "inputs"}
     }
@@ -203,10 +203,10 @@ def _tune(lines):
     ]
     lines += _table("top level", top)
     lines += ["`[start]`: any gain of [Gains](#gains) by name. `[vehicle]`: [below](#vehicle).", ""]
-    lines += _declared_table("[flight]", Flight, quick.get("flight"))
+    lines += _declared_table("[flight]", Flight, quick.flight)
     for s in SPLITS:
         title = f"[{s}] (Cartesian splits, `envelope = false`; the quick preset's)"
-        lines += _declared_table(title, SplitSpec, quick[s])
+        lines += _declared_table(title, SplitSpec, getattr(quick, s))
     for title, cls in (
         ("[weights]", CostWeights),
         ("[objective] (an envelope tune's risk: cvar)", ObjectiveTable),
@@ -215,7 +215,7 @@ def _tune(lines):
         ("[adversarial]", Alternation),
     ):
         table = title.split()[0].strip("[]")
-        lines += _declared_table(title, cls, quick.get(table))
+        lines += _declared_table(title, cls, getattr(quick, table, None))
     lines += _declared_table(
         "[envelope] (also `hexajax certify --envelope FILE`)", Envelope, extra=Draws
     )
@@ -225,9 +225,9 @@ def _sweep(lines):
     from hexajax.sweep.config import PRESETS, Axes, SweepSettings
 
     quick = PRESETS["quick"]
-    top = declared_rows(SweepSettings, quick) | {
+    top = declared_rows(SweepSettings, SweepSettings(duration=quick.duration)) | {
         "preset": ("'quick'", " | ".join(PRESETS), "the defaults below are quick's"),
-        "controllers": (_fmt(quick["controllers"]), NOTES["controllers"], ""),
+        "controllers": (_fmt(quick.controllers), NOTES["controllers"], ""),
         "inputs": ("—", NOTES["inputs"], ""),
         "vehicle": ("—", NOTES["vehicle"], ""),
         "axes": ("—", "table `[axes]` (below)", ""),
@@ -240,7 +240,7 @@ def _sweep(lines):
         "",
     ]
     lines += _table("top level", top)
-    lines += _declared_table("[axes]", Axes, quick["axes"])
+    lines += _declared_table("[axes]", Axes, quick.axes)
 
 
 def _batch_and_vehicle(lines):
@@ -319,18 +319,17 @@ def _gains(lines):
     lines += _table("declared gains", declared)
 
 
-def declared_rows(cls, preset: dict | None = None) -> dict:
+def declared_rows(cls, base=None) -> dict:
     """{key: (default, accepted, unit / meaning)} of a table declared with
-    ``fields.declared`` (issue 30's form: walked, not probed); ``preset``: the values a preset
-    gives instead of the declared defaults."""
-    import dataclasses
+    ``fields.declared`` (issue 30's form: walked, not probed); ``base``: the instance whose
+    values are shown as the defaults (a preset's), default ``cls()``."""
+    from hexajax.fields import specs
+    from hexajax.schema import toml_value
 
+    base = cls() if base is None else base
     out = {}
-    for f in dataclasses.fields(cls):
-        spec = f.metadata.get("schema")
-        if spec is None:
-            continue
-        default = (preset or {}).get(f.name, getattr(cls(), f.name))
+    for name, spec in specs(cls).items():
+        default = toml_value(getattr(base, name), spec)
         if spec.accepted:
             accepted = spec.accepted
         elif spec.length:
@@ -346,10 +345,8 @@ def declared_rows(cls, preset: dict | None = None) -> dict:
         else:
             accepted = _bound(spec.lo, spec.hi, spec.lo_open)
         meaning = "; ".join(part for part in (spec.unit, spec.doc) if part)
-        out[f.name] = (
-            "—"
-            if default == ()
-            else _fmt(list(default) if isinstance(default, tuple) else default),
+        out[name] = (
+            "—" if default == [] else _fmt(default),
             accepted,
             meaning,
         )

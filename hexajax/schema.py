@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from hexajax.errors import ConfigError
-from hexajax.fields import SEED_MAX, declared
+from hexajax.fields import SEED_MAX, declared, specs
 from hexajax.wind import TURBULENCE_W20
 
 POST_FAULT_MIN_S = 1.0  # [s] flown after the last fault, for any verdict on it (tune, sweep)
@@ -171,12 +171,51 @@ def merge_tables(base: dict, override: dict) -> dict:
 
 
 def apply_preset(cfg: dict | None, presets: dict, top_keys, preset: str | None = None):
-    """(preset name, ``presets[name]`` with the rest of ``cfg`` laid over it): the name is the
-    ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset."""
+    """(preset name, the preset's table with the rest of ``cfg`` laid over it): the name is the
+    ``preset`` argument (a CLI option), else cfg's ``preset``, else the first preset. A preset
+    is an instance (``preset_table``)."""
     cfg = dict(cfg or {})
     check_keys(cfg, top_keys, "")
     name = preset or read_choice(cfg, "preset", "", next(iter(presets)), tuple(presets))
-    return name, merge_tables(presets[name], {k: v for k, v in cfg.items() if k != "preset"})
+    user = {k: v for k, v in cfg.items() if k != "preset"}
+    return name, merge_tables(preset_table(presets[name]), user)
+
+
+def toml_value(value, spec=None):
+    """``value`` as TOML writes it: lists for tuples and arrays, plain numbers; ``spec``: the
+    field's declaration, whose ``write`` names what it can (a W20 as its turbulence level)."""
+    if spec is not None and spec.write is not None:
+        return spec.write(value)
+    if isinstance(value, (list, tuple)):
+        return [toml_value(v) for v in value]
+    if hasattr(value, "shape"):  # numpy or jax: a number or a nested list
+        return np.asarray(value).tolist()
+    return value
+
+
+def table(instance) -> dict:
+    """The table of a declared dataclass that ``read`` turns back into ``instance``: each field
+    whose value is not its class default (the inverse of ``read(t, cls, where)``)."""
+    default = type(instance)()
+    out = {}
+    for name, spec in specs(type(instance)).items():
+        value = toml_value(getattr(instance, name), spec)
+        if value != toml_value(getattr(default, name), spec):
+            out[name] = value
+    return out
+
+
+def preset_table(preset) -> dict:
+    """A preset instance as the config it stands for: each declared-dataclass field a table of
+    what it changes (``table``), each other field a top-level value."""
+    out = {}
+    for f in dataclasses.fields(preset):
+        value = getattr(preset, f.name)
+        if not dataclasses.is_dataclass(value):
+            out[f.name] = toml_value(value)
+        elif changed := table(value):
+            out[f.name] = changed
+    return out
 
 
 TURBULENCE_LEVELS = {"calm": 0.0, **TURBULENCE_W20}
@@ -210,15 +249,22 @@ def parse_turbulences(table, key, where, spec=None) -> tuple[float, ...]:
     return distinct(f"{where}{key}", given, list(turbulence_levels(given, where)))
 
 
-def turbulence_list(default: tuple[float, ...]):
-    """A declared field: a list of distinct turbulence levels."""
+def turbulence_names(levels) -> list:
+    """W20s as a config lists them: a level's name where one is exactly that W20."""
+    names = {w20: name for name, w20 in reversed(TURBULENCE_LEVELS.items())}
+    return [names.get(w20, w20) for w20 in levels]
+
+
+def turbulence_list(*names: str):
+    """A declared field: a list of distinct turbulence levels, default the levels ``names``."""
     accepted = f"list of {TURBULENCE_ACCEPTED}"
     return declared(
-        default,
+        turbulence_levels(names, ""),
         unit="m/s (W20)",
         doc="Dryden intensity",
         parse=parse_turbulences,
         accepted=accepted,
+        write=turbulence_names,
     )
 
 
@@ -256,13 +302,12 @@ def read(table: dict, cls, where: str, spelling=None, base=None):
     instance whose values are the defaults (a preset's), default ``cls()``."""
     spell = spelling or (lambda name: name)
     base = cls() if base is None else base
-    fields = {spell(f.name): f for f in dataclasses.fields(cls) if "schema" in f.metadata}
-    check_keys(table, set(fields), where)
+    declared = {spell(name): (name, spec) for name, spec in specs(cls).items()}
+    check_keys(table, set(declared), where)
     values = {}
-    for key, f in fields.items():
+    for key, (name, spec) in declared.items():
         if key in table:
-            spec, default = f.metadata["schema"], getattr(base, f.name)
-            values[f.name] = read_field(table, key, where, spec, default)
+            values[name] = read_field(table, key, where, spec, getattr(base, name))
     return dataclasses.replace(base, **values)
 
 

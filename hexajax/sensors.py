@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -149,7 +148,7 @@ class Sensors:
     def preset(cls, name: str) -> Sensors:
         if name not in PRESETS:
             raise ValueError(f"sensors: unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
-        return cls(**PRESETS[name])
+        return PRESETS[name]
 
 
 # Sources (docs/physics.md §11 has the quotations):
@@ -173,24 +172,28 @@ class Sensors:
 #   order of ArduPilot DCM's 0.0087; GNSS acceleration aiding on (PX4 ATT_ACC_COMP), 2 rad/s
 #   (hexajax's choice: a 5–10 Hz GNSS velocity differentiated and smoothed). Gyro low-pass:
 #   30 Hz, PX4's IMU_GYRO_CUTOFF default of PR #11950 (below the 45 Hz this 100 Hz loop allows).
-_ESTIMATOR = dict(attitude_kp=0.2, attitude_ki=0.01, altitude_bandwidth=1.0, gyro_cutoff_hz=30.0)
-PRESETS: dict[str, dict[str, Any]] = {
-    "ideal": dict(truth=1.0),
-    "typical": dict(
-        gyro_noise=3.394e-4,
-        gyro_bias=0.0087,
-        gyro_walk=3.8785e-5,
-        gyro_vibration=0.015,
-        accel_noise=0.004,
-        accel_bias=0.196,
-        accel_vibration=0.35,
-        baro_noise=0.1,
-        baro_walk=0.01,
-        measurement_delay=1.0,
-        actuator_delay=1.0,
-        **_ESTIMATOR,
-    ),
-    "harsh": dict(
+_TYPICAL = Sensors(
+    gyro_noise=3.394e-4,
+    gyro_bias=0.0087,
+    gyro_walk=3.8785e-5,
+    gyro_vibration=0.015,
+    accel_noise=0.004,
+    accel_bias=0.196,
+    accel_vibration=0.35,
+    baro_noise=0.1,
+    baro_walk=0.01,
+    measurement_delay=1.0,
+    actuator_delay=1.0,
+    attitude_kp=0.2,
+    attitude_ki=0.01,
+    altitude_bandwidth=1.0,
+    gyro_cutoff_hz=30.0,
+)
+PRESETS: dict[str, Sensors] = {
+    "ideal": Sensors(truth=1.0),
+    "typical": _TYPICAL,
+    "harsh": dataclasses.replace(  # the typical estimator on a worse airframe
+        _TYPICAL,
         gyro_noise=6.788e-4,
         gyro_bias=0.0174,
         gyro_walk=7.757e-5,
@@ -202,18 +205,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         baro_walk=0.05,
         measurement_delay=2.0,
         actuator_delay=2.0,
-        **_ESTIMATOR,
     ),
 }
 PRESET_NAMES = tuple(PRESETS)  # mildest first
 
 # What a [sensors] table accepts for each field (lo, hi): its declaration (generous physical
 # ranges; a tunable gain's is its valid range).
-LIMITS = {
-    f.name: (f.metadata["schema"].lo, f.metadata["schema"].hi)
-    for f in dataclasses.fields(Sensors)
-    if "schema" in f.metadata
-}
+LIMITS = {name: (spec.lo, spec.hi) for name, spec in fields.specs(Sensors).items()}
 
 
 def sensors_table(s: Sensors | None) -> dict:

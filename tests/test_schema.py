@@ -242,8 +242,42 @@ def test_tune_tables_read_from_their_declarations():
             schema.read(table, OptimizerSettings, "optimizer.")
     with pytest.raises(ConfigError, match=r"^adversarial.starts: must be an integer from 1 to"):
         schema.read({"starts": 0}, Alternation, "adversarial.")
-    rows = declared_rows(OptimizerSettings, {"iterations": 120})
+    rows = declared_rows(OptimizerSettings, OptimizerSettings(iterations=120))
     assert rows["iterations"][0] == "120" and rows["learning_rate"][1] == "> 0 and <= 10"
+
+
+def test_presets_are_instances_that_a_config_overrides_key_by_key():
+    """A preset (tune, sweep, sensors) is an instance of the tables it sets; its table
+    (schema.preset_table) reads back to the same instances, and a config's keys replace the
+    preset's one by one, the rest of each table kept."""
+    from hexajax import sensors
+    from hexajax.sweep import config as sweep_config
+    from tuning import config as tune_config
+    from tuning.ensemble import SplitSpec
+
+    for presets in (tune_config.PRESETS, sweep_config.PRESETS):
+        for preset in presets.values():
+            written = schema.preset_table(preset)
+            for name, section in vars(preset).items():
+                if dataclasses.is_dataclass(section):
+                    assert schema.read(written.get(name, {}), type(section), "") == section
+    quick = tune_config.PRESETS["quick"]
+    assert schema.table(quick.validation)["turbulence"] == ["light", "moderate"]  # as typed
+    assert "sensors" not in schema.table(quick.test)  # the class default: derived, not written
+    cfg = tune_config.build({"validation": {"onsets": [2.0]}, "optimizer": {"iterations": 7}})
+    assert cfg.splits["validation"] == dataclasses.replace(quick.validation, onsets=(2.0,))
+    assert cfg.optimizer == dataclasses.replace(quick.optimizer, iterations=7)
+    assert cfg.splits["train"] == quick.train and cfg.preset == "quick"
+    full = tune_config.build(preset="full")
+    assert full.splits["train"] == tune_config.PRESETS["full"].train
+    assert full.flight == tune_config.PRESETS["full"].flight
+    sweep = sweep_config.build({"axes": {"seeds": 1}}, preset="full")
+    axes = sweep_config.PRESETS["full"].axes
+    assert (sweep.onsets, sweep.gust, sweep.seeds) == (axes.onsets, axes.gust, 1)
+    assert (
+        sensors.Sensors.preset("harsh").attitude_kp == sensors.Sensors.preset("typical").attitude_kp
+    )
+    assert schema.table(SplitSpec()) == {}
 
 
 def test_flight_tables_read_from_their_declarations():

@@ -50,6 +50,7 @@ from hexajax.schema import (
     read_gain,
     read_table,
     show,
+    turbulence_levels,
     whole_steps,
 )
 from hexajax.sensors import PRESET_NAMES, Sensors, harsher
@@ -63,78 +64,6 @@ from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, CostWeights
 from tuning.params import DEFAULT_FREE
 from tuning.search import MAX_ITERATIONS, OPTIMIZERS
-
-_QUICK = {
-    "flight": {"duration": 6.0},
-    "train": {
-        "faults": ["F1:1", "F1:2", "F1:3", "F2:5:0.5", "F1:1+F1:4"],
-        "onsets": [1.5, 2.0],
-        "turbulence": ["light", "moderate"],
-    },
-    "validation": {
-        "faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"],
-        "onsets": [1.75],
-        "turbulence": ["light", "moderate"],
-    },
-    "test": {
-        "faults": ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
-        "onsets": [1.5, 2.25],
-        "turbulence": ["light", "moderate", "severe"],
-    },
-    "optimizer": {"iterations": 120, "learning_rate": 0.3, "eval_every": 5, "checkpoint_every": 10},
-}
-_PAPER = {
-    "flight": {
-        "duration": 8.0,
-        "shear_w20": 5.0,
-        "gust_amplitude": [3.0, 2.0, 0.0],
-        "gust_delay": 1.0,
-        "gust_duration": 2.0,
-    },
-    "train": {
-        "faults": fault_sets.single("F1")[:4]
-        + ["F2:5:0.5", "F2:6:0.5:incipient", "F1:1+F1:4", "F1:3+F1:5"],
-        "onsets": [1.5, 2.5],
-        "turbulence": ["light", "moderate"],
-    },
-    "validation": {
-        "faults": ["F1:5", "F2:3:0.25", "F1:2+F1:5"],
-        "onsets": [2.0],
-        "turbulence": ["light", "moderate"],
-        "seeds": 2,
-    },
-    "test": {
-        "faults": [
-            "F1:6",
-            "F2:1:0.4:incipient",
-            "F3:2:-0.15",
-            "F4:4",
-            "F1:3+F1:6",
-            "F1:2+F1:4",
-            "F1:1+F2:4:0.5",
-        ],
-        "onsets": [1.5, 3.0],
-        "turbulence": ["light", "moderate", "severe"],
-    },
-    "optimizer": {"iterations": 120, "learning_rate": 0.1, "eval_every": 5, "checkpoint_every": 10},
-}
-_FULL = _PAPER | {
-    "train": {
-        "faults": fault_sets.single("F1")[:4]
-        + ["F2:5:0.5", "F2:6:0.3:incipient", "F3:1:-0.1", "F1:1+F1:4", "F1:3+F1:5", "F1:2+F1:6"],
-        "onsets": [1.5, 2.5],
-        "turbulence": ["light", "moderate", "severe"],
-        "mass_scale": [0.9, 1.1],
-        "inertia_scale": [0.9, 1.1],
-    },
-    "optimizer": {
-        "iterations": 120,
-        "learning_rate": 0.1,
-        "eval_every": 10,
-        "checkpoint_every": 10,
-    },
-}
-PRESETS = {"quick": _QUICK, "paper": _PAPER, "full": _FULL}
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
@@ -226,6 +155,80 @@ class CmaesTable:
 
     sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
     popsize: int = declared(0, 0, MAX_POPULATION, doc="population (0: CMA-ES's default)")
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """What a tune preset sets, as instances of the tables a config overrides key by key
+    (``hexajax.schema.preset_table``): the flight, the three Cartesian splits, the optimiser."""
+
+    flight: Flight = Flight()
+    train: SplitSpec = SplitSpec()
+    validation: SplitSpec = SplitSpec()
+    test: SplitSpec = SplitSpec()
+    optimizer: OptimizerSettings = OptimizerSettings()
+
+
+def _cartesian(faults, onsets, turbulence, seeds: int = 1, **scales) -> SplitSpec:
+    return SplitSpec(
+        faults=tuple(faults),
+        onsets=tuple(onsets),
+        turbulence=turbulence_levels(turbulence, ""),
+        seeds=seeds,
+        **{k: tuple(v) for k, v in scales.items()},
+    )
+
+
+QUICK = Preset(
+    flight=Flight(duration=6.0),
+    train=_cartesian(
+        ["F1:1", "F1:2", "F1:3", "F2:5:0.5", "F1:1+F1:4"], [1.5, 2.0], ["light", "moderate"]
+    ),
+    validation=_cartesian(["F1:5", "F2:3:0.25", "F1:2+F1:5"], [1.75], ["light", "moderate"]),
+    test=_cartesian(
+        ["F1:4", "F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F1:3+F1:6"],
+        [1.5, 2.25],
+        ["light", "moderate", "severe"],
+    ),
+    optimizer=OptimizerSettings(iterations=120, learning_rate=0.3, eval_every=5),
+)
+PAPER = Preset(
+    flight=Flight(
+        duration=8.0,
+        shear_w20=5.0,
+        gust_amplitude=(3.0, 2.0, 0.0),
+        gust_delay=1.0,
+        gust_duration=2.0,
+    ),
+    train=_cartesian(
+        fault_sets.single("F1")[:4] + ["F2:5:0.5", "F2:6:0.5:incipient", "F1:1+F1:4", "F1:3+F1:5"],
+        [1.5, 2.5],
+        ["light", "moderate"],
+    ),
+    validation=_cartesian(
+        ["F1:5", "F2:3:0.25", "F1:2+F1:5"], [2.0], ["light", "moderate"], seeds=2
+    ),
+    test=_cartesian(
+        ["F1:6", "F2:1:0.4:incipient", "F3:2:-0.15", "F4:4", "F1:3+F1:6", "F1:2+F1:4"]
+        + ["F1:1+F2:4:0.5"],
+        [1.5, 3.0],
+        ["light", "moderate", "severe"],
+    ),
+    optimizer=OptimizerSettings(iterations=120, learning_rate=0.1, eval_every=5),
+)
+FULL = dataclasses.replace(
+    PAPER,
+    train=_cartesian(
+        fault_sets.single("F1")[:4]
+        + ["F2:5:0.5", "F2:6:0.3:incipient", "F3:1:-0.1", "F1:1+F1:4", "F1:3+F1:5", "F1:2+F1:6"],
+        [1.5, 2.5],
+        ["light", "moderate", "severe"],
+        mass_scale=[0.9, 1.1],
+        inertia_scale=[0.9, 1.1],
+    ),
+    optimizer=OptimizerSettings(iterations=120, learning_rate=0.1, eval_every=10),
+)
+PRESETS = {"quick": QUICK, "paper": PAPER, "full": FULL}
 
 
 @dataclasses.dataclass(frozen=True)

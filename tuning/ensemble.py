@@ -22,7 +22,6 @@ from hexajax.schema import (
     GUST_MAX,
     PATTERNS_ACCEPTED,
     SHEAR_MAX,
-    TURBULENCE_LEVELS,
     number_list,
     parse_patterns,
     turbulence_list,
@@ -47,7 +46,7 @@ class SplitSpec:
     onsets: tuple[float, ...] = number_list(
         (1.5,), 0.0, 120.0, "s", "first fault (<= duration - 1 s)"
     )
-    turbulence: tuple[float, ...] = turbulence_list((TURBULENCE_LEVELS["light"],))
+    turbulence: tuple[float, ...] = turbulence_list("light")
     seeds: int = declared(1, 1, 1000, doc="turbulence seeds per case")
     mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
     inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")

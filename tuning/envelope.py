@@ -34,7 +34,7 @@ from scipy.stats import qmc
 
 from hexajax import ensemble, fault_sets
 from hexajax.ensemble import Ensemble
-from hexajax.fields import declared
+from hexajax.fields import declared, specs
 from hexajax.schema import PATTERNS_ACCEPTED, parse_patterns
 from hexajax.sensors import parse_presets
 from hexajax.vehicle import VehicleParams
@@ -118,11 +118,7 @@ def for_vehicle(env: Envelope, n_rotors: int) -> Envelope:
 
 DEFAULT = for_vehicle(Envelope(), 6)
 # Physical bounds of each range (from its declaration; beyond them a typing error).
-LIMITS = {
-    f.name: (f.metadata["schema"].lo, f.metadata["schema"].hi)
-    for f in dataclasses.fields(Envelope)
-    if f.name in CONTINUOUS
-}
+LIMITS = {name: (spec.lo, spec.hi) for name, spec in specs(Envelope).items() if name in CONTINUOUS}
 MEMBER_KEYS = ("train", "validation", "test")  # member counts drawn per split
 DEFAULT_MEMBERS = {"train": 32, "validation": 16, "test": 64}
 MAX_MEMBERS = 8192
@@ -143,11 +139,7 @@ class Draws:
     train_corners: bool = declared(False, doc="the training split flies the corners too")
 
 
-def _keys(cls) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls) if "schema" in f.metadata}
-
-
-ENVELOPE_KEYS, DRAWS_KEYS = _keys(Envelope), _keys(Draws)
+ENVELOPE_KEYS, DRAWS_KEYS = set(specs(Envelope)), set(specs(Draws))
 KEYS = ENVELOPE_KEYS | DRAWS_KEYS
 
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 
 from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
-from hexajax.fields import declared
+from hexajax.fields import declared, specs
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
 from hexajax.vehicle import VehicleParams
@@ -83,7 +83,7 @@ class CostWeights:
 
 
 RISKS = ("mean", "cvar", "blend")
-WEIGHT_NAMES = tuple(f.name for f in dataclasses.fields(CostWeights) if "schema" in f.metadata)
+WEIGHT_NAMES = tuple(specs(CostWeights))
 
 
 def cvar(costs, alpha: float):

@@ -42,7 +42,6 @@ from hexajax.schema import (
     PATTERNS_ACCEPTED,
     POST_FAULT_MIN_S,
     SHEAR_MAX,
-    TURBULENCE_LEVELS,
     apply_preset,
     number_list,
     parse_patterns,
@@ -50,6 +49,7 @@ from hexajax.schema import (
     read_list,
     read_table,
     show,
+    turbulence_levels,
     turbulence_list,
     whole_steps,
 )
@@ -96,7 +96,7 @@ class Axes:
     onsets: tuple[float, ...] = number_list(
         (2.0,), 0.0, 600.0, "s", "first fault (the last <= duration - 1 s)"
     )
-    turbulence: tuple[float, ...] = turbulence_list((TURBULENCE_LEVELS["light"],))
+    turbulence: tuple[float, ...] = turbulence_list("light")
     gust: tuple[float, ...] = number_list(
         (0.0,), 0.0, GUST_MAX, "m/s", "1−cos gust along the mean wind"
     )
@@ -121,35 +121,38 @@ TOP_KEYS = _SETTINGS | {
     "vehicle",
 }
 
-_COMMON_FAULTS = ["none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75"]
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """What a sweep preset sets (``hexajax.schema.preset_table``): the flight's length, the
+    controllers compared and the axes; a config overrides any of them."""
+
+    duration: float
+    controllers: tuple[str, ...]
+    axes: Axes
+
+
+_COMMON_FAULTS = ("none", "F1:*", "F1:*+F1:*", "F2:*:0.25", "F2:*:0.5", "F2:*:0.75")
+_LEVELS = turbulence_levels(("calm", "light", "moderate", "severe"), "")
 PRESETS = {
-    "quick": {
-        "duration": 6.0,
-        "controllers": ["pid", "tdc"],
-        "axes": {
-            "faults": _COMMON_FAULTS,
-            "onsets": [2.0],
-            "turbulence": ["calm", "light", "moderate", "severe"],
-            "gust": [0.0],
-            "shear": [0.0],
-            "seeds": 3,
-            "mass_scale": [0.9, 1.0, 1.1],
-        },
-    },
-    "full": {
-        "duration": 8.0,
-        "controllers": ["pid", "tdc"],
-        "axes": {
-            "faults": _COMMON_FAULTS + ["F3:*:-0.1", "F4:*"],
-            "onsets": [2.0, 3.0],
-            "turbulence": ["calm", "light", "moderate", "severe"],
-            "gust": [0.0, 3.0],
-            "shear": [0.0],
-            "seeds": 4,
-            "mass_scale": [0.9, 1.0, 1.1],
-            "inertia_scale": [0.9, 1.0, 1.1],
-        },
-    },
+    "quick": Preset(
+        6.0,
+        ("pid", "tdc"),
+        Axes(faults=_COMMON_FAULTS, turbulence=_LEVELS, seeds=3, mass_scale=(0.9, 1.0, 1.1)),
+    ),
+    "full": Preset(
+        8.0,
+        ("pid", "tdc"),
+        Axes(
+            faults=_COMMON_FAULTS + ("F3:*:-0.1", "F4:*"),
+            onsets=(2.0, 3.0),
+            turbulence=_LEVELS,
+            gust=(0.0, 3.0),
+            seeds=4,
+            mass_scale=(0.9, 1.0, 1.1),
+            inertia_scale=(0.9, 1.0, 1.1),
+        ),
+    ),
 }
 
 
