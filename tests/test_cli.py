@@ -206,30 +206,13 @@ def test_default_windows_for_any_duration(duration):
 
 def test_windows_after_a_crash_are_null_not_perfect():
     from hexajax.io import metrics_dict
-    from hexajax.metrics import Metrics
+    from hexajax.metrics import WINDOWED, Metrics
 
     ones = np.ones(4)
     m = Metrics(
         t_start=np.array([0.0, 0.0, 5.0, 10.0]),
         t_end=np.array([20.0, 5.0, 10.0, 20.0]),
-        **{
-            f: 0.0 * ones
-            for f in (
-                "roll_rms_deg",
-                "pitch_rms_deg",
-                "roll_max_abs_deg",
-                "pitch_max_abs_deg",
-                "tracking_cost_deg2s",
-                "altitude_rms_m",
-                "altitude_max_dev_m",
-                "control_effort",
-                "saturated_fraction",
-                "motor_activity",
-                "estimate_error_deg",
-                "horizontal_max_dev_m",
-                "recovery_time_s",
-            )
-        },
+        **{f: 0.0 * ones for f in WINDOWED},
         crashed=np.array(True),
         crash_time_s=np.array(7.0),
         yaw_rate_final_rad_s=np.array(0.0),

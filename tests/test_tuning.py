@@ -106,6 +106,23 @@ def test_parametrisation_round_trips_and_respects_bounds():
         GainSpace.for_vehicle(VehicleParams.default(), ("omega_n", "gain_that_does_not_exist"))
 
 
+def test_gains_tuned_to_a_bound_of_their_range_are_named():
+    """REPORT.md, summary.json and the command line name a gain the search pressed against a
+    bound of its range (within 2 % of its log range), with the range."""
+    from tuning.report import edge_note
+
+    space = GainSpace.for_vehicle(VehicleParams.default())
+    omega_n, zeta, b_hat_inv = space.names
+    lo, hi = space.bounds(omega_n)
+    assert space.range_text(omega_n) == f"{lo[0]:.3g}–{hi[0]:.3g}"
+    assert " / " in space.range_text(b_hat_inv)  # per axis: scaled by each inertia
+    z = {omega_n: jnp.array([6.0, 0.0]), zeta: jnp.array([-6.0, -6.0]), b_hat_inv: jnp.zeros(2)}
+    assert space.at_edges(z) == {omega_n: "upper", zeta: "lower"}
+    assert space.at_edges({name: jnp.zeros(2) for name in space.names}) == {}
+    summary = {"at_edge": {zeta: "lower"}, "tuning_ranges": {zeta: "0.2–2"}}
+    assert f"{zeta} (lower bound of 0.2–2)" in edge_note(summary)
+
+
 def test_non_finite_gradient_leaves_parameters_unchanged():
     opt = make_optimizer("adam", 0.1, 1.0, 10)
     z = {"omega_n": jnp.array([0.3, -0.2])}
@@ -303,6 +320,9 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["baseline"]) == {"train_cost", "val_cost", "test_cost"}
+    free = {"tdc.omega_n", "tdc.zeta", "tdc.b_hat_inv"}
+    assert set(summary["tuning_ranges"]) == free >= set(summary["at_edge"])
+    assert "| gain | start | tuned | tuning range |" in (out / "REPORT.md").read_text()
     assert summary["rollouts"] == 4 * 2 and summary["method"] == "adam"
     history = pd.read_csv(out / "history.csv")
     assert list(history.columns) == [

@@ -111,6 +111,11 @@ def gain_path(name: str) -> str:
     return name if name.startswith(OUTER + ".") else name.split(".", 1)[1]
 
 
+# A tuned gain this close to a bound of its range (a share of the log range; 2 %: ζ below 0.209
+# in [0.2, 2]) is reported at that bound (REPORT.md, summary.json's "at_edge").
+EDGE = 0.02
+
+
 @dataclasses.dataclass(frozen=True)
 class GainSpace:
     """The free gains and their bounds; z is a dict {canonical name: (width,) array}."""
@@ -161,6 +166,25 @@ class GainSpace:
             return 1.0
         inertia = self.inertia if inertia is None else inertia
         return jnp.asarray(inertia)[..., : len(self.lo[i])]
+
+    def at_edges(self, z: dict) -> dict[str, str]:
+        """{name: "lower" | "upper"} of the free gains that ``z`` puts within ``EDGE`` of a
+        bound of their tuning range (a share of its log scale): the search pressed against that
+        bound, and the best gains may lie beyond it."""
+        out = {}
+        for name in self.names:
+            u = np.asarray(jax.nn.sigmoid(np.asarray(z[name], dtype=float)))
+            if np.any(u > 1.0 - EDGE):
+                out[name] = "upper"
+            elif np.any(u < EDGE):
+                out[name] = "lower"
+        return out
+
+    def range_text(self, name: str) -> str:
+        """The tuning range of one free gain, as REPORT.md shows it: '0.5–12' (roll / pitch
+        where they differ)."""
+        texts = [f"{a:.3g}–{b:.3g}" for a, b in zip(*self.bounds(name))]
+        return texts[0] if len(set(texts)) == 1 else " / ".join(texts)
 
     def bounds(self, name: str):
         """(lo, hi) arrays (width,) of one free gain, absolute for the model vehicle."""

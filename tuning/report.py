@@ -174,6 +174,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
             infeasible_members=int((~test["survivable"]).sum()),
         ),
     )
+    summary["tuning_ranges"] = {name: space.range_text(name) for name in space.names}
+    summary["at_edge"] = space.at_edges(space.unflatten(z_tuned))  # {name: lower | upper}
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
     interrupt.check()
@@ -186,6 +188,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     document["certificate"] = {k: certificate[k] for k in CERTIFICATE_KEYS}
     document["handling"] = summary["handling"]
     document["verdict"] = summary["verdict"]
+    document["at_edge"] = summary["at_edge"]
     io.write_json(document, out / "gains.json")  # again, with its certificate
     io.write_text(_report(summary, cfg, frame, tuned, case, tuned_sensors), out / "REPORT.md")
     io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
@@ -384,15 +387,19 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         "",
         f"Free gains of the `{cfg.kind}` controller (roll / pitch where two):",
         "",
-        "| gain | start | tuned |",
-        "|---|---:|---:|",
+        "| gain | start | tuned | tuning range |",
+        "|---|---:|---:|---:|",
     ]
+    edges = summary["at_edge"]
     for name in cfg.free:
         if params.is_sensor(name):
             start, end = f"{cfg.sensor_start[name]:.4g}", f"{tuned_sensors[name]:.4g}"
         else:
             start, end = _fmt_gain(cfg.start, name), _fmt_gain(tuned, name)
-        lines.append(f"| {name} | {start} | {end} |")
+        mark = f" (at its {edges[name]} bound)" if name in edges else ""
+        lines.append(f"| {name} | {start} | {end}{mark} | {summary['tuning_ranges'][name]} |")
+    if edges:
+        lines += ["", edge_note(summary)]
     f = summary["test_flights"]
     lines += [
         "",
@@ -435,6 +442,17 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def edge_note(summary: dict) -> str:
+    """One line on the gains tuned to a bound of their range (summary's "at_edge")."""
+    ranges = summary["tuning_ranges"]
+    named = ", ".join(f"{n} ({b} bound of {ranges[n]})" for n, b in summary["at_edge"].items())
+    return (
+        f"At a bound of the tuning range: {named}. The search pressed against it, so the best "
+        "gains may lie beyond: the ranges are each gain's declaration (`hexajax tune "
+        "--list-gains`)."
+    )
 
 
 def handling_table(h: dict) -> list[str]:

@@ -79,6 +79,7 @@ def config(args):
 
 
 def run(args) -> int:
+    from tuning.report import edge_note
     from tuning.run import TuneInterrupted, prepare_output, tune
 
     if args.list_gains:
@@ -126,6 +127,8 @@ def run(args) -> int:
     )
     for line in verdict["lines"]:
         print(f"WARNING: {line}")
+    if summary.get("at_edge"):  # absent in a summary.json written before it was
+        print(f"note: {edge_note(summary)}")
     print(
         "verdict: "
         + (
