@@ -731,6 +731,11 @@ CASES = {
         "no checkpoint",
         {"run": None, "run/config.json": "{}"},
     ),
+    "tune-checkpoint-state-missing": Case(
+        ("tune", "--out", "run", "--resume"),
+        "checkpoint/state.npz is missing",
+        {"run/checkpoint": None, "run/config.json": "{}", "run/checkpoint/meta.json": "{}"},
+    ),
     "sweep-manifest-truncated": Case(
         ("sweep", "--out", "s", "--resume"),
         "sweep.json is not",

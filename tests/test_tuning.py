@@ -341,6 +341,11 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     assert main(["tune", "--resume"]) == 2
     assert main(["tune", "--out", str(out), "--resume", "--seed", "3"]) == 2
     capsys.readouterr()
+    written = (out / "REPORT.md").stat().st_mtime_ns
+    assert main(["tune", "--out", str(out), "--resume", "--no-progress"]) == 0  # finished:
+    said = capsys.readouterr()  # its results again, nothing redone
+    assert "is finished (summary.json); nothing to resume" in said.err
+    assert "test cost" in said.out and (out / "REPORT.md").stat().st_mtime_ns == written
     sim = tmp_path / "sim"
     argv = ["simulate", "--duration", "1", "--gains", str(out / "gains.json"), "--out", str(sim)]
     assert main(argv) == 0

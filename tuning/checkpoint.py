@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hexajax import interrupt
-from hexajax.errors import ConfigError
+from hexajax.errors import ConfigError, OutputError
 from hexajax.io import replace_atomically, write_text
 from hexajax.userfiles import load_json, read_bytes
 
@@ -87,6 +87,19 @@ def _meta_digest(meta: dict) -> str:
 
 def exists(directory: Path) -> bool:
     return (Path(directory) / META).exists() and (Path(directory) / STATE).exists()
+
+
+def require(directory: Path) -> None:
+    """A whole checkpoint in ``directory``, else one OutputError naming what is missing."""
+    directory = Path(directory)
+    absent = [name for name in (META, STATE) if not (directory / name).exists()]
+    if len(absent) == 2:
+        raise OutputError(f"--resume: no checkpoint in {directory}")
+    if absent:
+        raise OutputError(
+            f"--resume: {directory / absent[0]} is missing (a checkpoint is {META} and "
+            f"{STATE}); the run cannot be resumed, only redone with --force"
+        )
 
 
 def _check_meta(meta: dict, path: Path) -> None:

@@ -21,6 +21,7 @@ from hexajax import interrupt, rundir
 from hexajax.ensemble import sharded
 from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
+from hexajax.userfiles import load_json
 from hexajax.vehicle import VehicleParams
 from tuning import checkpoint, driver, minmax
 from tuning.config import TuneConfig
@@ -297,8 +298,7 @@ def prepare_output(out: Path, resume: bool, force: bool, create: bool = True, in
     ``inputs``: files the run reads, which ``--force`` must not delete."""
     out = rundir.check_out(out, force=force, resume=resume, resumable=True, inputs=inputs)
     if resume:
-        if not checkpoint.exists(out / CHECKPOINT_DIR):
-            raise OutputError(f"--resume: no checkpoint in {out}/{CHECKPOINT_DIR}")
+        checkpoint.require(out / CHECKPOINT_DIR)
         return False
     if create:
         rundir.fresh(out, force, command="tune")
@@ -314,6 +314,13 @@ def run_job(out, resume: bool, force: bool, start, finish) -> dict:
     out = Path(out)
     with rundir.claim(out):  # before --force deletes anything: a run in use is never replaced
         created = prepare_output(out, resume, force)
+        if resume and (out / "summary.json").exists():  # written last: the run is finished
+            print(
+                f"--resume: {out} is finished (summary.json); nothing to resume, its results "
+                "below (--force to redo it)",
+                file=sys.stderr,
+            )
+            return load_json(out / "summary.json", "--resume")
         try:
             state, meta = start()
         except KeyboardInterrupt:
