@@ -1562,8 +1562,12 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
 # --- interrupts: a real process, a real signal --------------------------------------------------
 
 
-def _start(argv, cwd):
+def _start(argv, cwd, cache=None):
+    """The CLI in a process of its own; ``cache``: its persistent compilation cache there (a
+    second run loads what the first compiled, as a user's does)."""
     env = dict(os.environ, JAX_PLATFORMS="cpu")
+    if cache is not None:
+        env.update(HEXAJAX_NO_CACHE="0", HEXAJAX_CACHE_DIR=str(cache))
     return subprocess.Popen(
         [sys.executable, "-m", "hexajax.cli", *argv],
         cwd=cwd,
@@ -1611,7 +1615,9 @@ def test_interrupted_tune_resumes_and_finishes(tmp_path):
     # interrupt lands inside the search on a loaded machine: with 20 it once came too late)
     tiny = TINY_TUNE.replace("iterations = 40", "iterations = 400")
     (tmp_path / "tiny.toml").write_text('method = "cmaes"\n' + tiny + "[cmaes]\npopsize = 2\n")
-    proc = _start(["tune", "--config", "tiny.toml", "--out", "run", "--no-progress"], tmp_path)
+    cache = tmp_path / "cache"
+    argv = ["tune", "--config", "tiny.toml", "--out", "run", "--no-progress"]
+    proc = _start(argv, tmp_path, cache)
     _wait_for(proc, "compiling")
     meta = tmp_path / "run" / "checkpoint" / "meta.json"
     deadline = time.monotonic() + 180
@@ -1628,7 +1634,7 @@ def test_interrupted_tune_resumes_and_finishes(tmp_path):
     assert "Traceback" not in err and "--resume" in err, err
     step = json.loads(meta.read_text())["step"]
     assert 2 <= step < 200
-    done = _start(["tune", "--out", "run", "--resume", "--no-progress"], tmp_path)
+    done = _start(["tune", "--out", "run", "--resume", "--no-progress"], tmp_path, cache)
     _, err = done.communicate(timeout=300)
     assert done.returncode == 0, err
     assert (tmp_path / "run" / "summary.json").exists()

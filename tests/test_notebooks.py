@@ -23,10 +23,10 @@ def test_notebook_is_stored_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes(path):
+def test_notebook_executes(path, monkeypatch):
     nb = nbformat.read(path, as_version=4)
-    # The timeout guards against a hung kernel; it is not a performance check: the robust tuning
-    # notebook's cell of three tunes takes 7.5 min on a loaded 2-core AMD EPYC (AVX2).
+    monkeypatch.setenv("SMOKE_TEST", "1")  # the kernel's: each notebook's smaller budgets
+    # The timeout guards against a hung kernel; it is not a performance check.
     NotebookClient(
         nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
     ).execute()
