@@ -36,8 +36,6 @@ from hexajax.schema import (
     read_choice,
     read_field,
     read_gain,
-    read_integer,
-    read_number,
     read_number_list,
     read_numbers,
     read_table,
@@ -291,29 +289,28 @@ def read_sensors(cfg: dict):
     table = {"preset": value} if isinstance(value, str) else value
     if not isinstance(table, dict):
         raise ConfigError(f"sensors: expected a preset name or a table, got {show(value)}")
-    check_keys(table, {"preset", "gyro_filter", *sensors.LIMITS}, "sensors.")
+    check_keys(table, {"preset", "gyro_filter", *fields.specs(sensors.Sensors)}, "sensors.")
     name = read_choice(table, "preset", "sensors.", "ideal", sensors.PRESET_NAMES)
-    changes: dict[str, Any] = {}
-    for key, (lo, hi) in sensors.LIMITS.items():
-        if key in table:
-            read = read_integer if isinstance(hi, int) else read_number
-            changes[key] = float(read(table, key, "sensors.", None, lo, hi))
-    if changes.get("truth", 0.0) not in (0.0, 1.0):  # a switch: the rollout tests truth > 0.5
+    given = {k: v for k, v in table.items() if k not in ("preset", "gyro_filter")}
+    suite = read(given, sensors.Sensors, "sensors.", base=sensors.Sensors.preset(name))
+    if suite.truth not in (0.0, 1.0):  # a switch: the rollout tests truth > 0.5
         raise ConfigError(
             f"sensors.truth: must be 0 (the sensor model) or 1 (the true state), "
-            f"got {changes['truth']!r}"
+            f"got {suite.truth!r}"
         )
     if "gyro_filter" in table:
-        changes["gyro_filter"] = read_choice(table, "gyro_filter", "sensors.", None, GYRO_FILTERS)
-    if name == "ideal" and not changes:
+        filtered = read_choice(table, "gyro_filter", "sensors.", None, GYRO_FILTERS)
+        suite = dataclasses.replace(suite, gyro_filter=filtered)
+        given["gyro_filter"] = filtered
+    if name == "ideal" and not given:
         return None
-    if name == "ideal" and set(changes) - {"measurement_delay", "actuator_delay"}:
+    if name == "ideal" and set(given) - {"measurement_delay", "actuator_delay"}:
         raise ConfigError(
             "sensors: the ideal preset hands the controllers the true state, so "
             "only latency overrides act on it; set sensors.preset to typical or "
             "harsh"
         )
-    return dataclasses.replace(sensors.Sensors.preset(name), **changes)
+    return suite
 
 
 def build(

@@ -57,8 +57,9 @@ def controller_tables(controller, px4_source: dict | None = None, carried: bool 
 
 def sensors_table(sensors) -> str | dict:
     """``sensors``: a preset's name, or the nearest preset with the fields that differ."""
+    from hexajax.fields import specs
     from hexajax.modes import GYRO_FILTERS
-    from hexajax.sensors import LIMITS, PRESET_NAMES, Sensors
+    from hexajax.sensors import PRESET_NAMES, Sensors
 
     if sensors is None:
         return "ideal"
@@ -66,10 +67,10 @@ def sensors_table(sensors) -> str | dict:
     def differences(name):
         preset = Sensors.preset(name)
         out = {}
-        for k, (_, hi) in LIMITS.items():
+        for k, spec in specs(Sensors).items():
             v = float(np.asarray(getattr(sensors, k)))
             if v != float(np.asarray(getattr(preset, k))):
-                out[k] = round(v) if isinstance(hi, int) else v  # latencies: whole steps
+                out[k] = round(v) if spec.integer else v  # latencies: whole steps
         if sensors.gyro_filter != preset.gyro_filter:
             assert sensors.gyro_filter in GYRO_FILTERS
             out["gyro_filter"] = sensors.gyro_filter

@@ -40,6 +40,7 @@ class Declared:
     parse: Callable[[dict, str, str, Declared], Any] | None = None
     accepted: str = ""
     write: Callable[[Any], Any] | None = None
+    integer: bool = False  # a count in a float field (a latency in whole steps)
 
     @property
     def allowed(self) -> str:
@@ -66,10 +67,13 @@ def declared(
     accepted="",
     factory=None,
     write=None,
+    integer=False,
 ):
     """A dataclass field with its ``Declared`` metadata (``hexajax.schema.read`` checks it);
     ``factory``: makes the default (an array), instead of ``default``."""
-    spec = Declared(lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted, write)
+    spec = Declared(
+        lo, hi, unit, doc, tuple(choices), lo_open, length, parse, accepted, write, integer
+    )
     meta = {SCHEMA_KEY: spec}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)

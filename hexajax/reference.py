@@ -105,8 +105,9 @@ def _gains_declared(gains, strip_outer: bool) -> dict:
 
 
 def _sensors_declared() -> dict:
+    from hexajax.fields import specs
     from hexajax.modes import GYRO_FILTERS
-    from hexajax.sensors import LIMITS, PRESET_NAMES, Sensors
+    from hexajax.sensors import PRESET_NAMES, Sensors
     from hexajax.tunable import declared
 
     gains, fields = declared(Sensors()), declared_rows(Sensors)
@@ -114,7 +115,7 @@ def _sensors_declared() -> dict:
         k: ("preset's", gains[k].allowed, gains[k].unit)
         if k in gains
         else ("preset's", *fields[k][1:])
-        for k in LIMITS
+        for k in specs(Sensors)
     }
     out["truth"] = ("preset's", "0 or 1", fields["truth"][2])  # read_sensors refuses between
     out["preset"] = ("'ideal'", " | ".join(PRESET_NAMES), "the suite the overrides start from")
@@ -338,7 +339,7 @@ def declared_rows(cls, base=None) -> dict:
             accepted = " | ".join(spec.choices)
         elif spec.choices:
             accepted = "list of: " + " | ".join(spec.choices)
-        elif isinstance(default, int) and not isinstance(default, bool):
+        elif spec.integer or (isinstance(default, int) and not isinstance(default, bool)):
             accepted = f"integer from {int(spec.lo)} to {int(spec.hi)}"
         elif isinstance(default, bool):
             accepted = "true | false"

@@ -331,6 +331,7 @@ def read_field(table, key, where, spec, default):
         if not isinstance(table[key], bool):
             raise ConfigError(f"{where}{key}: expected true or false, got {show(table[key])}")
         return table[key]
-    if isinstance(default, int):
-        return read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
+    if isinstance(default, int) or spec.integer:
+        value = read_integer(table, key, where, None, int(spec.lo), int(spec.hi))
+        return value if isinstance(default, int) else float(value)
     return read_number(table, key, where, None, spec.lo, spec.hi, spec.lo_open, unit=spec.unit)

@@ -68,11 +68,7 @@ NYQUIST_FRACTION = 0.45  # a gyro cutoff above this fraction of the control rate
 
 def _spec(hi: float, unit: str, doc: str):
     """A sensor quantity from 0 (off) to ``hi`` (an int ``hi``: a count of steps)."""
-    return (
-        fields.declared(0.0, 0, hi, unit, doc)
-        if isinstance(hi, int)
-        else fields.declared(0.0, 0.0, hi, unit, doc)
-    )
+    return fields.declared(0.0, 0.0, hi, unit, doc, integer=isinstance(hi, int))
 
 
 @pytree_dataclass
@@ -208,10 +204,6 @@ PRESETS: dict[str, Sensors] = {
     ),
 }
 PRESET_NAMES = tuple(PRESETS)  # mildest first
-
-# What a [sensors] table accepts for each field (lo, hi): its declaration (generous physical
-# ranges; a tunable gain's is its valid range).
-LIMITS = {name: (spec.lo, spec.hi) for name, spec in fields.specs(Sensors).items()}
 
 
 def sensors_table(s: Sensors | None) -> dict:

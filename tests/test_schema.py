@@ -280,6 +280,27 @@ def test_presets_are_instances_that_a_config_overrides_key_by_key():
     assert schema.table(SplitSpec()) == {}
 
 
+def test_a_sensors_table_is_read_over_its_preset_instance():
+    """[sensors]: schema.read of the Sensors declarations over the named preset; a latency is
+    a whole number of steps."""
+    from hexajax.config import read_sensors
+    from hexajax.sensors import Sensors
+
+    harsh = Sensors.preset("harsh")
+    got = read_sensors({"sensors": {"preset": "harsh", "gyro_noise": 1e-3, "actuator_delay": 1}})
+    assert got == dataclasses.replace(harsh, gyro_noise=1e-3, actuator_delay=1.0)
+    assert read_sensors({"sensors": "typical"}) == Sensors.preset("typical")
+    assert read_sensors({}) is None
+    for table, message in [
+        ({"measurement_delay": 1.5}, r"^sensors.measurement_delay: must be an integer from 0 to 2"),
+        ({"preset": "typical", "truth": 0.5}, r"^sensors.truth: must be 0 .* or 1"),
+        ({"gyro_noise": 0.01}, r"^sensors: the ideal preset hands the controllers the true state"),
+        ({"speed": 1}, r"^sensors: unknown key 'speed'; allowed: accel_bias"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            read_sensors({"sensors": table})
+
+
 def test_flight_tables_read_from_their_declarations():
     """[wind], [initial] and [flown] of a simulate config, [flight], [weights], [objective] and
     [cmaes] of a tune and its [envelope]: each is one declared dataclass, read by schema.read,
