@@ -449,8 +449,8 @@ def edge_note(summary: dict) -> str:
     ranges = summary["tuning_ranges"]
     named = ", ".join(f"{n} ({b} bound of {ranges[n]})" for n, b in summary["at_edge"].items())
     return (
-        f"At a bound of the tuning range: {named}. The search pressed against it, so the best "
-        "gains may lie beyond: the ranges are each gain's declaration (`hexajax tune "
+        f"At a bound of the tuning range: {named}. The search pressed against the bound, and "
+        "the best gains may lie beyond it (each range is the gain's declaration: `hexajax tune "
         "--list-gains`)."
     )
 
