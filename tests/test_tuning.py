@@ -116,11 +116,27 @@ def test_gains_tuned_to_a_bound_of_their_range_are_named():
     lo, hi = space.bounds(omega_n)
     assert space.range_text(omega_n) == f"{lo[0]:.3g}–{hi[0]:.3g}"
     assert " / " in space.range_text(b_hat_inv)  # per axis: scaled by each inertia
-    z = {omega_n: jnp.array([6.0, 0.0]), zeta: jnp.array([-6.0, -6.0]), b_hat_inv: jnp.zeros(2)}
-    assert space.at_edges(z) == {omega_n: "upper", zeta: "lower"}
+    z = {omega_n: jnp.array([6.0, 0.0]), zeta: jnp.array([-6.0, 6.0]), b_hat_inv: jnp.zeros(2)}
+    assert space.at_edges(z) == {omega_n: "upper", zeta: "lower and upper"}
     assert space.at_edges({name: jnp.zeros(2) for name in space.names}) == {}
     summary = {"at_edge": {zeta: "lower"}, "tuning_ranges": {zeta: "0.2–2"}}
     assert f"{zeta} (lower bound of 0.2–2)" in edge_note(summary)
+
+
+def test_a_finished_run_is_resumed_only_by_its_own_config(tmp_path):
+    """--resume of a finished run returns its summary.json, checked as an unfinished run's
+    checkpoint is (the config that wrote it) and for what the command line prints."""
+    from hexajax.errors import OutputError
+
+    (tmp_path / run.CHECKPOINT_DIR).mkdir()
+    (tmp_path / run.CHECKPOINT_DIR / "meta.json").write_text('{"fingerprint": "mine"}')
+    assert run.finished(tmp_path, "mine", ("baseline",)) is None  # no summary: not finished
+    (tmp_path / "summary.json").write_text('{"baseline": 1}')
+    assert run.finished(tmp_path, "mine", ("baseline",)) == {"baseline": 1}
+    with pytest.raises(OutputError, match="written with a different config"):
+        run.finished(tmp_path, "another", ("baseline",))
+    with pytest.raises(OutputError, match=r"summary.json lacks verdict .*--force redoes"):
+        run.finished(tmp_path, "mine", ("baseline", "verdict"))
 
 
 def test_non_finite_gradient_leaves_parameters_unchanged():

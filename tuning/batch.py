@@ -163,7 +163,16 @@ def evaluate(batch: Batch, flat, split: str):
 
 
 def _fingerprint(batch: Batch) -> str:
-    return json.dumps([batch.cfg.raw, batch.rows.astype(str).to_dict("records")], sort_keys=True)
+    return fingerprint(batch.cfg, batch.rows)
+
+
+def fingerprint(cfg, rows: pd.DataFrame) -> str:
+    """A batch job's identity: its config and its variants."""
+    return json.dumps([cfg.raw, rows.astype(str).to_dict("records")], sort_keys=True)
+
+
+# What the command line prints of a batch's summary.json.
+SUMMARY_KEYS = ("test_cost", "variants", "iterations", "wall_s")
 
 
 def search(
@@ -259,7 +268,7 @@ def tune_batch(
         assert batch is not None  # start() ran first
         return write_outputs(out, batch, state, meta)
 
-    return run_job(out, resume, force, start, write)
+    return run_job(out, resume, force, start, write, fingerprint(cfg, rows), SUMMARY_KEYS)
 
 
 def gains_frame(batch: Batch, state: dict) -> pd.DataFrame:

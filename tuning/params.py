@@ -168,16 +168,18 @@ class GainSpace:
         return jnp.asarray(inertia)[..., : len(self.lo[i])]
 
     def at_edges(self, z: dict) -> dict[str, str]:
-        """{name: "lower" | "upper"} of the free gains that ``z`` puts within ``EDGE`` of a
-        bound of their tuning range (a share of its log scale): the search pressed against that
-        bound, and the best gains may lie beyond it."""
+        """{name: "lower" | "upper" | "lower and upper"} of the free gains that ``z`` puts
+        within ``EDGE`` of a bound of their tuning range (a share of its log scale; either axis
+        of a roll/pitch pair): the search pressed against that bound, and the best gains may
+        lie beyond it."""
         out = {}
         for name in self.names:
             u = np.asarray(jax.nn.sigmoid(np.asarray(z[name], dtype=float)))
-            if np.any(u > 1.0 - EDGE):
-                out[name] = "upper"
-            elif np.any(u < EDGE):
-                out[name] = "lower"
+            sides = [
+                side for side, hit in (("lower", u < EDGE), ("upper", u > 1.0 - EDGE)) if hit.any()
+            ]
+            if sides:
+                out[name] = " and ".join(sides)
         return out
 
     def range_text(self, name: str) -> str:

@@ -305,22 +305,50 @@ def prepare_output(out: Path, resume: bool, force: bool, create: bool = True, in
     return create
 
 
-def run_job(out, resume: bool, force: bool, start, finish) -> dict:
+def finished(out: Path, fingerprint: str, keys: tuple[str, ...]) -> dict | None:
+    """The summary of the finished run in ``out`` (summary.json, written last; it must hold
+    ``keys``), None if the run is not finished; one OutputError if its checkpoint was another
+    config's, as a resume of an unfinished run would say."""
+    out = Path(out)
+    if not (out / "summary.json").exists():
+        return None
+    meta = load_json(out / CHECKPOINT_DIR / checkpoint.META, "--resume")
+    if meta.get("fingerprint") != fingerprint:
+        raise OutputError(
+            f"--resume: the checkpoint in {out / CHECKPOINT_DIR} was written with a different "
+            "config (preset, method, seed or file)"
+        )
+    summary = load_json(out / "summary.json", "--resume")
+    missing = [k for k in keys if k not in summary]
+    if missing:
+        raise OutputError(
+            f"--resume: {out}/summary.json lacks {', '.join(missing)} (another hexajax "
+            "version's, or edited); --force redoes the run"
+        )
+    print(
+        f"--resume: {out} is finished (summary.json); nothing to resume, its results below "
+        "(--force redoes it)",
+        file=sys.stderr,
+    )
+    return summary
+
+
+# What the command line prints of a tune's summary.json.
+SUMMARY_KEYS = ("baseline", "tuned", "rollouts", "wall_s", "verdict", "certificate")
+
+
+def run_job(out, resume: bool, force: bool, start, finish, fingerprint: str, keys) -> dict:
     """The skeleton of a tuning job (``tune`` and ``tune --batch``): ``start()`` writes the
     inputs and searches, returning (state, meta); ``finish(state, meta)`` writes the outputs.
+    A resume of a finished run returns its summary (``finished``: ``fingerprint`` and ``keys``).
 
     Interrupted before its first checkpoint, the job leaves nothing behind (``out`` is removed
     if this call created it); after it, ``TuneInterrupted`` says where to resume."""
     out = Path(out)
     with rundir.claim(out):  # before --force deletes anything: a run in use is never replaced
         created = prepare_output(out, resume, force)
-        if resume and (out / "summary.json").exists():  # written last: the run is finished
-            print(
-                f"--resume: {out} is finished (summary.json); nothing to resume, its results "
-                "below (--force to redo it)",
-                file=sys.stderr,
-            )
-            return load_json(out / "summary.json", "--resume")
+        if resume and (summary := finished(out, fingerprint, keys)) is not None:
+            return summary
         try:
             state, meta = start()
         except KeyboardInterrupt:
@@ -368,6 +396,9 @@ def tune(
         contextlib.redirect_stdout(quiet),
     ):
         private = Path(scratch) / "run"
+        # A finished run: every process returns, as process 0 does (none enters the search).
+        if resume and (summary := finished(Path(out), _fingerprint(cfg), SUMMARY_KEYS)):
+            return summary
         if resume:
             rundir.fresh(private, command="tune")
             shutil.copytree(Path(out) / CHECKPOINT_DIR, private / CHECKPOINT_DIR)
@@ -394,5 +425,11 @@ def _tune(cfg, out: Path, resume, force, progress, vehicle, announce, wall_budge
         )
 
     return run_job(
-        out, resume, force, start, lambda state, meta: write_outputs(out, problem, state, meta)
+        out,
+        resume,
+        force,
+        start,
+        lambda state, meta: write_outputs(out, problem, state, meta),
+        _fingerprint(cfg),
+        SUMMARY_KEYS,
     )

@@ -101,17 +101,16 @@ def add_declared(p: argparse.ArgumentParser, cls, skip: tuple[str, ...] = ()) ->
     """One option per declared field of ``cls`` (``hexajax.fields``), ``--name-with-dashes``,
     its help the declaration's meaning, unit and default; left out, a field keeps its config's
     value (``options``)."""
-    import dataclasses
+    from hexajax.fields import specs
 
-    for f in dataclasses.fields(cls):
-        spec = f.metadata.get("schema")
-        if spec is None or f.name in skip:
+    for name, spec in specs(cls).items():
+        if name in skip:
             continue
-        default = getattr(cls(), f.name)
+        default = getattr(cls(), name)
         unit = f" {spec.unit}" if spec.unit else ""
         kind = str if isinstance(default, str) else type(default)
         p.add_argument(
-            f"--{f.name.replace('_', '-')}",
+            f"--{name.replace('_', '-')}",
             type=kind,
             choices=spec.choices or None,
             help=f"{spec.doc} (default {default:g}{unit})"
@@ -128,13 +127,14 @@ def options(args, cls, table: dict, where: str, cli: dict | None = None):
     import dataclasses
 
     from hexajax import schema
+    from hexajax.fields import specs
 
     opts = schema.read(table, cls, where)
     if cli is None:
         cli = {
-            f.name: getattr(args, f.name)
-            for f in dataclasses.fields(cls)
-            if getattr(args, f.name, None) is not None
+            name: getattr(args, name)
+            for name in specs(cls)
+            if getattr(args, name, None) is not None
         }
     if not cli:
         return opts
