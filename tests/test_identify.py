@@ -338,3 +338,14 @@ def test_dataflash_refusals_are_one_line(tmp_path, params, message):
     dataflash_log(path, *_flight(50), params)
     with pytest.raises(LogError, match=message):
         logs.read(path)
+
+
+def test_a_decision_near_its_threshold_is_called_marginal():
+    """Held or fitted by a standard error within MARGINAL of the limit: one warning each (the
+    Crazyflie's spin-down ratio flipped between the two across runs)."""
+    from hexajax.identify.output_error import MARGINAL, marginal
+
+    ratios = {"held_near": 1.2, "fitted_near": 0.8, "fitted_well": 0.3, "held_far": 2 * MARGINAL}
+    lines = marginal(ratios, held={"held_near", "held_far"})
+    assert [line.split(":")[0] for line in lines] == ["held_near", "fitted_near"]
+    assert "1.20× the limit" in lines[0] and "80% of the limit" in lines[1]

@@ -32,6 +32,10 @@ HUBER_DELTA = 3.0  # [σ] residuals beyond it count linearly (a spike, a touch o
 UNEXCITED = 0.5  # relative standard error above which a parameter is held at its prior
 ABSOLUTE_UNEXCITED = 0.25  # the same for parameters without a scale (biases, f, idle, health): a
 # standard error above this fraction of the range
+# A decision within this factor of its threshold is marginal: on the Crazyflie logs the spin-down
+# ratio's flipped between fitted and held across runs (docs/identification.md), so the report
+# says which decisions a longer log, or the machine's round-off, could turn.
+MARGINAL = 1.5
 
 
 @dataclasses.dataclass
@@ -193,16 +197,33 @@ def fitted(problem: Problem) -> list[str]:
     return [k for k, m in zip(problem.free, problem.mask) if m > 0]
 
 
-def unexcited(problem: Problem, values: dict, cov: np.ndarray) -> list[str]:
-    """Fitted names whose standard error says the log does not determine them."""
-    out = []
+def excitation(problem: Problem, values: dict, cov: np.ndarray) -> dict[str, float]:
+    """{fitted name: its standard error over the threshold for holding it} (``UNEXCITED`` of
+    its value, or ``ABSOLUTE_UNEXCITED`` of its range): above 1 the log does not determine it;
+    inf where the standard error is not finite."""
+    out = {}
     for i, k in enumerate(fitted(problem)):
         se = float(np.sqrt(max(cov[i, i], 0.0)))
         p = model.declaration(k)
-        if p.relative:
-            bad = se > UNEXCITED * abs(values[k]) or not np.isfinite(se)
-        else:
-            bad = se > ABSOLUTE_UNEXCITED * (p.hi - p.lo) or not np.isfinite(se)
-        if bad:
-            out.append(k)
+        limit = UNEXCITED * abs(values[k]) if p.relative else ABSOLUTE_UNEXCITED * (p.hi - p.lo)
+        out[k] = se / limit if np.isfinite(se) and limit > 0 else np.inf
     return out
+
+
+def marginal(ratios: dict[str, float], held: set[str]) -> list[str]:
+    """One line per decision within ``MARGINAL`` of its threshold: a fitted name whose standard
+    error is near the limit for holding it, a held one whose is just above (``ratios``: each
+    name's ``excitation`` when it was last decided)."""
+    lines = []
+    for k, r in ratios.items():
+        if k in held and 1.0 < r <= MARGINAL:
+            lines.append(
+                f"{k}: held with its standard error {r:.2f}× the limit for fitting it, a "
+                "marginal decision: a longer or richer log may determine it"
+            )
+        elif k not in held and 1.0 / MARGINAL < r <= 1.0:
+            lines.append(
+                f"{k}: fitted with its standard error {r:.0%} of the limit for holding it, a "
+                "marginal decision: another log (or round-off) may hold it at its prior"
+            )
+    return lines

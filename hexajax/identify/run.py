@@ -199,6 +199,7 @@ def identify(
     )
     compiled = output_error.Compiled(problem, fit_windows)
     z = problem.z0()
+    decided: dict[str, float] = {}  # each name's excitation when it was last decided
     for round_ in range(MAX_ROUNDS):
         progress(
             f"output error: {fit_windows.count} windows of {data.WINDOW_S:g} s, "
@@ -209,7 +210,9 @@ def identify(
         values = {k: float(v) for k, v in problem.theta(jnp.asarray(z)).items()}
         cov = output_error.covariance(problem, compiled, jnp.asarray(z))
         # a value pressed against its range is not determined by the log within it either
-        unexcited = output_error.unexcited(problem, values, cov)
+        ratios = output_error.excitation(problem, values, cov)
+        decided.update(ratios)
+        unexcited = [k for k, r in ratios.items() if r > 1.0]
         weak = [
             k
             for k in output_error.fitted(problem)
@@ -245,6 +248,7 @@ def identify(
     progress("held-out validation")
     metrics, series = validate(values, vehicle, prepared, ee, dt)
     warnings += _fit_warnings(metrics)
+    warnings += output_error.marginal(decided, set(held))
     samples = {
         "fit": int(sum((~p.held).sum() for p in prepared)),
         "held out": int(sum(p.held.sum() for p in prepared)),
