@@ -111,8 +111,8 @@ def gain_path(name: str) -> str:
     return name if name.startswith(OUTER + ".") else name.split(".", 1)[1]
 
 
-# A tuned gain this close to a bound of its range (a share of the log range; 2 %: ζ below 0.209
-# in [0.2, 2]) is reported at that bound (REPORT.md, summary.json's "at_edge").
+# A tuned gain this close to a bound of its range (a share of the log range; 2 %: ζ below 0.211
+# in [0.2, 3]) is reported at that bound (REPORT.md, summary.json's "at_edge").
 EDGE = 0.02
 
 

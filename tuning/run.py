@@ -148,10 +148,7 @@ def search(
     if resume:
         saved, meta = checkpoint.load(ckpt, state)
         if meta["fingerprint"] != _fingerprint(cfg):
-            raise OutputError(
-                f"--resume: the checkpoint in {ckpt} was written with a different config "
-                "(preset, method, seed or file)"
-            )
+            raise _other_config(ckpt)
         state = saved
         if alternation:
             alternation.restore(meta)
@@ -305,6 +302,13 @@ def prepare_output(out: Path, resume: bool, force: bool, create: bool = True, in
     return create
 
 
+def _other_config(ckpt: Path) -> OutputError:
+    return OutputError(
+        f"--resume: the checkpoint in {ckpt} was written with a different config "
+        "(preset, method, seed or file)"
+    )
+
+
 def finished(out: Path, fingerprint: str, keys: tuple[str, ...]) -> dict | None:
     """The summary of the finished run in ``out`` (summary.json, written last; it must hold
     ``keys``), None if the run is not finished; one OutputError if its checkpoint was another
@@ -314,10 +318,7 @@ def finished(out: Path, fingerprint: str, keys: tuple[str, ...]) -> dict | None:
         return None
     meta = load_json(out / CHECKPOINT_DIR / checkpoint.META, "--resume")
     if meta.get("fingerprint") != fingerprint:
-        raise OutputError(
-            f"--resume: the checkpoint in {out / CHECKPOINT_DIR} was written with a different "
-            "config (preset, method, seed or file)"
-        )
+        raise _other_config(out / CHECKPOINT_DIR)
     summary = load_json(out / "summary.json", "--resume")
     missing = [k for k in keys if k not in summary]
     if missing:
