@@ -9,7 +9,9 @@ latency) in hover with no fault and no wind for N noise realisations per preset,
 member's n through T and takes its RMS over the certification's post-fault window (from the
 latest onset of the default envelope, 2.5 s, to the end of its 6 s flight). Prints, per preset,
 the median and 95th percentile of the worse axis and the share of members whose floor alone is
-≥ the pass bar: no controller of that bandwidth can pass them.
+≥ the pass bar: no controller of that bandwidth can pass them. Two errors: the one the metrics
+judge (against the attitude offset by the ground alignment's tilt, constant through a flight
+and invisible to every gain) and the true attitude's (that tilt included).
 
     python experiments/sensing_floor.py [--members 512] [--bandwidth 6.0] [--bar 5.0]
 """
@@ -23,6 +25,7 @@ import numpy as np
 
 import hexajax as hj
 from hexajax.pytree import stack
+from hexajax.step import ClosedLoop
 
 WINDOW_S = (2.5, 6.0)  # the default envelope's latest onset to the end of its flight
 
@@ -37,8 +40,11 @@ def first_order(x, t, bandwidth):
     return y
 
 
-def floors(preset: str, members: int, bandwidth: float, seed: int = 1) -> np.ndarray:
-    """(members,) worse-axis RMS [deg] of T·n over WINDOW_S."""
+def floors(preset: str, members: int, bandwidth: float, seed: int = 1) -> dict[str, np.ndarray]:
+    """{"judged", "true"}: (members,) worse-axis RMS [deg] over WINDOW_S of T·n − n₀, the error
+    the metrics judge (against the attitude offset by the ground alignment's tilt n₀,
+    hexajax/metrics.py; the key's first half draws it, as the rollout does), and of T·n, the
+    true attitude's (the alignment tilt included)."""
     vehicle = hj.VehicleParams.default()
     scenario = hj.Scenario.hover(vehicle, duration=WINDOW_S[1], sensors=hj.Sensors.preset(preset))
     base = jax.random.PRNGKey(seed)
@@ -51,7 +57,14 @@ def floors(preset: str, members: int, bandwidth: float, seed: int = 1) -> np.nda
     n = np.degrees(np.asarray(traj.euler_read)[..., :2] - np.asarray(traj.euler)[..., :2])
     error = first_order(n, t, bandwidth)
     window = t >= WINDOW_S[0]
-    return np.sqrt(np.mean(error[:, window] ** 2, axis=1)).max(axis=1)
+    loop = ClosedLoop(vehicle, hj.TDC.paper(vehicle), scenario)
+    inits = jax.vmap(lambda k: loop.init(jax.random.split(k)[0]).sensing.alignment)(keys)
+    n0 = np.degrees(np.stack([np.asarray(a) for a in inits], axis=-1))[:, None, :]
+
+    def rms(e):
+        return np.sqrt(np.mean(e[:, window] ** 2, axis=1)).max(axis=1)
+
+    return {"judged": rms(error - n0), "true": rms(error)}
 
 
 def main():
@@ -61,15 +74,15 @@ def main():
     p.add_argument("--bar", type=float, default=5.0, help="the pass bar [deg RMS]")
     args = p.parse_args()
     print(f"perfect controller, ω_b = {args.bandwidth:g} rad/s, {args.members} members/preset")
-    print("| sensors | median [deg] | p95 [deg] | max [deg] | share ≥ bar | pass ceiling |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| sensors | error | median [deg] | p95 [deg] | max [deg] | share ≥ bar | pass ceiling |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for preset in ("typical", "harsh"):
-        f = floors(preset, args.members, args.bandwidth)
-        share = float(np.mean(f >= args.bar))
-        print(
-            f"| {preset} | {np.median(f):.2f} | {np.percentile(f, 95):.2f} | {f.max():.2f} | "
-            f"{share:.1%} | {1 - share:.1%} |"
-        )
+        for kind, f in floors(preset, args.members, args.bandwidth).items():
+            share = float(np.mean(f >= args.bar))
+            print(
+                f"| {preset} | {kind} | {np.median(f):.2f} | {np.percentile(f, 95):.2f} | "
+                f"{f.max():.2f} | {share:.1%} | {1 - share:.1%} |"
+            )
 
 
 if __name__ == "__main__":

@@ -188,13 +188,20 @@ def accumulate(
     activity=0.0,
     estimate_errors=(0.0, 0.0),
     drift=0.0,
+    alignment=(0.0, 0.0),
 ) -> tuple:
     """Add the step at time t (state before the step) to every interval. ``meas`` is the true
     state; ``activity`` mean_i (ΔΩ_cmd,i / Ω_max)² of the step; ``estimate_errors`` the roll and
     pitch errors of the onboard estimate [rad]; ``drift`` the horizontal distance from the
-    position set point [m]."""
-    e_roll = cmd.roll - meas.euler[0]
-    e_pitch = cmd.pitch - meas.euler[1]
+    position set point [m]; ``alignment`` the estimate's roll and pitch error at ground alignment
+    [rad] (``hexajax.sensors.SensorState.alignment``).
+
+    The attitude errors are the command minus the true attitude offset by ``alignment``: the
+    accelerometer's turn-on bias tilts the aligned estimate by b_a / g for the whole flight, an
+    error no gain can see or remove (a pilot or a position loop trims it), and the 5° pass bar
+    judges what the gains do (docs/robust_tuning.md, "Is 5° within reach?")."""
+    e_roll = cmd.roll - (meas.euler[0] + alignment[0])
+    e_pitch = cmd.pitch - (meas.euler[1] + alignment[1])
     e_alt = meas.altitude - cmd.altitude
     in_band = jnp.maximum(jnp.abs(e_roll), jnp.abs(e_pitch)) * RAD2DEG < band
     estimate_sq = estimate_errors[0] ** 2 + estimate_errors[1] ** 2

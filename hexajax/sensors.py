@@ -57,6 +57,7 @@ from hexajax.fusion import share
 from hexajax.modes import GYRO_FILTERS, GyroFilter
 from hexajax.numerics import safe_sqrt
 from hexajax.pytree import Leaf, Scalar, pytree_dataclass, stack, static_field
+from hexajax.rotation import euler_components
 from hexajax.tunable import gain
 
 N_SENSOR_NOISE = 7  # normals per step: gyro (3), accelerometer (3), baro
@@ -310,6 +311,10 @@ class SensorState:
     altitude: Leaf  # estimated [m]
     climb_rate: Leaf  # estimated [m/s]
     gyro_filter: tuple  # (3) filter states (d1, d2)
+    # (roll, pitch) of the aligned estimate minus the truth at t = 0 [rad]: the tilt the
+    # accelerometer's turn-on bias puts on the estimate, constant through a flight (0 when the
+    # controllers read the truth). The flight metrics judge attitude against it (metrics.py).
+    alignment: tuple
     # The last max_delay readings and rotor commands, newest first, each step's packed into one
     # row: (max_delay, 12) and (max_delay, n) arrays (two loop-carried values instead of ~70).
     measurements: Leaf
@@ -321,26 +326,43 @@ def _rest_force(quaternion, gravity):
     return vec.matTvec(rows, (0.0, 0.0, gravity))
 
 
+def _aligned(quaternion, rest, read):
+    """The attitude whose expected specific force points along ``read`` (the body-frame reading
+    at rest) instead of ``rest`` (the true one): ``quaternion`` ⊗ d, d the shortest rotation from
+    the read direction to the true one, d ∝ (1 + a·b, a × b) for unit a = read, b = rest (no
+    trigonometry). Mahony's correction is zero there, so ground alignment ends at it."""
+    a, b = _unit(read), _unit(rest)
+    turn = vec.quat_derivative(quaternion, vec.cross(a, b))  # ½ q ⊗ (0, a × b)
+    q = vec.add(vec.scale(1.0 + vec.dot(a, b), quaternion), vec.scale(2.0, turn))
+    return vec.scale(1.0 / jnp.sqrt(vec.dot(q, q)), q)
+
+
 def init_state(s: Sensors, k: SensorCoefficients, body, truth: Measurement, key, gravity):
     """The sensor state at t = 0: turn-on biases drawn from ``key``; the estimator initialised
-    as an autopilot's ground alignment leaves it — at the true attitude, altitude and climb rate,
-    the gyro's turn-on bias calibrated out (the accelerometer's is not: its tilt error
-    b_a / g stays); the latency buffers full of the first reading and the first commands."""
+    as an autopilot's ground alignment leaves it — at the true heading, altitude and climb rate,
+    the gyro's turn-on bias calibrated out, and the tilt the biased accelerometer reads (its
+    error b_a / g is there from the start: the estimator's fixed point, ``_aligned``); the
+    latency buffers full of the first reading and the first commands."""
     dtype = body.position[2].dtype
     draw = jax.random.normal(key, (6,), dtype)
     gyro_bias = tuple(s.gyro_bias * draw[i] for i in range(3))
     accel_bias = tuple(s.accel_bias * draw[3 + i] for i in range(3))
+    rest = _rest_force(body.quaternion, gravity)
+    aligned = _aligned(body.quaternion, rest, vec.add(rest, accel_bias))
+    read, true = euler_components(aligned), euler_components(body.quaternion)
+    alignment = tuple(jnp.where(s.truth > 0.5, 0.0, read[i] - true[i]) for i in range(2))
     return SensorState(
         gyro_bias=gyro_bias,
         accel_bias=accel_bias,
         baro_bias=jnp.zeros((), dtype),
-        specific_force=_rest_force(body.quaternion, gravity),
+        specific_force=rest,
         aiding=(jnp.zeros((), dtype),) * 3,
-        quaternion=body.quaternion,
+        quaternion=aligned,
         bias_estimate=gyro_bias,
         altitude=body.position[2],
         climb_rate=body.velocity[2],
         gyro_filter=tuple(_filter_at_rest(k, w) for w in body.body_rates),
+        alignment=alignment,
         measurements=jnp.tile(_pack(truth), (s.max_delay, 1)),
         commands=jnp.tile(_pack(body.rotor_speed), (s.max_delay, 1)),
     )

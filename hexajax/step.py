@@ -230,8 +230,10 @@ class ClosedLoop:
         wind_noise, sensor_noise = noise
         truth = measure(c.body)
         meas, sensor_state, estimate_errors = truth, c.sensing, (0.0, 0.0)
+        alignment = (0.0, 0.0)
         if self.sensors is not None:  # then the carry holds the sensors' state
             assert c.sensing is not None
+            alignment = c.sensing.alignment
             sensor_state, meas, estimate_errors = sensing.sense(
                 self.sensors,
                 self.sensor_coeffs,
@@ -312,6 +314,7 @@ class ClosedLoop:
             activity,
             estimate_errors,
             drift,
+            alignment,
         )
         airborne = c.airborne | (c.body.position[2] > AIRBORNE_ALTITUDE)
         advanced = LoopState(

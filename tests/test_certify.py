@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +23,7 @@ from hexajax.control import make
 from hexajax.ensemble import Flight
 from hexajax.errors import ConfigError
 from tuning import certificate_files, certify, envelope
-from tuning.objective import CostWeights, aggregate, cvar
+from tuning.objective import CostWeights, aggregate, cvar, member_bars
 
 V = hj.VehicleParams.default()
 SMALL = envelope.Envelope(
@@ -106,6 +107,27 @@ def test_cvar_and_blend_against_hand_computation_and_gradient():
     assert float(aggregate(costs, w)) == pytest.approx(0.25 * 5.0 + 0.75 * 8.0)
     grad = jax.grad(lambda c: cvar(c, 0.4))(costs)
     np.testing.assert_allclose(grad, [0.0, 0.5, 0.0, 0.5, 0.0])  # only the tail moves it
+
+
+def test_excess_trains_the_members_over_the_bar_alone():
+    costs = jnp.array([10.0, 40.0, 25.0, 60.0])
+    bars = jnp.array([30.0, 30.0, 20.0, 30.0])  # per member: their post-fault windows differ
+    w = CostWeights(risk="excess")
+    assert float(aggregate(costs, w, bars)) == pytest.approx((0.0 + 10.0 + 5.0 + 30.0) / 4)
+    grad = jax.grad(lambda c: aggregate(c, w, bars))(costs)
+    np.testing.assert_allclose(grad, [0.0, 0.25, 0.25, 0.25])  # a passing member: no pull
+
+
+def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():
+    # A member at bar_deg RMS on both axes over its post-fault window costs exactly its bar.
+    t0, t1, bar = 2.5, 6.0, 4.0
+    metrics = SimpleNamespace(
+        t_start=jnp.array([[0.0, t0]]),
+        t_end=jnp.array([[t0, t1]]),
+        tracking_cost_deg2s=jnp.array([[0.0, 2 * bar**2 * (t1 - t0)]]),
+    )
+    bars = member_bars(metrics, CostWeights(bar_deg=bar))
+    assert float(bars[0]) == pytest.approx(float(metrics.tracking_cost_deg2s[0, 1]))
 
 
 @pytest.fixture(scope="module")

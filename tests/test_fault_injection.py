@@ -319,6 +319,11 @@ CASES = {
         "objective.risk: unknown",
         {"x.toml": "[objective]\nrisk = 'max'"},
     ),
+    "tune-objective-bar": Case(
+        ("tune", "--config", "x.toml"),
+        "objective.bar_deg: expected",
+        {"x.toml": "[objective]\nrisk = 'excess'\nbar_deg = 0"},
+    ),
     "simulate-flown": Case(
         ("simulate", "--config", "x.toml"),
         "flown.inertia_scale: must be",

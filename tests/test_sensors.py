@@ -19,11 +19,11 @@ from roundoff import assert_same_to_roundoff  # tests/ is on sys.path (pytest ro
 
 import hexajax as hj
 from hexajax import sensors as S
+from hexajax import vec
 from hexajax.control.measurement import measure
 from hexajax.dynamics import initial_state, to_body
 from hexajax.faults import Faults
 from hexajax.rollout import _simulate_jit
-from hexajax.rotation import euler_to_quat
 from hexajax.scenario import CommandSchedule
 from hexajax.step import ClosedLoop
 
@@ -217,10 +217,11 @@ def _fly_with_estimate_error(sensors, roll_error_deg, key):
     loop = ClosedLoop(V, STABLE_TDC, sc, record=True)
     key_init, key_noise = jax.random.split(key)
     state = loop.init(key_init)
-    q = euler_to_quat(jnp.stack([jnp.radians(roll_error_deg), 0.0, 0.0]))
-    state = dataclasses.replace(
-        state, sensing=dataclasses.replace(state.sensing, quaternion=tuple(q[i] for i in range(4)))
-    )
+    half = jnp.radians(roll_error_deg) / 2.0  # the aligned estimate ⊗ a roll error
+    q0 = state.sensing.quaternion
+    turn = vec.quat_derivative(q0, (1.0, 0.0, 0.0))  # ½ q0 ⊗ (0, x̂)
+    q = vec.add(vec.scale(jnp.cos(half), q0), vec.scale(2.0 * jnp.sin(half), turn))
+    state = dataclasses.replace(state, sensing=dataclasses.replace(state.sensing, quaternion=q))
     state, rows = jax.lax.scan(
         lambda c, k: loop.step(c, loop.noise(key_noise, k)), state, jnp.arange(sc.n_steps)
     )
@@ -231,12 +232,13 @@ def _fly_with_estimate_error(sensors, roll_error_deg, key):
 
 
 def test_estimator_converges_from_a_10_degree_error():
-    t, error, crashed, _ = _fly_with_estimate_error(
+    t, error, crashed, bias_tilt = _fly_with_estimate_error(
         S.Sensors.preset("typical"), 10.0, jax.random.PRNGKey(5)
     )
     t, error = np.asarray(t), np.asarray(error)
     assert not bool(crashed)
-    assert error[:5].max() == pytest.approx(10.0, abs=0.3)  # read one step late (typical)
+    # 10° on top of the aligned estimate's bias tilt; read one step late (typical)
+    assert error[:5].max() == pytest.approx(10.0, abs=float(bias_tilt) + 0.3)
     # k_p = 0.2 rad/s: a 5 s time constant; within 1.5° after 6 s (measured ≤ 1.0°), and the
     # integral term's wind-up from the initial error (k_i = 0.01 1/s) keeps it under 4° after.
     assert error[(t >= 6.0) & (t < 10.0)].max() < 1.5
@@ -253,6 +255,37 @@ def test_estimate_stays_within_a_degree_of_its_bias_tilt_with_typical_sensors():
         # which no estimator without another reference removes; noise, the manoeuvre's
         # accelerations and the measurement delay add less than a degree to it.
         assert float(np.max(error)) < float(bias_tilt) + 1.0, (seed, float(bias_tilt))
+
+
+def test_ground_alignment_starts_the_estimate_at_the_accelerometer_bias_tilt():
+    # An autopilot aligns on the ground with its (biased) accelerometer, so the tilt error
+    # b_a / g is there from the first step and stays: the estimator starts at its fixed point.
+    # (Started at the true attitude, the error would grow over 1/k_p = 5 s, and a tune could
+    # buy a 6 s flight's accuracy with an estimator too slow to ever learn the tilt.)
+    quiet = S.Sensors(truth=0.0, accel_bias=0.3, attitude_kp=0.2, attitude_ki=0.01)
+    sc = dataclasses.replace(hj.Scenario.hover(V, duration=8.0, dt=DT), sensors=quiet)
+    for seed in (1, 2):
+        key = jax.random.PRNGKey(seed)
+        flight = hj.simulate(V, STABLE_TDC, sc, key)
+        key_init, _ = jax.random.split(key)  # as the rollout draws the turn-on biases
+        bx, by, bz = ClosedLoop(V, STABLE_TDC, sc).init(key_init).sensing.accel_bias
+        tilt = np.degrees(np.arctan2([by, -bx], V.gravity + bz))  # roll: b_y, pitch: −b_x
+        error = np.degrees(np.asarray(flight.euler_read - flight.euler)[:, :2])
+        assert np.max(np.abs(tilt)) > 0.3, (seed, tilt)  # a bias worth measuring
+        np.testing.assert_allclose(error[0], tilt, atol=0.02 * np.max(np.abs(tilt)))
+        # It stays there: the tilted hover's drift, seen by the GNSS aiding's 2 rad/s lag,
+        # moves it by about 5 % over 8 s (measured 0.11° of 2.07°).
+        assert np.ptp(error, axis=0).max() < 0.1 * np.max(np.abs(tilt)), seed
+        # The controller levels the estimate, so the truth settles at −tilt, an error no gain
+        # can see; the metrics judge attitude against it (metrics.accumulate), which leaves the
+        # first second's transient from the level start.
+        settled = np.degrees(np.asarray(flight.euler)[-100:, :2])
+        np.testing.assert_allclose(settled.mean(axis=0), -tilt, atol=0.1 * np.max(np.abs(tilt)))
+        m = flight.metrics
+        judged = np.array([float(m.roll_rms_deg[0]), float(m.pitch_rms_deg[0])])
+        true_rms = np.sqrt(np.mean(np.degrees(np.asarray(flight.euler)[:, :2]) ** 2, axis=0))
+        assert np.all(true_rms > 0.7 * np.abs(tilt)), (seed, true_rms, tilt)
+        assert np.all(judged < 0.5 * np.abs(tilt)), (seed, judged, tilt)  # measured 0.31–0.39
 
 
 # --- stability with latency and the gyro filter --------------------------------------------

@@ -14,7 +14,13 @@ from hexajax import handling as hq
 from hexajax.control.loop import features_of
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as env_mod
-from tuning.certify import CERTIFY_STREAM, Certificate, Thresholds, crashes_by_class
+from tuning.certify import (
+    CERTIFY_STREAM,
+    CONFIDENCE,
+    Certificate,
+    Thresholds,
+    crashes_by_class,
+)
 
 
 def member_config(
@@ -152,6 +158,10 @@ def figure(table: pd.DataFrame, title: str, rms_deg: float = Thresholds.rms_deg)
     return fig
 
 
+def _rate(x) -> str:
+    return "—" if np.isnan(x) else f"{x:.1%}"
+
+
 def _finite(value):
     """JSON-safe: NaN (no controllable member to take a rate of) becomes null."""
     if isinstance(value, dict):
@@ -279,6 +289,9 @@ def write(
         f"| members | {s['members']} ({s['drawn']} drawn + {s['corners']} corners) |",
         f"| controllable (ACAI with yaw given up > 0) | {s['controllable_members']} |",
         f"| pass rate (controllable) | {s['pass_rate']:.1%} |",
+        f"| pass rate of the draws (≥ at {CONFIDENCE:.0%} confidence) / of the corners | "
+        f"{_rate(s['pass_rate_draws'])} (≥ {_rate(s['pass_rate_draws_lower'])}) / "
+        f"{_rate(s['pass_rate_corners'])} |",
         f"| crashes (controllable / infeasible) | {s['crashes']} / {s['infeasible_crashes']} |",
         f"| median / CVaR10 / worst cost [deg² s] | {s['median_cost']:.1f} / "
         f"{s['cvar10_cost']:.1f} / {s['worst_cost']:.1f} |",

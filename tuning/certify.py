@@ -29,6 +29,7 @@ CHUNK = 256  # members per compiled call: every certification of a controller sh
 CERTIFY_STREAM = 7_000_003  # noise keys never shared with a tuning split
 DEFAULT_WEIGHTS = CostWeights()
 TAIL = 0.1  # CVaR level reported: the mean cost of the worst 10 % of members
+CONFIDENCE = 0.95  # of the draws' pass-rate lower bound
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +63,7 @@ class Certificate:
             "corners": int((t["kind"] == "corner").sum()),
             "controllable_members": int(len(ok)),
             "pass_rate": float(ok["passed"].mean()) if len(ok) else float("nan"),
+            **pass_rates_by_kind(ok),
             "crashes": int(ok["crashed"].sum()),
             "infeasible_crashes": int(t[~t["feasible"]]["crashed"].sum()),
             "median_cost": float(np.median(costs)) if len(costs) else float("nan"),
@@ -99,6 +101,28 @@ class Certificate:
             f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
             + ("" if self.certified else f" ({'; '.join(self.reasons)})")
         )
+
+
+def lower_bound(passed: int, n: int, confidence: float = CONFIDENCE) -> float:
+    """One-sided Clopper–Pearson lower confidence bound on a pass probability from ``passed``
+    of ``n`` independent draws (exact for the binomial; 0 when none passed)."""
+    from scipy.stats import beta
+
+    return float(beta.ppf(1.0 - confidence, passed, n - passed + 1)) if passed else 0.0
+
+
+def pass_rates_by_kind(ok: pd.DataFrame) -> dict:
+    """The pass rate of the controllable draws (an estimate of the probability of a pass over
+    the envelope's distribution, with its lower confidence bound) and of the corners (the
+    envelope's vertices, no sample of that distribution: they weigh the extremes 16 % of 608
+    members at the default size). The verdict counts both (``certify``)."""
+    draws, corners = ok[ok["kind"] == "draw"], ok[ok["kind"] == "corner"]
+    n, passed = len(draws), int(draws["passed"].sum())
+    return {
+        "pass_rate_draws": passed / n if n else float("nan"),
+        "pass_rate_draws_lower": lower_bound(passed, n) if n else float("nan"),
+        "pass_rate_corners": float(corners["passed"].mean()) if len(corners) else float("nan"),
+    }
 
 
 def members(env: env_mod.Envelope, n: int, seed: int, corners: bool = True) -> pd.DataFrame:

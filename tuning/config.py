@@ -129,13 +129,21 @@ class ObjectiveTable:
 
     risk: str = declared(
         _COST.risk,
-        doc="cvar: the mean of the worst alpha share; blend: with the mean",
+        doc="cvar: the mean of the worst alpha share; blend: with the mean; excess: the mean "
+        "excess over the cost of bar_deg RMS",
         choices=RISKS,
     )
     alpha: float = declared(
         _COST.alpha, 0.0, 1.0, doc="CVaR level: the worst share of members", lo_open=True
     )
     blend: float = declared(_COST.blend, 0.0, 1.0, doc="share of the mean in blend")
+    bar_deg: float = declared(
+        _COST.bar_deg,
+        0.0,
+        45.0,
+        doc="excess: post-fault roll and pitch RMS whose tracking cost is the bar [deg]",
+        lo_open=True,
+    )
     min_bandwidth_ratio: float = declared(
         MIN_BANDWIDTH_RATIO,
         0.0,
@@ -401,7 +409,8 @@ def _weights(cfg, robust: bool) -> tuple[CostWeights, ObjectiveTable]:
     weights = read(read_table(cfg, "weights"), CostWeights, "weights.")
     base = ROBUST_OBJECTIVE if robust else ObjectiveTable()
     o = read(read_table(cfg, "objective"), ObjectiveTable, "objective.", base=base)
-    return dataclasses.replace(weights, risk=o.risk, alpha=o.alpha, blend=o.blend), o
+    risk = dict(risk=o.risk, alpha=o.alpha, blend=o.blend, bar_deg=o.bar_deg)
+    return dataclasses.replace(weights, **risk), o
 
 
 def _adversarial(cfg, spec) -> Alternation:

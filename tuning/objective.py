@@ -17,8 +17,13 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
 
 The members' costs are then aggregated by ``risk`` (``CostWeights.risk``): ``mean``, ``cvar``
 (CVaR_α: the mean of the worst ⌈α N⌉ member costs — the tail a mean hides; its gradient
-flows through the sort to those members) or ``blend`` (``blend`` × mean + (1 − ``blend``) ×
-CVaR_α: the tail without giving up the typical member's tracking).
+flows through the sort to those members), ``blend`` (``blend`` × mean + (1 − ``blend``) ×
+CVaR_α: the tail without giving up the typical member's tracking) or ``excess`` (the mean
+excess of the member costs over a bar, E[(J − J_bar)⁺], with J_bar = 2 bar_deg² T_post the
+tracking cost of a member flying at ``bar_deg`` RMS on both axes over its post-fault window
+T_post: the certificate's pass count made smooth. CVaR_α = min_c c + E[(J − c)⁺] / α; this
+fixes c at the bar instead of at the α-quantile, so every member over the bar is trained and
+none under it).
 
 A crash ends the error integral early; the time it did not fly is charged at the tilt at which
 a flight ends (60°, one axis), so that a crash never costs less than flying on with any error
@@ -80,9 +85,10 @@ class CostWeights:
     risk: str = "mean"
     alpha: float = 0.2  # CVaR level: the worst share of members
     blend: float = 0.5  # share of the mean in "blend"
+    bar_deg: float = 4.0  # "excess": the RMS whose tracking cost is the bar (deg, both axes)
 
 
-RISKS = ("mean", "cvar", "blend")
+RISKS = ("mean", "cvar", "blend", "excess")
 WEIGHT_NAMES = tuple(specs(CostWeights))
 
 
@@ -93,14 +99,29 @@ def cvar(costs, alpha: float):
     return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k :], axis=-1)
 
 
-def aggregate(costs, weights: CostWeights):
-    """The ensemble's cost from its (N,) member costs, by ``weights.risk``."""
+def aggregate(costs, weights: CostWeights, bars=None):
+    """The ensemble's cost from its (N,) member costs, by ``weights.risk`` (``excess``: over
+    the (N,) ``bars``, ``member_bars``)."""
+    if weights.risk == "excess":
+        return jnp.mean(jnp.maximum(costs - bars, 0.0), axis=-1)
     if weights.risk == "mean":
         return jnp.mean(costs, axis=-1)
     tail = cvar(costs, weights.alpha)
     if weights.risk == "cvar":
         return tail
     return weights.blend * jnp.mean(costs, axis=-1) + (1.0 - weights.blend) * tail
+
+
+def member_bars(metrics, weights: CostWeights):
+    """(N,) costs of a member tracking at ``weights.bar_deg`` RMS on both axes after its fault."""
+    post_length = metrics.t_end[..., POST] - metrics.t_start[..., POST]  # flown or not: finite
+    return 2.0 * weights.bar_deg**2 * post_length
+
+
+def score(metrics, weights: CostWeights):
+    """(aggregate cost, (N,) member costs) of stacked Metrics of a tuning ensemble."""
+    costs = member_costs(metrics, weights)
+    return aggregate(costs, weights, member_bars(metrics, weights)), costs
 
 
 def member_costs(metrics, weights: CostWeights):
@@ -155,15 +176,15 @@ def _mean_cost(
     metrics = ensemble_rollout(
         vehicle, controller, scenario, keys, batched=batched, remat=remat, smoothing=smoothing
     )
-    costs = member_costs(metrics, weights)
-    return aggregate(costs, weights), (costs, metrics)
+    value, costs = score(metrics, weights)
+    return value, (costs, metrics)
 
 
 @functools.partial(jax.jit, static_argnames=("weights",))
 def _evaluate_fixed(controller, vehicle, scenario, keys, weights):
     metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=("key", "scenario"))
-    costs = member_costs(metrics, weights)
-    return aggregate(costs, weights), costs, metrics
+    value, costs = score(metrics, weights)
+    return value, costs, metrics
 
 
 def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeights()):

@@ -328,6 +328,8 @@ def _num(x) -> str:
 def _risk_words(w) -> str:
     if w.risk == "mean":
         return "mean"
+    if w.risk == "excess":
+        return f"mean excess over the cost of {w.bar_deg:g}° RMS"
     tail = f"CVaR at α = {w.alpha:g} (mean of the worst {w.alpha:.0%})"
     return tail if w.risk == "cvar" else f"{w.blend:g} × mean + {1 - w.blend:g} × {tail}"
 
