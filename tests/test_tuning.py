@@ -378,6 +378,15 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     assert "omega_n" in capsys.readouterr().err
 
 
+def test_training_with_sensors_adds_the_gyro_cutoff_to_the_default_free_gains():
+    cutoff = "sensors.gyro_cutoff_hz"
+    assert cutoff in config.build(dict(TINY, sensors="typical")).free
+    assert cutoff in config.build(dict(TINY, sensors="harsh", controller="pid")).free
+    assert cutoff not in config.build(TINY).free  # ideal sensing flies no filter
+    given = config.build(dict(TINY, sensors="typical", free=["omega_n"]))
+    assert given.free == ("tdc.omega_n",)  # a user's list is the list
+
+
 def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     """Sensors as split axes (test adds harsh), a free gyro cutoff, the activity metrics and
     the step response in the report; CMA-ES (evaluations only: one compile)."""
@@ -481,10 +490,14 @@ def test_train_corners_put_the_envelopes_extremes_into_the_training_split():
     from tuning import config as tune_config
 
     base = {"sensors": "typical", "envelope": {"train": 8, "validation": 4, "test": 8}}
-    plain = tune_config.build(base)
-    cornered = tune_config.build({**base, "envelope": {**base["envelope"], "train_corners": True}})
+    cornered = tune_config.build(base)  # the default
+    plain = tune_config.build({**base, "envelope": {**base["envelope"], "train_corners": False}})
     extra = cornered.splits["train"].size - plain.splits["train"].size
     assert extra == cornered.splits["test"].size - 8 > 0
     assert cornered.raw["envelope"]["train_corners"] is True
+    assert plain.raw["envelope"]["train_corners"] is False
+    # corners = false flies no corner anywhere, training included
+    bare = tune_config.build({**base, "envelope": {**base["envelope"], "corners": False}})
+    assert bare.splits["train"].size == 8 and bare.splits["test"].size == 8
     with pytest.raises(ConfigError, match="envelope.train_corners: expected true or false"):
         tune_config.build({**base, "envelope": {"train_corners": 1}})

@@ -12,7 +12,8 @@ Schema (all keys optional; see ``examples/tune.toml``)::
                                 # optional features: "tdc+fdi", "pid+wls+hold" (control.features)
     free = ["omega_n", "zeta", "b_hat_inv"]   # any declared gain, dotted: tdc.tau, pid.angle_gain,
                                 # outer.climb_kp, sensors.gyro_cutoff_hz (tuning/params.py;
-                                # `hexajax tune --list-gains`); default for pid: angle, rate
+                                # `hexajax tune --list-gains`); default for pid: angle, rate;
+                                # training with sensors adds sensors.gyro_cutoff_hz (not px4)
     [start]                     # starting gains by name, [roll, pitch] or a number (default:
                                 # the paper's, with the command-form TDC's B̂⁻¹ scaled into
                                 # the training sensors' stable range)
@@ -330,6 +331,11 @@ STABLE_START = {"ideal": 1.0, "typical": 0.2, "harsh": 0.15}
 SENSOR_LEARNING_RATE = 0.1
 PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D and P terms)
 FREE = {"pid": PID_FREE, "px4": PX4_FREE}  # default free gains of a kind (else DEFAULT_FREE)
+# Added to a kind's default free gains when the training flies sensors: the gyro low-pass's lag
+# is the latency a noisy loop can trade against its noise. Measured on the README's robust
+# command for indi (docs/robust_tuning.md, 2026-12-24): 86.2 % → 90.5 % of 608 certificate
+# members pass with it free.
+SENSOR_FREE = ("sensors.gyro_cutoff_hz",)
 
 
 def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, dict, dict]:
@@ -526,6 +532,9 @@ def build(
         source=f"px4.params: {px4_file}: " if px4_file else "px4.",
     )
     cm = read(read_table(merged, "cmaes"), CmaesTable, "cmaes.")
+    noisy = any(s != "ideal" for s in splits["train"].sensors)
+    if "free" not in merged and noisy and base_kind != "px4":  # PX4 tunes its own IMU filters
+        free += [g for g in SENSOR_FREE if g not in free]
     sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
         raise ConfigError(
@@ -535,7 +544,7 @@ def build(
         )
     user_optimizer = (cfg or {}).get("optimizer", {})
     if (
-        any(s != "ideal" for s in splits["train"].sensors)
+        noisy
         and isinstance(user_optimizer, dict)
         and "learning_rate" not in user_optimizer
     ):

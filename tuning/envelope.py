@@ -136,7 +136,11 @@ class Draws:
     validation: int = _count("validation")
     test: int = _count("test")
     corners: bool = declared(True, doc="the test split and the certification add the corners")
-    train_corners: bool = declared(False, doc="the training split flies the corners too")
+    # On by default: the certificate judges the corners, and training on them is what made the
+    # README's robust tune certify (90.5 % → 96.5 % of 608 members, docs/robust_tuning.md).
+    train_corners: bool = declared(
+        True, doc="the training split flies the corners too (when corners)"
+    )
 
 
 ENVELOPE_KEYS, DRAWS_KEYS = set(specs(Envelope)), set(specs(Draws))
@@ -153,20 +157,20 @@ class EnvelopeSpec:
     envelope: Envelope = DEFAULT
     members: tuple[tuple[str, int], ...] = tuple(DEFAULT_MEMBERS.items())
     corners: bool = True
-    train_corners: bool = False
+    train_corners: bool = True
 
     def count(self, split: str) -> int:
         return dict(self.members)[split]
 
     def with_corners(self, split: str) -> bool:
-        return (split in ("test", "certify") and self.corners) or (
-            split == "train" and self.train_corners
+        return self.corners and (
+            split in ("test", "certify") or (split == "train" and self.train_corners)
         )
 
     def as_table(self) -> dict:
         """The ``[envelope]`` table that reads back as this spec."""
-        extra = {"train_corners": True} if self.train_corners else {}
-        return self.envelope.as_table() | dict(self.members) | {"corners": self.corners} | extra
+        flags = {"corners": self.corners, "train_corners": self.train_corners}
+        return self.envelope.as_table() | dict(self.members) | flags
 
 
 def read(
