@@ -543,11 +543,7 @@ def build(
             '"harsh"'
         )
     user_optimizer = (cfg or {}).get("optimizer", {})
-    if (
-        noisy
-        and isinstance(user_optimizer, dict)
-        and "learning_rate" not in user_optimizer
-    ):
+    if noisy and isinstance(user_optimizer, dict) and "learning_rate" not in user_optimizer:
         merged["optimizer"] = {
             **read_table(merged, "optimizer"),
             "learning_rate": SENSOR_LEARNING_RATE,
