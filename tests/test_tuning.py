@@ -378,11 +378,13 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     assert "omega_n" in capsys.readouterr().err
 
 
-def test_training_with_sensors_adds_the_gyro_cutoff_to_the_default_free_gains():
+def test_training_with_sensors_adds_the_prefilter_and_gyro_cutoff_to_the_default_free_gains():
     cutoff = "sensors.gyro_cutoff_hz"
-    assert cutoff in config.build(dict(TINY, sensors="typical")).free
-    assert cutoff in config.build(dict(TINY, sensors="harsh", controller="pid")).free
-    assert cutoff not in config.build(TINY).free  # ideal sensing flies no filter
+    noisy = config.build(dict(TINY, sensors="typical")).free
+    assert noisy == ("tdc.omega_n", "tdc.zeta", "tdc.b_hat_inv", "tdc.tau", cutoff)
+    pid = config.build(dict(TINY, sensors="harsh", controller="pid")).free
+    assert cutoff in pid and not any(g.endswith(".tau") for g in pid)  # the PID has no τ
+    assert config.build(TINY).free == ("tdc.omega_n", "tdc.zeta", "tdc.b_hat_inv")  # ideal
     given = config.build(dict(TINY, sensors="typical", free=["omega_n"]))
     assert given.free == ("tdc.omega_n",)  # a user's list is the list
 

@@ -13,7 +13,8 @@ Schema (all keys optional; see ``examples/tune.toml``)::
     free = ["omega_n", "zeta", "b_hat_inv"]   # any declared gain, dotted: tdc.tau, pid.angle_gain,
                                 # outer.climb_kp, sensors.gyro_cutoff_hz (tuning/params.py;
                                 # `hexajax tune --list-gains`); default for pid: angle, rate;
-                                # training with sensors adds sensors.gyro_cutoff_hz (not px4)
+                                # training with sensors adds tau (tdc, indi) and
+                                # sensors.gyro_cutoff_hz (not px4)
     [start]                     # starting gains by name, [roll, pitch] or a number (default:
                                 # the paper's, with the command-form TDC's B̂⁻¹ scaled into
                                 # the training sensors' stable range)
@@ -331,11 +332,13 @@ STABLE_START = {"ideal": 1.0, "typical": 0.2, "harsh": 0.15}
 SENSOR_LEARNING_RATE = 0.1
 PID_FREE = ("angle_gain", "rate_gain")  # the PID's default free gains (its D and P terms)
 FREE = {"pid": PID_FREE, "px4": PX4_FREE}  # default free gains of a kind (else DEFAULT_FREE)
-# Added to a kind's default free gains when the training flies sensors: the gyro low-pass's lag
-# is the latency a noisy loop can trade against its noise. Measured on the README's robust
-# command for indi (docs/robust_tuning.md, 2026-12-24): 86.2 % → 90.5 % of 608 certificate
-# members pass with it free.
-SENSOR_FREE = ("sensors.gyro_cutoff_hz",)
+# Added to a kind's default free gains when the training flies sensors (gains to fly, not the
+# paper's three): the gyro low-pass, whose lag is the latency a noisy loop trades against its
+# noise, and the command pre-filter τ of the TDC forms (a kind without it skips it). Measured
+# on the README's robust command for indi (docs/robust_tuning.md, 2026-12-24): 86.2 % of 608
+# certificate members pass with neither, 90.5 % with the cutoff, 91.9 % with both; trained on
+# the corners too, 96.5 % and 97.9 %.
+SENSOR_FREE = ("tau", "sensors.gyro_cutoff_hz")
 
 
 def _start(cfg, kind, vehicle, train_sensors, free, base, dt) -> tuple[object, dict, dict]:
@@ -407,6 +410,17 @@ def _px4_defaults(merged: dict, given: dict, method_given: bool) -> None:
             **read_table(merged, "optimizer"),
             **{k: PX4_DEFAULTS[k] for k in ("iterations", "eval_every") if k not in user},
         }
+
+
+def _catalogued(controller, names) -> list[str]:
+    """The canonical names of those of ``names`` that ``controller`` has."""
+    out = []
+    for name in names:
+        try:
+            out.append(params.canonical(controller, name))
+        except ValueError:  # not a gain of this kind (the PID has no τ)
+            pass
+    return out
 
 
 def _weights(cfg, robust: bool) -> tuple[CostWeights, ObjectiveTable]:
@@ -534,7 +548,7 @@ def build(
     cm = read(read_table(merged, "cmaes"), CmaesTable, "cmaes.")
     noisy = any(s != "ideal" for s in splits["train"].sensors)
     if "free" not in merged and noisy and base_kind != "px4":  # PX4 tunes its own IMU filters
-        free += [g for g in SENSOR_FREE if g not in free]
+        free += [g for g in _catalogued(base, SENSOR_FREE) if g not in free]
     sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
         raise ConfigError(
