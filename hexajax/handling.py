@@ -124,9 +124,9 @@ def step_scenario(template):
 def measure(traj) -> dict:
     """{axis: report row} of a recorded ``step_scenario`` flight: the attitude the controller
     reads (its estimate), the loop it closes. The true attitude differs by the estimate's
-    error, which with real sensors creeps over seconds (turn-on biases through the estimator's
-    5 s time constant) and would pass for a slow loop; that error is the sensing floor
-    (experiments/sensing_floor.py), the same for every controller."""
+    error (the accelerometer's bias tilt from ground alignment, and noise and bias walk through
+    the estimator's 5 s time constant), which would pass for an offset or a slow loop; that
+    error is the sensing floor (experiments/sensing_floor.py), the same for every controller."""
     t, euler = np.asarray(traj.t), np.degrees(np.asarray(traj.euler_read))
     crashed = traj.metrics is not None and bool(traj.metrics.crashed)
     return {

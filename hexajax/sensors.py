@@ -51,7 +51,7 @@ import jax
 import jax.numpy as jnp
 
 from hexajax import fields, filters, vec
-from hexajax.control.measurement import Measurement, measure_from
+from hexajax.control.measurement import Measurement, measure, measure_from
 from hexajax.errors import ConfigError
 from hexajax.fusion import share
 from hexajax.modes import GYRO_FILTERS, GyroFilter
@@ -337,21 +337,45 @@ def _aligned(quaternion, rest, read):
     return vec.scale(1.0 / jnp.sqrt(vec.dot(q, q)), q)
 
 
-def init_state(s: Sensors, k: SensorCoefficients, body, truth: Measurement, key, gravity):
-    """The sensor state at t = 0: turn-on biases drawn from ``key``; the estimator initialised
-    as an autopilot's ground alignment leaves it — at the true heading, altitude and climb rate,
-    the gyro's turn-on bias calibrated out, and the tilt the biased accelerometer reads (its
-    error b_a / g is there from the start: the estimator's fixed point, ``_aligned``); the
-    latency buffers full of the first reading and the first commands."""
+def _trimmed(quaternion, accel_bias, gravity):
+    """The true attitude at which the aligned estimate reads ``quaternion``: the body-frame
+    gravity direction u' with g u' + b_a ∥ u (u that of ``quaternion``), reached by the shortest
+    rotation from u. ``_aligned`` of it gives ``quaternion`` back exactly."""
+    u = _unit(_rest_force(quaternion, gravity))
+    along = vec.dot(u, accel_bias)
+    scale = along + jnp.sqrt(along**2 - vec.dot(accel_bias, accel_bias) + gravity**2)
+    down = vec.scale(1.0 / gravity, vec.sub(vec.scale(scale, u), accel_bias))
+    return _aligned(quaternion, u, down)
+
+
+def init_state(s: Sensors, k: SensorCoefficients, body, key, gravity):
+    """(the sensor state at t = 0, the body as it then flies). Turn-on biases are drawn from
+    ``key``. The estimator is initialised as an autopilot's ground alignment leaves it: at the
+    true heading, altitude and climb rate, the gyro's turn-on bias calibrated out, and the tilt
+    the biased accelerometer reads (its error b_a / g is there from the start: the estimator's
+    fixed point, ``_aligned``). The body starts trimmed for that estimate (``_trimmed``): the
+    estimate reads the scenario's attitude, and the truth is off by the tilt error, as in a
+    steady hover after take-off (a vehicle that took off level would level its estimate, not
+    itself). The latency buffers are full of the first reading (the estimate) and the first
+    commands."""
     dtype = body.position[2].dtype
     draw = jax.random.normal(key, (6,), dtype)
     gyro_bias = tuple(s.gyro_bias * draw[i] for i in range(3))
     accel_bias = tuple(s.accel_bias * draw[3 + i] for i in range(3))
+    reads_truth = s.truth > 0.5  # the controllers read the true state: nothing to trim for
+    trimmed = _trimmed(body.quaternion, accel_bias, gravity)
+    body = dataclasses.replace(
+        body,
+        quaternion=tuple(jnp.where(reads_truth, q, t) for q, t in zip(body.quaternion, trimmed)),
+    )
     rest = _rest_force(body.quaternion, gravity)
     aligned = _aligned(body.quaternion, rest, vec.add(rest, accel_bias))
+    truth = measure(body)
+    estimate = measure_from(aligned, body.body_rates, body.position[2], body.velocity[2])
+    first = jax.tree.map(lambda t, e: jnp.where(reads_truth, t, e), truth, estimate)
     read, true = euler_components(aligned), euler_components(body.quaternion)
-    alignment = tuple(jnp.where(s.truth > 0.5, 0.0, read[i] - true[i]) for i in range(2))
-    return SensorState(
+    alignment = tuple(jnp.where(reads_truth, 0.0, read[i] - true[i]) for i in range(2))
+    state = SensorState(
         gyro_bias=gyro_bias,
         accel_bias=accel_bias,
         baro_bias=jnp.zeros((), dtype),
@@ -363,9 +387,10 @@ def init_state(s: Sensors, k: SensorCoefficients, body, truth: Measurement, key,
         climb_rate=body.velocity[2],
         gyro_filter=tuple(_filter_at_rest(k, w) for w in body.body_rates),
         alignment=alignment,
-        measurements=jnp.tile(_pack(truth), (s.max_delay, 1)),
+        measurements=jnp.tile(_pack(first), (s.max_delay, 1)),
         commands=jnp.tile(_pack(body.rotor_speed), (s.max_delay, 1)),
     )
+    return state, body
 
 
 def _pack(tree) -> jnp.ndarray:

@@ -170,15 +170,15 @@ class ClosedLoop:
         command0 = sc.commands.at(jnp.zeros((), dtype))
         truth = measure(body)
         sensor_state = None
-        if self.sensors is not None:
-            sensor_state = sensing.init_state(
+        if self.sensors is not None:  # the body starts trimmed for its estimate
+            sensor_state, body = sensing.init_state(
                 self.sensors,
                 self.sensor_coeffs,
                 body,
-                truth,
                 jax.random.fold_in(key, 1),
                 self.vehicle.gravity,
             )
+            truth = measure(body)
         return LoopState(
             body=body,
             memory=init_memory(self.controller, truth, command0, body.rotor_speed, self.alloc),

@@ -130,6 +130,21 @@ def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():
     assert float(bars[0]) == pytest.approx(float(metrics.tracking_cost_deg2s[0, 1]))
 
 
+def test_pass_rate_bound_is_clopper_pearson_and_splits_draws_from_corners():
+    from scipy.stats import binom
+
+    low = certify.lower_bound(97, 100)
+    assert binom.sf(96, 100, low) == pytest.approx(0.05, rel=1e-6)  # P(≥ 97 | p_L) = 5 %
+    assert certify.lower_bound(100, 100) == pytest.approx(0.05 ** (1 / 100))  # closed form
+    assert certify.lower_bound(0, 10) == 0.0
+    rows = pd.DataFrame(
+        {"kind": ["draw"] * 4 + ["corner"] * 2, "passed": [True, True, True, False, False, True]}
+    )
+    rates = certify.pass_rates_by_kind(rows)
+    assert rates["pass_rate_draws"] == 0.75 and rates["pass_rate_corners"] == 0.5
+    assert rates["pass_rate_draws_lower"] == pytest.approx(certify.lower_bound(3, 4))
+
+
 @pytest.fixture(scope="module")
 def small_certificate():
     tdc = hj.TDC.paper(V)

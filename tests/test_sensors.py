@@ -78,10 +78,11 @@ def _static_readings(s: S.Sensors, key, n_steps=4000):
     noise drawn as the closed loop draws it (ClosedLoop.block)."""
     sc = dataclasses.replace(hj.Scenario.hover(V, duration=40.0, dt=DT), sensors=s)
     loop = ClosedLoop(V, hj.TDC.paper(V), sc)
-    body = to_body(sc.initial)
-    truth = measure(body)
     coeffs = S.prepare(s, DT)
-    state0 = S.init_state(s, coeffs, body, truth, jax.random.fold_in(key, 1), V.gravity)
+    state0, body = S.init_state(
+        s, coeffs, to_body(sc.initial), jax.random.fold_in(key, 1), V.gravity
+    )
+    truth = measure(body)
 
     def step(state, k):
         _, noise = loop.noise(key, k)
@@ -272,20 +273,25 @@ def test_ground_alignment_starts_the_estimate_at_the_accelerometer_bias_tilt():
         tilt = np.degrees(np.arctan2([by, -bx], V.gravity + bz))  # roll: b_y, pitch: −b_x
         error = np.degrees(np.asarray(flight.euler_read - flight.euler)[:, :2])
         assert np.max(np.abs(tilt)) > 0.3, (seed, tilt)  # a bias worth measuring
-        np.testing.assert_allclose(error[0], tilt, atol=0.02 * np.max(np.abs(tilt)))
+        np.testing.assert_allclose(error[0], tilt, atol=0.05 * np.max(np.abs(tilt)))
         # It stays there: the tilted hover's drift, seen by the GNSS aiding's 2 rad/s lag,
-        # moves it by about 5 % over 8 s (measured 0.11° of 2.07°).
-        assert np.ptp(error, axis=0).max() < 0.1 * np.max(np.abs(tilt)), seed
-        # The controller levels the estimate, so the truth settles at −tilt, an error no gain
-        # can see; the metrics judge attitude against it (metrics.accumulate), which leaves the
-        # first second's transient from the level start.
+        # moves it by about 0.1° over 8 s (measured 0.11° of 2.07°, 0.09° of 0.92°).
+        assert np.ptp(error, axis=0).max() < 0.15 * np.max(np.abs(tilt)), seed
+        # The body starts trimmed for its estimate (the estimate reads level, the truth is at
+        # −tilt, as in a steady hover after take-off), an error no gain can see; the metrics
+        # judge attitude against it (metrics.accumulate), so they see no start-up transient.
+        np.testing.assert_allclose(
+            np.degrees(np.asarray(flight.euler)[:5, :2]).mean(axis=0),
+            -tilt,
+            atol=0.05 * np.max(np.abs(tilt)),
+        )
         settled = np.degrees(np.asarray(flight.euler)[-100:, :2])
         np.testing.assert_allclose(settled.mean(axis=0), -tilt, atol=0.1 * np.max(np.abs(tilt)))
         m = flight.metrics
         judged = np.array([float(m.roll_rms_deg[0]), float(m.pitch_rms_deg[0])])
         true_rms = np.sqrt(np.mean(np.degrees(np.asarray(flight.euler)[:, :2]) ** 2, axis=0))
-        assert np.all(true_rms > 0.7 * np.abs(tilt)), (seed, true_rms, tilt)
-        assert np.all(judged < 0.5 * np.abs(tilt)), (seed, judged, tilt)  # measured 0.31–0.39
+        assert np.all(true_rms > 0.9 * np.abs(tilt)), (seed, true_rms, tilt)
+        assert np.all(judged < 0.1 * np.max(np.abs(tilt))), (seed, judged, tilt)
 
 
 # --- stability with latency and the gyro filter --------------------------------------------
@@ -374,7 +380,7 @@ def test_ideal_member_has_finite_gradients_and_an_off_filter_has_a_finite_state(
     def read_rate(vibration):
         s = dataclasses.replace(ideal, truth=0.0, gyro_vibration=vibration)
         k = S.prepare(s, DT)
-        state = S.init_state(s, k, body, truth, jax.random.PRNGKey(0), V.gravity)
+        state, _ = S.init_state(s, k, body, jax.random.PRNGKey(0), V.gravity)  # no accel bias
         _, read, _ = S.sense(
             s, k, state, body, truth, (jnp.ones(()),) * 11, DT, V.gravity, V.hover_rotor_speed()
         )

@@ -105,7 +105,8 @@ class Certificate:
 
 def lower_bound(passed: int, n: int, confidence: float = CONFIDENCE) -> float:
     """One-sided Clopper–Pearson lower confidence bound on a pass probability from ``passed``
-    of ``n`` independent draws (exact for the binomial; 0 when none passed)."""
+    of ``n`` draws (0 when none passed). Nominal: it treats the draws as independent, and a
+    scrambled Sobol sequence is not (it covers the envelope more evenly than random draws)."""
     from scipy.stats import beta
 
     return float(beta.ppf(1.0 - confidence, passed, n - passed + 1)) if passed else 0.0

@@ -549,6 +549,7 @@ def build(
     noisy = any(s != "ideal" for s in splits["train"].sensors)
     if "free" not in merged and noisy and base_kind != "px4":  # PX4 tunes its own IMU filters
         free += [g for g in _catalogued(base, SENSOR_FREE) if g not in free]
+        merged["free"] = list(free)  # recorded: config.json names what was tuned
     sensor_free = [n for n in free if params.is_sensor(n)]
     if sensor_free and not any(s != "ideal" for s in splits["train"].sensors):
         raise ConfigError(

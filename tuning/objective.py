@@ -21,7 +21,8 @@ flows through the sort to those members), ``blend`` (``blend`` × mean + (1 − 
 CVaR_α: the tail without giving up the typical member's tracking) or ``excess`` (the mean
 excess of the member costs over a bar, E[(J − J_bar)⁺], with J_bar = 2 bar_deg² T_post the
 tracking cost of a member flying at ``bar_deg`` RMS on both axes over its post-fault window
-T_post: the certificate's pass count made smooth. CVaR_α = min_c c + E[(J − c)⁺] / α; this
+T_post: a smooth stand-in for the certificate's pass count, summed over both axes where the
+pass rule takes each axis alone. CVaR_α = min_c c + E[(J − c)⁺] / α; this
 fixes c at the bar instead of at the α-quantile, so every member over the bar is trained and
 none under it).
 
@@ -103,6 +104,8 @@ def aggregate(costs, weights: CostWeights, bars=None):
     """The ensemble's cost from its (N,) member costs, by ``weights.risk`` (``excess``: over
     the (N,) ``bars``, ``member_bars``)."""
     if weights.risk == "excess":
+        if bars is None:
+            raise ValueError('risk "excess" needs the members\' bars (member_bars)')
         return jnp.mean(jnp.maximum(costs - bars, 0.0), axis=-1)
     if weights.risk == "mean":
         return jnp.mean(costs, axis=-1)
