@@ -337,7 +337,7 @@ FREE = {"pid": PID_FREE, "px4": PX4_FREE}  # default free gains of a kind (else 
 # noise, and the command pre-filter τ of the TDC forms (a kind without it skips it). Measured
 # on the README's robust command for indi (docs/robust_tuning.md, 2026-12-24): 86.2 % of 608
 # certificate members pass with neither, 90.5 % with the cutoff, 91.9 % with both; trained on
-# the corners too, 96.5 % and 97.9 %.
+# the corners too, 96.5 % and 97.9 % (before the trimmed start; 97.4 % with it).
 SENSOR_FREE = ("tau", "sensors.gyro_cutoff_hz")
 
 
