@@ -43,16 +43,11 @@ from tuning import envelope
 from tuning.certify import CERTIFY_STREAM, CHUNK
 from tuning.cmaes import CMAES
 from tuning.config import STABLE_START
+from tuning.detector import FDI_FREE
 from tuning.objective import evaluate_members
 from tuning.params import GainSpace
 
-FREE = (
-    "outer.fdi.threshold",
-    "outer.fdi.persistence",
-    "outer.fdi.bandwidth",
-    "outer.fdi.isolation",
-    "outer.fdi.holdoff",
-)
+FREE = FDI_FREE
 WEIGHTS = {"false_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
 
 

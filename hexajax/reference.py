@@ -183,6 +183,7 @@ def _tune(lines):
         OptimizerSettings,
         TuneSettings,
     )
+    from tuning.detector import DetectorSearch
     from tuning.ensemble import SPLITS, Flight, SplitSpec
     from tuning.envelope import Draws, Envelope
     from tuning.minmax import Alternation
@@ -191,7 +192,7 @@ def _tune(lines):
     quick = PRESETS["quick"]
     top = declared_rows(TuneSettings) | {
         key: ("—", NOTES.get(key, f"table `[{key}]` (below)"), "")
-        for key in TABLES | {"objective", "adversarial", "free", "envelope", "inputs"}
+        for key in TABLES | {"objective", "adversarial", "detector", "free", "envelope", "inputs"}
     }
     top["preset"] = ("'quick'", " | ".join(PRESETS), "the defaults below are quick's")
     lines += [
@@ -214,6 +215,7 @@ def _tune(lines):
         ("[optimizer]", OptimizerSettings),
         ("[cmaes]", CmaesTable),
         ("[adversarial]", Alternation),
+        ("[detector] (+fdi specs: tuning/detector.py)", DetectorSearch),
     ):
         table = title.split()[0].strip("[]")
         lines += _declared_table(title, cls, getattr(quick, table, None))

@@ -321,8 +321,18 @@ CASES = {
     ),
     "tune-objective-bar": Case(
         ("tune", "--config", "x.toml"),
-        "objective.bar_deg: expected",
+        "objective.bar_deg: must be > 0.0 and <= 45.0, got 0",
         {"x.toml": "[objective]\nrisk = 'excess'\nbar_deg = 0"},
+    ),
+    "tune-detector-generations": Case(
+        ("tune", "--config", "x.toml"),
+        "detector.generations: ",
+        {"x.toml": "controller = 'indi+fdi'\n[detector]\ngenerations = 2.5"},
+    ),
+    "tune-detector-unknown-key": Case(
+        ("tune", "--config", "x.toml"),
+        "detector: unknown key 'generation'; allowed: generations, popsize, sigma0",
+        {"x.toml": "controller = 'indi+fdi'\n[detector]\ngeneration = 2"},
     ),
     "simulate-flown": Case(
         ("simulate", "--config", "x.toml"),

@@ -503,3 +503,80 @@ def test_train_corners_put_the_envelopes_extremes_into_the_training_split():
     assert bare.splits["train"].size == 8 and bare.splits["test"].size == 8
     with pytest.raises(ConfigError, match="envelope.train_corners: expected true or false"):
         tune_config.build({**base, "envelope": {"train_corners": 1}})
+
+
+DETECTOR = dict(
+    flight=TINY["flight"],
+    controller="indi+fdi",
+    sensors="typical",
+    envelope=dict(
+        train=4, validation=2, test=2, corners=False, sensors=["typical"], onset_s=[0.9, 1.0]
+    ),
+    certify_members=4,
+    free=["b_hat_inv"],
+    optimizer=dict(TINY["optimizer"], iterations=2),
+    # A detector that isolates healthy rotors (in half the training flights and the validation
+    # ones): a low threshold held for a moment. The defaults isolate none there.
+    start={"outer.fdi.threshold": 0.25, "outer.fdi.persistence": 0.03, "outer.fdi.holdoff": 0.06},
+    detector={"generations": 2, "popsize": 6, "sigma0": 1.5},
+)
+
+
+def test_the_detector_stage_tunes_outer_fdi_and_every_output_flies_it(tmp_path, monkeypatch):
+    """A +fdi tune searches the detector's gains after the attitude gains (tuning/detector.py):
+    kept only if better on validation, written to gains.json and the report, certified with
+    them, and not searched again by a resume."""
+    from tuning import detector
+
+    cfg = config.build(DETECTOR)
+    assert detector.applies(cfg.controller, cfg.free, cfg.detector)
+    out = tmp_path / "run"
+    summary = run.tune(cfg, out, progress=False)
+    stage = summary["detector"]
+    start, searched = stage["start"], stage["searched"]
+    assert start["train"]["false_per_flight"] > 0  # the bad start does isolate healthy rotors
+    assert searched["train"]["score"] < start["train"]["score"]
+    kept = stage[stage["kept"]]["validation"]["score"]
+    assert kept <= start["validation"]["score"]
+    gains = json.loads((out / "gains.json").read_text())
+    for name, value in stage["gains"].items():  # the kept gains, flown and written
+        assert gains["tuned"][f"outer.fdi.{name}"]["value"] == pytest.approx(value, rel=1e-5)
+    assert "outer.fdi.threshold" in summary["tuning_ranges"]
+    assert "Detector stage" in (out / "REPORT.md").read_text()
+    # A resume after the stage reads its record from the checkpoint: no second search.
+    monkeypatch.setattr(detector.Stage, "search", lambda *a, **k: pytest.fail("searched again"))
+    problem = run.setup(cfg)
+    saved, meta = checkpoint.load(out / run.CHECKPOINT_DIR)
+    state = dict(selected_z=saved["selected_z"])
+    wide, state, _ = detector.extend(problem, state, meta, out / run.CHECKPOINT_DIR, False)
+    assert wide.space.size == problem.space.size + len(detector.FDI_FREE)
+
+
+def test_the_detector_stage_applies_only_to_fdi_tunes_that_do_not_search_it_themselves():
+    from tuning import detector
+
+    on = detector.DetectorSearch()
+    assert not detector.applies(config.build(TINY).controller, ("tdc.b_hat_inv",), on)
+    fdi = config.build(dict(TINY, controller="indi+fdi")).controller
+    assert detector.applies(fdi, ("tdc.b_hat_inv",), on)
+    assert not detector.applies(fdi, ("tdc.b_hat_inv", "outer.fdi.threshold"), on)
+    assert not detector.applies(fdi, ("tdc.b_hat_inv",), detector.DetectorSearch(generations=0))
+    with pytest.raises(ConfigError, match=r"detector\.generations"):
+        config.build(dict(TINY, detector={"generations": -1}))
+
+
+def test_the_detector_score_counts_false_isolations_crashes_misses_and_delay():
+    from types import SimpleNamespace
+
+    from tuning.detector import record
+
+    m = SimpleNamespace(
+        fdi_false_alarms=np.array([1, 0, 0, 1]),
+        crashed=np.array([False, False, True, False]),
+        fdi_missed=np.array([0, 1, 0, 0]),
+        fdi_delay_s=np.array([0.2, np.inf, 0.4, np.inf]),
+    )
+    r = record(m, ["F1:1", "F1:2", "F1:3", "F2:4:0.5"])
+    assert r["false_per_flight"] == 0.5 and r["crash_share"] == 0.25
+    assert r["missed_share"] == pytest.approx(1 / 3) and r["delay_s"] == pytest.approx(0.3)
+    assert r["score"] == pytest.approx(50 + 25 + 20 / 3 + 0.3)

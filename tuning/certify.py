@@ -191,6 +191,7 @@ def fly(
             "roll_rms_deg": m.roll_rms_deg[:, POST],
             "pitch_rms_deg": m.pitch_rms_deg[:, POST],
             "fdi_false_alarms": m.fdi_false_alarms,
+            "fdi_rotors": m.fdi_rotors,
         }
         frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
         out.append(frame.iloc[: len(part)])
@@ -249,7 +250,7 @@ def certify(
                 f"the adversarial search found {crashes} crash(es) in controllable cases"
             )
     if fdi and table["fdi_false_alarms"].mean() > thresholds.false_alarms:
-        reasons.append(false_alarm_reason(table, thresholds.false_alarms))
+        reasons.append(false_alarm_reason(table, thresholds.false_alarms, vehicle.n_rotors))
     return Certificate(not reasons, tuple(reasons), table, thresholds, found)
 
 
@@ -273,7 +274,7 @@ def crashes_by_class(table: pd.DataFrame) -> pd.DataFrame:
     ).reset_index()
 
 
-def false_alarm_reason(table: pd.DataFrame, limit: float) -> str:
+def false_alarm_reason(table: pd.DataFrame, limit: float, n_rotors: int) -> str:
     """The certificate's reason for too many false isolations, naming where they happen: the
     fault class × sensors × inertia band that holds most of them."""
     rate = table["fdi_false_alarms"].mean()
@@ -281,5 +282,31 @@ def false_alarm_reason(table: pd.DataFrame, limit: float) -> str:
     total = int(table["fdi_false_alarms"].sum())
     return (
         f"{rate:.3f} false isolations per flight > {limit} ({int(by.false_isolations)} of "
-        f"{total} in {by.fault_class}, {by.sensors} sensing, inertia {by.inertia})"
+        f"{total} in {by.fault_class}, {by.sensors} sensing, inertia {by.inertia}"
+        f"{falsely_isolated(table, n_rotors)})"
     )
+
+
+def falsely_isolated(table: pd.DataFrame, n: int) -> str:
+    """Which healthy rotor the detector switches off most often (of ``n``), counted from the
+    member's first faulty rotor (``; rotor i+3 of a failed rotor i in 9 of 14 flights``), or
+    absolute in fault-free flights; empty where no member names one."""
+    where: dict[str, int] = {}
+    flights = 0
+    for faults, mask, count in zip(table["faults"], table["fdi_rotors"], table["fdi_false_alarms"]):
+        if not count:
+            continue
+        flights += 1
+        faulty = FaultSet.parse(faults, n).rotors
+        for r in range(1, n + 1):
+            if int(mask) >> (r - 1) & 1 and r not in faulty:
+                name = (
+                    f"rotor {r}"
+                    if not faulty
+                    else f"rotor i+{(r - faulty[0]) % n} of a failed rotor i"
+                )
+                where[name] = where.get(name, 0) + 1
+    if not where:
+        return ""
+    name, times = max(where.items(), key=lambda kv: kv[1])
+    return f"; {name} in {times} of {flights} flights"

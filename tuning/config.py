@@ -61,6 +61,7 @@ from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
 from tuning import params
+from tuning.detector import DetectorSearch
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, CostWeights
@@ -91,7 +92,8 @@ class TuneSettings:
 
 SETTINGS = {f.name for f in dataclasses.fields(TuneSettings)}
 TABLES = {"start", "flight", *SPLITS, "weights", "optimizer", "cmaes", "vehicle", "px4"}
-TOP_KEYS = SETTINGS | TABLES | {"inputs", "preset", "free", "envelope", "objective", "adversarial"}
+TOP_KEYS = SETTINGS | TABLES | {"inputs", "preset", "free", "envelope", "objective"}
+TOP_KEYS |= {"adversarial", "detector"}
 # A tune may not buy post-fault tracking with a soft fault-free loop: 0.8 lets the optimiser trade
 # a fifth of the start's attitude bandwidth (a rise time 25 % longer), no more, before the verdict
 # flags it (docs/robust_tuning.md, "Handling qualities"); 0 turns the check off.
@@ -261,6 +263,7 @@ class TuneConfig:
     envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
     certify_members: int = CERTIFY_MEMBERS
     adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
+    detector: DetectorSearch = DetectorSearch()  # the +fdi detector stage (tuning/detector.py)
     # The controller the start gains go into (px4: its airframe); None: the kind's own.
     base: AttitudeController | None = None
     # [objective] min_bandwidth_ratio: the tuned fault-free attitude bandwidth, each axis, at
@@ -590,6 +593,7 @@ def build(
         envelope=spec,
         certify_members=top.certify_members,
         adversarial=_adversarial(merged, spec),
+        detector=read(read_table(merged, "detector"), DetectorSearch, "detector."),
         base=base,
         min_bandwidth_ratio=objective.min_bandwidth_ratio,
     )

@@ -178,6 +178,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     summary["at_edge"] = space.at_edges(space.unflatten(z_tuned))  # {name: lower | upper}
     if "adversarial" in meta:  # min–max rounds (tuning/minmax.py): what each one found
         summary["adversarial_rounds"] = meta["adversarial"]["rounds"]
+    if "detector" in meta:  # the +fdi detector stage (tuning/detector.py)
+        summary["detector"] = {k: v for k, v in meta["detector"].items() if k != "z"}
     interrupt.check()
     certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
     interrupt.check()
@@ -352,6 +354,35 @@ def _rounds_lines(rounds, cfg) -> list[str]:
     ]
 
 
+def _detector_lines(stage, cfg) -> list[str]:
+    """REPORT.md's table of the detector stage (tuning/detector.py), if the tune had one."""
+    if not stage:
+        return []
+    start = tunable.get(cfg.start, "outer.fdi")
+    kept = (
+        "the searched gains" if stage["kept"] == "searched" else "the defaults (nothing beat them)"
+    )
+    lines = [
+        f"Detector stage (`[detector]`, tuning/detector.py): CMA-ES over `outer.fdi.*` with the "
+        f"tuned attitude gains, {stage['evaluations']} flights of the training split, "
+        f"{stage['wall_s']:.0f} s; kept {kept}: "
+        + ", ".join(f"{n} {getattr(start, n):.4g} → {v:.4g}" for n, v in stage["gains"].items())
+        + ".",
+        "",
+        "| detector | split | false isolations / flight | dead rotors missed | mean delay [s] | "
+        "crashed | score |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for tag in ("start", "searched"):
+        for split in ("train", "validation"):
+            r = stage[tag][split]
+            lines.append(
+                f"| {tag} | {split} | {r['false_per_flight']:.3f} | {_share(r['missed_share'])} | "
+                f"{r['delay_s']:.2f} | {_share(r['crash_share'])} | {r['score']:.3g} |"
+            )
+    return lines + [""]
+
+
 def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
     b, t = summary["baseline"], summary["tuned"]
     v, cert = summary["verdict"], summary["certificate"]
@@ -381,6 +412,7 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         f"the members' {_risk_words(cfg.weights)}.",
         "",
         *_rounds_lines(summary.get("adversarial_rounds"), cfg),
+        *_detector_lines(summary.get("detector"), cfg),
         "| split | start gains | tuned gains | tuned / start |",
         "|---|---:|---:|---:|",
     ]

@@ -23,7 +23,7 @@ from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
 from hexajax.userfiles import load_json
 from hexajax.vehicle import VehicleParams
-from tuning import checkpoint, driver, minmax
+from tuning import checkpoint, detector, driver, minmax
 from tuning.config import TuneConfig
 from tuning.driver import TuneInterrupted
 from tuning.ensemble import SPLITS, build
@@ -425,12 +425,16 @@ def _tune(cfg, out: Path, resume, force, progress, vehicle, announce, wall_budge
             wall_budget_s=wall_budget_s,
         )
 
+    def finish(state, meta):
+        wide, state, meta = detector.extend(problem, state, meta, out / CHECKPOINT_DIR, progress)
+        return write_outputs(out, wide, state, meta)
+
     return run_job(
         out,
         resume,
         force,
         start,
-        lambda state, meta: write_outputs(out, problem, state, meta),
+        finish,
         _fingerprint(cfg),
         SUMMARY_KEYS,
     )

@@ -1,0 +1,187 @@
+"""The detector stage of a tune: the fault detector's gains (``outer.fdi.*``) searched for the
+attitude gains the tune selected, over the tune's own training members.
+
+A ``+fdi`` controller switches a rotor off when its moment residual says it failed
+(hexajax/control/fdi.py). Its defaults were chosen on the default vehicle and envelope
+(docs/robust_tuning.md, "The detector over the envelope"); on another vehicle they isolate
+healthy rotors. The latch has no gradient, so the attitude search cannot move these gains:
+after it, CMA-ES (tuning/cmaes.py) searches them in the bounded log-coordinates of the tuning
+gain space, the attitude gains fixed. Each candidate flies the whole training split; the best
+one is kept only if it also beats the defaults on the validation split (the tune's own rule:
+the start is returned where nothing beats it).
+
+Score of a detector on a split (lower is better), per flight:
+
+    100 × healthy rotors isolated per flight   (a false isolation; the certificate's bound)
+  + 100 × share of flights crashed
+  +  20 × share of dead rotors left working     (F1 with time to detect)
+  +   1 × mean isolation delay of dead rotors [s]  (5 s where none is found)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hexajax.control.loop import features_of
+from hexajax.fields import declared
+from tuning.cmaes import CMAES
+from tuning.params import GainSpace
+
+FDI_FREE = (
+    "outer.fdi.threshold",
+    "outer.fdi.persistence",
+    "outer.fdi.bandwidth",
+    "outer.fdi.isolation",
+    "outer.fdi.holdoff",
+)
+WEIGHTS = {"false_per_flight": 100.0, "crash_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
+NOT_FOUND_DELAY_S = 5.0  # the delay charged where no dead rotor is isolated at all
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorSearch:
+    """``[detector]`` of a tune config: the detector stage (tuning/detector.py) of a ``+fdi``
+    tune whose ``free`` names no ``outer.fdi.*`` gain."""
+
+    generations: int = declared(
+        6, 0, 1000, doc="CMA-ES generations over outer.fdi.* after the attitude search (0: off)"
+    )
+    popsize: int = declared(0, 0, 256, doc="candidates per generation (0: CMA-ES's default)")
+    sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
+
+
+def applies(controller, free, settings: DetectorSearch) -> bool:
+    """Whether a tune of ``controller`` with ``free`` gains runs the detector stage."""
+    searched = any(n.startswith("outer.fdi.") for n in free)
+    return features_of(controller).fdi and not searched and settings.generations > 0
+
+
+def record(metrics, faults) -> dict:
+    """The detector's record over one split's members (module docstring), with its score;
+    ``faults``: each member's fault set (a dead rotor is one with ``F1``)."""
+    dead = np.array(["F1" in f for f in faults])
+    delay = np.asarray(metrics.fdi_delay_s, dtype=float)[dead]
+    found = delay[np.isfinite(delay)]
+    out = dict(
+        false_per_flight=float(np.mean(metrics.fdi_false_alarms)),
+        crash_share=float(np.mean(metrics.crashed)),
+        missed_share=float(np.mean(np.asarray(metrics.fdi_missed)[dead] > 0))
+        if dead.any()
+        else 0.0,
+        delay_s=float(found.mean()) if found.size else (NOT_FOUND_DELAY_S if dead.any() else 0.0),
+    )
+    out["score"] = sum(w * out[k] for k, w in WEIGHTS.items())
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """The detector stage over a tune's objectives on the widened gain space (attitude, sensor
+    and detector gains): ``z`` holds the selected attitude and sensor gains, the candidates
+    ``x`` the detector's (``space``). Each candidate flies a split through its objective's
+    compiled evaluation, which the tune's final evaluation then reuses."""
+
+    objectives: dict  # split -> Objective on the widened space
+    space: GainSpace  # the detector's gains alone
+    z: dict  # the widened space's z without the detector's gains
+
+    def judge(self, x, split: str) -> dict:
+        objective = self.objectives[split]
+        _, _, metrics = objective.evaluate({**self.z, **self.space.unflatten(jnp.asarray(x))})
+        return record(metrics, list(objective.ensemble.rows["faults"]))
+
+    def search(self, settings: DetectorSearch, seed: int, progress: bool = True) -> dict:
+        """CMA-ES from the controller's detector gains; the stage's record (JSON): the start's
+        and the best candidate's records on both splits, which was kept, and its ``z``."""
+        from tqdm.auto import tqdm
+
+        start = time.perf_counter()
+        base = self.objectives["train"].controller.gains
+        x0 = np.asarray(self.space.flatten(self.space.from_gains(base)))
+        strategy = CMAES(self.space.size, settings.popsize)
+        state, key = strategy.init(jnp.asarray(x0), settings.sigma0), jax.random.PRNGKey(seed)
+        best_x, best = x0, self.judge(x0, "train")
+        first = best
+        total = settings.generations * strategy.lam
+        with tqdm(
+            total=total, desc="detector (cmaes)", disable=not progress, unit="flight set"
+        ) as bar:
+            for g in range(settings.generations):
+                xs = np.asarray(strategy.ask(state, jax.random.fold_in(key, g)))
+                scores = []
+                for x in xs:
+                    r = self.judge(x, "train")
+                    scores.append(r["score"] if math.isfinite(r["score"]) else np.inf)
+                    if r["score"] < best["score"]:
+                        best_x, best = x.copy(), r
+                    bar.update(1)
+                    bar.set_postfix(best=f"{best['score']:.4g}")
+                state = strategy.tell(state, jnp.asarray(xs), jnp.asarray(scores))
+        val_start, val_best = self.judge(x0, "validation"), self.judge(best_x, "validation")
+        kept = "searched" if val_best["score"] < val_start["score"] else "start"
+        x = best_x if kept == "searched" else x0
+        values = self.space.values(self.space.unflatten(jnp.asarray(x)))
+        return dict(
+            kept=kept,
+            z=[float(v) for v in x],
+            gains={n.split(".")[-1]: round(float(v[0]), 6) for n, v in values.items()},
+            start=dict(train=first, validation=val_start),
+            searched=dict(train=best, validation=val_best),
+            evaluations=total + 3,
+            wall_s=round(time.perf_counter() - start, 2),
+        )
+
+
+def say(stage: dict) -> None:
+    """One line on stderr: what the stage kept and why."""
+    s, b = stage["start"]["validation"], stage["searched"]["validation"]
+    what = "kept the searched gains" if stage["kept"] == "searched" else "kept the defaults"
+    print(
+        f"hexajax tune: detector stage {what}: validation score {s['score']:.3g} → "
+        f"{b['score']:.3g}, false isolations per flight {s['false_per_flight']:.3f} → "
+        f"{b['false_per_flight']:.3f}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def extend(problem, state: dict, meta: dict, ckpt, progress: bool = True):
+    """(problem, state, meta) with the detector stage done: the problem's gain space widened by
+    ``outer.fdi.*`` so that every output (gains.json, the certificate, REPORT.md) flies and names
+    the kept detector gains, and the stage's record in ``meta["detector"]`` (checkpointed: a
+    resumed run does not search again). Unchanged where the stage does not apply."""
+    from tuning import checkpoint
+
+    cfg = problem.cfg
+    if not applies(cfg.controller, cfg.free, cfg.detector):
+        return problem, state, meta
+    dt = problem.cfg.flight.dt
+    z = problem.space.unflatten(jnp.asarray(state["selected_z"]))
+    fdi = GainSpace.for_controller(cfg.controller, problem.vehicle, FDI_FREE, dt)
+    wide = GainSpace.for_controller(cfg.controller, problem.vehicle, cfg.free + FDI_FREE, dt)
+    problem = dataclasses.replace(
+        problem,
+        space=wide,
+        objectives={s: dataclasses.replace(o, space=wide) for s, o in problem.objectives.items()},
+        z0=wide.from_gains(cfg.start, cfg.sensor_start),
+    )
+    if "detector" not in meta:
+        print(
+            f"hexajax tune: detector stage: CMA-ES over {', '.join(FDI_FREE)} with the tuned "
+            f"attitude gains ({problem.ensembles['train'].size} training members; compiling)...",
+            file=sys.stderr,
+            flush=True,
+        )
+        stage = Stage(problem.objectives, fdi, z)
+        meta = dict(meta, detector=stage.search(cfg.detector, cfg.seed, progress))
+        checkpoint.save(ckpt, state, meta)
+        say(meta["detector"])
+    z_wide = {**z, **fdi.unflatten(jnp.asarray(meta["detector"]["z"]))}
+    return problem, dict(state, selected_z=np.asarray(wide.flatten(z_wide))), meta
