@@ -515,8 +515,8 @@ DETECTOR = dict(
     certify_members=4,
     free=["b_hat_inv"],
     optimizer=dict(TINY["optimizer"], iterations=2),
-    # A detector that isolates healthy rotors (in half the training flights and the validation
-    # ones): a low threshold held for a moment. The defaults isolate none there.
+    # A detector that isolates healthy rotors (in half the training flights): a low threshold
+    # held for a moment. The defaults isolate none there.
     start={"outer.fdi.threshold": 0.25, "outer.fdi.persistence": 0.03, "outer.fdi.holdoff": 0.06},
     detector={"generations": 2, "popsize": 6, "sigma0": 1.5},
 )
@@ -536,8 +536,8 @@ def test_the_detector_stage_tunes_outer_fdi_and_every_output_flies_it(tmp_path, 
     start, searched = stage["start"], stage["searched"]
     assert start["train"]["false_per_flight"] > 0  # the bad start does isolate healthy rotors
     assert searched["train"]["score"] < start["train"]["score"]
-    kept = stage[stage["kept"]]["validation"]["score"]
-    assert kept <= start["validation"]["score"]
+    kept = stage[stage["kept"]]["selection"]["score"]
+    assert kept <= start["selection"]["score"] and stage["selection"] == 4
     gains = json.loads((out / "gains.json").read_text())
     for name, value in stage["gains"].items():  # the kept gains, flown and written
         assert gains["tuned"][f"outer.fdi.{name}"]["value"] == pytest.approx(value, rel=1e-5)

@@ -6,9 +6,12 @@ A ``+fdi`` controller switches a rotor off when its moment residual says it fail
 (docs/robust_tuning.md, "The detector over the envelope"); on another vehicle they isolate
 healthy rotors. The latch has no gradient, so the attitude search cannot move these gains:
 after it, CMA-ES (tuning/cmaes.py) searches them in the bounded log-coordinates of the tuning
-gain space, the attitude gains fixed. Each candidate flies the whole training split; the best
-one is kept only if it also beats the defaults on the validation split (the tune's own rule:
-the start is returned where nothing beats it).
+gain space, the attitude gains fixed. Each candidate flies the whole training split. The best
+one is kept only if it also beats the start on members it was not chosen on (the tune's own
+rule: the start is returned where nothing beats it): in an envelope tune, fresh draws of the
+envelope as many as the training split (a false isolation is rare, and the validation split's
+16 members cannot see a rate of 0.01; the same shapes as training, so no new compile); in a
+tune of Cartesian splits, the validation split.
 
 Score of a detector on a split (lower is better), per flight:
 
@@ -43,6 +46,7 @@ FDI_FREE = (
 )
 WEIGHTS = {"false_per_flight": 100.0, "crash_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
 NOT_FOUND_DELAY_S = 5.0  # the delay charged where no dead rotor is isolated at all
+SELECTION_STREAM = 9_000_011  # noise keys of the selection draws, shared with no other split
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,7 +128,7 @@ class Stage:
                     bar.update(1)
                     bar.set_postfix(best=f"{best['score']:.4g}")
                 state = strategy.tell(state, jnp.asarray(xs), jnp.asarray(scores))
-        val_start, val_best = self.judge(x0, "validation"), self.judge(best_x, "validation")
+        val_start, val_best = self.judge(x0, "selection"), self.judge(best_x, "selection")
         kept = "searched" if val_best["score"] < val_start["score"] else "start"
         x = best_x if kept == "searched" else x0
         values = self.space.values(self.space.unflatten(jnp.asarray(x)))
@@ -132,8 +136,9 @@ class Stage:
             kept=kept,
             z=[float(v) for v in x],
             gains={n.split(".")[-1]: round(float(v[0]), 6) for n, v in values.items()},
-            start=dict(train=first, validation=val_start),
-            searched=dict(train=best, validation=val_best),
+            selection=self.objectives["selection"].ensemble.size,
+            start=dict(train=first, selection=val_start),
+            searched=dict(train=best, selection=val_best),
             evaluations=total + 3,
             wall_s=round(time.perf_counter() - start, 2),
         )
@@ -141,10 +146,10 @@ class Stage:
 
 def say(stage: dict) -> None:
     """One line on stderr: what the stage kept and why."""
-    s, b = stage["start"]["validation"], stage["searched"]["validation"]
+    s, b = stage["start"]["selection"], stage["searched"]["selection"]
     what = "kept the searched gains" if stage["kept"] == "searched" else "kept the defaults"
     print(
-        f"hexajax tune: detector stage {what}: validation score {s['score']:.3g} → "
+        f"hexajax tune: detector stage {what}: selection score {s['score']:.3g} → "
         f"{b['score']:.3g}, false isolations per flight {s['false_per_flight']:.3f} → "
         f"{b['false_per_flight']:.3f}",
         file=sys.stderr,
@@ -179,9 +184,25 @@ def extend(problem, state: dict, meta: dict, ckpt, progress: bool = True):
             file=sys.stderr,
             flush=True,
         )
-        stage = Stage(problem.objectives, fdi, z)
+        objectives = dict(train=problem.objectives["train"], selection=selection(problem))
+        stage = Stage(objectives, fdi, z)
         meta = dict(meta, detector=stage.search(cfg.detector, cfg.seed, progress))
         checkpoint.save(ckpt, state, meta)
         say(meta["detector"])
     z_wide = {**z, **fdi.unflatten(jnp.asarray(meta["detector"]["z"]))}
     return problem, dict(state, selected_z=np.asarray(wide.flatten(z_wide))), meta
+
+
+def selection(problem):
+    """The objective a searched detector must beat the start on (module docstring)."""
+    from hexajax.ensemble import sharded
+    from tuning import envelope
+
+    cfg = problem.cfg
+    if cfg.envelope is None:
+        return problem.objectives["validation"]
+    train = problem.objectives["train"]
+    rows = envelope.draw(cfg.envelope.envelope, train.ensemble.size, cfg.seed, SELECTION_STREAM)
+    flight = cfg.flight.shared()
+    ens = envelope.build(flight, problem.vehicle, rows, cfg.seed, SELECTION_STREAM, "selection")
+    return dataclasses.replace(train, ensemble=sharded(ens, "the detector's selection draws"))

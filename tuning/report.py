@@ -365,7 +365,8 @@ def _detector_lines(stage, cfg) -> list[str]:
     lines = [
         f"Detector stage (`[detector]`, tuning/detector.py): CMA-ES over `outer.fdi.*` with the "
         f"tuned attitude gains, {stage['evaluations']} flights of the training split, "
-        f"{stage['wall_s']:.0f} s; kept {kept}: "
+        f"{stage['wall_s']:.0f} s, judged against the start on {stage['selection']} members "
+        f"it was not chosen on; kept {kept}: "
         + ", ".join(f"{n} {getattr(start, n):.4g} → {v:.4g}" for n, v in stage["gains"].items())
         + ".",
         "",
@@ -374,7 +375,7 @@ def _detector_lines(stage, cfg) -> list[str]:
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for tag in ("start", "searched"):
-        for split in ("train", "validation"):
+        for split in ("train", "selection"):
             r = stage[tag][split]
             lines.append(
                 f"| {tag} | {split} | {r['false_per_flight']:.3f} | {_share(r['missed_share'])} | "
