@@ -580,3 +580,19 @@ def test_the_detector_score_counts_false_isolations_crashes_misses_and_delay():
     assert r["false_per_flight"] == 0.5 and r["crash_share"] == 0.25
     assert r["missed_share"] == pytest.approx(1 / 3) and r["delay_s"] == pytest.approx(0.3)
     assert r["score"] == pytest.approx(50 + 25 + 20 / 3 + 0.3)
+
+
+def test_the_detector_is_kept_by_fresh_draws_that_mirror_the_training_split():
+    """Draws as many as training's, its corners where it flies them, noise keys of their own:
+    the training split's shapes (no new compile), not its members."""
+    from tuning import detector
+
+    corners = dict(DETECTOR["envelope"], corners=True, train_corners=True)
+    problem = run.setup(config.build(dict(DETECTOR, envelope=corners)))
+    train, chosen = problem.ensembles["train"], detector.selection(problem).ensemble
+    assert chosen.size == train.size > 4
+    assert chosen.rows["faults"].tolist()[4:] == train.rows["faults"].tolist()[4:]  # corners
+    assert not np.allclose(chosen.rows["onset_s"][:4], train.rows["onset_s"][:4])
+    assert not np.array_equal(np.asarray(chosen.keys), np.asarray(train.keys))
+    cartesian = run.setup(config.build(dict(TINY, controller="indi+fdi")))
+    assert detector.selection(cartesian) is cartesian.objectives["validation"]

@@ -8,10 +8,11 @@ healthy rotors. The latch has no gradient, so the attitude search cannot move th
 after it, CMA-ES (tuning/cmaes.py) searches them in the bounded log-coordinates of the tuning
 gain space, the attitude gains fixed. Each candidate flies the whole training split. The best
 one is kept only if it also beats the start on members it was not chosen on (the tune's own
-rule: the start is returned where nothing beats it): in an envelope tune, fresh draws of the
-envelope as many as the training split (a false isolation is rare, and the validation split's
-16 members cannot see a rate of 0.01; the same shapes as training, so no new compile); in a
-tune of Cartesian splits, the validation split.
+rule: the start is returned where nothing beats it): in an envelope tune, as many fresh draws
+of the envelope as the training split has, and its corners where it flies them, with noise of
+their own (a false isolation is rare, and the validation split's 16 members cannot see a rate
+of 0.01; the training split's shapes, so no new compile); in a tune of Cartesian splits, the
+validation split.
 
 Score of a detector on a split (lower is better), per flight:
 
@@ -31,6 +32,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 
 from hexajax.control.loop import features_of
 from hexajax.fields import declared
@@ -201,8 +203,11 @@ def selection(problem):
     cfg = problem.cfg
     if cfg.envelope is None:
         return problem.objectives["validation"]
-    train = problem.objectives["train"]
-    rows = envelope.draw(cfg.envelope.envelope, train.ensemble.size, cfg.seed, SELECTION_STREAM)
+    train, spec = problem.objectives["train"], cfg.envelope
+    rows = envelope.draw(spec.envelope, spec.count("train"), cfg.seed, SELECTION_STREAM)
+    if spec.with_corners("train"):  # where false isolations concentrate (docs/robust_tuning.md)
+        rows = pd.concat([rows, envelope.corners(spec.envelope)], ignore_index=True)
+        rows["seed"] = np.arange(len(rows))
     flight = cfg.flight.shared()
     ens = envelope.build(flight, problem.vehicle, rows, cfg.seed, SELECTION_STREAM, "selection")
     return dataclasses.replace(train, ensemble=sharded(ens, "the detector's selection draws"))
