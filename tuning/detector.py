@@ -141,7 +141,7 @@ class Stage:
             selection=self.objectives["selection"].ensemble.size,
             start=dict(train=first, selection=val_start),
             searched=dict(train=best, selection=val_best),
-            evaluations=total + 3,
+            train_evaluations=total + 1,  # each a flight of the whole training split
             wall_s=round(time.perf_counter() - start, 2),
         )
 

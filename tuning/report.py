@@ -364,7 +364,7 @@ def _detector_lines(stage, cfg) -> list[str]:
     )
     lines = [
         f"Detector stage (`[detector]`, tuning/detector.py): CMA-ES over `outer.fdi.*` with the "
-        f"tuned attitude gains, {stage['evaluations']} flights of the training split, "
+        f"tuned attitude gains, the training split flown {stage['train_evaluations']} times, "
         f"{stage['wall_s']:.0f} s, judged against the start on {stage['selection']} members "
         f"it was not chosen on; kept {kept}: "
         + ", ".join(f"{n} {getattr(start, n):.4g} → {v:.4g}" for n, v in stage["gains"].items())
