@@ -329,6 +329,11 @@ CASES = {
         "detector.generations: ",
         {"x.toml": "controller = 'indi+fdi'\n[detector]\ngenerations = 2.5"},
     ),
+    "tune-detector-start-at-a-bound": Case(
+        ("tune", "--config", "x.toml"),
+        "start.outer.fdi.threshold: [1.5] must lie inside the tuning bounds",
+        {"x.toml": "controller = 'indi+fdi'\n[start]\n'outer.fdi.threshold' = 1.5"},
+    ),
     "tune-detector-unknown-key": Case(
         ("tune", "--config", "x.toml"),
         "detector: unknown key 'generation'; allowed: generations, popsize, sigma0",

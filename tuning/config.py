@@ -61,7 +61,7 @@ from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
 from tuning import params
-from tuning.detector import DetectorSearch
+from tuning.detector import FDI_FREE, DetectorSearch, applies
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, CostWeights
@@ -570,9 +570,10 @@ def build(
     start, sensor_start, given = _start(
         merged, kind, vehicle, splits["train"].sensors, free, base, flight.dt
     )
-    _check_start_inside_bounds(
-        dataclasses.replace(base, gains=start), sensor_start, free, vehicle, given, flight.dt
-    )
+    detector = read(read_table(merged, "detector"), DetectorSearch, "detector.")
+    started = dataclasses.replace(base, gains=start)
+    searched = [*free, *FDI_FREE] if applies(started, free, detector) else free
+    _check_start_inside_bounds(started, sensor_start, searched, vehicle, given, flight.dt)
     weights, objective = _weights(merged, spec is not None)
     built = TuneConfig(
         preset=name,
@@ -593,7 +594,7 @@ def build(
         envelope=spec,
         certify_members=top.certify_members,
         adversarial=_adversarial(merged, spec),
-        detector=read(read_table(merged, "detector"), DetectorSearch, "detector."),
+        detector=detector,
         base=base,
         min_bandwidth_ratio=objective.min_bandwidth_ratio,
     )

@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from hexajax import interrupt
 from hexajax.control.loop import features_of
 from hexajax.fields import declared
 from tuning.cmaes import CMAES
@@ -123,6 +124,7 @@ class Stage:
                 xs = np.asarray(strategy.ask(state, jax.random.fold_in(key, g)))
                 scores = []
                 for x in xs:
+                    interrupt.check()  # Ctrl-C stops here: a resume searches again
                     r = self.judge(x, "train")
                     scores.append(r["score"] if math.isfinite(r["score"]) else np.inf)
                     if r["score"] < best["score"]:
