@@ -439,12 +439,12 @@ def test_a_false_alarm_verdict_names_where_the_false_isolations_happen():
         }
     )
     table.loc[[32, 34, 36, 14], "fdi_false_alarms"] = 1  # three in 1×F2, typical, high inertia
-    # Rotor 2 (i+3 of the half rotor 5) isolated besides rotor 5 itself in the three 1×F2
-    # flights; rotor 4 (i+3 of rotor 1) once in the 1×F1 one.
+    # Rotor 2 isolated besides the half rotor 5 itself in the three 1×F2 flights; rotor 4 with
+    # the dead rotor 1 once.
     table.loc[[32, 34, 36], "fdi_rotors"] = 0b010010
     table.loc[14, "fdi_rotors"] = 0b001001
     assert int(crashes_by_class(table)["false_isolations"].sum()) == 4
     reason = false_alarm_reason(table, 0.01, 6)
     assert reason.startswith("0.100 false isolations per flight > 0.01"), reason
     assert "(3 of 4 in 1×F2, typical sensing, inertia high (> 1.15); " in reason, reason
-    assert reason.endswith("; rotor i+3 of a failed rotor i in 4 of 4 flights)"), reason
+    assert reason.endswith("; rotor 2 isolated with rotor 5 faulty in 3 of 4 flights)"), reason

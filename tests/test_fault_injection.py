@@ -331,7 +331,7 @@ CASES = {
     ),
     "tune-detector-start-at-a-bound": Case(
         ("tune", "--config", "x.toml"),
-        "start.outer.fdi.threshold: [1.5] must lie inside the tuning bounds",
+        "(1.5): the detector stage searches it from there ([detector] generations = 0 flies",
         {"x.toml": "controller = 'indi+fdi'\n[start]\n'outer.fdi.threshold' = 1.5"},
     ),
     "tune-detector-unknown-key": Case(

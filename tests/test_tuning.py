@@ -524,7 +524,7 @@ DETECTOR = dict(
 
 def test_the_detector_stage_tunes_outer_fdi_and_every_output_flies_it(tmp_path, monkeypatch):
     """A +fdi tune searches the detector's gains after the attitude gains (tuning/detector.py):
-    kept only if better on validation, written to gains.json and the report, certified with
+    kept only if better on the selection draws, written to gains.json and the report, certified with
     them, and not searched again by a resume."""
     from tuning import detector
 
@@ -536,9 +536,12 @@ def test_the_detector_stage_tunes_outer_fdi_and_every_output_flies_it(tmp_path, 
     start, searched = stage["start"], stage["searched"]
     assert start["train"]["false_per_flight"] > 0  # the bad start does isolate healthy rotors
     assert searched["train"]["score"] < start["train"]["score"]
-    kept = stage[stage["kept"]]["selection"]["score"]
-    assert kept <= start["selection"]["score"] and stage["selection"] == 4
+    assert stage["selection"] == 4
+    assert (stage["kept"] == "searched") == detector.better(
+        searched["selection"], start["selection"]
+    )
     gains = json.loads((out / "gains.json").read_text())
+    assert set(detector.FDI_FREE) <= set(gains["free"])
     for name, value in stage["gains"].items():  # the kept gains, flown and written
         assert gains["tuned"][f"outer.fdi.{name}"]["value"] == pytest.approx(value, rel=1e-5)
     assert "outer.fdi.threshold" in summary["tuning_ranges"]
@@ -576,7 +579,8 @@ def test_the_detector_score_counts_false_isolations_crashes_misses_and_delay():
         fdi_missed=np.array([0, 1, 0, 0]),
         fdi_delay_s=np.array([0.2, np.inf, 0.4, np.inf]),
     )
-    r = record(m, ["F1:1", "F1:2", "F1:3", "F2:4:0.5"])
+    # Dead (F1) and reversed (F4) rotors must be isolated, however the fault set is spelled.
+    r = record(m, ["F1:1", "f1:2", "F4:3", "F2:4:0.5"], 6)
     assert r["false_per_flight"] == 0.5 and r["crash_share"] == 0.25
     assert r["missed_share"] == pytest.approx(1 / 3) and r["delay_s"] == pytest.approx(0.3)
     assert r["score"] == pytest.approx(50 + 25 + 20 / 3 + 0.3)
@@ -596,3 +600,18 @@ def test_the_detector_is_kept_by_fresh_draws_that_mirror_the_training_split():
     assert not np.array_equal(np.asarray(chosen.keys), np.asarray(train.keys))
     cartesian = run.setup(config.build(dict(TINY, controller="indi+fdi")))
     assert detector.selection(cartesian) is cartesian.objectives["validation"]
+
+
+def test_the_noise_streams_of_splits_certification_adversary_and_selection_never_meet():
+    """Each stream holds up to MAX_MEMBERS keys; the adversary's comes last (its min–max rounds
+    follow it, tuning/minmax.ROUND_STRIDE apart, as many as a tune has)."""
+    from tuning import adversary, certify, detector
+    from tuning.ensemble import SPLIT_SEED_STRIDE, SPLITS
+
+    ranges = [(i * SPLIT_SEED_STRIDE, config.MAX_MEMBERS) for i in range(len(SPLITS))]
+    ranges += [(certify.CERTIFY_STREAM, config.MAX_MEMBERS)]
+    ranges += [(detector.SELECTION_STREAM, config.MAX_MEMBERS)]
+    ranges.sort()
+    for (a, n), (b, _) in zip(ranges, ranges[1:]):
+        assert a + n <= b, (a, n, b)
+    assert ranges[-1][0] + ranges[-1][1] <= adversary.ADVERSARY_STREAM

@@ -288,9 +288,10 @@ def false_alarm_reason(table: pd.DataFrame, limit: float, n_rotors: int) -> str:
 
 
 def falsely_isolated(table: pd.DataFrame, n: int) -> str:
-    """Which healthy rotor the detector switches off most often (of ``n``), counted from the
-    member's first faulty rotor (``; rotor i+3 of a failed rotor i in 9 of 14 flights``), or
-    absolute in fault-free flights; empty where no member names one."""
+    """Which healthy rotor (of ``n``) the detector switches off most often, with the member's
+    first faulty rotor (``; rotor 2 isolated with rotor 5 faulty in 9 of 14 flights``): rotor
+    numbers, not positions (PX4's motor order is not ring order). A faulty rotor isolated
+    before its onset counts in the rate but is not named here. Empty where none is named."""
     where: dict[str, int] = {}
     flights = 0
     for faults, mask, count in zip(table["faults"], table["fdi_rotors"], table["fdi_false_alarms"]):
@@ -298,13 +299,10 @@ def falsely_isolated(table: pd.DataFrame, n: int) -> str:
             continue
         flights += 1
         faulty = FaultSet.parse(faults, n).rotors
+        cause = f" with rotor {faulty[0]} faulty" if faulty else " in a fault-free flight"
         for r in range(1, n + 1):
             if int(mask) >> (r - 1) & 1 and r not in faulty:
-                name = (
-                    f"rotor {r}"
-                    if not faulty
-                    else f"rotor i+{(r - faulty[0]) % n} of a failed rotor i"
-                )
+                name = f"rotor {r} isolated{cause}"
                 where[name] = where.get(name, 0) + 1
     if not where:
         return ""

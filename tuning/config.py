@@ -572,8 +572,15 @@ def build(
     )
     detector = read(read_table(merged, "detector"), DetectorSearch, "detector.")
     started = dataclasses.replace(base, gains=start)
-    searched = [*free, *FDI_FREE] if applies(started, free, detector) else free
-    _check_start_inside_bounds(started, sensor_start, searched, vehicle, given, flight.dt)
+    _check_start_inside_bounds(started, sensor_start, free, vehicle, given, flight.dt)
+    if applies(started, free, detector):
+        try:
+            _check_start_inside_bounds(started, {}, FDI_FREE, vehicle, given, flight.dt)
+        except ConfigError as e:
+            raise ConfigError(
+                f"{e}: the detector stage searches it from there ([detector] generations = 0 "
+                "flies it as given)"
+            ) from None
     weights, objective = _weights(merged, spec is not None)
     built = TuneConfig(
         preset=name,

@@ -8,18 +8,19 @@ healthy rotors. The latch has no gradient, so the attitude search cannot move th
 after it, CMA-ES (tuning/cmaes.py) searches them in the bounded log-coordinates of the tuning
 gain space, the attitude gains fixed. Each candidate flies the whole training split. The best
 one is kept only if it also beats the start on members it was not chosen on (the tune's own
-rule: the start is returned where nothing beats it): in an envelope tune, as many fresh draws
-of the envelope as the training split has, and its corners where it flies them, with noise of
-their own (a false isolation is rare, and the validation split's 16 members cannot see a rate
-of 0.01; the training split's shapes, so no new compile); in a tune of Cartesian splits, the
-validation split.
+rule: the start is returned where nothing beats it), with no more false isolations there. In
+an envelope tune these are as many fresh draws of the envelope as the training split has, and
+its corners where it flies them (the same extremes, where false isolations concentrate, with
+noise of their own): a false isolation is rare, and the validation split's 16 members cannot
+see a rate of 0.01. They share the training split's compiled evaluation where their fault sets
+have its widths (always with the corners). In a tune of Cartesian splits, the validation split.
 
 Score of a detector on a split (lower is better), per flight:
 
     100 × healthy rotors isolated per flight   (a false isolation; the certificate's bound)
   + 100 × share of flights crashed
-  +  20 × share of dead rotors left working     (F1 with time to detect)
-  +   1 × mean isolation delay of dead rotors [s]  (5 s where none is found)
+  +  20 × share of flights with a dead or reversed rotor (F1, F4) left working
+  +   1 × mean isolation delay of those rotors [s]  (5 s where none is found)
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import pandas as pd
 
 from hexajax import interrupt
 from hexajax.control.loop import features_of
+from hexajax.fault_sets import FaultSet
 from hexajax.fields import declared
 from tuning.cmaes import CMAES
 from tuning.params import GainSpace
@@ -49,7 +51,8 @@ FDI_FREE = (
 )
 WEIGHTS = {"false_per_flight": 100.0, "crash_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
 NOT_FOUND_DELAY_S = 5.0  # the delay charged where no dead rotor is isolated at all
-SELECTION_STREAM = 9_000_011  # noise keys of the selection draws, shared with no other split
+SELECTION_STREAM = 5_000_011  # noise keys of the selection draws: no split, certification or
+# adversary shares them (tests/test_tuning.py checks the streams apart)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,10 +73,11 @@ def applies(controller, free, settings: DetectorSearch) -> bool:
     return features_of(controller).fdi and not searched and settings.generations > 0
 
 
-def record(metrics, faults) -> dict:
+def record(metrics, faults, n_rotors: int) -> dict:
     """The detector's record over one split's members (module docstring), with its score;
-    ``faults``: each member's fault set (a dead rotor is one with ``F1``)."""
-    dead = np.array(["F1" in f for f in faults])
+    ``faults``: each member's fault set, whose dead (F1) or reversed (F4) rotors a detector
+    must isolate (``metrics.fdi_missed`` counts those)."""
+    dead = np.array([bool({"F1", "F4"} & set(FaultSet.parse(f, n_rotors).kinds)) for f in faults])
     delay = np.asarray(metrics.fdi_delay_s, dtype=float)[dead]
     found = delay[np.isfinite(delay)]
     out = dict(
@@ -102,7 +106,8 @@ class Stage:
     def judge(self, x, split: str) -> dict:
         objective = self.objectives[split]
         _, _, metrics = objective.evaluate({**self.z, **self.space.unflatten(jnp.asarray(x))})
-        return record(metrics, list(objective.ensemble.rows["faults"]))
+        rows = objective.ensemble.rows["faults"]
+        return record(metrics, list(rows), objective.vehicle.n_rotors)
 
     def search(self, settings: DetectorSearch, seed: int, progress: bool = True) -> dict:
         """CMA-ES from the controller's detector gains; the stage's record (JSON): the start's
@@ -133,7 +138,7 @@ class Stage:
                     bar.set_postfix(best=f"{best['score']:.4g}")
                 state = strategy.tell(state, jnp.asarray(xs), jnp.asarray(scores))
         val_start, val_best = self.judge(x0, "selection"), self.judge(best_x, "selection")
-        kept = "searched" if val_best["score"] < val_start["score"] else "start"
+        kept = "searched" if better(val_best, val_start) else "start"
         x = best_x if kept == "searched" else x0
         values = self.space.values(self.space.unflatten(jnp.asarray(x)))
         return dict(
@@ -148,10 +153,17 @@ class Stage:
         )
 
 
+def better(searched: dict, start: dict) -> bool:
+    """Whether the searched detector's record on the selection draws beats the start's: a lower
+    score and no more false isolations (a shorter delay never buys a healthy rotor)."""
+    fewer = searched["false_per_flight"] <= start["false_per_flight"]
+    return fewer and searched["score"] < start["score"]
+
+
 def say(stage: dict) -> None:
     """One line on stderr: what the stage kept and why."""
     s, b = stage["start"]["selection"], stage["searched"]["selection"]
-    what = "kept the searched gains" if stage["kept"] == "searched" else "kept the defaults"
+    what = "kept the searched gains" if stage["kept"] == "searched" else "kept the start gains"
     print(
         f"hexajax tune: detector stage {what}: selection score {s['score']:.3g} → "
         f"{b['score']:.3g}, false isolations per flight {s['false_per_flight']:.3f} → "

@@ -144,7 +144,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     io.write_table(history, out / "history.csv")
     io.write_table(frame, out / "scenarios.csv")
     io.write_json(
-        gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle),
+        gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle, space.names),
         out / "gains.json",
     )
     plotting.save(cost_curves(history, meta["method"]), out / "cost_curves.png")
@@ -186,7 +186,9 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     summary["certificate"] = certificate
     summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
     summary["verdict"] = verdict(summary)
-    document = gains_document(cfg, meta["method"], tuned, tuned_sensors, problem.vehicle)
+    document = gains_document(
+        cfg, meta["method"], tuned, tuned_sensors, problem.vehicle, space.names
+    )
     document["certificate"] = {k: certificate[k] for k in CERTIFICATE_KEYS}
     document["handling"] = summary["handling"]
     document["verdict"] = summary["verdict"]
@@ -273,15 +275,16 @@ def px4_source(cfg) -> dict | None:
     return {"airframe": t["airframe"]} if "airframe" in t else None
 
 
-def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle) -> dict:
+def gains_document(cfg, method: str, tuned, tuned_sensors: dict, vehicle, free=None) -> dict:
     """What gains.json holds: the controller's tuned and starting gains with units, the tuned
-    sensor gains (if any were free) and the vehicle tuned for."""
+    sensor gains (if any were free) and the vehicle tuned for; ``free``: the gains searched
+    (default the config's; a detector stage adds outer.fdi.*)."""
     return dict(
         controller=form_of(cfg.controller),
         spec=cfg.kind,
         method=method,
         preset=cfg.preset,
-        free=list(cfg.free),
+        free=list(cfg.free if free is None else free),
         tuned=gains_table(tuned),
         start=gains_table(cfg.start),
         note=f"every declared gain of the {cfg.kind} controller (roll/pitch or one value); "
@@ -360,13 +363,15 @@ def _detector_lines(stage, cfg) -> list[str]:
         return []
     start = tunable.get(cfg.start, "outer.fdi")
     kept = (
-        "the searched gains" if stage["kept"] == "searched" else "the defaults (nothing beat them)"
+        "the searched gains"
+        if stage["kept"] == "searched"
+        else "the start gains (the best did not beat them on the selection draws)"
     )
     lines = [
         f"Detector stage (`[detector]`, tuning/detector.py): CMA-ES over `outer.fdi.*` with the "
         f"tuned attitude gains, the training split flown {stage['train_evaluations']} times, "
-        f"{stage['wall_s']:.0f} s, judged against the start on {stage['selection']} members "
-        f"it was not chosen on; kept {kept}: "
+        f"{stage['wall_s']:.0f} s, judged against the start on {stage['selection']} selection "
+        f"members (tuning/detector.py); kept {kept}: "
         + ", ".join(f"{n} {getattr(start, n):.4g} → {v:.4g}" for n, v in stage["gains"].items())
         + ".",
         "",
