@@ -88,6 +88,17 @@ def test_a_variant_that_breaks_the_config_is_named(tmp_path):
         batch.configs(config.build(TINY), vehicles, list(rows["name"]))
 
 
+def test_a_batch_of_fdi_tunes_says_it_runs_no_detector_stage(tmp_path, capsys):
+    path = tmp_path / "v.csv"
+    path.write_text("name,mass\na,1.5\nb,1.6\n")
+    rows, vehicles = variants.read(path)
+    fdi = dict(TINY, controller="tdc+fdi")
+    for cfg, said in ((fdi, True), (TINY, False), (dict(fdi, detector={"generations": 0}), False)):
+        batch.configs(config.build(cfg), vehicles, list(rows["name"]))
+        err = capsys.readouterr().err
+        assert ("a batch runs no detector stage; each variant keeps its outer.fdi.*" in err) == said
+
+
 def test_batch_equals_separate_runs(tiny_batch, tmp_path):
     cfg, _, vehicles, b = tiny_batch
     state, meta = batch.search(b, tmp_path / "batch", progress=False)

@@ -334,6 +334,12 @@ CASES = {
         "(1.5): the detector stage searches it from there ([detector] generations = 0 flies",
         {"x.toml": "controller = 'indi+fdi'\n[start]\n'outer.fdi.threshold' = 1.5"},
     ),
+    "tune-detector-without-fdi": Case(
+        ("tune", "--config", "x.toml"),
+        'detector: tunes the fault detector of a "+fdi" controller; controller = "indi" has '
+        'none (fly "indi+fdi", or remove [detector])',
+        {"x.toml": "controller = 'indi'\n[detector]\ngenerations = 2"},
+    ),
     "tune-detector-unknown-key": Case(
         ("tune", "--config", "x.toml"),
         "detector: unknown key 'generation'; allowed: generations, popsize, sigma0",

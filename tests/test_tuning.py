@@ -555,14 +555,36 @@ def test_the_detector_stage_tunes_outer_fdi_and_every_output_flies_it(tmp_path, 
     assert wide.space.size == problem.space.size + len(detector.FDI_FREE)
 
 
-def test_the_detector_stage_applies_only_to_fdi_tunes_that_do_not_search_it_themselves():
+def test_a_ctrl_c_in_the_detector_stage_says_the_stage_runs_again(tmp_path, monkeypatch, capsys):
+    from hexajax.cli.tune import interrupted
+    from tuning import detector
+    from tuning.driver import TuneInterrupted
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(detector.Stage, "search", ctrl_c)
+    problem = run.setup(config.build(DETECTOR))
+    state = dict(selected_z=np.asarray(problem.space.flatten(problem.z0)))
+    with pytest.raises(TuneInterrupted) as e:
+        detector.extend(problem, state, {}, tmp_path / "ckpt", False)
+    assert interrupted(e.value, tmp_path / "run") == 130
+    err = capsys.readouterr().err
+    assert "the attitude search is complete, the detector stage is not (--resume searches" in err
+
+
+def test_the_detector_stage_searches_the_detector_gains_the_tune_did_not_free():
     from tuning import detector
 
     on = detector.DetectorSearch()
     assert not detector.applies(config.build(TINY).controller, ("tdc.b_hat_inv",), on)
     fdi = config.build(dict(TINY, controller="indi+fdi")).controller
     assert detector.applies(fdi, ("tdc.b_hat_inv",), on)
-    assert not detector.applies(fdi, ("tdc.b_hat_inv", "outer.fdi.threshold"), on)
+    assert detector.remaining(("tdc.b_hat_inv",)) == detector.FDI_FREE
+    partial = ("tdc.b_hat_inv", "outer.fdi.threshold")
+    assert detector.applies(fdi, partial, on)
+    assert detector.remaining(partial) == detector.FDI_FREE[1:]
+    assert not detector.applies(fdi, ("tdc.b_hat_inv", *detector.FDI_FREE), on)
     assert not detector.applies(fdi, ("tdc.b_hat_inv",), detector.DetectorSearch(generations=0))
     with pytest.raises(ConfigError, match=r"detector\.generations"):
         config.build(dict(TINY, detector={"generations": -1}))

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import sys
 from pathlib import Path
 
 import jax
@@ -29,7 +30,7 @@ import pandas as pd
 from hexajax import interrupt, io, plotting
 from hexajax.errors import ConfigError, OutputError
 from hexajax.rollout import stack
-from tuning import checkpoint, driver, params, variants
+from tuning import checkpoint, detector, driver, params, variants
 from tuning.config import TuneConfig
 from tuning.ensemble import SPLITS
 from tuning.objective import _mean_cost, _population, _reverse
@@ -80,6 +81,13 @@ def configs(cfg, vehicles, names=None) -> list:
             name = f" ({names[i]})" if names is not None else ""
             raise ConfigError(f"--batch: row {i + 1}{name}: {e}") from None
     tune_config.check_memory(cfgs[0], variants=len(cfgs))
+    if detector.applies(cfg.controller, cfg.free, cfg.detector):
+        print(
+            "hexajax tune --batch: note: a batch runs no detector stage; each variant keeps its "
+            "outer.fdi.* gains (tune one variant alone to search them)",
+            file=sys.stderr,
+            flush=True,
+        )
     return cfgs
 
 

@@ -61,7 +61,7 @@ from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
 from tuning import params
-from tuning.detector import FDI_FREE, DetectorSearch, applies
+from tuning.detector import DetectorSearch, applies, remaining
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
 from tuning.objective import GRADIENT_MODES, RISKS, CostWeights
@@ -571,11 +571,16 @@ def build(
         merged, kind, vehicle, splits["train"].sensors, free, base, flight.dt
     )
     detector = read(read_table(merged, "detector"), DetectorSearch, "detector.")
+    if "detector" in (cfg or {}) and not features.fdi:
+        raise ConfigError(
+            f'detector: tunes the fault detector of a "+fdi" controller; controller = "{kind}" '
+            f'has none (fly "{base_kind}+fdi", or remove [detector])'
+        )
     started = dataclasses.replace(base, gains=start)
     _check_start_inside_bounds(started, sensor_start, free, vehicle, given, flight.dt)
     if applies(started, free, detector):
         try:
-            _check_start_inside_bounds(started, {}, FDI_FREE, vehicle, given, flight.dt)
+            _check_start_inside_bounds(started, {}, remaining(free), vehicle, given, flight.dt)
         except ConfigError as e:
             raise ConfigError(
                 f"{e}: the detector stage searches it from there ([detector] generations = 0 "

@@ -40,6 +40,7 @@ from hexajax.control.loop import features_of
 from hexajax.fault_sets import FaultSet
 from hexajax.fields import declared
 from tuning.cmaes import CMAES
+from tuning.driver import TuneInterrupted
 from tuning.params import GainSpace
 
 FDI_FREE = (
@@ -51,6 +52,9 @@ FDI_FREE = (
 )
 WEIGHTS = {"false_per_flight": 100.0, "crash_share": 100.0, "missed_share": 20.0, "delay_s": 1.0}
 NOT_FOUND_DELAY_S = 5.0  # the delay charged where no dead rotor is isolated at all
+INTERRUPTED_STAGE = (
+    "the attitude search is complete, the detector stage is not (--resume searches it again)"
+)
 SELECTION_STREAM = 5_000_011  # noise keys of the selection draws: no split, certification or
 # adversary shares them (tests/test_tuning.py checks the streams apart)
 
@@ -58,7 +62,7 @@ SELECTION_STREAM = 5_000_011  # noise keys of the selection draws: no split, cer
 @dataclasses.dataclass(frozen=True)
 class DetectorSearch:
     """``[detector]`` of a tune config: the detector stage (tuning/detector.py) of a ``+fdi``
-    tune whose ``free`` names no ``outer.fdi.*`` gain."""
+    tune, over the ``outer.fdi.*`` gains its ``free`` list does not name."""
 
     generations: int = declared(
         6, 0, 1000, doc="CMA-ES generations over outer.fdi.* after the attitude search (0: off)"
@@ -67,10 +71,14 @@ class DetectorSearch:
     sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
 
 
+def remaining(free) -> tuple[str, ...]:
+    """The detector gains the stage searches: those the attitude search did not tune."""
+    return tuple(n for n in FDI_FREE if n not in free)
+
+
 def applies(controller, free, settings: DetectorSearch) -> bool:
     """Whether a tune of ``controller`` with ``free`` gains runs the detector stage."""
-    searched = any(n.startswith("outer.fdi.") for n in free)
-    return features_of(controller).fdi and not searched and settings.generations > 0
+    return features_of(controller).fdi and bool(remaining(free)) and settings.generations > 0
 
 
 def record(metrics, faults, n_rotors: int) -> dict:
@@ -183,10 +191,10 @@ def extend(problem, state: dict, meta: dict, ckpt, progress: bool = True):
     cfg = problem.cfg
     if not applies(cfg.controller, cfg.free, cfg.detector):
         return problem, state, meta
-    dt = problem.cfg.flight.dt
+    dt, names = problem.cfg.flight.dt, remaining(cfg.free)
     z = problem.space.unflatten(jnp.asarray(state["selected_z"]))
-    fdi = GainSpace.for_controller(cfg.controller, problem.vehicle, FDI_FREE, dt)
-    wide = GainSpace.for_controller(cfg.controller, problem.vehicle, cfg.free + FDI_FREE, dt)
+    fdi = GainSpace.for_controller(cfg.controller, problem.vehicle, names, dt)
+    wide = GainSpace.for_controller(cfg.controller, problem.vehicle, cfg.free + names, dt)
     problem = dataclasses.replace(
         problem,
         space=wide,
@@ -195,14 +203,20 @@ def extend(problem, state: dict, meta: dict, ckpt, progress: bool = True):
     )
     if "detector" not in meta:
         print(
-            f"hexajax tune: detector stage: CMA-ES over {', '.join(FDI_FREE)} with the tuned "
+            f"hexajax tune: detector stage: CMA-ES over {', '.join(names)} with the tuned "
             f"attitude gains ({problem.ensembles['train'].size} training members; compiling)...",
             file=sys.stderr,
             flush=True,
         )
         objectives = dict(train=problem.objectives["train"], selection=selection(problem))
         stage = Stage(objectives, fdi, z)
-        meta = dict(meta, detector=stage.search(cfg.detector, cfg.seed, progress))
+        try:
+            found = stage.search(cfg.detector, cfg.seed, progress)
+        except KeyboardInterrupt as e:  # the search's checkpoint stands; the stage's does not
+            raise TuneInterrupted(
+                str(ckpt), interrupt.signum_of(e), done=INTERRUPTED_STAGE
+            ) from None
+        meta = dict(meta, detector=found)
         checkpoint.save(ckpt, state, meta)
         say(meta["detector"])
     z_wide = {**z, **fdi.unflatten(jnp.asarray(meta["detector"]["z"]))}

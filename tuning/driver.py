@@ -25,12 +25,12 @@ from tuning import checkpoint
 
 
 class TuneInterrupted(Exception):
-    """Raised after Ctrl-C or SIGTERM, once the checkpoint is on disk (``search_done``: the
-    search had finished and only the final evaluation and report were left)."""
+    """Raised after Ctrl-C or SIGTERM, once the checkpoint is on disk (``done``: what of the
+    job was complete, said to the user; empty inside the search)."""
 
-    def __init__(self, checkpoint_dir: str, signum: int = 2, search_done: bool = False):
+    def __init__(self, checkpoint_dir: str, signum: int = 2, done: str = ""):
         super().__init__(checkpoint_dir)
-        self.signum, self.search_done = signum, search_done
+        self.signum, self.done = signum, done
 
 
 @dataclasses.dataclass

@@ -361,7 +361,7 @@ def run_job(out, resume: bool, force: bool, start, finish, fingerprint: str, key
             return finish(state, meta)
         except KeyboardInterrupt as e:
             raise TuneInterrupted(
-                str(out / CHECKPOINT_DIR), interrupt.signum_of(e), search_done=True
+                str(out / CHECKPOINT_DIR), interrupt.signum_of(e), done="the search is complete"
             ) from None
 
 

@@ -141,7 +141,7 @@ def run(args) -> int:
 
 
 def interrupted(e, out) -> int:
-    done = "the search is complete; " if e.search_done else ""
+    done = f"{e.done}; " if e.done else ""
     return common.interrupted("tune", out, f"{done}checkpoint saved in {e}", e.signum)
 
 
