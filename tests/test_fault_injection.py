@@ -340,6 +340,18 @@ CASES = {
         'none (fly "indi+fdi", or remove [detector])',
         {"x.toml": "controller = 'indi'\n[detector]\ngenerations = 2"},
     ),
+    "tune-detector-popsize-one": Case(
+        ("tune", "--config", "x.toml"),
+        "detector.popsize: 1 candidate cannot be ranked; allowed: 0 (CMA-ES's default) or an "
+        "integer from 2 to 256",
+        {"x.toml": "controller = 'indi+fdi'\n[detector]\npopsize = 1"},
+    ),
+    "tune-cmaes-popsize-one": Case(
+        ("tune", "--config", "x.toml"),
+        "cmaes.popsize: 1 candidate cannot be ranked; allowed: 0 (CMA-ES's default) or an "
+        "integer from 2 to 4096",
+        {"x.toml": "method = 'cmaes'\n[cmaes]\npopsize = 1"},
+    ),
     "tune-detector-unknown-key": Case(
         ("tune", "--config", "x.toml"),
         "detector: unknown key 'generation'; allowed: generations, popsize, sigma0",

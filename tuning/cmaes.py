@@ -20,6 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hexajax.errors import ConfigError
+from hexajax.fields import declared
+from hexajax.schema import read_integer
+
 EIGEN_FLOOR = 1e-20  # eigenvalues of C below this are round-off: kept off zero and negatives
 
 
@@ -27,6 +31,20 @@ def _eigen(cov):
     """(B, √D) of C = B D Bᵀ, the eigenvalues floored (a rows-broadcast (1, n))."""
     vals, vecs = jnp.linalg.eigh(cov)
     return vecs, jnp.sqrt(jnp.maximum(vals, EIGEN_FLOOR))[None, :]
+
+
+def popsize_field(hi: int, doc: str):
+    """A config's population size: 0 (λ's default) or 2 to ``hi`` (one candidate has no rank,
+    and μ = ⌊λ/2⌋ would be none)."""
+    accepted = f"0 (CMA-ES's default) or an integer from 2 to {hi}"
+    return declared(0, 0, hi, doc=doc, parse=_popsize, accepted=accepted)
+
+
+def _popsize(table, key, where, spec):
+    value = read_integer(table, key, where, None, 0, int(spec.hi))
+    if value == 1:
+        raise ConfigError(f"{where}{key}: 1 candidate cannot be ranked; allowed: {spec.accepted}")
+    return value
 
 
 class CMAState(NamedTuple):
@@ -44,6 +62,10 @@ class CMAES:
 
     n: int
     popsize: int = 0
+
+    def __post_init__(self):
+        if self.popsize == 1:
+            raise ValueError("CMA-ES needs a population of 2 or more (0: the default)")
 
     @property
     def lam(self) -> int:

@@ -61,6 +61,7 @@ from hexajax.validity import check_flight
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as envelopes
 from tuning import params
+from tuning.cmaes import popsize_field
 from tuning.detector import DetectorSearch, applies, remaining
 from tuning.ensemble import SPLITS, Flight, SplitSpec
 from tuning.minmax import Alternation
@@ -166,7 +167,7 @@ class CmaesTable:
     """``[cmaes]``: CMA-ES's start (method = "cmaes")."""
 
     sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
-    popsize: int = declared(0, 0, MAX_POPULATION, doc="population (0: CMA-ES's default)")
+    popsize: int = popsize_field(MAX_POPULATION, "population (0: CMA-ES's default)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,7 +39,7 @@ from hexajax import interrupt
 from hexajax.control.loop import features_of
 from hexajax.fault_sets import FaultSet
 from hexajax.fields import declared
-from tuning.cmaes import CMAES
+from tuning.cmaes import CMAES, popsize_field
 from tuning.driver import TuneInterrupted
 from tuning.params import GainSpace
 
@@ -67,7 +67,7 @@ class DetectorSearch:
     generations: int = declared(
         6, 0, 1000, doc="CMA-ES generations over outer.fdi.* after the attitude search (0: off)"
     )
-    popsize: int = declared(0, 0, 256, doc="candidates per generation (0: CMA-ES's default)")
+    popsize: int = popsize_field(256, "candidates per generation (0: CMA-ES's default)")
     sigma0: float = declared(0.5, 0.0, 5.0, "in z units", "initial step size", lo_open=True)
 
 
