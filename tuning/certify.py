@@ -165,12 +165,20 @@ def chunk_size() -> int:
 
 
 def fly(
-    controller, vehicle, rows, flight, seed, weights=DEFAULT_WEIGHTS, progress=None, adjust=None
+    controller,
+    vehicle,
+    rows,
+    flight,
+    seed,
+    weights=DEFAULT_WEIGHTS,
+    progress=None,
+    adjust=None,
+    chunk: int = 0,
 ):
-    """Metrics columns of every member row, in chunks of CHUNK (the last one padded);
-    ``adjust(scenario)`` may change the stacked scenarios (tuned sensor gains)."""
+    """Metrics columns of every member row, in chunks of ``chunk`` (0: CHUNK; the last one
+    padded); ``adjust(scenario)`` may change the stacked scenarios (tuned sensor gains)."""
     out = []
-    size = chunk_size()
+    size = chunk or chunk_size()
     for start in range(0, len(rows), size):
         part = rows.iloc[start : start + size]
         pad = size - len(part)
@@ -214,14 +222,18 @@ def certify(
     adjust=None,
     adversarial=None,
     corners: bool = True,
+    chunk: int = 0,
 ) -> Certificate:
     """Fly ``n`` envelope draws and (``corners``: ``[envelope] corners``) the corners with
-    ``controller``; judge them (module doc).
+    ``controller``; judge them (module doc). ``chunk``: members per compiled call (0: CHUNK; a
+    tune passes its own, tuning/chunks.py, to share its compiled flight).
     ``adversarial``: a tuning.adversary.Budget — its gradient ascents join the verdict (a crash
     it finds in a controllable case counts like a member's)."""
     flight = flight or ensemble.Flight()
     rows = annotate(members(env, n, seed, corners), vehicle)
-    flown = fly(controller, vehicle, rows, flight, seed, progress=progress, adjust=adjust)
+    flown = fly(
+        controller, vehicle, rows, flight, seed, progress=progress, adjust=adjust, chunk=chunk
+    )
     table = pd.concat([rows.reset_index(drop=True), flown], axis=1)
     worst = np.maximum(table["roll_rms_deg"], table["pitch_rms_deg"])
     table["passed"] = ~table["crashed"] & (worst < thresholds.rms_deg)

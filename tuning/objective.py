@@ -44,13 +44,14 @@ from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from hexajax import sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.fields import declared, specs
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
 from hexajax.vehicle import VehicleParams
+from tuning import chunks
 
 if TYPE_CHECKING:
     from hexajax.control.protocol import AttitudeController
@@ -183,21 +184,24 @@ def _mean_cost(
     return value, (costs, metrics)
 
 
-@functools.partial(jax.jit, static_argnames=("weights",))
-def _evaluate_fixed(controller, vehicle, scenario, keys, weights):
-    metrics = ensemble_rollout(vehicle, controller, scenario, keys, batched=("key", "scenario"))
-    value, costs = score(metrics, weights)
-    return value, costs, metrics
+_score = jax.jit(score, static_argnames=("weights",))
 
 
-def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeights()):
+def evaluate_fixed(controller, vehicle, scenario, keys, weights: CostWeights, chunk: int = 0):
+    """(aggregate cost, member costs (N,), metrics) as NumPy of ``controller`` as given, flown
+    through the one compiled flight of tuning/chunks.py (``chunk`` members per call)."""
+    metrics = chunks.fly(controller, vehicle, scenario, keys, chunk)
+    value, costs = _score(metrics, weights)
+    return np.asarray(value), np.asarray(costs), metrics
+
+
+def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeights(), chunk=0):
     """(member costs (N,), metrics) as NumPy of ``controller`` as given over ensemble ``ens``."""
-    _, costs, metrics = _evaluate_fixed(controller, vehicle, ens.scenario, ens.keys, weights)
-    return sharding.gather((costs, metrics))
+    _, costs, metrics = evaluate_fixed(controller, vehicle, ens.scenario, ens.keys, weights, chunk)
+    return costs, metrics
 
 
 _STATIC = ("space", "weights", "smoothing", "remat", "per_member")
-_evaluate = jax.jit(_mean_cost, static_argnames=_STATIC)
 _reverse = jax.jit(jax.value_and_grad(_mean_cost, has_aux=True), static_argnames=_STATIC)
 
 
@@ -232,7 +236,9 @@ class Objective:
 
     ``smoothing`` > 0 smooths the allocator's rotor limits (optimisation only); ``remat``
     bounds the memory of reverse-mode gradients. All evaluations of objectives with the same
-    static settings and ensemble size share one compiled function.
+    static settings and ensemble size share one compiled function; every forward evaluation
+    (``evaluate``, ``cost``, ``evaluate_controller``) flies ``chunk`` members per call through
+    the one compiled flight of tuning/chunks.py (0: the ensemble in one call).
     """
 
     space: GainSpace
@@ -243,6 +249,7 @@ class Objective:
     smoothing: float = 0.0
     remat: bool = True
     per_member: bool = False  # each member its own copy of the gains (see _mean_cost)
+    chunk: int = 0  # members per forward call (tuning/chunks.py)
 
     def _args(self):
         return (self.controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys)
@@ -264,19 +271,26 @@ class Objective:
     def evaluate(self, z):
         """(aggregate cost, member costs (N,), metrics) with the real (unsmoothed) model, as
         host arrays (gathered from every process when the members are sharded)."""
-        mean, (costs, metrics) = _evaluate(z, *self._args(), **self._static(smooth=False))
-        return sharding.gather((mean, costs, metrics))
+        scenario = self.space.with_sensors(z, self.ensemble.scenario)
+        return evaluate_fixed(
+            self.controller_for(z),
+            self.vehicle,
+            scenario,
+            self.ensemble.keys,
+            self.weights,
+            self.chunk,
+        )
 
     def cost(self, z) -> float:
         """The aggregate cost alone with the real model (the search loop's validation)."""
-        mean, _ = _evaluate(z, *self._args(), **self._static(smooth=False))
-        return float(sharding.gather(mean))
+        return float(self.evaluate(z)[0])
 
     def evaluate_controller(self, controller):
         """(mean cost, member costs (N,), metrics) of ``controller`` as given — any gains, no
         tuning bounds (the paper's PID integral gain 0, a design outside the search space)."""
-        return _evaluate_fixed(
-            controller, self.vehicle, self.ensemble.scenario, self.ensemble.keys, self.weights
+        ens = self.ensemble
+        return evaluate_fixed(
+            controller, self.vehicle, ens.scenario, ens.keys, self.weights, self.chunk
         )
 
     def __call__(self, z):

@@ -246,6 +246,7 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
         fdi=fdi,
         adjust=functools.partial(problem.space.with_sensors, z),
         corners=corners,
+        chunk=problem.objectives["train"].chunk,
     )
     out.mkdir(parents=True, exist_ok=True)
     return certificate_files.write(

@@ -23,7 +23,7 @@ from hexajax.errors import ConfigError, OutputError
 from hexajax.io import write_text
 from hexajax.userfiles import load_json
 from hexajax.vehicle import VehicleParams
-from tuning import checkpoint, detector, driver, minmax
+from tuning import checkpoint, chunks, detector, driver, minmax
 from tuning.config import TuneConfig
 from tuning.driver import TuneInterrupted
 from tuning.ensemble import SPLITS, build
@@ -53,6 +53,7 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
         for s in SPLITS
     }
     opt = cfg.optimizer
+    chunk = chunks.size_for(ensembles["train"].size)  # one compiled flight for every split
     objectives = {
         s: Objective(
             space,
@@ -63,6 +64,7 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
             smoothing=opt.smoothing if s == "train" else 0.0,
             remat=opt.remat,
             per_member=per_member_gains(e.size),
+            chunk=chunk,
         )
         for s, e in ensembles.items()
     }
