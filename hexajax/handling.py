@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import numpy as np
 
 from hexajax.rollout import simulate
@@ -117,7 +118,15 @@ def step_scenario(template):
         faults=dataclasses.replace(
             template.faults, onset=np.full_like(np.asarray(template.faults.onset), np.inf)
         ),
-        wind=Wind.calm(),
+        wind=_like(Wind.calm(), template.wind),
+    )
+
+
+def _like(tree, template):
+    """``tree``'s values with the leaf shapes and types of ``template``: Python floats are weakly
+    typed in JAX and would recompile the rollout that the template's scenario compiled."""
+    return jax.tree.map(
+        lambda value, like: np.full(np.shape(like), value, np.asarray(like).dtype), tree, template
     )
 
 
