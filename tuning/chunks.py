@@ -1,10 +1,10 @@
 """The forward evaluations of a tune through one compiled flight: members flown in chunks of one
 size, the last chunk padded by repeating its last member (the padding's metrics dropped).
 
-XLA compiles a function once per argument shape, and a rollout compiles in about 12 s on the
-2-core machine (25 s with another job on it). Before, the robust tune compiled it once for the
-16-member validation split, again for the 128-member training and 160-member test splits of its
-final evaluation, and again for the 256-member chunks of its certificate. With one chunk size
+XLA compiles a function once per argument shape, and the rollout of a noise-aware tune compiles
+in about 20 s on the 2-core machine. Before, the robust tune compiled it once for the 16-member
+validation split, again for the 128-member training and 160-member test splits of its final
+evaluation, and again for the 256-member chunks of its certificate. With one chunk size
 (``size_for``: the training split's), the validation, the final evaluation of every split, the
 detector stage's selection draws and the certificate share one compile wherever their
 scenarios have the same structure (fault entries per member, sensing on or off). A padded
