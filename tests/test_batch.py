@@ -96,7 +96,7 @@ def test_a_batch_of_fdi_tunes_says_it_runs_no_detector_stage(tmp_path, capsys):
     for cfg, said in ((fdi, True), (TINY, False), (dict(fdi, detector={"generations": 0}), False)):
         batch.configs(config.build(cfg), vehicles, list(rows["name"]))
         err = capsys.readouterr().err
-        assert ("a batch runs no detector stage; each variant keeps its outer.fdi.*" in err) == said
+        assert ("a batch runs no detector stage; each variant keeps the outer.fdi.*" in err) == said
 
 
 def test_batch_equals_separate_runs(tiny_batch, tmp_path):

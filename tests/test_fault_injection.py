@@ -352,6 +352,13 @@ CASES = {
         "integer from 2 to 4096",
         {"x.toml": "method = 'cmaes'\n[cmaes]\npopsize = 1"},
     ),
+    "tune-detector-gain-with-adam": Case(
+        ("tune", "--config", "x.toml"),
+        "free: outer.fdi.threshold has no gradient (the detector's latch), so adam cannot move "
+        'it; leave it out of free (the detector stage searches it) or use method = "cmaes" or '
+        '"random"',
+        {"x.toml": "controller = 'tdc+fdi'\nfree = ['omega_n', 'outer.fdi.threshold']"},
+    ),
     "tune-detector-unknown-key": Case(
         ("tune", "--config", "x.toml"),
         "detector: unknown key 'generation'; allowed: generations, popsize, sigma0",
@@ -671,7 +678,7 @@ CASES = {
     ),
     "tune-popsize": Case(
         ("tune", "--config", "x.toml"),
-        "cmaes.popsize: must be",
+        "cmaes.popsize: must be 0 (CMA-ES's default) or an integer from 2 to 4096, got 1000000",
         {"x.toml": "[cmaes]\npopsize = 1000000"},
     ),
     "tune-members": Case(

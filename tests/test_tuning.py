@@ -4,6 +4,7 @@ Runs in float64 (conftest). Ensembles are tiny and flights 2 s long so that ever
 function is shared across the tests of this module.
 """
 
+import dataclasses
 import json
 
 import jax
@@ -86,6 +87,21 @@ def test_gradient_matches_finite_differences_near_the_stability_edge():
     # step-to-step command changes cross the rotor limits many times).
     np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())
     assert np.abs(g[4:]).max() > 1e-3  # B̂⁻¹ matters here
+
+
+def test_members_flown_in_padded_chunks_equal_one_call():
+    """tuning/chunks.py: a split flown in chunks of 2 (the last one padded) gives the member
+    costs, metrics and CVaR of one call over the split, members in order."""
+    train = dict(TINY["train"], faults=["F1:3", "F2:1:0.5", "F1:5"])
+    problem = run.setup(config.build(dict(TINY, train=train, objective={"risk": "cvar"})))
+    obj = problem.objectives["train"]
+    assert obj.ensemble.size % 2 == 1  # the last chunk is padded
+    whole = dataclasses.replace(obj, chunk=0).evaluate(problem.z0)
+    chunked = dataclasses.replace(obj, chunk=2).evaluate(problem.z0)
+    np.testing.assert_allclose(chunked[0], whole[0], rtol=1e-6)
+    np.testing.assert_allclose(chunked[1], whole[1], rtol=1e-6)
+    for a, b in zip(jax.tree.leaves(chunked[2]), jax.tree.leaves(whole[2])):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9)
 
 
 def test_parametrisation_round_trips_and_respects_bounds():

@@ -83,8 +83,8 @@ def configs(cfg, vehicles, names=None) -> list:
     tune_config.check_memory(cfgs[0], variants=len(cfgs))
     if detector.applies(cfg.controller, cfg.free, cfg.detector):
         print(
-            "hexajax tune --batch: note: a batch runs no detector stage; each variant keeps its "
-            "outer.fdi.* gains (tune one variant alone to search them)",
+            "hexajax tune --batch: note: a batch runs no detector stage; each variant keeps the "
+            "outer.fdi.* gains free does not name (tune one variant alone to search them)",
             file=sys.stderr,
             flush=True,
         )

@@ -11,6 +11,8 @@ scenarios have the same structure (fault entries per member, sensing on or off).
 chunk costs little more than a small one: below 256 members a step is dispatch-bound
 (docs/robust_tuning.md, "Ensembles as large as the job needs"). Costs are computed from the
 members' metrics after the flight, so that no cost weight is part of the compiled flight.
+Members sharded over several processes fly each split in one call (their slices live apart), so
+a multi-process tune compiles the flight once per split size, as before.
 """
 
 from __future__ import annotations
@@ -22,6 +24,10 @@ from hexajax import sharding
 from hexajax.rollout import ensemble_rollout
 
 CHUNK_MAX = 256  # members per call: memory, and the time to the next interrupt check
+# Below this a call is dispatch-bound (a 64-member step costs 1.16x a 20-member one,
+# docs/robust_tuning.md): a smaller training split still flies 64-member chunks, so that its
+# certificate's 608 members take 10 calls, not 31.
+CHUNK_MIN = 64
 
 
 @jax.jit
@@ -30,10 +36,10 @@ def _fly(controller, vehicle, scenario, keys):
 
 
 def size_for(members: int) -> int:
-    """The chunk of a tune whose training split has ``members``: that split in one call (at
-    most CHUNK_MAX), a multiple of the devices the members are spread over."""
+    """The chunk of a tune whose training split has ``members``: that split in one call
+    (between CHUNK_MIN and CHUNK_MAX), a multiple of the devices the members are spread over."""
     devices = sharding.member_devices()
-    return -(-min(members, CHUNK_MAX) // devices) * devices
+    return -(-min(max(members, CHUNK_MIN), CHUNK_MAX) // devices) * devices
 
 
 def fly(controller, vehicle, scenario, keys, chunk: int = 0):

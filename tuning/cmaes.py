@@ -22,7 +22,7 @@ import numpy as np
 
 from hexajax.errors import ConfigError
 from hexajax.fields import declared
-from hexajax.schema import read_integer
+from hexajax.schema import read_integer, show
 
 EIGEN_FLOOR = 1e-20  # eigenvalues of C below this are round-off: kept off zero and negatives
 
@@ -41,9 +41,14 @@ def popsize_field(hi: int, doc: str):
 
 
 def _popsize(table, key, where, spec):
-    value = read_integer(table, key, where, None, 0, int(spec.hi))
+    try:
+        value = read_integer(table, key, where, None, 0, int(spec.hi))
+    except ConfigError:
+        value = None
     if value == 1:
         raise ConfigError(f"{where}{key}: 1 candidate cannot be ranked; allowed: {spec.accepted}")
+    if value is None:
+        raise ConfigError(f"{where}{key}: must be {spec.accepted}, got {show(table[key])}")
     return value
 
 

@@ -513,6 +513,13 @@ def build(
     if len(set(canonical)) != len(canonical):
         raise ConfigError(f"free: repeated gain names in {free}")
     free = canonical
+    latched = [g for g in free if g.startswith("outer.fdi.")]
+    if latched and method_name == "adam":
+        raise ConfigError(
+            f"free: {', '.join(latched)} has no gradient (the detector's latch), so adam cannot "
+            "move it; leave it out of free (the detector stage searches it) or use method = "
+            '"cmaes" or "random"'
+        )
     flight = _flight(merged)
     sensors = top.sensors
     spec = _envelope(cfg or {}, merged, sensors, flight, vehicle.n_rotors)
@@ -575,7 +582,7 @@ def build(
     if "detector" in (cfg or {}) and not features.fdi:
         raise ConfigError(
             f'detector: tunes the fault detector of a "+fdi" controller; controller = "{kind}" '
-            f'has none (fly "{base_kind}+fdi", or remove [detector])'
+            f'has none (fly "{kind}+fdi", or remove [detector])'
         )
     started = dataclasses.replace(base, gains=start)
     _check_start_inside_bounds(started, sensor_start, free, vehicle, given, flight.dt)

@@ -13,7 +13,8 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
       + w_crash      [½ (share of the post-fault flight lost to a crash)
                       + ½ σ((peak post-fault error − 45°) / 5°)]
       + w_false_alarm  rotors isolated while healthy (controllers with +fdi; no gradient: a
-                       count — tune the detector's outer.fdi.* gains with cmaes or random)
+                       count — a +fdi tune's detector stage searches the outer.fdi.* gains,
+                       tuning/detector.py)
 
 The members' costs are then aggregated by ``risk`` (``CostWeights.risk``): ``mean``, ``cvar``
 (CVaR_α: the mean of the worst ⌈α N⌉ member costs — the tail a mean hides; its gradient

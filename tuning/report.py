@@ -369,10 +369,11 @@ def _detector_lines(stage, cfg) -> list[str]:
         else "the start gains (the best did not beat them on the selection draws)"
     )
     lines = [
-        f"Detector stage (`[detector]`, tuning/detector.py): CMA-ES over `outer.fdi.*` with the "
-        f"tuned attitude gains, the training split flown {stage['train_evaluations']} times, "
-        f"{stage['wall_s']:.0f} s, judged against the start on {stage['selection']} selection "
-        f"members (tuning/detector.py); kept {kept}: "
+        "Detector stage (`[detector]`, tuning/detector.py): CMA-ES over "
+        + ", ".join(f"`outer.fdi.{n}`" for n in stage["gains"])
+        + " with the tuned attitude gains, the training split flown "
+        f"{stage['train_evaluations']} times, {stage['wall_s']:.0f} s, judged against the "
+        f"start on {stage['selection']} selection members (tuning/detector.py); kept {kept}: "
         + ", ".join(f"{n} {getattr(start, n):.4g} → {v:.4g}" for n, v in stage["gains"].items())
         + ".",
         "",

@@ -53,7 +53,7 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
         for s in SPLITS
     }
     opt = cfg.optimizer
-    chunk = chunks.size_for(ensembles["train"].size)  # one compiled flight for every split
+    chunk = chunks.size_for(ensembles["train"].size)  # one compiled flight (tuning/chunks.py)
     objectives = {
         s: Objective(
             space,
