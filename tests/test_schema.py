@@ -352,7 +352,7 @@ def test_flight_tables_read_from_their_declarations():
         ({"dt": 1.0}, Flight, "flight.", r"^flight.dt: must be >= 0.001 and <= 0.05 s, got 1"),
         ({"crash": -1}, CostWeights, "weights.", r"^weights.crash: must be >= 0.0, got -1$"),
         ({"risk": "max"}, ObjectiveTable, "objective.", r"^objective.risk: unknown 'max'"),
-        ({"popsize": 1.5}, CmaesTable, "cmaes.", r"^cmaes.popsize: must be an integer"),
+        ({"popsize": 1.5}, CmaesTable, "cmaes.", r"^cmaes.popsize: must be 0 .* from 2 to 4096"),
         ({"mass_scale": [1.2, 0.8]}, Envelope, "envelope.", r"0.5 <= low <= high <= 2, got"),
         ({"train": 0}, Draws, "envelope.", r"^envelope.train: must be an integer from 1"),
         ({"rate": "slow"}, FaultEntry, "faults[0].", r'^faults\[0\].rate: expected "abrupt"'),
