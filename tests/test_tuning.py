@@ -35,6 +35,7 @@ TINY = {
     "test": {"faults": ["F1:5"], "onsets": [1.0], "turbulence": ["moderate"]},
     "optimizer": {"iterations": 4, "eval_every": 2, "checkpoint_every": 1},
     "cmaes": {"popsize": 2},
+    "certify_members": 8,  # the tune's own certificate only has to run here (tests/test_certify.py)
 }
 
 
@@ -102,6 +103,19 @@ def test_members_flown_in_padded_chunks_equal_one_call():
     np.testing.assert_allclose(chunked[1], whole[1], rtol=1e-6)
     for a, b in zip(jax.tree.leaves(chunked[2]), jax.tree.leaves(whole[2])):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9)
+
+
+def test_a_tune_flies_chunks_of_its_training_split_padded_no_larger_than_it_needs():
+    """tuning/chunks.size_for: the training split in one call, at least CHUNK_MIN members so a
+    large certificate takes few calls, but never past the tune's largest evaluation."""
+    from tuning.chunks import CHUNK_MAX, CHUNK_MIN, size_for
+
+    assert size_for(128, 608) == 128
+    assert size_for(20, 608) == CHUNK_MIN  # the certificate in 10 calls, not 31
+    assert size_for(4, 24) == 24  # a smoke tune is not padded to CHUNK_MIN
+    assert size_for(4, 2) == 4
+    assert size_for(1000, 2000) == CHUNK_MAX
+    assert run.setup(config.build(TINY)).objectives["train"].chunk < CHUNK_MIN
 
 
 def test_parametrisation_round_trips_and_respects_bounds():

@@ -26,7 +26,8 @@ from hexajax.rollout import ensemble_rollout
 CHUNK_MAX = 256  # members per call: memory, and the time to the next interrupt check
 # Below this a call is dispatch-bound (a 64-member step costs 1.16x a 20-member one,
 # docs/robust_tuning.md): a smaller training split still flies 64-member chunks, so that its
-# certificate's 608 members take 10 calls, not 31.
+# certificate's 608 members take 10 calls, not 31; but never more than the largest evaluation
+# of the tune flies (a 4-member smoke tune padded to 64 flew 16 times the members it asked for).
 CHUNK_MIN = 64
 
 
@@ -35,11 +36,14 @@ def _fly(controller, vehicle, scenario, keys):
     return ensemble_rollout(vehicle, controller, scenario, keys, batched=("key", "scenario"))
 
 
-def size_for(members: int) -> int:
-    """The chunk of a tune whose training split has ``members``: that split in one call
-    (between CHUNK_MIN and CHUNK_MAX), a multiple of the devices the members are spread over."""
+def size_for(members: int, largest: int = CHUNK_MAX) -> int:
+    """The chunk of a tune whose training split has ``members`` and whose largest evaluation
+    (a split, the certificate) flies ``largest``: the training split in one call, at least
+    CHUNK_MIN members unless no evaluation flies that many, at most CHUNK_MAX; a multiple of the
+    devices the members are spread over."""
     devices = sharding.member_devices()
-    return -(-min(max(members, CHUNK_MIN), CHUNK_MAX) // devices) * devices
+    floor = min(CHUNK_MIN, max(largest, members))
+    return -(-min(max(members, floor), CHUNK_MAX) // devices) * devices
 
 
 def fly(controller, vehicle, scenario, keys, chunk: int = 0):

@@ -53,7 +53,8 @@ def setup(cfg, vehicle: VehicleParams | None = None) -> Problem:
         for s in SPLITS
     }
     opt = cfg.optimizer
-    chunk = chunks.size_for(ensembles["train"].size)  # one compiled flight (tuning/chunks.py)
+    largest = max(max(e.size for e in ensembles.values()), cfg.certify_members)
+    chunk = chunks.size_for(ensembles["train"].size, largest)  # one compiled flight (chunks.py)
     objectives = {
         s: Objective(
             space,
