@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
-from test_tuning import TINY, assert_states_equal
+from test_tuning import TINY, _toml, assert_states_equal
 
 from hexajax.cli import main
 from hexajax.errors import ConfigError
@@ -141,11 +141,7 @@ def test_batch_cmaes_equals_separate_runs(tiny_batch, tmp_path):
 def test_cli_batch_job_writes_one_row_per_variant(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "v.csv").write_text(ROWS)
-    cfg = "\n".join(
-        f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items())
-        for k, v in TINY.items()
-    )
-    (tmp_path / "tiny.toml").write_text(cfg)
+    (tmp_path / "tiny.toml").write_text(_toml(TINY))
     code = main(
         ["tune", "--config", "tiny.toml", "--batch", "v.csv", "--out", "b", "--no-progress"]
     )
