@@ -147,8 +147,9 @@ def test_toml_writer_reads_back():
 @needs_logs
 def test_identify_crazyflie_end_to_end(tmp_path, capsys):
     """The command on two real Crazyflie flights: every file written, vehicle.toml flies, and
-    the output-error fit predicts held-out roll and pitch angular acceleration at least as well
-    as the anchors' equation-error method on the same split."""
+    the output-error fit predicts every held-out channel (angular acceleration on three axes,
+    specific force z) at least as well as the anchors' equation-error method on the same split
+    (the accelerometer's lag and the rotors' spin-up reaction are in its model)."""
     from hexajax.cli import main
     from hexajax.config import read_vehicle
 
@@ -168,15 +169,18 @@ def test_identify_crazyflie_end_to_end(tmp_path, capsys):
     assert code == 0
     doc = json.loads((out / "identification.json").read_text())
     oe, ee = doc["held_out"]["output error"], doc["held_out"]["equation error"]
-    for axis in "xy":
-        k = f"angular_acceleration_{axis}"
+    for k in ("angular_acceleration_x", "angular_acceleration_y", "specific_force_z"):
         assert oe[k]["r2"] >= ee[k]["r2"] > 0.5, k
+    # yaw: the drag torque's swings are small against the differentiated gyro's noise
+    assert oe["angular_acceleration_z"]["r2"] >= ee["angular_acceleration_z"]["r2"] > 0.0
     p = doc["parameters"]
     for k in ("inertia_xx", "inertia_yy"):
         # published: 1.03e-5 .. 1.66e-5 kg m² (notebook, Förster); a factor of 3 either side
         assert 0.5e-5 < p[k]["value"] < 5e-5 and p[k]["stderr"] < 0.3 * p[k]["value"]
         assert p[k]["source"] == "output error"
     assert p["inertia_zz"]["source"].startswith("held")
+    # the logged specific force lags the gyro (docs/identification.md): 26 ± 3 ms here
+    assert 0.01 < p["accel_lag"]["value"] < 0.05 and p["accel_lag"]["source"] == "output error"
     vehicle = read_vehicle(tomllib.loads((out / "vehicle.toml").read_text()))
     assert float(vehicle.mass) == 0.027
     envelope = tomllib.loads((out / "envelope.toml").read_text())["envelope"]

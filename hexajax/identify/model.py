@@ -64,6 +64,14 @@ PARAMETERS = {
         0.0, 1e-3, "N s/m per rad/s", "rotor H-force c_D", relative=False, log=False
     ),
     "rotor_speed_max": Parameter(0.3, 3.0, "rad/s", "Ω_max: rotor speed at u = 1"),
+    # the spin-up reaction J_r Σ s_i Ω̇_i about z (and the gyroscopic moment), as hexajax's
+    # dynamics fly it: on a small vehicle a yaw moment of the size of the drag torque's swings
+    "rotor_inertia": Parameter(0.01, 100.0, "kg m²", "J_r: each rotor's spin inertia"),
+    # The log's specific force can lag its gyro (an on-board accelerometer low-pass, the thrust's
+    # inflow): one motor lag cannot fit both, and the rates' lag is the motors'.
+    "accel_lag": Parameter(
+        0.0, 0.1, "s", "first-order lag of the logged specific force", relative=False, log=False
+    ),
     **{
         f"gyro_bias_{a}": Parameter(-0.2, 0.2, "rad/s", f"gyro bias, {a}", False, False)
         for a in "xyz"
@@ -91,7 +99,7 @@ def prior(vehicle: VehicleParams) -> dict[str, float]:
     inertia = np.asarray(v.inertia, float)
     values |= {"inertia_xx": inertia[0], "inertia_yy": inertia[1], "inertia_zz": inertia[2]}
     idle = float(v.rotor_speed_min / v.rotor_speed_max)
-    values |= {"command_idle": idle, "thr_mdl_fac": 1.0, "command_delay": 0.0}
+    values |= {"command_idle": idle, "thr_mdl_fac": 1.0, "command_delay": 0.0, "accel_lag": 0.0}
     values |= {k: 0.0 for k in PARAMETERS if "_bias_" in k}
     values |= {f"health_{i + 1}": 1.0 for i in range(v.n_rotors)}
     return values
@@ -132,6 +140,7 @@ def vehicle_of(theta: dict, base: VehicleParams) -> VehicleParams:
         "motor_spin_down_ratio",
         "rotor_drag_coeff",
         "rotor_speed_max",
+        "rotor_inertia",
     )
     return base.replace(
         inertia=inertia,
@@ -189,9 +198,9 @@ def check_linear_motor(vehicle: VehicleParams) -> None:
 
 
 def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
-    """(m, n) rotor speeds [rad/s] of the motor model driven by ``command`` (m, n), starting at
-    the first command's steady state (``dynamics.motor_rate`` without its quadratic terms,
-    which identification does not fit: ``check_linear_motor``)."""
+    """((m, n) rotor speeds, (m, n) the speeds they drive to) [rad/s] of the motor model driven
+    by ``command`` (m, n), starting at the first command's steady state (``dynamics.motor_rate``
+    without its quadratic terms, which identification does not fit: ``check_linear_motor``)."""
     v = vehicle_of(theta, base)
     n = base.n_rotors
 
@@ -215,13 +224,13 @@ def rotor_speeds(theta: dict, base: VehicleParams, command, dt: float):
         return aim + (spin - aim) * jnp.exp(-rate * dt), spin
 
     _, spins = jax.lax.scan(step, targets[0], targets)
-    return spins
+    return spins, targets
 
 
-def rates(v: VehicleParams, hubs, omega, spin, velocity):
+def rates(v: VehicleParams, hubs, omega, spin, velocity, aim=None):
     """(ω̇, specific force) of the body at rates ``omega`` (3,), rotor speeds ``spin`` (n,) and
     body velocity (3,): ``body_derivative`` at the level attitude (the IMU sees neither gravity's
-    direction nor the position), the motors held."""
+    direction nor the position), the motors driving to ``aim`` (n,) (None: held)."""
     n = v.n_rotors
     body = Body(
         position=(0.0, 0.0, 0.0),
@@ -230,7 +239,8 @@ def rates(v: VehicleParams, hubs, omega, spin, velocity):
         body_rates=tuple(omega[i] for i in range(3)),
         rotor_speed=tuple(spin[i] for i in range(n)),
     )
-    d = body_derivative(body, v, tuple(spin[i] for i in range(n)), (0.0, 0.0, 0.0), hubs)
+    aim = spin if aim is None else aim
+    d = body_derivative(body, v, tuple(aim[i] for i in range(n)), (0.0, 0.0, 0.0), hubs)
     force = jnp.stack([d.velocity[0], d.velocity[1], d.velocity[2] + v.gravity])
     return jnp.stack(d.body_rates), force
 
@@ -239,30 +249,53 @@ def _biases(theta: dict, kind: str):
     return jnp.stack([theta[f"{kind}_bias_{a}"] for a in "xyz"])
 
 
+def lagged(x, tau, dt: float):
+    """(m, k) ``x`` through a first-order lag of ``tau`` [s] (0: ``x`` itself), from the steady
+    state of its first row."""
+    a = jnp.exp(-dt / jnp.maximum(tau, 1e-9))
+
+    def step(y, row):
+        y = a * y + (1.0 - a) * row
+        return y, y
+
+    return jax.lax.scan(step, x[0], x)[1]
+
+
 def predict(theta: dict, base: VehicleParams, window: Window, dt: float, preroll: int):
     """(gyro, angular acceleration, accel (each (L, 3)), rotor speed (L, n)) over the window,
     from its commands and its first gyro sample alone: the motors from the pre-roll on, the
     body rates by RK4."""
     v = vehicle_of(theta, base)
     hubs = hub_positions(v)
-    spins = rotor_speeds(theta, base, window.command, dt)[preroll:]
+    every_spin, every_aim = rotor_speeds(theta, base, window.command, dt)
+    spins, aims = every_spin[preroll:], every_aim[preroll:]
     gyro_bias, accel_bias = _biases(theta, "gyro"), _biases(theta, "accel")
+    omega0 = window.gyro0 - gyro_bias
 
     def step(omega, inputs):
-        spin, velocity = inputs
-        dot, force = rates(v, hubs, omega, spin, velocity)
-        new = integrators.rk4(lambda w: rates(v, hubs, w, spin, velocity)[0], omega, dt)
+        spin, aim, velocity = inputs
+        dot, force = rates(v, hubs, omega, spin, velocity, aim)
+        new = integrators.rk4(lambda w: rates(v, hubs, w, spin, velocity, aim)[0], omega, dt)
         return new, (omega, dot, force)
 
-    inputs = (spins, window.velocity)
-    _, (omega, dot, force) = jax.lax.scan(step, window.gyro0 - gyro_bias, inputs)
+    inputs = (spins, aims, window.velocity)
+    _, (omega, dot, force) = jax.lax.scan(step, omega0, inputs)
+    # the accelerometer's lag runs from the pre-roll on (at the window's first rates and velocity)
+    pre = jax.vmap(lambda s, a: rates(v, hubs, omega0, s, window.velocity[0], a)[1])(
+        every_spin[:preroll], every_aim[:preroll]
+    )
+    force = lagged(jnp.concatenate([pre, force]), theta["accel_lag"], dt)[preroll:]
     return omega + gyro_bias[None, :], dot, force + accel_bias[None, :], spins
 
 
-def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity):
-    """(m, 3) ω̇ and (m, 3) specific force at logged rates and predicted rotor speeds."""
+def angular_acceleration(theta: dict, base: VehicleParams, gyro, spins, velocity, aims, dt):
+    """(m, 3) ω̇ and (m, 3) specific force (lagged by ``accel_lag`` as the log's) at logged rates
+    and predicted rotor speeds driving to ``aims``."""
     v = vehicle_of(theta, base)
     hubs = hub_positions(v)
     bias = _biases(theta, "gyro")
-    dot, force = jax.vmap(lambda w, s, u: rates(v, hubs, w - bias, s, u))(gyro, spins, velocity)
+    dot, force = jax.vmap(lambda w, s, u, a: rates(v, hubs, w - bias, s, u, a))(
+        gyro, spins, velocity, aims
+    )
+    force = lagged(force, theta["accel_lag"], dt)
     return dot, force + _biases(theta, "accel")[None, :]

@@ -21,6 +21,7 @@ from hexajax.vehicle import VehicleParams
 GEOMETRY_TOLERANCE = 0.1  # log's rotor positions against the vehicle's, in hub radii
 MIN_COMMAND_HZ = 50.0  # slower command logs do not show the motor lag
 MAX_ROUNDS = 4  # output-error fits, each holding what the last one did not determine
+ACCEL_LAG_START_S = 0.01  # the output error's start for accel_lag (its prior, 0, is held)
 
 
 HOLDABLE = tuple(model.PARAMETERS) + tuple(f"health_{i}" for i in range(1, 13))
@@ -199,6 +200,9 @@ def identify(
     )
     compiled = output_error.Compiled(problem, fit_windows)
     z = problem.z0()
+    if "accel_lag" not in held:  # from inside its range (at its prior 0 the fit cannot move it)
+        lo, hi = problem.bounds["accel_lag"]
+        z[names.index("accel_lag")] = model.to_z("accel_lag", ACCEL_LAG_START_S, lo, hi)
     decided: dict[str, float] = {}  # each name's excitation when it was last decided
     for round_ in range(MAX_ROUNDS):
         progress(
@@ -386,8 +390,8 @@ def _segment_predictions(theta, vehicle, prepared, dt):
     @jax.jit
     def predict(theta, command, gyro, vel):
         def one(c, g, u):
-            spins = model.rotor_speeds(theta, vehicle, c, dt)
-            return (spins, *model.angular_acceleration(theta, vehicle, g, spins, u))
+            spins, aims = model.rotor_speeds(theta, vehicle, c, dt)
+            return (spins, *model.angular_acceleration(theta, vehicle, g, spins, u, aims, dt))
 
         return jax.vmap(one)(command, gyro, vel)
 

@@ -59,11 +59,13 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
         "samples": result.samples,
         "parameters": parameters_table(result),
         "command_map": {
-            "form": "rotor speed = rotor_speed_max * sqrt(idle^2 + (1 - idle^2) "
-            "(f u^2 + (1 - f) u)), u the normalised command (0..1) delayed by command_delay; "
-            "thrust = health * "
-            "thrust_coeff * speed^2 after a first-order lag (motor_bandwidth up, "
-            "motor_bandwidth * motor_spin_down_ratio down)",
+            "form": "rotor speed target = sqrt(health) * rotor_speed_max * sqrt(idle^2 + "
+            "(1 - idle^2) (f u^2 + (1 - f) u)), u the normalised command (0..1) delayed by "
+            "command_delay; the rotor speed W follows it through a first-order lag "
+            "(motor_bandwidth up, motor_bandwidth * motor_spin_down_ratio down); thrust = "
+            "thrust_coeff * W^2; reaction torque about z = the rotor's spin sign * "
+            "(moment_coeff * W^2 + rotor_inertia * dW/dt); the logged specific force lags the "
+            "body's by accel_lag (first order)",
             "rotor_speed_max": result.values["rotor_speed_max"],
             "idle": result.values["command_idle"],
             "thr_mdl_fac": result.values["thr_mdl_fac"],
