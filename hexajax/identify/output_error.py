@@ -99,11 +99,14 @@ class Compiled:
         def loss(z):
             return jnp.mean(_huber(flat(z)))
 
-        self.loss = jax.jit(loss)
         self.grad = jax.jit(jax.value_and_grad(loss))
         self.flat = jax.jit(flat)
         self.jac = jax.jit(jax.jacfwd(flat))
         self.windows = w.count
+
+    def loss(self, z):
+        """The loss from the compiled residuals: one compile of the windows' model fewer."""
+        return jnp.mean(_huber(self.flat(z)))
 
 
 def fit(
