@@ -85,6 +85,10 @@ def _huber(r):
     return optax.huber_loss(r, delta=HUBER_DELTA)
 
 
+def _loss_of(flat_residuals):
+    return jnp.mean(_huber(flat_residuals))
+
+
 class Compiled:
     """The loss, its gradient and the residuals' Jacobian of one problem's shapes, compiled
     once for every round of the fit (held names differ only in the mask)."""
@@ -96,17 +100,14 @@ class Compiled:
         def flat(z):
             return residuals(base, z, wj).reshape(-1)
 
-        def loss(z):
-            return jnp.mean(_huber(flat(z)))
-
-        self.grad = jax.jit(jax.value_and_grad(loss))
+        self.grad = jax.jit(jax.value_and_grad(lambda z: _loss_of(flat(z))))
         self.flat = jax.jit(flat)
         self.jac = jax.jit(jax.jacfwd(flat))
         self.windows = w.count
 
     def loss(self, z):
         """The loss from the compiled residuals: one compile of the windows' model fewer."""
-        return jnp.mean(_huber(self.flat(z)))
+        return _loss_of(self.flat(z))
 
 
 def fit(
