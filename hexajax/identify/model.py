@@ -274,8 +274,12 @@ def predict(theta: dict, base: VehicleParams, window: Window, dt: float, preroll
 
     def step(omega, inputs):
         spin, aim, velocity = inputs
-        dot, force = rates(v, hubs, omega, spin, velocity, aim)
-        new = integrators.rk4(lambda w: rates(v, hubs, w, spin, velocity, aim)[0], omega, dt)
+
+        def derivative(w):  # (ω̇, (ω̇, specific force)): the step's start wants both
+            dot, force = rates(v, hubs, w, spin, velocity, aim)
+            return dot, (dot, force)
+
+        new, (dot, force) = integrators.rk4_with_output(derivative, omega, dt)
         return new, (omega, dot, force)
 
     inputs = (spins, aims, window.velocity)

@@ -25,9 +25,12 @@ from hexajax.identify import model
 from hexajax.identify.data import Windows
 from hexajax.vehicle import VehicleParams
 
-ADAM_STEPS = 100
+ADAM_STEPS = 50  # Adam brings the fit into Gauss–Newton's basin: 50 steps end at the loss 100 did
 ADAM_RATE = 0.05
 GAUSS_NEWTON_STEPS = 6
+# A step that lowers the loss by less than this fraction ends the Gauss–Newton steps: each costs
+# a Jacobian (the fit's dearest call), and steps past it do not move the held-out figures.
+GAUSS_NEWTON_RTOL = 1e-4
 HUBER_DELTA = 3.0  # [σ] residuals beyond it count linearly (a spike, a touch of the ground)
 UNEXCITED = 0.5  # relative standard error above which a parameter is held at its prior
 ABSOLUTE_UNEXCITED = 0.25  # the same for parameters without a scale (biases, f, idle, health): a
@@ -91,7 +94,8 @@ def _loss_of(flat_residuals):
 
 class Compiled:
     """The loss, its gradient and the residuals' Jacobian of one problem's shapes, compiled
-    once for every round of the fit (held names differ only in the mask)."""
+    once for every round of the fit (held names differ only in the mask); the residuals at any
+    parameter values of any windows (held-out ones too) through the same compiled model."""
 
     def __init__(self, problem: Problem, w: Windows):
         wj = jax.tree.map(jnp.asarray, w)
@@ -101,13 +105,37 @@ class Compiled:
             return residuals(base, z, wj).reshape(-1)
 
         self.grad = jax.jit(jax.value_and_grad(lambda z: _loss_of(flat(z))))
-        self.flat = jax.jit(flat)
         self.jac = jax.jit(jax.jacfwd(flat))
+        self._theta = jax.jit(base.theta)
+        self._at = jax.jit(lambda theta, w: residuals_at(base, theta, w))
+        self._windows = wj
+        self.scales = np.asarray(problem.scales)
+        self.base = problem.base
         self.windows = w.count
+        self._dtype = jnp.asarray(problem.z0()).dtype  # theta's (a weak type would recompile)
+
+    def flat(self, z):
+        """The fit windows' scaled residuals at ``z``, flat."""
+        return self._at(self._theta(z), self._windows).reshape(-1)
 
     def loss(self, z):
-        """The loss from the compiled residuals: one compile of the windows' model fewer."""
         return _loss_of(self.flat(z))
+
+    def residuals_at(self, theta: dict, w: Windows) -> np.ndarray:
+        """(windows, L, channels) residuals of ``w`` in the channels' units at ``theta``, in
+        batches of the fit's window count (the last padded with its last window), so that no
+        other count is compiled."""
+        theta = {k: jnp.asarray(v, self._dtype) for k, v in theta.items()}
+        n, out = self.windows, []
+        for i in range(0, w.count, n):
+            part = jax.tree.map(lambda x, i=i: _padded(x[i : i + n], n), w)
+            out.append(np.asarray(self._at(theta, part))[: min(n, w.count - i)])
+        return np.concatenate(out) * self.scales
+
+
+def _padded(x: np.ndarray, n: int) -> np.ndarray:
+    """``x`` to ``n`` rows along its first axis, its last row repeated."""
+    return np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)])
 
 
 def fit(
@@ -154,12 +182,15 @@ def gauss_newton(compiled: Compiled, z, mask, progress):
             dz = jnp.zeros_like(z).at[keep].set(step_kept)
             trial = float(loss(z + dz))
             if np.isfinite(trial) and trial < value:
+                converged = value - trial < GAUSS_NEWTON_RTOL * value
                 z, value, damping = z + dz, trial, max(damping / 3.0, 1e-7)
                 break
             damping *= 4.0
         else:
             break
         progress(f"output error: Gauss-Newton step {step + 1}, loss {value:.4g}")
+        if converged:
+            break
     return z
 
 

@@ -250,7 +250,7 @@ def identify(
     identified = jax_free(identified)
     interrupt.check()
     progress("held-out validation")
-    metrics, series = validate(values, vehicle, prepared, ee, dt)
+    metrics, series = validate(values, prepared, ee, dt, compiled)
     warnings += _fit_warnings(metrics)
     warnings += output_error.marginal(decided, set(held))
     samples = {
@@ -399,10 +399,11 @@ def _segment_predictions(theta, vehicle, prepared, dt):
     return [tuple(x[i, : len(p.held)] for x in out) for i, p in enumerate(prepared)]
 
 
-def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[dict, dict]:
+def validate(values: dict, prepared, ee, dt, compiled: output_error.Compiled) -> tuple[dict, dict]:
     """Held-out R² and RMSE per channel for both stages, predicted from the commands alone
     (rotor speeds from the segment's start on); angular acceleration and specific force are
-    low-passed as the measurements are."""
+    low-passed as the measurements are. The held-out windows fly the fit's compiled model."""
+    vehicle = compiled.base
     theta = {k: jnp.asarray(v) for k, v in values.items()}
     measured: dict[str, list] = {}
     predicted: dict[str, list] = {}
@@ -426,10 +427,7 @@ def validate(values: dict, vehicle: VehicleParams, prepared, ee, dt) -> tuple[di
     oe = {k: _score(np.concatenate(measured[k]), np.concatenate(predicted[k])) for k in measured}
     anchor = {k: _score(*ee.held_pred[k]) for k in ee.held_pred}
     held_w = data.windows(prepared, True, dt)
-    problem = output_error.Problem(
-        vehicle, values, [], {}, dt, int(round(data.PREROLL_S / dt)), _channel_scales(held_w)
-    )
-    r = np.asarray(output_error.residuals_at(problem, theta, held_w)) * problem.scales
+    r = compiled.residuals_at(theta, held_w)
     change = held_w.gyro - held_w.gyro[:, :1]
     for i, a in enumerate("xyz"):
         m = change[..., i].ravel()
