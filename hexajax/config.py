@@ -277,7 +277,12 @@ TOP_KEYS = SETTINGS | TABLES | {"flown"}
 def _flown(cfg) -> dict:
     """``[flown]``: the vehicle flown relative to the [vehicle] the controller assumes."""
     t = read(read_table(cfg, "flown"), FlownTable, "flown.")
-    return dict(mass_scale=t.mass_scale, inertia_scale=np.asarray(t.inertia_scale))
+    return dict(
+        mass_scale=t.mass_scale,
+        inertia_scale=np.asarray(t.inertia_scale),
+        thrust_scale=t.thrust_scale,
+        motor_lag_scale=t.motor_lag_scale,
+    )
 
 
 def read_sensors(cfg: dict):

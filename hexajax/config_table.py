@@ -114,6 +114,8 @@ def scenario_tables(scenario) -> dict:
         "flown": {
             "mass_scale": float(np.asarray(scenario.mass_scale)),
             "inertia_scale": float(inertia[0]) if same else _numbers(inertia),
+            "thrust_scale": float(np.asarray(scenario.thrust_scale)),
+            "motor_lag_scale": float(np.asarray(scenario.motor_lag_scale)),
         },
         "initial": {
             "position": _numbers(s.position),

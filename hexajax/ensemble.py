@@ -42,6 +42,8 @@ AXES = (
     "seed",
     "mass_scale",
     "inertia_scale",
+    "thrust_scale",
+    "motor_lag_scale",
     "sensors",
 )
 PERMUTATION_MAX = 10_000_000  # products up to this are sampled by numpy's choice
@@ -166,8 +168,17 @@ def scenarios(flight: Flight, vehicle: VehicleParams, rows: pd.DataFrame, size: 
         window_edges=edges,
         mass_scale=rows["mass_scale"].to_numpy(float),
         inertia_scale=inertia,
+        thrust_scale=rows["thrust_scale"].to_numpy(float),
+        motor_lag_scale=rows["motor_lag_scale"].to_numpy(float),
         sensors=sensors,
     )
+
+
+def hover_mass_scale(mass_scale, thrust_scale):
+    """The mass scale at which the model vehicle hovers as the flown one does: rotors of
+    ``thrust_scale`` × the thrust and torque carry ``mass_scale`` as the model's carry
+    ``mass_scale / thrust_scale`` (the controllability index's input)."""
+    return np.asarray(mass_scale, float) / np.asarray(thrust_scale, float)
 
 
 def keys(seed: int, realisation, stream: int = 0) -> np.ndarray:

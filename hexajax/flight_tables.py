@@ -158,6 +158,10 @@ class FlownTable:
         parse=_inertia_scale,
         accepted=f"one number or 3, each >= {FLOWN_SCALE[0]:g} and <= {FLOWN_SCALE[1]:g}",
     )
+    thrust_scale: float = declared(
+        1.0, *FLOWN_SCALE, "flown / model", "rotor thrust and torque coefficients"
+    )
+    motor_lag_scale: float = declared(1.0, *FLOWN_SCALE, "flown / model", "motor time constant")
 
 
 def _motor(table, key, where, spec) -> int:

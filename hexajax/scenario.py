@@ -91,6 +91,10 @@ class Scenario:
     window_edges: Leaf  # (W+1,) [s] metric windows [e_j, e_{j+1})
     mass_scale: float = 1.0  # flown vehicle mass / model mass
     inertia_scale: Leaf = dataclasses.field(default_factory=lambda: np.ones(3))
+    # flown / model rotor thrust and torque coefficients (air density, propellers) and motor
+    # time constant: an identified vehicle's uncertainty (hexajax identify's envelope)
+    thrust_scale: float = 1.0
+    motor_lag_scale: float = 1.0
     recovery_band_deg: float = 1.0  # recovered: roll and pitch error within this band...
     recovery_hold_s: float = 1.0  # ...for this long
     sensors: Sensors | None = None  # None: the controllers read the true state
@@ -184,9 +188,18 @@ def default_windows(faults: Faults, duration: float, start: float = 0.0) -> np.n
 
 
 def flown_vehicle(vehicle: VehicleParams, scenario: Scenario) -> VehicleParams:
-    """The vehicle actually flown: the model vehicle with the scenario's mass/inertia scales."""
+    """The vehicle actually flown: the model vehicle with the scenario's mass, inertia, rotor
+    thrust and motor time-constant scales (each exact at 1)."""
+    thrust, lag = scenario.thrust_scale, scenario.motor_lag_scale
     return dataclasses.replace(
         vehicle,
         mass=vehicle.mass * scenario.mass_scale,
         inertia=jnp.asarray(vehicle.inertia) * jnp.asarray(scenario.inertia_scale),
+        thrust_coeff=vehicle.thrust_coeff * thrust,
+        thrust_coeff_linear=vehicle.thrust_coeff_linear * thrust,
+        moment_coeff=vehicle.moment_coeff * thrust,
+        moment_coeff_linear=vehicle.moment_coeff_linear * thrust,
+        motor_bandwidth=vehicle.motor_bandwidth / lag,
+        motor_quadratic_up=vehicle.motor_quadratic_up / lag,
+        motor_quadratic_down=vehicle.motor_quadratic_down / lag,
     )

@@ -35,44 +35,68 @@ SMALL = envelope.Envelope(
     shear_w20=(0.0, 3.0),
     mass_scale=(0.95, 1.05),
     inertia_scale=(0.8, 1.2),
+    thrust_scale=(0.95, 1.05),
+    motor_lag_scale=(0.8, 1.25),
 )
 FLIGHT = Flight(duration=3.0)
+# Every continuous axis a range: the default envelope's vehicle axes are points
+WIDE = dataclasses.replace(envelope.DEFAULT, thrust_scale=(0.9, 1.1), motor_lag_scale=(0.7, 1.3))
 
 
 def test_draws_fill_the_envelope_reproducibly_and_streams_differ():
-    rows = envelope.draw(envelope.DEFAULT, 64, 0, 0)
-    for name, (lo, hi) in envelope.DEFAULT.ranges().items():
+    rows = envelope.draw(WIDE, 64, 0, 0)
+    for name, (lo, hi) in WIDE.ranges().items():
         assert rows[name].between(lo, hi).all(), name
         # low discrepancy: every quarter of each range is visited
         quarters = np.floor((rows[name] - lo) / (hi - lo) * 4).clip(0, 3)
         assert set(quarters) == {0, 1, 2, 3}, name
     assert set(rows["sensors"]) == {"typical", "harsh"}
-    assert set(rows["faults"]) == set(envelope.DEFAULT.faults)
-    again = envelope.draw(envelope.DEFAULT, 64, 0, 0)
+    assert set(rows["faults"]) == set(WIDE.faults)
+    again = envelope.draw(WIDE, 64, 0, 0)
     assert rows.equals(again)
-    other = envelope.draw(envelope.DEFAULT, 64, 0, 1)
+    other = envelope.draw(WIDE, 64, 0, 1)
     assert not np.allclose(rows["inertia_scale"], other["inertia_scale"])
     corners = envelope.corners(SMALL)
-    assert len(corners) == 2 * 1 * 2 * 2
+    assert len(corners) == 2 * 1 * 2 * 2 * 2 * 2  # faults × sensors × four airframe ranges
     assert set(corners["inertia_scale"]) == {0.8, 1.2} and (corners["turbulence_w20"] == 7.7).all()
+    assert set(corners["motor_lag_scale"]) == {0.8, 1.25}
+    # a range that is a point gives one corner, not two equal ones
+    assert len(envelope.corners(dataclasses.replace(SMALL, mass_scale=(1.0, 1.0)))) == 16
+
+
+def test_vehicle_axes_at_a_point_take_no_dimension_of_the_sampler():
+    """An envelope whose rotor thrust and motor lag ranges are points (the default) draws the
+    members it drew before those axes existed: the 8-dimensional spread, column for column."""
+    rows = envelope.draw(envelope.DEFAULT, 32, 5, 2)
+    u = envelope.spread(32, 8, np.random.default_rng([5, 2]))
+    before = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale", "inertia_scale")
+    for j, name in enumerate(before, start=2):
+        lo, hi = getattr(envelope.DEFAULT, name)
+        np.testing.assert_array_equal(rows[name], lo + (hi - lo) * u[:, j])
+    assert (rows["thrust_scale"] == 1.0).all() and (rows["motor_lag_scale"] == 1.0).all()
+    wide = envelope.draw(WIDE, 32, 5, 2)
+    assert wide["thrust_scale"].nunique() == 32 and not wide["onset_s"].equals(rows["onset_s"])
 
 
 @pytest.mark.parametrize("n", [32, 1024])
-def test_no_two_axes_of_a_draw_are_correlated(n):
+@pytest.mark.parametrize("env", [envelope.DEFAULT, WIDE], ids=["default", "vehicle axes"])
+def test_no_two_axes_of_a_draw_are_correlated(n, env):
     # the Halton sequence this replaced paired mass with inertia at r ≈ 0.68 over its first draws
+    ranged = [k for k, (lo, hi) in env.ranges().items() if hi > lo]
     for seed, stream in [(0, 0), (1, 3), (7, 2)]:
-        rows = envelope.draw(envelope.DEFAULT, n, seed, stream)
-        columns = [rows[name].to_numpy(float) for name in envelope.CONTINUOUS]
-        for name, options in [
-            ("sensors", envelope.DEFAULT.sensors),
-            ("faults", envelope.DEFAULT.faults),
-        ]:
+        rows = envelope.draw(env, n, seed, stream)
+        columns = [rows[name].to_numpy(float) for name in ranged]
+        for name in ("sensors", "faults"):
+            options = getattr(env, name)
             columns.append(rows[name].map({o: i for i, o in enumerate(options)}).to_numpy(float))
-        r = np.corrcoef(np.stack(columns))
-        worst = np.abs(r - np.eye(len(columns))).max()
-        assert worst < 0.1, (seed, stream, worst)
+        r = np.abs(np.corrcoef(np.stack(columns)) - np.eye(len(columns)))
+        # 12 dimensions at 32 draws: the categorical axes, each quantised after the
+        # decorrelation, pair at up to |r| 0.16 (seed 0: sensors with faults; docs/robust_tuning.md)
+        bound = 0.2 if env is WIDE and n == 32 else 0.1
+        assert r.max() < bound, (seed, stream, r.max())
         # and each axis still covers its range evenly (the reordering keeps the values)
-        for name, (lo, hi) in envelope.DEFAULT.ranges().items():
+        for name in ranged:
+            lo, hi = getattr(env, name)
             counts = np.bincount(
                 ((rows[name] - lo) / (hi - lo) * 8).astype(int).clip(0, 7), minlength=8
             )

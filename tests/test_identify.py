@@ -185,6 +185,10 @@ def test_identify_crazyflie_end_to_end(tmp_path, capsys):
     assert float(vehicle.mass) == 0.027
     envelope = tomllib.loads((out / "envelope.toml").read_text())["envelope"]
     assert envelope["inertia_scale"][0] < 1.0 < envelope["inertia_scale"][1]
+    # the rotors' thrust and the motor lag are fitted with standard errors: their ± k σ too
+    rel = {k: p[k]["stderr"] / p[k]["value"] for k in ("thrust_coeff", "motor_bandwidth")}
+    for axis, k in (("thrust_scale", "thrust_coeff"), ("motor_lag_scale", "motor_bandwidth")):
+        assert envelope[axis] == pytest.approx([1.0 - 3.0 * rel[k], 1.0 + 3.0 * rel[k]]), axis
     for name in ("REPORT.md", "held_out.png", "thrust_curve.png", "health.png"):
         assert (out / name).stat().st_size > 0
     # a second run refuses to overwrite, one line, exit 2

@@ -84,3 +84,24 @@ def test_the_public_names_are_one_list_that_type_checkers_see_too():
     assert sorted(hj.__all__) == sorted(hj._EXPORTS) and len(set(hj.__all__)) == len(hj.__all__)
     for name in hj.__all__:
         assert getattr(hj, name) is not None, name
+
+
+def test_the_flown_vehicle_scales_rotor_thrust_and_motor_lag_and_is_exact_at_one():
+    import dataclasses
+
+    from hexajax.scenario import flown_vehicle
+
+    v = hj.VehicleParams.default().replace(motor_quadratic_up=1e-3, thrust_coeff_linear=1e-6)
+    s = hj.Scenario.paper(v)
+    same = flown_vehicle(v, s)
+    for name in ("thrust_coeff", "moment_coeff", "motor_bandwidth", "motor_quadratic_up"):
+        assert float(getattr(same, name)) == float(getattr(v, name)), name
+    scaled = flown_vehicle(v, dataclasses.replace(s, thrust_scale=1.1, motor_lag_scale=2.0))
+    for name in ("thrust_coeff", "thrust_coeff_linear", "moment_coeff", "moment_coeff_linear"):
+        assert float(getattr(scaled, name)) == pytest.approx(1.1 * float(getattr(v, name)))
+    for name in ("motor_bandwidth", "motor_quadratic_up", "motor_quadratic_down"):
+        assert float(getattr(scaled, name)) == pytest.approx(float(getattr(v, name)) / 2.0)
+    # the thrust scale is the hover's mass scale inverted (the controllability index's input)
+    from hexajax.ensemble import hover_mass_scale
+
+    assert float(hover_mass_scale(1.1, 1.1)) == pytest.approx(1.0)

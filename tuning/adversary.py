@@ -1,14 +1,15 @@
 """Adversarial worst cases through the gradient: projected gradient ascent of each member's cost
 on its continuous scenario parameters inside the envelope, many starts vmapped.
 
-The parameters are the flown inertia and mass scales, the gust amplitude, the Dryden intensity
-and the shear (``PARAMETERS``), each mapped from u ∈ [0, 1] onto the envelope's range. Every
-start is an envelope draw (its fault set, onset and sensor preset stay fixed: a fault onset has
-no useful derivative for an abrupt fault). One step is ``u ← clip(u + step · sign(∂J/∂u), 0,
-1)`` (the sign makes a step of the same size on every axis: costs are steep near instability
-and flat elsewhere); each start keeps the first crash it reaches, else the most expensive point
-it has visited. A crash is detected by the flight itself, so a start that crashes is a
-counterexample to the gains whatever its gradient.
+The parameters are the flown inertia and mass scales, the gust amplitude, the Dryden intensity,
+the shear and the flown rotor thrust and motor time-constant scales (``PARAMETERS``; an axis
+whose range is a point stays there: its gradient is 0), each mapped from u ∈ [0, 1] onto the
+envelope's range. Every start is an envelope draw (its fault set, onset and sensor preset stay
+fixed: a fault onset has no useful derivative for an abrupt fault). One step is ``u ← clip(u +
+step · sign(∂J/∂u), 0, 1)`` (the sign makes a step of the same size on every axis: costs are
+steep near instability and flat elsewhere); each start keeps the first crash it reaches, else
+the most expensive point it has visited. A crash is detected by the flight itself, so a start
+that crashes is a counterexample to the gains whatever its gradient.
 """
 
 from __future__ import annotations
@@ -27,7 +28,15 @@ from hexajax.rollout import ensemble_rollout
 from tuning import envelope as env_mod
 from tuning.objective import CostWeights, member_costs
 
-PARAMETERS = ("inertia_scale", "mass_scale", "gust_m_s", "turbulence_w20", "shear_w20")
+PARAMETERS = (
+    "inertia_scale",
+    "mass_scale",
+    "gust_m_s",
+    "turbulence_w20",
+    "shear_w20",
+    "thrust_scale",
+    "motor_lag_scale",
+)
 DEFAULT_WEIGHTS = CostWeights()
 ADVERSARY_STREAM = 9_000_011  # noise keys of the starts: no tuning split or certification shares
 
@@ -40,13 +49,13 @@ class Budget:
 
 
 def _apply(scenario, u, ranges):
-    """The stacked scenarios with the parameters u (N, 5) ∈ [0, 1] mapped onto ``ranges``
+    """The stacked scenarios with the parameters u (N, 7) ∈ [0, 1] mapped onto ``ranges``
     ((name, (low, high)) pairs)."""
     ranges = dict(ranges)
     lo = jnp.asarray([ranges[p][0] for p in PARAMETERS])
     hi = jnp.asarray([ranges[p][1] for p in PARAMETERS])
     x = lo[None, :] + (hi - lo)[None, :] * u
-    inertia, mass, gust, turbulence, shear = (x[:, i] for i in range(len(PARAMETERS)))
+    inertia, mass, gust, turbulence, shear, thrust, lag = (x[:, i] for i in range(len(PARAMETERS)))
     wind = dataclasses.replace(
         scenario.wind,
         gust_amplitude=jnp.asarray(scenario.wind.gust_amplitude).at[:, 0].set(gust),
@@ -54,7 +63,12 @@ def _apply(scenario, u, ranges):
         shear_w20=shear,
     )
     return dataclasses.replace(
-        scenario, wind=wind, mass_scale=mass, inertia_scale=jnp.repeat(inertia[:, None], 3, axis=1)
+        scenario,
+        wind=wind,
+        mass_scale=mass,
+        inertia_scale=jnp.repeat(inertia[:, None], 3, axis=1),
+        thrust_scale=thrust,
+        motor_lag_scale=lag,
     )
 
 

@@ -54,6 +54,12 @@ def member_config(
     )
 
 
+def _rotors(row) -> str:
+    """The flown rotor thrust and motor lag scales of a member, where they are not 1."""
+    thrust, lag = float(row["thrust_scale"]), float(row["motor_lag_scale"])
+    return "" if thrust == lag == 1.0 else f", thrust x{thrust:.3f}, motor lag x{lag:.3f}"
+
+
 def case_toml(
     row,
     flight: ensemble.Flight,
@@ -80,7 +86,7 @@ def case_toml(
         [
             f"Member {int(row['member'])} of a certification: {row['faults']} at "
             f"{row['onset_s']:.3f} s, sensors {row['sensors']}, inertia "
-            f"x{row['inertia_scale']:.3f}, mass x{row['mass_scale']:.3f}; cost "
+            f"x{row['inertia_scale']:.3f}, mass x{row['mass_scale']:.3f}{_rotors(row)}; cost "
             f"{row['cost']:.1f} deg² s, "
             + (f"crashed ({row['crash_reason']})" if row["crashed"] else "no crash"),
             "Fly it: hexajax simulate --config THIS.toml"

@@ -139,7 +139,7 @@ def members(env: env_mod.Envelope, n: int, seed: int, corners: bool = True) -> p
 
 def annotate(rows: pd.DataFrame, vehicle: VehicleParams) -> pd.DataFrame:
     """Add each member's fault class and whether hover stays controllable (ACAI of the fully
-    developed faults, yaw given up, at the member's mass to 0.1 %)."""
+    developed faults, yaw given up, at the member's mass over its rotor thrust scale to 0.1 %)."""
     rows = rows.copy()
     n = vehicle.n_rotors
     cache = {}
@@ -152,7 +152,8 @@ def annotate(rows: pd.DataFrame, vehicle: VehicleParams) -> pd.DataFrame:
         return cache[key]
 
     rows["fault_class"] = [FaultSet.parse(f, n).fault_class for f in rows["faults"]]
-    rows["feasible"] = [feasible(f, m) for f, m in zip(rows["faults"], rows["mass_scale"])]
+    hover = ensemble.hover_mass_scale(rows["mass_scale"], rows["thrust_scale"])
+    rows["feasible"] = [feasible(f, m) for f, m in zip(rows["faults"], hover)]
     return rows
 
 

@@ -20,7 +20,7 @@ Schema (all keys optional; see ``examples/tune.toml``)::
                                 # the training sensors' stable range)
     [flight]                    # duration, dt, fault_spacing, shear_w20, gust_amplitude, ...
     [train] / [validation] / [test]   # faults, onsets, turbulence, seeds, mass_scale,
-                                # inertia_scale, sensors
+                                # inertia_scale, thrust_scale, motor_lag_scale, sensors
     [weights]                   # nominal, altitude, effort, saturation, activity, crash (>= 0)
     [objective]                 # risk, alpha, blend; min_bandwidth_ratio (handling floor)
     [optimizer]                 # name, learning_rate, clip_norm, iterations, gradient, smoothing,

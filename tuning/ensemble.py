@@ -50,6 +50,12 @@ class SplitSpec:
     seeds: int = declared(1, 1, 1000, doc="turbulence seeds per case")
     mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
     inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
+    thrust_scale: tuple[float, ...] = number_list(
+        (1.0,), 0.5, 2.0, "flown / model", "rotor thrust and torque coefficients"
+    )
+    motor_lag_scale: tuple[float, ...] = number_list(
+        (1.0,), 0.5, 2.0, "flown / model", "motor time constant"
+    )
     sensors: tuple[str, ...] = declared(
         ("ideal",),
         doc="test: the training sensors and every harsher preset",
@@ -66,6 +72,8 @@ class SplitSpec:
             * self.seeds
             * len(self.mass_scale)
             * len(self.inertia_scale)
+            * len(self.thrust_scale)
+            * len(self.motor_lag_scale)
             * len(self.sensors)
         )
 
@@ -120,6 +128,8 @@ def build(spec, flight: Flight, vehicle: VehicleParams, seed: int, split: str) -
         ("seed", list(range(spec.seeds))),
         ("mass_scale", list(spec.mass_scale)),
         ("inertia_scale", list(spec.inertia_scale)),
+        ("thrust_scale", list(spec.thrust_scale)),
+        ("motor_lag_scale", list(spec.motor_lag_scale)),
         ("sensors", list(spec.sensors)),
     ]
     rows = ensemble.product_rows(axes)

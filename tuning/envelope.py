@@ -17,6 +17,10 @@ Default envelope of a noise-aware tune (``DEFAULT``), with the reason for each r
 - inertia ×0.7 to ×1.3: an airframe's inertia is rarely known better than ±30 % without a
   swing test (payloads, battery placement), and the TDC's stability depends on B·B̂⁻¹.
 - mass ×0.9 to ×1.1: a battery or payload change.
+- rotor thrust ×1 and motor time constant ×1: a point by default (the [vehicle]'s rotors and
+  motors as given); ``hexajax identify``'s envelope sets them to its fit's ± k σ. These two
+  vehicle axes take a dimension of the sampler only when their range is not a point, so that an
+  envelope without them draws exactly the members it drew before they existed.
 - faults: the single F1 and F2 (50 %) failures of each rotor: what a hexacopter is expected
   to survive (double failures are infeasible for some pairs; declare them explicitly).
 - onset 1.5 to 2.5 s after the start of the manoeuvre; Dryden W20 0 to 15.4 m/s (calm to
@@ -40,7 +44,19 @@ from hexajax.sensors import parse_presets
 from hexajax.vehicle import VehicleParams
 
 # Ranges: (low, high) of each continuous axis; the columns of hexajax.ensemble.AXES they fill.
-CONTINUOUS = ("onset_s", "turbulence_w20", "gust_m_s", "shear_w20", "mass_scale", "inertia_scale")
+CONTINUOUS = (
+    "onset_s",
+    "turbulence_w20",
+    "gust_m_s",
+    "shear_w20",
+    "mass_scale",
+    "inertia_scale",
+    "thrust_scale",
+    "motor_lag_scale",
+)
+# Drawn only when their range is not a point (module docstring): the sampler's other dimensions,
+# and so every envelope declared before them, draw as they did.
+VEHICLE_AXES = ("thrust_scale", "motor_lag_scale")
 
 
 def _interval(table, key, where, spec) -> tuple[float, float]:
@@ -93,6 +109,12 @@ class Envelope:
     mass_scale: tuple[float, float] = _range((0.9, 1.1), 0.5, 2.0, "flown / model", "mass")
     inertia_scale: tuple[float, float] = _range(
         (0.7, 1.3), 0.5, 2.0, "flown / model", "inertia, all axes"
+    )
+    thrust_scale: tuple[float, float] = _range(
+        (1.0, 1.0), 0.5, 2.0, "flown / model", "rotor thrust and torque coefficients"
+    )
+    motor_lag_scale: tuple[float, float] = _range(
+        (1.0, 1.0), 0.5, 2.0, "flown / model", "motor time constant"
     )
 
     def ranges(self) -> dict:
@@ -224,12 +246,13 @@ def check_controllable(env: Envelope, vehicle: VehicleParams, path: str = "envel
     from hexajax.analysis import fault_set_acai
     from hexajax.errors import ConfigError
 
-    light = dataclasses.replace(vehicle, mass=vehicle.mass * env.mass_scale[0])
+    lightest = float(ensemble.hover_mass_scale(env.mass_scale[0], env.thrust_scale[1]))
+    light = dataclasses.replace(vehicle, mass=vehicle.mass * lightest)
     if not any(fault_set_acai(f, light)[1] for f in env.faults):
         shown = ", ".join(env.faults[:3]) + (", …" if len(env.faults) > 3 else "")
         raise ConfigError(
             f"{path}faults: no fault set ({shown}) leaves hover controllable (ACAI "
-            f"with yaw given up <= 0 even at mass x{env.mass_scale[0]:g}): no "
+            f"with yaw given up <= 0 even at mass x{lightest:g} of the rotors' thrust): no "
             "member could be certified; declare a controllable fault "
             "set"
         )
@@ -270,8 +293,8 @@ def decorrelated(u: np.ndarray, sweeps: int = 3) -> np.ndarray:
 
 def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
     """``n`` member rows (columns of hexajax.ensemble.AXES) spread over the envelope."""
-    dims = len(CONTINUOUS) + 2
-    u = spread(n, dims, np.random.default_rng([seed, stream]))
+    drawn = [k for k in CONTINUOUS if k not in VEHICLE_AXES or _width(env, k) > 0]
+    u = spread(n, len(drawn) + 2, np.random.default_rng([seed, stream]))
 
     def choose(column, options):
         return np.asarray(options, dtype=object)[
@@ -279,19 +302,31 @@ def draw(env: Envelope, n: int, seed: int, stream: int) -> pd.DataFrame:
         ]
 
     columns = {"sensors": choose(u[:, 0], env.sensors), "faults": choose(u[:, 1], env.faults)}
-    for j, name in enumerate(CONTINUOUS, start=2):
+    for name in CONTINUOUS:
         lo, hi = getattr(env, name)
-        columns[name] = lo + (hi - lo) * u[:, j]
+        columns[name] = lo + (hi - lo) * u[:, drawn.index(name) + 2] if name in drawn else lo
     columns["seed"] = np.arange(n)
     return pd.DataFrame({name: columns[name] for name in ensemble.AXES})
 
 
+def _width(env: Envelope, name: str) -> float:
+    lo, hi = getattr(env, name)
+    return hi - lo
+
+
+def _bounds(env: Envelope, name: str) -> list[float]:
+    """The distinct ends of a range (one where it is a point)."""
+    return sorted(set(getattr(env, name)))
+
+
 def corners(env: Envelope) -> pd.DataFrame:
-    """The extremes: every fault set × sensor preset × inertia bound × mass bound, each in the
-    strongest wind of the envelope and at its earliest onset."""
+    """The extremes: every fault set × sensor preset × inertia, mass, rotor thrust and motor
+    lag bound (each range's distinct ends), each in the strongest wind of the envelope and at
+    its earliest onset."""
     rows: list[dict] = []
-    for faults, sensors, inertia, mass in itertools.product(
-        env.faults, env.sensors, env.inertia_scale, env.mass_scale
+    airframe = [_bounds(env, k) for k in ("inertia_scale", "mass_scale", *VEHICLE_AXES)]
+    for faults, sensors, inertia, mass, thrust, lag in itertools.product(
+        env.faults, env.sensors, *airframe
     ):
         rows.append(
             {
@@ -303,6 +338,8 @@ def corners(env: Envelope) -> pd.DataFrame:
                 "seed": len(rows),
                 "mass_scale": mass,
                 "inertia_scale": inertia,
+                "thrust_scale": thrust,
+                "motor_lag_scale": lag,
                 "sensors": sensors,
             }
         )

@@ -342,25 +342,31 @@ def _fit_warnings(metrics: dict) -> list[str]:
 
 
 def envelope_table(result: Identification, k_sigma: float) -> dict:
-    """The ``[envelope]`` of the identified vehicle's uncertainty: inertia_scale 1 ± k σ of the
-    least certain fitted inertia (one scale acts on all three axes in hexajax's envelope,
-    within its limits); the default faults that leave hover controllable (a quadrotor loses
-    no whole rotor and keeps hovering); the rest the default envelope's."""
+    """The ``[envelope]`` of the identified vehicle's uncertainty, each scale 1 ± k σ (relative)
+    within its limits: ``inertia_scale`` of the least certain fitted inertia (one scale acts on
+    all three axes in hexajax's envelope), ``thrust_scale`` of the thrust coefficient,
+    ``motor_lag_scale`` of the motor bandwidth (the time constant's relative σ to first order);
+    a held parameter adds no spread. The default faults that leave hover controllable (a
+    quadrotor loses no whole rotor and keeps hovering); the rest the default envelope's."""
     from hexajax.analysis import fault_set_acai
     from tuning import envelope
 
-    names = ("inertia_xx", "inertia_yy", "inertia_zz")
-    rel = [result.stderr[k] / result.values[k] for k in names if np.isfinite(result.stderr[k])]
-    spread = k_sigma * max(rel, default=0.0)
-    lo, hi = envelope.LIMITS["inertia_scale"]
+    def band(axis: str, names: tuple[str, ...]) -> list[float]:
+        rel = [result.stderr[k] / result.values[k] for k in names if np.isfinite(result.stderr[k])]
+        spread = k_sigma * max(rel, default=0.0)
+        lo, hi = envelope.LIMITS[axis]
+        return [max(lo, 1.0 - spread), min(hi, 1.0 + spread)]
+
     faults = [
         f
         for f in envelope.default_faults(result.vehicle.n_rotors)
         if fault_set_acai(f, result.vehicle)[1]
     ]
     return {
-        "inertia_scale": [max(lo, 1.0 - spread), min(hi, 1.0 + spread)],
+        "inertia_scale": band("inertia_scale", ("inertia_xx", "inertia_yy", "inertia_zz")),
         "mass_scale": [1.0, 1.0],
+        "thrust_scale": band("thrust_scale", ("thrust_coeff",)),
+        "motor_lag_scale": band("motor_lag_scale", ("motor_bandwidth",)),
         "faults": faults,
     }
 

@@ -45,7 +45,9 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
     envelope = envelope_table(result, k_sigma)
     note = (
         f"The identified vehicle's uncertainty as a tuning envelope: inertia_scale spans "
-        f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia; the mass is given, not "
+        f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia, thrust_scale and "
+        "motor_lag_scale those of the thrust coefficient and the motor\nbandwidth (a held "
+        "parameter: none); the mass is given, not "
         "identified; the faults are the default ones that leave this vehicle's hover\n"
         "controllable. Wind and sensing are the default envelope's, sized for a 1.5 kg "
         "hexacopter: set them for yours (docs/identification.md)."
@@ -160,8 +162,12 @@ def report(result: Identification, inputs: list[str], envelope: dict) -> str:
     lines += [
         "",
         f"Command delay: {result.values['command_delay'] * 1e3:.1f} ms. "
-        f"Envelope: inertia_scale {envelope['inertia_scale'][0]:.3f} to "
-        f"{envelope['inertia_scale'][1]:.3f}.",
+        "Envelope: "
+        + ", ".join(
+            f"{k} {envelope[k][0]:.3f} to {envelope[k][1]:.3f}"
+            for k in ("inertia_scale", "thrust_scale", "motor_lag_scale")
+        )
+        + ".",
         "",
     ]
     if result.warnings:

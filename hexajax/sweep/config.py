@@ -24,6 +24,8 @@ Schema (all keys optional; see ``examples/sweep.toml``)::
     seeds = 1                  # turbulence seeds per case
     mass_scale = [1.0]
     inertia_scale = [1.0]
+    thrust_scale = [1.0]       # flown / model rotor thrust and torque coefficients
+    motor_lag_scale = [1.0]    # flown / model motor time constant
 """
 
 from __future__ import annotations
@@ -106,6 +108,12 @@ class Axes:
     seeds: int = declared(1, 1, MAX_SEEDS, doc="turbulence seeds per case")
     mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
     inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
+    thrust_scale: tuple[float, ...] = number_list(
+        (1.0,), 0.5, 2.0, "flown / model", "rotor thrust and torque coefficients"
+    )
+    motor_lag_scale: tuple[float, ...] = number_list(
+        (1.0,), 0.5, 2.0, "flown / model", "motor time constant"
+    )
     sensors: tuple[str, ...] = declared(
         ("ideal",), parse=parse_presets, accepted="list of ideal | typical | harsh"
     )
@@ -183,6 +191,8 @@ class SweepConfig:
     seeds: int
     mass_scale: tuple[float, ...]
     inertia_scale: tuple[float, ...]
+    thrust_scale: tuple[float, ...]
+    motor_lag_scale: tuple[float, ...]
     sensors: tuple[str, ...]  # sensor presets (hexajax.sensors)
     raw: dict
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.default)
@@ -200,6 +210,8 @@ class SweepConfig:
             self.seeds,
             len(self.mass_scale),
             len(self.inertia_scale),
+            len(self.thrust_scale),
+            len(self.motor_lag_scale),
             len(self.sensors),
         ]
         return math.prod(sizes)
@@ -325,6 +337,8 @@ def build(
         seeds=axes.seeds,
         mass_scale=axes.mass_scale,
         inertia_scale=axes.inertia_scale,
+        thrust_scale=axes.thrust_scale,
+        motor_lag_scale=axes.motor_lag_scale,
         sensors=axes.sensors,
         raw=merged,
         vehicle=vehicle,

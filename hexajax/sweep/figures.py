@@ -22,6 +22,8 @@ FACETS = (
     "shear_w20",
     "mass_scale",
     "inertia_scale",
+    "thrust_scale",
+    "motor_lag_scale",
 )
 NAMES = {
     "onset_s": "onset {} s",
@@ -29,6 +31,8 @@ NAMES = {
     "shear_w20": "shear {} m/s",
     "mass_scale": "mass ×{}",
     "inertia_scale": "inertia ×{}",
+    "thrust_scale": "thrust ×{}",
+    "motor_lag_scale": "motor lag ×{}",
 }
 MARKERS = "osD^v<>pP*X"
 LINESTYLES = ("-", "--", "-.", ":")

@@ -41,6 +41,8 @@ def _axes(cfg):
         list(range(cfg.seeds)),
         list(cfg.mass_scale),
         list(cfg.inertia_scale),
+        list(cfg.thrust_scale),
+        list(cfg.motor_lag_scale),
         list(cfg.sensors),
     ]
     return [("controller", [c.name for c in cfg.controllers]), *zip(ensemble.AXES, values)]
@@ -72,12 +74,12 @@ def members(cfg, vehicle: VehicleParams) -> pd.DataFrame:
         [_describe(f, vehicle.n_rotors) for f in cfg.faults], index=list(cfg.faults)
     )
     frame = frame.join(described, on="faults")
+    hover = ensemble.hover_mass_scale(frame["mass_scale"], frame["thrust_scale"])
+    pairs = list(zip(frame["faults"], hover))
     acai = {
         (f, m): fault_set_acai(f, dataclasses.replace(vehicle, mass=vehicle.mass * m))
-        for f in cfg.faults
-        for m in cfg.mass_scale
+        for f, m in set(pairs)
     }
-    pairs = list(zip(frame["faults"], frame["mass_scale"]))
     frame["acai_no_yaw"] = [acai[p][0] for p in pairs]
     frame["feasible"] = [acai[p][1] for p in pairs]
     frame.insert(0, "member", np.arange(len(frame)))
