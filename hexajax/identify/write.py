@@ -4,6 +4,7 @@ REPORT.md and figures (docs/identification.md says what each holds)."""
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -43,14 +44,15 @@ def write(result: Identification, out: Path, k_sigma: float, inputs: list[str]) 
     )
     (out / "vehicle.toml").write_text(tomlfile.dumps({"vehicle": vehicle}, header))
     envelope = envelope_table(result, k_sigma)
-    note = (
+    note = textwrap.fill(
         f"The identified vehicle's uncertainty as a tuning envelope: inertia_scale spans "
-        f"1 ± {k_sigma:g} σ of the least certain\nfitted inertia, thrust_scale and "
-        "motor_lag_scale those of the thrust coefficient and the motor\nbandwidth (a held "
-        "parameter: none); the mass is given, not "
-        "identified; the faults are the default ones that leave this vehicle's hover\n"
-        "controllable. Wind and sensing are the default envelope's, sized for a 1.5 kg "
-        "hexacopter: set them for yours (docs/identification.md)."
+        f"1 ± {k_sigma:g} σ of the least certain fitted inertia, thrust_scale and "
+        "motor_lag_scale those of the thrust coefficient and the motor bandwidth (a held "
+        "parameter: none); the mass is given, not identified; the faults are the default "
+        "ones that leave this vehicle's hover controllable. Wind and sensing are the default "
+        "envelope's, sized for a 1.5 kg hexacopter: set them for yours "
+        "(docs/identification.md).",
+        96,
     )
     note += "\nUse: hexajax tune|certify --config vehicle.toml --envelope envelope.toml"
     (out / "envelope.toml").write_text(tomlfile.dumps({"envelope": envelope}, note))
