@@ -134,6 +134,12 @@ def number_list(default: tuple[float, ...], lo: float, hi: float, unit: str, doc
     return declared(default, lo, hi, unit, doc, parse=parse_distinct, accepted=accepted)
 
 
+def scale_list(what: str):
+    """A declared list axis of flown / model scales of ``what`` (default [1]; a sweep's, a tune
+    split's)."""
+    return number_list((1.0,), 0.5, 2.0, "flown / model", what)
+
+
 def distinct(name, given, values) -> tuple:
     """``values`` (parsed from the list ``given``) if no two are one value ("off" and "calm",
     2 and 2.0 would fly every case twice)."""

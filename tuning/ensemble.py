@@ -24,6 +24,7 @@ from hexajax.schema import (
     SHEAR_MAX,
     number_list,
     parse_patterns,
+    scale_list,
     turbulence_list,
 )
 from hexajax.sensors import parse_presets
@@ -48,14 +49,10 @@ class SplitSpec:
     )
     turbulence: tuple[float, ...] = turbulence_list("light")
     seeds: int = declared(1, 1, 1000, doc="turbulence seeds per case")
-    mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
-    inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
-    thrust_scale: tuple[float, ...] = number_list(
-        (1.0,), 0.5, 2.0, "flown / model", "rotor thrust and torque coefficients"
-    )
-    motor_lag_scale: tuple[float, ...] = number_list(
-        (1.0,), 0.5, 2.0, "flown / model", "motor time constant"
-    )
+    mass_scale: tuple[float, ...] = scale_list("mass")
+    inertia_scale: tuple[float, ...] = scale_list("inertia")
+    thrust_scale: tuple[float, ...] = scale_list("rotor thrust and torque coefficients")
+    motor_lag_scale: tuple[float, ...] = scale_list("motor time constant")
     sensors: tuple[str, ...] = declared(
         ("ideal",),
         doc="test: the training sensors and every harsher preset",

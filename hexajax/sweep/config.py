@@ -50,6 +50,7 @@ from hexajax.schema import (
     read,
     read_list,
     read_table,
+    scale_list,
     show,
     turbulence_levels,
     turbulence_list,
@@ -106,14 +107,10 @@ class Axes:
         (0.0,), 0.0, SHEAR_MAX, "m/s (W20)", "mean wind at 20 ft"
     )
     seeds: int = declared(1, 1, MAX_SEEDS, doc="turbulence seeds per case")
-    mass_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "mass")
-    inertia_scale: tuple[float, ...] = number_list((1.0,), 0.5, 2.0, "flown / model", "inertia")
-    thrust_scale: tuple[float, ...] = number_list(
-        (1.0,), 0.5, 2.0, "flown / model", "rotor thrust and torque coefficients"
-    )
-    motor_lag_scale: tuple[float, ...] = number_list(
-        (1.0,), 0.5, 2.0, "flown / model", "motor time constant"
-    )
+    mass_scale: tuple[float, ...] = scale_list("mass")
+    inertia_scale: tuple[float, ...] = scale_list("inertia")
+    thrust_scale: tuple[float, ...] = scale_list("rotor thrust and torque coefficients")
+    motor_lag_scale: tuple[float, ...] = scale_list("motor time constant")
     sensors: tuple[str, ...] = declared(
         ("ideal",), parse=parse_presets, accepted="list of ideal | typical | harsh"
     )
