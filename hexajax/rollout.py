@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hexajax import kernel
 from hexajax.dynamics import State, body_derivative, hub_positions, renormalize, to_body, to_state
 from hexajax.dynamics import initial_state as hover_state
 from hexajax.faults import healthy, motor_target
@@ -76,7 +77,7 @@ def _run_blocks(step, carry, draw, n_steps, record, remat=False):
     forward pass)."""
 
     def run(carry, index, length):
-        return jax.lax.scan(step, carry, draw(index, length))
+        return kernel.scan(step, carry, draw(index, length))
 
     if remat:
         run = jax.checkpoint(run, static_argnums=(2,))

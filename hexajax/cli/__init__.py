@@ -128,6 +128,10 @@ def _run(args) -> int:
             interrupt.check()  # a signal while starting up
             if not getattr(args, "no_cache", True) and not getattr(args, "list_gains", False):
                 cache = compile_cache.enable()
+            if getattr(args, "backend", None):
+                from hexajax import kernel
+
+                kernel.set_backend(args.backend)
             code = args.run(args)
             args.notices.release()  # a command that compiled nothing (acai, --list-gains)
             return code

@@ -62,6 +62,13 @@ def add_cache(p: argparse.ArgumentParser) -> None:
         help="do not use the persistent compilation cache (hexajax/compile_cache.py; "
         "also HEXAJAX_NO_CACHE=1)",
     )
+    p.add_argument(
+        "--backend",
+        choices=("xla", "kernel"),
+        help="how flights run on the CPU: xla (default), or kernel: each step fused into one "
+        "C++ loop generated from its jaxpr, gradients still through XLA (docs/kernel.md; also "
+        "HEXAJAX_BACKEND)",
+    )
 
 
 def add_output(
