@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import hexajax.control
+import hexajax.kernel
 import hexajax.px4
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,6 +28,7 @@ CORE = [
     ),
     *(m.name for m in pkgutil.iter_modules(hexajax.control.__path__, "hexajax.control.")),
     *(m.name for m in pkgutil.iter_modules(hexajax.px4.__path__, "hexajax.px4.")),
+    *(m.name for m in pkgutil.iter_modules(hexajax.kernel.__path__, "hexajax.kernel.")),
 ]
 APPLICATION = ("pandas", "pyarrow", "matplotlib", "tqdm", "optax")
 

@@ -19,6 +19,9 @@
 6. Features: the closed loop of 1. with the constrained allocator (`tdc+wls`) and with fault
    detection and the fault-aware allocator (`tdc+fdi`, docs/fault_tolerance.md) against the
    paper's `tdc`, float32, one device, alternating fresh subprocesses; the ratios to `tdc`.
+7. Kernel: the closed loop of 1. (float32) on XLA (one device, and one per core) against the
+   fused-step kernel (hexajax/kernel, one device, a thread per core), and `tdc+fdi` with
+   typical sensing on XLA and on the kernel; alternating fresh subprocesses, medians.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ PARTS = (
     "numpy_reference",
     "sensors",
     "features",
+    "kernel",
 )
 
 
@@ -104,33 +108,46 @@ def throughput_child(sizes, dtype, repeats, sensors="ideal", controller="tdc"):
     print(json.dumps(rows))
 
 
-def run_child(args, devices, source_tree=None):
+def run_child(args, devices, source_tree=None, backend=None, cache=None):
     """The last stdout line, as JSON, of ``python run_all.py ARGS`` in a fresh process with
-    ``devices`` XLA CPU devices (and ``hexajax`` imported from ``source_tree`` if given)."""
+    ``devices`` XLA CPU devices (and ``hexajax`` imported from ``source_tree``, flights on
+    ``backend``, JAX's compilation cache in ``cache``, where given)."""
     from hexajax.sharding import host_devices_env  # here: a child may import an older hexajax
 
     env = host_devices_env(devices)
     if source_tree is not None:
         env["PYTHONPATH"] = str(source_tree)
+    if backend is not None:
+        env["HEXAJAX_BACKEND"] = backend
+    if cache is not None:  # the kernel's shared object is compiled once, beside it
+        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
     cmd = [sys.executable, __file__, *map(str, args)]
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _throughput(sizes, dtype, devices, repeats, source_tree=None, sensors="ideal", controller=None):
+def _throughput(
+    sizes, dtype, devices, repeats, source_tree=None, sensors="ideal", controller=None, **child
+):
     extra = [sensors] + ([controller] if controller else [])
     return run_child(
-        ["--child", dtype, ",".join(map(str, sizes)), repeats, *extra], devices, source_tree
+        ["--child", dtype, ",".join(map(str, sizes)), repeats, *extra],
+        devices,
+        source_tree,
+        **child,
     )
 
 
 def _alternating(variants: dict, sizes, rounds, repeats) -> list[dict]:
-    """{variant: median member-steps/s} per N, each variant (``_throughput`` keyword arguments)
-    in its own fresh subprocess, alternating over the rounds (one device, float32)."""
+    """{variant: median member-steps/s} per N, each variant (``_throughput`` keyword arguments;
+    one device unless ``devices`` is given) in its own fresh subprocess, alternating over the
+    rounds (float32)."""
     runs = {name: [] for name in variants}
     for _ in range(rounds):
         for name, kwargs in variants.items():
-            runs[name].append(_throughput(sizes, "float32", 1, repeats, **kwargs))
+            kwargs = dict(kwargs)
+            devices = kwargs.pop("devices", 1)
+            runs[name].append(_throughput(sizes, "float32", devices, repeats, **kwargs))
     return [
         {
             name: statistics.median(r[i]["member_steps_per_s"] for r in rs)
@@ -159,6 +176,37 @@ def sensor_throughput(sizes=(1024, 4096), rounds=3, repeats=3):
     return [
         dict(n=n, ideal=m["ideal"], typical=m["typical"], ratio=m["typical"] / m["ideal"])
         for n, m in zip(sizes, meds)
+    ]
+
+
+def kernel_throughput(sizes=(1024, 4096), rounds=3, repeats=3):
+    """Member-steps/s of the paper flight on XLA (one device; one per core) and on the fused
+    kernel, and of tdc+fdi with typical sensing on both; medians over alternating rounds."""
+    import tempfile
+
+    cores = os.cpu_count() or 1
+    with tempfile.TemporaryDirectory() as cache:
+        variants = {
+            "xla": dict(backend="xla", cache=cache),
+            f"xla {cores} dev": dict(backend="xla", cache=cache, devices=cores),
+            "kernel": dict(backend="kernel", cache=cache),
+            "xla tdc+fdi typical": dict(
+                backend="xla", cache=cache, sensors="typical", controller="tdc+fdi"
+            ),
+            "kernel tdc+fdi typical": dict(
+                backend="kernel", cache=cache, sensors="typical", controller="tdc+fdi"
+            ),
+        }
+        meds = _alternating(variants, sizes, rounds, repeats)
+    return [
+        dict(
+            n=n,
+            **med,
+            kernel_over_xla=med["kernel"] / med["xla"],
+            kernel_over_best_xla=med["kernel"] / max(med["xla"], med[f"xla {cores} dev"]),
+            typical_fdi_over_plain_kernel=med["kernel tdc+fdi typical"] / med["kernel"],
+        )
+        for n, med in zip(sizes, meds)
     ]
 
 
@@ -409,6 +457,7 @@ def main() -> int:
         numpy_reference=lambda: numpy_reference(devices=sorted({1, cores})),
         sensors=lambda: sensor_throughput(rounds=1 if args.quick else 3),
         features=lambda: feature_throughput(rounds=1 if args.quick else 3),
+        kernel=lambda: kernel_throughput(rounds=1 if args.quick else 3),
     )
     for name, fn in jobs.items():
         if name in parts:
