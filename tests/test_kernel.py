@@ -45,6 +45,15 @@ def _primitives(c, x):
     w = jnp.stack([a, x, a * x])
     i = n % 3
     grid = jnp.stack([v, v * 2.0, -v])  # (3, 3)
+    system = jnp.stack(  # rows chosen so that partial pivoting swaps rows
+        [
+            jnp.stack([0.5 * x, 3.0 + a, 0.2, -0.1]),
+            jnp.stack([4.0 + jnp.abs(a), x, 0.5, 0.1]),
+            jnp.stack([0.3, -0.2, 5.0 + x * x, a]),
+            jnp.stack([x, 0.1, -0.3, 3.5]),
+        ]
+    )
+    rhs = jnp.stack([a, x, jnp.float32(1.0), a * x])
     out = dict(
         add=a + x,
         sub=a - x,
@@ -91,6 +100,11 @@ def _primitives(c, x):
         dynamic_update=jax.lax.dynamic_update_slice(grid, v[None, :] * x, (i, 0)).ravel(),
         cond=jax.lax.cond(x > 0, lambda: a + 1.0, lambda: a * x),
         inner_scan=jax.lax.scan(lambda s, y: (s * 0.5 + y, s), a, v)[0],
+        solve=jnp.linalg.solve(system, rhs),  # custom_linear_solve, lu, triangular_solve, gather
+        triangular=jax.scipy.linalg.solve_triangular(system, rhs, lower=False, trans=1),
+        sort=jnp.sort(jnp.stack([x, a, -x, a * x, x])),
+        argsort=jnp.argsort(jnp.stack([x, a, -x, a * x])),
+        gather=rhs[jnp.argsort(jnp.stack([x, a, -x, a * x]))],
     )
     new = (
         jnp.where(jnp.isfinite(out["div"]), out["div"], 0.0) * 0.9 + 0.1,
@@ -193,9 +207,9 @@ def flights():
     return runs
 
 
-# Every controller kind (indi: tdc's step but for the control law; px4+fdi solves with an LU
-# factorisation, not translated: it flies on XLA), the detector and the sensor model.
-FLIGHTS = (("tdc", None), ("pid", None), ("px4", None), ("tdc+fdi", None), ("tdc+fdi", "typical"))
+# Every controller kind (indi: tdc's step but for the control law), the detector with both
+# allocators (px4+fdi solves with an LU factorisation), and the sensor model.
+FLIGHTS = (("tdc", None), ("pid", None), ("px4", None), ("tdc+fdi", None), ("px4+fdi", "harsh"))
 
 
 def _until_chaotic(reference, nudged):
@@ -223,14 +237,15 @@ def test_whole_flights_match_xla_to_round_off(flights, label):
     assert np.sum(reference.crashed[:, -1]) == np.sum(fused.crashed[:, -1])
 
 
-@pytest.mark.parametrize("label", ["tdc+fdi ideal", "tdc+fdi typical"])
+@pytest.mark.parametrize("label", ["tdc+fdi ideal", "px4+fdi harsh"])
 def test_detector_flights_isolate_the_same_rotor_at_the_same_time(flights, label):
     """Looser than the above, for measured reasons: on the ground at t = 0 the fault-aware
     allocator's problem is degenerate (rotor pairs tie), and round-off picks another point of
     its null space (rotor commands 4 rad/s apart at step 0, the same forces: the attitudes
     agree to 1e-6 rad after 5 steps), which later moves the post-fault attitude by up to
-    0.006 rad; typical sensing differentiates the velocity into a specific force (one step of
-    each differs there by 1,000 ulp). The detector's verdict must not move."""
+    0.006 rad; the sensor model differentiates the velocity into a specific force (one step
+    of each differs there by 1,000 ulp, measured with typical sensing). The detector's verdict
+    must not move."""
     reference, nudged, fused = flights[label]
     for field in ("fdi_rotors", "fdi_time_s", "crashed"):
         np.testing.assert_array_equal(
@@ -239,7 +254,7 @@ def test_detector_flights_isolate_the_same_rotor_at_the_same_time(flights, label
     until = _until_chaotic(reference, nudged)
     assert until >= 25
     gap = np.abs(np.asarray(fused.euler) - np.asarray(reference.euler))[:, :until]
-    assert np.max(gap) < 0.01
+    assert np.max(gap) < 0.02  # measured: 0.006 (tdc+fdi), 0.011 rad (px4+fdi, harsh)
 
 
 def test_gradients_are_xlas(on_kernel):
@@ -261,11 +276,11 @@ def test_an_unsupported_primitive_flies_on_xla_with_one_notice(on_kernel, monkey
     monkeypatch.setattr(fused, "_noticed", set())
 
     def step(c, x):
-        return c + jnp.sort(jnp.stack([x, c]))[0], c
+        return jax.lax.while_loop(lambda v: v < x, lambda v: v + 1.0, c), c
 
     fly = jax.jit(lambda xs: kernel.scan(step, jnp.float32(0.0), xs))
     xs = jnp.arange(4.0, dtype=jnp.float32)
-    with pytest.warns(UserWarning, match="fused kernel: primitive sort; flying on XLA"):
+    with pytest.warns(UserWarning, match="fused kernel: primitive while; flying on XLA"):
         got = fly(xs)
     kernel.set_backend("xla")
     np.testing.assert_array_equal(got[0], jax.lax.scan(step, jnp.float32(0.0), xs)[0])

@@ -21,59 +21,19 @@ import math
 import numpy as np
 from jax.extend import core as jcore
 
-LANES = 8  # float32 members per GCC vector (32 bytes: one AVX2 register)
+from hexajax.kernel.linalg import LinalgRules
+from hexajax.kernel.values import (
+    C_TYPE,
+    Unsupported,
+    Val,
+    constant,
+    index_map,
+    kind_of,
+    literal,
+    rearranged,
+)
 
-
-class Unsupported(Exception):
-    """The jaxpr uses something the generator does not translate (the message names it)."""
-
-
-# A value of the jaxpr: its kind ('f' float32, 'i' int32, 'b' bool as an int32 mask of -1/0),
-# its shape, and one C expression per element in row-major order.
-class Val:
-    __slots__ = ("kind", "shape", "elems")
-
-    def __init__(self, kind, shape, elems):
-        self.kind, self.shape, self.elems = kind, tuple(shape), list(elems)
-        assert len(self.elems) == math.prod(self.shape), (shape, len(self.elems))
-
-
-def kind_of(dtype) -> str:
-    dtype = np.dtype(dtype)
-    if dtype == np.float32:
-        return "f"
-    if dtype == np.int32:
-        return "i"
-    if dtype == np.bool_:
-        return "b"
-    raise Unsupported(f"dtype {dtype}")
-
-
-C_TYPE = {"f": "vf", "i": "vi", "b": "vi"}
-MEM_TYPE = {"f": "float", "i": "int32_t", "b": "uint8_t"}
-
-
-def _float_literal(x) -> str:
-    x = float(np.float32(x))
-    if math.isnan(x):
-        return "bf(NAN)"
-    if math.isinf(x):
-        return "bf(INFINITY)" if x > 0 else "bf(-INFINITY)"
-    return f"bf({x.hex()}f)"
-
-
-def literal(value, dtype) -> str:
-    k = kind_of(dtype)
-    if k == "f":
-        return _float_literal(value)
-    if k == "b":
-        return "bi(-1)" if bool(value) else "bi(0)"
-    return f"bi({int(value)})"
-
-
-def constant(array) -> Val:
-    array = np.asarray(array)
-    return Val(kind_of(array.dtype), array.shape, [literal(v, array.dtype) for v in array.ravel()])
+__all__ = ["C_TYPE", "Translator", "Unsupported", "Val", "kind_of"]
 
 
 class Emitter:
@@ -88,16 +48,6 @@ class Emitter:
         self.count += 1
         self.lines.append(f"const {C_TYPE[kind]} {name} = {expr};")
         return name
-
-
-def _index_map(shape):
-    return np.arange(math.prod(shape), dtype=np.int64).reshape(shape)
-
-
-def _rearranged(v: Val, index, kind=None) -> Val:
-    """The value whose elements are v's at the flat positions of ``index`` (an int array)."""
-    index = np.asarray(index)
-    return Val(kind or v.kind, index.shape, [v.elems[i] for i in index.ravel()])
 
 
 # Elementwise rules: (kind of the result or None for the operands', C expression template).
@@ -131,7 +81,7 @@ _FLOAT_BINARY = {"atan2": "v_atan2", "pow": "v_pow", "rem": "v_fmod", "nextafter
 _IDENTITY = {"copy", "copy_p", "stop_gradient", "optimization_barrier", "reduce_precision"}
 
 
-class Translator:
+class Translator(LinalgRules):
     def __init__(self):
         self.out = Emitter()
         # hexajax.fusion.share's barrier x / (x == x) is x exactly: it only steers XLA's
@@ -180,6 +130,9 @@ class Translator:
             return self._scan(p, ins)
         if name == "cond":
             return self._cond(p, ins)
+        multi = getattr(self, "m_" + name, None)  # rules with several results
+        if multi is not None:
+            return multi(out_avals, p, *ins)
         rule = getattr(self, "p_" + name, None)
         if rule is not None:
             return [rule(out_avals[0], p, *ins)]
@@ -382,40 +335,40 @@ class Translator:
         return Val(x.kind, aval.shape, x.elems)
 
     def p_broadcast_in_dim(self, aval, p, x, *dynamic):
-        src = _index_map(x.shape)
+        src = index_map(x.shape)
         dims = p["broadcast_dimensions"]
         shape = [1] * len(aval.shape)
         for axis, d in zip(dims, x.shape):
             shape[axis] = d
-        return _rearranged(x, np.broadcast_to(src.reshape(shape), aval.shape))
+        return rearranged(x, np.broadcast_to(src.reshape(shape), aval.shape))
 
     def p_transpose(self, aval, p, x):
-        return _rearranged(x, _index_map(x.shape).transpose(p["permutation"]))
+        return rearranged(x, index_map(x.shape).transpose(p["permutation"]))
 
     def p_slice(self, aval, p, x):
         strides = p["strides"] or (1,) * len(x.shape)
         index = tuple(
             slice(s, e, st) for s, e, st in zip(p["start_indices"], p["limit_indices"], strides)
         )
-        return _rearranged(x, _index_map(x.shape)[index])
+        return rearranged(x, index_map(x.shape)[index])
 
     def p_rev(self, aval, p, x):
-        return _rearranged(x, np.flip(_index_map(x.shape), p["dimensions"]))
+        return rearranged(x, np.flip(index_map(x.shape), p["dimensions"]))
 
     def p_concatenate(self, aval, p, *xs):
         offset, parts = 0, []
         for x in xs:
-            parts.append(_index_map(x.shape) + offset)
+            parts.append(index_map(x.shape) + offset)
             offset += len(x.elems)
         index = np.concatenate(parts, axis=p["dimension"])
-        return _rearranged(Val(xs[0].kind, (offset,), [e for x in xs for e in x.elems]), index)
+        return rearranged(Val(xs[0].kind, (offset,), [e for x in xs for e in x.elems]), index)
 
     def p_stack(self, aval, p, *xs):
         flat = Val(xs[0].kind, (sum(len(x.elems) for x in xs),), [e for x in xs for e in x.elems])
         index = np.stack(
-            [_index_map(x.shape) + i * len(x.elems) for i, x in enumerate(xs)], p["axis"]
+            [index_map(x.shape) + i * len(x.elems) for i, x in enumerate(xs)], p["axis"]
         )
-        return _rearranged(flat, index)
+        return rearranged(flat, index)
 
     def p_pad(self, aval, p, x, fill):
         out = np.full(aval.shape, len(x.elems), dtype=np.int64)
@@ -424,14 +377,14 @@ class Translator:
             if lo < 0 or hi < 0:
                 raise Unsupported("pad with negative padding")
             index.append(slice(lo, lo + (d - 1) * (interior + 1) + 1 if d else lo, interior + 1))
-        out[tuple(index)] = _index_map(x.shape)
-        return _rearranged(Val(x.kind, (len(x.elems) + 1,), x.elems + fill.elems), out)
+        out[tuple(index)] = index_map(x.shape)
+        return rearranged(Val(x.kind, (len(x.elems) + 1,), x.elems + fill.elems), out)
 
     def _reduce(self, aval, p, x, combine):
         axes = tuple(p["axes"])
         kept = [a for a in range(len(x.shape)) if a not in axes]
         index = (
-            _index_map(x.shape)
+            index_map(x.shape)
             .transpose(kept + list(axes))
             .reshape([x.shape[a] for a in kept] + [-1])
         )
@@ -462,7 +415,7 @@ class Translator:
         return self._reduce(aval, p, x, "({0} | {1})")
 
     def _cumulative(self, aval, p, x, combine):
-        index = np.moveaxis(_index_map(x.shape), p["axis"], -1)
+        index = np.moveaxis(index_map(x.shape), p["axis"], -1)
         out = list(x.elems)
         for row in index.reshape(-1, index.shape[-1]):
             row = row[::-1] if p["reverse"] else row
@@ -490,8 +443,8 @@ class Translator:
         (cx, cy), (bx, by) = p["dimension_numbers"]
         fx = [a for a in range(len(x.shape)) if a not in cx and a not in bx]
         fy = [a for a in range(len(y.shape)) if a not in cy and a not in by]
-        ix = _index_map(x.shape).transpose(list(bx) + fx + list(cx))
-        iy = _index_map(y.shape).transpose(list(by) + fy + list(cy))
+        ix = index_map(x.shape).transpose(list(bx) + fx + list(cx))
+        iy = index_map(y.shape).transpose(list(by) + fy + list(cy))
         nb = math.prod(x.shape[a] for a in bx)
         nc = math.prod(x.shape[a] for a in cx)
         ix = ix.reshape(nb, -1, nc)
@@ -523,7 +476,7 @@ class Translator:
     def p_dynamic_slice(self, aval, p, x, *starts):
         sizes = p["slice_sizes"]
         options = self._starts(x.shape, sizes, starts)
-        src = _index_map(x.shape)
+        src = index_map(x.shape)
         out = None
         for combo in itertools.product(*options):
             window = tuple(slice(k, k + size) for (k, _), size in zip(combo, sizes))
@@ -539,7 +492,7 @@ class Translator:
 
     def p_dynamic_update_slice(self, aval, p, x, update, *starts):
         options = self._starts(x.shape, update.shape, starts)
-        src = _index_map(x.shape)
+        src = index_map(x.shape)
         out = list(x.elems)
         for combo in itertools.product(*options):
             window = tuple(slice(k, k + size) for (k, _), size in zip(combo, update.shape))

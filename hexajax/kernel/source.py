@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 
-from hexajax.kernel.codegen import C_TYPE, LANES, MEM_TYPE, Translator, Val, kind_of
+from hexajax.kernel.codegen import Translator
+from hexajax.kernel.values import C_TYPE, LANES, MEM_TYPE, Val, kind_of
 
 PRELUDE = r"""
 #include <algorithm>
