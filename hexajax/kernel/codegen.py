@@ -81,6 +81,11 @@ _FLOAT_BINARY = {"atan2": "v_atan2", "pow": "v_pow", "rem": "v_fmod", "nextafter
 _IDENTITY = {"copy", "copy_p", "stop_gradient", "optimization_barrier", "reduce_precision"}
 
 
+def _extremum(op: str, x: Val) -> str:
+    """The C template of max or min for x's kind (floats propagate NaN, as XLA's)."""
+    return f"{'v' if x.kind == 'f' else 'vi'}_{op}({{0}}, {{1}})"
+
+
 class Translator(LinalgRules):
     def __init__(self):
         self.out = Emitter()
@@ -243,10 +248,10 @@ class Translator(LinalgRules):
         return self._map(aval, "v_sign({0})" if x.kind == "f" else "vi_sign({0})", [x])
 
     def p_max(self, aval, p, x, y):
-        return self._map(aval, "v_max({0}, {1})" if x.kind == "f" else "vi_max({0}, {1})", [x, y])
+        return self._map(aval, _extremum("max", x), [x, y])
 
     def p_min(self, aval, p, x, y):
-        return self._map(aval, "v_min({0}, {1})" if x.kind == "f" else "vi_min({0}, {1})", [x, y])
+        return self._map(aval, _extremum("min", x), [x, y])
 
     def p_rem(self, aval, p, x, y):
         return self._map(aval, "v_fmod({0}, {1})" if x.kind == "f" else "({0} % {1})", [x, y])
@@ -403,10 +408,10 @@ class Translator(LinalgRules):
         return self._reduce(aval, p, x, "({0} * {1})")
 
     def p_reduce_max(self, aval, p, x):
-        return self._reduce(aval, p, x, "v_max({0}, {1})" if x.kind == "f" else "vi_max({0}, {1})")
+        return self._reduce(aval, p, x, _extremum("max", x))
 
     def p_reduce_min(self, aval, p, x):
-        return self._reduce(aval, p, x, "v_min({0}, {1})" if x.kind == "f" else "vi_min({0}, {1})")
+        return self._reduce(aval, p, x, _extremum("min", x))
 
     def p_reduce_and(self, aval, p, x):
         return self._reduce(aval, p, x, "({0} & {1})")
@@ -430,14 +435,10 @@ class Translator(LinalgRules):
         return self._cumulative(aval, p, x, "({0} * {1})")
 
     def p_cummax(self, aval, p, x):
-        return self._cumulative(
-            aval, p, x, "v_max({0}, {1})" if x.kind == "f" else "vi_max({0}, {1})"
-        )
+        return self._cumulative(aval, p, x, _extremum("max", x))
 
     def p_cummin(self, aval, p, x):
-        return self._cumulative(
-            aval, p, x, "v_min({0}, {1})" if x.kind == "f" else "vi_min({0}, {1})"
-        )
+        return self._cumulative(aval, p, x, _extremum("min", x))
 
     def p_dot_general(self, aval, p, x, y):
         (cx, cy), (bx, by) = p["dimension_numbers"]
