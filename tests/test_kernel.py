@@ -9,6 +9,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 import pytest
 
 import hexajax as hj
@@ -312,3 +313,78 @@ def test_a_bad_backend_is_one_clear_error(monkeypatch):
     monkeypatch.setenv("HEXAJAX_BACKEND", "fast")
     with pytest.raises(ConfigError, match="HEXAJAX_BACKEND: 'fast' is not one of xla, kernel"):
         kernel.backend()
+
+
+SWEEP = """duration = 2.0
+fault_spacing = 0.5
+chunk_size = 8
+controllers = ["pid", "tdc"]
+[axes]
+faults = ["none", "F1:1", "F1:2+F1:4"]
+onsets = [0.5]
+turbulence = ["calm", "moderate"]
+gust = [0.0]
+shear = [0.0]
+seeds = 2
+mass_scale = [1.0]
+inertia_scale = [1.0]
+"""
+ENVELOPE = """[envelope]
+faults = ["F1:3"]
+sensors = ["ideal"]
+onset_s = [1.0, 1.2]
+inertia_scale = [0.9, 1.1]
+"""
+# What a command writes that depends on how the flights ran; the verdicts must not move.
+COMMANDS = {
+    "sweep": (
+        lambda d: ["--config", str(d / "sweep.toml")],
+        "results.parquet",
+        ("success", "crashed", "crash_reason", "controller_failure"),
+    ),
+    "certify": (
+        lambda d: (
+            ["--envelope", str(d / "env.toml"), "--members", "6", "--duration", "3"]
+            + ["--adversarial-starts", "0"]
+        ),
+        "members.csv",
+        ("crashed", "passed"),
+    ),
+}
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_commands_give_xlas_results_on_the_kernel(command, tmp_path, capsys):
+    """A command's tables from both backends: the same verdicts, and every number within
+    float32 round-off grown over a 2–3 s flight (measured: 1.1e-5 of its column's scale at
+    most, the sweep's motor activity; the RMS attitudes 1e-6)."""
+    from hexajax.cli import main
+
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    (tmp_path / "env.toml").write_text(ENVELOPE)
+    options, table, verdicts = COMMANDS[command]
+    frames = {}
+    try:
+        for backend in ("xla", "kernel"):
+            out = tmp_path / backend
+            argv = [command, *options(tmp_path), "--out", str(out), "--no-progress"]
+            assert main([*argv, "--no-cache", "--backend", backend]) in (0, 1)
+            assert "flying on XLA" not in capsys.readouterr().err  # no fall back
+            read = pd.read_parquet if table.endswith(".parquet") else pd.read_csv
+            frames[backend] = read(out / table)
+    finally:
+        kernel.set_backend("xla")
+    xla, fused = frames["xla"], frames["kernel"]
+    assert len(xla) == len(fused) > 0
+    for column in verdicts:
+        assert list(fused[column]) == list(xla[column]), column
+    numbers = [c for c in xla.select_dtypes("number") if c not in verdicts]
+    assert numbers
+    want, got = (f[numbers].to_numpy(float) for f in (xla, fused))
+    finite = np.isfinite(want)
+    np.testing.assert_array_equal(got[~finite], want[~finite])  # no detection: NaN or inf
+    # Each column on its own scale: a value near zero (a calm hover's error) carries the
+    # round-off of the column's large values.
+    scale = np.max(np.where(finite, np.abs(want), 0.0), axis=0)
+    gap = np.max(np.where(finite, np.abs(got - want), 0.0), axis=0) / np.where(scale > 0, scale, 1)
+    assert np.all(gap <= 1e-4), dict(zip(numbers, gap))

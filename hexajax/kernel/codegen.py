@@ -78,7 +78,17 @@ _FLOAT_UNARY = {
     "rsqrt": "v_rsqrt",
 }
 _FLOAT_BINARY = {"atan2": "v_atan2", "pow": "v_pow", "rem": "v_fmod", "nextafter": "v_nextafter"}
-_IDENTITY = {"copy", "copy_p", "stop_gradient", "optimization_barrier", "reduce_precision"}
+# Placement (reshard, sharding constraints) means nothing inside one member's step.
+_IDENTITY = {
+    "copy",
+    "copy_p",
+    "stop_gradient",
+    "optimization_barrier",
+    "reduce_precision",
+    "reshard",
+    "sharding_constraint",
+    "mesh_cast",
+}
 
 
 def _extremum(op: str, x: Val) -> str:
