@@ -139,6 +139,21 @@ def test_console_script_exposes_one_cpu_device_per_core(monkeypatch):
     assert cli.os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
 
 
+def test_console_script_turns_on_multi_output_fusion_unless_the_user_chose(monkeypatch):
+    from hexajax import cli
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    cli._cpu_multi_output_fusion()
+    assert cli.os.environ["XLA_FLAGS"] == (
+        "--xla_cpu_enable_fast_math=false "
+        "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+    )
+    mine = "--xla_backend_extra_options=xla_cpu_enable_concurrency_optimized_scheduler"
+    monkeypatch.setenv("XLA_FLAGS", mine)
+    cli._cpu_multi_output_fusion()  # the user's backend options win
+    assert cli.os.environ["XLA_FLAGS"] == mine
+
+
 HEAVY = "[vehicle]\nmass = 2.2\ninertia = [0.05, 0.066, 0.14]\n"
 
 

@@ -24,8 +24,9 @@ from jax._src import monitoring
 spent = defaultdict(float)
 monitoring.register_event_duration_secs_listener(
     lambda name, secs, **kw: spent.__setitem__(name, spent[name] + secs))
-from hexajax.cli import _one_cpu_device_per_core, main
-_one_cpu_device_per_core()  # as the console script does
+from hexajax import cli
+from hexajax.cli import main
+getattr(cli, "xla_options", cli._one_cpu_device_per_core)()  # as the console script does
 start = time.perf_counter()
 code = main(sys.argv[1:])
 wall = time.perf_counter() - start

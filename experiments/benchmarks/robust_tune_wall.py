@@ -6,7 +6,10 @@ it prints its wall, the number of backend compiles and their seconds (jax's moni
 and the time at which each phase of the tune began (its "hexajax tune: ..." lines on stderr).
 
     python experiments/benchmarks/robust_tune_wall.py --baseline REV [--rounds 1]
-        [-- tune --controller indi --sensors typical]
+        [--xla-flags FLAGS] [-- tune --controller indi --sensors typical]
+
+``--xla-flags`` adds XLA flags to the current code's runs only (``--baseline HEAD`` with it
+measures a flag on the same code).
 """
 
 from __future__ import annotations
@@ -47,8 +50,9 @@ def listen(name, secs, **kw):
     spent[name] += secs
     count[name] += 1
 monitoring.register_event_duration_secs_listener(listen)
-from hexajax.cli import _one_cpu_device_per_core, main
-_one_cpu_device_per_core()  # as the console script does
+from hexajax import cli
+from hexajax.cli import main
+getattr(cli, "xla_options", cli._one_cpu_device_per_core)()  # as the console script does
 code = main(sys.argv[1:])
 key = "/jax/core/compile/backend_compile_duration"
 print(json.dumps(dict(exit=code, wall_s=round(time.perf_counter() - start, 1),
@@ -56,9 +60,11 @@ print(json.dumps(dict(exit=code, wall_s=round(time.perf_counter() - start, 1),
 """
 
 
-def run(tree: Path, argv: list[str]) -> dict:
+def run(tree: Path, argv: list[str], xla_flags: str = "") -> dict:
     out = Path(tempfile.mkdtemp(prefix="hexajax-wall-")) / "run"
     env = dict(os.environ, PYTHONPATH=str(tree), HEXAJAX_NO_CACHE="1")
+    if xla_flags:
+        env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), xla_flags]).strip()
     proc = subprocess.run(
         [sys.executable, "-c", CHILD, *argv, "--no-progress", "--out", str(out)],
         env=env,
@@ -76,6 +82,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--baseline", required=True, help="git revision to compare with")
     p.add_argument("--rounds", type=int, default=1)
+    p.add_argument("--xla-flags", default="", help="extra XLA_FLAGS for the current code")
     p.add_argument("job", nargs="*", default=README_ROBUST, help="the hexajax command line")
     args = p.parse_args()
     argv = args.job or README_ROBUST
@@ -86,11 +93,12 @@ def main():
         capture_output=True,
     )
     try:
-        print(f"# {cpu_model()}; hexajax {' '.join(argv)}; no compilation cache")
+        flags = f"; current with XLA_FLAGS {args.xla_flags}" if args.xla_flags else ""
+        print(f"# {cpu_model()}; hexajax {' '.join(argv)}; no compilation cache{flags}")
         walls: dict[str, list[float]] = {"baseline": [], "current": []}
         for r in range(args.rounds):
             for label, tree in (("baseline", scratch), ("current", ROOT)):
-                result = run(tree, argv)
+                result = run(tree, argv, args.xla_flags if label == "current" else "")
                 walls[label].append(result["wall_s"])
                 print(json.dumps(dict(round=r, code=label, **result)), flush=True)
         base, new = min(walls["baseline"]), min(walls["current"])

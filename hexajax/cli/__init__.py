@@ -70,12 +70,32 @@ def _one_cpu_device_per_core():
         os.environ["XLA_FLAGS"] = with_host_devices(flags, cores)
 
 
+MULTI_OUTPUT_FUSION = "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+
+
+def _cpu_multi_output_fusion():
+    """Let XLA CPU fuse a producer with all its consumers into one loop (multi-output fusion,
+    off by default in jaxlib 0.10.2; before jax starts its backend). A robust tune's wall and
+    compile time fall to about 0.6x, with the same tuned costs to round-off (docs/benchmarks.md,
+    "Multi-output fusion"). XLA_FLAGS options the user set for the backend win; GPUs ignore it."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "--xla_backend_extra_options" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {MULTI_OUTPUT_FUSION}".strip()
+
+
 def _quiet_xla_logs():
     """Keep XLA's C++ log lines (LOG(ERROR) and below) off the terminal, unless the user set
     TF_CPP_MIN_LOG_LEVEL: its slow-operation alarm ("Very slow compile? If you want to file a
     bug...") fires after two minutes of any compile and means nothing to a user; a real failure
     still reaches them as a Python exception. Read when jax's backend starts."""
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def xla_options():
+    """What the console script sets in the environment before jax starts its backend."""
+    _one_cpu_device_per_core()
+    _cpu_multi_output_fusion()
+    _quiet_xla_logs()
 
 
 def _one_line(e: BaseException) -> str:
@@ -157,8 +177,7 @@ def entry() -> int:
     running is what turned Ctrl-C into a segmentation fault."""
     with interrupt.handle_signals():
         args = parser().parse_args()  # --help, --version, a bad option: done before jax loads
-        _one_cpu_device_per_core()
-        _quiet_xla_logs()
+        xla_options()
         code = _main(args)
     if code > 128:
         sys.stdout.flush()
