@@ -139,19 +139,34 @@ def test_console_script_exposes_one_cpu_device_per_core(monkeypatch):
     assert cli.os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
 
 
-def test_console_script_turns_on_multi_output_fusion_unless_the_user_chose(monkeypatch):
+def test_console_script_turns_on_multi_output_fusion_beside_the_users_options(monkeypatch):
     from hexajax import cli
 
+    fusion = "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+    monkeypatch.delenv(cli.FUSION_ENV, raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
     cli._cpu_multi_output_fusion()
+    assert cli.os.environ["XLA_FLAGS"] == f"--xla_cpu_enable_fast_math=false {fusion}"
+    cli._cpu_multi_output_fusion()  # once only
+    assert cli.os.environ["XLA_FLAGS"] == f"--xla_cpu_enable_fast_math=false {fusion}"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=mine=1 --xla_dump_to=d")
+    cli._cpu_multi_output_fusion()  # the user's backend options are kept
     assert cli.os.environ["XLA_FLAGS"] == (
-        "--xla_cpu_enable_fast_math=false "
-        "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+        "--xla_dump_to=d --xla_backend_extra_options=mine=1,xla_cpu_use_multi_output_fusion"
     )
-    mine = "--xla_backend_extra_options=xla_cpu_enable_concurrency_optimized_scheduler"
-    monkeypatch.setenv("XLA_FLAGS", mine)
-    cli._cpu_multi_output_fusion()  # the user's backend options win
-    assert cli.os.environ["XLA_FLAGS"] == mine
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setenv(cli.FUSION_ENV, "0")
+    cli._cpu_multi_output_fusion()
+    assert cli.os.environ["XLA_FLAGS"] == ""
+
+
+def test_console_script_sets_xlas_options_before_flying(monkeypatch):
+    from hexajax import cli
+
+    called = []
+    monkeypatch.setattr(cli, "xla_options", lambda: called.append(True))
+    monkeypatch.setattr(cli.sys, "argv", ["hexajax", "acai"])
+    assert cli.entry() == 0 and called
 
 
 HEAVY = "[vehicle]\nmass = 2.2\ninertia = [0.05, 0.066, 0.14]\n"

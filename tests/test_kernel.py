@@ -354,37 +354,41 @@ COMMANDS = {
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))
-def test_commands_give_xlas_results_on_the_kernel(command, tmp_path, capsys):
-    """A command's tables from both backends: the same verdicts, and every number within
-    float32 round-off grown over a 2–3 s flight (measured: 1.1e-5 of its column's scale at
-    most, the sweep's motor activity; the RMS attitudes 1e-6)."""
+def test_commands_give_xlas_results_on_the_kernel(command, tmp_path, capsys, monkeypatch):
+    """A command's tables from both backends: the same exit status and verdicts, and every
+    number within float32 round-off grown over a 2–3 s flight: 1e-4 of the value plus 1e-5 of
+    its column's median size (measured: at most half of that, the sweep's horizontal
+    excursion; the certificate's costs 0.006 of it)."""
     from hexajax.cli import main
 
+    monkeypatch.setattr(fused, "_backend", fused._backend)  # main() sets it: put back after
+    monkeypatch.setattr(fused, "_noticed", set())  # a fall back is said again, not swallowed
+    calls = []
+    monkeypatch.setattr(fused, "_fused", lambda *a, _f=fused._fused: calls.append(1) or _f(*a))
     (tmp_path / "sweep.toml").write_text(SWEEP)
     (tmp_path / "env.toml").write_text(ENVELOPE)
     options, table, verdicts = COMMANDS[command]
-    frames = {}
-    try:
-        for backend in ("xla", "kernel"):
-            out = tmp_path / backend
-            argv = [command, *options(tmp_path), "--out", str(out), "--no-progress"]
-            assert main([*argv, "--no-cache", "--backend", backend]) in (0, 1)
-            assert "flying on XLA" not in capsys.readouterr().err  # no fall back
-            read = pd.read_parquet if table.endswith(".parquet") else pd.read_csv
-            frames[backend] = read(out / table)
-    finally:
-        kernel.set_backend("xla")
-    xla, fused = frames["xla"], frames["kernel"]
-    assert len(xla) == len(fused) > 0
+    frames, codes = {}, {}
+    for backend in ("xla", "kernel"):
+        out = tmp_path / backend
+        argv = [command, *options(tmp_path), "--out", str(out), "--no-progress"]
+        codes[backend] = main([*argv, "--no-cache", "--backend", backend])
+        assert "flying on XLA" not in capsys.readouterr().err  # no fall back
+        read = pd.read_parquet if table.endswith(".parquet") else pd.read_csv
+        frames[backend] = read(out / table)
+        assert bool(calls) == (backend == "kernel")  # the kernel flew, and only there
+    assert codes["kernel"] == codes["xla"] in (0, 1)
+    reference, result = frames["xla"], frames["kernel"]
+    assert len(reference) == len(result) > 0
     for column in verdicts:
-        assert list(fused[column]) == list(xla[column]), column
-    numbers = [c for c in xla.select_dtypes("number") if c not in verdicts]
+        assert list(result[column]) == list(reference[column]), column
+    numbers = [c for c in reference.select_dtypes("number") if c not in verdicts]
     assert numbers
-    want, got = (f[numbers].to_numpy(float) for f in (xla, fused))
+    want, got = (f[numbers].to_numpy(float) for f in (reference, result))
     finite = np.isfinite(want)
     np.testing.assert_array_equal(got[~finite], want[~finite])  # no detection: NaN or inf
-    # Each column on its own scale: a value near zero (a calm hover's error) carries the
-    # round-off of the column's large values.
-    scale = np.max(np.where(finite, np.abs(want), 0.0), axis=0)
-    gap = np.max(np.where(finite, np.abs(got - want), 0.0), axis=0) / np.where(scale > 0, scale, 1)
-    assert np.all(gap <= 1e-4), dict(zip(numbers, gap))
+    size = pd.DataFrame(np.abs(want)).where(finite).median().fillna(0.0).to_numpy()
+    allowed = 1e-4 * np.abs(np.where(finite, want, 0.0)) + 1e-5 * size
+    gap = np.abs(np.where(finite, got, 0.0) - np.where(finite, want, 0.0))
+    excess = gap / np.maximum(allowed, 1e-30)
+    assert np.all(excess <= 1.0), dict(zip(numbers, np.max(excess, axis=0)))

@@ -153,7 +153,8 @@ def main() -> int:
         sys.exit(f"no {args.peer_python}: build the peer venv as scripts/test_peers.sh does")
     import run_all  # this folder is on sys.path when run as a script
 
-    n, cores = args.members, os.cpu_count() or 1
+    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    n, cores = args.members, len(affinity) if affinity else os.cpu_count() or 1
     multi = [cores] if cores > 1 and n % cores == 0 else []
     peer = (args.peer_python, n, args.steps, args.repeats, args.peer_control, args.peer_integrator)
     print(f"# {cpu_model()}, {cores} cores; N = {n}, {args.rounds} rounds", flush=True)
@@ -181,8 +182,8 @@ def main() -> int:
     # A crazyflow step is 2 ms of flight (one Euler step), a hexajax step 10 ms (one RK4 step):
     # per simulated second of one member, the same work takes 5x fewer hexajax steps.
     step_s = {
-        name: 1.0 / (rows[name]["physics_hz"] if name.startswith("crazyflow") else 100.0)
-        for name in med
+        name: 1.0 / row["physics_hz"] if "physics_hz" in row else row["step_s"]
+        for name, row in rows.items()
     }
     flown = {name: med[name] * step_s[name] for name in med}
     best = {

@@ -103,6 +103,7 @@ def throughput_child(sizes, dtype, repeats, sensors="ideal", controller="tdc"):
                 run_s=median,
                 compile_s=first - median,
                 member_steps_per_s=n * scenario.n_steps / median,
+                step_s=float(scenario.dt),
             )
         )
     print(json.dumps(rows))

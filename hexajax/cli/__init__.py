@@ -70,17 +70,24 @@ def _one_cpu_device_per_core():
         os.environ["XLA_FLAGS"] = with_host_devices(flags, cores)
 
 
-MULTI_OUTPUT_FUSION = "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+MULTI_OUTPUT_FUSION = "xla_cpu_use_multi_output_fusion"
+BACKEND_OPTIONS = "--xla_backend_extra_options"
+FUSION_ENV = "HEXAJAX_MULTI_OUTPUT_FUSION"  # 0: leave XLA's default (no multi-output fusion)
 
 
 def _cpu_multi_output_fusion():
     """Let XLA CPU fuse a producer with all its consumers into one loop (multi-output fusion,
     off by default in jaxlib 0.10.2; before jax starts its backend). A robust tune's wall and
     compile time fall to about 0.6x, with the same tuned costs to round-off (docs/benchmarks.md,
-    "Multi-output fusion"). XLA_FLAGS options the user set for the backend win; GPUs ignore it."""
+    "Multi-output fusion"). Added to backend options the user set; HEXAJAX_MULTI_OUTPUT_FUSION=0
+    turns it off. GPUs ignore it."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "--xla_backend_extra_options" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {MULTI_OUTPUT_FUSION}".strip()
+    if os.environ.get(FUSION_ENV, "").strip() == "0" or MULTI_OUTPUT_FUSION in flags:
+        return
+    kept = [f for f in flags.split() if not f.startswith(BACKEND_OPTIONS + "=")]
+    mine = [f.split("=", 1)[1] for f in flags.split() if f.startswith(BACKEND_OPTIONS + "=")]
+    options = ",".join([*filter(None, mine), MULTI_OUTPUT_FUSION])
+    os.environ["XLA_FLAGS"] = " ".join([*kept, f"{BACKEND_OPTIONS}={options}"])
 
 
 def _quiet_xla_logs():

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hexajax import interrupt, memory, rundir, sharding
+from hexajax import interrupt, kernel, memory, rundir, sharding
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.errors import ConfigError
 from hexajax.gains_file import paper_controller
@@ -276,6 +276,9 @@ def run(
     out = Path(out)
     vehicle = vehicle or cfg.vehicle
     plan = members(cfg, vehicle)
+    # The fused kernel runs a thread per core itself, and XLA does not partition its call (it
+    # would gather every member onto each device): in one process its sweep is not sharded.
+    shard = shard and not (kernel.backend() == "kernel" and jax.process_count() == 1)
     devices = sharding.device_count() if shard else 1
     size = chunk_size(cfg.chunk_size, len(plan), devices)
     chunks = plan_chunks(plan, size)
