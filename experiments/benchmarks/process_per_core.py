@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 from timing import cpu_model  # this folder is on sys.path when run as a script
 
@@ -56,15 +57,9 @@ def run(processes: int, devices: int, preset: str, timeout: float = 3600) -> dic
     env = host_devices_env(devices)
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     env.update(PYTHONPATH=str(ROOT), HEXAJAX_NO_CACHE="1")
-    saved = dict(os.environ)
-    try:  # the console script's options, as it sets them in its own environment
-        os.environ.clear()
-        os.environ.update(env)
+    with mock.patch.dict(os.environ, env, clear=True):  # as the console script sets them
         cli.xla_options()
         env = dict(os.environ)
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
     scratch = Path(tempfile.mkdtemp(prefix="hexajax-ppc-"))
     out, port = scratch / "sweep", _port()
     logs = [open(scratch / f"stderr{i}.txt", "w") for i in range(processes)]

@@ -87,7 +87,6 @@ _IDENTITY = {
     "reduce_precision",
     "reshard",
     "sharding_constraint",
-    "mesh_cast",
 }
 
 
