@@ -145,18 +145,18 @@ def test_console_script_turns_on_multi_output_fusion_beside_the_users_options(mo
     fusion = "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
     monkeypatch.delenv(cli.FUSION_ENV, raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
-    cli._cpu_multi_output_fusion()
+    cli.cpu_multi_output_fusion()
     assert cli.os.environ["XLA_FLAGS"] == f"--xla_cpu_enable_fast_math=false {fusion}"
-    cli._cpu_multi_output_fusion()  # once only
+    cli.cpu_multi_output_fusion()  # once only
     assert cli.os.environ["XLA_FLAGS"] == f"--xla_cpu_enable_fast_math=false {fusion}"
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=mine=1 --xla_dump_to=d")
-    cli._cpu_multi_output_fusion()  # the user's backend options are kept
+    cli.cpu_multi_output_fusion()  # the user's backend options are kept
     assert cli.os.environ["XLA_FLAGS"] == (
         "--xla_dump_to=d --xla_backend_extra_options=mine=1,xla_cpu_use_multi_output_fusion"
     )
     monkeypatch.setenv("XLA_FLAGS", "")
     monkeypatch.setenv(cli.FUSION_ENV, "0")
-    cli._cpu_multi_output_fusion()
+    cli.cpu_multi_output_fusion()
     assert cli.os.environ["XLA_FLAGS"] == ""
 
 

@@ -75,7 +75,7 @@ BACKEND_OPTIONS = "--xla_backend_extra_options"
 FUSION_ENV = "HEXAJAX_MULTI_OUTPUT_FUSION"  # 0: leave XLA's default (no multi-output fusion)
 
 
-def _cpu_multi_output_fusion():
+def cpu_multi_output_fusion():
     """Let XLA CPU fuse a producer with all its consumers into one loop (multi-output fusion,
     off by default in jaxlib 0.10.2; before jax starts its backend). A robust tune's wall and
     compile time fall to about 0.6x, with the same tuned costs to round-off (docs/benchmarks.md,
@@ -101,7 +101,7 @@ def _quiet_xla_logs():
 def xla_options():
     """What the console script sets in the environment before jax starts its backend."""
     _one_cpu_device_per_core()
-    _cpu_multi_output_fusion()
+    cpu_multi_output_fusion()
     _quiet_xla_logs()
 
 
