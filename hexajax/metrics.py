@@ -42,6 +42,8 @@ class IntervalAccumulator:
     pitch_sq: Leaf
     roll_max: Leaf  # max |e_φ| [rad]
     pitch_max: Leaf
+    roll_past: Leaf  # max of the roll past its commanded tilt, away from level [rad] (>= 0)
+    pitch_past: Leaf
     alt_sq: Leaf  # Σ (h − h_c)² [m²]
     alt_max: Leaf
     effort: Leaf  # Σ mean_i (Ω_cmd,i / Ω_max)²
@@ -63,6 +65,10 @@ class Metrics:
     pitch_rms_deg: Leaf
     roll_max_abs_deg: Leaf
     pitch_max_abs_deg: Leaf
+    # Overshoot of tilt commands: the furthest the attitude went past its commanded roll (pitch),
+    # away from level [deg]; 0 while level is commanded (a step back to level is not counted).
+    roll_past_deg: Leaf
+    pitch_past_deg: Leaf
     tracking_cost_deg2s: Leaf  # ∫ (e_φ² + e_θ²) dt [deg² s]
     altitude_rms_m: Leaf
     altitude_max_dev_m: Leaf
@@ -136,6 +142,8 @@ def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator
             zero,
             zero,
             zero,
+            zero,
+            zero,
             start,
             jnp.full((), jnp.inf, dtype),
         )
@@ -144,7 +152,7 @@ def init_accumulator(window_edges, duration, dtype) -> tuple[IntervalAccumulator
 
 
 def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturated, band, hold):
-    e_roll, e_pitch, e_alt, in_band, activity, estimate_sq, drift = errors
+    e_roll, e_pitch, past_roll, past_pitch, e_alt, in_band, activity, estimate_sq, drift = errors
     inside = (t >= a.start) & (t < a.end)
 
     def add(total, value):
@@ -163,6 +171,8 @@ def _accumulate_interval(a: IntervalAccumulator, t, dt, errors, effort, saturate
         pitch_sq=add(a.pitch_sq, e_pitch**2),
         roll_max=peak(a.roll_max, jnp.abs(e_roll)),
         pitch_max=peak(a.pitch_max, jnp.abs(e_pitch)),
+        roll_past=peak(a.roll_past, past_roll),
+        pitch_past=peak(a.pitch_past, past_pitch),
         alt_sq=add(a.alt_sq, e_alt**2),
         alt_max=peak(a.alt_max, jnp.abs(e_alt)),
         effort=add(a.effort, effort),
@@ -205,7 +215,10 @@ def accumulate(
     e_alt = meas.altitude - cmd.altitude
     in_band = jnp.maximum(jnp.abs(e_roll), jnp.abs(e_pitch)) * RAD2DEG < band
     estimate_sq = estimate_errors[0] ** 2 + estimate_errors[1] ** 2
-    errors = share((e_roll, e_pitch, e_alt, in_band, activity, estimate_sq, drift))
+    # Past the command, away from level: -e sign(command) (overshoot of a tilt step).
+    past_roll, past_pitch = -e_roll * jnp.sign(cmd.roll), -e_pitch * jnp.sign(cmd.pitch)
+    errors = (e_roll, e_pitch, past_roll, past_pitch, e_alt, in_band, activity, estimate_sq, drift)
+    errors = share(errors)
     return tuple(_accumulate_interval(a, t, dt, errors, effort, saturated, band, hold) for a in acc)
 
 
@@ -242,6 +255,8 @@ WINDOWED = (
     "pitch_rms_deg",
     "roll_max_abs_deg",
     "pitch_max_abs_deg",
+    "roll_past_deg",
+    "pitch_past_deg",
     "tracking_cost_deg2s",
     "altitude_rms_m",
     "altitude_max_dev_m",
@@ -276,6 +291,8 @@ def finalize(acc: tuple, dt, crashed, crash_time, yaw_rate, reason, log=None, mi
         pitch_rms_deg=seen(safe_sqrt(pitch_sq / n) * RAD2DEG),
         roll_max_abs_deg=seen(col("roll_max") * RAD2DEG),
         pitch_max_abs_deg=seen(col("pitch_max") * RAD2DEG),
+        roll_past_deg=seen(col("roll_past") * RAD2DEG),
+        pitch_past_deg=seen(col("pitch_past") * RAD2DEG),
         tracking_cost_deg2s=seen((roll_sq + pitch_sq) * dt * RAD2DEG**2),
         altitude_rms_m=seen(safe_sqrt(alt_sq / n)),
         altitude_max_dev_m=seen(col("alt_max")),

@@ -16,6 +16,8 @@ from hexajax.sensors import Sensors
 from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
+MANOEUVRE_STEP_DEG = 5.0  # the tilt steps of CommandSchedule.step_manoeuvre
+
 
 @pytree_dataclass
 class CommandSchedule:
@@ -32,7 +34,9 @@ class CommandSchedule:
         return cls(np.zeros(1), np.array([[altitude, roll, pitch, yaw]], dtype=float))
 
     @classmethod
-    def step_manoeuvre(cls, duration: float, altitude: float = 10.0, step_deg: float = 5.0):
+    def step_manoeuvre(
+        cls, duration: float, altitude: float = 10.0, step_deg: float = MANOEUVRE_STEP_DEG
+    ):
         """Hold ``altitude``; +5° pitch at 0.5 s, +5° roll at 1 s; pitch to −5° at 55 % and roll
         back to 0 at 75 % of the flight (so that tracking after mid-flight faults counts too).
         The manoeuvre of tuning ensembles and robustness sweeps."""

@@ -154,6 +154,31 @@ def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():
     assert float(bars[0]) == pytest.approx(float(metrics.tracking_cost_deg2s[0, 1]))
 
 
+def test_overshoot_term_charges_each_member_beyond_the_bound_alone():
+    from tuning.objective import overshoot_excess, overshoot_pct
+
+    # Three members' peaks past the +5° steps before the fault (window 1): roll, pitch [deg].
+    past = jnp.array([[0.5, 1.0], [2.0, 1.0], [0.0, 2.5]])
+    metrics = SimpleNamespace(
+        roll_past_deg=jnp.stack([past[:, 0] + 9.0, past[:, 0], past[:, 0] + 9.0], -1),
+        pitch_past_deg=jnp.stack([past[:, 1] + 9.0, past[:, 1], past[:, 1] + 9.0], -1),
+    )  # windows 0 and 2 (whole flight, after the fault) must not count
+    np.testing.assert_allclose(overshoot_pct(metrics), 100.0 * past / 5.0)  # % of the step
+    excess = overshoot_excess(metrics, 30.0)  # 10, 20 %: under; 40 %: 10 over; 50 %: 20 over
+    np.testing.assert_allclose(excess, [0.0, 10.0**2, 20.0**2])
+
+    def total(roll):
+        return jnp.sum(
+            overshoot_excess(
+                SimpleNamespace(roll_past_deg=roll, pitch_past_deg=metrics.pitch_past_deg), 30.0
+            )
+        )
+
+    slope = jax.grad(total)(metrics.roll_past_deg)  # d(%²)/d(deg): 2 × 10 % × 100 / 5°
+    np.testing.assert_allclose(slope[:, 1], [0.0, 2 * 10.0 * 100.0 / 5.0, 0.0])
+    np.testing.assert_array_equal(slope[:, [0, 2]], 0.0)
+
+
 def test_pass_rate_bound_is_clopper_pearson_and_splits_draws_from_corners():
     from scipy.stats import binom
 
@@ -175,7 +200,7 @@ def small_certificate():
     return certify.certify(tdc, V, SMALL, n=12, seed=3, flight=FLIGHT)
 
 
-def test_certificate_judges_member_by_member(small_certificate):
+def test_certificate_judges_member_by_member(small_certificate, tmp_path):
     cert = small_certificate
     t = cert.table
     assert len(t) == 12 + len(envelope.corners(SMALL))
@@ -186,6 +211,7 @@ def test_certificate_judges_member_by_member(small_certificate):
     assert s["pass_rate"] == pytest.approx(ok["passed"].mean())
     assert s["crashes"] == int(ok["crashed"].sum())
     assert s["worst_cost"] == pytest.approx(ok["cost"].max())
+    assert s["overshoot_pct"]["roll"] == {"median": 0.0, "p95": 0.0}  # the paper's slow loop
     assert cert.certified == (s["pass_rate"] >= 0.95 and s["crashes"] == 0)
     strict = certify.certify(
         hj.TDC.paper(V),
@@ -197,6 +223,22 @@ def test_certificate_judges_member_by_member(small_certificate):
         thresholds=certify.Thresholds(rms_deg=1e-3),
     )
     assert not strict.certified and "pass rate" in strict.reasons[0]
+    # An underdamped loop: each member's overshoot before its fault is its own replayed flight's.
+    paper = hj.TDC.paper(V).gains
+    lively = dataclasses.replace(paper, omega_n=np.full(2, 8.0), zeta=np.full(2, 0.3))
+    ringing = certify.certify(hj.TDC(lively), V, SMALL, n=12, seed=3, flight=FLIGHT)
+    rows = ringing.table
+    pitch = ringing.summary()["overshoot_pct"]["pitch"]  # its step is at 0.5 s, before onsets
+    assert pitch["median"] == pytest.approx(np.median(rows["overshoot_pitch_pct"]))
+    assert 1.0 < pitch["median"] <= pitch["p95"] < 100.0
+    row = rows.iloc[int(np.argmax(rows["overshoot_pitch_pct"]))]
+    text = certificate_files.case_toml(row, FLIGHT, V, hj.TDC(lively), 3)
+    path = tmp_path / "case.toml"
+    path.write_text(text)
+    cfg = simulate_config(load_toml(path))
+    m = hj.simulate_metrics(cfg.vehicle, cfg.controller, cfg.scenario, cfg.key())
+    past = 100.0 / 5.0 * float(m.pitch_past_deg[1])
+    assert past == pytest.approx(row["overshoot_pitch_pct"], rel=1e-9, abs=1e-12)
 
 
 def test_a_worst_case_file_flies_the_member_exactly(small_certificate, tmp_path):

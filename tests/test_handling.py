@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hexajax.handling import step_metrics
+from hexajax.handling import AXES, step_metrics
 
 STEP_AT = 0.5
 
@@ -51,25 +51,53 @@ def test_a_response_that_has_not_settled_has_no_bandwidth():
 def test_a_tune_that_softens_the_loop_is_flagged_in_its_verdict():
     from tuning.evaluation import handling_summary
 
-    def rows(roll, pitch):
+    def rows(roll, pitch, overshoot=10.0):
         return {
             axis: {
                 "bandwidth_rad_s": bw,
                 "rise_s": None if bw is None else 2.0 / bw,
+                "overshoot_pct": overshoot,
                 "final_deg": 5.0,
             }
             for axis, bw in (("roll", roll), ("pitch", pitch))
         }
 
     crisper = handling_summary({"start": rows(2.0, 2.0), "tuned": rows(6.0, 6.0)}, 0.8)
-    assert crisper["softened"] == []
+    assert crisper["flags"] == []
     softer = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(5.5, 3.0)}, 0.8)
-    assert len(softer["softened"]) == 1 and "SOFTER pitch loop" in softer["softened"][0]
-    assert "6.0 -> 3.0 rad/s" in softer["softened"][0]
+    assert len(softer["flags"]) == 1 and "SOFTER pitch loop" in softer["flags"][0]
+    assert "6.0 -> 3.0 rad/s" in softer["flags"][0]
     lost = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(None, 6.0)}, 0.8)
-    assert "roll loop no longer settles" in lost["softened"][0]
+    assert "roll loop no longer settles" in lost["flags"][0]
     off = handling_summary({"start": rows(6.0, 6.0), "tuned": rows(1.0, 1.0)}, 0.0)
-    assert off["softened"] == []
+    assert off["flags"] == []
+
+
+def test_an_underdamped_tune_is_flagged_in_its_verdict():
+    from tuning.config import LEVEL1_OVERSHOOT_PCT
+    from tuning.evaluation import handling_summary
+
+    def rows(overshoot):
+        return {
+            a: {"bandwidth_rad_s": 6.0, "rise_s": 0.3, "overshoot_pct": overshoot} for a in AXES
+        }
+
+    steps = {"start": rows(5.0), "tuned": rows(34.7)}
+    flags = handling_summary(steps, 0.8, LEVEL1_OVERSHOOT_PCT)["flags"]
+    assert [f.split(" loop")[0] for f in flags] == ["UNDERDAMPED roll", "UNDERDAMPED pitch"]
+    assert "34.7 % > 30.9 % allowed" in flags[0] and "the start's 5.0 %" in flags[0]
+    assert handling_summary(steps, 0.8, 35.0)["flags"] == []  # at or under the bound
+    assert handling_summary(steps, 0.8, 0.0)["flags"] == []  # 0: not checked
+    unsettled = {"start": rows(5.0), "tuned": rows(None)}  # a crash: no overshoot to judge
+    assert handling_summary(unsettled, 0.0, 30.9)["flags"] == []
+
+
+def test_level1_overshoot_is_a_second_order_loop_at_damping_035():
+    from tuning.config import LEVEL1_DAMPING, LEVEL1_OVERSHOOT_PCT
+
+    t, y = _second_order(LEVEL1_DAMPING, 8.0, dt=0.001)
+    overshoot = step_metrics(t, y, STEP_AT)["overshoot_pct"]
+    assert overshoot == pytest.approx(LEVEL1_OVERSHOOT_PCT, abs=0.06)
 
 
 def test_an_unsettled_or_broken_response_is_read_against_the_command():

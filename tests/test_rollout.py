@@ -193,6 +193,23 @@ def test_metrics_windows_and_recovery():
     assert 0.0 <= float(m.saturated_fraction[0]) <= 1.0
 
 
+@pytest.mark.parametrize("roll_deg", [3.0, -3.0])
+def test_past_the_command_is_the_overshoot_of_a_tilt_step(roll_deg):
+    """roll_past_deg: the furthest the roll went past its commanded tilt, away from level, per
+    window; 0 where level is commanded (pitch here) — an underdamped loop's overshoot."""
+    lively = dataclasses.replace(TDC.gains, omega_n=np.array([8.0, 8.0]), zeta=np.array([0.3, 0.3]))
+    traj = hj.simulate(V, hj.TDC(lively), _scenario(w20=0.0, roll_deg=roll_deg), KEY)
+    t, roll = np.asarray(traj.t), np.degrees(np.asarray(traj.euler)[:, 0])
+    past = np.where(np.asarray(traj.command)[:, 1] != 0.0, (roll - roll_deg) * np.sign(roll_deg), 0)
+    m = traj.metrics
+    for window, inside in enumerate([t < 3.0, t < 1.0, t >= 1.0]):
+        assert float(m.roll_past_deg[window]) == pytest.approx(
+            max(past[inside].max(), 0.0), abs=1e-9
+        )
+    assert 0.05 * abs(roll_deg) < float(m.roll_past_deg[1]) < abs(roll_deg)  # it overshoots
+    np.testing.assert_array_equal(np.asarray(m.pitch_past_deg), 0.0)
+
+
 def test_simulate_compiles_once_for_new_values():
     sc = _scenario()
     hj.simulate(V, TDC, sc, KEY)

@@ -419,6 +419,22 @@ def test_training_with_sensors_adds_the_prefilter_and_gyro_cutoff_to_the_default
     assert given.free == ("tdc.omega_n",)  # a user's list is the list
 
 
+def test_an_envelope_tune_is_held_to_level1_damping_unless_told_otherwise():
+    robust = config.build(sensors="typical", controller="indi").weights  # the README's tune
+    assert (robust.overshoot, robust.max_overshoot_pct) == (1.0, config.LEVEL1_OVERSHOOT_PCT)
+    assert config.LEVEL1_OVERSHOOT_PCT == 30.9
+    plain = config.build(TINY).weights  # the paper's problem: no bound
+    assert (plain.overshoot, plain.max_overshoot_pct) == (0.0, 0.0)
+    off = config.build({"envelope": {}, "objective": {"max_overshoot_pct": 0}}).weights
+    assert off.max_overshoot_pct == 0.0
+    mine = config.build({"envelope": {}, "weights": {"overshoot": 4}}).weights
+    assert (mine.overshoot, mine.max_overshoot_pct) == (4.0, 30.9)
+    with pytest.raises(
+        ConfigError, match=r"^objective.max_overshoot_pct: must be >= 0.0 and <= 100"
+    ):
+        config.build({"objective": {"max_overshoot_pct": 150}})
+
+
 def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     """Sensors as split axes (test adds harsh), a free gyro cutoff, the activity metrics and
     the step response in the report; CMA-ES (evaluations only: one compile)."""

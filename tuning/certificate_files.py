@@ -331,6 +331,7 @@ def write(
         "![cost distribution](distribution.png)",
         "",
         *_handling_lines(handling),
+        *_member_overshoot_lines(summary.get("overshoot_pct")),
         *adversarial_lines,
         "## Worst controllable members",
         "",
@@ -348,6 +349,19 @@ def write(
     ]
     io.write_text("\n".join(lines) + "\n", out / "REPORT.md")
     return _finite(summary)
+
+
+def _member_overshoot_lines(overshoot: dict | None) -> list[str]:
+    if not overshoot:
+        return []
+    r, p = overshoot["roll"], overshoot["pitch"]
+    return [
+        "On the envelope's members, before their faults (the manoeuvre's +5° steps in the "
+        "member's wind and sensing; tuning/objective.py, overshoot_pct): overshoot median "
+        f"{r['median']:.1f} % roll / {p['median']:.1f} % pitch, 95th percentile "
+        f"{r['p95']:.1f} % / {p['p95']:.1f} %.",
+        "",
+    ]
 
 
 def _handling_lines(handling: dict | None) -> list[str]:

@@ -23,7 +23,7 @@ from hexajax.fault_sets import FaultSet
 from hexajax.metrics import CRASH_REASONS
 from hexajax.vehicle import VehicleParams
 from tuning import envelope as env_mod
-from tuning.objective import POST, CostWeights, evaluate_members
+from tuning.objective import POST, CostWeights, evaluate_members, overshoot_pct
 
 CHUNK = 256  # members per compiled call: every certification of a controller shares one compile
 CERTIFY_STREAM = 7_000_003  # noise keys never shared with a tuning split
@@ -70,6 +70,7 @@ class Certificate:
             "cvar10_cost": float(np.mean(tail)) if len(tail) else float("nan"),
             "worst_cost": float(costs[-1]) if len(costs) else float("nan"),
             "false_alarms_per_flight": float(t["fdi_false_alarms"].mean()),
+            "overshoot_pct": member_overshoot(t),
             "thresholds": dataclasses.asdict(self.thresholds),
         } | self._adversarial_summary()
 
@@ -101,6 +102,25 @@ class Certificate:
             f"members pass, {s['crashes']} crash; CVaR10 cost {s['cvar10_cost']:.1f} deg² s"
             + ("" if self.certified else f" ({'; '.join(self.reasons)})")
         )
+
+
+def member_overshoot(table: pd.DataFrame) -> dict | None:
+    """{axis: {median, p95}} of the members' fault-free overshoot [%] (tuning.objective
+    .overshoot_pct: the manoeuvre's +5° steps before the fault, in wind and with the member's
+    sensors; the handling flight is the same steps in calm air; 0 without tilt steps); None for
+    a table without the columns."""
+    out = {}
+    for axis in ("roll", "pitch"):
+        column = table.get(f"overshoot_{axis}_pct")
+        values = np.asarray(column if column is not None else [], float)
+        values = values[np.isfinite(values)]
+        if not len(values):
+            return None
+        out[axis] = {
+            "median": float(np.median(values)),
+            "p95": float(np.percentile(values, 95)),
+        }
+    return out
 
 
 def lower_bound(passed: int, n: int, confidence: float = CONFIDENCE) -> float:
@@ -201,6 +221,9 @@ def fly(
             "pitch_rms_deg": m.pitch_rms_deg[:, POST],
             "fdi_false_alarms": m.fdi_false_alarms,
             "fdi_rotors": m.fdi_rotors,
+            # before the fault: the manoeuvre's +5° steps, in the member's wind and sensing
+            "overshoot_roll_pct": overshoot_pct(m)[:, 0],
+            "overshoot_pitch_pct": overshoot_pct(m)[:, 1],
         }
         frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
         out.append(frame.iloc[: len(part)])

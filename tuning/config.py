@@ -32,6 +32,7 @@ Schema (all keys optional; see ``examples/tune.toml``)::
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -156,10 +157,34 @@ class ObjectiveTable:
         doc="tuned / start fault-free attitude bandwidth below which the verdict flags a "
         "softened loop (0: off)",
     )
+    max_overshoot_pct: float = declared(
+        0.0,
+        0.0,
+        100.0,
+        "%",
+        "fault-free overshoot of the +5° roll and pitch steps above which the verdict flags an "
+        "underdamped loop and [weights] overshoot charges each member (0: off; an envelope "
+        "tune's default: 30.9, damping ratio 0.35)",
+    )
 
 
-# The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md).
-ROBUST_OBJECTIVE = ObjectiveTable(risk="cvar", alpha=0.2, blend=0.5)
+# Level 1 damping of an attitude loop: an equivalent damping ratio of at least 0.35 (the
+# short-period and mid-term bound of the handling-qualities standards, MIL-F-8785C and
+# ADS-33E-PRF); a second-order loop at ζ = 0.35 overshoots a step by exp(−πζ/√(1−ζ²)) = 30.9 %
+# (docs/robust_tuning.md, "Handling qualities").
+LEVEL1_DAMPING = 0.35
+LEVEL1_OVERSHOOT_PCT = round(
+    100.0 * math.exp(-math.pi * LEVEL1_DAMPING / math.sqrt(1.0 - LEVEL1_DAMPING**2)), 1
+)
+# The objective of an envelope tune unless [objective] says otherwise (docs/robust_tuning.md):
+# gains to fly are held to Level 1 damping; the paper's problem (ideal sensing, the paper's
+# comparison) is not.
+ROBUST_OBJECTIVE = ObjectiveTable(
+    risk="cvar", alpha=0.2, blend=0.5, max_overshoot_pct=LEVEL1_OVERSHOOT_PCT
+)
+# 1 deg² s per %² beyond the bound, per member: a member 10 points over costs 100 deg² s per
+# axis, of the order of its post-fault tracking cost (docs/robust_tuning.md).
+ROBUST_WEIGHTS = CostWeights(overshoot=1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -428,13 +453,18 @@ def _catalogued(controller, names) -> list[str]:
 
 
 def _weights(cfg, robust: bool) -> tuple[CostWeights, ObjectiveTable]:
-    """[weights] and [objective] (the default risk of an envelope tune is ROBUST_OBJECTIVE's,
-    else the mean)."""
-    weights = read(read_table(cfg, "weights"), CostWeights, "weights.")
+    """[weights] and [objective] (an envelope tune's defaults are ROBUST_WEIGHTS' and
+    ROBUST_OBJECTIVE's: the CVaR and the overshoot bound; else the mean, no bound)."""
+    weights = read(
+        read_table(cfg, "weights"),
+        CostWeights,
+        "weights.",
+        base=ROBUST_WEIGHTS if robust else CostWeights(),
+    )
     base = ROBUST_OBJECTIVE if robust else ObjectiveTable()
     o = read(read_table(cfg, "objective"), ObjectiveTable, "objective.", base=base)
     risk = dict(risk=o.risk, alpha=o.alpha, blend=o.blend, bar_deg=o.bar_deg)
-    return dataclasses.replace(weights, **risk), o
+    return dataclasses.replace(weights, **risk, max_overshoot_pct=o.max_overshoot_pct), o
 
 
 def _adversarial(cfg, spec) -> Alternation:

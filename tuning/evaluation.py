@@ -131,28 +131,36 @@ def verdict(summary: dict) -> dict:
         lines.append(
             f"NOT certified over the envelope: {'; '.join(cert['reasons'])} (certificate/REPORT.md)"
         )
-    lines += summary["handling"]["softened"]
+    lines += summary["handling"]["flags"]
     return {"ok": not lines, "lines": lines}
 
 
-def handling_summary(steps: dict, min_ratio: float) -> dict:
+def handling_summary(steps: dict, min_ratio: float, max_overshoot: float = 0.0) -> dict:
     """Start and tuned handling per axis, and a line for each axis whose fault-free bandwidth
     the tune cut below ``min_ratio`` of the start's ([objective] min_bandwidth_ratio), or lost
-    (the tuned loop no longer settles where the start's did)."""
-    softened = []
+    (the tuned loop no longer settles where the start's did), or whose tuned overshoot is over
+    ``max_overshoot`` % ([objective] max_overshoot_pct; 0: not checked)."""
+    flags = []
     for axis in handling.AXES:
+        over = steps["tuned"][axis].get("overshoot_pct")
+        if max_overshoot and over is not None and over > max_overshoot:
+            flags.append(
+                f"UNDERDAMPED {axis} loop: fault-free overshoot {over:.1f} % > "
+                f"{max_overshoot:g} % allowed ([objective] max_overshoot_pct; the start's "
+                f"{steps['start'][axis].get('overshoot_pct')} %)"
+            )
         b, t = steps["start"][axis]["bandwidth_rad_s"], steps["tuned"][axis]["bandwidth_rad_s"]
         if b is None or not min_ratio:
             continue
         if t is None:
             crashed = steps["tuned"][axis]["final_deg"] is None
             what = "crashes in" if crashed else "no longer settles after"
-            softened.append(
+            flags.append(
                 f"the tuned {axis} loop {what} a fault-free 5° step (the start's settled, at "
                 f"{b:.1f} rad/s bandwidth): check handling before flying"
             )
         elif t < min_ratio * b:
-            softened.append(
+            flags.append(
                 f"SOFTER {axis} loop: fault-free attitude bandwidth {b:.1f} -> {t:.1f} rad/s "
                 f"(x{t / b:.2f} < {min_ratio} allowed, [objective] min_bandwidth_ratio); rise "
                 f"time {steps['start'][axis]['rise_s']} -> {steps['tuned'][axis]['rise_s']} s"
@@ -161,6 +169,7 @@ def handling_summary(steps: dict, min_ratio: float) -> dict:
         start=steps["start"],
         tuned=steps["tuned"],
         min_bandwidth_ratio=min_ratio,
-        softened=softened,
+        max_overshoot_pct=max_overshoot,
+        flags=flags,
         note=f"{handling.NOTE}, the training sensors; hexajax/handling.py",
     )

@@ -6,6 +6,8 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
     J = ∫_{t_f}^{T} (e_φ² + e_θ²) dt                       [deg² s]
       + (post-fault time lost to a crash) × 60²               [deg² s]
       + w_nominal    ∫_0^{t_f} (e_φ² + e_θ²) dt             [deg² s]
+      + w_overshoot  Σ_{φ,θ} ((overshoot − max_overshoot_pct)⁺)²  per %² (before the fault:
+                     the manoeuvre's +5° tilt steps, the peak past the command in % of it)
       + w_altitude   ∫_{t_f}^{T} (h − h_c)² dt               per m² s
       + w_effort     mean_t mean_i (Ω_cmd,i / Ω_max)²         per unit
       + w_saturation fraction of steps at a rotor limit       per unit (no gradient: a count)
@@ -51,6 +53,7 @@ from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.fields import declared, specs
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
 from hexajax.rollout import ensemble_rollout
+from hexajax.scenario import MANOEUVRE_STEP_DEG
 from hexajax.vehicle import VehicleParams
 from tuning import chunks
 
@@ -74,6 +77,9 @@ class CostWeights:
     term) and how member costs become one number (``[objective]``: ``ObjectiveTable``)."""
 
     nominal: float = _weight(0.0, "fault-free tracking")
+    # Per %² of fault-free overshoot beyond max_overshoot_pct ([objective]); an envelope tune's
+    # default is ROBUST_WEIGHTS' (tuning/config.py).
+    overshoot: float = _weight(0.0, "squared fault-free overshoot beyond the bound [%²]")
     altitude: float = _weight(10.0, "altitude error")
     effort: float = _weight(0.0, "rotor effort")
     saturation: float = _weight(0.0, "time at a rotor limit")
@@ -89,10 +95,24 @@ class CostWeights:
     alpha: float = 0.2  # CVaR level: the worst share of members
     blend: float = 0.5  # share of the mean in "blend"
     bar_deg: float = 4.0  # "excess": the RMS whose tracking cost is the bar (deg, both axes)
+    max_overshoot_pct: float = 0.0  # the overshoot term's bound (0: no term)
 
 
 RISKS = ("mean", "cvar", "blend", "excess")
 WEIGHT_NAMES = tuple(specs(CostWeights))
+
+
+def overshoot_pct(metrics):
+    """(..., 2) fault-free overshoot [%] of roll and pitch per member: the furthest past its
+    +5° tilt steps (CommandSchedule.step_manoeuvre) the attitude went before the first fault,
+    in % of the step; 0 for a manoeuvre without tilt steps."""
+    past = jnp.stack([metrics.roll_past_deg[..., PRE], metrics.pitch_past_deg[..., PRE]], -1)
+    return 100.0 * past / MANOEUVRE_STEP_DEG
+
+
+def overshoot_excess(metrics, bound_pct: float):
+    """(...) Σ over roll and pitch of ((overshoot − bound)⁺)² [%²] (``for_cost`` metrics)."""
+    return jnp.sum(jnp.maximum(overshoot_pct(metrics) - bound_pct, 0.0) ** 2, axis=-1)
 
 
 def cvar(costs, alpha: float):
@@ -154,6 +174,11 @@ def member_costs(metrics, weights: CostWeights):
         + weights.activity * metrics.motor_activity[..., 0]
         + weights.crash * 0.5 * (lost + soft)
         + weights.false_alarm * metrics.fdi_false_alarms
+        + (
+            weights.overshoot * overshoot_excess(metrics, weights.max_overshoot_pct)
+            if weights.overshoot and weights.max_overshoot_pct
+            else 0.0
+        )
     )
 
 

@@ -184,7 +184,9 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
     interrupt.check()
     summary["certificate"] = certificate
-    summary["handling"] = handling_summary(steps, cfg.min_bandwidth_ratio)
+    summary["handling"] = handling_summary(
+        steps, cfg.min_bandwidth_ratio, cfg.weights.max_overshoot_pct
+    )
     summary["verdict"] = verdict(summary)
     document = gains_document(
         cfg, meta["method"], tuned, tuned_sensors, problem.vehicle, space.names
@@ -506,4 +508,10 @@ def handling_table(h: dict) -> list[str]:
         f"Handling qualities ({h['note']}; against the final value; — : not settled):",
         "",
         *handling.table({tag: h[tag] for tag in ("start", "tuned")}),
+        "",
+        "Bounds ([objective]): tuned bandwidth at least "
+        + (f"{h['min_bandwidth_ratio']:g} × the start's" if h["min_bandwidth_ratio"] else "(off)")
+        + ", tuned overshoot at most "
+        + (f"{h['max_overshoot_pct']:g} %" if h.get("max_overshoot_pct") else "(off)")
+        + ".",
     ]
