@@ -154,28 +154,26 @@ def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():
     assert float(bars[0]) == pytest.approx(float(metrics.tracking_cost_deg2s[0, 1]))
 
 
-def test_overshoot_term_charges_each_member_beyond_the_bound_alone():
+def test_overshoot_term_charges_the_members_median_beyond_the_bound():
     from tuning.objective import overshoot_excess, overshoot_pct
 
     # Three members' peaks past the +5° steps before the fault (window 1): roll, pitch [deg].
-    past = jnp.array([[0.5, 1.0], [2.0, 1.0], [0.0, 2.5]])
+    past = jnp.array([[0.5, 1.0], [2.0, 1.5], [0.0, 2.5]])
     metrics = SimpleNamespace(
         roll_past_deg=jnp.stack([past[:, 0] + 9.0, past[:, 0], past[:, 0] + 9.0], -1),
         pitch_past_deg=jnp.stack([past[:, 1] + 9.0, past[:, 1], past[:, 1] + 9.0], -1),
     )  # windows 0 and 2 (whole flight, after the fault) must not count
     np.testing.assert_allclose(overshoot_pct(metrics), 100.0 * past / 5.0)  # % of the step
-    excess = overshoot_excess(metrics, 30.0)  # 10, 20 %: under; 40 %: 10 over; 50 %: 20 over
-    np.testing.assert_allclose(excess, [0.0, 10.0**2, 20.0**2])
+    # medians: roll 10 % (member 0), pitch 30 % (member 1)
+    assert float(overshoot_excess(metrics, 5.0)) == pytest.approx(5.0**2 + 25.0**2)
+    assert float(overshoot_excess(metrics, 30.0)) == 0.0  # at or under the bound: nothing
 
     def total(roll):
-        return jnp.sum(
-            overshoot_excess(
-                SimpleNamespace(roll_past_deg=roll, pitch_past_deg=metrics.pitch_past_deg), 30.0
-            )
-        )
+        roll_only = SimpleNamespace(roll_past_deg=roll, pitch_past_deg=0.0 * roll)
+        return overshoot_excess(roll_only, 5.0)
 
-    slope = jax.grad(total)(metrics.roll_past_deg)  # d(%²)/d(deg): 2 × 10 % × 100 / 5°
-    np.testing.assert_allclose(slope[:, 1], [0.0, 2 * 10.0 * 100.0 / 5.0, 0.0])
+    slope = jax.grad(total)(metrics.roll_past_deg)  # the median member alone: 2 × 5 % × 100 / 5°
+    np.testing.assert_allclose(slope[:, 1], [2 * 5.0 * 100.0 / 5.0, 0.0, 0.0])
     np.testing.assert_array_equal(slope[:, [0, 2]], 0.0)
 
 

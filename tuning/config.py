@@ -163,8 +163,8 @@ class ObjectiveTable:
         100.0,
         "%",
         "fault-free overshoot of the +5° roll and pitch steps above which the verdict flags an "
-        "underdamped loop and [weights] overshoot charges each member (0: off; an envelope "
-        "tune's default: 30.9, damping ratio 0.35)",
+        "underdamped loop and [weights] overshoot charges the members' median (0: off; an "
+        "envelope tune's default: 30.9, damping ratio 0.35)",
     )
 
 
@@ -182,9 +182,9 @@ LEVEL1_OVERSHOOT_PCT = round(
 ROBUST_OBJECTIVE = ObjectiveTable(
     risk="cvar", alpha=0.2, blend=0.5, max_overshoot_pct=LEVEL1_OVERSHOOT_PCT
 )
-# 1 deg² s per %² beyond the bound, per member: a member 10 points over costs 100 deg² s per
-# axis, of the order of its post-fault tracking cost (docs/robust_tuning.md).
-ROBUST_WEIGHTS = CostWeights(overshoot=1.0)
+# 10 deg² s per %² of the members' median beyond the bound: 5 points over costs 250 deg² s per
+# axis, of the order of the CVaR of the post-fault tracking costs (docs/robust_tuning.md).
+ROBUST_WEIGHTS = CostWeights(overshoot=10.0)
 
 
 @dataclasses.dataclass(frozen=True)

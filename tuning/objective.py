@@ -6,8 +6,6 @@ Per member (windows of ``tuning.ensemble``: 1 = before the first fault, 2 = afte
     J = ∫_{t_f}^{T} (e_φ² + e_θ²) dt                       [deg² s]
       + (post-fault time lost to a crash) × 60²               [deg² s]
       + w_nominal    ∫_0^{t_f} (e_φ² + e_θ²) dt             [deg² s]
-      + w_overshoot  Σ_{φ,θ} ((overshoot − max_overshoot_pct)⁺)²  per %² (before the fault:
-                     the manoeuvre's +5° tilt steps, the peak past the command in % of it)
       + w_altitude   ∫_{t_f}^{T} (h − h_c)² dt               per m² s
       + w_effort     mean_t mean_i (Ω_cmd,i / Ω_max)²         per unit
       + w_saturation fraction of steps at a rotor limit       per unit (no gradient: a count)
@@ -28,6 +26,17 @@ T_post: a smooth stand-in for the certificate's pass count, summed over both axe
 pass rule takes each axis alone. CVaR_α = min_c c + E[(J − c)⁺] / α; this
 fixes c at the bar instead of at the α-quantile, so every member over the bar is trained and
 none under it).
+
+To that one number the handling term adds
+
+    w_overshoot Σ_{φ,θ} ((median over members of the overshoot − max_overshoot_pct)⁺)²  per %²
+
+where a member's overshoot is how far past the manoeuvre's +5° tilt steps it went before its
+fault, in % of the step. The members' median, not each member: a member's peak also holds its
+turbulence and sensor noise, and the damping the bound asks for is the loop's (the verdict
+reads it off the handling flight in calm air, hexajax/handling.py). Charged member by member,
+the harsh-sensing tail stood in for damping: the README's robust tune came out at 8.7 / 1.7 %
+overshoot in calm air and a 90.3 % pass rate (docs/robust_tuning.md, "Handling qualities").
 
 A crash ends the error integral early; the time it did not fly is charged at the tilt at which
 a flight ends (60°, one axis), so that a crash never costs less than flying on with any error
@@ -77,9 +86,12 @@ class CostWeights:
     term) and how member costs become one number (``[objective]``: ``ObjectiveTable``)."""
 
     nominal: float = _weight(0.0, "fault-free tracking")
-    # Per %² of fault-free overshoot beyond max_overshoot_pct ([objective]); an envelope tune's
-    # default is ROBUST_WEIGHTS' (tuning/config.py).
-    overshoot: float = _weight(0.0, "squared fault-free overshoot beyond the bound [%²]")
+    # Per %² of the members' median fault-free overshoot beyond max_overshoot_pct ([objective]);
+    # an envelope tune's default is ROBUST_WEIGHTS' (tuning/config.py).
+    overshoot: float = _weight(
+        0.0,
+        "squared median fault-free overshoot beyond max_overshoot_pct [%²] (an envelope tune: 10)",
+    )
     altitude: float = _weight(10.0, "altitude error")
     effort: float = _weight(0.0, "rotor effort")
     saturation: float = _weight(0.0, "time at a rotor limit")
@@ -111,8 +123,10 @@ def overshoot_pct(metrics):
 
 
 def overshoot_excess(metrics, bound_pct: float):
-    """(...) Σ over roll and pitch of ((overshoot − bound)⁺)² [%²] (``for_cost`` metrics)."""
-    return jnp.sum(jnp.maximum(overshoot_pct(metrics) - bound_pct, 0.0) ** 2, axis=-1)
+    """Σ over roll and pitch of ((the members' median overshoot − bound)⁺)² [%²] of stacked
+    (``for_cost``) Metrics (N members)."""
+    median = jnp.median(overshoot_pct(metrics), axis=-2)
+    return jnp.sum(jnp.maximum(median - bound_pct, 0.0) ** 2, axis=-1)
 
 
 def cvar(costs, alpha: float):
@@ -146,7 +160,11 @@ def member_bars(metrics, weights: CostWeights):
 def score(metrics, weights: CostWeights):
     """(aggregate cost, (N,) member costs) of stacked Metrics of a tuning ensemble."""
     costs = member_costs(metrics, weights)
-    return aggregate(costs, weights, member_bars(metrics, weights)), costs
+    value = aggregate(costs, weights, member_bars(metrics, weights))
+    if weights.overshoot and weights.max_overshoot_pct:
+        bound = weights.max_overshoot_pct
+        value = value + weights.overshoot * overshoot_excess(for_cost(metrics), bound)
+    return value, costs
 
 
 def member_costs(metrics, weights: CostWeights):
@@ -174,11 +192,6 @@ def member_costs(metrics, weights: CostWeights):
         + weights.activity * metrics.motor_activity[..., 0]
         + weights.crash * 0.5 * (lost + soft)
         + weights.false_alarm * metrics.fdi_false_alarms
-        + (
-            weights.overshoot * overshoot_excess(metrics, weights.max_overshoot_pct)
-            if weights.overshoot and weights.max_overshoot_pct
-            else 0.0
-        )
     )
 
 
