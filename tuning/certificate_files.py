@@ -331,7 +331,7 @@ def write(
         "![cost distribution](distribution.png)",
         "",
         *_handling_lines(handling),
-        *_member_overshoot_lines(summary.get("overshoot_pct")),
+        *_member_overshoot_lines(cert.summary()["overshoot_pct"]),
         *adversarial_lines,
         "## Worst controllable members",
         "",
