@@ -85,7 +85,7 @@ def test_an_underdamped_tune_is_flagged_in_its_verdict():
     steps = {"start": rows(5.0), "tuned": rows(34.7)}
     flags = handling_summary(steps, 0.8, LEVEL1_OVERSHOOT_PCT)["flags"]
     assert [f.split(" loop")[0] for f in flags] == ["UNDERDAMPED roll", "UNDERDAMPED pitch"]
-    assert "34.7 % > 30.9 % allowed" in flags[0] and "the start's 5.0 %" in flags[0]
+    assert "34.7 % > 30.9 % allowed" in flags[0] and "the start's: 5.0 %" in flags[0]
     assert handling_summary(steps, 0.8, 35.0)["flags"] == []  # at or under the bound
     assert handling_summary(steps, 0.8, 0.0)["flags"] == []  # 0: not checked
     unsettled = {"start": rows(5.0), "tuned": rows(None)}  # a crash: no overshoot to judge

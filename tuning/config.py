@@ -625,6 +625,10 @@ def build(
                 "flies it as given)"
             ) from None
     weights, objective = _weights(merged, spec is not None)
+    if spec is not None:  # resolved: a run checkpointed under other defaults is another config
+        merged["weights"] = read_table(merged, "weights") | {"overshoot": weights.overshoot}
+        bound = {"max_overshoot_pct": objective.max_overshoot_pct}
+        merged["objective"] = read_table(merged, "objective") | bound
     built = TuneConfig(
         preset=name,
         method=method_name,

@@ -135,6 +135,10 @@ def verdict(summary: dict) -> dict:
     return {"ok": not lines, "lines": lines}
 
 
+def _percent(x) -> str:
+    return "not measured" if x is None else f"{x:.1f} %"
+
+
 def handling_summary(steps: dict, min_ratio: float, max_overshoot: float = 0.0) -> dict:
     """Start and tuned handling per axis, and a line for each axis whose fault-free bandwidth
     the tune cut below ``min_ratio`` of the start's ([objective] min_bandwidth_ratio), or lost
@@ -146,8 +150,8 @@ def handling_summary(steps: dict, min_ratio: float, max_overshoot: float = 0.0) 
         if max_overshoot and over is not None and over > max_overshoot:
             flags.append(
                 f"UNDERDAMPED {axis} loop: fault-free overshoot {over:.1f} % > "
-                f"{max_overshoot:g} % allowed ([objective] max_overshoot_pct; the start's "
-                f"{steps['start'][axis].get('overshoot_pct')} %)"
+                f"{max_overshoot:g} % allowed ([objective] max_overshoot_pct; the start's: "
+                f"{_percent(steps['start'][axis].get('overshoot_pct'))})"
             )
         b, t = steps["start"][axis]["bandwidth_rad_s"], steps["tuned"][axis]["bandwidth_rad_s"]
         if b is None or not min_ratio:

@@ -214,6 +214,7 @@ CERTIFICATE_KEYS = (
     "cvar10_cost",
     "worst_cost",
     "false_alarms_per_flight",
+    "overshoot_pct",
     "envelope",
     "thresholds",
 )
