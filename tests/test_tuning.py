@@ -420,8 +420,12 @@ def test_training_with_sensors_adds_the_prefilter_and_gyro_cutoff_to_the_default
 
 
 def test_an_envelope_tune_is_held_to_level1_damping_unless_told_otherwise():
-    robust = config.build(sensors="typical", controller="indi").weights  # the README's tune
+    built = config.build(sensors="typical", controller="indi")  # the README's robust tune
+    robust = built.weights
     assert (robust.overshoot, robust.max_overshoot_pct) == (10.0, config.LEVEL1_OVERSHOOT_PCT)
+    # recorded as resolved: a run checkpointed under other defaults resumes as another config
+    assert built.raw["weights"]["overshoot"] == 10.0
+    assert built.raw["objective"]["max_overshoot_pct"] == config.LEVEL1_OVERSHOOT_PCT
     assert config.LEVEL1_OVERSHOOT_PCT == 30.9
     plain = config.build(TINY).weights  # the paper's problem: no bound
     assert (plain.overshoot, plain.max_overshoot_pct) == (0.0, 0.0)
