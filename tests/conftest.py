@@ -5,14 +5,6 @@ import os
 import jax
 import pytest
 
-from hexajax.cli import cpu_multi_output_fusion
-
-# The suite compiles as the console script does: with XLA CPU's multi-output fusion, which about
-# halves compile time (the suite is compile-bound) and gives the same results to round-off.
-# HEXAJAX_MULTI_OUTPUT_FUSION=0 runs it on XLA's default instead. Set before jax's backend starts;
-# subprocesses and notebook kernels inherit it.
-cpu_multi_output_fusion()
-
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
