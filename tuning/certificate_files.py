@@ -5,6 +5,8 @@ the simulate reader (``hexajax.config_table``), so that each one flies again wit
 
 from __future__ import annotations
 
+from typing import cast
+
 import jax
 import numpy as np
 import pandas as pd
@@ -331,7 +333,7 @@ def write(
         "![cost distribution](distribution.png)",
         "",
         *_handling_lines(handling),
-        *_member_overshoot_lines(cert.summary()["overshoot_pct"]),
+        *_member_overshoot_lines(cast("dict | None", summary["overshoot_pct"])),
         *adversarial_lines,
         "## Worst controllable members",
         "",

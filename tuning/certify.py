@@ -212,6 +212,7 @@ def fly(
         if adjust is not None:
             ens = dataclasses.replace(ens, scenario=adjust(ens.scenario))
         costs, m = evaluate_members(controller, vehicle, ens, weights)
+        overshoot = np.asarray(overshoot_pct(m))
         cols = {
             "cost": costs,
             "tracking_deg2s": np.asarray(m.tracking_cost_deg2s)[:, POST],
@@ -222,8 +223,8 @@ def fly(
             "fdi_false_alarms": m.fdi_false_alarms,
             "fdi_rotors": m.fdi_rotors,
             # before the fault: the manoeuvre's +5° steps, in the member's wind and sensing
-            "overshoot_roll_pct": overshoot_pct(m)[:, 0],
-            "overshoot_pitch_pct": overshoot_pct(m)[:, 1],
+            "overshoot_roll_pct": overshoot[:, 0],
+            "overshoot_pitch_pct": overshoot[:, 1],
         }
         frame = pd.DataFrame({k: np.asarray(v) for k, v in cols.items()})
         out.append(frame.iloc[: len(part)])
