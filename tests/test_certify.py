@@ -142,6 +142,27 @@ def test_excess_trains_the_members_over_the_bar_alone():
     np.testing.assert_allclose(grad, [0.0, 0.25, 0.25, 0.25])  # a passing member: no pull
 
 
+def test_one_compiled_aggregate_serves_every_risk_measure_and_weight():
+    # The compiled cost takes the weights and the risk measure traced (Weighting): a tune of
+    # "mean" after one of "cvar" reuses the rollout's compiled gradient. Only alpha is static.
+    costs = jnp.array([1.0, 9.0, 3.0, 7.0, 5.0])
+    bars = jnp.full(5, 4.0)
+    compiled = jax.jit(aggregate)
+    expected = {
+        "mean": 5.0,
+        "cvar": 8.0,
+        "blend": 0.25 * 5.0 + 0.75 * 8.0,
+        "excess": (0.0 + 5.0 + 0.0 + 3.0 + 1.0) / 5,
+    }
+    for risk, value in expected.items():
+        w = CostWeights(risk=risk, alpha=0.4, blend=0.25, altitude=3.0 if risk == "cvar" else 10.0)
+        assert float(compiled(costs, w.weighting(), bars)) == pytest.approx(value), risk
+        assert float(aggregate(costs, w, bars)) == pytest.approx(value), risk
+    assert compiled._cache_size() == 1  # one compile for the four
+    compiled(costs, CostWeights(alpha=0.6).weighting(), bars)
+    assert compiled._cache_size() == 2  # the CVaR's member count is a shape: a new compile
+
+
 def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():
     # A member at bar_deg RMS on both axes over its post-fault window costs exactly its bar.
     t0, t1, bar = 2.5, 6.0, 4.0

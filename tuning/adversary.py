@@ -26,7 +26,7 @@ from hexajax import ensemble, interrupt, sharding
 from hexajax.metrics import CRASH_REASONS
 from hexajax.rollout import ensemble_rollout
 from tuning import envelope as env_mod
-from tuning.objective import CostWeights, member_costs
+from tuning.objective import CostWeights, as_weighting, member_costs
 
 PARAMETERS = (
     "inertia_scale",
@@ -72,7 +72,7 @@ def _apply(scenario, u, ranges):
     )
 
 
-@functools.partial(jax.jit, static_argnames=("ranges", "weights"))
+@functools.partial(jax.jit, static_argnames=("ranges",))
 def _ascent_step(u, controller, vehicle, scenario, keys, step, *, ranges, weights):
     def total(u):
         metrics = ensemble_rollout(
@@ -130,7 +130,7 @@ def _ascend(
             ens.keys,
             budget.step,
             ranges=ranges,
-            weights=weights,
+            weights=as_weighting(weights),
         )
         new_u, costs, crashed, reason = sharding.gather((new_u, costs, crashed, reason))
         if k == 0:

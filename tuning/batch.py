@@ -112,7 +112,7 @@ def build(cfg, rows: pd.DataFrame, vehicles, cfgs=None) -> Batch:
     return Batch(cfg, rows.reset_index(drop=True), problems, space, args, z0)
 
 
-_STATIC = ("method", "space", "weights", "smoothing", "remat")
+_STATIC = ("method", "space", "smoothing", "remat")
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
@@ -152,7 +152,7 @@ def _step(
     return jax.vmap(one)(states, controllers, vehicles, scenarios)
 
 
-@functools.partial(jax.jit, static_argnames=("space", "weights"))
+@functools.partial(jax.jit, static_argnames=("space",))
 def _evaluate(flat, controllers, vehicles, scenarios, keys, *, space, weights):
     """(K,) aggregate costs (``weights.risk``), (K, N) member costs and crash flags with the
     real model."""
@@ -167,7 +167,8 @@ def _evaluate(flat, controllers, vehicles, scenarios, keys, *, space, weights):
 
 
 def evaluate(batch: Batch, flat, split: str):
-    return _evaluate(flat, *batch.args[split], space=batch.space, weights=batch.cfg.weights)
+    weights = batch.cfg.weights.weighting()
+    return _evaluate(flat, *batch.args[split], space=batch.space, weights=weights)
 
 
 def _fingerprint(batch: Batch) -> str:
@@ -196,10 +197,10 @@ def search(
 
     o, first = batch.cfg.optimizer, batch.problems[0]
     method = make_method(first)
-    static = dict(
+    settings = dict(
         method=method,
         space=batch.space,
-        weights=batch.cfg.weights,
+        weights=batch.cfg.weights.weighting(),  # traced (tuning/objective.py, Weighting)
         smoothing=o.smoothing,
         remat=o.remat,
     )
@@ -234,7 +235,7 @@ def search(
     per_step = batch.size * method.rollouts_per_step(first.ensembles["train"].size)
 
     loop = driver.Search(
-        step=lambda states: _step(states, *batch.args["train"], **static),
+        step=lambda states: _step(states, *batch.args["train"], **settings),
         current=method.current,
         validate=lambda z: np.asarray(evaluate(batch, z, "validation")[0], dtype=float),
         total=n_steps(first, method),

@@ -61,6 +61,7 @@ import numpy as np
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.fields import declared, specs
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
+from hexajax.pytree import Scalar, pytree_dataclass, static_field
 from hexajax.rollout import ensemble_rollout
 from hexajax.scenario import MANOEUVRE_STEP_DEG
 from hexajax.vehicle import VehicleParams
@@ -109,6 +110,59 @@ class CostWeights:
     bar_deg: float = 4.0  # "excess": the RMS whose tracking cost is the bar (deg, both axes)
     max_overshoot_pct: float = 0.0  # the overshoot term's bound (0: no term)
 
+    def weighting(self) -> Weighting:
+        """These weights as the compiled cost reads them (``Weighting``)."""
+        mean, tail, excess = {
+            "mean": (1.0, 0.0, 0.0),
+            "cvar": (0.0, 1.0, 0.0),
+            "blend": (self.blend, 1.0 - self.blend, 0.0),
+            "excess": (0.0, 0.0, 1.0),
+        }[self.risk]
+        return Weighting(
+            **{name: float(getattr(self, name)) for name in TERM_WEIGHTS},
+            overshoot=float(self.overshoot) if self.max_overshoot_pct else 0.0,
+            max_overshoot_pct=float(self.max_overshoot_pct),
+            bar_deg=float(self.bar_deg),
+            mean_share=mean,
+            tail_share=tail,
+            excess_share=excess,
+            alpha=float(self.alpha),
+        )
+
+
+# The weights of member_costs' terms, each × its term.
+TERM_WEIGHTS = ("nominal", "altitude", "effort", "saturation", "activity", "crash", "false_alarm")
+
+
+@pytree_dataclass
+class Weighting:
+    """``CostWeights`` as the compiled cost reads them: every weight, the bounds and the risk
+    measure as the shares of the mean, the CVaR and the mean excess in the aggregate (mean:
+    1, 0, 0; blend: b, 1 − b, 0) are traced, so that one compiled gradient serves any weights
+    and any risk measure (a notebook comparing "mean" and "cvar" compiles the rollout's
+    gradient once). The CVaR level stays static: the count of worst members is a shape.
+    Python floats: weakly typed, they leave a float32 cost float32. A zero share or weight
+    adds 0 × a finite term (``for_cost``: windows not flown count 0), the value unchanged."""
+
+    nominal: Scalar
+    altitude: Scalar
+    effort: Scalar
+    saturation: Scalar
+    activity: Scalar
+    crash: Scalar
+    false_alarm: Scalar
+    overshoot: Scalar  # 0 without a bound
+    max_overshoot_pct: Scalar
+    bar_deg: Scalar
+    mean_share: Scalar
+    tail_share: Scalar
+    excess_share: Scalar
+    alpha: float = static_field()
+
+
+def as_weighting(weights: CostWeights | Weighting) -> Weighting:
+    return weights.weighting() if isinstance(weights, CostWeights) else weights
+
 
 RISKS = ("mean", "cvar", "blend", "excess")
 WEIGHT_NAMES = tuple(specs(CostWeights))
@@ -122,7 +176,7 @@ def overshoot_pct(metrics):
     return 100.0 * past / MANOEUVRE_STEP_DEG
 
 
-def overshoot_excess(metrics, bound_pct: float):
+def overshoot_excess(metrics, bound_pct: Scalar):
     """Σ over roll and pitch of ((the members' median overshoot − bound)⁺)² [%²] of stacked
     (``for_cost``) Metrics (N members)."""
     median = jnp.median(overshoot_pct(metrics), axis=-2)
@@ -136,38 +190,36 @@ def cvar(costs, alpha: float):
     return jnp.mean(jnp.sort(costs, axis=-1)[..., n - k :], axis=-1)
 
 
-def aggregate(costs, weights: CostWeights, bars=None):
+def aggregate(costs, weights: CostWeights | Weighting, bars=None):
     """The ensemble's cost from its (N,) member costs, by ``weights.risk`` (``excess``: over
     the (N,) ``bars``, ``member_bars``)."""
-    if weights.risk == "excess":
-        if bars is None:
-            raise ValueError('risk "excess" needs the members\' bars (member_bars)')
-        return jnp.mean(jnp.maximum(costs - bars, 0.0), axis=-1)
-    if weights.risk == "mean":
-        return jnp.mean(costs, axis=-1)
-    tail = cvar(costs, weights.alpha)
-    if weights.risk == "cvar":
-        return tail
-    return weights.blend * jnp.mean(costs, axis=-1) + (1.0 - weights.blend) * tail
+    if isinstance(weights, CostWeights) and weights.risk == "excess" and bars is None:
+        raise ValueError('risk "excess" needs the members\' bars (member_bars)')
+    w = as_weighting(weights)
+    excess = 0.0 if bars is None else jnp.mean(jnp.maximum(costs - bars, 0.0), axis=-1)
+    return (
+        w.mean_share * jnp.mean(costs, axis=-1)
+        + w.tail_share * cvar(costs, w.alpha)
+        + w.excess_share * excess
+    )
 
 
-def member_bars(metrics, weights: CostWeights):
+def member_bars(metrics, weights: CostWeights | Weighting):
     """(N,) costs of a member tracking at ``weights.bar_deg`` RMS on both axes after its fault."""
     post_length = metrics.t_end[..., POST] - metrics.t_start[..., POST]  # flown or not: finite
     return 2.0 * weights.bar_deg**2 * post_length
 
 
-def score(metrics, weights: CostWeights):
+def score(metrics, weights: CostWeights | Weighting):
     """(aggregate cost, (N,) member costs) of stacked Metrics of a tuning ensemble."""
-    costs = member_costs(metrics, weights)
-    value = aggregate(costs, weights, member_bars(metrics, weights))
-    if weights.overshoot and weights.max_overshoot_pct:
-        bound = weights.max_overshoot_pct
-        value = value + weights.overshoot * overshoot_excess(for_cost(metrics), bound)
+    w = as_weighting(weights)
+    costs = member_costs(metrics, w)
+    value = aggregate(costs, w, member_bars(metrics, w))
+    value = value + w.overshoot * overshoot_excess(for_cost(metrics), w.max_overshoot_pct)
     return value, costs
 
 
-def member_costs(metrics, weights: CostWeights):
+def member_costs(metrics, weights: CostWeights | Weighting):
     """(N,) costs of stacked Metrics of a tuning ensemble."""
     metrics = for_cost(metrics)  # a window not flown counts 0, never NaN: the crash terms price it
     tracking = metrics.tracking_cost_deg2s[..., POST]
@@ -223,14 +275,14 @@ def _mean_cost(
     return value, (costs, metrics)
 
 
-_score = jax.jit(score, static_argnames=("weights",))
+_score = jax.jit(score)
 
 
 def evaluate_fixed(controller, vehicle, scenario, keys, weights: CostWeights, chunk: int = 0):
     """(aggregate cost, member costs (N,), metrics) as NumPy of ``controller`` as given, flown
     through the one compiled flight of tuning/chunks.py (``chunk`` members per call)."""
     metrics = chunks.fly(controller, vehicle, scenario, keys, chunk)
-    value, costs = _score(metrics, weights)
+    value, costs = _score(metrics, as_weighting(weights))
     return np.asarray(value), np.asarray(costs), metrics
 
 
@@ -240,7 +292,7 @@ def evaluate_members(controller, vehicle, ens, weights: CostWeights = CostWeight
     return costs, metrics
 
 
-_STATIC = ("space", "weights", "smoothing", "remat", "per_member")
+_STATIC = ("space", "smoothing", "remat", "per_member")
 _reverse = jax.jit(jax.value_and_grad(_mean_cost, has_aux=True), static_argnames=_STATIC)
 
 
@@ -296,7 +348,7 @@ class Objective:
     def _static(self, smooth=True):
         return dict(
             space=self.space,
-            weights=self.weights,
+            weights=self.weights.weighting(),  # traced: one compile for any weights
             smoothing=self.smoothing if smooth else 0.0,
             remat=self.remat,
             per_member=self.per_member,
