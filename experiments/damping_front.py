@@ -114,7 +114,8 @@ def main(argv=None):
     body = "".join("| " + " | ".join(str(v) for v in r) + " |\n" for r in frame.to_numpy())
     (out / "front.md").write_text(header + body)
     fig, ax = plt.subplots(figsize=(6.0, 3.8))
-    ax.plot(frame["overshoot_roll_pct"], frame["ideal_ratio"], "o-")
+    line = frame.sort_values("overshoot_roll_pct")
+    ax.plot(line["overshoot_roll_pct"], line["ideal_ratio"], "o-")
     for _, r in frame.iterrows():
         label = "no bound" if not r["max_overshoot_pct"] else f"{r['max_overshoot_pct']:g} %"
         ax.annotate(label, (r["overshoot_roll_pct"], r["ideal_ratio"]), fontsize=8)
