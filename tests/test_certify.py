@@ -161,6 +161,8 @@ def test_one_compiled_aggregate_serves_every_risk_measure_and_weight():
     assert compiled._cache_size() == 1  # one compile for the four
     compiled(costs, CostWeights(alpha=0.6).weighting(), bars)
     assert compiled._cache_size() == 2  # the CVaR's member count is a shape: a new compile
+    with pytest.raises(ValueError, match="bars"):  # its excess share may be traced: not guessed
+        aggregate(costs, CostWeights().weighting())
 
 
 def test_excess_bar_is_the_cost_of_flying_at_bar_deg_on_both_axes():

@@ -1607,10 +1607,13 @@ def test_non_finite_state_is_a_crash_not_a_frozen_flight():
 # --- interrupts: a real process, a real signal --------------------------------------------------
 
 
-def _start(argv, cwd, cache=None):
+def _start(argv, cwd, cache=None, compiles=False):
     """The CLI in a process of its own; ``cache``: its persistent compilation cache there (a
-    second run loads what the first compiled, as a user's does)."""
+    second run loads what the first compiled, as a user's does); ``compiles``: without the
+    test run's shared cache (scripts/test.sh), so that the process compiles for itself."""
     env = dict(os.environ, JAX_PLATFORMS="cpu")
+    if compiles:
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
     if cache is not None:
         env.update(HEXAJAX_NO_CACHE="0", HEXAJAX_CACHE_DIR=str(cache))
     return subprocess.Popen(
@@ -1641,7 +1644,8 @@ def _wait_for(proc, text, timeout=120):
     [(signal.SIGINT, "compile"), (signal.SIGTERM, "compile"), (signal.SIGINT, "start-up")],
 )
 def test_signal_exits_cleanly_and_leaves_nothing(signum, when, tmp_path):
-    proc = _start(["simulate", "--duration", "2", "--out", "run"], tmp_path)
+    # Its own compile: one loaded from the shared cache would let the signal land after it.
+    proc = _start(["simulate", "--duration", "2", "--out", "run"], tmp_path, compiles=True)
     if when == "compile":
         _wait_for(proc, "compiling")
         time.sleep(0.5)  # inside XLA's compile

@@ -193,8 +193,9 @@ def cvar(costs, alpha: float):
 def aggregate(costs, weights: CostWeights | Weighting, bars=None):
     """The ensemble's cost from its (N,) member costs, by ``weights.risk`` (``excess``: over
     the (N,) ``bars``, ``member_bars``)."""
-    if isinstance(weights, CostWeights) and weights.risk == "excess" and bars is None:
-        raise ValueError('risk "excess" needs the members\' bars (member_bars)')
+    if bars is None and not (isinstance(weights, CostWeights) and weights.risk != "excess"):
+        # A Weighting's excess share is traced: whether it is 0 cannot be read here.
+        raise ValueError('risk "excess" (or a Weighting) needs the members\' bars (member_bars)')
     w = as_weighting(weights)
     excess = 0.0 if bars is None else jnp.mean(jnp.maximum(costs - bars, 0.0), axis=-1)
     return (
