@@ -34,6 +34,7 @@ import pandas as pd  # noqa: E402
 from hexajax import gains_file, plotting  # noqa: E402
 from hexajax.control import make  # noqa: E402
 from hexajax.ensemble import Flight  # noqa: E402
+from hexajax.io import markdown_table  # noqa: E402
 from tuning import certify, envelope, run  # noqa: E402
 from tuning import config as tune_config  # noqa: E402
 
@@ -110,9 +111,7 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
     frame = pd.DataFrame(rows)
     frame.to_csv(out / "front.csv", index=False)
-    header = "| " + " | ".join(frame.columns) + " |\n|" + "---|" * len(frame.columns) + "\n"
-    body = "".join("| " + " | ".join(str(v) for v in r) + " |\n" for r in frame.to_numpy())
-    (out / "front.md").write_text(header + body)
+    (out / "front.md").write_text(markdown_table(frame))
     fig, ax = plt.subplots(figsize=(6.0, 3.8))
     line = frame.sort_values("overshoot_roll_pct")
     ax.plot(line["overshoot_roll_pct"], line["ideal_ratio"], "o-")

@@ -33,6 +33,7 @@ import pandas as pd
 from hexajax import gains_file, plotting
 from hexajax.control import make
 from hexajax.ensemble import Flight
+from hexajax.io import markdown_table
 from tuning import adversary, certify, envelope, run
 from tuning import config as tune_config
 
@@ -148,9 +149,7 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
     frame = pd.DataFrame(rows)
     frame.to_csv(out / f"robust-{args.controller}.csv", index=False)
-    header = "| " + " | ".join(frame.columns) + " |\n|" + "---|" * len(frame.columns) + "\n"
-    body = "".join("| " + " | ".join(str(v) for v in r) + " |\n" for r in frame.to_numpy())
-    (out / f"robust-{args.controller}.md").write_text(header + body)
+    (out / f"robust-{args.controller}.md").write_text(markdown_table(frame))
     fig, ax = plt.subplots(figsize=(6.5, 4.0))
     styles = ["-", "--", "-.", ":", (0, (5, 1))]  # overlapping curves stay distinguishable
     for k, (name, t) in enumerate(tables.items()):

@@ -135,6 +135,12 @@ def write_table(frame: pd.DataFrame, path: Path) -> Path:
     return replace_atomically(path, lambda tmp: frame.to_csv(tmp, index=False))
 
 
+def markdown_table(frame: pd.DataFrame) -> str:
+    """A Markdown table of ``frame``: its columns as the header, each row's values as str."""
+    header = "| " + " | ".join(frame.columns) + " |\n|" + "---|" * len(frame.columns) + "\n"
+    return header + "".join("| " + " | ".join(str(v) for v in r) + " |\n" for r in frame.to_numpy())
+
+
 def write_text(text: str, path: Path) -> Path:
     return replace_atomically(path, lambda tmp: tmp.write_text(text))
 
