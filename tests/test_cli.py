@@ -158,15 +158,58 @@ def test_console_script_turns_on_multi_output_fusion_beside_the_users_options(mo
     monkeypatch.setenv(cli.FUSION_ENV, "0")
     cli.cpu_multi_output_fusion()
     assert cli.os.environ["XLA_FLAGS"] == ""
+    monkeypatch.delenv(cli.FUSION_ENV)
+    cli.cpu_multi_output_fusion(px4=True)  # not for PX4's controller (its docstring says why)
+    assert cli.os.environ["XLA_FLAGS"] == ""
+    monkeypatch.setenv(cli.FUSION_ENV, "1")  # unless asked for
+    cli.cpu_multi_output_fusion(px4=True)
+    assert cli.os.environ["XLA_FLAGS"] == fusion
 
 
 def test_console_script_sets_xlas_options_before_flying(monkeypatch):
     from hexajax import cli
 
     called = []
-    monkeypatch.setattr(cli, "xla_options", lambda: called.append(True))
+    monkeypatch.setattr(cli, "xla_options", lambda px4=False: called.append(px4))
     monkeypatch.setattr(cli.sys, "argv", ["hexajax", "acai"])
-    assert cli.entry() == 0 and called
+    assert cli.entry() == 0 and called == [False]
+
+
+def test_which_command_lines_fly_px4s_controller(tmp_path):
+    from hexajax import cli
+
+    def flies(*argv):
+        return cli.flies_px4(cli.parser().parse_args(list(argv)))
+
+    files = {
+        "px4.toml": 'controller = "px4+fdi"\n',
+        "typhoon.toml": '[px4]\nairframe = "typhoon_h480"\n',
+        "sweep.toml": 'controllers = ["tdc", "px4:gains.json"]\n',
+        "tdc.toml": 'controller = "tdc"\n[vehicle]\nmass = 2.0\n',
+        "broken.toml": "controller = \n",
+        "px4.json": '{"spec": "px4"}',
+        "tdc.json": '{"spec": "tdc"}',
+    }
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text('{"controller": "px4"}')
+    path = {name: str(tmp_path / name) for name in files}
+    assert flies("tune", "--controller", "px4")
+    assert flies("certify", "--params", "current.params")
+    assert flies("tune", "--config", path["px4.toml"])
+    assert flies("certify", "--config", path["typhoon.toml"])
+    assert flies("sweep", "--config", path["sweep.toml"])
+    assert flies("simulate", "--gains", path["px4.json"])
+    assert flies("tune", "--resume", "--out", str(run))
+    assert not flies("tune", "--controller", "indi", "--sensors", "typical")
+    assert not flies("tune", "--config", path["tdc.toml"])
+    assert not flies("simulate", "--gains", path["tdc.json"])
+    # unreadable or missing files are the command's to report, later, in one line
+    assert not flies("tune", "--config", path["broken.toml"])
+    assert not flies("tune", "--config", str(tmp_path / "missing.toml"))
+    assert not flies("tune", "--resume", "--out", str(tmp_path / "nowhere"))
 
 
 HEAVY = "[vehicle]\nmass = 2.2\ninertia = [0.05, 0.066, 0.14]\n"

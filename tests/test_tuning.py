@@ -105,6 +105,21 @@ def test_members_flown_in_padded_chunks_equal_one_call():
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9)
 
 
+def test_the_ideal_sensing_comparison_of_the_papers_own_gains_is_one(problem):
+    """The tdc start is the paper's TDC: flown on the same ideal draws with the same noise, the
+    tuned side and the reference are the same flights (to the round-off of the gains' trip
+    through the tuning parametrisation, log and exp)."""
+    from tuning.evaluation import ideal_comparison
+
+    z0 = np.asarray(problem.space.flatten(problem.z0))
+    ideal = ideal_comparison(problem, z0, 4)
+    assert ideal["members"] == 4 and ideal["controllable"] >= 1
+    assert ideal["tuned_median_deg2s"] == pytest.approx(ideal["reference_median_deg2s"], 1e-12)
+    assert ideal["ratio"] == pytest.approx(1.0, 1e-12) and ideal["reference_median_deg2s"] > 0
+    assert ideal["tuned_crashes"] == ideal["reference_crashes"]
+    assert ideal_comparison(problem, z0, 0) is None
+
+
 def test_a_tune_flies_chunks_of_its_training_split_padded_no_larger_than_it_needs():
     """tuning/chunks.size_for: the training split in one call, at least CHUNK_MIN members so a
     large certificate takes few calls, but never past the tune's largest evaluation."""
@@ -368,7 +383,12 @@ def test_cli_tune_writes_every_output_and_gains_fly(tmp_path, capsys):
     assert set(summary["baseline"]) == {"train_cost", "val_cost", "test_cost"}
     free = {"tdc.omega_n", "tdc.zeta", "tdc.b_hat_inv"}
     assert set(summary["tuning_ranges"]) == free >= set(summary["at_edge"])
-    assert "| gain | start | tuned | tuning range |" in (out / "REPORT.md").read_text()
+    report = (out / "REPORT.md").read_text()
+    assert "| gain | start | tuned | tuning range |" in report
+    ideal = summary["ideal_sensing"]  # ideal_members capped at certify_members (8)
+    assert ideal["members"] == 8 and ideal["reference"] == "the paper's TDC"
+    ratio = ideal["reference_median_deg2s"] / ideal["tuned_median_deg2s"]
+    assert ideal["ratio"] == pytest.approx(ratio) and f"**×{ratio:.2f}**" in report
     assert summary["rollouts"] == 4 * 2 and summary["method"] == "adam"
     history = pd.read_csv(out / "history.csv")
     assert list(history.columns) == [

@@ -72,6 +72,7 @@ from tuning.search import MAX_ITERATIONS, OPTIMIZERS
 
 CONTROLLERS = KINDS  # tdc: the paper's command form; indi: TDC.indi; pid
 CERTIFY_MEMBERS = 512  # envelope draws of a tune's own certification (plus the corners)
+IDEAL_MEMBERS = 256  # draws on ideal sensing for the report's comparison with the paper's TDC
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +90,13 @@ class TuneSettings:
     )
     certify_members: int = declared(
         CERTIFY_MEMBERS, 1, 65536, doc="envelope draws of the tune's own certification"
+    )
+    ideal_members: int = declared(
+        IDEAL_MEMBERS,
+        0,
+        65536,
+        doc="draws of the certification envelope on ideal sensing, flown by the tuned gains "
+        "and the paper's TDC for the report (at most certify_members; 0: none)",
     )
 
 
@@ -288,6 +296,7 @@ class TuneConfig:
     kind: str = "tdc"  # CONTROLLERS
     envelope: envelopes.EnvelopeSpec | None = None  # members drawn from it (EnvelopeSplit)
     certify_members: int = CERTIFY_MEMBERS
+    ideal_members: int = IDEAL_MEMBERS  # the report's ideal-sensing comparison (evaluation.py)
     adversarial: Alternation = Alternation()  # min–max rounds (tuning/minmax.py); off by default
     detector: DetectorSearch = DetectorSearch()  # the +fdi detector stage (tuning/detector.py)
     # The controller the start gains go into (px4: its airframe); None: the kind's own.
@@ -647,6 +656,7 @@ def build(
         kind=kind,
         envelope=spec,
         certify_members=top.certify_members,
+        ideal_members=min(top.ideal_members, top.certify_members),
         adversarial=_adversarial(merged, spec),
         detector=detector,
         base=base,

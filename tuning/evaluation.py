@@ -5,6 +5,7 @@ is certified over; the verdict. tuning/report.py writes them."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -110,6 +111,54 @@ def certification_envelope(cfg):
         faults=envelope.default_faults(cfg.vehicle.n_rotors),
     )
     return base
+
+
+def ideal_comparison(problem, z_tuned, members: int) -> dict | None:
+    """The tuned gains against a reference on ideal sensing: ``members`` draws of the
+    certification envelope with ideal sensors (no corners), flown by both; the median post-fault
+    tracking [deg² s] of the controllable members, the crashes, and the reference's median over
+    the tuned one (the paper's TDC: how much better than the paper the tune flies where sensing
+    hides nothing). The reference is the paper's TDC with its gains for the vehicle, or for a
+    px4 tune the starting (PX4) gains: the paper's law is no PX4 baseline. None if
+    ``members`` is 0 or no draw is controllable."""
+    from hexajax.control import make
+    from tuning import certify
+
+    if members <= 0:
+        return None
+    cfg, space = problem.cfg, problem.space
+    env = dataclasses.replace(certification_envelope(cfg), sensors=("ideal",))
+    rows = certify.annotate(certify.members(env, members, cfg.seed, corners=False), problem.vehicle)
+    if not rows["feasible"].any():
+        return None
+    z = space.unflatten(z_tuned)
+    test = problem.objectives["test"]
+    px4 = cfg.kind.split("+")[0] == "px4"
+    reference = test.controller_for(space.unflatten(space.flatten(problem.z0)))
+    if not px4:
+        reference = make("tdc", vehicle=problem.vehicle)
+    flight, chunk = cfg.flight.shared(), problem.objectives["train"].chunk
+    flown = {}
+    for tag, controller, adjust in (
+        ("tuned", test.controller_for(z), functools.partial(space.with_sensors, z)),
+        ("reference", reference, None),
+    ):
+        interrupt.check()
+        table = certify.fly(
+            controller, problem.vehicle, rows, flight, cfg.seed, adjust=adjust, chunk=chunk
+        )
+        flown[tag] = table[rows["feasible"].to_numpy()]
+    tuned, ref = (float(flown[t]["tracking_deg2s"].median()) for t in ("tuned", "reference"))
+    return dict(
+        members=int(len(rows)),
+        controllable=int(rows["feasible"].sum()),
+        reference="the starting gains" if px4 else "the paper's TDC",
+        tuned_median_deg2s=tuned,
+        reference_median_deg2s=ref,
+        ratio=ref / tuned if tuned > 0 else None,
+        tuned_crashes=int(flown["tuned"]["crashed"].sum()),
+        reference_crashes=int(flown["reference"]["crashed"].sum()),
+    )
 
 
 def verdict(summary: dict) -> dict:

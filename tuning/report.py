@@ -28,6 +28,7 @@ from tuning.evaluation import (
     fly,
     handling_summary,
     held_out_case,
+    ideal_comparison,
     scenario_frame,
     split_costs,
     step_response,
@@ -184,6 +185,8 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     certificate = certify_result(problem, z_tuned, out / "certificate", steps["tuned"])
     interrupt.check()
     summary["certificate"] = certificate
+    summary["ideal_sensing"] = ideal_sensing(problem, z_tuned)
+    interrupt.check()
     summary["handling"] = handling_summary(
         steps, cfg.min_bandwidth_ratio, cfg.weights.max_overshoot_pct
     )
@@ -195,6 +198,7 @@ def write_outputs(out: Path, problem, state: dict, meta: dict) -> dict:
     document["handling"] = summary["handling"]
     document["verdict"] = summary["verdict"]
     document["at_edge"] = summary["at_edge"]
+    document["ideal_sensing"] = summary["ideal_sensing"]
     io.write_json(document, out / "gains.json")  # again, with its certificate
     io.write_text(_report(summary, cfg, frame, tuned, case, tuned_sensors), out / "REPORT.md")
     io.write_json(summary, out / "summary.json")  # last: its presence marks a finished run
@@ -269,6 +273,34 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
     )
 
 
+def ideal_sensing(problem, z_tuned) -> dict | None:
+    """``evaluation.ideal_comparison`` of the tuned gains on ``[tune] ideal_members`` draws."""
+    n = problem.cfg.ideal_members
+    if n:
+        print(
+            f"hexajax tune: flying {n} ideal-sensing envelope draws with the tuned gains and "
+            "the reference...",
+            file=sys.stderr,
+            flush=True,
+        )
+    return ideal_comparison(problem, z_tuned, n)
+
+
+def ideal_lines(ideal: dict | None) -> list[str]:
+    """REPORT.md's paragraph on the ideal-sensing comparison (``ideal_sensing``)."""
+    if ideal is None:
+        return []
+    return [
+        f"Ideal sensing ({ideal['members']} draws of the certification envelope with ideal "
+        f"sensors, {ideal['controllable']} controllable; `ideal_members`): median "
+        f"post-fault tracking {ideal['tuned_median_deg2s']:.1f} deg² s with the tuned gains "
+        f"against {ideal['reference_median_deg2s']:.1f} with {ideal['reference']}: "
+        f"**×{_num2(ideal['ratio'])}**; crashes {ideal['tuned_crashes']} tuned, "
+        f"{ideal['reference_crashes']} reference.",
+        "",
+    ]
+
+
 def px4_source(cfg) -> dict | None:
     """Where a px4 tune's airframe came from, as its worst-case files' [px4] table takes it."""
     if cfg.kind.split("+")[0] != "px4":
@@ -335,6 +367,10 @@ def _share(x) -> str:
 
 def _num(x) -> str:
     return "—" if x is None else f"{x:.1f}"
+
+
+def _num2(x) -> str:
+    return "—" if x is None else f"{x:.2f}"
 
 
 def _risk_words(w) -> str:
@@ -415,6 +451,7 @@ def _report(summary, cfg, frame, tuned, case, tuned_sensors) -> str:
         f"crash; CVaR10 cost {_num(cert['cvar10_cost'])} deg² s, worst "
         f"{_num(cert['worst_cost'])}.",
         "",
+        *ideal_lines(summary.get("ideal_sensing")),
         f"{summary['iterations']} steps, {summary['rollouts']} training rollouts, "
         f"{summary['wall_s']:.1f} s of search (compile included). Members: "
         + ", ".join(f"{k} {v}" for k, v in summary["members"].items())

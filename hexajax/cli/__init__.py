@@ -75,14 +75,19 @@ BACKEND_OPTIONS = "--xla_backend_extra_options"
 FUSION_ENV = "HEXAJAX_MULTI_OUTPUT_FUSION"  # 0: leave XLA's default (no multi-output fusion)
 
 
-def cpu_multi_output_fusion():
+def cpu_multi_output_fusion(px4: bool = False):
     """Let XLA CPU fuse a producer with all its consumers into one loop (multi-output fusion,
     off by default in jaxlib 0.10.2; before jax starts its backend). A robust tune's wall and
     compile time fall to about 0.6x, with the same tuned costs to round-off (docs/benchmarks.md,
     "Multi-output fusion"). Added to backend options the user set; HEXAJAX_MULTI_OUTPUT_FUSION=0
-    turns it off. GPUs ignore it."""
+    turns it off, =1 on. GPUs ignore it.
+
+    Not for a command that flies PX4's controller (``px4``, ``flies_px4``), unless asked: its
+    attitude law's quaternion chain then fuses into one loop that XLA's fusion emitter computes
+    once per use of each intermediate, and a PX4 flight ran 24-33x slower (docs/benchmarks.md)."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if os.environ.get(FUSION_ENV, "").strip() == "0" or MULTI_OUTPUT_FUSION in flags:
+    asked = os.environ.get(FUSION_ENV, "").strip()
+    if asked == "0" or (px4 and asked != "1") or MULTI_OUTPUT_FUSION in flags:
         return
     kept = [f for f in flags.split() if not f.startswith(BACKEND_OPTIONS + "=")]
     mine = [f.split("=", 1)[1] for f in flags.split() if f.startswith(BACKEND_OPTIONS + "=")]
@@ -98,11 +103,39 @@ def _quiet_xla_logs():
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
-def xla_options():
-    """What the console script sets in the environment before jax starts its backend."""
+def xla_options(px4: bool = False):
+    """What the console script sets in the environment before jax starts its backend;
+    ``px4``: the command flies PX4's controller (``flies_px4``)."""
     _one_cpu_device_per_core()
-    cpu_multi_output_fusion()
+    cpu_multi_output_fusion(px4)
     _quiet_xla_logs()
+
+
+def flies_px4(args) -> bool:
+    """Whether a command line flies PX4's controller: its ``--controller`` or ``--params``, its
+    ``--config`` file's (or a resumed run's config.json's) controller(s) or ``[px4]`` table,
+    its ``--gains`` file's spec. Read before jax starts, so never an error: an unreadable file
+    is the command's to report."""
+    from hexajax.userfiles import load_json, load_toml
+
+    if getattr(args, "params", None):
+        return True
+    specs = [getattr(args, "controller", None) or ""]
+    try:
+        tables = [load_toml(args.config, "--config")] if getattr(args, "config", None) else []
+        if getattr(args, "resume", False) and getattr(args, "out", None):  # the run's config
+            tables.append(load_json(os.path.join(args.out, "config.json"), "--resume"))
+        for table in tables:
+            if "px4" in table:
+                return True
+            controllers = table.get("controllers", [])  # a sweep's: SPEC or SPEC:FILE
+            specs += [str(table.get("controller", ""))]
+            specs += [c for c in controllers if isinstance(c, str)]
+        if getattr(args, "gains", None):
+            specs += [str(load_json(args.gains, "--gains").get("spec", ""))]
+    except (ConfigError, AttributeError):
+        pass
+    return any(s.strip().startswith("px4") for s in specs)
 
 
 def _one_line(e: BaseException) -> str:
@@ -184,7 +217,7 @@ def entry() -> int:
     running is what turned Ctrl-C into a segmentation fault."""
     with interrupt.handle_signals():
         args = parser().parse_args()  # --help, --version, a bad option: done before jax loads
-        xla_options()
+        xla_options(px4=flies_px4(args))
         code = _main(args)
     if code > 128:
         sys.stdout.flush()
