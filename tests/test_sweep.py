@@ -304,6 +304,49 @@ def test_cli_resume_uses_the_sweeps_own_config(reference, tmp_path, capsys):
     assert len(table) == len(whole) and list(table["member"]) == list(whole["member"])
 
 
+def test_a_steps_sweep_reports_the_fault_free_overshoot_its_flights_show(tmp_path):
+    """manoeuvre = "steps": each member's overshoot past the +5° tilt steps before its fault is a
+    column, the summary's median and a REPORT table, and it is what the member's recorded flight
+    shows; with "hold" (no step to overshoot) the columns are NaN, not a perfect 0 %."""
+    from hexajax.control import make
+    from hexajax.rollout import simulate
+
+    raw = dict(
+        TINY,
+        duration=2.5,
+        manoeuvre="steps",
+        controllers=["tdc"],
+        axes=dict(TINY["axes"], faults=["F1:1"], onsets=[1.5], turbulence=["calm"], seeds=1),
+    )
+    cfg = config.build(raw)
+    out = tmp_path / "steps"
+    sweep(cfg, out, progress=False)
+    frame = pd.read_parquet(out / "results.parquet")
+    row = frame.iloc[0]
+    vehicle = VehicleParams.default()
+    scenario, key = plan.scenario_of(
+        cfg, vehicle, frame.iloc[[0]][list(plan.members(cfg, vehicle).columns)]
+    )
+    traj = simulate(vehicle, make("tdc", vehicle=vehicle), scenario, key)
+    t, euler, command = (np.asarray(x) for x in (traj.t, traj.euler, traj.command))
+    before = t < 1.5
+    for axis, (k, c) in {"roll": (0, 1), "pitch": (1, 2)}.items():
+        past = (euler[before, k] - command[before, c]) * np.sign(command[before, c])
+        expected = 100.0 * np.degrees(max(past.max(), 0.0)) / 5.0
+        assert row[f"pre_fault_{axis}_overshoot_pct"] == pytest.approx(expected, rel=0.02, abs=0.05)
+    table = pd.read_csv(out / "summary.csv")
+    assert table["median_roll_overshoot_pct"].iloc[0] == pytest.approx(
+        row["pre_fault_roll_overshoot_pct"]
+    )
+    assert "| tdc | " in (out / "REPORT.md").read_text().split("Fault-free handling")[1]
+    held = config.build(dict(raw, manoeuvre="hold"))
+    sweep(held, tmp_path / "hold", progress=False)
+    frame = pd.read_parquet(tmp_path / "hold" / "results.parquet")
+    assert frame["pre_fault_roll_overshoot_pct"].isna().all()
+    assert "median_roll_overshoot_pct" not in pd.read_csv(tmp_path / "hold" / "summary.csv")
+    assert "Fault-free handling" not in (tmp_path / "hold" / "REPORT.md").read_text()
+
+
 def test_sensors_axis_splits_the_summary_and_ideal_rows_equal_the_plain_sweep(reference, tmp_path):
     """A sensors axis flies every member through the sensor model (one compile); its ideal rows
     are the plain sweep's (to round-off: two programs), and the report and summary tell the

@@ -54,10 +54,20 @@ def summary_keys(frame: pd.DataFrame) -> list[str]:
     ]
 
 
+OVERSHOOT = ("pre_fault_roll_overshoot_pct", "pre_fault_pitch_overshoot_pct")
+
+
 def summary(frame: pd.DataFrame) -> pd.DataFrame:
     """Success rate by fault class × turbulence × controller × sensors (× any other varied
-    condition), with crashes split."""
+    condition), with crashes split; the median fault-free overshoot where the manoeuvre has
+    tilt steps (``manoeuvre = "steps"``)."""
     g = frame.groupby(summary_keys(frame), sort=False)
+    handling = {}
+    if set(OVERSHOOT) <= set(frame) and frame[list(OVERSHOOT)].notna().any().any():
+        handling = dict(
+            median_roll_overshoot_pct=(OVERSHOOT[0], "median"),
+            median_pitch_overshoot_pct=(OVERSHOOT[1], "median"),
+        )
     out = g.agg(
         members=("member", "size"),
         success_rate=("success", "mean"),
@@ -67,13 +77,22 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
         median_roll_rms_deg=("roll_rms_deg", "median"),
         median_pitch_rms_deg=("pitch_rms_deg", "median"),
         median_motor_activity=("motor_activity", "median"),
+        **handling,
     )
     return out.reset_index()
 
 
+def without_steps(frame: pd.DataFrame, manoeuvre: str) -> pd.DataFrame:
+    """The overshoot columns NaN where the manoeuvre has no tilt step to overshoot (``hold``):
+    not measured, rather than a 0 % that reads as perfect damping."""
+    if manoeuvre == "steps":
+        return frame
+    return frame.assign(**{c: np.nan for c in OVERSHOOT})
+
+
 def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float) -> dict:
     out = Path(out)
-    frame = add_success(frame, cfg.success_rms_deg)
+    frame = without_steps(add_success(frame, cfg.success_rms_deg), cfg.manoeuvre)
     io.write_table(frame, out / "results.parquet")
     table = summary(frame)
     io.write_table(table, out / "summary.csv")
@@ -143,6 +162,23 @@ def _delay(seconds: float) -> str:
     return "—" if np.isnan(seconds) else f"{seconds:.3f}"
 
 
+def _handling_lines(frame: pd.DataFrame, manoeuvre: str) -> list[str]:
+    """REPORT.md's table of the fault-free overshoot per controller (``steps`` manoeuvre)."""
+    if manoeuvre != "steps":
+        return []
+    medians = frame.groupby(_flown_by(frame), sort=False)[list(OVERSHOOT)].median()
+    return [
+        "",
+        "Fault-free handling: the median overshoot past the manoeuvre's +5° tilt steps before "
+        "the fault, in each member's wind and sensing, in % of the step (summary.csv: per "
+        "condition).",
+        "",
+        "| controller | roll overshoot | pitch overshoot |",
+        "|---|---:|---:|",
+        *(f"| {c} | {r.iloc[0]:.1f} % | {r.iloc[1]:.1f} % |" for c, r in medians.iterrows()),
+    ]
+
+
 def _report(cfg, frame, table, info, alpha_figure=True) -> str:
     keys = varied(frame, exclude=("sensors",))  # the sensors are in the controller column
     by_class = frame.groupby([frame["fault_class"], _flown_by(frame), *keys], sort=False).agg(
@@ -178,6 +214,7 @@ def _report(cfg, frame, table, info, alpha_figure=True) -> str:
             f"{int(r['crashes'])} | {int(r['controller_failures'])} | "
             f"{int(r['infeasible'])} |"
         )
+    lines += _handling_lines(frame, cfg.manoeuvre)
     detection = fdi_table(frame)
     if not detection.empty:
         lines += [

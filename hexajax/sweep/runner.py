@@ -27,6 +27,7 @@ from hexajax.gains_file import read as read_gains
 from hexajax.io import write_json, write_table
 from hexajax.metrics import CRASH_REASONS, Metrics
 from hexajax.rollout import simulate_ensemble
+from hexajax.scenario import MANOEUVRE_STEP_DEG
 from hexajax.sweep.plan import keys, members, scenarios
 from hexajax.userfiles import load_json
 
@@ -83,6 +84,9 @@ def metric_columns(m: Metrics) -> dict:
         **post,
         pre_fault_roll_rms_deg=m.roll_rms_deg[:, PRE_FAULT],
         pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, PRE_FAULT],
+        # the furthest past a +5° tilt step before the fault, in % of the step (0 without steps)
+        pre_fault_roll_overshoot_pct=100.0 * m.roll_past_deg[:, PRE_FAULT] / MANOEUVRE_STEP_DEG,
+        pre_fault_pitch_overshoot_pct=100.0 * m.pitch_past_deg[:, PRE_FAULT] / MANOEUVRE_STEP_DEG,
         control_effort=m.control_effort[:, 0],
         saturated_fraction=m.saturated_fraction[:, 0],
         motor_activity=m.motor_activity[:, 0],
@@ -189,6 +193,8 @@ METRIC_COLUMNS = {
     "recovery_time_s": "f",
     "pre_fault_roll_rms_deg": "f",
     "pre_fault_pitch_rms_deg": "f",
+    "pre_fault_roll_overshoot_pct": "f",
+    "pre_fault_pitch_overshoot_pct": "f",
     "control_effort": "f",
     "saturated_fraction": "f",
     "motor_activity": "f",
