@@ -84,7 +84,7 @@ def cpu_multi_output_fusion(px4: bool = False):
 
     Not for a command that flies PX4's controller (``px4``, ``flies_px4``), unless asked: its
     attitude law's quaternion chain then fuses into one loop that XLA's fusion emitter computes
-    once per use of each intermediate, and a PX4 flight ran about 30x slower (docs/benchmarks.md)."""
+    once per use of each intermediate: a PX4 flight ran about 30x slower (docs/benchmarks.md)."""
     flags = os.environ.get("XLA_FLAGS", "")
     asked = os.environ.get(FUSION_ENV, "").strip()
     if asked == "0" or (px4 and asked != "1") or MULTI_OUTPUT_FUSION in flags:
