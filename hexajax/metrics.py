@@ -324,3 +324,13 @@ def for_cost(metrics: Metrics) -> Metrics:
         if name != "recovery_time_s"
     }
     return dataclasses.replace(metrics, **zero)
+
+
+def overshoot_pct(m: Metrics, window: int):
+    """(..., 2) how far roll and pitch went past their +5° tilt steps
+    (``CommandSchedule.step_manoeuvre``) in metric interval ``window``, in % of the step; 0 for
+    a manoeuvre without tilt steps."""
+    from hexajax.scenario import MANOEUVRE_STEP_DEG
+
+    past = jnp.stack([m.roll_past_deg[..., window], m.pitch_past_deg[..., window]], -1)
+    return 100.0 * past / MANOEUVRE_STEP_DEG

@@ -17,6 +17,19 @@ from hexajax.vehicle import VehicleParams
 from hexajax.wind import Wind
 
 MANOEUVRE_STEP_DEG = 5.0  # the tilt steps of CommandSchedule.step_manoeuvre
+ROLL_STEP_S = 1.0  # its +5° roll step (the +5° pitch step comes at 0.5 s)
+PITCH_REVERSAL = 0.55  # the share of the flight at which its pitch command turns to -5°
+# A fault onset before which the overshoot of the steps is read whole: the roll step has had
+# this long to peak (a loop of 5 rad/s or more peaks within it), and the -10° pitch reversal,
+# which is no +5° step, has not come.
+STEP_PEAK_S = 0.5
+
+
+def overshoot_readable(onset_s, duration):
+    """Whether a flight of the steps manoeuvre whose first fault starts at ``onset_s`` shows the
+    fault-free overshoot of both steps before it (elementwise)."""
+    onset_s = np.asarray(onset_s, dtype=float)
+    return (onset_s >= ROLL_STEP_S + STEP_PEAK_S) & (onset_s <= PITCH_REVERSAL * duration)
 
 
 @pytree_dataclass
@@ -41,7 +54,7 @@ class CommandSchedule:
         back to 0 at 75 % of the flight (so that tracking after mid-flight faults counts too).
         The manoeuvre of tuning ensembles and robustness sweeps."""
         s = math.radians(step_deg)
-        times = [0.0, 0.5, 1.0, 0.55 * duration, 0.75 * duration]
+        times = [0.0, 0.5, ROLL_STEP_S, PITCH_REVERSAL * duration, 0.75 * duration]
         values = [
             [altitude, 0.0, 0.0, 0.0],
             [altitude, 0.0, s, 0.0],

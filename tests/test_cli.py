@@ -187,27 +187,37 @@ def test_which_command_lines_fly_px4s_controller(tmp_path):
         "sweep.toml": 'controllers = ["tdc", "px4:gains.json"]\n',
         "tdc.toml": 'controller = "tdc"\n[vehicle]\nmass = 2.0\n',
         "broken.toml": "controller = \n",
+        "odd.toml": "controllers = 5\ncontroller = 3\n",
         "px4.json": '{"spec": "px4"}',
+        "older.json": '{"controller": "px4", "tuned": {}}',
         "tdc.json": '{"spec": "tdc"}',
+        "list.json": "[1, 2]",
     }
     for name, text in files.items():
         (tmp_path / name).write_text(text)
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "config.json").write_text('{"controller": "px4"}')
     path = {name: str(tmp_path / name) for name in files}
+    tuned, swept = tmp_path / "run", tmp_path / "swept"
+    tuned.mkdir()
+    swept.mkdir()
+    (tuned / "config.json").write_text('{"controller": "px4"}')
+    (swept / "sweep.json").write_text('{"config": {"raw": {"controllers": ["px4"]}}}')
     assert flies("tune", "--controller", "px4")
     assert flies("certify", "--params", "current.params")
     assert flies("tune", "--config", path["px4.toml"])
-    assert flies("certify", "--config", path["typhoon.toml"])
+    assert flies("tune", "--config", path["typhoon.toml"])
     assert flies("sweep", "--config", path["sweep.toml"])
     assert flies("simulate", "--gains", path["px4.json"])
-    assert flies("tune", "--resume", "--out", str(run))
+    assert flies("certify", "--gains", path["older.json"])  # "controller" names it, no "spec"
+    assert flies("tune", "--resume", "--out", str(tuned))
+    assert flies("sweep", "--resume", "--out", str(swept))  # a sweep keeps it in sweep.json
     assert not flies("tune", "--controller", "indi", "--sensors", "typical")
+    assert not flies("tune", "--config", path["px4.toml"], "--controller", "tdc")  # it overrides
     assert not flies("tune", "--config", path["tdc.toml"])
     assert not flies("simulate", "--gains", path["tdc.json"])
-    # unreadable or missing files are the command's to report, later, in one line
-    assert not flies("tune", "--config", path["broken.toml"])
+    # unreadable, odd or missing files are the command's to report, later, in one line
+    for name in ("broken.toml", "odd.toml"):
+        assert not flies("sweep", "--config", path[name])
+    assert not flies("certify", "--gains", path["list.json"])
     assert not flies("tune", "--config", str(tmp_path / "missing.toml"))
     assert not flies("tune", "--resume", "--out", str(tmp_path / "nowhere"))
 

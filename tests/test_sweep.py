@@ -15,7 +15,7 @@ from roundoff import assert_same_to_roundoff
 
 from hexajax.cli import main
 from hexajax.errors import ConfigError
-from hexajax.sweep import config, plan, runner, sweep
+from hexajax.sweep import config, plan, results, runner, sweep
 from hexajax.vehicle import VehicleParams
 
 TINY = {
@@ -110,6 +110,13 @@ def test_resume_after_an_interrupted_run_gives_the_same_table(reference, tmp_pat
     pd.testing.assert_frame_equal(resumed, whole)
     said = capsys.readouterr().err
     assert said.count("recomputing") == 3 and "chunk-00000" in said and "chunk-00003" in said
+    # a chunk of an earlier version (no overshoot columns) is recomputed, and said so
+    older = pd.read_parquet(runner.chunk_path(out, 2))
+    older.drop(columns=list(results.OVERSHOOT)).to_parquet(runner.chunk_path(out, 2))
+    resumed = runner.run(cfg, out, resume=True, progress=False, shard=False)
+    pd.testing.assert_frame_equal(resumed, whole)
+    said = capsys.readouterr().err
+    assert said.count("recomputing") == 1 and "before the overshoot columns" in said
     other = config.build(dict(TINY, seed=5))
     with pytest.raises(ConfigError, match="different sweep config"):
         runner.run(other, out, resume=True, progress=False, shard=False)
@@ -313,15 +320,18 @@ def test_a_steps_sweep_reports_the_fault_free_overshoot_its_flights_show(tmp_pat
 
     raw = dict(
         TINY,
-        duration=2.5,
+        duration=3.0,  # the pitch reversal at 1.65 s: an onset of 1.5 s reads both steps
         manoeuvre="steps",
         controllers=["tdc"],
-        axes=dict(TINY["axes"], faults=["F1:1"], onsets=[1.5], turbulence=["calm"], seeds=1),
+        axes=dict(TINY["axes"], faults=["F1:1"], onsets=[1.5, 1.0], turbulence=["calm"], seeds=1),
     )
     cfg = config.build(raw)
     out = tmp_path / "steps"
     sweep(cfg, out, progress=False)
     frame = pd.read_parquet(out / "results.parquet")
+    # before the roll step has peaked (onset 1 s): not read, rather than 0 %
+    assert frame[frame["onset_s"] == 1.0]["pre_fault_roll_overshoot_pct"].isna().all()
+    frame = frame[frame["onset_s"] == 1.5]
     row = frame.iloc[0]
     vehicle = VehicleParams.default()
     scenario, key = plan.scenario_of(
@@ -329,15 +339,16 @@ def test_a_steps_sweep_reports_the_fault_free_overshoot_its_flights_show(tmp_pat
     )
     traj = simulate(vehicle, make("tdc", vehicle=vehicle), scenario, key)
     t, euler, command = (np.asarray(x) for x in (traj.t, traj.euler, traj.command))
-    before = t < 1.5
+    before = t < row["onset_s"]
     for axis, (k, c) in {"roll": (0, 1), "pitch": (1, 2)}.items():
         past = (euler[before, k] - command[before, c]) * np.sign(command[before, c])
         expected = 100.0 * np.degrees(max(past.max(), 0.0)) / 5.0
         assert row[f"pre_fault_{axis}_overshoot_pct"] == pytest.approx(expected, rel=0.02, abs=0.05)
-    table = pd.read_csv(out / "summary.csv")
-    assert table["median_roll_overshoot_pct"].iloc[0] == pytest.approx(
+    table = pd.read_csv(out / "summary.csv").set_index("onset_s")
+    assert table.loc[1.5, "median_roll_overshoot_pct"] == pytest.approx(
         row["pre_fault_roll_overshoot_pct"]
     )
+    assert np.isnan(table.loc[1.0, "median_roll_overshoot_pct"])
     assert "| tdc | " in (out / "REPORT.md").read_text().split("Fault-free handling")[1]
     held = config.build(dict(raw, manoeuvre="hold"))
     sweep(held, tmp_path / "hold", progress=False)

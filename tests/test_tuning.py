@@ -108,7 +108,8 @@ def test_members_flown_in_padded_chunks_equal_one_call():
 def test_the_ideal_sensing_comparison_of_the_papers_own_gains_is_one(problem):
     """The tdc start is the paper's TDC: flown on the same ideal draws with the same noise, the
     tuned side and the reference are the same flights (to the round-off of the gains' trip
-    through the tuning parametrisation, log and exp)."""
+    through the tuning parametrisation, log and exp); other gains leave the reference as it
+    was."""
     from tuning.evaluation import ideal_comparison
 
     z0 = np.asarray(problem.space.flatten(problem.z0))
@@ -117,6 +118,13 @@ def test_the_ideal_sensing_comparison_of_the_papers_own_gains_is_one(problem):
     assert ideal["tuned_median_deg2s"] == pytest.approx(ideal["reference_median_deg2s"], 1e-12)
     assert ideal["ratio"] == pytest.approx(1.0, 1e-12) and ideal["reference_median_deg2s"] > 0
     assert ideal["tuned_crashes"] == ideal["reference_crashes"]
+    # other gains: the reference is still the paper's TDC on the same draws, to the bit
+    other = ideal_comparison(problem, z0 + 0.3, 4)
+    assert other["reference_median_deg2s"] == ideal["reference_median_deg2s"]
+    assert other["tuned_median_deg2s"] != ideal["tuned_median_deg2s"]
+    assert other["ratio"] == pytest.approx(
+        other["reference_median_deg2s"] / other["tuned_median_deg2s"]
+    )
     assert ideal_comparison(problem, z0, 0) is None
 
 

@@ -95,8 +95,9 @@ class TuneSettings:
         IDEAL_MEMBERS,
         0,
         65536,
-        doc="draws of the certification envelope on ideal sensing, flown by the tuned gains "
-        "and the paper's TDC for the report (at most certify_members; 0: none)",
+        doc="draws of the certification envelope with ideal sensors, flown by the tuned gains "
+        "and the paper's TDC (a px4 tune: its starting gains) for the report (at most "
+        "certify_members; 0: none; not flown by tune --batch)",
     )
 
 

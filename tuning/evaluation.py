@@ -115,50 +115,63 @@ def certification_envelope(cfg):
 
 def ideal_comparison(problem, z_tuned, members: int) -> dict | None:
     """The tuned gains against a reference on ideal sensing: ``members`` draws of the
-    certification envelope with ideal sensors (no corners), flown by both; the median post-fault
-    tracking [deg² s] of the controllable members, the crashes, and the reference's median over
-    the tuned one (the paper's TDC: how much better than the paper the tune flies where sensing
-    hides nothing). The reference is the paper's TDC with its gains for the vehicle, or for a
-    px4 tune the starting (PX4) gains: the paper's law is no PX4 baseline. None if
-    ``members`` is 0 or no draw is controllable."""
+    certification envelope with ideal sensors (no corners), flown by both as ``certify`` flies
+    them; the median post-fault tracking [deg² s] of the controllable members, the crashes,
+    and the reference's median over the tuned one (the paper's TDC: how much better than the
+    paper the tune flies where sensing hides nothing). The reference is the paper's TDC with
+    its gains for the vehicle, or for a px4 tune the starting (PX4) gains: the paper's law is
+    no PX4 baseline. None if ``members`` is 0 or no draw is controllable; a median or ratio
+    with nothing finite to stand on is None."""
     from hexajax.control import make
     from tuning import certify
 
     if members <= 0:
         return None
-    cfg, space = problem.cfg, problem.space
+    cfg, space, test = problem.cfg, problem.space, problem.objectives["test"]
     env = dataclasses.replace(certification_envelope(cfg), sensors=("ideal",))
-    rows = certify.annotate(certify.members(env, members, cfg.seed, corners=False), problem.vehicle)
-    if not rows["feasible"].any():
-        return None
     z = space.unflatten(z_tuned)
-    test = problem.objectives["test"]
-    px4 = cfg.kind.split("+")[0] == "px4"
-    reference = test.controller_for(space.unflatten(space.flatten(problem.z0)))
-    if not px4:
-        reference = make("tdc", vehicle=problem.vehicle)
-    flight, chunk = cfg.flight.shared(), problem.objectives["train"].chunk
-    flown = {}
+    if cfg.kind.split("+")[0] == "px4":
+        name, reference = "the starting gains", test.controller_for(problem.z0)
+    else:
+        name, reference = "the paper's TDC", make("tdc", vehicle=problem.vehicle)
+    tables = {}
     for tag, controller, adjust in (
         ("tuned", test.controller_for(z), functools.partial(space.with_sensors, z)),
         ("reference", reference, None),
     ):
         interrupt.check()
-        table = certify.fly(
-            controller, problem.vehicle, rows, flight, cfg.seed, adjust=adjust, chunk=chunk
-        )
-        flown[tag] = table[rows["feasible"].to_numpy()]
-    tuned, ref = (float(flown[t]["tracking_deg2s"].median()) for t in ("tuned", "reference"))
+        table = certify.certify(
+            controller,
+            problem.vehicle,
+            env,
+            n=members,
+            seed=cfg.seed,
+            flight=cfg.flight.shared(),
+            adjust=adjust,
+            corners=False,
+            chunk=problem.objectives["train"].chunk,
+        ).table
+        tables[tag] = table[table["feasible"]]
+    if not len(tables["tuned"]):
+        return None
+    tuned, ref = (_finite_median(tables[t]["tracking_deg2s"]) for t in ("tuned", "reference"))
     return dict(
-        members=int(len(rows)),
-        controllable=int(rows["feasible"].sum()),
-        reference="the starting gains" if px4 else "the paper's TDC",
+        members=members,
+        controllable=int(len(tables["tuned"])),
+        reference=name,
         tuned_median_deg2s=tuned,
         reference_median_deg2s=ref,
-        ratio=ref / tuned if tuned > 0 else None,
-        tuned_crashes=int(flown["tuned"]["crashed"].sum()),
-        reference_crashes=int(flown["reference"]["crashed"].sum()),
+        ratio=ref / tuned if tuned and ref is not None else None,
+        tuned_crashes=int(tables["tuned"]["crashed"].sum()),
+        reference_crashes=int(tables["reference"]["crashed"].sum()),
     )
+
+
+def _finite_median(values: pd.Series) -> float | None:
+    """The median of the finite values (a member that crashed before its fault flew no
+    post-fault window: NaN), None if there are none."""
+    finite = values[np.isfinite(values)]
+    return float(finite.median()) if len(finite) else None
 
 
 def verdict(summary: dict) -> dict:

@@ -61,9 +61,9 @@ import numpy as np
 from hexajax.ensemble import POST_FAULT, PRE_FAULT
 from hexajax.fields import declared, specs
 from hexajax.metrics import TILT_LIMIT_DEG, for_cost
+from hexajax.metrics import overshoot_pct as metrics_overshoot
 from hexajax.pytree import Scalar, pytree_dataclass, static_field
 from hexajax.rollout import ensemble_rollout
-from hexajax.scenario import MANOEUVRE_STEP_DEG
 from hexajax.vehicle import VehicleParams
 from tuning import chunks
 
@@ -172,8 +172,7 @@ def overshoot_pct(metrics):
     """(..., 2) fault-free overshoot [%] of roll and pitch per member: the furthest past its
     +5° tilt steps (CommandSchedule.step_manoeuvre) the attitude went before the first fault,
     in % of the step; 0 for a manoeuvre without tilt steps."""
-    past = jnp.stack([metrics.roll_past_deg[..., PRE], metrics.pitch_past_deg[..., PRE]], -1)
-    return 100.0 * past / MANOEUVRE_STEP_DEG
+    return metrics_overshoot(metrics, PRE)
 
 
 def overshoot_excess(metrics, bound_pct: Scalar):

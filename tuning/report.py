@@ -274,7 +274,8 @@ def certify_result(problem, z_tuned, out: Path, handling: dict | None = None) ->
 
 
 def ideal_sensing(problem, z_tuned) -> dict | None:
-    """``evaluation.ideal_comparison`` of the tuned gains on ``[tune] ideal_members`` draws."""
+    """``evaluation.ideal_comparison`` of the tuned gains on the config's ``ideal_members``
+    draws."""
     n = problem.cfg.ideal_members
     if n:
         print(
@@ -293,8 +294,8 @@ def ideal_lines(ideal: dict | None) -> list[str]:
     return [
         f"Ideal sensing ({ideal['members']} draws of the certification envelope with ideal "
         f"sensors, {ideal['controllable']} controllable; `ideal_members`): median "
-        f"post-fault tracking {ideal['tuned_median_deg2s']:.1f} deg² s with the tuned gains "
-        f"against {ideal['reference_median_deg2s']:.1f} with {ideal['reference']}: "
+        f"post-fault tracking {_num(ideal['tuned_median_deg2s'])} deg² s with the tuned gains "
+        f"against {_num(ideal['reference_median_deg2s'])} with {ideal['reference']}: "
         f"**×{_num2(ideal['ratio'])}**; crashes {ideal['tuned_crashes']} tuned, "
         f"{ideal['reference_crashes']} reference.",
         "",

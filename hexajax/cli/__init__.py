@@ -84,7 +84,7 @@ def cpu_multi_output_fusion(px4: bool = False):
 
     Not for a command that flies PX4's controller (``px4``, ``flies_px4``), unless asked: its
     attitude law's quaternion chain then fuses into one loop that XLA's fusion emitter computes
-    once per use of each intermediate: a PX4 flight ran about 30x slower (docs/benchmarks.md)."""
+    once per use of each intermediate: a PX4 flight ran 15-30x slower (docs/benchmarks.md)."""
     flags = os.environ.get("XLA_FLAGS", "")
     asked = os.environ.get(FUSION_ENV, "").strip()
     if asked == "0" or (px4 and asked != "1") or MULTI_OUTPUT_FUSION in flags:
@@ -112,30 +112,45 @@ def xla_options(px4: bool = False):
 
 
 def flies_px4(args) -> bool:
-    """Whether a command line flies PX4's controller: its ``--controller`` or ``--params``, its
-    ``--config`` file's (or a resumed run's config.json's) controller(s) or ``[px4]`` table,
-    its ``--gains`` file's spec. Read before jax starts, so never an error: an unreadable file
-    is the command's to report."""
-    from hexajax.userfiles import load_json, load_toml
-
+    """Whether a command line flies PX4's controller: its ``--controller`` (which overrides any
+    file's) or ``--params``, else its ``--config`` file's (or a resumed run's config.json's or
+    sweep.json's) controller(s) or ``[px4]`` table, its ``--gains`` file's spec. Read before
+    jax starts, so never an error: a file it cannot read or make sense of is the command's to
+    report, in its own words."""
     if getattr(args, "params", None):
         return True
-    specs = [getattr(args, "controller", None) or ""]
+    if getattr(args, "controller", None):
+        return _px4_spec(args.controller)
     try:
-        tables = [load_toml(args.config, "--config")] if getattr(args, "config", None) else []
-        if getattr(args, "resume", False) and getattr(args, "out", None):  # the run's config
-            tables.append(load_json(os.path.join(args.out, "config.json"), "--resume"))
-        for table in tables:
-            if "px4" in table:
-                return True
-            controllers = table.get("controllers", [])  # a sweep's: SPEC or SPEC:FILE
-            specs += [str(table.get("controller", ""))]
-            specs += [c for c in controllers if isinstance(c, str)]
-        if getattr(args, "gains", None):
-            specs += [str(load_json(args.gains, "--gains").get("spec", ""))]
-    except (ConfigError, AttributeError):
-        pass
-    return any(s.strip().startswith("px4") for s in specs)
+        return any(_px4_spec(spec) for spec in _named_specs(args))
+    except Exception:  # noqa: BLE001 - the command reports a bad file in one line, later
+        return False
+
+
+def _px4_spec(spec) -> bool:
+    return isinstance(spec, str) and spec.strip().startswith("px4")
+
+
+def _named_specs(args) -> list:
+    """The controller specs that the command line's files name ("px4" for a [px4] table)."""
+    from hexajax.userfiles import load_json, load_toml
+
+    tables = [load_toml(args.config, "--config")] if getattr(args, "config", None) else []
+    out = getattr(args, "out", None)
+    if getattr(args, "resume", False) and out:  # the config the run was started with
+        if os.path.isfile(os.path.join(out, "sweep.json")):
+            tables.append(load_json(os.path.join(out, "sweep.json"), "--resume")["config"]["raw"])
+        else:
+            tables.append(load_json(os.path.join(out, "config.json"), "--resume"))
+    specs: list = []
+    for table in tables:
+        specs += ["px4"] if "px4" in table else []
+        controllers = table.get("controllers", [])  # a sweep's: SPEC or SPEC:FILE
+        specs += [table.get("controller")] + (controllers if isinstance(controllers, list) else [])
+    if getattr(args, "gains", None):
+        data = load_json(args.gains, "--gains")
+        specs.append(data.get("spec") or data.get("controller"))
+    return specs
 
 
 def _one_line(e: BaseException) -> str:

@@ -82,17 +82,20 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
-def without_steps(frame: pd.DataFrame, manoeuvre: str) -> pd.DataFrame:
-    """The overshoot columns NaN where the manoeuvre has no tilt step to overshoot (``hold``):
-    not measured, rather than a 0 % that reads as perfect damping."""
-    if manoeuvre == "steps":
-        return frame
-    return frame.assign(**{c: np.nan for c in OVERSHOOT})
+def overshoot_read(frame: pd.DataFrame, manoeuvre: str, duration: float) -> pd.DataFrame:
+    """The overshoot columns NaN where the flight does not show the steps' overshoot before its
+    fault: no tilt steps (``hold``), or an onset before the roll step has peaked or after the
+    pitch reversal (``hexajax.scenario.overshoot_readable``): not measured, rather than a 0 %
+    that reads as perfect damping or a reversal counted against a 5° step."""
+    from hexajax.scenario import overshoot_readable
+
+    readable = (manoeuvre == "steps") & overshoot_readable(frame["onset_s"], duration)
+    return frame.assign(**{c: frame[c].where(readable) for c in OVERSHOOT})
 
 
 def write(out: Path, cfg, frame: pd.DataFrame, wall_s: float, peak_rss_mb: float) -> dict:
     out = Path(out)
-    frame = without_steps(add_success(frame, cfg.success_rms_deg), cfg.manoeuvre)
+    frame = overshoot_read(add_success(frame, cfg.success_rms_deg), cfg.manoeuvre, cfg.duration)
     io.write_table(frame, out / "results.parquet")
     table = summary(frame)
     io.write_table(table, out / "summary.csv")
@@ -166,12 +169,20 @@ def _handling_lines(frame: pd.DataFrame, manoeuvre: str) -> list[str]:
     """REPORT.md's table of the fault-free overshoot per controller (``steps`` manoeuvre)."""
     if manoeuvre != "steps":
         return []
+    if not frame[list(OVERSHOOT)].notna().any().any():
+        return [
+            "",
+            "Fault-free handling: not read, no member's first fault starts between the roll "
+            "step's peak and the pitch reversal (1.5 s to 0.55 × the flight; "
+            "hexajax/scenario.py).",
+        ]
     medians = frame.groupby(_flown_by(frame), sort=False)[list(OVERSHOOT)].median()
     return [
         "",
         "Fault-free handling: the median overshoot past the manoeuvre's +5° tilt steps before "
-        "the fault, in each member's wind and sensing, in % of the step (summary.csv: per "
-        "condition).",
+        "the fault, in each member's wind and sensing, in % of the step, over the members whose "
+        "fault starts after the roll step's peak and before the pitch reversal (summary.csv: "
+        "per condition).",
         "",
         "| controller | roll overshoot | pitch overshoot |",
         "|---|---:|---:|",

@@ -25,9 +25,8 @@ from hexajax.errors import ConfigError
 from hexajax.gains_file import paper_controller
 from hexajax.gains_file import read as read_gains
 from hexajax.io import write_json, write_table
-from hexajax.metrics import CRASH_REASONS, Metrics
+from hexajax.metrics import CRASH_REASONS, Metrics, overshoot_pct
 from hexajax.rollout import simulate_ensemble
-from hexajax.scenario import MANOEUVRE_STEP_DEG
 from hexajax.sweep.plan import keys, members, scenarios
 from hexajax.userfiles import load_json
 
@@ -77,6 +76,7 @@ def metric_columns(m: Metrics) -> dict:
             "recovery_time_s",
         )
     }
+    overshoot = overshoot_pct(m, PRE_FAULT)
     return dict(
         crashed=m.crashed,
         crash_time_s=m.crash_time_s,
@@ -85,8 +85,8 @@ def metric_columns(m: Metrics) -> dict:
         pre_fault_roll_rms_deg=m.roll_rms_deg[:, PRE_FAULT],
         pre_fault_pitch_rms_deg=m.pitch_rms_deg[:, PRE_FAULT],
         # the furthest past a +5° tilt step before the fault, in % of the step (0 without steps)
-        pre_fault_roll_overshoot_pct=100.0 * m.roll_past_deg[:, PRE_FAULT] / MANOEUVRE_STEP_DEG,
-        pre_fault_pitch_overshoot_pct=100.0 * m.pitch_past_deg[:, PRE_FAULT] / MANOEUVRE_STEP_DEG,
+        pre_fault_roll_overshoot_pct=overshoot[:, 0],
+        pre_fault_pitch_overshoot_pct=overshoot[:, 1],
         control_effort=m.control_effort[:, 0],
         saturated_fraction=m.saturated_fraction[:, 0],
         motor_activity=m.motor_activity[:, 0],
@@ -226,6 +226,16 @@ def chunk_ok(path: Path, rows: pd.DataFrame) -> bool:
     return all(frame[c].equals(plan_part[c]) for c in ("member", "controller", "faults"))
 
 
+def _before_overshoot(path: Path) -> bool:
+    """Whether a chunk is whole but for the overshoot columns: an earlier version's."""
+    try:
+        columns = set(pd.read_parquet(path).columns)
+    except Exception:  # noqa: BLE001 - damaged: said as such
+        return False
+    added = {"pre_fault_roll_overshoot_pct", "pre_fault_pitch_overshoot_pct"}
+    return not columns & added and set(METRIC_COLUMNS) - columns == added
+
+
 def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
     """Indices of the chunks already on disk and whole; damaged ones are removed (and said)."""
     done = set()
@@ -236,9 +246,12 @@ def done_chunks(out: Path, plan: pd.DataFrame, chunks) -> set[int]:
         if chunk_ok(path, plan.iloc[positions]):
             done.add(i)
         else:
-            print(
-                f"hexajax sweep: {path} is damaged or incomplete; recomputing it", file=sys.stderr
+            why = (
+                "was written by a hexajax before the overshoot columns (2026-12-25)"
+                if _before_overshoot(path)
+                else "is damaged or incomplete"
             )
+            print(f"hexajax sweep: {path} {why}; recomputing it", file=sys.stderr)
             path.unlink()
     return done
 
