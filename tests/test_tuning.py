@@ -467,6 +467,26 @@ def test_an_envelope_tune_is_held_to_level1_damping_unless_told_otherwise():
         config.build({"objective": {"max_overshoot_pct": 150}})
 
 
+def test_an_overshoot_bound_on_onsets_that_hide_the_overshoot_is_said_once():
+    """The cost reads a member's overshoot before its fault: onsets before the roll step's
+    peak (1.5 s) or after the pitch reversal (0.55 × the flight) get one warning naming them."""
+    import warnings
+
+    short = {
+        "sensors": "typical",
+        "flight": {"duration": 4.0},
+        "envelope": {"onset_s": [1.0, 2.0], "train": 2, "validation": 2, "test": 2},
+    }
+    with pytest.warns(UserWarning, match=r"start at 1–2 s, .* from onsets of 1.5 to 2.2 s") as w:
+        config.build(short)
+    assert sum("max_overshoot_pct" in str(x.message) for x in w) == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        config.build(dict(short, envelope=dict(short["envelope"], onset_s=[1.5, 2.0])))
+        config.build(dict(short, objective={"max_overshoot_pct": 0.0}))  # no bound: no term
+        config.build({"sensors": "typical"})  # the default envelope: 1.5–2.5 s of 6 s
+
+
 def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
     """Sensors as split axes (test adds harsh), a free gyro cutoff, the activity metrics and
     the step response in the report; CMA-ES (evaluations only: one compile)."""

@@ -635,6 +635,7 @@ def build(
                 "flies it as given)"
             ) from None
     weights, objective = _weights(merged, spec is not None)
+    _say_overshoot_unread(weights, splits["train"], flight)
     if spec is not None:  # resolved: a run checkpointed under other defaults is another config
         merged["weights"] = read_table(merged, "weights") | {"overshoot": weights.overshoot}
         bound = {"max_overshoot_pct": objective.max_overshoot_pct}
@@ -757,6 +758,36 @@ def _say_clamped(controller, free, dt) -> None:
                 "cutoff",
                 stacklevel=2,
             )
+
+
+def _say_overshoot_unread(weights: CostWeights, train, flight: Flight) -> None:
+    """One warning when the cost's overshoot term reads training members whose first fault
+    comes before the roll step has peaked or after the pitch reversal (the term reads each
+    member's overshoot before its fault: hexajax.scenario.overshoot_readable); their overshoot
+    then reads short (0 at an onset at or before the 1 s step) or doubled, and the term with it."""
+    import warnings
+
+    from hexajax.scenario import PITCH_REVERSAL, ROLL_STEP_S, STEP_PEAK_S, overshoot_readable
+
+    if not (weights.overshoot and weights.max_overshoot_pct):  # a tune flies the steps
+        return
+    envelope = getattr(train, "spec", None)
+    onsets = envelope.envelope.onset_s if envelope is not None else train.onsets
+    if overshoot_readable([min(onsets), max(onsets)], flight.duration).all():
+        return
+    lo, hi = ROLL_STEP_S + STEP_PEAK_S, PITCH_REVERSAL * flight.duration
+    window = (
+        f"from onsets of {lo:g} to {hi:g} s"
+        if lo <= hi
+        else f"from none in a {flight.duration:g} s flight (at least {lo / PITCH_REVERSAL:.3g} s)"
+    )
+    warnings.warn(
+        f"objective.max_overshoot_pct: the training faults start at {min(onsets):g}–"
+        f"{max(onsets):g} s, and the cost reads a member's fault-free overshoot {window}: "
+        "after the roll step's peak, before the pitch reversal; the bound acts on a misread "
+        "overshoot (the verdict's handling flight still judges it)",
+        stacklevel=2,
+    )
 
 
 def _check_start_inside_bounds(controller, sensor_start: dict, free, vehicle, given: dict, dt):
