@@ -8,6 +8,12 @@ below 1/√2. It needs a response that has settled before the record ends (else 
 second-order loop it gives ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2)) (tests/test_handling.py), and it
 is what a pilot feels as a soft or a crisp loop: a tune that buys post-fault tracking by
 softening the fault-free loop shows here first.
+
+The flight keeps its sensors' latency, gyro filter and attitude estimator but none of their
+noise, biases or vibration (``quiet``): one noisy flight read the same PX4 gains' pitch rise as
+0.13 s or 2.48 s and their overshoot as 2 % or 9 % from one key to the next, enough to flag a
+loop as soft or ringing that is neither. Handling qualities are the loop's deterministic
+response; what noise adds is the sensing floor (experiments/sensing_floor.py).
 """
 
 from __future__ import annotations
@@ -27,10 +33,22 @@ STEP_AT_S = 0.5
 # Long enough for the paper's slow TDC gains to settle (5 % in ≈ 4 s) a second before the end.
 DURATION_S = 6.0
 AXES = ("roll", "pitch")
-NOTE = "+5° roll and pitch steps in hover, no fault, calm air"
+NOTE = "+5° roll and pitch steps in hover, no fault, calm air, noise-free sensing"
 SETTLING_BAND = 0.05  # settled: within 5 % of the change from then on
 SETTLED_TAIL_S = 1.0  # the final value: the mean of the record's last second
 HALF_POWER = 1.0 / np.sqrt(2.0)
+# The sensor model's random terms (hexajax.sensors.Sensors): zero in the handling flight.
+NOISE_FIELDS = (
+    "gyro_noise",
+    "gyro_bias",
+    "gyro_walk",
+    "gyro_vibration",
+    "accel_noise",
+    "accel_bias",
+    "accel_vibration",
+    "baro_noise",
+    "baro_walk",
+)
 
 
 def _crossing(t, y, level):
@@ -99,10 +117,19 @@ def step_metrics(t, y, step_at: float, command: float | None = None) -> dict:
     )
 
 
+def quiet(sensors):
+    """``sensors`` (None: the true state) without noise, biases or vibration: their latency,
+    gyro filter and estimator kept, every leaf's shape and type too (no recompile)."""
+    if sensors is None:
+        return None
+    zeros = {f: np.zeros_like(np.asarray(getattr(sensors, f))) for f in NOISE_FIELDS}
+    return dataclasses.replace(sensors, **zeros)
+
+
 def step_scenario(template):
     """``template`` (a Scenario: its vehicle state, sensors and dt) flying the handling steps
     for at least DURATION_S: its command schedule's shape kept (a compiled rollout of that
-    duration is reused), faults never arriving, calm air."""
+    duration is reused), faults never arriving, calm air, quiet sensors."""
     if template.duration < DURATION_S:
         edges = np.asarray(template.window_edges, float).copy()
         edges[-1] = DURATION_S
@@ -119,6 +146,7 @@ def step_scenario(template):
             template.faults, onset=np.full_like(np.asarray(template.faults.onset), np.inf)
         ),
         wind=_like(Wind.calm(), template.wind),
+        sensors=quiet(template.sensors),
     )
 
 
@@ -132,10 +160,8 @@ def _like(tree, template):
 
 def measure(traj) -> dict:
     """{axis: report row} of a recorded ``step_scenario`` flight: the attitude the controller
-    reads (its estimate), the loop it closes. The true attitude differs by the estimate's
-    error (the accelerometer's bias tilt from ground alignment, and noise and bias walk through
-    the estimator's 5 s time constant), which would pass for an offset or a slow loop; that
-    error is the sensing floor (experiments/sensing_floor.py), the same for every controller."""
+    reads (its estimate), the loop it closes. Without noise and biases (``quiet``) the estimate
+    still lags the truth by the estimator's own dynamics, which the loop flies through."""
     t, euler = np.asarray(traj.t), np.degrees(np.asarray(traj.euler_read))
     crashed = traj.metrics is not None and bool(traj.metrics.crashed)
     return {

@@ -109,3 +109,34 @@ def test_an_unsettled_or_broken_response_is_read_against_the_command():
     broken = y.copy()
     broken[100:] = np.nan
     assert all(v is None for v in step_metrics(t, broken, STEP_AT, command=5.0).values())
+
+
+def test_the_handling_flight_reads_the_loop_not_the_sensor_noise():
+    """Noisy sensing scattered one loop's rise and overshoot between keys (a PX4 pitch rise of
+    0.13 s or 2.48 s): the handling flight is quiet, the same for every key, and still flies
+    the sensors' filters and estimator (its rise differs from the true state's)."""
+    import dataclasses
+
+    import jax
+
+    from hexajax import handling
+    from hexajax.control import make
+    from hexajax.sensors import Sensors
+    from hexajax.vehicle import VehicleParams
+
+    vehicle = VehicleParams.default()
+    controller = make("indi", vehicle=vehicle)
+    typical = Sensors.preset("typical")
+    assert handling.quiet(None) is None
+    quiet = handling.quiet(typical)
+    assert all(float(getattr(quiet, f)) == 0.0 for f in handling.NOISE_FIELDS)
+    assert quiet == dataclasses.replace(typical, **dict.fromkeys(handling.NOISE_FIELDS, 0.0))
+
+    def fly(seed, sensors=typical):
+        return handling.fly(vehicle, controller, key=jax.random.PRNGKey(seed), sensors=sensors)
+
+    first = fly(0)
+    assert fly(1) == first
+    assert first["roll"]["rise_s"] is not None and first["roll"]["bandwidth_rad_s"] is not None
+    truth = fly(0, None)
+    assert abs(truth["roll"]["rise_s"] - first["roll"]["rise_s"]) > 0.1  # the sensing dynamics

@@ -66,14 +66,16 @@ FLIGHT_METRICS = ("motor_activity", "control_effort", "saturated_fraction", "est
 
 def step_response(problem, z_flat) -> dict:
     """Handling qualities of the fault-free loop (hexajax.handling, per axis) with the train
-    split's sensors (its first member's preset and key): the test ensemble's first member
-    flying the handling steps, so that the flight reuses the compiled recorder of
-    ``before_after``."""
+    split's sensors (its first member's preset, without noise: hexajax.handling.quiet): the
+    test ensemble's first member flying the handling steps, so that the flight reuses the
+    compiled recorder of ``before_after``."""
     test, train = problem.ensembles["test"], problem.ensembles["train"]
     template = member(test.scenario, 0)
     flown = train if template.sensors is not None and train.scenario.sensors is not None else test
     sensors = None if template.sensors is None else member(flown.scenario.sensors, 0)
-    scenario = dataclasses.replace(handling.step_scenario(template), sensors=sensors)
+    scenario = dataclasses.replace(
+        handling.step_scenario(template), sensors=handling.quiet(sensors)
+    )
     rows = handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
     label = str(flown.rows["sensors"].iloc[0]) if sensors is not None else "ideal"
     return rows | {"sensors": label}
