@@ -81,11 +81,14 @@ def test_gradient_matches_finite_differences_near_the_stability_edge():
     p = run.setup(config.build(edge))
     obj, z = p.objectives["train"], p.z0
     value, grad = obj.value_and_grad(z, "reverse")
-    fd = _central_difference(_objective_value(obj), z, p.space, h=1e-6)
+    fd = _central_difference(_objective_value(obj), z, p.space, h=1e-5)
     g = np.asarray(p.space.flatten(grad))
     # Kinks (rotor limits, peak errors) of the oscillating loop limit the agreement: ~1e-5 of
     # the largest component for the tracking terms, ~6e-5 with the motor-activity term (its
-    # step-to-step command changes cross the rotor limits many times).
+    # step-to-step command changes cross the rotor limits many times). A smaller step is
+    # noisier, not closer: on an AVX-512 CPU the differences depart from the gradient by
+    # 2e-6, 6e-6, 3.6e-5, 1.8e-4 and 2.2e-3 of the largest component at h = 1e-4, 1e-5, 3e-6,
+    # 1e-6 and 1e-7 (h = 1e-6 failed there: B̂⁻¹'s roll entry 0.75 % off).
     np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())
     assert np.abs(g[4:]).max() > 1e-3  # B̂⁻¹ matters here
 
