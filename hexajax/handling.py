@@ -33,7 +33,8 @@ STEP_AT_S = 0.5
 # Long enough for the paper's slow TDC gains to settle (5 % in ≈ 4 s) a second before the end.
 DURATION_S = 6.0
 AXES = ("roll", "pitch")
-NOTE = "+5° roll and pitch steps in hover, no fault, calm air, noise-free sensing"
+NOTE = "+5° roll and pitch steps in hover, no fault, calm air"
+QUIET = "without noise or biases"  # what a report says of the handling flight's sensors
 SETTLING_BAND = 0.05  # settled: within 5 % of the change from then on
 SETTLED_TAIL_S = 1.0  # the final value: the mean of the record's last second
 HALF_POWER = 1.0 / np.sqrt(2.0)

@@ -372,7 +372,7 @@ def _handling_lines(handling: dict | None) -> list[str]:
     return [
         "## Handling qualities",
         "",
-        f"The gains' fault-free loop ({hq.NOTE}, {handling['sensors']} sensing; "
+        f"The gains' fault-free loop ({hq.NOTE}, {handling['sensors']} sensing {hq.QUIET}; "
         "hexajax/handling.py; against the final value; — : not settled):",
         "",
         *hq.table({"certified": handling}),

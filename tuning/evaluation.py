@@ -239,5 +239,5 @@ def handling_summary(steps: dict, min_ratio: float, max_overshoot: float = 0.0) 
         min_bandwidth_ratio=min_ratio,
         max_overshoot_pct=max_overshoot,
         flags=flags,
-        note=f"{handling.NOTE}, the training sensors; hexajax/handling.py",
+        note=f"{handling.NOTE}, the training sensors {handling.QUIET}; hexajax/handling.py",
     )
