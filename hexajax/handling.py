@@ -26,6 +26,7 @@ import numpy as np
 
 from hexajax.rollout import simulate
 from hexajax.scenario import CommandSchedule, Scenario
+from hexajax.sensors import RANDOM_FIELDS
 from hexajax.wind import Wind
 
 STEP_DEG = 5.0  # the handling flight: +5° roll and pitch at STEP_AT_S, no fault, calm air
@@ -38,18 +39,6 @@ QUIET = "without noise or biases"  # what a report says of the handling flight's
 SETTLING_BAND = 0.05  # settled: within 5 % of the change from then on
 SETTLED_TAIL_S = 1.0  # the final value: the mean of the record's last second
 HALF_POWER = 1.0 / np.sqrt(2.0)
-# The sensor model's random terms (hexajax.sensors.Sensors): zero in the handling flight.
-NOISE_FIELDS = (
-    "gyro_noise",
-    "gyro_bias",
-    "gyro_walk",
-    "gyro_vibration",
-    "accel_noise",
-    "accel_bias",
-    "accel_vibration",
-    "baro_noise",
-    "baro_walk",
-)
 
 
 def _crossing(t, y, level):
@@ -123,7 +112,8 @@ def quiet(sensors):
     gyro filter and estimator kept, every leaf's shape and type too (no recompile)."""
     if sensors is None:
         return None
-    zeros = {f: np.zeros_like(np.asarray(getattr(sensors, f))) for f in NOISE_FIELDS}
+    # x * 0.0 keeps a float a (weakly typed) float and an array's dtype and shape.
+    zeros = {f: getattr(sensors, f) * 0.0 for f in RANDOM_FIELDS}
     return dataclasses.replace(sensors, **zeros)
 
 

@@ -205,6 +205,19 @@ PRESETS: dict[str, Sensors] = {
     ),
 }
 PRESET_NAMES = tuple(PRESETS)  # mildest first
+# The fields that scale a random draw (init_state's turn-on biases, sense's noise, walks and
+# vibration); the rest is deterministic. hexajax.handling zeroes these for its handling flight.
+RANDOM_FIELDS = (
+    "gyro_noise",
+    "gyro_bias",
+    "gyro_walk",
+    "gyro_vibration",
+    "accel_noise",
+    "accel_bias",
+    "accel_vibration",
+    "baro_noise",
+    "baro_walk",
+)
 
 
 def sensors_table(s: Sensors | None) -> dict:

@@ -121,7 +121,7 @@ def test_the_handling_flight_reads_the_loop_not_the_sensor_noise():
 
     from hexajax import handling
     from hexajax.control import make
-    from hexajax.sensors import Sensors
+    from hexajax.sensors import RANDOM_FIELDS, Sensors, stack_presets
     from hexajax.vehicle import VehicleParams
 
     vehicle = VehicleParams.default()
@@ -129,8 +129,12 @@ def test_the_handling_flight_reads_the_loop_not_the_sensor_noise():
     typical = Sensors.preset("typical")
     assert handling.quiet(None) is None
     quiet = handling.quiet(typical)
-    assert all(float(getattr(quiet, f)) == 0.0 for f in handling.NOISE_FIELDS)
-    assert quiet == dataclasses.replace(typical, **dict.fromkeys(handling.NOISE_FIELDS, 0.0))
+    assert all(float(getattr(quiet, f)) == 0.0 for f in RANDOM_FIELDS)
+    assert quiet == dataclasses.replace(typical, **dict.fromkeys(RANDOM_FIELDS, 0.0))
+    stacked = stack_presets(["typical", "harsh"])  # a member-stacked model: shapes, types kept
+    for a, b in zip(jax.tree.leaves(handling.quiet(stacked)), jax.tree.leaves(stacked)):
+        assert np.shape(a) == np.shape(b) and np.asarray(a).dtype == np.asarray(b).dtype
+    assert all(not np.any(getattr(handling.quiet(stacked), f)) for f in RANDOM_FIELDS)
 
     def fly(seed, sensors=typical):
         return handling.fly(vehicle, controller, key=jax.random.PRNGKey(seed), sensors=sensors)
@@ -139,4 +143,5 @@ def test_the_handling_flight_reads_the_loop_not_the_sensor_noise():
     assert fly(1) == first
     assert first["roll"]["rise_s"] is not None and first["roll"]["bandwidth_rad_s"] is not None
     truth = fly(0, None)
-    assert abs(truth["roll"]["rise_s"] - first["roll"]["rise_s"]) > 0.1  # the sensing dynamics
+    # The sensing dynamics are flown: measured 2.21 s against the true state's 1.89 s.
+    assert abs(truth["roll"]["rise_s"] - first["roll"]["rise_s"]) > 0.1
