@@ -320,6 +320,7 @@ def test_certify_command_exit_status_and_outputs(tmp_path):
     for axis in ("roll", "pitch"):
         assert 1.0 < doc["handling"][axis]["rise_s"] < 4.0, doc["handling"]
         assert 0.3 < doc["handling"][axis]["bandwidth_rad_s"] < 3.0, doc["handling"]
+    assert doc["handling"]["sensor_noise"] is False  # the handling flight is quiet
     assert "## Handling qualities" in (out / "REPORT.md").read_text()
     strict = _cli(
         "certify",

@@ -524,6 +524,7 @@ def test_noise_aware_tune_tunes_a_sensor_gain_and_reports_activity(tmp_path):
             m = handling[tag][axis]
             assert 0.0 < m["rise_s"] < 4.0 and 0.3 < m["bandwidth_rad_s"] < 60.0, (tag, axis, m)
     assert gains["handling"]["tuned"] == handling["tuned"]
+    assert handling["tuned"]["sensor_noise"] is False  # the handling flight is quiet
     assert "| tuned | pitch |" in (out / "REPORT.md").read_text()
     assert "| sensors.gyro_cutoff_hz |" in (out / "REPORT.md").read_text()
 

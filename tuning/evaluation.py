@@ -78,7 +78,7 @@ def step_response(problem, z_flat) -> dict:
     )
     rows = handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
     label = str(flown.rows["sensors"].iloc[0]) if sensors is not None else "ideal"
-    return rows | {"sensors": label}
+    return rows | {"sensors": label, "sensor_noise": False}  # quiet: hexajax.handling
 
 
 def held_out_case(frame: pd.DataFrame) -> int:
