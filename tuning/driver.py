@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 
 from hexajax import interrupt
@@ -113,6 +114,10 @@ def run(
             state, meta = dict(committed[0]), dict(committed[1])
             start = time.perf_counter()
             state["search"], info = search.step(state["search"])
+            # JAX dispatches asynchronously: wait for the step's device work here, so that its
+            # time is the step's (the wait used to fall after the clock, in no step's wall_s:
+            # the PX4 example reported 199 s of search where it spent about 300).
+            jax.block_until_ready((state["search"], info))
             step = meta["step"] + 1
             rollouts = meta["rollouts"] + search.rollouts_per_step()
             if search.after_step is not None:
