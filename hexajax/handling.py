@@ -161,6 +161,11 @@ def measure(traj) -> dict:
     }
 
 
+def labelled(rows: dict, sensors: str) -> dict:
+    """A handling flight's {axis: row} with what it flew: the sensor preset, quiet."""
+    return rows | {"sensors": sensors, "sensor_noise": False}
+
+
 def report_row(m: dict, crashed: bool = False) -> dict:
     """step_metrics rounded for a report, the bandwidth in Hz too (all None after a crash)."""
 

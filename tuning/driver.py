@@ -116,7 +116,7 @@ def run(
             state["search"], info = search.step(state["search"])
             # JAX dispatches asynchronously: wait for the step's device work here, so that its
             # time is the step's (the wait used to fall after the clock, in no step's wall_s:
-            # the PX4 example reported 199 s of search where it spent about 300).
+            # the PX4 example reported 228 s for 100 generations that took 6 min 47 s).
             jax.block_until_ready((state["search"], info))
             step = meta["step"] + 1
             rollouts = meta["rollouts"] + search.rollouts_per_step()

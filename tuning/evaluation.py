@@ -73,12 +73,10 @@ def step_response(problem, z_flat) -> dict:
     template = member(test.scenario, 0)
     flown = train if template.sensors is not None and train.scenario.sensors is not None else test
     sensors = None if template.sensors is None else member(flown.scenario.sensors, 0)
-    scenario = dataclasses.replace(
-        handling.step_scenario(template), sensors=handling.quiet(sensors)
-    )
+    scenario = handling.step_scenario(dataclasses.replace(template, sensors=sensors))
     rows = handling.measure(fly(problem, z_flat, scenario, train.keys[0]))
     label = str(flown.rows["sensors"].iloc[0]) if sensors is not None else "ideal"
-    return rows | {"sensors": label, "sensor_noise": False}  # quiet: hexajax.handling
+    return handling.labelled(rows, label)
 
 
 def held_out_case(frame: pd.DataFrame) -> int:

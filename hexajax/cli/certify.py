@@ -198,7 +198,7 @@ def run(args) -> int:
             gains=str(Path(args.gains).resolve()) if args.gains else None,
             px4_source={"params": str(Path(args.params).resolve())} if args.params else None,
             inputs=digests,
-            handling=dict(quality, sensors=env.sensors[0], sensor_noise=False),
+            handling=handling.labelled(quality, env.sensors[0]),
         )
         interrupt.check()
     print(cert.line())
